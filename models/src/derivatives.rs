@@ -1,0 +1,249 @@
+//! Exact first derivatives for the MPC and the gait optimiser, by forward-mode AD ([`Dual`]) over
+//! the same generic code that computes the values, plus the structure of the problem:
+//! - the dynamics are invariant to the base position (x, z) and, by Galilean invariance, to the
+//!   base linear velocity, so those 4 directions are not seeded (their columns are zero, or the
+//!   identity for world positions) — tests check this against finite differences of all columns;
+//! - eq. 16 is affine in u, so its input Jacobian B comes in closed form from D and J_c.
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::dual::Dual;
+use crate::dynamics::{self, crba, split_input, split_state, Composite};
+use crate::impact::{impact_map, Impact};
+use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
+use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
+use crate::real::Real;
+
+/// State indices seeded by the structured derivatives (pitch, joints, and their rates).
+pub const SEEDED_STATES: [usize; 10] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
+const NS: usize = SEEDED_STATES.len();
+
+/// The linearization of eq. 16 about `(x, u)`: `xdot ~ f + A dx + B du`.
+#[derive(Clone, Debug)]
+pub struct DynamicsLinearization {
+    /// f(x, u).
+    pub f: SVector<f64, NX>,
+    /// A = df/dx.
+    pub a: SMatrix<f64, NX, NX>,
+    /// B = df/du.
+    pub b: SMatrix<f64, NX, NU>,
+}
+
+#[inline(always)]
+fn seed_state(x: &[f64; NX]) -> [Dual<NS>; NX] {
+    let mut xd: [Dual<NS>; NX] = core::array::from_fn(|i| Dual::constant(x[i]));
+    for (dir, &i) in SEEDED_STATES.iter().enumerate() {
+        xd[i] = Dual::variable(x[i], dir);
+    }
+    xd
+}
+
+/// Linearize the MPC dynamics (eq. 16). The hot path of the MPC: one call per shooting node and
+/// SQP iteration; allocation-free.
+pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
+    let xd = seed_state(x);
+    let (q, qd) = split_state(&xd);
+    let (qdd_j, lambda) = split_input(u);
+    let qdd_jd: [Dual<NS>; NJ] = core::array::from_fn(|i| Dual::constant(qdd_j[i]));
+    let lambdad: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(lambda[i]));
+    let kin = forward_kinematics(model, &q);
+    let (comp, r) = dynamics::base_rows(model, &kin, &qd, &qdd_jd, &lambdad);
+    let qdd_b = comp.solve(&[-r[0], -r[1], -r[2]]);
+
+    let mut out = DynamicsLinearization { f: SVector::zeros(), a: SMatrix::zeros(), b: SMatrix::zeros() };
+    for i in 0..NQ {
+        out.f[i] = x[NQ + i];
+        out.a[(i, NQ + i)] = 1.0;
+    }
+    for k in 0..NB {
+        out.f[NQ + k] = qdd_b[k].re;
+        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
+            out.a[(NQ + k, col)] = qdd_b[k].eps[dir];
+        }
+    }
+    for j in 0..NJ {
+        out.f[NQ + NB + j] = qdd_j[j];
+        out.b[(NQ + NB + j, j)] = 1.0;
+    }
+    // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
+    let kin_re = kin.map(|v| v.re);
+    let comp_re = Composite::of(model, &kin_re);
+    let d = crba(model, &kin_re);
+    for c in 0..NU {
+        let rhs = if c < NJ {
+            [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
+        } else {
+            let f = (c - NJ) / 2;
+            let p = kin_re.feet[f];
+            if (c - NJ) % 2 == 0 {
+                [1.0, 0.0, p[1]]
+            } else {
+                [0.0, 1.0, -p[0]]
+            }
+        };
+        let y = comp_re.solve(&rhs);
+        for k in 0..NB {
+            out.b[(NQ + k, c)] = y[k];
+        }
+    }
+    out
+}
+
+/// Everything a shooting node of the MPC needs beyond eq. 16, with Jacobians w.r.t. (x, u):
+/// joint torques (eq. 14) and the world position, velocity and acceleration of both feet.
+#[derive(Clone, Debug)]
+pub struct NodeKinematics {
+    /// Joint torques of eq. 14.
+    pub tau: [f64; NJ],
+    /// d tau / d x.
+    pub dtau_dx: SMatrix<f64, NJ, NX>,
+    /// d tau / d u.
+    pub dtau_du: SMatrix<f64, NJ, NU>,
+    /// Foot positions (x, z), per foot.
+    pub foot_pos: [[f64; 2]; NFEET],
+    /// Foot velocities.
+    pub foot_vel: [[f64; 2]; NFEET],
+    /// Foot accelerations (under eq. 16).
+    pub foot_acc: [[f64; 2]; NFEET],
+    /// d foot_pos / d x (rows x0, z0, x1, z1); it does not depend on u.
+    pub dpos_dx: SMatrix<f64, 4, NX>,
+    /// d foot_vel / d x; it does not depend on u.
+    pub dvel_dx: SMatrix<f64, 4, NX>,
+    /// d foot_acc / d x.
+    pub dacc_dx: SMatrix<f64, 4, NX>,
+    /// d foot_acc / d u.
+    pub dacc_du: SMatrix<f64, 4, NU>,
+}
+
+/// Torques and foot kinematics with exact Jacobians (the per-node pre-computation of the MPC),
+/// given the node's dynamics linearization `lin` (from [`linearize_mpc_dynamics`] at the same
+/// `(x, u)`). One forward-mode pass at fixed generalized acceleration gives the explicit
+/// dependence on x; the chain rule through `lin` adds the dependence through the base
+/// acceleration of eq. 13, and the input columns come in closed form from D and J_c.
+pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
+    let xd = seed_state(x);
+    let (q, qd) = split_state(&xd);
+    let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
+    let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
+    let kin = forward_kinematics(model, &q);
+    let id = dynamics::rnea_with(model, &kin, &qd, &qdd, true);
+    let jc = kinematics::contact_jacobian(model, &kin);
+    let vel = forward_velocities(model, &kin, &qd);
+    let acc = forward_accelerations(model, &kin, &vel, &qd, &qdd, [Dual::constant(0.0); 3]);
+    let kin_re = kin.map(|v| v.re);
+    let d = crba(model, &kin_re);
+    let jc_re: [[f64; NQ]; 4] = jc.map(|row| row.map(|v| v.re));
+
+    let mut out = NodeKinematics {
+        tau: [0.0; NJ],
+        dtau_dx: SMatrix::zeros(),
+        dtau_du: SMatrix::zeros(),
+        foot_pos: [[0.0; 2]; NFEET],
+        foot_vel: [[0.0; 2]; NFEET],
+        foot_acc: [[0.0; 2]; NFEET],
+        dpos_dx: SMatrix::zeros(),
+        dvel_dx: SMatrix::zeros(),
+        dacc_dx: SMatrix::zeros(),
+        dacc_du: SMatrix::zeros(),
+    };
+    let explicit = |v: &Dual<NS>| -> SMatrix<f64, 1, NX> {
+        let mut row = SMatrix::<f64, 1, NX>::zeros();
+        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
+            row[col] = v.eps[dir];
+        }
+        row
+    };
+    // Rows of d qdd_b / d(x, u) from eq. 16's linearization.
+    let a_b = lin.a.fixed_rows::<NB>(NQ);
+    let b_b = lin.b.fixed_rows::<NB>(NQ);
+    for j in 0..NJ {
+        // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda.
+        let mut t = id[NB + j];
+        for (r, row) in jc.iter().enumerate() {
+            t -= row[NB + j] * lambda[r];
+        }
+        out.tau[j] = t.re;
+        let d_jb = SMatrix::<f64, 1, NB>::from_fn(|_, k| d[NB + j][k]);
+        out.dtau_dx.set_row(j, &(explicit(&t) + d_jb * a_b));
+        let mut du = d_jb * b_b;
+        for k in 0..NJ {
+            du[k] += d[NB + j][NB + k];
+        }
+        for r in 0..4 {
+            du[NJ + r] -= jc_re[r][NB + j];
+        }
+        out.dtau_du.set_row(j, &du);
+    }
+    for f in 0..NFEET {
+        let p = kinematics::foot_position(&kin, f);
+        let v = kinematics::foot_velocity(model, &kin, &vel, f);
+        let a = kinematics::foot_acceleration(model, &kin, &vel, &acc, f);
+        for c in 0..2 {
+            let row = 2 * f + c;
+            out.foot_pos[f][c] = p[c].re;
+            out.foot_vel[f][c] = v[c].re;
+            out.foot_acc[f][c] = a[c].re;
+            let mut dp = explicit(&p[c]);
+            dp[c] = 1.0; // world position = base + relative position
+            out.dpos_dx.set_row(row, &dp);
+            let mut dv = explicit(&v[c]);
+            dv[NQ + c] = 1.0; // and likewise for the velocity
+            out.dvel_dx.set_row(row, &dv);
+            // a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the joint accelerations.
+            let j_b = SMatrix::<f64, 1, NB>::from_fn(|_, k| jc_re[row][k]);
+            out.dacc_dx.set_row(row, &(explicit(&a[c]) + j_b * a_b));
+            let mut du = j_b * b_b;
+            for k in 0..NJ {
+                du[k] += jc_re[row][NB + k];
+            }
+            out.dacc_du.set_row(row, &du);
+        }
+    }
+    out
+}
+
+/// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.
+pub fn impact_map_jacobian(
+    model: &Model,
+    q: &[f64; NQ],
+    qd_minus: &[f64; NQ],
+    foot: usize,
+) -> Option<(Impact<f64>, SMatrix<f64, NQ, NX>)> {
+    let qd_: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(q[i], i));
+    let vd: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(qd_minus[i], NQ + i));
+    let imp = impact_map(model, &qd_, &vd, foot)?;
+    let mut jac = SMatrix::<f64, NQ, NX>::zeros();
+    for r in 0..NQ {
+        for c in 0..NX {
+            jac[(r, c)] = imp.qd_plus[r].eps[c];
+        }
+    }
+    let val = Impact {
+        qd_plus: core::array::from_fn(|i| imp.qd_plus[i].re()),
+        impulse: [imp.impulse[0].re(), imp.impulse[1].re()],
+    };
+    Some((val, jac))
+}
+
+/// Jacobian of any generic map `R^NX x R^NU -> R^M` by full forward-mode AD (all 22 directions).
+/// Slower than the structured routines above; meant for offline use (gait synthesis) and tests.
+pub fn jacobian_xu<const M: usize>(
+    x: &[f64; NX],
+    u: &[f64; NU],
+    f: impl Fn(&[Dual<{ NX + NU }>; NX], &[Dual<{ NX + NU }>; NU]) -> [Dual<{ NX + NU }>; M],
+) -> ([f64; M], SMatrix<f64, M, NX>, SMatrix<f64, M, NU>) {
+    let xd = core::array::from_fn(|i| Dual::variable(x[i], i));
+    let ud = core::array::from_fn(|i| Dual::variable(u[i], NX + i));
+    let y = f(&xd, &ud);
+    let mut jx = SMatrix::<f64, M, NX>::zeros();
+    let mut ju = SMatrix::<f64, M, NU>::zeros();
+    for r in 0..M {
+        for c in 0..NX {
+            jx[(r, c)] = y[r].eps[c];
+        }
+        for c in 0..NU {
+            ju[(r, c)] = y[r].eps[NX + c];
+        }
+    }
+    (core::array::from_fn(|r| y[r].re), jx, ju)
+}

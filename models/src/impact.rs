@@ -1,0 +1,65 @@
+//! The impact map of eqs. 6-8 (plastic, no-slip impact of a point foot) and the leg relabelling
+//! used by symmetric gaits.
+
+use crate::dynamics::crba;
+use crate::kinematics::{foot_jacobian, forward_kinematics};
+use crate::linalg;
+use crate::model::{Model, NB, NQ, NX};
+use crate::real::Real;
+
+/// Result of an impact.
+#[derive(Clone, Copy, Debug)]
+pub struct Impact<T> {
+    /// Post-impact velocity qd^+ (eq. 8).
+    pub qd_plus: [T; NQ],
+    /// Impulse F at the impacting foot, world (x, z), N s (eq. 6).
+    pub impulse: [T; 2],
+}
+
+/// Eqs. 6-8: foot `foot` strikes the ground at configuration `q` with velocity `qd_minus`; the other
+/// foot leaves the ground. Solves `D (qd+ - qd-) = J^T F`, `J qd+ = 0` as one KKT system.
+/// `None` when the KKT matrix is singular (a degenerate configuration) or the data are not finite.
+pub fn impact_map<T: Real>(model: &Model, q: &[T; NQ], qd_minus: &[T; NQ], foot: usize) -> Option<Impact<T>> {
+    let kin = forward_kinematics(model, q);
+    let d = crba(model, &kin);
+    let j = foot_jacobian(model, &kin, foot);
+    const K: usize = NQ + 2;
+    let mut a = [[T::zero(); K]; K];
+    let mut b = [T::zero(); K];
+    for r in 0..NQ {
+        for c in 0..NQ {
+            a[r][c] = d[r][c];
+            b[r] += d[r][c] * qd_minus[c];
+        }
+        a[r][NQ] = -j[0][r];
+        a[r][NQ + 1] = -j[1][r];
+        a[NQ][r] = j[0][r];
+        a[NQ + 1][r] = j[1][r];
+    }
+    let s = linalg::solve(a, b)?;
+    Some(Impact { qd_plus: core::array::from_fn(|i| s[i]), impulse: [s[NQ], s[NQ + 1]] })
+}
+
+/// Leg relabelling for symmetric gaits: swap legs 0 and 1 (joints and their velocities); the base
+/// is unchanged.
+pub fn relabel<T: Real>(x: &[T; NX]) -> [T; NX] {
+    let mut y = *x;
+    for off in [0, NQ] {
+        for j in 0..2 {
+            y[off + NB + j] = x[off + NB + 2 + j];
+            y[off + NB + 2 + j] = x[off + NB + j];
+        }
+    }
+    y
+}
+
+/// The reset map of a symmetric gait: impact of `foot` then relabelling, on the full state.
+pub fn reset_map<T: Real>(model: &Model, x: &[T; NX], foot: usize) -> Option<[T; NX]> {
+    let q: [T; NQ] = core::array::from_fn(|i| x[i]);
+    let qd: [T; NQ] = core::array::from_fn(|i| x[NQ + i]);
+    let imp = impact_map(model, &q, &qd, foot)?;
+    let mut y = [T::zero(); NX];
+    y[..NQ].copy_from_slice(&q);
+    y[NQ..].copy_from_slice(&imp.qd_plus);
+    Some(relabel(&y))
+}

@@ -1,0 +1,35 @@
+//! # models: the AMBER-3M robot and its planar whole-body rigid-body dynamics
+//!
+//! What it is for: everything the rest of the pipeline needs to know about the robot — the
+//! description files (`amber3m.urdf`, `amber3m.xml`), a validated immutable [`Model`], and the
+//! algorithms on it: forward kinematics and contact Jacobians, the mass matrix by CRBA and the bias
+//! forces by RNEA (eq. 2), the base/joint split of eqs. 12-16 (the MPC dynamics), the impact map of
+//! eqs. 6-8, and their exact derivatives.
+//!
+//! What it must not depend on: any solver (Ipopt, the QP), the MPC, the driver or a simulator.
+//! It sits below both the offline half (`gait-synth`) and the online half (`mpc-runtime`).
+//!
+//! Design: every algorithm is written once, generic over the scalar [`Real`], on fixed-size stack
+//! arrays (no allocation). Derivatives are the same code run over the forward-mode [`Dual`]
+//! (see [`derivatives`]). Positions are relative to the base point; see [`spatial`] for the planar
+//! spatial-algebra conventions.
+
+pub mod derivatives;
+pub mod dual;
+pub mod dynamics;
+pub mod impact;
+pub mod kinematics;
+pub mod linalg;
+pub mod model;
+pub mod real;
+pub mod sampling;
+pub mod spatial;
+pub mod urdf;
+
+pub use dual::Dual;
+pub use model::{Model, ModelIdentity, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
+pub use real::Real;
+pub use urdf::ModelError;
+
+#[cfg(test)]
+mod tests;

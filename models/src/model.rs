@@ -1,0 +1,274 @@
+//! The immutable robot model: a planar floating-base tree of five links with point feet.
+//!
+//! Generalized coordinates (eq. 1, planar): `q = (x, z, pitch, q_hip0, q_knee0, q_hip1, q_knee1)`,
+//! the base being the torso frame at the hip axis; the state is `x = (q, qdot)` (eq. 4) in R^14 and
+//! the MPC input `u = (qdd_j, lambda_0, lambda_1)` (eq. 15) in R^8, with `lambda_i = (f_x, f_z)` the
+//! world-frame contact force at foot `i`. Legs are numbered 0 and 1 in the order the description
+//! file lists them (for `amber3m.urdf`: 0 = left, 1 = right).
+
+use serde::Serialize;
+
+/// Number of generalized coordinates d (eq. 1).
+pub const NQ: usize = 7;
+/// Number of base coordinates (x, z, pitch).
+pub const NB: usize = 3;
+/// Number of actuated joints.
+pub const NJ: usize = 4;
+/// State dimension (eq. 4).
+pub const NX: usize = 2 * NQ;
+/// Number of feet.
+pub const NFEET: usize = 2;
+/// Contact-force dimension (2-D force per point foot).
+pub const NLAMBDA: usize = 2 * NFEET;
+/// MPC input dimension (eq. 15).
+pub const NU: usize = NJ + NLAMBDA;
+/// Number of rigid links (torso, 2 thighs, 2 shins).
+pub const NLINKS: usize = 5;
+/// Standard gravity, m/s^2.
+pub const GRAVITY: f64 = 9.81;
+
+/// Index of the base x coordinate in `q`.
+pub const IX: usize = 0;
+/// Index of the base z coordinate in `q`.
+pub const IZ: usize = 1;
+/// Index of the torso pitch in `q`.
+pub const IPITCH: usize = 2;
+
+/// One rigid link. Positions are in the parent's frame, 2-D in the sagittal plane as `(x, z)`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Link {
+    /// Link name in the description file.
+    pub name: String,
+    /// Parent link index (`None` for the torso, which carries the floating base).
+    pub parent: Option<usize>,
+    /// Position of this link's joint in the parent frame.
+    pub joint_origin: [f64; 2],
+    /// Fixed pitch of the joint frame relative to the parent frame (rad).
+    pub joint_pitch: f64,
+    /// +1 when the joint turns about +y, -1 about -y.
+    pub axis_sign: f64,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Centre of mass in the link frame.
+    pub com: [f64; 2],
+    /// Moment of inertia about the pitch axis through the COM, kg m^2.
+    pub inertia: f64,
+}
+
+/// One actuated revolute joint.
+#[derive(Clone, Debug, Serialize)]
+pub struct Joint {
+    /// Joint name in the description file.
+    pub name: String,
+    /// Lower position limit, rad.
+    pub lower: f64,
+    /// Upper position limit, rad.
+    pub upper: f64,
+    /// Speed limit, rad/s.
+    pub velocity_limit: f64,
+    /// Torque limit, N m (symmetric).
+    pub torque_limit: f64,
+    /// Gear ratio N of the transmission.
+    pub gear_ratio: f64,
+    /// Rotor inertia on the motor side, kg m^2.
+    pub rotor_inertia: f64,
+}
+
+impl Joint {
+    /// Joint-side reflected rotor inertia N^2 I_rotor, kg m^2.
+    pub fn reflected_inertia(&self) -> f64 {
+        self.gear_ratio * self.gear_ratio * self.rotor_inertia
+    }
+}
+
+/// A point foot: a frame fixed in a shin.
+#[derive(Clone, Debug, Serialize)]
+pub struct Foot {
+    /// Frame name in the description file.
+    pub name: String,
+    /// Link the foot is fixed to.
+    pub link: usize,
+    /// Foot position in that link's frame.
+    pub offset: [f64; 2],
+}
+
+/// The immutable robot model. Link `i >= 1` is moved by joint `i - 1`, i.e. coordinate `NB + i - 1`.
+///
+/// Links: 0 torso, 1 thigh 0, 2 shin 0, 3 thigh 1, 4 shin 1.
+#[derive(Clone, Debug, Serialize)]
+pub struct Model {
+    /// Robot name.
+    pub name: String,
+    /// Links in the fixed order above.
+    pub links: [Link; NLINKS],
+    /// Actuated joints, ordered as in `q` (hip 0, knee 0, hip 1, knee 1).
+    pub joints: [Joint; NJ],
+    /// Feet 0 and 1.
+    pub feet: [Foot; NFEET],
+    /// Gravity, m/s^2 (acts along -z).
+    pub gravity: f64,
+    /// Whether the reflected rotor inertia is added to the mass matrix (switchable: the MPC and the
+    /// simulator must agree).
+    pub rotor_inertia_enabled: bool,
+}
+
+/// The model's identity: gait files and logs carry it so that data cannot be used with another
+/// robot silently.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct ModelIdentity {
+    /// Robot name.
+    pub name: String,
+    /// FNV-1a 64-bit hash of every physical parameter, as 16 hex digits.
+    pub hash: String,
+}
+
+impl Model {
+    /// The parent link of each link (torso: none).
+    pub const PARENT: [Option<usize>; NLINKS] = [None, Some(0), Some(1), Some(0), Some(3)];
+    /// Links of leg `i`: (thigh, shin).
+    pub const LEG_LINKS: [[usize; 2]; NFEET] = [[1, 2], [3, 4]];
+
+    /// Total mass, kg.
+    pub fn total_mass(&self) -> f64 {
+        self.links.iter().map(|l| l.mass).sum()
+    }
+
+    /// Mass of both legs, kg.
+    pub fn leg_mass(&self) -> f64 {
+        self.links[1..].iter().map(|l| l.mass).sum()
+    }
+
+    /// Reflected rotor inertia of joint `j` as it enters the mass matrix (0 when switched off).
+    pub fn armature(&self, j: usize) -> f64 {
+        if self.rotor_inertia_enabled {
+            self.joints[j].reflected_inertia()
+        } else {
+            0.0
+        }
+    }
+
+    /// The same model with the reflected rotor inertia switched on or off.
+    pub fn with_rotor_inertia(&self, enabled: bool) -> Model {
+        Model { rotor_inertia_enabled: enabled, ..self.clone() }
+    }
+
+    /// Torque limits of the four joints.
+    pub fn torque_limits(&self) -> [f64; NJ] {
+        core::array::from_fn(|j| self.joints[j].torque_limit)
+    }
+
+    /// The same model with every joint's torque limit set to `limit` N m.
+    pub fn with_torque_limit(&self, limit: f64) -> Model {
+        let mut m = self.clone();
+        for j in &mut m.joints {
+            j.torque_limit = limit;
+        }
+        m
+    }
+
+    /// The lumped-mass variant compared in the paper (Sec. IV): all leg mass and inertia moved into
+    /// the torso as one rigid body, frozen at configuration `q_nominal` (the legs keep their
+    /// kinematics but become massless; the reflected rotor inertia is kept so that the joint
+    /// dynamics stay regular).
+    pub fn lumped_mass(&self, q_nominal: &[f64; NQ]) -> Model {
+        let kin = crate::kinematics::forward_kinematics(self, q_nominal);
+        // Composite of all links about the base point, expressed in the world-aligned frame.
+        let (m_tot, mut cx, mut cz) = (self.total_mass(), 0.0, 0.0);
+        for (i, l) in self.links.iter().enumerate() {
+            cx += l.mass * kin.com[i][0];
+            cz += l.mass * kin.com[i][1];
+        }
+        cx /= m_tot;
+        cz /= m_tot;
+        let mut inertia = 0.0;
+        for (i, l) in self.links.iter().enumerate() {
+            let (dx, dz) = (kin.com[i][0] - cx, kin.com[i][1] - cz);
+            inertia += l.inertia + l.mass * (dx * dx + dz * dz);
+        }
+        // Express the composite COM in the torso frame.
+        let (s, c) = q_nominal[IPITCH].sin_cos();
+        let com = [c * cx - s * cz, s * cx + c * cz];
+        let mut m = self.clone();
+        m.name = format!("{}-lumped", self.name);
+        m.links[0].mass = m_tot;
+        m.links[0].com = com;
+        m.links[0].inertia = inertia;
+        for l in &mut m.links[1..] {
+            l.mass = 0.0;
+            l.inertia = 0.0;
+        }
+        m
+    }
+
+    /// The model's identity: name and a hash of all physical parameters.
+    pub fn identity(&self) -> ModelIdentity {
+        let mut h = Fnv1a::new();
+        h.write(self.name.as_bytes());
+        for l in &self.links {
+            for v in [
+                l.joint_origin[0],
+                l.joint_origin[1],
+                l.joint_pitch,
+                l.axis_sign,
+                l.mass,
+                l.com[0],
+                l.com[1],
+                l.inertia,
+            ] {
+                h.write_f64(v);
+            }
+        }
+        for j in &self.joints {
+            for v in [j.lower, j.upper, j.velocity_limit, j.torque_limit, j.gear_ratio, j.rotor_inertia] {
+                h.write_f64(v);
+            }
+        }
+        for f in &self.feet {
+            h.write_f64(f.offset[0]);
+            h.write_f64(f.offset[1]);
+            h.write_f64(f.link as f64);
+        }
+        h.write_f64(self.gravity);
+        h.write_f64(if self.rotor_inertia_enabled { 1.0 } else { 0.0 });
+        ModelIdentity { name: self.name.clone(), hash: format!("{:016x}", h.0) }
+    }
+
+    /// Leg length from hip to foot (thigh + shin) of leg `i`.
+    pub fn leg_length(&self, i: usize) -> f64 {
+        let [_, shin] = Self::LEG_LINKS[i];
+        let o = self.links[shin].joint_origin;
+        let f = self.feet[i].offset;
+        (o[0] * o[0] + o[1] * o[1]).sqrt() + (f[0] * f[0] + f[1] * f[1]).sqrt()
+    }
+
+    /// Joint position limits as (lower, upper) of the full `q` (the base is unbounded).
+    pub fn position_limits(&self) -> ([f64; NQ], [f64; NQ]) {
+        let mut lo = [f64::NEG_INFINITY; NQ];
+        let mut hi = [f64::INFINITY; NQ];
+        for (j, jt) in self.joints.iter().enumerate() {
+            lo[NB + j] = jt.lower;
+            hi[NB + j] = jt.upper;
+        }
+        (lo, hi)
+    }
+}
+
+/// FNV-1a, 64 bit: a small, stable hash (the same on every platform and build).
+struct Fnv1a(u64);
+
+impl Fnv1a {
+    fn new() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 ^= u64::from(*b);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    fn write_f64(&mut self, v: f64) {
+        // Normalise -0.0 so that equal parameters hash equally.
+        let v = if v == 0.0 { 0.0 } else { v };
+        self.write(&v.to_bits().to_le_bytes());
+    }
+}

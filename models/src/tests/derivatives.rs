@@ -1,0 +1,182 @@
+use super::oracle::{fd_column, num_dual_column};
+use super::rel_err;
+use crate::derivatives::{impact_map_jacobian, linearize_mpc_dynamics, node_kinematics};
+use crate::dynamics::{joint_torques, mpc_dynamics};
+use crate::impact::impact_map;
+use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
+use crate::model::{Model, NB, NQ, NU, NX};
+use crate::real::Real;
+use crate::sampling::{random_input, random_state, Rng};
+
+const STATES: usize = 200;
+const TOL: f64 = 1e-7;
+/// FD step: central differences have error ~h^2, rounding ~eps/h; 1e-5 balances them.
+const H: f64 = 1e-5;
+
+/// All node quantities as one generic map of z = (x, u) in R^22, for the oracles.
+fn node_map<T: Real>(m: &Model, z: &[T; NX + NU]) -> [T; 30] {
+    let x: [T; NX] = core::array::from_fn(|i| z[i]);
+    let u: [T; NU] = core::array::from_fn(|i| z[NX + i]);
+    let (tau, qdd) = joint_torques(m, &x, &u);
+    let q: [T; NQ] = core::array::from_fn(|i| x[i]);
+    let qd: [T; NQ] = core::array::from_fn(|i| x[NQ + i]);
+    let kin = forward_kinematics(m, &q);
+    let vel = forward_velocities(m, &kin, &qd);
+    let acc = forward_accelerations(m, &kin, &vel, &qd, &qdd, [T::zero(); 3]);
+    let f = mpc_dynamics(m, &x, &u);
+    let mut out = [T::zero(); 30];
+    out[..4].copy_from_slice(&tau);
+    for ft in 0..2 {
+        let p = kinematics::foot_position(&kin, ft);
+        let v = kinematics::foot_velocity(m, &kin, &vel, ft);
+        let a = kinematics::foot_acceleration(m, &kin, &vel, &acc, ft);
+        out[4 + 2 * ft..6 + 2 * ft].copy_from_slice(&p);
+        out[8 + 2 * ft..10 + 2 * ft].copy_from_slice(&v);
+        out[12 + 2 * ft..14 + 2 * ft].copy_from_slice(&a);
+    }
+    out[16..30].copy_from_slice(&f);
+    out
+}
+
+/// The crate's structured Jacobians laid out like `node_map`'s rows, columns z = (x, u).
+fn structured(m: &Model, x: &[f64; NX], u: &[f64; NU]) -> ([f64; 30], Vec<[f64; NX + NU]>) {
+    let lin = linearize_mpc_dynamics(m, x, u);
+    let nk = node_kinematics(m, x, u, &lin);
+    let mut val = [0.0; 30];
+    let mut jac = vec![[0.0; NX + NU]; 30];
+    for j in 0..4 {
+        val[j] = nk.tau[j];
+        for c in 0..NX {
+            jac[j][c] = nk.dtau_dx[(j, c)];
+        }
+        for c in 0..NU {
+            jac[j][NX + c] = nk.dtau_du[(j, c)];
+        }
+    }
+    for r in 0..4 {
+        let (f, c) = (r / 2, r % 2);
+        val[4 + r] = nk.foot_pos[f][c];
+        val[8 + r] = nk.foot_vel[f][c];
+        val[12 + r] = nk.foot_acc[f][c];
+        for k in 0..NX {
+            jac[4 + r][k] = nk.dpos_dx[(r, k)];
+            jac[8 + r][k] = nk.dvel_dx[(r, k)];
+            jac[12 + r][k] = nk.dacc_dx[(r, k)];
+        }
+        for k in 0..NU {
+            jac[12 + r][NX + k] = nk.dacc_du[(r, k)];
+        }
+    }
+    for r in 0..NX {
+        val[16 + r] = lin.f[r];
+        for k in 0..NX {
+            jac[16 + r][k] = lin.a[(r, k)];
+        }
+        for k in 0..NU {
+            jac[16 + r][NX + k] = lin.b[(r, k)];
+        }
+    }
+    (val, jac)
+}
+
+/// Rows of node_map, grouped by quantity, for error reports.
+const GROUPS: [(&str, core::ops::Range<usize>); 5] = [
+    ("tau (eq. 14)", 0..4),
+    ("foot position", 4..8),
+    ("foot velocity", 8..12),
+    ("foot acceleration", 12..16),
+    ("f (eq. 16)", 16..30),
+];
+
+#[test]
+fn structured_jacobians_match_num_dual_and_finite_differences() {
+    let m = Model::amber3m();
+    let mut rng = Rng::new(7);
+    let mut worst_ad = [0.0f64; 5];
+    let mut worst_fd = [0.0f64; 5];
+    for _ in 0..STATES {
+        let x = random_state(&m, &mut rng);
+        let u = random_input(&mut rng);
+        let (val, jac) = structured(&m, &x, &u);
+        let mut z = [0.0; NX + NU];
+        z[..NX].copy_from_slice(&x);
+        z[NX..].copy_from_slice(&u);
+        let plain = node_map(&m, &z);
+        assert!(rel_err(&val, &plain) < 1e-13, "values differ from the plain evaluation");
+        let mut ad = vec![[0.0; NX + NU]; 30];
+        let mut fd = vec![[0.0; NX + NU]; 30];
+        for c in 0..NX + NU {
+            let (_, col) = num_dual_column(&z, c, |zz| node_map(&m, zz));
+            let colf = fd_column(&z, c, H, |zz| node_map(&m, zz));
+            for r in 0..30 {
+                ad[r][c] = col[r];
+                fd[r][c] = colf[r];
+            }
+        }
+        for (g, (_, rows)) in GROUPS.iter().enumerate() {
+            let a: Vec<f64> = rows.clone().flat_map(|r| jac[r]).collect();
+            let b: Vec<f64> = rows.clone().flat_map(|r| ad[r]).collect();
+            let c: Vec<f64> = rows.clone().flat_map(|r| fd[r]).collect();
+            worst_ad[g] = worst_ad[g].max(rel_err(&a, &b));
+            worst_fd[g] = worst_fd[g].max(rel_err(&a, &c));
+        }
+    }
+    for (g, (name, _)) in GROUPS.iter().enumerate() {
+        eprintln!("{name:>18}: vs num-dual {:.1e}, vs central FD {:.1e}", worst_ad[g], worst_fd[g]);
+        assert!(worst_ad[g] < TOL, "{name}: vs num-dual {}", worst_ad[g]);
+        assert!(worst_fd[g] < TOL, "{name}: vs FD {}", worst_fd[g]);
+    }
+}
+
+#[test]
+fn impact_map_jacobian_matches_num_dual_and_finite_differences() {
+    let m = Model::amber3m();
+    let mut rng = Rng::new(11);
+    let (mut w_ad, mut w_fd) = (0.0f64, 0.0f64);
+    for s in 0..STATES {
+        let x = random_state(&m, &mut rng);
+        let foot = s % 2;
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let v: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let (imp, jac) = impact_map_jacobian(&m, &q, &v, foot).expect("regular configuration");
+        let f = |z: &[f64; NX]| {
+            let q: [f64; NQ] = core::array::from_fn(|i| z[i]);
+            let v: [f64; NQ] = core::array::from_fn(|i| z[NQ + i]);
+            impact_map(&m, &q, &v, foot).unwrap().qd_plus
+        };
+        assert!(rel_err(&imp.qd_plus, &f(&x)) < 1e-14);
+        for c in 0..NX {
+            let (_, col) = num_dual_column(&x, c, |z| {
+                let q = core::array::from_fn(|i| z[i]);
+                let v = core::array::from_fn(|i| z[NQ + i]);
+                impact_map(&m, &q, &v, foot).unwrap().qd_plus
+            });
+            let colf = fd_column(&x, c, H, f);
+            let mine: Vec<f64> = (0..NQ).map(|r| jac[(r, c)]).collect();
+            w_ad = w_ad.max(rel_err(&mine, &col));
+            w_fd = w_fd.max(rel_err(&mine, &colf));
+        }
+    }
+    eprintln!("impact map Jacobian: vs num-dual {w_ad:.1e}, vs FD {w_fd:.1e}");
+    assert!(w_ad < TOL && w_fd < TOL);
+}
+
+#[test]
+fn unseeded_directions_really_are_invariant() {
+    // The structured derivatives skip base x, z and their rates; check with FD that f, tau and the
+    // relative foot quantities do not depend on them (beyond the identity terms that are added).
+    let m = Model::amber3m();
+    let mut rng = Rng::new(3);
+    for _ in 0..20 {
+        let x = random_state(&m, &mut rng);
+        let u = random_input(&mut rng);
+        for dir in [0, 1, NQ, NQ + 1] {
+            let col = fd_column(&x, dir, 1e-3, |xx| mpc_dynamics(&m, xx, &u));
+            // The kinematic rows are qd itself; the acceleration rows must not depend on dir.
+            assert!(col[NQ..].iter().all(|v| v.abs() < 1e-9), "qdd depends on x[{dir}]: {col:?}");
+            let col = fd_column(&x, dir, 1e-3, |xx| joint_torques(&m, xx, &u).0);
+            assert!(col.iter().all(|v| v.abs() < 1e-9), "tau depends on x[{dir}]");
+        }
+    }
+    let _ = NB;
+}

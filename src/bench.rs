@@ -1,0 +1,51 @@
+//! Timing of short calls: batches long enough for the clock, then median and p95 per call.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+/// Per-call timing statistics, nanoseconds.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct Timing {
+    /// Median over batches.
+    pub median_ns: f64,
+    /// 95th percentile over batches.
+    pub p95_ns: f64,
+    /// Fastest batch.
+    pub min_ns: f64,
+    /// Calls timed in all.
+    pub calls: usize,
+}
+
+/// Time `f` for about `seconds`, in batches of `batch` calls.
+pub fn time_calls<R>(seconds: f64, batch: usize, mut f: impl FnMut() -> R) -> Timing {
+    // Warm up caches and branch predictors.
+    for _ in 0..batch {
+        black_box(f());
+    }
+    let mut per_call = Vec::new();
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds || per_call.len() < 11 {
+        let t = Instant::now();
+        for _ in 0..batch {
+            black_box(f());
+        }
+        per_call.push(t.elapsed().as_nanos() as f64 / batch as f64);
+    }
+    per_call.sort_by(f64::total_cmp);
+    let pick = |p: f64| per_call[((per_call.len() - 1) as f64 * p).round() as usize];
+    Timing { median_ns: pick(0.5), p95_ns: pick(0.95), min_ns: per_call[0], calls: per_call.len() * batch }
+}
+
+/// A one-line description of the machine (CPU model and core count).
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{cpu}, {cores} cores")
+}

@@ -1,0 +1,201 @@
+//! `amber model info|eval`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
+
+/// Inspect and evaluate the robot model.
+#[derive(Subcommand)]
+pub enum ModelCmd {
+    /// Print the model: links, masses, total mass and leg fraction, limits, rotor inertia.
+    Info(ModelArgs),
+    /// Evaluate D, h, foot positions, contact Jacobians (and eq. 16, eq. 14, the impact maps when
+    /// --u is given) at one state, as JSON on stdout.
+    Eval(EvalArgs),
+}
+
+/// Which model to load.
+#[derive(Args)]
+pub struct ModelArgs {
+    /// Robot description (URDF); default: the shipped models/amber3m.urdf.
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Leave out the reflected rotor inertia.
+    #[arg(long)]
+    pub no_rotor_inertia: bool,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `model eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Configuration q = (x, z, pitch, hip0, knee0, hip1, knee1), comma-separated.
+    #[arg(long, allow_hyphen_values = true)]
+    pub q: String,
+    /// Velocity qdot (7 numbers), comma-separated; default zero.
+    #[arg(long, allow_hyphen_values = true)]
+    pub qd: Option<String>,
+    /// MPC input u = (joint accelerations (4), contact forces fx0, fz0, fx1, fz1), comma-separated.
+    #[arg(long, allow_hyphen_values = true)]
+    pub u: Option<String>,
+}
+
+impl ModelArgs {
+    /// Load the model these arguments name.
+    pub fn load(&self) -> Result<Model, String> {
+        let m = match &self.urdf {
+            Some(p) => Model::from_urdf_file(p).map_err(|e| e.to_string())?,
+            None => Model::amber3m(),
+        };
+        Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
+    }
+}
+
+/// Parse exactly `N` comma-separated finite numbers.
+pub fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().map_err(|_| format!("--{name}: '{}' is not a number", t.trim())))
+        .collect::<Result<_, _>>()?;
+    if v.len() != N {
+        return Err(format!("--{name} needs {N} numbers, got {}", v.len()));
+    }
+    if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+        return Err(format!("--{name}: {bad} is not finite"));
+    }
+    Ok(core::array::from_fn(|i| v[i]))
+}
+
+/// Run `amber model ...`.
+pub fn run(cmd: ModelCmd) -> Result<(), String> {
+    match cmd {
+        ModelCmd::Info(a) => info(&a),
+        ModelCmd::Eval(a) => eval(&a),
+    }
+}
+
+fn info(a: &ModelArgs) -> Result<(), String> {
+    let m = a.load()?;
+    if a.json {
+        let v = serde_json::json!({
+            "model": &m,
+            "identity": m.identity(),
+            "total_mass": m.total_mass(),
+            "leg_mass": m.leg_mass(),
+            "leg_fraction": m.leg_mass() / m.total_mass(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?);
+        return Ok(());
+    }
+    let id = m.identity();
+    println!("robot {}  (model hash {})", m.name, id.hash);
+    println!(
+        "coordinates q = (x, z, pitch, {}, {}, {}, {}); state in R^{NX}, MPC input in R^{NU}",
+        m.joints[0].name, m.joints[1].name, m.joints[2].name, m.joints[3].name
+    );
+    println!();
+    println!(
+        "{:<12} {:>9} {:>10} {:>10} {:>11} {:>11}",
+        "link", "mass kg", "com x m", "com z m", "Iyy kg m2", "parent"
+    );
+    for l in &m.links {
+        let parent = l.parent.map(|p| m.links[p].name.as_str()).unwrap_or("(base)");
+        println!(
+            "{:<12} {:>9.5} {:>10.6} {:>10.6} {:>11.9} {:>11}",
+            l.name, l.mass, l.com[0], l.com[1], l.inertia, parent
+        );
+    }
+    println!();
+    println!(
+        "total mass {:.5} kg, legs {:.5} kg ({:.1} %)",
+        m.total_mass(),
+        m.leg_mass(),
+        100.0 * m.leg_mass() / m.total_mass()
+    );
+    println!();
+    println!(
+        "{:<11} {:>15} {:>10} {:>10} {:>8} {:>10} {:>14}",
+        "joint", "range rad", "speed r/s", "torque Nm", "gear", "rotor kgm2", "reflected kgm2"
+    );
+    for (j, jt) in m.joints.iter().enumerate() {
+        println!(
+            "{:<11} {:>7.3}..{:<6.3} {:>10.2} {:>10.1} {:>8.4} {:>10.2e} {:>14.7}{}",
+            jt.name,
+            jt.lower,
+            jt.upper,
+            jt.velocity_limit,
+            jt.torque_limit,
+            jt.gear_ratio,
+            jt.rotor_inertia,
+            jt.reflected_inertia(),
+            if m.armature(j) == 0.0 { "  (off)" } else { "" }
+        );
+    }
+    println!();
+    for f in &m.feet {
+        println!("foot {:<11} on {:<11} at ({:.4}, {:.4}) m", f.name, m.links[f.link].name, f.offset[0], f.offset[1]);
+    }
+    println!("leg length hip-foot {:.4} m, gravity {} m/s^2", m.leg_length(0), m.gravity);
+    Ok(())
+}
+
+fn rows<const R: usize, const C: usize>(a: &[[f64; C]; R]) -> Vec<Vec<f64>> {
+    a.iter().map(|r| r.to_vec()).collect()
+}
+
+fn eval(a: &EvalArgs) -> Result<(), String> {
+    let m = a.model.load()?;
+    let q: [f64; NQ] = parse_vec("q", &a.q)?;
+    let qd: [f64; NQ] = match &a.qd {
+        Some(s) => parse_vec("qd", s)?,
+        None => [0.0; NQ],
+    };
+    let kin = kinematics::forward_kinematics(&m, &q);
+    let d = dynamics::crba(&m, &kin);
+    let h = dynamics::bias_forces(&m, &q, &qd);
+    let jc = kinematics::contact_jacobian(&m, &kin);
+    let feet: Vec<[f64; 2]> = (0..2).map(|f| kinematics::foot_position(&kin, f)).collect();
+    let mut out = serde_json::json!({
+        "identity": m.identity(),
+        "q": q, "qd": qd,
+        "D": rows(&d),
+        "h": h,
+        "gravity_forces": dynamics::gravity_forces(&m, &q),
+        "feet": feet,
+        "Jc": rows(&jc),
+        "Jc_dot_qd": kinematics::contact_jacobian_dot_times_v(&m, &kin, &qd),
+        "com": kinematics::center_of_mass(&m, &kin),
+        "kinetic_energy": dynamics::kinetic_energy(&m, &q, &qd),
+        "potential_energy": dynamics::potential_energy(&m, &q),
+    });
+    let mut x = [0.0; NX];
+    x[..NQ].copy_from_slice(&q);
+    x[NQ..].copy_from_slice(&qd);
+    if let Some(s) = &a.u {
+        let u: [f64; NU] = parse_vec("u", s)?;
+        let lin = derivatives::linearize_mpc_dynamics(&m, &x, &u);
+        let (tau, qdd) = dynamics::joint_torques(&m, &x, &u);
+        out["u"] = serde_json::json!(u);
+        out["xdot_eq16"] = serde_json::json!(lin.f.as_slice());
+        out["A"] =
+            serde_json::json!((0..NX).map(|r| lin.a.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>());
+        out["B"] =
+            serde_json::json!((0..NX).map(|r| lin.b.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>());
+        out["tau_eq14"] = serde_json::json!(tau);
+        out["qdd"] = serde_json::json!(qdd);
+    }
+    let impacts: Vec<serde_json::Value> = (0..2)
+        .map(|f| match impact::impact_map(&m, &q, &qd, f) {
+            Some(i) => serde_json::json!({"foot": f, "qd_plus": i.qd_plus, "impulse": i.impulse}),
+            None => serde_json::json!({"foot": f, "error": "singular impact system"}),
+        })
+        .collect();
+    out["impact"] = serde_json::json!(impacts);
+    println!("{}", serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?);
+    Ok(())
+}
