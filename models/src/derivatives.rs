@@ -75,7 +75,7 @@ pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Dy
         } else {
             let f = (c - NJ) / 2;
             let p = kin_re.feet[f];
-            if (c - NJ) % 2 == 0 {
+            if (c - NJ).is_multiple_of(2) {
                 [1.0, 0.0, p[1]]
             } else {
                 [0.0, 1.0, -p[0]]

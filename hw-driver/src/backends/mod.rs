@@ -1,0 +1,9 @@
+//! Robot backends: implementations of [`crate::Robot`].
+//!
+//! - [`mujoco`] (feature `mujoco`): the simulated AMBER-3M, MuJoCo 3.17 over
+//!   `models/amber3m.xml`, with ground-truth access for tests and logs.
+//!
+//! The hardware backend (the real robot's motor drivers and IMU) goes next to it.
+
+#[cfg(feature = "mujoco")]
+pub mod mujoco;

@@ -1,0 +1,41 @@
+//! Errors of the robot interface. Backends have their own error types for set-up (loading a
+//! model, invalid configuration); see [`crate::backends`].
+
+use crate::robot::Fault;
+
+/// Why a [`crate::Robot`] call failed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RobotError {
+    /// A torque command while the motors are off; call `enable` first.
+    NotEnabled,
+    /// The robot is faulted; the fault is attached.
+    Faulted(Fault),
+    /// A commanded torque is NaN or infinite (joint index in `JOINT_NAMES` order).
+    NonFiniteTorque {
+        /// Joint index (0..4).
+        joint: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// `clear_fault` refused: the cause is still there.
+    CannotClearFault(String),
+    /// Any other backend failure (bus, simulator).
+    Backend(String),
+}
+
+impl std::fmt::Display for RobotError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RobotError::NotEnabled => write!(f, "robot is not enabled"),
+            RobotError::Faulted(fault) => write!(f, "robot is faulted: {fault}"),
+            RobotError::NonFiniteTorque { joint, value } => {
+                let name = crate::robot::JOINT_NAMES.get(*joint).copied().unwrap_or("?");
+                write!(f, "non-finite torque {value} for joint {joint} ({name})")
+            }
+            RobotError::CannotClearFault(why) => write!(f, "cannot clear the fault: {why}"),
+            RobotError::Backend(s) => write!(f, "backend error: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for RobotError {}

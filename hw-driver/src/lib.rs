@@ -1,0 +1,33 @@
+//! The AMBER-3M driver: robot interface, backends, low-level control, estimation, safety, logs.
+//!
+//! This crate is what runs the whole-body MPC on a robot: the simulated one (MuJoCo, through the
+//! `mujoco-rs` bindings to `libmujoco.so` 3.17.0) or the real one. It may depend on `models`
+//! (robot description, planar dynamics) and `mpc-runtime`, never on `gait-synth` (or Ipopt): the
+//! driver must build and run on a machine that has no gait-synthesis tool chain.
+//!
+//! Conventions (the project's, shared with `models`): sagittal plane x forward / z up, every joint
+//! about +y; generalized coordinates `q = (x, z, pitch, left_hip, left_knee, right_hip,
+//! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; 4]`) are always in
+//! the order [`JOINT_NAMES`].
+//!
+//! Modules:
+//! - [`robot`]: the [`Robot`] trait every backend implements (sensor sample in, joint torques out,
+//!   enable / disable, fault state, one control cycle).
+//! - [`sensors`]: what the robot's sensors do to the truth: encoder quantization, Gaussian noise
+//!   (seeded, deterministic), latency.
+//! - [`backends`]: the robot backends; [`backends::mujoco`] (feature `mujoco`, on by default) is the
+//!   simulated AMBER-3M over `models/amber3m.xml`.
+//! - [`error`]: typed errors; nothing in this crate panics on bad input.
+
+pub mod backends;
+pub mod error;
+pub mod robot;
+pub mod sensors;
+
+pub use error::RobotError;
+pub use robot::{Fault, Robot, RobotMode, SensorSample, JOINT_NAMES, NQ, NUM_JOINTS};
+
+#[cfg(feature = "mujoco")]
+pub use backends::mujoco::{
+    ContactParams, Integrator, MujocoConfig, MujocoDynamics, MujocoError, MujocoRobot, Push, TorqueStats,
+};
