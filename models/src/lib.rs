@@ -14,6 +14,7 @@
 //! (see [`derivatives`]). Positions are relative to the base point; see [`spatial`] for the planar
 //! spatial-algebra conventions.
 
+pub mod contact;
 pub mod derivatives;
 pub mod dual;
 pub mod dynamics;

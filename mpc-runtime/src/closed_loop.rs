@@ -1,0 +1,154 @@
+//! The nominal closed loop in lock-step simulated time: the MPC replans at a fixed rate from the
+//! simulator's state, the tracking law runs at the control rate, and the nominal simulator
+//! integrates the model's own contact dynamics. Deterministic, and faster than real time when
+//! the solver allows.
+
+use models::{Model, NJ, NX};
+use serde::Serialize;
+
+use crate::mpc::Mpc;
+use crate::nominal::{NominalSim, SimError};
+use crate::schedule::Mode;
+use crate::tracking::{tracking_torque, TrackingGains};
+
+/// How to run the loop.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopConfig {
+    /// Simulated duration, s.
+    pub duration: f64,
+    /// MPC rate, Hz (paper: 100).
+    pub mpc_rate: f64,
+    /// Control period, s (1 kHz).
+    pub control_dt: f64,
+    /// Tracking gains.
+    pub gains: TrackingGains,
+    /// Mode changes (time, mode), in order.
+    pub mode_changes: Vec<(f64, Mode)>,
+    /// Record every n-th control step.
+    pub record_every: usize,
+}
+
+impl Default for ClosedLoopConfig {
+    fn default() -> Self {
+        ClosedLoopConfig {
+            duration: 5.0,
+            mpc_rate: 100.0,
+            control_dt: 0.001,
+            gains: TrackingGains::default(),
+            mode_changes: Vec::new(),
+            record_every: 10,
+        }
+    }
+}
+
+/// What happened.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ClosedLoopResult {
+    /// Recorded times.
+    pub t: Vec<f64>,
+    /// Recorded states.
+    pub x: Vec<[f64; NX]>,
+    /// Recorded torques.
+    pub tau: Vec<[f64; NJ]>,
+    /// Number of MPC solves.
+    pub solves: usize,
+    /// Failed solves (the last good plan was used).
+    pub failures: usize,
+    /// Mean and largest solve time, s.
+    pub mean_solve_time: f64,
+    /// Largest solve time, s.
+    pub max_solve_time: f64,
+    /// Time of a fall, if any.
+    pub fell_at: Option<f64>,
+    /// Peak |tau| over the run.
+    pub peak_torque: f64,
+    /// Touchdowns (time, foot, x).
+    pub footholds: Vec<(f64, usize, f64)>,
+    /// Smallest stance normal force, N.
+    pub min_normal_force: f64,
+    /// Largest |f_x| / f_z on a loaded stance foot.
+    pub max_friction_ratio: f64,
+    /// Largest dynamics defect of any plan.
+    pub max_defect: f64,
+    /// Largest equality residual of any plan.
+    pub max_equality: f64,
+}
+
+impl ClosedLoopResult {
+    /// Mean forward speed over `[t_from, end]`.
+    pub fn mean_speed(&self, t_from: f64) -> f64 {
+        let i = self.t.iter().position(|&t| t >= t_from).unwrap_or(0);
+        let (Some(a), Some(b)) = (self.x.get(i), self.x.last()) else { return 0.0 };
+        let dt = self.t.last().copied().unwrap_or(0.0) - self.t[i];
+        if dt > 0.0 {
+            (b[0] - a[0]) / dt
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Run the MPC against the nominal simulator.
+pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &ClosedLoopConfig) -> ClosedLoopResult {
+    let mut res = ClosedLoopResult { min_normal_force: f64::INFINITY, ..Default::default() };
+    let steps = (cfg.duration / cfg.control_dt).round() as usize;
+    let per_solve = ((1.0 / cfg.mpc_rate) / cfg.control_dt).round().max(1.0) as usize;
+    let mut plan = None;
+    let mut changes = cfg.mode_changes.iter().peekable();
+    let mut total_solve = 0.0;
+    for i in 0..steps {
+        let t = sim.t;
+        while let Some((tc, mode)) = changes.peek() {
+            if *tc <= t + 1e-12 {
+                mpc.set_mode(*mode, t);
+                changes.next();
+            } else {
+                break;
+            }
+        }
+        let x = sim.state();
+        if i % per_solve == 0 {
+            match mpc.solve(t, &x) {
+                Ok(p) => {
+                    total_solve += p.stats.total_time;
+                    res.max_solve_time = res.max_solve_time.max(p.stats.total_time);
+                    res.max_defect = res.max_defect.max(p.stats.max_defect);
+                    res.max_equality = res.max_equality.max(p.stats.max_equality);
+                    plan = Some(p);
+                }
+                Err(f) => {
+                    res.failures += 1;
+                    plan = f.last_plan;
+                }
+            }
+            res.solves += 1;
+        }
+        let Some(p) = plan.as_ref() else { break };
+        let tt = tracking_torque(model, p, t, &x, &cfg.gains);
+        for v in &tt.total {
+            res.peak_torque = res.peak_torque.max(v.abs());
+        }
+        let allowed = mpc.schedule().contact_at(t);
+        if i % cfg.record_every.max(1) == 0 {
+            res.t.push(t);
+            res.x.push(x);
+            res.tau.push(tt.total);
+        }
+        match sim.step(&tt.total, cfg.control_dt, allowed) {
+            Ok(()) => {}
+            Err(SimError::Fell { t }) => {
+                res.fell_at = Some(t);
+                break;
+            }
+            Err(SimError::Singular) => {
+                res.fell_at = Some(sim.t);
+                break;
+            }
+        }
+    }
+    res.mean_solve_time = if res.solves > 0 { total_solve / res.solves as f64 } else { 0.0 };
+    res.footholds = sim.footholds.clone();
+    res.min_normal_force = sim.min_normal_force;
+    res.max_friction_ratio = sim.max_friction_ratio;
+    res
+}

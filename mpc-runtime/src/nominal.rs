@@ -1,0 +1,135 @@
+//! A nominal-model simulator for closed-loop tests without MuJoCo: the model's own rigid-body
+//! dynamics (eqs. 2-3) with the stance feet held by the contact constraint, touchdown when a
+//! swing foot reaches the ground moving down (then the impact map, eqs. 6-8), lift-off when the
+//! controller's schedule releases a foot. Semi-implicit Euler at the control rate.
+
+use models::contact::{constrained_forward_dynamics, impact, ContactSet};
+use models::kinematics::{foot_position, foot_velocity, forward_kinematics, forward_velocities};
+use models::{Model, NJ, NQ, NX};
+
+/// The nominal simulator's state.
+#[derive(Clone, Debug)]
+pub struct NominalSim {
+    model: Model,
+    /// Time, s.
+    pub t: f64,
+    /// Configuration.
+    pub q: [f64; NQ],
+    /// Velocity.
+    pub qd: [f64; NQ],
+    /// Feet on the ground.
+    pub contact: ContactSet,
+    anchors: [[f64; 2]; 2],
+    /// Contact forces of the last step.
+    pub lambda: [f64; 4],
+    /// Touchdowns so far.
+    pub touchdowns: usize,
+    /// World x of every touchdown, per foot.
+    pub footholds: Vec<(f64, usize, f64)>,
+    /// Smallest normal force seen on a stance foot (a negative value means the ground pulled).
+    pub min_normal_force: f64,
+    /// Largest |f_x| / f_z seen on a stance foot with f_z > 1 N.
+    pub max_friction_ratio: f64,
+    liftoff_time: [f64; 2],
+}
+
+/// A swing foot below the ground within this time after lift-off is taken as still leaving it
+/// (a plan lifts a foot with zero initial vertical speed), not as a touchdown.
+const LIFTOFF_GRACE: f64 = 0.03;
+
+/// Why the simulation cannot go on.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SimError {
+    /// The contact dynamics were singular or not finite.
+    Singular,
+    /// The robot fell (torso below a height or tilted past an angle).
+    Fell {
+        /// When.
+        t: f64,
+    },
+}
+
+impl NominalSim {
+    /// Start at state `x` with the feet in `contact` (their current positions become the anchors).
+    pub fn new(model: &Model, x: &[f64; NX], contact: ContactSet) -> Self {
+        let q = core::array::from_fn(|i| x[i]);
+        let kin = forward_kinematics(model, &q);
+        let anchors = [foot_position(&kin, 0), foot_position(&kin, 1)];
+        NominalSim {
+            model: model.clone(),
+            t: 0.0,
+            q,
+            qd: core::array::from_fn(|i| x[NQ + i]),
+            contact,
+            anchors,
+            lambda: [0.0; 4],
+            touchdowns: 0,
+            footholds: Vec::new(),
+            min_normal_force: f64::INFINITY,
+            max_friction_ratio: 0.0,
+            liftoff_time: [f64::NEG_INFINITY; 2],
+        }
+    }
+
+    /// The state x = (q, qd).
+    pub fn state(&self) -> [f64; NX] {
+        core::array::from_fn(|i| if i < NQ { self.q[i] } else { self.qd[i - NQ] })
+    }
+
+    /// Advance by `dt` under joint torques `tau`; feet not in `allowed` are released first.
+    pub fn step(&mut self, tau: &[f64; NJ], dt: f64, allowed: ContactSet) -> Result<(), SimError> {
+        for f in 0..2 {
+            if self.contact[f] && !allowed[f] {
+                self.contact[f] = false;
+                self.liftoff_time[f] = self.t;
+            }
+        }
+        let cd =
+            constrained_forward_dynamics(&self.model, &self.q, &self.qd, tau, self.contact, &self.anchors, 400.0, 40.0)
+                .ok_or(SimError::Singular)?;
+        self.lambda = cd.lambda;
+        for f in 0..2 {
+            if self.contact[f] {
+                let (fx, fz) = (cd.lambda[2 * f], cd.lambda[2 * f + 1]);
+                self.min_normal_force = self.min_normal_force.min(fz);
+                if fz > 1.0 {
+                    self.max_friction_ratio = self.max_friction_ratio.max(fx.abs() / fz);
+                }
+            }
+        }
+        for i in 0..NQ {
+            self.qd[i] += dt * cd.qdd[i];
+            self.q[i] += dt * self.qd[i];
+        }
+        self.t += dt;
+        if !self.q.iter().chain(&self.qd).all(|v| v.is_finite()) {
+            return Err(SimError::Singular);
+        }
+        // Touchdown of a swing foot.
+        let kin = forward_kinematics(&self.model, &self.q);
+        let vel = forward_velocities(&self.model, &kin, &self.qd);
+        let mut new_contact = self.contact;
+        for f in 0..2 {
+            if !self.contact[f] {
+                let p = foot_position(&kin, f);
+                let v = foot_velocity(&self.model, &kin, &vel, f);
+                if p[1] <= 0.0 && v[1] < 0.0 && self.t - self.liftoff_time[f] > LIFTOFF_GRACE {
+                    new_contact[f] = true;
+                    self.anchors[f] = [p[0], 0.0];
+                    self.touchdowns += 1;
+                    self.footholds.push((self.t, f, p[0]));
+                }
+            }
+        }
+        if new_contact != self.contact {
+            let (qd_plus, _) = impact(&self.model, &self.q, &self.qd, new_contact).ok_or(SimError::Singular)?;
+            self.qd = qd_plus;
+            self.contact = new_contact;
+        }
+        let com_height = self.q[1];
+        if com_height < 0.4 || self.q[2].abs() > 1.0 {
+            return Err(SimError::Fell { t: self.t });
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,112 @@
+//! The plan: what the MPC thread publishes and the tracking controller consumes (Fig. 3). They
+//! share nothing else.
+
+use std::sync::Arc;
+
+use nalgebra::{SMatrix, SVector};
+
+use models::{dynamics, Model, NJ, NU, NX};
+
+use crate::schedule::Contact;
+use crate::stats::SolveStats;
+
+/// An optimized trajectory with its Riccati feedback.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Time of node 0 (the measured state's time), s.
+    pub t0: f64,
+    /// Shooting interval, s.
+    pub dt: f64,
+    /// States x_0..x_N.
+    pub x: Vec<[f64; NX]>,
+    /// Inputs u_0..u_{N-1} (eq. 15).
+    pub u: Vec<[f64; NU]>,
+    /// Feedback gains K_k of the last QP: du = K_k dx (Riccati).
+    pub gains: Vec<SMatrix<f64, NU, NX>>,
+    /// Contact flags of every node.
+    pub contact: Vec<Contact>,
+    /// Statistics of the solve that produced the plan.
+    pub stats: SolveStats,
+    /// Monotone plan number.
+    pub seq: u64,
+}
+
+/// The plan interpolated at one time.
+#[derive(Clone, Copy, Debug)]
+pub struct PlanSample {
+    /// Interpolated state.
+    pub x: [f64; NX],
+    /// Interpolated input.
+    pub u: [f64; NU],
+    /// Interval index.
+    pub k: usize,
+    /// Contact of the interval.
+    pub contact: Contact,
+}
+
+impl Plan {
+    /// Number of intervals.
+    pub fn horizon(&self) -> usize {
+        self.u.len()
+    }
+
+    /// End time of the plan.
+    pub fn end_time(&self) -> f64 {
+        self.t0 + self.dt * self.horizon() as f64
+    }
+
+    /// Interpolate at `t` (clamped to the plan): states and inputs linearly between nodes.
+    pub fn sample(&self, t: f64) -> PlanSample {
+        let n = self.horizon();
+        let s = ((t - self.t0) / self.dt).clamp(0.0, n as f64);
+        let k = (s.floor() as usize).min(n - 1);
+        let a = s - k as f64;
+        let x = core::array::from_fn(|i| (1.0 - a) * self.x[k][i] + a * self.x[k + 1][i]);
+        let u = if k + 1 < n {
+            core::array::from_fn(|i| (1.0 - a) * self.u[k][i] + a * self.u[k + 1][i])
+        } else {
+            self.u[k]
+        };
+        PlanSample { x, u, k, contact: self.contact[k] }
+    }
+
+    /// The input with Riccati feedback at measured state `x_meas`: u* + K (x_meas - x*).
+    pub fn feedback_input(&self, sample: &PlanSample, x_meas: &[f64; NX]) -> [f64; NU] {
+        let dx = SVector::<f64, NX>::from_fn(|i, _| x_meas[i] - sample.x[i]);
+        let du = self.gains[sample.k] * dx;
+        core::array::from_fn(|i| sample.u[i] + du[i])
+    }
+
+    /// The model-based feed-forward torque tau_MPC of Sec. III-E: the plan interpolated at `t`
+    /// and converted by eq. 14. With `feedback = Some(x_meas)` the Riccati feedback is added to
+    /// the input and eq. 14 is evaluated at the measured state.
+    pub fn torque(&self, model: &Model, t: f64, feedback: Option<&[f64; NX]>) -> [f64; NJ] {
+        let s = self.sample(t);
+        match feedback {
+            None => dynamics::joint_torques(model, &s.x, &s.u).0,
+            Some(xm) => {
+                let u = self.feedback_input(&s, xm);
+                dynamics::joint_torques(model, xm, &u).0
+            }
+        }
+    }
+}
+
+/// A shared slot holding the latest plan: the MPC thread publishes, the controller reads; neither
+/// waits for the other longer than an `Arc` clone.
+#[derive(Default, Debug)]
+pub struct PlanSlot {
+    inner: std::sync::Mutex<Option<Arc<Plan>>>,
+}
+
+impl PlanSlot {
+    /// Publish a plan.
+    pub fn publish(&self, plan: Arc<Plan>) {
+        *self.inner.lock().unwrap_or_else(|e| e.into_inner()) = Some(plan);
+    }
+
+    /// The latest plan, if any.
+    pub fn latest(&self) -> Option<Arc<Plan>> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}

@@ -1,0 +1,271 @@
+//! Small dense kernels on column-major fixed-size arrays (`Mat<R, C>` = `C`
+//! columns of `R` rows, the layout of nalgebra's `ArrayStorage`).
+//!
+//! Everything is `#[inline(always)]` with compile-time sizes so that LLVM
+//! unrolls and vectorizes it inside the caller, which is compiled once per
+//! instruction set (see `riccati`); `F: Isa` selects fused multiply-add.
+
+/// Column-major `R x C` matrix: `m[j][i]` is entry `(i, j)`.
+pub(crate) type Mat<const R: usize, const C: usize> = [[f64; R]; C];
+
+/// Instruction-set flavour of the kernels: fused multiply-add or not, and the
+/// matrix-product microkernel.
+pub(crate) trait Isa {
+    /// `a * b + c`.
+    fn madd(a: f64, b: f64, c: f64) -> f64;
+
+    /// `c = a * b` (or `c += a * b` when `accumulate`), `a: M x K`, `b: K x N`.
+    fn gemm<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        accumulate: bool,
+    );
+
+    /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
+    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        bt: &Mat<N, K>,
+        accumulate: bool,
+    );
+}
+
+/// Baseline target (SSE2 on x86-64, anything elsewhere): separate multiply
+/// and add, auto-vectorized portable kernels.
+pub(crate) struct Baseline;
+
+impl Isa for Baseline {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+
+    #[inline(always)]
+    fn gemm<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        accumulate: bool,
+    ) {
+        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        bt: &Mat<N, K>,
+        accumulate: bool,
+    ) {
+        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+    }
+}
+
+/// Number of output columns computed together in [`gemm`] (register blocking).
+const JB: usize = 2;
+
+/// Entry `(kk, j)` of the right operand of a product, stored at `bp` as a
+/// column-major `K x N` matrix, or transposed (`N x K`) when `TB`.
+///
+/// # Safety
+/// `bp` must point to `K * N` readable `f64`, `kk < K`, `j < N`.
+#[inline(always)]
+pub(crate) unsafe fn b_entry<const K: usize, const N: usize, const TB: bool>(
+    bp: *const f64,
+    kk: usize,
+    j: usize,
+) -> f64 {
+    // SAFETY: in bounds by the caller's contract.
+    unsafe {
+        if TB {
+            *bp.add(kk * N + j)
+        } else {
+            *bp.add(j * K + kk)
+        }
+    }
+}
+
+/// Portable `c (+)= a * b` (or `a * bt'` when `TB`, `bp` pointing to the
+/// `K * N` entries of `b` or `bt`): column (axpy) form, `JB` output columns at
+/// a time, so the inner loop runs over the `M` rows of a column of `a`.
+#[inline(always)]
+pub(crate) fn gemm_portable<F: Isa, const M: usize, const K: usize, const N: usize, const TB: bool>(
+    c: &mut Mat<M, N>,
+    a: &Mat<M, K>,
+    bp: *const f64,
+    accumulate: bool,
+) {
+    // SAFETY (all `b_entry` calls): callers pass a `&Mat<K, N>` or `&Mat<N, K>`.
+    let mut j = 0;
+    while j + JB <= N {
+        let mut acc = [[0.0; M]; JB];
+        if accumulate {
+            acc.copy_from_slice(&c[j..j + JB]);
+        }
+        for kk in 0..K {
+            let col = &a[kk];
+            for jj in 0..JB {
+                let s = unsafe { b_entry::<K, N, TB>(bp, kk, j + jj) };
+                for i in 0..M {
+                    acc[jj][i] = F::madd(col[i], s, acc[jj][i]);
+                }
+            }
+        }
+        c[j..j + JB].copy_from_slice(&acc);
+        j += JB;
+    }
+    while j < N {
+        let mut acc = if accumulate { c[j] } else { [0.0; M] };
+        for kk in 0..K {
+            let s = unsafe { b_entry::<K, N, TB>(bp, kk, j) };
+            for i in 0..M {
+                acc[i] = F::madd(a[kk][i], s, acc[i]);
+            }
+        }
+        c[j] = acc;
+        j += 1;
+    }
+}
+
+/// `y += a * x`, `a: M x N` (two partial sums to halve the dependency chain).
+#[inline(always)]
+pub(crate) fn gemv<F: Isa, const M: usize, const N: usize>(y: &mut [f64; M], a: &Mat<M, N>, x: &[f64; N]) {
+    let mut y1 = [0.0; M];
+    let mut k = 0;
+    while k + 2 <= N {
+        let (s0, s1) = (x[k], x[k + 1]);
+        for i in 0..M {
+            y[i] = F::madd(a[k][i], s0, y[i]);
+            y1[i] = F::madd(a[k + 1][i], s1, y1[i]);
+        }
+        k += 2;
+    }
+    if k < N {
+        let s0 = x[k];
+        for i in 0..M {
+            y[i] = F::madd(a[k][i], s0, y[i]);
+        }
+    }
+    for i in 0..M {
+        y[i] += y1[i];
+    }
+}
+
+/// `a' b` of two columns.
+#[inline(always)]
+pub(crate) fn dot<F: Isa, const M: usize>(a: &[f64; M], b: &[f64; M]) -> f64 {
+    // Two accumulators: shorter dependency chain, still deterministic.
+    let mut s0 = 0.0;
+    let mut s1 = 0.0;
+    let mut i = 0;
+    while i + 2 <= M {
+        s0 = F::madd(a[i], b[i], s0);
+        s1 = F::madd(a[i + 1], b[i + 1], s1);
+        i += 2;
+    }
+    if i < M {
+        s0 = F::madd(a[i], b[i], s0);
+    }
+    s0 + s1
+}
+
+/// `a'` of an `M x N` matrix.
+#[inline(always)]
+pub(crate) fn transpose<const M: usize, const N: usize>(a: &Mat<M, N>) -> Mat<N, M> {
+    let mut t = [[0.0; N]; M];
+    for j in 0..N {
+        for i in 0..M {
+            t[i][j] = a[j][i];
+        }
+    }
+    t
+}
+
+/// Replace a square matrix by its symmetric part `(a + a') / 2`.
+#[inline(always)]
+pub(crate) fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+    for j in 0..M {
+        for i in (j + 1)..M {
+            let s = 0.5 * (a[j][i] + a[i][j]);
+            a[j][i] = s;
+            a[i][j] = s;
+        }
+    }
+}
+
+/// Relative pivot below which the factorization is declared failed:
+/// `d_j <= PD_TOL * h_jj` means the matrix is indefinite or numerically singular.
+pub(crate) const PD_TOL: f64 = 1e-13;
+
+/// `h[o.., o..] = L D L'` of the trailing block starting at `o` (lower
+/// triangle of `h` read; right-looking, no square roots). Writes the strict
+/// lower part of the unit-lower `L` into `l` (`l[j][i] = L_ij`, zero
+/// elsewhere in the columns `o..`) and `1 / D_j` into `dinv`. Returns `false`
+/// if a pivot is not safely positive (indefinite, singular or NaN).
+#[inline(always)]
+pub(crate) fn ldlt<F: Isa, const N: usize>(h: &Mat<N, N>, o: usize, l: &mut Mat<N, N>, dinv: &mut [f64; N]) -> bool {
+    let mut a = *h;
+    for j in o..N {
+        let d = a[j][j];
+        // Also catches NaN (comparison is false).
+        if !(d > PD_TOL * h[j][j]) || d <= 0.0 {
+            return false;
+        }
+        let inv = 1.0 / d;
+        dinv[j] = inv;
+        let mut col = [0.0; N];
+        for i in (j + 1)..N {
+            col[i] = a[j][i] * inv;
+        }
+        // Trailing update of the lower triangle; full-length columns (entries
+        // above the diagonal get garbage that is never read) so it vectorizes.
+        for r in (j + 1)..N {
+            let s = -a[j][r];
+            for i in 0..N {
+                a[r][i] = F::madd(col[i], s, a[r][i]);
+            }
+        }
+        l[j] = col;
+    }
+    true
+}
+
+/// `-H^{-1}` of the trailing block `o..` from the [`ldlt`] factors, zero in
+/// the rows and columns `< o` (left-looking sweeps on the columns of the
+/// identity, so every column is read only once it is final).
+#[inline(always)]
+pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f64; N], o: usize) -> Mat<N, N> {
+    let mut x = [[0.0; N]; N];
+    // x <- -I L^{-T}  (columns j: e_j minus the earlier columns).
+    for j in o..N {
+        let mut col = [0.0; N];
+        col[j] = -1.0;
+        for i in o..j {
+            let s = -l[i][j];
+            for r in 0..N {
+                col[r] = F::madd(x[i][r], s, col[r]);
+            }
+        }
+        x[j] = col;
+    }
+    // x <- x D^{-1}.
+    for j in o..N {
+        let inv = dinv[j];
+        for v in x[j].iter_mut() {
+            *v *= inv;
+        }
+    }
+    // x <- x L^{-1}.
+    for j in (o..N).rev() {
+        let mut col = x[j];
+        for i in (j + 1)..N {
+            let s = -l[j][i];
+            for r in 0..N {
+                col[r] = F::madd(x[i][r], s, col[r]);
+            }
+        }
+        x[j] = col;
+    }
+    x
+}

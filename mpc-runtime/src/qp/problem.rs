@@ -1,0 +1,193 @@
+//! The per-stage data of the structured QP (OCS2/acados style plain structs).
+//!
+//! Sizes `NX`, `NU` are compile-time constants; the number of stage equalities
+//! is dynamic (`0..=NU`) and stored in fixed-size, row-padded blocks so that
+//! the data never reallocate between SQP iterations.
+
+use super::error::{QpError, QpField};
+use nalgebra::{SMatrix, SVector};
+
+/// Stage state-input equalities `C_k dx_k + D_k du_k + e_k = 0`.
+///
+/// Only the first `n_eq` rows of `C`, `D` and `e` are part of the problem; the
+/// remaining rows are ignored (their content does not matter). The active rows
+/// of `D` must have full row rank.
+#[allow(non_snake_case)]
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageEqualities<const NX: usize, const NU: usize> {
+    /// Number of active rows, `0..=NU`.
+    pub n_eq: usize,
+    /// `C_k` (rows `0..n_eq` active).
+    pub C: SMatrix<f64, NU, NX>,
+    /// `D_k` (rows `0..n_eq` active, full row rank).
+    pub D: SMatrix<f64, NU, NU>,
+    /// `e_k` (entries `0..n_eq` active).
+    pub e: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> StageEqualities<NX, NU> {
+    /// No equality at this stage.
+    pub fn none() -> Self {
+        Self { n_eq: 0, C: SMatrix::zeros(), D: SMatrix::zeros(), e: SVector::zeros() }
+    }
+
+    /// Remove all rows (keeps the storage).
+    pub fn clear(&mut self) {
+        self.n_eq = 0;
+    }
+
+    /// Append the row `c' dx + d' du + e = 0`; returns `false` (and changes
+    /// nothing) when `NU` rows are already present.
+    pub fn push_row(&mut self, c: &SVector<f64, NX>, d: &SVector<f64, NU>, e: f64) -> bool {
+        let i = self.n_eq;
+        if i >= NU {
+            return false;
+        }
+        self.C.set_row(i, &c.transpose());
+        self.D.set_row(i, &d.transpose());
+        self.e[i] = e;
+        self.n_eq += 1;
+        true
+    }
+}
+
+/// Data of one stage `k < N`: dynamics, quadratic cost and equalities.
+///
+/// `Q`, `R` must be symmetric (the solvers use their symmetric part).
+#[allow(non_snake_case)]
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stage<const NX: usize, const NU: usize> {
+    /// `A_k` of `dx_{k+1} = A_k dx_k + B_k du_k + b_k`.
+    pub A: SMatrix<f64, NX, NX>,
+    /// `B_k` of the dynamics.
+    pub B: SMatrix<f64, NX, NU>,
+    /// `b_k`, the affine term (defect) of the dynamics.
+    pub b: SVector<f64, NX>,
+    /// `Q_k`, state Hessian.
+    pub Q: SMatrix<f64, NX, NX>,
+    /// `S_k`, input-state cross Hessian (`nu x nx`; the cost has `dx' S' du`).
+    pub S: SMatrix<f64, NU, NX>,
+    /// `R_k`, input Hessian.
+    pub R: SMatrix<f64, NU, NU>,
+    /// `q_k`, state gradient.
+    pub q: SVector<f64, NX>,
+    /// `r_k`, input gradient.
+    pub r: SVector<f64, NU>,
+    /// Stage equalities `C_k dx + D_k du + e_k = 0`.
+    pub eq: StageEqualities<NX, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Stage<NX, NU> {
+    /// All-zero stage (`A = 0`, no cost, no equality).
+    pub fn zeros() -> Self {
+        Self {
+            A: SMatrix::zeros(),
+            B: SMatrix::zeros(),
+            b: SVector::zeros(),
+            Q: SMatrix::zeros(),
+            S: SMatrix::zeros(),
+            R: SMatrix::zeros(),
+            q: SVector::zeros(),
+            r: SVector::zeros(),
+            eq: StageEqualities::none(),
+        }
+    }
+
+    /// First non-finite field of this stage, if any (active equality rows only).
+    pub fn non_finite_field(&self) -> Option<QpField> {
+        let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
+        if !(fin(self.A.as_slice()) && fin(self.B.as_slice()) && fin(self.b.as_slice())) {
+            return Some(QpField::Dynamics);
+        }
+        if !(fin(self.Q.as_slice())
+            && fin(self.S.as_slice())
+            && fin(self.R.as_slice())
+            && fin(self.q.as_slice())
+            && fin(self.r.as_slice()))
+        {
+            return Some(QpField::Cost);
+        }
+        let m = self.eq.n_eq.min(NU);
+        let rows_ok = (0..m).all(|i| {
+            self.eq.e[i].is_finite()
+                && self.eq.C.row(i).iter().all(|v| v.is_finite())
+                && self.eq.D.row(i).iter().all(|v| v.is_finite())
+        });
+        if !rows_ok {
+            return Some(QpField::Equalities);
+        }
+        None
+    }
+}
+
+/// One SQP iteration's QP over the horizon `N = stages.len()`.
+#[allow(non_snake_case)]
+#[derive(Clone, Debug, PartialEq)]
+pub struct OcpQp<const NX: usize, const NU: usize> {
+    /// Given initial state deviation `dx_0`.
+    pub dx0: SVector<f64, NX>,
+    /// Stages `k = 0..N-1`.
+    pub stages: Vec<Stage<NX, NU>>,
+    /// Terminal Hessian `Q_N` (symmetric).
+    pub Q_N: SMatrix<f64, NX, NX>,
+    /// Terminal gradient `q_N`.
+    pub q_N: SVector<f64, NX>,
+}
+
+impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
+    /// All-zero QP of horizon `n` (allocates once; refill the fields in place).
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            dx0: SVector::zeros(),
+            stages: (0..n).map(|_| Stage::zeros()).collect(),
+            Q_N: SMatrix::zeros(),
+            q_N: SVector::zeros(),
+        }
+    }
+
+    /// Horizon length `N` (number of stages with an input).
+    pub fn horizon(&self) -> usize {
+        self.stages.len()
+    }
+
+    /// Structural checks that are cheap (`n_eq <= NU` at every stage).
+    pub fn check_dimensions(&self) -> Result<(), QpError> {
+        for (k, st) in self.stages.iter().enumerate() {
+            if st.eq.n_eq > NU {
+                return Err(QpError::TooManyEqualities { stage: k, n_eq: st.eq.n_eq, nu: NU });
+            }
+        }
+        Ok(())
+    }
+
+    /// Scan all data for NaN/infinity and report the first occurrence.
+    ///
+    /// This reads every number of the QP (about 1 MB at `N = 134`); the Riccati
+    /// solver calls it only after a failure, to tell bad data from an indefinite
+    /// Hessian.
+    pub fn check_finite(&self) -> Result<(), QpError> {
+        if !self.dx0.iter().all(|v| v.is_finite()) {
+            return Err(QpError::NonFinite { stage: 0, field: QpField::InitialState });
+        }
+        for (k, st) in self.stages.iter().enumerate() {
+            if let Some(field) = st.non_finite_field() {
+                return Err(QpError::NonFinite { stage: k, field });
+            }
+        }
+        if !(self.Q_N.iter().all(|v| v.is_finite()) && self.q_N.iter().all(|v| v.is_finite())) {
+            return Err(QpError::NonFinite { stage: self.horizon(), field: QpField::Cost });
+        }
+        Ok(())
+    }
+
+    /// Objective value `J(dx, du)` of a candidate trajectory (no constraint check).
+    pub fn objective(&self, dx: &[SVector<f64, NX>], du: &[SVector<f64, NU>]) -> f64 {
+        let mut j = 0.0;
+        for (k, st) in self.stages.iter().enumerate() {
+            let (x, u) = (&dx[k], &du[k]);
+            j += 0.5 * x.dot(&(st.Q * x)) + u.dot(&(st.S * x)) + 0.5 * u.dot(&(st.R * u)) + st.q.dot(x) + st.r.dot(u);
+        }
+        let x = &dx[self.horizon()];
+        j + 0.5 * x.dot(&(self.Q_N * x)) + self.q_N.dot(x)
+    }
+}

@@ -1,0 +1,628 @@
+//! Riccati recursion for the equality-constrained OCP-QP, with the stage
+//! equalities eliminated by projection onto the null space of `D_k`.
+//!
+//! Per stage, with `D_k' = [Q1 Z] [R_D; 0]` (Householder QR, `T = [Q1 Z]`
+//! orthogonal, `Z` an orthonormal null-space basis of `D_k`), the input is
+//! written `du = T v`, `v = [v1; w]`, where `v1 = -R_D^{-T} (C dx + e)` is fixed
+//! by the equalities and `w` is free. The backward pass forms the usual
+//! Gauss-Newton/Riccati quantities
+//!
+//! ```text
+//! H_k = R_k + B_k' P_{k+1} B_k,   G_k = S_k + B_k' P_{k+1} A_k,   g_k = r_k + B_k' (P_{k+1} b_k + p_{k+1})
+//! ```
+//!
+//! rotates them by `T`, factorizes the reduced Hessian `Z' H_k Z` (`L D L'`
+//! without square roots, the typed error if it is not positive definite),
+//! forms its (8 x 8 at most) inverse, minimizes over `w` and returns to the
+//! full input: `du_k = K_k dx_k + k_k`. The cost-to-go
+//! `V_k(dx) = 1/2 dx' P_k dx + p_k' dx` follows from
+//! `P_k = Q~ + G' K + K'(G + H K)` where the last term reduces to the
+//! rank-`n_eq` product `Kv1' M1` because `Z'(G + H K) = 0`.
+//!
+//! The forward pass rolls out `dx`, `du`, the costates `lambda_k = P_k dx_k + p_k`
+//! and the equality multipliers `nu_k = K^nu_k dx_k + k^nu_k` (from the input
+//! stationarity condition, at no extra factorization).
+//!
+//! The hot loop is compiled three times (baseline, AVX2+FMA, AVX-512; the
+//! matrix products use explicit intrinsics, module `simd`) and the best one
+//! for the CPU is picked at run time. The data transposes (`A'`, `B'`, `S'`)
+//! and the QR of `D_k` do not depend on `P_{k+1}` and come first in a stage, so
+//! the CPU overlaps them with the previous stage's dependency chain. No
+//! allocation happens in [`RiccatiSolver::solve`].
+
+use super::error::{QpError, QpField};
+use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, symmetrize, transpose, Baseline, Isa, Mat};
+use super::problem::{OcpQp, Stage};
+#[cfg(target_arch = "x86_64")]
+use super::simd::{Avx2, Avx512};
+use super::solution::QpSolution;
+use nalgebra::{SMatrix, SVector};
+
+/// Relative tolerance for the row-rank test of `D_k` in its QR factorization.
+const RANK_TOL: f64 = 1e-12;
+
+/// Instruction set the Riccati kernels are compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// Baseline target (SSE2 on x86-64), no fused multiply-add.
+    Scalar,
+    /// AVX2 with FMA.
+    Avx2Fma,
+    /// AVX-512F (+VL, DQ) with FMA.
+    Avx512,
+}
+
+impl SimdLevel {
+    /// Best level supported by the running CPU.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("fma")
+                && std::arch::is_x86_feature_detected!("avx2")
+            {
+                return SimdLevel::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                return SimdLevel::Avx2Fma;
+            }
+        }
+        SimdLevel::Scalar
+    }
+}
+
+/// Riccati solver workspace for horizon `N`: cost-to-go, gains and
+/// multiplier maps of every stage, allocated once in [`RiccatiSolver::new`].
+#[allow(non_snake_case)]
+#[derive(Clone, Debug)]
+pub struct RiccatiSolver<const NX: usize, const NU: usize> {
+    n: usize,
+    simd: SimdLevel,
+    /// Cost-to-go Hessians `P_0..P_N`.
+    P: Vec<SMatrix<f64, NX, NX>>,
+    /// Cost-to-go gradients `p_0..p_N`.
+    p: Vec<SVector<f64, NX>>,
+    /// Feedback gains `K_0..K_{N-1}` (full `du`).
+    K: Vec<SMatrix<f64, NU, NX>>,
+    /// Feedforward terms `k_0..k_{N-1}`.
+    k: Vec<SVector<f64, NU>>,
+    /// Transposed equality-multiplier maps: `nu_k = K_nu' dx_k + k_nu`
+    /// (columns `< n_eq` used).
+    K_nu_t: Vec<SMatrix<f64, NX, NU>>,
+    /// Equality-multiplier offsets.
+    k_nu: Vec<SVector<f64, NU>>,
+}
+
+impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
+    /// Workspace for horizon `n`, using the best SIMD level of this CPU.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            simd: SimdLevel::detect(),
+            P: vec![SMatrix::zeros(); n + 1],
+            p: vec![SVector::zeros(); n + 1],
+            K: vec![SMatrix::zeros(); n],
+            k: vec![SVector::zeros(); n],
+            K_nu_t: vec![SMatrix::zeros(); n],
+            k_nu: vec![SVector::zeros(); n],
+        }
+    }
+
+    /// Horizon `N` this workspace was allocated for.
+    pub fn horizon(&self) -> usize {
+        self.n
+    }
+
+    /// SIMD level in use.
+    pub fn simd_level(&self) -> SimdLevel {
+        self.simd
+    }
+
+    /// Request a SIMD level (e.g. to compare code paths); it is capped at what
+    /// the CPU supports. Returns the level actually used.
+    pub fn set_simd_level(&mut self, level: SimdLevel) -> SimdLevel {
+        self.simd = level.min(SimdLevel::detect());
+        self.simd
+    }
+
+    /// Feedback gains `K_k` of `du_k = K_k dx_k + k_k` (`N` entries), valid
+    /// after a successful [`solve`](Self::solve).
+    pub fn feedback_gains(&self) -> &[SMatrix<f64, NU, NX>] {
+        &self.K
+    }
+
+    /// Feedforward terms `k_k` of `du_k = K_k dx_k + k_k` (`N` entries).
+    pub fn feedforward(&self) -> &[SVector<f64, NU>] {
+        &self.k
+    }
+
+    /// Policy `(K_k, k_k)` of stage `k`.
+    pub fn policy(&self, k: usize) -> (&SMatrix<f64, NU, NX>, &SVector<f64, NU>) {
+        (&self.K[k], &self.k[k])
+    }
+
+    /// Cost-to-go Hessians `P_0..P_N` (`N + 1` entries).
+    pub fn cost_to_go_hessians(&self) -> &[SMatrix<f64, NX, NX>] {
+        &self.P
+    }
+
+    /// Cost-to-go gradients `p_0..p_N` (`N + 1` entries).
+    pub fn cost_to_go_gradients(&self) -> &[SVector<f64, NX>] {
+        &self.p
+    }
+
+    /// Solve the QP; writes the primal-dual solution into `sol` and keeps
+    /// `P_k, p_k, K_k, k_k` in the workspace.
+    ///
+    /// Errors: [`QpError::NonFinite`] if the data contain NaN/inf (located by a
+    /// scan that runs only on failure), [`QpError::NotPositiveDefinite`] if the
+    /// reduced Hessian of a stage is not positive definite,
+    /// [`QpError::RankDeficientEqualities`], [`QpError::TooManyEqualities`] and
+    /// [`QpError::DimensionMismatch`] for malformed input. On error `sol` and
+    /// the workspace hold unspecified values.
+    pub fn solve(&mut self, qp: &OcpQp<NX, NU>, sol: &mut QpSolution<NX, NU>) -> Result<(), QpError> {
+        let n = self.n;
+        for (what, found) in [
+            ("QP horizon", qp.stages.len()),
+            ("solution horizon (du)", sol.du.len()),
+            ("solution horizon (nu)", sol.nu.len()),
+            ("solution length (dx) - 1", sol.dx.len().wrapping_sub(1)),
+            ("solution length (lambda) - 1", sol.lambda.len().wrapping_sub(1)),
+        ] {
+            if found != n {
+                return Err(QpError::DimensionMismatch { what, expected: n, found });
+            }
+        }
+        qp.check_dimensions()?;
+        let res = match self.simd {
+            // SAFETY: `self.simd` never exceeds `SimdLevel::detect()`
+            // (constructor and `set_simd_level`), so the CPU has the features.
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => unsafe { solve_avx512(self, qp, sol) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2Fma => unsafe { solve_avx2(self, qp, sol) },
+            _ => solve_impl::<Baseline, NX, NU>(self, qp, sol),
+        };
+        if res.is_err() {
+            // Bad data take precedence over the symptom they caused.
+            qp.check_finite()?;
+        }
+        res
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn solve_avx512<const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    solve_impl::<Avx512, NX, NU>(ws, qp, sol)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn solve_avx2<const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    solve_impl::<Avx2, NX, NU>(ws, qp, sol)
+}
+
+/// Failure inside one backward stage.
+enum StageFail {
+    NotPd,
+    RankDeficient,
+}
+
+/// Outputs of one backward stage.
+#[allow(non_snake_case)]
+struct StageOut<'a, const NX: usize, const NU: usize> {
+    P: &'a mut Mat<NX, NX>,
+    p: &'a mut [f64; NX],
+    K: &'a mut Mat<NU, NX>,
+    k: &'a mut [f64; NU],
+    K_nu_t: &'a mut Mat<NX, NU>,
+    k_nu: &'a mut [f64; NU],
+}
+
+#[inline(always)]
+#[allow(non_snake_case)]
+fn solve_impl<F: Isa, const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    let n = ws.n;
+    // Terminal cost-to-go.
+    let mut pn = qp.Q_N.data.0;
+    symmetrize(&mut pn);
+    ws.P[n].data.0 = pn;
+    ws.p[n] = qp.q_N;
+
+    // Backward pass.
+    for k in (0..n).rev() {
+        let (p_head, p_tail) = ws.P.split_at_mut(k + 1);
+        let (v_head, v_tail) = ws.p.split_at_mut(k + 1);
+        let out = StageOut {
+            P: &mut p_head[k].data.0,
+            p: &mut v_head[k].data.0[0],
+            K: &mut ws.K[k].data.0,
+            k: &mut ws.k[k].data.0[0],
+            K_nu_t: &mut ws.K_nu_t[k].data.0,
+            k_nu: &mut ws.k_nu[k].data.0[0],
+        };
+        backward_stage::<F, NX, NU>(&qp.stages[k], &p_tail[0].data.0, &v_tail[0].data.0[0], out).map_err(
+            |e| match e {
+                StageFail::NotPd => QpError::NotPositiveDefinite { stage: k },
+                StageFail::RankDeficient => QpError::RankDeficientEqualities { stage: k },
+            },
+        )?;
+    }
+
+    // Forward pass.
+    let mut x = qp.dx0.data.0[0];
+    let mut bad = 0.0;
+    for k in 0..n {
+        let st = &qp.stages[k];
+        let mut du = ws.k[k].data.0[0];
+        gemv::<F, NU, NX>(&mut du, &ws.K[k].data.0, &x);
+        let mut lam = ws.p[k].data.0[0];
+        gemv::<F, NX, NX>(&mut lam, &ws.P[k].data.0, &x);
+        let mut nu = ws.k_nu[k].data.0[0];
+        let knut = &ws.K_nu_t[k].data.0;
+        for i in 0..st.eq.n_eq.min(NU) {
+            nu[i] += dot::<F, NX>(&knut[i], &x);
+        }
+        let mut xn = st.b.data.0[0];
+        gemv::<F, NX, NX>(&mut xn, &st.A.data.0, &x);
+        gemv::<F, NX, NU>(&mut xn, &st.B.data.0, &du);
+        for v in du.iter().chain(lam.iter()).chain(nu.iter()) {
+            bad += v * 0.0;
+        }
+        sol.dx[k].data.0[0] = x;
+        sol.du[k].data.0[0] = du;
+        sol.lambda[k].data.0[0] = lam;
+        sol.nu[k].data.0[0] = nu;
+        x = xn;
+    }
+    let mut lam = ws.p[n].data.0[0];
+    gemv::<F, NX, NX>(&mut lam, &ws.P[n].data.0, &x);
+    for v in x.iter().chain(lam.iter()) {
+        bad += v * 0.0;
+    }
+    sol.dx[n].data.0[0] = x;
+    sol.lambda[n].data.0[0] = lam;
+    if bad != 0.0 {
+        let stage = (0..=n)
+            .find(|&k| {
+                let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
+                !(fin(sol.dx[k].as_slice())
+                    && fin(sol.lambda[k].as_slice())
+                    && (k == n || (fin(sol.du[k].as_slice()) && fin(sol.nu[k].as_slice()))))
+            })
+            .unwrap_or(n);
+        return Err(QpError::NonFinite { stage, field: QpField::Solution });
+    }
+    Ok(())
+}
+
+/// One step of the backward recursion: from `(P_{k+1}, p_{k+1})` and the stage
+/// data to `(P_k, p_k)`, the policy `(K_k, k_k)` and the multiplier map.
+#[inline(always)]
+#[allow(non_snake_case)]
+fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
+    st: &Stage<NX, NU>,
+    P1: &Mat<NX, NX>,
+    p1: &[f64; NX],
+    out: StageOut<'_, NX, NU>,
+) -> Result<(), StageFail> {
+    let a = &st.A.data.0;
+    let b = &st.B.data.0;
+    let m = st.eq.n_eq;
+
+    // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
+    // latency-bound tail in the CPU): transposed data, QR of D'. ---
+    let at: Mat<NX, NX> = transpose(a);
+    let bt: Mat<NU, NX> = transpose(b);
+    let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
+    let eqp = if m > 0 { Some(EqProjection::<NX, NU>::new::<F>(st)?) } else { None };
+
+    // A'P, B'P (P symmetric), then Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
+    let mut atp: Mat<NX, NX> = [[0.0; NX]; NX];
+    F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
+    let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
+    F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
+    let mut qt = st.Q.data.0;
+    F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
+    F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
+    let mut h = st.R.data.0;
+    F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+
+    // Gradients: w = P b + p, q~ = q + A'w, g = r + B'w.
+    let mut w = *p1;
+    gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
+    let mut qv = st.q.data.0[0];
+    gemv::<F, NX, NX>(&mut qv, &at, &w);
+    let mut g = st.r.data.0[0];
+    gemv::<F, NU, NX>(&mut g, &bt, &w);
+
+    let mut l: Mat<NU, NU> = [[0.0; NU]; NU];
+    let mut dinv = [0.0; NU];
+    let Some(ep) = eqp else {
+        // Unconstrained stage: K = -H^{-1} G (from G' as transposed operand),
+        // k = -H^{-1} g.
+        if !ldlt::<F, NU>(&h, 0, &mut l, &mut dinv) {
+            return Err(StageFail::NotPd);
+        }
+        let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, 0);
+        let mut kmat: Mat<NU, NX> = [[0.0; NU]; NX];
+        F::gemm_nt::<NU, NU, NX>(&mut kmat, &nhinv, &gt, false);
+        let mut kff = [0.0; NU];
+        gemv::<F, NU, NU>(&mut kff, &nhinv, &g);
+        // P = Q~ + G'K, p = q~ + G'k.
+        F::gemm::<NX, NU, NX>(&mut qt, &gt, &kmat, true);
+        gemv::<F, NX, NU>(&mut qv, &gt, &kff);
+        symmetrize(&mut qt);
+        *out.P = qt;
+        *out.p = qv;
+        *out.K = kmat;
+        *out.k = kff;
+        *out.k_nu = [0.0; NU];
+        return Ok(());
+    };
+
+    // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
+    let tm = &ep.t;
+    // Gq' = G' T, Hq = T' H T, gq = T' g.
+    let mut gqt: Mat<NX, NU> = [[0.0; NX]; NU];
+    F::gemm::<NX, NU, NU>(&mut gqt, &gt, tm, false);
+    let mut ht: Mat<NU, NU> = [[0.0; NU]; NU];
+    F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
+    let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
+    F::gemm::<NU, NU, NU>(&mut hq, &ep.tt, &ht, false);
+    symmetrize(&mut hq);
+    let mut gq = [0.0; NU];
+    gemv::<F, NU, NU>(&mut gq, &ep.tt, &g);
+
+    // Free part w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw): right-hand
+    // sides (transposed) in the columns m.. of rt / entries m.. of rk.
+    let mut rt: Mat<NX, NU> = [[0.0; NX]; NU];
+    let mut rk = [0.0; NU];
+    for j in m..NU {
+        let mut col = gqt[j];
+        let mut s = gq[j];
+        for i in 0..m {
+            let hij = hq[j][i];
+            for r in 0..NX {
+                col[r] = F::madd(ep.kv1t[i][r], hij, col[r]);
+            }
+            s = F::madd(hij, ep.kv1[i], s);
+        }
+        rt[j] = col;
+        rk[j] = s;
+    }
+    if !ldlt::<F, NU>(&hq, m, &mut l, &mut dinv) {
+        return Err(StageFail::NotPd);
+    }
+    // -Hww^{-1}, zero outside the trailing block, so the products below leave
+    // the columns/entries 0..m at zero; those then get Kv1', kv1.
+    let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, m);
+    let mut kvt: Mat<NX, NU> = [[0.0; NX]; NU];
+    F::gemm::<NX, NU, NU>(&mut kvt, &rt, &nhinv, false);
+    let mut kvv = [0.0; NU];
+    gemv::<F, NU, NU>(&mut kvv, &nhinv, &rk);
+    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
+    kvv[..m].copy_from_slice(&ep.kv1[..m]);
+
+    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
+    let mut m1t: Mat<NX, NU> = [[0.0; NX]; NU];
+    let mut mv1 = [0.0; NU];
+    for i in 0..m {
+        let mut col = gqt[i];
+        let mut s = gq[i];
+        for j in 0..NU {
+            let hji = hq[i][j];
+            for r in 0..NX {
+                col[r] = F::madd(kvt[j][r], hji, col[r]);
+            }
+            s = F::madd(hji, kvv[j], s);
+        }
+        m1t[i] = col;
+        mv1[i] = s;
+    }
+
+    // P = Q~ + Gq' Kv + Kv1' M1,  p = q~ + Gq' kv + Kv1' mv1.
+    F::gemm_nt::<NX, NU, NX>(&mut qt, &gqt, &kvt, true);
+    for j in 0..NX {
+        let mut col = qt[j];
+        for i in 0..m {
+            let s = m1t[i][j];
+            for r in 0..NX {
+                col[r] = F::madd(kvt[i][r], s, col[r]);
+            }
+        }
+        qt[j] = col;
+    }
+    gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
+    for i in 0..m {
+        let s = mv1[i];
+        for r in 0..NX {
+            qv[r] = F::madd(kvt[i][r], s, qv[r]);
+        }
+    }
+    symmetrize(&mut qt);
+
+    // Back to the full input: K = T Kv, k = T kv.
+    F::gemm_nt::<NU, NU, NX>(out.K, tm, &kvt, false);
+    let mut kff = [0.0; NU];
+    gemv::<F, NU, NU>(&mut kff, tm, &kvv);
+
+    // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward).
+    let rr = &ep.r;
+    let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
+    let mut knu = [0.0; NU];
+    for j in (0..m).rev() {
+        let mut col = m1t[j];
+        let mut s = mv1[j];
+        for i in (j + 1)..m {
+            let rji = rr[i][j];
+            for r in 0..NX {
+                col[r] = F::madd(knut[i][r], rji, col[r]);
+            }
+            s = F::madd(rji, knu[i], s);
+        }
+        let inv = -1.0 / rr[j][j];
+        for r in 0..NX {
+            col[r] *= inv;
+        }
+        knut[j] = col;
+        knu[j] = s * inv;
+    }
+
+    *out.P = qt;
+    *out.p = qv;
+    *out.k = kff;
+    *out.K_nu_t = knut;
+    *out.k_nu = knu;
+    Ok(())
+}
+
+/// The P-independent part of a constrained stage: `D' = T [R_D; 0]`
+/// (Householder QR, `T = [Q1 Z]` orthogonal) and the input part fixed by the
+/// equalities, `v1 = Q1' du = Kv1 dx + kv1` with `Kv1 = -R_D^{-T} C`,
+/// `kv1 = -R_D^{-T} e`.
+struct EqProjection<const NX: usize, const NU: usize> {
+    /// `T` (`NU x NU`).
+    t: Mat<NU, NU>,
+    /// `T'`.
+    tt: Mat<NU, NU>,
+    /// `R_D` (upper `m x m`, `r[j][i] = R_ij`).
+    r: Mat<NU, NU>,
+    /// `Kv1'` in columns `0..m`.
+    kv1t: Mat<NX, NU>,
+    /// `kv1` in entries `0..m`.
+    kv1: [f64; NU],
+}
+
+impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
+    #[inline(always)]
+    fn new<F: Isa>(st: &Stage<NX, NU>) -> Result<Self, StageFail> {
+        let m = st.eq.n_eq;
+        let dm = &st.eq.D.data.0;
+        let cm = &st.eq.C.data.0;
+        // Columns 0..m of wq: D' (row i of D), reduced in place.
+        let mut wq: Mat<NU, NU> = [[0.0; NU]; NU];
+        for i in 0..m {
+            for c in 0..NU {
+                wq[i][c] = dm[c][i];
+            }
+        }
+        let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
+        let mut beta = [0.0; NU];
+        let mut rr: Mat<NU, NU> = [[0.0; NU]; NU];
+        for j in 0..m {
+            let rown = dot::<F, NU>(&wq[j], &wq[j]).sqrt();
+            let mut sigma = 0.0;
+            for r in j..NU {
+                sigma += wq[j][r] * wq[j][r];
+            }
+            let norm = sigma.sqrt();
+            if !(norm > RANK_TOL * rown) {
+                return Err(StageFail::RankDeficient);
+            }
+            let x0 = wq[j][j];
+            let alpha = if x0 >= 0.0 { -norm } else { norm };
+            let mut v = [0.0; NU];
+            v[j] = x0 - alpha;
+            v[(j + 1)..].copy_from_slice(&wq[j][(j + 1)..]);
+            let vtv = sigma - x0 * x0 + v[j] * v[j];
+            let bj = 2.0 / vtv;
+            rr[j][j] = alpha;
+            for c in (j + 1)..m {
+                let s = bj * dot::<F, NU>(&v, &wq[c]);
+                for r in j..NU {
+                    wq[c][r] -= s * v[r];
+                }
+                rr[c][j] = wq[c][j];
+            }
+            vs[j] = v;
+            beta[j] = bj;
+        }
+        // T = H_0 H_1 ... H_{m-1}.
+        let mut t: Mat<NU, NU> = [[0.0; NU]; NU];
+        for (i, col) in t.iter_mut().enumerate() {
+            col[i] = 1.0;
+        }
+        for j in (0..m).rev() {
+            for col in t.iter_mut() {
+                let s = beta[j] * dot::<F, NU>(&vs[j], col);
+                for r in j..NU {
+                    col[r] -= s * vs[j][r];
+                }
+            }
+        }
+        // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
+        let mut kv1t: Mat<NX, NU> = [[0.0; NX]; NU];
+        let mut kv1 = [0.0; NU];
+        for j in 0..m {
+            let mut col = [0.0; NX];
+            for r in 0..NX {
+                col[r] = -cm[r][j];
+            }
+            let mut s = -st.eq.e[j];
+            for i in 0..j {
+                let rij = -rr[j][i];
+                for r in 0..NX {
+                    col[r] = F::madd(kv1t[i][r], rij, col[r]);
+                }
+                s = F::madd(kv1[i], rij, s);
+            }
+            let inv = 1.0 / rr[j][j];
+            for v in col.iter_mut() {
+                *v *= inv;
+            }
+            kv1t[j] = col;
+            kv1[j] = s * inv;
+        }
+        Ok(Self { tt: transpose(&t), t, r: rr, kv1t, kv1 })
+    }
+}
+
+/// Floating-point operations of one [`RiccatiSolver::solve`] on `qp`, as
+/// executed by this implementation (a multiply-add counts 2; transposes,
+/// copies and comparisons are not counted).
+pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
+    let (nx, nu) = (NX as u64, NU as u64);
+    let mut f = 0u64;
+    for st in &qp.stages {
+        let m = st.eq.n_eq.min(NU) as u64;
+        let nw = nu - m;
+        // A'P, B'P, Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
+        f += 2 * nx * nx * nx * 2 + 2 * nu * nx * nx + 2 * nx * nx * nu + 2 * nx * nu * nu;
+        // w = P b + p, q~ = q + A'w, g = r + B'w.
+        f += 2 * nx * nx * 2 + 2 * nu * nx;
+        // LDL' of the (reduced) Hessian and -H^{-1} (sweeps on nu-long columns).
+        f += nw * nw * nw / 3 + 2 * nu * nw * nw;
+        // K = -H^{-1} G (or Kw' = -R' Hww^{-1}) and k; P += G'K, p += G'k.
+        f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
+        if m > 0 {
+            // Householder QR of D', T, Kv1, kv1.
+            f += 4 * m * nu * nu + 2 * m * m * nu + (nx + 1) * m * m;
+            // G'T, T'HT, T'g.
+            f += 2 * nx * nu * nu + 4 * nu * nu * nu + 2 * nu * nu;
+            // Right-hand sides of w; M1, mv1.
+            f += 2 * (nx + 1) * m * nw + 2 * (nx + 1) * m * nu;
+            // Kv1' M1, Kv1' mv1; K = T Kv, k = T kv; K_nu, k_nu.
+            f += 2 * nx * nx * m + 2 * nx * m + 2 * nu * nu * (nx + 1) + (nx + 1) * m * m;
+        }
+        // Forward pass: du, lambda, nu, dx_{k+1}.
+        f += 2 * nu * nx + 2 * nx * nx + 2 * m * nx + 2 * nx * nx + 2 * nx * nu;
+    }
+    // Terminal costate.
+    f + 2 * nx * nx
+}

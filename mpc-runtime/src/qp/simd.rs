@@ -1,0 +1,239 @@
+//! x86-64 matrix-product microkernels (AVX2+FMA and AVX-512) for the
+//! Riccati recursion: column-major `c (+)= a * b` with up to 16 rows held in
+//! registers (masked loads/stores for the tail rows), several output columns
+//! at a time.
+//!
+//! The [`Isa`] implementations here must only be used from functions compiled
+//! with the matching target features and reached after run-time detection
+//! (`riccati::solve_avx2`, `riccati::solve_avx512`).
+
+use super::kernels::{b_entry, gemm_portable, Isa, Mat};
+use core::arch::x86_64::*;
+
+/// AVX2 + FMA kernels.
+pub(crate) struct Avx2;
+/// AVX-512F (+VL, DQ) kernels.
+pub(crate) struct Avx512;
+
+impl Isa for Avx2 {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+
+    #[inline(always)]
+    fn gemm<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        accumulate: bool,
+    ) {
+        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        bt: &Mat<N, K>,
+        accumulate: bool,
+    ) {
+        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+    }
+}
+
+impl Isa for Avx512 {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+
+    #[inline(always)]
+    fn gemm<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        accumulate: bool,
+    ) {
+        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        bt: &Mat<N, K>,
+        accumulate: bool,
+    ) {
+        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+    }
+}
+
+/// AVX2 driver: `c (+)= a * b` (`b` or, if `TB`, `bt` at `bp`), two output
+/// columns at a time.
+#[inline(always)]
+fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
+    c: &mut Mat<M, N>,
+    a: &Mat<M, K>,
+    bp: *const f64,
+    accumulate: bool,
+) {
+    if M > 16 {
+        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, accumulate);
+    }
+    let mut j = 0;
+    // SAFETY: only reached from code compiled with avx2+fma on a CPU that has
+    // them (module invariant); `bp` points to `K * N` entries (caller passes a
+    // matrix reference) and the tail rows are masked.
+    unsafe {
+        while j + 2 <= N {
+            block256::<M, K, N, 2, TB>(c, a, bp, j, accumulate);
+            j += 2;
+        }
+        if j < N {
+            block256::<M, K, N, 1, TB>(c, a, bp, j, accumulate);
+        }
+    }
+}
+
+/// AVX-512 driver: `c (+)= a * b` (`b` or, if `TB`, `bt` at `bp`), four, then
+/// two, then one output column at a time.
+#[inline(always)]
+fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
+    c: &mut Mat<M, N>,
+    a: &Mat<M, K>,
+    bp: *const f64,
+    accumulate: bool,
+) {
+    if M > 16 {
+        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, accumulate);
+    }
+    let mut j = 0;
+    // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that
+    // has them (module invariant); in-bounds as for `gemm256`.
+    unsafe {
+        while j + 4 <= N {
+            block512::<M, K, N, 4, TB>(c, a, bp, j, accumulate);
+            j += 4;
+        }
+        if j + 2 <= N {
+            block512::<M, K, N, 2, TB>(c, a, bp, j, accumulate);
+            j += 2;
+        }
+        if j < N {
+            block512::<M, K, N, 1, TB>(c, a, bp, j, accumulate);
+        }
+    }
+}
+
+/// Output columns `j..j + JB` of `c (+)= a * b`, AVX-512, `M <= 16`: rows in
+/// two 8-lane chunks, the second (and a short first) one masked.
+#[inline(always)]
+unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usize, const TB: bool>(
+    c: &mut Mat<M, N>,
+    a: &Mat<M, K>,
+    bp: *const f64,
+    j: usize,
+    accumulate: bool,
+) {
+    let two = M > 8;
+    let m0: __mmask8 = if M >= 8 { 0xff } else { ((1u32 << M) - 1) as u8 };
+    let m1: __mmask8 = if M > 8 { ((1u32 << (M - 8)) - 1) as u8 } else { 0 };
+    let ap = a.as_ptr() as *const f64;
+    let cp = c.as_mut_ptr() as *mut f64;
+    let ld0 = |p: *const f64| {
+        if M >= 8 {
+            _mm512_loadu_pd(p)
+        } else {
+            _mm512_maskz_loadu_pd(m0, p)
+        }
+    };
+    let ld1 = |p: *const f64| _mm512_maskz_loadu_pd(m1, p);
+    let mut x0 = [_mm512_setzero_pd(); JB];
+    let mut x1 = [_mm512_setzero_pd(); JB];
+    if accumulate {
+        for jj in 0..JB {
+            x0[jj] = ld0(cp.add((j + jj) * M));
+            if two {
+                x1[jj] = ld1(cp.add((j + jj) * M + 8));
+            }
+        }
+    }
+    for kk in 0..K {
+        let a0 = ld0(ap.add(kk * M));
+        let a1 = if two { ld1(ap.add(kk * M + 8)) } else { _mm512_setzero_pd() };
+        for jj in 0..JB {
+            let s = _mm512_set1_pd(b_entry::<K, N, TB>(bp, kk, j + jj));
+            x0[jj] = _mm512_fmadd_pd(a0, s, x0[jj]);
+            if two {
+                x1[jj] = _mm512_fmadd_pd(a1, s, x1[jj]);
+            }
+        }
+    }
+    for jj in 0..JB {
+        let p = cp.add((j + jj) * M);
+        if M >= 8 {
+            _mm512_storeu_pd(p, x0[jj])
+        } else {
+            _mm512_mask_storeu_pd(p, m0, x0[jj])
+        }
+        if two {
+            _mm512_mask_storeu_pd(p.add(8), m1, x1[jj]);
+        }
+    }
+}
+
+/// Output columns `j..j + JB` of `c (+)= a * b`, AVX2, `M <= 16`: rows in up
+/// to four 4-lane chunks, the last one masked if `M % 4 != 0`.
+#[inline(always)]
+unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usize, const TB: bool>(
+    c: &mut Mat<M, N>,
+    a: &Mat<M, K>,
+    bp: *const f64,
+    j: usize,
+    accumulate: bool,
+) {
+    let ch = M.div_ceil(4);
+    let tail = M % 4;
+    let mask = _mm256_setr_epi64x(-((tail > 0) as i64), -((tail > 1) as i64), -((tail > 2) as i64), 0);
+    let masked = |q: usize| tail != 0 && q + 1 == ch;
+    let ap = a.as_ptr() as *const f64;
+    let cp = c.as_mut_ptr() as *mut f64;
+    let ld = |p: *const f64, q: usize| {
+        if masked(q) {
+            _mm256_maskload_pd(p, mask)
+        } else {
+            _mm256_loadu_pd(p)
+        }
+    };
+    let mut x = [[_mm256_setzero_pd(); 4]; JB];
+    if accumulate {
+        for jj in 0..JB {
+            for q in 0..ch {
+                x[jj][q] = ld(cp.add((j + jj) * M + 4 * q), q);
+            }
+        }
+    }
+    for kk in 0..K {
+        let mut av = [_mm256_setzero_pd(); 4];
+        for q in 0..ch {
+            av[q] = ld(ap.add(kk * M + 4 * q), q);
+        }
+        for jj in 0..JB {
+            let s = _mm256_set1_pd(b_entry::<K, N, TB>(bp, kk, j + jj));
+            for q in 0..ch {
+                x[jj][q] = _mm256_fmadd_pd(av[q], s, x[jj][q]);
+            }
+        }
+    }
+    for jj in 0..JB {
+        for q in 0..ch {
+            let p = cp.add((j + jj) * M + 4 * q);
+            if masked(q) {
+                _mm256_maskstore_pd(p, mask, x[jj][q])
+            } else {
+                _mm256_storeu_pd(p, x[jj][q])
+            }
+        }
+    }
+}

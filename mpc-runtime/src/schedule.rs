@@ -1,0 +1,229 @@
+//! The contact schedule given by the user through a locomotion mode (Sec. III: the sequence of
+//! contact modes and the switching times are fixed, not optimized).
+//!
+//! A schedule is a sequence of phases on absolute time. Walking and stepping in place alternate
+//! single-support phases of one step duration (leg 0 stance first unless told otherwise), with an
+//! optional double-support phase between steps; standing is double support forever. Changing the
+//! mode keeps the phase that is under way and starts the new pattern at its end, so the robot is
+//! never asked to lift a loaded foot mid-phase.
+
+use serde::{Deserialize, Serialize};
+
+/// Which feet are in contact.
+pub type Contact = [bool; 2];
+
+/// A locomotion mode with its command.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "mode")]
+pub enum Mode {
+    /// Double support.
+    Stand,
+    /// Alternating single support without forward motion.
+    StepInPlace {
+        /// Duration of one single-support phase, s.
+        step_duration: f64,
+    },
+    /// Walking at a commanded forward speed.
+    Walk {
+        /// Commanded forward speed, m/s.
+        speed: f64,
+        /// Duration of one single-support phase, s.
+        step_duration: f64,
+    },
+}
+
+impl Mode {
+    /// Commanded forward speed.
+    pub fn speed(&self) -> f64 {
+        match self {
+            Mode::Walk { speed, .. } => *speed,
+            _ => 0.0,
+        }
+    }
+
+    /// Step duration (None when standing).
+    pub fn step_duration(&self) -> Option<f64> {
+        match self {
+            Mode::Stand => None,
+            Mode::StepInPlace { step_duration } | Mode::Walk { step_duration, .. } => Some(*step_duration),
+        }
+    }
+}
+
+/// One phase of constant contact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Phase {
+    /// Start time, s.
+    pub start: f64,
+    /// End time, s (infinite for the last phase of a standing schedule).
+    pub end: f64,
+    /// Feet in contact.
+    pub contact: Contact,
+}
+
+/// A contact schedule on absolute time.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ContactSchedule {
+    phases: Vec<Phase>,
+    mode: Mode,
+    double_support: f64,
+}
+
+impl ContactSchedule {
+    /// A schedule of `mode` starting at `t0`, the first single-support phase with `first_stance`
+    /// on the ground, and `double_support` seconds of double support between steps.
+    pub fn new(mode: Mode, t0: f64, first_stance: usize, double_support: f64) -> Self {
+        let mut s = ContactSchedule { phases: Vec::new(), mode, double_support: double_support.max(0.0) };
+        s.extend_from(t0, first_stance);
+        s
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    fn extend_from(&mut self, t0: f64, first_stance: usize) {
+        match self.mode.step_duration() {
+            None => self.phases.push(Phase { start: t0, end: f64::INFINITY, contact: [true, true] }),
+            Some(ts) => {
+                let mut t = t0;
+                let mut leg = first_stance;
+                // Enough phases for any horizon; `extend` adds more on demand.
+                for _ in 0..64 {
+                    let mut c = [false; 2];
+                    c[leg] = true;
+                    self.phases.push(Phase { start: t, end: t + ts, contact: c });
+                    t += ts;
+                    if self.double_support > 0.0 {
+                        self.phases.push(Phase { start: t, end: t + self.double_support, contact: [true, true] });
+                        t += self.double_support;
+                    }
+                    leg = 1 - leg;
+                }
+            }
+        }
+    }
+
+    /// Make sure the schedule covers `[.., t_end]`.
+    pub fn extend(&mut self, t_end: f64) {
+        while let Some(last) = self.phases.last().copied() {
+            if last.end >= t_end {
+                break;
+            }
+            let next_stance = if last.contact == [true, false] { 1 } else { 0 };
+            self.extend_from(last.end, next_stance);
+        }
+    }
+
+    /// Switch to `mode` at the end of the phase that contains `t` (immediately when standing).
+    pub fn set_mode(&mut self, mode: Mode, t: f64) {
+        if mode == self.mode {
+            return;
+        }
+        let idx = self.phase_index(t);
+        let cur = self.phases[idx];
+        self.phases.truncate(idx + 1);
+        let (start, next_stance) = if cur.contact == [true, true] {
+            self.phases[idx].end = t;
+            (t, 0)
+        } else {
+            (cur.end, if cur.contact[0] { 1 } else { 0 })
+        };
+        if cur.contact == [true, true] {
+            self.phases.pop();
+            if self.phases.is_empty() || self.phases.last().map(|p| p.end) != Some(start) {
+                self.phases.push(Phase { start: cur.start.min(t), end: t, contact: [true, true] });
+            }
+        }
+        self.mode = mode;
+        self.extend_from(start, next_stance);
+    }
+
+    /// Drop phases that ended before `t` (keeps the schedule small in long runs).
+    pub fn forget_before(&mut self, t: f64) {
+        let keep = self.phases.iter().position(|p| p.end > t).unwrap_or(self.phases.len().saturating_sub(1));
+        if keep > 1 {
+            self.phases.drain(..keep - 1);
+        }
+    }
+
+    fn phase_index(&self, t: f64) -> usize {
+        match self.phases.iter().position(|p| t < p.end) {
+            Some(i) => i,
+            None => self.phases.len() - 1,
+        }
+    }
+
+    /// The phase at time `t` (times before the first phase belong to it).
+    pub fn phase_at(&self, t: f64) -> Phase {
+        self.phases[self.phase_index(t)]
+    }
+
+    /// Contact at time `t`.
+    pub fn contact_at(&self, t: f64) -> Contact {
+        self.phase_at(t).contact
+    }
+
+    /// All phases.
+    pub fn phases(&self) -> &[Phase] {
+        &self.phases
+    }
+
+    /// The contiguous interval of contact (or swing, if `in_contact` is false) of `leg` around
+    /// time `t`: `(start, end)`; ends are infinite where the schedule does not change.
+    pub fn leg_interval(&self, leg: usize, t: f64, in_contact: bool) -> (f64, f64) {
+        let i = self.phase_index(t);
+        let same = |p: &Phase| p.contact[leg] == in_contact;
+        let mut a = i;
+        while a > 0 && same(&self.phases[a - 1]) {
+            a -= 1;
+        }
+        let mut b = i;
+        while b + 1 < self.phases.len() && same(&self.phases[b + 1]) {
+            b += 1;
+        }
+        (self.phases[a].start, self.phases[b].end)
+    }
+
+    /// The next stance interval of `leg` that begins after time `t`.
+    pub fn next_stance(&self, leg: usize, t: f64) -> Option<(f64, f64)> {
+        let i = self.phase_index(t);
+        let j = (i..self.phases.len()).find(|&j| self.phases[j].contact[leg] && self.phases[j].start > t)?;
+        Some(self.leg_interval(leg, self.phases[j].start, true))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn walking_alternates_legs_and_mode_changes_wait_for_the_phase_end() {
+        let mut s = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 0.0, 0, 0.0);
+        assert_eq!(s.contact_at(0.1), [true, false]);
+        assert_eq!(s.contact_at(0.5), [false, true]);
+        assert_eq!(s.leg_interval(1, 0.1, false), (0.0, 0.4));
+        let (a, b) = s.next_stance(0, 0.1).unwrap();
+        assert!((a - 0.8).abs() < 1e-12 && (b - 1.2).abs() < 1e-12);
+        s.set_mode(Mode::Stand, 0.5);
+        assert_eq!(s.contact_at(0.7), [false, true], "the step under way finishes");
+        assert_eq!(s.contact_at(0.81), [true, true]);
+        s.set_mode(Mode::StepInPlace { step_duration: 0.3 }, 2.0);
+        assert_eq!(s.contact_at(1.5), [true, true]);
+        assert_eq!(s.contact_at(2.1), [true, false]);
+        assert_eq!(s.contact_at(2.35), [false, true]);
+        s.extend(100.0);
+        assert!(s.phase_at(99.0).end >= 99.0);
+        s.forget_before(50.0);
+        assert!(s.phases()[0].start <= 50.0 && s.phases()[1].end > 50.0, "old phases are dropped");
+    }
+
+    #[test]
+    fn double_support_between_steps() {
+        let s = ContactSchedule::new(Mode::StepInPlace { step_duration: 0.3 }, 1.0, 1, 0.1);
+        assert_eq!(s.contact_at(1.1), [false, true]);
+        assert_eq!(s.contact_at(1.35), [true, true]);
+        assert_eq!(s.contact_at(1.45), [true, false]);
+    }
+}

@@ -1,0 +1,238 @@
+//! Settings of the MPC as plain data with documented defaults (serde; a JSON configuration file
+//! may give any subset of the fields).
+
+use serde::{Deserialize, Serialize};
+
+/// Everything that configures one MPC.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MpcSettings {
+    /// Shooting interval, s (paper: 15 ms).
+    pub dt: f64,
+    /// Prediction horizon, s (paper: 0.2, 0.5, 1.0, 2.0).
+    pub horizon: f64,
+    /// The SQP.
+    pub sqp: SqpSettings,
+    /// Cost weights of eq. 17.
+    pub weights: Weights,
+    /// Constraints of Sec. III-D.
+    pub constraints: ConstraintSettings,
+    /// Terminal cost, eq. 18.
+    pub terminal: TerminalCost,
+    /// Which QP solver.
+    pub qp_solver: QpSolverKind,
+    /// Whole-body or lumped-mass planning model (the paper's comparison).
+    pub model_variant: ModelVariant,
+}
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        MpcSettings {
+            dt: 0.015,
+            horizon: 1.0,
+            sqp: SqpSettings::default(),
+            weights: Weights::default(),
+            constraints: ConstraintSettings::default(),
+            terminal: TerminalCost::Lqr { rho: 1.0 },
+            qp_solver: QpSolverKind::Riccati,
+            model_variant: ModelVariant::WholeBody,
+        }
+    }
+}
+
+impl MpcSettings {
+    /// Number of shooting intervals N = round(horizon / dt) (at least 1).
+    pub fn intervals(&self) -> usize {
+        ((self.horizon / self.dt).round() as usize).max(1)
+    }
+
+    /// Read settings from a JSON file; missing fields take their defaults.
+    pub fn from_json_file(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let s: MpcSettings = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Check the settings for values that cannot work.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be positive and finite, is {v}"))
+            }
+        };
+        pos("dt", self.dt)?;
+        pos("horizon", self.horizon)?;
+        pos("constraints.friction_coefficient", self.constraints.friction_coefficient)?;
+        pos("constraints.barrier_mu", self.constraints.barrier_mu)?;
+        pos("constraints.barrier_delta_force", self.constraints.barrier_delta_force)?;
+        pos("constraints.barrier_delta_joint", self.constraints.barrier_delta_joint)?;
+        pos("constraints.barrier_delta_torque", self.constraints.barrier_delta_torque)?;
+        if self.sqp.max_iterations == 0 {
+            return Err("sqp.max_iterations must be at least 1".into());
+        }
+        let w = &self.weights;
+        for (name, v) in w
+            .state
+            .iter()
+            .chain(&w.input)
+            .chain(&w.foot_position)
+            .chain(&w.foot_velocity)
+            .chain(&w.foot_acceleration)
+            .enumerate()
+            .map(|(i, v)| (i, *v))
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("weight #{name} must be non-negative, is {v}"));
+            }
+        }
+        if let TerminalCost::Lqr { rho } = self.terminal {
+            pos("terminal.rho", rho)?;
+        }
+        Ok(())
+    }
+}
+
+/// The SQP (Sec. II-B, multiple shooting with Gauss-Newton Hessian).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SqpSettings {
+    /// Iteration cap (paper: 10).
+    pub max_iterations: usize,
+    /// Stop when the step's norm (relative to the trajectory's) is below this.
+    pub step_tolerance: f64,
+    /// Stop when the merit changes by less than this (relative).
+    pub cost_tolerance: f64,
+    /// Run exactly `max_iterations` (for benchmarks): ignore the tolerances.
+    pub fixed_iterations: bool,
+    /// Real-time iteration: one SQP iteration per call (overrides max_iterations).
+    pub real_time_iteration: bool,
+    /// Smallest line-search step before the iteration is declared failed.
+    pub min_step: f64,
+    /// Armijo / filter margin.
+    pub armijo: f64,
+    /// Constraint violation below which only the cost decides (filter).
+    pub violation_tolerance: f64,
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        SqpSettings {
+            max_iterations: 10,
+            step_tolerance: 1e-4,
+            cost_tolerance: 1e-6,
+            fixed_iterations: false,
+            real_time_iteration: false,
+            min_step: 1e-3,
+            armijo: 1e-4,
+            violation_tolerance: 1e-6,
+        }
+    }
+}
+
+/// Diagonal weights of eq. 17: Q (state), R (input), W (feet position, velocity, acceleration).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Weights {
+    /// Q: x, z, pitch, hip0, knee0, hip1, knee1, then their rates.
+    pub state: [f64; 14],
+    /// R: the four joint accelerations, then fx0, fz0, fx1, fz1.
+    pub input: [f64; 8],
+    /// W, foot position (x, z), applied to swing feet.
+    pub foot_position: [f64; 2],
+    /// W, foot velocity (x, z).
+    pub foot_velocity: [f64; 2],
+    /// W, foot acceleration (x, z).
+    pub foot_acceleration: [f64; 2],
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights {
+            state: [1.0, 200.0, 300.0, 10.0, 10.0, 10.0, 10.0, 10.0, 5.0, 10.0, 0.5, 0.5, 0.5, 0.5],
+            input: [1e-3, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-4],
+            foot_position: [200.0, 200.0],
+            foot_velocity: [2.0, 2.0],
+            foot_acceleration: [1e-4, 1e-4],
+        }
+    }
+}
+
+/// The constraints of Sec. III-D.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConstraintSettings {
+    /// Friction coefficient mu_c of eq. 22.
+    pub friction_coefficient: f64,
+    /// k_d of the stance-foot constraint eq. 20, 1/s.
+    pub stance_kd: f64,
+    /// k_p of the swing-foot constraint eq. 19, 1/s^2.
+    pub swing_kp: f64,
+    /// k_d of the swing-foot constraint eq. 19, 1/s.
+    pub swing_kd: f64,
+    /// Relaxed log-barrier weight (Feller and Ebenbauer).
+    pub barrier_mu: f64,
+    /// Relaxation delta for force constraints (friction cone), N.
+    pub barrier_delta_force: f64,
+    /// Relaxation delta for joint position and velocity limits, rad or rad/s.
+    pub barrier_delta_joint: f64,
+    /// Relaxation delta for torque limits, N m.
+    pub barrier_delta_torque: f64,
+    /// Impose joint position and velocity limits.
+    pub joint_limits: bool,
+    /// Impose torque limits through eq. 14.
+    pub torque_limits: bool,
+}
+
+impl Default for ConstraintSettings {
+    fn default() -> Self {
+        ConstraintSettings {
+            friction_coefficient: 0.6,
+            stance_kd: 20.0,
+            swing_kp: 400.0,
+            swing_kd: 40.0,
+            barrier_mu: 0.1,
+            barrier_delta_force: 5.0,
+            barrier_delta_joint: 0.05,
+            barrier_delta_torque: 5.0,
+            joint_limits: true,
+            torque_limits: true,
+        }
+    }
+}
+
+/// The terminal cost of eq. 18.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TerminalCost {
+    /// No terminal cost (the paper's "MPC, no terminal").
+    None,
+    /// rho/2 e^T S_LQR e, S_LQR from a discrete LQR about the nominal stance (paper: rho = 1 for
+    /// the heuristic reference, 10 for the HZD reference).
+    Lqr {
+        /// The weight rho.
+        rho: f64,
+    },
+}
+
+/// Which QP solver the SQP uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpSolverKind {
+    /// The structured Riccati recursion (fast; the default).
+    Riccati,
+    /// Clarabel on the same QP (reference; slow).
+    Clarabel,
+}
+
+/// The planning model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelVariant {
+    /// The whole-body model (eq. 16).
+    WholeBody,
+    /// All leg inertia moved into the torso (the paper's lumped-mass comparison).
+    LumpedMass,
+}

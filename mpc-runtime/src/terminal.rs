@@ -1,0 +1,105 @@
+//! The terminal cost of eq. 18: the Riccati matrix S_LQR of an unconstrained discrete LQR about
+//! the nominal stance, using the linearized dynamics (eq. 16, discretized as in the MPC) and the
+//! quadratic approximation of the running cost (eq. 17) there.
+
+use nalgebra::{SMatrix, SVector};
+
+use models::{Model, NU, NX};
+
+use crate::problem::{Node, StageCost, StageQuadratic};
+use crate::reference::{nominal_stance, weight_split, NodeReference};
+use crate::settings::Weights;
+use crate::terms::{FootTrackingCost, StateInputCost};
+
+/// Why the LQR could not be computed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LqrError {
+    /// The Riccati iteration did not converge.
+    NotConverged {
+        /// Iterations done.
+        iterations: usize,
+        /// Last relative change.
+        change: f64,
+    },
+    /// R + B' P B lost positive definiteness.
+    Indefinite,
+}
+
+/// S_LQR of eq. 18 for `model` at the nominal stance (knee angle `knee`), shooting interval `dt`.
+pub fn lqr_terminal_matrix(
+    model: &Model,
+    weights: &Weights,
+    knee: f64,
+    dt: f64,
+) -> Result<SMatrix<f64, NX, NX>, LqrError> {
+    let x = nominal_stance(model, knee, 0.0);
+    let mut u = [0.0; NU];
+    u[4..].copy_from_slice(&weight_split(model, [true, true]));
+    let mut reference = NodeReference { x, u, ..NodeReference::default() };
+    let node = Node::linearized(model, 0, 0.0, &x, &u, [true, true], &reference);
+    reference.foot_pos = node.foot_pos;
+    let node = Node::linearized(model, 0, 0.0, &x, &u, [true, true], &reference);
+    // Running cost model (tracking terms of eq. 17 only, times dt as in the MPC).
+    let (mut q, mut s, mut r) =
+        (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
+    let (mut gx, mut gu) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
+    {
+        let mut quad = StageQuadratic { q_xx: &mut q, q_ux: &mut s, q_uu: &mut r, g_x: &mut gx, g_u: &mut gu };
+        StateInputCost::new(weights).apply(&node, Some(&mut quad));
+        FootTrackingCost::new(weights).apply(&node, Some(&mut quad));
+    }
+    q *= dt;
+    s *= dt;
+    r *= dt;
+    // Discrete dynamics as in the MPC (semi-implicit Euler).
+    let jac = node.jac.as_ref().expect("linearized");
+    let (a, b) = discretize(&jac.lin.a, &jac.lin.b, dt);
+    // Riccati iteration to the fixed point.
+    let mut p = q;
+    let max_it = 200_000;
+    for it in 0..max_it {
+        let pb = p * b;
+        let h = r + b.transpose() * pb;
+        let g = s + pb.transpose() * a;
+        let chol = h.cholesky().ok_or(LqrError::Indefinite)?;
+        let k = chol.solve(&g);
+        let p_new = q + a.transpose() * p * a - g.transpose() * k;
+        let p_new = (p_new + p_new.transpose()) * 0.5;
+        let change = (p_new - p).abs().max() / p_new.abs().max().max(1e-300);
+        p = p_new;
+        if change < 1e-11 {
+            return Ok(p);
+        }
+        if it + 1 == max_it {
+            return Err(LqrError::NotConverged { iterations: max_it, change });
+        }
+    }
+    Ok(p)
+}
+
+/// Semi-implicit Euler discretization of the linearized eq. 16 (the same map as
+/// [`discrete_successor`]): `A_d = [[I + dt^2 A_q, dt I + dt^2 A_v], [dt A_q, I + dt A_v]]`.
+pub fn discretize(
+    a: &SMatrix<f64, NX, NX>,
+    b: &SMatrix<f64, NX, NU>,
+    dt: f64,
+) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+    const NQ: usize = NX / 2;
+    let mut ad = SMatrix::<f64, NX, NX>::zeros();
+    let mut bd = SMatrix::<f64, NX, NU>::zeros();
+    for r in 0..NQ {
+        for c in 0..NX {
+            let acc = a[(NQ + r, c)];
+            ad[(NQ + r, c)] = dt * acc;
+            ad[(r, c)] = dt * dt * acc;
+        }
+        ad[(r, r)] += 1.0;
+        ad[(r, NQ + r)] += dt;
+        ad[(NQ + r, NQ + r)] += 1.0;
+        for c in 0..NU {
+            bd[(NQ + r, c)] = dt * b[(NQ + r, c)];
+            bd[(r, c)] = dt * dt * b[(NQ + r, c)];
+        }
+    }
+    (ad, bd)
+}

@@ -1,0 +1,386 @@
+//! The cost and constraint terms of the biped's problem (Sec. III-B, III-D), each one job.
+//!
+//! Costs (eq. 17): [`StateInputCost`] (Q, R) and [`FootTrackingCost`] (W). Soft inequality
+//! constraints as relaxed barriers: [`FrictionCone`] (eq. 22), [`JointLimits`], [`TorqueLimits`]
+//! (through eq. 14). Hard equalities: [`StanceFoot`] (eq. 20), [`SwingFootHeight`] (eq. 19),
+//! [`SwingFootForce`] (eq. 21).
+
+use nalgebra::{SMatrix, SVector};
+
+use models::{Model, NB, NJ, NQ, NU, NX};
+
+use crate::barrier::RelaxedBarrier;
+use crate::problem::{EqualityConstraint, Node, StageCost, StageQuadratic};
+use crate::qp::StageEqualities;
+use crate::settings::{ConstraintSettings, Weights};
+
+#[inline]
+fn row<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>, r: usize) -> SVector<f64, C> {
+    m.row(r).transpose()
+}
+
+/// Unit vector.
+#[inline]
+fn unit<const N: usize>(i: usize) -> SVector<f64, N> {
+    let mut v = SVector::zeros();
+    v[i] = 1.0;
+    v
+}
+
+/// State and input tracking of eq. 17: `1/2 e_x' Q e_x + 1/2 e_u' R e_u` (diagonal Q, R).
+pub struct StateInputCost {
+    /// diag Q.
+    pub q: [f64; NX],
+    /// diag R.
+    pub r: [f64; NU],
+}
+
+impl StateInputCost {
+    /// From the weights.
+    pub fn new(w: &Weights) -> Self {
+        StateInputCost { q: w.state, r: w.input }
+    }
+}
+
+impl StageCost for StateInputCost {
+    fn name(&self) -> &'static str {
+        "state-input"
+    }
+
+    fn apply(&self, node: &Node, quad: Option<&mut StageQuadratic>) -> f64 {
+        let mut c = 0.0;
+        let ex: [f64; NX] = core::array::from_fn(|i| node.x[i] - node.reference.x[i]);
+        let eu: [f64; NU] = core::array::from_fn(|i| node.u[i] - node.reference.u[i]);
+        for i in 0..NX {
+            c += 0.5 * self.q[i] * ex[i] * ex[i];
+        }
+        for i in 0..NU {
+            c += 0.5 * self.r[i] * eu[i] * eu[i];
+        }
+        if let Some(quad) = quad {
+            for i in 0..NX {
+                quad.q_xx[(i, i)] += self.q[i];
+                quad.g_x[i] += self.q[i] * ex[i];
+            }
+            for i in 0..NU {
+                quad.q_uu[(i, i)] += self.r[i];
+                quad.g_u[i] += self.r[i] * eu[i];
+            }
+        }
+        c
+    }
+}
+
+/// Feet tracking of eq. 17, `1/2 e_i' W e_i` per foot: position (swing feet only — a stance
+/// foot is held by eq. 20), velocity and acceleration (both feet).
+pub struct FootTrackingCost {
+    /// W, position (x, z).
+    pub position: [f64; 2],
+    /// W, velocity.
+    pub velocity: [f64; 2],
+    /// W, acceleration.
+    pub acceleration: [f64; 2],
+}
+
+impl FootTrackingCost {
+    /// From the weights.
+    pub fn new(w: &Weights) -> Self {
+        FootTrackingCost { position: w.foot_position, velocity: w.foot_velocity, acceleration: w.foot_acceleration }
+    }
+}
+
+impl StageCost for FootTrackingCost {
+    fn name(&self) -> &'static str {
+        "feet"
+    }
+
+    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+        let mut c = 0.0;
+        let r = node.reference;
+        for leg in 0..2 {
+            for ax in 0..2 {
+                let row_i = 2 * leg + ax;
+                let ep = node.foot_pos[leg][ax] - r.foot_pos[leg][ax];
+                let ev = node.foot_vel[leg][ax] - r.foot_vel[leg][ax];
+                let ea = node.foot_acc[leg][ax] - r.foot_acc[leg][ax];
+                let wp = if node.contact[leg] { 0.0 } else { self.position[ax] };
+                let (wv, wa) = (self.velocity[ax], self.acceleration[ax]);
+                c += 0.5 * (wp * ep * ep + wv * ev * ev + wa * ea * ea);
+                if let (Some(q), Some(j)) = (quad.as_deref_mut(), node.jac.as_ref()) {
+                    if wp > 0.0 {
+                        q.add_residual(wp, ep, &row(&j.kin.dpos_dx, row_i), None);
+                    }
+                    if wv > 0.0 {
+                        q.add_residual(wv, ev, &row(&j.kin.dvel_dx, row_i), None);
+                    }
+                    if wa > 0.0 {
+                        q.add_residual(wa, ea, &row(&j.kin.dacc_dx, row_i), Some(&row(&j.kin.dacc_du, row_i)));
+                    }
+                }
+            }
+        }
+        c
+    }
+}
+
+/// Apply a barrier to `h >= 0` with gradient `(jx, ju)`: value, plus GN curvature and gradient.
+#[inline]
+fn barrier_term(
+    b: &RelaxedBarrier,
+    h: f64,
+    jx: Option<&SVector<f64, NX>>,
+    ju: Option<&SVector<f64, NU>>,
+    quad: Option<&mut StageQuadratic>,
+) -> f64 {
+    let (v, d1, d2) = b.derivatives(h);
+    if let Some(q) = quad {
+        if let Some(jx) = jx {
+            q.q_xx.ger(d2, jx, jx, 1.0);
+            q.g_x.axpy(d1, jx, 1.0);
+            if let Some(ju) = ju {
+                q.q_ux.ger(d2, ju, jx, 1.0);
+            }
+        }
+        if let Some(ju) = ju {
+            q.q_uu.ger(d2, ju, ju, 1.0);
+            q.g_u.axpy(d1, ju, 1.0);
+        }
+    }
+    v
+}
+
+/// The friction cone of eq. 22 on every stance foot: in the plane it is the pair of half-planes
+/// `mu f_z - f_x >= 0`, `mu f_z + f_x >= 0` (exact), which also keeps `f_z >= 0`.
+pub struct FrictionCone {
+    /// mu_c.
+    pub mu: f64,
+    /// The barrier.
+    pub barrier: RelaxedBarrier,
+}
+
+impl StageCost for FrictionCone {
+    fn name(&self) -> &'static str {
+        "friction cone"
+    }
+
+    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+        let mut c = 0.0;
+        for leg in 0..2 {
+            if !node.contact[leg] {
+                continue;
+            }
+            let (ix, iz) = (NJ + 2 * leg, NJ + 2 * leg + 1);
+            let (fx, fz) = (node.u[ix], node.u[iz]);
+            for s in [-1.0, 1.0] {
+                let h = self.mu * fz + s * fx;
+                let mut ju = SVector::<f64, NU>::zeros();
+                ju[iz] = self.mu;
+                ju[ix] = s;
+                c += barrier_term(&self.barrier, h, None, Some(&ju), quad.as_deref_mut());
+            }
+        }
+        c
+    }
+}
+
+/// Joint position and velocity limits, `x in [x_min, x_max]` (Sec. III-D c).
+pub struct JointLimits {
+    /// Lower and upper position limits of the 4 joints.
+    pub position: [(f64, f64); NJ],
+    /// Speed limits.
+    pub velocity: [f64; NJ],
+    /// The barrier.
+    pub barrier: RelaxedBarrier,
+}
+
+impl JointLimits {
+    /// From the model.
+    pub fn new(model: &Model, barrier: RelaxedBarrier) -> Self {
+        JointLimits {
+            position: core::array::from_fn(|j| (model.joints[j].lower, model.joints[j].upper)),
+            velocity: core::array::from_fn(|j| model.joints[j].velocity_limit),
+            barrier,
+        }
+    }
+}
+
+impl StageCost for JointLimits {
+    fn name(&self) -> &'static str {
+        "joint limits"
+    }
+
+    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+        let mut c = 0.0;
+        for j in 0..NJ {
+            let (iq, iv) = (NB + j, NQ + NB + j);
+            let (lo, hi) = self.position[j];
+            for (h, idx, sign) in [
+                (node.x[iq] - lo, iq, 1.0),
+                (hi - node.x[iq], iq, -1.0),
+                (self.velocity[j] - node.x[iv], iv, -1.0),
+                (node.x[iv] + self.velocity[j], iv, 1.0),
+            ] {
+                let (v, d1, d2) = self.barrier.derivatives(h);
+                c += v;
+                if let Some(q) = quad.as_deref_mut() {
+                    q.q_xx[(idx, idx)] += d2;
+                    q.g_x[idx] += d1 * sign;
+                }
+            }
+        }
+        c
+    }
+}
+
+/// Torque limits through eq. 14: `-tau_max <= tau(x, u) <= tau_max`.
+pub struct TorqueLimits {
+    /// tau_max per joint.
+    pub limit: [f64; NJ],
+    /// The barrier.
+    pub barrier: RelaxedBarrier,
+}
+
+impl StageCost for TorqueLimits {
+    fn name(&self) -> &'static str {
+        "torque limits"
+    }
+
+    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+        let mut c = 0.0;
+        for j in 0..NJ {
+            let t = node.tau[j];
+            let (v1, a1, b1) = self.barrier.derivatives(self.limit[j] - t);
+            let (v2, a2, b2) = self.barrier.derivatives(t + self.limit[j]);
+            c += v1 + v2;
+            if let (Some(q), Some(jac)) = (quad.as_deref_mut(), node.jac.as_ref()) {
+                let jx = row(&jac.kin.dtau_dx, j);
+                let ju = row(&jac.kin.dtau_du, j);
+                q.add_curvature(b1 + b2, &jx, Some(&ju));
+                q.add_gradient(a2 - a1, &jx, Some(&ju));
+            }
+        }
+        c
+    }
+}
+
+/// Eq. 20 on every stance foot: `a_i + k_d v_i = 0` (both axes).
+pub struct StanceFoot {
+    /// k_d.
+    pub kd: f64,
+}
+
+impl EqualityConstraint for StanceFoot {
+    fn name(&self) -> &'static str {
+        "stance foot (eq. 20)"
+    }
+
+    fn apply(&self, node: &Node, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+        let mut viol = 0.0;
+        for leg in 0..2 {
+            if !node.contact[leg] {
+                continue;
+            }
+            for ax in 0..2 {
+                let e = node.foot_acc[leg][ax] + self.kd * node.foot_vel[leg][ax];
+                viol += e.abs();
+                if let (Some(eq), Some(j)) = (eq.as_deref_mut(), node.jac.as_ref()) {
+                    let r = 2 * leg + ax;
+                    let c = row(&j.kin.dacc_dx, r) + row(&j.kin.dvel_dx, r) * self.kd;
+                    eq.push_row(&c, &row(&j.kin.dacc_du, r), e);
+                }
+            }
+        }
+        viol
+    }
+}
+
+/// Eq. 19 on every swing foot, along the ground normal (z):
+/// `a_z - a_ref + k_d (v_z - v_ref) + k_p (p_z - p_ref) = 0`.
+pub struct SwingFootHeight {
+    /// k_p.
+    pub kp: f64,
+    /// k_d.
+    pub kd: f64,
+}
+
+impl EqualityConstraint for SwingFootHeight {
+    fn name(&self) -> &'static str {
+        "swing foot (eq. 19)"
+    }
+
+    fn apply(&self, node: &Node, eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+        let mut viol = 0.0;
+        let mut eq = eq;
+        for leg in 0..2 {
+            if node.contact[leg] {
+                continue;
+            }
+            let r = node.reference;
+            let e = (node.foot_acc[leg][1] - r.foot_acc[leg][1])
+                + self.kd * (node.foot_vel[leg][1] - r.foot_vel[leg][1])
+                + self.kp * (node.foot_pos[leg][1] - r.foot_pos[leg][1]);
+            viol += e.abs();
+            if let (Some(eq), Some(j)) = (eq.as_deref_mut(), node.jac.as_ref()) {
+                let ri = 2 * leg + 1;
+                let c = row(&j.kin.dacc_dx, ri) + row(&j.kin.dvel_dx, ri) * self.kd + row(&j.kin.dpos_dx, ri) * self.kp;
+                eq.push_row(&c, &row(&j.kin.dacc_du, ri), e);
+            }
+        }
+        viol
+    }
+}
+
+/// Eq. 21: no force on a swing foot.
+pub struct SwingFootForce;
+
+impl EqualityConstraint for SwingFootForce {
+    fn name(&self) -> &'static str {
+        "swing force (eq. 21)"
+    }
+
+    fn apply(&self, node: &Node, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+        let mut viol = 0.0;
+        for leg in 0..2 {
+            if node.contact[leg] {
+                continue;
+            }
+            for ax in 0..2 {
+                let i = NJ + 2 * leg + ax;
+                viol += node.u[i].abs();
+                if let Some(eq) = eq.as_deref_mut() {
+                    eq.push_row(&SVector::zeros(), &unit(i), node.u[i]);
+                }
+            }
+        }
+        viol
+    }
+}
+
+/// The term collections of a problem: stage costs and hard equalities.
+pub type TermCollections = (Vec<Box<dyn StageCost>>, Vec<Box<dyn EqualityConstraint>>);
+
+/// Build the standard term collections from the settings.
+pub fn standard_terms(model: &Model, weights: &Weights, c: &ConstraintSettings) -> TermCollections {
+    let mut costs: Vec<Box<dyn StageCost>> =
+        vec![Box::new(StateInputCost::new(weights)), Box::new(FootTrackingCost::new(weights))];
+    costs.push(Box::new(FrictionCone {
+        mu: c.friction_coefficient,
+        barrier: RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_force },
+    }));
+    if c.joint_limits {
+        costs
+            .push(Box::new(JointLimits::new(model, RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_joint })));
+    }
+    if c.torque_limits {
+        costs.push(Box::new(TorqueLimits {
+            limit: model.torque_limits(),
+            barrier: RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_torque },
+        }));
+    }
+    let equalities: Vec<Box<dyn EqualityConstraint>> = vec![
+        Box::new(StanceFoot { kd: c.stance_kd }),
+        Box::new(SwingFootHeight { kp: c.swing_kp, kd: c.swing_kd }),
+        Box::new(SwingFootForce),
+    ];
+    (costs, equalities)
+}

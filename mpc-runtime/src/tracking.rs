@@ -1,0 +1,54 @@
+//! The tracking law of Sec. III-E (eq. 23 without the hardware's friction compensation, which
+//! the driver adds): the plan interpolated at the current time, converted to a feed-forward torque
+//! by eq. 14, optionally with the plan's Riccati feedback, plus joint PD on the planned joint
+//! trajectory, saturated at the torque limits.
+
+use models::{Model, NB, NJ, NQ, NX};
+use serde::{Deserialize, Serialize};
+
+use crate::plan::Plan;
+
+/// Gains of the tracking law.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackingGains {
+    /// Joint PD stiffness, N m / rad.
+    pub kp: f64,
+    /// Joint PD damping, N m s / rad.
+    pub kd: f64,
+    /// Add the plan's Riccati feedback u = u* + K (x - x*) before eq. 14.
+    pub riccati_feedback: bool,
+}
+
+impl Default for TrackingGains {
+    fn default() -> Self {
+        TrackingGains { kp: 30.0, kd: 3.0, riccati_feedback: false }
+    }
+}
+
+/// The torque terms of one control step, before and after saturation.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct TrackingTorque {
+    /// tau_MPC (eq. 14 on the plan).
+    pub feedforward: [f64; NJ],
+    /// tau_PD.
+    pub pd: [f64; NJ],
+    /// The sum, saturated at the torque limits.
+    pub total: [f64; NJ],
+}
+
+/// tau = tau_MPC + tau_PD at time `t` and measured (or estimated) state `x`, saturated at the
+/// model's torque limits.
+pub fn tracking_torque(model: &Model, plan: &Plan, t: f64, x: &[f64; NX], gains: &TrackingGains) -> TrackingTorque {
+    let s = plan.sample(t);
+    let feedforward = plan.torque(model, t, if gains.riccati_feedback { Some(x) } else { None });
+    let mut out = TrackingTorque { feedforward, ..Default::default() };
+    for j in 0..NJ {
+        let (iq, iv) = (NB + j, NQ + NB + j);
+        out.pd[j] = gains.kp * (s.x[iq] - x[iq]) + gains.kd * (s.x[iv] - x[iv]);
+        let lim = model.joints[j].torque_limit;
+        let t = out.feedforward[j] + out.pd[j];
+        out.total[j] = if t.is_finite() { t.clamp(-lim, lim) } else { 0.0 };
+    }
+    out
+}

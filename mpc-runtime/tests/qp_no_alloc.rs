@@ -1,0 +1,35 @@
+//! `RiccatiSolver::solve` must not allocate (counting global allocator).
+
+use mpc_runtime::qp::testgen::random_qp;
+use mpc_runtime::qp::{QpSolution, RiccatiSolver};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn solve_does_not_allocate() {
+    let qp = random_qp::<14, 8>(134, 5, 9);
+    let mut solver = RiccatiSolver::<14, 8>::new(134);
+    let mut sol = QpSolution::zeros(134);
+    solver.solve(&qp, &mut sol).unwrap();
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..10 {
+        solver.solve(&qp, &mut sol).unwrap();
+    }
+    assert_eq!(ALLOCS.load(Ordering::SeqCst), before);
+}

@@ -1,0 +1,245 @@
+//! Riccati solver vs. Clarabel on random QPs of the MPC's shape, plus the
+//! policy, KKT and error-path checks.
+
+use mpc_runtime::qp::error::QpField;
+use mpc_runtime::qp::testgen::{random_qp, SplitMix64};
+use mpc_runtime::qp::{
+    kkt_residual, solve_clarabel, AmberQp, AmberQpSolution, AmberRiccati, ClarabelOptions, QpError, QpSolution,
+    RiccatiSolver, SimdLevel, AMBER_NU, AMBER_NX,
+};
+use nalgebra::SVector;
+
+const NX: usize = AMBER_NX;
+const NU: usize = AMBER_NU;
+
+fn riccati(qp: &AmberQp) -> (AmberRiccati, AmberQpSolution) {
+    let n = qp.horizon();
+    let mut solver = AmberRiccati::new(n);
+    let mut sol = QpSolution::zeros(n);
+    solver.solve(qp, &mut sol).expect("Riccati solve");
+    (solver, sol)
+}
+
+/// Scale of a solution, for relative residuals.
+fn scale(sol: &AmberQpSolution) -> f64 {
+    let m = |v: &[SVector<f64, NX>]| v.iter().map(|x| x.amax()).fold(1.0, f64::max);
+    let mu = sol.du.iter().map(|x| x.amax()).fold(1.0, f64::max);
+    m(&sol.dx).max(m(&sol.lambda)).max(mu)
+}
+
+#[test]
+fn riccati_matches_clarabel() {
+    for (n, seeds) in [(5usize, 0..6u64), (14, 10..14), (134, 20..22)] {
+        for seed in seeds {
+            let qp = random_qp::<NX, NU>(n, 5, seed);
+            let counts: Vec<usize> = qp.stages.iter().map(|s| s.eq.n_eq).collect();
+            // Equality counts vary over the horizon (0..=5).
+            assert!(n < 14 || (counts.contains(&0) && counts.iter().any(|&m| m >= 3)));
+            let (_, sol) = riccati(&qp);
+            let reference = solve_clarabel(&qp, None, &ClarabelOptions::tight()).expect("Clarabel");
+            assert_eq!(reference.status, clarabel::solver::SolverStatus::Solved);
+            let (dp, dl, dn) = sol.rel_diff(&reference.sol);
+            assert!(
+                dp < 1e-8 && dl < 1e-8 && dn < 1e-8,
+                "N={n} seed={seed}: primal {dp:e}, costate {dl:e}, eq-mult {dn:e}"
+            );
+            // Objective values agree too.
+            let j = qp.objective(&sol.dx, &sol.du);
+            let jr = qp.objective(&reference.sol.dx, &reference.sol.du);
+            assert!((j - jr).abs() <= 1e-8 * j.abs().max(1.0), "objective {j} vs {jr}");
+        }
+    }
+}
+
+#[test]
+fn equalities_and_kkt_residual() {
+    for (n, seed) in [(5usize, 1u64), (14, 2), (134, 3), (134, 4)] {
+        let qp = random_qp::<NX, NU>(n, 5, seed);
+        let (_, sol) = riccati(&qp);
+        let res = kkt_residual(&qp, &sol);
+        let s = scale(&sol);
+        assert!(res.equalities < 1e-10, "N={n}: equalities {:e}", res.equalities);
+        assert!(res.dynamics < 1e-10 * s, "N={n}: dynamics {:e}", res.dynamics);
+        assert!(res.stationarity < 1e-10 * s, "N={n}: stationarity {:e}", res.stationarity);
+        // Multipliers of inactive rows are zero.
+        for (st, nu) in qp.stages.iter().zip(&sol.nu) {
+            assert!(nu.rows(st.eq.n_eq, NU - st.eq.n_eq).iter().all(|&v| v == 0.0));
+        }
+    }
+}
+
+#[test]
+fn all_simd_levels_agree() {
+    let qp = random_qp::<NX, NU>(67, 5, 7);
+    let (_, best) = riccati(&qp);
+    for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+        let mut solver = AmberRiccati::new(67);
+        let used = solver.set_simd_level(level);
+        assert!(used <= level);
+        let mut sol = QpSolution::zeros(67);
+        solver.solve(&qp, &mut sol).unwrap();
+        let (dp, dl, dn) = sol.rel_diff(&best);
+        assert!(dp < 1e-11 && dl < 1e-11 && dn < 1e-11, "{level:?}: {dp:e} {dl:e} {dn:e}");
+    }
+}
+
+#[test]
+fn feedback_gains_reproduce_the_solution() {
+    for (n, seed) in [(5usize, 30u64), (134, 31)] {
+        let mut qp = random_qp::<NX, NU>(n, 5, seed);
+        let (mut solver, sol) = riccati(&qp);
+        let (k0, kff0) = (solver.feedback_gains()[0], solver.feedforward()[0]);
+        // The policy reproduces the solution itself along the horizon.
+        for k in 0..n {
+            let (gk, fk) = solver.policy(k);
+            let du = gk * sol.dx[k] + fk;
+            assert!((du - sol.du[k]).amax() <= 1e-12 * (1.0 + sol.du[k].amax()));
+            // Costates are the cost-to-go gradients.
+            let lam = solver.cost_to_go_hessians()[k] * sol.dx[k] + solver.cost_to_go_gradients()[k];
+            assert!((lam - sol.lambda[k]).amax() <= 1e-12 * (1.0 + lam.amax()));
+        }
+        // A perturbed initial state: the QP is linear in dx0, so the new optimal
+        // du_0 is exactly K_0 dx0' + k_0.
+        let mut rng = SplitMix64::new(seed);
+        let delta: SVector<f64, NX> = rng.matrix(0.5);
+        qp.dx0 += delta;
+        let mut sol2 = QpSolution::zeros(n);
+        solver.solve(&qp, &mut sol2).unwrap();
+        let predicted = k0 * qp.dx0 + kff0;
+        let err = (predicted - sol2.du[0]).amax();
+        assert!(err <= 1e-12 * (1.0 + predicted.amax()), "N={n}: du_0 mismatch {err:e}");
+        assert_eq!(solver.feedback_gains()[0], k0, "gains must not depend on dx0");
+        // And the re-solve still matches Clarabel.
+        if n <= 5 {
+            let r = solve_clarabel(&qp, None, &ClarabelOptions::tight()).unwrap();
+            let (dp, _, _) = sol2.rel_diff(&r.sol);
+            assert!(dp < 1e-8);
+        }
+    }
+}
+
+#[test]
+fn fully_determined_and_unconstrained_stages() {
+    // n_eq = nu at some stages (w is empty) and n_eq = 0 at others.
+    let mut qp = random_qp::<NX, NU>(14, 0, 40);
+    let mut rng = SplitMix64::new(41);
+    for k in [0usize, 3, 4, 13] {
+        let eq = &mut qp.stages[k].eq;
+        eq.clear();
+        for _ in 0..NU {
+            let c: SVector<f64, NX> = rng.matrix(1.0);
+            let d: SVector<f64, NU> = rng.matrix(1.0);
+            assert!(eq.push_row(&c, &d, 0.1 * rng.uniform()));
+        }
+        assert!(!eq.push_row(&SVector::zeros(), &SVector::zeros(), 0.0));
+    }
+    let (_, sol) = riccati(&qp);
+    let r = solve_clarabel(&qp, None, &ClarabelOptions::tight()).unwrap();
+    let (dp, dl, dn) = sol.rel_diff(&r.sol);
+    assert!(dp < 1e-8 && dl < 1e-8 && dn < 1e-8, "{dp:e} {dl:e} {dn:e}");
+    assert!(kkt_residual(&qp, &sol).equalities < 1e-10);
+}
+
+#[test]
+fn indefinite_reduced_hessian_is_reported() {
+    let mut qp = random_qp::<NX, NU>(14, 5, 50);
+    let k = 6;
+    qp.stages[k].eq.clear();
+    qp.stages[k].eq.push_row(&SVector::zeros(), &SVector::from_fn(|i, _| (i == 0) as u8 as f64), 0.0);
+    // Negative curvature along du_1, which the single equality (on du_0) leaves free.
+    qp.stages[k].R[(1, 1)] = -50.0;
+    let mut solver = AmberRiccati::new(14);
+    let mut sol = QpSolution::zeros(14);
+    assert_eq!(solver.solve(&qp, &mut sol), Err(QpError::NotPositiveDefinite { stage: k }));
+    // The same curvature on the direction fixed by the equality is harmless.
+    let r11 = qp.stages[k].R[(0, 0)];
+    qp.stages[k].R.row_mut(0).fill(0.0);
+    qp.stages[k].R.column_mut(0).fill(0.0);
+    qp.stages[k].S.row_mut(0).fill(0.0);
+    qp.stages[k].R[(0, 0)] = -50.0;
+    qp.stages[k].R[(1, 1)] = r11;
+    assert!(solver.solve(&qp, &mut sol).is_ok());
+    // A singular reduced Hessian (zero cost, zero B) is reported as well.
+    let mut qp = random_qp::<NX, NU>(5, 0, 51);
+    qp.stages[2].R.fill(0.0);
+    qp.stages[2].S.fill(0.0);
+    qp.stages[2].B.fill(0.0);
+    assert_eq!(solver_for(5).solve(&qp, &mut QpSolution::zeros(5)), Err(QpError::NotPositiveDefinite { stage: 2 }));
+}
+
+fn solver_for(n: usize) -> AmberRiccati {
+    RiccatiSolver::new(n)
+}
+
+#[test]
+fn non_finite_data_are_reported() {
+    let base = random_qp::<NX, NU>(14, 5, 60);
+    let k = (0..14).find(|&k| base.stages[k].eq.n_eq > 0).unwrap();
+    type Edit = fn(&mut AmberQp, usize);
+    let cases: [(Edit, usize, QpField); 8] = [
+        (|qp, k| qp.stages[k].Q[(3, 2)] = f64::NAN, k, QpField::Cost),
+        (|qp, k| qp.stages[k].r[7] = f64::INFINITY, k, QpField::Cost),
+        (|qp, k| qp.stages[k].A[(0, 13)] = f64::NAN, k, QpField::Dynamics),
+        (|qp, k| qp.stages[k].b[5] = f64::NEG_INFINITY, k, QpField::Dynamics),
+        (|qp, k| qp.stages[k].eq.D[(0, 1)] = f64::NAN, k, QpField::Equalities),
+        (|qp, k| qp.stages[k].eq.e[0] = f64::NAN, k, QpField::Equalities),
+        (|qp, _| qp.Q_N[(4, 4)] = f64::NAN, 14, QpField::Cost),
+        (|qp, _| qp.dx0[2] = f64::NAN, 0, QpField::InitialState),
+    ];
+    let mut solver = AmberRiccati::new(14);
+    let mut sol = QpSolution::zeros(14);
+    for (i, (edit, stage, field)) in cases.into_iter().enumerate() {
+        let mut qp = base.clone();
+        edit(&mut qp, k);
+        assert_eq!(solver.solve(&qp, &mut sol), Err(QpError::NonFinite { stage, field }), "case {i}");
+        assert!(matches!(solve_clarabel(&qp, None, &ClarabelOptions::default()), Err(QpError::NonFinite { .. })));
+    }
+    // NaN in an inactive equality row is not data.
+    let mut qp = base.clone();
+    let m = qp.stages[k].eq.n_eq;
+    if m < NU {
+        qp.stages[k].eq.C[(m, 0)] = f64::NAN;
+        assert!(solver.solve(&qp, &mut sol).is_ok());
+    }
+    // The solver recovers after an error.
+    assert!(solver.solve(&base, &mut sol).is_ok());
+}
+
+#[test]
+fn malformed_input_is_reported() {
+    let mut qp = random_qp::<NX, NU>(5, 3, 70);
+    let mut solver = AmberRiccati::new(5);
+    let mut sol = QpSolution::zeros(5);
+    // Rank-deficient D: two identical rows.
+    let mut bad = qp.clone();
+    bad.stages[1].eq.clear();
+    let (c, d) = (SVector::from_element(1.0), SVector::from_element(0.5));
+    bad.stages[1].eq.push_row(&c, &d, 0.0);
+    bad.stages[1].eq.push_row(&c, &d, 1.0);
+    assert_eq!(solver.solve(&bad, &mut sol), Err(QpError::RankDeficientEqualities { stage: 1 }));
+    // Zero row of D.
+    bad.stages[1].eq.clear();
+    bad.stages[1].eq.push_row(&c, &SVector::zeros(), 0.0);
+    assert_eq!(solver.solve(&bad, &mut sol), Err(QpError::RankDeficientEqualities { stage: 1 }));
+    // Too many equalities.
+    qp.stages[3].eq.n_eq = NU + 1;
+    assert!(matches!(solver.solve(&qp, &mut sol), Err(QpError::TooManyEqualities { stage: 3, .. })));
+    qp.stages[3].eq.n_eq = 0;
+    // Horizon mismatch.
+    let mut short = QpSolution::zeros(4);
+    assert!(matches!(solver.solve(&qp, &mut short), Err(QpError::DimensionMismatch { .. })));
+    let long = random_qp::<NX, NU>(6, 3, 71);
+    assert!(matches!(solver.solve(&long, &mut sol), Err(QpError::DimensionMismatch { .. })));
+}
+
+#[test]
+fn small_dimensions_work_too() {
+    // The solver is generic in NX, NU; check an odd shape against Clarabel.
+    let qp = random_qp::<3, 2>(9, 2, 80);
+    let mut solver = RiccatiSolver::<3, 2>::new(9);
+    let mut sol = QpSolution::zeros(9);
+    solver.solve(&qp, &mut sol).unwrap();
+    let r = solve_clarabel(&qp, None, &ClarabelOptions::tight()).unwrap();
+    let (dp, dl, dn) = sol.rel_diff(&r.sol);
+    assert!(dp < 1e-8 && dl < 1e-8 && dn < 1e-8, "{dp:e} {dl:e} {dn:e}");
+}
