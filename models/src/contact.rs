@@ -21,7 +21,13 @@ pub struct ContactDynamics {
 
 /// The KKT system `[D -J^T; J 0] [y; lambda] = [rhs; c]` over the feet in `contact`; the rows of
 /// the feet not in contact are replaced by `lambda = 0`.
-fn solve_kkt(d: &[[f64; NQ]; NQ], jc: &[[f64; NQ]; 4], rhs: &[f64; NQ], c: &[f64; 4], contact: ContactSet) -> Option<([f64; NQ], [f64; 4])> {
+fn solve_kkt(
+    d: &[[f64; NQ]; NQ],
+    jc: &[[f64; NQ]; 4],
+    rhs: &[f64; NQ],
+    c: &[f64; 4],
+    contact: ContactSet,
+) -> Option<([f64; NQ], [f64; 4])> {
     const K: usize = NQ + 4;
     let mut a = [[0.0; K]; K];
     let mut b = [0.0; K];
@@ -81,7 +87,12 @@ pub fn constrained_forward_dynamics(
 
 /// Eqs. 6-8 for the feet in `contact` after the impact (plastic, no slip): `D (qd+ - qd-) = J^T F`,
 /// `J qd+ = 0`. Returns `(qd+, F)`.
-pub fn impact(model: &Model, q: &[f64; NQ], qd_minus: &[f64; NQ], contact: ContactSet) -> Option<([f64; NQ], [f64; 4])> {
+pub fn impact(
+    model: &Model,
+    q: &[f64; NQ],
+    qd_minus: &[f64; NQ],
+    contact: ContactSet,
+) -> Option<([f64; NQ], [f64; 4])> {
     let kin = forward_kinematics(model, q);
     let d = crba(model, &kin);
     let jc = contact_jacobian(model, &kin);

@@ -72,6 +72,10 @@ pub struct ClosedLoopResult {
     pub max_defect: f64,
     /// Largest equality residual of any plan.
     pub max_equality: f64,
+    /// Mean of (measured - predicted) state at each replanning, over the previous plan, for the
+    /// replanning intervals without a touchdown (the model and tracking mismatch the MPC must
+    /// absorb besides the impacts).
+    pub mean_prediction_error: Vec<f64>,
 }
 
 impl ClosedLoopResult {
@@ -93,9 +97,12 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
     let mut res = ClosedLoopResult { min_normal_force: f64::INFINITY, ..Default::default() };
     let steps = (cfg.duration / cfg.control_dt).round() as usize;
     let per_solve = ((1.0 / cfg.mpc_rate) / cfg.control_dt).round().max(1.0) as usize;
-    let mut plan = None;
+    let mut plan: Option<std::sync::Arc<crate::plan::Plan>> = None;
     let mut changes = cfg.mode_changes.iter().peekable();
     let mut total_solve = 0.0;
+    let mut was_scheduled = mpc.schedule().contact_at(sim.t);
+    let mut touchdowns_at_last_solve = sim.touchdowns;
+    let mut clean_solves = 0usize;
     for i in 0..steps {
         let t = sim.t;
         while let Some((tc, mode)) = changes.peek() {
@@ -108,6 +115,19 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
         }
         let x = sim.state();
         if i % per_solve == 0 {
+            if let Some(p) = plan.as_ref() {
+                let pred = p.sample(t).x;
+                if res.mean_prediction_error.is_empty() {
+                    res.mean_prediction_error = vec![0.0; NX];
+                }
+                if (sim.touchdowns == touchdowns_at_last_solve) != std::env::var("TD_ONLY").is_ok() {
+                    for k in 0..NX {
+                        res.mean_prediction_error[k] += x[k] - pred[k];
+                    }
+                    clean_solves += 1;
+                }
+            }
+            touchdowns_at_last_solve = sim.touchdowns;
             match mpc.solve(t, &x) {
                 Ok(p) => {
                     total_solve += p.stats.total_time;
@@ -128,13 +148,22 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
         for v in &tt.total {
             res.peak_torque = res.peak_torque.max(v.abs());
         }
-        let allowed = mpc.schedule().contact_at(t);
+        // Lift-off happens at the schedule's stance-to-swing switches; touchdown is physical.
+        let scheduled = mpc.schedule().contact_at(t);
+        let mut allowed = [true; 2];
+        for f in 0..2 {
+            if was_scheduled[f] && !scheduled[f] {
+                allowed[f] = false;
+            }
+        }
+        was_scheduled = scheduled;
         if i % cfg.record_every.max(1) == 0 {
             res.t.push(t);
             res.x.push(x);
             res.tau.push(tt.total);
         }
-        match sim.step(&tt.total, cfg.control_dt, allowed) {
+        let may_land = mpc.schedule().contact_at(t + cfg.control_dt);
+        match sim.step(&tt.total, cfg.control_dt, allowed, may_land) {
             Ok(()) => {}
             Err(SimError::Fell { t }) => {
                 res.fell_at = Some(t);
@@ -146,6 +175,8 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
             }
         }
     }
+    let n = clean_solves.max(1) as f64;
+    res.mean_prediction_error.iter_mut().for_each(|v| *v /= n);
     res.mean_solve_time = if res.solves > 0 { total_solve / res.solves as f64 } else { 0.0 };
     res.footholds = sim.footholds.clone();
     res.min_normal_force = sim.min_normal_force;

@@ -31,6 +31,8 @@ pub struct NominalSim {
     /// Largest |f_x| / f_z seen on a stance foot with f_z > 1 N.
     pub max_friction_ratio: f64,
     liftoff_time: [f64; 2],
+    /// When and on which foot the smallest normal force occurred.
+    pub min_normal_force_at: (f64, usize),
 }
 
 /// A swing foot below the ground within this time after lift-off is taken as still leaving it
@@ -68,6 +70,7 @@ impl NominalSim {
             min_normal_force: f64::INFINITY,
             max_friction_ratio: 0.0,
             liftoff_time: [f64::NEG_INFINITY; 2],
+            min_normal_force_at: (0.0, 0),
         }
     }
 
@@ -76,8 +79,17 @@ impl NominalSim {
         core::array::from_fn(|i| if i < NQ { self.q[i] } else { self.qd[i - NQ] })
     }
 
-    /// Advance by `dt` under joint torques `tau`; feet not in `allowed` are released first.
-    pub fn step(&mut self, tau: &[f64; NJ], dt: f64, allowed: ContactSet) -> Result<(), SimError> {
+    /// Advance by `dt` under joint torques `tau`; feet not in `allowed` are released first, and
+    /// only feet in `may_land` can touch down (the schedule's stance feet, a few ms ahead: a
+    /// nominal test checks the MPC against its own contact schedule; a swing foot that dips
+    /// below the ground earlier passes through).
+    pub fn step(
+        &mut self,
+        tau: &[f64; NJ],
+        dt: f64,
+        allowed: ContactSet,
+        may_land: ContactSet,
+    ) -> Result<(), SimError> {
         for f in 0..2 {
             if self.contact[f] && !allowed[f] {
                 self.contact[f] = false;
@@ -91,7 +103,10 @@ impl NominalSim {
         for f in 0..2 {
             if self.contact[f] {
                 let (fx, fz) = (cd.lambda[2 * f], cd.lambda[2 * f + 1]);
-                self.min_normal_force = self.min_normal_force.min(fz);
+                if fz < self.min_normal_force {
+                    self.min_normal_force = fz;
+                    self.min_normal_force_at = (self.t, f);
+                }
                 if fz > 1.0 {
                     self.max_friction_ratio = self.max_friction_ratio.max(fx.abs() / fz);
                 }
@@ -110,7 +125,7 @@ impl NominalSim {
         let vel = forward_velocities(&self.model, &kin, &self.qd);
         let mut new_contact = self.contact;
         for f in 0..2 {
-            if !self.contact[f] {
+            if !self.contact[f] && may_land[f] {
                 let p = foot_position(&kin, f);
                 let v = foot_velocity(&self.model, &kin, &vel, f);
                 if p[1] <= 0.0 && v[1] < 0.0 && self.t - self.liftoff_time[f] > LIFTOFF_GRACE {

@@ -151,7 +151,7 @@ pub struct Weights {
 impl Default for Weights {
     fn default() -> Self {
         Weights {
-            state: [1.0, 200.0, 300.0, 10.0, 10.0, 10.0, 10.0, 10.0, 5.0, 10.0, 0.5, 0.5, 0.5, 0.5],
+            state: [300.0, 200.0, 300.0, 10.0, 10.0, 10.0, 10.0, 10.0, 5.0, 10.0, 0.5, 0.5, 0.5, 0.5],
             input: [1e-3, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-4],
             foot_position: [200.0, 200.0],
             foot_velocity: [2.0, 2.0],
