@@ -6,6 +6,7 @@ use crate::dynamics::{crba, rnea_with};
 use crate::kinematics::{contact_jacobian, contact_jacobian_dot_times_v, forward_kinematics};
 use crate::linalg;
 use crate::model::{Model, NB, NJ, NQ};
+use crate::real::Real;
 
 /// Feet in contact.
 pub type ContactSet = [bool; 2];
@@ -21,16 +22,16 @@ pub struct ContactDynamics {
 
 /// The KKT system `[D -J^T; J 0] [y; lambda] = [rhs; c]` over the feet in `contact`; the rows of
 /// the feet not in contact are replaced by `lambda = 0`.
-fn solve_kkt(
-    d: &[[f64; NQ]; NQ],
-    jc: &[[f64; NQ]; 4],
-    rhs: &[f64; NQ],
-    c: &[f64; 4],
+fn solve_kkt<T: Real>(
+    d: &[[T; NQ]; NQ],
+    jc: &[[T; NQ]; 4],
+    rhs: &[T; NQ],
+    c: &[T; 4],
     contact: ContactSet,
-) -> Option<([f64; NQ], [f64; 4])> {
+) -> Option<([T; NQ], [T; 4])> {
     const K: usize = NQ + 4;
-    let mut a = [[0.0; K]; K];
-    let mut b = [0.0; K];
+    let mut a = [[T::zero(); K]; K];
+    let mut b = [T::zero(); K];
     for r in 0..NQ {
         a[r][..NQ].copy_from_slice(&d[r]);
         b[r] = rhs[r];
@@ -44,7 +45,7 @@ fn solve_kkt(
             }
             b[k] = c[row];
         } else {
-            a[k][k] = 1.0;
+            a[k][k] = T::cst(1.0);
         }
     }
     let s = linalg::solve(a, b)?;
@@ -86,21 +87,24 @@ pub fn constrained_forward_dynamics(
 }
 
 /// Eqs. 6-8 for the feet in `contact` after the impact (plastic, no slip): `D (qd+ - qd-) = J^T F`,
-/// `J qd+ = 0`. Returns `(qd+, F)`.
-pub fn impact(
+/// `J qd+ = 0`. Returns `(qd+, F)` with `F = (F_x0, F_z0, F_x1, F_z1)`, zero for feet not in
+/// `contact`. Generic, so that derivatives come from the same code.
+pub fn impact<T: Real>(
     model: &Model,
-    q: &[f64; NQ],
-    qd_minus: &[f64; NQ],
+    q: &[T; NQ],
+    qd_minus: &[T; NQ],
     contact: ContactSet,
-) -> Option<([f64; NQ], [f64; 4])> {
+) -> Option<([T; NQ], [T; 4])> {
     let kin = forward_kinematics(model, q);
     let d = crba(model, &kin);
     let jc = contact_jacobian(model, &kin);
-    let mut rhs = [0.0; NQ];
+    let mut rhs = [T::zero(); NQ];
     for r in 0..NQ {
-        rhs[r] = (0..NQ).map(|c| d[r][c] * qd_minus[c]).sum();
+        for c in 0..NQ {
+            rhs[r] += d[r][c] * qd_minus[c];
+        }
     }
-    solve_kkt(&d, &jc, &rhs, &[0.0; 4], contact)
+    solve_kkt(&d, &jc, &rhs, &[T::zero(); 4], contact)
 }
 
 #[cfg(test)]

@@ -9,10 +9,9 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::dual::Dual;
 use crate::dynamics::{self, crba, split_input, split_state, Composite};
-use crate::impact::{impact_map, Impact};
+use crate::impact::Impact;
 use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
-use crate::real::Real;
 
 /// State indices seeded by the structured derivatives (pitch, joints, and their rates).
 pub const SEEDED_STATES: [usize; 10] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
@@ -209,20 +208,28 @@ pub fn impact_map_jacobian(
     qd_minus: &[f64; NQ],
     foot: usize,
 ) -> Option<(Impact<f64>, SMatrix<f64, NQ, NX>)> {
+    let (qd_plus, f, jac) = impact_jacobian(model, q, qd_minus, [foot == 0, foot == 1])?;
+    Some((Impact { qd_plus, impulse: [f[2 * foot], f[2 * foot + 1]] }, jac))
+}
+
+/// The impact of eqs. 6-8 for the feet in `contact` after it ([`crate::contact::impact`]) with
+/// its Jacobian d qd^+ / d (q, qd^-): returns `(qd+, F, jacobian)`.
+pub fn impact_jacobian(
+    model: &Model,
+    q: &[f64; NQ],
+    qd_minus: &[f64; NQ],
+    contact: crate::contact::ContactSet,
+) -> Option<([f64; NQ], [f64; 4], SMatrix<f64, NQ, NX>)> {
     let qd_: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(q[i], i));
     let vd: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(qd_minus[i], NQ + i));
-    let imp = impact_map(model, &qd_, &vd, foot)?;
+    let (qd_plus, f) = crate::contact::impact(model, &qd_, &vd, contact)?;
     let mut jac = SMatrix::<f64, NQ, NX>::zeros();
     for r in 0..NQ {
         for c in 0..NX {
-            jac[(r, c)] = imp.qd_plus[r].eps[c];
+            jac[(r, c)] = qd_plus[r].eps[c];
         }
     }
-    let val = Impact {
-        qd_plus: core::array::from_fn(|i| imp.qd_plus[i].re()),
-        impulse: [imp.impulse[0].re(), imp.impulse[1].re()],
-    };
-    Some((val, jac))
+    Some((qd_plus.map(|v| v.re), f.map(|v| v.re), jac))
 }
 
 /// Jacobian of any generic map `R^NX x R^NU -> R^M` by full forward-mode AD (all 22 directions).

@@ -1,9 +1,6 @@
 //! The impact map of eqs. 6-8 (plastic, no-slip impact of a point foot) and the leg relabelling
 //! used by symmetric gaits.
 
-use crate::dynamics::crba;
-use crate::kinematics::{foot_jacobian, forward_kinematics};
-use crate::linalg;
 use crate::model::{Model, NB, NQ, NX};
 use crate::real::Real;
 
@@ -17,27 +14,13 @@ pub struct Impact<T> {
 }
 
 /// Eqs. 6-8: foot `foot` strikes the ground at configuration `q` with velocity `qd_minus`; the other
-/// foot leaves the ground. Solves `D (qd+ - qd-) = J^T F`, `J qd+ = 0` as one KKT system.
+/// foot leaves the ground. Solves `D (qd+ - qd-) = J^T F`, `J qd+ = 0` as one KKT system
+/// ([`crate::contact::impact`] with that foot alone in contact).
 /// `None` when the KKT matrix is singular (a degenerate configuration) or the data are not finite.
 pub fn impact_map<T: Real>(model: &Model, q: &[T; NQ], qd_minus: &[T; NQ], foot: usize) -> Option<Impact<T>> {
-    let kin = forward_kinematics(model, q);
-    let d = crba(model, &kin);
-    let j = foot_jacobian(model, &kin, foot);
-    const K: usize = NQ + 2;
-    let mut a = [[T::zero(); K]; K];
-    let mut b = [T::zero(); K];
-    for r in 0..NQ {
-        for c in 0..NQ {
-            a[r][c] = d[r][c];
-            b[r] += d[r][c] * qd_minus[c];
-        }
-        a[r][NQ] = -j[0][r];
-        a[r][NQ + 1] = -j[1][r];
-        a[NQ][r] = j[0][r];
-        a[NQ + 1][r] = j[1][r];
-    }
-    let s = linalg::solve(a, b)?;
-    Some(Impact { qd_plus: core::array::from_fn(|i| s[i]), impulse: [s[NQ], s[NQ + 1]] })
+    let contact = [foot == 0, foot == 1];
+    let (qd_plus, f) = crate::contact::impact(model, q, qd_minus, contact)?;
+    Some(Impact { qd_plus, impulse: [f[2 * foot], f[2 * foot + 1]] })
 }
 
 /// Leg relabelling for symmetric gaits: swap legs 0 and 1 (joints and their velocities); the base

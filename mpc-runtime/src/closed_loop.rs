@@ -66,8 +66,12 @@ pub struct ClosedLoopResult {
     pub footholds: Vec<(f64, usize, f64)>,
     /// Smallest stance normal force, N.
     pub min_normal_force: f64,
+    /// When, and on which foot.
+    pub min_normal_force_at: (f64, usize),
     /// Largest |f_x| / f_z on a loaded stance foot.
     pub max_friction_ratio: f64,
+    /// Stance feet that lifted off before the schedule because the ground would have pulled.
+    pub early_liftoffs: usize,
     /// Largest dynamics defect of any plan.
     pub max_defect: f64,
     /// Largest equality residual of any plan.
@@ -100,7 +104,6 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
     let mut plan: Option<std::sync::Arc<crate::plan::Plan>> = None;
     let mut changes = cfg.mode_changes.iter().peekable();
     let mut total_solve = 0.0;
-    let mut was_scheduled = mpc.schedule().contact_at(sim.t);
     let mut touchdowns_at_last_solve = sim.touchdowns;
     let mut clean_solves = 0usize;
     for i in 0..steps {
@@ -148,22 +151,13 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
         for v in &tt.total {
             res.peak_torque = res.peak_torque.max(v.abs());
         }
-        // Lift-off happens at the schedule's stance-to-swing switches; touchdown is physical.
-        let scheduled = mpc.schedule().contact_at(t);
-        let mut allowed = [true; 2];
-        for f in 0..2 {
-            if was_scheduled[f] && !scheduled[f] {
-                allowed[f] = false;
-            }
-        }
-        was_scheduled = scheduled;
         if i % cfg.record_every.max(1) == 0 {
             res.t.push(t);
             res.x.push(x);
             res.tau.push(tt.total);
         }
-        let may_land = mpc.schedule().contact_at(t + cfg.control_dt);
-        match sim.step(&tt.total, cfg.control_dt, allowed, may_land) {
+        let (now, after) = (mpc.schedule().contact_at(t), mpc.schedule().contact_at(t + cfg.control_dt));
+        match sim.step(&tt.total, cfg.control_dt, now, after) {
             Ok(()) => {}
             Err(SimError::Fell { t }) => {
                 res.fell_at = Some(t);
@@ -180,6 +174,8 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
     res.mean_solve_time = if res.solves > 0 { total_solve / res.solves as f64 } else { 0.0 };
     res.footholds = sim.footholds.clone();
     res.min_normal_force = sim.min_normal_force;
+    res.min_normal_force_at = sim.min_normal_force_at;
     res.max_friction_ratio = sim.max_friction_ratio;
+    res.early_liftoffs = sim.early_liftoffs;
     res
 }

@@ -25,6 +25,7 @@ pub use plan::{Plan, PlanSlot};
 pub use reference::{HeuristicReference, NodeReference, Reference};
 pub use schedule::{ContactSchedule, Mode};
 pub use settings::MpcSettings;
+pub mod bench;
 pub mod closed_loop;
 pub mod nominal;
 pub mod runner;

@@ -19,6 +19,9 @@ use crate::stats::SolveStats;
 use crate::terminal::lqr_terminal_matrix;
 use crate::terms::standard_terms;
 
+/// Shortest shooting interval the event-aligned grid makes, s.
+const MIN_INTERVAL: f64 = 1e-3;
+
 /// Nominal knee angle of the stance used for the LQR terminal cost and the lumped-mass model.
 pub const NOMINAL_KNEE: f64 = 0.5;
 
@@ -80,6 +83,7 @@ impl Mpc {
             equalities,
             terminal,
             nodes: Vec::with_capacity(n + 1),
+            impacts: settings.impact_map,
         };
         let sqp = SqpSolver::new(n, settings.sqp.clone(), settings.qp_solver);
         Ok(Mpc {
@@ -117,17 +121,25 @@ impl Mpc {
 
     /// Change the locomotion mode at time `t` (takes effect at the end of the current phase).
     pub fn set_mode(&mut self, mode: Mode, t: f64) {
+        let mut mode = mode;
         if let Mode::Walk { speed, .. } = mode {
             self.reference.set_speed(speed);
+            if let Some(d) = self.reference.step_duration(&mode) {
+                mode = Mode::Walk { speed, step_duration: d };
+            }
         } else {
             self.reference.set_speed(0.0);
         }
         self.schedule.set_mode(mode, t);
     }
 
-    /// Change the commanded speed without changing the contact pattern.
-    pub fn set_speed(&mut self, speed: f64) {
-        self.reference.set_speed(speed);
+    /// Change the commanded speed (while walking, the step duration follows the reference's).
+    pub fn set_speed(&mut self, speed: f64, t: f64) {
+        if let Mode::Walk { step_duration, .. } = self.schedule.mode() {
+            self.set_mode(Mode::Walk { speed, step_duration }, t);
+        } else {
+            self.reference.set_speed(speed);
+        }
     }
 
     /// The last successful plan.
@@ -135,14 +147,13 @@ impl Mpc {
         self.last_plan.as_ref()
     }
 
-    fn warm_start(&mut self, t0: f64, x0: &[f64; NX]) {
+    fn warm_start(&mut self, x0: &[f64; NX]) {
         let n = self.sqp.horizon();
-        let dt = self.settings.dt;
         match (&self.last_plan, self.initialized) {
             (Some(p), true) => {
                 let p = p.clone();
                 for k in 0..=n {
-                    let s = p.sample(t0 + k as f64 * dt);
+                    let s = p.sample(self.ocp.nodes[k].t);
                     self.sqp.xs[k] = SVector::from_column_slice(&s.x);
                     if k < n {
                         self.sqp.us[k] = SVector::from_column_slice(&s.u);
@@ -181,16 +192,23 @@ impl Mpc {
         self.schedule.extend(t0 + (n as f64 + 2.0) * dt);
         self.schedule.forget_before(t0 - 1.0);
         self.reference.update(t0, x0, &self.schedule);
+        // The time grid: steps of dt, cut at every contact switch so that touchdowns and
+        // lift-offs fall exactly on nodes (N stays fixed; the horizon ends up to one dt early).
         self.ocp.nodes.clear();
+        let mut t = t0;
         for k in 0..=n {
-            let t = t0 + k as f64 * dt;
             self.ocp.nodes.push(NodeSetup {
                 t,
                 contact: self.schedule.contact_at(t),
                 reference: self.reference.evaluate(t, &self.schedule),
             });
+            if k < n {
+                let next = t + dt;
+                let switch = self.schedule.next_switch_after(t);
+                t = if switch < next - MIN_INTERVAL { switch } else { next };
+            }
         }
-        self.warm_start(t0, x0);
+        self.warm_start(x0);
         let x0v = SVector::from_column_slice(x0);
         let mut stats = match self.sqp.solve(&self.ocp, &x0v) {
             Ok(s) => s,
@@ -205,6 +223,7 @@ impl Mpc {
         let plan = Arc::new(Plan {
             t0,
             dt,
+            times: self.ocp.nodes.iter().map(|n| n.t).collect(),
             x: self.sqp.xs.iter().map(|v| core::array::from_fn(|i| v[i])).collect(),
             u: self.sqp.us.iter().map(|v| core::array::from_fn(|i| v[i])).collect(),
             gains: self.sqp.gains.clone(),

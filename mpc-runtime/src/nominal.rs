@@ -28,8 +28,16 @@ pub struct NominalSim {
     pub footholds: Vec<(f64, usize, f64)>,
     /// Smallest normal force seen on a stance foot (a negative value means the ground pulled).
     pub min_normal_force: f64,
-    /// Largest |f_x| / f_z seen on a stance foot with f_z > 1 N.
+    /// Largest |f_x| / f_z seen on a loaded stance foot (f_z above 10 % of the weight).
     pub max_friction_ratio: f64,
+    /// Stance feet released because the ground would have had to pull (unilateral contact).
+    pub early_liftoffs: usize,
+    /// When, and on which foot, the largest friction ratio occurred.
+    pub max_friction_ratio_at: (f64, usize),
+    /// Foot-steps (per foot and control step) with a loaded stance foot.
+    pub loaded_steps: usize,
+    /// Of those, the ones where |f_x| exceeded 0.6 f_z (a real foot would slip).
+    pub friction_violations: usize,
     liftoff_time: [f64; 2],
     /// When and on which foot the smallest normal force occurred.
     pub min_normal_force_at: (f64, usize),
@@ -38,6 +46,9 @@ pub struct NominalSim {
 /// A swing foot below the ground within this time after lift-off is taken as still leaving it
 /// (a plan lifts a foot with zero initial vertical speed), not as a touchdown.
 const LIFTOFF_GRACE: f64 = 0.03;
+
+/// A stance foot counts as loaded above this normal force, N (about 10 % of the weight).
+const LOADED: f64 = 20.0;
 
 /// Why the simulation cannot go on.
 #[derive(Clone, Debug, PartialEq)]
@@ -69,6 +80,10 @@ impl NominalSim {
             footholds: Vec::new(),
             min_normal_force: f64::INFINITY,
             max_friction_ratio: 0.0,
+            early_liftoffs: 0,
+            max_friction_ratio_at: (0.0, 0),
+            loaded_steps: 0,
+            friction_violations: 0,
             liftoff_time: [f64::NEG_INFINITY; 2],
             min_normal_force_at: (0.0, 0),
         }
@@ -79,26 +94,42 @@ impl NominalSim {
         core::array::from_fn(|i| if i < NQ { self.q[i] } else { self.qd[i - NQ] })
     }
 
-    /// Advance by `dt` under joint torques `tau`; feet not in `allowed` are released first, and
-    /// only feet in `may_land` can touch down (the schedule's stance feet, a few ms ahead: a
-    /// nominal test checks the MPC against its own contact schedule; a swing foot that dips
-    /// below the ground earlier passes through).
-    pub fn step(
-        &mut self,
-        tau: &[f64; NJ],
-        dt: f64,
-        allowed: ContactSet,
-        may_land: ContactSet,
-    ) -> Result<(), SimError> {
+    /// Advance by `dt` under joint torques `tau`, following the controller's contact schedule:
+    /// a foot not in `now` (the schedule at the start of the step) lifts off before the step; a
+    /// foot in `after` (the schedule at its end) touches down when it reaches the ground moving
+    /// down, with the impact map for the feet in contact after the step. A nominal test checks
+    /// the MPC against its own contact schedule: a swing foot that dips below the ground earlier
+    /// passes through.
+    pub fn step(&mut self, tau: &[f64; NJ], dt: f64, now: ContactSet, after: ContactSet) -> Result<(), SimError> {
         for f in 0..2 {
-            if self.contact[f] && !allowed[f] {
+            if self.contact[f] && !now[f] {
                 self.contact[f] = false;
                 self.liftoff_time[f] = self.t;
             }
         }
-        let cd =
+        let mut cd =
             constrained_forward_dynamics(&self.model, &self.q, &self.qd, tau, self.contact, &self.anchors, 400.0, 40.0)
                 .ok_or(SimError::Singular)?;
+        // Unilateral contact: a foot the ground would have to pull on lifts off.
+        let pulled: Vec<usize> = (0..2).filter(|&f| self.contact[f] && cd.lambda[2 * f + 1] < 0.0).collect();
+        if !pulled.is_empty() {
+            for &f in &pulled {
+                self.contact[f] = false;
+                self.liftoff_time[f] = self.t;
+                self.early_liftoffs += 1;
+            }
+            cd = constrained_forward_dynamics(
+                &self.model,
+                &self.q,
+                &self.qd,
+                tau,
+                self.contact,
+                &self.anchors,
+                400.0,
+                40.0,
+            )
+            .ok_or(SimError::Singular)?;
+        }
         self.lambda = cd.lambda;
         for f in 0..2 {
             if self.contact[f] {
@@ -107,8 +138,15 @@ impl NominalSim {
                     self.min_normal_force = fz;
                     self.min_normal_force_at = (self.t, f);
                 }
-                if fz > 1.0 {
-                    self.max_friction_ratio = self.max_friction_ratio.max(fx.abs() / fz);
+                if fz > LOADED {
+                    self.loaded_steps += 1;
+                    if fx.abs() > 0.6 * fz {
+                        self.friction_violations += 1;
+                    }
+                }
+                if fz > LOADED && fx.abs() / fz > self.max_friction_ratio {
+                    self.max_friction_ratio = fx.abs() / fz;
+                    self.max_friction_ratio_at = (self.t, f);
                 }
             }
         }
@@ -120,12 +158,18 @@ impl NominalSim {
         if !self.q.iter().chain(&self.qd).all(|v| v.is_finite()) {
             return Err(SimError::Singular);
         }
-        // Touchdown of a swing foot.
+        // Lift-off at the end of the step, then touchdown of a swing foot.
+        for f in 0..2 {
+            if self.contact[f] && !after[f] {
+                self.contact[f] = false;
+                self.liftoff_time[f] = self.t;
+            }
+        }
         let kin = forward_kinematics(&self.model, &self.q);
         let vel = forward_velocities(&self.model, &kin, &self.qd);
         let mut new_contact = self.contact;
         for f in 0..2 {
-            if !self.contact[f] && may_land[f] {
+            if !self.contact[f] && after[f] {
                 let p = foot_position(&kin, f);
                 let v = foot_velocity(&self.model, &kin, &vel, f);
                 if p[1] <= 0.0 && v[1] < 0.0 && self.t - self.liftoff_time[f] > LIFTOFF_GRACE {

@@ -15,8 +15,10 @@ use crate::stats::SolveStats;
 pub struct Plan {
     /// Time of node 0 (the measured state's time), s.
     pub t0: f64,
-    /// Shooting interval, s.
+    /// Nominal shooting interval, s.
     pub dt: f64,
+    /// Node times t_0..t_N (intervals are cut at contact switches).
+    pub times: Vec<f64>,
     /// States x_0..x_N.
     pub x: Vec<[f64; NX]>,
     /// Inputs u_0..u_{N-1} (eq. 15).
@@ -52,15 +54,16 @@ impl Plan {
 
     /// End time of the plan.
     pub fn end_time(&self) -> f64 {
-        self.t0 + self.dt * self.horizon() as f64
+        self.times[self.horizon()]
     }
 
     /// Interpolate at `t` (clamped to the plan): states and inputs linearly between nodes.
     pub fn sample(&self, t: f64) -> PlanSample {
         let n = self.horizon();
-        let s = ((t - self.t0) / self.dt).clamp(0.0, n as f64);
-        let k = (s.floor() as usize).min(n - 1);
-        let a = s - k as f64;
+        let ts = &self.times;
+        // Interval k with t_k <= t < t_{k+1} (clamped to the plan).
+        let k = ts.partition_point(|&tk| tk <= t).saturating_sub(1).min(n - 1);
+        let a = ((t - ts[k]) / (ts[k + 1] - ts[k])).clamp(0.0, 1.0);
         let x = core::array::from_fn(|i| (1.0 - a) * self.x[k][i] + a * self.x[k + 1][i]);
         let u = if k + 1 < n {
             core::array::from_fn(|i| (1.0 - a) * self.u[k][i] + a * self.u[k + 1][i])

@@ -8,7 +8,10 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use models::derivatives::{linearize_mpc_dynamics, node_kinematics, DynamicsLinearization, NodeKinematics};
+use models::contact::impact;
+use models::derivatives::{
+    impact_jacobian, linearize_mpc_dynamics, node_kinematics, DynamicsLinearization, NodeKinematics,
+};
 use models::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NJ, NQ, NU, NX};
 
@@ -237,7 +240,7 @@ pub struct TerminalQuadratic {
 pub struct BipedOcp {
     /// The planning model (whole-body, or lumped-mass).
     pub model: Model,
-    /// Shooting interval, s.
+    /// Nominal shooting interval, s (intervals are cut at contact switches; see `nodes`).
     pub dt: f64,
     /// Stage costs (eq. 17 and the barrier penalties of the soft constraints).
     pub costs: Vec<Box<dyn StageCost>>,
@@ -247,6 +250,9 @@ pub struct BipedOcp {
     pub terminal: Option<TerminalQuadratic>,
     /// Node set-up (times, contacts, references) of the current solve; N + 1 entries.
     pub nodes: Vec<NodeSetup>,
+    /// Model touchdowns by the impact map of eqs. 6-8 (the paper used the identity and let eq. 20
+    /// damp the foot velocity; its future work).
+    pub impacts: bool,
 }
 
 /// The discrete dynamics: semi-implicit Euler of eq. 16 over `dt`,
@@ -263,6 +269,22 @@ pub fn discrete_successor(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX]
 }
 
 impl BipedOcp {
+    /// Length of interval `k`.
+    #[inline]
+    pub fn interval(&self, k: usize) -> f64 {
+        self.nodes[k + 1].t - self.nodes[k].t
+    }
+
+    /// The contact set after interval `k` when a foot touches down at its end (the impact map
+    /// applies then), if the problem models impacts.
+    fn touchdown_after(&self, k: usize) -> Option<Contact> {
+        if !self.impacts {
+            return None;
+        }
+        let (a, b) = (self.nodes[k].contact, self.nodes.get(k + 1)?.contact);
+        ((!a[0] && b[0]) || (!a[1] && b[1])).then_some(b)
+    }
+
     fn node_cost(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
         let mut c = 0.0;
         for term in &self.costs {
@@ -289,11 +311,27 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let ua: [f64; NU] = core::array::from_fn(|i| u[i]);
         let node = Node::linearized(&self.model, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
         let jac = node.jac.as_ref().expect("linearized node");
-        let dt = self.dt;
+        let dt = self.interval(k);
         let (ad, bd) = crate::terminal::discretize(&jac.lin.a, &jac.lin.b, dt);
         stage.A = ad;
         stage.B = bd;
-        let succ = discrete_successor(&xa, &node.xdot, dt);
+        let mut succ = discrete_successor(&xa, &node.xdot, dt);
+        if let Some(contact) = self.touchdown_after(k) {
+            // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.
+            let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
+            let v: [f64; NQ] = core::array::from_fn(|i| succ[NQ + i]);
+            if let Some((v_plus, _, jv)) = impact_jacobian(&self.model, &q, &v, contact) {
+                let mut jd = SMatrix::<f64, NX, NX>::identity();
+                for r in 0..NQ {
+                    for c in 0..NX {
+                        jd[(NQ + r, c)] = jv[(r, c)];
+                    }
+                }
+                stage.A = jd * stage.A;
+                stage.B = jd * stage.B;
+                succ[NQ..].copy_from_slice(&v_plus);
+            }
+        }
         stage.b = SVector::from_column_slice(&succ);
         stage.Q.fill(0.0);
         stage.S.fill(0.0);
@@ -323,8 +361,16 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let node = Node::evaluated(&self.model, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
         let cost = self.node_cost(&node, None);
         let viol: f64 = self.equalities.iter().map(|e| e.apply(&node, None)).sum();
-        let succ = discrete_successor(&xa, &node.xdot, self.dt);
-        (SVector::from_column_slice(&succ), NodeValue { cost: cost * self.dt, eq_violation: viol })
+        let dt = self.interval(k);
+        let mut succ = discrete_successor(&xa, &node.xdot, dt);
+        if let Some(contact) = self.touchdown_after(k) {
+            let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
+            let v: [f64; NQ] = core::array::from_fn(|i| succ[NQ + i]);
+            if let Some((v_plus, _)) = impact(&self.model, &q, &v, contact) {
+                succ[NQ..].copy_from_slice(&v_plus);
+            }
+        }
+        (SVector::from_column_slice(&succ), NodeValue { cost: cost * dt, eq_violation: viol })
     }
 
     fn linearize_terminal(

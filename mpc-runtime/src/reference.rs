@@ -9,7 +9,7 @@
 
 use models::{Model, NB, NJ, NQ, NX};
 
-use crate::schedule::ContactSchedule;
+use crate::schedule::{ContactSchedule, Mode};
 
 /// The references at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,6 +48,10 @@ pub trait Reference: Send + Sync {
     fn speed(&self) -> f64;
     /// Change the commanded forward speed.
     fn set_speed(&mut self, speed: f64);
+    /// The step duration this reference needs for `mode` (an HZD gait fixes it), if any.
+    fn step_duration(&self, _mode: &Mode) -> Option<f64> {
+        None
+    }
 }
 
 /// The nominal joint configuration with both feet below the hip for a knee angle `knee`, and the
@@ -132,6 +136,11 @@ pub struct HeuristicReference {
     model: Model,
     /// Commanded forward speed, m/s.
     pub speed: f64,
+    /// The reference speed ramps towards the command at this acceleration, m/s^2 (a step in the
+    /// command would ask for an impossible first step).
+    pub max_acceleration: f64,
+    /// The reference speed at the anchor time (ramping towards `speed`).
+    ramp_speed: f64,
     /// Nominal joint configuration.
     pub joints: [f64; NJ],
     /// Nominal hip height, m.
@@ -159,6 +168,8 @@ impl HeuristicReference {
         HeuristicReference {
             model: model.clone(),
             speed,
+            max_acceleration: 1.0,
+            ramp_speed: speed,
             joints,
             height,
             swing_height,
@@ -178,8 +189,20 @@ impl HeuristicReference {
         self
     }
 
+    /// Reference speed at `t`: from `ramp_speed` at the anchor time towards `speed`.
+    fn base_speed(&self, t: f64) -> f64 {
+        let dv = self.speed - self.ramp_speed;
+        let reach = self.max_acceleration * (t - self.anchor_t).max(0.0);
+        self.ramp_speed + dv.signum() * reach.min(dv.abs())
+    }
+
     fn base_x(&self, t: f64) -> f64 {
-        self.anchor_x + self.speed * (t - self.anchor_t)
+        let tau = (t - self.anchor_t).max(0.0);
+        let dv = self.speed - self.ramp_speed;
+        let t_ramp = if self.max_acceleration > 0.0 { dv.abs() / self.max_acceleration } else { 0.0 };
+        let a = if t_ramp > 0.0 { dv / t_ramp } else { 0.0 };
+        let tr = tau.min(t_ramp);
+        self.anchor_x + self.ramp_speed * tr + 0.5 * a * tr * tr + self.speed * (tau - tr)
     }
 
     /// Foothold of the stance interval (a, b): below the hip at mid-interval, plus the speed
@@ -209,6 +232,7 @@ impl Reference for HeuristicReference {
         } else {
             self.anchor_x = expected;
         }
+        self.ramp_speed = self.base_speed(t0);
         self.anchor_t = t0;
         self.measured_speed = if x0[NQ].is_finite() { x0[NQ] } else { self.speed };
     }
@@ -218,7 +242,7 @@ impl Reference for HeuristicReference {
         r.x[0] = self.base_x(t);
         r.x[1] = self.height;
         r.x[NB..NQ].copy_from_slice(&self.joints);
-        r.x[NQ] = self.speed;
+        r.x[NQ] = self.base_speed(t);
         let contact = schedule.contact_at(t);
         r.u[NJ..].copy_from_slice(&weight_split(&self.model, contact));
         for leg in 0..2 {
@@ -252,8 +276,7 @@ impl Reference for HeuristicReference {
     }
 
     fn set_speed(&mut self, speed: f64) {
-        // Keep the commanded base position continuous across the change.
-        self.anchor_x = self.base_x(self.anchor_t);
+        // The reference speed ramps from where it is; position stays continuous.
         self.speed = speed;
     }
 }
@@ -261,7 +284,6 @@ impl Reference for HeuristicReference {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schedule::Mode;
     use models::kinematics::{foot_position, forward_kinematics};
 
     #[test]

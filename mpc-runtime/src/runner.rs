@@ -79,7 +79,7 @@ impl MpcThread {
                     for c in commands {
                         match c {
                             MpcCommand::SetMode(m) => mpc.set_mode(m, t),
-                            MpcCommand::SetSpeed(v) => mpc.set_speed(v),
+                            MpcCommand::SetSpeed(v) => mpc.set_speed(v, t),
                         }
                     }
                     match mpc.solve(t, &x) {

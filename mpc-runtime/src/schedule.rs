@@ -160,6 +160,17 @@ impl ContactSchedule {
         self.phases[self.phase_index(t)]
     }
 
+    /// The first contact switch strictly after `t` (the end of the phase containing `t`).
+    pub fn next_switch_after(&self, t: f64) -> f64 {
+        let i = self.phase_index(t);
+        let p = self.phases[i];
+        if p.end > t {
+            p.end
+        } else {
+            f64::INFINITY
+        }
+    }
+
     /// Contact at time `t`.
     pub fn contact_at(&self, t: f64) -> Contact {
         self.phase_at(t).contact

@@ -23,6 +23,9 @@ pub struct MpcSettings {
     pub qp_solver: QpSolverKind,
     /// Whole-body or lumped-mass planning model (the paper's comparison).
     pub model_variant: ModelVariant,
+    /// Predict touchdowns with the impact map of eqs. 6-8 (true, our default) or with the
+    /// identity as in the paper (false).
+    pub impact_map: bool,
 }
 
 impl Default for MpcSettings {
@@ -36,6 +39,7 @@ impl Default for MpcSettings {
             terminal: TerminalCost::Lqr { rho: 1.0 },
             qp_solver: QpSolverKind::Riccati,
             model_variant: ModelVariant::WholeBody,
+            impact_map: true,
         }
     }
 }

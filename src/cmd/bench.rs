@@ -18,12 +18,27 @@ pub enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Table I: MPC planning frequency while walking (0.5 m/s, heuristic reference, 15 ms
+    /// intervals), warm-started receding-horizon solves, 10 SQP iterations per solve and until
+    /// converged, at horizons 2.0, 1.0, 0.5, 0.2 s.
+    Mpc {
+        /// Horizons to run, s.
+        #[arg(long, value_delimiter = ',', default_values_t = [2.0, 1.0, 0.5, 0.2])]
+        horizons: Vec<f64>,
+        /// Simulated walking time timed per horizon, s (100 solves per second).
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Run `amber bench ...`.
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Model { seconds, json } => bench_model(seconds, json),
+        BenchCmd::Mpc { horizons, seconds, json } => bench_mpc(&horizons, seconds, json),
     }
 }
 
@@ -108,6 +123,52 @@ fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
     println!("{:<34} {:>12} {:>12}", "call", "median", "p95");
     for (n, t) in &results {
         println!("{:<34} {:>9.3} us {:>9.3} us", n, t.median_ns / 1e3, t.p95_ns / 1e3);
+    }
+    Ok(())
+}
+
+fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), String> {
+    if let Some(h) = horizons.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
+        return Err(format!("--horizons: {h} is not a positive horizon"));
+    }
+    let mut rows = Vec::new();
+    for &h in horizons {
+        for fixed in [true, false] {
+            let r = mpc_runtime::bench::run(h, fixed, seconds);
+            if !json {
+                eprintln!(
+                    "  horizon {h} s ({}): {:.0} Hz",
+                    if fixed { "10 iterations" } else { "converged" },
+                    r.frequency
+                );
+            }
+            rows.push(r);
+        }
+    }
+    if json {
+        println!("{}", serde_json::json!({"machine": machine(), "rows": rows}));
+        return Ok(());
+    }
+    println!("amber bench mpc  ({})", machine());
+    println!(
+        "{:>8} {:>4} {:>11} {:>9} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10}",
+        "horizon", "N", "iterations", "median", "p95", "Hz", "paper", "lin", "QP", "LS", "mean iter"
+    );
+    for r in &rows {
+        println!(
+            "{:>7.1}s {:>4} {:>11} {:>6.2} ms {:>6.2} ms {:>8.0} {:>8} {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>10.1}",
+            r.horizon,
+            r.intervals,
+            if r.fixed_iterations { "10" } else { "converged" },
+            r.median * 1e3,
+            r.p95 * 1e3,
+            r.frequency,
+            r.paper.map(|p| format!("{p:.0}")).unwrap_or_default(),
+            r.linearization * 1e3,
+            r.qp * 1e3,
+            r.line_search * 1e3,
+            r.mean_iterations
+        );
     }
     Ok(())
 }

@@ -16,7 +16,7 @@ pub enum ModelCmd {
 }
 
 /// Which model to load.
-#[derive(Args)]
+#[derive(Args, Clone)]
 pub struct ModelArgs {
     /// Robot description (URDF); default: the shipped models/amber3m.urdf.
     #[arg(long)]
