@@ -1,0 +1,227 @@
+//! The SQP and the MPC object: convergence and first-order optimality, robustness to bad input,
+//! the Clarabel option, the paper's variants, and the MPC thread.
+
+use std::time::{Duration, Instant};
+
+use nalgebra::{SMatrix, SVector};
+
+use models::Model;
+use mpc_runtime::problem::{NodeValue, ShootingProblem};
+use mpc_runtime::qp::{kkt_residual, QpError, Stage};
+use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::runner::{MpcCommand, MpcThread};
+use mpc_runtime::settings::{ModelVariant, QpSolverKind, SqpSettings, TerminalCost};
+use mpc_runtime::sqp::SqpSolver;
+use mpc_runtime::stats::Termination;
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcError, MpcSettings};
+
+fn standing(settings: MpcSettings) -> (Mpc, [f64; 14]) {
+    let model = Model::amber3m();
+    let (h, j) = (0.82, split_stance(&model, 0.1, 0.82).unwrap());
+    let mut x0 = nominal_stance(&model, 0.5, 0.0);
+    x0[1] = h;
+    x0[3..7].copy_from_slice(&j);
+    x0[7] = 0.1; // moving: the problem is not trivially at rest
+    let reference = HeuristicReference::new(&model, 0.0, 0.5, 0.08).with_posture(j, h);
+    let mpc = Mpc::new(&model, settings, Box::new(reference), ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0)).unwrap();
+    (mpc, x0)
+}
+
+fn walking(settings: MpcSettings) -> (Mpc, [f64; 14]) {
+    let model = Model::amber3m();
+    let mut x0 = nominal_stance(&model, 0.5, 0.0);
+    x0[7] = 0.4;
+    let reference = HeuristicReference::new(&model, 0.5, 0.5, 0.08);
+    let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
+    (Mpc::new(&model, settings, Box::new(reference), schedule).unwrap(), x0)
+}
+
+#[test]
+fn converged_solves_meet_the_constraints_and_first_order_conditions() {
+    for (name, make) in [("standing", standing as fn(MpcSettings) -> (Mpc, [f64; 14])), ("walking", walking)] {
+        let settings = MpcSettings {
+            horizon: 0.5,
+            sqp: SqpSettings { max_iterations: 60, step_tolerance: 1e-9, cost_tolerance: 1e-12, ..Default::default() },
+            ..Default::default()
+        };
+        let (mut mpc, x0) = make(settings);
+        let plan = mpc.solve(0.0, &x0).unwrap();
+        let s = plan.stats;
+        eprintln!(
+            "{name}: iterations {}, {:?}, max defect {:.1e}, max equality residual {:.1e}, last step {:.1e}",
+            s.iterations, s.termination, s.max_defect, s.max_equality, s.step_norm
+        );
+        assert!(s.max_defect < 1e-6, "defect {}", s.max_defect);
+        assert!(s.max_equality < 1e-6, "equality {}", s.max_equality);
+        // First-order optimality: the Gauss-Newton QP at the solution has a vanishing step (its
+        // KKT system is satisfied at dx = du = 0 up to this step), so the NLP's stationarity for
+        // the GN model holds to that accuracy. Standing converges fully; walking from a rough
+        // start (a foot in the air at rest) is still creeping after 60 iterations.
+        if name == "standing" {
+            assert_eq!(s.termination, Some(Termination::Converged));
+            assert!(s.step_norm < 1e-5, "step {}", s.step_norm);
+        } else {
+            assert!(s.step_norm < 1e-3, "step {}", s.step_norm);
+        }
+        assert!(plan.x[0] == x0, "the plan starts at the measured state");
+    }
+}
+
+#[test]
+fn bad_measurements_keep_the_last_good_plan_with_its_age() {
+    let (mut mpc, x0) = standing(MpcSettings { horizon: 0.3, ..Default::default() });
+    let good = mpc.solve(0.0, &x0).unwrap();
+    let mut bad = x0;
+    bad[9] = f64::NAN;
+    let f = mpc.solve(0.05, &bad).unwrap_err();
+    assert_eq!(f.error, MpcError::NonFiniteState { index: 9 });
+    assert_eq!(f.last_plan.as_ref().map(|p| p.seq), Some(good.seq));
+    assert!((f.age.unwrap() - 0.05).abs() < 1e-12);
+    bad[9] = f64::INFINITY;
+    assert!(mpc.solve(0.06, &bad).is_err());
+    // And it recovers with the next good measurement.
+    assert!(mpc.solve(0.07, &x0).is_ok());
+}
+
+#[test]
+fn clarabel_and_riccati_give_the_same_plan() {
+    let mk = |qp_solver| MpcSettings {
+        horizon: 0.2,
+        qp_solver,
+        sqp: SqpSettings { max_iterations: 3, fixed_iterations: true, ..Default::default() },
+        ..Default::default()
+    };
+    let (mut a, x0) = standing(mk(QpSolverKind::Riccati));
+    let (mut b, _) = standing(mk(QpSolverKind::Clarabel));
+    let (pa, pb) = (a.solve(0.0, &x0).unwrap(), b.solve(0.0, &x0).unwrap());
+    let mut worst: f64 = 0.0;
+    for k in 0..pa.horizon() {
+        for i in 0..8 {
+            worst = worst.max((pa.u[k][i] - pb.u[k][i]).abs() / (1.0 + pa.u[k][i].abs()));
+        }
+        for i in 0..14 {
+            worst = worst.max((pa.x[k][i] - pb.x[k][i]).abs() / (1.0 + pa.x[k][i].abs()));
+        }
+    }
+    eprintln!("Riccati vs Clarabel plan, worst relative difference {worst:.1e}");
+    assert!(worst < 1e-6, "{worst}");
+}
+
+#[test]
+fn the_papers_variants_run_from_the_same_code() {
+    for (variant, terminal) in [
+        (ModelVariant::WholeBody, TerminalCost::None),
+        (ModelVariant::WholeBody, TerminalCost::Lqr { rho: 1.0 }),
+        (ModelVariant::LumpedMass, TerminalCost::Lqr { rho: 1.0 }),
+    ] {
+        let sqp = SqpSettings { max_iterations: 40, ..Default::default() };
+        let (mut mpc, x0) =
+            walking(MpcSettings { horizon: 0.5, model_variant: variant, terminal, sqp, ..Default::default() });
+        let p = mpc.solve(0.0, &x0).unwrap();
+        assert!(p.stats.max_defect < 1e-4, "{variant:?} {terminal:?}: {:?}", p.stats);
+        if variant == ModelVariant::LumpedMass {
+            assert_eq!(mpc.planning_model().leg_mass(), 0.0);
+        }
+    }
+}
+
+/// A two-state problem with a non-convex input cost: the QP's reduced Hessian is indefinite.
+struct Indefinite;
+
+impl ShootingProblem<2, 1> for Indefinite {
+    fn horizon(&self) -> usize {
+        3
+    }
+    fn linearize_stage(&self, _k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>, st: &mut Stage<2, 1>) -> NodeValue {
+        st.A = SMatrix::identity();
+        st.B = SMatrix::from_column_slice(&[0.0, 1.0]);
+        st.b = x + st.B * u;
+        st.Q = SMatrix::identity();
+        st.R = SMatrix::from_element(-1.0);
+        NodeValue::default()
+    }
+    fn evaluate_stage(&self, _k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>) -> (SVector<f64, 2>, NodeValue) {
+        (x + SVector::from_column_slice(&[0.0, u[0]]), NodeValue { cost: f64::NAN, eq_violation: 0.0 })
+    }
+    fn linearize_terminal(&self, _x: &SVector<f64, 2>, h: &mut SMatrix<f64, 2, 2>, g: &mut SVector<f64, 2>) -> f64 {
+        *h = SMatrix::identity();
+        g.fill(0.0);
+        0.0
+    }
+    fn terminal_cost(&self, _x: &SVector<f64, 2>) -> f64 {
+        0.0
+    }
+}
+
+/// A well-posed problem whose nonlinear evaluation is broken (NaN cost): no step is acceptable.
+struct BrokenEvaluation;
+
+impl ShootingProblem<2, 1> for BrokenEvaluation {
+    fn horizon(&self) -> usize {
+        3
+    }
+    fn linearize_stage(&self, k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>, st: &mut Stage<2, 1>) -> NodeValue {
+        Indefinite.linearize_stage(k, x, u, st);
+        st.R = SMatrix::from_element(1.0);
+        st.q = SVector::from_column_slice(&[1.0, 1.0]);
+        NodeValue::default()
+    }
+    fn evaluate_stage(&self, k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>) -> (SVector<f64, 2>, NodeValue) {
+        Indefinite.evaluate_stage(k, x, u)
+    }
+    fn linearize_terminal(&self, x: &SVector<f64, 2>, h: &mut SMatrix<f64, 2, 2>, g: &mut SVector<f64, 2>) -> f64 {
+        Indefinite.linearize_terminal(x, h, g)
+    }
+    fn terminal_cost(&self, _x: &SVector<f64, 2>) -> f64 {
+        0.0
+    }
+}
+
+#[test]
+fn failed_factorizations_and_line_searches_are_typed_not_panics() {
+    let mut sqp = SqpSolver::<2, 1>::new(3, SqpSettings::default(), QpSolverKind::Riccati);
+    let x0 = SVector::from_column_slice(&[1.0, 0.0]);
+    match sqp.solve(&Indefinite, &x0) {
+        Err(MpcError::Qp(QpError::NotPositiveDefinite { .. })) => {}
+        other => panic!("expected a failed factorization, got {other:?}"),
+    }
+    let stats = sqp.solve(&BrokenEvaluation, &x0).unwrap();
+    assert_eq!(stats.termination, Some(Termination::LineSearchFailed));
+    assert_eq!(sqp.log[0].alpha, 0.0);
+    // The QP of the last iteration is consistent (its KKT residual is tiny).
+    let (qp, sol) = sqp.last_qp();
+    let r = kkt_residual(qp, sol);
+    assert!(r.stationarity < 1e-9 && r.dynamics < 1e-12, "{r:?}");
+}
+
+#[test]
+fn the_mpc_thread_publishes_plans_without_blocking_the_consumer() {
+    let (mpc, x0) = standing(MpcSettings { horizon: 0.5, ..Default::default() });
+    let thread = MpcThread::spawn(mpc, Some(100.0));
+    let start = Instant::now();
+    let mut worst_observe = Duration::ZERO;
+    let mut seen = Vec::new();
+    while start.elapsed() < Duration::from_millis(400) {
+        let t = start.elapsed().as_secs_f64();
+        let o = Instant::now();
+        thread.observe(t, &x0);
+        worst_observe = worst_observe.max(o.elapsed());
+        if let Some(p) = thread.latest_plan() {
+            if seen.last() != Some(&p.seq) {
+                seen.push(p.seq);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    thread.command(MpcCommand::SetMode(Mode::StepInPlace { step_duration: 0.35 }));
+    thread.observe(start.elapsed().as_secs_f64(), &x0); // commands apply before the next solve
+    std::thread::sleep(Duration::from_millis(50));
+    let stats = thread.stats();
+    let mpc = thread.stop().expect("the thread returns the MPC");
+    eprintln!("plans seen {}, solves {}, worst observe {:?}", seen.len(), stats.len(), worst_observe);
+    assert!(seen.len() >= 10, "plans {}", seen.len());
+    assert!(seen.windows(2).all(|w| w[0] < w[1]));
+    assert!(stats.len() >= seen.len());
+    assert!(worst_observe < Duration::from_millis(5), "observe blocked for {worst_observe:?}");
+    assert!(matches!(mpc.schedule().mode(), Mode::StepInPlace { .. }));
+}
