@@ -32,5 +32,8 @@ pub use model::{Model, ModelIdentity, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
 pub use real::Real;
 pub use urdf::ModelError;
 
+pub mod bezier;
+pub mod gait;
+pub mod hyperdual;
 #[cfg(test)]
 mod tests;

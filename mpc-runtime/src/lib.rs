@@ -27,6 +27,7 @@ pub use schedule::{ContactSchedule, Mode};
 pub use settings::MpcSettings;
 pub mod bench;
 pub mod closed_loop;
+pub mod hzd;
 pub mod nominal;
 pub mod runner;
 pub mod tracking;

@@ -26,6 +26,10 @@ pub struct NodeValue {
     pub cost: f64,
     /// L1 norm of the equality-constraint residual.
     pub eq_violation: f64,
+    /// L1 norm of the dynamics defect (filled by the solver).
+    pub defect_l1: f64,
+    /// Largest dynamics defect (filled by the solver).
+    pub defect_max: f64,
 }
 
 /// What the SQP needs from a problem: nothing here knows of robots.
@@ -351,7 +355,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         for e in &self.equalities {
             viol += e.apply(&node, Some(&mut stage.eq));
         }
-        NodeValue { cost: cost * dt, eq_violation: viol }.scaled_hessian(stage, dt)
+        NodeValue { cost: cost * dt, eq_violation: viol, ..Default::default() }.scaled_hessian(stage, dt)
     }
 
     fn evaluate_stage(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> (SVector<f64, NX>, NodeValue) {
@@ -370,7 +374,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
                 succ[NQ..].copy_from_slice(&v_plus);
             }
         }
-        (SVector::from_column_slice(&succ), NodeValue { cost: cost * dt, eq_violation: viol })
+        (SVector::from_column_slice(&succ), NodeValue { cost: cost * dt, eq_violation: viol, ..Default::default() })
     }
 
     fn linearize_terminal(

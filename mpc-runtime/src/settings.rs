@@ -119,6 +119,8 @@ pub struct SqpSettings {
     pub armijo: f64,
     /// Constraint violation below which only the cost decides (filter).
     pub violation_tolerance: f64,
+    /// Threads for the linearization and the line search (long horizons only).
+    pub threads: usize,
 }
 
 impl Default for SqpSettings {
@@ -132,6 +134,7 @@ impl Default for SqpSettings {
             min_step: 1e-3,
             armijo: 1e-4,
             violation_tolerance: 1e-6,
+            threads: std::thread::available_parallelism().map(|n| n.get().min(2)).unwrap_or(1),
         }
     }
 }

@@ -16,6 +16,41 @@ use crate::qp::{solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpSolut
 use crate::settings::{QpSolverKind, SqpSettings};
 use crate::stats::{SolveStats, Termination};
 
+/// Run `f(first_index, chunk)` over `items` split into `threads` contiguous chunks, the first on
+/// the calling thread and the others on scoped threads (no work is shared between chunks). Below
+/// [`PARALLEL_MIN`] items everything runs on the calling thread: a thread costs more than it saves.
+fn for_each_chunk<T: Send, F: Fn(usize, &mut [T]) + Sync>(items: &mut [T], threads: usize, f: F) {
+    let n = items.len();
+    if threads <= 1 || n < PARALLEL_MIN {
+        f(0, items);
+        return;
+    }
+    let per = n.div_ceil(threads);
+    std::thread::scope(|s| {
+        let mut rest = items;
+        let mut k0 = 0;
+        let mut first: Option<(usize, &mut [T])> = None;
+        while !rest.is_empty() {
+            let take = per.min(rest.len());
+            let (chunk, tail) = rest.split_at_mut(take);
+            if first.is_none() {
+                first = Some((k0, chunk));
+            } else {
+                let f = &f;
+                s.spawn(move || f(k0, chunk));
+            }
+            k0 += take;
+            rest = tail;
+        }
+        if let Some((k, c)) = first {
+            f(k, c);
+        }
+    });
+}
+
+/// Horizons shorter than this are linearized on one thread.
+pub const PARALLEL_MIN: usize = 40;
+
 /// The SQP solver and its trajectories (kept between solves for warm starts).
 pub struct SqpSolver<const NX: usize, const NU: usize> {
     /// Settings.
@@ -94,18 +129,26 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         xs: &[SVector<f64, NX>],
         us: &[SVector<f64, NU>],
         values: &mut [NodeValue],
+        threads: usize,
     ) -> Merit {
+        // Per node: (value, L1 defect, inf-norm defect), computed in parallel chunks.
+        for_each_chunk(values, threads, |k0, chunk| {
+            for (i, v) in chunk.iter_mut().enumerate() {
+                let k = k0 + i;
+                let (succ, val) = problem.evaluate_stage(k, &xs[k], &us[k]);
+                let defect = succ - xs[k + 1];
+                *v = val;
+                v.defect_l1 = defect.lp_norm(1);
+                v.defect_max = defect.amax();
+            }
+        });
         let mut m = Merit { cost: 0.0, violation: 0.0, max_defect: 0.0, max_equality: 0.0 };
-        let d0 = (x0 - xs[0]).lp_norm(1);
-        m.violation += d0;
+        m.violation += (x0 - xs[0]).lp_norm(1);
         m.max_defect = (x0 - xs[0]).amax();
-        for k in 0..us.len() {
-            let (succ, v) = problem.evaluate_stage(k, &xs[k], &us[k]);
-            values[k] = v;
-            let defect = succ - xs[k + 1];
+        for v in values.iter() {
             m.cost += v.cost;
-            m.violation += defect.lp_norm(1) + v.eq_violation;
-            m.max_defect = m.max_defect.max(defect.amax());
+            m.violation += v.defect_l1 + v.eq_violation;
+            m.max_defect = m.max_defect.max(v.defect_max);
             m.max_equality = m.max_equality.max(v.eq_violation);
         }
         m.cost += problem.terminal_cost(&xs[us.len()]);
@@ -126,17 +169,24 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         }
         let mut stats = SolveStats::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
-        let mut merit = Self::evaluate(problem, x0, &self.xs, &self.us, &mut self.values);
+        let threads = self.settings.threads;
+        let mut merit = Self::evaluate(problem, x0, &self.xs, &self.us, &mut self.values, threads);
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
         for it in 0..iterations {
             // 1. Linearize: dynamics, cost model, equalities.
             let t = Instant::now();
             let mut grad_dot_step_parts = 0.0;
-            for k in 0..n {
-                let st = &mut self.qp.stages[k];
-                problem.linearize_stage(k, &self.xs[k], &self.us[k], st);
-                st.b -= self.xs[k + 1];
+            {
+                let (xs, us) = (&self.xs, &self.us);
+                let threads = self.settings.threads;
+                for_each_chunk(&mut self.qp.stages, threads, |k0, chunk| {
+                    for (i, st) in chunk.iter_mut().enumerate() {
+                        let k = k0 + i;
+                        problem.linearize_stage(k, &xs[k], &us[k], st);
+                        st.b -= xs[k + 1];
+                    }
+                });
             }
             problem.linearize_terminal(&self.xs[n], &mut self.qp.Q_N, &mut self.qp.q_N);
             self.qp.dx0 = x0 - self.xs[0];
@@ -176,7 +226,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 for k in 0..n {
                     self.trial_u[k] = self.us[k] + self.sol.du[k] * alpha;
                 }
-                let trial = Self::evaluate(problem, x0, &self.trial_x, &self.trial_u, &mut self.values);
+                let trial = Self::evaluate(problem, x0, &self.trial_x, &self.trial_u, &mut self.values, threads);
                 let ok = if trial.violation < s.violation_tolerance && merit.violation < s.violation_tolerance {
                     trial.cost <= merit.cost + s.armijo * alpha * grad_dot_step_parts.min(0.0)
                 } else {

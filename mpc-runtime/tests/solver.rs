@@ -141,7 +141,7 @@ impl ShootingProblem<2, 1> for Indefinite {
         NodeValue::default()
     }
     fn evaluate_stage(&self, _k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>) -> (SVector<f64, 2>, NodeValue) {
-        (x + SVector::from_column_slice(&[0.0, u[0]]), NodeValue { cost: f64::NAN, eq_violation: 0.0 })
+        (x + SVector::from_column_slice(&[0.0, u[0]]), NodeValue { cost: f64::NAN, ..Default::default() })
     }
     fn linearize_terminal(&self, _x: &SVector<f64, 2>, h: &mut SMatrix<f64, 2, 2>, g: &mut SVector<f64, 2>) -> f64 {
         *h = SMatrix::identity();

@@ -1,0 +1,106 @@
+//! The HZD reference of Sec. III-C a: x_ref(t), u_ref(t) and the feet references rebuilt from a
+//! gait of the library (Bezier virtual constraints + sampled base trajectory, `models::gait`),
+//! aligned with the contact schedule: each single-support phase of the schedule is one step of the
+//! gait, with that phase's stance leg, anchored at the stance foot's actual position (the gait is
+//! defined relative to the stance foot; the MPC is free to place the feet elsewhere). Modes
+//! without a gait (standing, stepping in place when the library has no speed-0 gait) use the
+//! heuristic reference. A speed command picks the library's gait for that speed (a blend of the
+//! two neighbours between stored speeds) and the schedule's step duration follows it.
+
+use models::gait::{Gait, GaitLibrary};
+use models::kinematics::{foot_position, forward_kinematics};
+use models::{Model, NJ, NQ, NX};
+
+use crate::reference::{HeuristicReference, NodeReference, Reference};
+use crate::schedule::{ContactSchedule, Mode};
+
+/// The HZD reference.
+pub struct HzdReference {
+    model: Model,
+    library: GaitLibrary,
+    gait: Gait,
+    speed: f64,
+    fallback: HeuristicReference,
+    /// World x of the stance foot of the phase that contains the anchor time, and that phase.
+    anchor: Option<(f64, f64, usize)>,
+}
+
+impl HzdReference {
+    /// A reference from `library`, walking at `speed`, with `fallback` for modes without a gait.
+    pub fn new(model: &Model, library: GaitLibrary, speed: f64, fallback: HeuristicReference) -> Result<Self, String> {
+        let gait = library.gait_for_speed(speed).map_err(|e| e.to_string())?;
+        Ok(HzdReference { model: model.clone(), library, gait, speed, fallback, anchor: None })
+    }
+
+    /// The gait in use.
+    pub fn gait(&self) -> &Gait {
+        &self.gait
+    }
+
+    fn walking(schedule: &ContactSchedule) -> bool {
+        matches!(schedule.mode(), Mode::Walk { .. })
+    }
+}
+
+impl Reference for HzdReference {
+    fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
+        self.fallback.update(t0, x0, schedule);
+        let phase = schedule.phase_at(t0);
+        let single = phase.contact[0] != phase.contact[1];
+        if !single {
+            self.anchor = None;
+            return;
+        }
+        let leg = if phase.contact[0] { 0 } else { 1 };
+        // Keep the anchor for the whole phase: it is the stance foot, which does not move.
+        if let Some((_, start, l)) = self.anchor {
+            if start == phase.start && l == leg {
+                return;
+            }
+        }
+        let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
+        let p = foot_position(&forward_kinematics(&self.model, &q), leg);
+        self.anchor = Some((p[0], phase.start, leg));
+    }
+
+    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference {
+        let Some((foot_x, anchor_start, _)) = self.anchor.filter(|_| Self::walking(schedule)) else {
+            return self.fallback.evaluate(t, schedule);
+        };
+        let phase = schedule.phase_at(t);
+        if phase.contact[0] == phase.contact[1] {
+            return self.fallback.evaluate(t, schedule);
+        }
+        let leg = if phase.contact[0] { 0 } else { 1 };
+        // Steps between the anchored phase and this one.
+        let steps = ((phase.start - anchor_start) / self.gait.step_duration).round().max(0.0);
+        let x_offset = foot_x + steps * self.gait.step_length;
+        let g = self.gait.reference_with(&self.model, (t - phase.start).max(0.0), leg, x_offset);
+        let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
+        // The swing foot lands at ground height: keep the stance foot's reference on the ground.
+        r.foot_pos[leg][1] = 0.0;
+        let _ = NJ;
+        r
+    }
+
+    fn speed(&self) -> f64 {
+        self.speed
+    }
+
+    fn set_speed(&mut self, speed: f64) {
+        self.fallback.set_speed(speed);
+        if speed > 0.0 {
+            if let Ok(g) = self.library.gait_for_speed(speed) {
+                self.gait = g;
+            }
+        }
+        self.speed = speed;
+    }
+
+    fn step_duration(&self, mode: &Mode) -> Option<f64> {
+        match mode {
+            Mode::Walk { .. } => Some(self.gait.step_duration),
+            _ => None,
+        }
+    }
+}

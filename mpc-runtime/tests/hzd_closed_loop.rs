@@ -1,0 +1,97 @@
+//! Issue "mpc-runtime", nominal closed loop with the HZD reference: the MPC tracks a gait of the
+//! library (Sec. III-C a, terminal weight rho = 10) and walks at the gait's speed; stand and
+//! step-in-place use the heuristic reference (the library has no speed-0 gait).
+
+use models::gait::GaitLibrary;
+use models::Model;
+use mpc_runtime::closed_loop::{run_nominal, ClosedLoopConfig, ClosedLoopResult};
+use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::nominal::NominalSim;
+use mpc_runtime::settings::TerminalCost;
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+fn library(model: &Model) -> GaitLibrary {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../gaits/amber3m.json");
+    let path = std::env::var("AMBER_GAITS").map(std::path::PathBuf::from).unwrap_or(path);
+    GaitLibrary::load(&path, model).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn walk_hzd(horizon: f64, speed: f64, seconds: f64) -> (ClosedLoopResult, f64) {
+    let model = Model::amber3m();
+    let lib = library(&model);
+    let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
+    let reference = HzdReference::new(&model, lib, speed, fallback).expect("gait for the speed");
+    let gait = reference.gait().clone();
+    let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
+    let settings = MpcSettings { horizon, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
+    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
+    let mut sim = NominalSim::new(&model, &x0, [true, false]);
+    let cfg = ClosedLoopConfig { duration: seconds, ..Default::default() };
+    (run_nominal(&model, &mut mpc, &mut sim, &cfg), gait.step_duration)
+}
+
+fn check(horizon: f64) {
+    let speed = 0.5;
+    let (r, step) = walk_hzd(horizon, speed, 10.0);
+    let i = r.t.iter().position(|&t| t >= 4.0).unwrap();
+    let v = (r.x.last().unwrap()[0] - r.x[i][0]) / (r.t.last().unwrap() - r.t[i]);
+    eprintln!(
+        "HZD horizon {horizon}: fell {:?}, failures {}, speed {v:.3} (gait step {step:.3} s), mean solve {:.2} ms, peak torque {:.1}, min normal {:.1}, friction {:.2}, touchdowns {}",
+        r.fell_at, r.failures, r.mean_solve_time * 1e3, r.peak_torque, r.min_normal_force, r.max_friction_ratio, r.footholds.len()
+    );
+    for (t, f, x) in &r.footholds {
+        eprintln!("  touchdown t {t:.3} (phase {:.3}) foot {f} x {x:.3}", t / step);
+    }
+    assert_eq!(r.fell_at, None);
+    assert!((v - speed).abs() <= 0.1 * speed, "speed {v}");
+    assert!(r.early_liftoffs <= 2, "early lift-offs {}", r.early_liftoffs);
+}
+
+#[test]
+fn hzd_reference_walks_at_horizon_0_5() {
+    check(0.5);
+}
+
+#[test]
+fn hzd_reference_walks_at_horizon_1_0() {
+    check(1.0);
+}
+
+#[test]
+#[ignore = "diagnostic"]
+fn hzd_plan_diagnostic() {
+    let model = Model::amber3m();
+    let speed = 0.5;
+    let lib = library(&model);
+    let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
+    let reference = HzdReference::new(&model, lib, speed, fallback).unwrap();
+    let gait = reference.gait().clone();
+    let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
+    let settings = MpcSettings { horizon: 1.0, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
+    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).unwrap();
+    let p = mpc.solve(0.0, &x0).unwrap();
+    eprintln!("{:?}", p.stats);
+    for k in (0..p.horizon()).step_by(4) {
+        let t = k as f64 * p.dt;
+        let r = mpc.reference_at(t);
+        let q: [f64; 7] = core::array::from_fn(|i| p.x[k][i]);
+        let kin = models::kinematics::forward_kinematics(&model, &q);
+        let f1 = models::kinematics::foot_position(&kin, 1);
+        eprintln!(
+            "t {t:.3} c {:?} x {:.3}/{:.3} xd {:.3}/{:.3} pitch {:.3}/{:.3} foot1 {:.3},{:.3} / {:.3},{:.3}",
+            p.contact[k],
+            p.x[k][0],
+            r.x[0],
+            p.x[k][7],
+            r.x[7],
+            p.x[k][2],
+            r.x[2],
+            f1[0],
+            f1[1],
+            r.foot_pos[1][0],
+            r.foot_pos[1][1]
+        );
+    }
+}
