@@ -19,6 +19,10 @@ pub struct HzdReference {
     model: Model,
     library: GaitLibrary,
     gait: Gait,
+    /// A gait for a new speed, taking over with the phases that start at or after its time (set
+    /// at the end of the phase under way when the command arrives).
+    next: Option<(f64, Gait)>,
+    pending: Option<Gait>,
     speed: f64,
     fallback: HeuristicReference,
     /// World x of the stance foot of the phase that contains the anchor time, and that phase.
@@ -29,12 +33,29 @@ impl HzdReference {
     /// A reference from `library`, walking at `speed`, with `fallback` for modes without a gait.
     pub fn new(model: &Model, library: GaitLibrary, speed: f64, fallback: HeuristicReference) -> Result<Self, String> {
         let gait = library.gait_for_speed(speed).map_err(|e| e.to_string())?;
-        Ok(HzdReference { model: model.clone(), library, gait, speed, fallback, anchor: None })
+        Ok(HzdReference {
+            model: model.clone(),
+            library,
+            gait,
+            next: None,
+            pending: None,
+            speed,
+            fallback,
+            anchor: None,
+        })
     }
 
     /// The gait in use.
     pub fn gait(&self) -> &Gait {
         &self.gait
+    }
+
+    /// The gait for a single-support phase that starts at `start`.
+    fn gait_for_phase(&self, start: f64) -> &Gait {
+        match &self.next {
+            Some((t, g)) if start >= *t - 1e-9 => g,
+            _ => &self.gait,
+        }
     }
 
     fn walking(schedule: &ContactSchedule) -> bool {
@@ -46,6 +67,16 @@ impl Reference for HzdReference {
     fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
         self.fallback.update(t0, x0, schedule);
         let phase = schedule.phase_at(t0);
+        // A pending speed change takes over at the end of the phase under way; once that phase
+        // has begun, the new gait is the current one.
+        if let Some(g) = self.pending.take() {
+            self.next = Some((phase.end, g));
+        }
+        if let Some((t, _)) = &self.next {
+            if phase.start >= *t - 1e-9 {
+                self.gait = self.next.take().map(|n| n.1).expect("checked");
+            }
+        }
         let single = phase.contact[0] != phase.contact[1];
         if !single {
             self.anchor = None;
@@ -72,10 +103,16 @@ impl Reference for HzdReference {
             return self.fallback.evaluate(t, schedule);
         }
         let leg = if phase.contact[0] { 0 } else { 1 };
-        // Steps between the anchored phase and this one.
-        let steps = ((phase.start - anchor_start) / self.gait.step_duration).round().max(0.0);
-        let x_offset = foot_x + steps * self.gait.step_length;
-        let g = self.gait.reference_with(&self.model, (t - phase.start).max(0.0), leg, x_offset);
+        // The stance foot of this phase: the anchored foot plus the step length of every
+        // single-support phase in between (each with its own gait).
+        let mut x_offset = foot_x;
+        for p in schedule.phases() {
+            if p.start >= anchor_start - 1e-9 && p.start < phase.start - 1e-9 && p.contact[0] != p.contact[1] {
+                x_offset += self.gait_for_phase(p.start).step_length;
+            }
+        }
+        let gait = self.gait_for_phase(phase.start);
+        let g = gait.reference_with(&self.model, (t - phase.start).max(0.0), leg, x_offset);
         let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
         // The swing foot lands at ground height: keep the stance foot's reference on the ground.
         r.foot_pos[leg][1] = 0.0;
@@ -89,9 +126,9 @@ impl Reference for HzdReference {
 
     fn set_speed(&mut self, speed: f64) {
         self.fallback.set_speed(speed);
-        if speed > 0.0 {
+        if speed > 0.0 && (speed - self.speed).abs() > 1e-9 {
             if let Ok(g) = self.library.gait_for_speed(speed) {
-                self.gait = g;
+                self.pending = Some(g);
             }
         }
         self.speed = speed;
@@ -99,7 +136,9 @@ impl Reference for HzdReference {
 
     fn step_duration(&self, mode: &Mode) -> Option<f64> {
         match mode {
-            Mode::Walk { .. } => Some(self.gait.step_duration),
+            Mode::Walk { .. } => {
+                Some(self.pending.as_ref().or(self.next.as_ref().map(|n| &n.1)).unwrap_or(&self.gait).step_duration)
+            }
             _ => None,
         }
     }

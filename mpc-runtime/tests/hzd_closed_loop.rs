@@ -95,3 +95,44 @@ fn hzd_plan_diagnostic() {
         );
     }
 }
+
+/// Issue "One pipeline": speed changes 0.3 -> 0.7 -> 0.4 m/s while walking, the HZD reference
+/// following by interpolating between the library's neighbouring gaits (nominal model here; the
+/// MuJoCo run is the driver's).
+#[test]
+fn hzd_reference_follows_speed_changes() {
+    let model = Model::amber3m();
+    let lib = library(&model);
+    let v0 = 0.3;
+    let fallback = HeuristicReference::new(&model, v0, 0.5, 0.08);
+    let reference = HzdReference::new(&model, lib, v0, fallback).unwrap();
+    let gait = reference.gait().clone();
+    let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
+    let settings = MpcSettings { horizon: 0.5, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let schedule = ContactSchedule::new(Mode::Walk { speed: v0, step_duration: gait.step_duration }, 0.0, 0, 0.0);
+    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).unwrap();
+    let mut sim = NominalSim::new(&model, &x0, [true, false]);
+    // The step duration in the Mode is replaced by the gait's for the new speed.
+    let cfg = ClosedLoopConfig {
+        duration: 24.0,
+        mode_changes: vec![
+            (8.0, Mode::Walk { speed: 0.7, step_duration: 0.0 }),
+            (16.0, Mode::Walk { speed: 0.4, step_duration: 0.0 }),
+        ],
+        ..Default::default()
+    };
+    let r = run_nominal(&model, &mut mpc, &mut sim, &cfg);
+    for (t, f, x) in r.footholds.iter().filter(|f| f.0 > 14.0) {
+        eprintln!("  touchdown {t:.3} foot {f} x {x:.3}");
+    }
+    assert_eq!(r.fell_at, None);
+    let at = |t: f64| {
+        let i = r.t.iter().position(|&s| s >= t).unwrap_or(r.t.len() - 1);
+        r.x[i][0]
+    };
+    for (from, to, v) in [(4.0, 8.0, 0.3), (12.0, 16.0, 0.7), (20.0, 24.0, 0.4)] {
+        let speed = (at(to) - at(from)) / (to - from);
+        eprintln!("commanded {v} m/s: walked {speed:.3} m/s over [{from}, {to}] s");
+        assert!((speed - v).abs() <= 0.1 * v, "commanded {v}, walked {speed}");
+    }
+}
