@@ -67,6 +67,15 @@ pub struct NodeJacobians {
     pub kin: NodeKinematics,
 }
 
+impl NodeJacobians {
+    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)`.
+    pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        let lin = linearize_mpc_dynamics(model, x, u);
+        let kin = node_kinematics(model, x, u, &lin);
+        NodeJacobians { lin, kin }
+    }
+}
+
 /// The per-node pre-computation shared by all terms.
 pub struct Node<'a> {
     /// Node index.
@@ -92,13 +101,13 @@ pub struct Node<'a> {
     /// Foot accelerations.
     pub foot_acc: [[f64; 2]; 2],
     /// Jacobians (present when linearizing).
-    pub jac: Option<NodeJacobians>,
+    pub jac: Option<&'a NodeJacobians>,
 }
 
 impl<'a> Node<'a> {
     /// Values and Jacobians.
     pub fn linearized(
-        model: &Model,
+        jac: &'a NodeJacobians,
         k: usize,
         t: f64,
         x: &'a [f64; NX],
@@ -106,8 +115,7 @@ impl<'a> Node<'a> {
         contact: Contact,
         reference: &'a NodeReference,
     ) -> Self {
-        let lin = linearize_mpc_dynamics(model, x, u);
-        let kin = node_kinematics(model, x, u, &lin);
+        let (lin, kin) = (&jac.lin, &jac.kin);
         Node {
             k,
             t,
@@ -120,7 +128,7 @@ impl<'a> Node<'a> {
             foot_pos: kin.foot_pos,
             foot_vel: kin.foot_vel,
             foot_acc: kin.foot_acc,
-            jac: Some(NodeJacobians { lin, kin }),
+            jac: Some(jac),
         }
     }
 
@@ -313,12 +321,10 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let setup = &self.nodes[k];
         let xa: [f64; NX] = core::array::from_fn(|i| x[i]);
         let ua: [f64; NU] = core::array::from_fn(|i| u[i]);
-        let node = Node::linearized(&self.model, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
-        let jac = node.jac.as_ref().expect("linearized node");
+        let jac = NodeJacobians::compute(&self.model, &xa, &ua);
+        let node = Node::linearized(&jac, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
-        let (ad, bd) = crate::terminal::discretize(&jac.lin.a, &jac.lin.b, dt);
-        stage.A = ad;
-        stage.B = bd;
+        crate::terminal::discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
         let mut succ = discrete_successor(&xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.

@@ -6,7 +6,7 @@ use nalgebra::{SMatrix, SVector};
 
 use models::{Model, NU, NX};
 
-use crate::problem::{Node, StageCost, StageQuadratic};
+use crate::problem::{Node, NodeJacobians, StageCost, StageQuadratic};
 use crate::reference::{nominal_stance, weight_split, NodeReference};
 use crate::settings::Weights;
 use crate::terms::{FootTrackingCost, StateInputCost};
@@ -36,9 +36,9 @@ pub fn lqr_terminal_matrix(
     let mut u = [0.0; NU];
     u[4..].copy_from_slice(&weight_split(model, [true, true]));
     let mut reference = NodeReference { x, u, ..NodeReference::default() };
-    let node = Node::linearized(model, 0, 0.0, &x, &u, [true, true], &reference);
-    reference.foot_pos = node.foot_pos;
-    let node = Node::linearized(model, 0, 0.0, &x, &u, [true, true], &reference);
+    let jac = NodeJacobians::compute(model, &x, &u);
+    reference.foot_pos = jac.kin.foot_pos;
+    let node = Node::linearized(&jac, 0, 0.0, &x, &u, [true, true], &reference);
     // Running cost model (tracking terms of eq. 17 only, times dt as in the MPC).
     let (mut q, mut s, mut r) =
         (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
@@ -52,7 +52,6 @@ pub fn lqr_terminal_matrix(
     s *= dt;
     r *= dt;
     // Discrete dynamics as in the MPC (semi-implicit Euler).
-    let jac = node.jac.as_ref().expect("linearized");
     let (a, b) = discretize(&jac.lin.a, &jac.lin.b, dt);
     // Riccati iteration to the fixed point.
     let mut p = q;
@@ -84,9 +83,22 @@ pub fn discretize(
     b: &SMatrix<f64, NX, NU>,
     dt: f64,
 ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
-    const NQ: usize = NX / 2;
     let mut ad = SMatrix::<f64, NX, NX>::zeros();
     let mut bd = SMatrix::<f64, NX, NU>::zeros();
+    discretize_into(a, b, dt, &mut ad, &mut bd);
+    (ad, bd)
+}
+
+/// [`discretize`] into existing matrices (every entry is overwritten).
+pub fn discretize_into(
+    a: &SMatrix<f64, NX, NX>,
+    b: &SMatrix<f64, NX, NU>,
+    dt: f64,
+    ad: &mut SMatrix<f64, NX, NX>,
+    bd: &mut SMatrix<f64, NX, NU>,
+) {
+    const NQ: usize = NX / 2;
+    ad.fill(0.0);
     for r in 0..NQ {
         for c in 0..NX {
             let acc = a[(NQ + r, c)];
@@ -101,5 +113,4 @@ pub fn discretize(
             bd[(r, c)] = dt * dt * b[(NQ + r, c)];
         }
     }
-    (ad, bd)
 }
