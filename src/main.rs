@@ -3,6 +3,7 @@
 
 mod bench;
 mod cmd;
+mod plot;
 
 use clap::{Parser, Subcommand};
 
@@ -22,6 +23,23 @@ enum Command {
     /// Benchmarks (median and p95 per call, on this machine).
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
+    /// Serve the simulated robot (MuJoCo) over the UDP robot protocol.
+    Robotd(cmd::robotd::RobotdArgs),
+    /// Run the whole-body MPC on a robot (MuJoCo, or UDP) through the driver.
+    Run(Box<cmd::run::RunArgs>),
+    /// Inspect MCAP logs.
+    #[command(subcommand)]
+    Log(cmd::log::LogCmd),
+    /// Synthesize HZD gaits at chosen speeds into a gait library.
+    Synth(cmd::synth::SynthArgs),
+    /// Poincare stability of every gait of a library (non-zero exit if any is unstable).
+    Stability(cmd::stability::StabilityArgs),
+    /// Inspect and plot gait libraries.
+    #[command(subcommand)]
+    Gait(cmd::gait::GaitCmd),
+    /// The whole pipeline: gait library (synthesized if missing), MPC + HZD walk in MuJoCo with a
+    /// push, MCAP log, plots, summary.
+    Demo(cmd::demo::DemoArgs),
 }
 
 fn main() {
@@ -29,6 +47,13 @@ fn main() {
     let result = match cli.command {
         Command::Model(c) => cmd::model::run(c),
         Command::Bench(c) => cmd::bench::run(c),
+        Command::Robotd(a) => cmd::robotd::run(a),
+        Command::Run(a) => cmd::run::run(*a),
+        Command::Log(c) => cmd::log::run(c),
+        Command::Synth(a) => cmd::synth::run(a),
+        Command::Stability(a) => cmd::stability::run(a),
+        Command::Gait(c) => cmd::gait::run(c),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

@@ -21,6 +21,14 @@ pub enum RobotError {
     CannotClearFault(String),
     /// Any other backend failure (bus, simulator).
     Backend(String),
+    /// Communication loss: the freshest state from a networked robot is older than `timeout`
+    /// (s), or none arrived (`age: None`). The sample must not be used; the safety layer acts.
+    StaleState {
+        /// Age of the freshest state (s), by the driver's clock since it arrived.
+        age: Option<f64>,
+        /// The state timeout (s).
+        timeout: f64,
+    },
 }
 
 impl std::fmt::Display for RobotError {
@@ -34,6 +42,15 @@ impl std::fmt::Display for RobotError {
             }
             RobotError::CannotClearFault(why) => write!(f, "cannot clear the fault: {why}"),
             RobotError::Backend(s) => write!(f, "backend error: {s}"),
+            RobotError::StaleState { age: Some(a), timeout } => write!(
+                f,
+                "communication loss: freshest state is {:.2} ms old (timeout {:.2} ms)",
+                a * 1e3,
+                timeout * 1e3
+            ),
+            RobotError::StaleState { age: None, timeout } => {
+                write!(f, "communication loss: no state received (timeout {:.2} ms)", timeout * 1e3)
+            }
         }
     }
 }

@@ -17,11 +17,29 @@
 //!   (seeded, deterministic), latency.
 //! - [`backends`]: the robot backends; [`backends::mujoco`] (feature `mujoco`, on by default) is the
 //!   simulated AMBER-3M over `models/amber3m.xml`.
+//! - [`net`]: the network transport: a documented UDP protocol, [`net::UdpRobot`] (driver
+//!   side) and [`net::RobotServer`] (robot side, in front of any robot).
+//! - [`log`]: MCAP logs (JSON channels with JSON Schemas; background writer), and reading
+//!   them back.
+//! - [`estimator`]: base position and velocity from the IMU and stance-leg kinematics (Kalman
+//!   filtered); the estimated state feeds the MPC and the controller.
+//! - [`control`]: the 1 kHz low-level controller of eq. 23 (plan at the current time, eq. 14
+//!   feed-forward, joint PD, friction compensation, optional Riccati feedback, saturation).
+//! - [`safety`]: between controller and robot: saturation, soft position limits, speed limit,
+//!   plan watchdog (hold, safe stop), communication loss, e-stop; faults latch until reset.
+//! - [`driver`]: the loop (Fig. 3), generic over robot, clock (lock-step simulated or wall) and
+//!   planner (MPC in the loop or in its own thread).
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
 
 pub mod backends;
+pub mod control;
+pub mod driver;
 pub mod error;
+pub mod estimator;
+pub mod log;
+pub mod net;
 pub mod robot;
+pub mod safety;
 pub mod sensors;
 
 pub use error::RobotError;

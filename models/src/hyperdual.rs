@@ -15,7 +15,8 @@ pub struct HyperDual<const N: usize> {
     pub re: f64,
     /// First derivatives.
     pub g: [f64; N],
-    /// Second derivatives (symmetric, row-major full storage).
+    /// Second derivatives: the lower triangle `h[i][j]`, `j <= i`, of the symmetric Hessian (the
+    /// entries above the diagonal are not computed and stay zero).
     pub h: [[f64; N]; N],
 }
 
@@ -43,7 +44,7 @@ impl<const N: usize> HyperDual<N> {
         }
         for i in 0..N {
             let gi = d2 * self.g[i];
-            for j in 0..N {
+            for j in 0..=i {
                 out.h[i][j] = d1 * self.h[i][j] + gi * self.g[j];
             }
         }
@@ -56,7 +57,7 @@ impl<const N: usize> HyperDual<N> {
         out.re *= a;
         for i in 0..N {
             out.g[i] *= a;
-            for j in 0..N {
+            for j in 0..=i {
                 out.h[i][j] *= a;
             }
         }
@@ -71,7 +72,7 @@ impl<const N: usize> Add for HyperDual<N> {
         self.re += o.re;
         for i in 0..N {
             self.g[i] += o.g[i];
-            for j in 0..N {
+            for j in 0..=i {
                 self.h[i][j] += o.h[i][j];
             }
         }
@@ -86,7 +87,7 @@ impl<const N: usize> Sub for HyperDual<N> {
         self.re -= o.re;
         for i in 0..N {
             self.g[i] -= o.g[i];
-            for j in 0..N {
+            for j in 0..=i {
                 self.h[i][j] -= o.h[i][j];
             }
         }
@@ -104,7 +105,7 @@ impl<const N: usize> Mul for HyperDual<N> {
         }
         for i in 0..N {
             let (a, b) = (self.g[i], o.g[i]);
-            for j in 0..N {
+            for j in 0..=i {
                 out.h[i][j] = self.re * o.h[i][j] + o.re * self.h[i][j] + a * o.g[j] + b * self.g[j];
             }
         }
@@ -222,7 +223,7 @@ mod tests {
         assert!((v.g[0] - fx).abs() < 1e-7);
         assert!((v.h[0][0] - fxx).abs() < 1e-5, "{} vs {fxx}", v.h[0][0]);
         assert!((v.h[1][1] - fyy).abs() < 1e-5);
-        assert!((v.h[0][1] - fxy).abs() < 1e-5);
-        assert_eq!(v.h[0][1], v.h[1][0]);
+        assert!((v.h[1][0] - fxy).abs() < 1e-5);
+        assert_eq!(v.h[0][1], 0.0, "only the lower triangle is computed");
     }
 }

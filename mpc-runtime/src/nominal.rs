@@ -32,6 +32,8 @@ pub struct NominalSim {
     pub max_friction_ratio: f64,
     /// Stance feet released because the ground would have had to pull (unilateral contact).
     pub early_liftoffs: usize,
+    /// The state just after every touchdown, with the new stance leg and its world x.
+    pub section_states: Vec<([f64; NX], usize, f64)>,
     /// When, and on which foot, the largest friction ratio occurred.
     pub max_friction_ratio_at: (f64, usize),
     /// Foot-steps (per foot and control step) with a loaded stance foot.
@@ -82,6 +84,7 @@ impl NominalSim {
             max_friction_ratio: 0.0,
             early_liftoffs: 0,
             max_friction_ratio_at: (0.0, 0),
+            section_states: Vec::new(),
             loaded_steps: 0,
             friction_violations: 0,
             liftoff_time: [f64::NEG_INFINITY; 2],
@@ -184,6 +187,10 @@ impl NominalSim {
             let (qd_plus, _) = impact(&self.model, &self.q, &self.qd, new_contact).ok_or(SimError::Singular)?;
             self.qd = qd_plus;
             self.contact = new_contact;
+            if new_contact[0] != new_contact[1] {
+                let leg = if new_contact[0] { 0 } else { 1 };
+                self.section_states.push((self.state(), leg, self.anchors[leg][0]));
+            }
         }
         let com_height = self.q[1];
         if com_height < 0.4 || self.q[2].abs() > 1.0 {

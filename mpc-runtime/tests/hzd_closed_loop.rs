@@ -136,3 +136,28 @@ fn hzd_reference_follows_speed_changes() {
         assert!((speed - v).abs() <= 0.1 * v, "commanded {v}, walked {speed}");
     }
 }
+
+/// Issue "One pipeline": the Poincare eigenvalues of the MPC + HZD closed loop itself (finite
+/// perturbations of the step-to-step map in the nominal simulation): the loop is stable.
+#[test]
+fn mpc_hzd_closed_loop_is_orbitally_stable() {
+    let model = Model::amber3m();
+    let speed = 0.5;
+    let gait = library(&model).gait_for_speed(speed).unwrap();
+    let make = || {
+        let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
+        let reference = HzdReference::new(&model, library(&model), speed, fallback).unwrap();
+        let settings = MpcSettings { horizon: 0.5, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+        let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
+        Mpc::new(&model, settings, Box::new(reference), schedule).unwrap()
+    };
+    let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
+    let p = mpc_runtime::closed_loop::closed_loop_poincare(&model, &make, &x0, gait.step_duration, 8, 0.05)
+        .expect("the closed loop walks");
+    eprintln!(
+        "MPC+HZD closed loop: fixed-point residual {:.1e}, {} experiments, max |eig| {:.3}, eigenvalues {:?}",
+        p.fixed_point_residual, p.experiments, p.max_modulus, p.eigenvalues
+    );
+    assert!(p.experiments >= 10);
+    assert!(p.max_modulus < 1.0, "max |eig| {}", p.max_modulus);
+}

@@ -1,4 +1,11 @@
 //! Subcommands.
 
 pub mod bench;
+pub mod demo;
+pub mod gait;
+pub mod log;
 pub mod model;
+pub mod robotd;
+pub mod run;
+pub mod stability;
+pub mod synth;

@@ -1,0 +1,204 @@
+//! The transcription: collocation scheme, variable layout and the options of the gait NLP.
+
+use crate::constraints::NZ;
+
+/// Direct-collocation scheme.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scheme {
+    /// Hermite-Simpson (separated form): knot and midpoint of every interval are collocation
+    /// points, `2 N + 1` points in all (default).
+    HermiteSimpson,
+    /// Trapezoidal: the `N + 1` knots.
+    Trapezoidal,
+}
+
+impl Scheme {
+    /// Name used in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheme::HermiteSimpson => "hermite-simpson",
+            Scheme::Trapezoidal => "trapezoidal",
+        }
+    }
+}
+
+/// The cost of the gait NLP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cost {
+    /// Integral of the squared joint torques over the step, N^2 m^2 s (default).
+    SquaredTorque,
+    /// Cost of transport: integral of the absolute mechanical joint power over the step divided by
+    /// `m g` times the step length (smoothed absolute value).
+    CostOfTransport,
+}
+
+impl Cost {
+    /// Name used in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Cost::SquaredTorque => "integral-squared-torque",
+            Cost::CostOfTransport => "cost-of-transport",
+        }
+    }
+}
+
+/// Options of one gait synthesis (every field has a documented default, [`GaitOptions::new`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaitOptions {
+    /// Average forward speed, m/s (step length / step duration).
+    pub speed: f64,
+    /// Number of collocation intervals N (default 20).
+    pub intervals: usize,
+    /// Degree of the Bezier virtual constraints (default 5, at most [`MAX_NLP_DEGREE`]).
+    pub degree: usize,
+    /// Collocation scheme (default Hermite-Simpson).
+    pub scheme: Scheme,
+    /// Minimum swing-foot height at mid-step, m (default 0.05).
+    pub clearance: f64,
+    /// Friction coefficient (default 0.6).
+    pub mu: f64,
+    /// Minimum stance normal force during the step, N (default 20 N, about 10 % of the weight).
+    pub normal_force_margin: f64,
+    /// Minimum normal impulse of the impact, N s (default 0.01).
+    pub impulse_margin: f64,
+    /// Minimum upward velocity of the trailing foot just after impact, m/s (default 0.01).
+    pub liftoff_velocity: f64,
+    /// Minimum downward velocity of the swing foot at touchdown, m/s (default 0.01).
+    pub touchdown_velocity: f64,
+    /// Torso pitch bounds, rad (default -0.3..0.3).
+    pub pitch_bounds: (f64, f64),
+    /// Torque limit override, N m (default: the model's limits).
+    pub torque_limit: Option<f64>,
+    /// Cost (default squared torque).
+    pub cost: Cost,
+}
+
+/// Largest Bezier degree the NLP supports (the local AD blocks are sized for it).
+pub const MAX_NLP_DEGREE: usize = 9;
+
+impl GaitOptions {
+    /// Defaults at speed `speed`.
+    pub fn new(speed: f64) -> Self {
+        GaitOptions {
+            speed,
+            intervals: 20,
+            degree: 5,
+            scheme: Scheme::HermiteSimpson,
+            clearance: 0.05,
+            mu: 0.6,
+            normal_force_margin: 20.0,
+            impulse_margin: 0.01,
+            liftoff_velocity: 0.01,
+            touchdown_velocity: 0.01,
+            pitch_bounds: (-0.3, 0.3),
+            torque_limit: None,
+            cost: Cost::SquaredTorque,
+        }
+    }
+}
+
+/// Where every decision variable lives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Layout {
+    /// Scheme.
+    pub scheme: Scheme,
+    /// Intervals N.
+    pub intervals: usize,
+    /// Collocation points (2 N + 1 or N + 1).
+    pub points: usize,
+    /// Bezier degree.
+    pub degree: usize,
+}
+
+impl Layout {
+    /// The layout for a scheme, N and degree.
+    pub fn new(scheme: Scheme, intervals: usize, degree: usize) -> Self {
+        let points = match scheme {
+            Scheme::HermiteSimpson => 2 * intervals + 1,
+            Scheme::Trapezoidal => intervals + 1,
+        };
+        Layout { scheme, intervals, points, degree }
+    }
+    /// Offset of point `k`'s block `[q, qd, qdd, tau, lambda]`.
+    pub fn z(&self, k: usize) -> usize {
+        k * NZ
+    }
+    /// Number of knots (mesh points): N + 1.
+    pub fn knots(&self) -> usize {
+        self.intervals + 1
+    }
+    /// The knot whose parameter copy point `k` uses (its own, or the left end of its interval).
+    pub fn knot_of_point(&self, k: usize) -> usize {
+        match self.scheme {
+            Scheme::HermiteSimpson => k / 2,
+            Scheme::Trapezoidal => k,
+        }
+    }
+    /// Size of one knot's parameter copy `[T, theta_minus, theta_plus, alpha]`.
+    pub fn param_len(&self) -> usize {
+        3 + 4 * (self.degree + 1)
+    }
+    /// Offset of knot `i`'s parameter copy. Every knot carries its own copy of the step duration,
+    /// the phase bounds and the Bezier coefficients, chained by equality constraints, so that no
+    /// variable couples the whole trajectory (the KKT matrix stays banded).
+    pub fn param(&self, i: usize) -> usize {
+        self.points * NZ + i * self.param_len()
+    }
+    /// Index of the step duration T (knot 0's copy).
+    pub fn t(&self) -> usize {
+        self.param(0)
+    }
+    /// Index of theta_minus (theta_plus follows), knot 0's copy.
+    pub fn theta(&self) -> usize {
+        self.param(0) + 1
+    }
+    /// Index of Bezier coefficient `i` of output `j` (knot 0's copy).
+    pub fn alpha(&self, j: usize, i: usize) -> usize {
+        self.param(0) + 3 + j * (self.degree + 1) + i
+    }
+    /// T of knot `knot`.
+    pub fn t_at(&self, knot: usize) -> usize {
+        self.param(knot)
+    }
+    /// theta_minus of knot `knot` (theta_plus follows).
+    pub fn theta_at(&self, knot: usize) -> usize {
+        self.param(knot) + 1
+    }
+    /// Bezier coefficient `i` of output `j`, knot `knot`'s copy.
+    pub fn alpha_at(&self, knot: usize, j: usize, i: usize) -> usize {
+        self.param(knot) + 3 + j * (self.degree + 1) + i
+    }
+    /// Number of variables.
+    pub fn n(&self) -> usize {
+        self.param(self.knots())
+    }
+    /// Normalised time of point `k` in [0, 1].
+    pub fn tau(&self, k: usize) -> f64 {
+        k as f64 / (self.points - 1) as f64
+    }
+    /// Quadrature weights (times T) of every point: Simpson for Hermite-Simpson, trapezoid otherwise.
+    pub fn weights(&self) -> Vec<f64> {
+        let n = self.intervals as f64;
+        let mut w = vec![0.0; self.points];
+        match self.scheme {
+            Scheme::HermiteSimpson => {
+                for i in 0..self.intervals {
+                    w[2 * i] += 1.0 / (6.0 * n);
+                    w[2 * i + 1] += 4.0 / (6.0 * n);
+                    w[2 * i + 2] += 1.0 / (6.0 * n);
+                }
+            }
+            Scheme::Trapezoidal => {
+                for i in 0..self.intervals {
+                    w[i] += 0.5 / n;
+                    w[i + 1] += 0.5 / n;
+                }
+            }
+        }
+        w
+    }
+    /// The point at mid-step (where the clearance applies).
+    pub fn mid(&self) -> usize {
+        (self.points - 1) / 2
+    }
+}

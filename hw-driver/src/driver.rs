@@ -1,0 +1,1041 @@
+//! The driver loop (Fig. 3): estimator -> MPC -> low-level controller -> safety layer -> robot,
+//! one loop generic over the [`Robot`] (MuJoCo, the real robot over UDP), the [`Clock`] and the
+//! [`Planner`], so that the same code runs the simulator and the hardware.
+//!
+//! Two ways to run:
+//! - **Lock-step** ([`LockStepClock`] + [`SyncPlanner`]): simulated time only. Each cycle the
+//!   robot advances one control period (MuJoCo: one step), and the MPC is solved synchronously
+//!   every `mpc_period` (10 ms) of robot time, inside the loop. Deterministic and reproducible,
+//!   and faster than real time whenever the solver is.
+//! - **Wall clock** ([`WallClock`] + [`ThreadedPlanner`]): real time. The control loop runs at
+//!   1 kHz on absolute deadlines (or paced by the robot's own ticks, for a networked robot),
+//!   the MPC runs in its own thread (`mpc_runtime::runner::MpcThread`, >= 100 Hz). The two share
+//!   only the latest estimated state (posted by the control loop) and the latest plan (published
+//!   by the MPC thread). Jitter and deadline misses are measured ([`TimingStats`]).
+//!
+//! The estimator runs in the control thread at the control rate, before the controller, and
+//! its estimate is what the MPC is given. All times in the loop are robot time (the sensor
+//! sample's stamp): plans are made for and interpolated at robot time.
+//!
+//! One cycle ([`Driver::cycle`]):
+//! 1. read the freshest sample (a stale one, or [`RobotError::StaleState`], counts towards comm
+//!    loss); 2. estimate with the scheduled contact of the latest plan; 3. apply due mode changes,
+//!    post the estimate to the planner (lock-step: solve when due); 4. the safety layer decides
+//!    the torque source (track, hold, damping, off); 5. the controller computes it; 6. the safety
+//!    layer limits it; 7. write (or disable); 8. log; 9. `robot.wait_next_cycle()` and
+//!    `clock.tick()`.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use models::{Model, NB, NQ, NX};
+use mpc_runtime::runner::{MpcCommand, MpcThread};
+use mpc_runtime::stats::SolveStats;
+use mpc_runtime::{Mode, Mpc, Plan};
+
+use crate::control::{ControlOutput, ControllerConfig, LowLevelController};
+use crate::error::RobotError;
+use crate::estimator::{Estimate, Estimator, EstimatorConfig};
+use crate::log::{EstimateRecord, EventRecord, LogHandle, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord};
+use crate::robot::{Robot, RobotMode, SensorSample, NUM_JOINTS};
+use crate::safety::{
+    Candidate, SafetyConfig, SafetyFault, SafetyInput, SafetyLayer, SafetyOutput, SafetyState, TorqueSource,
+};
+
+// ---------------------------------------------------------------------------------------------
+// Clocks
+
+/// Timing of the control loop (wall-clock mode; all zero in lock-step).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TimingStats {
+    /// Cycles timed.
+    pub cycles: u64,
+    /// Cycles whose work (from the cycle's start to [`Clock::work_done`]) took longer than the
+    /// period, or that started later than one period after their deadline.
+    pub deadline_misses: u64,
+    /// Mean |start - deadline| (s).
+    pub mean_abs_jitter: f64,
+    /// Largest |start - deadline| (s).
+    pub max_abs_jitter: f64,
+    /// RMS of (start_k - start_{k-1} - period) (s).
+    pub rms_period_error: f64,
+    /// Largest work time of a cycle (s).
+    pub max_work: f64,
+    /// Mean work time of a cycle (s).
+    pub mean_work: f64,
+    /// 99th percentile of |start - deadline| over the last 8192 cycles (s).
+    pub p99_abs_jitter: f64,
+}
+
+/// The loop's time base.
+pub trait Clock {
+    /// The control period (s).
+    fn period(&self) -> f64;
+    /// True for the lock-step simulated clock (no waiting, no timing).
+    fn is_lockstep(&self) -> bool;
+    /// Seconds since the start of the loop by this clock.
+    fn now(&self) -> f64;
+    /// Mark the start of the loop (first cycle) now.
+    fn start(&mut self);
+    /// The cycle's own work (read, estimate, control, safety, write, log) is done; the robot's
+    /// part (a simulator's step, a network robot's wait for its next state) follows.
+    fn work_done(&mut self) {}
+    /// End of a cycle: wait for the next cycle's start (wall clock), record its timing.
+    fn tick(&mut self);
+    /// Timing so far.
+    fn timing(&self) -> TimingStats;
+}
+
+/// Lock-step simulated clock: time = cycles x period; `tick` returns at once. Use with a robot
+/// whose `wait_next_cycle` advances the simulation (MuJoCo) and a [`SyncPlanner`].
+#[derive(Clone, Debug)]
+pub struct LockStepClock {
+    period: f64,
+    cycles: u64,
+}
+
+impl LockStepClock {
+    /// A clock of `period` seconds per cycle.
+    pub fn new(period: f64) -> Self {
+        LockStepClock { period, cycles: 0 }
+    }
+}
+
+impl Clock for LockStepClock {
+    fn period(&self) -> f64 {
+        self.period
+    }
+    fn is_lockstep(&self) -> bool {
+        true
+    }
+    fn now(&self) -> f64 {
+        self.cycles as f64 * self.period
+    }
+    fn start(&mut self) {
+        self.cycles = 0;
+    }
+    fn tick(&mut self) {
+        self.cycles += 1;
+    }
+    fn timing(&self) -> TimingStats {
+        TimingStats { cycles: self.cycles, ..Default::default() }
+    }
+}
+
+/// Real time. `paced = true`: the clock sleeps to absolute deadlines `start + k period` (a
+/// simulator stepped once per cycle then runs in real time). `paced = false`: the robot paces
+/// the loop (a networked robot's `wait_next_cycle` waits for its next state); the clock only
+/// measures. Waiting: `thread::sleep` to 150 us before the deadline, then spinning.
+#[derive(Clone, Debug)]
+pub struct WallClock {
+    period: f64,
+    paced: bool,
+    t0: Instant,
+    next: Instant,
+    cycle_start: Instant,
+    k: u64,
+    stats: TimingStats,
+    sum_abs_jitter: f64,
+    sum_sq_period: f64,
+    sum_work: f64,
+    recent: Vec<f64>,
+    started: bool,
+    work: Option<f64>,
+}
+
+impl WallClock {
+    /// A wall clock of `period` seconds per cycle.
+    pub fn new(period: f64, paced: bool) -> Self {
+        let now = Instant::now();
+        WallClock {
+            period,
+            paced,
+            t0: now,
+            next: now,
+            cycle_start: now,
+            k: 0,
+            stats: TimingStats::default(),
+            sum_abs_jitter: 0.0,
+            sum_sq_period: 0.0,
+            sum_work: 0.0,
+            recent: Vec::with_capacity(8192),
+            started: false,
+            work: None,
+        }
+    }
+
+    fn record(&mut self, start: Instant, deadline: Instant, work: f64) {
+        let jitter =
+            if start >= deadline { (start - deadline).as_secs_f64() } else { -(deadline - start).as_secs_f64() };
+        let period_err = (start - self.cycle_start).as_secs_f64() - self.period;
+        self.stats.cycles += 1;
+        let n = self.stats.cycles as f64;
+        self.sum_abs_jitter += jitter.abs();
+        self.sum_sq_period += period_err * period_err;
+        self.sum_work += work;
+        self.stats.mean_abs_jitter = self.sum_abs_jitter / n;
+        self.stats.max_abs_jitter = self.stats.max_abs_jitter.max(jitter.abs());
+        self.stats.rms_period_error = (self.sum_sq_period / n).sqrt();
+        self.stats.max_work = self.stats.max_work.max(work);
+        self.stats.mean_work = self.sum_work / n;
+        if work > self.period || jitter > self.period {
+            self.stats.deadline_misses += 1;
+        }
+        if self.recent.len() == 8192 {
+            self.recent.clear();
+        }
+        self.recent.push(jitter.abs());
+    }
+}
+
+impl Clock for WallClock {
+    fn period(&self) -> f64 {
+        self.period
+    }
+    fn is_lockstep(&self) -> bool {
+        false
+    }
+    fn now(&self) -> f64 {
+        self.t0.elapsed().as_secs_f64()
+    }
+    fn start(&mut self) {
+        let now = Instant::now();
+        self.t0 = now;
+        self.next = now;
+        self.cycle_start = now;
+        self.k = 0;
+        self.started = true;
+    }
+    fn work_done(&mut self) {
+        self.work = Some(self.cycle_start.elapsed().as_secs_f64());
+    }
+    fn tick(&mut self) {
+        if !self.started {
+            self.start();
+        }
+        let work = self.work.take().unwrap_or_else(|| self.cycle_start.elapsed().as_secs_f64());
+        self.k += 1;
+        let p = Duration::from_secs_f64(self.period);
+        self.next += p;
+        if self.paced {
+            let now = Instant::now();
+            if now > self.next + p {
+                // Overran by more than a period: start a new schedule rather than bursting.
+                self.next = now;
+            } else {
+                let spin = Duration::from_micros(150);
+                if self.next > now + spin {
+                    std::thread::sleep(self.next - now - spin);
+                }
+                while Instant::now() < self.next {
+                    std::hint::spin_loop();
+                }
+            }
+        } else {
+            // The robot paced the loop: the deadline is one period after the previous start.
+            self.next = self.cycle_start + p;
+        }
+        let start = Instant::now();
+        let deadline = self.next;
+        self.record(start, deadline, work);
+        self.cycle_start = start;
+        if !self.paced {
+            self.next = start;
+        }
+    }
+    fn timing(&self) -> TimingStats {
+        let mut t = self.stats;
+        if !self.recent.is_empty() {
+            let mut v = self.recent.clone();
+            v.sort_by(f64::total_cmp);
+            t.p99_abs_jitter = v[((v.len() - 1) as f64 * 0.99).round() as usize];
+        }
+        t
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Planners
+
+/// Summary of the planner's solves.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlannerSummary {
+    /// Successful solves.
+    pub solves: usize,
+    /// Failed solves.
+    pub failures: usize,
+    /// Mean solve time (s, wall).
+    pub mean_solve_time: f64,
+    /// Largest solve time (s, wall).
+    pub max_solve_time: f64,
+    /// Mean SQP iterations.
+    pub mean_iterations: f64,
+}
+
+fn summarize(stats: &[SolveStats], failures: usize) -> PlannerSummary {
+    let n = stats.len();
+    let mut s = PlannerSummary { solves: n, failures, ..Default::default() };
+    if n > 0 {
+        s.mean_solve_time = stats.iter().map(|s| s.total_time).sum::<f64>() / n as f64;
+        s.max_solve_time = stats.iter().map(|s| s.total_time).fold(0.0, f64::max);
+        s.mean_iterations = stats.iter().map(|s| s.iterations as f64).sum::<f64>() / n as f64;
+    }
+    s
+}
+
+/// Where the plans come from: the MPC, solved in the loop or in its own thread.
+pub trait Planner {
+    /// The estimated state at robot time `t` (lock-step: solves when a solve is due).
+    fn observe(&mut self, t: f64, x: &[f64; NX]);
+    /// The latest plan.
+    fn latest(&self) -> Option<Arc<Plan>>;
+    /// A command (mode, speed), effective before the next solve.
+    fn command(&mut self, t: f64, c: MpcCommand);
+    /// Post `x` and wait (at most `timeout`, wall) until a first plan exists.
+    fn prime(&mut self, t: f64, x: &[f64; NX], timeout: Duration) -> bool;
+    /// Statistics of the solves.
+    fn summary(&self) -> PlannerSummary;
+    /// The last failure message, if any.
+    fn last_failure(&self) -> Option<String>;
+}
+
+/// The MPC solved synchronously every `period` seconds of robot time, in the loop's thread
+/// (the lock-step mode).
+pub struct SyncPlanner {
+    mpc: Mpc,
+    period: f64,
+    next: Option<f64>,
+    plan: Option<Arc<Plan>>,
+    failures: usize,
+    last_failure: Option<String>,
+}
+
+impl SyncPlanner {
+    /// Solve `mpc` every `period` seconds (0.01 = 100 Hz, the paper's).
+    pub fn new(mpc: Mpc, period: f64) -> Self {
+        SyncPlanner { mpc, period, next: None, plan: None, failures: 0, last_failure: None }
+    }
+
+    /// The MPC.
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    /// The MPC, mutable.
+    pub fn mpc_mut(&mut self) -> &mut Mpc {
+        &mut self.mpc
+    }
+
+    fn solve(&mut self, t: f64, x: &[f64; NX]) {
+        match self.mpc.solve(t, x) {
+            Ok(p) => self.plan = Some(p),
+            Err(f) => {
+                self.failures += 1;
+                self.last_failure = Some(format!("t = {t:.3}: {}", f.error));
+            }
+        }
+    }
+}
+
+impl Planner for SyncPlanner {
+    fn observe(&mut self, t: f64, x: &[f64; NX]) {
+        // Half a control cycle of slack against rounding of the robot's time stamps.
+        let due = match self.next {
+            None => true,
+            Some(n) => t >= n - 5e-4,
+        };
+        if due {
+            self.solve(t, x);
+            let n = self.next.unwrap_or(t);
+            self.next = Some(if t > n + self.period { t + self.period } else { n + self.period });
+        }
+    }
+    fn latest(&self) -> Option<Arc<Plan>> {
+        self.plan.clone()
+    }
+    fn command(&mut self, t: f64, c: MpcCommand) {
+        match c {
+            MpcCommand::SetMode(m) => self.mpc.set_mode(m, t),
+            MpcCommand::SetSpeed(v) => self.mpc.set_speed(v, t),
+        }
+    }
+    fn prime(&mut self, t: f64, x: &[f64; NX], _timeout: Duration) -> bool {
+        if self.plan.is_none() {
+            self.solve(t, x);
+            self.next = Some(t + self.period);
+        }
+        self.plan.is_some()
+    }
+    fn summary(&self) -> PlannerSummary {
+        summarize(&self.mpc.history, self.failures)
+    }
+    fn last_failure(&self) -> Option<String> {
+        self.last_failure.clone()
+    }
+}
+
+/// The MPC in its own thread (`MpcThread`), the wall-clock mode. The control loop and the
+/// MPC thread share a state slot and a plan slot behind mutexes held for a copy: give the MPC
+/// thread a real-time priority too (below the control thread's; a thread spawned by a
+/// `SCHED_FIFO` thread inherits its policy), or a busy machine may preempt it while it holds a
+/// slot and stall the control loop (priority inversion; measured: an 18 ms cycle).
+pub struct ThreadedPlanner {
+    thread: MpcThread,
+}
+
+impl ThreadedPlanner {
+    /// Start the MPC thread; it solves at most `rate_hz` times a second (`None`: as fast as new
+    /// states arrive).
+    pub fn spawn(mpc: Mpc, rate_hz: Option<f64>) -> Self {
+        ThreadedPlanner { thread: MpcThread::spawn(mpc, rate_hz) }
+    }
+
+    /// Stop the thread and get the MPC back.
+    pub fn stop(self) -> Option<Mpc> {
+        self.thread.stop()
+    }
+}
+
+impl Planner for ThreadedPlanner {
+    fn observe(&mut self, t: f64, x: &[f64; NX]) {
+        self.thread.observe(t, x);
+    }
+    fn latest(&self) -> Option<Arc<Plan>> {
+        self.thread.latest_plan()
+    }
+    fn command(&mut self, _t: f64, c: MpcCommand) {
+        self.thread.command(c);
+    }
+    fn prime(&mut self, t: f64, x: &[f64; NX], timeout: Duration) -> bool {
+        let until = Instant::now() + timeout;
+        while self.thread.latest_plan().is_none() && Instant::now() < until {
+            self.thread.observe(t, x);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.thread.latest_plan().is_some()
+    }
+    fn summary(&self) -> PlannerSummary {
+        summarize(&self.thread.stats(), self.thread.failures().len())
+    }
+    fn last_failure(&self) -> Option<String> {
+        self.thread.failures().last().map(|(t, e)| format!("t = {t:.3}: {e}"))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The driver
+
+/// Set-up of the [`Driver`].
+#[derive(Clone, Debug)]
+pub struct DriverConfig {
+    /// The low-level controller.
+    pub controller: ControllerConfig,
+    /// The estimator.
+    pub estimator: EstimatorConfig,
+    /// The safety layer; `None` = [`SafetyConfig::from_model`].
+    pub safety: Option<SafetyConfig>,
+    /// World x of the base at the start (the estimator's origin).
+    pub initial_x: f64,
+    /// Mode changes (robot time, mode), in time order.
+    pub mode_changes: Vec<(f64, Mode)>,
+    /// Log every n-th control cycle's state, estimate and torques (plans and MPC statistics:
+    /// every new plan; events: all).
+    pub log_every: u64,
+    /// How long to wait for the first plan before enabling (wall).
+    pub first_plan_timeout: Duration,
+}
+
+impl Default for DriverConfig {
+    fn default() -> Self {
+        DriverConfig {
+            controller: ControllerConfig::default(),
+            estimator: EstimatorConfig::default(),
+            safety: None,
+            initial_x: 0.0,
+            mode_changes: Vec::new(),
+            log_every: 1,
+            first_plan_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Why the driver could not go on.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DriverError {
+    /// A configuration value is invalid.
+    Config(String),
+    /// The robot cannot run any more (e.g. the simulation diverged), or would not enable.
+    Robot(RobotError),
+    /// No first plan within the timeout.
+    NoPlan(String),
+    /// No state sample to start from.
+    NoState(String),
+}
+
+impl std::fmt::Display for DriverError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DriverError::Config(s) => write!(f, "driver configuration: {s}"),
+            DriverError::Robot(e) => write!(f, "robot: {e}"),
+            DriverError::NoPlan(s) => write!(f, "no plan: {s}"),
+            DriverError::NoState(s) => write!(f, "no state: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for DriverError {}
+
+/// What happened in one control cycle.
+#[derive(Clone, Copy, Debug)]
+pub struct CycleRecord {
+    /// Cycle number.
+    pub k: u64,
+    /// Robot time of the cycle (the sample's stamp, or the last one's when stale).
+    pub t: f64,
+    /// Loop clock time (s since start).
+    pub clock: f64,
+    /// The sample used (None when no fresh sample was readable).
+    pub sample: Option<SensorSample>,
+    /// True when the sample is new since the last cycle.
+    pub fresh: bool,
+    /// The estimate.
+    pub estimate: Option<Estimate>,
+    /// The plan's sequence number (0 = none).
+    pub plan_seq: u64,
+    /// The plan's age at this cycle (s).
+    pub plan_age: Option<f64>,
+    /// The controller's torques, when computed.
+    pub control: Option<ControlOutput>,
+    /// What the torque was computed as.
+    pub source: TorqueSource,
+    /// What the safety layer let through.
+    pub output: SafetyOutput,
+    /// The safety state after the cycle.
+    pub safety: SafetyState,
+}
+
+/// Summary of a run.
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Robot time at the start and at the end (s).
+    pub t_start: f64,
+    /// See `t_start`.
+    pub t_end: f64,
+    /// Wall time of the run (s).
+    pub wall: f64,
+    /// Planner statistics.
+    pub planner: PlannerSummary,
+    /// Loop timing.
+    pub timing: TimingStats,
+    /// Largest |torque| written, per joint (N m).
+    pub peak_torque: [f64; NUM_JOINTS],
+    /// Largest |torque| the controller requested, per joint (before any limiting).
+    pub peak_requested: [f64; NUM_JOINTS],
+    /// Cycles saturated at the final stage, per joint.
+    pub saturated_cycles: [u64; NUM_JOINTS],
+    /// Faults latched (time, fault).
+    pub faults: Vec<(f64, SafetyFault)>,
+    /// The safety state at the end.
+    pub final_state: Option<SafetyState>,
+    /// Cycles without a fresh sample.
+    pub stale_cycles: u64,
+    /// Cycles whose freshest state was older than the comm timeout.
+    pub comm_lost_cycles: u64,
+    /// Cycles in hold / safe stop.
+    pub hold_cycles: u64,
+    /// See `hold_cycles`.
+    pub stop_cycles: u64,
+    /// Joint-cycles in a joint position soft zone (summed over the joints).
+    pub soft_limit_cycles: u64,
+    /// Joint-cycles above a joint speed limit (summed over the joints).
+    pub speed_limit_cycles: u64,
+    /// Why the run ended early, if it did.
+    pub stopped: Option<String>,
+}
+
+impl RunSummary {
+    /// MPC solves per second of robot time.
+    pub fn mpc_rate(&self) -> f64 {
+        let d = self.t_end - self.t_start;
+        if d > 0.0 {
+            self.planner.solves as f64 / d
+        } else {
+            0.0
+        }
+    }
+
+    /// Largest of `peak_torque`.
+    pub fn max_torque(&self) -> f64 {
+        self.peak_torque.iter().copied().fold(0.0, f64::max)
+    }
+}
+
+/// The driver: one loop over any robot, clock and planner. See the module doc.
+pub struct Driver<R: Robot, C: Clock, P: Planner> {
+    /// The robot.
+    pub robot: R,
+    /// The clock.
+    pub clock: C,
+    /// The planner.
+    pub planner: P,
+    controller: LowLevelController,
+    estimator: Estimator,
+    safety: SafetyLayer,
+    cfg: DriverConfig,
+    log: Option<LogHandle>,
+    next_change: usize,
+    k: u64,
+    last_stamp: Option<f64>,
+    last_fresh_clock: Option<f64>,
+    last_t: f64,
+    last_sample: Option<SensorSample>,
+    last_plan_seq: u64,
+    disabled_by_safety: bool,
+    started: Option<(f64, Instant)>,
+    stale_cycles: u64,
+    peak_torque: [f64; NUM_JOINTS],
+    faults_logged: usize,
+    last_state_name: &'static str,
+    estop_request: Option<Arc<AtomicBool>>,
+}
+
+impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
+    /// A driver; `model` is the planning model (eq. 14 and the estimator's kinematics).
+    pub fn new(robot: R, clock: C, planner: P, model: &Model, cfg: DriverConfig) -> Result<Self, DriverError> {
+        let controller = LowLevelController::new(model, cfg.controller).map_err(DriverError::Config)?;
+        let estimator = Estimator::new(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
+        let mut scfg = cfg.safety.unwrap_or_else(|| SafetyConfig::from_model(model));
+        // One set of torque limits: the controller's.
+        for j in 0..NUM_JOINTS {
+            scfg.torque_limits[j] = scfg.torque_limits[j].min(controller.torque_limits()[j]);
+        }
+        let safety = SafetyLayer::new(scfg).map_err(DriverError::Config)?;
+        Ok(Driver {
+            robot,
+            clock,
+            planner,
+            controller,
+            estimator,
+            safety,
+            cfg,
+            log: None,
+            next_change: 0,
+            k: 0,
+            last_stamp: None,
+            last_fresh_clock: None,
+            last_t: 0.0,
+            last_sample: None,
+            last_plan_seq: 0,
+            disabled_by_safety: false,
+            started: None,
+            stale_cycles: 0,
+            peak_torque: [0.0; NUM_JOINTS],
+            faults_logged: 0,
+            last_state_name: "normal",
+            estop_request: None,
+        })
+    }
+
+    /// Log to an MCAP log (state, estimate, plan, torques, MPC statistics, events).
+    pub fn with_log(mut self, log: LogHandle) -> Self {
+        self.log = Some(log);
+        self
+    }
+
+    /// An e-stop flag another thread may set (e.g. a keyboard or a network command).
+    pub fn with_estop_flag(mut self, flag: Arc<AtomicBool>) -> Self {
+        self.estop_request = Some(flag);
+        self
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &LowLevelController {
+        &self.controller
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// The safety layer.
+    pub fn safety(&self) -> &SafetyLayer {
+        &self.safety
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DriverConfig {
+        &self.cfg
+    }
+
+    /// The log handle, if logging.
+    pub fn log(&self) -> Option<&LogHandle> {
+        self.log.as_ref()
+    }
+
+    fn event(&self, t: f64, level: &str, kind: &str, text: String) {
+        if let Some(l) = &self.log {
+            let _ = l.log(&EventRecord::new(t, level, kind, text));
+        }
+    }
+
+    /// E-stop now: torque off and motors disabled in this call; latched until
+    /// [`Driver::reset_faults`].
+    pub fn estop(&mut self) {
+        let t = self.last_t;
+        self.safety.estop(t);
+        let _ = self.robot.disable();
+        self.disabled_by_safety = true;
+        self.event(t, "error", "estop", "e-stop".into());
+    }
+
+    /// End a run in order: the safety layer's damping-only safe stop for its stop duration,
+    /// then the motors off (no fault). Runs the loop until then (at most `stop_duration` + 0.1 s
+    /// by the loop's clock).
+    pub fn stop_safely(&mut self) -> Result<(), DriverError> {
+        let now = self.clock.now();
+        self.safety.request_stop(now);
+        self.event(self.last_t, "info", "stop", "safe stop requested".into());
+        let limit = self.safety.config().stop_duration + 0.1;
+        let end = now + limit;
+        while self.safety.state() != SafetyState::Off && self.clock.now() < end {
+            self.cycle()?;
+        }
+        if self.safety.state() != SafetyState::Off {
+            let _ = self.robot.disable();
+        }
+        Ok(())
+    }
+
+    /// Queue a command to the MPC (mode, speed) at the current robot time.
+    pub fn command(&mut self, c: MpcCommand) {
+        let t = self.last_t;
+        self.planner.command(t, c);
+        self.event(t, "info", "command", format!("{c:?}"));
+    }
+
+    /// Clear the safety layer's faults (refused while a cause persists), clear the robot's
+    /// fault and enable it again.
+    pub fn reset_faults(&mut self) -> Result<(), DriverError> {
+        let age = self.state_age();
+        let v = self.last_sample.map(|s| s.joint_vel).unwrap_or([f64::NAN; NUM_JOINTS]);
+        self.safety.reset(age, &v).map_err(DriverError::Config)?;
+        if self.robot.fault().is_some() {
+            self.robot.clear_fault().map_err(DriverError::Robot)?;
+        }
+        self.robot.enable().map_err(DriverError::Robot)?;
+        self.disabled_by_safety = false;
+        self.faults_logged = 0;
+        self.event(self.last_t, "info", "reset", "faults cleared, motors enabled".into());
+        Ok(())
+    }
+
+    fn state_age(&self) -> Option<f64> {
+        self.last_fresh_clock.map(|c| (self.clock.now() - c).max(0.0))
+    }
+
+    /// Read the first sample, estimate, get a first plan, enable the motors and start the clock.
+    pub fn start(&mut self) -> Result<(), DriverError> {
+        let s = self.robot.read_sample().map_err(|e| DriverError::NoState(e.to_string()))?;
+        if !s.is_finite() {
+            return Err(DriverError::NoState("the first sample is not finite".into()));
+        }
+        let contact = [true, true];
+        let est = self.estimator.update(&s, contact).ok_or_else(|| DriverError::NoState("estimator".into()))?;
+        self.apply_mode_changes(s.stamp);
+        if !self.planner.prime(s.stamp, &est.x(), self.cfg.first_plan_timeout) {
+            let why = self.planner.last_failure().unwrap_or_else(|| "timeout".into());
+            return Err(DriverError::NoPlan(why));
+        }
+        self.robot.enable().map_err(DriverError::Robot)?;
+        self.clock.start();
+        self.last_fresh_clock = Some(self.clock.now());
+        // The first cycle takes this sample again as a fresh one (estimate, MPC, control).
+        self.last_stamp = None;
+        self.last_sample = Some(s);
+        self.last_t = s.stamp;
+        self.started = Some((s.stamp, Instant::now()));
+        self.event(s.stamp, "info", "start", "motors enabled".into());
+        Ok(())
+    }
+
+    fn apply_mode_changes(&mut self, t: f64) {
+        while let Some(&(tc, mode)) = self.cfg.mode_changes.get(self.next_change) {
+            if tc > t + 1e-9 {
+                break;
+            }
+            self.planner.command(t, MpcCommand::SetMode(mode));
+            self.event(t, "info", "mode", format!("{mode:?}"));
+            self.next_change += 1;
+        }
+    }
+
+    /// One control cycle. Errors only when the robot can no longer run.
+    pub fn cycle(&mut self) -> Result<CycleRecord, DriverError> {
+        if self.started.is_none() {
+            self.start()?;
+        }
+        if let Some(f) = &self.estop_request {
+            if f.swap(false, Ordering::AcqRel) {
+                self.estop();
+            }
+        }
+        // 1. The freshest sample.
+        let (sample, fresh) = match self.robot.read_sample() {
+            Ok(s) if s.is_finite() => {
+                let fresh = self.last_stamp.is_none_or(|l| s.stamp > l);
+                if fresh {
+                    self.last_stamp = Some(s.stamp);
+                    self.last_fresh_clock = Some(self.clock.now());
+                    self.last_sample = Some(s);
+                }
+                (Some(s), fresh)
+            }
+            Ok(_) | Err(RobotError::StaleState { .. }) => (None, false),
+            Err(RobotError::Faulted(_)) => (self.last_sample, false),
+            Err(e) => return Err(DriverError::Robot(e)),
+        };
+        if !fresh {
+            self.stale_cycles += 1;
+        }
+        let t = sample.map(|s| s.stamp).unwrap_or(self.last_t);
+        self.last_t = t;
+        // 2. Estimate, with the scheduled contact of the latest plan.
+        let plan = self.planner.latest();
+        let scheduled = plan.as_ref().map(|p| p.sample(t).contact).unwrap_or([true, true]);
+        let estimate = match (sample, fresh) {
+            (Some(s), true) => self.estimator.update(&s, scheduled),
+            _ => self.estimator.last().copied(),
+        };
+        // 3. Mode changes, the planner.
+        self.apply_mode_changes(t);
+        if let (Some(e), true) = (estimate, fresh) {
+            if self.safety.state() == SafetyState::Normal {
+                self.planner.observe(t, &e.x());
+            }
+        }
+        let plan = self.planner.latest();
+        let plan_age = plan.as_ref().map(|p| t - p.t0);
+        if let Some(p) = &plan {
+            if p.seq != self.last_plan_seq {
+                self.last_plan_seq = p.seq;
+                self.log_plan(p);
+            }
+        }
+        // 4. The safety layer decides.
+        let (jp, jv) = match estimate {
+            Some(e) => (core::array::from_fn(|j| e.q[NB + j]), core::array::from_fn(|j| e.qdot[NB + j])),
+            None => ([f64::NAN; NUM_JOINTS], [f64::NAN; NUM_JOINTS]),
+        };
+        let robot_fault = self.robot.mode() == RobotMode::Faulted && !self.disabled_by_safety;
+        let input = SafetyInput {
+            now: self.clock.now(),
+            state_age: self.state_age(),
+            joint_pos: jp,
+            joint_vel: jv,
+            plan_age,
+            robot_fault,
+        };
+        let was_lost = self.safety.comm_lost();
+        let source = self.safety.decide(&input);
+        if self.safety.comm_lost() != was_lost {
+            let text = if was_lost { "fresh states again" } else { "no fresh state within the comm timeout" };
+            self.event(t, "warn", "comm_loss", text.into());
+        }
+        // 5. The controller.
+        let x = estimate.map(|e| e.x());
+        let control = match (source, &plan, x) {
+            (TorqueSource::Track, Some(p), Some(x)) => Some(self.controller.compute(p, t, &x)),
+            (TorqueSource::Hold, Some(p), Some(x)) => Some(self.controller.hold(p, t, &x)),
+            _ => None,
+        };
+        let candidate = match (source, control) {
+            (TorqueSource::Track | TorqueSource::Hold, Some(c)) => Candidate { torque: c.requested, source },
+            (TorqueSource::Off, _) => Candidate { torque: [0.0; NUM_JOINTS], source },
+            _ => Candidate { torque: self.safety.damping_torque(&jv), source: TorqueSource::Damping },
+        };
+        // 6. Limits.
+        let output = self.safety.filter(&input, &candidate);
+        // 7. The robot.
+        if output.enable {
+            match self.robot.write_torques(&output.torque) {
+                Ok(()) => {
+                    for j in 0..NUM_JOINTS {
+                        self.peak_torque[j] = self.peak_torque[j].max(output.torque[j].abs());
+                    }
+                }
+                Err(RobotError::Faulted(f)) => {
+                    self.event(t, "error", "robot_fault", f.to_string());
+                }
+                Err(RobotError::NotEnabled) => {}
+                Err(e) => self.event(t, "error", "write", e.to_string()),
+            }
+        } else if !self.disabled_by_safety {
+            let _ = self.robot.disable();
+            self.disabled_by_safety = true;
+            self.event(t, "error", "torque_off", format!("safety: motors off ({:?})", self.safety.faults()));
+        }
+        // 8. Logs.
+        let state = self.safety.state();
+        if state.name() != self.last_state_name {
+            self.event(t, "warn", "safety_state", format!("{} -> {}", self.last_state_name, state.name()));
+            self.last_state_name = state.name();
+        }
+        let hist = self.safety.history().len();
+        if hist > self.faults_logged {
+            for &(tf, f) in &self.safety.history()[self.faults_logged..] {
+                self.event(tf, "error", f.name(), format!("fault latched: {}", f.name()));
+            }
+            self.faults_logged = hist;
+        }
+        if self.log.is_some() && self.k.is_multiple_of(self.cfg.log_every.max(1)) {
+            self.log_cycle(t, sample.filter(|_| fresh), estimate, control, &output);
+        }
+        let rec = CycleRecord {
+            k: self.k,
+            t,
+            clock: self.clock.now(),
+            sample,
+            fresh,
+            estimate,
+            plan_seq: plan.as_ref().map(|p| p.seq).unwrap_or(0),
+            plan_age,
+            control,
+            source: candidate.source,
+            output,
+            safety: state,
+        };
+        self.k += 1;
+        // 9. Next cycle.
+        self.clock.work_done();
+        match self.robot.wait_next_cycle() {
+            Ok(()) => {}
+            Err(RobotError::Faulted(f)) => {
+                self.clock.tick();
+                return Err(DriverError::Robot(RobotError::Faulted(f)));
+            }
+            Err(e) => return Err(DriverError::Robot(e)),
+        }
+        self.clock.tick();
+        Ok(rec)
+    }
+
+    fn log_plan(&self, p: &Plan) {
+        let Some(l) = &self.log else { return };
+        let t = p.times.clone();
+        let q = p.x.iter().map(|x| core::array::from_fn(|i| x[i])).collect();
+        let qdot = p.x.iter().map(|x| core::array::from_fn(|i| x[NQ + i])).collect();
+        let model = self.controller_model();
+        let tau = (0..p.u.len()).map(|k| models::dynamics::joint_torques(model, &p.x[k], &p.u[k]).0).collect();
+        let _ = l.log(&PlanRecord { stamp: p.t0, t, q, qdot, tau });
+        let st = &p.stats;
+        let _ = l.log(&MpcStatsRecord {
+            stamp: p.t0,
+            solve_time: st.total_time,
+            sqp_iterations: st.iterations as u32,
+            cost: st.cost,
+            constraint_violation: st.constraint_violation,
+            status: st.termination.map(|t| format!("{t:?}")).unwrap_or_else(|| "unknown".into()),
+        });
+    }
+
+    fn controller_model(&self) -> &Model {
+        self.controller.model()
+    }
+
+    fn log_cycle(
+        &self,
+        t: f64,
+        sample: Option<SensorSample>,
+        estimate: Option<Estimate>,
+        control: Option<ControlOutput>,
+        out: &SafetyOutput,
+    ) {
+        let Some(l) = &self.log else { return };
+        if let Some(s) = sample {
+            let code = if self.safety.faults().is_empty() { 0 } else { 5 };
+            let _ = l.log(&StateRecord::new(&s, self.robot.mode(), code));
+        }
+        if let Some(e) = estimate {
+            let _ = l.log(&EstimateRecord { stamp: e.t, q: e.q, qdot: e.qdot, stance: e.stance_name().into() });
+        }
+        let (ff, fb) = match control {
+            Some(c) => (c.feedforward, core::array::from_fn(|j| c.pd[j] + c.friction[j])),
+            None => ([0.0; NUM_JOINTS], out.torque),
+        };
+        let _ = l.log(&TorqueRecord {
+            stamp: t,
+            commanded: out.torque,
+            feedforward: ff,
+            feedback: fb,
+            saturated: out.saturated,
+        });
+    }
+
+    /// Run for `duration` seconds by the loop's clock (lock-step: simulated time; wall clock:
+    /// real time), or until `stop` is set, or the robot can no longer run. `hook` sees the
+    /// driver and every cycle's record (status lines, ground-truth comparisons, fault
+    /// injection); it returns `false` to end the run. May be called again to go on.
+    pub fn run(
+        &mut self,
+        duration: f64,
+        stop: Option<&AtomicBool>,
+        mut hook: impl FnMut(&mut Self, &CycleRecord) -> bool,
+    ) -> Result<RunSummary, DriverError> {
+        if self.started.is_none() {
+            self.start()?;
+        }
+        let wall0 = Instant::now();
+        let t_begin = self.last_t;
+        let clock_end = self.clock.now() + duration;
+        let mut stopped = None;
+        while self.clock.now() < clock_end - 1e-9 {
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                stopped = Some("stop requested".to_string());
+                break;
+            }
+            match self.cycle() {
+                Ok(rec) => {
+                    if !hook(self, &rec) {
+                        stopped = Some("ended by the hook".into());
+                        break;
+                    }
+                }
+                Err(e) => {
+                    stopped = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        Ok(self.summary(t_begin, wall0, stopped))
+    }
+
+    /// Summary of the run so far.
+    pub fn summary(&self, t_start: f64, wall0: Instant, stopped: Option<String>) -> RunSummary {
+        let ss = self.safety.stats();
+        let cs = self.controller.stats();
+        RunSummary {
+            cycles: self.k,
+            t_start,
+            t_end: self.last_t,
+            wall: wall0.elapsed().as_secs_f64(),
+            planner: self.planner.summary(),
+            timing: self.clock.timing(),
+            peak_torque: self.peak_torque,
+            peak_requested: cs.peak_requested,
+            saturated_cycles: ss.saturated,
+            faults: self.safety.history().to_vec(),
+            final_state: Some(self.safety.state()),
+            stale_cycles: self.stale_cycles,
+            comm_lost_cycles: ss.comm_lost_cycles,
+            hold_cycles: ss.hold_cycles,
+            stop_cycles: ss.stop_cycles,
+            soft_limit_cycles: ss.soft_limited.iter().sum(),
+            speed_limit_cycles: ss.speed_limited.iter().sum(),
+            stopped,
+        }
+    }
+}

@@ -1,0 +1,381 @@
+//! State estimation: the base position (x, z) and velocity, which AMBER-3M does not measure,
+//! from the torso angle (IMU) and the stance-leg kinematics, filtered.
+//!
+//! Each cycle, from one [`SensorSample`] and the scheduled contact (the plan's, at the sample's
+//! time):
+//! 1. Leg kinematics at the measured `(pitch, joints)`: every foot's position `r_i` and velocity
+//!    `w_i` relative to the base point (the hip axis), in world axes. They do not depend on the
+//!    base position or velocity.
+//! 2. Stance: the scheduled stance feet that the kinematics confirm are on the ground (at most
+//!    [`EstimatorConfig::contact_height`] above the lower foot); if none is confirmed (a late
+//!    touchdown, an early lift-off), the lower foot. When the base velocity a stance foot
+//!    implies is further than [`EstimatorConfig::velocity_gate`] from the filter's prediction
+//!    (the foot is landing, lifting off, the robot hops), the velocity measurement is
+//!    de-weighted like right after a stance change.
+//! 3. A foot that enters the stance set gets an anchor: its world x from the current estimate,
+//!    its world z = 0 (flat ground; [`EstimatorConfig::flat_ground`]) or from the estimate.
+//! 4. Measurements: base position `p = mean_i(foot_i - r_i)`, base velocity
+//!    `v = mean_i(foot_vel_i - w_i)` over the stance feet. A point foot is at rest
+//!    (`foot_i = anchor_i`); a round foot of radius `rho` ([`EstimatorConfig::foot_radius`]; the
+//!    MJCF's feet are spheres of 5 mm) rolls without slipping, so its centre, the foot point of
+//!    the kinematics, moves forward by `rho * (theta - theta_0)` as the shin turns from its angle
+//!    at touchdown `theta_0`, at `rho * omega_shin`. (Ignoring it under-estimates the distance by
+//!    about 2 mm per step, 0.6 % of the distance walked.)
+//! 5. A small Kalman filter per axis (state: position, velocity; constant-velocity model with
+//!    white acceleration noise; both measurements), so that the velocity combines the direct
+//!    kinematic velocity (noisy with encoder noise, disturbed at impacts) with the derivative of
+//!    the drift-free position. Right after a stance change the velocity measurement is
+//!    de-weighted for [`EstimatorConfig::impact_blanking`] (the impact transient).
+//!
+//! The estimated state `x = (q, qdot)` (measured pitch and joints, estimated base) is what the
+//! MPC and the controller see.
+
+use models::kinematics::{foot_jacobian, forward_kinematics};
+use models::{Model, NFEET, NQ, NX};
+
+use crate::robot::SensorSample;
+
+/// Set-up of the [`Estimator`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorConfig {
+    /// A scheduled stance foot counts as on the ground when it is at most this much (m) above
+    /// the lower foot.
+    pub contact_height: f64,
+    /// Anchor a new stance foot at z = 0 (flat ground) instead of at the estimated height.
+    pub flat_ground: bool,
+    /// White acceleration noise density of the base (m^2/s^3): how fast the filter follows.
+    pub accel_noise: f64,
+    /// Variance of the kinematic position measurement (m^2).
+    pub position_noise: f64,
+    /// Variance of the kinematic velocity measurement ((m/s)^2).
+    pub velocity_noise: f64,
+    /// After a stance change, the velocity measurement variance is multiplied by
+    /// `impact_factor` for this long (s).
+    pub impact_blanking: f64,
+    /// See `impact_blanking`.
+    pub impact_factor: f64,
+    /// Radius of the (round) feet, rolling on the ground (m); 0 = point feet.
+    pub foot_radius: f64,
+    /// When a stance foot's implied base velocity differs from the predicted one by more than
+    /// this (m/s), the velocity measurement is de-weighted (the foot moves).
+    pub velocity_gate: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            contact_height: 0.015,
+            flat_ground: true,
+            accel_noise: 50.0,
+            position_noise: 1e-6,
+            velocity_noise: 4e-3,
+            impact_blanking: 0.02,
+            impact_factor: 100.0,
+            foot_radius: 0.005,
+            velocity_gate: 0.5,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// Check the numbers.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |n: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("estimator {n} = {v} (must be finite, > 0)"))
+            }
+        };
+        pos("contact_height", self.contact_height)?;
+        pos("accel_noise", self.accel_noise)?;
+        pos("position_noise", self.position_noise)?;
+        pos("velocity_noise", self.velocity_noise)?;
+        pos("impact_factor", self.impact_factor)?;
+        pos("velocity_gate", self.velocity_gate)?;
+        if !(self.foot_radius.is_finite() && self.foot_radius >= 0.0) {
+            return Err(format!("estimator foot_radius = {} (must be >= 0)", self.foot_radius));
+        }
+        if !(self.impact_blanking.is_finite() && self.impact_blanking >= 0.0) {
+            return Err(format!("estimator impact_blanking = {} (must be >= 0)", self.impact_blanking));
+        }
+        Ok(())
+    }
+}
+
+/// One axis of the filter: state (p, v), covariance P.
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    p: f64,
+    v: f64,
+    cov: [[f64; 2]; 2],
+}
+
+impl Axis {
+    fn new(p: f64, v: f64) -> Self {
+        Axis { p, v, cov: [[1e-4, 0.0], [0.0, 1e-2]] }
+    }
+
+    fn predict(&mut self, dt: f64, q: f64) {
+        self.p += self.v * dt;
+        let c = self.cov;
+        // P = F P F^T + Q, F = [[1, dt], [0, 1]], Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]].
+        let p00 = c[0][0] + dt * (c[1][0] + c[0][1]) + dt * dt * c[1][1] + q * dt * dt * dt / 3.0;
+        let p01 = c[0][1] + dt * c[1][1] + q * dt * dt / 2.0;
+        let p11 = c[1][1] + q * dt;
+        self.cov = [[p00, p01], [p01, p11]];
+    }
+
+    /// Update with the measurement (p, v), variances (rp, rv).
+    fn update(&mut self, zp: f64, zv: f64, rp: f64, rv: f64) {
+        let c = self.cov;
+        // S = P + R, K = P S^-1.
+        let s = [[c[0][0] + rp, c[0][1]], [c[1][0], c[1][1] + rv]];
+        let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+        if !(det.is_finite() && det > 0.0) {
+            return;
+        }
+        let si = [[s[1][1] / det, -s[0][1] / det], [-s[1][0] / det, s[0][0] / det]];
+        let k = [
+            [c[0][0] * si[0][0] + c[0][1] * si[1][0], c[0][0] * si[0][1] + c[0][1] * si[1][1]],
+            [c[1][0] * si[0][0] + c[1][1] * si[1][0], c[1][0] * si[0][1] + c[1][1] * si[1][1]],
+        ];
+        let (ep, ev) = (zp - self.p, zv - self.v);
+        self.p += k[0][0] * ep + k[0][1] * ev;
+        self.v += k[1][0] * ep + k[1][1] * ev;
+        // P = (I - K) P.
+        let ik = [[1.0 - k[0][0], -k[0][1]], [-k[1][0], 1.0 - k[1][1]]];
+        let p00 = ik[0][0] * c[0][0] + ik[0][1] * c[1][0];
+        let p01 = ik[0][0] * c[0][1] + ik[0][1] * c[1][1];
+        let p11 = ik[1][0] * c[0][1] + ik[1][1] * c[1][1];
+        self.cov = [[p00, p01], [p01, p11]];
+    }
+}
+
+/// What the estimator produced for one sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Time of the sample (s).
+    pub t: f64,
+    /// Estimated generalized coordinates.
+    pub q: [f64; NQ],
+    /// Estimated velocities.
+    pub qdot: [f64; NQ],
+    /// Feet used as stance feet.
+    pub stance: [bool; NFEET],
+    /// Scheduled contact given to the estimator.
+    pub scheduled: [bool; NFEET],
+    /// Raw kinematic base measurement (x, z, xdot, zdot) before filtering.
+    pub kinematic: [f64; 4],
+}
+
+impl Estimate {
+    /// The full state `x = (q, qdot)`.
+    pub fn x(&self) -> [f64; NX] {
+        let mut x = [0.0; NX];
+        x[..NQ].copy_from_slice(&self.q);
+        x[NQ..].copy_from_slice(&self.qdot);
+        x
+    }
+
+    /// "left", "right", "double" or "flight" (for logs).
+    pub fn stance_name(&self) -> &'static str {
+        match self.stance {
+            [true, true] => "double",
+            [true, false] => "left",
+            [false, true] => "right",
+            [false, false] => "flight",
+        }
+    }
+}
+
+/// The base state estimator. See the module doc.
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    model: Model,
+    cfg: EstimatorConfig,
+    axes: Option<[Axis; 2]>,
+    /// Per stance foot: world (x, z) of the foot point at touchdown and the shin angle then.
+    anchors: [Option<[f64; 3]>; NFEET],
+    stance: [bool; NFEET],
+    last_t: f64,
+    last_switch: f64,
+    initial_x: f64,
+    switches: u64,
+    last: Option<Estimate>,
+}
+
+impl Estimator {
+    /// An estimator; the base starts at world x = `initial_x` (the robot's first stance feet are
+    /// anchored from it).
+    pub fn new(model: &Model, cfg: EstimatorConfig, initial_x: f64) -> Result<Self, String> {
+        cfg.validate()?;
+        Ok(Estimator {
+            model: model.clone(),
+            cfg,
+            axes: None,
+            anchors: [None; NFEET],
+            stance: [false; NFEET],
+            last_t: 0.0,
+            last_switch: f64::NEG_INFINITY,
+            initial_x,
+            switches: 0,
+            last: None,
+        })
+    }
+
+    /// Start over from base x = `initial_x`.
+    pub fn reset(&mut self, initial_x: f64) {
+        self.axes = None;
+        self.anchors = [None; NFEET];
+        self.stance = [false; NFEET];
+        self.last_switch = f64::NEG_INFINITY;
+        self.initial_x = initial_x;
+        self.switches = 0;
+        self.last = None;
+    }
+
+    /// The last estimate.
+    pub fn last(&self) -> Option<&Estimate> {
+        self.last.as_ref()
+    }
+
+    /// Number of stance changes seen.
+    pub fn stance_changes(&self) -> u64 {
+        self.switches
+    }
+
+    /// Feet positions relative to the base (world axes), their velocities, and the shins' world
+    /// angles and angular velocities, from the measured pitch and joints.
+    #[allow(clippy::type_complexity)]
+    fn leg_kinematics(&self, s: &SensorSample) -> ([[f64; 2]; NFEET], [[f64; 2]; NFEET], [[f64; 2]; NFEET]) {
+        let mut q = [0.0; NQ];
+        let mut qd = [0.0; NQ];
+        q[2..].copy_from_slice(&s.measured_q());
+        qd[2..].copy_from_slice(&s.measured_qdot());
+        let kin = forward_kinematics(&self.model, &q);
+        let mut vel = [[0.0; 2]; NFEET];
+        for (f, v) in vel.iter_mut().enumerate() {
+            let j = foot_jacobian(&self.model, &kin, f);
+            // Columns 0, 1 (base x, z) are the identity; the base velocity is not known.
+            for k in 2..NQ {
+                v[0] += j[0][k] * qd[k];
+                v[1] += j[1][k] * qd[k];
+            }
+        }
+        let shin: [[f64; 2]; NFEET] = core::array::from_fn(|f| {
+            let link = Model::LEG_LINKS[f][1];
+            // The shin's world angle and rate: pitch + hip + knee (every joint about +y).
+            let rate = qd[2] + qd[3 + 2 * f] + qd[4 + 2 * f];
+            [kin.angle[link], rate]
+        });
+        (kin.feet, vel, shin)
+    }
+
+    /// One estimate from a sensor sample and the scheduled contact at its time. A non-finite
+    /// sample leaves the estimate unchanged (the last one is returned, or `None` before any).
+    pub fn update(&mut self, s: &SensorSample, scheduled: [bool; NFEET]) -> Option<Estimate> {
+        if !s.is_finite() {
+            return self.last;
+        }
+        let (r, w, shin) = self.leg_kinematics(s);
+        let rho = self.cfg.foot_radius;
+        let lowest = r[0][1].min(r[1][1]);
+        let on_ground: [bool; NFEET] = core::array::from_fn(|f| r[f][1] - lowest <= self.cfg.contact_height);
+        // Predict.
+        let q_acc = self.cfg.accel_noise;
+        let predicted = self.axes.map(|mut a| {
+            let dt = (s.stamp - self.last_t).clamp(0.0, 0.1);
+            for ax in &mut a {
+                ax.predict(dt, q_acc);
+            }
+            a
+        });
+        // The base velocity each foot implies if it were the stance foot, and how far that is
+        // from the prediction (a foot that is landing or lifting off moves: it disagrees).
+        let implied: [[f64; 2]; NFEET] = core::array::from_fn(|f| [rho * shin[f][1] - w[f][0], -w[f][1]]);
+        let innovation: [f64; NFEET] = core::array::from_fn(|f| match predicted {
+            Some(a) => (implied[f][0] - a[0].v).hypot(implied[f][1] - a[1].v),
+            None => 0.0,
+        });
+        let mut stance: [bool; NFEET] = core::array::from_fn(|f| scheduled[f] && on_ground[f]);
+        if !stance.iter().any(|&c| c) {
+            let lower = if r[0][1] <= r[1][1] { 0 } else { 1 };
+            stance = [false; NFEET];
+            stance[lower] = true;
+        }
+        // A stance foot that moves (landing, lifting off, a hop) gives a poor velocity: then the
+        // velocity measurement is de-weighted.
+        let trusted = (0..NFEET).all(|f| !stance[f] || innovation[f] <= self.cfg.velocity_gate);
+        let (mut axes, first) = match predicted {
+            Some(a) => (a, false),
+            None => {
+                let z0 = -mean_over(&stance, |f| r[f][1]);
+                ([Axis::new(self.initial_x, 0.0), Axis::new(z0, 0.0)], true)
+            }
+        };
+        // Anchors of feet entering the stance.
+        if stance != self.stance && !first {
+            self.switches += 1;
+            self.last_switch = s.stamp;
+        }
+        for f in 0..NFEET {
+            if stance[f] && (!self.stance[f] || self.anchors[f].is_none()) {
+                let z = if self.cfg.flat_ground { 0.0 } else { axes[1].p + r[f][1] };
+                self.anchors[f] = Some([axes[0].p + r[f][0], z, shin[f][0]]);
+            }
+            if !stance[f] {
+                self.anchors[f] = None;
+            }
+        }
+        self.stance = stance;
+        let anchor = |f: usize, k: usize| self.anchors[f].map(|a| a[k]).unwrap_or(0.0);
+        let roll = |f: usize| rho * (shin[f][0] - anchor(f, 2));
+        let px = mean_over(&stance, |f| anchor(f, 0) + roll(f) - r[f][0]);
+        let pz = mean_over(&stance, |f| anchor(f, 1) - r[f][1]);
+        let vx = mean_over(&stance, |f| implied[f][0]);
+        let vz = mean_over(&stance, |f| implied[f][1]);
+        let rv = if !trusted || s.stamp - self.last_switch < self.cfg.impact_blanking {
+            self.cfg.velocity_noise * self.cfg.impact_factor
+        } else {
+            self.cfg.velocity_noise
+        };
+        if first {
+            axes[0].v = vx;
+            axes[1].v = vz;
+        }
+        axes[0].update(px, vx, self.cfg.position_noise, rv);
+        axes[1].update(pz, vz, self.cfg.position_noise, rv);
+        self.axes = Some(axes);
+        self.last_t = s.stamp;
+        let mq = s.measured_q();
+        let mv = s.measured_qdot();
+        let mut q = [0.0; NQ];
+        let mut qdot = [0.0; NQ];
+        q[0] = axes[0].p;
+        q[1] = axes[1].p;
+        q[2..].copy_from_slice(&mq);
+        qdot[0] = axes[0].v;
+        qdot[1] = axes[1].v;
+        qdot[2..].copy_from_slice(&mv);
+        let e = Estimate { t: s.stamp, q, qdot, stance, scheduled, kinematic: [px, pz, vx, vz] };
+        self.last = Some(e);
+        Some(e)
+    }
+}
+
+fn mean_over(sel: &[bool; NFEET], f: impl Fn(usize) -> f64) -> f64 {
+    let mut sum = 0.0;
+    let mut n = 0.0;
+    for (i, &c) in sel.iter().enumerate() {
+        if c {
+            sum += f(i);
+            n += 1.0;
+        }
+    }
+    if n > 0.0 {
+        sum / n
+    } else {
+        0.0
+    }
+}

@@ -1,0 +1,456 @@
+//! The record types of the standard channels and their JSON Schemas.
+//!
+//! Each record serializes (serde_json) to one JSON object; its schema (draft 2020-12) lists
+//! every property with its type, all required, no others, and is what the channel's schema
+//! record carries (schema encoding `jsonschema`), so Foxglove shows and plots the fields.
+//! `stamp` is the robot time in s (the message's log and publish time in ns). Vectors of the
+//! joints are in `JOINT_NAMES` order, `q` / `qdot` in the project's order
+//! `(x, z, pitch, left_hip, left_knee, right_hip, right_knee)`. Non-finite numbers are written
+//! as `null` (JSON has no NaN).
+
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::robot::{RobotMode, SensorSample, NQ, NUM_JOINTS};
+
+/// A record of one of the standard channels.
+pub trait LogRecord: Serialize {
+    /// Channel topic.
+    const TOPIC: &'static str;
+    /// Schema name.
+    const SCHEMA_NAME: &'static str;
+    /// JSON Schema of the serialized record.
+    fn schema() -> Value;
+    /// Robot time of the record (s).
+    fn stamp(&self) -> f64;
+}
+
+fn number() -> Value {
+    json!({ "type": "number" })
+}
+
+fn integer() -> Value {
+    json!({ "type": "integer", "minimum": 0 })
+}
+
+fn string() -> Value {
+    json!({ "type": "string" })
+}
+
+fn boolean() -> Value {
+    json!({ "type": "boolean" })
+}
+
+fn fixed(n: usize, item: Value) -> Value {
+    json!({ "type": "array", "items": item, "minItems": n, "maxItems": n })
+}
+
+fn list(item: Value) -> Value {
+    json!({ "type": "array", "items": item })
+}
+
+fn object(title: &str, description: &str, props: &[(&str, Value)]) -> Value {
+    let mut properties = serde_json::Map::new();
+    for (k, v) in props {
+        properties.insert((*k).to_string(), v.clone());
+    }
+    let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": properties,
+        "required": required,
+        "additionalProperties": false,
+    })
+}
+
+/// The name of a mode in the logs.
+pub fn mode_name(m: RobotMode) -> &'static str {
+    match m {
+        RobotMode::Disabled => "disabled",
+        RobotMode::Enabled => "enabled",
+        RobotMode::Faulted => "faulted",
+    }
+}
+
+/// `/state`: a sensor sample with the robot's mode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateRecord {
+    /// Measurement time (s).
+    pub stamp: f64,
+    /// Joint angles (rad).
+    pub joint_pos: [f64; NUM_JOINTS],
+    /// Joint velocities (rad/s).
+    pub joint_vel: [f64; NUM_JOINTS],
+    /// Torso pitch (rad).
+    pub torso_pitch: f64,
+    /// Torso pitch rate (rad/s).
+    pub torso_pitch_rate: f64,
+    /// "disabled", "enabled" or "faulted".
+    pub mode: String,
+    /// Fault code (0 = none; see `net::proto::fault_code`).
+    pub fault_code: u16,
+}
+
+impl StateRecord {
+    /// From a sample, a mode and a fault code.
+    pub fn new(s: &SensorSample, mode: RobotMode, fault_code: u16) -> Self {
+        StateRecord {
+            stamp: s.stamp,
+            joint_pos: s.joint_pos,
+            joint_vel: s.joint_vel,
+            torso_pitch: s.torso_pitch,
+            torso_pitch_rate: s.torso_pitch_rate,
+            mode: mode_name(mode).to_string(),
+            fault_code,
+        }
+    }
+}
+
+impl LogRecord for StateRecord {
+    const TOPIC: &'static str = "/state";
+    const SCHEMA_NAME: &'static str = "amber.State";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Measured state: joint encoders and torso IMU",
+            &[
+                ("stamp", number()),
+                ("joint_pos", fixed(NUM_JOINTS, number())),
+                ("joint_vel", fixed(NUM_JOINTS, number())),
+                ("torso_pitch", number()),
+                ("torso_pitch_rate", number()),
+                ("mode", json!({ "type": "string", "enum": ["disabled", "enabled", "faulted"] })),
+                ("fault_code", integer()),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/estimate`: the estimated full state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EstimateRecord {
+    /// Time of the estimate (s).
+    pub stamp: f64,
+    /// Estimated q.
+    pub q: [f64; NQ],
+    /// Estimated qdot.
+    pub qdot: [f64; NQ],
+    /// Stance: "left", "right", "double" or "flight".
+    pub stance: String,
+}
+
+impl LogRecord for EstimateRecord {
+    const TOPIC: &'static str = "/estimate";
+    const SCHEMA_NAME: &'static str = "amber.Estimate";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Estimated generalized coordinates and velocities (x, z, pitch, lh, lk, rh, rk)",
+            &[("stamp", number()), ("q", fixed(NQ, number())), ("qdot", fixed(NQ, number())), ("stance", string())],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/plan`: the MPC's predicted trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanRecord {
+    /// Time the plan was made for (s).
+    pub stamp: f64,
+    /// Node times (s, robot clock).
+    pub t: Vec<f64>,
+    /// Predicted q at each node.
+    pub q: Vec<[f64; NQ]>,
+    /// Predicted qdot at each node.
+    pub qdot: Vec<[f64; NQ]>,
+    /// Planned joint torques on each interval (N m; one fewer than nodes, or as many).
+    pub tau: Vec<[f64; NUM_JOINTS]>,
+}
+
+impl LogRecord for PlanRecord {
+    const TOPIC: &'static str = "/plan";
+    const SCHEMA_NAME: &'static str = "amber.Plan";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Predicted trajectory of the MPC",
+            &[
+                ("stamp", number()),
+                ("t", list(number())),
+                ("q", list(fixed(NQ, number()))),
+                ("qdot", list(fixed(NQ, number()))),
+                ("tau", list(fixed(NUM_JOINTS, number()))),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/torques`: the torque command of a control cycle and its parts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TorqueRecord {
+    /// Cycle time (s).
+    pub stamp: f64,
+    /// Commanded torques after saturation (N m).
+    pub commanded: [f64; NUM_JOINTS],
+    /// Feed-forward part (N m).
+    pub feedforward: [f64; NUM_JOINTS],
+    /// Feedback part (PD, Riccati) (N m).
+    pub feedback: [f64; NUM_JOINTS],
+    /// Which joints were saturated.
+    pub saturated: [bool; NUM_JOINTS],
+}
+
+impl LogRecord for TorqueRecord {
+    const TOPIC: &'static str = "/torques";
+    const SCHEMA_NAME: &'static str = "amber.Torques";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Joint torque command (N m), left_hip, left_knee, right_hip, right_knee",
+            &[
+                ("stamp", number()),
+                ("commanded", fixed(NUM_JOINTS, number())),
+                ("feedforward", fixed(NUM_JOINTS, number())),
+                ("feedback", fixed(NUM_JOINTS, number())),
+                ("saturated", fixed(NUM_JOINTS, boolean())),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/contact_forces`: world-frame foot contact forces.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactRecord {
+    /// Time (s).
+    pub stamp: f64,
+    /// Left foot (f_x, f_z) (N).
+    pub left: [f64; 2],
+    /// Right foot (f_x, f_z) (N).
+    pub right: [f64; 2],
+    /// Contact flags (left, right).
+    pub in_contact: [bool; 2],
+    /// "measured" (simulator) or "planned" (MPC).
+    pub source: String,
+}
+
+impl LogRecord for ContactRecord {
+    const TOPIC: &'static str = "/contact_forces";
+    const SCHEMA_NAME: &'static str = "amber.ContactForces";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "World-frame foot contact forces (f_x, f_z) in N",
+            &[
+                ("stamp", number()),
+                ("left", fixed(2, number())),
+                ("right", fixed(2, number())),
+                ("in_contact", fixed(2, boolean())),
+                ("source", string()),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/mpc_stats`: one MPC solve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MpcStatsRecord {
+    /// Time the solve was for (s).
+    pub stamp: f64,
+    /// Wall time of the solve (s).
+    pub solve_time: f64,
+    /// SQP iterations.
+    pub sqp_iterations: u32,
+    /// Cost of the solution.
+    pub cost: f64,
+    /// Largest constraint violation.
+    pub constraint_violation: f64,
+    /// Solver status.
+    pub status: String,
+}
+
+impl LogRecord for MpcStatsRecord {
+    const TOPIC: &'static str = "/mpc_stats";
+    const SCHEMA_NAME: &'static str = "amber.MpcStats";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Statistics of one MPC solve",
+            &[
+                ("stamp", number()),
+                ("solve_time", number()),
+                ("sqp_iterations", integer()),
+                ("cost", number()),
+                ("constraint_violation", number()),
+                ("status", string()),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// `/events`: something that happened (fault, mode change, push, deadline miss).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EventRecord {
+    /// Time (s).
+    pub stamp: f64,
+    /// "info", "warn" or "error".
+    pub level: String,
+    /// Short machine-readable kind, e.g. "fault", "estop", "comm_loss".
+    pub kind: String,
+    /// Human-readable text.
+    pub text: String,
+}
+
+impl EventRecord {
+    /// An event.
+    pub fn new(stamp: f64, level: &str, kind: &str, text: impl Into<String>) -> Self {
+        EventRecord { stamp, level: level.into(), kind: kind.into(), text: text.into() }
+    }
+}
+
+impl LogRecord for EventRecord {
+    const TOPIC: &'static str = "/events";
+    const SCHEMA_NAME: &'static str = "amber.Event";
+    fn schema() -> Value {
+        object(
+            Self::SCHEMA_NAME,
+            "Driver events",
+            &[
+                ("stamp", number()),
+                ("level", json!({ "type": "string", "enum": ["info", "warn", "error"] })),
+                ("kind", string()),
+                ("text", string()),
+            ],
+        )
+    }
+    fn stamp(&self) -> f64 {
+        self.stamp
+    }
+}
+
+/// Schema of a channel added by [`super::LogHandle::log_json`] without a schema: any object.
+pub fn generic_schema(topic: &str) -> Value {
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": topic,
+        "type": "object",
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Checks a value against the subset of JSON Schema these schemas use.
+    fn conforms(v: &Value, s: &Value) -> Result<(), String> {
+        match s["type"].as_str() {
+            Some("object") => {
+                let o = v.as_object().ok_or("not an object")?;
+                let props = s["properties"].as_object().ok_or("schema without properties")?;
+                for k in s["required"].as_array().unwrap() {
+                    if !o.contains_key(k.as_str().unwrap()) {
+                        return Err(format!("missing {k}"));
+                    }
+                }
+                for (k, x) in o {
+                    let ps = props.get(k).ok_or(format!("extra property {k}"))?;
+                    conforms(x, ps).map_err(|e| format!("{k}: {e}"))?;
+                }
+                Ok(())
+            }
+            Some("array") => {
+                let a = v.as_array().ok_or("not an array")?;
+                if let Some(n) = s["minItems"].as_u64() {
+                    if a.len() as u64 != n {
+                        return Err(format!("{} items, expected {n}", a.len()));
+                    }
+                }
+                a.iter().try_for_each(|x| conforms(x, &s["items"]))
+            }
+            Some("number") => v.as_f64().map(|_| ()).ok_or("not a number".into()),
+            Some("integer") => v.as_u64().map(|_| ()).ok_or("not a non-negative integer".into()),
+            Some("boolean") => v.as_bool().map(|_| ()).ok_or("not a boolean".into()),
+            Some("string") => {
+                let t = v.as_str().ok_or("not a string")?;
+                match s["enum"].as_array() {
+                    Some(e) if !e.iter().any(|x| x == t) => Err(format!("{t} not in {e:?}")),
+                    _ => Ok(()),
+                }
+            }
+            other => Err(format!("schema type {other:?}")),
+        }
+    }
+
+    fn check<R: LogRecord>(r: &R) {
+        let v = serde_json::to_value(r).unwrap();
+        conforms(&v, &R::schema()).unwrap_or_else(|e| panic!("{}: {e}", R::TOPIC));
+        // Sanity of the checker itself: a record without a required field fails.
+        let mut broken = v.as_object().unwrap().clone();
+        broken.remove("stamp");
+        assert!(conforms(&Value::Object(broken), &R::schema()).is_err());
+    }
+
+    #[test]
+    fn records_conform_to_their_schemas() {
+        let s = SensorSample {
+            stamp: 0.5,
+            joint_pos: [0.1; 4],
+            joint_vel: [0.2; 4],
+            torso_pitch: 0.01,
+            torso_pitch_rate: -0.1,
+        };
+        check(&StateRecord::new(&s, RobotMode::Enabled, 0));
+        check(&EstimateRecord { stamp: 1.0, q: [0.5; 7], qdot: [0.0; 7], stance: "left".into() });
+        check(&PlanRecord {
+            stamp: 1.0,
+            t: vec![1.0, 1.01],
+            q: vec![[0.0; 7]; 2],
+            qdot: vec![[0.0; 7]; 2],
+            tau: vec![[1.0; 4]],
+        });
+        check(&TorqueRecord {
+            stamp: 1.0,
+            commanded: [1.0; 4],
+            feedforward: [0.5; 4],
+            feedback: [0.5; 4],
+            saturated: [false; 4],
+        });
+        check(&ContactRecord {
+            stamp: 1.0,
+            left: [0.0, 100.0],
+            right: [0.0, 110.0],
+            in_contact: [true, true],
+            source: "measured".into(),
+        });
+        check(&MpcStatsRecord {
+            stamp: 1.0,
+            solve_time: 0.004,
+            sqp_iterations: 2,
+            cost: 3.5,
+            constraint_violation: 1e-9,
+            status: "converged".into(),
+        });
+        check(&EventRecord::new(1.0, "warn", "comm_loss", "no state for 5 ms"));
+        let bad = EventRecord::new(1.0, "loud", "x", "y");
+        assert!(conforms(&serde_json::to_value(&bad).unwrap(), &EventRecord::schema()).is_err());
+    }
+}

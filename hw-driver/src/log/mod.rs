@@ -1,0 +1,426 @@
+//! MCAP logs: JSON channels with JSON Schemas, written by a background thread, readable by
+//! Foxglove and by `amber log info`.
+//!
+//! - [`McapLogger::create`] opens the file and starts the writer thread; [`LogHandle`]s
+//!   (cheap clones, `Send + Sync`) log from any thread: [`LogHandle::log`] for the standard
+//!   records of [`messages`] (`/state`, `/estimate`, `/plan`, `/torques`, `/contact_forces`,
+//!   `/mpc_stats`, `/events`), [`LogHandle::log_json`] for any serializable value on any topic
+//!   (a channel added later; [`LogHandle::register_channel`] gives it a real schema).
+//! - Channels: message encoding `json`, schema encoding `jsonschema`, one schema per channel.
+//!   Messages: log time = publish time = the record's robot time stamp, in ns.
+//! - Not blocking a 1 kHz loop: a call serializes the record (a few us) and hands it to a
+//!   bounded queue ([`LoggerConfig::queue_capacity`]) with `try_send`; when the queue is full
+//!   the message is dropped and counted ([`LogHandle::dropped`]). Only the first message of a
+//!   new channel waits for room (its channel record must not be lost).
+//! - Finishing: [`McapLogger::finish`] (or dropping the logger) drains the queue and writes the
+//!   summary section (schemas, channels, statistics, chunk indexes, message indexes; what
+//!   the mcap crate's `Writer::finish` writes) and the footer. For Ctrl-C, install
+//!   [`signal::install_sigint_handler`] and stop the run when its flag is set; the logger is
+//!   then finished on the normal path. Chunks are also closed every
+//!   [`LoggerConfig::flush_interval`] (default 1 s), so a process killed outright leaves at most
+//!   that much unreadable at the end (see [`info`] for reading such a file).
+//! - Chunks are not compressed (the crate is built without zstd / lz4; Foxglove reads
+//!   uncompressed chunks).
+
+pub mod info;
+pub mod messages;
+pub mod signal;
+
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+pub use info::{inspect, inspect_file, ChannelInfo, LogInfo};
+pub use messages::{
+    ContactRecord, EstimateRecord, EventRecord, LogRecord, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord,
+};
+
+/// Errors of the logs.
+#[derive(Debug)]
+pub enum LogError {
+    /// A file operation failed.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// The mcap crate failed (writing, or reading a damaged file).
+    Mcap(String),
+    /// A value could not be serialized to JSON.
+    Json(String),
+    /// The logger was finished (or its thread died); nothing more can be logged.
+    Closed,
+    /// A channel name or schema is unusable.
+    InvalidChannel(String),
+}
+
+impl fmt::Display for LogError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LogError::Io { path, error } => write!(f, "{}: {error}", path.display()),
+            LogError::Mcap(s) => write!(f, "MCAP: {s}"),
+            LogError::Json(s) => write!(f, "JSON: {s}"),
+            LogError::Closed => write!(f, "the log is finished"),
+            LogError::InvalidChannel(s) => write!(f, "invalid channel: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for LogError {}
+
+/// Set-up of a [`McapLogger`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoggerConfig {
+    /// Messages the queue holds before new ones are dropped.
+    pub queue_capacity: usize,
+    /// Target (uncompressed) chunk size in bytes.
+    pub chunk_size: u64,
+    /// Close the current chunk at least this often (bounds what a crash loses).
+    pub flush_interval: Option<Duration>,
+}
+
+impl Default for LoggerConfig {
+    fn default() -> Self {
+        LoggerConfig { queue_capacity: 16384, chunk_size: 1 << 20, flush_interval: Some(Duration::from_secs(1)) }
+    }
+}
+
+/// Sleep of the writer thread between drains of the queue (the default queue of 16384 holds
+/// 8 M messages/s of it).
+pub const WRITER_POLL: Duration = Duration::from_millis(2);
+
+enum Cmd {
+    Channel { id: u16, topic: String, schema_name: String, schema: Vec<u8> },
+    Message { id: u16, log_time: u64, data: Vec<u8> },
+    Flush,
+    Finish,
+}
+
+#[derive(Default)]
+struct Shared {
+    channels: Mutex<HashMap<String, u16>>,
+    dropped: AtomicU64,
+    queued: AtomicU64,
+    closed: AtomicBool,
+}
+
+/// Per-channel outcome of a finished log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChannelSummary {
+    /// Topic.
+    pub topic: String,
+    /// Messages written.
+    pub messages: u64,
+}
+
+/// What [`McapLogger::finish`] reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// Messages written.
+    pub messages: u64,
+    /// Messages dropped because the queue was full (or logged after finishing).
+    pub dropped: u64,
+    /// Per channel.
+    pub channels: Vec<ChannelSummary>,
+    /// Bytes of message data (JSON) written.
+    pub payload_bytes: u64,
+    /// File size.
+    pub file_bytes: u64,
+    /// Wall time from creation to finish.
+    pub wall: Duration,
+}
+
+/// Robot time (s) to MCAP time (ns); negative and non-finite times become 0.
+pub fn stamp_to_ns(stamp: f64) -> u64 {
+    if stamp.is_finite() && stamp > 0.0 {
+        (stamp * 1e9).round().min(u64::MAX as f64) as u64
+    } else {
+        0
+    }
+}
+
+/// A handle to log through (clone it into every thread that logs).
+#[derive(Clone)]
+pub struct LogHandle {
+    tx: SyncSender<Cmd>,
+    shared: Arc<Shared>,
+}
+
+impl LogHandle {
+    fn channel_id(&self, topic: &str, schema: impl FnOnce() -> (String, Vec<u8>)) -> Result<u16, LogError> {
+        let mut map = self.shared.channels.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(&id) = map.get(topic) {
+            return Ok(id);
+        }
+        if topic.is_empty() {
+            return Err(LogError::InvalidChannel("empty topic".into()));
+        }
+        let id = u16::try_from(map.len() + 1).map_err(|_| LogError::InvalidChannel("too many channels".into()))?;
+        let (schema_name, schema) = schema();
+        // Blocking send while holding the lock: the channel record is queued before any message
+        // of the channel from any thread.
+        self.tx
+            .send(Cmd::Channel { id, topic: topic.to_string(), schema_name, schema })
+            .map_err(|_| LogError::Closed)?;
+        map.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn enqueue(&self, id: u16, stamp: f64, data: Vec<u8>) -> Result<bool, LogError> {
+        if self.shared.closed.load(Ordering::Relaxed) {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            return Err(LogError::Closed);
+        }
+        match self.tx.try_send(Cmd::Message { id, log_time: stamp_to_ns(stamp), data }) {
+            Ok(()) => {
+                self.shared.queued.fetch_add(1, Ordering::Relaxed);
+                Ok(true)
+            }
+            Err(TrySendError::Full(_)) => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                Ok(false)
+            }
+            Err(TrySendError::Disconnected(_)) => {
+                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                Err(LogError::Closed)
+            }
+        }
+    }
+
+    /// Log a standard record on its channel. `Ok(false)`: dropped (queue full).
+    pub fn log<R: LogRecord>(&self, record: &R) -> Result<bool, LogError> {
+        let id = self.channel_id(R::TOPIC, || (R::SCHEMA_NAME.to_string(), R::schema().to_string().into_bytes()))?;
+        let data = serde_json::to_vec(record).map_err(|e| LogError::Json(e.to_string()))?;
+        self.enqueue(id, record.stamp(), data)
+    }
+
+    /// Log any serializable value on `topic` at robot time `stamp` (s). A topic not seen before
+    /// gets a permissive schema (`{"type": "object"}`) unless registered first with
+    /// [`LogHandle::register_channel`]. `Ok(false)`: dropped (queue full).
+    pub fn log_json(&self, topic: &str, stamp: f64, value: &impl Serialize) -> Result<bool, LogError> {
+        let id = self.channel_id(topic, || {
+            (topic.trim_start_matches('/').to_string(), messages::generic_schema(topic).to_string().into_bytes())
+        })?;
+        let data = serde_json::to_vec(value).map_err(|e| LogError::Json(e.to_string()))?;
+        self.enqueue(id, stamp, data)
+    }
+
+    /// Add a channel with its own JSON Schema (before its first message). Errors when the topic
+    /// exists already or the schema is not JSON.
+    pub fn register_channel(&self, topic: &str, schema_name: &str, schema: &serde_json::Value) -> Result<(), LogError> {
+        if self.shared.channels.lock().unwrap_or_else(|e| e.into_inner()).contains_key(topic) {
+            return Err(LogError::InvalidChannel(format!("{topic} exists already")));
+        }
+        self.channel_id(topic, || (schema_name.to_string(), schema.to_string().into_bytes())).map(|_| ())
+    }
+
+    /// Close the current chunk (so far everything is readable even if the process dies).
+    pub fn flush(&self) -> Result<(), LogError> {
+        self.tx.send(Cmd::Flush).map_err(|_| LogError::Closed)
+    }
+
+    /// Messages dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Messages queued so far.
+    pub fn queued(&self) -> u64 {
+        self.shared.queued.load(Ordering::Relaxed)
+    }
+}
+
+/// What the writer thread hands back: messages per channel, message bytes.
+type WriterResult = Result<(Vec<ChannelSummary>, u64), LogError>;
+
+/// The logger: owns the writer thread. Finished on [`McapLogger::finish`] or on drop.
+pub struct McapLogger {
+    handle: LogHandle,
+    path: PathBuf,
+    thread: Option<JoinHandle<WriterResult>>,
+    started: Instant,
+}
+
+struct WriterState {
+    writer: mcap::Writer<BufWriter<File>>,
+    /// Our id -> (mcap channel id, topic, count).
+    channels: BTreeMap<u16, (u16, String, u64)>,
+    payload_bytes: u64,
+    dirty: bool,
+}
+
+impl WriterState {
+    fn apply(&mut self, cmd: Cmd) -> Result<(), LogError> {
+        let e = |e: mcap::McapError| LogError::Mcap(e.to_string());
+        match cmd {
+            Cmd::Channel { id, topic, schema_name, schema } => {
+                let sid = self.writer.add_schema(&schema_name, "jsonschema", &schema).map_err(e)?;
+                let cid = self.writer.add_channel(sid, &topic, "json", &BTreeMap::new()).map_err(e)?;
+                self.channels.insert(id, (cid, topic, 0));
+            }
+            Cmd::Message { id, log_time, data } => {
+                let Some((cid, _, count)) = self.channels.get_mut(&id) else {
+                    return Err(LogError::InvalidChannel(format!("message on unknown channel {id}")));
+                };
+                let header = mcap::records::MessageHeader {
+                    channel_id: *cid,
+                    sequence: *count as u32,
+                    log_time,
+                    publish_time: log_time,
+                };
+                *count += 1;
+                self.writer.write_to_known_channel(&header, &data).map_err(e)?;
+                self.payload_bytes += data.len() as u64;
+                self.dirty = true;
+            }
+            Cmd::Flush => self.flush()?,
+            Cmd::Finish => {}
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), LogError> {
+        if self.dirty {
+            self.writer.flush().map_err(|e| LogError::Mcap(e.to_string()))?;
+            self.dirty = false;
+        }
+        Ok(())
+    }
+}
+
+/// The writer polls: it drains the queue, then sleeps [`WRITER_POLL`]. So a producer never has
+/// to wake a sleeping writer (no futex call on the logging path: measured 20 us per cycle of
+/// four records with a blocking receive, a few us without).
+fn writer_loop(mut st: WriterState, rx: Receiver<Cmd>, flush_interval: Option<Duration>) -> WriterResult {
+    let mut last_flush = Instant::now();
+    let mut first_error: Option<LogError> = None;
+    'run: loop {
+        loop {
+            match rx.try_recv() {
+                Ok(Cmd::Finish) | Err(TryRecvError::Disconnected) => break 'run,
+                Ok(cmd) => {
+                    if let Err(err) = st.apply(cmd) {
+                        first_error.get_or_insert(err);
+                    }
+                }
+                Err(TryRecvError::Empty) => break,
+            }
+        }
+        if flush_interval.is_some_and(|f| last_flush.elapsed() >= f) {
+            if let Err(err) = st.flush() {
+                first_error.get_or_insert(err);
+            }
+            last_flush = Instant::now();
+        }
+        std::thread::sleep(WRITER_POLL);
+    }
+    // Whatever is still queued (from handles that logged before the finish request).
+    while let Ok(cmd) = rx.try_recv() {
+        if let Err(err) = st.apply(cmd) {
+            first_error.get_or_insert(err);
+        }
+    }
+    st.writer.finish().map_err(|e| LogError::Mcap(e.to_string()))?;
+    if let Some(err) = first_error {
+        return Err(err);
+    }
+    let channels = st.channels.into_values().map(|(_, topic, messages)| ChannelSummary { topic, messages }).collect();
+    Ok((channels, st.payload_bytes))
+}
+
+impl McapLogger {
+    /// Create (truncate) `path` and start the writer thread, default configuration.
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, LogError> {
+        Self::with_config(path, LoggerConfig::default())
+    }
+
+    /// Create (truncate) `path` and start the writer thread.
+    pub fn with_config(path: impl AsRef<Path>, cfg: LoggerConfig) -> Result<Self, LogError> {
+        let path = path.as_ref().to_path_buf();
+        if cfg.queue_capacity == 0 || cfg.chunk_size == 0 {
+            return Err(LogError::InvalidChannel("queue_capacity and chunk_size must be > 0".into()));
+        }
+        let file = File::create(&path).map_err(|error| LogError::Io { path: path.clone(), error })?;
+        let opts = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(cfg.chunk_size))
+            .profile("")
+            .library(concat!("amber hw-driver ", env!("CARGO_PKG_VERSION"), " / mcap-rs"));
+        let writer = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(|e| LogError::Mcap(e.to_string()))?;
+        let (tx, rx) = sync_channel(cfg.queue_capacity);
+        let st = WriterState { writer, channels: BTreeMap::new(), payload_bytes: 0, dirty: false };
+        let flush = cfg.flush_interval;
+        let thread = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || writer_loop(st, rx, flush))
+            .map_err(|error| LogError::Io { path: path.clone(), error })?;
+        Ok(McapLogger {
+            handle: LogHandle { tx, shared: Arc::new(Shared::default()) },
+            path,
+            thread: Some(thread),
+            started: Instant::now(),
+        })
+    }
+
+    /// A handle to log through.
+    pub fn handle(&self) -> LogHandle {
+        self.handle.clone()
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// [`LogHandle::log`] on the logger's own handle.
+    pub fn log<R: LogRecord>(&self, record: &R) -> Result<bool, LogError> {
+        self.handle.log(record)
+    }
+
+    /// [`LogHandle::log_json`] on the logger's own handle.
+    pub fn log_json(&self, topic: &str, stamp: f64, value: &impl Serialize) -> Result<bool, LogError> {
+        self.handle.log_json(topic, stamp, value)
+    }
+
+    /// Drain the queue, write the summary section and the footer, close the file. Later logging
+    /// through any handle fails with [`LogError::Closed`] (and counts as dropped). A second call
+    /// returns [`LogError::Closed`].
+    pub fn finish(&mut self) -> Result<LogSummary, LogError> {
+        let thread = self.thread.take().ok_or(LogError::Closed)?;
+        self.handle.shared.closed.store(true, Ordering::Relaxed);
+        // A blocking send: waits for room in a full queue, never drops the request.
+        let _ = self.handle.tx.send(Cmd::Finish);
+        let (channels, payload_bytes) =
+            thread.join().map_err(|_| LogError::Mcap("the writer thread panicked".into()))??;
+        let file_bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        Ok(LogSummary {
+            path: self.path.clone(),
+            messages: channels.iter().map(|c| c.messages).sum(),
+            dropped: self.handle.dropped(),
+            channels,
+            payload_bytes,
+            file_bytes,
+            wall: self.started.elapsed(),
+        })
+    }
+}
+
+impl Drop for McapLogger {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.finish();
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! The network transport: the driver (PC) and the robot's computer over UDP.
+//!
+//! - [`proto`]: the datagrams (below), [`proto::decode`] / [`proto::Packet::encode`];
+//! - [`crc`]: CRC-32 (IEEE 802.3);
+//! - [`tracker`]: receiver-side sequence accounting (lost, duplicated, reordered, corrupted,
+//!   stale);
+//! - [`client::UdpRobot`]: the driver side, a [`crate::Robot`];
+//! - [`server::RobotServer`]: the robot side, in front of any [`crate::Robot`] (`amber robotd`
+//!   serves the MuJoCo robot with it);
+//! - [`inject`]: seeded fault injection (drop, duplicate, reorder, corrupt) for tests.
+//!
+//! # Protocol, version 1
+//!
+//! One message per UDP datagram, fixed little-endian layout, no padding between fields, `f64`
+//! = IEEE 754 binary64. Angles in rad, rates in rad/s, torques in N m, joint order
+//! `left_hip, left_knee, right_hip, right_knee`. Each side keeps one sequence counter for all
+//! the datagrams it sends (+1 per datagram, wrapping at 2^32); the receiver detects lost,
+//! duplicated and reordered datagrams from it ([`tracker`]) and corrupted ones from the CRC.
+//!
+//! ## Header (20 bytes) and trailer (4 bytes)
+//!
+//! | offset | size | type | field |
+//! |---|---|---|---|
+//! | 0 | 4 | `[u8; 4]` | magic, ASCII `"AMB3"` (0x41 0x4D 0x42 0x33) |
+//! | 4 | 1 | `u8` | protocol version = 1 |
+//! | 5 | 1 | `u8` | message type: 1 state, 2 command, 3 heartbeat, 4 fault |
+//! | 6 | 2 | `u16` | payload length N (bytes); the datagram is exactly 24 + N bytes |
+//! | 8 | 4 | `u32` | sequence number of the sender |
+//! | 12 | 8 | `u64` | time stamp, robot clock (ns). Robot: time of sending. Driver: the newest robot time it has received (0 before any) |
+//! | 20 | N | | payload |
+//! | 20 + N | 4 | `u32` | CRC-32 (IEEE 802.3: reflected poly 0xEDB88320, init 0xFFFFFFFF, final xor 0xFFFFFFFF; `"123456789"` -> 0xCBF43926) of bytes 0 .. 20 + N |
+//!
+//! A receiver checks, in this order: length >= 24, magic, version, N = length - 24, CRC,
+//! type, payload layout, and drops the datagram on the first failure
+//! ([`proto::DecodeError`]).
+//!
+//! ## State (type 1, robot -> driver, every control cycle), N = 128
+//!
+//! | offset | size | type | field |
+//! |---|---|---|---|
+//! | 0 | 8 | `f64` | sample stamp: measurement time (s, robot clock) |
+//! | 8 | 32 | `f64[4]` | joint angles (encoders) |
+//! | 40 | 32 | `f64[4]` | joint velocities |
+//! | 72 | 8 | `f64` | torso pitch (IMU) |
+//! | 80 | 8 | `f64` | torso pitch rate (IMU) |
+//! | 88 | 1 | `u8` | mode: 0 disabled, 1 enabled, 2 faulted |
+//! | 89 | 1 | `u8` | status bits: 0 e-stop latched, 1 safe torque off by command timeout |
+//! | 90 | 2 | `u16` | fault code (0 none, 1 command timeout, 2 e-stop, 3 simulation diverged, 4 backend, 5 driver fault) |
+//! | 92 | 4 | `u32` | command echo: command sequence of the newest command accepted (0 none) |
+//! | 96 | 32 | `f64[4]` | torque command in force during the cycle (0 when the motors are off) |
+//!
+//! ## Command (type 2, driver -> robot), N = 40
+//!
+//! | offset | size | type | field |
+//! |---|---|---|---|
+//! | 0 | 4 | `u32` | command sequence (+1 per command, never 0); not newer than the newest accepted -> ignored |
+//! | 4 | 1 | `u8` | flags: bit 0 enable, bit 1 disable, bit 2 e-stop, bit 3 clear fault (applied in the order e-stop, disable, clear fault, enable; idempotent) |
+//! | 5 | 3 | | reserved, 0 |
+//! | 8 | 32 | `f64[4]` | joint torques, applied when enabled (the robot saturates them to its limits) |
+//!
+//! ## Heartbeat (type 3, both directions), N = 24
+//!
+//! | offset | size | type | field |
+//! |---|---|---|---|
+//! | 0 | 1 | `u8` | sender: 0 driver, 1 robot |
+//! | 1 | 1 | `u8` | flags: bit 0 reply |
+//! | 2 | 1 | `u8` | mode (robot: its mode; driver: the mode it wants) |
+//! | 3 | 1 | | reserved, 0 |
+//! | 4 | 2 | `u16` | sender's fault code |
+//! | 6 | 2 | | reserved, 0 |
+//! | 8 | 4 | `u32` | reply: sequence number of the heartbeat answered; else 0 |
+//! | 12 | 4 | | reserved, 0 |
+//! | 16 | 8 | `u64` | origin time (ns, the requester's own clock), copied unchanged into the reply |
+//!
+//! The robot answers every driver heartbeat that is not a reply at once (round-trip time =
+//! now - origin time on the driver's clock), and sends its own every 100 ms.
+//!
+//! ## Fault (type 4, both directions), N = 4 + L
+//!
+//! | offset | size | type | field |
+//! |---|---|---|---|
+//! | 0 | 2 | `u16` | fault code (as in the state) |
+//! | 2 | 2 | `u16` | text length L, at most 1024 |
+//! | 4 | L | UTF-8 | text |
+//!
+//! The robot sends one when its fault code becomes non-zero (the code stays in every state).
+//! A fault from the driver latches an e-stop (code 5) on the robot.
+//!
+//! ## Timing and safety
+//! - Robot: a state every cycle (1 ms); safe torque off (motors off, mode faulted, code 1,
+//!   status bit 1) when enabled and no command arrived for the command timeout (default
+//!   20 ms); faults and the e-stop latch until a command with the clear-fault flag.
+//! - Driver: a command per cycle, a heartbeat every 10 ms; comm loss = no state for 5 ms
+//!   ([`crate::RobotError::StaleState`]).
+
+pub mod client;
+pub mod crc;
+pub mod inject;
+pub mod proto;
+pub mod server;
+mod sys;
+pub mod tracker;
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+pub use client::{LatencyStats, LinkStats, UdpConfig, UdpRobot};
+pub use inject::{FaultInjection, FaultInjector};
+pub use proto::{decode, DecodeError, Packet, Payload};
+pub use server::{CycleInfo, RobotServer, ServerConfig, ServerHandle, ServerStats};
+pub use sys::set_realtime_priority;
+pub use tracker::{LinkCounters, SeqTracker};
+
+use crate::error::RobotError;
+
+/// Errors of setting up and running the transport (per-call robot errors are
+/// [`RobotError`]s).
+#[derive(Debug)]
+pub enum NetError {
+    /// A socket call failed.
+    Io {
+        /// What was tried.
+        op: &'static str,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// A configuration value is out of range.
+    InvalidConfig(String),
+    /// No state arrived from the robot while connecting.
+    NoRobot {
+        /// The robot's address.
+        addr: SocketAddr,
+        /// How long it was waited for.
+        waited: Duration,
+    },
+    /// The robot behind a server can no longer run.
+    Robot(RobotError),
+    /// A server thread panicked.
+    Thread(String),
+}
+
+impl NetError {
+    pub(crate) fn io(op: &'static str, error: std::io::Error) -> Self {
+        NetError::Io { op, error }
+    }
+}
+
+impl fmt::Display for NetError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            NetError::Io { op, error } => write!(f, "{op}: {error}"),
+            NetError::InvalidConfig(s) => write!(f, "invalid configuration: {s}"),
+            NetError::NoRobot { addr, waited } => {
+                write!(f, "no state from the robot at {addr} within {:.0} ms", waited.as_secs_f64() * 1e3)
+            }
+            NetError::Robot(e) => write!(f, "robot: {e}"),
+            NetError::Thread(s) => write!(f, "server thread: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for NetError {}

@@ -1,0 +1,685 @@
+//! The wire format: encoding and decoding of datagrams (see the table in [`crate::net`]).
+//!
+//! [`decode`] never panics, whatever the bytes: every read is bounds-checked and every failure
+//! is a [`DecodeError`].
+
+use std::fmt;
+
+use super::crc::crc32;
+use crate::robot::{RobotMode, SensorSample, NUM_JOINTS};
+
+/// The four magic bytes at offset 0: ASCII "AMB3".
+pub const MAGIC: [u8; 4] = *b"AMB3";
+/// Protocol version of this implementation.
+pub const VERSION: u8 = 1;
+/// Header length (bytes before the payload).
+pub const HEADER_LEN: usize = 20;
+/// CRC trailer length.
+pub const CRC_LEN: usize = 4;
+/// Smallest datagram: header and CRC, empty payload.
+pub const MIN_DATAGRAM: usize = HEADER_LEN + CRC_LEN;
+/// Largest fault text (bytes of UTF-8).
+pub const MAX_FAULT_TEXT: usize = 1024;
+/// Largest datagram this protocol produces (a fault message with the longest text).
+pub const MAX_DATAGRAM: usize = MIN_DATAGRAM + 4 + MAX_FAULT_TEXT;
+
+/// Payload length of a state message.
+pub const STATE_LEN: usize = 128;
+/// Payload length of a command message.
+pub const COMMAND_LEN: usize = 40;
+/// Payload length of a heartbeat message.
+pub const HEARTBEAT_LEN: usize = 24;
+
+/// Message types (header byte 5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum MsgType {
+    /// Robot -> driver, every control cycle: the sensor sample, mode, fault code.
+    State = 1,
+    /// Driver -> robot: four joint torques, command sequence, mode flags.
+    Command = 2,
+    /// Both directions: liveness, and round-trip time when answered.
+    Heartbeat = 3,
+    /// Both directions: a fault code and a text (robot: a fault was set; driver: a driver-side
+    /// fault, which the robot treats as an e-stop).
+    Fault = 4,
+}
+
+impl MsgType {
+    /// The type for a header byte.
+    pub fn from_u8(b: u8) -> Option<Self> {
+        Some(match b {
+            1 => MsgType::State,
+            2 => MsgType::Command,
+            3 => MsgType::Heartbeat,
+            4 => MsgType::Fault,
+            _ => return None,
+        })
+    }
+}
+
+/// Fault codes (state byte 90, heartbeat byte 4, fault byte 0). Unknown codes are passed on.
+pub mod fault_code {
+    /// No fault.
+    pub const NONE: u16 = 0;
+    /// Robot side: no command within the command timeout while enabled (safe torque off).
+    pub const COMMAND_TIMEOUT: u16 = 1;
+    /// E-stop requested (command flag, or a fault message from the driver); latched until a
+    /// clear-fault command.
+    pub const ESTOP: u16 = 2;
+    /// The simulated robot diverged.
+    pub const SIM_DIVERGED: u16 = 3;
+    /// Any other fault of the robot backend (motor driver, bus).
+    pub const BACKEND: u16 = 4;
+    /// A fault message from the driver (its safety layer tripped).
+    pub const DRIVER: u16 = 5;
+
+    /// A short name for a code.
+    pub fn name(code: u16) -> &'static str {
+        match code {
+            NONE => "none",
+            COMMAND_TIMEOUT => "command timeout",
+            ESTOP => "e-stop",
+            SIM_DIVERGED => "simulation diverged",
+            BACKEND => "backend",
+            DRIVER => "driver fault",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Command flag bits (command byte 4). Each is a request, applied on receipt and idempotent,
+/// in the order e-stop, disable, clear-fault, enable.
+pub mod command_flags {
+    /// Switch the motors on (refused while a fault or the e-stop is latched).
+    pub const ENABLE: u8 = 1 << 0;
+    /// Switch the motors off (zero torque).
+    pub const DISABLE: u8 = 1 << 1;
+    /// E-stop: motors off, latched (mode faulted, code ESTOP) until CLEAR_FAULT.
+    pub const ESTOP: u8 = 1 << 2;
+    /// Clear the latched fault / e-stop; the robot goes to disabled.
+    pub const CLEAR_FAULT: u8 = 1 << 3;
+}
+
+/// State status bits (state byte 89).
+pub mod status_flags {
+    /// The e-stop is latched.
+    pub const ESTOP_LATCHED: u8 = 1 << 0;
+    /// Safe torque off because no command arrived within the robot's command timeout.
+    pub const COMMAND_TIMEOUT: u8 = 1 << 1;
+}
+
+/// Heartbeat flag bits (heartbeat byte 1).
+pub mod heartbeat_flags {
+    /// This heartbeat answers the peer's heartbeat `echo_seq` (its `origin_ns` is copied).
+    pub const REPLY: u8 = 1 << 0;
+}
+
+/// Who sent a heartbeat.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    /// The PC running the driver (byte value 0).
+    Driver,
+    /// The robot's computer (byte value 1).
+    Robot,
+}
+
+/// The header fields a sender chooses (magic, version, type and length are implied).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    /// Per-sender datagram counter, +1 for every datagram of any type, wrapping at 2^32.
+    pub seq: u32,
+    /// Robot clock (ns). Robot: time of sending. Driver: the newest robot time it has seen
+    /// (0 before any state).
+    pub stamp_ns: u64,
+}
+
+/// Robot -> driver, once per control cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateMsg {
+    /// The sensor sample (its stamp: measurement time, s of the robot clock).
+    pub sample: SensorSample,
+    /// Motor power state.
+    pub mode: RobotMode,
+    /// [`status_flags`] bits.
+    pub status: u8,
+    /// Active fault ([`fault_code`]), 0 = none.
+    pub fault_code: u16,
+    /// Command sequence of the newest command the robot accepted (0 = none yet).
+    pub cmd_echo: u32,
+    /// Joint torques applied during the cycle that produced the sample (N m, after
+    /// saturation; zero when the motors are off).
+    pub applied_torques: [f64; NUM_JOINTS],
+}
+
+/// Driver -> robot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CommandMsg {
+    /// Command counter (+1 per command, wrapping, 0 is never sent); the robot ignores a command
+    /// not newer than the newest it accepted.
+    pub cmd_seq: u32,
+    /// [`command_flags`] bits.
+    pub flags: u8,
+    /// Joint torques (N m), `JOINT_NAMES` order.
+    pub torques: [f64; NUM_JOINTS],
+}
+
+/// Both directions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeartbeatMsg {
+    /// Sender.
+    pub role: Role,
+    /// [`heartbeat_flags`] bits.
+    pub flags: u8,
+    /// Robot: its mode. Driver: the mode it wants.
+    pub mode: RobotMode,
+    /// Sender's active fault code.
+    pub fault_code: u16,
+    /// In a reply: header `seq` of the heartbeat answered; else 0.
+    pub echo_seq: u32,
+    /// Requester's local clock (ns); copied unchanged into the reply.
+    pub origin_ns: u64,
+}
+
+/// Both directions: a fault, with a human-readable text.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FaultMsg {
+    /// [`fault_code`].
+    pub code: u16,
+    /// UTF-8, at most [`MAX_FAULT_TEXT`] bytes (longer texts are cut at a char boundary).
+    pub text: String,
+}
+
+/// A message body.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Payload {
+    /// See [`StateMsg`].
+    State(StateMsg),
+    /// See [`CommandMsg`].
+    Command(CommandMsg),
+    /// See [`HeartbeatMsg`].
+    Heartbeat(HeartbeatMsg),
+    /// See [`FaultMsg`].
+    Fault(FaultMsg),
+}
+
+impl Payload {
+    /// Its message type.
+    pub fn msg_type(&self) -> MsgType {
+        match self {
+            Payload::State(_) => MsgType::State,
+            Payload::Command(_) => MsgType::Command,
+            Payload::Heartbeat(_) => MsgType::Heartbeat,
+            Payload::Fault(_) => MsgType::Fault,
+        }
+    }
+}
+
+/// A whole datagram.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Packet {
+    /// Sequence and time stamp.
+    pub header: Header,
+    /// Body.
+    pub payload: Payload,
+}
+
+/// Why a datagram was rejected.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum DecodeError {
+    /// Shorter than header + CRC.
+    TooShort {
+        /// Datagram length.
+        len: usize,
+    },
+    /// The first four bytes are not "AMB3".
+    BadMagic([u8; 4]),
+    /// A protocol version this implementation does not speak.
+    BadVersion(u8),
+    /// The datagram length disagrees with the header's payload length (truncated or padded).
+    BadLength {
+        /// Payload length in the header.
+        declared: usize,
+        /// Payload bytes present.
+        actual: usize,
+    },
+    /// CRC mismatch (corrupted in transit).
+    BadCrc {
+        /// The CRC in the datagram.
+        received: u32,
+        /// The CRC of the bytes received.
+        computed: u32,
+    },
+    /// Unknown message type byte.
+    UnknownType(u8),
+    /// The payload does not fit its type (wrong length, invalid enum byte, bad UTF-8).
+    BadPayload {
+        /// The message type.
+        msg_type: MsgType,
+        /// What is wrong.
+        reason: &'static str,
+    },
+}
+
+impl fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DecodeError::TooShort { len } => write!(f, "datagram of {len} bytes is shorter than {MIN_DATAGRAM}"),
+            DecodeError::BadMagic(m) => write!(f, "bad magic {m:02x?}"),
+            DecodeError::BadVersion(v) => write!(f, "protocol version {v}, expected {VERSION}"),
+            DecodeError::BadLength { declared, actual } => {
+                write!(f, "payload length {declared} in the header, {actual} bytes present")
+            }
+            DecodeError::BadCrc { received, computed } => {
+                write!(f, "CRC mismatch: datagram says {received:#010x}, bytes give {computed:#010x}")
+            }
+            DecodeError::UnknownType(t) => write!(f, "unknown message type {t}"),
+            DecodeError::BadPayload { msg_type, reason } => write!(f, "bad {msg_type:?} payload: {reason}"),
+        }
+    }
+}
+
+impl std::error::Error for DecodeError {}
+
+fn mode_to_u8(m: RobotMode) -> u8 {
+    match m {
+        RobotMode::Disabled => 0,
+        RobotMode::Enabled => 1,
+        RobotMode::Faulted => 2,
+    }
+}
+
+fn mode_from_u8(b: u8) -> Option<RobotMode> {
+    Some(match b {
+        0 => RobotMode::Disabled,
+        1 => RobotMode::Enabled,
+        2 => RobotMode::Faulted,
+        _ => return None,
+    })
+}
+
+fn put_f64s(buf: &mut Vec<u8>, v: &[f64]) {
+    for x in v {
+        buf.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+/// Bounds-checked little-endian reads over a payload of verified length.
+struct Rd<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl Rd<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0u8; N];
+        if let Some(s) = self.b.get(self.at..self.at + N) {
+            out.copy_from_slice(s);
+        }
+        self.at += N;
+        out
+    }
+    fn u8(&mut self) -> u8 {
+        self.take::<1>()[0]
+    }
+    fn u16(&mut self) -> u16 {
+        u16::from_le_bytes(self.take())
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take())
+    }
+    fn f64x4(&mut self) -> [f64; 4] {
+        [self.f64(), self.f64(), self.f64(), self.f64()]
+    }
+}
+
+fn cut_utf8(s: &str, max: usize) -> &str {
+    if s.len() <= max {
+        return s;
+    }
+    let mut end = max;
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+impl Packet {
+    /// A packet.
+    pub fn new(seq: u32, stamp_ns: u64, payload: Payload) -> Self {
+        Packet { header: Header { seq, stamp_ns }, payload }
+    }
+
+    /// Append the datagram to `buf` (cleared first).
+    pub fn encode_into(&self, buf: &mut Vec<u8>) {
+        buf.clear();
+        buf.extend_from_slice(&MAGIC);
+        buf.push(VERSION);
+        buf.push(self.payload.msg_type() as u8);
+        buf.extend_from_slice(&[0, 0]); // payload length, patched below
+        buf.extend_from_slice(&self.header.seq.to_le_bytes());
+        buf.extend_from_slice(&self.header.stamp_ns.to_le_bytes());
+        match &self.payload {
+            Payload::State(s) => {
+                buf.extend_from_slice(&s.sample.stamp.to_le_bytes());
+                put_f64s(buf, &s.sample.joint_pos);
+                put_f64s(buf, &s.sample.joint_vel);
+                put_f64s(buf, &[s.sample.torso_pitch, s.sample.torso_pitch_rate]);
+                buf.push(mode_to_u8(s.mode));
+                buf.push(s.status);
+                buf.extend_from_slice(&s.fault_code.to_le_bytes());
+                buf.extend_from_slice(&s.cmd_echo.to_le_bytes());
+                put_f64s(buf, &s.applied_torques);
+            }
+            Payload::Command(c) => {
+                buf.extend_from_slice(&c.cmd_seq.to_le_bytes());
+                buf.extend_from_slice(&[c.flags, 0, 0, 0]);
+                put_f64s(buf, &c.torques);
+            }
+            Payload::Heartbeat(h) => {
+                let role = match h.role {
+                    Role::Driver => 0,
+                    Role::Robot => 1,
+                };
+                buf.extend_from_slice(&[role, h.flags, mode_to_u8(h.mode), 0]);
+                buf.extend_from_slice(&h.fault_code.to_le_bytes());
+                buf.extend_from_slice(&[0, 0]);
+                buf.extend_from_slice(&h.echo_seq.to_le_bytes());
+                buf.extend_from_slice(&[0, 0, 0, 0]);
+                buf.extend_from_slice(&h.origin_ns.to_le_bytes());
+            }
+            Payload::Fault(fm) => {
+                let text = cut_utf8(&fm.text, MAX_FAULT_TEXT);
+                buf.extend_from_slice(&fm.code.to_le_bytes());
+                buf.extend_from_slice(&(text.len() as u16).to_le_bytes());
+                buf.extend_from_slice(text.as_bytes());
+            }
+        }
+        let n = (buf.len() - HEADER_LEN) as u16;
+        buf[6..8].copy_from_slice(&n.to_le_bytes());
+        let crc = crc32(buf);
+        buf.extend_from_slice(&crc.to_le_bytes());
+    }
+
+    /// The datagram.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut buf = Vec::with_capacity(MIN_DATAGRAM + STATE_LEN);
+        self.encode_into(&mut buf);
+        buf
+    }
+}
+
+/// Decode one datagram. Checks, in this order: length >= 24, magic, version, payload length
+/// against the datagram length, CRC, message type, payload layout.
+pub fn decode(bytes: &[u8]) -> Result<Packet, DecodeError> {
+    if bytes.len() < MIN_DATAGRAM {
+        return Err(DecodeError::TooShort { len: bytes.len() });
+    }
+    let mut h = Rd { b: bytes, at: 0 };
+    let magic: [u8; 4] = h.take();
+    if magic != MAGIC {
+        return Err(DecodeError::BadMagic(magic));
+    }
+    let version = h.u8();
+    if version != VERSION {
+        return Err(DecodeError::BadVersion(version));
+    }
+    let type_byte = h.u8();
+    let declared = h.u16() as usize;
+    let actual = bytes.len() - MIN_DATAGRAM;
+    if declared != actual {
+        return Err(DecodeError::BadLength { declared, actual });
+    }
+    let seq = h.u32();
+    let stamp_ns = h.u64();
+    let body_end = HEADER_LEN + declared;
+    let received = u32::from_le_bytes([bytes[body_end], bytes[body_end + 1], bytes[body_end + 2], bytes[body_end + 3]]);
+    let computed = crc32(&bytes[..body_end]);
+    if received != computed {
+        return Err(DecodeError::BadCrc { received, computed });
+    }
+    let msg_type = MsgType::from_u8(type_byte).ok_or(DecodeError::UnknownType(type_byte))?;
+    let body = &bytes[HEADER_LEN..body_end];
+    let bad = |reason| DecodeError::BadPayload { msg_type, reason };
+    let mut r = Rd { b: body, at: 0 };
+    let payload = match msg_type {
+        MsgType::State => {
+            if body.len() != STATE_LEN {
+                return Err(bad("state payload must be 128 bytes"));
+            }
+            let stamp = r.f64();
+            let joint_pos = r.f64x4();
+            let joint_vel = r.f64x4();
+            let torso_pitch = r.f64();
+            let torso_pitch_rate = r.f64();
+            let mode = mode_from_u8(r.u8()).ok_or(bad("mode byte not 0, 1 or 2"))?;
+            let status = r.u8();
+            let fault_code = r.u16();
+            let cmd_echo = r.u32();
+            let applied_torques = r.f64x4();
+            Payload::State(StateMsg {
+                sample: SensorSample { stamp, joint_pos, joint_vel, torso_pitch, torso_pitch_rate },
+                mode,
+                status,
+                fault_code,
+                cmd_echo,
+                applied_torques,
+            })
+        }
+        MsgType::Command => {
+            if body.len() != COMMAND_LEN {
+                return Err(bad("command payload must be 40 bytes"));
+            }
+            let cmd_seq = r.u32();
+            let flags = r.u8();
+            let _reserved: [u8; 3] = r.take();
+            let torques = r.f64x4();
+            Payload::Command(CommandMsg { cmd_seq, flags, torques })
+        }
+        MsgType::Heartbeat => {
+            if body.len() != HEARTBEAT_LEN {
+                return Err(bad("heartbeat payload must be 24 bytes"));
+            }
+            let role = match r.u8() {
+                0 => Role::Driver,
+                1 => Role::Robot,
+                _ => return Err(bad("role byte not 0 or 1")),
+            };
+            let flags = r.u8();
+            let mode = mode_from_u8(r.u8()).ok_or(bad("mode byte not 0, 1 or 2"))?;
+            let _reserved = r.u8();
+            let fault_code = r.u16();
+            let _reserved = r.u16();
+            let echo_seq = r.u32();
+            let _reserved = r.u32();
+            let origin_ns = r.u64();
+            Payload::Heartbeat(HeartbeatMsg { role, flags, mode, fault_code, echo_seq, origin_ns })
+        }
+        MsgType::Fault => {
+            if body.len() < 4 {
+                return Err(bad("fault payload shorter than 4 bytes"));
+            }
+            let code = r.u16();
+            let len = r.u16() as usize;
+            if len > MAX_FAULT_TEXT {
+                return Err(bad("fault text longer than 1024 bytes"));
+            }
+            if body.len() != 4 + len {
+                return Err(bad("fault text length disagrees with the payload length"));
+            }
+            let text = std::str::from_utf8(&body[4..]).map_err(|_| bad("fault text is not UTF-8"))?;
+            Payload::Fault(FaultMsg { code, text: text.to_string() })
+        }
+    };
+    Ok(Packet { header: Header { seq, stamp_ns }, payload })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::Rng;
+
+    fn state() -> Packet {
+        let sample = SensorSample {
+            stamp: 1.234,
+            joint_pos: [0.1, -0.2, 0.3, -0.4],
+            joint_vel: [1.0, -2.0, 3.0, -4.0],
+            torso_pitch: -0.05,
+            torso_pitch_rate: 0.7,
+        };
+        Packet::new(
+            7,
+            1_234_000_000,
+            Payload::State(StateMsg {
+                sample,
+                mode: RobotMode::Enabled,
+                status: status_flags::ESTOP_LATCHED,
+                fault_code: fault_code::ESTOP,
+                cmd_echo: 41,
+                applied_torques: [10.0, -20.0, 30.5, -100.0],
+            }),
+        )
+    }
+
+    fn all() -> Vec<Packet> {
+        vec![
+            state(),
+            Packet::new(
+                u32::MAX,
+                5,
+                Payload::Command(CommandMsg {
+                    cmd_seq: 99,
+                    flags: command_flags::ENABLE | command_flags::CLEAR_FAULT,
+                    torques: [1.5, -2.5, 3.5, f64::MAX],
+                }),
+            ),
+            Packet::new(
+                0,
+                u64::MAX,
+                Payload::Heartbeat(HeartbeatMsg {
+                    role: Role::Robot,
+                    flags: heartbeat_flags::REPLY,
+                    mode: RobotMode::Faulted,
+                    fault_code: 1,
+                    echo_seq: 12345,
+                    origin_ns: 987_654_321,
+                }),
+            ),
+            Packet::new(3, 4, Payload::Fault(FaultMsg { code: 1, text: "no command for 20 ms — torque off".into() })),
+            Packet::new(3, 4, Payload::Fault(FaultMsg { code: 0, text: String::new() })),
+        ]
+    }
+
+    #[test]
+    fn round_trip_every_type() {
+        for p in all() {
+            let bytes = p.encode();
+            assert_eq!(decode(&bytes).unwrap(), p);
+        }
+        let lens: Vec<usize> = all().iter().map(|p| p.encode().len()).collect();
+        assert_eq!(&lens[..3], &[MIN_DATAGRAM + STATE_LEN, MIN_DATAGRAM + COMMAND_LEN, MIN_DATAGRAM + HEARTBEAT_LEN]);
+    }
+
+    #[test]
+    fn layout_matches_the_table() {
+        let b = state().encode();
+        assert_eq!(&b[0..4], b"AMB3");
+        assert_eq!(b[4], 1);
+        assert_eq!(b[5], 1);
+        assert_eq!(u16::from_le_bytes([b[6], b[7]]), 128);
+        assert_eq!(u32::from_le_bytes(b[8..12].try_into().unwrap()), 7);
+        assert_eq!(u64::from_le_bytes(b[12..20].try_into().unwrap()), 1_234_000_000);
+        let p = &b[20..];
+        assert_eq!(f64::from_le_bytes(p[0..8].try_into().unwrap()), 1.234);
+        assert_eq!(f64::from_le_bytes(p[8..16].try_into().unwrap()), 0.1);
+        assert_eq!(f64::from_le_bytes(p[72..80].try_into().unwrap()), -0.05);
+        assert_eq!(p[88], 1);
+        assert_eq!(p[89], 1);
+        assert_eq!(u16::from_le_bytes([p[90], p[91]]), 2);
+        assert_eq!(u32::from_le_bytes(p[92..96].try_into().unwrap()), 41);
+        assert_eq!(f64::from_le_bytes(p[120..128].try_into().unwrap()), -100.0);
+        assert_eq!(u32::from_le_bytes(b[148..152].try_into().unwrap()), crc32(&b[..148]));
+    }
+
+    #[test]
+    fn typed_errors() {
+        let good = state().encode();
+        assert_eq!(decode(&good[..10]), Err(DecodeError::TooShort { len: 10 }));
+        let mut b = good.clone();
+        b[0] = b'X';
+        assert!(matches!(decode(&b), Err(DecodeError::BadMagic(_))));
+        let mut b = good.clone();
+        b[4] = 2;
+        assert_eq!(decode(&b), Err(DecodeError::BadVersion(2)));
+        assert_eq!(decode(&good[..good.len() - 1]), Err(DecodeError::BadLength { declared: 128, actual: 127 }));
+        let mut b = good.clone();
+        b[30] ^= 0x10;
+        assert!(matches!(decode(&b), Err(DecodeError::BadCrc { .. })));
+        // An unknown type with a valid CRC.
+        let mut b = good[..good.len() - 4].to_vec();
+        b[5] = 9;
+        let crc = crc32(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        assert_eq!(decode(&b), Err(DecodeError::UnknownType(9)));
+        // A state with an invalid mode byte and a valid CRC.
+        let mut b = good[..good.len() - 4].to_vec();
+        b[20 + 88] = 7;
+        let crc = crc32(&b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        assert!(matches!(decode(&b), Err(DecodeError::BadPayload { msg_type: MsgType::State, .. })));
+    }
+
+    #[test]
+    fn long_fault_text_is_cut_at_a_char_boundary() {
+        let text: String = "é".repeat(700); // 1400 bytes
+        let p = Packet::new(1, 2, Payload::Fault(FaultMsg { code: 4, text }));
+        let b = p.encode();
+        assert!(b.len() <= MAX_DATAGRAM);
+        match decode(&b).unwrap().payload {
+            Payload::Fault(f) => assert_eq!(f.text.len(), 1024),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Fuzz-style: random bytes, random truncations, random bit flips of valid datagrams. No
+    /// panic; every single bit flip is caught (CRC-32 detects all 1-bit errors).
+    #[test]
+    fn decoding_never_panics_and_catches_every_bit_flip() {
+        let mut rng = Rng::new(2026);
+        let valid: Vec<Vec<u8>> = all().iter().map(|p| p.encode()).collect();
+        let mut rejected = 0usize;
+        for _ in 0..20_000 {
+            let len = (rng.next_u64() % 1200) as usize;
+            let mut b: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
+            if len >= 8 && rng.uniform() < 0.5 {
+                // Plausible header, random rest: exercises the deeper checks.
+                b[..4].copy_from_slice(&MAGIC);
+                b[4] = VERSION;
+                b[5] = (rng.next_u64() % 6) as u8;
+            }
+            if decode(&b).is_err() {
+                rejected += 1;
+            }
+        }
+        assert!(rejected >= 19_990, "random bytes accepted: {}", 20_000 - rejected);
+        for v in &valid {
+            for cut in 0..v.len() {
+                assert!(decode(&v[..cut]).is_err(), "truncation to {cut} accepted");
+            }
+            for bit in 0..v.len() * 8 {
+                let mut b = v.clone();
+                b[bit / 8] ^= 1 << (bit % 8);
+                assert!(decode(&b).is_err(), "flip of bit {bit} accepted");
+            }
+            let mut padded = v.clone();
+            padded.push(0);
+            assert!(matches!(decode(&padded), Err(DecodeError::BadLength { .. })));
+        }
+    }
+}

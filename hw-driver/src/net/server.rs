@@ -1,0 +1,608 @@
+//! The robot side of the protocol: [`RobotServer`] serves any [`Robot`] (the MuJoCo robot in
+//! tests and in `amber robotd`, the hardware later) to a driver over UDP.
+//!
+//! One thread, wall-clock paced at the robot's cycle period (1 ms for MuJoCo). Each cycle, on
+//! an absolute schedule `t_k = t_0 + k period`:
+//! 1. until `t_k`: receive and handle datagrams as they arrive (a command's flags and torques
+//!    are applied at once, the robot holds them; heartbeats are answered at once);
+//! 2. the robot-side comm-loss safety: enabled and no command for `command_timeout` (default
+//!    20 ms) -> safe torque off: disable (zero torque), mode faulted, code COMMAND_TIMEOUT,
+//!    a fault message to the driver; latched until a clear-fault command;
+//! 3. [`Robot::wait_next_cycle`] (the simulator steps once), [`Robot::read_sample`], one state
+//!    datagram to the driver (the last address a valid datagram came from);
+//! 4. a heartbeat every `heartbeat_period`.
+//!
+//! Commands are applied newest-first: one whose command sequence is not newer than the newest
+//! accepted is ignored (counted stale). The e-stop latches until clear-fault, and so does a
+//! fault message from the driver. Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`)
+//! acts on both directions at this end of the link.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use super::inject::{FaultInjection, FaultInjector, InjectionCounts};
+use super::proto::{
+    command_flags, decode, fault_code, heartbeat_flags, status_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet,
+    Payload, Role, StateMsg, MAX_DATAGRAM,
+};
+use super::sys::wait_readable;
+use super::tracker::{LinkCounters, SeqTracker};
+use super::NetError;
+use crate::robot::{Fault, Robot, RobotMode, NUM_JOINTS};
+
+/// Set-up of a [`RobotServer`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ServerConfig {
+    /// Address to listen on (tests: 127.0.0.1:0, an ephemeral port).
+    pub listen: SocketAddr,
+    /// Safe torque off when enabled and no command arrived for this long.
+    pub command_timeout: Duration,
+    /// Period of the robot's own heartbeats.
+    pub heartbeat_period: Duration,
+    /// Faults injected into what the server sends (robot -> driver).
+    pub inject_tx: FaultInjection,
+    /// Faults injected into what the server receives (driver -> robot).
+    pub inject_rx: FaultInjection,
+    /// Simulators: do not advance the robot (no [`Robot::wait_next_cycle`]) until it has been
+    /// enabled once; states are published all the same (the sample stays the start state).
+    /// A simulated robot then waits for its driver standing in its start pose, as a real one
+    /// hangs on its gantry, instead of collapsing with its motors off.
+    pub freeze_until_enabled: bool,
+    /// Sequence number of the first datagram sent (tests start near 2^32 to cross the wrap).
+    pub first_seq: u32,
+    /// Real-time priority (`SCHED_FIFO`) of the thread that runs the server; `None` = leave
+    /// it. Failure to get it is reported in [`ServerStats::realtime`], not an error.
+    pub realtime_priority: Option<i32>,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+            command_timeout: Duration::from_millis(20),
+            heartbeat_period: Duration::from_millis(100),
+            inject_tx: FaultInjection::none(),
+            inject_rx: FaultInjection::none(),
+            freeze_until_enabled: false,
+            first_seq: 0,
+            realtime_priority: None,
+        }
+    }
+}
+
+/// What a server did (see [`RobotServer::stats`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ServerStats {
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Cycles that started more than half a period after their scheduled time.
+    pub late_cycles: u64,
+    /// Largest lateness of a cycle start (s).
+    pub max_lateness: f64,
+    /// What arrived from the driver.
+    pub rx: LinkCounters,
+    /// Datagrams sent (after injection).
+    pub tx_datagrams: u64,
+    /// Failed sends.
+    pub tx_errors: u64,
+    /// State datagrams offered for sending.
+    pub states_sent: u64,
+    /// Commands accepted (newer than every one before).
+    pub commands_accepted: u64,
+    /// Commands ignored as not newer than the newest accepted.
+    pub commands_stale: u64,
+    /// Safe torque offs by the command timeout.
+    pub comm_timeouts: u64,
+    /// E-stops latched (command flag or driver fault message).
+    pub estops: u64,
+    /// Longest gap between accepted commands while enabled (s).
+    pub max_command_gap: f64,
+    /// Injection in the robot -> driver direction.
+    pub injected_tx: InjectionCounts,
+    /// Injection in the driver -> robot direction.
+    pub injected_rx: InjectionCounts,
+    /// The driver's address, once known.
+    pub peer: Option<SocketAddr>,
+    /// Whether the serving thread got its real-time priority (`None`: none was asked for), and
+    /// why not.
+    pub realtime: Option<Result<(), String>>,
+}
+
+/// What the per-cycle hook of [`RobotServer::run_with`] sees.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleInfo {
+    /// Cycles run, this one included.
+    pub cycle: u64,
+    /// Robot clock (s): `cycle * period`.
+    pub robot_time: f64,
+    /// Wall time since the run started.
+    pub wall: Duration,
+    /// The mode reported to the driver.
+    pub mode: RobotMode,
+    /// The fault code reported to the driver.
+    pub fault_code: u16,
+    /// The torque command in force during this cycle (zero when the motors are off).
+    pub torques: [f64; NUM_JOINTS],
+}
+
+fn fault_to_code(f: &Fault) -> u16 {
+    match f {
+        Fault::CommandTimeout { .. } => fault_code::COMMAND_TIMEOUT,
+        Fault::SimulationDiverged { .. } => fault_code::SIM_DIVERGED,
+        Fault::Backend(_) => fault_code::BACKEND,
+    }
+}
+
+/// The robot-side server.
+pub struct RobotServer<R: Robot> {
+    robot: R,
+    sock: UdpSocket,
+    cfg: ServerConfig,
+    period: Duration,
+    peer: Option<SocketAddr>,
+    tracker: SeqTracker,
+    inject_tx: FaultInjector,
+    inject_rx: FaultInjector,
+    tx_seq: u32,
+    cycle: u64,
+    /// Server-side latched fault (e-stop, comm timeout, driver fault): code and text.
+    latched: Option<(u16, String)>,
+    estop: bool,
+    last_cmd_seq: Option<u32>,
+    last_cmd_at: Instant,
+    torques: [f64; NUM_JOINTS],
+    reported_code: u16,
+    ever_enabled: bool,
+    last_heartbeat: Instant,
+    stats: ServerStats,
+    buf: Vec<u8>,
+    out: Vec<Vec<u8>>,
+}
+
+impl<R: Robot> RobotServer<R> {
+    /// Bind the socket in front of `robot`.
+    pub fn bind(robot: R, cfg: ServerConfig) -> Result<Self, NetError> {
+        let inject_tx = FaultInjector::new(cfg.inject_tx).map_err(NetError::InvalidConfig)?;
+        let inject_rx = FaultInjector::new(cfg.inject_rx).map_err(NetError::InvalidConfig)?;
+        if cfg.command_timeout.is_zero() {
+            return Err(NetError::InvalidConfig("command_timeout must be > 0".into()));
+        }
+        let p = robot.cycle_period();
+        if !(p.is_finite() && p > 0.0 && p < 1.0) {
+            return Err(NetError::InvalidConfig(format!("robot cycle period {p} s")));
+        }
+        let sock = UdpSocket::bind(cfg.listen).map_err(|e| NetError::io("bind", e))?;
+        sock.set_nonblocking(true).map_err(|e| NetError::io("set_nonblocking", e))?;
+        let now = Instant::now();
+        let first_seq = cfg.first_seq;
+        Ok(RobotServer {
+            robot,
+            sock,
+            period: Duration::from_secs_f64(p),
+            cfg,
+            peer: None,
+            tracker: SeqTracker::new(),
+            inject_tx,
+            inject_rx,
+            tx_seq: first_seq,
+            cycle: 0,
+            latched: None,
+            estop: false,
+            last_cmd_seq: None,
+            last_cmd_at: now,
+            torques: [0.0; NUM_JOINTS],
+            reported_code: 0,
+            ever_enabled: false,
+            last_heartbeat: now,
+            stats: ServerStats::default(),
+            buf: Vec::with_capacity(MAX_DATAGRAM),
+            out: Vec::with_capacity(4),
+        })
+    }
+
+    /// The bound address (with the port the OS chose for port 0).
+    pub fn local_addr(&self) -> Result<SocketAddr, NetError> {
+        self.sock.local_addr().map_err(|e| NetError::io("local_addr", e))
+    }
+
+    /// The robot.
+    pub fn robot(&self) -> &R {
+        &self.robot
+    }
+
+    /// The robot, mutable (set a state before running).
+    pub fn robot_mut(&mut self) -> &mut R {
+        &mut self.robot
+    }
+
+    /// Give the robot back.
+    pub fn into_robot(self) -> R {
+        self.robot
+    }
+
+    /// The statistics so far.
+    pub fn stats(&self) -> ServerStats {
+        let mut s = self.stats.clone();
+        s.rx = self.tracker.counters();
+        s.injected_tx = self.inject_tx.counts();
+        s.injected_rx = self.inject_rx.counts();
+        s.peer = self.peer;
+        s
+    }
+
+    /// The mode reported to the driver.
+    pub fn reported_mode(&self) -> RobotMode {
+        if self.latched.is_some() {
+            RobotMode::Faulted
+        } else {
+            self.robot.mode()
+        }
+    }
+
+    /// The fault code reported to the driver.
+    pub fn reported_fault_code(&self) -> u16 {
+        match (&self.latched, self.robot.fault()) {
+            (Some((c, _)), _) => *c,
+            (None, Some(f)) => fault_to_code(f),
+            (None, None) => fault_code::NONE,
+        }
+    }
+
+    /// Serve until `stop` is set or `duration` (wall clock) has passed.
+    pub fn run(&mut self, stop: &AtomicBool, duration: Option<Duration>) -> Result<ServerStats, NetError> {
+        self.run_with(stop, duration, |_, _| {})
+    }
+
+    /// [`RobotServer::run`] with a hook called after every cycle (tests read the simulator's
+    /// ground truth there). Errors: the socket failed, or the robot can no longer run.
+    pub fn run_with(
+        &mut self,
+        stop: &AtomicBool,
+        duration: Option<Duration>,
+        mut hook: impl FnMut(&mut R, &CycleInfo),
+    ) -> Result<ServerStats, NetError> {
+        if let Some(p) = self.cfg.realtime_priority {
+            self.stats.realtime = Some(super::set_realtime_priority(p));
+        }
+        let start = Instant::now();
+        let end = duration.map(|d| start + d);
+        let mut next = start + self.period;
+        self.last_cmd_at = start;
+        self.last_heartbeat = start;
+        loop {
+            if stop.load(Ordering::Relaxed) || end.is_some_and(|e| Instant::now() >= e) {
+                break;
+            }
+            self.receive_until(next)?;
+            let now = Instant::now();
+            let late = now.saturating_duration_since(next).as_secs_f64();
+            self.stats.max_lateness = self.stats.max_lateness.max(late);
+            if late > 0.5 * self.period.as_secs_f64() {
+                self.stats.late_cycles += 1;
+            }
+            self.tick(now)?;
+            let info = CycleInfo {
+                cycle: self.cycle,
+                robot_time: self.cycle as f64 * self.period.as_secs_f64(),
+                wall: now - start,
+                mode: self.reported_mode(),
+                fault_code: self.reported_fault_code(),
+                torques: self.torques,
+            };
+            hook(&mut self.robot, &info);
+            next += self.period;
+            // Fell far behind (a stall): restart the schedule instead of bursting.
+            if Instant::now() > next + 20 * self.period {
+                next = Instant::now() + self.period;
+            }
+        }
+        // Datagrams the reorder injection still holds back: deliver them (late).
+        if let Some(h) = self.inject_tx.flush() {
+            self.send_raw(&h);
+        }
+        if let (Some(h), Some(peer)) = (self.inject_rx.flush(), self.peer) {
+            self.handle(&h, peer);
+        }
+        Ok(self.stats())
+    }
+
+    fn robot_time_ns(&self) -> u64 {
+        self.cycle.saturating_mul(self.period.as_nanos() as u64)
+    }
+
+    fn receive_until(&mut self, deadline: Instant) -> Result<(), NetError> {
+        let mut rx = [0u8; 2048];
+        loop {
+            loop {
+                match self.sock.recv_from(&mut rx) {
+                    Ok((n, from)) => {
+                        let mut out = std::mem::take(&mut self.out);
+                        self.inject_rx.apply(&rx[..n], &mut out);
+                        for d in &out {
+                            self.handle(d, from);
+                        }
+                        self.out = out;
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    // ICMP errors of earlier sends (peer gone), interrupted calls: go on.
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            std::io::ErrorKind::ConnectionRefused
+                                | std::io::ErrorKind::ConnectionReset
+                                | std::io::ErrorKind::Interrupted
+                        ) => {}
+                    Err(e) => return Err(NetError::io("recv_from", e)),
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(());
+            }
+            wait_readable(&self.sock, deadline - now);
+        }
+    }
+
+    fn handle(&mut self, datagram: &[u8], from: SocketAddr) {
+        let packet = match decode(datagram) {
+            Ok(p) => p,
+            Err(_) => {
+                self.tracker.record_corrupt();
+                return;
+            }
+        };
+        if !self.tracker.record(packet.header.seq).accepted() {
+            return;
+        }
+        self.peer = Some(from);
+        match packet.payload {
+            Payload::Command(c) => self.handle_command(&c),
+            Payload::Heartbeat(h) => {
+                if h.flags & heartbeat_flags::REPLY == 0 {
+                    let reply = HeartbeatMsg {
+                        role: Role::Robot,
+                        flags: heartbeat_flags::REPLY,
+                        mode: self.reported_mode(),
+                        fault_code: self.reported_fault_code(),
+                        echo_seq: packet.header.seq,
+                        origin_ns: h.origin_ns,
+                    };
+                    self.send(Payload::Heartbeat(reply));
+                }
+            }
+            Payload::Fault(f) => {
+                let text = format!("driver fault {}: {}", f.code, f.text);
+                self.latch(fault_code::DRIVER, text);
+                self.stats.estops += 1;
+            }
+            // A robot does not take states.
+            Payload::State(_) => {}
+        }
+    }
+
+    fn latch(&mut self, code: u16, text: String) {
+        let _ = self.robot.disable();
+        self.torques = [0.0; NUM_JOINTS];
+        if self.latched.is_none() {
+            self.latched = Some((code, text));
+        }
+    }
+
+    fn handle_command(&mut self, c: &CommandMsg) {
+        if let Some(last) = self.last_cmd_seq {
+            if (c.cmd_seq.wrapping_sub(last) as i32) <= 0 {
+                self.stats.commands_stale += 1;
+                return;
+            }
+        }
+        let now = Instant::now();
+        if self.robot.mode() == RobotMode::Enabled && self.latched.is_none() {
+            let gap = (now - self.last_cmd_at).as_secs_f64();
+            self.stats.max_command_gap = self.stats.max_command_gap.max(gap);
+        }
+        self.last_cmd_seq = Some(c.cmd_seq);
+        self.last_cmd_at = now;
+        self.stats.commands_accepted += 1;
+        let f = c.flags;
+        if f & command_flags::ESTOP != 0 {
+            if !self.estop {
+                self.stats.estops += 1;
+            }
+            self.estop = true;
+            self.latch(fault_code::ESTOP, "e-stop".into());
+            return;
+        }
+        if f & command_flags::DISABLE != 0 {
+            let _ = self.robot.disable();
+            self.torques = [0.0; NUM_JOINTS];
+        }
+        if f & command_flags::CLEAR_FAULT != 0 {
+            self.estop = false;
+            self.latched = None;
+            if self.robot.fault().is_some() || self.robot.mode() == RobotMode::Faulted {
+                if let Err(e) = self.robot.clear_fault() {
+                    let code = self.reported_fault_code();
+                    self.send(Payload::Fault(FaultMsg { code, text: e.to_string() }));
+                }
+            }
+        }
+        if f & command_flags::ENABLE != 0
+            && f & command_flags::DISABLE == 0
+            && self.latched.is_none()
+            && self.robot.mode() == RobotMode::Disabled
+        {
+            if let Err(e) = self.robot.enable() {
+                let code = self.reported_fault_code();
+                self.send(Payload::Fault(FaultMsg { code, text: format!("enable refused: {e}") }));
+            }
+            self.torques = [0.0; NUM_JOINTS];
+        }
+        if self.robot.mode() == RobotMode::Enabled && self.latched.is_none() {
+            match self.robot.write_torques(&c.torques) {
+                Ok(()) => self.torques = c.torques,
+                Err(e) => {
+                    let code = self.reported_fault_code();
+                    self.send(Payload::Fault(FaultMsg { code, text: format!("torque command refused: {e}") }));
+                }
+            }
+        }
+    }
+
+    fn tick(&mut self, now: Instant) -> Result<(), NetError> {
+        if self.robot.mode() == RobotMode::Enabled
+            && self.latched.is_none()
+            && now.saturating_duration_since(self.last_cmd_at) > self.cfg.command_timeout
+        {
+            let ms = now.saturating_duration_since(self.last_cmd_at).as_secs_f64() * 1e3;
+            self.stats.comm_timeouts += 1;
+            self.latch(fault_code::COMMAND_TIMEOUT, format!("no command for {ms:.1} ms: safe torque off"));
+        }
+        if self.robot.mode() != RobotMode::Enabled {
+            self.torques = [0.0; NUM_JOINTS];
+        }
+        self.ever_enabled |= self.robot.mode() == RobotMode::Enabled;
+        let step = self.ever_enabled || !self.cfg.freeze_until_enabled;
+        match if step { self.robot.wait_next_cycle() } else { Ok(()) } {
+            Ok(()) => {}
+            // A faulted robot (e.g. a diverged simulation) is reported, not fatal: the driver sees
+            // the fault code and can reset it.
+            Err(crate::RobotError::Faulted(_)) => {}
+            Err(e) => return Err(NetError::Robot(e)),
+        }
+        self.cycle += 1;
+        let code = self.reported_fault_code();
+        if code != self.reported_code {
+            self.reported_code = code;
+            if code != fault_code::NONE {
+                let text = match (&self.latched, self.robot.fault()) {
+                    (Some((_, t)), _) => t.clone(),
+                    (None, Some(f)) => f.to_string(),
+                    (None, None) => String::new(),
+                };
+                self.send(Payload::Fault(FaultMsg { code, text }));
+            }
+        }
+        if let Ok(sample) = self.robot.read_sample() {
+            let mut status = 0;
+            if self.estop {
+                status |= status_flags::ESTOP_LATCHED;
+            }
+            if matches!(self.latched, Some((fault_code::COMMAND_TIMEOUT, _))) {
+                status |= status_flags::COMMAND_TIMEOUT;
+            }
+            let state = StateMsg {
+                sample,
+                mode: self.reported_mode(),
+                status,
+                fault_code: code,
+                cmd_echo: self.last_cmd_seq.unwrap_or(0),
+                applied_torques: self.torques,
+            };
+            self.stats.states_sent += 1;
+            self.send(Payload::State(state));
+        }
+        if now.saturating_duration_since(self.last_heartbeat) >= self.cfg.heartbeat_period {
+            self.last_heartbeat = now;
+            let hb = HeartbeatMsg {
+                role: Role::Robot,
+                flags: 0,
+                mode: self.reported_mode(),
+                fault_code: code,
+                echo_seq: 0,
+                origin_ns: self.robot_time_ns(),
+            };
+            self.send(Payload::Heartbeat(hb));
+        }
+        self.stats.cycles = self.cycle;
+        Ok(())
+    }
+
+    fn send(&mut self, payload: Payload) {
+        if self.peer.is_none() {
+            return;
+        }
+        let p = Packet::new(self.tx_seq, self.robot_time_ns(), payload);
+        self.tx_seq = self.tx_seq.wrapping_add(1);
+        let mut buf = std::mem::take(&mut self.buf);
+        p.encode_into(&mut buf);
+        let mut out = std::mem::take(&mut self.out);
+        self.inject_tx.apply(&buf, &mut out);
+        for d in &out {
+            self.send_raw(d);
+        }
+        self.out = out;
+        self.buf = buf;
+    }
+
+    fn send_raw(&mut self, d: &[u8]) {
+        if let Some(peer) = self.peer {
+            match self.sock.send_to(d, peer) {
+                Ok(_) => self.stats.tx_datagrams += 1,
+                Err(_) => self.stats.tx_errors += 1,
+            }
+        }
+    }
+}
+
+/// A [`RobotServer`] running on its own thread.
+pub struct ServerHandle<R: Robot> {
+    stop: Arc<AtomicBool>,
+    addr: SocketAddr,
+    thread: Option<JoinHandle<Result<(R, ServerStats), NetError>>>,
+}
+
+impl<R: Robot + Send + 'static> ServerHandle<R> {
+    /// Bind (on the calling thread, so the address is known at once) and run on a new thread
+    /// for at most `duration`, calling `hook` after every cycle.
+    pub fn spawn(
+        robot: R,
+        cfg: ServerConfig,
+        duration: Option<Duration>,
+        hook: impl FnMut(&mut R, &CycleInfo) + Send + 'static,
+    ) -> Result<Self, NetError> {
+        let mut server = RobotServer::bind(robot, cfg)?;
+        let addr = server.local_addr()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("robot-server".into())
+            .spawn(move || {
+                let stats = server.run_with(&flag, duration, hook)?;
+                Ok((server.into_robot(), stats))
+            })
+            .map_err(|e| NetError::io("spawn", e))?;
+        Ok(ServerHandle { stop, addr, thread: Some(thread) })
+    }
+
+    /// The server's address.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Ask the server to stop (it finishes its cycle).
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Stop, wait for the thread, and get the robot and the statistics back.
+    pub fn join(mut self) -> Result<(R, ServerStats), NetError> {
+        self.stop();
+        match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(NetError::Thread("panicked".into())),
+            None => Err(NetError::Thread("already joined".into())),
+        }
+    }
+}
+
+impl<R: Robot> Drop for ServerHandle<R> {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,228 @@
+//! Shared set-up of the driver tests: the MuJoCo robot standing with its feet split, the MPC
+//! (heuristic or HZD reference), the lock-step driver, and ground-truth bookkeeping.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+use hw_driver::driver::{CycleRecord, Driver, DriverConfig, LockStepClock, SyncPlanner};
+use hw_driver::{MujocoConfig, MujocoRobot, Robot};
+use models::gait::GaitLibrary;
+use models::{Model, NQ};
+use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::settings::TerminalCost;
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+/// Hip height and half foot split of the standing start (as mpc-runtime's closed-loop test).
+pub const HEIGHT: f64 = 0.82;
+pub const HALF_SPLIT: f64 = 0.1;
+/// Step duration of the heuristic gait (s).
+pub const STEP: f64 = 0.35;
+
+pub type SimDriver = Driver<MujocoRobot, LockStepClock, SyncPlanner>;
+
+/// The standing start state (q, qdot = 0).
+pub fn standing_q(model: &Model) -> [f64; NQ] {
+    let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
+    let x0 = nominal_stance(model, 0.5, 0.0);
+    let mut q = [0.0; NQ];
+    q.copy_from_slice(&x0[..NQ]);
+    q[1] = HEIGHT;
+    q[3..7].copy_from_slice(&joints);
+    q
+}
+
+pub fn gait_path() -> PathBuf {
+    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../gaits/amber3m.json"));
+    std::env::var("AMBER_GAITS").map(PathBuf::from).unwrap_or(p)
+}
+
+/// The MPC with the heuristic reference (rho = 1), starting in `Stand`.
+pub fn heuristic_mpc(model: &Model, horizon: f64) -> Mpc {
+    let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
+    let reference = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
+    let settings = MpcSettings { horizon, ..Default::default() };
+    let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+    Mpc::new(model, settings, Box::new(reference), schedule).expect("valid settings")
+}
+
+/// The MPC with the HZD reference of the library at `speed` (rho = 10; the heuristic reference
+/// for standing and stepping in place), starting in `Stand`. `None` when the library is absent.
+pub fn hzd_mpc(model: &Model, horizon: f64, speed: f64) -> Option<(Mpc, f64)> {
+    let path = gait_path();
+    if !path.exists() {
+        return None;
+    }
+    let lib = GaitLibrary::load(&path, model).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
+    let fallback = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
+    let reference = HzdReference::new(model, lib, speed, fallback).expect("gait for the speed");
+    let step = reference.gait().step_duration;
+    let settings = MpcSettings { horizon, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+    Some((Mpc::new(model, settings, Box::new(reference), schedule).expect("valid settings"), step))
+}
+
+/// The MuJoCo robot (the MJCF as shipped) standing in the start pose, at rest.
+pub fn robot(model: &Model, cfg: MujocoConfig) -> MujocoRobot {
+    let mut r = MujocoRobot::new(cfg).expect("MuJoCo robot");
+    r.reset(&standing_q(model), &[0.0; NQ]).expect("start state");
+    r
+}
+
+/// A lock-step driver of `mpc` on the robot, MPC every 10 ms.
+pub fn driver(model: &Model, robot: MujocoRobot, mpc: Mpc, cfg: DriverConfig) -> SimDriver {
+    Driver::new(robot, LockStepClock::new(0.001), SyncPlanner::new(mpc, 0.01), model, cfg).expect("driver")
+}
+
+/// Error statistics of one quantity.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ErrStat {
+    pub n: usize,
+    pub sum_sq: f64,
+    pub max: f64,
+}
+
+impl ErrStat {
+    pub fn add(&mut self, e: f64) {
+        self.n += 1;
+        self.sum_sq += e * e;
+        self.max = self.max.max(e.abs());
+    }
+    pub fn rms(&self) -> f64 {
+        if self.n == 0 {
+            0.0
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
+    }
+}
+
+/// Ground truth of a closed-loop run, recorded by the hook.
+#[derive(Clone, Debug, Default)]
+pub struct Truth {
+    /// (t, x, z, pitch) every 10 ms.
+    pub trace: Vec<(f64, f64, f64, f64)>,
+    /// Estimation errors (x, z, xdot, zdot) in the recorded windows.
+    pub err: [ErrStat; 4],
+    /// Time of a fall (hip below 0.5 m or |pitch| > 1 rad).
+    pub fell_at: Option<f64>,
+    /// Touchdowns (t, foot) seen by MuJoCo's contacts.
+    pub touchdowns: Vec<(f64, usize)>,
+    pub last_contact: [bool; 2],
+    /// Largest |joint speed| (rad/s).
+    pub max_joint_speed: f64,
+    /// Cycles whose requested torque exceeded the limit: (t, largest |requested|).
+    pub over_limit: Vec<(f64, f64)>,
+    /// Sliding of feet in contact: total |dx| (m) per foot, and the (t, foot, dx) of the last
+    /// cycle with |dx| > 0.5 mm.
+    pub slip: [f64; 2],
+    pub big_slips: Vec<(f64, usize, f64)>,
+    last_feet: Option<[[f64; 2]; 2]>,
+    last_ex: f64,
+    /// x estimation error at the start and at the end of the error window.
+    pub x_err_window: Option<(f64, f64)>,
+}
+
+impl Truth {
+    /// Record one cycle; estimation errors are accumulated when `t` is in `[from, to)`.
+    pub fn record(&mut self, r: &MujocoRobot, rec: &CycleRecord, err_window: (f64, f64)) -> bool {
+        let (q, v) = (r.q(), r.qdot());
+        let t = rec.t;
+        if rec.k.is_multiple_of(10) {
+            self.trace.push((t, q[0], q[1], q[2]));
+        }
+        if let Some(e) = rec.estimate {
+            if std::env::var("EST_DETAIL").is_ok() {
+                let ex = e.q[0] - q[0];
+                if (ex - self.last_ex).abs() > 2e-3 {
+                    eprintln!(
+                        "    t {t:.3} x error {:+.4} -> {ex:+.4}; stance {:?} scheduled {:?} MuJoCo contact {:?} feet z {:.4} {:.4}; kin {:?}",
+                        self.last_ex,
+                        e.stance,
+                        e.scheduled,
+                        r.foot_in_contact(),
+                        r.foot_positions()[0][1],
+                        r.foot_positions()[1][1],
+                        e.kinematic
+                    );
+                }
+                self.last_ex = ex;
+            }
+            if t >= err_window.0 && t < err_window.1 {
+                let ex = e.q[0] - q[0];
+                self.x_err_window.get_or_insert((ex, ex)).1 = ex;
+                self.err[0].add(e.q[0] - q[0]);
+                self.err[1].add(e.q[1] - q[1]);
+                self.err[2].add(e.qdot[0] - v[0]);
+                self.err[3].add(e.qdot[1] - v[1]);
+            }
+        }
+        let c = r.foot_in_contact();
+        let feet = r.foot_positions();
+        if let Some(last) = self.last_feet {
+            for f in 0..2 {
+                if c[f] && self.last_contact[f] {
+                    let dx = feet[f][0] - last[f][0];
+                    self.slip[f] += dx.abs();
+                    if dx.abs() > 5e-4 {
+                        self.big_slips.push((t, f, dx));
+                    }
+                }
+            }
+        }
+        self.last_feet = Some(feet);
+        for f in 0..2 {
+            if c[f] && !self.last_contact[f] {
+                self.touchdowns.push((t, f));
+            }
+        }
+        self.last_contact = c;
+        if let Some(c) = rec.control {
+            let m = c.requested.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if m > 100.0 {
+                self.over_limit.push((t, m));
+                if std::env::var("OVER_LIMIT_DETAIL").is_ok() && m > 500.0 {
+                    eprintln!(
+                        "    t {t:.3} requested {:?} = ff {:?} + pd {:?} + fc {:?}; plan seq {} age {:?}; source {:?}",
+                        c.requested.map(|v| v.round()),
+                        c.feedforward.map(|v| v.round()),
+                        c.pd.map(|v| v.round()),
+                        c.friction.map(|v| v.round()),
+                        rec.plan_seq,
+                        rec.plan_age,
+                        rec.source
+                    );
+                }
+            }
+        }
+        for j in 3..7 {
+            self.max_joint_speed = self.max_joint_speed.max(v[j].abs());
+        }
+        if self.fell_at.is_none() && (q[1] < 0.5 || q[2].abs() > 1.0) {
+            self.fell_at = Some(t);
+            return false;
+        }
+        true
+    }
+
+    /// Base x at time t (nearest recorded sample at or after t).
+    pub fn x_at(&self, t: f64) -> f64 {
+        self.trace.iter().find(|s| s.0 >= t - 1e-9).or(self.trace.last()).map(|s| s.1).unwrap_or(f64::NAN)
+    }
+
+    /// Mean forward speed over [a, b].
+    pub fn speed(&self, a: f64, b: f64) -> f64 {
+        (self.x_at(b) - self.x_at(a)) / (b - a)
+    }
+}
+
+/// The contact parameters in force, for the test output.
+pub fn contact_line(r: &MujocoRobot) -> String {
+    r.contact_params().to_string()
+}
+
+/// Is the robot enabled?
+pub fn enabled(r: &MujocoRobot) -> bool {
+    r.mode() == hw_driver::RobotMode::Enabled
+}

@@ -1,0 +1,130 @@
+//! Issue "hw-driver", the hardware path on loopback: the same driver loop (estimator, MPC thread,
+//! 1 kHz controller, safety) drives the MuJoCo robot behind a `RobotServer` (what `amber robotd`
+//! runs) through `UdpRobot`, with 10 % of the datagrams dropped in both directions, in real
+//! time: stand, step in place, walk at 0.5 m/s.
+//!
+//! One test in this binary (a real-time run must not share the two cores with another test).
+
+mod driver_setup;
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use driver_setup::*;
+use hw_driver::driver::{Driver, DriverConfig, ThreadedPlanner, WallClock};
+use hw_driver::net::{set_realtime_priority, FaultInjection, ServerConfig, ServerHandle, UdpConfig, UdpRobot};
+use hw_driver::{MujocoConfig, RobotMode};
+use models::Model;
+use mpc_runtime::Mode;
+
+#[derive(Default, Clone)]
+struct Seen {
+    /// (sim time, x, hip z, pitch) every 10 ms.
+    trace: Vec<(f64, f64, f64, f64)>,
+    min_z: f64,
+    faulted: Option<(f64, u16)>,
+}
+
+#[test]
+fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
+    let model = Model::amber3m();
+    let robot = robot(&model, MujocoConfig::default());
+    eprintln!("{}", contact_line(&robot));
+    let seen = Arc::new(Mutex::new(Seen { min_z: f64::INFINITY, ..Default::default() }));
+    let seen2 = seen.clone();
+    let cfg = ServerConfig {
+        inject_tx: FaultInjection::dropping(0.1, 11),
+        inject_rx: FaultInjection::dropping(0.1, 12),
+        freeze_until_enabled: true,
+        realtime_priority: Some(20),
+        ..ServerConfig::default()
+    };
+    let (stand, stepping, walking) = (3.0, 5.0, 12.0);
+    let total = stand + stepping + walking;
+    let server = ServerHandle::spawn(
+        robot,
+        cfg,
+        Some(Duration::from_secs_f64(total + 10.0)),
+        move |r: &mut hw_driver::MujocoRobot, info| {
+            let mut s = seen2.lock().unwrap();
+            let q = r.q();
+            if info.cycle.is_multiple_of(10) {
+                s.trace.push((r.time(), q[0], q[1], q[2]));
+            }
+            s.min_z = s.min_z.min(q[1]);
+            if s.faulted.is_none() && info.mode == RobotMode::Faulted {
+                s.faulted = Some((r.time(), info.fault_code));
+            }
+        },
+    )
+    .expect("server");
+    // Real-time priorities as on the robot's computer: the MPC thread (inherits SCHED_FIFO 10
+    // from this thread at its spawn) below the control thread (20). At normal priority a busy
+    // machine preempts the MPC thread while it holds the plan or state lock, and the control
+    // thread waits on it (priority inversion; seen: 18 ms).
+    let rt_mpc = set_realtime_priority(10);
+    let udp = UdpRobot::connect(UdpConfig::new(server.local_addr())).expect("connect");
+    let planner = ThreadedPlanner::spawn(heuristic_mpc(&model, 0.5), Some(100.0));
+    let rt = set_realtime_priority(20);
+    eprintln!("real-time priorities: MPC thread {rt_mpc:?}, control thread {rt:?}");
+    let dcfg = DriverConfig {
+        mode_changes: vec![
+            (stand, Mode::StepInPlace { step_duration: STEP }),
+            (stand + stepping, Mode::Walk { speed: 0.5, step_duration: STEP }),
+        ],
+        ..Default::default()
+    };
+    let mut d = Driver::new(udp, WallClock::new(0.001, false), planner, &model, dcfg).expect("driver");
+    let s = d
+        .run(total, None, |_, _| {
+            // Stop early once the robot is down (the server's truth).
+            seen.lock().map(|s| s.min_z > 0.5).unwrap_or(true)
+        })
+        .expect("run");
+    let link = d.robot.link_stats();
+    let _ = hw_driver::Robot::disable(&mut d.robot);
+    let (_robot, stats) = server.join().expect("server join");
+    let seen = seen.lock().unwrap().clone();
+    let x_at = |t: f64| seen.trace.iter().find(|e| e.0 >= t).or(seen.trace.last()).map(|e| e.1).unwrap_or(f64::NAN);
+    let t_walk = stand + stepping;
+    let t_end = seen.trace.last().map(|e| e.0).unwrap_or(0.0);
+    let speed = (x_at(t_end) - x_at(t_walk + 4.0)) / (t_end - t_walk - 4.0);
+    let tm = s.timing;
+    eprintln!(
+        "udp: ran {:.2} s robot time in {:.2} s wall, {} cycles; stopped {:?}; min hip z {:.3} m; robot fault {:?}",
+        s.t_end - s.t_start,
+        s.wall,
+        s.cycles,
+        s.stopped,
+        seen.min_z,
+        seen.faulted
+    );
+    eprintln!(
+        "udp: link robot->driver lost {} of {} ({:.1} %), driver->robot lost {} ({:.1} %); largest state gap {:.2} ms; driver cycles without a fresh state {} , over the 5 ms comm timeout {}; server comm timeouts {}",
+        link.rx.lost,
+        link.rx.received + link.rx.lost,
+        100.0 * link.rx.loss_fraction(),
+        stats.rx.lost,
+        100.0 * stats.rx.loss_fraction(),
+        link.max_state_gap * 1e3,
+        s.stale_cycles,
+        s.comm_lost_cycles,
+        stats.comm_timeouts
+    );
+    eprintln!(
+        "udp: MPC {} solves ({:.1} Hz), mean solve {:.2} ms; cycle work mean {:.1} us max {:.1} us; peak torque {:.1} N m; faults {:?}; walking speed {speed:.3} m/s over the last {:.1} s",
+        s.planner.solves,
+        s.mpc_rate(),
+        s.planner.mean_solve_time * 1e3,
+        tm.mean_work * 1e6,
+        tm.max_work * 1e6,
+        s.max_torque(),
+        s.faults,
+        t_end - t_walk - 4.0
+    );
+    assert!(seen.min_z > 0.7, "the robot went down: min hip z {}", seen.min_z);
+    assert!(s.faults.is_empty(), "faults {:?}", s.faults);
+    assert!(seen.faulted.is_none(), "robot fault {:?}", seen.faulted);
+    assert!((link.rx.loss_fraction() - 0.1).abs() < 0.02);
+    assert!((speed - 0.5).abs() <= 0.05, "walking speed {speed}");
+}

@@ -1,0 +1,87 @@
+//! Issue "hw-driver", threads and time (Fig. 3) in real time: the MPC in its own thread
+//! (`MpcThread`, at most 100 Hz), the control loop at 1 kHz on absolute wall-clock deadlines,
+//! MuJoCo stepped once per cycle; they share only the latest estimate and the latest plan. The
+//! controller's jitter and deadline misses are measured and reported; the robot stands 1 s and
+//! steps in place 3 s.
+//!
+//! One test in this binary: no other test competes for the two cores while it runs.
+
+mod driver_setup;
+
+use std::time::Duration;
+
+use driver_setup::*;
+use hw_driver::driver::{Driver, DriverConfig, ThreadedPlanner, WallClock};
+use hw_driver::MujocoConfig;
+use models::Model;
+use mpc_runtime::Mode;
+
+#[test]
+fn real_time_loop_with_the_mpc_thread_measures_jitter_and_deadline_misses() {
+    let model = Model::amber3m();
+    let robot = robot(&model, MujocoConfig::default());
+    eprintln!("{}", contact_line(&robot));
+    // Real-time priorities as on the robot's computer, when allowed: the MPC thread inherits
+    // SCHED_FIFO 10 from this thread at its spawn, the control thread runs at 20 (at normal
+    // priority, a busy machine preempts the MPC thread while it holds the plan or state lock,
+    // and the control thread waits for it).
+    let rt_mpc = hw_driver::net::set_realtime_priority(10);
+    let planner = ThreadedPlanner::spawn(heuristic_mpc(&model, 0.5), Some(100.0));
+    let rt = hw_driver::net::set_realtime_priority(20);
+    eprintln!("real-time priorities: MPC thread {rt_mpc:?}, control thread {rt:?}");
+    let cfg = DriverConfig {
+        mode_changes: vec![(1.0, Mode::StepInPlace { step_duration: STEP })],
+        first_plan_timeout: Duration::from_secs(5),
+        ..Default::default()
+    };
+    let mut d = Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).expect("driver");
+    let mut truth = Truth::default();
+    let mut max_plan_age = 0.0f64;
+    let s = d
+        .run(4.0, None, |d, rec| {
+            if let Some(a) = rec.plan_age {
+                if rec.t > 0.1 {
+                    max_plan_age = max_plan_age.max(a);
+                }
+            }
+            truth.record(&d.robot, rec, (1.0, 4.0))
+        })
+        .expect("run");
+    let tm = s.timing;
+    eprintln!(
+        "wall clock: {} cycles in {:.3} s wall (sim time {:.3} s); deadline misses {} ({:.2} %); |start - deadline| mean {:.1} us, p99 {:.1} us, max {:.1} us; period error RMS {:.1} us; work per cycle mean {:.1} us, max {:.1} us",
+        tm.cycles,
+        s.wall,
+        s.t_end - s.t_start,
+        tm.deadline_misses,
+        100.0 * tm.deadline_misses as f64 / tm.cycles.max(1) as f64,
+        tm.mean_abs_jitter * 1e6,
+        tm.p99_abs_jitter * 1e6,
+        tm.max_abs_jitter * 1e6,
+        tm.rms_period_error * 1e6,
+        tm.mean_work * 1e6,
+        tm.max_work * 1e6
+    );
+    eprintln!(
+        "wall clock: MPC thread {} solves ({:.1} Hz), mean solve {:.2} ms, max {:.2} ms; largest plan age {:.1} ms; fell {:?}; faults {:?}; peak torque {:.1} N m; touchdowns {}",
+        s.planner.solves,
+        s.mpc_rate(),
+        s.planner.mean_solve_time * 1e3,
+        s.planner.max_solve_time * 1e3,
+        max_plan_age * 1e3,
+        truth.fell_at,
+        s.faults,
+        s.max_torque(),
+        truth.touchdowns.len()
+    );
+    assert_eq!(truth.fell_at, None);
+    assert!(s.faults.is_empty(), "{:?}", s.faults);
+    // Real time: the run took 4 s of wall time, and the simulation kept up within 2 % (a cycle
+    // that starts more than a period late restarts the schedule: those cycles are lost, and
+    // counted as deadline misses).
+    assert!((s.wall - 4.0).abs() < 0.08, "wall {}", s.wall);
+    assert!(s.t_end - s.t_start > 0.98 * 4.0, "simulated {} s", s.t_end - s.t_start);
+    assert!(s.mpc_rate() >= 90.0, "MPC rate {}", s.mpc_rate());
+    // A loaded 2-core machine misses some deadlines; more than 2 % means the loop is broken.
+    assert!((tm.deadline_misses as f64) < 0.02 * tm.cycles as f64, "misses {}", tm.deadline_misses);
+}

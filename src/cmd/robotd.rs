@@ -1,0 +1,291 @@
+//! `amber robotd`: the robot side of the network protocol (hw_driver::net) in front of the
+//! simulated AMBER-3M (MuJoCo), so that the whole hardware path runs on one machine:
+//! `amber robotd --listen 127.0.0.1:PORT` here, a driver with `UdpRobot` (`amber run --robot
+//! udp://127.0.0.1:PORT`) there.
+//!
+//! The robot starts standing in double support (hip height `--stand-height`, feet at
+//! +-`--half-step`), disabled, and the simulation waits for the driver's first enable (frozen
+//! in the start pose, as a real robot hangs on its gantry; `--no-freeze` lets it run, and
+//! collapse with its motors off, from the start). Ctrl-C stops it cleanly (and finishes
+//! `--log`); a second Ctrl-C ends it at once.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
+use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
+use hw_driver::{MujocoConfig, MujocoRobot, Robot};
+
+/// Serve the simulated robot over UDP.
+#[derive(Args)]
+pub struct RobotdArgs {
+    /// UDP address to listen on, e.g. 127.0.0.1:9870.
+    #[arg(long)]
+    pub listen: SocketAddr,
+    /// The robot's MJCF; default: the shipped models/amber3m.xml.
+    #[arg(long)]
+    pub mjcf: Option<PathBuf>,
+    /// Drop this fraction of the datagrams, in both directions (fault injection).
+    #[arg(long, default_value_t = 0.0)]
+    pub drop: f64,
+    /// Duplicate this fraction of the datagrams, in both directions.
+    #[arg(long, default_value_t = 0.0)]
+    pub duplicate: f64,
+    /// Hold back this fraction of the datagrams by one (reorder), in both directions.
+    #[arg(long, default_value_t = 0.0)]
+    pub reorder: f64,
+    /// Flip one bit in this fraction of the datagrams, in both directions.
+    #[arg(long, default_value_t = 0.0)]
+    pub corrupt: f64,
+    /// Seed of the fault injection.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop after this many seconds (wall clock); default: run until Ctrl-C.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Safe torque off when enabled and no command arrived for this long (ms).
+    #[arg(long, default_value_t = 20.0)]
+    pub command_timeout_ms: f64,
+    /// Initial hip height (m) of the standing pose.
+    #[arg(long, default_value_t = 0.82)]
+    pub stand_height: f64,
+    /// Initial feet positions: x = +-half step (m) from the hip.
+    #[arg(long, default_value_t = 0.12)]
+    pub half_step: f64,
+    /// Step the simulation from the start, not from the driver's first enable.
+    #[arg(long)]
+    pub no_freeze: bool,
+    /// Real-time priority (SCHED_FIFO 1..99) of the serving thread; 0 = normal scheduling.
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: i32,
+    /// Write the robot's side to an MCAP log: /state (sensors), /robot/torques (in force and
+    /// saturated), /contact_forces (MuJoCo's), /events.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+}
+
+/// Hip and knee angles that put the foot at (dx, dz) from the hip, knee bent backward.
+fn leg_ik(dx: f64, dz: f64, thigh: f64, shin: f64) -> Result<(f64, f64), String> {
+    let d2 = dx * dx + dz * dz;
+    let c = (d2 - thigh * thigh - shin * shin) / (2.0 * thigh * shin);
+    if !(-1.0..=1.0).contains(&c) {
+        return Err(format!("foot at ({dx}, {dz}) m from the hip is out of reach"));
+    }
+    let knee = c.acos();
+    let (ux, uz) = (-shin * knee.sin(), -thigh - shin * knee.cos());
+    // The difference of two atan2 values: wrap into (-pi, pi] (a hip angle 2 pi off puts the
+    // foot in the same place and the joint far outside its limits).
+    let hip = (dx.atan2(dz) - ux.atan2(uz) + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+        - std::f64::consts::PI;
+    Ok((hip, knee))
+}
+
+fn standing_pose(height: f64, half_step: f64) -> Result<[f64; 7], String> {
+    let m = models::Model::amber3m();
+    let norm = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
+    let shin_link = models::Model::LEG_LINKS[0][1];
+    let thigh = norm(m.links[shin_link].joint_origin);
+    let shin = norm(m.feet[0].offset);
+    let (lh, lk) = leg_ik(half_step, -height, thigh, shin)?;
+    let (rh, rk) = leg_ik(-half_step, -height, thigh, shin)?;
+    Ok([0.0, height, 0.0, lh, lk, rh, rk])
+}
+
+fn fraction(name: &str, v: f64) -> Result<f64, String> {
+    if v.is_finite() && (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("--{name} {v} must be in [0, 1]"))
+    }
+}
+
+/// The robot side knows the torque command in force and what saturation makes of it, not the
+/// controller's parts (feed-forward, feedback) that `/torques` carries: its own channel.
+const TORQUE_TOPIC: &str = "/robot/torques";
+
+fn torque_schema() -> serde_json::Value {
+    let vec4 = serde_json::json!({ "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4 });
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "amber.RobotTorques",
+        "description": "Torque command in force on the robot and after saturation (N m)",
+        "type": "object",
+        "properties": { "stamp": { "type": "number" }, "command": vec4, "applied": vec4 },
+        "required": ["stamp", "command", "applied"],
+        "additionalProperties": false,
+    })
+}
+
+struct Logging {
+    handle: LogHandle,
+    last_code: u16,
+}
+
+impl Logging {
+    /// Log one cycle, stamped with the simulation time; nothing before the simulation starts
+    /// (it waits, frozen, for the driver's first enable).
+    fn cycle(&mut self, r: &mut MujocoRobot, info: &CycleInfo) {
+        if r.steps() == 0 {
+            return;
+        }
+        let t = r.time();
+        if let Ok(s) = r.read_sample() {
+            let _ = self.handle.log(&StateRecord::new(&s, info.mode, info.fault_code));
+        }
+        let tau = info.torques;
+        let limits = r.torque_limits();
+        let applied: [f64; 4] = std::array::from_fn(|j| tau[j].clamp(limits[j][0], limits[j][1]));
+        let _ = self.handle.log_json(
+            TORQUE_TOPIC,
+            t,
+            &serde_json::json!({ "stamp": t, "command": tau, "applied": applied }),
+        );
+        let f = r.foot_contact_forces();
+        let _ = self.handle.log(&ContactRecord {
+            stamp: t,
+            left: f[0],
+            right: f[1],
+            in_contact: r.foot_in_contact(),
+            source: "measured".into(),
+        });
+        if info.fault_code != self.last_code {
+            let text = format!(
+                "fault code {} ({})",
+                info.fault_code,
+                hw_driver::net::proto::fault_code::name(info.fault_code)
+            );
+            let level = if info.fault_code == 0 { "info" } else { "error" };
+            let _ = self.handle.log(&EventRecord::new(t, level, "fault", text));
+            self.last_code = info.fault_code;
+        }
+    }
+}
+
+/// Run `amber robotd`.
+pub fn run(a: RobotdArgs) -> Result<(), String> {
+    // First, so that a Ctrl-C during the set-up (loading MuJoCo) is seen too.
+    let stop = hw_driver::log::signal::install_sigint_handler();
+    let drop_fraction = fraction("drop", a.drop)?;
+    let inject = |seed: u64| -> Result<FaultInjection, String> {
+        Ok(FaultInjection {
+            drop: drop_fraction,
+            duplicate: fraction("duplicate", a.duplicate)?,
+            reorder: fraction("reorder", a.reorder)?,
+            corrupt: fraction("corrupt", a.corrupt)?,
+            seed,
+        })
+    };
+    if !(a.command_timeout_ms.is_finite() && a.command_timeout_ms > 0.0) {
+        return Err(format!("--command-timeout-ms {} must be > 0", a.command_timeout_ms));
+    }
+    let duration = match a.duration {
+        Some(d) if !(d.is_finite() && d > 0.0) => return Err(format!("--duration {d} must be > 0")),
+        Some(d) => Some(Duration::from_secs_f64(d)),
+        None => None,
+    };
+    let cfg = match &a.mjcf {
+        Some(p) => MujocoConfig::with_model_path(p),
+        None => MujocoConfig::default(),
+    };
+    let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
+    let q0 = standing_pose(a.stand_height, a.half_step)?;
+    robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
+    let (lo, hi) = models::Model::amber3m().position_limits();
+    if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
+        return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
+    }
+    let feet = robot.foot_positions();
+    let off = [(feet[0][0] - a.half_step), feet[0][1], (feet[1][0] + a.half_step), feet[1][1]];
+    if off.iter().any(|v| v.abs() > 2e-3) {
+        return Err(format!("the standing pose does not put the feet on the ground at +-{} m: {feet:?}", a.half_step));
+    }
+    let server_cfg = ServerConfig {
+        listen: a.listen,
+        command_timeout: Duration::from_secs_f64(a.command_timeout_ms * 1e-3),
+        inject_tx: inject(a.seed)?,
+        inject_rx: inject(a.seed.wrapping_add(1))?,
+        realtime_priority: (a.rt_priority != 0).then_some(a.rt_priority),
+        freeze_until_enabled: !a.no_freeze,
+        ..ServerConfig::default()
+    };
+    let mut server = RobotServer::bind(robot, server_cfg).map_err(|e| e.to_string())?;
+    let addr = server.local_addr().map_err(|e| e.to_string())?;
+    let mut logger = match &a.log {
+        Some(p) => Some(McapLogger::create(p).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let mut logging = match &logger {
+        Some(l) => {
+            let handle = l.handle();
+            handle.register_channel(TORQUE_TOPIC, "amber.RobotTorques", &torque_schema()).map_err(|e| e.to_string())?;
+            Some(Logging { handle, last_code: 0 })
+        }
+        None => None,
+    };
+    eprintln!(
+        "amber robotd: MuJoCo AMBER-3M on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
+         duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; Ctrl-C to stop",
+        a.stand_height,
+        100.0 * drop_fraction,
+        100.0 * a.duplicate,
+        100.0 * a.reorder,
+        100.0 * a.corrupt,
+        a.command_timeout_ms
+    );
+    let started = Instant::now();
+    let mut last_status = Instant::now();
+    let result = server.run_with(stop, duration, |r, info| {
+        if let Some(l) = logging.as_mut() {
+            l.cycle(r, info);
+        }
+        if last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            let q = r.q();
+            eprintln!(
+                "robot clock {:7.3} s  sim {:7.3} s  wall {:7.3} s  {:?} fault {}  hip z {:.3} m  pitch {:+.3} rad",
+                info.robot_time,
+                r.time(),
+                info.wall.as_secs_f64(),
+                info.mode,
+                info.fault_code,
+                q[1],
+                q[2]
+            );
+        }
+    });
+    let interrupted = stop.load(Ordering::Relaxed);
+    let stats = result.map_err(|e| e.to_string())?;
+    let wall = started.elapsed().as_secs_f64();
+    eprintln!(
+        "amber robotd: {} after {wall:.2} s: {} cycles ({:.1} Hz), {} late (max {:.2} ms); peer {}",
+        if interrupted { "interrupted" } else { "done" },
+        stats.cycles,
+        stats.cycles as f64 / wall,
+        stats.late_cycles,
+        stats.max_lateness * 1e3,
+        stats.peer.map(|p| p.to_string()).unwrap_or_else(|| "none".into())
+    );
+    eprintln!("  from the driver: {}", stats.rx);
+    eprintln!(
+        "  commands accepted {} (stale {}), states sent {}, datagrams sent {}, comm timeouts {}, e-stops {}",
+        stats.commands_accepted,
+        stats.commands_stale,
+        stats.states_sent,
+        stats.tx_datagrams,
+        stats.comm_timeouts,
+        stats.estops
+    );
+    eprintln!("  injected robot -> driver {:?}", stats.injected_tx);
+    eprintln!("  injected driver -> robot {:?}", stats.injected_rx);
+    if let Some(Err(e)) = &stats.realtime {
+        eprintln!("  no real-time priority: {e}");
+    }
+    if let Some(mut l) = logger.take() {
+        let s = l.finish().map_err(|e| e.to_string())?;
+        eprintln!("  log {}: {} messages, {} dropped, {} bytes", s.path.display(), s.messages, s.dropped, s.file_bytes);
+    }
+    Ok(())
+}

@@ -1,0 +1,481 @@
+//! `amber run`: the whole-body MPC on a robot through the driver (hw_driver::driver): the
+//! simulated AMBER-3M (MuJoCo, `--robot sim`) or a robot behind the UDP protocol
+//! (`--robot udp://HOST:PORT`, e.g. `amber robotd`).
+//!
+//! The robot starts standing with its feet split (+-`--half-split` m, hip at 0.82 m). `--mode
+//! walk` stands until `--stand-time`, steps in place for `--step-time`, then walks at
+//! `--speed` (with the HZD reference through a speed ramp from 0.1 m/s, `--ramp-time`); `--mode step` stands then steps in place; `--mode stand` stands. With `--robot
+//! sim` the run is lock-step (MuJoCo, controller and MPC advance deterministically, the MPC
+//! solved every 10 ms of simulated time, faster than real time when the solver allows) unless
+//! `--realtime` (wall clock, MPC in its own thread); a UDP robot always runs in real time. A
+//! status line on stderr shows t, x, speed, MPC rate, solve time, torque peak and faults. Ctrl-C
+//! stops the run and finishes `--log`.
+
+use std::cell::Cell;
+use std::path::PathBuf;
+use std::rc::Rc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use clap::{Args, ValueEnum};
+use hw_driver::driver::{
+    Clock, CycleRecord, Driver, DriverConfig, LockStepClock, Planner, RunSummary, SyncPlanner, ThreadedPlanner,
+    WallClock,
+};
+use hw_driver::log::{ContactRecord, LogHandle, McapLogger};
+use hw_driver::net::{UdpConfig, UdpRobot};
+use hw_driver::{MujocoConfig, MujocoRobot, Push, Robot};
+use models::gait::GaitLibrary;
+use models::{Model, NQ};
+use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::settings::TerminalCost;
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+/// Which reference the MPC tracks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ReferenceKind {
+    /// HZD gait of the library (`--gait`); heuristic for standing and stepping in place.
+    Hzd,
+    /// Heuristic reference (Sec. III-C b).
+    Heuristic,
+}
+
+/// The locomotion mode to end in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ModeKind {
+    /// Double support.
+    Stand,
+    /// Step in place.
+    Step,
+    /// Walk at `--speed`.
+    Walk,
+}
+
+/// Run the MPC on a robot.
+#[derive(Args)]
+pub struct RunArgs {
+    /// Gait library (for `--reference hzd`).
+    #[arg(long, default_value = "gaits/amber3m.json")]
+    pub gait: PathBuf,
+    /// Walking speed (m/s).
+    #[arg(long, default_value_t = 0.5)]
+    pub speed: f64,
+    /// Duration (s: simulated in lock-step, wall in real time).
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// `sim` (MuJoCo) or `udp://HOST:PORT`.
+    #[arg(long, default_value = "sim")]
+    pub robot: String,
+    /// Pushes on the torso (sim only): FORCE@START:DURATION in N, s, s (x direction); repeatable.
+    #[arg(long)]
+    pub push: Vec<String>,
+    /// MPC horizon (s).
+    #[arg(long, default_value_t = 0.5)]
+    pub horizon: f64,
+    /// Reference of the MPC. Default heuristic: the HZD walk start is fragile in MuJoCo (see
+    /// hw-driver/tests/driver_closed_loop.rs; from a short stand and step it can fall).
+    #[arg(long, value_enum, default_value_t = ReferenceKind::Heuristic)]
+    pub reference: ReferenceKind,
+    /// Final locomotion mode.
+    #[arg(long, value_enum, default_value_t = ModeKind::Walk)]
+    pub mode: ModeKind,
+    /// Standing time before stepping (s).
+    #[arg(long, default_value_t = 1.0)]
+    pub stand_time: f64,
+    /// Stepping in place before walking (s).
+    #[arg(long, default_value_t = 2.0)]
+    pub step_time: f64,
+    /// Step duration of the heuristic gait and of stepping in place (s).
+    #[arg(long, default_value_t = 0.35)]
+    pub step_duration: f64,
+    /// HZD walking starts at 0.1 m/s and goes up by 0.1 m/s every this many seconds to
+    /// `--speed` (0 = straight to `--speed`; a direct start at 0.5 m/s can fall in MuJoCo).
+    #[arg(long, default_value_t = 1.5)]
+    pub ramp_time: f64,
+    /// Half the foot split of the standing pose (m).
+    #[arg(long, default_value_t = 0.1)]
+    pub half_split: f64,
+    /// Terminal weight rho (default: 10 for HZD, 1 for heuristic).
+    #[arg(long)]
+    pub rho: Option<f64>,
+    /// Add the plan's Riccati feedback in the controller.
+    #[arg(long)]
+    pub riccati: bool,
+    /// MCAP log (state, estimate, plan, torques, contact forces, MPC statistics, events).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Simulation in real time (wall clock, MPC in its own thread) instead of lock-step.
+    #[arg(long)]
+    pub realtime: bool,
+    /// The robot's MJCF (sim); default: models/amber3m.xml.
+    #[arg(long)]
+    pub mjcf: Option<PathBuf>,
+    /// Log every n-th cycle's state, estimate and torques.
+    #[arg(long, default_value_t = 1)]
+    pub log_every: u64,
+    /// Real-time priority (SCHED_FIFO 1..99) of the control thread in real-time runs, the MPC
+    /// thread 10 below; 0 = normal scheduling.
+    #[arg(long, default_value_t = 0)]
+    pub rt_priority: i32,
+}
+
+const HEIGHT: f64 = 0.82;
+
+fn parse_push(s: &str) -> Result<Push, String> {
+    let bad = || format!("--push {s}: expected FORCE@START:DURATION, e.g. 20@3:1");
+    let (f, rest) = s.split_once('@').ok_or_else(bad)?;
+    let (t, d) = rest.split_once(':').ok_or_else(bad)?;
+    let num = |v: &str| v.trim().parse::<f64>().map_err(|_| bad());
+    Ok(Push { force: [num(f)?, 0.0], start: num(t)?, duration: num(d)?, point: None })
+}
+
+fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
+    let joints = split_stance(model, a.half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
+    let heuristic = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
+    let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+    let (reference, rho, gait_step): (Box<dyn mpc_runtime::Reference>, f64, Option<f64>) = match a.reference {
+        ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(1.0), None),
+        ReferenceKind::Hzd => {
+            let lib = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+            let r = HzdReference::new(model, lib, a.speed, heuristic)?;
+            let step = r.gait().step_duration;
+            (Box::new(r), a.rho.unwrap_or(10.0), Some(step))
+        }
+    };
+    let settings = MpcSettings { horizon: a.horizon, terminal: TerminalCost::Lqr { rho }, ..Default::default() };
+    let mpc = Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())?;
+    Ok((mpc, gait_step))
+}
+
+fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
+    let step = Mode::StepInPlace { step_duration: a.step_duration };
+    let walk = |speed| Mode::Walk { speed, step_duration: gait_step.unwrap_or(a.step_duration) };
+    match a.mode {
+        ModeKind::Stand => vec![],
+        ModeKind::Step => vec![(a.stand_time, step)],
+        ModeKind::Walk => {
+            let mut v = vec![(a.stand_time, step)];
+            let mut t = a.stand_time + a.step_time;
+            // HZD: through the library's gaits from 0.1 m/s up, `--ramp-time` s each.
+            if a.reference == ReferenceKind::Hzd && a.ramp_time > 0.0 {
+                let mut speed = 0.1;
+                while speed < a.speed - 1e-9 {
+                    v.push((t, walk(speed)));
+                    t += a.ramp_time;
+                    speed += 0.1;
+                }
+            }
+            v.push((t, walk(a.speed)));
+            v
+        }
+    }
+}
+
+fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
+    let joints = split_stance(model, half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
+    let x0 = nominal_stance(model, 0.5, 0.0);
+    let mut q = [0.0; NQ];
+    q.copy_from_slice(&x0[..NQ]);
+    q[1] = HEIGHT;
+    q[3..7].copy_from_slice(&joints);
+    Ok(q)
+}
+
+/// The live status line and its rates.
+struct Status {
+    last: Instant,
+    last_t: f64,
+    last_x: f64,
+    last_solves: usize,
+    speed: f64,
+    rate: f64,
+    peak: f64,
+}
+
+impl Status {
+    fn new() -> Self {
+        Status { last: Instant::now(), last_t: 0.0, last_x: 0.0, last_solves: 0, speed: 0.0, rate: 0.0, peak: 0.0 }
+    }
+
+    fn update<R: Robot, C: Clock, P: Planner>(&mut self, d: &Driver<R, C, P>, rec: &CycleRecord, force: bool) {
+        let m = rec.output.torque.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        self.peak = self.peak.max(m);
+        if !force && self.last.elapsed() < Duration::from_millis(200) {
+            return;
+        }
+        self.last = Instant::now();
+        let x = rec.estimate.map(|e| e.q[0]).unwrap_or(f64::NAN);
+        let solves = d.planner.summary().solves;
+        let dt = rec.t - self.last_t;
+        if dt > 0.0 {
+            self.speed = (x - self.last_x) / dt;
+            self.rate = (solves - self.last_solves.min(solves)) as f64 / dt;
+        }
+        self.last_t = rec.t;
+        self.last_x = x;
+        self.last_solves = solves;
+        let solve_ms = d.planner.latest().map(|p| p.stats.total_time * 1e3).unwrap_or(f64::NAN);
+        let faults: Vec<&str> = d.safety().faults().iter().map(|f| f.name()).collect();
+        let faults = if faults.is_empty() { "-".to_string() } else { faults.join(",") };
+        eprint!(
+            "\rt {:7.3} s  x {:+7.3} m  v {:+.3} m/s  MPC {:5.1} Hz  solve {:5.2} ms  tau peak {:5.1} N m  {}  faults {}   ",
+            rec.t,
+            x,
+            self.speed,
+            self.rate,
+            solve_ms,
+            self.peak,
+            rec.safety.name(),
+            faults
+        );
+    }
+}
+
+fn print_summary(s: &RunSummary, contact: Option<String>) {
+    eprintln!();
+    if let Some(c) = contact {
+        eprintln!("{c}");
+    }
+    eprintln!(
+        "ran {:.3} s of robot time in {:.2} s wall ({} cycles){}",
+        s.t_end - s.t_start,
+        s.wall,
+        s.cycles,
+        s.stopped.as_ref().map(|w| format!(", stopped: {w}")).unwrap_or_default()
+    );
+    eprintln!(
+        "MPC: {} solves ({:.1} Hz), {} failures, solve mean {:.2} ms max {:.2} ms, {:.2} SQP iterations",
+        s.planner.solves,
+        s.mpc_rate(),
+        s.planner.failures,
+        s.planner.mean_solve_time * 1e3,
+        s.planner.max_solve_time * 1e3,
+        s.planner.mean_iterations
+    );
+    eprintln!(
+        "torques: peak written {:?} N m, peak requested {:?} N m, saturated cycles {:?}",
+        s.peak_torque.map(|v| (v * 10.0).round() / 10.0),
+        s.peak_requested.map(|v| (v * 10.0).round() / 10.0),
+        s.saturated_cycles
+    );
+    if s.timing.cycles > 0 && s.timing.mean_work > 0.0 {
+        let t = &s.timing;
+        eprintln!(
+            "timing: {} deadline misses of {} cycles; |start - deadline| mean {:.1} us p99 {:.1} us max {:.1} us; work mean {:.1} us max {:.1} us",
+            t.deadline_misses,
+            t.cycles,
+            t.mean_abs_jitter * 1e6,
+            t.p99_abs_jitter * 1e6,
+            t.max_abs_jitter * 1e6,
+            t.mean_work * 1e6,
+            t.max_work * 1e6
+        );
+    }
+    eprintln!(
+        "safety: final state {}, faults {:?}, hold cycles {}, stop cycles {}, stale cycles {}",
+        s.final_state.map(|f| f.name()).unwrap_or("?"),
+        s.faults,
+        s.hold_cycles,
+        s.stop_cycles,
+        s.stale_cycles
+    );
+}
+
+fn log_contacts(log: &LogHandle, r: &MujocoRobot, t: f64) {
+    let f = r.foot_contact_forces();
+    let _ = log.log(&ContactRecord {
+        stamp: t,
+        left: f[0],
+        right: f[1],
+        in_contact: r.foot_in_contact(),
+        source: "measured".into(),
+    });
+}
+
+fn log_planned_contacts<R: Robot, C: Clock, P: Planner>(d: &Driver<R, C, P>, rec: &CycleRecord, last_seq: &mut u64) {
+    let Some(log) = d.log() else { return };
+    if rec.plan_seq == *last_seq {
+        return;
+    }
+    *last_seq = rec.plan_seq;
+    if let Some(p) = d.planner.latest() {
+        let s = p.sample(p.t0);
+        let _ = log.log(&ContactRecord {
+            stamp: p.t0,
+            left: [s.u[4], s.u[5]],
+            right: [s.u[6], s.u[7]],
+            in_contact: s.contact,
+            source: "planned".into(),
+        });
+    }
+}
+
+/// MuJoCo's ground truth during the run: the lowest hip height and the last `q`.
+type SimTruth = Rc<Cell<(f64, [f64; NQ])>>;
+
+/// Per-cycle work of a simulated robot: MuJoCo's contact forces into the log, the ground truth.
+fn sim_extra<C: Clock, P: Planner>(
+    log: Option<LogHandle>,
+    truth: SimTruth,
+) -> impl FnMut(&mut Driver<MujocoRobot, C, P>, &CycleRecord) {
+    move |d, rec| {
+        if let Some(l) = &log {
+            if rec.k.is_multiple_of(d.config().log_every) {
+                log_contacts(l, &d.robot, rec.t);
+            }
+        }
+        let q = d.robot.q();
+        let (z, _) = truth.get();
+        truth.set((z.min(q[1]), q));
+    }
+}
+
+/// MuJoCo's ground truth at the end of a simulated run (before the final safe stop).
+fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
+    let (min_z, q) = truth.get();
+    let dt = s.t_end - s.t_start;
+    format!(
+        "MuJoCo truth at the end of the run: x {:.3} m (mean speed {:.3} m/s), hip z {:.3} m (lowest {:.3} m{}), pitch {:+.3} rad",
+        q[0],
+        if dt > 0.0 { q[0] / dt } else { 0.0 },
+        q[1],
+        min_z,
+        if min_z < 0.5 { ": fell" } else { "" },
+        q[2]
+    )
+}
+
+fn drive<R: Robot, C: Clock, P: Planner>(
+    mut d: Driver<R, C, P>,
+    duration: f64,
+    stop: &AtomicBool,
+    mut extra: impl FnMut(&mut Driver<R, C, P>, &CycleRecord),
+) -> Result<(RunSummary, Driver<R, C, P>), String> {
+    let mut status = Status::new();
+    let mut seq = 0;
+    let s = d
+        .run(duration, Some(stop), |d, rec| {
+            extra(d, rec);
+            log_planned_contacts(d, rec, &mut seq);
+            status.update(d, rec, false);
+            true
+        })
+        .map_err(|e| e.to_string())?;
+    // End in order: damping-only safe stop, then the motors off.
+    if let Err(e) = d.stop_safely() {
+        eprintln!("\nsafe stop: {e}");
+    }
+    Ok((s, d))
+}
+
+/// `amber run`.
+pub fn run(a: RunArgs) -> Result<(), String> {
+    if !(a.duration.is_finite() && a.duration > 0.0) {
+        return Err(format!("--duration {} must be > 0", a.duration));
+    }
+    let stop = hw_driver::log::signal::install_sigint_handler();
+    let model = Model::amber3m();
+    let (mpc, gait_step) = build_mpc(&a, &model)?;
+    let cfg = DriverConfig {
+        mode_changes: mode_changes(&a, gait_step),
+        log_every: a.log_every.max(1),
+        controller: hw_driver::control::ControllerConfig { riccati_feedback: a.riccati, ..Default::default() },
+        ..Default::default()
+    };
+    let mut logger = match &a.log {
+        Some(p) => Some(McapLogger::create(p).map_err(|e| e.to_string())?),
+        None => None,
+    };
+    let handle = logger.as_ref().map(|l| l.handle());
+    eprintln!(
+        "amber run: {:?} reference, horizon {} s, mode {:?}, speed {} m/s, robot {}{}",
+        a.reference,
+        a.horizon,
+        a.mode,
+        a.speed,
+        a.robot,
+        if a.robot == "sim" && !a.realtime { " (lock-step)" } else { " (real time)" }
+    );
+    let realtime = a.realtime || a.robot != "sim";
+    // Real-time priorities: the MPC thread inherits `rt_priority - 10` from this thread when it
+    // is spawned; the control thread (this one) then gets `rt_priority`.
+    let priority = |p: i32, what: &str| {
+        if realtime && a.rt_priority != 0 {
+            if let Err(e) = hw_driver::net::set_realtime_priority(p.max(1)) {
+                eprintln!("{what} without real-time priority: {e}");
+            }
+        }
+    };
+    priority(a.rt_priority - 10, "MPC thread");
+    let result = if a.robot == "sim" {
+        let mcfg = match &a.mjcf {
+            Some(p) => MujocoConfig::with_model_path(p),
+            None => MujocoConfig::default(),
+        };
+        let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
+        robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
+        for p in &a.push {
+            robot.schedule_push(parse_push(p)?).map_err(|e| e.to_string())?;
+        }
+        let contact = Some(robot.contact_params().to_string());
+        let truth: SimTruth = Rc::new(Cell::new((f64::INFINITY, [0.0; NQ])));
+        if a.realtime {
+            let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
+            priority(a.rt_priority, "control thread");
+            let mut d =
+                Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
+            if let Some(h) = handle.clone() {
+                d = d.with_log(h);
+            }
+            drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
+                let truth = sim_truth(&truth, &s);
+                (s, contact.map(|c| format!("{c}\n{truth}")))
+            })
+        } else {
+            let planner = SyncPlanner::new(mpc, 0.01);
+            let mut d =
+                Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
+            if let Some(h) = handle.clone() {
+                d = d.with_log(h);
+            }
+            drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
+                let truth = sim_truth(&truth, &s);
+                (s, contact.map(|c| format!("{c}\n{truth}")))
+            })
+        }
+    } else if let Some(addr) = a.robot.strip_prefix("udp://") {
+        if !a.push.is_empty() {
+            return Err("--push needs --robot sim".into());
+        }
+        let addr = addr.parse().map_err(|e| format!("--robot {}: {e}", a.robot))?;
+        let robot = UdpRobot::connect(UdpConfig::new(addr)).map_err(|e| e.to_string())?;
+        let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
+        priority(a.rt_priority, "control thread");
+        let mut d =
+            Driver::new(robot, WallClock::new(0.001, false), planner, &model, cfg).map_err(|e| e.to_string())?;
+        if let Some(h) = handle.clone() {
+            d = d.with_log(h);
+        }
+        drive(d, a.duration, stop, |_, _| {}).map(|(s, mut d)| {
+            let _ = d.robot.disable();
+            let l = d.robot.link_stats();
+            eprintln!(
+                "\nlink: {} states in order, {} lost, {} stale reads, largest state gap {:.2} ms",
+                l.states,
+                l.rx.lost,
+                l.stale_reads,
+                l.max_state_gap * 1e3
+            );
+            (s, None)
+        })
+    } else {
+        return Err(format!("--robot {}: expected sim or udp://HOST:PORT", a.robot));
+    };
+    let outcome = result.map(|(s, contact)| print_summary(&s, contact));
+    if let Some(l) = logger.as_mut() {
+        let s = l.finish().map_err(|e| e.to_string())?;
+        eprintln!("log: {} messages ({} dropped) in {}", s.messages, s.dropped, s.path.display());
+    }
+    outcome
+}
