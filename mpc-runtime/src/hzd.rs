@@ -27,6 +27,17 @@ pub struct HzdReference {
     fallback: HeuristicReference,
     /// World x of the stance foot of the phase that contains the anchor time, and that phase.
     anchor: Option<(f64, f64, usize)>,
+    /// When walking began (the first single-support phase of a walking schedule that followed
+    /// another mode).
+    walk_start: Option<f64>,
+    /// Whether the last update was in a walking schedule (None before the first update).
+    was_walking: Option<bool>,
+    /// Over this time after walking begins from another mode, the reference blends from the
+    /// heuristic one into the gait (the gait's state at its first step is far from a robot that
+    /// was standing or stepping in place), s; 0 (off) by default. Measured in MuJoCo: walking
+    /// straight from stepping in place into the 0.5 m/s gait falls without it and walks with two
+    /// steps of blending; ramping through the library's slower gaits walks without it.
+    pub blend_time: f64,
 }
 
 impl HzdReference {
@@ -42,7 +53,16 @@ impl HzdReference {
             speed,
             fallback,
             anchor: None,
+            walk_start: None,
+            was_walking: None,
+            blend_time: 0.0,
         })
+    }
+
+    /// Blend into the gait over `steps` steps of it when walking begins from another mode.
+    pub fn with_blend_steps(mut self, steps: f64) -> Self {
+        self.blend_time = steps.max(0.0) * self.gait.step_duration;
+        self
     }
 
     /// The gait in use.
@@ -78,6 +98,17 @@ impl Reference for HzdReference {
             }
         }
         let single = phase.contact[0] != phase.contact[1];
+        let walking = Self::walking(schedule);
+        if walking && self.was_walking == Some(false) {
+            // Walking begins now, after standing or stepping in place: blend into the gait from
+            // the start of the first walking phase.
+            let start = schedule.phases().iter().find(|p| p.end > t0 && p.contact[0] != p.contact[1]).map(|p| p.start);
+            self.walk_start = start.or(Some(t0));
+        }
+        if !walking {
+            self.walk_start = None;
+        }
+        self.was_walking = Some(walking);
         if !single {
             self.anchor = None;
             return;
@@ -116,6 +147,28 @@ impl Reference for HzdReference {
         let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
         // The swing foot lands at ground height: keep the stance foot's reference on the ground.
         r.foot_pos[leg][1] = 0.0;
+        // Blend in from the heuristic reference after walking begins.
+        let w = match self.walk_start {
+            Some(t0) if self.blend_time > 0.0 => ((t - t0) / self.blend_time).clamp(0.0, 1.0),
+            _ => 1.0,
+        };
+        if w < 1.0 {
+            let h = self.fallback.evaluate(t, schedule);
+            let mix = |a: f64, b: f64| (1.0 - w) * a + w * b;
+            for i in 0..NX {
+                r.x[i] = mix(h.x[i], r.x[i]);
+            }
+            for i in 0..r.u.len() {
+                r.u[i] = mix(h.u[i], r.u[i]);
+            }
+            for f in 0..2 {
+                for c in 0..2 {
+                    r.foot_pos[f][c] = mix(h.foot_pos[f][c], r.foot_pos[f][c]);
+                    r.foot_vel[f][c] = mix(h.foot_vel[f][c], r.foot_vel[f][c]);
+                    r.foot_acc[f][c] = mix(h.foot_acc[f][c], r.foot_acc[f][c]);
+                }
+            }
+        }
         let _ = NJ;
         r
     }

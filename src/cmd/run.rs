@@ -93,6 +93,10 @@ pub struct RunArgs {
     /// `--speed` (0 = straight to `--speed`; a direct start at 0.5 m/s can fall in MuJoCo).
     #[arg(long, default_value_t = 1.5)]
     pub ramp_time: f64,
+    /// HZD: blend from the heuristic reference into the gait over this many steps when walking
+    /// begins (useful with `--ramp-time 0` or a library with one gait).
+    #[arg(long, default_value_t = 0.0)]
+    pub blend_steps: f64,
     /// Half the foot split of the standing pose (m).
     #[arg(long, default_value_t = 0.1)]
     pub half_split: f64,
@@ -138,7 +142,7 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
         ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(1.0), None),
         ReferenceKind::Hzd => {
             let lib = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
-            let r = HzdReference::new(model, lib, a.speed, heuristic)?;
+            let r = HzdReference::new(model, lib, a.speed, heuristic)?.with_blend_steps(a.blend_steps);
             let step = r.gait().step_duration;
             (Box::new(r), a.rho.unwrap_or(10.0), Some(step))
         }
