@@ -25,8 +25,9 @@ struct Seen {
     faulted: Option<(f64, u16)>,
 }
 
-#[test]
-fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
+/// Stand, step in place, then walk (the mode changes given) through `amber robotd`'s server with
+/// 10 % of the datagrams dropped each way; `t_speed` is when the final speed is reached.
+fn through_the_network(name: &str, mpc: mpc_runtime::Mpc, mode_changes: Vec<(f64, Mode)>, total: f64, t_speed: f64) {
     let model = Model::amber3m();
     let robot = robot(&model, MujocoConfig::default());
     eprintln!("{}", contact_line(&robot));
@@ -39,8 +40,6 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
         realtime_priority: Some(20),
         ..ServerConfig::default()
     };
-    let (stand, stepping, walking) = (3.0, 5.0, 12.0);
-    let total = stand + stepping + walking;
     let server = ServerHandle::spawn(
         robot,
         cfg,
@@ -64,16 +63,10 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     // thread waits on it (priority inversion; seen: 18 ms).
     let rt_mpc = set_realtime_priority(10);
     let udp = UdpRobot::connect(UdpConfig::new(server.local_addr())).expect("connect");
-    let planner = ThreadedPlanner::spawn(heuristic_mpc(&model, 0.5), Some(100.0));
+    let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
     let rt = set_realtime_priority(20);
     eprintln!("real-time priorities: MPC thread {rt_mpc:?}, control thread {rt:?}");
-    let dcfg = DriverConfig {
-        mode_changes: vec![
-            (stand, Mode::StepInPlace { step_duration: STEP }),
-            (stand + stepping, Mode::Walk { speed: 0.5, step_duration: STEP }),
-        ],
-        ..Default::default()
-    };
+    let dcfg = DriverConfig { mode_changes, ..Default::default() };
     let mut d = Driver::new(udp, WallClock::new(0.001, false), planner, &model, dcfg).expect("driver");
     let s = d
         .run(total, None, |_, _| {
@@ -86,12 +79,12 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     let (_robot, stats) = server.join().expect("server join");
     let seen = seen.lock().unwrap().clone();
     let x_at = |t: f64| seen.trace.iter().find(|e| e.0 >= t).or(seen.trace.last()).map(|e| e.1).unwrap_or(f64::NAN);
-    let t_walk = stand + stepping;
+    let t_walk = t_speed;
     let t_end = seen.trace.last().map(|e| e.0).unwrap_or(0.0);
     let speed = (x_at(t_end) - x_at(t_walk + 4.0)) / (t_end - t_walk - 4.0);
     let tm = s.timing;
     eprintln!(
-        "udp: ran {:.2} s robot time in {:.2} s wall, {} cycles; stopped {:?}; min hip z {:.3} m; robot fault {:?}",
+        "{name} udp: ran {:.2} s robot time in {:.2} s wall, {} cycles; stopped {:?}; min hip z {:.3} m; robot fault {:?}",
         s.t_end - s.t_start,
         s.wall,
         s.cycles,
@@ -100,7 +93,7 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
         seen.faulted
     );
     eprintln!(
-        "udp: link robot->driver lost {} of {} ({:.1} %), driver->robot lost {} ({:.1} %); largest state gap {:.2} ms; driver cycles without a fresh state {} , over the 5 ms comm timeout {}; server comm timeouts {}",
+        "{name} udp: link robot->driver lost {} of {} ({:.1} %), driver->robot lost {} ({:.1} %); largest state gap {:.2} ms; driver cycles without a fresh state {} , over the 5 ms comm timeout {}; server comm timeouts {}",
         link.rx.lost,
         link.rx.received + link.rx.lost,
         100.0 * link.rx.loss_fraction(),
@@ -112,7 +105,7 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
         stats.comm_timeouts
     );
     eprintln!(
-        "udp: MPC {} solves ({:.1} Hz), mean solve {:.2} ms; cycle work mean {:.1} us max {:.1} us; peak torque {:.1} N m; faults {:?}; walking speed {speed:.3} m/s over the last {:.1} s",
+        "{name} udp: MPC {} solves ({:.1} Hz), mean solve {:.2} ms; cycle work mean {:.1} us max {:.1} us; peak torque {:.1} N m; faults {:?}; walking speed {speed:.3} m/s over the last {:.1} s",
         s.planner.solves,
         s.mpc_rate(),
         s.planner.mean_solve_time * 1e3,
@@ -127,4 +120,34 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     assert!(seen.faulted.is_none(), "robot fault {:?}", seen.faulted);
     assert!((link.rx.loss_fraction() - 0.1).abs() < 0.02);
     assert!((speed - 0.5).abs() <= 0.05, "walking speed {speed}");
+}
+
+#[test]
+fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
+    let model = Model::amber3m();
+    let (stand, stepping, walking) = (3.0, 5.0, 12.0);
+    let changes = vec![
+        (stand, Mode::StepInPlace { step_duration: STEP }),
+        (stand + stepping, Mode::Walk { speed: 0.5, step_duration: STEP }),
+    ];
+    through_the_network("heuristic", heuristic_mpc(&model, 0.5), changes, stand + stepping + walking, stand + stepping);
+}
+
+/// The run with the MPC tracking the HZD gait (0.5 s horizon): stand 10 s, step in place
+/// 10 s, walk 20 s (through the library's slower gaits first, 0.1 to 0.4 m/s, 1.5 s each, as
+/// `amber run` does). Measured: with only 5 s of stepping in place before walking it falls at the
+/// walk start (the HZD reference's known weakness, see the README).
+#[test]
+fn hzd_reference_stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
+    let model = Model::amber3m();
+    let (mpc, step) = hzd_mpc(&model, 0.5, 0.5).expect("gaits/amber3m.json");
+    let (stand, stepping, ramp, walking) = (10.0, 10.0, 1.5, 14.0);
+    let mut changes = vec![(stand, Mode::StepInPlace { step_duration: STEP })];
+    let mut t = stand + stepping;
+    for v in [0.1, 0.2, 0.3, 0.4] {
+        changes.push((t, Mode::Walk { speed: v, step_duration: step }));
+        t += ramp;
+    }
+    changes.push((t, Mode::Walk { speed: 0.5, step_duration: step }));
+    through_the_network("HZD", mpc, changes, t + walking, t);
 }
