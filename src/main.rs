@@ -40,6 +40,9 @@ enum Command {
     /// The whole pipeline: gait library (synthesized if missing), MPC + HZD walk in MuJoCo with a
     /// push, MCAP log, plots, summary.
     Demo(cmd::demo::DemoArgs),
+    /// The paper's evaluations: Table I (freq), Poincare stability of the MPC closed loop.
+    #[command(subcommand)]
+    Eval(cmd::eval::EvalCmd),
 }
 
 fn main() {
@@ -54,6 +57,7 @@ fn main() {
         Command::Stability(a) => cmd::stability::run(a),
         Command::Gait(c) => cmd::gait::run(c),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Eval(c) => cmd::eval::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

@@ -127,7 +127,7 @@ fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
     Ok(())
 }
 
-fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), String> {
+pub fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), String> {
     if let Some(h) = horizons.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
         return Err(format!("--horizons: {h} is not a positive horizon"));
     }

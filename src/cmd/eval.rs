@@ -1,0 +1,124 @@
+//! `amber eval ...`: the paper's evaluations from the same front door.
+//!
+//! - `freq`: Table I (the MPC benchmark, as `amber bench mpc`).
+//! - `stability`: besides each gait's own Poincare eigenvalues (from the library), the Poincare
+//!   eigenvalues of the MPC + HZD closed loop itself, estimated from finite perturbations of its
+//!   step-to-step map in the nominal simulation, with a plot of both in the unit circle.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use models::gait::GaitLibrary;
+use models::Model;
+use mpc_runtime::closed_loop::closed_loop_poincare;
+use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::settings::TerminalCost;
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+use crate::plot::Figure;
+
+/// Evaluations.
+#[derive(Subcommand)]
+pub enum EvalCmd {
+    /// Table I: MPC planning frequency (as `amber bench mpc`).
+    Freq {
+        /// Horizons, s.
+        #[arg(long, value_delimiter = ',', default_values_t = [2.0, 1.0, 0.5, 0.2])]
+        horizons: Vec<f64>,
+        /// Simulated walking time timed per horizon, s.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+    },
+    /// Poincare eigenvalues of the gaits and of the MPC + HZD closed loop.
+    Stability(StabilityArgs),
+}
+
+/// Arguments of `amber eval stability`.
+#[derive(Args)]
+pub struct StabilityArgs {
+    /// Gait library.
+    #[arg(long, default_value = "gaits/amber3m.json")]
+    pub gait: PathBuf,
+    /// Speeds whose closed loop is analysed, m/s.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.7])]
+    pub speeds: Vec<f64>,
+    /// MPC horizon, s.
+    #[arg(long, default_value_t = 0.5)]
+    pub horizon: f64,
+    /// Plot of the eigenvalues (SVG).
+    #[arg(long, default_value = "out/eigenvalues.svg")]
+    pub plot: PathBuf,
+}
+
+/// Run `amber eval ...`.
+pub fn run(cmd: EvalCmd) -> Result<(), String> {
+    match cmd {
+        EvalCmd::Freq { horizons, seconds } => crate::cmd::bench::bench_mpc(&horizons, seconds, false),
+        EvalCmd::Stability(a) => stability(&a),
+    }
+}
+
+fn stability(a: &StabilityArgs) -> Result<(), String> {
+    let model = Model::amber3m();
+    let lib = GaitLibrary::load(&a.gait, &model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+    let mut fig = Figure::new("Poincare eigenvalues: gaits (HZD controller) and the MPC + HZD closed loop", 1, 2);
+    let circle: Vec<[f64; 2]> =
+        (0..=128).map(|i| (i as f64) * std::f64::consts::TAU / 128.0).map(|t| [t.cos(), t.sin()]).collect();
+    let mut unstable = false;
+    println!("{:>6} {:>22} {:>26} {:>8}", "m/s", "gait max|eig| (HZD)", "MPC closed loop max|eig|", "verdict");
+    for (col, title) in [(0, "gaits of the library"), (1, "MPC + HZD closed loop (nominal model)")] {
+        let ax = fig.axes(0, col);
+        ax.title = title.into();
+        ax.xlabel = "Re".into();
+        ax.ylabel = "Im".into();
+        ax.equal_aspect = true;
+        ax.polyline(&circle, "#999999", 1.0);
+    }
+    for (i, &v) in a.speeds.iter().enumerate() {
+        let gait = lib.gait_for_speed(v).map_err(|e| e.to_string())?;
+        let gait_eig: Vec<(f64, f64)> = gait
+            .stability
+            .as_ref()
+            .map(|s| s.hzd.eigenvalues.iter().map(|e| (e[0], e[1])).collect())
+            .unwrap_or_default();
+        let gait_max = gait_eig.iter().map(|e| e.0.hypot(e.1)).fold(0.0, f64::max);
+        let make = || {
+            let fallback = HeuristicReference::new(&model, v, 0.5, 0.08);
+            let reference = HzdReference::new(&model, lib.clone(), v, fallback).expect("gait for the speed");
+            let settings =
+                MpcSettings { horizon: a.horizon, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+            let schedule =
+                ContactSchedule::new(Mode::Walk { speed: v, step_duration: gait.step_duration }, 0.0, 0, 0.0);
+            Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings")
+        };
+        let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
+        eprintln!("analysing the closed loop at {v} m/s ...");
+        let p = closed_loop_poincare(&model, &make, &x0, gait.step_duration, 8, 0.05);
+        let (mpc_max, verdict) = match &p {
+            Some(p) => (p.max_modulus, if p.max_modulus < 1.0 { "stable" } else { "UNSTABLE" }),
+            None => (f64::NAN, "fell"),
+        };
+        unstable |= verdict != "stable";
+        println!("{v:>6.2} {gait_max:>22.4} {mpc_max:>26.4} {verdict:>8}");
+        let color = crate::plot::PALETTE[i % crate::plot::PALETTE.len()];
+        let (gx, gy): (Vec<f64>, Vec<f64>) = gait_eig.iter().copied().unzip();
+        let s = fig.axes(0, 0).line(&format!("{v} m/s"), &gx, &gy, Some(color));
+        s.markers = true;
+        s.width = 0.0;
+        if let Some(p) = p {
+            let (mx, my): (Vec<f64>, Vec<f64>) = p.eigenvalues.iter().copied().unzip();
+            let s = fig.axes(0, 1).line(&format!("{v} m/s"), &mx, &my, Some(color));
+            s.markers = true;
+            s.width = 0.0;
+        }
+    }
+    if let Some(dir) = a.plot.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
+    }
+    std::fs::write(&a.plot, fig.to_svg()).map_err(|e| format!("{}: {e}", a.plot.display()))?;
+    println!("wrote {}", a.plot.display());
+    if unstable {
+        return Err("a closed loop is not stable".into());
+    }
+    Ok(())
+}
