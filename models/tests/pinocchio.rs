@@ -32,26 +32,6 @@ const ORACLE_TIMEOUT: Duration = Duration::from_secs(300);
 const JOINT_ORDER: [&str; NJ] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 const FOOT_ORDER: [&str; 2] = ["left_foot", "right_foot"];
 
-/// `SplitMix64`: a small, seeded, deterministic generator (no `rand` dependency).
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
-
 /// One random sample: state x = (q, qd) and MPC input u = (`qdd_j`, lambda).
 struct Sample {
     x: [f64; NX],
@@ -59,25 +39,25 @@ struct Sample {
 }
 
 fn samples(model: &Model) -> Vec<Sample> {
-    let mut rng = SplitMix64(0x0A3B_E320_2400_0001);
+    let mut rng = models::sampling::Rng::new(0x0A3B_E320_2400_0001);
     (0..N_STATES)
         .map(|_| {
             let mut x = [0.0; NX];
-            x[0] = rng.uniform(-10.0, 10.0); // base x
-            x[1] = rng.uniform(-10.0, 10.0); // base z
-            x[2] = rng.uniform(-0.6, 0.6); // pitch
+            x[0] = rng.range(-10.0, 10.0); // base x
+            x[1] = rng.range(-10.0, 10.0); // base z
+            x[2] = rng.range(-0.6, 0.6); // pitch
             for (j, jt) in model.joints.iter().enumerate() {
-                x[3 + j] = rng.uniform(jt.lower, jt.upper);
+                x[3 + j] = rng.range(jt.lower, jt.upper);
             }
             for v in &mut x[NQ..] {
-                *v = rng.uniform(-4.0, 4.0);
+                *v = rng.range(-4.0, 4.0);
             }
             let mut u = [0.0; NU];
             for a in &mut u[..NJ] {
-                *a = rng.uniform(-30.0, 30.0);
+                *a = rng.range(-30.0, 30.0);
             }
             for f in &mut u[NJ..] {
-                *f = rng.uniform(-200.0, 200.0);
+                *f = rng.range(-200.0, 200.0);
             }
             Sample { x, u }
         })

@@ -4,28 +4,25 @@
 use super::problem::{OcpQp, Stage};
 use nalgebra::{SMatrix, SVector};
 
-/// SplitMix64 pseudo-random generator (deterministic, not cryptographic).
+/// The project's SplitMix64 generator (`models::sampling::Rng`) with the helpers the QP tests
+/// need (deterministic, not cryptographic).
 #[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
+pub struct SplitMix64(models::sampling::Rng);
 
 impl SplitMix64 {
     /// Generator seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        Self(seed)
+        Self(models::sampling::Rng::new(seed))
     }
 
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform sample in `[-1, 1)`.
     pub fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64) * (2.0 / (1u64 << 53) as f64) - 1.0
+        self.0.range(-1.0, 1.0)
     }
 
     /// Uniform integer in `0..n` (`n > 0`).
