@@ -274,3 +274,40 @@ fn heuristic_reference_walks_with_noisy_quantized_delayed_sensors() {
     assert!((e1 - e0).abs() < 0.02, "x estimate drift {}", e1 - e0);
     assert!(o.truth.err[2].rms() < 0.1 && o.truth.err[3].rms() < 0.1, "velocity errors");
 }
+
+/// Issue "One pipeline": speed changes while walking, 0.3 -> 0.7 -> 0.4 m/s, the HZD reference
+/// following by interpolating between the library's neighbouring gaits, in MuJoCo. The set-up
+/// (reference built for 0.5 m/s, walk start through 0.1 and 0.2 m/s) is the one of the test
+/// above; measured: building the reference for 0.3 m/s instead fell at the walk start (21.4 s),
+/// another sign of how sensitive the HZD walk start is (see the README).
+#[test]
+fn hzd_reference_follows_speed_changes_in_mujoco() {
+    let model = Model::amber3m();
+    let Some((mpc, step)) = hzd_mpc(&model, 0.5, SPEED) else {
+        eprintln!("SKIPPED: no gait library at {}", gait_path().display());
+        return;
+    };
+    let robot = robot(&model, MujocoConfig::default());
+    let (stand, stepping) = (10.0, 10.0);
+    let t0 = stand + stepping;
+    let walk = |v| Mode::Walk { speed: v, step_duration: step };
+    // Up to 0.3 m/s through the slower gaits, then the commanded changes.
+    let (t1, t2, end) = (t0 + 3.0 + 8.0, t0 + 3.0 + 16.0, t0 + 3.0 + 24.0);
+    let mode_changes = vec![
+        (stand, Mode::StepInPlace { step_duration: STEP }),
+        (t0, walk(0.1)),
+        (t0 + 1.5, walk(0.2)),
+        (t0 + 3.0, walk(0.3)),
+        (t1, walk(0.7)),
+        (t2, walk(0.4)),
+    ];
+    let mut d = driver(&model, robot, mpc, DriverConfig { mode_changes, ..Default::default() });
+    let mut truth = Truth::default();
+    let summary = d.run(end, None, |d, rec| truth.record(&d.robot, rec, (t0, end))).expect("run");
+    assert_eq!(truth.fell_at, None, "fell; faults {:?}", summary.faults);
+    for (a, b, v) in [(t1 - 4.0, t1, 0.3), (t2 - 4.0, t2, 0.7), (end - 4.0, end, 0.4)] {
+        let speed = truth.speed(a, b);
+        eprintln!("commanded {v} m/s: walked {speed:.3} m/s over [{a:.1}, {b:.1}] s (MuJoCo truth)");
+        assert!((speed - v).abs() <= 0.1 * v, "commanded {v}, walked {speed}");
+    }
+}
