@@ -58,44 +58,6 @@ fn hzd_reference_walks_at_horizon_1_0() {
     check(1.0);
 }
 
-#[test]
-#[ignore = "diagnostic"]
-fn hzd_plan_diagnostic() {
-    let model = Model::amber3m();
-    let speed = 0.5;
-    let lib = library(&model);
-    let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
-    let reference = HzdReference::new(&model, lib, speed, fallback).unwrap();
-    let gait = reference.gait().clone();
-    let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
-    let settings = MpcSettings { horizon: 1.0, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
-    let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
-    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).unwrap();
-    let p = mpc.solve(0.0, &x0).unwrap();
-    eprintln!("{:?}", p.stats);
-    for k in (0..p.horizon()).step_by(4) {
-        let t = k as f64 * p.dt;
-        let r = mpc.reference_at(t);
-        let q: [f64; 7] = core::array::from_fn(|i| p.x[k][i]);
-        let kin = models::kinematics::forward_kinematics(&model, &q);
-        let f1 = models::kinematics::foot_position(&kin, 1);
-        eprintln!(
-            "t {t:.3} c {:?} x {:.3}/{:.3} xd {:.3}/{:.3} pitch {:.3}/{:.3} foot1 {:.3},{:.3} / {:.3},{:.3}",
-            p.contact[k],
-            p.x[k][0],
-            r.x[0],
-            p.x[k][7],
-            r.x[7],
-            p.x[k][2],
-            r.x[2],
-            f1[0],
-            f1[1],
-            r.foot_pos[1][0],
-            r.foot_pos[1][1]
-        );
-    }
-}
-
 /// Issue "One pipeline": speed changes 0.3 -> 0.7 -> 0.4 m/s while walking, the HZD reference
 /// following by interpolating between the library's neighbouring gaits (nominal model here; the
 /// MuJoCo run is the driver's).
