@@ -123,7 +123,7 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
                 if res.mean_prediction_error.is_empty() {
                     res.mean_prediction_error = vec![0.0; NX];
                 }
-                if (sim.touchdowns == touchdowns_at_last_solve) != std::env::var("TD_ONLY").is_ok() {
+                if sim.touchdowns == touchdowns_at_last_solve {
                     for k in 0..NX {
                         res.mean_prediction_error[k] += x[k] - pred[k];
                     }

@@ -9,7 +9,7 @@
 
 use models::gait::{Gait, GaitLibrary};
 use models::kinematics::{foot_position, forward_kinematics};
-use models::{Model, NJ, NQ, NX};
+use models::{Model, NQ, NX};
 
 use crate::reference::{HeuristicReference, NodeReference, Reference};
 use crate::schedule::{ContactSchedule, Mode};
@@ -169,7 +169,6 @@ impl Reference for HzdReference {
                 }
             }
         }
-        let _ = NJ;
         r
     }
 

@@ -34,8 +34,6 @@ pub struct NominalSim {
     pub early_liftoffs: usize,
     /// The state just after every touchdown, with the new stance leg and its world x.
     pub section_states: Vec<([f64; NX], usize, f64)>,
-    /// When, and on which foot, the largest friction ratio occurred.
-    pub max_friction_ratio_at: (f64, usize),
     /// Foot-steps (per foot and control step) with a loaded stance foot.
     pub loaded_steps: usize,
     /// Of those, the ones where |f_x| exceeded 0.6 f_z (a real foot would slip).
@@ -83,7 +81,6 @@ impl NominalSim {
             min_normal_force: f64::INFINITY,
             max_friction_ratio: 0.0,
             early_liftoffs: 0,
-            max_friction_ratio_at: (0.0, 0),
             section_states: Vec::new(),
             loaded_steps: 0,
             friction_violations: 0,
@@ -147,9 +144,8 @@ impl NominalSim {
                         self.friction_violations += 1;
                     }
                 }
-                if fz > LOADED && fx.abs() / fz > self.max_friction_ratio {
-                    self.max_friction_ratio = fx.abs() / fz;
-                    self.max_friction_ratio_at = (self.t, f);
+                if fz > LOADED {
+                    self.max_friction_ratio = self.max_friction_ratio.max(fx.abs() / fz);
                 }
             }
         }

@@ -280,6 +280,45 @@ pub fn discrete_successor(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX]
     y
 }
 
+/// Semi-implicit Euler discretization of the linearized eq. 16 (the same map as
+/// [`discrete_successor`]): `A_d = [[I + dt^2 A_q, dt I + dt^2 A_v], [dt A_q, I + dt A_v]]`.
+pub fn discretize(
+    a: &SMatrix<f64, NX, NX>,
+    b: &SMatrix<f64, NX, NU>,
+    dt: f64,
+) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+    let mut ad = SMatrix::<f64, NX, NX>::zeros();
+    let mut bd = SMatrix::<f64, NX, NU>::zeros();
+    discretize_into(a, b, dt, &mut ad, &mut bd);
+    (ad, bd)
+}
+
+/// [`discretize`] into existing matrices (every entry is overwritten).
+pub fn discretize_into(
+    a: &SMatrix<f64, NX, NX>,
+    b: &SMatrix<f64, NX, NU>,
+    dt: f64,
+    ad: &mut SMatrix<f64, NX, NX>,
+    bd: &mut SMatrix<f64, NX, NU>,
+) {
+    const NQ: usize = NX / 2;
+    ad.fill(0.0);
+    for r in 0..NQ {
+        for c in 0..NX {
+            let acc = a[(NQ + r, c)];
+            ad[(NQ + r, c)] = dt * acc;
+            ad[(r, c)] = dt * dt * acc;
+        }
+        ad[(r, r)] += 1.0;
+        ad[(r, NQ + r)] += dt;
+        ad[(NQ + r, NQ + r)] += 1.0;
+        for c in 0..NU {
+            bd[(NQ + r, c)] = dt * b[(NQ + r, c)];
+            bd[(r, c)] = dt * dt * b[(NQ + r, c)];
+        }
+    }
+}
+
 impl BipedOcp {
     /// Length of interval `k`.
     #[inline]
@@ -324,7 +363,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let jac = NodeJacobians::compute(&self.model, &xa, &ua);
         let node = Node::linearized(&jac, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
-        crate::terminal::discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
+        discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
         let mut succ = discrete_successor(&xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.
@@ -361,7 +400,13 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         for e in &self.equalities {
             viol += e.apply(&node, Some(&mut stage.eq));
         }
-        NodeValue { cost: cost * dt, eq_violation: viol, ..Default::default() }.scaled_hessian(stage, dt)
+        // The running cost is integrated over the interval: scale its quadratic model by dt too.
+        stage.Q *= dt;
+        stage.S *= dt;
+        stage.R *= dt;
+        stage.q *= dt;
+        stage.r *= dt;
+        NodeValue { cost: cost * dt, eq_violation: viol, ..Default::default() }
     }
 
     fn evaluate_stage(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> (SVector<f64, NX>, NodeValue) {
@@ -414,18 +459,5 @@ impl ShootingProblem<NX, NU> for BipedOcp {
                 0.5 * e.dot(&(t.weight * e))
             }
         }
-    }
-}
-
-impl NodeValue {
-    /// The running cost is integrated over the interval (times dt): scale the stage's quadratic
-    /// model likewise.
-    fn scaled_hessian(self, stage: &mut Stage<NX, NU>, dt: f64) -> Self {
-        stage.Q *= dt;
-        stage.S *= dt;
-        stage.R *= dt;
-        stage.q *= dt;
-        stage.r *= dt;
-        self
     }
 }

@@ -6,7 +6,7 @@ use nalgebra::{SMatrix, SVector};
 
 use models::{Model, NU, NX};
 
-use crate::problem::{Node, NodeJacobians, StageCost, StageQuadratic};
+use crate::problem::{discretize, Node, NodeJacobians, StageCost, StageQuadratic};
 use crate::reference::{nominal_stance, weight_split, NodeReference};
 use crate::settings::Weights;
 use crate::terms::{FootTrackingCost, StateInputCost};
@@ -74,43 +74,4 @@ pub fn lqr_terminal_matrix(
         }
     }
     Ok(p)
-}
-
-/// Semi-implicit Euler discretization of the linearized eq. 16 (the same map as
-/// [`discrete_successor`]): `A_d = [[I + dt^2 A_q, dt I + dt^2 A_v], [dt A_q, I + dt A_v]]`.
-pub fn discretize(
-    a: &SMatrix<f64, NX, NX>,
-    b: &SMatrix<f64, NX, NU>,
-    dt: f64,
-) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
-    let mut ad = SMatrix::<f64, NX, NX>::zeros();
-    let mut bd = SMatrix::<f64, NX, NU>::zeros();
-    discretize_into(a, b, dt, &mut ad, &mut bd);
-    (ad, bd)
-}
-
-/// [`discretize`] into existing matrices (every entry is overwritten).
-pub fn discretize_into(
-    a: &SMatrix<f64, NX, NX>,
-    b: &SMatrix<f64, NX, NU>,
-    dt: f64,
-    ad: &mut SMatrix<f64, NX, NX>,
-    bd: &mut SMatrix<f64, NX, NU>,
-) {
-    const NQ: usize = NX / 2;
-    ad.fill(0.0);
-    for r in 0..NQ {
-        for c in 0..NX {
-            let acc = a[(NQ + r, c)];
-            ad[(NQ + r, c)] = dt * acc;
-            ad[(r, c)] = dt * dt * acc;
-        }
-        ad[(r, r)] += 1.0;
-        ad[(r, NQ + r)] += dt;
-        ad[(NQ + r, NQ + r)] += 1.0;
-        for c in 0..NU {
-            bd[(NQ + r, c)] = dt * b[(NQ + r, c)];
-            bd[(r, c)] = dt * dt * b[(NQ + r, c)];
-        }
-    }
 }

@@ -4,7 +4,7 @@ use crate::derivatives::{impact_map_jacobian, linearize_mpc_dynamics, node_kinem
 use crate::dynamics::{joint_torques, mpc_dynamics};
 use crate::impact::impact_map;
 use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
-use crate::model::{Model, NB, NQ, NU, NX};
+use crate::model::{Model, NQ, NU, NX};
 use crate::real::Real;
 use crate::sampling::{random_input, random_state, Rng};
 
@@ -178,5 +178,4 @@ fn unseeded_directions_really_are_invariant() {
             assert!(col.iter().all(|v| v.abs() < 1e-9), "tau depends on x[{dir}]");
         }
     }
-    let _ = NB;
 }

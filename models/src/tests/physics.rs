@@ -1,7 +1,6 @@
 use super::rel_err;
 use crate::dynamics::{
-    bias_forces, crba, forward_dynamics, joint_torques, kinetic_energy, mass_matrix, mpc_dynamics, potential_energy,
-    rnea,
+    bias_forces, forward_dynamics, joint_torques, kinetic_energy, mass_matrix, mpc_dynamics, potential_energy, rnea,
 };
 use crate::impact::{impact_map, relabel, reset_map};
 use crate::kinematics::{self, center_of_mass, contact_jacobian, forward_kinematics};
@@ -194,7 +193,6 @@ fn bias_forces_are_gravity_at_rest_and_base_invariant() {
     assert!(h[0].abs() < 1e-12);
     let q2 = [-5.0, 3.0, 0.1, -0.2, 0.4, 0.3, 0.2];
     assert!(rel_err(&bias_forces(&m, &q2, &[0.0; NQ]), &h) < 1e-14);
-    let _ = crba(&m, &forward_kinematics(&m, &q));
 }
 
 #[test]
