@@ -16,6 +16,27 @@
 
 use std::fmt::Write;
 
+use models::kinematics::forward_kinematics;
+use models::{Model, NQ};
+
+/// Drawn length of the torso in stick figures, m.
+const TORSO_DRAW: f64 = 0.4999;
+
+/// Draw the robot at `q` as a stick figure (torso grey, left leg blue, right leg orange) on axes
+/// with equal aspect.
+pub fn stick_figure(ax: &mut Axes, model: &Model, q: &[f64; NQ]) {
+    let kin = forward_kinematics(model, q);
+    let base = [q[0], q[1]];
+    let w = |p: [f64; 2]| [p[0] + base[0], p[1] + base[1]];
+    let (s, c) = q[2].sin_cos();
+    let top = [base[0] + s * TORSO_DRAW, base[1] + c * TORSO_DRAW];
+    ax.polyline(&[base, top], "#333333", 2.5);
+    for (leg, color) in [(0, "#0072b2"), (1, "#d55e00")] {
+        let [_, shin] = Model::LEG_LINKS[leg];
+        ax.polyline(&[base, w(kin.joint_pos[shin]), w(kin.feet[leg])], color, 2.0);
+    }
+}
+
 /// The default colour cycle (colour-blind friendly).
 pub const PALETTE: [&str; 8] = ["#0072b2", "#d55e00", "#009e73", "#cc79a7", "#e69f00", "#56b4e9", "#000000", "#999999"];
 

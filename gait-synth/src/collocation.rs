@@ -71,6 +71,10 @@ pub struct GaitOptions {
     pub torque_limit: Option<f64>,
     /// Cost (default squared torque).
     pub cost: Cost,
+    /// Longest step duration, s (default none; the squared-torque cost prefers long slow steps,
+    /// 0.67 s at 0.5 m/s, and a shorter step makes a gait that the MPC recovers from pushes with
+    /// more easily, see `amber eval push`).
+    pub max_step_duration: Option<f64>,
 }
 
 /// Largest Bezier degree the NLP supports (the local AD blocks are sized for it).
@@ -93,6 +97,7 @@ impl GaitOptions {
             pitch_bounds: (-0.3, 0.3),
             torque_limit: None,
             cost: Cost::SquaredTorque,
+            max_step_duration: None,
         }
     }
 }

@@ -43,8 +43,12 @@ pub fn leg_ik(model: &Model, dx: f64, dz: f64, pitch: f64) -> (f64, f64) {
 /// The default initial point for `opts` (see the module docs).
 pub fn default_guess(model: &Model, opts: &GaitOptions) -> Vec<f64> {
     let l = Layout::new(opts.scheme, opts.intervals, opts.degree);
-    let step = default_step_length(opts.speed.max(0.0));
-    let duration = if opts.speed > 1e-6 { step / opts.speed } else { 0.6 };
+    let mut step = default_step_length(opts.speed.max(0.0));
+    let mut duration = if opts.speed > 1e-6 { step / opts.speed } else { 0.6 };
+    if let Some(t) = opts.max_step_duration.filter(|t| *t > 0.0 && *t < duration) {
+        duration = t;
+        step = t * opts.speed;
+    }
     let o = model.links[2].joint_origin;
     let f = model.feet[0].offset;
     let (l1, l2) = ((o[0] * o[0] + o[1] * o[1]).sqrt(), (f[0] * f[0] + f[1] * f[1]).sqrt());

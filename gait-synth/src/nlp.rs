@@ -733,7 +733,7 @@ impl NlpProblem for GaitNlp {
         }
         for kn in 0..l.knots() {
             x_l[l.t_at(kn)] = T_BOUNDS.0;
-            x_u[l.t_at(kn)] = T_BOUNDS.1;
+            x_u[l.t_at(kn)] = self.opts.max_step_duration.map_or(T_BOUNDS.1, |t| t.clamp(T_BOUNDS.0, T_BOUNDS.1));
             x_l[l.theta_at(kn)] = -0.6;
             x_u[l.theta_at(kn)] = -0.01;
             x_l[l.theta_at(kn) + 1] = 0.01;

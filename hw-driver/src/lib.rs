@@ -27,6 +27,8 @@
 //!   feed-forward, joint PD, friction compensation, optional Riccati feedback, saturation).
 //! - [`safety`]: between controller and robot: saturation, soft position limits, speed limit,
 //!   plan watchdog (hold, safe stop), communication loss, e-stop; faults latch until reset.
+//! - [`hzd_pd`]: the "HZD + PD" controller of Table II (the gait's virtual constraints on a
+//!   state-based phase, joint PD, no MPC) as a planner the driver runs like the MPC.
 //! - [`driver`]: the loop (Fig. 3), generic over robot, clock (lock-step simulated or wall) and
 //!   planner (MPC in the loop or in its own thread).
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
@@ -36,6 +38,7 @@ pub mod control;
 pub mod driver;
 pub mod error;
 pub mod estimator;
+pub mod hzd_pd;
 pub mod log;
 pub mod net;
 pub mod robot;

@@ -11,7 +11,7 @@ use models::gait::{Gait, GaitLibrary};
 use models::kinematics::{foot_position, forward_kinematics};
 use models::{Model, NQ, NX};
 
-use crate::reference::{HeuristicReference, NodeReference, Reference};
+use crate::reference::{smoothstep5, HeuristicReference, NodeReference, Reference};
 use crate::schedule::{ContactSchedule, Mode};
 
 /// The HZD reference.
@@ -38,7 +38,21 @@ pub struct HzdReference {
     /// straight from stepping in place into the 0.5 m/s gait falls without it and walks with two
     /// steps of blending; ramping through the library's slower gaits walks without it.
     pub blend_time: f64,
+    /// Raibert-style speed feedback on the footholds (our addition to the paper's HZD
+    /// reference): the next foothold moves by this gain times the measured base speed minus the
+    /// gait's base speed at the same instant (s; 0, the default, gives the plain gait). The swing
+    /// foot's reference moves with it over the step (minimum-jerk), and the following steps are
+    /// anchored at the moved foothold. Measured in MuJoCo (`amber eval push`, 0.673 s gait,
+    /// 0.5 s horizon): 0.25 raises the largest push survived from 4 N to 10 N, but the walk
+    /// start from stepping in place falls with it, so it is off by default.
+    pub foothold_speed_gain: f64,
+    /// The foothold offset of the latest update (m) and the time from which it applies (the end
+    /// of the phase under way).
+    foothold_offset: (f64, f64),
 }
+
+/// Largest foothold offset of the speed feedback, m.
+const MAX_FOOTHOLD_OFFSET: f64 = 0.3;
 
 impl HzdReference {
     /// A reference from `library`, walking at `speed`, with `fallback` for modes without a gait.
@@ -56,12 +70,20 @@ impl HzdReference {
             walk_start: None,
             was_walking: None,
             blend_time: 0.0,
+            foothold_speed_gain: 0.0,
+            foothold_offset: (0.0, f64::INFINITY),
         })
     }
 
     /// Blend into the gait over `steps` steps of it when walking begins from another mode.
     pub fn with_blend_steps(mut self, steps: f64) -> Self {
         self.blend_time = steps.max(0.0) * self.gait.step_duration;
+        self
+    }
+
+    /// Set the foothold speed feedback gain (s).
+    pub fn with_foothold_gain(mut self, gain: f64) -> Self {
+        self.foothold_speed_gain = if gain.is_finite() { gain.max(0.0) } else { 0.0 };
         self
     }
 
@@ -115,14 +137,20 @@ impl Reference for HzdReference {
         }
         let leg = if phase.contact[0] { 0 } else { 1 };
         // Keep the anchor for the whole phase: it is the stance foot, which does not move.
-        if let Some((_, start, l)) = self.anchor {
-            if start == phase.start && l == leg {
-                return;
-            }
+        let keep = matches!(self.anchor, Some((_, start, l)) if start == phase.start && l == leg);
+        if !keep {
+            let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
+            let p = foot_position(&forward_kinematics(&self.model, &q), leg);
+            self.anchor = Some((p[0], phase.start, leg));
         }
-        let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
-        let p = foot_position(&forward_kinematics(&self.model, &q), leg);
-        self.anchor = Some((p[0], phase.start, leg));
+        // The speed feedback on the next foothold, from the speed now against the gait's.
+        self.foothold_offset = (0.0, phase.end);
+        if self.foothold_speed_gain > 0.0 && walking && x0[NQ].is_finite() {
+            let gait = self.gait_for_phase(phase.start);
+            let v_ref = gait.reference_with(&self.model, (t0 - phase.start).max(0.0), leg, 0.0).x[NQ];
+            let d = self.foothold_speed_gain * (x0[NQ] - v_ref);
+            self.foothold_offset.0 = d.clamp(-MAX_FOOTHOLD_OFFSET, MAX_FOOTHOLD_OFFSET);
+        }
     }
 
     fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference {
@@ -142,9 +170,22 @@ impl Reference for HzdReference {
                 x_offset += self.gait_for_phase(p.start).step_length;
             }
         }
+        let (offset, from) = self.foothold_offset;
+        if phase.start >= from - 1e-9 {
+            x_offset += offset;
+        }
         let gait = self.gait_for_phase(phase.start);
         let g = gait.reference_with(&self.model, (t - phase.start).max(0.0), leg, x_offset);
         let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
+        if offset != 0.0 && phase.end <= from + 1e-9 {
+            // The phase under way: its swing foot goes to the moved foothold.
+            let dur = (phase.end - phase.start).max(1e-6);
+            let (b0, b1, b2) = smoothstep5((t - phase.start) / dur);
+            let swing = 1 - leg;
+            r.foot_pos[swing][0] += offset * b0;
+            r.foot_vel[swing][0] += offset * b1 / dur;
+            r.foot_acc[swing][0] += offset * b2 / (dur * dur);
+        }
         // The swing foot lands at ground height: keep the stance foot's reference on the ground.
         r.foot_pos[leg][1] = 0.0;
         // Blend in from the heuristic reference after walking begins.

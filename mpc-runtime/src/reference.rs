@@ -114,7 +114,7 @@ pub fn weight_split(model: &Model, contact: [bool; 2]) -> [f64; 4] {
 }
 
 /// Minimum-jerk blend s -> (b, b', b'') on [0, 1] with zero rate and curvature at both ends.
-fn smoothstep5(s: f64) -> (f64, f64, f64) {
+pub(crate) fn smoothstep5(s: f64) -> (f64, f64, f64) {
     let s = s.clamp(0.0, 1.0);
     let (s2, s3) = (s * s, s * s * s);
     (s3 * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) * (1.0 - s), 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s))

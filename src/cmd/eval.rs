@@ -4,6 +4,7 @@
 //! - `stability`: besides each gait's own Poincare eigenvalues (from the library), the Poincare
 //!   eigenvalues of the MPC + HZD closed loop itself, estimated from finite perturbations of its
 //!   step-to-step map in the nominal simulation, with a plot of both in the unit circle.
+//! - `push`: Table II, push recovery in MuJoCo (`crate::cmd::push`).
 
 use std::path::PathBuf;
 
@@ -31,6 +32,9 @@ pub enum EvalCmd {
     },
     /// Poincare eigenvalues of the gaits and of the MPC + HZD closed loop.
     Stability(StabilityArgs),
+    /// Table II: push recovery of the five controllers in MuJoCo (largest force survived, step
+    /// range; CSV and plots).
+    Push(Box<crate::cmd::push::PushArgs>),
 }
 
 /// Arguments of `amber eval stability`.
@@ -55,6 +59,7 @@ pub fn run(cmd: EvalCmd) -> Result<(), String> {
     match cmd {
         EvalCmd::Freq { horizons, seconds } => crate::cmd::bench::bench_mpc(&horizons, seconds, false),
         EvalCmd::Stability(a) => stability(&a),
+        EvalCmd::Push(a) => crate::cmd::push::run(*a),
     }
 }
 

@@ -163,9 +163,6 @@ fn details(model: &Model, g: &Gait) {
     }
 }
 
-/// Drawn torso length (the link is 0.4999 m; the model carries only its inertia), m.
-const TORSO_DRAW: f64 = 0.4999;
-
 /// The figure of one gait.
 pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
     let mut fig = Figure::new(
@@ -248,16 +245,7 @@ pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
             let t = span * k as f64 / (frames - 1) as f64 * (1.0 - 1e-9);
             let r = g.reference(model, t);
             let q: [f64; NQ] = core::array::from_fn(|i| r.x[i]);
-            let kin = forward_kinematics(model, &q);
-            let base = [q[0], q[1]];
-            let w = |p: [f64; 2]| [p[0] + base[0], p[1] + base[1]];
-            let (s, c) = q[2].sin_cos();
-            let top = [base[0] + s * TORSO_DRAW, base[1] + c * TORSO_DRAW];
-            ax.polyline(&[base, top], "#333333", 2.5);
-            for (leg, color) in [(0, "#0072b2"), (1, "#d55e00")] {
-                let [_, shin] = Model::LEG_LINKS[leg];
-                ax.polyline(&[base, w(kin.joint_pos[shin]), w(kin.feet[leg])], color, 2.0);
-            }
+            crate::plot::stick_figure(ax, model, &q);
         }
         let x_end = g.step_length * 2.5;
         ax.polyline(&[[-0.6 * g.step_length, 0.0], [x_end, 0.0]], "#000000", 1.0);

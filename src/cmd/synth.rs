@@ -70,6 +70,9 @@ pub struct SynthArgs {
     /// Torque limit, N m (default: the model's).
     #[arg(long)]
     pub torque_limit: Option<f64>,
+    /// Longest step duration, s (default: free; the torque cost then prefers long slow steps).
+    #[arg(long)]
+    pub max_step_duration: Option<f64>,
     /// Collocation scheme.
     #[arg(long, value_enum, default_value = "hermite-simpson")]
     pub scheme: SchemeArg,
@@ -129,6 +132,7 @@ impl SynthArgs {
         o.degree = self.degree;
         o.clearance = self.clearance;
         o.torque_limit = self.torque_limit;
+        o.max_step_duration = self.max_step_duration;
         o.scheme = match self.scheme {
             SchemeArg::HermiteSimpson => Scheme::HermiteSimpson,
             SchemeArg::Trapezoidal => Scheme::Trapezoidal,
@@ -143,7 +147,7 @@ impl SynthArgs {
     fn generator(&self, model: &Model) -> String {
         let o = self.options();
         format!(
-            "amber synth (gait-synth {}): {} N={} degree={} clearance={} m torque limit={} N m cost={} hessian={:?} mu={} model={}",
+            "amber synth (gait-synth {}): {} N={} degree={} clearance={} m torque limit={} N m cost={} hessian={:?} mu={} max step duration={} model={}",
             env!("CARGO_PKG_VERSION"),
             o.scheme.name(),
             o.intervals,
@@ -153,6 +157,7 @@ impl SynthArgs {
             o.cost.name(),
             self.hessian,
             o.mu,
+            o.max_step_duration.map_or("free".to_string(), |t| format!("{t} s")),
             model.name
         )
     }
@@ -178,6 +183,9 @@ impl SynthArgs {
         ];
         if let Some(t) = self.torque_limit {
             a.extend(["--torque-limit".into(), t.to_string()]);
+        }
+        if let Some(t) = self.max_step_duration {
+            a.extend(["--max-step-duration".into(), t.to_string()]);
         }
         if self.no_stability {
             a.push("--no-stability".into());
