@@ -210,6 +210,16 @@ impl Default for ConstraintSettings {
     }
 }
 
+/// Terminal weight rho of eq. 18 with the HZD reference. The paper uses 10 with its own Q and R
+/// (the scale of S_LQR follows them); with this project's weights, measured in MuJoCo (`amber
+/// eval push`, 0.5 s-step gait at 0.5 m/s), rho = 0.1 survives the largest pushes at the 0.5 s
+/// and 0.2 s horizons (45 N and 34 N), rho = 1 survives 40 N at 0.5 s but falls without a push
+/// at 0.2 s, and rho = 10 survives 9 N at 0.5 s and falls at 0.2 s.
+pub const HZD_RHO: f64 = 0.1;
+
+/// Terminal weight rho of eq. 18 with the heuristic reference (the paper's).
+pub const HEURISTIC_RHO: f64 = 1.0;
+
 /// The terminal cost of eq. 18.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

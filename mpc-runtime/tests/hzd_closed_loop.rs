@@ -1,5 +1,5 @@
 //! Issue "mpc-runtime", nominal closed loop with the HZD reference: the MPC tracks a gait of the
-//! library (Sec. III-C a, terminal weight rho = 10) and walks at the gait's speed; stand and
+//! library (Sec. III-C a, terminal weight rho = `HZD_RHO`) and walks at the gait's speed; stand and
 //! step-in-place use the heuristic reference (the library has no speed-0 gait).
 
 use models::gait::GaitLibrary;
@@ -23,7 +23,11 @@ fn walk_hzd(horizon: f64, speed: f64, seconds: f64) -> (ClosedLoopResult, f64) {
     let reference = HzdReference::new(&model, lib, speed, fallback).expect("gait for the speed");
     let gait = reference.gait().clone();
     let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
-    let settings = MpcSettings { horizon, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let settings = MpcSettings {
+        horizon,
+        terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
+        ..Default::default()
+    };
     let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
     let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
     let mut sim = NominalSim::new(&model, &x0, [true, false]);
@@ -70,7 +74,11 @@ fn hzd_reference_follows_speed_changes() {
     let reference = HzdReference::new(&model, lib, v0, fallback).unwrap();
     let gait = reference.gait().clone();
     let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
-    let settings = MpcSettings { horizon: 0.5, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+    let settings = MpcSettings {
+        horizon: 0.5,
+        terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
+        ..Default::default()
+    };
     let schedule = ContactSchedule::new(Mode::Walk { speed: v0, step_duration: gait.step_duration }, 0.0, 0, 0.0);
     let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).unwrap();
     let mut sim = NominalSim::new(&model, &x0, [true, false]);
@@ -109,7 +117,11 @@ fn mpc_hzd_closed_loop_is_orbitally_stable() {
     let make = || {
         let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
         let reference = HzdReference::new(&model, library(&model), speed, fallback).unwrap();
-        let settings = MpcSettings { horizon: 0.5, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+        let settings = MpcSettings {
+            horizon: 0.5,
+            terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
+            ..Default::default()
+        };
         let schedule = ContactSchedule::new(Mode::Walk { speed, step_duration: gait.step_duration }, 0.0, 0, 0.0);
         Mpc::new(&model, settings, Box::new(reference), schedule).unwrap()
     };

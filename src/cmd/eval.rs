@@ -90,8 +90,11 @@ fn stability(a: &StabilityArgs) -> Result<(), String> {
         let make = || {
             let fallback = HeuristicReference::new(&model, v, 0.5, 0.08);
             let reference = HzdReference::new(&model, lib.clone(), v, fallback).expect("gait for the speed");
-            let settings =
-                MpcSettings { horizon: a.horizon, terminal: TerminalCost::Lqr { rho: 10.0 }, ..Default::default() };
+            let settings = MpcSettings {
+                horizon: a.horizon,
+                terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
+                ..Default::default()
+            };
             let schedule =
                 ContactSchedule::new(Mode::Walk { speed: v, step_duration: gait.step_duration }, 0.0, 0, 0.0);
             Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings")

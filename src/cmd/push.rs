@@ -39,7 +39,7 @@ pub enum Controller {
     NoTerminal,
     /// Whole-body MPC, heuristic reference, LQR terminal cost (rho = 1).
     Heuristic,
-    /// Whole-body MPC, HZD reference (running and terminal, rho = 10).
+    /// Whole-body MPC, HZD reference (running and terminal, rho = `HZD_RHO` = 0.1).
     Hzd,
     /// As `heuristic`, with the lumped-mass planning model.
     Lumped,
@@ -144,6 +144,11 @@ pub struct PushArgs {
     /// their defaults); the horizon, terminal cost and planning model are set per controller.
     #[arg(long)]
     pub mpc_settings: Option<PathBuf>,
+    /// Terminal weight rho of the MPC variants with the LQR terminal cost (default: 0.1 with the
+    /// HZD reference, measured best here, the paper's 10 with its own weights; 1 with the
+    /// heuristic one, the paper's).
+    #[arg(long)]
+    pub rho: Option<f64>,
     /// Foothold speed-feedback gain of the HZD reference, s (0: the plain gait, as the paper
     /// and `amber run`).
     #[arg(long, default_value_t = 0.0)]
@@ -268,7 +273,7 @@ fn build_mpc(s: &Setup, c: Controller, horizon: f64, threads: usize) -> Result<M
     settings.sqp.threads = threads;
     let (reference, step): (Box<dyn mpc_runtime::Reference>, f64) = match c {
         Controller::Hzd => {
-            settings.terminal = TerminalCost::Lqr { rho: 10.0 };
+            settings.terminal = TerminalCost::Lqr { rho: s.args.rho.unwrap_or(mpc_runtime::settings::HZD_RHO) };
             let r =
                 HzdReference::new(model, s.library.clone(), v, heuristic)?.with_foothold_gain(s.args.hzd_foothold_gain);
             (Box::new(r), s.gait.step_duration)
@@ -278,7 +283,7 @@ fn build_mpc(s: &Setup, c: Controller, horizon: f64, threads: usize) -> Result<M
             (Box::new(heuristic), s.args.heuristic_step)
         }
         Controller::Heuristic | Controller::Lumped => {
-            settings.terminal = TerminalCost::Lqr { rho: 1.0 };
+            settings.terminal = TerminalCost::Lqr { rho: s.args.rho.unwrap_or(mpc_runtime::settings::HEURISTIC_RHO) };
             if c == Controller::Lumped {
                 settings.model_variant = ModelVariant::LumpedMass;
             }

@@ -100,7 +100,7 @@ pub struct RunArgs {
     /// Half the foot split of the standing pose (m).
     #[arg(long, default_value_t = 0.1)]
     pub half_split: f64,
-    /// Terminal weight rho (default: 10 for HZD, 1 for heuristic).
+    /// Terminal weight rho (default: 0.1 for HZD, 1 for heuristic; see `mpc_runtime::settings::HZD_RHO`).
     #[arg(long)]
     pub rho: Option<f64>,
     /// Add the plan's Riccati feedback in the controller.
@@ -139,12 +139,12 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
     let heuristic = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
     let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
     let (reference, rho, gait_step): (Box<dyn mpc_runtime::Reference>, f64, Option<f64>) = match a.reference {
-        ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(1.0), None),
+        ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(mpc_runtime::settings::HEURISTIC_RHO), None),
         ReferenceKind::Hzd => {
             let lib = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
             let r = HzdReference::new(model, lib, a.speed, heuristic)?.with_blend_steps(a.blend_steps);
             let step = r.gait().step_duration;
-            (Box::new(r), a.rho.unwrap_or(10.0), Some(step))
+            (Box::new(r), a.rho.unwrap_or(mpc_runtime::settings::HZD_RHO), Some(step))
         }
     };
     let settings = MpcSettings { horizon: a.horizon, terminal: TerminalCost::Lqr { rho }, ..Default::default() };

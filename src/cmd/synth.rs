@@ -70,9 +70,10 @@ pub struct SynthArgs {
     /// Torque limit, N m (default: the model's).
     #[arg(long)]
     pub torque_limit: Option<f64>,
-    /// Longest step duration, s (default: free; the torque cost then prefers long slow steps).
-    #[arg(long)]
-    pub max_step_duration: Option<f64>,
+    /// Longest step duration, s (0: free; the torque cost then prefers long slow steps, 0.67 s
+    /// at 0.5 m/s, from which the MPC recovers from pushes much worse: `amber eval push`).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_step_duration: f64,
     /// Collocation scheme.
     #[arg(long, value_enum, default_value = "hermite-simpson")]
     pub scheme: SchemeArg,
@@ -132,7 +133,7 @@ impl SynthArgs {
         o.degree = self.degree;
         o.clearance = self.clearance;
         o.torque_limit = self.torque_limit;
-        o.max_step_duration = self.max_step_duration;
+        o.max_step_duration = (self.max_step_duration > 0.0).then_some(self.max_step_duration);
         o.scheme = match self.scheme {
             SchemeArg::HermiteSimpson => Scheme::HermiteSimpson,
             SchemeArg::Trapezoidal => Scheme::Trapezoidal,
@@ -184,9 +185,7 @@ impl SynthArgs {
         if let Some(t) = self.torque_limit {
             a.extend(["--torque-limit".into(), t.to_string()]);
         }
-        if let Some(t) = self.max_step_duration {
-            a.extend(["--max-step-duration".into(), t.to_string()]);
-        }
+        a.extend(["--max-step-duration".into(), self.max_step_duration.to_string()]);
         if self.no_stability {
             a.push("--no-stability".into());
         }
