@@ -4,6 +4,7 @@
 mod bench;
 mod cmd;
 mod plot;
+mod runplot;
 
 use clap::{Parser, Subcommand};
 

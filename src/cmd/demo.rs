@@ -26,7 +26,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 0.5)]
     pub horizon: f64,
     /// Forward push on the torso, N (for 1 s, 3 s after reaching the speed).
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = 30.0)]
     pub push: f64,
 }
 
@@ -67,6 +67,9 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     let t_push = t_speed + 3.0;
     let duration = t_push + 6.0;
     let log = a.out.join("walk.mcap");
+    let walk_plot = a.out.join("walk.svg");
+    let summary_path = a.out.join("summary.json");
+    let _ = std::fs::remove_file(&summary_path);
     let mut run = vec![
         "run".to_string(),
         "--robot".into(),
@@ -91,6 +94,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         log.display().to_string(),
         "--log-every".into(),
         "10".into(),
+        "--plot".into(),
+        walk_plot.display().to_string(),
+        "--summary-json".into(),
+        summary_path.display().to_string(),
     ];
     if a.push > 0.0 {
         run.push("--push".into());
@@ -111,14 +118,36 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
             plot.display().to_string(),
         ],
     )?;
-    eprintln!(
-        "\n== demo {} in {:.0} s: log {}, plot {} (push {} N at t = {t_push} s for 1 s; the run's summary above says whether the robot stayed up)",
-        if walked { "done" } else { "ended with a failed run" },
-        started.elapsed().as_secs_f64(),
-        log.display(),
-        plot.display(),
-        a.push
+    let summary: Option<serde_json::Value> =
+        std::fs::read_to_string(&summary_path).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let num = |k: &str| summary.as_ref().and_then(|s| s[k].as_f64()).unwrap_or(f64::NAN);
+    let survived = summary.as_ref().and_then(|s| s["push_survived"].as_bool());
+    let fell = summary.as_ref().and_then(|s| s["fell"].as_bool()).unwrap_or(true);
+    println!("\n== demo summary (MuJoCo truth; {} s in {:.0} s wall)", duration, started.elapsed().as_secs_f64());
+    println!("  distance walked        {:.2} m", num("distance_m"));
+    println!("  speed, last 5 s        {:.3} m/s (command {} m/s)", num("speed_last_5s_m_s"), a.speed);
+    println!("  peak torque            {:.1} N m (limit 100)", num("peak_torque_nm"));
+    println!(
+        "  MPC                    {:.1} Hz, mean solve {:.2} ms, horizon {} s",
+        num("mpc_rate_hz"),
+        num("mpc_mean_solve_ms"),
+        a.horizon
     );
+    println!("  lowest hip             {:.3} m", num("lowest_hip_m"));
+    match survived {
+        Some(s) if a.push > 0.0 => {
+            println!("  push {} N at {t_push} s  {}", a.push, if s { "survived" } else { "NOT survived" })
+        }
+        _ => println!("  push                   none"),
+    }
+    println!(
+        "  files                  {}, {}, {}, {}",
+        log.display(),
+        walk_plot.display(),
+        plot.display(),
+        summary_path.display()
+    );
+    let walked = walked && !fell;
     if walked {
         Ok(())
     } else {

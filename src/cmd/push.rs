@@ -25,12 +25,13 @@ use hw_driver::driver::{Driver, DriverConfig, LockStepClock, Planner, SyncPlanne
 use hw_driver::hzd_pd::{HzdPdConfig, HzdPdPlanner};
 use hw_driver::{MujocoConfig, MujocoRobot, Push};
 use models::gait::{Gait, GaitLibrary};
-use models::{Model, NJ, NQ};
+use models::{Model, NQ};
 use mpc_runtime::hzd::HzdReference;
 use mpc_runtime::settings::{ModelVariant, TerminalCost};
 use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
 
 use crate::plot::{Figure, PALETTE};
+use crate::runplot::{range_of, response_figure, stick_strip, Trace};
 
 /// The controllers of Table II.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -179,17 +180,6 @@ impl Config {
     }
 }
 
-/// What a trial records every 10 ms (MuJoCo's truth).
-#[derive(Clone, Debug, Default)]
-struct Trace {
-    t: Vec<f64>,
-    q: Vec<[f64; NQ]>,
-    qd: Vec<[f64; NQ]>,
-    tau: Vec<[f64; NJ]>,
-    /// Contact forces (x, z) on the left and right foot, N.
-    forces: Vec<[[f64; 2]; 2]>,
-}
-
 /// One touchdown.
 #[derive(Clone, Copy, Debug)]
 struct Touchdown {
@@ -318,11 +308,7 @@ fn simulate<P: Planner>(
         .run(duration, None, |d, rec| {
             let q = d.robot.q();
             if rec.k.is_multiple_of(10) {
-                trace.t.push(rec.t);
-                trace.q.push(q);
-                trace.qd.push(d.robot.qdot());
-                trace.tau.push(rec.output.torque);
-                trace.forces.push(d.robot.foot_contact_forces());
+                trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
             }
             if x_at_push.is_none() && rec.t >= a.push_at {
                 x_at_push = Some(q[0]);
@@ -688,13 +674,21 @@ fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str) -> Result
         if let Some(t) = o.best() {
             let title = format!("{}: push of {} N (survived)", o.config.name(), t.force);
             let p = a.out.join(format!("fig5_{}.svg", o.config.file_stem()));
-            write(&p, &response_figure(&title, t, a).to_svg())?;
+            let (w, pushes) = plot_window(t, a);
+            write(&p, &response_figure(&title, &t.trace, w, &pushes).to_svg())?;
             written.push(p.display().to_string());
             let p = a.out.join(format!("walk_{}.svg", o.config.file_stem()));
             write(
                 &p,
-                &stick_strip(&s.model, &format!("{}: the walk around a {} N push", o.config.name(), t.force), t, a)
-                    .to_svg(),
+                &stick_strip(
+                    &s.model,
+                    &format!("{}: the walk around a {} N push", o.config.name(), t.force),
+                    &t.trace,
+                    ((a.push_at - 1.0).max(0.0), t.trace.end()),
+                    0.2,
+                    &[(a.push_at, a.push_at + a.push_duration)],
+                )
+                .to_svg(),
             )?;
             written.push(p.display().to_string());
         }
@@ -702,7 +696,8 @@ fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str) -> Result
             let title =
                 format!("{}: push of {} N ({})", o.config.name(), t.force, t.reason.as_deref().unwrap_or("failed"));
             let p = a.out.join(format!("fig5_{}_fail.svg", o.config.file_stem()));
-            write(&p, &response_figure(&title, t, a).to_svg())?;
+            let (w, pushes) = plot_window(t, a);
+            write(&p, &response_figure(&title, &t.trace, w, &pushes).to_svg())?;
             written.push(p.display().to_string());
         }
     }
@@ -717,113 +712,11 @@ fn write(p: &Path, text: &str) -> Result<(), String> {
     std::fs::write(p, text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
-/// Vertical dashed lines at the push's start and end on an axes whose y range is `lo..hi`.
-fn mark_push(ax: &mut crate::plot::Axes, a: &PushArgs, lo: f64, hi: f64) {
-    for t in [a.push_at, a.push_at + a.push_duration] {
-        let s = ax.line("", &[t, t], &[lo, hi], Some("#999999"));
-        s.dashed = true;
-        s.width = 1.0;
-    }
-}
-
-fn range_of<'a>(v: impl Iterator<Item = &'a f64>) -> (f64, f64) {
-    v.fold(
-        (f64::INFINITY, f64::NEG_INFINITY),
-        |(lo, hi), &x| if x.is_finite() { (lo.min(x), hi.max(x)) } else { (lo, hi) },
-    )
-}
-
-/// States, torques and contact forces around the push (the paper's Fig. 5).
-fn response_figure(title: &str, t: &Trial, a: &PushArgs) -> Figure {
-    let tr = &t.trace;
-    // From 1.5 s before the push (or 3 s before the end of a trial that ended earlier).
-    let t_end = tr.t.last().copied().unwrap_or(0.0);
-    let t0 = (a.push_at - 1.5).min(t_end - 3.0).max(0.0);
-    let idx: Vec<usize> = (0..tr.t.len()).filter(|&i| tr.t[i] >= t0).collect();
-    let ts: Vec<f64> = idx.iter().map(|&i| tr.t[i]).collect();
-    let mut fig = Figure::new(title, 3, 2);
-    let col = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { idx.iter().map(|&i| f(i)).collect() };
-    {
-        let ax = fig.axes(0, 0);
-        ax.title = "base: forward speed, hip height, pitch".into();
-        ax.xlabel = "t (s)".into();
-        let v = col(&|i| tr.qd[i][0]);
-        let z = col(&|i| tr.q[i][1]);
-        let p = col(&|i| tr.q[i][2]);
-        ax.line("x_dot (m/s)", &ts, &v, None);
-        ax.line("z (m)", &ts, &z, None);
-        ax.line("pitch (rad)", &ts, &p, None);
-        let (lo, hi) = range_of(v.iter().chain(&z).chain(&p));
-        mark_push(ax, a, lo, hi);
-    }
-    // (row, column, title, unit, value at (sample, joint)).
-    type Panel<'a> = (usize, usize, &'a str, &'a str, &'a dyn Fn(usize, usize) -> f64);
-    let panels: [Panel; 3] = [
-        (0, 1, "joint angles", "rad", &|i, j| tr.q[i][3 + j]),
-        (1, 0, "joint torques (written)", "N m", &|i, j| tr.tau[i][j]),
-        (1, 1, "joint rates", "rad/s", &|i, j| tr.qd[i][3 + j]),
-    ];
-    for (row, c, title, unit, value) in panels {
-        let ax = fig.axes(row, c);
-        ax.title = title.into();
-        ax.xlabel = "t (s)".into();
-        ax.ylabel = unit.into();
-        let mut all = Vec::new();
-        for (j, name) in hw_driver::JOINT_NAMES.iter().enumerate() {
-            let y = col(&|i| value(i, j));
-            ax.line(name, &ts, &y, None);
-            all.extend(y);
-        }
-        let (lo, hi) = range_of(all.iter());
-        mark_push(ax, a, lo, hi);
-    }
-    for (c, (foot, name)) in [(0usize, "left"), (1, "right")].into_iter().enumerate() {
-        let ax = fig.axes(2, c);
-        ax.title = format!("{name} foot contact force (MuJoCo)");
-        ax.xlabel = "t (s)".into();
-        ax.ylabel = "N".into();
-        let fx = col(&|i| tr.forces[i][foot][0]);
-        let fz = col(&|i| tr.forces[i][foot][1]);
-        ax.line("f_x", &ts, &fx, Some(PALETTE[0]));
-        ax.line("f_z", &ts, &fz, Some(PALETTE[1]));
-        let (lo, hi) = range_of(fx.iter().chain(&fz));
-        mark_push(ax, a, lo, hi);
-    }
-    fig
-}
-
-/// A stick-figure strip of the walk from 1 s before the push to the end of the trace.
-fn stick_strip(model: &Model, title: &str, t: &Trial, a: &PushArgs) -> Figure {
-    let tr = &t.trace;
-    let mut fig = Figure::new(title, 1, 1);
-    fig.width = 1400.0;
-    fig.row_height = 320.0;
-    let ax = fig.axes(0, 0);
-    ax.title = "every 0.2 s (grey: torso, blue: left leg, orange: right leg; red: during the push)".into();
-    ax.xlabel = "x (m)".into();
-    ax.ylabel = "z (m)".into();
-    ax.equal_aspect = true;
-    let t0 = (a.push_at - 1.0).max(0.0);
-    let mut next = t0;
-    let (mut x_lo, mut x_hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for (i, &ti) in tr.t.iter().enumerate() {
-        if ti + 1e-9 < next {
-            continue;
-        }
-        next += 0.2;
-        let q = tr.q[i];
-        crate::plot::stick_figure(ax, model, &q);
-        if ti >= a.push_at && ti <= a.push_at + a.push_duration {
-            let (s, c) = q[2].sin_cos();
-            ax.polyline(&[[q[0] + 0.3 * s, q[1] + 0.3 * c], [q[0] + 0.3 * s + 0.12, q[1] + 0.3 * c]], "#cc0000", 2.0);
-        }
-        x_lo = x_lo.min(q[0]);
-        x_hi = x_hi.max(q[0]);
-    }
-    if x_lo.is_finite() {
-        ax.polyline(&[[x_lo - 0.4, 0.0], [x_hi + 0.4, 0.0]], "#000000", 1.0);
-    }
-    fig
+/// The pushes of a trial, and the window of its response plot: from 1.5 s before the push (or
+/// 3 s before the end of a trial that ended earlier) to its end.
+fn plot_window(t: &Trial, a: &PushArgs) -> ((f64, f64), [(f64, f64); 1]) {
+    let end = t.trace.end();
+    (((a.push_at - 1.5).min(end - 3.0).max(0.0), end), [(a.push_at, a.push_at + a.push_duration)])
 }
 
 /// Largest force survived against the horizon, ours and the paper's.

@@ -11,7 +11,7 @@
 //! status line on stderr shows t, x, speed, MPC rate, solve time, torque peak and faults. Ctrl-C
 //! stops the run and finishes `--log`.
 
-use std::cell::Cell;
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
@@ -31,6 +31,8 @@ use mpc_runtime::hzd::HzdReference;
 use mpc_runtime::reference::{nominal_stance, split_stance};
 use mpc_runtime::settings::TerminalCost;
 use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+use crate::runplot::{response_figure, stick_strip, Trace};
 
 /// Which reference the MPC tracks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -118,6 +120,15 @@ pub struct RunArgs {
     /// Log every n-th cycle's state, estimate and torques.
     #[arg(long, default_value_t = 1)]
     pub log_every: u64,
+    /// Plots of the run (sim): FILE.svg (states, torques, contact forces; the pushes marked,
+    /// as the paper's Fig. 5) and FILE_sticks.svg (a stick-figure strip); around the first push,
+    /// or the last 6 s without one.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Summary of the run as JSON (distance, speeds, peak torque, MPC rate, lowest hip, fell,
+    /// faults).
+    #[arg(long)]
+    pub summary_json: Option<PathBuf>,
     /// Real-time priority (SCHED_FIFO 1..99) of the control thread in real-time runs, the MPC
     /// thread 10 below; 0 = normal scheduling.
     #[arg(long, default_value_t = 0)]
@@ -315,8 +326,16 @@ fn log_planned_contacts<R: Robot, C: Clock, P: Planner>(d: &Driver<R, C, P>, rec
     }
 }
 
-/// MuJoCo's ground truth during the run: the lowest hip height and the last `q`.
-type SimTruth = Rc<Cell<(f64, [f64; NQ])>>;
+/// MuJoCo's ground truth during the run: the lowest hip height, the last `q` and a trace every
+/// 10 ms.
+#[derive(Default)]
+struct SimRecord {
+    min_z: f64,
+    q: [f64; NQ],
+    trace: Trace,
+}
+
+type SimTruth = Rc<RefCell<SimRecord>>;
 
 /// Per-cycle work of a simulated robot: MuJoCo's contact forces into the log, the ground truth.
 fn sim_extra<C: Clock, P: Planner>(
@@ -330,14 +349,81 @@ fn sim_extra<C: Clock, P: Planner>(
             }
         }
         let q = d.robot.q();
-        let (z, _) = truth.get();
-        truth.set((z.min(q[1]), q));
+        let mut t = truth.borrow_mut();
+        t.min_z = t.min_z.min(q[1]);
+        t.q = q;
+        if rec.k.is_multiple_of(10) {
+            t.trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
+        }
+    }
+}
+
+/// The plots (`--plot`) and the JSON summary (`--summary-json`) of a simulated run; failures to
+/// write are reported, not fatal (the run itself is done).
+fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pushes: &[Push]) {
+    let rec = truth.borrow();
+    let tr = &rec.trace;
+    let end = tr.end();
+    let windows: Vec<(f64, f64)> = pushes.iter().map(|p| (p.start, p.start + p.duration)).collect();
+    if let Some(path) = &a.plot {
+        let window = match pushes.first() {
+            Some(p) => ((p.start - 2.0).max(0.0), (p.start + p.duration + 5.0).min(end)),
+            None => ((end - 6.0).max(0.0), end),
+        };
+        let what = if pushes.is_empty() { String::new() } else { format!(", push {} N", pushes[0].force[0]) };
+        let title = format!("amber run: {:?} reference, horizon {} s{what}", a.reference, a.horizon);
+        let sticks = path.with_file_name(format!(
+            "{}_sticks.svg",
+            path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()
+        ));
+        for (p, svg) in [
+            (path.clone(), response_figure(&title, tr, window, &windows).to_svg()),
+            (sticks, stick_strip(model, &title, tr, window, 0.2, &windows).to_svg()),
+        ] {
+            match std::fs::write(&p, svg) {
+                Ok(()) => eprintln!("plot: {}", p.display()),
+                Err(e) => eprintln!("plot {}: {e}", p.display()),
+            }
+        }
+    }
+    if let Some(path) = &a.summary_json {
+        // Walking speed over the last 5 s (or the whole run when shorter).
+        let x_at = |t: f64| tr.t.iter().position(|&ti| ti >= t).map(|i| tr.q[i][0]);
+        let t_from = (end - 5.0).max(tr.t.first().copied().unwrap_or(0.0));
+        let speed_end = match (x_at(t_from), tr.q.last()) {
+            (Some(x0), Some(q)) if end > t_from => (q[0] - x0) / (end - t_from),
+            _ => f64::NAN,
+        };
+        let fell = rec.min_z < 0.5;
+        let v = serde_json::json!({
+            "duration_s": s.t_end - s.t_start,
+            "wall_s": s.wall,
+            "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),
+            "speed_last_5s_m_s": speed_end,
+            "commanded_speed_m_s": a.speed,
+            "peak_torque_nm": s.max_torque(),
+            "mpc_rate_hz": s.mpc_rate(),
+            "mpc_mean_solve_ms": s.planner.mean_solve_time * 1e3,
+            "mpc_failures": s.planner.failures,
+            "lowest_hip_m": rec.min_z,
+            "fell": fell,
+            "faults": s.faults.iter().map(|(t, f)| format!("{} at {t:.3} s", f.name())).collect::<Vec<_>>(),
+            "pushes": pushes.iter().map(|p| serde_json::json!({"force_n": p.force[0], "start_s": p.start, "duration_s": p.duration})).collect::<Vec<_>>(),
+            "push_survived": !pushes.is_empty() && !fell && s.faults.is_empty(),
+        });
+        let text = serde_json::to_string_pretty(&v).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text) {
+            eprintln!("summary {}: {e}", path.display());
+        }
     }
 }
 
 /// MuJoCo's ground truth at the end of a simulated run (before the final safe stop).
 fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
-    let (min_z, q) = truth.get();
+    let (min_z, q) = {
+        let t = truth.borrow();
+        (t.min_z, t.q)
+    };
     let dt = s.t_end - s.t_start;
     format!(
         "MuJoCo truth at the end of the run: x {:.3} m (mean speed {:.3} m/s), hip z {:.3} m (lowest {:.3} m{}), pitch {:+.3} rad",
@@ -423,7 +509,8 @@ pub fn run(a: RunArgs) -> Result<(), String> {
             robot.schedule_push(parse_push(p)?).map_err(|e| e.to_string())?;
         }
         let contact = Some(robot.contact_params().to_string());
-        let truth: SimTruth = Rc::new(Cell::new((f64::INFINITY, [0.0; NQ])));
+        let pushes: Vec<Push> = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
+        let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
         if a.realtime {
             let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
             priority(a.rt_priority, "control thread");
@@ -433,6 +520,7 @@ pub fn run(a: RunArgs) -> Result<(), String> {
                 d = d.with_log(h);
             }
             drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
+                sim_outputs(&a, &model, &truth, &s, &pushes);
                 let truth = sim_truth(&truth, &s);
                 (s, contact.map(|c| format!("{c}\n{truth}")))
             })
@@ -444,6 +532,7 @@ pub fn run(a: RunArgs) -> Result<(), String> {
                 d = d.with_log(h);
             }
             drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
+                sim_outputs(&a, &model, &truth, &s, &pushes);
                 let truth = sim_truth(&truth, &s);
                 (s, contact.map(|c| format!("{c}\n{truth}")))
             })

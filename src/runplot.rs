@@ -1,0 +1,161 @@
+//! Plots of a simulated run (`amber run --plot`, `amber eval push`, `amber demo`): states,
+//! torques and contact forces against time with the pushes marked (like the paper's Fig. 5), and
+//! a stick-figure strip of the walk. Both read a [`Trace`], MuJoCo's ground truth sampled during
+//! the run.
+
+use models::{Model, NJ, NQ};
+
+use crate::plot::{Axes, Figure, PALETTE};
+
+/// What a run records (every 10 ms): MuJoCo's truth and the torques written.
+#[derive(Clone, Debug, Default)]
+pub struct Trace {
+    /// Times, s.
+    pub t: Vec<f64>,
+    /// Generalized coordinates.
+    pub q: Vec<[f64; NQ]>,
+    /// Their rates.
+    pub qd: Vec<[f64; NQ]>,
+    /// Joint torques written to the robot, N m.
+    pub tau: Vec<[f64; NJ]>,
+    /// Contact forces (x, z) on the left and right foot, N.
+    pub forces: Vec<[[f64; 2]; 2]>,
+}
+
+impl Trace {
+    /// Append one sample.
+    pub fn record(&mut self, t: f64, q: [f64; NQ], qd: [f64; NQ], tau: [f64; NJ], forces: [[f64; 2]; 2]) {
+        self.t.push(t);
+        self.q.push(q);
+        self.qd.push(qd);
+        self.tau.push(tau);
+        self.forces.push(forces);
+    }
+
+    /// Time of the last sample (0 when empty).
+    pub fn end(&self) -> f64 {
+        self.t.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// The finite range of some values.
+pub fn range_of<'a>(v: impl Iterator<Item = &'a f64>) -> (f64, f64) {
+    v.fold(
+        (f64::INFINITY, f64::NEG_INFINITY),
+        |(lo, hi), &x| if x.is_finite() { (lo.min(x), hi.max(x)) } else { (lo, hi) },
+    )
+}
+
+/// Vertical dashed lines at every push's start and end on axes whose y range is `lo..hi`.
+fn mark_pushes(ax: &mut Axes, pushes: &[(f64, f64)], lo: f64, hi: f64) {
+    if !(lo.is_finite() && hi.is_finite()) {
+        return;
+    }
+    for &(a, b) in pushes {
+        for t in [a, b] {
+            let s = ax.line("", &[t, t], &[lo, hi], Some("#999999"));
+            s.dashed = true;
+            s.width = 1.0;
+        }
+    }
+}
+
+/// States, joint angles, rates and torques, and both feet's contact forces over `window` (s),
+/// the pushes (start, end) marked: the paper's Fig. 5.
+pub fn response_figure(title: &str, tr: &Trace, window: (f64, f64), pushes: &[(f64, f64)]) -> Figure {
+    let idx: Vec<usize> = (0..tr.t.len()).filter(|&i| tr.t[i] >= window.0 && tr.t[i] <= window.1).collect();
+    let ts: Vec<f64> = idx.iter().map(|&i| tr.t[i]).collect();
+    let mut fig = Figure::new(title, 3, 2);
+    let col = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { idx.iter().map(|&i| f(i)).collect() };
+    {
+        let ax = fig.axes(0, 0);
+        ax.title = "base: forward speed, hip height, pitch".into();
+        ax.xlabel = "t (s)".into();
+        let v = col(&|i| tr.qd[i][0]);
+        let z = col(&|i| tr.q[i][1]);
+        let p = col(&|i| tr.q[i][2]);
+        ax.line("x_dot (m/s)", &ts, &v, None);
+        ax.line("z (m)", &ts, &z, None);
+        ax.line("pitch (rad)", &ts, &p, None);
+        let (lo, hi) = range_of(v.iter().chain(&z).chain(&p));
+        mark_pushes(ax, pushes, lo, hi);
+    }
+    // (row, column, title, unit, value at (sample, joint)).
+    type Panel<'a> = (usize, usize, &'a str, &'a str, &'a dyn Fn(usize, usize) -> f64);
+    let panels: [Panel; 3] = [
+        (0, 1, "joint angles", "rad", &|i, j| tr.q[i][3 + j]),
+        (1, 0, "joint torques (written)", "N m", &|i, j| tr.tau[i][j]),
+        (1, 1, "joint rates", "rad/s", &|i, j| tr.qd[i][3 + j]),
+    ];
+    for (row, c, title, unit, value) in panels {
+        let ax = fig.axes(row, c);
+        ax.title = title.into();
+        ax.xlabel = "t (s)".into();
+        ax.ylabel = unit.into();
+        let mut all = Vec::new();
+        for (j, name) in hw_driver::JOINT_NAMES.iter().enumerate() {
+            let y = col(&|i| value(i, j));
+            ax.line(name, &ts, &y, None);
+            all.extend(y);
+        }
+        let (lo, hi) = range_of(all.iter());
+        mark_pushes(ax, pushes, lo, hi);
+    }
+    for (c, (foot, name)) in [(0usize, "left"), (1, "right")].into_iter().enumerate() {
+        let ax = fig.axes(2, c);
+        ax.title = format!("{name} foot contact force (MuJoCo)");
+        ax.xlabel = "t (s)".into();
+        ax.ylabel = "N".into();
+        let fx = col(&|i| tr.forces[i][foot][0]);
+        let fz = col(&|i| tr.forces[i][foot][1]);
+        ax.line("f_x", &ts, &fx, Some(PALETTE[0]));
+        ax.line("f_z", &ts, &fz, Some(PALETTE[1]));
+        let (lo, hi) = range_of(fx.iter().chain(&fz));
+        mark_pushes(ax, pushes, lo, hi);
+    }
+    fig
+}
+
+/// A stick-figure strip of the walk over `window` (s), one figure every `every` s; during a
+/// push a red arrow at the torso.
+pub fn stick_strip(
+    model: &Model,
+    title: &str,
+    tr: &Trace,
+    window: (f64, f64),
+    every: f64,
+    pushes: &[(f64, f64)],
+) -> Figure {
+    let mut fig = Figure::new(title, 1, 1);
+    fig.width = 1400.0;
+    fig.row_height = 320.0;
+    let ax = fig.axes(0, 0);
+    ax.title = format!(
+        "every {every} s (grey: torso, blue: left leg, orange: right leg{})",
+        if pushes.is_empty() { "" } else { "; red: the push" }
+    );
+    ax.xlabel = "x (m)".into();
+    ax.ylabel = "z (m)".into();
+    ax.equal_aspect = true;
+    let mut next = window.0;
+    let (mut x_lo, mut x_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (i, &ti) in tr.t.iter().enumerate() {
+        if ti + 1e-9 < next || ti > window.1 {
+            continue;
+        }
+        next += every.max(0.01);
+        let q = tr.q[i];
+        crate::plot::stick_figure(ax, model, &q);
+        if pushes.iter().any(|&(a, b)| ti >= a && ti <= b) {
+            let (s, c) = q[2].sin_cos();
+            let p = [q[0] + 0.3 * s, q[1] + 0.3 * c];
+            ax.polyline(&[[p[0] - 0.14, p[1]], p], "#cc0000", 2.0);
+        }
+        x_lo = x_lo.min(q[0]);
+        x_hi = x_hi.max(q[0]);
+    }
+    if x_lo.is_finite() {
+        ax.polyline(&[[x_lo - 0.4, 0.0], [x_hi + 0.4, 0.0]], "#000000", 1.0);
+    }
+    fig
+}
