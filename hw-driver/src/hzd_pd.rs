@@ -127,13 +127,15 @@ impl HzdPdPlanner {
                 v.swap(1, 3);
             }
         }
-        let mut xd = *x;
+        // The gait's state and input u = (qdd_j, lambda) at this phase, legs as in stance now:
+        // eq. 14 on them is the gait's own torque at this phase (the feed-forward).
+        let r = self.gait.reference_with(&self.model, self.gait_time(s), self.stance, 0.0);
+        let mut xd = r.x;
+        xd[0] = x[0];
         for j in 0..NJ {
             xd[NB + j] = y[j];
             xd[NQ + NB + j] = dy[j] * sd;
         }
-        // u = (qdd_j, lambda) of the gait at this phase, legs as in stance now.
-        let r = self.gait.reference_with(&self.model, self.gait_time(s), self.stance, 0.0);
         (xd, r.u)
     }
 }
