@@ -60,13 +60,8 @@ fn push_evaluation_reports_survived_and_failed_pushes_with_csv_and_plots() {
         let (force, survived, speed, steps): (f64, bool, f64, usize) =
             (t[2].parse().unwrap(), t[3].parse().unwrap(), t[5].parse().unwrap(), t[6].parse().unwrap());
         assert_eq!(survived, force == 0.0, "{t:?}");
-        // Walking before the push: the MPC within 10 % of the gait's speed; HZD + PD, which has
-        // no speed feedback, walks faster than designed in MuJoCo (measured 0.67 m/s).
-        if t[0] == "hzd" {
-            assert!((speed - 0.5).abs() < 0.05, "speed before the push {speed}: {t:?}");
-        } else {
-            assert!(speed > 0.3 && speed < 0.8, "speed before the push {speed}: {t:?}");
-        }
+        // Walking before the push within 10 % of the gait's speed.
+        assert!((speed - 0.5).abs() < 0.05, "speed before the push {speed}: {t:?}");
         assert!(steps >= 4, "{t:?}");
     }
     for f in ["fig5_hzd_0.5s.svg", "fig5_hzd_0.5s_fail.svg", "fig5_hzd_pd.svg", "walk_hzd_pd.svg", "table2.svg"] {

@@ -32,7 +32,11 @@ pub struct HzdPdConfig {
     /// A touchdown counts only after this phase (s), so that lift-off scuffing does not swap
     /// the legs.
     pub touchdown_phase: f64,
-    /// The swing foot is down when it is this close to the stance foot's height (m).
+    /// The swing foot is down when it is at most this high above the stance foot (m; negative:
+    /// below). Default -1 mm: in MuJoCo a loaded point foot sinks into the ground by about a
+    /// millimetre, and swapping the legs before the new foot carries load (measured with +3 mm)
+    /// pushes off with the trailing leg: the 0.5 m/s gait then walks at 0.67 m/s; with -1 mm it
+    /// walks at 0.4995 m/s.
     pub touchdown_height: f64,
     /// Time of the plan's second node (s): the plan runs on at the current phase rate.
     pub lookahead: f64,
@@ -40,7 +44,7 @@ pub struct HzdPdConfig {
 
 impl Default for HzdPdConfig {
     fn default() -> Self {
-        HzdPdConfig { touchdown_phase: 0.6, touchdown_height: 0.003, lookahead: 0.02 }
+        HzdPdConfig { touchdown_phase: 0.6, touchdown_height: -0.001, lookahead: 0.02 }
     }
 }
 

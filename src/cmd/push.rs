@@ -150,6 +150,13 @@ pub struct PushArgs {
     /// heuristic one, the paper's).
     #[arg(long)]
     pub rho: Option<f64>,
+    /// Joint PD stiffness of the HZD + PD controller, N m/rad (measured: 1000 with kd 40 survives
+    /// 21 N, gait-synth's 300 with kd 20 only 5 N).
+    #[arg(long, default_value_t = 1000.0)]
+    pub pd_kp: f64,
+    /// Joint PD damping of the HZD + PD controller, N m s/rad.
+    #[arg(long, default_value_t = 40.0)]
+    pub pd_kd: f64,
     /// Foothold speed-feedback gain of the HZD reference, s (0: the plain gait, as the paper
     /// and `amber run`).
     #[arg(long, default_value_t = 0.0)]
@@ -382,8 +389,7 @@ fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, St
             simulate(d, s, force, wall0)
         }
         _ => {
-            // The gains of gait-synth's HZD + PD Poincare analysis.
-            dcfg.controller = ControllerConfig { kp: 300.0, kd: 20.0, ..Default::default() };
+            dcfg.controller = ControllerConfig { kp: a.pd_kp, kd: a.pd_kd, ..Default::default() };
             let planner = HzdPdPlanner::new(model, s.gait.clone(), start.stance_leg, HzdPdConfig::default());
             let d = Driver::new(robot, clock, planner, model, dcfg).map_err(|e| e.to_string())?;
             simulate(d, s, force, wall0)
