@@ -4,18 +4,26 @@
 //!   base linear velocity, so those 4 directions are not seeded (their columns are zero, or the
 //!   identity for world positions) — tests check this against finite differences of all columns;
 //! - eq. 16 is affine in u, so its input Jacobian B comes in closed form from D and J_c.
+//!
+//! A shooting node of the MPC needs both eq. 16's linearization and the [`NodeKinematics`] at the
+//! same `(x, u)`; both start from the dual forward kinematics and the mass matrix of `q`. That
+//! shared work is a [`NodeData`] (Pinocchio's `Data`, for one node), computed once by
+//! [`NodeData::new`] and passed to [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`];
+//! [`linearize_node`] does all three. [`linearize_mpc_dynamics`] and [`node_kinematics`] are the
+//! stand-alone forms (each computes its own `NodeData`).
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::dual::Dual;
 use crate::dynamics::{self, crba, split_input, split_state, Composite};
 use crate::impact::Impact;
-use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
+use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities, Kinematics};
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
 
 /// State indices seeded by the structured derivatives (pitch, joints, and their rates).
 pub const SEEDED_STATES: [usize; 10] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
-const NS: usize = SEEDED_STATES.len();
+/// Number of seeded directions: the dual numbers of the structured derivatives are `Dual<NS>`.
+pub const NS: usize = SEEDED_STATES.len();
 
 /// The linearization of eq. 16 about `(x, u)`: `xdot ~ f + A dx + B du`.
 #[derive(Clone, Debug)]
@@ -28,6 +36,40 @@ pub struct DynamicsLinearization {
     pub b: SMatrix<f64, NX, NU>,
 }
 
+/// The per-node work shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`]: the
+/// forward kinematics of `q` over duals seeded along [`SEEDED_STATES`] (only the configuration
+/// directions carry derivatives here), its value part, and the mass matrix D(q) by CRBA. It
+/// depends on the configuration only.
+#[derive(Clone, Debug)]
+pub struct NodeData {
+    /// The configuration it was computed at.
+    pub q: [f64; NQ],
+    /// Forward kinematics with derivatives along the seeded states.
+    pub kin: Kinematics<Dual<NS>>,
+    /// The values of `kin`.
+    pub kin_re: Kinematics<f64>,
+    /// D(q), by CRBA on `kin_re`.
+    pub mass_matrix: [[f64; NQ]; NQ],
+}
+
+impl NodeData {
+    /// Forward kinematics (dual and values) and D at the configuration of `x`.
+    pub fn new(model: &Model, x: &[f64; NX]) -> Self {
+        let xd = seed_state(x);
+        let (q, _) = split_state(&xd);
+        let kin = forward_kinematics(model, &q);
+        let kin_re = kin.map(|v| v.re);
+        let mass_matrix = crba(model, &kin_re);
+        NodeData { q: core::array::from_fn(|i| x[i]), kin, kin_re, mass_matrix }
+    }
+
+    /// Whether this data was computed at the configuration of `x`.
+    #[inline]
+    pub fn is_at(&self, x: &[f64; NX]) -> bool {
+        self.q[..] == x[..NQ]
+    }
+}
+
 #[inline(always)]
 fn seed_state(x: &[f64; NX]) -> [Dual<NS>; NX] {
     let mut xd: [Dual<NS>; NX] = core::array::from_fn(|i| Dual::constant(x[i]));
@@ -37,16 +79,27 @@ fn seed_state(x: &[f64; NX]) -> [Dual<NS>; NX] {
     xd
 }
 
-/// Linearize the MPC dynamics (eq. 16). The hot path of the MPC: one call per shooting node and
-/// SQP iteration; allocation-free.
+/// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
+/// allocation-free.
 pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
+    linearize_mpc_dynamics_with(model, &NodeData::new(model, x), x, u)
+}
+
+/// Linearize the MPC dynamics (eq. 16) given the node's [`NodeData`] (at the configuration of
+/// `x`). The hot path of the MPC: one call per shooting node and SQP iteration; allocation-free.
+pub fn linearize_mpc_dynamics_with(
+    model: &Model,
+    data: &NodeData,
+    x: &[f64; NX],
+    u: &[f64; NU],
+) -> DynamicsLinearization {
+    debug_assert!(data.is_at(x), "NodeData computed at another configuration");
     let xd = seed_state(x);
-    let (q, qd) = split_state(&xd);
+    let (_, qd) = split_state(&xd);
     let (qdd_j, lambda) = split_input(u);
     let qdd_jd: [Dual<NS>; NJ] = core::array::from_fn(|i| Dual::constant(qdd_j[i]));
     let lambdad: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(lambda[i]));
-    let kin = forward_kinematics(model, &q);
-    let (comp, r) = dynamics::base_rows(model, &kin, &qd, &qdd_jd, &lambdad);
+    let (comp, r) = dynamics::base_rows(model, &data.kin, &qd, &qdd_jd, &lambdad);
     let qdd_b = comp.solve(&[-r[0], -r[1], -r[2]]);
 
     let mut out = DynamicsLinearization { f: SVector::zeros(), a: SMatrix::zeros(), b: SMatrix::zeros() };
@@ -65,9 +118,9 @@ pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Dy
         out.b[(NQ + NB + j, j)] = 1.0;
     }
     // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-    let kin_re = kin.map(|v| v.re);
-    let comp_re = Composite::of(model, &kin_re);
-    let d = crba(model, &kin_re);
+    let kin_re = &data.kin_re;
+    let comp_re = Composite::of(model, kin_re);
+    let d = &data.mass_matrix;
     for c in 0..NU {
         let rhs = if c < NJ {
             [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
@@ -114,23 +167,37 @@ pub struct NodeKinematics {
     pub dacc_du: SMatrix<f64, 4, NU>,
 }
 
+/// Torques and foot kinematics with exact Jacobians. Stand-alone form of
+/// [`node_kinematics_with`] (it recomputes the [`NodeData`] that the linearization used; the MPC
+/// shares one through [`linearize_node`]).
+pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
+    node_kinematics_with(model, &NodeData::new(model, x), x, u, lin)
+}
+
 /// Torques and foot kinematics with exact Jacobians (the per-node pre-computation of the MPC),
-/// given the node's dynamics linearization `lin` (from [`linearize_mpc_dynamics`] at the same
+/// given the node's [`NodeData`] and its dynamics linearization `lin` (both at the same
 /// `(x, u)`). One forward-mode pass at fixed generalized acceleration gives the explicit
 /// dependence on x; the chain rule through `lin` adds the dependence through the base
 /// acceleration of eq. 13, and the input columns come in closed form from D and J_c.
-pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
+pub fn node_kinematics_with(
+    model: &Model,
+    data: &NodeData,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    lin: &DynamicsLinearization,
+) -> NodeKinematics {
+    debug_assert!(data.is_at(x), "NodeData computed at another configuration");
     let xd = seed_state(x);
-    let (q, qd) = split_state(&xd);
+    let (_, qd) = split_state(&xd);
     let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
     let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
-    let kin = forward_kinematics(model, &q);
-    let id = dynamics::rnea_with(model, &kin, &qd, &qdd, true);
-    let jc = kinematics::contact_jacobian(model, &kin);
-    let vel = forward_velocities(model, &kin, &qd);
-    let acc = forward_accelerations(model, &kin, &vel, &qd, &qdd, [Dual::constant(0.0); 3]);
-    let kin_re = kin.map(|v| v.re);
-    let d = crba(model, &kin_re);
+    let kin = &data.kin;
+    // The link velocities serve both the inverse dynamics and the feet.
+    let vel = forward_velocities(model, kin, &qd);
+    let id = dynamics::rnea_with_velocities(model, kin, &vel, &qd, &qdd, true);
+    let jc = kinematics::contact_jacobian(model, kin);
+    let acc = forward_accelerations(model, kin, &vel, &qd, &qdd, [Dual::constant(0.0); 3]);
+    let d = &data.mass_matrix;
     let jc_re: [[f64; NQ]; 4] = jc.map(|row| row.map(|v| v.re));
 
     let mut out = NodeKinematics {
@@ -155,15 +222,12 @@ pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &Dynami
     // Rows of d qdd_b / d(x, u) from eq. 16's linearization.
     let a_b = lin.a.fixed_rows::<NB>(NQ);
     let b_b = lin.b.fixed_rows::<NB>(NQ);
-    for j in 0..NJ {
-        // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda.
-        let mut t = id[NB + j];
-        for (r, row) in jc.iter().enumerate() {
-            t -= row[NB + j] * lambda[r];
-        }
+    // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda.
+    let tau = dynamics::torques_from_inverse_dynamics(&id, &jc, &lambda);
+    for (j, t) in tau.iter().enumerate() {
         out.tau[j] = t.re;
         let d_jb = SMatrix::<f64, 1, NB>::from_fn(|_, k| d[NB + j][k]);
-        out.dtau_dx.set_row(j, &(explicit(&t) + d_jb * a_b));
+        out.dtau_dx.set_row(j, &(explicit(t) + d_jb * a_b));
         let mut du = d_jb * b_b;
         for k in 0..NJ {
             du[k] += d[NB + j][NB + k];
@@ -174,9 +238,9 @@ pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &Dynami
         out.dtau_du.set_row(j, &du);
     }
     for f in 0..NFEET {
-        let p = kinematics::foot_position(&kin, f);
-        let v = kinematics::foot_velocity(model, &kin, &vel, f);
-        let a = kinematics::foot_acceleration(model, &kin, &vel, &acc, f);
+        let p = kinematics::foot_position(kin, f);
+        let v = kinematics::foot_velocity(model, kin, &vel, f);
+        let a = kinematics::foot_acceleration(model, kin, &vel, &acc, f);
         for c in 0..2 {
             let row = 2 * f + c;
             out.foot_pos[f][c] = p[c].re;
@@ -199,6 +263,15 @@ pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &Dynami
         }
     }
     out
+}
+
+/// Eq. 16's linearization and the node kinematics at `(x, u)`, sharing one [`NodeData`]: the
+/// whole per-node linearization of the MPC.
+pub fn linearize_node(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> (DynamicsLinearization, NodeKinematics) {
+    let data = NodeData::new(model, x);
+    let lin = linearize_mpc_dynamics_with(model, &data, x, u);
+    let kin = node_kinematics_with(model, &data, x, u, &lin);
+    (lin, kin)
 }
 
 /// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.
@@ -253,4 +326,51 @@ pub fn jacobian_xu<const M: usize>(
         }
     }
     (core::array::from_fn(|r| y[r].re), jx, ju)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::{random_input, random_state, Rng};
+
+    /// The MPC's shared path gives bit for bit what the stand-alone functions give (those are the
+    /// ones checked against num-dual and finite differences in `tests/derivatives.rs`).
+    #[test]
+    fn shared_node_data_gives_the_stand_alone_results_exactly() {
+        let m = Model::amber3m();
+        let mut rng = Rng::new(19);
+        let bits = |s: &[f64]| s.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for _ in 0..200 {
+            let x = random_state(&m, &mut rng);
+            let u = random_input(&mut rng);
+            let (lin, nk) = linearize_node(&m, &x, &u);
+            let lin_alone = linearize_mpc_dynamics(&m, &x, &u);
+            let nk_alone = node_kinematics(&m, &x, &u, &lin_alone);
+            for (a, b) in [
+                (lin.f.as_slice(), lin_alone.f.as_slice()),
+                (lin.a.as_slice(), lin_alone.a.as_slice()),
+                (lin.b.as_slice(), lin_alone.b.as_slice()),
+                (&nk.tau[..], &nk_alone.tau[..]),
+                (nk.dtau_dx.as_slice(), nk_alone.dtau_dx.as_slice()),
+                (nk.dtau_du.as_slice(), nk_alone.dtau_du.as_slice()),
+                (nk.foot_pos.as_flattened(), nk_alone.foot_pos.as_flattened()),
+                (nk.foot_vel.as_flattened(), nk_alone.foot_vel.as_flattened()),
+                (nk.foot_acc.as_flattened(), nk_alone.foot_acc.as_flattened()),
+                (nk.dpos_dx.as_slice(), nk_alone.dpos_dx.as_slice()),
+                (nk.dvel_dx.as_slice(), nk_alone.dvel_dx.as_slice()),
+                (nk.dacc_dx.as_slice(), nk_alone.dacc_dx.as_slice()),
+                (nk.dacc_du.as_slice(), nk_alone.dacc_du.as_slice()),
+            ] {
+                assert_eq!(bits(a), bits(b));
+            }
+            // eq. 14 on shared kinematics and velocities is the stand-alone eq. 14.
+            let (q, qd) = split_state(&x);
+            let kin = forward_kinematics(&m, &q);
+            let vel = forward_velocities(&m, &kin, &qd);
+            let (tau, qdd) = dynamics::joint_torques_with(&m, &kin, &vel, &qd, &u);
+            let (tau_alone, qdd_alone) = dynamics::joint_torques(&m, &x, &u);
+            assert_eq!(bits(&tau), bits(&tau_alone));
+            assert_eq!(bits(&qdd), bits(&qdd_alone));
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! Whole-body dynamics (eq. 2): mass matrix by the composite rigid body algorithm, inverse
 //! dynamics by recursive Newton-Euler, energies, and the base/joint split of eqs. 12-16.
 
-use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities, Kinematics};
+use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities, Kinematics, Velocities};
 use crate::linalg;
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 use crate::real::Real;
@@ -28,9 +28,22 @@ pub fn rnea_with<T: Real>(
     qdd: &[T; NQ],
     with_gravity: bool,
 ) -> [T; NQ] {
-    let g = if with_gravity { model.gravity } else { 0.0 };
     let vel = forward_velocities(model, kin, qd);
-    let acc = forward_accelerations(model, kin, &vel, qd, qdd, [T::zero(), T::zero(), T::cst(g)]);
+    rnea_with_velocities(model, kin, &vel, qd, qdd, with_gravity)
+}
+
+/// RNEA on precomputed kinematics and link velocities (`vel` from
+/// [`forward_velocities`] at the same `qd`), for callers that need the velocities themselves too.
+pub fn rnea_with_velocities<T: Real>(
+    model: &Model,
+    kin: &Kinematics<T>,
+    vel: &Velocities<T>,
+    qd: &[T; NQ],
+    qdd: &[T; NQ],
+    with_gravity: bool,
+) -> [T; NQ] {
+    let g = if with_gravity { model.gravity } else { 0.0 };
+    let acc = forward_accelerations(model, kin, vel, qd, qdd, [T::zero(), T::zero(), T::cst(g)]);
     let inertia = link_inertias(model, kin);
     // Forward: link forces f_i = I_i a_i + v_i x* I_i v_i.
     let mut f: [Force<T>; NLINKS] = core::array::from_fn(|i| {
@@ -294,20 +307,38 @@ pub fn mpc_dynamics<T: Real>(model: &Model, x: &[T; NX], u: &[T; NU]) -> [T; NX]
 /// with the full generalized acceleration (base part from eq. 13).
 pub fn joint_torques<T: Real>(model: &Model, x: &[T; NX], u: &[T; NU]) -> ([T; NJ], [T; NQ]) {
     let (q, qd) = split_state(x);
-    let (qdd_j, lambda) = split_input(u);
     let kin = forward_kinematics(model, &q);
-    let qdd_b = base_acceleration(model, &kin, &qd, &qdd_j, &lambda);
+    let vel = forward_velocities(model, &kin, &qd);
+    joint_torques_with(model, &kin, &vel, &qd, u)
+}
+
+/// [`joint_torques`] on precomputed kinematics and link velocities (of the state's `q`, `qd`).
+pub fn joint_torques_with<T: Real>(
+    model: &Model,
+    kin: &Kinematics<T>,
+    vel: &Velocities<T>,
+    qd: &[T; NQ],
+    u: &[T; NU],
+) -> ([T; NJ], [T; NQ]) {
+    let (qdd_j, lambda) = split_input(u);
+    let qdd_b = base_acceleration(model, kin, qd, &qdd_j, &lambda);
     let mut qdd = [T::zero(); NQ];
     qdd[..NB].copy_from_slice(&qdd_b);
     qdd[NB..].copy_from_slice(&qdd_j);
-    let id = rnea_with(model, &kin, &qd, &qdd, true);
-    let jc = kinematics::contact_jacobian(model, &kin);
-    let tau = core::array::from_fn(|j| {
+    let id = rnea_with_velocities(model, kin, vel, qd, &qdd, true);
+    let jc = kinematics::contact_jacobian(model, kin);
+    (torques_from_inverse_dynamics(&id, &jc, &lambda), qdd)
+}
+
+/// The joint rows of eq. 14 given the inverse dynamics `id = D qdd + h` at the full generalized
+/// acceleration and the contact Jacobian: `tau = ID_j - J_cj^T lambda`.
+#[inline(always)]
+pub fn torques_from_inverse_dynamics<T: Real>(id: &[T; NQ], jc: &[[T; NQ]; 4], lambda: &[T; 4]) -> [T; NJ] {
+    core::array::from_fn(|j| {
         let mut t = id[NB + j];
         for (r, row) in jc.iter().enumerate() {
             t -= row[NB + j] * lambda[r];
         }
         t
-    });
-    (tau, qdd)
+    })
 }

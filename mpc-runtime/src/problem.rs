@@ -9,9 +9,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
-use models::derivatives::{
-    impact_jacobian, linearize_mpc_dynamics, node_kinematics, DynamicsLinearization, NodeKinematics,
-};
+use models::derivatives::{impact_jacobian, linearize_node, DynamicsLinearization, NodeKinematics};
 use models::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NJ, NQ, NU, NX};
 
@@ -68,10 +66,10 @@ pub struct NodeJacobians {
 }
 
 impl NodeJacobians {
-    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)`.
+    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (one dual forward
+    /// kinematics and one mass matrix for both, see [`linearize_node`]).
     pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let lin = linearize_mpc_dynamics(model, x, u);
-        let kin = node_kinematics(model, x, u, &lin);
+        let (lin, kin) = linearize_node(model, x, u);
         NodeJacobians { lin, kin }
     }
 }
@@ -142,11 +140,12 @@ impl<'a> Node<'a> {
         contact: Contact,
         reference: &'a NodeReference,
     ) -> Self {
-        let (tau, qdd) = dynamics::joint_torques(model, x, u);
         let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
         let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        // One forward kinematics and one velocity pass for eq. 14 and the feet.
         let kin = forward_kinematics(model, &q);
         let vel = forward_velocities(model, &kin, &qd);
+        let (tau, qdd) = dynamics::joint_torques_with(model, &kin, &vel, &qd, u);
         let acc = forward_accelerations(model, &kin, &vel, &qd, &qdd, [0.0; 3]);
         let mut xdot = [0.0; NX];
         xdot[..NQ].copy_from_slice(&qd);

@@ -81,8 +81,7 @@ fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
         "node: eq. 16 + tau + feet, all Jacobians",
         time_calls(seconds, 1000, || {
             let (x, u) = &pool[next()];
-            let lin = derivatives::linearize_mpc_dynamics(&m, x, u);
-            derivatives::node_kinematics(&m, x, u, &lin)
+            derivatives::linearize_node(&m, x, u)
         }),
     ));
     results.push((
