@@ -40,11 +40,12 @@ pub struct HzdReference {
     pub blend_time: f64,
     /// Raibert-style speed feedback on the footholds (our addition to the paper's HZD
     /// reference): the next foothold moves by this gain times the measured base speed minus the
-    /// gait's base speed at the same instant (s; 0, the default, gives the plain gait). The swing
-    /// foot's reference moves with it over the step (minimum-jerk), and the following steps are
-    /// anchored at the moved foothold. Measured in MuJoCo (`amber eval push`, 0.673 s gait,
-    /// 0.5 s horizon): 0.25 raises the largest push survived from 4 N to 10 N, but the walk
-    /// start from stepping in place falls with it, so it is off by default.
+    /// gait's base speed at the same instant (s; default 0.2; 0 gives the plain gait, as the
+    /// paper). The swing foot's reference moves with it over the step (minimum-jerk), and the
+    /// following steps are anchored at the moved foothold. Measured in MuJoCo (`amber eval
+    /// push`, 0.5 s-step gait, rho 0.1): the largest push survived at 2.0 / 0.5 / 0.2 s horizons
+    /// goes from 18 / 45 / 34 N without it to 38 / 49 / 48 N with 0.15 and 36 / 48 / 52 N with
+    /// 0.3.
     pub foothold_speed_gain: f64,
     /// The foothold offset of the latest update (m) and the time from which it applies (the end
     /// of the phase under way).
@@ -70,7 +71,7 @@ impl HzdReference {
             walk_start: None,
             was_walking: None,
             blend_time: 0.0,
-            foothold_speed_gain: 0.0,
+            foothold_speed_gain: 0.2,
             foothold_offset: (0.0, f64::INFINITY),
         })
     }

@@ -157,10 +157,10 @@ pub struct PushArgs {
     /// Joint PD damping of the HZD + PD controller, N m s/rad.
     #[arg(long, default_value_t = 40.0)]
     pub pd_kd: f64,
-    /// Foothold speed-feedback gain of the HZD reference, s (0: the plain gait, as the paper
-    /// and `amber run`).
-    #[arg(long, default_value_t = 0.0)]
-    pub hzd_foothold_gain: f64,
+    /// Foothold speed-feedback gain of the HZD reference, s (default: the reference's, 0.2; 0:
+    /// the plain gait, as the paper).
+    #[arg(long)]
+    pub hzd_foothold_gain: Option<f64>,
 }
 
 /// One configuration: a controller at a horizon.
@@ -271,8 +271,10 @@ fn build_mpc(s: &Setup, c: Controller, horizon: f64, threads: usize) -> Result<M
     let (reference, step): (Box<dyn mpc_runtime::Reference>, f64) = match c {
         Controller::Hzd => {
             settings.terminal = TerminalCost::Lqr { rho: s.args.rho.unwrap_or(mpc_runtime::settings::HZD_RHO) };
-            let r =
-                HzdReference::new(model, s.library.clone(), v, heuristic)?.with_foothold_gain(s.args.hzd_foothold_gain);
+            let mut r = HzdReference::new(model, s.library.clone(), v, heuristic)?;
+            if let Some(g) = s.args.hzd_foothold_gain {
+                r = r.with_foothold_gain(g);
+            }
             (Box::new(r), s.gait.step_duration)
         }
         Controller::NoTerminal => {
