@@ -729,10 +729,18 @@ fn plot_window(t: &Trial, a: &PushArgs) -> ((f64, f64), [(f64, f64); 1]) {
 
 /// Largest force survived against the horizon, ours and the paper's.
 fn summary_figure(a: &PushArgs, results: &[Outcome]) -> Figure {
-    let mut fig = Figure::new("Table II: largest push survived (solid: this project, dashed: the paper)", 1, 1);
+    let mut fig = Figure::new("Table II: largest push survived", 1, 1);
+    fig.width = 900.0;
+    fig.row_height = 420.0;
     let ax = fig.axes(0, 0);
+    ax.title = "solid: this project (MuJoCo), dashed: the paper; 0 = fails without a push".into();
     ax.xlabel = "MPC horizon (s)".into();
     ax.ylabel = "largest force survived (N)".into();
+    // A line with a dot at every point.
+    let dotted = |ax: &mut crate::plot::Axes, label: &str, x: &[f64], y: &[f64], color: &str, dashed: bool| {
+        ax.line(label, x, y, Some(color)).dashed = dashed;
+        ax.line("", x, y, Some(color)).markers = true;
+    };
     for (i, &c) in a.controllers.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         let mine: Vec<&Outcome> = results.iter().filter(|o| o.config.controller == c).collect();
@@ -744,17 +752,14 @@ fn summary_figure(a: &PushArgs, results: &[Outcome]) -> Figure {
                 .collect();
             pts.sort_by(|x, y| x.0.total_cmp(&y.0));
             let (x, y): (Vec<f64>, Vec<f64>) = pts.into_iter().unzip();
-            ax.line(c.label(), &x, &y, Some(color)).markers = true;
+            dotted(ax, c.label(), &x, &y, color, false);
             let (px, py): (Vec<f64>, Vec<f64>) =
                 [2.0, 0.5, 0.2].iter().zip(paper).map(|(&h, p)| (h, p.unwrap_or(0.0))).rev().unzip();
-            let s = ax.line("", &px, &py, Some(color));
-            s.dashed = true;
-            s.markers = true;
+            dotted(ax, "", &px, &py, color, true);
         } else if let Some(o) = mine.first() {
             let f = o.best().map(|t| t.force).unwrap_or(0.0);
-            let hs: Vec<f64> = a.horizons.clone();
-            let (lo, hi) = range_of(hs.iter());
-            ax.line(c.label(), &[lo, hi], &[f, f], Some(color));
+            let (lo, hi) = range_of(a.horizons.iter());
+            ax.line(&format!("{} (no horizon)", c.label()), &[lo, hi], &[f, f], Some(color));
             if let Some(p) = paper[0] {
                 ax.line("", &[lo, hi], &[p, p], Some(color)).dashed = true;
             }
