@@ -192,7 +192,7 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
 
 /// The run with the MPC tracking the HZD gait (0.5 s horizon): stand 10 s, step in place
 /// 10 s, walk 20 s (through the library's slower gaits first, 0.1 to 0.4 m/s, 1.5 s each, as
-/// `amber run` does). Measured (0.5 s-step gaits, rho = 0.1): 0.471-0.501 m/s in 6 real-time
+/// `amber run` does). Measured (0.5 s-step gaits, rho = 0.1): 0.471-0.515 m/s in 7 real-time
 /// runs; the runs that failed were ended by comm-loss stalls of this 2-core machine (one while a
 /// compiler ran beside it), none by a fall. (With the old 0.67 s-step library and rho = 10 it
 /// fell at the walk start in 2 of 3 runs.)
