@@ -14,7 +14,7 @@ build: setup
 	$(CARGO) build --release
 
 demo: build
-	./target/release/amber model info
+	./target/release/amber demo
 
 test: setup
 	$(CARGO) fmt --all -- --check
@@ -23,6 +23,7 @@ test: setup
 
 bench: build
 	./target/release/amber bench model
+	./target/release/amber bench mpc
 
 fmt:
 	$(CARGO) fmt --all
