@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Installs what a fresh Debian machine lacks for building, testing and running this project.
 # Idempotent: every step checks first and does nothing when its part is already there.
-#   - Debian packages: Ipopt 3.11 (coinor-libipopt-dev, MUMPS), pkg-config
+#   - Debian packages: Ipopt 3.11 (coinor-libipopt-dev, MUMPS), pkg-config, OpenBLAS (serial; it
+#     becomes the system libblas.so.3, which only Ipopt's MUMPS uses here)
 #   - a Python virtualenv under target/venv with the test oracles (Pinocchio, numpy) and MuJoCo
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(coinor-libipopt-dev pkg-config)
+# libopenblas0-serial: the BLAS under Ipopt's MUMPS (one gait 0.38 -> 0.25 s against the reference BLAS).
+APT_PACKAGES=(coinor-libipopt-dev pkg-config libopenblas0-serial)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -102,7 +102,15 @@ impl GaitOptions {
     }
 }
 
-/// Where every decision variable lives.
+/// Where every decision variable lives: the point blocks `[q, qd, qdd, tau, lambda]` of every
+/// collocation point, then one parameter block `[T, theta_minus, theta_plus, alpha]` shared by all
+/// points.
+///
+/// (Earlier versions gave every knot its own copy of the parameters, chained by equality
+/// constraints, to keep the KKT matrix banded. Measured with MUMPS and the settings of
+/// [`crate::library::default_settings`]: the shared block is faster, the KKT system at N = 20
+/// 1243 + 1134 rows and columns instead of 1783 + 1674, the 10 speeds 0.1..1.0 m/s from the
+/// default guess in 2.5 s instead of 3.2 s CPU, 302 iterations in all against 290.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
     /// Scheme.
@@ -132,50 +140,29 @@ impl Layout {
     pub fn knots(&self) -> usize {
         self.intervals + 1
     }
-    /// The knot whose parameter copy point `k` uses (its own, or the left end of its interval).
-    pub fn knot_of_point(&self, k: usize) -> usize {
-        match self.scheme {
-            Scheme::HermiteSimpson => k / 2,
-            Scheme::Trapezoidal => k,
-        }
-    }
-    /// Size of one knot's parameter copy `[T, theta_minus, theta_plus, alpha]`.
+    /// Size of the parameter block `[T, theta_minus, theta_plus, alpha]`.
     pub fn param_len(&self) -> usize {
         3 + 4 * (self.degree + 1)
     }
-    /// Offset of knot `i`'s parameter copy. Every knot carries its own copy of the step duration,
-    /// the phase bounds and the Bezier coefficients, chained by equality constraints, so that no
-    /// variable couples the whole trajectory (the KKT matrix stays banded).
-    pub fn param(&self, i: usize) -> usize {
-        self.points * NZ + i * self.param_len()
+    /// Offset of the parameter block.
+    pub fn params(&self) -> usize {
+        self.points * NZ
     }
-    /// Index of the step duration T (knot 0's copy).
+    /// Index of the step duration T.
     pub fn t(&self) -> usize {
-        self.param(0)
+        self.params()
     }
-    /// Index of theta_minus (theta_plus follows), knot 0's copy.
+    /// Index of theta_minus (theta_plus follows).
     pub fn theta(&self) -> usize {
-        self.param(0) + 1
+        self.params() + 1
     }
-    /// Index of Bezier coefficient `i` of output `j` (knot 0's copy).
+    /// Index of Bezier coefficient `i` of output `j`.
     pub fn alpha(&self, j: usize, i: usize) -> usize {
-        self.param(0) + 3 + j * (self.degree + 1) + i
-    }
-    /// T of knot `knot`.
-    pub fn t_at(&self, knot: usize) -> usize {
-        self.param(knot)
-    }
-    /// theta_minus of knot `knot` (theta_plus follows).
-    pub fn theta_at(&self, knot: usize) -> usize {
-        self.param(knot) + 1
-    }
-    /// Bezier coefficient `i` of output `j`, knot `knot`'s copy.
-    pub fn alpha_at(&self, knot: usize, j: usize, i: usize) -> usize {
-        self.param(knot) + 3 + j * (self.degree + 1) + i
+        self.params() + 3 + j * (self.degree + 1) + i
     }
     /// Number of variables.
     pub fn n(&self) -> usize {
-        self.param(self.knots())
+        self.params() + self.param_len()
     }
     /// Normalised time of point `k` in [0, 1].
     pub fn tau(&self, k: usize) -> f64 {

@@ -112,26 +112,27 @@ pub fn default_guess(model: &Model, opts: &GaitOptions) -> Vec<f64> {
             x[l.alpha(j, i)] = v;
         }
     }
-    // Every knot carries a copy of the parameters.
-    let (p0, pl) = (l.param(0), l.param_len());
-    for kn in 1..l.knots() {
-        x.copy_within(p0..p0 + pl, l.param(kn));
-    }
     x
 }
 
 /// A warm start for speed `opts.speed` from a solution `prev` of the same layout at speed
-/// `prev_speed`: the same path in space, time rescaled so that the step length is kept
-/// (velocities scale by the speed ratio, accelerations by its square; torques and forces kept).
+/// `prev_speed`: the same path in space, the step duration scaled so that the step length is
+/// kept, but at most `opts.max_step_duration` (velocities scale by the inverse of the duration
+/// ratio, accelerations by its square; torques and forces kept). When the previous step was
+/// already as long as allowed this is the previous solution itself (its step length then changes
+/// with the speed, which Ipopt does from there).
 pub fn continuation_guess(prev: &[f64], prev_speed: f64, opts: &GaitOptions) -> Vec<f64> {
     let l = Layout::new(opts.scheme, opts.intervals, opts.degree);
     assert_eq!(prev.len(), l.n(), "continuation needs the same layout");
     let mut x = prev.to_vec();
     if prev_speed > 1e-6 && opts.speed > 1e-6 {
-        let r = opts.speed / prev_speed;
-        for kn in 0..l.knots() {
-            x[l.t_at(kn)] = prev[l.t_at(kn)] / r;
+        let t_prev = prev[l.t()];
+        let mut t = t_prev * prev_speed / opts.speed;
+        if let Some(t_max) = opts.max_step_duration.filter(|t| *t > 0.0) {
+            t = t.min(t_max.max(t_prev));
         }
+        let r = t_prev / t;
+        x[l.t()] = t;
         for k in 0..l.points {
             let z = l.z(k);
             for i in 0..NQ {

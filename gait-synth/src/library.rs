@@ -4,6 +4,16 @@
 //! A sweep runs in one thread (Ipopt solves are serialised process-wide); to use several cores,
 //! run independent chains in separate processes (the `amber synth` command does) and merge the
 //! gaits with [`merge_gaits`].
+//!
+//! Speed (2-core machine, Debian's Ipopt 3.11.9 / MUMPS 5.5 with OpenBLAS, package
+//! `libopenblas0-serial`; medians of 3): one gait at 0.5 m/s from the default guess in 28
+//! iterations, 0.25 s ([`default_settings`]); a continuation step in 4..8 iterations, 0.05..0.1 s
+//! ([`warm_start_settings`]); `amber synth` (10 speeds, two chains, Poincare analysis included)
+//! 1.3 s wall. With the reference BLAS: 0.36 s and 1.6 s. Before these settings: 0.88 s (27
+//! iterations) and 7.5 s with the reference BLAS, 0.72 s and 6.5 s with OpenBLAS. Most of a
+//! solve is MUMPS (factorizations and solves with the KKT matrix); Ipopt's CPU time in the NLP's
+//! callbacks is 9 % of the whole from the default guess (constraints and Jacobian 0.6 ms an
+//! iterate), a third in a continuation step (the exact Hessian 3.2 ms an evaluation).
 
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -15,14 +25,30 @@ use models::{Model, NB, NJ, NLAMBDA, NQ, NX};
 use crate::collocation::{GaitOptions, Layout};
 use crate::constraints::{OLAM, OQ, OQD, OQDD, OTAU, STANCE, SWING};
 use crate::initial_guess::{continuation_guess, default_guess};
-use crate::ipopt::{self, ApplicationReturnStatus, HessianMode, IpoptError, IpoptSettings, IterStats, MuStrategy};
+use crate::ipopt::{
+    self, ApplicationReturnStatus, HessianMode, IpoptError, IpoptSettings, IterStats, MuStrategy, Multipliers,
+};
 use crate::nlp::GaitNlp;
 
-/// Ipopt settings tuned for the gait NLP: Ipopt's limited-memory Hessian (measured faster than the
-/// exact Hessian on this NLP: the 10-speed library in 9.3 s against 23.5 s wall on 2 cores; the
-/// exact one is available with `hessian: HessianMode::Exact`), adaptive barrier, at most 500
-/// iterations; constraint violation 1e-7, overall tolerance 1e-4 (from the default guess at
-/// 0.5 m/s: 23 iterations against 31 at 1e-6, the cost equal to 5 digits).
+/// Ipopt settings tuned for the gait NLP from the default guess. Measured on the 10 speeds
+/// 0.1..1.0 m/s (steps of at most 0.5 s), each from its default guess, CPU time with OpenBLAS:
+/// 2.4 s and 293 iterations in all with these settings.
+///
+/// - Ipopt's limited-memory Hessian with a history of 2 (each stored pair costs two more solves
+///   with the KKT factorization per iteration; histories 1, 3, 6: 2.4, 2.6, 3.1 s for about the
+///   same number of iterations). The exact Hessian: 5.9 s, 406 iterations (it pays off near the
+///   solution, [`warm_start_settings`]).
+/// - MUMPS without its permuting scaling (`mumps_permuting_scaling 0`; with it the solves are so
+///   inaccurate that iterative refinement fails, Ipopt raises the pivot tolerance and the iterates
+///   wander: 11.2 s, 737 iterations) and with the SCOTCH ordering (`mumps_pivot_order 3`; the
+///   automatic choice, AMF: 3.8 s, a factorization 5.8 ms against 3.5 ms, 261k doubles in the
+///   factor against 209k; AMD: 3.2 s).
+/// - Adaptive barrier, at most 500 iterations, overall tolerance 1e-4 (the cost to 5 digits),
+///   constraint violation 1e-8 also for an acceptable point, and no relaxation of the bounds
+///   (`bound_relax_factor 0`): the gaits satisfy every bound exactly (a step of at most 0.5 s is
+///   at most 0.5 s) and every constraint to 1e-8, at no measurable cost. With the relaxed bounds
+///   Ipopt projects the iterate back onto them at the end, which left the 0.1 m/s gait's output
+///   rates 1.2e-6 off.
 pub fn default_settings() -> IpoptSettings {
     IpoptSettings {
         tol: 1e-4,
@@ -32,9 +58,32 @@ pub fn default_settings() -> IpoptSettings {
         hessian: HessianMode::LimitedMemory,
         ..IpoptSettings::default()
     }
-    .with_option("constr_viol_tol", 1e-7)
-    .with_option("acceptable_constr_viol_tol", 1e-6)
+    .with_option("constr_viol_tol", 1e-8)
+    .with_option("acceptable_constr_viol_tol", 1e-8)
     .with_option("acceptable_iter", 10)
+    .with_option("bound_relax_factor", 0.0)
+    .with_option("limited_memory_max_history", 2)
+    .with_option("mumps_permuting_scaling", 0)
+    .with_option("mumps_pivot_order", 3)
+}
+
+/// The settings of a continuation step (a warm start from the solution at a neighbouring speed,
+/// with its multipliers): `settings` with the exact Hessian (Newton's method converges in 4..8
+/// iterations from there, the limited-memory Hessian needed 15..40), Ipopt's warm start
+/// (`warm_start_init_point yes`, initial barrier parameter 1e-6, pushes off the bounds 1e-6) and
+/// the AMD ordering (`mumps_pivot_order 0`; with the Hessian's entries SCOTCH's analysis costs
+/// more than it saves).
+pub fn warm_start_settings(settings: &IpoptSettings) -> IpoptSettings {
+    let mut s = settings.clone();
+    s.hessian = HessianMode::Exact;
+    s.with_option("warm_start_init_point", "yes")
+        .with_option("mu_init", 1e-6)
+        .with_option("warm_start_bound_push", 1e-6)
+        .with_option("warm_start_bound_frac", 1e-6)
+        .with_option("warm_start_slack_bound_push", 1e-6)
+        .with_option("warm_start_slack_bound_frac", 1e-6)
+        .with_option("warm_start_mult_bound_push", 1e-6)
+        .with_option("mumps_pivot_order", 0)
 }
 
 /// A converged gait NLP.
@@ -60,6 +109,8 @@ pub struct SolvedGait {
     pub hessian: HessianMode,
     /// Torque limits in force.
     pub torque_limits: [f64; NJ],
+    /// The multipliers of the solution (to warm-start a neighbouring speed).
+    pub multipliers: Multipliers,
 }
 
 /// Why a gait could not be synthesized.
@@ -103,9 +154,36 @@ pub fn solve_gait(
     settings: &IpoptSettings,
     on_iter: impl FnMut(&IterStats) -> ControlFlow<()>,
 ) -> Result<SolvedGait, SynthError> {
+    solve_gait_warm(model, opts, x0, None, settings, on_iter)
+}
+
+/// [`solve_gait`] with initial multipliers as well (of a solution of the same layout; Ipopt uses
+/// them when `settings` set `warm_start_init_point yes`, see [`warm_start_settings`]).
+pub fn solve_gait_warm(
+    model: &Model,
+    opts: &GaitOptions,
+    x0: Option<Vec<f64>>,
+    multipliers: Option<Multipliers>,
+    settings: &IpoptSettings,
+    on_iter: impl FnMut(&IterStats) -> ControlFlow<()>,
+) -> Result<SolvedGait, SynthError> {
     let start = Instant::now();
     let x0 = x0.unwrap_or_else(|| default_guess(model, opts));
-    let mut nlp = GaitNlp::new(model, opts, x0);
+    solve_nlp(GaitNlp::new(model, opts, x0), multipliers, settings, on_iter, start)
+}
+
+/// Solve a built NLP (timed from `start`).
+fn solve_nlp(
+    mut nlp: GaitNlp,
+    multipliers: Option<Multipliers>,
+    settings: &IpoptSettings,
+    on_iter: impl FnMut(&IterStats) -> ControlFlow<()>,
+    start: Instant,
+) -> Result<SolvedGait, SynthError> {
+    let opts = nlp.options().clone();
+    if let Some(m) = multipliers {
+        nlp.set_initial_multipliers(m);
+    }
     let err = |status, iterations, message: String| SynthError { speed: opts.speed, status, iterations, message };
     match ipopt::solve_with_callback(&mut nlp, settings, on_iter) {
         Ok(sol) => {
@@ -120,6 +198,7 @@ pub fn solve_gait(
                 max_violation: viol,
                 hessian: sol.stats.hessian,
                 torque_limits: nlp.torque_limits(),
+                multipliers: sol.multipliers(),
                 x: sol.x,
             })
         }
@@ -247,40 +326,56 @@ impl SolvedGait {
 /// One entry of a sweep.
 pub type SweepResult = Result<SolvedGait, SynthError>;
 
-/// Solve `speeds` (in the order given) by continuation: the first from the default guess, every
-/// next one from the nearest converged solution so far (time-rescaled to the new speed); if a
-/// warm start fails the default guess is tried as well. `base` supplies every option but the
-/// speed. `progress(speed_index, iter_stats)` is called every Ipopt iteration.
+/// Solve `speeds` (in the order given) by continuation: the first from the default guess with
+/// `settings`, every next one from the nearest converged solution so far ([`continuation_guess`],
+/// with its multipliers) with [`warm_start_settings`]; if a warm start fails the default guess
+/// is tried as well. `base` supplies every option but the speed. `progress(speed_index,
+/// iter_stats)` is called every Ipopt iteration.
 pub fn sweep(
     model: &Model,
     base: &GaitOptions,
     speeds: &[f64],
     settings: &IpoptSettings,
+    progress: impl FnMut(usize, &IterStats),
+) -> Vec<SweepResult> {
+    sweep_with(model, base, speeds, settings, &warm_start_settings(settings), progress)
+}
+
+/// [`sweep`] with the settings of the continuation steps given.
+pub fn sweep_with(
+    model: &Model,
+    base: &GaitOptions,
+    speeds: &[f64],
+    settings: &IpoptSettings,
+    warm_settings: &IpoptSettings,
     mut progress: impl FnMut(usize, &IterStats),
 ) -> Vec<SweepResult> {
     let mut out: Vec<SweepResult> = Vec::new();
-    let mut solved: Vec<(f64, Vec<f64>)> = Vec::new();
+    // (speed, solution, multipliers) of every converged gait so far.
+    let mut solved: Vec<(f64, Vec<f64>, Multipliers)> = Vec::new();
+    // The NLP of the first warm start, whose structure (and exact Hessian's, built on first use)
+    // the later ones reuse: only the speed changes along a sweep.
+    let mut template: Option<GaitNlp> = None;
     for (i, &v) in speeds.iter().enumerate() {
         let opts = GaitOptions { speed: v, ..base.clone() };
-        let warm = solved
-            .iter()
-            .min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()))
-            .map(|(pv, x)| continuation_guess(x, *pv, &opts));
-        let t0 = Instant::now();
-        let tried_warm = warm.is_some();
-        let mut r = solve_gait(model, &opts, warm, settings, |s| {
+        let mut progress_i = |s: &IterStats| {
             progress(i, s);
             ControlFlow::Continue(())
-        });
-        if r.is_err() && tried_warm {
-            r = solve_gait(model, &opts, None, settings, |s| {
-                progress(i, s);
-                ControlFlow::Continue(())
-            });
-        }
+        };
+        let nearest = solved.iter().min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()));
+        let t0 = Instant::now();
+        let mut r = match nearest {
+            Some((pv, px, pm)) => {
+                let x0 = continuation_guess(px, *pv, &opts);
+                let nlp = template.get_or_insert_with(|| GaitNlp::new(model, &opts, x0.clone())).with_speed(v, x0);
+                let r = solve_nlp(nlp, Some(pm.clone()), warm_settings, &mut progress_i, t0);
+                r.or_else(|_| solve_gait(model, &opts, None, settings, &mut progress_i))
+            }
+            None => solve_gait(model, &opts, None, settings, &mut progress_i),
+        };
         if let Ok(g) = &mut r {
             g.time_s = t0.elapsed().as_secs_f64();
-            solved.push((v, g.x.clone()));
+            solved.push((v, g.x.clone(), g.multipliers.clone()));
         }
         out.push(r);
     }

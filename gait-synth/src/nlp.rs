@@ -2,9 +2,9 @@
 //! [`NlpProblem`] with exact sparse first derivatives.
 //!
 //! Decision variables (see [`Layout`]): at every collocation point `q, qd, qdd, tau` and the stance
-//! force `lambda`; the step duration T; the phase bounds `theta_minus, theta_plus`; the Bezier
-//! coefficients of the four outputs. The constraints come in blocks, each a generic residual of
-//! [`crate::constraints`] on a few variables:
+//! force `lambda`; then, shared by all points, the step duration T, the phase bounds `theta_minus,
+//! theta_plus` and the Bezier coefficients of the four outputs. The constraints come in blocks,
+//! each a generic residual of [`crate::constraints`] on a few variables:
 //!
 //! | block | rows | where |
 //! |---|---|---|
@@ -13,7 +13,6 @@
 //! | output rate | `dy/dt = 0` (4) | every knot (Hermite-Simpson); the first point (trapezoidal) |
 //! | collocation | Hermite-Simpson (28) or trapezoidal (14) | every interval |
 //! | boundary | periodicity through impact + relabelling, impulse cone, phase bounds, speed, touchdown, lift-off (23) | once |
-//! | chain | knot copies of `T, theta_minus, theta_plus, alpha` equal (`3 + 4 (M + 1)`) | every interval |
 //!
 //! The virtual constraints: with Hermite-Simpson, `y = 0` and `dy/dt = 0` at every knot. This
 //! fixes the joint trajectories completely (per interval and joint the four collocation rows
@@ -33,19 +32,29 @@
 //! found once, at construction, from two evaluations at random points (an entry that is zero at
 //! both is structurally zero: the AD derivative of an unused variable is exactly 0).
 //!
-//! The exact Hessian of the Lagrangian is provided too (used with `HessianMode::Exact`): per block
-//! a second-order forward pass ([`HyperDual`]) seeded only in the variables that enter
-//! nonlinearly, the bilinear collocation terms (T times rates) and the cost in closed form. With
-//! the default settings Ipopt uses its limited-memory approximation instead, which measures faster
-//! on this NLP (see [`crate::library::default_settings`]).
+//! The exact Hessian of the Lagrangian is provided too (used with `HessianMode::Exact`, by default
+//! for the continuation steps of a sweep, [`crate::library::warm_start_settings`]): the output
+//! blocks in closed form by the chain rule through the phase (`hess_virtual`, `hess_rate`), the
+//! point blocks in two passes that use their affine dependence on `qdd` and `lambda`
+//! (`hess_point`), the boundary block by a second-order forward pass ([`HyperDual`]) seeded only
+//! in the variables that enter nonlinearly, the bilinear collocation terms (T times rates) and
+//! the cost in closed form: 3.2 ms an evaluation at N = 20, against 20 ms with a second-order pass
+//! per block (which the unit tests check the others against). Its structure is found on first
+//! use, like the Jacobian's, from two evaluations at random points. From the default guess Ipopt
+//! uses its limited-memory approximation instead, which measures faster there (see
+//! [`crate::library::default_settings`]).
 
+use std::sync::{Arc, OnceLock};
+
+use models::dynamics::crba;
 use models::hyperdual::HyperDual;
+use models::kinematics::{foot_jacobian, foot_velocity, forward_kinematics, forward_velocities};
 use models::sampling::Rng;
-use models::{Dual, Model, NB, NJ, NQ};
+use models::{bezier, Dual, Model, NB, NJ, NQ};
 
 use crate::collocation::{Cost, GaitOptions, Layout, Scheme, MAX_NLP_DEGREE};
 use crate::constraints::{self, BOUNDARY_ROWS, NZ, OLAM, OQ, OQD, OQDD, OTAU, POINT_ROWS};
-use crate::ipopt::{EvalError, EvalResult, NlpProblem};
+use crate::ipopt::{EvalError, EvalResult, Multipliers, NlpProblem};
 
 const KV: usize = 9 + 4 * (MAX_NLP_DEGREE + 1);
 const KR: usize = 16 + 4 * (MAX_NLP_DEGREE + 1);
@@ -59,7 +68,6 @@ enum Kind {
     Rate(usize),
     Colloc(usize),
     Boundary,
-    Chain(usize),
 }
 
 #[derive(Clone, Debug)]
@@ -85,19 +93,22 @@ pub struct GaitNlp {
     model: Model,
     opts: GaitOptions,
     layout: Layout,
-    blocks: Vec<Block>,
+    blocks: Arc<Vec<Block>>,
     m: usize,
     nnz: usize,
     weights: Vec<f64>,
     tau_limit: [f64; NJ],
     x0: Vec<f64>,
+    mult0: Option<Multipliers>,
     cache_x: Vec<f64>,
     cache_ok: bool,
     cache_g: Vec<f64>,
     cache_j: Vec<f64>,
     scratch_v: Vec<f64>,
     scratch_j: Vec<f64>,
-    hess: Option<Hessian>,
+    /// The exact Hessian's structure and passes, built on first use (never with the
+    /// limited-memory Hessian) and shared by the NLPs made with [`GaitNlp::with_speed`].
+    hess: Arc<OnceLock<Hessian>>,
 }
 
 /// One second-order AD pass over a block: the block-local indices seeded (`active`), the row
@@ -145,23 +156,67 @@ impl GaitNlp {
             model: model.clone(),
             opts: opts.clone(),
             layout,
-            blocks: Vec::new(),
+            blocks: Arc::new(Vec::new()),
             m: 0,
             nnz: 0,
             weights: layout.weights(),
             tau_limit,
             x0,
+            mult0: None,
             cache_x: Vec::new(),
             cache_ok: false,
             cache_g: Vec::new(),
             cache_j: Vec::new(),
             scratch_v: vec![0.0; 64],
             scratch_j: vec![0.0; 64 * KC],
-            hess: None,
+            hess: Arc::new(OnceLock::new()),
         };
         nlp.build_blocks();
-        nlp.build_hessian();
         nlp
+    }
+
+    /// The same NLP at another speed, starting from `x0`: the structure (found by the sparsity
+    /// detection, which does not depend on the speed when it is positive) is reused, so this is
+    /// much cheaper than [`GaitNlp::new`].
+    ///
+    /// # Panics
+    /// If `x0` has the wrong length.
+    pub fn with_speed(&self, speed: f64, x0: Vec<f64>) -> Self {
+        let opts = GaitOptions { speed, ..self.opts.clone() };
+        if !(speed > 0.0 && self.opts.speed > 0.0) {
+            return GaitNlp::new(&self.model, &opts, x0);
+        }
+        assert_eq!(x0.len(), self.layout.n(), "initial point has the wrong length");
+        GaitNlp {
+            model: self.model.clone(),
+            opts,
+            layout: self.layout,
+            blocks: self.blocks.clone(),
+            m: self.m,
+            nnz: self.nnz,
+            weights: self.weights.clone(),
+            tau_limit: self.tau_limit,
+            x0,
+            mult0: None,
+            cache_x: Vec::new(),
+            cache_ok: false,
+            cache_g: vec![0.0; self.m],
+            cache_j: vec![0.0; self.nnz],
+            scratch_v: vec![0.0; 64],
+            scratch_j: vec![0.0; 64 * KC],
+            hess: self.hess.clone(),
+        }
+    }
+
+    /// Warm-start multipliers (of a solution of the same layout), passed to Ipopt, which uses
+    /// them with the option `warm_start_init_point yes`.
+    ///
+    /// # Panics
+    /// If their lengths do not match the NLP.
+    pub fn set_initial_multipliers(&mut self, m: Multipliers) {
+        let n = self.layout.n();
+        assert!(m.lambda.len() == self.m && m.z_l.len() == n && m.z_u.len() == n, "multipliers of another NLP");
+        self.mult0 = Some(m);
     }
 
     /// The layout of the variables.
@@ -183,9 +238,7 @@ impl GaitNlp {
         let l = self.layout;
         let mut row = 0;
         let mut blocks = Vec::new();
-        let alpha_vars = |kn: usize| -> Vec<usize> {
-            (0..NJ).flat_map(|j| (0..=l.degree).map(move |i| l.alpha_at(kn, j, i))).collect()
-        };
+        let alpha_vars: Vec<usize> = (0..NJ).flat_map(|j| (0..=l.degree).map(move |i| l.alpha(j, i))).collect();
         let pqd = |k: usize| -> Vec<usize> { (0..21).map(|i| l.z(k) + i).collect() };
         for k in 0..l.points {
             let vars: Vec<usize> = (0..NZ).map(|i| l.z(k) + i).collect();
@@ -196,18 +249,17 @@ impl GaitNlp {
             if !knot {
                 continue;
             }
-            let kn = l.knot_of_point(k);
             let mut vars: Vec<usize> = (0..NQ).map(|i| l.z(k) + OQ + i).collect();
-            vars.extend([l.theta_at(kn), l.theta_at(kn) + 1]);
-            vars.extend(alpha_vars(kn));
+            vars.extend([l.theta(), l.theta() + 1]);
+            vars.extend(&alpha_vars);
             blocks.push(Block { kind: Kind::Virtual(k), vars, row0: row, nrows: NJ, entries: Vec::new() });
             row += NJ;
             // Output rates: at every knot for Hermite-Simpson, at the first point (post-impact)
             // for the trapezoidal scheme, whose joint rates the knot positions already fix.
             if l.scheme == Scheme::HermiteSimpson || k == 0 {
                 let mut vars: Vec<usize> = (0..14).map(|i| l.z(k) + i).collect();
-                vars.extend([l.theta_at(kn), l.theta_at(kn) + 1]);
-                vars.extend(alpha_vars(kn));
+                vars.extend([l.theta(), l.theta() + 1]);
+                vars.extend(&alpha_vars);
                 blocks.push(Block { kind: Kind::Rate(k), vars, row0: row, nrows: NJ, entries: Vec::new() });
                 row += NJ;
             }
@@ -218,13 +270,13 @@ impl GaitNlp {
                     let mut v = pqd(2 * i);
                     v.extend(pqd(2 * i + 1));
                     v.extend(pqd(2 * i + 2));
-                    v.push(l.t_at(i));
+                    v.push(l.t());
                     (v, 28)
                 }
                 Scheme::Trapezoidal => {
                     let mut v = pqd(i);
                     v.extend(pqd(i + 1));
-                    v.push(l.t_at(i));
+                    v.push(l.t());
                     (v, 14)
                 }
             };
@@ -235,16 +287,9 @@ impl GaitNlp {
             let last = l.points - 1;
             let mut vars: Vec<usize> = (0..14).map(|i| l.z(0) + i).collect();
             vars.extend((0..14).map(|i| l.z(last) + i));
-            vars.extend([l.theta_at(0), l.theta_at(l.knots() - 1) + 1, l.t_at(0)]);
+            vars.extend([l.theta(), l.theta() + 1, l.t()]);
             blocks.push(Block { kind: Kind::Boundary, vars, row0: row, nrows: BOUNDARY_ROWS, entries: Vec::new() });
             row += BOUNDARY_ROWS;
-        }
-        let pl = l.param_len();
-        for i in 0..l.knots() - 1 {
-            let vars: Vec<usize> =
-                (0..2 * pl).map(|c| if c < pl { l.param(i) + c } else { l.param(i + 1) + c - pl }).collect();
-            blocks.push(Block { kind: Kind::Chain(i), vars, row0: row, nrows: pl, entries: Vec::new() });
-            row += pl;
         }
         self.m = row;
         // Sparsity from two random points.
@@ -268,12 +313,16 @@ impl GaitNlp {
             nnz += b.entries.len();
         }
         self.nnz = nnz;
-        self.blocks = blocks;
+        self.blocks = Arc::new(blocks);
         self.cache_g = vec![0.0; self.m];
         self.cache_j = vec![0.0; nnz];
     }
 
-    fn build_hessian(&mut self) {
+    fn hessian(&self) -> &Hessian {
+        self.hess.get_or_init(|| self.build_hessian())
+    }
+
+    fn build_hessian(&self) -> Hessian {
         let l = self.layout;
         let m1 = l.degree + 1;
         let mut map: std::collections::HashMap<(usize, usize), usize> = std::collections::HashMap::new();
@@ -341,7 +390,6 @@ impl GaitNlp {
                     colloc.push(list);
                     continue;
                 }
-                Kind::Chain(_) => continue,
                 Kind::Boundary => {
                     // Rows 17 and 22 depend on the first point only, the others on the last point
                     // only (nonlinearly): two small passes (also keeps the stack small).
@@ -360,7 +408,7 @@ impl GaitNlp {
                         .map(|r| if rows.as_ref().is_none_or(|v| v.contains(&r)) { rng.range(0.5, 1.5) } else { 0.0 })
                         .collect();
                     let mut h = vec![0.0; na * na];
-                    hess_block(&self.model, &self.opts, &l, b.kind, &xs, &active, &w, &mut h)
+                    pass_hessian(&self.model, &self.opts, &l, b.kind, rows.as_deref(), &xs, &active, &w, &mut h)
                         .expect("the NLP blocks evaluate at plausible points");
                     for (f, v) in nz.iter_mut().zip(&h) {
                         *f |= *v != 0.0;
@@ -384,7 +432,7 @@ impl GaitNlp {
             for j in 0..NJ {
                 let tj = z + OTAU + j;
                 objective.push(match self.opts.cost {
-                    Cost::SquaredTorque => [entry(tj, tj), entry(l.t_at(l.knot_of_point(k)), tj), usize::MAX],
+                    Cost::SquaredTorque => [entry(tj, tj), entry(l.t(), tj), usize::MAX],
                     Cost::CostOfTransport => {
                         let qj = z + OQD + NB + j;
                         [entry(tj, tj), entry(qj, qj), entry(tj, qj)]
@@ -392,11 +440,11 @@ impl GaitNlp {
                 });
             }
         }
-        self.hess = Some(Hessian { structure, passes, colloc, objective });
+        Hessian { structure, passes, colloc, objective }
     }
 
     fn hessian_into(&self, x: &[f64], obj_factor: f64, lambda: &[f64], values: &mut [f64]) -> EvalResult {
-        let hs = self.hess.as_ref().ok_or(EvalError)?;
+        let hs = self.hessian();
         values.fill(0.0);
         let l = &self.layout;
         let mut xs = [0.0; 64];
@@ -412,12 +460,14 @@ impl GaitNlp {
                 w[r] = if p.rows.as_ref().is_none_or(|v| v.contains(&r)) { lambda[b.row0 + r] } else { 0.0 };
             }
             let na = p.active.len();
-            hess_block(
+            let xb = &xs[..b.vars.len()];
+            pass_hessian(
                 &self.model,
                 &self.opts,
                 l,
                 b.kind,
-                &xs[..b.vars.len()],
+                p.rows.as_deref(),
+                xb,
                 &p.active,
                 &w[..b.nrows],
                 &mut h[..na * na],
@@ -428,7 +478,7 @@ impl GaitNlp {
             }
         }
         let mut ci = 0;
-        for b in &self.blocks {
+        for b in self.blocks.iter() {
             if let Kind::Colloc(_) = b.kind {
                 for &(gi, row, coef) in &hs.colloc[ci] {
                     values[gi] += lambda[b.row0 + row] * coef;
@@ -439,7 +489,7 @@ impl GaitNlp {
         let scale = 1.0 / (self.model.total_mass() * self.model.gravity * self.opts.speed);
         for k in 0..l.points {
             let z = l.z(k);
-            let t = x[l.t_at(l.knot_of_point(k))];
+            let t = x[l.t()];
             for j in 0..NJ {
                 let e = hs.objective[k * NJ + j];
                 let tau = x[z + OTAU + j];
@@ -470,7 +520,7 @@ impl GaitNlp {
         }
         self.cache_ok = false;
         let mut off = 0;
-        for b in &self.blocks {
+        for b in self.blocks.iter() {
             let w = b.vars.len();
             for (i, &v) in b.vars.iter().enumerate() {
                 self.scratch_v[i] = x[v];
@@ -517,7 +567,7 @@ impl GaitNlp {
                 let mut f = 0.0;
                 for k in 0..l.points {
                     let z = &x[l.z(k)..];
-                    let t = x[l.t_at(l.knot_of_point(k))];
+                    let t = x[l.t()];
                     f += t * self.weights[k] * (0..NJ).map(|j| z[OTAU + j] * z[OTAU + j]).sum::<f64>();
                 }
                 f
@@ -554,7 +604,7 @@ fn plausible(l: &Layout, v: usize, rng: &mut Rng) -> f64 {
             _ => rng.range(150.0, 250.0),
         };
     }
-    match (v - l.param(0)) % l.param_len() {
+    match v - l.params() {
         0 => rng.range(0.4, 0.8),
         1 => rng.range(-0.25, -0.1),
         2 => rng.range(0.1, 0.25),
@@ -585,17 +635,6 @@ fn eval_block(
         },
         Kind::Boundary => {
             ad::<KB, BOUNDARY_ROWS>(xs, val, jac, |b| constraints::boundary_residual(model, opts.mu, opts.speed, b))
-        }
-        Kind::Chain(_) => {
-            // Linear: copy i - copy i+1 = 0.
-            let (w, pl) = (xs.len(), xs.len() / 2);
-            jac[..pl * w].fill(0.0);
-            for r in 0..pl {
-                val[r] = xs[r] - xs[pl + r];
-                jac[r * w + r] = 1.0;
-                jac[r * w + pl + r] = -1.0;
-            }
-            Some(())
         }
     }
 }
@@ -650,8 +689,205 @@ fn hess_block(
         Kind::Boundary => had::<KHB, KB, BOUNDARY_ROWS>(xs, active, w, h, |b| {
             constraints::boundary_residual(model, opts.mu, opts.speed, b)
         }),
-        Kind::Colloc(_) | Kind::Chain(_) => None,
+        Kind::Colloc(_) => None,
     }
+}
+
+/// The Hessian of one pass (see [`hess_block`]): the point blocks by [`hess_point`], the output
+/// blocks, whose passes take one row each, in closed form ([`hess_virtual`], [`hess_rate`]); all
+/// far cheaper than the generic second-order pass, against which the unit tests check them. The
+/// boundary block by [`hess_block`].
+#[allow(clippy::too_many_arguments)]
+fn pass_hessian(
+    model: &Model,
+    opts: &GaitOptions,
+    l: &Layout,
+    kind: Kind,
+    rows: Option<&[usize]>,
+    xs: &[f64],
+    active: &[usize],
+    w: &[f64],
+    h: &mut [f64],
+) -> Option<()> {
+    match (kind, rows) {
+        (Kind::Virtual(_), Some(&[j])) => hess_virtual(model, l.degree, xs, w[j], j, h),
+        (Kind::Rate(_), Some(&[j])) => hess_rate(model, l.degree, xs, w[j], j, h),
+        (Kind::Point(_), None) => hess_point(model, opts.mu, xs, w, h),
+        _ => hess_block(model, opts, l, kind, xs, active, w, h),
+    }
+}
+
+/// Hessian of `sum_r w_r r_r` for the point residual on its pass's active variables `[pitch,
+/// joints (5), their rates (5), qdd (7), lambda (2)]` (see `GaitNlp::build_hessian`), in two
+/// cheaper passes instead of one second-order pass over all 19: the residual is affine in `qdd`
+/// and `lambda` with coefficients that depend on `q` only (`D(q)`, `J(q)`, `-J(q)^T` and the
+/// constant friction rows), so (1) a second-order pass over `(q, qd)` with `qdd`, `lambda`
+/// fixed gives the `(q, q)`, `(q, qd)`, `(qd, qd)` blocks, and (2) a first-order pass over `q` of
+/// the coefficients `w^T D(q) + w_acc^T J(q)` (of `qdd`) and `-J(q) w_dyn` (of `lambda`) gives the
+/// mixed blocks; the rest is zero.
+fn hess_point(model: &Model, mu: f64, xs: &[f64], w: &[f64], h: &mut [f64]) -> Option<()> {
+    const NA: usize = 19;
+    let mut z: [HyperDual<10>; NZ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    for d in 0..5 {
+        z[OQ + 2 + d] = HyperDual::variable(xs[OQ + 2 + d], d);
+        z[OQD + 2 + d] = HyperDual::variable(xs[OQD + 2 + d], 5 + d);
+    }
+    let r = constraints::point_residual(model, mu, &z);
+    h[..NA * NA].fill(0.0);
+    for (m, rm) in r.iter().enumerate() {
+        if w[m] == 0.0 {
+            continue;
+        }
+        for a in 0..10 {
+            for c in 0..=a {
+                let v = w[m] * rm.h[a][c];
+                h[a * NA + c] += v;
+                if c != a {
+                    h[c * NA + a] += v;
+                }
+            }
+        }
+    }
+    let q: [Dual<5>; NQ] = core::array::from_fn(|i| {
+        if (2..NQ).contains(&i) {
+            Dual::variable(xs[OQ + i], i - 2)
+        } else {
+            Dual::constant(xs[OQ + i])
+        }
+    });
+    let kin = forward_kinematics(model, &q);
+    let d = crba(model, &kin);
+    let j = foot_jacobian(model, &kin, constraints::STANCE);
+    // Rows 0..7 are D qdd + h - J^T lambda - B tau, rows 7, 8 the stance-foot acceleration J qdd +
+    // Jdot qd.
+    for b in 0..NQ {
+        let mut g = Dual::<5>::constant(0.0);
+        for k in 0..NQ {
+            g += d[k][b] * w[k];
+        }
+        g += j[0][b] * w[7] + j[1][b] * w[8];
+        for a in 0..5 {
+            h[(10 + b) * NA + a] = g.eps[a];
+            h[a * NA + 10 + b] = g.eps[a];
+        }
+    }
+    for c in 0..2 {
+        let mut g = Dual::<5>::constant(0.0);
+        for k in 0..NQ {
+            g -= j[c][k] * w[k];
+        }
+        for a in 0..5 {
+            h[(17 + c) * NA + a] = g.eps[a];
+            h[a * NA + 17 + c] = g.eps[a];
+        }
+    }
+    h[..NA * NA].iter().all(|v| v.is_finite()).then_some(())
+}
+
+/// `d^k b_{i,n}(s)` of the Bernstein basis of degree `n`, `k = 0..=3`, into `out[i][k]`.
+fn bernstein_derivatives(n: usize, s: f64) -> [[f64; 4]; MAX_NLP_DEGREE + 1] {
+    let mut out = [[0.0; 4]; MAX_NLP_DEGREE + 1];
+    for k in 0..=n.min(3) {
+        // d^k b_{i,n} = n! / (n - k)! sum_j (-1)^(k - j) C(k, j) b_{i - j, n - k}.
+        let p = n - k;
+        let mut basis = [0.0; MAX_NLP_DEGREE + 1];
+        bezier::bernstein(p, s, &mut basis);
+        let falling: f64 = (p + 1..=n).map(|v| v as f64).product();
+        for (i, o) in out.iter_mut().enumerate().take(n + 1) {
+            let mut v = 0.0;
+            for jj in 0..=k.min(i) {
+                if i - jj <= p {
+                    let sign = if (k - jj) % 2 == 0 { 1.0 } else { -1.0 };
+                    v += sign * bezier::binomial(k, jj) * basis[i - jj];
+                }
+            }
+            o[k] = falling * v;
+        }
+    }
+    out
+}
+
+/// Hessian of `w y_j` for the virtual constraint `y_j = q_j - B_j(s)`, `s = (theta(q) -
+/// theta_minus) / (theta_plus - theta_minus)`, on the pass's active variables `[pitch, stance hip,
+/// stance knee, theta_minus, theta_plus, alpha_j]` (see `GaitNlp::build_hessian`): with `u` the
+/// first five, `d2y/du2 = -(B'' ds ds^T + B' d2s)`, `d2y / du dalpha_i = -b_i' ds`, and `y` is
+/// linear in `alpha`.
+fn hess_virtual(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut [f64]) -> Option<()> {
+    let mut q: [HyperDual<5>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    for (d, i) in [2, 3, 4].into_iter().enumerate() {
+        q[i] = HyperDual::variable(xs[i], d);
+    }
+    let (tm, tp) = (HyperDual::variable(xs[7], 3), HyperDual::variable(xs[8], 4));
+    let s = (constraints::theta(model, &q) - tm) / (tp - tm);
+    let m1 = degree + 1;
+    let bd = bernstein_derivatives(degree, s.re);
+    let alpha = &xs[9 + j * m1..9 + (j + 1) * m1];
+    let b1: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[1]).sum();
+    let b2: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[2]).sum();
+    let na = 5 + m1;
+    h.fill(0.0);
+    for a in 0..5 {
+        for c in 0..=a {
+            let v = -w * (b2 * s.g[a] * s.g[c] + b1 * s.h[a][c]);
+            h[a * na + c] = v;
+            h[c * na + a] = v;
+        }
+    }
+    for (i, b) in bd.iter().enumerate().take(m1) {
+        for a in 0..5 {
+            let v = -w * b[1] * s.g[a];
+            h[(5 + i) * na + a] = v;
+            h[a * na + 5 + i] = v;
+        }
+    }
+    h.iter().all(|v| v.is_finite()).then_some(())
+}
+
+/// Hessian of `w dy_j/dt` for the output rate `dy_j/dt = qd_j - B_j'(s) sdot` on the pass's
+/// active variables `[pitch, stance hip, stance knee, qd_x, pitch rate, stance hip rate, stance
+/// knee rate, theta_minus, theta_plus, alpha_j]`: with `v` the first nine and `g = B'(s) sdot`,
+/// `d2g/dv2 = B3 sdot ds ds^T + B2 (ds dsdot^T + dsdot ds^T + sdot d2s) + B1 d2sdot` (`Bk` the
+/// k-th derivative of `B_j`), `d2g / dv dalpha_i = b_i'' sdot ds + b_i' dsdot`.
+fn hess_rate(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut [f64]) -> Option<()> {
+    let mut q: [HyperDual<9>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    let mut qd: [HyperDual<9>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[NQ + i]));
+    for (d, i) in [2, 3, 4].into_iter().enumerate() {
+        q[i] = HyperDual::variable(xs[i], d);
+    }
+    for (d, i) in [0, 2, 3, 4].into_iter().enumerate() {
+        qd[i] = HyperDual::variable(xs[NQ + i], 3 + d);
+    }
+    let (tm, tp) = (HyperDual::variable(xs[14], 7), HyperDual::variable(xs[15], 8));
+    let kin = forward_kinematics(model, &q);
+    let vel = forward_velocities(model, &kin, &qd);
+    let vf = foot_velocity(model, &kin, &vel, constraints::STANCE);
+    let dth = tp - tm;
+    let s = (-kin.feet[constraints::STANCE][0] - tm) / dth;
+    let sd = (qd[0] - vf[0]) / dth;
+    let m1 = degree + 1;
+    let bd = bernstein_derivatives(degree, s.re);
+    let alpha = &xs[16 + j * m1..16 + (j + 1) * m1];
+    let bk = |k: usize| -> f64 { alpha.iter().zip(&bd).map(|(a, b)| a * b[k]).sum() };
+    let (b1, b2, b3) = (bk(1), bk(2), bk(3));
+    let na = 9 + m1;
+    h.fill(0.0);
+    for a in 0..9 {
+        for c in 0..=a {
+            let g = b3 * sd.re * s.g[a] * s.g[c]
+                + b2 * (s.g[a] * sd.g[c] + sd.g[a] * s.g[c] + sd.re * s.h[a][c])
+                + b1 * sd.h[a][c];
+            h[a * na + c] = -w * g;
+            h[c * na + a] = -w * g;
+        }
+    }
+    for (i, b) in bd.iter().enumerate().take(m1) {
+        for a in 0..9 {
+            let v = -w * (b[2] * sd.re * s.g[a] + b[1] * sd.g[a]);
+            h[(9 + i) * na + a] = v;
+            h[a * na + 9 + i] = v;
+        }
+    }
+    h.iter().all(|v| v.is_finite()).then_some(())
 }
 
 /// Second-order forward AD of `f` seeded in the `active` entries of `xs`.
@@ -731,25 +967,23 @@ impl NlpProblem for GaitNlp {
             }
             x_l[z + OLAM + 1] = self.opts.normal_force_margin;
         }
-        for kn in 0..l.knots() {
-            x_l[l.t_at(kn)] = T_BOUNDS.0;
-            x_u[l.t_at(kn)] = self.opts.max_step_duration.map_or(T_BOUNDS.1, |t| t.clamp(T_BOUNDS.0, T_BOUNDS.1));
-            x_l[l.theta_at(kn)] = -0.6;
-            x_u[l.theta_at(kn)] = -0.01;
-            x_l[l.theta_at(kn) + 1] = 0.01;
-            x_u[l.theta_at(kn) + 1] = 0.6;
-            for j in 0..NJ {
-                for i in 0..=l.degree {
-                    x_l[l.alpha_at(kn, j, i)] = -3.0;
-                    x_u[l.alpha_at(kn, j, i)] = 3.0;
-                }
+        x_l[l.t()] = T_BOUNDS.0;
+        x_u[l.t()] = self.opts.max_step_duration.map_or(T_BOUNDS.1, |t| t.clamp(T_BOUNDS.0, T_BOUNDS.1));
+        x_l[l.theta()] = -0.6;
+        x_u[l.theta()] = -0.01;
+        x_l[l.theta() + 1] = 0.01;
+        x_u[l.theta() + 1] = 0.6;
+        for j in 0..NJ {
+            for i in 0..=l.degree {
+                x_l[l.alpha(j, i)] = -3.0;
+                x_u[l.alpha(j, i)] = 3.0;
             }
         }
     }
 
     fn constraint_bounds(&self, g_l: &mut [f64], g_u: &mut [f64]) {
         let l = &self.layout;
-        for b in &self.blocks {
+        for b in self.blocks.iter() {
             let r = b.row0;
             match b.kind {
                 Kind::Point(k) => {
@@ -767,7 +1001,7 @@ impl NlpProblem for GaitNlp {
                     g_l[r + 10] = 0.0;
                     g_l[r + 11] = 0.0;
                 }
-                Kind::Virtual(_) | Kind::Rate(_) | Kind::Colloc(_) | Kind::Chain(_) => {
+                Kind::Virtual(_) | Kind::Rate(_) | Kind::Colloc(_) => {
                     for i in 0..b.nrows {
                         g_l[r + i] = 0.0;
                         g_u[r + i] = 0.0;
@@ -795,9 +1029,21 @@ impl NlpProblem for GaitNlp {
         x0.copy_from_slice(&self.x0);
     }
 
+    fn initial_multipliers(&self, lambda: &mut [f64], z_l: &mut [f64], z_u: &mut [f64]) -> bool {
+        match &self.mult0 {
+            Some(m) => {
+                lambda.copy_from_slice(&m.lambda);
+                z_l.copy_from_slice(&m.z_l);
+                z_u.copy_from_slice(&m.z_u);
+                true
+            }
+            None => false,
+        }
+    }
+
     fn jacobian_structure(&self) -> Vec<(usize, usize)> {
         let mut s = Vec::with_capacity(self.nnz);
-        for b in &self.blocks {
+        for b in self.blocks.iter() {
             for &(r, c) in &b.entries {
                 s.push((b.row0 + r, b.vars[c]));
             }
@@ -806,7 +1052,7 @@ impl NlpProblem for GaitNlp {
     }
 
     fn hessian_structure(&self) -> Option<Vec<(usize, usize)>> {
-        self.hess.as_ref().map(|h| h.structure.clone())
+        Some(self.hessian().structure.clone())
     }
 
     fn hessian_values(
@@ -832,7 +1078,7 @@ impl NlpProblem for GaitNlp {
             Cost::SquaredTorque => {
                 for k in 0..l.points {
                     let z = l.z(k);
-                    let ti = l.t_at(l.knot_of_point(k));
+                    let ti = l.t();
                     let t = x[ti];
                     for j in 0..NJ {
                         let tau = x[z + OTAU + j];
@@ -868,5 +1114,47 @@ impl NlpProblem for GaitNlp {
         self.update(x)?;
         values.copy_from_slice(&self.cache_j);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cheaper Hessians of the point and output blocks against the generic second-order AD
+    /// pass.
+    #[test]
+    fn closed_form_output_hessians_match_the_generic_pass() {
+        let model = Model::amber3m();
+        for degree in [3, 5, 9] {
+            let mut opts = GaitOptions::new(0.5);
+            opts.intervals = 6;
+            opts.degree = degree;
+            let x0 = crate::initial_guess::default_guess(&model, &opts);
+            let nlp = GaitNlp::new(&model, &opts, x0);
+            let l = nlp.layout;
+            let mut rng = Rng::new(7);
+            let mut checked = 0;
+            for p in &nlp.hessian().passes {
+                let b = &nlp.blocks[p.block];
+                if !matches!(b.kind, Kind::Point(_) | Kind::Virtual(_) | Kind::Rate(_)) {
+                    continue;
+                }
+                let xs: Vec<f64> = b.vars.iter().map(|&v| plausible(&l, v, &mut rng)).collect();
+                let w: Vec<f64> = (0..b.nrows)
+                    .map(|r| if p.rows.as_ref().is_none_or(|v| v.contains(&r)) { rng.range(-2.0, 2.0) } else { 0.0 })
+                    .collect();
+                let na = p.active.len();
+                let (mut h0, mut h1) = (vec![0.0; na * na], vec![0.0; na * na]);
+                hess_block(&model, &opts, &l, b.kind, &xs, &p.active, &w, &mut h0).unwrap();
+                pass_hessian(&model, &opts, &l, b.kind, p.rows.as_deref(), &xs, &p.active, &w, &mut h1).unwrap();
+                let scale = h0.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                for (a, c) in h0.iter().zip(&h1) {
+                    assert!((a - c).abs() <= 1e-12 * scale, "{:?} pass {:?}: {a} vs {c}", b.kind, p.rows);
+                }
+                checked += 1;
+            }
+            assert!(checked >= 13 + 8 * NJ, "every point and output pass checked");
+        }
     }
 }

@@ -25,7 +25,8 @@ use models::dynamics::{crba, rnea_with};
 use models::gait::{Gait, Poincare, Stability};
 use models::impact::impact_map;
 use models::kinematics::{
-    foot_acceleration, foot_jacobian, forward_accelerations, forward_kinematics, forward_velocities,
+    foot_acceleration, foot_jacobian, forward_accelerations, forward_kinematics, forward_velocities, Kinematics,
+    Velocities,
 };
 use models::{bezier, linalg, Model, NB, NJ, NQ, NX};
 use nalgebra::DMatrix;
@@ -95,6 +96,105 @@ impl std::fmt::Display for SimError {
 
 impl std::error::Error for SimError {}
 
+/// Size of the constrained-dynamics system (eqs. 2-3): `qdd` and the stance force.
+const KKT: usize = NQ + 2;
+
+/// Gaussian elimination with partial pivoting of a `KKT x KKT` matrix, kept so that any number
+/// of right-hand sides is solved with the same operations as [`linalg::solve`] (the results are
+/// bit for bit those of solving each system from scratch).
+struct Lu {
+    /// The eliminated matrix (upper triangle used).
+    u: [[f64; KKT]; KKT],
+    /// The pivot row of each column.
+    piv: [usize; KKT],
+    /// `mult[col][r]`: the multiplier of row `r` at the elimination of column `col`.
+    mult: [[f64; KKT]; KKT],
+}
+
+impl Lu {
+    fn factor(mut a: [[f64; KKT]; KKT]) -> Option<Self> {
+        let mut piv = [0; KKT];
+        let mut mult = [[0.0; KKT]; KKT];
+        for col in 0..KKT {
+            let mut p = col;
+            let mut best = a[col][col].abs();
+            for r in col + 1..KKT {
+                let v = a[r][col].abs();
+                if v > best {
+                    best = v;
+                    p = r;
+                }
+            }
+            if !(best > 1e-300) || !best.is_finite() {
+                return None;
+            }
+            a.swap(col, p);
+            piv[col] = p;
+            let inv = 1.0 / a[col][col];
+            for r in col + 1..KKT {
+                let m = a[r][col] * inv;
+                mult[col][r] = m;
+                if m == 0.0 {
+                    continue;
+                }
+                for c in col + 1..KKT {
+                    let v = a[col][c];
+                    a[r][c] -= m * v;
+                }
+            }
+        }
+        Some(Lu { u: a, piv, mult })
+    }
+
+    fn solve(&self, mut b: [f64; KKT]) -> [f64; KKT] {
+        for col in 0..KKT {
+            b.swap(col, self.piv[col]);
+            for r in col + 1..KKT {
+                let m = self.mult[col][r];
+                if m == 0.0 {
+                    continue;
+                }
+                let v = b[col];
+                b[r] -= m * v;
+            }
+        }
+        let mut x = b;
+        for r in (0..KKT).rev() {
+            let mut s = x[r];
+            for c in r + 1..KKT {
+                s -= self.u[r][c] * x[c];
+            }
+            x[r] = s / self.u[r][r];
+        }
+        x
+    }
+}
+
+/// The constrained single-support dynamics at one state: `D qdd + h = B tau + J^T lambda`,
+/// `J qdd + Jdot qd = 0`, factored.
+struct Dynamics {
+    lu: Lu,
+    h: [f64; NQ],
+    jdqd: [f64; 2],
+    /// The kinematics and velocities at the state (for the outputs).
+    kin: Kinematics<f64>,
+    vel: Velocities<f64>,
+}
+
+impl Dynamics {
+    /// `qdd` and the stance force for torques `tau`.
+    fn solve(&self, tau: &[f64; NJ]) -> ([f64; NQ], [f64; 2]) {
+        let mut b = [0.0; KKT];
+        for r in 0..NQ {
+            b[r] = -self.h[r] + if r >= NB { tau[r - NB] } else { 0.0 };
+        }
+        b[NQ] = -self.jdqd[0];
+        b[NQ + 1] = -self.jdqd[1];
+        let s = self.lu.solve(b);
+        (core::array::from_fn(|i| s[i]), [s[NQ], s[NQ + 1]])
+    }
+}
+
 /// The hybrid closed-loop system of one gait.
 pub struct HybridSystem<'a> {
     model: &'a Model,
@@ -162,8 +262,8 @@ impl<'a> HybridSystem<'a> {
         core::array::from_fn(|j| (1.0 - w) * a.1[j] + w * b.1[j])
     }
 
-    /// Constrained single-support accelerations for torques `tau`: `qdd` and the stance force.
-    fn constrained(&self, q: &[f64; NQ], qd: &[f64; NQ], tau: &[f64; NJ]) -> Option<([f64; NQ], [f64; 2])> {
+    /// The constrained single-support dynamics at `(q, qd)`, factored once for any torque.
+    fn dynamics(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> Option<Dynamics> {
         let m = self.model;
         let kin = forward_kinematics(m, q);
         let d = crba(m, &kin);
@@ -172,28 +272,33 @@ impl<'a> HybridSystem<'a> {
         let vel = forward_velocities(m, &kin, qd);
         let acc = forward_accelerations(m, &kin, &vel, qd, &[0.0; NQ], [0.0; 3]);
         let jdqd = foot_acceleration(m, &kin, &vel, &acc, STANCE);
-        const K: usize = NQ + 2;
-        let mut a = [[0.0; K]; K];
-        let mut b = [0.0; K];
+        let mut a = [[0.0; KKT]; KKT];
         for r in 0..NQ {
             a[r][..NQ].copy_from_slice(&d[r]);
             a[r][NQ] = -j[0][r];
             a[r][NQ + 1] = -j[1][r];
             a[NQ][r] = j[0][r];
             a[NQ + 1][r] = j[1][r];
-            b[r] = -h[r] + if r >= NB { tau[r - NB] } else { 0.0 };
         }
-        b[NQ] = -jdqd[0];
-        b[NQ + 1] = -jdqd[1];
-        let s = linalg::solve(a, b)?;
-        Some((core::array::from_fn(|i| s[i]), [s[NQ], s[NQ + 1]]))
+        Some(Dynamics { lu: Lu::factor(a)?, h, jdqd, kin, vel })
     }
 
     /// Outputs y, their rates and the phase quantities at a state.
     fn outputs(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> ([f64; NJ], [f64; NJ], [f64; NJ], [f64; NJ], f64, f64) {
         let kin = forward_kinematics(self.model, q);
         let vel = forward_velocities(self.model, &kin, qd);
-        let vf = models::kinematics::foot_velocity(self.model, &kin, &vel, STANCE);
+        self.outputs_with(q, qd, &kin, &vel)
+    }
+
+    /// [`HybridSystem::outputs`] with the kinematics and velocities at the state given.
+    fn outputs_with(
+        &self,
+        q: &[f64; NQ],
+        qd: &[f64; NQ],
+        kin: &Kinematics<f64>,
+        vel: &Velocities<f64>,
+    ) -> ([f64; NJ], [f64; NJ], [f64; NJ], [f64; NJ], f64, f64) {
+        let vf = models::kinematics::foot_velocity(self.model, kin, vel, STANCE);
         let dth = self.theta_plus - self.theta_minus;
         let s = (-kin.feet[STANCE][0] - self.theta_minus) / dth;
         let sd = (qd[0] - vf[0]) / dth;
@@ -215,22 +320,35 @@ impl<'a> HybridSystem<'a> {
     pub fn control(&self, x: &[f64; NX]) -> Option<[f64; NJ]> {
         let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
         let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
-        let (y, yd, db, ddb, s, sd) = self.outputs(&q, &qd);
+        match self.controller {
+            Controller::JointPd { .. } => self.control_with(&q, &qd, None),
+            Controller::IoLinearization { .. } => self.control_with(&q, &qd, Some(&self.dynamics(&q, &qd)?)),
+        }
+    }
+
+    /// The control torque at `(q, qd)`; `dynamics` (required by the input-output linearization)
+    /// are those at the same state.
+    fn control_with(&self, q: &[f64; NQ], qd: &[f64; NQ], dynamics: Option<&Dynamics>) -> Option<[f64; NJ]> {
+        let (y, yd, db, ddb, s, sd) = match dynamics {
+            Some(dy) => self.outputs_with(q, qd, &dy.kin, &dy.vel),
+            None => self.outputs(q, qd),
+        };
         match self.controller {
             Controller::JointPd { kp, kd } => {
                 let ff = self.feedforward(s);
                 Some(core::array::from_fn(|j| ff[j] - kp * y[j] - kd * yd[j]))
             }
             Controller::IoLinearization { kp, kd } => {
+                let dy = dynamics?;
                 let dth = self.theta_plus - self.theta_minus;
                 // qdd = a + B tau; ydd = qdd_j - B'' sd^2 - B' qdd_x / dth (theta_ddot = qdd_x
                 // because the stance foot does not accelerate).
-                let (a, _) = self.constrained(&q, &qd, &[0.0; NJ])?;
+                let (a, _) = dy.solve(&[0.0; NJ]);
                 let mut m = [[0.0; NJ]; NJ];
                 for c in 0..NJ {
                     let mut e = [0.0; NJ];
                     e[c] = 1.0;
-                    let (qa, _) = self.constrained(&q, &qd, &e)?;
+                    let (qa, _) = dy.solve(&e);
                     for r in 0..NJ {
                         let bcol_j = qa[NB + r] - a[NB + r];
                         let bcol_x = qa[0] - a[0];
@@ -248,10 +366,11 @@ impl<'a> HybridSystem<'a> {
 
     /// The closed-loop vector field and the torque.
     fn field(&self, x: &[f64; NX]) -> Option<([f64; NX], [f64; NJ])> {
-        let tau = self.control(x)?;
         let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
         let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
-        let (qdd, _) = self.constrained(&q, &qd, &tau)?;
+        let dy = self.dynamics(&q, &qd)?;
+        let tau = self.control_with(&q, &qd, Some(&dy))?;
+        let (qdd, _) = dy.solve(&tau);
         let mut f = [0.0; NX];
         f[..NQ].copy_from_slice(&qd);
         f[NQ..].copy_from_slice(&qdd);
@@ -405,28 +524,29 @@ impl<'a> HybridSystem<'a> {
         Ok(Self::coords_of(&self.step(&xp)?.x_minus))
     }
 
-    fn jacobian(&self, r: &[f64; 10], central: bool) -> Result<(DMatrix<f64>, [f64; 10]), SimError> {
-        let p0 = self.map(r)?;
+    /// Finite-difference Jacobian of the map at `r`: forward differences from `p0 = map(r)`, or
+    /// central differences (`p0` then unused).
+    fn jacobian(&self, r: &[f64; 10], p0: Option<&[f64; 10]>) -> Result<DMatrix<f64>, SimError> {
         let mut jac = DMatrix::zeros(10, 10);
         for c in 0..10 {
             let h = 1e-6 * r[c].abs().max(1.0);
             let mut rp = *r;
             rp[c] += h;
             let fp = self.map(&rp)?;
-            if central {
+            if let Some(p0) = p0 {
+                for i in 0..10 {
+                    jac[(i, c)] = (fp[i] - p0[i]) / h;
+                }
+            } else {
                 let mut rm = *r;
                 rm[c] -= h;
                 let fm = self.map(&rm)?;
                 for i in 0..10 {
                     jac[(i, c)] = (fp[i] - fm[i]) / (2.0 * h);
                 }
-            } else {
-                for i in 0..10 {
-                    jac[(i, c)] = (fp[i] - p0[i]) / h;
-                }
             }
         }
-        Ok((jac, p0))
+        Ok(jac)
     }
 
     /// The fixed point of the Poincare map from the guess `x_guess` (a pre-impact state), by
@@ -440,10 +560,11 @@ impl<'a> HybridSystem<'a> {
         // the fixed point is within 1e-4 of the guess (the synthesized gaits under the HZD
         // controller: ~1e-5), for the eigenvalues too (their error then ~1e-4 times the map's
         // curvature); otherwise a central-difference Jacobian at the fixed point.
-        let (j0, _) = self.jacobian(&r, false)?;
+        let p0 = self.map(&r)?;
+        let j0 = self.jacobian(&r, Some(&p0))?;
         let lu = (j0.clone() - DMatrix::identity(10, 10)).lu();
-        for _ in 0..20 {
-            let p = self.map(&r)?;
+        for it in 0..20 {
+            let p = if it == 0 { p0 } else { self.map(&r)? };
             let f: Vec<f64> = (0..10).map(|i| p[i] - r[i]).collect();
             residual = f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             if residual < 1e-10 {
@@ -458,7 +579,7 @@ impl<'a> HybridSystem<'a> {
             return Err(SimError::NoFixedPoint { residual });
         }
         let moved = r.iter().zip(&r0).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-        let jac = if moved <= 1e-4 { j0 } else { self.jacobian(&r, true)?.0 };
+        let jac = if moved <= 1e-4 { j0 } else { self.jacobian(&r, None)? };
         let eig = jac.complex_eigenvalues();
         let mut ev: Vec<[f64; 2]> = eig.iter().map(|c| [c.re, c.im]).collect();
         ev.sort_by(|a, b| (b[0].hypot(b[1])).total_cmp(&a[0].hypot(a[1])));
@@ -510,11 +631,17 @@ pub fn nominal_pre_impact(gait: &Gait) -> [f64; NX] {
 
 /// The full stability analysis of a gait: Poincare map under the HZD controller and under joint
 /// PD, and the zero-dynamics eigenvalue.
+/// The two closed loops are analysed in two threads (they are independent and take about as
+/// long; the results do not depend on it).
 pub fn analyse_gait(model: &Model, gait: &Gait) -> Result<Stability, SimError> {
     let x0 = nominal_pre_impact(gait);
-    let hzd_sys = HybridSystem::new(model, gait, Controller::HZD);
-    let hzd = hzd_sys.analyse(&x0)?;
-    let zero = hzd_sys.zero_dynamics_eigenvalue(&hzd.fixed_point)?;
-    let pd = HybridSystem::new(model, gait, Controller::PD).analyse(&x0).ok();
+    let (hzd, pd) = std::thread::scope(|scope| {
+        let pd = scope.spawn(|| HybridSystem::new(model, gait, Controller::PD).analyse(&x0).ok());
+        let hzd_sys = HybridSystem::new(model, gait, Controller::HZD);
+        let hzd =
+            hzd_sys.analyse(&x0).and_then(|h| hzd_sys.zero_dynamics_eigenvalue(&h.fixed_point).map(|zero| (h, zero)));
+        (hzd, pd.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+    });
+    let (hzd, zero) = hzd?;
     Ok(Stability { hzd, joint_pd: pd, zero_dynamics_eigenvalue: zero })
 }

@@ -1,7 +1,8 @@
 //! `amber synth`: HZD gait synthesis over a list of speeds, written as a gait library.
 //!
-//! The speeds are solved by continuation (each gait starts from its neighbour's solution; the
-//! first of a chain from the default guess). With `--jobs N > 1` the speeds are split into N
+//! The speeds are solved by continuation (each gait starts from its neighbour's solution and
+//! multipliers, with the exact Hessian; the first of a chain from the default guess, see
+//! `gait_synth::library::sweep`). With `--jobs N > 1` the speeds are split into N
 //! contiguous chains solved by child processes (this binary re-invoked with a hidden `--worker`
 //! option, because Ipopt solves are serialised within a process), which report progress on a
 //! pipe; the parent merges their gaits and writes the library atomically.
@@ -80,7 +81,9 @@ pub struct SynthArgs {
     /// Cost.
     #[arg(long, value_enum, default_value = "torque")]
     pub cost: CostArg,
-    /// Hessian of the Lagrangian (limited-memory measured faster on this NLP).
+    /// Hessian of the Lagrangian for the first gait of each chain, from the default guess
+    /// (limited-memory measured faster there); the continuation steps always use the exact one
+    /// (Newton's method from the neighbouring gait and its multipliers: 4..8 iterations).
     #[arg(long, value_enum, default_value = "limited-memory")]
     pub hessian: HessianArg,
     /// Parallel chains in child processes (0: one per core).

@@ -152,6 +152,15 @@ pub trait NlpProblem {
         let _ = (x, new_x, obj_factor, lambda, new_lambda, values);
         Err(EvalError)
     }
+
+    /// Initial multipliers for a warm start: fills the constraint multipliers `lambda`
+    /// (`len == m`) and the bound multipliers `z_l`, `z_u` (`len == n`, all prefilled with 0)
+    /// and returns `true`, or returns `false` (the default) when there are none. Ipopt uses them
+    /// only with the option `warm_start_init_point yes`.
+    fn initial_multipliers(&self, lambda: &mut [f64], z_l: &mut [f64], z_u: &mut [f64]) -> bool {
+        let _ = (lambda, z_l, z_u);
+        false
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -651,6 +660,25 @@ impl fmt::Debug for Solution {
     }
 }
 
+/// The multipliers of an iterate (signs as in [`Solution`]), kept to warm-start a related
+/// problem of the same size ([`NlpProblem::initial_multipliers`]).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Multipliers {
+    /// Constraint multipliers (`len == m`).
+    pub lambda: Vec<f64>,
+    /// Lower-bound multipliers (`len == n`).
+    pub z_l: Vec<f64>,
+    /// Upper-bound multipliers (`len == n`).
+    pub z_u: Vec<f64>,
+}
+
+impl Solution {
+    /// A copy of the multipliers.
+    pub fn multipliers(&self) -> Multipliers {
+        Multipliers { lambda: self.lambda.clone(), z_l: self.z_l.clone(), z_u: self.z_u.clone() }
+    }
+}
+
 /// Why a solve did not return a [`Solution`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum IpoptError {
@@ -786,6 +814,7 @@ where
     let setup = Setup::new(problem, settings)?;
 
     let _lock = SOLVER_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    single_threaded_scotch();
     IN_SOLVE.with(|c| c.set(true));
     let _reset = ResetInSolve;
 
@@ -825,6 +854,11 @@ where
     let mut lambda = vec![0.0; m];
     let mut z_l = vec![0.0; n];
     let mut z_u = vec![0.0; n];
+    if ctx.problem.initial_multipliers(&mut lambda, &mut z_l, &mut z_u)
+        && lambda.iter().chain(&z_l).chain(&z_u).any(|v| !v.is_finite())
+    {
+        return Err(IpoptError::InvalidProblem("initial multipliers are not finite".into()));
+    }
 
     // SAFETY: `handle` is a live problem; all arrays have the sizes given to
     // CreateIpoptProblem; `ctx` outlives the call and is only accessed through
@@ -874,6 +908,22 @@ where
         None if status.is_success() => Ok(solution),
         None => Err(IpoptError::Status { status, iterate: Box::new(solution) }),
     }
+}
+
+/// Make MUMPS's SCOTCH ordering (`mumps_pivot_order 3`) single-threaded unless the environment
+/// says otherwise: Debian's SCOTCH 7 orders with one thread per core by default (its variable
+/// `SCOTCH_PTHREAD_NUMBER`), which made the solutions differ in the last digits from run to run
+/// (the threads' work split is not deterministic) and took the other core from the parallel
+/// chains. Single-threaded, the ordering, and so the solve, is reproducible (and faster on these
+/// small KKT systems: one gait 0.24 s against 0.25..0.29 s). Set once, before the first solve, with the solver lock held, so
+/// that no other solve (whose SCOTCH reads the environment) runs meanwhile.
+fn single_threaded_scotch() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("SCOTCH_PTHREAD_NUMBER").is_none() {
+            std::env::set_var("SCOTCH_PTHREAD_NUMBER", "1");
+        }
+    });
 }
 
 /// Process-wide lock around Ipopt calls.
