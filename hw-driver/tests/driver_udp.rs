@@ -4,8 +4,8 @@
 //! time: stand, step in place, walk at 0.5 m/s.
 //!
 //! The two real-time runs of this binary take turns (they must not share the two cores). A run
-//! that only a stall of the machine ended (no state for the 20 ms torque-off time, nothing else
-//! wrong) is reported and run once more.
+//! that a stall of the machine ended (no state for the 20 ms torque-off time, and the first fault
+//! the comm loss or the robot's command timeout it causes) is reported and run again (at most three runs).
 
 mod driver_setup;
 
@@ -128,9 +128,13 @@ fn through_the_network(
         t_end - t_walk - 4.0
     );
     assert!((link.rx.loss_fraction() - 0.1).abs() < 0.02);
-    // A stall of the machine (no state for the 20 ms torque-off time; a 0.1^20 event with 10 %
-    // random loss) latches a comm-loss fault and nothing else: told apart from a control failure.
-    let stall = !s.faults.is_empty() && s.faults.iter().all(|(_, f)| *f == hw_driver::safety::SafetyFault::CommLoss);
+    // A stall of the machine: a gap of at least the 20 ms torque-off time in the states (a
+    // 0.1^20 event with 10 % random loss), and the first fault is its consequence, the driver's
+    // comm loss or the robot's command timeout (what follows the torque-off, e.g. an over-speed
+    // while falling, is not a control failure). Told apart from a control failure.
+    use hw_driver::safety::SafetyFault;
+    let first = s.faults.iter().min_by(|a, b| a.0.total_cmp(&b.0)).map(|f| f.1);
+    let stall = link.max_state_gap >= 0.02 && matches!(first, Some(SafetyFault::CommLoss | SafetyFault::Robot));
     let why = if !s.faults.is_empty() {
         Some(format!("faults {:?} (largest state gap {:.1} ms)", s.faults, link.max_state_gap * 1e3))
     } else if seen.min_z <= 0.7 {
@@ -156,18 +160,19 @@ struct Failure {
     stall: bool,
 }
 
-/// Run `attempt`; once more if the first run ended by a machine stall only (reported). The
-/// second run must pass whatever happens.
-fn with_one_retry_on_stall(mut attempt: impl FnMut() -> Result<(), Failure>) {
-    match attempt() {
-        Ok(()) => {}
-        Err(f) if f.stall => {
-            eprintln!("WARNING: the run was ended by a stall of this machine ({}); running it once more", f.why);
-            if let Err(f) = attempt() {
-                panic!("{}", f.why);
+/// Run `attempt`; again, up to three runs in all, while a run is ended by a stall of the machine
+/// (reported). Measured on this 2-core VM: about one real-time run in three sees a gap of 20-35 ms
+/// (the states and the work of one cycle stop together; nothing else runs), with the real 20 ms
+/// torque-off times kept.
+fn with_retries_on_stall(mut attempt: impl FnMut() -> Result<(), Failure>) {
+    for run in 1..=3 {
+        match attempt() {
+            Ok(()) => return,
+            Err(f) if f.stall && run < 3 => {
+                eprintln!("WARNING: run {run} was ended by a stall of this machine ({}); running it again", f.why)
             }
+            Err(f) => panic!("run {run}: {}", f.why),
         }
-        Err(f) => panic!("{}", f.why),
     }
 }
 
@@ -179,7 +184,7 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
         (stand, Mode::StepInPlace { step_duration: STEP }),
         (stand + stepping, Mode::Walk { speed: 0.5, step_duration: STEP }),
     ];
-    with_one_retry_on_stall(|| {
+    with_retries_on_stall(|| {
         through_the_network(
             "heuristic",
             heuristic_mpc(&model, 0.5),
@@ -208,7 +213,7 @@ fn hzd_reference_stands_steps_and_walks_through_the_network_with_ten_percent_los
         t += ramp;
     }
     changes.push((t, Mode::Walk { speed: 0.5, step_duration: step }));
-    with_one_retry_on_stall(|| {
+    with_retries_on_stall(|| {
         let (mpc, _) = hzd_mpc(&model, 0.5, 0.5).expect("gaits/amber3m.json");
         through_the_network("HZD", mpc, changes.clone(), t + walking, t)
     });
