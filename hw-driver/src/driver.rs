@@ -571,6 +571,20 @@ impl RunSummary {
     pub fn max_torque(&self) -> f64 {
         self.peak_torque.iter().copied().fold(0.0, f64::max)
     }
+
+    /// One line on the planner: solves, rate, failures, solve times, SQP iterations.
+    pub fn planner_line(&self) -> String {
+        let p = &self.planner;
+        format!(
+            "{} solves ({:.1} Hz), {} failures, solve mean {:.2} ms max {:.2} ms, {:.2} SQP iterations",
+            p.solves,
+            self.mpc_rate(),
+            p.failures,
+            p.mean_solve_time * 1e3,
+            p.max_solve_time * 1e3,
+            p.mean_iterations
+        )
+    }
 }
 
 /// The driver: one loop over any robot, clock and planner. See the module doc.

@@ -61,7 +61,6 @@ pub struct HzdPdPlanner {
     touchdowns: u64,
     /// Plans built, their total and largest build time (s).
     built: (usize, f64, f64),
-    last_phase: f64,
 }
 
 impl HzdPdPlanner {
@@ -79,23 +78,12 @@ impl HzdPdPlanner {
             seq: 0,
             touchdowns: 0,
             built: (0, 0.0, 0.0),
-            last_phase: 0.0,
         }
-    }
-
-    /// The leg in stance.
-    pub fn stance(&self) -> usize {
-        self.stance
     }
 
     /// Touchdowns seen (leg swaps).
     pub fn touchdowns(&self) -> u64 {
         self.touchdowns
-    }
-
-    /// The phase at the last state.
-    pub fn phase(&self) -> f64 {
-        self.last_phase
     }
 
     /// Gait time at phase `s` (linear between samples, clamped).
@@ -156,7 +144,6 @@ impl Planner for HzdPdPlanner {
             self.touchdowns += 1;
             (s, sd, _) = self.phase_of(x);
         }
-        self.last_phase = s;
         let sd = if sd.is_finite() { sd } else { 0.0 };
         let h = self.cfg.lookahead;
         let (x0, u0) = self.desired(x, s, sd);

@@ -83,15 +83,7 @@ fn report(name: &str, o: &Outcome, stand: f64, stepping: f64, walking: f64, sett
         "{name}: ran to t = {:.2} s of {end} s, fell {:?}, stopped {:?}, wall {:.1} s",
         s.t_end, t.fell_at, s.stopped, s.wall
     );
-    eprintln!(
-        "{name}: MPC solves {} ({:.1} Hz of sim time), failures {}, mean solve {:.2} ms, max {:.2} ms, mean SQP iterations {:.2}",
-        s.planner.solves,
-        s.mpc_rate(),
-        s.planner.failures,
-        s.planner.mean_solve_time * 1e3,
-        s.planner.max_solve_time * 1e3,
-        s.planner.mean_iterations
-    );
+    eprintln!("{name}: MPC {}", s.planner_line());
     eprintln!(
         "{name}: peak torque written {:?} N m (limit 100), peak requested {:?}, saturated cycles {:?}, soft-limit joint-cycles {}, over-speed joint-cycles {}, max joint speed {:.2} rad/s, faults {:?}",
         s.peak_torque.map(|v| (v * 10.0).round() / 10.0),
@@ -154,23 +146,35 @@ fn report(name: &str, o: &Outcome, stand: f64, stepping: f64, walking: f64, sett
     (stand_drift, step_drift, speed)
 }
 
-#[test]
-fn heuristic_reference_stands_steps_and_walks_in_mujoco() {
-    let model = Model::amber3m();
-    let (stand, stepping, walking) = (10.0, 10.0, 20.0);
-    let o = run(4.0, heuristic_mpc(&model, 0.5), STEP, &[], STEP, (stand, stepping, walking));
-    let (stand_drift, step_drift, speed) = report("heuristic h=0.5", &o, stand, stepping, walking, 4.0);
+/// The check: no fall, no fault, standing and stepping in place without drifting,
+/// walking within 10 % of the command, the torque limit kept.
+fn assert_stood_stepped_and_walked(o: &Outcome, stand_drift: f64, step_drift: f64, speed: f64) {
     assert_eq!(o.truth.fell_at, None, "fell");
     assert!(o.summary.faults.is_empty(), "faults {:?}", o.summary.faults);
     assert!(stand_drift < 0.02, "stand drift {stand_drift}");
     assert!(step_drift < 0.3, "step-in-place drift {step_drift}");
     assert!((speed - SPEED).abs() <= 0.1 * SPEED, "walking speed {speed}");
     assert!(o.summary.max_torque() <= 100.0);
+}
+
+/// The x estimate (not observable; an offset from the walk start is allowed) does not drift over
+/// the error window.
+fn assert_no_x_estimate_drift(o: &Outcome) {
+    let (e0, e1) = o.truth.x_err_window.expect("window");
+    assert!((e1 - e0).abs() < 0.02, "x estimate drift {}", e1 - e0);
+}
+
+#[test]
+fn heuristic_reference_stands_steps_and_walks_in_mujoco() {
+    let model = Model::amber3m();
+    let (stand, stepping, walking) = (10.0, 10.0, 20.0);
+    let o = run(4.0, heuristic_mpc(&model, 0.5), STEP, &[], STEP, (stand, stepping, walking));
+    let (stand_drift, step_drift, speed) = report("heuristic h=0.5", &o, stand, stepping, walking, 4.0);
+    assert_stood_stepped_and_walked(&o, stand_drift, step_drift, speed);
     // Estimation while walking (20 s, 10 m): millimetres and centimetres per second.
     assert!(o.truth.err[0].rms() < 0.02 && o.truth.err[1].rms() < 0.005, "position errors");
     assert!(o.truth.err[2].rms() < 0.05 && o.truth.err[3].rms() < 0.05, "velocity errors");
-    let (e0, e1) = o.truth.x_err_window.expect("window");
-    assert!((e1 - e0).abs() < 0.02, "x estimate drift {}", e1 - e0);
+    assert_no_x_estimate_drift(&o);
 }
 
 #[test]
@@ -182,33 +186,16 @@ fn hzd_reference_stands_steps_and_walks_in_mujoco() {
     };
     let (stand, stepping, walking) = (10.0, 10.0, 20.0);
     // The walk starts with a speed ramp 0.1 -> 0.2 -> 0.3 -> 0.4 -> 0.5 m/s (1.5 s each, the
-    // library's gaits at those speeds). The start of HZD walking is the fragile part of this
-    // closed loop: plans whose eq. 14 torques on the first node reach 500-1600 N m (saturated
-    // to 100), soft-limit and over-speed engagement in the first 3 s. Measured 2026-12-13 with
-    // the mpc-runtime of 16:30: a direct switch to 0.5 m/s fell at 21.9 s (joint over-speed
-    // 6.96 rad/s, safe stop); with the gait library of 16:35, a ramp from 0.2 m/s fell at
-    // 23.0 s, from 0.1 m/s it walks.
-    let (mut sip, mut ramp) = (STEP, vec![(0.1, 1.5), (0.2, 1.5), (0.3, 1.5), (0.4, 1.5)]);
-    // Exploration knobs (unset in CI): HZD_SIP=<step-in-place s>, HZD_RAMP=<v,v,...> (1.5 s each).
-    if let Some(v) = std::env::var("HZD_SIP").ok().and_then(|v| v.parse().ok()) {
-        sip = v;
-    }
-    if let Ok(v) = std::env::var("HZD_RAMP") {
-        ramp = v.split(',').filter_map(|x| x.parse().ok()).map(|x| (x, 1.5)).collect();
-    }
+    // library's gaits at those speeds), as `amber run` does: the start of HZD walking is the
+    // fragile part of this closed loop (saturated torques on the first walking plans).
+    let (sip, ramp) = (STEP, vec![(0.1, 1.5), (0.2, 1.5), (0.3, 1.5), (0.4, 1.5)]);
     eprintln!("HZD: step in place {sip} s, then walking speed ramp {ramp:?} (speed, s) to {SPEED} m/s");
     let o = run(8.0, mpc, sip, &ramp, step, (stand, stepping, walking));
     let (stand_drift, step_drift, speed) = report("HZD h=0.5", &o, stand, stepping, walking, 8.0);
-    assert_eq!(o.truth.fell_at, None, "fell");
-    assert!(o.summary.faults.is_empty(), "faults {:?}", o.summary.faults);
-    assert!(stand_drift < 0.02, "stand drift {stand_drift}");
-    assert!(step_drift < 0.3, "step-in-place drift {step_drift}");
-    assert!((speed - SPEED).abs() <= 0.1 * SPEED, "walking speed {speed}");
-    assert!(o.summary.max_torque() <= 100.0);
+    assert_stood_stepped_and_walked(&o, stand_drift, step_drift, speed);
     // The estimate in steady walking: x is not observable (a hop at the walk start left an
     // offset, reported above); it must not drift, and the velocities must be right.
-    let (e0, e1) = o.truth.x_err_window.expect("window");
-    assert!((e1 - e0).abs() < 0.02, "x estimate drift {}", e1 - e0);
+    assert_no_x_estimate_drift(&o);
     assert!(o.truth.err[1].rms() < 0.005, "z error");
     assert!(o.truth.err[2].rms() < 0.05 && o.truth.err[3].rms() < 0.05, "velocity errors");
 }
@@ -270,8 +257,7 @@ fn heuristic_reference_walks_with_noisy_quantized_delayed_sensors() {
     assert_eq!(o.truth.fell_at, None, "fell");
     assert!(o.summary.faults.is_empty(), "faults {:?}", o.summary.faults);
     assert!((speed - SPEED).abs() <= 0.1 * SPEED, "walking speed {speed}");
-    let (e0, e1) = o.truth.x_err_window.expect("window");
-    assert!((e1 - e0).abs() < 0.02, "x estimate drift {}", e1 - e0);
+    assert_no_x_estimate_drift(&o);
     assert!(o.truth.err[2].rms() < 0.1 && o.truth.err[3].rms() < 0.1, "velocity errors");
 }
 

@@ -259,15 +259,7 @@ fn print_summary(s: &RunSummary, contact: Option<String>) {
         s.cycles,
         s.stopped.as_ref().map(|w| format!(", stopped: {w}")).unwrap_or_default()
     );
-    eprintln!(
-        "MPC: {} solves ({:.1} Hz), {} failures, solve mean {:.2} ms max {:.2} ms, {:.2} SQP iterations",
-        s.planner.solves,
-        s.mpc_rate(),
-        s.planner.failures,
-        s.planner.mean_solve_time * 1e3,
-        s.planner.max_solve_time * 1e3,
-        s.planner.mean_iterations
-    );
+    eprintln!("MPC: {}", s.planner_line());
     eprintln!(
         "torques: peak written {:?} N m, peak requested {:?} N m, saturated cycles {:?}",
         s.peak_torque.map(|v| (v * 10.0).round() / 10.0),
@@ -436,6 +428,27 @@ fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
     )
 }
 
+/// Drive the simulated robot (either clock): log, record MuJoCo's truth, write the plots and the
+/// JSON summary; returns the run's summary and the contact-and-truth text for it.
+fn drive_sim<C: Clock, P: Planner>(
+    a: &RunArgs,
+    model: &Model,
+    mut d: Driver<MujocoRobot, C, P>,
+    log: Option<LogHandle>,
+    stop: &AtomicBool,
+    pushes: &[Push],
+    contact: String,
+) -> Result<(RunSummary, Option<String>), String> {
+    if let Some(h) = log.clone() {
+        d = d.with_log(h);
+    }
+    let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
+    let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
+    sim_outputs(a, model, &truth, &s, pushes);
+    let text = format!("{contact}\n{}", sim_truth(&truth, &s));
+    Ok((s, Some(text)))
+}
+
 fn drive<R: Robot, C: Clock, P: Planner>(
     mut d: Driver<R, C, P>,
     duration: f64,
@@ -505,37 +518,20 @@ pub fn run(a: RunArgs) -> Result<(), String> {
         };
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
-        for p in &a.push {
-            robot.schedule_push(parse_push(p)?).map_err(|e| e.to_string())?;
-        }
-        let contact = Some(robot.contact_params().to_string());
         let pushes: Vec<Push> = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
-        let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
+        for p in &pushes {
+            robot.schedule_push(*p).map_err(|e| e.to_string())?;
+        }
+        let contact = robot.contact_params().to_string();
         if a.realtime {
             let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
             priority(a.rt_priority, "control thread");
-            let mut d =
-                Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
-            if let Some(h) = handle.clone() {
-                d = d.with_log(h);
-            }
-            drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
-                sim_outputs(&a, &model, &truth, &s, &pushes);
-                let truth = sim_truth(&truth, &s);
-                (s, contact.map(|c| format!("{c}\n{truth}")))
-            })
+            let d = Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
+            drive_sim(&a, &model, d, handle.clone(), stop, &pushes, contact)
         } else {
             let planner = SyncPlanner::new(mpc, 0.01);
-            let mut d =
-                Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
-            if let Some(h) = handle.clone() {
-                d = d.with_log(h);
-            }
-            drive(d, a.duration, stop, sim_extra(handle.clone(), truth.clone())).map(|(s, _)| {
-                sim_outputs(&a, &model, &truth, &s, &pushes);
-                let truth = sim_truth(&truth, &s);
-                (s, contact.map(|c| format!("{c}\n{truth}")))
-            })
+            let d = Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
+            drive_sim(&a, &model, d, handle.clone(), stop, &pushes, contact)
         }
     } else if let Some(addr) = a.robot.strip_prefix("udp://") {
         if !a.push.is_empty() {

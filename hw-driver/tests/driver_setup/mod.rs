@@ -123,7 +123,6 @@ pub struct Truth {
     pub slip: [f64; 2],
     pub big_slips: Vec<(f64, usize, f64)>,
     last_feet: Option<[[f64; 2]; 2]>,
-    last_ex: f64,
     /// x estimation error at the start and at the end of the error window.
     pub x_err_window: Option<(f64, f64)>,
 }
@@ -137,22 +136,6 @@ impl Truth {
             self.trace.push((t, q[0], q[1], q[2]));
         }
         if let Some(e) = rec.estimate {
-            if std::env::var("EST_DETAIL").is_ok() {
-                let ex = e.q[0] - q[0];
-                if (ex - self.last_ex).abs() > 2e-3 {
-                    eprintln!(
-                        "    t {t:.3} x error {:+.4} -> {ex:+.4}; stance {:?} scheduled {:?} MuJoCo contact {:?} feet z {:.4} {:.4}; kin {:?}",
-                        self.last_ex,
-                        e.stance,
-                        e.scheduled,
-                        r.foot_in_contact(),
-                        r.foot_positions()[0][1],
-                        r.foot_positions()[1][1],
-                        e.kinematic
-                    );
-                }
-                self.last_ex = ex;
-            }
             if t >= err_window.0 && t < err_window.1 {
                 let ex = e.q[0] - q[0];
                 self.x_err_window.get_or_insert((ex, ex)).1 = ex;
