@@ -36,7 +36,8 @@ pub struct HzdPdConfig {
     /// below). Default -1 mm: in MuJoCo a loaded point foot sinks into the ground by about a
     /// millimetre, and swapping the legs before the new foot carries load (measured with +3 mm)
     /// pushes off with the trailing leg: the 0.5 m/s gait then walks at 0.67 m/s; with -1 mm it
-    /// walks at 0.4995 m/s.
+    /// walks at 0.4995 m/s. The default suits the simulated robot; on the real one (rigid feet
+    /// and ground) set it from its own touchdown data.
     pub touchdown_height: f64,
     /// Time of the plan's second node (s): the plan runs on at the current phase rate.
     pub lookahead: f64,

@@ -44,8 +44,8 @@ pub struct HzdReference {
     /// paper). The swing foot's reference moves with it over the step (minimum-jerk), and the
     /// following steps are anchored at the moved foothold. Measured in MuJoCo (`amber eval
     /// push`, 0.5 s-step gait, rho 0.1): the largest push survived at 2.0 / 0.5 / 0.2 s horizons
-    /// goes from 18 / 45 / 34 N without it to 38 / 49 / 48 N with 0.15 and 36 / 48 / 52 N with
-    /// 0.3.
+    /// goes from 18 / 45 / 34 N without it to 38 / 49 / 48 N with 0.15, 41 / 50 / 53 N with 0.2
+    /// and 36 / 48 / 52 N with 0.3.
     pub foothold_speed_gain: f64,
     /// The foothold offset of the latest update (m) and the time from which it applies (the end
     /// of the phase under way).

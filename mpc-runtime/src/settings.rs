@@ -214,7 +214,8 @@ impl Default for ConstraintSettings {
 /// (the scale of S_LQR follows them); with this project's weights, measured in MuJoCo (`amber
 /// eval push`, 0.5 s-step gait at 0.5 m/s), rho = 0.1 survives the largest pushes at the 0.5 s
 /// and 0.2 s horizons (45 N and 34 N), rho = 1 survives 40 N at 0.5 s but falls without a push
-/// at 0.2 s, and rho = 10 survives 9 N at 0.5 s and falls at 0.2 s.
+/// at 0.2 s, and rho = 10 survives 9 N at 0.5 s and falls at 0.2 s (all without the HZD
+/// reference's foothold feedback, which later raised rho = 0.1 to 50 N and 53 N).
 pub const HZD_RHO: f64 = 0.1;
 
 /// Terminal weight rho of eq. 18 with the heuristic reference (the paper's).
