@@ -370,10 +370,7 @@ fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, St
     let qd0: [f64; NQ] = core::array::from_fn(|i| start.x[NQ + i]);
     let mut robot = {
         let _g = LOAD.lock().unwrap_or_else(|p| p.into_inner());
-        let mcfg = match &a.mjcf {
-            Some(p) => MujocoConfig::with_model_path(p),
-            None => MujocoConfig::default(),
-        };
+        let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
         MujocoRobot::new(mcfg).map_err(|e| e.to_string())?
     };
     robot.reset(&q0, &qd0).map_err(|e| e.to_string())?;
@@ -532,11 +529,7 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
         a.fall_tilt
     );
     let contact = {
-        let r = MujocoRobot::new(match &a.mjcf {
-            Some(p) => MujocoConfig::with_model_path(p),
-            None => MujocoConfig::default(),
-        })
-        .map_err(|e| e.to_string())?;
+        let r = MujocoRobot::new(MujocoConfig::for_mjcf(a.mjcf.as_deref())).map_err(|e| e.to_string())?;
         r.contact_params().to_string()
     };
     eprintln!("{contact}");

@@ -186,10 +186,7 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(d) => Some(Duration::from_secs_f64(d)),
         None => None,
     };
-    let cfg = match &a.mjcf {
-        Some(p) => MujocoConfig::with_model_path(p),
-        None => MujocoConfig::default(),
-    };
+    let cfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
     let q0 = standing_pose(a.stand_height, a.half_step)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;

@@ -512,10 +512,7 @@ pub fn run(a: RunArgs) -> Result<(), String> {
     };
     priority(a.rt_priority - 10, "MPC thread");
     let result = if a.robot == "sim" {
-        let mcfg = match &a.mjcf {
-            Some(p) => MujocoConfig::with_model_path(p),
-            None => MujocoConfig::default(),
-        };
+        let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
         let pushes: Vec<Push> = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;

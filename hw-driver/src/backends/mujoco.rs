@@ -141,6 +141,12 @@ impl MujocoConfig {
         MujocoConfig { model_path: path.into(), ..Self::default() }
     }
 
+    /// Default configuration for `path` if given, else for the shipped `models/amber3m.xml` (a
+    /// command line's `--mjcf`).
+    pub fn for_mjcf(path: Option<&std::path::Path>) -> Self {
+        path.map(Self::with_model_path).unwrap_or_default()
+    }
+
     /// Check every number.
     pub fn validate(&self) -> Result<(), MujocoError> {
         let bad = |what: &str, v: f64| MujocoError::InvalidConfig(format!("{what} = {v}"));
