@@ -246,6 +246,18 @@ fn a_truncated_log_is_reported_and_read_as_far_as_it_goes() {
         *b ^= i as u8;
     }
     let _ = inspect(&junk);
+    // Corruptions at other strides and phases (the file's bytes vary from run to run with the
+    // interleaving of the two writer threads, so one pattern alone would test a random file).
+    for stride in [7usize, 11, 13, 29, 101, 997] {
+        for phase in 0..8u8 {
+            let mut junk = bytes.clone();
+            for (i, b) in junk.iter_mut().enumerate().skip(200 + phase as usize * 37).step_by(stride) {
+                *b ^= (i as u8).wrapping_add(phase) | 1;
+            }
+            let info = inspect(&junk);
+            assert!(info.messages <= full.messages + 1000, "{info}");
+        }
+    }
     let _ = inspect(b"not an mcap file at all");
     std::fs::remove_file(&path).ok();
 }

@@ -135,7 +135,7 @@ fn from_summary(bytes: &[u8], s: &mcap::Summary) -> Option<LogInfo> {
         .map(|c| channel_info(c, stats.channel_message_counts.get(&c.id).copied().unwrap_or(0)))
         .collect();
     channels.sort_by_key(|c| c.id);
-    if let Some(spans) = spans_from_indexes(bytes, s) {
+    if let Some(spans) = guarded(|| spans_from_indexes(bytes, s)).ok().flatten() {
         for c in &mut channels {
             c.span_ns = spans.get(&c.id).copied();
         }
@@ -174,22 +174,33 @@ fn scan(bytes: &[u8], why: String) -> LogInfo {
     };
     let mut by_id: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
     let (mut start, mut end) = (u64::MAX, 0u64);
-    for m in stream {
-        match m {
-            Ok(m) => {
-                info.messages += 1;
-                start = start.min(m.log_time);
-                end = end.max(m.log_time);
-                let c = by_id.entry(m.channel.id).or_insert_with(|| channel_info(&m.channel, 0));
-                c.messages += 1;
-                widen(&mut c.span_ns, m.log_time);
-            }
-            Err(e) => {
-                let prev = info.problem.take().unwrap_or_default();
-                info.problem = Some(format!("{prev}; the data section is damaged or truncated ({e})"));
-                break;
+    let mut damage: Option<String> = None;
+    // The mcap crate (0.26) can panic on a corrupted record length (an unchecked subtraction
+    // in its chunk reader); what was read before it stays counted.
+    let read = guarded(|| {
+        for m in stream {
+            match m {
+                Ok(m) => {
+                    info.messages += 1;
+                    start = start.min(m.log_time);
+                    end = end.max(m.log_time);
+                    let c = by_id.entry(m.channel.id).or_insert_with(|| channel_info(&m.channel, 0));
+                    c.messages += 1;
+                    widen(&mut c.span_ns, m.log_time);
+                }
+                Err(e) => {
+                    damage = Some(e.to_string());
+                    break;
+                }
             }
         }
+    });
+    if let Err(panic) = read {
+        damage = Some(format!("the MCAP reader failed on a corrupted record: {panic}"));
+    }
+    if let Some(e) = damage {
+        let prev = info.problem.take().unwrap_or_default();
+        info.problem = Some(format!("{prev}; the data section is damaged or truncated ({e})"));
     }
     if info.messages > 0 {
         info.start_ns = start;
@@ -200,9 +211,24 @@ fn scan(bytes: &[u8], why: String) -> LogInfo {
     info
 }
 
+/// Runs `f`, turning a panic inside the mcap crate into an error message (see `scan`).
+fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
+        payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into())
+    })
+}
+
 /// Inspect a log held in memory.
 pub fn inspect(bytes: &[u8]) -> LogInfo {
-    match mcap::Summary::read(bytes) {
+    let summary = match guarded(|| mcap::Summary::read(bytes)) {
+        Ok(read) => read.map_err(|e| e.to_string()),
+        Err(panic) => Err(format!("the MCAP reader failed: {panic}")),
+    };
+    match summary {
         Ok(Some(s)) => match from_summary(bytes, &s) {
             Some(info) => info,
             None => scan(bytes, "the summary has no statistics record".into()),
