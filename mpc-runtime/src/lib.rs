@@ -14,6 +14,7 @@ pub mod problem;
 pub mod reference;
 pub mod schedule;
 pub mod settings;
+pub mod parallel;
 pub mod sqp;
 pub mod stats;
 pub mod terminal;

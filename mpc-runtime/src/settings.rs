@@ -119,8 +119,13 @@ pub struct SqpSettings {
     pub armijo: f64,
     /// Constraint violation below which only the cost decides (filter).
     pub violation_tolerance: f64,
-    /// Threads for the linearization and the line search (long horizons only).
+    /// Threads for the linearization, the Riccati recursion's pipeline and the line search
+    /// (the caller included; horizons of fewer than 8 stages use one).
     pub threads: usize,
+    /// How long, s, an idle worker thread spins for the next job before it sleeps (a wake-up
+    /// from sleep costs tens of microseconds; the spin bridges the serial parts of an SQP
+    /// iteration).
+    pub worker_spin: f64,
 }
 
 impl Default for SqpSettings {
@@ -135,6 +140,7 @@ impl Default for SqpSettings {
             armijo: 1e-4,
             violation_tolerance: 1e-6,
             threads: std::thread::available_parallelism().map(|n| n.get().min(2)).unwrap_or(1),
+            worker_spin: 300e-6,
         }
     }
 }

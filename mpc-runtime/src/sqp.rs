@@ -6,50 +6,90 @@
 //! once the iterate is feasible, when it satisfies Armijo's condition on the cost. Nothing here
 //! knows about robots: the problem comes through [`ShootingProblem`].
 
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::error::MpcError;
+use crate::parallel::{Parts, Team, TeamSettings, MAX_PARTS};
 use crate::problem::{NodeValue, ShootingProblem};
-use crate::qp::{solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpSolution, RiccatiSolver};
+use crate::qp::{solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver};
 use crate::settings::{QpSolverKind, SqpSettings};
 use crate::stats::{SolveStats, Termination};
 
-/// Run `f(first_index, chunk)` over `items` split into `threads` contiguous chunks, the first on
-/// the calling thread and the others on scoped threads (no work is shared between chunks). Below
-/// [`PARALLEL_MIN`] items everything runs on the calling thread: a thread costs more than it saves.
-fn for_each_chunk<T: Send, F: Fn(usize, &mut [T]) + Sync>(items: &mut [T], threads: usize, f: F) {
-    let n = items.len();
-    if threads <= 1 || n < PARALLEL_MIN {
-        f(0, items);
-        return;
-    }
-    let per = n.div_ceil(threads);
-    std::thread::scope(|s| {
-        let mut rest = items;
-        let mut k0 = 0;
-        let mut first: Option<(usize, &mut [T])> = None;
-        while !rest.is_empty() {
-            let take = per.min(rest.len());
-            let (chunk, tail) = rest.split_at_mut(take);
-            if first.is_none() {
-                first = Some((k0, chunk));
-            } else {
-                let f = &f;
-                s.spawn(move || f(k0, chunk));
-            }
-            k0 += take;
-            rest = tail;
-        }
-        if let Some((k, c)) = first {
-            f(k, c);
-        }
-    });
+/// Horizons shorter than this run on the calling thread alone (a part of the horizon per
+/// thread must be worth a hand-over of a few microseconds).
+pub const PARALLEL_MIN: usize = 8;
+
+/// How the horizon is cut into one contiguous part per thread, and the measurements that
+/// balance it. Thread `i` linearizes stages `bounds[i]..bounds[i + 1]` and then runs the Riccati
+/// backward recursion over the same stages once thread `i + 1` has run it over its own (the last
+/// thread starts from the terminal cost): each thread's stages stay in its own core's cache,
+/// and the recursion of the later parts is hidden behind the linearization of the earlier ones.
+/// The line search evaluates the same parts. The cut changes no arithmetic (each stage and each
+/// Riccati step is computed the same way whichever thread does it), only the timing.
+#[derive(Clone, Debug)]
+struct Partition {
+    threads: usize,
+    bounds: [usize; MAX_PARTS + 1],
+    /// Running estimate of (Riccati backward step) / (stage linearization), per stage.
+    riccati_ratio: f64,
 }
 
-/// Horizons shorter than this are linearized on one thread.
-pub const PARALLEL_MIN: usize = 40;
+impl Partition {
+    fn new(n: usize, threads: usize) -> Self {
+        let threads = if n < PARALLEL_MIN { 1 } else { threads.clamp(1, MAX_PARTS) };
+        let mut p = Partition { threads, bounds: [0; MAX_PARTS + 1], riccati_ratio: 0.25 };
+        p.recut(n);
+        p
+    }
+
+    fn bounds(&self) -> &[usize] {
+        &self.bounds[..=self.threads]
+    }
+
+    /// Cut so that every thread finishes its linearization just when the thread after it has
+    /// finished its part of the recursion: with per-stage costs l (linearize) and r (Riccati),
+    /// part sizes grow by the factor (1 + r / l) from the last part to the first.
+    fn recut(&mut self, n: usize) {
+        let t = self.threads;
+        let g = 1.0 + self.riccati_ratio;
+        let weights: Vec<f64> = (0..t).map(|i| g.powi((t - 1 - i) as i32)).collect();
+        let total: f64 = weights.iter().sum();
+        let mut acc = 0.0;
+        self.bounds[0] = 0;
+        for i in 0..t {
+            acc += weights[i];
+            self.bounds[i + 1] = if i + 1 == t { n } else { ((acc / total) * n as f64).round() as usize };
+        }
+    }
+
+    /// Update the cost ratio from one iteration's measured times (seconds summed over threads).
+    fn observe(&mut self, n: usize, linearize: f64, riccati: f64) {
+        if self.threads > 1 && linearize > 0.0 && riccati > 0.0 {
+            let r = (riccati / linearize).clamp(0.01, 2.0);
+            self.riccati_ratio += 0.2 * (r - self.riccati_ratio);
+            self.recut(n);
+        }
+    }
+}
+
+/// A line-search trial point: `x + alpha dx`, `u + alpha du`, written into the trial buffers.
+struct TrialStep<'a, const NX: usize, const NU: usize> {
+    sol: &'a QpSolution<NX, NU>,
+    alpha: f64,
+    trial_x: &'a mut [SVector<f64, NX>],
+    trial_u: &'a mut [SVector<f64, NU>],
+}
+
+/// Per-thread results of a linearization round.
+#[derive(Clone, Copy, Debug, Default)]
+struct RoundReport {
+    linearize: f64,
+    riccati: f64,
+}
 
 /// The SQP solver and its trajectories (kept between solves for warm starts).
 pub struct SqpSolver<const NX: usize, const NU: usize> {
@@ -71,6 +111,8 @@ pub struct SqpSolver<const NX: usize, const NU: usize> {
     pub gains: Vec<SMatrix<f64, NU, NX>>,
     /// The iterations of the last solve.
     pub log: Vec<IterationLog>,
+    team: Team,
+    partition: Partition,
 }
 
 /// One SQP iteration, for diagnostics.
@@ -103,8 +145,6 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// A solver for horizon `n` (allocates every buffer once).
     pub fn new(n: usize, settings: SqpSettings, qp_solver: QpSolverKind) -> Self {
         SqpSolver {
-            settings,
-            qp_solver,
             xs: vec![SVector::zeros(); n + 1],
             us: vec![SVector::zeros(); n],
             qp: OcpQp::zeros(n),
@@ -115,6 +155,27 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             values: vec![NodeValue::default(); n],
             gains: vec![SMatrix::zeros(); n],
             log: Vec::with_capacity(64),
+            team: Team::new(TeamSettings { threads: 1, ..TeamSettings::default() }),
+            partition: Partition::new(n, 1),
+            settings,
+            qp_solver,
+        }
+        .with_threads()
+    }
+
+    /// (Re)start the worker team when `settings.threads` asks for another size.
+    fn with_threads(mut self) -> Self {
+        self.ensure_team();
+        self
+    }
+
+    fn ensure_team(&mut self) {
+        let n = self.horizon();
+        let wanted = Partition::new(n, self.settings.threads).threads;
+        if self.team.threads() != wanted {
+            let spin = Duration::from_secs_f64(self.settings.worker_spin.max(0.0));
+            self.team = Team::new(TeamSettings { threads: wanted, spin });
+            self.partition = Partition::new(n, wanted);
         }
     }
 
@@ -123,25 +184,59 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         self.us.len()
     }
 
+    /// Cost and violation of the trajectory `xs + alpha dx`, `us + alpha du` (a [`TrialStep`]
+    /// given: the trial point is also written into its buffers) or of `xs`, `us` themselves,
+    /// stage by stage in the partition's parts.
     fn evaluate<P: ShootingProblem<NX, NU>>(
+        team: &Team,
+        bounds: &[usize],
         problem: &P,
         x0: &SVector<f64, NX>,
-        xs: &[SVector<f64, NX>],
-        us: &[SVector<f64, NU>],
+        (xs, us): (&[SVector<f64, NX>], &[SVector<f64, NU>]),
+        step: Option<TrialStep<'_, NX, NU>>,
         values: &mut [NodeValue],
-        threads: usize,
     ) -> Merit {
-        // Per node: (value, L1 defect, inf-norm defect), computed in parallel chunks.
-        for_each_chunk(values, threads, |k0, chunk| {
-            for (i, v) in chunk.iter_mut().enumerate() {
-                let k = k0 + i;
-                let (succ, val) = problem.evaluate_stage(k, &xs[k], &us[k]);
-                let defect = succ - xs[k + 1];
-                *v = val;
-                v.defect_l1 = defect.lp_norm(1);
-                v.defect_max = defect.amax();
-            }
-        });
+        let n = us.len();
+        let dir = step.as_ref().map(|s| (s.sol, s.alpha));
+        // The point along the step, computed identically wherever it is needed (the defect of
+        // the last stage of a part reads the first state of the next part).
+        let at_x = |k: usize| match dir {
+            Some((sol, a)) => xs[k] + sol.dx[k] * a,
+            None => xs[k],
+        };
+        let at_u = |k: usize| match dir {
+            Some((sol, a)) => us[k] + sol.du[k] * a,
+            None => us[k],
+        };
+        let last = bounds.len() - 2;
+        // Trial states 0..=N: the last part also owns x_N.
+        let mut xb = [0usize; MAX_PARTS + 1];
+        xb[..bounds.len()].copy_from_slice(bounds);
+        xb[last + 1] = n + 1;
+        let trial = step.map(|s| (Parts::new(s.trial_x, &xb[..bounds.len()]), Parts::new(s.trial_u, bounds)));
+        {
+            let value_parts = Parts::new(values, bounds);
+            team.run(|i| {
+                let (k0, vals) = value_parts.take(i);
+                let mut out = trial.as_ref().map(|(px, pu)| (px.take(i).1, pu.take(i).1));
+                for (j, v) in vals.iter_mut().enumerate() {
+                    let k = k0 + j;
+                    let (x, u) = (at_x(k), at_u(k));
+                    let (succ, val) = problem.evaluate_stage(k, &x, &u);
+                    let defect = succ - at_x(k + 1);
+                    *v = val;
+                    v.defect_l1 = defect.lp_norm(1);
+                    v.defect_max = defect.amax();
+                    if let Some((tx, tu)) = out.as_mut() {
+                        tx[j] = x;
+                        tu[j] = u;
+                    }
+                }
+                if let (true, Some((tx, _))) = (i == last, out.as_mut()) {
+                    tx[vals.len()] = at_x(n);
+                }
+            });
+        }
         let mut m = Merit { cost: 0.0, violation: 0.0, max_defect: 0.0, max_equality: 0.0 };
         m.violation += (x0 - xs[0]).lp_norm(1);
         m.max_defect = (x0 - xs[0]).amax();
@@ -151,8 +246,79 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             m.max_defect = m.max_defect.max(v.defect_max);
             m.max_equality = m.max_equality.max(v.eq_violation);
         }
-        m.cost += problem.terminal_cost(&xs[us.len()]);
+        m.cost += problem.terminal_cost(&at_x(n));
         m
+    }
+
+    /// One linearization round: every thread linearizes its part of the stages and, with the
+    /// Riccati solver, runs the backward recursion over it after the next part's (the chain of
+    /// [`Partition`]). Returns the per-thread times and the wall time at which the caller's own
+    /// linearization ended.
+    fn linearize_round<P: ShootingProblem<NX, NU>>(
+        &mut self,
+        problem: &P,
+        chain_riccati: bool,
+    ) -> (Result<(), QpError>, [RoundReport; MAX_PARTS], f64) {
+        let n = self.horizon();
+        let bounds = self.partition.bounds();
+        let last = bounds.len() - 2;
+        let (xs, us) = (&self.xs, &self.us);
+        let OcpQp { stages, Q_N, q_N, .. } = &mut self.qp;
+        let stage_parts = Parts::new(stages, bounds);
+        let terminal = Mutex::new((Q_N, q_N));
+        let riccati = Mutex::new(&mut self.riccati);
+        let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
+        let failed = AtomicBool::new(false);
+        let first_error: Mutex<Option<QpError>> = Mutex::new(None);
+        let reports: [Mutex<RoundReport>; MAX_PARTS] = core::array::from_fn(|_| Mutex::new(RoundReport::default()));
+        let start = Instant::now();
+        let caller_linearized = Mutex::new(0.0);
+        self.team.run(|i| {
+            let t = Instant::now();
+            let (k0, part) = stage_parts.take(i);
+            for (j, st) in part.iter_mut().enumerate() {
+                let k = k0 + j;
+                problem.linearize_stage(k, &xs[k], &us[k], st);
+                st.b -= xs[k + 1];
+            }
+            let mut term = None;
+            if i == last {
+                let mut guard = terminal.lock().expect("terminal");
+                let (qn, pn) = &mut *guard;
+                problem.linearize_terminal(&xs[n], qn, pn);
+                term = Some((**qn, **pn));
+            }
+            let lin = t.elapsed().as_secs_f64();
+            if i == 0 {
+                *caller_linearized.lock().expect("time") = start.elapsed().as_secs_f64();
+            }
+            let mut ric = 0.0;
+            if chain_riccati {
+                // Wait for the part after this one (the last part starts at once).
+                while i < last && !done[i + 1].load(Ordering::Acquire) {
+                    std::hint::spin_loop();
+                }
+                if !failed.load(Ordering::Acquire) {
+                    let t = Instant::now();
+                    let r =
+                        riccati.lock().expect("riccati").backward_segment(k0, part, term.as_ref().map(|(a, b)| (a, b)));
+                    ric = t.elapsed().as_secs_f64();
+                    if let Err(e) = r {
+                        failed.store(true, Ordering::Release);
+                        first_error.lock().expect("error").get_or_insert(e);
+                    }
+                }
+                done[i].store(true, Ordering::Release);
+            }
+            *reports[i].lock().expect("report") = RoundReport { linearize: lin, riccati: ric };
+        });
+        let reports = reports.map(|r| r.into_inner().expect("report"));
+        let result = match first_error.into_inner().expect("error") {
+            Some(e) => Err(e),
+            None => Ok(()),
+        };
+        let caller = caller_linearized.into_inner().expect("time");
+        (result, reports, caller)
     }
 
     /// Solve from the measured initial state `x0`, starting at the current trajectories (warm
@@ -167,36 +333,38 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         if problem.horizon() != n {
             return Err(MpcError::HorizonMismatch { problem: problem.horizon(), solver: n });
         }
+        self.ensure_team();
         let mut stats = SolveStats::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
-        let threads = self.settings.threads;
-        let mut merit = Self::evaluate(problem, x0, &self.xs, &self.us, &mut self.values, threads);
+        let mut merit = Self::evaluate(
+            &self.team,
+            self.partition.bounds(),
+            problem,
+            x0,
+            (&self.xs, &self.us),
+            None,
+            &mut self.values,
+        );
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
         for it in 0..iterations {
-            // 1. Linearize: dynamics, cost model, equalities.
+            // 1. Linearize (dynamics, cost model, equalities) and, with the Riccati solver, run
+            //    its backward recursion part by part behind the linearization.
             let t = Instant::now();
-            let mut grad_dot_step_parts = 0.0;
-            {
-                let (xs, us) = (&self.xs, &self.us);
-                let threads = self.settings.threads;
-                for_each_chunk(&mut self.qp.stages, threads, |k0, chunk| {
-                    for (i, st) in chunk.iter_mut().enumerate() {
-                        let k = k0 + i;
-                        problem.linearize_stage(k, &xs[k], &us[k], st);
-                        st.b -= xs[k + 1];
-                    }
-                });
-            }
-            problem.linearize_terminal(&self.xs[n], &mut self.qp.Q_N, &mut self.qp.q_N);
+            let riccati = self.qp_solver == QpSolverKind::Riccati;
+            let (backward, reports, caller_linearized) = self.linearize_round(problem, riccati);
             self.qp.dx0 = x0 - self.xs[0];
-            stats.linearization_time += t.elapsed().as_secs_f64();
+            let round = t.elapsed().as_secs_f64();
+            stats.linearization_time += caller_linearized;
+            let (lin_sum, ric_sum) = reports.iter().fold((0.0, 0.0), |a, r| (a.0 + r.linearize, a.1 + r.riccati));
+            self.partition.observe(n, lin_sum, ric_sum);
 
-            // 2. The QP.
+            // 2. The QP (the rest of the Riccati recursion, or Clarabel).
             let t = Instant::now();
             match self.qp_solver {
                 QpSolverKind::Riccati => {
-                    self.riccati.solve(&self.qp, &mut self.sol).map_err(MpcError::Qp)?;
+                    backward.map_err(MpcError::Qp)?;
+                    self.riccati.forward(&self.qp, &mut self.sol).map_err(MpcError::Qp)?;
                     self.gains.copy_from_slice(self.riccati.feedback_gains());
                 }
                 QpSolverKind::Clarabel => {
@@ -207,10 +375,11 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                     self.gains.iter_mut().for_each(|g| g.fill(0.0));
                 }
             }
-            stats.qp_time += t.elapsed().as_secs_f64();
+            stats.qp_time += (round - caller_linearized) + t.elapsed().as_secs_f64();
 
             // 3. Line search (filter on cost and violation; Armijo once feasible).
             let t = Instant::now();
+            let mut grad_dot_step_parts = 0.0;
             for k in 0..n {
                 let st = &self.qp.stages[k];
                 grad_dot_step_parts += st.q.dot(&self.sol.dx[k]) + st.r.dot(&self.sol.du[k]);
@@ -220,13 +389,15 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             let mut alpha = 1.0;
             let mut accepted = None;
             while alpha >= s.min_step {
-                for k in 0..=n {
-                    self.trial_x[k] = self.xs[k] + self.sol.dx[k] * alpha;
-                }
-                for k in 0..n {
-                    self.trial_u[k] = self.us[k] + self.sol.du[k] * alpha;
-                }
-                let trial = Self::evaluate(problem, x0, &self.trial_x, &self.trial_u, &mut self.values, threads);
+                let trial = Self::evaluate(
+                    &self.team,
+                    self.partition.bounds(),
+                    problem,
+                    x0,
+                    (&self.xs, &self.us),
+                    Some(TrialStep { sol: &self.sol, alpha, trial_x: &mut self.trial_x, trial_u: &mut self.trial_u }),
+                    &mut self.values,
+                );
                 let ok = if trial.violation < s.violation_tolerance && merit.violation < s.violation_tolerance {
                     trial.cost <= merit.cost + s.armijo * alpha * grad_dot_step_parts.min(0.0)
                 } else {

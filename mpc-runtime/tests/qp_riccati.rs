@@ -243,3 +243,41 @@ fn small_dimensions_work_too() {
     let (dp, dl, dn) = sol.rel_diff(&r.sol);
     assert!(dp < 1e-8 && dl < 1e-8 && dn < 1e-8, "{dp:e} {dl:e} {dn:e}");
 }
+
+#[test]
+fn backward_segments_reproduce_the_one_pass_solve_exactly() {
+    let n = 134;
+    let qp = random_qp::<NX, NU>(n, 5, 77);
+    let (whole, sol) = riccati(&qp);
+    for cuts in [vec![67usize], vec![1, 100], vec![40, 41, 90], vec![133]] {
+        let mut seg = AmberRiccati::new(n);
+        let mut bounds = vec![0];
+        bounds.extend(&cuts);
+        bounds.push(n);
+        for w in bounds.windows(2).rev() {
+            let terminal = (w[1] == n).then_some((&qp.Q_N, &qp.q_N));
+            seg.backward_segment(w[0], &qp.stages[w[0]..w[1]], terminal).expect("segment");
+        }
+        let mut sol2 = QpSolution::zeros(n);
+        seg.forward(&qp, &mut sol2).expect("forward");
+        // The same arithmetic in the same order: bit for bit.
+        assert_eq!(sol2.dx, sol.dx, "cuts {cuts:?}");
+        assert_eq!(sol2.du, sol.du);
+        assert_eq!(sol2.lambda, sol.lambda);
+        assert_eq!(sol2.nu, sol.nu);
+        assert_eq!(seg.feedback_gains(), whole.feedback_gains());
+    }
+    // A segment that does not end at N needs no terminal cost; the one that does needs it.
+    let mut seg = AmberRiccati::new(n);
+    assert!(matches!(
+        seg.backward_segment(0, &qp.stages[..10], Some((&qp.Q_N, &qp.q_N))),
+        Err(QpError::DimensionMismatch { .. })
+    ));
+    assert!(matches!(seg.backward_segment(100, &qp.stages[100..], None), Err(QpError::DimensionMismatch { .. })));
+    assert!(matches!(seg.backward_segment(100, &qp.stages[..40], None), Err(QpError::DimensionMismatch { .. })));
+    // Bad data are located in the segment.
+    let mut bad = qp.clone();
+    bad.stages[120].A[(3, 4)] = f64::NAN;
+    let e = seg.backward_segment(100, &bad.stages[100..], Some((&bad.Q_N, &bad.q_N))).unwrap_err();
+    assert!(matches!(e, QpError::NonFinite { stage: 120, .. }), "{e:?}");
+}

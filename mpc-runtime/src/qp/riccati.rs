@@ -191,6 +191,89 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
         }
         res
     }
+
+    /// The backward pass over one segment of the horizon, stages `lo..lo + stages.len()`, so
+    /// that two threads can each run the recursion over stages they hold in cache: the last
+    /// segment comes first and takes the terminal cost `(Q_N, q_N)`; every other segment starts
+    /// from the cost-to-go `P_hi, p_hi` that the segment after it left in the workspace. The
+    /// segments of a horizon, run last to first, do exactly the arithmetic of
+    /// [`solve`](Self::solve)'s backward pass; [`forward`](Self::forward) then completes the
+    /// solve.
+    ///
+    /// Errors as for `solve` ([`QpError::NonFinite`] is located within the segment);
+    /// [`QpError::DimensionMismatch`] if the segment does not fit the horizon, or if `terminal`
+    /// is given for a segment that does not end at `N` (or missing for the one that does).
+    #[allow(non_snake_case)]
+    pub fn backward_segment(
+        &mut self,
+        lo: usize,
+        stages: &[Stage<NX, NU>],
+        terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
+    ) -> Result<(), QpError> {
+        let hi = lo + stages.len();
+        if hi > self.n || (hi == self.n) != terminal.is_some() {
+            return Err(QpError::DimensionMismatch {
+                what: "segment end (N when terminal)",
+                expected: self.n,
+                found: hi,
+            });
+        }
+        for (i, st) in stages.iter().enumerate() {
+            if st.eq.n_eq > NU {
+                return Err(QpError::TooManyEqualities { stage: lo + i, n_eq: st.eq.n_eq, nu: NU });
+            }
+        }
+        let res = match self.simd {
+            // SAFETY: as in `solve`.
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => unsafe { backward_avx512(self, lo, stages, terminal) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2Fma => unsafe { backward_avx2(self, lo, stages, terminal) },
+            _ => backward_impl::<Baseline, NX, NU>(self, lo, stages, terminal),
+        };
+        if res.is_err() {
+            for (i, st) in stages.iter().enumerate() {
+                if let Some(field) = st.non_finite_field() {
+                    return Err(QpError::NonFinite { stage: lo + i, field });
+                }
+            }
+            if let Some((qn, pn)) = terminal {
+                if !(qn.iter().all(|v| v.is_finite()) && pn.iter().all(|v| v.is_finite())) {
+                    return Err(QpError::NonFinite { stage: self.n, field: QpField::Cost });
+                }
+            }
+        }
+        res
+    }
+
+    /// The forward pass after the backward segments have covered the whole horizon: rolls out
+    /// `dx`, `du`, the costates and the equality multipliers from `qp.dx0` into `sol`.
+    pub fn forward(&self, qp: &OcpQp<NX, NU>, sol: &mut QpSolution<NX, NU>) -> Result<(), QpError> {
+        let n = self.n;
+        for (what, found) in [
+            ("QP horizon", qp.stages.len()),
+            ("solution horizon (du)", sol.du.len()),
+            ("solution horizon (nu)", sol.nu.len()),
+            ("solution length (dx) - 1", sol.dx.len().wrapping_sub(1)),
+            ("solution length (lambda) - 1", sol.lambda.len().wrapping_sub(1)),
+        ] {
+            if found != n {
+                return Err(QpError::DimensionMismatch { what, expected: n, found });
+            }
+        }
+        let res = match self.simd {
+            // SAFETY: as in `solve`.
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx512 => unsafe { forward_avx512(self, qp, sol) },
+            #[cfg(target_arch = "x86_64")]
+            SimdLevel::Avx2Fma => unsafe { forward_avx2(self, qp, sol) },
+            _ => forward_impl::<Baseline, NX, NU>(self, qp, sol),
+        };
+        if res.is_err() {
+            qp.check_finite()?;
+        }
+        res
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -230,22 +313,76 @@ struct StageOut<'a, const NX: usize, const NU: usize> {
     k_nu: &'a mut [f64; NU],
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn backward_avx512<const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
+) -> Result<(), QpError> {
+    backward_impl::<Avx512, NX, NU>(ws, lo, stages, terminal)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_avx2<const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
+) -> Result<(), QpError> {
+    backward_impl::<Avx2, NX, NU>(ws, lo, stages, terminal)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+unsafe fn forward_avx512<const NX: usize, const NU: usize>(
+    ws: &RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    forward_impl::<Avx512, NX, NU>(ws, qp, sol)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn forward_avx2<const NX: usize, const NU: usize>(
+    ws: &RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    forward_impl::<Avx2, NX, NU>(ws, qp, sol)
+}
+
 #[inline(always)]
-#[allow(non_snake_case)]
 fn solve_impl<F: Isa, const NX: usize, const NU: usize>(
     ws: &mut RiccatiSolver<NX, NU>,
     qp: &OcpQp<NX, NU>,
     sol: &mut QpSolution<NX, NU>,
 ) -> Result<(), QpError> {
-    let n = ws.n;
-    // Terminal cost-to-go.
-    let mut pn = qp.Q_N.data.0;
-    symmetrize(&mut pn);
-    ws.P[n].data.0 = pn;
-    ws.p[n] = qp.q_N;
+    backward_impl::<F, NX, NU>(ws, 0, &qp.stages, Some((&qp.Q_N, &qp.q_N)))?;
+    forward_impl::<F, NX, NU>(ws, qp, sol)
+}
 
-    // Backward pass.
-    for k in (0..n).rev() {
+/// Backward recursion over stages `lo..lo + stages.len()` (the terminal cost-to-go first, when
+/// given; see [`RiccatiSolver::backward_segment`]).
+#[inline(always)]
+#[allow(non_snake_case)]
+fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
+    ws: &mut RiccatiSolver<NX, NU>,
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
+) -> Result<(), QpError> {
+    let hi = lo + stages.len();
+    if let Some((q_n, p_n)) = terminal {
+        let mut pn = q_n.data.0;
+        symmetrize(&mut pn);
+        ws.P[hi].data.0 = pn;
+        ws.p[hi] = *p_n;
+    }
+    for k in (lo..hi).rev() {
         let (p_head, p_tail) = ws.P.split_at_mut(k + 1);
         let (v_head, v_tail) = ws.p.split_at_mut(k + 1);
         let out = StageOut {
@@ -256,14 +393,24 @@ fn solve_impl<F: Isa, const NX: usize, const NU: usize>(
             K_nu_t: &mut ws.K_nu_t[k].data.0,
             k_nu: &mut ws.k_nu[k].data.0[0],
         };
-        backward_stage::<F, NX, NU>(&qp.stages[k], &p_tail[0].data.0, &v_tail[0].data.0[0], out).map_err(
+        backward_stage::<F, NX, NU>(&stages[k - lo], &p_tail[0].data.0, &v_tail[0].data.0[0], out).map_err(
             |e| match e {
                 StageFail::NotPd => QpError::NotPositiveDefinite { stage: k },
                 StageFail::RankDeficient => QpError::RankDeficientEqualities { stage: k },
             },
         )?;
     }
+    Ok(())
+}
 
+/// Forward rollout of the policy from `qp.dx0` (after the backward pass).
+#[inline(always)]
+fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
+    ws: &RiccatiSolver<NX, NU>,
+    qp: &OcpQp<NX, NU>,
+    sol: &mut QpSolution<NX, NU>,
+) -> Result<(), QpError> {
+    let n = ws.n;
     // Forward pass.
     let mut x = qp.dx0.data.0[0];
     let mut bad = 0.0;
