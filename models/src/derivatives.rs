@@ -9,8 +9,9 @@
 //! same `(x, u)`; both start from the dual forward kinematics and the mass matrix of `q`. That
 //! shared work is a [`NodeData`] (Pinocchio's `Data`, for one node), computed once by
 //! [`NodeData::new`] and passed to [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`];
-//! [`linearize_node`] does all three. [`linearize_mpc_dynamics`] and [`node_kinematics`] are the
-//! stand-alone forms (each computes its own `NodeData`).
+//! [`linearize_node`] does all three, and [`linearize_node_into`] (the MPC's hot path) the same
+//! into caller-provided storage, with no large value moved. [`linearize_mpc_dynamics`] and
+//! [`node_kinematics`] are the stand-alone forms (each computes its own `NodeData`).
 
 use nalgebra::{SMatrix, SVector};
 
@@ -85,8 +86,15 @@ pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Dy
     linearize_mpc_dynamics_with(model, &NodeData::new(model, x), x, u)
 }
 
+impl DynamicsLinearization {
+    /// All zero (storage for the `_into` functions, which overwrite every entry).
+    pub fn zeros() -> Self {
+        DynamicsLinearization { f: SVector::zeros(), a: SMatrix::zeros(), b: SMatrix::zeros() }
+    }
+}
+
 /// Linearize the MPC dynamics (eq. 16) given the node's [`NodeData`] (at the configuration of
-/// `x`). The hot path of the MPC: one call per shooting node and SQP iteration; allocation-free.
+/// `x`); allocation-free. The MPC's hot path is [`linearize_node_into`].
 pub fn linearize_mpc_dynamics_with(
     model: &Model,
     data: &NodeData,
@@ -94,15 +102,36 @@ pub fn linearize_mpc_dynamics_with(
     u: &[f64; NU],
 ) -> DynamicsLinearization {
     debug_assert!(data.is_at(x), "NodeData computed at another configuration");
+    let mut out = DynamicsLinearization::zeros();
     let xd = seed_state(x);
     let (_, qd) = split_state(&xd);
+    dynamics_into(model, &data.kin, &data.kin_re, &data.mass_matrix, &qd, x, u, &mut out);
+    out
+}
+
+/// Eq. 16's linearization from the pieces of a [`NodeData`] (`kin`, its values `kin_re`, the mass
+/// matrix `d`) and the seeded velocities `qd`; every entry of `out` is written.
+#[allow(clippy::too_many_arguments)]
+fn dynamics_into(
+    model: &Model,
+    kin: &Kinematics<Dual<NS>>,
+    kin_re: &Kinematics<f64>,
+    d: &[[f64; NQ]; NQ],
+    qd: &[Dual<NS>; NQ],
+    x: &[f64; NX],
+    u: &[f64; NU],
+    out: &mut DynamicsLinearization,
+) {
     let (qdd_j, lambda) = split_input(u);
     let qdd_jd: [Dual<NS>; NJ] = core::array::from_fn(|i| Dual::constant(qdd_j[i]));
     let lambdad: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(lambda[i]));
-    let (comp, r) = dynamics::base_rows(model, &data.kin, &qd, &qdd_jd, &lambdad);
+    let (comp, r) = dynamics::base_rows(model, kin, qd, &qdd_jd, &lambdad);
     let qdd_b = comp.solve(&[-r[0], -r[1], -r[2]]);
 
-    let mut out = DynamicsLinearization { f: SVector::zeros(), a: SMatrix::zeros(), b: SMatrix::zeros() };
+    // Only the base rows of A and B are dense; the rest is the kinematic identity of eq. 16.
+    // (Filled as slices: nalgebra's `fill` walks a generic strided iterator, many times slower.)
+    out.a.as_mut_slice().fill(0.0);
+    out.b.as_mut_slice().fill(0.0);
     for i in 0..NQ {
         out.f[i] = x[NQ + i];
         out.a[(i, NQ + i)] = 1.0;
@@ -118,9 +147,7 @@ pub fn linearize_mpc_dynamics_with(
         out.b[(NQ + NB + j, j)] = 1.0;
     }
     // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-    let kin_re = &data.kin_re;
     let comp_re = Composite::of(model, kin_re);
-    let d = &data.mass_matrix;
     for c in 0..NU {
         let rhs = if c < NJ {
             [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
@@ -138,7 +165,6 @@ pub fn linearize_mpc_dynamics_with(
             out.b[(NQ + k, c)] = y[k];
         }
     }
-    out
 }
 
 /// Everything a shooting node of the MPC needs beyond eq. 16, with Jacobians w.r.t. (x, u):
@@ -167,9 +193,27 @@ pub struct NodeKinematics {
     pub dacc_du: SMatrix<f64, 4, NU>,
 }
 
+impl NodeKinematics {
+    /// All zero (storage for the `_into` functions, which overwrite every entry).
+    pub fn zeros() -> Self {
+        NodeKinematics {
+            tau: [0.0; NJ],
+            dtau_dx: SMatrix::zeros(),
+            dtau_du: SMatrix::zeros(),
+            foot_pos: [[0.0; 2]; NFEET],
+            foot_vel: [[0.0; 2]; NFEET],
+            foot_acc: [[0.0; 2]; NFEET],
+            dpos_dx: SMatrix::zeros(),
+            dvel_dx: SMatrix::zeros(),
+            dacc_dx: SMatrix::zeros(),
+            dacc_du: SMatrix::zeros(),
+        }
+    }
+}
+
 /// Torques and foot kinematics with exact Jacobians. Stand-alone form of
 /// [`node_kinematics_with`] (it recomputes the [`NodeData`] that the linearization used; the MPC
-/// shares one through [`linearize_node`]).
+/// shares one through [`linearize_node_into`]).
 pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
     node_kinematics_with(model, &NodeData::new(model, x), x, u, lin)
 }
@@ -187,31 +231,35 @@ pub fn node_kinematics_with(
     lin: &DynamicsLinearization,
 ) -> NodeKinematics {
     debug_assert!(data.is_at(x), "NodeData computed at another configuration");
+    let mut out = NodeKinematics::zeros();
     let xd = seed_state(x);
     let (_, qd) = split_state(&xd);
+    node_kinematics_into(model, &data.kin, &data.mass_matrix, &qd, u, lin, &mut out);
+    out
+}
+
+/// [`node_kinematics_with`] from the pieces of a [`NodeData`] (`kin`, the mass matrix `d`) and the
+/// seeded velocities `qd`; every entry of `out` is written.
+fn node_kinematics_into(
+    model: &Model,
+    kin: &Kinematics<Dual<NS>>,
+    d: &[[f64; NQ]; NQ],
+    qd: &[Dual<NS>; NQ],
+    u: &[f64; NU],
+    lin: &DynamicsLinearization,
+    out: &mut NodeKinematics,
+) {
     let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
     let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
-    let kin = &data.kin;
-    // The link velocities serve both the inverse dynamics and the feet.
-    let vel = forward_velocities(model, kin, &qd);
-    let id = dynamics::rnea_with_velocities(model, kin, &vel, &qd, &qdd, true);
+    // The link velocities and true accelerations serve both the inverse dynamics and the feet;
+    // gravity enters the inverse dynamics as the same upward acceleration of every link.
+    let vel = forward_velocities(model, kin, qd);
+    let acc = forward_accelerations(model, kin, &vel, qd, &qdd, [Dual::constant(0.0); 3]);
+    let acc_g = acc.map(|a| [a[0], a[1], a[2] + model.gravity]);
+    let id = dynamics::rnea_with_accelerations(model, kin, &vel, &acc_g, &qdd);
     let jc = kinematics::contact_jacobian(model, kin);
-    let acc = forward_accelerations(model, kin, &vel, &qd, &qdd, [Dual::constant(0.0); 3]);
-    let d = &data.mass_matrix;
     let jc_re: [[f64; NQ]; 4] = jc.map(|row| row.map(|v| v.re));
 
-    let mut out = NodeKinematics {
-        tau: [0.0; NJ],
-        dtau_dx: SMatrix::zeros(),
-        dtau_du: SMatrix::zeros(),
-        foot_pos: [[0.0; 2]; NFEET],
-        foot_vel: [[0.0; 2]; NFEET],
-        foot_acc: [[0.0; 2]; NFEET],
-        dpos_dx: SMatrix::zeros(),
-        dvel_dx: SMatrix::zeros(),
-        dacc_dx: SMatrix::zeros(),
-        dacc_du: SMatrix::zeros(),
-    };
     let explicit = |v: &Dual<NS>| -> SMatrix<f64, 1, NX> {
         let mut row = SMatrix::<f64, 1, NX>::zeros();
         for (dir, &col) in SEEDED_STATES.iter().enumerate() {
@@ -262,16 +310,34 @@ pub fn node_kinematics_with(
             out.dacc_du.set_row(row, &du);
         }
     }
-    out
 }
 
 /// Eq. 16's linearization and the node kinematics at `(x, u)`, sharing one [`NodeData`]: the
-/// whole per-node linearization of the MPC.
+/// whole per-node linearization of the MPC. By value; see [`linearize_node_into`].
 pub fn linearize_node(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> (DynamicsLinearization, NodeKinematics) {
-    let data = NodeData::new(model, x);
-    let lin = linearize_mpc_dynamics_with(model, &data, x, u);
-    let kin = node_kinematics_with(model, &data, x, u, &lin);
+    let (mut lin, mut kin) = (DynamicsLinearization::zeros(), NodeKinematics::zeros());
+    linearize_node_into(model, x, u, &mut lin, &mut kin);
     (lin, kin)
+}
+
+/// [`linearize_node`] into caller-provided storage (every entry is overwritten): the MPC's hot
+/// path, one call per shooting node and SQP iteration; allocation-free. The shared work of a
+/// [`NodeData`] (dual forward kinematics, values, mass matrix) stays on this function's stack and
+/// is computed exactly as [`NodeData::new`] does.
+pub fn linearize_node_into(
+    model: &Model,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    lin: &mut DynamicsLinearization,
+    nk: &mut NodeKinematics,
+) {
+    let xd = seed_state(x);
+    let (q, qd) = split_state(&xd);
+    let kin = forward_kinematics(model, &q);
+    let kin_re = kin.map(|v| v.re);
+    let d = crba(model, &kin_re);
+    dynamics_into(model, &kin, &kin_re, &d, &qd, x, u, lin);
+    node_kinematics_into(model, &kin, &d, &qd, u, lin, nk);
 }
 
 /// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.

@@ -5,7 +5,7 @@ use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward
 use crate::linalg;
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 use crate::real::Real;
-use crate::spatial::{cross_force, dot, Force, Inertia};
+use crate::spatial::{cross_force, dot, Force, Inertia, Motion};
 
 /// Spatial inertias of every link about the base point.
 #[inline(always)]
@@ -44,6 +44,20 @@ pub fn rnea_with_velocities<T: Real>(
 ) -> [T; NQ] {
     let g = if with_gravity { model.gravity } else { 0.0 };
     let acc = forward_accelerations(model, kin, vel, qd, qdd, [T::zero(), T::zero(), T::cst(g)]);
+    rnea_with_accelerations(model, kin, vel, &acc, qdd)
+}
+
+/// The backward pass of RNEA given the link accelerations `acc` (from
+/// [`forward_accelerations`] at `(qd, qdd)`, gravity folded in as a root acceleration
+/// `(0, 0, g)` when wanted: it adds to every link's acceleration alike), for callers that need the
+/// accelerations themselves too.
+pub fn rnea_with_accelerations<T: Real>(
+    model: &Model,
+    kin: &Kinematics<T>,
+    vel: &Velocities<T>,
+    acc: &[Motion<T>; NLINKS],
+    qdd: &[T; NQ],
+) -> [T; NQ] {
     let inertia = link_inertias(model, kin);
     // Forward: link forces f_i = I_i a_i + v_i x* I_i v_i.
     let mut f: [Force<T>; NLINKS] = core::array::from_fn(|i| {

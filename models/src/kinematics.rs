@@ -176,11 +176,21 @@ pub fn foot_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>, f: usize) -> [
     j
 }
 
-/// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1).
+/// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1) (each foot's rows as
+/// [`foot_jacobian`], written in place).
 pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; 4] {
-    let j0 = foot_jacobian(model, kin, 0);
-    let j1 = foot_jacobian(model, kin, 1);
-    [j0[0], j0[1], j1[0], j1[1]]
+    let mut j = [[T::zero(); NQ]; 4];
+    for (f, foot) in model.feet.iter().enumerate() {
+        let r = kin.feet[f];
+        for k in 0..NQ {
+            if supports(k, foot.link) {
+                let pv = spatial::point_velocity(&kin.s[k], &r);
+                j[2 * f][k] = pv[0];
+                j[2 * f + 1][k] = pv[1];
+            }
+        }
+    }
+    j
 }
 
 /// Foot velocity of foot `f` (world).

@@ -9,9 +9,9 @@
 use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
-use models::derivatives::{impact_jacobian, linearize_node, DynamicsLinearization, NodeKinematics};
+use models::derivatives::{impact_jacobian, linearize_node_into, DynamicsLinearization, NodeKinematics};
 use models::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
-use models::{dynamics, Model, NJ, NQ, NU, NX};
+use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
 
 use crate::qp::{Stage, StageEqualities};
 use crate::reference::NodeReference;
@@ -67,11 +67,24 @@ pub struct NodeJacobians {
 
 impl NodeJacobians {
     /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (one dual forward
-    /// kinematics and one mass matrix for both, see [`linearize_node`]).
+    /// kinematics and one mass matrix for both, see [`linearize_node_into`]).
     pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let (lin, kin) = linearize_node(model, x, u);
-        NodeJacobians { lin, kin }
+        let mut jac = NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() };
+        jac.compute_into(model, x, u);
+        jac
     }
+
+    /// [`compute`](Self::compute) into existing storage (every entry is overwritten).
+    #[inline]
+    pub fn compute_into(&mut self, model: &Model, x: &[f64; NX], u: &[f64; NU]) {
+        linearize_node_into(model, x, u, &mut self.lin, &mut self.kin);
+    }
+}
+
+/// A vector's entries as an array, by reference (no copy).
+#[inline(always)]
+fn as_array<const N: usize>(v: &SVector<f64, N>) -> &[f64; N] {
+    &v.data.0[0]
 }
 
 /// The per-node pre-computation shared by all terms.
@@ -140,13 +153,21 @@ impl<'a> Node<'a> {
         contact: Contact,
         reference: &'a NodeReference,
     ) -> Self {
-        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
-        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
-        // One forward kinematics and one velocity pass for eq. 14 and the feet.
+        let (q, qd) = dynamics::split_state(x);
+        let (qdd_j, lambda) = dynamics::split_input(u);
+        // One forward kinematics, one velocity and one acceleration pass for eq. 14 and the feet
+        // (as dynamics::joint_torques_with, which would redo the accelerations with gravity).
         let kin = forward_kinematics(model, &q);
         let vel = forward_velocities(model, &kin, &qd);
-        let (tau, qdd) = dynamics::joint_torques_with(model, &kin, &vel, &qd, u);
+        let qdd_b = dynamics::base_acceleration(model, &kin, &qd, &qdd_j, &lambda);
+        let mut qdd = [0.0; NQ];
+        qdd[..NB].copy_from_slice(&qdd_b);
+        qdd[NB..].copy_from_slice(&qdd_j);
         let acc = forward_accelerations(model, &kin, &vel, &qd, &qdd, [0.0; 3]);
+        // Gravity enters the inverse dynamics as the same upward acceleration of every link.
+        let acc_g = acc.map(|a| [a[0], a[1], a[2] + model.gravity]);
+        let id = dynamics::rnea_with_accelerations(model, &kin, &vel, &acc_g, &qdd);
+        let tau = dynamics::torques_from_inverse_dynamics(&id, &kinematics::contact_jacobian(model, &kin), &lambda);
         let mut xdot = [0.0; NX];
         xdot[..NQ].copy_from_slice(&qd);
         xdot[NQ..].copy_from_slice(&qdd);
@@ -167,46 +188,249 @@ impl<'a> Node<'a> {
     }
 }
 
-/// The quadratic model of a stage's cost, accumulated by the terms.
-pub struct StageQuadratic<'s> {
-    /// Q (state Hessian).
-    pub q_xx: &'s mut SMatrix<f64, NX, NX>,
-    /// S (input-state cross Hessian).
-    pub q_ux: &'s mut SMatrix<f64, NU, NX>,
-    /// R (input Hessian).
-    pub q_uu: &'s mut SMatrix<f64, NU, NU>,
-    /// State gradient.
-    pub g_x: &'s mut SVector<f64, NX>,
-    /// Input gradient.
-    pub g_u: &'s mut SVector<f64, NU>,
+/// Capacity of the block of state-only Gauss-Newton rows of a [`StageQuadratic`] (the feet's
+/// position and velocity rows of eq. 17 need 8). More rows are fine: a full block is reduced early.
+const X_ROWS: usize = 8;
+/// Capacity of the block of state-and-input rows (feet accelerations and torque limits: 8).
+const XU_ROWS: usize = 8;
+/// Capacity of the block of input-only rows (the friction cones' half-planes: 4).
+const U_ROWS: usize = 4;
+/// Rows with a state part: the state-only block, then the state parts of the state-input rows.
+const ROWS_WITH_X: usize = X_ROWS + XU_ROWS;
+/// Rows with an input part: the input parts of the state-input rows, then the input-only block.
+const ROWS_WITH_U: usize = XU_ROWS + U_ROWS;
+
+/// `sum_m a_m b_m` with four independent partial sums, so that the compiler vectorizes it (a plain
+/// sequential sum cannot be reordered). `M` is a multiple of 4.
+#[inline(always)]
+fn dot<const M: usize>(a: &[f64; M], b: &[f64; M]) -> f64 {
+    const { assert!(M.is_multiple_of(4)) };
+    let mut s = [0.0; 4];
+    for m in (0..M).step_by(4) {
+        for l in 0..4 {
+            s[l] += a[m + l] * b[m + l];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
-impl StageQuadratic<'_> {
-    /// Add `w/2 (r + jx dx + ju du)^2`'s Gauss-Newton model: Hessian `w j j^T`, gradient `w r j`.
-    #[inline]
-    pub fn add_residual(&mut self, w: f64, r: f64, jx: &SVector<f64, NX>, ju: Option<&SVector<f64, NU>>) {
-        self.add_curvature(w, jx, ju);
-        self.add_gradient(w * r, jx, ju);
-    }
+/// The quadratic model of a stage's cost, accumulated by the terms and scaled by `scale` (the
+/// interval length: the running cost is integrated over the interval).
+///
+/// Terms add Gauss-Newton rows `c j j^T` (Hessian) and `g j` (gradient) for a row `j = (j_x, j_u)`
+/// of a residual's or a constraint's Jacobian, and diagonal entries. The gradients are added at
+/// once; the rows are stacked into three small column-major blocks by what they depend on (state
+/// only, state and input, input only) and the Hessian blocks are formed once per node by
+/// [`finish`](Self::finish), `Q = J_x^T W J_x`, `S = J_u^T W J_x` (state-input rows only),
+/// `R = J_u^T W J_u`, on one triangle of Q and R and mirrored: no per-row rank-one update of the
+/// whole Hessian.
+pub struct StageQuadratic<'s> {
+    q_xx: &'s mut SMatrix<f64, NX, NX>,
+    q_ux: &'s mut SMatrix<f64, NU, NX>,
+    q_uu: &'s mut SMatrix<f64, NU, NU>,
+    g_x: &'s mut SVector<f64, NX>,
+    g_u: &'s mut SVector<f64, NU>,
+    /// Scale of everything added (the interval length for a running cost).
+    scale: f64,
+    /// `jx[c][m]`: d r_m / d x_c of the rows with a state part (state-only rows at `0..X_ROWS`,
+    /// state-input rows at `X_ROWS..`); unused rows are zero.
+    jx: [[f64; ROWS_WITH_X]; NX],
+    /// Curvature weights of those rows.
+    wx: [f64; ROWS_WITH_X],
+    /// `ju[i][m]`: d r_m / d u_i of the rows with an input part (state-input rows at
+    /// `0..XU_ROWS`, input-only rows at `XU_ROWS..`); unused rows are zero.
+    ju: [[f64; ROWS_WITH_U]; NU],
+    /// Curvature weights of those rows.
+    wu: [f64; ROWS_WITH_U],
+    /// Rows used in each block.
+    n_x: usize,
+    n_xu: usize,
+    n_u: usize,
+    /// Diagonal Hessian entries.
+    diag_x: [f64; NX],
+    diag_u: [f64; NU],
+    /// Whether the Hessian blocks hold an early reduction already (to add to, not overwrite).
+    reduced: bool,
+}
 
-    /// Add `c j j^T` to the Hessian.
-    #[inline]
-    pub fn add_curvature(&mut self, c: f64, jx: &SVector<f64, NX>, ju: Option<&SVector<f64, NU>>) {
-        let cx = jx * c;
-        self.q_xx.ger(1.0, &cx, jx, 1.0);
-        if let Some(ju) = ju {
-            let cu = ju * c;
-            self.q_ux.ger(1.0, &cu, jx, 1.0);
-            self.q_uu.ger(1.0, &cu, ju, 1.0);
+impl<'s> StageQuadratic<'s> {
+    /// An empty model writing into the given Hessian blocks and gradients, every contribution
+    /// multiplied by `scale`. The gradients are zeroed now; Q, S and R are overwritten by
+    /// [`finish`](Self::finish) (which must be called).
+    pub fn new(
+        scale: f64,
+        q_xx: &'s mut SMatrix<f64, NX, NX>,
+        q_ux: &'s mut SMatrix<f64, NU, NX>,
+        q_uu: &'s mut SMatrix<f64, NU, NU>,
+        g_x: &'s mut SVector<f64, NX>,
+        g_u: &'s mut SVector<f64, NU>,
+    ) -> Self {
+        g_x.as_mut_slice().fill(0.0);
+        g_u.as_mut_slice().fill(0.0);
+        StageQuadratic {
+            q_xx,
+            q_ux,
+            q_uu,
+            g_x,
+            g_u,
+            scale,
+            jx: [[0.0; ROWS_WITH_X]; NX],
+            wx: [0.0; ROWS_WITH_X],
+            ju: [[0.0; ROWS_WITH_U]; NU],
+            wu: [0.0; ROWS_WITH_U],
+            n_x: 0,
+            n_xu: 0,
+            n_u: 0,
+            diag_x: [0.0; NX],
+            diag_u: [0.0; NU],
+            reduced: false,
         }
     }
 
-    /// Add `g j` to the gradient.
+    /// Add `w/2 (r + jx dx + ju du)^2`'s Gauss-Newton model: Hessian `w j j^T`, gradient `w r j`.
     #[inline]
-    pub fn add_gradient(&mut self, g: f64, jx: &SVector<f64, NX>, ju: Option<&SVector<f64, NU>>) {
-        self.g_x.axpy(g, jx, 1.0);
+    pub fn add_residual(&mut self, w: f64, r: f64, jx: Option<&SVector<f64, NX>>, ju: Option<&SVector<f64, NU>>) {
+        self.add_row(w, w * r, jx, ju);
+    }
+
+    /// Add the row `j = (jx, ju)` (a missing part is zero): Hessian `c j j^T`, gradient `g j`.
+    pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&SVector<f64, NX>>, ju: Option<&SVector<f64, NU>>) {
+        match (jx, ju) {
+            (Some(jx), Some(ju)) => {
+                if self.n_xu == XU_ROWS {
+                    self.flush();
+                }
+                let (mx, mu) = (X_ROWS + self.n_xu, self.n_xu);
+                self.n_xu += 1;
+                self.set_x_row(mx, c, jx);
+                self.set_u_row(mu, c, ju);
+            }
+            (Some(jx), None) => {
+                if self.n_x == X_ROWS {
+                    self.flush();
+                }
+                let m = self.n_x;
+                self.n_x += 1;
+                self.set_x_row(m, c, jx);
+            }
+            (None, Some(ju)) => {
+                if self.n_u == U_ROWS {
+                    self.flush();
+                }
+                let m = XU_ROWS + self.n_u;
+                self.n_u += 1;
+                self.set_u_row(m, c, ju);
+            }
+            (None, None) => return,
+        }
+        let gs = g * self.scale;
+        if let Some(jx) = jx {
+            self.g_x.axpy(gs, jx, 1.0);
+        }
         if let Some(ju) = ju {
-            self.g_u.axpy(g, ju, 1.0);
+            self.g_u.axpy(gs, ju, 1.0);
+        }
+    }
+
+    /// Add a term of x_i alone: Hessian entry `(i, i)` += `c`, gradient entry `i` += `g`.
+    #[inline]
+    pub fn add_state_diagonal(&mut self, i: usize, c: f64, g: f64) {
+        self.diag_x[i] += c;
+        self.g_x[i] += self.scale * g;
+    }
+
+    /// Add a term of u_i alone: Hessian entry `(i, i)` += `c`, gradient entry `i` += `g`.
+    #[inline]
+    pub fn add_input_diagonal(&mut self, i: usize, c: f64, g: f64) {
+        self.diag_u[i] += c;
+        self.g_u[i] += self.scale * g;
+    }
+
+    #[inline(always)]
+    fn set_x_row(&mut self, m: usize, c: f64, jx: &SVector<f64, NX>) {
+        self.wx[m] = c;
+        for (col, v) in self.jx.iter_mut().zip(jx.iter()) {
+            col[m] = *v;
+        }
+    }
+
+    #[inline(always)]
+    fn set_u_row(&mut self, m: usize, c: f64, ju: &SVector<f64, NU>) {
+        self.wu[m] = c;
+        for (col, v) in self.ju.iter_mut().zip(ju.iter()) {
+            col[m] = *v;
+        }
+    }
+
+    /// Reduce full row blocks early and start them afresh (only when a problem has more rows
+    /// than the blocks hold).
+    #[cold]
+    fn flush(&mut self) {
+        self.reduce();
+        self.jx = [[0.0; ROWS_WITH_X]; NX];
+        self.wx = [0.0; ROWS_WITH_X];
+        self.ju = [[0.0; ROWS_WITH_U]; NU];
+        self.wu = [0.0; ROWS_WITH_U];
+        (self.n_x, self.n_xu, self.n_u) = (0, 0, 0);
+    }
+
+    /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
+    /// `J^T W J` on the lower triangles of Q and R, mirrored.
+    fn reduce(&mut self) {
+        let add = self.reduced;
+        self.reduced = true;
+        let s = self.scale;
+        let wx: [f64; ROWS_WITH_X] = core::array::from_fn(|m| s * self.wx[m]);
+        let wu: [f64; ROWS_WITH_U] = core::array::from_fn(|m| s * self.wu[m]);
+        let put = |target: &mut f64, v: f64| {
+            if add {
+                *target += v;
+            } else {
+                *target = v;
+            }
+        };
+        // Q (state-only and state-input rows); the diagonal terms join here.
+        for c in 0..NX {
+            let wj: [f64; ROWS_WITH_X] = core::array::from_fn(|m| wx[m] * self.jx[c][m]);
+            for r in c..NX {
+                put(&mut self.q_xx[(r, c)], dot(&wj, &self.jx[r]));
+            }
+            self.q_xx[(c, c)] += s * self.diag_x[c];
+            self.diag_x[c] = 0.0;
+        }
+        // S (state-input rows only: the state-only and input-only rows have no cross term).
+        for c in 0..NX {
+            let wj: [f64; XU_ROWS] = core::array::from_fn(|m| wu[m] * self.jx[c][X_ROWS + m]);
+            for i in 0..NU {
+                let ju: &[f64; XU_ROWS] = self.ju[i][..XU_ROWS].try_into().expect("block size");
+                put(&mut self.q_ux[(i, c)], dot(&wj, ju));
+            }
+        }
+        // R (state-input and input-only rows).
+        for c in 0..NU {
+            let wj: [f64; ROWS_WITH_U] = core::array::from_fn(|m| wu[m] * self.ju[c][m]);
+            for r in c..NU {
+                put(&mut self.q_uu[(r, c)], dot(&wj, &self.ju[r]));
+            }
+            self.q_uu[(c, c)] += s * self.diag_u[c];
+            self.diag_u[c] = 0.0;
+        }
+        mirror_lower(self.q_xx);
+        mirror_lower(self.q_uu);
+    }
+
+    /// Form the Hessian blocks: call once, after the last term.
+    pub fn finish(mut self) {
+        self.reduce();
+    }
+}
+
+/// Copy the lower triangle of a square matrix to its upper triangle.
+#[inline]
+fn mirror_lower<const N: usize>(m: &mut SMatrix<f64, N, N>) {
+    for c in 1..N {
+        for r in 0..c {
+            m[(r, c)] = m[(c, r)];
         }
     }
 }
@@ -292,7 +516,8 @@ pub fn discretize(
     (ad, bd)
 }
 
-/// [`discretize`] into existing matrices (every entry is overwritten).
+/// [`discretize`] into existing matrices (every entry is overwritten). Only the acceleration rows
+/// of `a` and `b` are read (the velocity rows of eq. 16 are the identity by construction).
 pub fn discretize_into(
     a: &SMatrix<f64, NX, NX>,
     b: &SMatrix<f64, NX, NU>,
@@ -301,19 +526,21 @@ pub fn discretize_into(
     bd: &mut SMatrix<f64, NX, NU>,
 ) {
     const NQ: usize = NX / 2;
-    ad.fill(0.0);
-    for r in 0..NQ {
-        for c in 0..NX {
-            let acc = a[(NQ + r, c)];
-            ad[(NQ + r, c)] = dt * acc;
-            ad[(r, c)] = dt * dt * acc;
+    let dt2 = dt * dt;
+    // Column by column over the column-major storage; `eye` is the identity's entry.
+    let eye = |r: usize, c: usize| if r == c { 1.0 } else { 0.0 };
+    for (c, (src, dst)) in a.as_slice().chunks_exact(NX).zip(ad.as_mut_slice().chunks_exact_mut(NX)).enumerate() {
+        let (pos, vel) = dst.split_at_mut(NQ);
+        for (r, (&acc, (p, v))) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())).enumerate() {
+            *p = dt2 * acc + eye(r, c) + dt * eye(NQ + r, c);
+            *v = dt * acc + eye(NQ + r, c);
         }
-        ad[(r, r)] += 1.0;
-        ad[(r, NQ + r)] += dt;
-        ad[(NQ + r, NQ + r)] += 1.0;
-        for c in 0..NU {
-            bd[(NQ + r, c)] = dt * b[(NQ + r, c)];
-            bd[(r, c)] = dt * dt * b[(NQ + r, c)];
+    }
+    for (src, dst) in b.as_slice().chunks_exact(NX).zip(bd.as_mut_slice().chunks_exact_mut(NX)) {
+        let (pos, vel) = dst.split_at_mut(NQ);
+        for (&acc, (p, v)) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())) {
+            *p = dt2 * acc;
+            *v = dt * acc;
         }
     }
 }
@@ -357,13 +584,13 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         stage: &mut Stage<NX, NU>,
     ) -> NodeValue {
         let setup = &self.nodes[k];
-        let xa: [f64; NX] = core::array::from_fn(|i| x[i]);
-        let ua: [f64; NU] = core::array::from_fn(|i| u[i]);
-        let jac = NodeJacobians::compute(&self.model, &xa, &ua);
-        let node = Node::linearized(&jac, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
+        let (xa, ua) = (as_array(x), as_array(u));
+        let mut jac = NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() };
+        jac.compute_into(&self.model, xa, ua);
+        let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
         discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
-        let mut succ = discrete_successor(&xa, &node.xdot, dt);
+        let mut succ = discrete_successor(xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.
             let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
@@ -381,42 +608,26 @@ impl ShootingProblem<NX, NU> for BipedOcp {
             }
         }
         stage.b = SVector::from_column_slice(&succ);
-        stage.Q.fill(0.0);
-        stage.S.fill(0.0);
-        stage.R.fill(0.0);
-        stage.q.fill(0.0);
-        stage.r.fill(0.0);
-        let mut quad = StageQuadratic {
-            q_xx: &mut stage.Q,
-            q_ux: &mut stage.S,
-            q_uu: &mut stage.R,
-            g_x: &mut stage.q,
-            g_u: &mut stage.r,
-        };
+        // The running cost is integrated over the interval: its quadratic model is scaled by dt.
+        let mut quad = StageQuadratic::new(dt, &mut stage.Q, &mut stage.S, &mut stage.R, &mut stage.q, &mut stage.r);
         let cost = self.node_cost(&node, Some(&mut quad));
+        quad.finish();
         stage.eq.clear();
         let mut viol = 0.0;
         for e in &self.equalities {
             viol += e.apply(&node, Some(&mut stage.eq));
         }
-        // The running cost is integrated over the interval: scale its quadratic model by dt too.
-        stage.Q *= dt;
-        stage.S *= dt;
-        stage.R *= dt;
-        stage.q *= dt;
-        stage.r *= dt;
         NodeValue { cost: cost * dt, eq_violation: viol, ..Default::default() }
     }
 
     fn evaluate_stage(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> (SVector<f64, NX>, NodeValue) {
         let setup = &self.nodes[k];
-        let xa: [f64; NX] = core::array::from_fn(|i| x[i]);
-        let ua: [f64; NU] = core::array::from_fn(|i| u[i]);
-        let node = Node::evaluated(&self.model, k, setup.t, &xa, &ua, setup.contact, &setup.reference);
+        let (xa, ua) = (as_array(x), as_array(u));
+        let node = Node::evaluated(&self.model, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let cost = self.node_cost(&node, None);
         let viol: f64 = self.equalities.iter().map(|e| e.apply(&node, None)).sum();
         let dt = self.interval(k);
-        let mut succ = discrete_successor(&xa, &node.xdot, dt);
+        let mut succ = discrete_successor(xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
             let v: [f64; NQ] = core::array::from_fn(|i| succ[NQ + i]);
@@ -457,6 +668,94 @@ impl ShootingProblem<NX, NU> for BipedOcp {
                 let e = x - SVector::<f64, NX>::from_column_slice(&r.x);
                 0.5 * e.dot(&(t.weight * e))
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator of test numbers in [-1, 1).
+    fn numbers(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// The stacked rows give the Hessian and gradient of rank-one updates, also when the blocks
+    /// overflow (early reductions), with the scale applied to everything.
+    #[test]
+    fn stacked_rows_give_the_rank_one_model() {
+        let mut rnd = numbers(7);
+        let scale = 0.015;
+        for rows in [0usize, 3, 8, 30] {
+            let (mut q, mut s, mut r) =
+                (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
+            let (mut gx, mut gu) = (SVector::<f64, NX>::from_element(9.0), SVector::<f64, NU>::from_element(9.0));
+            let (mut q0, mut s0, mut r0) =
+                (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
+            let (mut gx0, mut gu0) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
+            let mut quad = StageQuadratic::new(scale, &mut q, &mut s, &mut r, &mut gx, &mut gu);
+            for i in 0..rows {
+                let jx = SVector::<f64, NX>::from_fn(|_, _| rnd());
+                let ju = SVector::<f64, NU>::from_fn(|_, _| rnd());
+                let (c, g) = (rnd().abs() * 10.0, rnd());
+                let (with_x, with_u) = [(true, false), (true, true), (false, true)][i % 3];
+                quad.add_row(c, g, with_x.then_some(&jx), with_u.then_some(&ju));
+                if with_x {
+                    q0.ger(c, &jx, &jx, 1.0);
+                    gx0.axpy(g, &jx, 1.0);
+                }
+                if with_x && with_u {
+                    s0.ger(c, &ju, &jx, 1.0);
+                }
+                if with_u {
+                    r0.ger(c, &ju, &ju, 1.0);
+                    gu0.axpy(g, &ju, 1.0);
+                }
+            }
+            quad.add_state_diagonal(3, 2.0, 0.5);
+            quad.add_input_diagonal(6, 4.0, -0.5);
+            quad.finish();
+            q0[(3, 3)] += 2.0;
+            gx0[3] += 0.5;
+            r0[(6, 6)] += 4.0;
+            gu0[6] -= 0.5;
+            let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| (a - scale * b).abs() < 1e-13);
+            assert!(close(q.as_slice(), q0.as_slice()), "Q, {rows} rows");
+            assert!(close(s.as_slice(), s0.as_slice()), "S, {rows} rows");
+            assert!(close(r.as_slice(), r0.as_slice()), "R, {rows} rows");
+            assert!(close(gx.as_slice(), gx0.as_slice()) && close(gu.as_slice(), gu0.as_slice()), "gradient");
+            assert_eq!(q, q.transpose());
+            assert_eq!(r, r.transpose());
+        }
+    }
+
+    /// `discretize` is the linearization of `discrete_successor` under eq. 16's structure (the
+    /// velocity rows of A are [0 I], those of B zero), and it overwrites every entry.
+    #[test]
+    fn discretize_is_the_linear_map_of_the_discrete_successor() {
+        let mut rnd = numbers(11);
+        let dt = 0.015;
+        let mut a = SMatrix::<f64, NX, NX>::from_fn(|_, _| rnd());
+        let mut b = SMatrix::<f64, NX, NU>::from_fn(|_, _| rnd());
+        for i in 0..NQ {
+            a.row_mut(i).fill(0.0);
+            a[(i, NQ + i)] = 1.0;
+            b.row_mut(i).fill(0.0);
+        }
+        let (mut ad, mut bd) = (SMatrix::from_element(f64::NAN), SMatrix::from_element(f64::NAN));
+        discretize_into(&a, &b, dt, &mut ad, &mut bd);
+        for _ in 0..5 {
+            let dx = SVector::<f64, NX>::from_fn(|_, _| rnd());
+            let du = SVector::<f64, NU>::from_fn(|_, _| rnd());
+            let xdot = a * dx + b * du;
+            let y = discrete_successor(as_array(&dx), as_array(&xdot), dt);
+            let e = ad * dx + bd * du - SVector::<f64, NX>::from_column_slice(&y);
+            assert!(e.amax() < 1e-14, "{e}");
         }
     }
 }

@@ -43,14 +43,10 @@ pub fn lqr_terminal_matrix(
     let (mut q, mut s, mut r) =
         (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
     let (mut gx, mut gu) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
-    {
-        let mut quad = StageQuadratic { q_xx: &mut q, q_ux: &mut s, q_uu: &mut r, g_x: &mut gx, g_u: &mut gu };
-        StateInputCost::new(weights).apply(&node, Some(&mut quad));
-        FootTrackingCost::new(weights).apply(&node, Some(&mut quad));
-    }
-    q *= dt;
-    s *= dt;
-    r *= dt;
+    let mut quad = StageQuadratic::new(dt, &mut q, &mut s, &mut r, &mut gx, &mut gu);
+    StateInputCost::new(weights).apply(&node, Some(&mut quad));
+    FootTrackingCost::new(weights).apply(&node, Some(&mut quad));
+    quad.finish();
     // Discrete dynamics as in the MPC (semi-implicit Euler).
     let (a, b) = discretize(&jac.lin.a, &jac.lin.b, dt);
     // Riccati iteration to the fixed point.

@@ -59,12 +59,10 @@ impl StageCost for StateInputCost {
         }
         if let Some(quad) = quad {
             for i in 0..NX {
-                quad.q_xx[(i, i)] += self.q[i];
-                quad.g_x[i] += self.q[i] * ex[i];
+                quad.add_state_diagonal(i, self.q[i], self.q[i] * ex[i]);
             }
             for i in 0..NU {
-                quad.q_uu[(i, i)] += self.r[i];
-                quad.g_u[i] += self.r[i] * eu[i];
+                quad.add_input_diagonal(i, self.r[i], self.r[i] * eu[i]);
             }
         }
         c
@@ -108,13 +106,14 @@ impl StageCost for FootTrackingCost {
                 c += 0.5 * (wp * ep * ep + wv * ev * ev + wa * ea * ea);
                 if let (Some(q), Some(j)) = (quad.as_deref_mut(), node.jac.as_ref()) {
                     if wp > 0.0 {
-                        q.add_residual(wp, ep, &row(&j.kin.dpos_dx, row_i), None);
+                        q.add_residual(wp, ep, Some(&row(&j.kin.dpos_dx, row_i)), None);
                     }
                     if wv > 0.0 {
-                        q.add_residual(wv, ev, &row(&j.kin.dvel_dx, row_i), None);
+                        q.add_residual(wv, ev, Some(&row(&j.kin.dvel_dx, row_i)), None);
                     }
                     if wa > 0.0 {
-                        q.add_residual(wa, ea, &row(&j.kin.dacc_dx, row_i), Some(&row(&j.kin.dacc_du, row_i)));
+                        let (jx, ju) = (row(&j.kin.dacc_dx, row_i), row(&j.kin.dacc_du, row_i));
+                        q.add_residual(wa, ea, Some(&jx), Some(&ju));
                     }
                 }
             }
@@ -134,17 +133,7 @@ fn barrier_term(
 ) -> f64 {
     let (v, d1, d2) = b.derivatives(h);
     if let Some(q) = quad {
-        if let Some(jx) = jx {
-            q.q_xx.ger(d2, jx, jx, 1.0);
-            q.g_x.axpy(d1, jx, 1.0);
-            if let Some(ju) = ju {
-                q.q_ux.ger(d2, ju, jx, 1.0);
-            }
-        }
-        if let Some(ju) = ju {
-            q.q_uu.ger(d2, ju, ju, 1.0);
-            q.g_u.axpy(d1, ju, 1.0);
-        }
+        q.add_row(d2, d1, jx, ju);
     }
     v
 }
@@ -223,8 +212,7 @@ impl StageCost for JointLimits {
                 let (v, d1, d2) = self.barrier.derivatives(h);
                 c += v;
                 if let Some(q) = quad.as_deref_mut() {
-                    q.q_xx[(idx, idx)] += d2;
-                    q.g_x[idx] += d1 * sign;
+                    q.add_state_diagonal(idx, d2, d1 * sign);
                 }
             }
         }
@@ -255,8 +243,7 @@ impl StageCost for TorqueLimits {
             if let (Some(q), Some(jac)) = (quad.as_deref_mut(), node.jac.as_ref()) {
                 let jx = row(&jac.kin.dtau_dx, j);
                 let ju = row(&jac.kin.dtau_du, j);
-                q.add_curvature(b1 + b2, &jx, Some(&ju));
-                q.add_gradient(a2 - a1, &jx, Some(&ju));
+                q.add_row(b1 + b2, a2 - a1, Some(&jx), Some(&ju));
             }
         }
         c
