@@ -20,6 +20,26 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+/// Busy-wait phase of [`wait_until`] before it starts yielding the CPU.
+const BUSY_WAIT: Duration = Duration::from_micros(20);
+
+/// Wait until `ready()`: spin for a few microseconds (a hand-over between the team's threads
+/// takes that long), then yield the CPU between checks, so that a thread that waits for one the
+/// operating system has preempted (the machine has more runnable threads than cores: the
+/// driver's control thread, the simulator) lets it run instead of burning its time slice.
+pub fn wait_until(ready: impl Fn() -> bool) {
+    let start = Instant::now();
+    let mut spins = 0u32;
+    while !ready() {
+        spins = spins.wrapping_add(1);
+        if spins >= 64 && start.elapsed() > BUSY_WAIT {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
 /// Settings of a [`Team`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TeamSettings {
@@ -117,9 +137,7 @@ impl Team {
             }
         }
         let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
-        while s.finished.load(Ordering::Acquire) < self.workers.len() {
-            std::hint::spin_loop();
-        }
+        wait_until(|| s.finished.load(Ordering::Acquire) >= self.workers.len());
         unsafe { *s.job.get() = None };
         if let Err(p) = mine {
             resume_unwind(p);
@@ -154,6 +172,8 @@ fn worker(s: &Shared, w: usize) {
                     std::thread::park();
                 }
                 s.sleeping[w].store(false, Ordering::SeqCst);
+            } else if start.elapsed() > BUSY_WAIT {
+                std::thread::yield_now();
             } else {
                 std::hint::spin_loop();
             }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{SMatrix, SVector};
 
 use crate::error::MpcError;
-use crate::parallel::{Parts, Team, TeamSettings, MAX_PARTS};
+use crate::parallel::{wait_until, Parts, Team, TeamSettings, MAX_PARTS};
 use crate::problem::{NodeValue, ShootingProblem};
 use crate::qp::{solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver};
 use crate::settings::{QpSolverKind, SqpSettings};
@@ -23,57 +23,113 @@ use crate::stats::{SolveStats, Termination};
 /// thread must be worth a hand-over of a few microseconds).
 pub const PARALLEL_MIN: usize = 8;
 
-/// How the horizon is cut into one contiguous part per thread, and the measurements that
-/// balance it. Thread `i` linearizes stages `bounds[i]..bounds[i + 1]` and then runs the Riccati
-/// backward recursion over the same stages once thread `i + 1` has run it over its own (the last
-/// thread starts from the terminal cost): each thread's stages stay in its own core's cache,
-/// and the recursion of the later parts is hidden behind the linearization of the earlier ones.
-/// The line search evaluates the same parts. The cut changes no arithmetic (each stage and each
-/// Riccati step is computed the same way whichever thread does it), only the timing.
+/// How the horizon is cut into contiguous parts, which thread owns which, and how the cut is
+/// balanced. With `T` threads the horizon has `2T` parts, dealt to the threads from the end
+/// backwards (for two threads: parts 3 and 1 to the caller, 2 and 0 to the worker). A thread
+/// linearizes its parts from the last to the first and, after each, runs the Riccati backward
+/// recursion over it as soon as the part after it is done (the last part starts from the
+/// terminal cost). Each part's stages stay in its thread's cache; while one thread runs the
+/// recursion over a part, the other linearizes the next-earlier one, so that only the recursion
+/// over the small first part is left when the last stage is linearized. The line search
+/// evaluates the same parts. The cut changes no arithmetic (each stage and each Riccati step is
+/// computed the same way whichever thread does it), only the timing.
 #[derive(Clone, Debug)]
 struct Partition {
     threads: usize,
+    parts: usize,
     bounds: [usize; MAX_PARTS + 1],
-    /// Running estimate of (Riccati backward step) / (stage linearization), per stage.
-    riccati_ratio: f64,
 }
+
+/// Largest move of a boundary per iteration, stages (a stall of the machine must not throw the
+/// cut far off).
+const MAX_SHIFT: f64 = 3.0;
 
 impl Partition {
     fn new(n: usize, threads: usize) -> Self {
-        let threads = if n < PARALLEL_MIN { 1 } else { threads.clamp(1, MAX_PARTS) };
-        let mut p = Partition { threads, bounds: [0; MAX_PARTS + 1], riccati_ratio: 0.25 };
-        p.recut(n);
+        let threads = if n < PARALLEL_MIN { 1 } else { threads.clamp(1, MAX_PARTS / 2) };
+        let parts = if threads == 1 { 1 } else { 2 * threads };
+        let mut p = Partition { threads, parts, bounds: [0; MAX_PARTS + 1] };
+        // First guess, for a Riccati step about a third of a stage's linearization (rho):
+        // with two threads the ideal sizes from the last part down are 1, 1 + rho,
+        // rho (1 + rho), rho^2 (1 + rho) ...; `balance` corrects them from measured times.
+        let rho: f64 = 0.35;
+        let weights: Vec<f64> = (0..parts)
+            .map(|i| {
+                let from_end = parts - 1 - i;
+                match from_end {
+                    0 => 1.0,
+                    1 => 1.0 + rho,
+                    j => rho.powi(j as i32 - 1) * (1.0 + rho),
+                }
+            })
+            .collect();
+        let total: f64 = weights.iter().sum();
+        let mut acc = 0.0;
+        for i in 0..parts {
+            acc += weights[i];
+            p.bounds[i + 1] = if i + 1 == parts { n } else { ((acc / total) * n as f64).round() as usize };
+        }
         p
     }
 
     fn bounds(&self) -> &[usize] {
-        &self.bounds[..=self.threads]
+        &self.bounds[..=self.parts]
     }
 
-    /// Cut so that every thread finishes its linearization just when the thread after it has
-    /// finished its part of the recursion: with per-stage costs l (linearize) and r (Riccati),
-    /// part sizes grow by the factor (1 + r / l) from the last part to the first.
-    fn recut(&mut self, n: usize) {
-        let t = self.threads;
-        let g = 1.0 + self.riccati_ratio;
-        let weights: Vec<f64> = (0..t).map(|i| g.powi((t - 1 - i) as i32)).collect();
-        let total: f64 = weights.iter().sum();
-        let mut acc = 0.0;
-        self.bounds[0] = 0;
-        for i in 0..t {
-            acc += weights[i];
-            self.bounds[i + 1] = if i + 1 == t { n } else { ((acc / total) * n as f64).round() as usize };
-        }
+    /// The thread that owns part `p`.
+    fn owner(&self, p: usize) -> usize {
+        (self.parts - 1 - p) % self.threads
     }
 
-    /// Update the cost ratio from one iteration's measured times (seconds summed over threads).
-    fn observe(&mut self, n: usize, linearize: f64, riccati: f64) {
-        if self.threads > 1 && linearize > 0.0 && riccati > 0.0 {
-            let r = (riccati / linearize).clamp(0.01, 2.0);
-            self.riccati_ratio += 0.2 * (r - self.riccati_ratio);
-            self.recut(n);
+    /// Move the boundaries after one round so that the linearization of part `p - 1` ends when
+    /// the recursion over part `p` (on the other thread) ends, so neither thread waits: a
+    /// boundary moves by the time mismatch over the measured costs per stage of the two parts,
+    /// damped and capped.
+    fn balance(&mut self, reports: &[RoundReport]) {
+        for p in (1..self.parts).rev() {
+            let (before, after) = (&reports[p - 1], &reports[p]);
+            let (n_before, n_after) = (self.bounds[p] - self.bounds[p - 1], self.bounds[p + 1] - self.bounds[p]);
+            if n_before == 0 || n_after == 0 || before.linearized_at <= 0.0 || after.finished_at <= 0.0 {
+                continue;
+            }
+            let cost_before = before.linearize / n_before as f64;
+            let cost_after = (after.linearize + after.riccati) / n_after as f64;
+            let mismatch = after.finished_at - before.linearized_at;
+            let shift = (0.5 * mismatch / (cost_before + cost_after)).clamp(-MAX_SHIFT, MAX_SHIFT).round() as isize;
+            // Positive mismatch: part p finishes late, so it gets fewer stages.
+            let b = self.bounds[p] as isize + shift;
+            let lo = self.bounds[p - 1] as isize + 1;
+            let hi = self.bounds[p + 1] as isize - 1;
+            if lo <= hi {
+                self.bounds[p] = b.clamp(lo, hi) as usize;
+            }
         }
     }
+}
+
+/// Marks a part of the Riccati chain as done when dropped, also when the thread unwinds from a
+/// panic (which then fails the chain), so that a waiting thread is never left spinning.
+struct ChainLink<'a> {
+    done: &'a AtomicBool,
+    failed: &'a AtomicBool,
+}
+
+impl Drop for ChainLink<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.failed.store(true, Ordering::Release);
+        }
+        self.done.store(true, Ordering::Release);
+    }
+}
+
+/// One part's times in a linearization round, s; `*_at` from the round's start.
+#[derive(Clone, Copy, Debug, Default)]
+struct RoundReport {
+    linearize: f64,
+    riccati: f64,
+    linearized_at: f64,
+    finished_at: f64,
 }
 
 /// A line-search trial point: `x + alpha dx`, `u + alpha du`, written into the trial buffers.
@@ -82,13 +138,6 @@ struct TrialStep<'a, const NX: usize, const NU: usize> {
     alpha: f64,
     trial_x: &'a mut [SVector<f64, NX>],
     trial_u: &'a mut [SVector<f64, NU>],
-}
-
-/// Per-thread results of a linearization round.
-#[derive(Clone, Copy, Debug, Default)]
-struct RoundReport {
-    linearize: f64,
-    riccati: f64,
 }
 
 /// The SQP solver and its trajectories (kept between solves for warm starts).
@@ -189,7 +238,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// stage by stage in the partition's parts.
     fn evaluate<P: ShootingProblem<NX, NU>>(
         team: &Team,
-        bounds: &[usize],
+        partition: &Partition,
         problem: &P,
         x0: &SVector<f64, NX>,
         (xs, us): (&[SVector<f64, NX>], &[SVector<f64, NU>]),
@@ -208,7 +257,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             Some((sol, a)) => us[k] + sol.du[k] * a,
             None => us[k],
         };
-        let last = bounds.len() - 2;
+        let bounds = partition.bounds();
+        let last = partition.parts - 1;
         // Trial states 0..=N: the last part also owns x_N.
         let mut xb = [0usize; MAX_PARTS + 1];
         xb[..bounds.len()].copy_from_slice(bounds);
@@ -216,24 +266,26 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let trial = step.map(|s| (Parts::new(s.trial_x, &xb[..bounds.len()]), Parts::new(s.trial_u, bounds)));
         {
             let value_parts = Parts::new(values, bounds);
-            team.run(|i| {
-                let (k0, vals) = value_parts.take(i);
-                let mut out = trial.as_ref().map(|(px, pu)| (px.take(i).1, pu.take(i).1));
-                for (j, v) in vals.iter_mut().enumerate() {
-                    let k = k0 + j;
-                    let (x, u) = (at_x(k), at_u(k));
-                    let (succ, val) = problem.evaluate_stage(k, &x, &u);
-                    let defect = succ - at_x(k + 1);
-                    *v = val;
-                    v.defect_l1 = defect.lp_norm(1);
-                    v.defect_max = defect.amax();
-                    if let Some((tx, tu)) = out.as_mut() {
-                        tx[j] = x;
-                        tu[j] = u;
+            team.run(|thread| {
+                for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
+                    let (k0, vals) = value_parts.take(p);
+                    let mut out = trial.as_ref().map(|(px, pu)| (px.take(p).1, pu.take(p).1));
+                    for (j, v) in vals.iter_mut().enumerate() {
+                        let k = k0 + j;
+                        let (x, u) = (at_x(k), at_u(k));
+                        let (succ, val) = problem.evaluate_stage(k, &x, &u);
+                        let defect = succ - at_x(k + 1);
+                        *v = val;
+                        v.defect_l1 = defect.lp_norm(1);
+                        v.defect_max = defect.amax();
+                        if let Some((tx, tu)) = out.as_mut() {
+                            tx[j] = x;
+                            tu[j] = u;
+                        }
                     }
-                }
-                if let (true, Some((tx, _))) = (i == last, out.as_mut()) {
-                    tx[vals.len()] = at_x(n);
+                    if let (true, Some((tx, _))) = (p == last, out.as_mut()) {
+                        tx[vals.len()] = at_x(n);
+                    }
                 }
             });
         }
@@ -260,11 +312,11 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         chain_riccati: bool,
     ) -> (Result<(), QpError>, [RoundReport; MAX_PARTS], f64) {
         let n = self.horizon();
-        let bounds = self.partition.bounds();
-        let last = bounds.len() - 2;
+        let partition = &self.partition;
+        let last = partition.parts - 1;
         let (xs, us) = (&self.xs, &self.us);
         let OcpQp { stages, Q_N, q_N, .. } = &mut self.qp;
-        let stage_parts = Parts::new(stages, bounds);
+        let stage_parts = Parts::new(stages, partition.bounds());
         let terminal = Mutex::new((Q_N, q_N));
         let riccati = Mutex::new(&mut self.riccati);
         let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
@@ -272,52 +324,61 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let first_error: Mutex<Option<QpError>> = Mutex::new(None);
         let reports: [Mutex<RoundReport>; MAX_PARTS] = core::array::from_fn(|_| Mutex::new(RoundReport::default()));
         let start = Instant::now();
-        let caller_linearized = Mutex::new(0.0);
-        self.team.run(|i| {
-            let t = Instant::now();
-            let (k0, part) = stage_parts.take(i);
-            for (j, st) in part.iter_mut().enumerate() {
-                let k = k0 + j;
-                problem.linearize_stage(k, &xs[k], &us[k], st);
-                st.b -= xs[k + 1];
-            }
-            let mut term = None;
-            if i == last {
-                let mut guard = terminal.lock().expect("terminal");
-                let (qn, pn) = &mut *guard;
-                problem.linearize_terminal(&xs[n], qn, pn);
-                term = Some((**qn, **pn));
-            }
-            let lin = t.elapsed().as_secs_f64();
-            if i == 0 {
-                *caller_linearized.lock().expect("time") = start.elapsed().as_secs_f64();
-            }
-            let mut ric = 0.0;
-            if chain_riccati {
-                // Wait for the part after this one (the last part starts at once).
-                while i < last && !done[i + 1].load(Ordering::Acquire) {
-                    std::hint::spin_loop();
+        self.team.run(|thread| {
+            for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
+                let link = ChainLink { done: &done[p], failed: &failed };
+                let t = Instant::now();
+                let (k0, part) = stage_parts.take(p);
+                for (j, st) in part.iter_mut().enumerate() {
+                    let k = k0 + j;
+                    problem.linearize_stage(k, &xs[k], &us[k], st);
+                    st.b -= xs[k + 1];
                 }
-                if !failed.load(Ordering::Acquire) {
-                    let t = Instant::now();
-                    let r =
-                        riccati.lock().expect("riccati").backward_segment(k0, part, term.as_ref().map(|(a, b)| (a, b)));
-                    ric = t.elapsed().as_secs_f64();
-                    if let Err(e) = r {
-                        failed.store(true, Ordering::Release);
-                        first_error.lock().expect("error").get_or_insert(e);
+                let mut term = None;
+                if p == last {
+                    let mut guard = terminal.lock().expect("terminal");
+                    let (qn, pn) = &mut *guard;
+                    problem.linearize_terminal(&xs[n], qn, pn);
+                    term = Some((**qn, **pn));
+                }
+                let lin = t.elapsed().as_secs_f64();
+                let linearized_at = start.elapsed().as_secs_f64();
+                let mut ric = 0.0;
+                if chain_riccati {
+                    // Wait for the part after this one (the last part starts at once).
+                    if p < last {
+                        wait_until(|| done[p + 1].load(Ordering::Acquire));
+                    }
+                    if !failed.load(Ordering::Acquire) {
+                        let t = Instant::now();
+                        let r = riccati.lock().expect("riccati").backward_segment(
+                            k0,
+                            part,
+                            term.as_ref().map(|(a, b)| (a, b)),
+                        );
+                        ric = t.elapsed().as_secs_f64();
+                        if let Err(e) = r {
+                            failed.store(true, Ordering::Release);
+                            first_error.lock().expect("error").get_or_insert(e);
+                        }
                     }
                 }
-                done[i].store(true, Ordering::Release);
+                drop(link);
+                *reports[p].lock().expect("report") = RoundReport {
+                    linearize: lin,
+                    riccati: ric,
+                    linearized_at,
+                    finished_at: start.elapsed().as_secs_f64(),
+                };
             }
-            *reports[i].lock().expect("report") = RoundReport { linearize: lin, riccati: ric };
         });
         let reports = reports.map(|r| r.into_inner().expect("report"));
         let result = match first_error.into_inner().expect("error") {
             Some(e) => Err(e),
             None => Ok(()),
         };
-        let caller = caller_linearized.into_inner().expect("time");
+        // The caller's linearization ends with that of its earliest part.
+        let caller = (0..partition.parts).find(|&p| partition.owner(p) == 0).map_or(0.0, |p| reports[p].linearized_at);
         (result, reports, caller)
     }
 
@@ -336,15 +397,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         self.ensure_team();
         let mut stats = SolveStats::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
-        let mut merit = Self::evaluate(
-            &self.team,
-            self.partition.bounds(),
-            problem,
-            x0,
-            (&self.xs, &self.us),
-            None,
-            &mut self.values,
-        );
+        let mut merit =
+            Self::evaluate(&self.team, &self.partition, problem, x0, (&self.xs, &self.us), None, &mut self.values);
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
         for it in 0..iterations {
@@ -356,8 +410,9 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             self.qp.dx0 = x0 - self.xs[0];
             let round = t.elapsed().as_secs_f64();
             stats.linearization_time += caller_linearized;
-            let (lin_sum, ric_sum) = reports.iter().fold((0.0, 0.0), |a, r| (a.0 + r.linearize, a.1 + r.riccati));
-            self.partition.observe(n, lin_sum, ric_sum);
+            if riccati {
+                self.partition.balance(&reports);
+            }
 
             // 2. The QP (the rest of the Riccati recursion, or Clarabel).
             let t = Instant::now();
@@ -391,7 +446,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             while alpha >= s.min_step {
                 let trial = Self::evaluate(
                     &self.team,
-                    self.partition.bounds(),
+                    &self.partition,
                     problem,
                     x0,
                     (&self.xs, &self.us),

@@ -242,3 +242,27 @@ fn real_time_iteration_does_one_sqp_iteration_per_solve_and_still_stands() {
     eprintln!("RTI standing 3 s: {} solves, mean {:.3} ms, base drift {drift:.4} m", r.solves, r.mean_solve_time * 1e3);
     assert!(drift < 0.01, "drift {drift}");
 }
+
+#[test]
+fn one_thread_and_several_plan_bit_for_bit_the_same() {
+    // The horizon's cut into per-thread parts (and its balancing from measured times) changes
+    // only who computes what: the plans must be identical, whatever the timing.
+    let plans: Vec<_> = [1usize, 2, 3]
+        .iter()
+        .map(|&threads| {
+            let mut settings = MpcSettings { horizon: 1.0, ..Default::default() };
+            settings.sqp.threads = threads;
+            let (mut mpc, x0) = walking(settings);
+            let mut last = None;
+            for i in 0..4 {
+                last = Some(mpc.solve(0.01 * i as f64, &x0).expect("solve"));
+            }
+            last.unwrap()
+        })
+        .collect();
+    for p in &plans[1..] {
+        assert_eq!(p.x, plans[0].x);
+        assert_eq!(p.u, plans[0].u);
+        assert_eq!(p.gains, plans[0].gains);
+    }
+}
