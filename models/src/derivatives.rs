@@ -112,6 +112,7 @@ pub fn linearize_mpc_dynamics_with(
 /// Eq. 16's linearization from the pieces of a [`NodeData`] (`kin`, its values `kin_re`, the mass
 /// matrix `d`) and the seeded velocities `qd`; every entry of `out` is written.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn dynamics_into(
     model: &Model,
     kin: &Kinematics<Dual<NS>>,
@@ -240,6 +241,7 @@ pub fn node_kinematics_with(
 
 /// [`node_kinematics_with`] from the pieces of a [`NodeData`] (`kin`, the mass matrix `d`) and the
 /// seeded velocities `qd`; every entry of `out` is written.
+#[inline(always)]
 fn node_kinematics_into(
     model: &Model,
     kin: &Kinematics<Dual<NS>>,
@@ -325,6 +327,42 @@ pub fn linearize_node(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> (DynamicsL
 /// [`NodeData`] (dual forward kinematics, values, mass matrix) stays on this function's stack and
 /// is computed exactly as [`NodeData::new`] does.
 pub fn linearize_node_into(
+    model: &Model,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    lin: &mut DynamicsLinearization,
+    nk: &mut NodeKinematics,
+) {
+    // The dual arithmetic is lane-parallel over the seeded directions: compiled for AVX2 it runs
+    // on 4-wide vectors instead of SSE2's 2-wide ones. The instruction set is picked at run time
+    // (once, cached by std); mul and add are never fused (no `mul_add` here, and Rust does not
+    // contract), so every target gives the same bits. The generic kinematics and dynamics it calls
+    // are `#[inline(always)]` so that they are compiled into the AVX2 variant too.
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { linearize_node_avx2(model, x, u, lin, nk) };
+        return;
+    }
+    linearize_node_body(model, x, u, lin, nk);
+}
+
+/// [`linearize_node_body`] compiled with AVX2 enabled (everything it calls is inlined into it).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn linearize_node_avx2(
+    model: &Model,
+    x: &[f64; NX],
+    u: &[f64; NU],
+    lin: &mut DynamicsLinearization,
+    nk: &mut NodeKinematics,
+) {
+    linearize_node_body(model, x, u, lin, nk);
+}
+
+/// The body of [`linearize_node_into`], inlined into each instruction-set variant.
+#[inline(always)]
+fn linearize_node_body(
     model: &Model,
     x: &[f64; NX],
     u: &[f64; NU],

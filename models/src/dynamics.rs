@@ -51,6 +51,7 @@ pub fn rnea_with_velocities<T: Real>(
 /// [`forward_accelerations`] at `(qd, qdd)`, gravity folded in as a root acceleration
 /// `(0, 0, g)` when wanted: it adds to every link's acceleration alike), for callers that need the
 /// accelerations themselves too.
+#[inline(always)]
 pub fn rnea_with_accelerations<T: Real>(
     model: &Model,
     kin: &Kinematics<T>,
@@ -93,6 +94,7 @@ pub fn gravity_forces<T: Real>(model: &Model, q: &[T; NQ]) -> [T; NQ] {
 
 /// Composite rigid body algorithm: the mass matrix D(q) (eq. 2), including the reflected rotor
 /// inertia on the joint diagonal when the model enables it.
+#[inline(always)]
 pub fn crba<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; NQ] {
     let mut ic = link_inertias(model, kin);
     for i in (1..NLINKS).rev() {
@@ -195,6 +197,7 @@ pub struct Composite<T> {
 
 impl<T: Real> Composite<T> {
     /// The composite of all links.
+    #[inline(always)]
     pub fn of(model: &Model, kin: &Kinematics<T>) -> Self {
         let mut c = Composite { mass: 0.0, mc: [T::zero(); 2], i_o: T::zero() };
         for (i, l) in model.links.iter().enumerate() {
@@ -238,6 +241,7 @@ fn relative_acceleration<T: Real>(w: T, a: T, r: &[T; 2]) -> [T; 2] {
 /// momentum, and of the angular momentum about the base point, with zero base acceleration, minus
 /// gravity and contact), so that eq. 13 reads `qdd_b = -D_bb^-1 r`. Independent of the base
 /// position and linear velocity by construction.
+#[inline(always)]
 pub fn base_rows<T: Real>(
     model: &Model,
     kin: &Kinematics<T>,

@@ -29,6 +29,7 @@ pub struct Kinematics<T> {
 
 impl<T: Real> Kinematics<T> {
     /// The same kinematics with every number mapped (e.g. the value parts of dual numbers).
+    #[inline(always)]
     pub fn map<U: Real>(&self, f: impl Fn(T) -> U) -> Kinematics<U> {
         let p2 = |a: &[T; 2]| [f(a[0]), f(a[1])];
         Kinematics {
@@ -61,6 +62,7 @@ pub fn joint_coordinate(link: usize) -> Option<usize> {
 }
 
 /// Forward kinematics: link poses, COMs, feet and motion subspaces.
+#[inline(always)]
 pub fn forward_kinematics<T: Real>(model: &Model, q: &[T; NQ]) -> Kinematics<T> {
     let z = T::zero();
     let mut k = Kinematics {
@@ -102,6 +104,7 @@ pub fn forward_kinematics<T: Real>(model: &Model, q: &[T; NQ]) -> Kinematics<T> 
 }
 
 /// Link spatial velocities (first-order forward kinematics).
+#[inline(always)]
 pub fn forward_velocities<T: Real>(model: &Model, kin: &Kinematics<T>, qd: &[T; NQ]) -> Velocities<T> {
     let mut v = [[T::zero(); 3]; NLINKS];
     v[0] = [qd[IPITCH], qd[IX], qd[IZ]];
@@ -116,6 +119,7 @@ pub fn forward_velocities<T: Real>(model: &Model, kin: &Kinematics<T>, qd: &[T; 
 
 /// Link spatial accelerations for `(q, qdot, qddot)`, plus `a0` added to the root (use
 /// `(0, 0, g)` to fold gravity in, as RNEA does, or zero for true accelerations).
+#[inline(always)]
 pub fn forward_accelerations<T: Real>(
     model: &Model,
     kin: &Kinematics<T>,
@@ -178,6 +182,7 @@ pub fn foot_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>, f: usize) -> [
 
 /// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1) (each foot's rows as
 /// [`foot_jacobian`], written in place).
+#[inline(always)]
 pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; 4] {
     let mut j = [[T::zero(); NQ]; 4];
     for (f, foot) in model.feet.iter().enumerate() {
@@ -194,11 +199,13 @@ pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]
 }
 
 /// Foot velocity of foot `f` (world).
+#[inline(always)]
 pub fn foot_velocity<T: Real>(model: &Model, kin: &Kinematics<T>, vel: &Velocities<T>, f: usize) -> [T; 2] {
     spatial::point_velocity(&vel.v[model.feet[f].link], &kin.feet[f])
 }
 
 /// Foot acceleration of foot `f` given the links' true spatial accelerations `acc` (no gravity).
+#[inline(always)]
 pub fn foot_acceleration<T: Real>(
     model: &Model,
     kin: &Kinematics<T>,
@@ -232,6 +239,7 @@ pub fn center_of_mass<T: Real>(model: &Model, kin: &Kinematics<T>) -> [T; 2] {
 }
 
 /// World position of foot `f`.
+#[inline(always)]
 pub fn foot_position<T: Real>(kin: &Kinematics<T>, f: usize) -> [T; 2] {
     [kin.feet[f][0] + kin.base[0], kin.feet[f][1] + kin.base[1]]
 }
