@@ -36,7 +36,9 @@ pub trait ShootingProblem<const NX_: usize, const NU_: usize>: Sync {
     fn horizon(&self) -> usize;
     /// Linearize stage `k` at `(x, u)`: fill the dynamics (A, B, and `b = F(x, u)`, the discrete
     /// successor, from which the solver subtracts the next node), the quadratic cost model and
-    /// the equalities of `stage`.
+    /// the equalities of `stage`, and return the node's value — the same as
+    /// [`evaluate_stage`](Self::evaluate_stage) gives at `(x, u)` (up to rounding): the SQP takes
+    /// it as the merit of a full step that it linearizes before the line search has accepted it.
     fn linearize_stage(
         &self,
         k: usize,

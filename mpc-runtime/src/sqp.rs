@@ -132,6 +132,39 @@ struct RoundReport {
     finished_at: f64,
 }
 
+/// What a linearization round leaves besides the QP data: the backward recursion's outcome, the
+/// times, and the terminal cost at the point.
+struct LinearizedPoint {
+    backward: Result<(), QpError>,
+    reports: [RoundReport; MAX_PARTS],
+    /// Wall time, s, from the round's start to the end of the caller's own linearization.
+    caller_linearized: f64,
+    /// Wall time of the round, s.
+    round: f64,
+    terminal_cost: f64,
+}
+
+impl Merit {
+    /// The merit of an iterate from its stages' values (with their defects), the initial-state
+    /// defect and the terminal cost.
+    fn of<const NX: usize>(values: &[NodeValue], initial_defect: &SVector<f64, NX>, terminal_cost: f64) -> Merit {
+        let mut m = Merit {
+            cost: 0.0,
+            violation: initial_defect.lp_norm(1),
+            max_defect: initial_defect.amax(),
+            max_equality: 0.0,
+        };
+        for v in values {
+            m.cost += v.cost;
+            m.violation += v.defect_l1 + v.eq_violation;
+            m.max_defect = m.max_defect.max(v.defect_max);
+            m.max_equality = m.max_equality.max(v.eq_violation);
+        }
+        m.cost += terminal_cost;
+        m
+    }
+}
+
 /// A line-search trial point: `x + alpha dx`, `u + alpha du`, written into the trial buffers.
 struct TrialStep<'a, const NX: usize, const NU: usize> {
     sol: &'a QpSolution<NX, NU>,
@@ -289,30 +322,18 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 }
             });
         }
-        let mut m = Merit { cost: 0.0, violation: 0.0, max_defect: 0.0, max_equality: 0.0 };
-        m.violation += (x0 - xs[0]).lp_norm(1);
-        m.max_defect = (x0 - xs[0]).amax();
-        for v in values.iter() {
-            m.cost += v.cost;
-            m.violation += v.defect_l1 + v.eq_violation;
-            m.max_defect = m.max_defect.max(v.defect_max);
-            m.max_equality = m.max_equality.max(v.eq_violation);
-        }
-        m.cost += problem.terminal_cost(&at_x(n));
-        m
+        Merit::of(values, &(x0 - xs[0]), problem.terminal_cost(&at_x(n)))
     }
 
-    /// One linearization round: every thread linearizes its part of the stages and, with the
-    /// Riccati solver, runs the backward recursion over it after the next part's (the chain of
-    /// [`Partition`]). Returns the per-thread times and the wall time at which the caller's own
-    /// linearization ended.
-    fn linearize_round<P: ShootingProblem<NX, NU>>(
-        &mut self,
-        problem: &P,
-        chain_riccati: bool,
-    ) -> (Result<(), QpError>, [RoundReport; MAX_PARTS], f64) {
+    /// One linearization round at the current iterate: every thread linearizes its part of the
+    /// stages (their values, with the dynamics defects, go into `values`) and, with the Riccati
+    /// solver, runs the backward recursion over it after the next part's (the chain of
+    /// [`Partition`]).
+    fn linearize_round<P: ShootingProblem<NX, NU>>(&mut self, problem: &P, chain_riccati: bool) -> LinearizedPoint {
         let n = self.horizon();
         let partition = &self.partition;
+        let value_parts = Parts::new(&mut self.values, partition.bounds());
+        let terminal_cost = Mutex::new(0.0);
         let last = partition.parts - 1;
         let (xs, us) = (&self.xs, &self.us);
         let OcpQp { stages, Q_N, q_N, .. } = &mut self.qp;
@@ -329,16 +350,19 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 let link = ChainLink { done: &done[p], failed: &failed };
                 let t = Instant::now();
                 let (k0, part) = stage_parts.take(p);
-                for (j, st) in part.iter_mut().enumerate() {
+                let (_, vals) = value_parts.take(p);
+                for (j, (st, v)) in part.iter_mut().zip(vals.iter_mut()).enumerate() {
                     let k = k0 + j;
-                    problem.linearize_stage(k, &xs[k], &us[k], st);
+                    *v = problem.linearize_stage(k, &xs[k], &us[k], st);
                     st.b -= xs[k + 1];
+                    v.defect_l1 = st.b.lp_norm(1);
+                    v.defect_max = st.b.amax();
                 }
                 let mut term = None;
                 if p == last {
                     let mut guard = terminal.lock().expect("terminal");
                     let (qn, pn) = &mut *guard;
-                    problem.linearize_terminal(&xs[n], qn, pn);
+                    *terminal_cost.lock().expect("terminal cost") = problem.linearize_terminal(&xs[n], qn, pn);
                     term = Some((**qn, **pn));
                 }
                 let lin = t.elapsed().as_secs_f64();
@@ -378,8 +402,15 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             None => Ok(()),
         };
         // The caller's linearization ends with that of its earliest part.
-        let caller = (0..partition.parts).find(|&p| partition.owner(p) == 0).map_or(0.0, |p| reports[p].linearized_at);
-        (result, reports, caller)
+        let caller_linearized =
+            (0..partition.parts).find(|&p| partition.owner(p) == 0).map_or(0.0, |p| reports[p].linearized_at);
+        LinearizedPoint {
+            backward: result,
+            reports,
+            caller_linearized,
+            round: start.elapsed().as_secs_f64(),
+            terminal_cost: terminal_cost.into_inner().expect("terminal cost"),
+        }
     }
 
     /// Solve from the measured initial state `x0`, starting at the current trajectories (warm
@@ -401,24 +432,31 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             Self::evaluate(&self.team, &self.partition, problem, x0, (&self.xs, &self.us), None, &mut self.values);
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
+        let riccati = self.qp_solver == QpSolverKind::Riccati;
+        // The linearization at the current iterate, when the last line search already made it
+        // (a full step taken speculatively, below).
+        let mut linearized: Option<LinearizedPoint> = None;
         for it in 0..iterations {
             // 1. Linearize (dynamics, cost model, equalities) and, with the Riccati solver, run
             //    its backward recursion part by part behind the linearization.
-            let t = Instant::now();
-            let riccati = self.qp_solver == QpSolverKind::Riccati;
-            let (backward, reports, caller_linearized) = self.linearize_round(problem, riccati);
+            let point = match linearized.take() {
+                Some(point) => point,
+                None => {
+                    let point = self.linearize_round(problem, riccati);
+                    if riccati {
+                        self.partition.balance(&point.reports);
+                    }
+                    point
+                }
+            };
             self.qp.dx0 = x0 - self.xs[0];
-            let round = t.elapsed().as_secs_f64();
-            stats.linearization_time += caller_linearized;
-            if riccati {
-                self.partition.balance(&reports);
-            }
+            stats.linearization_time += point.caller_linearized;
 
             // 2. The QP (the rest of the Riccati recursion, or Clarabel).
             let t = Instant::now();
             match self.qp_solver {
                 QpSolverKind::Riccati => {
-                    backward.map_err(MpcError::Qp)?;
+                    point.backward.map_err(MpcError::Qp)?;
                     self.riccati.forward(&self.qp, &mut self.sol).map_err(MpcError::Qp)?;
                     self.gains.copy_from_slice(self.riccati.feedback_gains());
                 }
@@ -430,7 +468,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                     self.gains.iter_mut().for_each(|g| g.fill(0.0));
                 }
             }
-            stats.qp_time += (round - caller_linearized) + t.elapsed().as_secs_f64();
+            stats.qp_time += (point.round - point.caller_linearized) + t.elapsed().as_secs_f64();
 
             // 3. Line search (filter on cost and violation; Armijo once feasible).
             let t = Instant::now();
@@ -440,32 +478,83 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 grad_dot_step_parts += st.q.dot(&self.sol.dx[k]) + st.r.dot(&self.sol.du[k]);
             }
             grad_dot_step_parts += self.qp.q_N.dot(&self.sol.dx[n]);
-            let s = &self.settings;
-            let mut alpha = 1.0;
-            let mut accepted = None;
-            while alpha >= s.min_step {
-                let trial = Self::evaluate(
-                    &self.team,
-                    &self.partition,
-                    problem,
-                    x0,
-                    (&self.xs, &self.us),
-                    Some(TrialStep { sol: &self.sol, alpha, trial_x: &mut self.trial_x, trial_u: &mut self.trial_u }),
-                    &mut self.values,
-                );
+            let step: f64 = self.sol.dx.iter().map(|d| d.norm_squared()).sum::<f64>()
+                + self.sol.du.iter().map(|d| d.norm_squared()).sum::<f64>();
+            let s = self.settings.clone();
+            let acceptable = |trial: &Merit, alpha: f64| {
                 let ok = if trial.violation < s.violation_tolerance && merit.violation < s.violation_tolerance {
                     trial.cost <= merit.cost + s.armijo * alpha * grad_dot_step_parts.min(0.0)
                 } else {
                     trial.violation < (1.0 - s.armijo) * merit.violation
                         || trial.cost < merit.cost - s.armijo * merit.violation
                 };
-                if ok && trial.cost.is_finite() {
-                    accepted = Some((alpha, trial));
-                    break;
+                ok && trial.cost.is_finite()
+            };
+            // The full step is almost always accepted in receding-horizon use (99.9 % of the
+            // iterations of the Table I benchmark): then the next iteration's linearization at
+            // x + dx yields the trial's merit (its stage values and defects) at no extra cost.
+            // So, unless this is the last iteration or the step is small enough to end the
+            // solve, linearize at the full step right away and backtrack only if it fails.
+            let size: f64 = self.xs.iter().map(|d| d.norm_squared()).sum::<f64>()
+                + self.us.iter().map(|d| d.norm_squared()).sum::<f64>();
+            let may_converge = !s.fixed_iterations && step.sqrt() <= s.step_tolerance * (1.0 + size.sqrt());
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            let mut speculated = 0.0;
+            if it + 1 < iterations && !may_converge {
+                for k in 0..=n {
+                    self.trial_x[k] = self.xs[k] + self.sol.dx[k] * alpha;
                 }
-                alpha *= 0.5;
+                for k in 0..n {
+                    self.trial_u[k] = self.us[k] + self.sol.du[k] * alpha;
+                }
+                std::mem::swap(&mut self.xs, &mut self.trial_x);
+                std::mem::swap(&mut self.us, &mut self.trial_u);
+                let point = self.linearize_round(problem, riccati);
+                if riccati {
+                    self.partition.balance(&point.reports);
+                }
+                let trial = Merit::of(&self.values, &(x0 - self.xs[0]), point.terminal_cost);
+                if acceptable(&trial, alpha) {
+                    accepted = Some((alpha, trial));
+                    // Its time counts as the next iteration's linearization and QP.
+                    speculated = point.round;
+                    linearized = Some(point);
+                } else {
+                    // Back to the iterate; the next linearization is made afresh.
+                    std::mem::swap(&mut self.xs, &mut self.trial_x);
+                    std::mem::swap(&mut self.us, &mut self.trial_u);
+                    alpha *= 0.5;
+                }
             }
-            stats.line_search_time += t.elapsed().as_secs_f64();
+            if accepted.is_none() {
+                while alpha >= s.min_step {
+                    let trial = Self::evaluate(
+                        &self.team,
+                        &self.partition,
+                        problem,
+                        x0,
+                        (&self.xs, &self.us),
+                        Some(TrialStep {
+                            sol: &self.sol,
+                            alpha,
+                            trial_x: &mut self.trial_x,
+                            trial_u: &mut self.trial_u,
+                        }),
+                        &mut self.values,
+                    );
+                    if acceptable(&trial, alpha) {
+                        accepted = Some((alpha, trial));
+                        break;
+                    }
+                    alpha *= 0.5;
+                }
+                if accepted.is_some() {
+                    std::mem::swap(&mut self.xs, &mut self.trial_x);
+                    std::mem::swap(&mut self.us, &mut self.trial_u);
+                }
+            }
+            stats.line_search_time += t.elapsed().as_secs_f64() - speculated;
             stats.iterations = it + 1;
             self.log.push(IterationLog {
                 cost: merit.cost,
@@ -479,10 +568,6 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 stats.termination = Some(Termination::LineSearchFailed);
                 break;
             };
-            std::mem::swap(&mut self.xs, &mut self.trial_x);
-            std::mem::swap(&mut self.us, &mut self.trial_u);
-            let step: f64 = self.sol.dx.iter().map(|d| d.norm_squared()).sum::<f64>()
-                + self.sol.du.iter().map(|d| d.norm_squared()).sum::<f64>();
             let size: f64 = self.xs.iter().map(|d| d.norm_squared()).sum::<f64>()
                 + self.us.iter().map(|d| d.norm_squared()).sum::<f64>();
             stats.step_norm = alpha * step.sqrt();

@@ -164,7 +164,8 @@ impl ShootingProblem<2, 1> for BrokenEvaluation {
         Indefinite.linearize_stage(k, x, u, st);
         st.R = SMatrix::from_element(1.0);
         st.q = SVector::from_column_slice(&[1.0, 1.0]);
-        NodeValue::default()
+        // The value at the point, as evaluate_stage gives it (the SQP takes it as a trial's).
+        NodeValue { cost: f64::NAN, ..Default::default() }
     }
     fn evaluate_stage(&self, k: usize, x: &SVector<f64, 2>, u: &SVector<f64, 1>) -> (SVector<f64, 2>, NodeValue) {
         Indefinite.evaluate_stage(k, x, u)
