@@ -176,20 +176,13 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             }
         }
         qp.check_dimensions()?;
-        let res = match self.simd {
-            // SAFETY: `self.simd` never exceeds `SimdLevel::detect()`
-            // (constructor and `set_simd_level`), so the CPU has the features.
-            #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx512 => unsafe { solve_avx512(self, qp, sol) },
-            #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx2Fma => unsafe { solve_avx2(self, qp, sol) },
-            _ => solve_impl::<Baseline, NX, NU>(self, qp, sol),
-        };
-        if res.is_err() {
-            // Bad data take precedence over the symptom they caused.
+        // Bad data take precedence over the symptom they caused (the whole QP is scanned, the
+        // initial state first).
+        if let Err(e) = self.backward_segment(0, &qp.stages, Some((&qp.Q_N, &qp.q_N))) {
             qp.check_finite()?;
+            return Err(e);
         }
-        res
+        self.forward(qp, sol)
     }
 
     /// The backward pass over one segment of the horizon, stages `lo..lo + stages.len()`, so
@@ -224,7 +217,8 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             }
         }
         let res = match self.simd {
-            // SAFETY: as in `solve`.
+            // SAFETY: `self.simd` never exceeds `SimdLevel::detect()` (constructor and
+            // `set_simd_level`), so the CPU has the features.
             #[cfg(target_arch = "x86_64")]
             SimdLevel::Avx512 => unsafe { backward_avx512(self, lo, stages, terminal) },
             #[cfg(target_arch = "x86_64")]
@@ -262,7 +256,8 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             }
         }
         let res = match self.simd {
-            // SAFETY: as in `solve`.
+            // SAFETY: `self.simd` never exceeds `SimdLevel::detect()` (constructor and
+            // `set_simd_level`), so the CPU has the features.
             #[cfg(target_arch = "x86_64")]
             SimdLevel::Avx512 => unsafe { forward_avx512(self, qp, sol) },
             #[cfg(target_arch = "x86_64")]
@@ -274,26 +269,6 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
         }
         res
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
-unsafe fn solve_avx512<const NX: usize, const NU: usize>(
-    ws: &mut RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
-    solve_impl::<Avx512, NX, NU>(ws, qp, sol)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn solve_avx2<const NX: usize, const NU: usize>(
-    ws: &mut RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
-    solve_impl::<Avx2, NX, NU>(ws, qp, sol)
 }
 
 /// Failure inside one backward stage.
@@ -353,16 +328,6 @@ unsafe fn forward_avx2<const NX: usize, const NU: usize>(
     sol: &mut QpSolution<NX, NU>,
 ) -> Result<(), QpError> {
     forward_impl::<Avx2, NX, NU>(ws, qp, sol)
-}
-
-#[inline(always)]
-fn solve_impl<F: Isa, const NX: usize, const NU: usize>(
-    ws: &mut RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
-    backward_impl::<F, NX, NU>(ws, 0, &qp.stages, Some((&qp.Q_N, &qp.q_N)))?;
-    forward_impl::<F, NX, NU>(ws, qp, sol)
 }
 
 /// Backward recursion over stages `lo..lo + stages.len()` (the terminal cost-to-go first, when
