@@ -21,11 +21,14 @@ pub struct SolveStats {
     pub iterations: usize,
     /// Total solve time, s.
     pub total_time: f64,
-    /// Time in linearization and cost/constraint assembly, s.
+    /// Wall time in linearization and cost/constraint assembly, s: each linearization round
+    /// up to the end of the calling thread's own share (the threads linearize in parallel).
     pub linearization_time: f64,
-    /// Time in the QP solver, s.
+    /// Wall time in the QP solver, s: the part of the Riccati backward recursion not hidden
+    /// behind the linearization (the rest of the round), plus the forward pass.
     pub qp_time: f64,
-    /// Time in the line search, s.
+    /// Wall time in the line search, s (trial evaluations; a full step linearized before its
+    /// acceptance counts as the next iteration's linearization and QP).
     pub line_search_time: f64,
     /// Cost of the final iterate (running + terminal).
     pub cost: f64,
