@@ -15,7 +15,9 @@ use nalgebra::{SMatrix, SVector};
 use crate::error::MpcError;
 use crate::parallel::{wait_until, Parts, Team, TeamSettings, MAX_PARTS};
 use crate::problem::{NodeValue, ShootingProblem};
-use crate::qp::{solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver};
+use crate::qp::{
+    solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver, SolutionSegment,
+};
 use crate::settings::{QpSolverKind, SqpSettings};
 use crate::stats::{SolveStats, Termination};
 
@@ -195,6 +197,40 @@ pub struct SqpSolver<const NX: usize, const NU: usize> {
     pub log: Vec<IterationLog>,
     team: Team,
     partition: Partition,
+    /// Per stage, the terms of the step's slope and size (summed in stage order).
+    step_terms: Vec<StepTerms>,
+}
+
+/// One stage's share of the QP step's directional derivative and squared norm.
+#[derive(Clone, Copy, Debug, Default)]
+struct StepTerms {
+    /// `q_k' dx_k + r_k' du_k` (`q_N' dx_N` at `N`).
+    slope: f64,
+    dx_squared: f64,
+    /// 0 at `N`.
+    du_squared: f64,
+}
+
+impl StepTerms {
+    /// The terms of stage `k` (`du` is `None` at `N`, the terminal state).
+    fn at<const NX: usize, const NU: usize>(
+        qp: &OcpQp<NX, NU>,
+        k: usize,
+        dx: &SVector<f64, NX>,
+        du: Option<&SVector<f64, NU>>,
+    ) -> StepTerms {
+        match du {
+            None => StepTerms { slope: qp.q_N.dot(dx), dx_squared: dx.norm_squared(), du_squared: 0.0 },
+            Some(du) => {
+                let st = &qp.stages[k];
+                StepTerms {
+                    slope: st.q.dot(dx) + st.r.dot(du),
+                    dx_squared: dx.norm_squared(),
+                    du_squared: du.norm_squared(),
+                }
+            }
+        }
+    }
 }
 
 /// One SQP iteration, for diagnostics.
@@ -239,6 +275,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             log: Vec::with_capacity(64),
             team: Team::new(TeamSettings { threads: 1, ..TeamSettings::default() }),
             partition: Partition::new(n, 1),
+            step_terms: vec![StepTerms::default(); n + 1],
             settings,
             qp_solver,
         }
@@ -413,6 +450,77 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         }
     }
 
+    /// The Riccati forward pass, part by part on the thread that owns the part (first part to
+    /// last, each starting from the state the one before it ended with), so that every stage's
+    /// data, gains and solution stay in one core's cache; each thread then forms its stages'
+    /// gains, step terms and the full-step trial point.
+    fn forward_round(&mut self) -> Result<(), QpError> {
+        let n = self.horizon();
+        let partition = &self.partition;
+        let bounds = partition.bounds();
+        let last = partition.parts - 1;
+        // Entry N of the states (dx, lambda, trial x) and of the step terms goes with the last part.
+        let mut xb = [0usize; MAX_PARTS + 1];
+        xb[..bounds.len()].copy_from_slice(bounds);
+        xb[last + 1] = n + 1;
+        let xb = &xb[..bounds.len()];
+        let QpSolution { dx, du, lambda, nu } = &mut self.sol;
+        let (dx_p, du_p, lambda_p, nu_p) =
+            (Parts::new(dx, xb), Parts::new(du, bounds), Parts::new(lambda, xb), Parts::new(nu, bounds));
+        let (gains_p, terms_p) = (Parts::new(&mut self.gains, bounds), Parts::new(&mut self.step_terms, xb));
+        let (trial_x_p, trial_u_p) = (Parts::new(&mut self.trial_x, xb), Parts::new(&mut self.trial_u, bounds));
+        let (riccati, qp, xs, us) = (&self.riccati, &self.qp, &self.xs, &self.us);
+        let x_at: [Mutex<SVector<f64, NX>>; MAX_PARTS + 1] = core::array::from_fn(|_| Mutex::new(qp.dx0));
+        let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
+        let failed = AtomicBool::new(false);
+        let first_error: Mutex<Option<QpError>> = Mutex::new(None);
+        self.team.run(|thread| {
+            for p in (0..=last).filter(|&p| partition.owner(p) == thread) {
+                let link = ChainLink { done: &done[p], failed: &failed };
+                if p > 0 {
+                    wait_until(|| done[p - 1].load(Ordering::Acquire));
+                }
+                let (k0, dx) = dx_p.take(p);
+                let (_, du) = du_p.take(p);
+                let (_, lambda) = lambda_p.take(p);
+                let (_, nu) = nu_p.take(p);
+                if failed.load(Ordering::Acquire) {
+                    continue;
+                }
+                let stages = &qp.stages[k0..k0 + du.len()];
+                let x_lo = *x_at[p].lock().expect("hand-over");
+                let seg = SolutionSegment { dx: &mut *dx, du: &mut *du, lambda, nu };
+                match riccati.forward_segment(k0, stages, &x_lo, seg) {
+                    Ok(x_hi) => *x_at[p + 1].lock().expect("hand-over") = x_hi,
+                    Err(e) => {
+                        failed.store(true, Ordering::Release);
+                        first_error.lock().expect("error").get_or_insert(e);
+                        continue;
+                    }
+                }
+                drop(link);
+                // The rest of the part needs only its own results.
+                let (_, gains) = gains_p.take(p);
+                gains.copy_from_slice(&riccati.feedback_gains()[k0..k0 + du.len()]);
+                let (_, terms) = terms_p.take(p);
+                let (_, tx) = trial_x_p.take(p);
+                let (_, tu) = trial_u_p.take(p);
+                for (j, t) in terms.iter_mut().enumerate() {
+                    let k = k0 + j;
+                    *t = StepTerms::at(qp, k, &dx[j], du.get(j));
+                    tx[j] = xs[k] + dx[j] * 1.0;
+                    if k < n {
+                        tu[j] = us[k] + du[j] * 1.0;
+                    }
+                }
+            }
+        });
+        match first_error.into_inner().expect("error") {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
     /// Solve from the measured initial state `x0`, starting at the current trajectories (warm
     /// start: the caller shifts them). On error the trajectories hold the last accepted iterate.
     pub fn solve<P: ShootingProblem<NX, NU>>(
@@ -457,8 +565,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             match self.qp_solver {
                 QpSolverKind::Riccati => {
                     point.backward.map_err(MpcError::Qp)?;
-                    self.riccati.forward(&self.qp, &mut self.sol).map_err(MpcError::Qp)?;
-                    self.gains.copy_from_slice(self.riccati.feedback_gains());
+                    self.forward_round().map_err(MpcError::Qp)?;
                 }
                 QpSolverKind::Clarabel => {
                     let s = solve_clarabel(&self.qp, None::<&HardConstraints<NX, NU>>, &ClarabelOptions::default())
@@ -466,20 +573,27 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                     self.sol = s.sol;
                     // Gains are not available from an interior-point solve.
                     self.gains.iter_mut().for_each(|g| g.fill(0.0));
+                    for k in 0..=n {
+                        self.step_terms[k] = StepTerms::at(&self.qp, k, &self.sol.dx[k], self.sol.du.get(k));
+                        self.trial_x[k] = self.xs[k] + self.sol.dx[k] * 1.0;
+                        if k < n {
+                            self.trial_u[k] = self.us[k] + self.sol.du[k] * 1.0;
+                        }
+                    }
                 }
             }
             stats.qp_time += (point.round - point.caller_linearized) + t.elapsed().as_secs_f64();
 
             // 3. Line search (filter on cost and violation; Armijo once feasible).
             let t = Instant::now();
+            // Sums in stage order (whatever thread computed the terms).
             let mut grad_dot_step_parts = 0.0;
-            for k in 0..n {
-                let st = &self.qp.stages[k];
-                grad_dot_step_parts += st.q.dot(&self.sol.dx[k]) + st.r.dot(&self.sol.du[k]);
+            for t in &self.step_terms[..n] {
+                grad_dot_step_parts += t.slope;
             }
-            grad_dot_step_parts += self.qp.q_N.dot(&self.sol.dx[n]);
-            let step: f64 = self.sol.dx.iter().map(|d| d.norm_squared()).sum::<f64>()
-                + self.sol.du.iter().map(|d| d.norm_squared()).sum::<f64>();
+            grad_dot_step_parts += self.step_terms[n].slope;
+            let step: f64 = self.step_terms.iter().map(|t| t.dx_squared).sum::<f64>()
+                + self.step_terms[..n].iter().map(|t| t.du_squared).sum::<f64>();
             let s = self.settings.clone();
             let acceptable = |trial: &Merit, alpha: f64| {
                 let ok = if trial.violation < s.violation_tolerance && merit.violation < s.violation_tolerance {
@@ -502,12 +616,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             let mut accepted = None;
             let mut speculated = 0.0;
             if it + 1 < iterations && !may_converge {
-                for k in 0..=n {
-                    self.trial_x[k] = self.xs[k] + self.sol.dx[k] * alpha;
-                }
-                for k in 0..n {
-                    self.trial_u[k] = self.us[k] + self.sol.du[k] * alpha;
-                }
+                // The trial buffers hold x + dx, u + du (from the forward round).
                 std::mem::swap(&mut self.xs, &mut self.trial_x);
                 std::mem::swap(&mut self.us, &mut self.trial_u);
                 let point = self.linearize_round(problem, riccati);

@@ -5,7 +5,7 @@ use mpc_runtime::qp::error::QpField;
 use mpc_runtime::qp::testgen::{random_qp, SplitMix64};
 use mpc_runtime::qp::{
     kkt_residual, solve_clarabel, AmberQp, AmberQpSolution, AmberRiccati, ClarabelOptions, QpError, QpSolution,
-    RiccatiSolver, SimdLevel, AMBER_NU, AMBER_NX,
+    RiccatiSolver, SimdLevel, SolutionSegment, AMBER_NU, AMBER_NX,
 };
 use nalgebra::SVector;
 
@@ -260,6 +260,21 @@ fn backward_segments_reproduce_the_one_pass_solve_exactly() {
         }
         let mut sol2 = QpSolution::zeros(n);
         seg.forward(&qp, &mut sol2).expect("forward");
+        // The forward pass in the same segments, first to last, gives the same bits too.
+        let mut sol3 = QpSolution::zeros(n);
+        let mut x = qp.dx0;
+        for w in bounds.windows(2) {
+            let end = if w[1] == n { n + 1 } else { w[1] };
+            let part = SolutionSegment {
+                dx: &mut sol3.dx[w[0]..end],
+                du: &mut sol3.du[w[0]..w[1]],
+                lambda: &mut sol3.lambda[w[0]..end],
+                nu: &mut sol3.nu[w[0]..w[1]],
+            };
+            x = seg.forward_segment(w[0], &qp.stages[w[0]..w[1]], &x, part).expect("forward segment");
+        }
+        assert_eq!(x, sol.dx[n]);
+        assert_eq!((&sol3.dx, &sol3.du, &sol3.lambda, &sol3.nu), (&sol.dx, &sol.du, &sol.lambda, &sol.nu));
         // The same arithmetic in the same order: bit for bit.
         assert_eq!(sol2.dx, sol.dx, "cuts {cuts:?}");
         assert_eq!(sol2.du, sol.du);

@@ -255,20 +255,64 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
                 return Err(QpError::DimensionMismatch { what, expected: n, found });
             }
         }
-        let res = match self.simd {
+        let seg = SolutionSegment { dx: &mut sol.dx, du: &mut sol.du, lambda: &mut sol.lambda, nu: &mut sol.nu };
+        if let Err(e) = self.forward_segment(0, &qp.stages, &qp.dx0, seg) {
+            qp.check_finite()?;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// The forward pass over one segment, stages `lo..lo + stages.len()`, from the state `x_lo`
+    /// at its start (`dx0` for the first; for the others, what the segment before returned), so
+    /// that each thread rolls out the stages it holds in cache: the segments of a horizon, run
+    /// first to last, do exactly the arithmetic of [`forward`](Self::forward). Writes the
+    /// segment's `dx`, `du`, costates and multipliers into `seg` (whose `dx` and `lambda` have one
+    /// entry more, for `N`, in the segment that ends at `N`) and returns the state at its end.
+    pub fn forward_segment(
+        &self,
+        lo: usize,
+        stages: &[Stage<NX, NU>],
+        x_lo: &SVector<f64, NX>,
+        seg: SolutionSegment<'_, NX, NU>,
+    ) -> Result<SVector<f64, NX>, QpError> {
+        let len = stages.len();
+        let hi = lo + len;
+        let extra = usize::from(hi == self.n);
+        for (what, expected, found) in [
+            ("segment end", self.n, hi.max(self.n)),
+            ("segment du", len, seg.du.len()),
+            ("segment nu", len, seg.nu.len()),
+            ("segment dx", len + extra, seg.dx.len()),
+            ("segment lambda", len + extra, seg.lambda.len()),
+        ] {
+            if found != expected {
+                return Err(QpError::DimensionMismatch { what, expected, found });
+            }
+        }
+        match self.simd {
             // SAFETY: `self.simd` never exceeds `SimdLevel::detect()` (constructor and
             // `set_simd_level`), so the CPU has the features.
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx512 => unsafe { forward_avx512(self, qp, sol) },
+            SimdLevel::Avx512 => unsafe { forward_avx512(self, lo, stages, x_lo, seg) },
             #[cfg(target_arch = "x86_64")]
-            SimdLevel::Avx2Fma => unsafe { forward_avx2(self, qp, sol) },
-            _ => forward_impl::<Baseline, NX, NU>(self, qp, sol),
-        };
-        if res.is_err() {
-            qp.check_finite()?;
+            SimdLevel::Avx2Fma => unsafe { forward_avx2(self, lo, stages, x_lo, seg) },
+            _ => forward_impl::<Baseline, NX, NU>(self, lo, stages, x_lo, seg),
         }
-        res
     }
+}
+
+/// The part of a [`QpSolution`] that one forward segment writes: stages `lo..hi` of `du` and
+/// `nu`, and of `dx` and `lambda` (plus entry `N` in the segment that ends at `N`).
+pub struct SolutionSegment<'a, const NX: usize, const NU: usize> {
+    /// `dx_lo..` (with `dx_N` in the last segment).
+    pub dx: &'a mut [SVector<f64, NX>],
+    /// `du_lo..du_{hi-1}`.
+    pub du: &'a mut [SVector<f64, NU>],
+    /// Costates, as `dx`.
+    pub lambda: &'a mut [SVector<f64, NX>],
+    /// Equality multipliers, as `du`.
+    pub nu: &'a mut [SVector<f64, NU>],
 }
 
 /// Failure inside one backward stage.
@@ -314,20 +358,24 @@ unsafe fn backward_avx2<const NX: usize, const NU: usize>(
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
 unsafe fn forward_avx512<const NX: usize, const NU: usize>(
     ws: &RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
-    forward_impl::<Avx512, NX, NU>(ws, qp, sol)
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    x0: &SVector<f64, NX>,
+    seg: SolutionSegment<'_, NX, NU>,
+) -> Result<SVector<f64, NX>, QpError> {
+    forward_impl::<Avx512, NX, NU>(ws, lo, stages, x0, seg)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn forward_avx2<const NX: usize, const NU: usize>(
     ws: &RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
-    forward_impl::<Avx2, NX, NU>(ws, qp, sol)
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    x0: &SVector<f64, NX>,
+    seg: SolutionSegment<'_, NX, NU>,
+) -> Result<SVector<f64, NX>, QpError> {
+    forward_impl::<Avx2, NX, NU>(ws, lo, stages, x0, seg)
 }
 
 /// Backward recursion over stages `lo..lo + stages.len()` (the terminal cost-to-go first, when
@@ -368,19 +416,22 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
     Ok(())
 }
 
-/// Forward rollout of the policy from `qp.dx0` (after the backward pass).
+/// Forward rollout of the policy over stages `lo..lo + stages.len()` from `x` (after the
+/// backward pass); returns the state at the segment's end (see [`RiccatiSolver::forward_segment`]).
 #[inline(always)]
 fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
     ws: &RiccatiSolver<NX, NU>,
-    qp: &OcpQp<NX, NU>,
-    sol: &mut QpSolution<NX, NU>,
-) -> Result<(), QpError> {
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    x0: &SVector<f64, NX>,
+    seg: SolutionSegment<'_, NX, NU>,
+) -> Result<SVector<f64, NX>, QpError> {
     let n = ws.n;
-    // Forward pass.
-    let mut x = qp.dx0.data.0[0];
+    let hi = lo + stages.len();
+    let mut x = x0.data.0[0];
     let mut bad = 0.0;
-    for k in 0..n {
-        let st = &qp.stages[k];
+    for (j, st) in stages.iter().enumerate() {
+        let k = lo + j;
         let mut du = ws.k[k].data.0[0];
         gemv::<F, NU, NX>(&mut du, &ws.K[k].data.0, &x);
         let mut lam = ws.p[k].data.0[0];
@@ -396,31 +447,37 @@ fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
         for v in du.iter().chain(lam.iter()).chain(nu.iter()) {
             bad += v * 0.0;
         }
-        sol.dx[k].data.0[0] = x;
-        sol.du[k].data.0[0] = du;
-        sol.lambda[k].data.0[0] = lam;
-        sol.nu[k].data.0[0] = nu;
+        seg.dx[j].data.0[0] = x;
+        seg.du[j].data.0[0] = du;
+        seg.lambda[j].data.0[0] = lam;
+        seg.nu[j].data.0[0] = nu;
         x = xn;
     }
-    let mut lam = ws.p[n].data.0[0];
-    gemv::<F, NX, NX>(&mut lam, &ws.P[n].data.0, &x);
-    for v in x.iter().chain(lam.iter()) {
+    let len = stages.len();
+    if hi == n {
+        let mut lam = ws.p[n].data.0[0];
+        gemv::<F, NX, NX>(&mut lam, &ws.P[n].data.0, &x);
+        for v in x.iter().chain(lam.iter()) {
+            bad += v * 0.0;
+        }
+        seg.dx[len].data.0[0] = x;
+        seg.lambda[len].data.0[0] = lam;
+    }
+    for v in x.iter() {
         bad += v * 0.0;
     }
-    sol.dx[n].data.0[0] = x;
-    sol.lambda[n].data.0[0] = lam;
     if bad != 0.0 {
-        let stage = (0..=n)
-            .find(|&k| {
-                let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
-                !(fin(sol.dx[k].as_slice())
-                    && fin(sol.lambda[k].as_slice())
-                    && (k == n || (fin(sol.du[k].as_slice()) && fin(sol.nu[k].as_slice()))))
+        let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
+        let j = (0..seg.dx.len())
+            .find(|&j| {
+                !(fin(seg.dx[j].as_slice())
+                    && fin(seg.lambda[j].as_slice())
+                    && (j == len || (fin(seg.du[j].as_slice()) && fin(seg.nu[j].as_slice()))))
             })
-            .unwrap_or(n);
-        return Err(QpError::NonFinite { stage, field: QpField::Solution });
+            .unwrap_or(len);
+        return Err(QpError::NonFinite { stage: lo + j, field: QpField::Solution });
     }
-    Ok(())
+    Ok(SVector::from(x))
 }
 
 /// One step of the backward recursion: from `(P_{k+1}, p_{k+1})` and the stage
