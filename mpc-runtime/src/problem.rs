@@ -202,30 +202,17 @@ const ROWS_WITH_X: usize = X_ROWS + XU_ROWS;
 /// Rows with an input part: the input parts of the state-input rows, then the input-only block.
 const ROWS_WITH_U: usize = XU_ROWS + U_ROWS;
 
-/// `sum_m a_m b_m` with four independent partial sums, so that the compiler vectorizes it (a plain
-/// sequential sum cannot be reordered). `M` is a multiple of 4.
-#[inline(always)]
-fn dot<const M: usize>(a: &[f64; M], b: &[f64; M]) -> f64 {
-    const { assert!(M.is_multiple_of(4)) };
-    let mut s = [0.0; 4];
-    for m in (0..M).step_by(4) {
-        for l in 0..4 {
-            s[l] += a[m + l] * b[m + l];
-        }
-    }
-    (s[0] + s[1]) + (s[2] + s[3])
-}
-
 /// The quadratic model of a stage's cost, accumulated by the terms and scaled by `scale` (the
 /// interval length: the running cost is integrated over the interval).
 ///
 /// Terms add Gauss-Newton rows `c j j^T` (Hessian) and `g j` (gradient) for a row `j = (j_x, j_u)`
 /// of a residual's or a constraint's Jacobian, and diagonal entries. The gradients are added at
-/// once; the rows are stacked into three small column-major blocks by what they depend on (state
-/// only, state and input, input only) and the Hessian blocks are formed once per node by
+/// once; the rows are stacked into three small blocks by what they depend on (state only, state
+/// and input, input only) and the Hessian blocks are formed once per node by
 /// [`finish`](Self::finish), `Q = J_x^T W J_x`, `S = J_u^T W J_x` (state-input rows only),
-/// `R = J_u^T W J_u`, on one triangle of Q and R and mirrored: no per-row rank-one update of the
-/// whole Hessian.
+/// `R = J_u^T W J_u`: column by column, each column accumulated in registers over the rows in
+/// use (vector operations on whole columns, no horizontal sums), on one triangle of Q and R and
+/// mirrored.
 pub struct StageQuadratic<'s> {
     q_xx: &'s mut SMatrix<f64, NX, NX>,
     q_ux: &'s mut SMatrix<f64, NU, NX>,
@@ -234,14 +221,14 @@ pub struct StageQuadratic<'s> {
     g_u: &'s mut SVector<f64, NU>,
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
-    /// `jx[c][m]`: d r_m / d x_c of the rows with a state part (state-only rows at `0..X_ROWS`,
-    /// state-input rows at `X_ROWS..`); unused rows are zero.
-    jx: [[f64; ROWS_WITH_X]; NX],
+    /// `jx[m]`: the state part of row m, for the rows with one (state-only rows at `0..X_ROWS`,
+    /// state-input rows at `X_ROWS..`).
+    jx: [[f64; NX]; ROWS_WITH_X],
     /// Curvature weights of those rows.
     wx: [f64; ROWS_WITH_X],
-    /// `ju[i][m]`: d r_m / d u_i of the rows with an input part (state-input rows at
-    /// `0..XU_ROWS`, input-only rows at `XU_ROWS..`); unused rows are zero.
-    ju: [[f64; ROWS_WITH_U]; NU],
+    /// `ju[m]`: the input part of row m, for the rows with one (state-input rows at
+    /// `0..XU_ROWS`, input-only rows at `XU_ROWS..`).
+    ju: [[f64; NU]; ROWS_WITH_U],
     /// Curvature weights of those rows.
     wu: [f64; ROWS_WITH_U],
     /// Rows used in each block.
@@ -276,9 +263,9 @@ impl<'s> StageQuadratic<'s> {
             g_x,
             g_u,
             scale,
-            jx: [[0.0; ROWS_WITH_X]; NX],
+            jx: [[0.0; NX]; ROWS_WITH_X],
             wx: [0.0; ROWS_WITH_X],
-            ju: [[0.0; ROWS_WITH_U]; NU],
+            ju: [[0.0; NU]; ROWS_WITH_U],
             wu: [0.0; ROWS_WITH_U],
             n_x: 0,
             n_xu: 0,
@@ -351,17 +338,13 @@ impl<'s> StageQuadratic<'s> {
     #[inline(always)]
     fn set_x_row(&mut self, m: usize, c: f64, jx: &SVector<f64, NX>) {
         self.wx[m] = c;
-        for (col, v) in self.jx.iter_mut().zip(jx.iter()) {
-            col[m] = *v;
-        }
+        self.jx[m] = jx.data.0[0];
     }
 
     #[inline(always)]
     fn set_u_row(&mut self, m: usize, c: f64, ju: &SVector<f64, NU>) {
         self.wu[m] = c;
-        for (col, v) in self.ju.iter_mut().zip(ju.iter()) {
-            col[m] = *v;
-        }
+        self.ju[m] = ju.data.0[0];
     }
 
     /// Reduce full row blocks early and start them afresh (only when a problem has more rows
@@ -369,21 +352,46 @@ impl<'s> StageQuadratic<'s> {
     #[cold]
     fn flush(&mut self) {
         self.reduce();
-        self.jx = [[0.0; ROWS_WITH_X]; NX];
-        self.wx = [0.0; ROWS_WITH_X];
-        self.ju = [[0.0; ROWS_WITH_U]; NU];
-        self.wu = [0.0; ROWS_WITH_U];
         (self.n_x, self.n_xu, self.n_u) = (0, 0, 0);
     }
 
     /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
-    /// `J^T W J` on the lower triangles of Q and R, mirrored.
+    /// `J^T W J` on the lower triangles of Q and R, mirrored. Compiled for AVX2 as well (picked
+    /// at run time, cached by std); no fused multiply-add, so both give the same bits.
     fn reduce(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { self.reduce_avx2() };
+            return;
+        }
+        self.reduce_body();
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn reduce_avx2(&mut self) {
+        self.reduce_body();
+    }
+
+    #[inline(always)]
+    fn reduce_body(&mut self) {
         let add = self.reduced;
         self.reduced = true;
         let s = self.scale;
-        let wx: [f64; ROWS_WITH_X] = core::array::from_fn(|m| s * self.wx[m]);
-        let wu: [f64; ROWS_WITH_U] = core::array::from_fn(|m| s * self.wu[m]);
+        // The rows in use, and their scaled weights.
+        let mut xr = [(0usize, 0.0f64); ROWS_WITH_X];
+        let mut nxr = 0;
+        for m in (0..self.n_x).chain(X_ROWS..X_ROWS + self.n_xu) {
+            xr[nxr] = (m, s * self.wx[m]);
+            nxr += 1;
+        }
+        let mut ur = [(0usize, 0.0f64); ROWS_WITH_U];
+        let mut nur = 0;
+        for m in (0..self.n_xu).chain(XU_ROWS..XU_ROWS + self.n_u) {
+            ur[nur] = (m, s * self.wu[m]);
+            nur += 1;
+        }
         let put = |target: &mut f64, v: f64| {
             if add {
                 *target += v;
@@ -391,32 +399,52 @@ impl<'s> StageQuadratic<'s> {
                 *target = v;
             }
         };
-        // Q (state-only and state-input rows); the diagonal terms join here.
+        // Q, column c (rows c.. kept): sum over rows of (w_m j_m[c]) j_m; the diagonal terms join.
         for c in 0..NX {
-            let wj: [f64; ROWS_WITH_X] = core::array::from_fn(|m| wx[m] * self.jx[c][m]);
+            let mut col = [0.0; NX];
+            for &(m, w) in &xr[..nxr] {
+                let row = &self.jx[m];
+                let a = w * row[c];
+                for r in 0..NX {
+                    col[r] += a * row[r];
+                }
+            }
+            col[c] += s * self.diag_x[c];
             for r in c..NX {
-                put(&mut self.q_xx[(r, c)], dot(&wj, &self.jx[r]));
+                put(&mut self.q_xx[(r, c)], col[r]);
             }
-            self.q_xx[(c, c)] += s * self.diag_x[c];
-            self.diag_x[c] = 0.0;
         }
-        // S (state-input rows only: the state-only and input-only rows have no cross term).
+        self.diag_x = [0.0; NX];
+        // S, column c: the state-input rows only (the others have no cross term).
         for c in 0..NX {
-            let wj: [f64; XU_ROWS] = core::array::from_fn(|m| wu[m] * self.jx[c][X_ROWS + m]);
+            let mut col = [0.0; NU];
+            for m in 0..self.n_xu {
+                let (row_u, w) = (&self.ju[m], s * self.wu[m]);
+                let a = w * self.jx[X_ROWS + m][c];
+                for i in 0..NU {
+                    col[i] += a * row_u[i];
+                }
+            }
             for i in 0..NU {
-                let ju: &[f64; XU_ROWS] = self.ju[i][..XU_ROWS].try_into().expect("block size");
-                put(&mut self.q_ux[(i, c)], dot(&wj, ju));
+                put(&mut self.q_ux[(i, c)], col[i]);
             }
         }
-        // R (state-input and input-only rows).
+        // R, column c (rows c.. kept).
         for c in 0..NU {
-            let wj: [f64; ROWS_WITH_U] = core::array::from_fn(|m| wu[m] * self.ju[c][m]);
-            for r in c..NU {
-                put(&mut self.q_uu[(r, c)], dot(&wj, &self.ju[r]));
+            let mut col = [0.0; NU];
+            for &(m, w) in &ur[..nur] {
+                let row = &self.ju[m];
+                let a = w * row[c];
+                for r in 0..NU {
+                    col[r] += a * row[r];
+                }
             }
-            self.q_uu[(c, c)] += s * self.diag_u[c];
-            self.diag_u[c] = 0.0;
+            col[c] += s * self.diag_u[c];
+            for r in c..NU {
+                put(&mut self.q_uu[(r, c)], col[r]);
+            }
         }
+        self.diag_u = [0.0; NU];
         mirror_lower(self.q_xx);
         mirror_lower(self.q_uu);
     }
