@@ -303,43 +303,37 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         self.us.len()
     }
 
-    /// Cost and violation of the trajectory `xs + alpha dx`, `us + alpha du` (a [`TrialStep`]
-    /// given: the trial point is also written into its buffers) or of `xs`, `us` themselves,
-    /// stage by stage in the partition's parts.
+    /// Cost and violation of the trial point `xs + alpha dx`, `us + alpha du` of a line search,
+    /// which is also written into the [`TrialStep`]'s buffers; stage by stage in the partition's
+    /// parts.
     fn evaluate<P: ShootingProblem<NX, NU>>(
         team: &Team,
         partition: &Partition,
         problem: &P,
         x0: &SVector<f64, NX>,
         (xs, us): (&[SVector<f64, NX>], &[SVector<f64, NU>]),
-        step: Option<TrialStep<'_, NX, NU>>,
+        step: TrialStep<'_, NX, NU>,
         values: &mut [NodeValue],
     ) -> Merit {
         let n = us.len();
-        let dir = step.as_ref().map(|s| (s.sol, s.alpha));
+        let (sol, a) = (step.sol, step.alpha);
         // The point along the step, computed identically wherever it is needed (the defect of
         // the last stage of a part reads the first state of the next part).
-        let at_x = |k: usize| match dir {
-            Some((sol, a)) => xs[k] + sol.dx[k] * a,
-            None => xs[k],
-        };
-        let at_u = |k: usize| match dir {
-            Some((sol, a)) => us[k] + sol.du[k] * a,
-            None => us[k],
-        };
+        let at_x = |k: usize| xs[k] + sol.dx[k] * a;
+        let at_u = |k: usize| us[k] + sol.du[k] * a;
         let bounds = partition.bounds();
         let last = partition.parts - 1;
         // Trial states 0..=N: the last part also owns x_N.
         let mut xb = [0usize; MAX_PARTS + 1];
         xb[..bounds.len()].copy_from_slice(bounds);
         xb[last + 1] = n + 1;
-        let trial = step.map(|s| (Parts::new(s.trial_x, &xb[..bounds.len()]), Parts::new(s.trial_u, bounds)));
+        let (trial_x, trial_u) = (Parts::new(step.trial_x, &xb[..bounds.len()]), Parts::new(step.trial_u, bounds));
         {
             let value_parts = Parts::new(values, bounds);
             team.run(|thread| {
                 for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
                     let (k0, vals) = value_parts.take(p);
-                    let mut out = trial.as_ref().map(|(px, pu)| (px.take(p).1, pu.take(p).1));
+                    let (tx, tu) = (trial_x.take(p).1, trial_u.take(p).1);
                     for (j, v) in vals.iter_mut().enumerate() {
                         let k = k0 + j;
                         let (x, u) = (at_x(k), at_u(k));
@@ -348,12 +342,10 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                         *v = val;
                         v.defect_l1 = defect.lp_norm(1);
                         v.defect_max = defect.amax();
-                        if let Some((tx, tu)) = out.as_mut() {
-                            tx[j] = x;
-                            tu[j] = u;
-                        }
+                        tx[j] = x;
+                        tu[j] = u;
                     }
-                    if let (true, Some((tx, _))) = (p == last, out.as_mut()) {
+                    if p == last {
                         tx[vals.len()] = at_x(n);
                     }
                 }
@@ -536,14 +528,18 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         self.ensure_team();
         let mut stats = SolveStats::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
-        let mut merit =
-            Self::evaluate(&self.team, &self.partition, problem, x0, (&self.xs, &self.us), None, &mut self.values);
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
         let riccati = self.qp_solver == QpSolverKind::Riccati;
-        // The linearization at the current iterate, when the last line search already made it
-        // (a full step taken speculatively, below).
-        let mut linearized: Option<LinearizedPoint> = None;
+        // The linearization at the current iterate, made ahead of its iteration: the first one
+        // here (its stage values are the starting merit), later ones by the line search (a full
+        // step linearized before its acceptance, below).
+        let first = self.linearize_round(problem, riccati);
+        if riccati {
+            self.partition.balance(&first.reports);
+        }
+        let mut merit = Merit::of(&self.values, &(x0 - self.xs[0]), first.terminal_cost);
+        let mut linearized = Some(first);
         for it in 0..iterations {
             // 1. Linearize (dynamics, cost model, equalities) and, with the Riccati solver, run
             //    its backward recursion part by part behind the linearization.
@@ -644,12 +640,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                         problem,
                         x0,
                         (&self.xs, &self.us),
-                        Some(TrialStep {
-                            sol: &self.sol,
-                            alpha,
-                            trial_x: &mut self.trial_x,
-                            trial_u: &mut self.trial_u,
-                        }),
+                        TrialStep { sol: &self.sol, alpha, trial_x: &mut self.trial_x, trial_u: &mut self.trial_u },
                         &mut self.values,
                     );
                     if acceptable(&trial, alpha) {
