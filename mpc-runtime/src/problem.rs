@@ -450,7 +450,7 @@ impl<'s> StageQuadratic<'s> {
     }
 
     /// Form the Hessian blocks: call once, after the last term.
-    pub fn finish(mut self) {
+    pub fn finish(&mut self) {
         self.reduce();
     }
 }
