@@ -126,6 +126,9 @@ pub struct SqpSettings {
     /// from sleep costs tens of microseconds; the spin bridges the serial parts of an SQP
     /// iteration).
     pub worker_spin: f64,
+    /// Compute the QP's costates and equality multipliers (the SQP uses only its primal step;
+    /// on for diagnostics of the last QP, [`crate::sqp::SqpSolver::last_qp`]).
+    pub qp_multipliers: bool,
 }
 
 impl Default for SqpSettings {
@@ -141,6 +144,7 @@ impl Default for SqpSettings {
             violation_tolerance: 1e-6,
             threads: std::thread::available_parallelism().map(|n| n.get().min(2)).unwrap_or(1),
             worker_spin: 300e-6,
+            qp_multipliers: false,
         }
     }
 }

@@ -526,6 +526,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             return Err(MpcError::HorizonMismatch { problem: problem.horizon(), solver: n });
         }
         self.ensure_team();
+        self.riccati.set_multipliers(self.settings.qp_multipliers);
         let mut stats = SolveStats::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
         stats.termination = Some(Termination::MaxIterations);
@@ -691,7 +692,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         Ok(stats)
     }
 
-    /// The QP solution of the last iteration (for tests and diagnostics).
+    /// The QP of the last iteration and its solution (for tests and diagnostics; its costates
+    /// and multipliers are NaN unless [`SqpSettings::qp_multipliers`] is on).
     pub fn last_qp(&self) -> (&OcpQp<NX, NU>, &QpSolution<NX, NU>) {
         (&self.qp, &self.sol)
     }

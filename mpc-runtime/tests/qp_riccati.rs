@@ -296,3 +296,22 @@ fn backward_segments_reproduce_the_one_pass_solve_exactly() {
     let e = seg.backward_segment(100, &bad.stages[100..], Some((&bad.Q_N, &bad.q_N))).unwrap_err();
     assert!(matches!(e, QpError::NonFinite { stage: 120, .. }), "{e:?}");
 }
+
+#[test]
+fn without_multipliers_the_primal_solution_is_the_same() {
+    let n = 67;
+    let qp = random_qp::<NX, NU>(n, 5, 91);
+    let (_, sol) = riccati(&qp);
+    let mut solver = AmberRiccati::new(n);
+    solver.set_multipliers(false);
+    let mut lean = QpSolution::zeros(n);
+    solver.solve(&qp, &mut lean).expect("solve");
+    assert_eq!((&lean.dx, &lean.du), (&sol.dx, &sol.du));
+    assert_eq!(solver.feedback_gains(), riccati(&qp).0.feedback_gains());
+    assert!(lean.lambda.iter().chain([&lean.lambda[n]]).all(|l| l.iter().all(|v| v.is_nan())));
+    assert!(lean.nu.iter().all(|l| l.iter().all(|v| v.is_nan())));
+    // Bad data are still found.
+    let mut bad = qp.clone();
+    bad.stages[30].b[2] = f64::INFINITY;
+    assert!(matches!(solver.solve(&bad, &mut lean), Err(QpError::NonFinite { stage: 30, .. })));
+}

@@ -180,7 +180,8 @@ impl ShootingProblem<2, 1> for BrokenEvaluation {
 
 #[test]
 fn failed_factorizations_and_line_searches_are_typed_not_panics() {
-    let mut sqp = SqpSolver::<2, 1>::new(3, SqpSettings::default(), QpSolverKind::Riccati);
+    let settings = SqpSettings { qp_multipliers: true, ..Default::default() };
+    let mut sqp = SqpSolver::<2, 1>::new(3, settings, QpSolverKind::Riccati);
     let x0 = SVector::from_column_slice(&[1.0, 0.0]);
     match sqp.solve(&Indefinite, &x0) {
         Err(MpcError::Qp(QpError::NotPositiveDefinite { .. })) => {}

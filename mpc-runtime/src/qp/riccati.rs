@@ -93,6 +93,8 @@ pub struct RiccatiSolver<const NX: usize, const NU: usize> {
     K_nu_t: Vec<SMatrix<f64, NX, NU>>,
     /// Equality-multiplier offsets.
     k_nu: Vec<SVector<f64, NU>>,
+    /// Whether the costates and equality multipliers are computed (see `set_multipliers`).
+    multipliers: bool,
 }
 
 impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
@@ -107,7 +109,20 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             k: vec![SVector::zeros(); n],
             K_nu_t: vec![SMatrix::zeros(); n],
             k_nu: vec![SVector::zeros(); n],
+            multipliers: true,
         }
+    }
+
+    /// Whether solves compute the costates `lambda` and equality multipliers `nu` (default:
+    /// yes). An SQP that uses only the primal step turns them off: the backward pass then skips
+    /// the multiplier maps and the forward pass the costates, and both are NaN in the solution.
+    pub fn set_multipliers(&mut self, on: bool) {
+        self.multipliers = on;
+    }
+
+    /// Whether solves compute the multipliers (see [`set_multipliers`](Self::set_multipliers)).
+    pub fn multipliers(&self) -> bool {
+        self.multipliers
     }
 
     /// Horizon `N` this workspace was allocated for.
@@ -389,6 +404,7 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
     terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
 ) -> Result<(), QpError> {
     let hi = lo + stages.len();
+    let multipliers = ws.multipliers;
     if let Some((q_n, p_n)) = terminal {
         let mut pn = q_n.data.0;
         symmetrize(&mut pn);
@@ -406,12 +422,11 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
             K_nu_t: &mut ws.K_nu_t[k].data.0,
             k_nu: &mut ws.k_nu[k].data.0[0],
         };
-        backward_stage::<F, NX, NU>(&stages[k - lo], &p_tail[0].data.0, &v_tail[0].data.0[0], out).map_err(
-            |e| match e {
+        backward_stage::<F, NX, NU>(&stages[k - lo], &p_tail[0].data.0, &v_tail[0].data.0[0], out, multipliers)
+            .map_err(|e| match e {
                 StageFail::NotPd => QpError::NotPositiveDefinite { stage: k },
                 StageFail::RankDeficient => QpError::RankDeficientEqualities { stage: k },
-            },
-        )?;
+            })?;
     }
     Ok(())
 }
@@ -434,17 +449,23 @@ fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
         let k = lo + j;
         let mut du = ws.k[k].data.0[0];
         gemv::<F, NU, NX>(&mut du, &ws.K[k].data.0, &x);
-        let mut lam = ws.p[k].data.0[0];
-        gemv::<F, NX, NX>(&mut lam, &ws.P[k].data.0, &x);
-        let mut nu = ws.k_nu[k].data.0[0];
-        let knut = &ws.K_nu_t[k].data.0;
-        for i in 0..st.eq.n_eq.min(NU) {
-            nu[i] += dot::<F, NX>(&knut[i], &x);
+        let (mut lam, mut nu) = ([f64::NAN; NX], [f64::NAN; NU]);
+        if ws.multipliers {
+            lam = ws.p[k].data.0[0];
+            gemv::<F, NX, NX>(&mut lam, &ws.P[k].data.0, &x);
+            nu = ws.k_nu[k].data.0[0];
+            let knut = &ws.K_nu_t[k].data.0;
+            for i in 0..st.eq.n_eq.min(NU) {
+                nu[i] += dot::<F, NX>(&knut[i], &x);
+            }
+            for v in lam.iter().chain(nu.iter()) {
+                bad += v * 0.0;
+            }
         }
         let mut xn = st.b.data.0[0];
         gemv::<F, NX, NX>(&mut xn, &st.A.data.0, &x);
         gemv::<F, NX, NU>(&mut xn, &st.B.data.0, &du);
-        for v in du.iter().chain(lam.iter()).chain(nu.iter()) {
+        for v in du.iter() {
             bad += v * 0.0;
         }
         seg.dx[j].data.0[0] = x;
@@ -455,10 +476,13 @@ fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
     }
     let len = stages.len();
     if hi == n {
-        let mut lam = ws.p[n].data.0[0];
-        gemv::<F, NX, NX>(&mut lam, &ws.P[n].data.0, &x);
-        for v in x.iter().chain(lam.iter()) {
-            bad += v * 0.0;
+        let mut lam = [f64::NAN; NX];
+        if ws.multipliers {
+            lam = ws.p[n].data.0[0];
+            gemv::<F, NX, NX>(&mut lam, &ws.P[n].data.0, &x);
+            for v in lam.iter() {
+                bad += v * 0.0;
+            }
         }
         seg.dx[len].data.0[0] = x;
         seg.lambda[len].data.0[0] = lam;
@@ -470,9 +494,9 @@ fn forward_impl<F: Isa, const NX: usize, const NU: usize>(
         let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
         let j = (0..seg.dx.len())
             .find(|&j| {
-                !(fin(seg.dx[j].as_slice())
-                    && fin(seg.lambda[j].as_slice())
-                    && (j == len || (fin(seg.du[j].as_slice()) && fin(seg.nu[j].as_slice()))))
+                let multipliers_ok =
+                    !ws.multipliers || (fin(seg.lambda[j].as_slice()) && (j == len || fin(seg.nu[j].as_slice())));
+                !(fin(seg.dx[j].as_slice()) && (j == len || fin(seg.du[j].as_slice())) && multipliers_ok)
             })
             .unwrap_or(len);
         return Err(QpError::NonFinite { stage: lo + j, field: QpField::Solution });
@@ -489,6 +513,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     P1: &Mat<NX, NX>,
     p1: &[f64; NX],
     out: StageOut<'_, NX, NU>,
+    multipliers: bool,
 ) -> Result<(), StageFail> {
     let a = &st.A.data.0;
     let b = &st.B.data.0;
@@ -631,6 +656,12 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     let mut kff = [0.0; NU];
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
+    *out.P = qt;
+    *out.p = qv;
+    *out.k = kff;
+    if !multipliers {
+        return Ok(());
+    }
     // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward).
     let rr = &ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
@@ -653,9 +684,6 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         knu[j] = s * inv;
     }
 
-    *out.P = qt;
-    *out.p = qv;
-    *out.k = kff;
     *out.K_nu_t = knut;
     *out.k_nu = knu;
     Ok(())
