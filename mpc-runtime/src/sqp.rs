@@ -693,7 +693,9 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     }
 
     /// The QP of the last iteration and its solution (for tests and diagnostics; its costates
-    /// and multipliers are NaN unless [`SqpSettings::qp_multipliers`] is on).
+    /// and multipliers are NaN unless [`SqpSettings::qp_multipliers`] is on). When the solve
+    /// ended in a failed line search whose full step had been linearized ahead, the stages hold
+    /// that linearization, not the one the solution belongs to.
     pub fn last_qp(&self) -> (&OcpQp<NX, NU>, &QpSolution<NX, NU>) {
         (&self.qp, &self.sol)
     }
