@@ -268,3 +268,84 @@ fn one_thread_and_several_plan_bit_for_bit_the_same() {
         assert_eq!(p.gains, plans[0].gains);
     }
 }
+
+/// `x+ = x + u` with the cost `1/2 (x^2 - 1)^2 + rho/2 u^2` on every node (and at the end): from
+/// x = 0.3 the Gauss-Newton step overshoots (x ~ 1.8, a higher cost), half of it is accepted.
+struct Overshoot;
+
+const OVERSHOOT_RHO: f64 = 1e-3;
+
+impl Overshoot {
+    fn stage_cost(x: f64, u: f64) -> f64 {
+        0.5 * (x * x - 1.0).powi(2) + 0.5 * OVERSHOOT_RHO * u * u
+    }
+}
+
+impl ShootingProblem<1, 1> for Overshoot {
+    fn horizon(&self) -> usize {
+        12
+    }
+    fn linearize_stage(&self, _k: usize, x: &SVector<f64, 1>, u: &SVector<f64, 1>, st: &mut Stage<1, 1>) -> NodeValue {
+        let (x, u) = (x[0], u[0]);
+        st.A = SMatrix::identity();
+        st.B = SMatrix::identity();
+        st.b = SVector::from_element(x + u);
+        let j = 2.0 * x;
+        st.Q = SMatrix::from_element(j * j);
+        st.q = SVector::from_element(j * (x * x - 1.0));
+        st.S = SMatrix::zeros();
+        st.R = SMatrix::from_element(OVERSHOOT_RHO);
+        st.r = SVector::from_element(OVERSHOOT_RHO * u);
+        st.eq.clear();
+        NodeValue { cost: Self::stage_cost(x, u), ..Default::default() }
+    }
+    fn evaluate_stage(&self, _k: usize, x: &SVector<f64, 1>, u: &SVector<f64, 1>) -> (SVector<f64, 1>, NodeValue) {
+        (x + u, NodeValue { cost: Self::stage_cost(x[0], u[0]), ..Default::default() })
+    }
+    fn linearize_terminal(&self, x: &SVector<f64, 1>, h: &mut SMatrix<f64, 1, 1>, g: &mut SVector<f64, 1>) -> f64 {
+        let x = x[0];
+        *h = SMatrix::from_element(4.0 * x * x);
+        *g = SVector::from_element(2.0 * x * (x * x - 1.0));
+        Self::stage_cost(x, 0.0)
+    }
+    fn terminal_cost(&self, x: &SVector<f64, 1>) -> f64 {
+        Self::stage_cost(x[0], 0.0)
+    }
+}
+
+#[test]
+fn a_rejected_full_step_falls_back_to_backtracking_and_the_solve_converges() {
+    // The full step is linearized ahead of its acceptance; here it must be rejected, and the
+    // backtracking line search take over, on one thread and on several (bit for bit the same).
+    let solves: Vec<_> = [1usize, 2]
+        .iter()
+        .map(|&threads| {
+            let settings = SqpSettings { threads, max_iterations: 30, ..Default::default() };
+            let mut sqp = SqpSolver::<1, 1>::new(12, settings, QpSolverKind::Riccati);
+            let x0 = SVector::from_element(0.3);
+            sqp.xs.iter_mut().for_each(|x| *x = x0);
+            let stats = sqp.solve(&Overshoot, &x0).expect("solve");
+            (stats, sqp.log.clone(), sqp.xs.clone(), sqp.us.clone())
+        })
+        .collect();
+    let (stats, log, xs, _) = &solves[0];
+    assert_eq!(log[0].alpha, 0.5, "{log:?}");
+    assert!(log[0].new_cost < log[0].cost);
+    // The accepted point is the half step from the start (the rejected full step was undone):
+    // its cost from the first QP's step, taken from a one-iteration solve (no look-ahead there).
+    let mut one =
+        SqpSolver::<1, 1>::new(12, SqpSettings { max_iterations: 1, ..Default::default() }, QpSolverKind::Riccati);
+    let x0 = SVector::from_element(0.3);
+    one.xs.iter_mut().for_each(|x| *x = x0);
+    one.solve(&Overshoot, &x0).expect("solve");
+    let (_, sol) = one.last_qp();
+    let half: f64 = (0..12).map(|k| Overshoot::stage_cost(0.3 + 0.5 * sol.dx[k][0], 0.5 * sol.du[k][0])).sum::<f64>()
+        + Overshoot::stage_cost(0.3 + 0.5 * sol.dx[12][0], 0.0);
+    assert!((half - log[0].new_cost).abs() < 1e-12 * half, "{half} vs {}", log[0].new_cost);
+    assert!(log.iter().skip(1).any(|l| l.alpha == 1.0), "full steps once near the solution: {log:?}");
+    assert_eq!(stats.termination, Some(Termination::Converged), "{stats:?}");
+    // The states reach the minimum x = 1 quickly (the input is cheap) and stay there.
+    assert!((xs[12][0] - 1.0).abs() < 1e-3, "{:?}", xs[12]);
+    assert_eq!(solves[1].2, solves[0].2);
+    assert_eq!(solves[1].3, solves[0].3);
+}
