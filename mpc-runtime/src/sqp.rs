@@ -5,6 +5,14 @@
 //! scheme: a trial step is accepted when it reduces the violation or the cost by a margin, and,
 //! once the iterate is feasible, when it satisfies Armijo's condition on the cost. Nothing here
 //! knows about robots: the problem comes through [`ShootingProblem`].
+//!
+//! The work of an iteration runs on a persistent team of threads ([`crate::parallel::Team`]),
+//! each owning fixed parts of the horizon ([`Partition`]), in rounds: linearize and run the
+//! Riccati backward recursion part by part; roll the policy out part by part (with the gains,
+//! the step's slope and size, and the full-step trial point); then the line search. As the full
+//! step is nearly always accepted in receding-horizon use, it is linearized right away — the
+//! next iteration's first round, whose stage values are the trial's merit — and the line search
+//! backtracks (evaluating trial points in parallel) only if that merit is not acceptable.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
