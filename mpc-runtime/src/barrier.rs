@@ -1,4 +1,4 @@
-//! The relaxed logarithmic barrier of Feller and Ebenbauer (the paper's ref. [33]) that turns the
+//! The relaxed logarithmic barrier of Feller and Ebenbauer (the paper's ref. \[33\]) that turns the
 //! inequalities h >= 0 of eq. 9f into smooth penalties defined everywhere:
 //!
 //! ```text

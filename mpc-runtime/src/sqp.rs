@@ -1,4 +1,4 @@
-//! Direct multiple shooting with SQP and a Gauss-Newton Hessian (Sec. II-B, the paper's ref. [32]).
+//! Direct multiple shooting with SQP and a Gauss-Newton Hessian (Sec. II-B, the paper's ref. \[32\]).
 //!
 //! Each iteration linearizes every stage, solves the structured QP (Riccati by default), and
 //! globalises the step with a filter line search on (cost, constraint violation), the OCS2
@@ -7,7 +7,7 @@
 //! knows about robots: the problem comes through [`ShootingProblem`].
 //!
 //! The work of an iteration runs on a persistent team of threads ([`crate::parallel::Team`]),
-//! each owning fixed parts of the horizon ([`Partition`]), in rounds: linearize and run the
+//! each owning fixed parts of the horizon (`Partition`), in rounds: linearize and run the
 //! Riccati backward recursion part by part; roll the policy out part by part (with the gains,
 //! the step's slope and size, and the full-step trial point); then the line search. As the full
 //! step is nearly always accepted in receding-horizon use, it is linearized right away — the
