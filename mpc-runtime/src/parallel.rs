@@ -83,10 +83,13 @@ unsafe impl Send for Shared {}
 pub struct Team {
     shared: Arc<Shared>,
     workers: Vec<JoinHandle<()>>,
+    owner: std::thread::ThreadId,
 }
 
 impl Team {
-    /// A team of `settings.threads` threads (the caller and `threads - 1` workers).
+    /// A team of `settings.threads` threads (the caller and `threads - 1` workers). The workers
+    /// are spawned from the calling thread and so inherit its scheduling policy and priority:
+    /// create the team on the thread that will call [`run`](Self::run).
     pub fn new(settings: TeamSettings) -> Self {
         let n_workers = settings.threads.max(1) - 1;
         let shared = Arc::new(Shared {
@@ -107,7 +110,13 @@ impl Team {
                     .expect("spawn an SQP worker thread")
             })
             .collect();
-        Team { shared, workers }
+        Team { shared, workers, owner: std::thread::current().id() }
+    }
+
+    /// The thread that created the team (its workers inherited that thread's scheduling policy
+    /// and priority).
+    pub fn owner(&self) -> std::thread::ThreadId {
+        self.owner
     }
 
     /// Threads of the team, the caller included.

@@ -268,7 +268,8 @@ struct Merit {
 }
 
 impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
-    /// A solver for horizon `n` (allocates every buffer once).
+    /// A solver for horizon `n` (allocates every buffer once; the worker threads start at the
+    /// first solve, from the solving thread).
     pub fn new(n: usize, settings: SqpSettings, qp_solver: QpSolverKind) -> Self {
         SqpSolver {
             xs: vec![SVector::zeros(); n + 1],
@@ -287,19 +288,18 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             settings,
             qp_solver,
         }
-        .with_threads()
     }
 
-    /// (Re)start the worker team when `settings.threads` asks for another size.
-    fn with_threads(mut self) -> Self {
-        self.ensure_team();
-        self
-    }
-
+    /// (Re)start the worker team when `settings.threads` asks for another size, or when the
+    /// solves now run on another thread than the one that started the workers: workers are
+    /// spawned by the solving thread so that they inherit its scheduling policy and priority
+    /// (the driver runs the MPC thread at a real-time priority; a worker left at normal priority
+    /// would be starved by the real-time threads while the MPC thread waits for it).
     fn ensure_team(&mut self) {
         let n = self.horizon();
         let wanted = Partition::new(n, self.settings.threads).threads;
-        if self.team.threads() != wanted {
+        let here = std::thread::current().id();
+        if self.team.threads() != wanted || (wanted > 1 && self.team.owner() != here) {
             let spin = Duration::from_secs_f64(self.settings.worker_spin.max(0.0));
             self.team = Team::new(TeamSettings { threads: wanted, spin });
             self.partition = Partition::new(n, wanted);
