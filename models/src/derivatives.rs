@@ -18,7 +18,7 @@ use nalgebra::{SMatrix, SVector};
 use crate::dual::Dual;
 use crate::dynamics::{self, crba, split_input, split_state, Composite};
 use crate::impact::Impact;
-use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities, Kinematics};
+use crate::kinematics::{self, forward_kinematics, forward_velocities, Kinematics};
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
 
 /// State indices seeded by the structured derivatives (pitch, joints, and their rates).
@@ -253,12 +253,9 @@ fn node_kinematics_into(
 ) {
     let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
     let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
-    // The link velocities and true accelerations serve both the inverse dynamics and the feet;
-    // gravity enters the inverse dynamics as the same upward acceleration of every link.
+    // The link velocities and true accelerations serve both the inverse dynamics and the feet.
     let vel = forward_velocities(model, kin, qd);
-    let acc = forward_accelerations(model, kin, &vel, qd, &qdd, [Dual::constant(0.0); 3]);
-    let acc_g = acc.map(|a| [a[0], a[1], a[2] + model.gravity]);
-    let id = dynamics::rnea_with_accelerations(model, kin, &vel, &acc_g, &qdd);
+    let (id, acc) = dynamics::inverse_dynamics_with_accelerations(model, kin, &vel, qd, &qdd);
     let jc = kinematics::contact_jacobian(model, kin);
     let jc_re: [[f64; NQ]; 4] = jc.map(|row| row.map(|v| v.re));
 
@@ -471,7 +468,7 @@ mod tests {
             let (q, qd) = split_state(&x);
             let kin = forward_kinematics(&m, &q);
             let vel = forward_velocities(&m, &kin, &qd);
-            let (tau, qdd) = dynamics::joint_torques_with(&m, &kin, &vel, &qd, &u);
+            let (tau, qdd, _) = dynamics::joint_torques_with(&m, &kin, &vel, &qd, &u);
             let (tau_alone, qdd_alone) = dynamics::joint_torques(&m, &x, &u);
             assert_eq!(bits(&tau), bits(&tau_alone));
             assert_eq!(bits(&qdd), bits(&qdd_alone));

@@ -29,22 +29,9 @@ pub fn rnea_with<T: Real>(
     with_gravity: bool,
 ) -> [T; NQ] {
     let vel = forward_velocities(model, kin, qd);
-    rnea_with_velocities(model, kin, &vel, qd, qdd, with_gravity)
-}
-
-/// RNEA on precomputed kinematics and link velocities (`vel` from
-/// [`forward_velocities`] at the same `qd`), for callers that need the velocities themselves too.
-pub fn rnea_with_velocities<T: Real>(
-    model: &Model,
-    kin: &Kinematics<T>,
-    vel: &Velocities<T>,
-    qd: &[T; NQ],
-    qdd: &[T; NQ],
-    with_gravity: bool,
-) -> [T; NQ] {
     let g = if with_gravity { model.gravity } else { 0.0 };
-    let acc = forward_accelerations(model, kin, vel, qd, qdd, [T::zero(), T::zero(), T::cst(g)]);
-    rnea_with_accelerations(model, kin, vel, &acc, qdd)
+    let acc = forward_accelerations(model, kin, &vel, qd, qdd, [T::zero(), T::zero(), T::cst(g)]);
+    rnea_with_accelerations(model, kin, &vel, &acc, qdd)
 }
 
 /// The backward pass of RNEA given the link accelerations `acc` (from
@@ -327,25 +314,45 @@ pub fn joint_torques<T: Real>(model: &Model, x: &[T; NX], u: &[T; NU]) -> ([T; N
     let (q, qd) = split_state(x);
     let kin = forward_kinematics(model, &q);
     let vel = forward_velocities(model, &kin, &qd);
-    joint_torques_with(model, &kin, &vel, &qd, u)
+    let (tau, qdd, _) = joint_torques_with(model, &kin, &vel, &qd, u);
+    (tau, qdd)
 }
 
-/// [`joint_torques`] on precomputed kinematics and link velocities (of the state's `q`, `qd`).
+/// [`joint_torques`] on precomputed kinematics and link velocities (of the state's `q`, `qd`),
+/// also returning the true link accelerations (for the feet's accelerations, see
+/// [`inverse_dynamics_with_accelerations`]).
 pub fn joint_torques_with<T: Real>(
     model: &Model,
     kin: &Kinematics<T>,
     vel: &Velocities<T>,
     qd: &[T; NQ],
     u: &[T; NU],
-) -> ([T; NJ], [T; NQ]) {
+) -> ([T; NJ], [T; NQ], [Motion<T>; NLINKS]) {
     let (qdd_j, lambda) = split_input(u);
     let qdd_b = base_acceleration(model, kin, qd, &qdd_j, &lambda);
     let mut qdd = [T::zero(); NQ];
     qdd[..NB].copy_from_slice(&qdd_b);
     qdd[NB..].copy_from_slice(&qdd_j);
-    let id = rnea_with_velocities(model, kin, vel, qd, &qdd, true);
+    let (id, acc) = inverse_dynamics_with_accelerations(model, kin, vel, qd, &qdd);
     let jc = kinematics::contact_jacobian(model, kin);
-    (torques_from_inverse_dynamics(&id, &jc, &lambda), qdd)
+    (torques_from_inverse_dynamics(&id, &jc, &lambda), qdd, acc)
+}
+
+/// The inverse dynamics `D qdd + h` (gravity included) on precomputed kinematics and link
+/// velocities, and the true link accelerations it passes through (without gravity), which the
+/// feet's accelerations need too: one acceleration pass for both. Gravity enters the inverse
+/// dynamics as the same upward acceleration of every link.
+#[inline(always)]
+pub fn inverse_dynamics_with_accelerations<T: Real>(
+    model: &Model,
+    kin: &Kinematics<T>,
+    vel: &Velocities<T>,
+    qd: &[T; NQ],
+    qdd: &[T; NQ],
+) -> ([T; NQ], [Motion<T>; NLINKS]) {
+    let acc = forward_accelerations(model, kin, vel, qd, qdd, [T::zero(); 3]);
+    let acc_g = acc.map(|a| [a[0], a[1], a[2] + T::cst(model.gravity)]);
+    (rnea_with_accelerations(model, kin, vel, &acc_g, qdd), acc)
 }
 
 /// The joint rows of eq. 14 given the inverse dynamics `id = D qdd + h` at the full generalized

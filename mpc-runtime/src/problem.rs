@@ -10,8 +10,8 @@ use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
 use models::derivatives::{impact_jacobian, linearize_node_into, DynamicsLinearization, NodeKinematics};
-use models::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
-use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
+use models::kinematics::{self, forward_kinematics, forward_velocities};
+use models::{dynamics, Model, NJ, NQ, NU, NX};
 
 use crate::qp::{Stage, StageEqualities};
 use crate::reference::NodeReference;
@@ -156,20 +156,10 @@ impl<'a> Node<'a> {
         reference: &'a NodeReference,
     ) -> Self {
         let (q, qd) = dynamics::split_state(x);
-        let (qdd_j, lambda) = dynamics::split_input(u);
-        // One forward kinematics, one velocity and one acceleration pass for eq. 14 and the feet
-        // (as dynamics::joint_torques_with, which would redo the accelerations with gravity).
+        // One forward kinematics, one velocity and one acceleration pass for eq. 14 and the feet.
         let kin = forward_kinematics(model, &q);
         let vel = forward_velocities(model, &kin, &qd);
-        let qdd_b = dynamics::base_acceleration(model, &kin, &qd, &qdd_j, &lambda);
-        let mut qdd = [0.0; NQ];
-        qdd[..NB].copy_from_slice(&qdd_b);
-        qdd[NB..].copy_from_slice(&qdd_j);
-        let acc = forward_accelerations(model, &kin, &vel, &qd, &qdd, [0.0; 3]);
-        // Gravity enters the inverse dynamics as the same upward acceleration of every link.
-        let acc_g = acc.map(|a| [a[0], a[1], a[2] + model.gravity]);
-        let id = dynamics::rnea_with_accelerations(model, &kin, &vel, &acc_g, &qdd);
-        let tau = dynamics::torques_from_inverse_dynamics(&id, &kinematics::contact_jacobian(model, &kin), &lambda);
+        let (tau, qdd, acc) = dynamics::joint_torques_with(model, &kin, &vel, &qd, u);
         let mut xdot = [0.0; NX];
         xdot[..NQ].copy_from_slice(&qd);
         xdot[NQ..].copy_from_slice(&qdd);
