@@ -79,11 +79,13 @@ struct Shared {
 unsafe impl Sync for Shared {}
 unsafe impl Send for Shared {}
 
-/// A persistent team of threads (see the module documentation).
+/// A persistent team of threads (see the module documentation). It can move to another thread
+/// but not be shared between threads (`!Sync`): one round at a time, from one caller.
 pub struct Team {
     shared: Arc<Shared>,
     workers: Vec<JoinHandle<()>>,
     owner: std::thread::ThreadId,
+    _one_caller: std::marker::PhantomData<std::cell::Cell<()>>,
 }
 
 impl Team {
@@ -110,7 +112,7 @@ impl Team {
                     .expect("spawn an SQP worker thread")
             })
             .collect();
-        Team { shared, workers, owner: std::thread::current().id() }
+        Team { shared, workers, owner: std::thread::current().id(), _one_caller: std::marker::PhantomData }
     }
 
     /// The thread that created the team (its workers inherited that thread's scheduling policy

@@ -86,6 +86,14 @@ impl Partition {
         &self.bounds[..=self.parts]
     }
 
+    /// The bounds for the per-node vectors with an entry at `N` too (states, costates, step
+    /// terms): entry `N` goes with the last part. Slice the result with `..=parts`.
+    fn state_bounds(&self, n: usize) -> [usize; MAX_PARTS + 1] {
+        let mut b = self.bounds;
+        b[self.parts] = n + 1;
+        b
+    }
+
     /// The thread that owns part `p`.
     fn owner(&self, p: usize) -> usize {
         (self.parts - 1 - p) % self.threads
@@ -175,6 +183,11 @@ impl Merit {
     }
 }
 
+/// `sum |x_k|^2 + sum |u_k|^2`.
+fn trajectory_size<const NX: usize, const NU: usize>(xs: &[SVector<f64, NX>], us: &[SVector<f64, NU>]) -> f64 {
+    xs.iter().map(|d| d.norm_squared()).sum::<f64>() + us.iter().map(|d| d.norm_squared()).sum::<f64>()
+}
+
 /// A line-search trial point: `x + alpha dx`, `u + alpha du`, written into the trial buffers.
 struct TrialStep<'a, const NX: usize, const NU: usize> {
     sol: &'a QpSolution<NX, NU>,
@@ -219,24 +232,36 @@ struct StepTerms {
     du_squared: f64,
 }
 
-impl StepTerms {
-    /// The terms of stage `k` (`du` is `None` at `N`, the terminal state).
-    fn at<const NX: usize, const NU: usize>(
-        qp: &OcpQp<NX, NU>,
-        k: usize,
-        dx: &SVector<f64, NX>,
-        du: Option<&SVector<f64, NU>>,
-    ) -> StepTerms {
-        match du {
-            None => StepTerms { slope: qp.q_N.dot(dx), dx_squared: dx.norm_squared(), du_squared: 0.0 },
-            Some(du) => {
-                let st = &qp.stages[k];
-                StepTerms {
-                    slope: st.q.dot(dx) + st.r.dot(du),
-                    dx_squared: dx.norm_squared(),
-                    du_squared: du.norm_squared(),
+/// A run of stages `k0..` of a QP step (with entry `N` when the run ends there: `dx` one longer
+/// than `du`), and where its step terms and full-step trial point go.
+struct StepSlices<'a, const NX: usize, const NU: usize> {
+    dx: &'a [SVector<f64, NX>],
+    du: &'a [SVector<f64, NU>],
+    terms: &'a mut [StepTerms],
+    trial_x: &'a mut [SVector<f64, NX>],
+    trial_u: &'a mut [SVector<f64, NU>],
+}
+
+impl<const NX: usize, const NU: usize> StepSlices<'_, NX, NU> {
+    /// Each stage's step terms, and the full step `x + dx`, `u + du` (written as the line
+    /// search's `x + alpha dx` at `alpha = 1`, so that both give the same bits).
+    fn fill(self, qp: &OcpQp<NX, NU>, xs: &[SVector<f64, NX>], us: &[SVector<f64, NU>], k0: usize) {
+        for (j, t) in self.terms.iter_mut().enumerate() {
+            let (k, dx) = (k0 + j, &self.dx[j]);
+            *t = match self.du.get(j) {
+                // Entry N: the terminal state.
+                None => StepTerms { slope: qp.q_N.dot(dx), dx_squared: dx.norm_squared(), du_squared: 0.0 },
+                Some(du) => {
+                    let st = &qp.stages[k];
+                    self.trial_u[j] = us[k] + du * 1.0;
+                    StepTerms {
+                        slope: st.q.dot(dx) + st.r.dot(du),
+                        dx_squared: dx.norm_squared(),
+                        du_squared: du.norm_squared(),
+                    }
                 }
-            }
+            };
+            self.trial_x[j] = xs[k] + dx * 1.0;
         }
     }
 }
@@ -331,11 +356,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let at_u = |k: usize| us[k] + sol.du[k] * a;
         let bounds = partition.bounds();
         let last = partition.parts - 1;
-        // Trial states 0..=N: the last part also owns x_N.
-        let mut xb = [0usize; MAX_PARTS + 1];
-        xb[..bounds.len()].copy_from_slice(bounds);
-        xb[last + 1] = n + 1;
-        let (trial_x, trial_u) = (Parts::new(step.trial_x, &xb[..bounds.len()]), Parts::new(step.trial_u, bounds));
+        let xb = partition.state_bounds(n);
+        let (trial_x, trial_u) = (Parts::new(step.trial_x, &xb[..=last + 1]), Parts::new(step.trial_u, bounds));
         {
             let value_parts = Parts::new(values, bounds);
             team.run(|thread| {
@@ -367,15 +389,24 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// solver, runs the backward recursion over it after the next part's (the chain of
     /// [`Partition`]).
     fn linearize_round<P: ShootingProblem<NX, NU>>(&mut self, problem: &P, chain_riccati: bool) -> LinearizedPoint {
+        let point = self.linearize_parts(problem, chain_riccati);
+        if chain_riccati {
+            self.partition.balance(&point.reports);
+        }
+        point
+    }
+
+    /// [`linearize_round`](Self::linearize_round) without the balancing of the cut.
+    fn linearize_parts<P: ShootingProblem<NX, NU>>(&mut self, problem: &P, chain_riccati: bool) -> LinearizedPoint {
         let n = self.horizon();
         let partition = &self.partition;
         let value_parts = Parts::new(&mut self.values, partition.bounds());
-        let terminal_cost = Mutex::new(0.0);
         let last = partition.parts - 1;
         let (xs, us) = (&self.xs, &self.us);
         let OcpQp { stages, Q_N, q_N, .. } = &mut self.qp;
         let stage_parts = Parts::new(stages, partition.bounds());
-        let terminal = Mutex::new((Q_N, q_N));
+        // The terminal cost's model and value (written by the last part's thread).
+        let terminal = Mutex::new((Q_N, q_N, 0.0));
         let riccati = Mutex::new(&mut self.riccati);
         let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
         let failed = AtomicBool::new(false);
@@ -398,8 +429,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 let mut term = None;
                 if p == last {
                     let mut guard = terminal.lock().expect("terminal");
-                    let (qn, pn) = &mut *guard;
-                    *terminal_cost.lock().expect("terminal cost") = problem.linearize_terminal(&xs[n], qn, pn);
+                    let (qn, pn, cost) = &mut *guard;
+                    *cost = problem.linearize_terminal(&xs[n], qn, pn);
                     term = Some((**qn, **pn));
                 }
                 let lin = t.elapsed().as_secs_f64();
@@ -446,7 +477,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             reports,
             caller_linearized,
             round: start.elapsed().as_secs_f64(),
-            terminal_cost: terminal_cost.into_inner().expect("terminal cost"),
+            terminal_cost: terminal.into_inner().expect("terminal").2,
         }
     }
 
@@ -459,11 +490,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let partition = &self.partition;
         let bounds = partition.bounds();
         let last = partition.parts - 1;
-        // Entry N of the states (dx, lambda, trial x) and of the step terms goes with the last part.
-        let mut xb = [0usize; MAX_PARTS + 1];
-        xb[..bounds.len()].copy_from_slice(bounds);
-        xb[last + 1] = n + 1;
-        let xb = &xb[..bounds.len()];
+        let xb = partition.state_bounds(n);
+        let xb = &xb[..=last + 1];
         let QpSolution { dx, du, lambda, nu } = &mut self.sol;
         let (dx_p, du_p, lambda_p, nu_p) =
             (Parts::new(dx, xb), Parts::new(du, bounds), Parts::new(lambda, xb), Parts::new(nu, bounds));
@@ -502,17 +530,14 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 // The rest of the part needs only its own results.
                 let (_, gains) = gains_p.take(p);
                 gains.copy_from_slice(&riccati.feedback_gains()[k0..k0 + du.len()]);
-                let (_, terms) = terms_p.take(p);
-                let (_, tx) = trial_x_p.take(p);
-                let (_, tu) = trial_u_p.take(p);
-                for (j, t) in terms.iter_mut().enumerate() {
-                    let k = k0 + j;
-                    *t = StepTerms::at(qp, k, &dx[j], du.get(j));
-                    tx[j] = xs[k] + dx[j] * 1.0;
-                    if k < n {
-                        tu[j] = us[k] + du[j] * 1.0;
-                    }
-                }
+                let step = StepSlices {
+                    dx,
+                    du,
+                    terms: terms_p.take(p).1,
+                    trial_x: trial_x_p.take(p).1,
+                    trial_u: trial_u_p.take(p).1,
+                };
+                step.fill(qp, xs, us, k0);
             }
         });
         match first_error.into_inner().expect("error") {
@@ -544,23 +569,16 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         // here (its stage values are the starting merit), later ones by the line search (a full
         // step linearized before its acceptance, below).
         let first = self.linearize_round(problem, riccati);
-        if riccati {
-            self.partition.balance(&first.reports);
-        }
         let mut merit = Merit::of(&self.values, &(x0 - self.xs[0]), first.terminal_cost);
+        // Squared norm of the current iterate (for the step tolerance).
+        let mut size = trajectory_size(&self.xs, &self.us);
         let mut linearized = Some(first);
         for it in 0..iterations {
             // 1. Linearize (dynamics, cost model, equalities) and, with the Riccati solver, run
             //    its backward recursion part by part behind the linearization.
             let point = match linearized.take() {
                 Some(point) => point,
-                None => {
-                    let point = self.linearize_round(problem, riccati);
-                    if riccati {
-                        self.partition.balance(&point.reports);
-                    }
-                    point
-                }
+                None => self.linearize_round(problem, riccati),
             };
             self.qp.dx0 = x0 - self.xs[0];
             stats.linearization_time += point.caller_linearized;
@@ -578,13 +596,14 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                     self.sol = s.sol;
                     // Gains are not available from an interior-point solve.
                     self.gains.iter_mut().for_each(|g| g.fill(0.0));
-                    for k in 0..=n {
-                        self.step_terms[k] = StepTerms::at(&self.qp, k, &self.sol.dx[k], self.sol.du.get(k));
-                        self.trial_x[k] = self.xs[k] + self.sol.dx[k] * 1.0;
-                        if k < n {
-                            self.trial_u[k] = self.us[k] + self.sol.du[k] * 1.0;
-                        }
-                    }
+                    let step = StepSlices {
+                        dx: &self.sol.dx,
+                        du: &self.sol.du,
+                        terms: &mut self.step_terms,
+                        trial_x: &mut self.trial_x,
+                        trial_u: &mut self.trial_u,
+                    };
+                    step.fill(&self.qp, &self.xs, &self.us, 0);
                 }
             }
             stats.qp_time += (point.round - point.caller_linearized) + t.elapsed().as_secs_f64();
@@ -614,8 +633,6 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             // x + dx yields the trial's merit (its stage values and defects) at no extra cost.
             // So, unless this is the last iteration or the step is small enough to end the
             // solve, linearize at the full step right away and backtrack only if it fails.
-            let size: f64 = self.xs.iter().map(|d| d.norm_squared()).sum::<f64>()
-                + self.us.iter().map(|d| d.norm_squared()).sum::<f64>();
             let may_converge = !s.fixed_iterations && step.sqrt() <= s.step_tolerance * (1.0 + size.sqrt());
             let mut alpha = 1.0;
             let mut accepted = None;
@@ -625,9 +642,6 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 std::mem::swap(&mut self.xs, &mut self.trial_x);
                 std::mem::swap(&mut self.us, &mut self.trial_u);
                 let point = self.linearize_round(problem, riccati);
-                if riccati {
-                    self.partition.balance(&point.reports);
-                }
                 let trial = Merit::of(&self.values, &(x0 - self.xs[0]), point.terminal_cost);
                 if acceptable(&trial, alpha) {
                     accepted = Some((alpha, trial));
@@ -677,8 +691,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 stats.termination = Some(Termination::LineSearchFailed);
                 break;
             };
-            let size: f64 = self.xs.iter().map(|d| d.norm_squared()).sum::<f64>()
-                + self.us.iter().map(|d| d.norm_squared()).sum::<f64>();
+            size = trajectory_size(&self.xs, &self.us);
             stats.step_norm = alpha * step.sqrt();
             stats.step_length = alpha;
             let cost_change = (merit.cost - trial.cost).abs();
