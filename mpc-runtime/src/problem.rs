@@ -369,42 +369,12 @@ impl<'s> StageQuadratic<'s> {
         let add = self.reduced;
         self.reduced = true;
         let s = self.scale;
-        // The rows in use, and their scaled weights.
-        let mut xr = [(0usize, 0.0f64); ROWS_WITH_X];
-        let mut nxr = 0;
-        for m in (0..self.n_x).chain(X_ROWS..X_ROWS + self.n_xu) {
-            xr[nxr] = (m, s * self.wx[m]);
-            nxr += 1;
-        }
-        let mut ur = [(0usize, 0.0f64); ROWS_WITH_U];
-        let mut nur = 0;
-        for m in (0..self.n_xu).chain(XU_ROWS..XU_ROWS + self.n_u) {
-            ur[nur] = (m, s * self.wu[m]);
-            nur += 1;
-        }
-        let put = |target: &mut f64, v: f64| {
-            if add {
-                *target += v;
-            } else {
-                *target = v;
-            }
-        };
-        // Q, column c (rows c.. kept): sum over rows of (w_m j_m[c]) j_m; the diagonal terms join.
-        for c in 0..NX {
-            let mut col = [0.0; NX];
-            for &(m, w) in &xr[..nxr] {
-                let row = &self.jx[m];
-                let a = w * row[c];
-                for r in 0..NX {
-                    col[r] += a * row[r];
-                }
-            }
-            col[c] += s * self.diag_x[c];
-            for r in c..NX {
-                put(&mut self.q_xx[(r, c)], col[r]);
-            }
-        }
+        let (xr, nxr) = weighted_rows(0..self.n_x, X_ROWS..X_ROWS + self.n_xu, &self.wx, s);
+        let (ur, nur) = weighted_rows(0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u, &self.wu, s);
+        gram(self.q_xx, &self.jx, &xr[..nxr], &self.diag_x, s, add);
+        gram(self.q_uu, &self.ju, &ur[..nur], &self.diag_u, s, add);
         self.diag_x = [0.0; NX];
+        self.diag_u = [0.0; NU];
         // S, column c: the state-input rows only (the others have no cross term).
         for c in 0..NX {
             let mut col = [0.0; NU];
@@ -416,33 +386,71 @@ impl<'s> StageQuadratic<'s> {
                 }
             }
             for i in 0..NU {
-                put(&mut self.q_ux[(i, c)], col[i]);
+                put(&mut self.q_ux[(i, c)], col[i], add);
             }
         }
-        // R, column c (rows c.. kept).
-        for c in 0..NU {
-            let mut col = [0.0; NU];
-            for &(m, w) in &ur[..nur] {
-                let row = &self.ju[m];
-                let a = w * row[c];
-                for r in 0..NU {
-                    col[r] += a * row[r];
-                }
-            }
-            col[c] += s * self.diag_u[c];
-            for r in c..NU {
-                put(&mut self.q_uu[(r, c)], col[r]);
-            }
-        }
-        self.diag_u = [0.0; NU];
-        mirror_lower(self.q_xx);
-        mirror_lower(self.q_uu);
     }
 
     /// Form the Hessian blocks: call once, after the last term.
     pub fn finish(&mut self) {
         self.reduce();
     }
+}
+
+/// The rows `m` of `first` then `second`, with their scaled weights `s w_m`, and their count.
+#[inline(always)]
+fn weighted_rows<const M: usize>(
+    first: std::ops::Range<usize>,
+    second: std::ops::Range<usize>,
+    w: &[f64; M],
+    s: f64,
+) -> ([(usize, f64); M], usize) {
+    let mut used = [(0usize, 0.0f64); M];
+    let mut n = 0;
+    for m in first.chain(second) {
+        used[n] = (m, s * w[m]);
+        n += 1;
+    }
+    (used, n)
+}
+
+/// Overwrite (or, with `add`, add to) an entry.
+#[inline(always)]
+fn put(target: &mut f64, v: f64, add: bool) {
+    if add {
+        *target += v;
+    } else {
+        *target = v;
+    }
+}
+
+/// `out (+)= sum_m w_m j_m j_m^T + s diag(d)` over the weighted rows `used` of `rows`: column by
+/// column, each accumulated in registers over the rows (vector operations on whole columns, no
+/// horizontal sums), the lower triangle kept and mirrored.
+#[inline(always)]
+fn gram<const N: usize>(
+    out: &mut SMatrix<f64, N, N>,
+    rows: &[[f64; N]],
+    used: &[(usize, f64)],
+    d: &[f64; N],
+    s: f64,
+    add: bool,
+) {
+    for c in 0..N {
+        let mut col = [0.0; N];
+        for &(m, w) in used {
+            let row = &rows[m];
+            let a = w * row[c];
+            for r in 0..N {
+                col[r] += a * row[r];
+            }
+        }
+        col[c] += s * d[c];
+        for r in c..N {
+            put(&mut out[(r, c)], col[r], add);
+        }
+    }
+    mirror_lower(out);
 }
 
 /// Copy the lower triangle of a square matrix to its upper triangle.
