@@ -99,81 +99,10 @@ impl std::error::Error for SimError {}
 /// Size of the constrained-dynamics system (eqs. 2-3): `qdd` and the stance force.
 const KKT: usize = NQ + 2;
 
-/// Gaussian elimination with partial pivoting of a `KKT x KKT` matrix, kept so that any number
-/// of right-hand sides is solved with the same operations as [`linalg::solve`] (the results are
-/// bit for bit those of solving each system from scratch).
-struct Lu {
-    /// The eliminated matrix (upper triangle used).
-    u: [[f64; KKT]; KKT],
-    /// The pivot row of each column.
-    piv: [usize; KKT],
-    /// `mult[col][r]`: the multiplier of row `r` at the elimination of column `col`.
-    mult: [[f64; KKT]; KKT],
-}
-
-impl Lu {
-    fn factor(mut a: [[f64; KKT]; KKT]) -> Option<Self> {
-        let mut piv = [0; KKT];
-        let mut mult = [[0.0; KKT]; KKT];
-        for col in 0..KKT {
-            let mut p = col;
-            let mut best = a[col][col].abs();
-            for r in col + 1..KKT {
-                let v = a[r][col].abs();
-                if v > best {
-                    best = v;
-                    p = r;
-                }
-            }
-            if !(best > 1e-300) || !best.is_finite() {
-                return None;
-            }
-            a.swap(col, p);
-            piv[col] = p;
-            let inv = 1.0 / a[col][col];
-            for r in col + 1..KKT {
-                let m = a[r][col] * inv;
-                mult[col][r] = m;
-                if m == 0.0 {
-                    continue;
-                }
-                for c in col + 1..KKT {
-                    let v = a[col][c];
-                    a[r][c] -= m * v;
-                }
-            }
-        }
-        Some(Lu { u: a, piv, mult })
-    }
-
-    fn solve(&self, mut b: [f64; KKT]) -> [f64; KKT] {
-        for col in 0..KKT {
-            b.swap(col, self.piv[col]);
-            for r in col + 1..KKT {
-                let m = self.mult[col][r];
-                if m == 0.0 {
-                    continue;
-                }
-                let v = b[col];
-                b[r] -= m * v;
-            }
-        }
-        let mut x = b;
-        for r in (0..KKT).rev() {
-            let mut s = x[r];
-            for c in r + 1..KKT {
-                s -= self.u[r][c] * x[c];
-            }
-            x[r] = s / self.u[r][r];
-        }
-        x
-    }
-}
-
 /// The constrained single-support dynamics at one state: `D qdd + h = B tau + J^T lambda`,
 /// `J qdd + Jdot qd = 0`, factored.
 struct Dynamics {
-    lu: Lu,
+    lu: linalg::Lu<f64, KKT>,
     h: [f64; NQ],
     jdqd: [f64; 2],
     /// The kinematics and velocities at the state (for the outputs).
@@ -280,7 +209,7 @@ impl<'a> HybridSystem<'a> {
             a[NQ][r] = j[0][r];
             a[NQ + 1][r] = j[1][r];
         }
-        Some(Dynamics { lu: Lu::factor(a)?, h, jdqd, kin, vel })
+        Some(Dynamics { lu: linalg::Lu::factor(a)?, h, jdqd, kin, vel })
     }
 
     /// Outputs y, their rates and the phase quantities at a state.
