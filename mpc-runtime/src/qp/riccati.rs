@@ -190,9 +190,8 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
                 return Err(QpError::DimensionMismatch { what, expected: n, found });
             }
         }
-        qp.check_dimensions()?;
-        // Bad data take precedence over the symptom they caused (the whole QP is scanned, the
-        // initial state first).
+        // (`backward_segment` checks the equality counts.) Bad data take precedence over the
+        // symptom they caused (the whole QP is scanned, the initial state first).
         if let Err(e) = self.backward_segment(0, &qp.stages, Some((&qp.Q_N, &qp.q_N))) {
             qp.check_finite()?;
             return Err(e);
