@@ -784,29 +784,6 @@ fn hess_point(model: &Model, mu: f64, xs: &[f64], w: &[f64], h: &mut [f64]) -> O
     h[..NA * NA].iter().all(|v| v.is_finite()).then_some(())
 }
 
-/// `d^k b_{i,n}(s)` of the Bernstein basis of degree `n`, `k = 0..=3`, into `out[i][k]`.
-fn bernstein_derivatives(n: usize, s: f64) -> [[f64; 4]; MAX_NLP_DEGREE + 1] {
-    let mut out = [[0.0; 4]; MAX_NLP_DEGREE + 1];
-    for k in 0..=n.min(3) {
-        // d^k b_{i,n} = n! / (n - k)! sum_j (-1)^(k - j) C(k, j) b_{i - j, n - k}.
-        let p = n - k;
-        let mut basis = [0.0; MAX_NLP_DEGREE + 1];
-        bezier::bernstein(p, s, &mut basis);
-        let falling: f64 = (p + 1..=n).map(|v| v as f64).product();
-        for (i, o) in out.iter_mut().enumerate().take(n + 1) {
-            let mut v = 0.0;
-            for jj in 0..=k.min(i) {
-                if i - jj <= p {
-                    let sign = if (k - jj) % 2 == 0 { 1.0 } else { -1.0 };
-                    v += sign * bezier::binomial(k, jj) * basis[i - jj];
-                }
-            }
-            o[k] = falling * v;
-        }
-    }
-    out
-}
-
 /// Hessian of `w y_j` for the virtual constraint `y_j = q_j - B_j(s)`, `s = (theta(q) -
 /// theta_minus) / (theta_plus - theta_minus)`, on the pass's active variables `[pitch, stance hip,
 /// stance knee, theta_minus, theta_plus, alpha_j]` (see `GaitNlp::build_hessian`): with `u` the
@@ -820,7 +797,7 @@ fn hess_virtual(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &
     let (tm, tp) = (HyperDual::variable(xs[7], 3), HyperDual::variable(xs[8], 4));
     let s = (constraints::theta(model, &q) - tm) / (tp - tm);
     let m1 = degree + 1;
-    let bd = bernstein_derivatives(degree, s.re);
+    let bd = bezier::bernstein_derivatives(degree, s.re);
     let alpha = &xs[9 + j * m1..9 + (j + 1) * m1];
     let b1: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[1]).sum();
     let b2: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[2]).sum();
@@ -865,7 +842,7 @@ fn hess_rate(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut
     let s = (-kin.feet[constraints::STANCE][0] - tm) / dth;
     let sd = (qd[0] - vf[0]) / dth;
     let m1 = degree + 1;
-    let bd = bernstein_derivatives(degree, s.re);
+    let bd = bezier::bernstein_derivatives(degree, s.re);
     let alpha = &xs[16 + j * m1..16 + (j + 1) * m1];
     let bk = |k: usize| -> f64 { alpha.iter().zip(&bd).map(|(a, b)| a * b[k]).sum() };
     let (b1, b2, b3) = (bk(1), bk(2), bk(3));

@@ -45,6 +45,30 @@ pub fn bernstein<T: Real>(n: usize, s: T, out: &mut [T]) {
     }
 }
 
+/// `d^k b_{i,n}(s)` of the Bernstein basis of degree `n`, `k = 0..=3`, as `out[i][k]` (the gait
+/// optimiser's exact Hessians of the virtual constraints).
+pub fn bernstein_derivatives(n: usize, s: f64) -> [[f64; 4]; MAX_DEGREE + 1] {
+    let mut out = [[0.0; 4]; MAX_DEGREE + 1];
+    for k in 0..=n.min(3) {
+        // d^k b_{i,n} = n! / (n - k)! sum_j (-1)^(k - j) C(k, j) b_{i - j, n - k}.
+        let p = n - k;
+        let mut basis = [0.0; MAX_DEGREE + 1];
+        bernstein(p, s, &mut basis);
+        let falling: f64 = (p + 1..=n).map(|v| v as f64).product();
+        for (i, o) in out.iter_mut().enumerate().take(n + 1) {
+            let mut v = 0.0;
+            for jj in 0..=k.min(i) {
+                if i - jj <= p {
+                    let sign = if (k - jj) % 2 == 0 { 1.0 } else { -1.0 };
+                    v += sign * binomial(k, jj) * basis[i - jj];
+                }
+            }
+            o[k] = falling * v;
+        }
+    }
+    out
+}
+
 /// `sum_i c_i b_{i,n}(s)` for `n = c.len() - 1` (empty: zero).
 #[inline]
 fn combine<T: Real>(c: &[T], s: T) -> T {
@@ -156,6 +180,19 @@ pub fn fit(degree: usize, s: &[f64], y: &[f64]) -> Option<Vec<f64>> {
 mod tests {
     use super::*;
     use crate::dual::Dual;
+
+    #[test]
+    fn basis_derivatives_combine_into_the_polynomial_derivatives() {
+        let alpha = [0.3, -0.2, 0.9, 0.1, 0.5, -0.4];
+        for s in [0.0, 0.17, 0.5, 0.93, 1.0] {
+            let d = bernstein_derivatives(alpha.len() - 1, s);
+            let comb = |k: usize| alpha.iter().enumerate().map(|(i, a)| a * d[i][k]).sum::<f64>();
+            let (v, dv, ddv) = eval(&alpha, s);
+            for (got, want) in [(comb(0), v), (comb(1), dv), (comb(2), ddv)] {
+                assert!((got - want).abs() < 1e-12, "s {s}: {got} vs {want}");
+            }
+        }
+    }
 
     #[test]
     fn endpoints_and_derivatives_match_finite_differences() {
