@@ -152,30 +152,6 @@ fn through_the_network(
     }
 }
 
-/// Why a run through the network failed, and whether only a stall of the machine (comm loss)
-/// ended it.
-#[derive(Debug)]
-struct Failure {
-    why: String,
-    stall: bool,
-}
-
-/// Run `attempt`; again, up to three runs in all, while a run is ended by a stall of the machine
-/// (reported). Measured on this 2-core VM: about one real-time run in three sees a gap of 20-35 ms
-/// (the states and the work of one cycle stop together; nothing else runs), with the real 20 ms
-/// torque-off times kept.
-fn with_retries_on_stall(mut attempt: impl FnMut() -> Result<(), Failure>) {
-    for run in 1..=3 {
-        match attempt() {
-            Ok(()) => return,
-            Err(f) if f.stall && run < 3 => {
-                eprintln!("WARNING: run {run} was ended by a stall of this machine ({}); running it again", f.why)
-            }
-            Err(f) => panic!("run {run}: {}", f.why),
-        }
-    }
-}
-
 #[test]
 fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     let model = Model::amber3m();

@@ -18,6 +18,13 @@ use mpc_runtime::Mode;
 
 #[test]
 fn real_time_loop_with_the_mpc_thread_measures_jitter_and_deadline_misses() {
+    with_retries_on_stall(run_four_seconds_in_real_time);
+}
+
+/// One real-time run; `Err` with `stall` when a cycle started at least 10 ms late while no cycle's
+/// own work took even 1 ms: the control thread (SCHED_FIFO 20, ~7 us of work per cycle) was not
+/// scheduled at all, which is the machine (measured on this VM: one run in 3-4 sees a 12-40 ms gap).
+fn run_four_seconds_in_real_time() -> Result<(), Failure> {
     let model = Model::amber3m();
     let robot = robot(&model, MujocoConfig::default());
     eprintln!("{}", contact_line(&robot));
@@ -74,14 +81,30 @@ fn real_time_loop_with_the_mpc_thread_measures_jitter_and_deadline_misses() {
         s.max_torque(),
         truth.touchdowns.len()
     );
-    assert_eq!(truth.fell_at, None);
-    assert!(s.faults.is_empty(), "{:?}", s.faults);
+    let stall = tm.max_abs_jitter >= 0.010 && tm.max_work < 0.001;
+    let simulated = s.t_end - s.t_start;
+    let misses = tm.deadline_misses as f64;
     // Real time: the run took 4 s of wall time, and the simulation kept up within 2 % (a cycle
     // that starts more than a period late restarts the schedule: those cycles are lost, and
-    // counted as deadline misses).
-    assert!((s.wall - 4.0).abs() < 0.08, "wall {}", s.wall);
-    assert!(s.t_end - s.t_start > 0.98 * 4.0, "simulated {} s", s.t_end - s.t_start);
-    assert!(s.mpc_rate() >= 90.0, "MPC rate {}", s.mpc_rate());
-    // A loaded 2-core machine misses some deadlines; more than 2 % means the loop is broken.
-    assert!((tm.deadline_misses as f64) < 0.02 * tm.cycles as f64, "misses {}", tm.deadline_misses);
+    // counted as deadline misses). A loaded 2-core machine misses some deadlines; more than 2 %
+    // means the loop is broken.
+    let why = if let Some(t) = truth.fell_at {
+        Some(format!("fell at {t} s"))
+    } else if !s.faults.is_empty() {
+        Some(format!("faults {:?}", s.faults))
+    } else if (s.wall - 4.0).abs() >= 0.08 {
+        Some(format!("wall {} s", s.wall))
+    } else if simulated <= 0.98 * 4.0 {
+        Some(format!("simulated {simulated} s (largest late start {:.1} ms)", tm.max_abs_jitter * 1e3))
+    } else if s.mpc_rate() < 90.0 {
+        Some(format!("MPC rate {} Hz", s.mpc_rate()))
+    } else if misses >= 0.02 * tm.cycles as f64 {
+        Some(format!("deadline misses {}", tm.deadline_misses))
+    } else {
+        None
+    };
+    match why {
+        None => Ok(()),
+        Some(why) => Err(Failure { why, stall }),
+    }
 }

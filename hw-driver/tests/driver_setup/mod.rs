@@ -213,3 +213,27 @@ pub fn contact_line(r: &MujocoRobot) -> String {
 pub fn enabled(r: &MujocoRobot) -> bool {
     r.mode() == hw_driver::RobotMode::Enabled
 }
+
+/// Why a real-time run failed, and whether only a stall of the machine (a gap in the states or
+/// in the control loop's schedule that no code of ours causes) ended it.
+#[derive(Debug)]
+pub struct Failure {
+    pub why: String,
+    pub stall: bool,
+}
+
+/// Run `attempt`; again, up to three runs in all, while a run is ended by a stall of the machine
+/// (reported). Measured on this 2-core VM: about one real-time run in three sees a gap of 20-35 ms
+/// (the states and the work of one cycle stop together; nothing else runs), with the real 20 ms
+/// torque-off times kept.
+pub fn with_retries_on_stall(mut attempt: impl FnMut() -> Result<(), Failure>) {
+    for run in 1..=3 {
+        match attempt() {
+            Ok(()) => return,
+            Err(f) if f.stall && run < 3 => {
+                eprintln!("WARNING: run {run} was ended by a stall of this machine ({}); running it again", f.why)
+            }
+            Err(f) => panic!("run {run}: {}", f.why),
+        }
+    }
+}
