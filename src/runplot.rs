@@ -46,6 +46,17 @@ pub fn range_of<'a>(v: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     )
 }
 
+/// The `p` and `1 - p` quantiles of the finite values (infinite when there are none).
+fn percentile_range<'a>(v: impl Iterator<Item = &'a f64>, p: f64) -> (f64, f64) {
+    let mut v: Vec<f64> = v.copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (f64::INFINITY, f64::NEG_INFINITY);
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    (at(p), at(1.0 - p))
+}
+
 /// Vertical dashed lines at every push's start and end on axes whose y range is `lo..hi`.
 fn mark_pushes(ax: &mut Axes, pushes: &[(f64, f64)], lo: f64, hi: f64) {
     if !(lo.is_finite() && hi.is_finite()) {
@@ -111,6 +122,19 @@ pub fn response_figure(title: &str, tr: &Trace, window: (f64, f64), pushes: &[(f
         ax.line("f_x", &ts, &fx, Some(PALETTE[0]));
         ax.line("f_z", &ts, &fz, Some(PALETTE[1]));
         let (lo, hi) = range_of(fx.iter().chain(&fz));
+        // The touchdown impulses (MuJoCo's contact force over a step or two, thousands of N)
+        // would flatten the stance forces the plot is for: the range is the forces' 1st..99th
+        // percentile, and the clipped peaks are named in the title.
+        let (plo, phi) = percentile_range(fx.iter().chain(&fz), 0.01);
+        if plo.is_finite() && (lo < plo || hi > phi) {
+            let margin = 0.15 * (phi - plo).max(50.0);
+            let ylim = (plo - margin, phi + margin);
+            if lo < ylim.0 || hi > ylim.1 {
+                ax.ylim = Some(ylim);
+                ax.title = format!("{name} foot contact force (MuJoCo; peaks to {:.0} N cut)", hi.max(-lo));
+            }
+        }
+        let (lo, hi) = ax.ylim.unwrap_or((lo, hi));
         mark_pushes(ax, pushes, lo, hi);
     }
     fig

@@ -141,9 +141,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         _ => println!("  push                   none"),
     }
     println!(
-        "  files                  {}, {}, {}, {}",
+        "  files                  {}, {}, {}, {}, {}",
         log.display(),
         walk_plot.display(),
+        walk_plot.with_file_name("walk_sticks.svg").display(),
         plot.display(),
         summary_path.display()
     );

@@ -225,29 +225,40 @@ pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
     }
     {
         let ax = fig.axes(2, 0);
-        ax.title = "stick figures over two steps (blue: left leg, orange: right leg)".into();
-        ax.xlabel = "x (m)".into();
+        // Drawn at their true positions the figures of two steps pile up within half a metre;
+        // each frame is shifted forward by `spread` (stated in the title), with the swing foot's
+        // path over the frame's interval drawn at the same shift.
+        let frames = 12;
+        let span = 2.0 * g.step_duration;
+        let dt = span / (frames - 1) as f64;
+        let advance = 2.0 * g.step_length / (frames - 1) as f64;
+        let spread = (0.45 - advance).max(0.0);
+        ax.title = format!(
+            "stick figures over two steps, every {:.3} s (blue: left leg, orange: right leg; frames drawn {spread:.2} m apart beyond their true advance of {advance:.3} m)",
+            dt
+        );
+        ax.xlabel = "x (m), frames spread".into();
         ax.ylabel = "z (m)".into();
         ax.equal_aspect = true;
-        let frames = 14;
-        let span = 2.0 * g.step_duration;
-        let mut foot_paths = [Vec::new(), Vec::new()];
-        for k in 0..=200 {
-            let r = g.reference(model, span * k as f64 / 200.0 * (1.0 - 1e-9));
-            for (f, path) in foot_paths.iter_mut().enumerate() {
-                path.push(r.feet_pos[f]);
-            }
-        }
-        for (f, path) in foot_paths.iter().enumerate() {
-            ax.polyline(path, if f == 0 { "#9ecae1" } else { "#fdae6b" }, 1.0);
-        }
+        let at = |t: f64| g.reference(model, t.min(span * (1.0 - 1e-9)));
         for k in 0..frames {
-            let t = span * k as f64 / (frames - 1) as f64 * (1.0 - 1e-9);
-            let r = g.reference(model, t);
-            let q: [f64; NQ] = core::array::from_fn(|i| r.x[i]);
+            let t = dt * k as f64;
+            let shift = spread * k as f64;
+            if k + 1 < frames {
+                for f in 0..2 {
+                    let path: Vec<[f64; 2]> = (0..=20)
+                        .map(|j| at(t + dt * j as f64 / 20.0).feet_pos[f])
+                        .map(|p| [p[0] + shift, p[1]])
+                        .collect();
+                    ax.polyline(&path, if f == 0 { "#9ecae1" } else { "#fdae6b" }, 1.0);
+                }
+            }
+            let r = at(t);
+            let mut q: [f64; NQ] = core::array::from_fn(|i| r.x[i]);
+            q[0] += shift;
             crate::plot::stick_figure(ax, model, &q);
         }
-        let x_end = g.step_length * 2.5;
+        let x_end = 2.0 * g.step_length + spread * (frames - 1) as f64 + 0.3;
         ax.polyline(&[[-0.6 * g.step_length, 0.0], [x_end, 0.0]], "#000000", 1.0);
     }
     fig
