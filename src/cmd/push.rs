@@ -758,5 +758,10 @@ fn summary_figure(a: &PushArgs, results: &[Outcome]) -> Figure {
             }
         }
     }
+    // Head room for the legend (top right) above the highest force.
+    let (_, top) = range_of(ax.series.iter().flat_map(|s| s.y.iter()));
+    if top.is_finite() {
+        ax.ylim = Some((-2.0, 1.4 * top.max(10.0)));
+    }
     fig
 }
