@@ -39,7 +39,11 @@ use crate::robot::SensorSample;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EstimatorConfig {
     /// A scheduled stance foot counts as on the ground when it is at most this much (m) above
-    /// the lower foot.
+    /// the lower foot. Tight, so that a stance foot that lifts before the schedule says so stops
+    /// carrying the estimate within a few millimetres of rise (measured in MuJoCo at the HZD
+    /// walk start: with 15 mm the lifting foot carried it for 18 ms and left a 2.8 cm offset,
+    /// with 4 mm 1.3 cm); above the kinematic noise of the feet's height difference (pitch and
+    /// encoder noise: well under 1 mm).
     pub contact_height: f64,
     /// Anchor a new stance foot at z = 0 (flat ground) instead of at the estimated height.
     pub flat_ground: bool,
@@ -64,7 +68,7 @@ pub struct EstimatorConfig {
 impl Default for EstimatorConfig {
     fn default() -> Self {
         EstimatorConfig {
-            contact_height: 0.015,
+            contact_height: 0.004,
             flat_ground: true,
             accel_noise: 50.0,
             position_noise: 1e-6,

@@ -193,9 +193,13 @@ fn hzd_reference_stands_steps_and_walks_in_mujoco() {
     let o = run(8.0, mpc, sip, &ramp, step, (stand, stepping, walking));
     let (stand_drift, step_drift, speed) = report("HZD h=0.5", &o, stand, stepping, walking, 8.0);
     assert_stood_stepped_and_walked(&o, stand_drift, step_drift, speed);
-    // The estimate in steady walking: x is not observable (a hop at the walk start left an
-    // offset, reported above); it must not drift, and the velocities must be right.
+    // The estimate in steady walking: x is not observable (the walk start leaves an offset,
+    // reported above: the first walking touchdowns come off the schedule, a stance foot lifting
+    // early and the next landing late); it must not drift, and the velocities must be right.
+    // The offset stays under 2 cm since a stance foot counts as on the ground only within 4 mm
+    // of the lower foot (with 15 mm: 2.8 cm, the lifting foot carried the estimate for 18 ms).
     assert_no_x_estimate_drift(&o);
+    assert!(o.truth.err[0].rms() < 0.02, "x error (offset)");
     assert!(o.truth.err[1].rms() < 0.005, "z error");
     assert!(o.truth.err[2].rms() < 0.05 && o.truth.err[3].rms() < 0.05, "velocity errors");
 }

@@ -1,9 +1,12 @@
 //! Issue "hw-driver", the friction compensation of eq. 23 (tau_FC): a MuJoCo robot with joint
 //! friction (Coulomb `frictionloss` 8 N m, viscous damping 2 N m s/rad on every joint) steps in
 //! place under the MPC; with the compensation set to those values the joints track the plan
-//! better than without (by 10 % at least), and the robot does not fall either way. Lock-step
-//! clock. (The MPC replans from the measured state every 10 ms and absorbs much of the friction
-//! as a disturbance: the tracking error relative to the current plan is small either way.)
+//! better than without, and the robot does not fall either way. Lock-step clock. The MPC
+//! replans from the measured state every 10 ms and absorbs much of the friction as a
+//! disturbance, so the joint angles track the current plan within 2 mrad either way; the joint
+//! rates show it: what the friction adds to their tracking error (against the same robot
+//! without friction) the compensation must cut by half at least (measured: 0.23 rad/s of the
+//! 0.26 added removed).
 
 mod driver_setup;
 
@@ -29,9 +32,22 @@ fn compensation_values() {
     }
 }
 
-fn stepping(compensate: bool) -> (f64, Option<f64>, f64) {
+/// RMS tracking errors of the joint angles (rad) and rates (rad/s) against the current plan
+/// while stepping in place, whether it fell, and the peak compensation torque.
+struct Tracking {
+    angles: f64,
+    rates: f64,
+    fell: Option<f64>,
+    peak_fc: f64,
+}
+
+fn stepping(joint_friction: bool, compensate: bool) -> Tracking {
     let model = Model::amber3m();
-    let mcfg = MujocoConfig { joint_damping: [VISCOUS; 4], joint_frictionloss: [COULOMB; 4], ..Default::default() };
+    let mcfg = if joint_friction {
+        MujocoConfig { joint_damping: [VISCOUS; 4], joint_frictionloss: [COULOMB; 4], ..Default::default() }
+    } else {
+        MujocoConfig::default()
+    };
     let robot = robot(&model, mcfg);
     let friction =
         if compensate { FrictionCompensation::new([COULOMB; 4], [VISCOUS; 4]) } else { FrictionCompensation::none() };
@@ -42,15 +58,16 @@ fn stepping(compensate: bool) -> (f64, Option<f64>, f64) {
     };
     let mut d = driver(&model, robot, heuristic_mpc(&model, 0.5), cfg);
     let mut truth = Truth::default();
-    let (mut sq, mut n) = (0.0, 0usize);
+    let (mut sq, mut sqd, mut n) = (0.0, 0.0, 0usize);
     let mut peak_fc = 0.0f64;
     d.run(5.0, None, |d, rec| {
         if rec.t >= 2.0 {
             if let (Some(p), Some(c)) = (d.planner.latest(), rec.control) {
                 let s = p.sample(rec.t);
-                let q = d.robot.q();
+                let (q, qd) = (d.robot.q(), d.robot.qdot());
                 for j in 3..7 {
                     sq += (s.x[j] - q[j]).powi(2);
+                    sqd += (s.x[7 + j] - qd[j]).powi(2);
                     n += 1;
                 }
                 peak_fc = peak_fc.max(c.friction.iter().fold(0.0, |a, v| a.max(v.abs())));
@@ -59,20 +76,38 @@ fn stepping(compensate: bool) -> (f64, Option<f64>, f64) {
         truth.record(&d.robot, rec, (0.0, 0.0))
     })
     .unwrap();
-    ((sq / n.max(1) as f64).sqrt(), truth.fell_at, peak_fc)
+    let n = n.max(1) as f64;
+    Tracking { angles: (sq / n).sqrt(), rates: (sqd / n).sqrt(), fell: truth.fell_at, peak_fc }
 }
 
 #[test]
 fn friction_compensation_improves_joint_tracking_under_joint_friction() {
-    let (without, fell0, _) = stepping(false);
-    let (with, fell1, peak_fc) = stepping(true);
+    let ideal = stepping(false, false);
+    let without = stepping(true, false);
+    let with = stepping(true, true);
     eprintln!(
-        "joint friction {COULOMB} N m Coulomb + {VISCOUS} N m s/rad viscous in MuJoCo, stepping in place: joint tracking error RMS {:.2} mrad without compensation, {:.2} mrad with (peak tau_FC {peak_fc:.2} N m); falls {fell0:?} / {fell1:?}",
-        without * 1e3,
-        with * 1e3
+        "joint friction {COULOMB} N m Coulomb + {VISCOUS} N m s/rad viscous in MuJoCo, stepping in place: joint tracking error RMS {:.2} / {:.3} (mrad / rad/s) without compensation, {:.2} / {:.3} with (peak tau_FC {:.2} N m), {:.2} / {:.3} without friction; falls {:?} / {:?}",
+        without.angles * 1e3,
+        without.rates,
+        with.angles * 1e3,
+        with.rates,
+        with.peak_fc,
+        ideal.angles * 1e3,
+        ideal.rates,
+        without.fell,
+        with.fell
     );
-    assert_eq!(fell0, None);
-    assert_eq!(fell1, None);
-    assert!(peak_fc > 0.5 * COULOMB);
-    assert!(with < 0.9 * without, "compensation: {with} vs {without}");
+    assert_eq!(without.fell, None);
+    assert_eq!(with.fell, None);
+    assert!(with.peak_fc > 0.5 * COULOMB);
+    assert!(with.angles < without.angles, "angles: {} vs {}", with.angles, without.angles);
+    let added = without.rates - ideal.rates;
+    assert!(added > 0.05, "the friction should show in the rates: {added}");
+    assert!(
+        with.rates - ideal.rates < 0.5 * added,
+        "rates: {} vs {} (no friction {})",
+        with.rates,
+        without.rates,
+        ideal.rates
+    );
 }
