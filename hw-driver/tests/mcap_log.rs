@@ -262,6 +262,18 @@ fn a_truncated_log_is_reported_and_read_as_far_as_it_goes() {
     std::fs::remove_file(&path).ok();
 }
 
+/// `log info` on a file that is not MCAP at all says so (a damaged MCAP file is read as far as
+/// it goes instead).
+#[test]
+fn a_file_that_is_not_mcap_is_an_error() {
+    let path = std::env::temp_dir().join(format!("amber-not-mcap-{}.json", std::process::id()));
+    std::fs::write(&path, br#"{"format": "amber-gait-library"}"#).unwrap();
+    let err = inspect_file(&path).unwrap_err();
+    assert!(matches!(err, hw_driver::log::LogError::NotMcap(_)), "{err}");
+    assert!(err.to_string().contains("not an MCAP file"), "{err}");
+    std::fs::remove_file(&path).ok();
+}
+
 #[test]
 fn a_full_queue_drops_and_counts_instead_of_blocking() {
     let path = tmp("full.mcap");

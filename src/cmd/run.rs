@@ -473,9 +473,22 @@ fn drive<R: Robot, C: Clock, P: Planner>(
 }
 
 /// `amber run`.
+/// Largest commanded speed (m/s, either direction) seen to walk in MuJoCo with the heuristic
+/// reference (2026-12-13: 2.0 m/s commanded walked, 1.6 m/s mean over the run; 3.0 fell).
+const MEASURED_SPEED_LIMIT: f64 = 2.0;
+
 pub fn run(a: RunArgs) -> Result<(), String> {
     if !(a.duration.is_finite() && a.duration > 0.0) {
         return Err(format!("--duration {} must be > 0", a.duration));
+    }
+    if !a.speed.is_finite() {
+        return Err(format!("--speed {} must be a finite number of m/s", a.speed));
+    }
+    if a.speed.abs() > MEASURED_SPEED_LIMIT {
+        eprintln!(
+            "warning: --speed {} m/s is beyond what was measured to work (the heuristic reference walks at a {MEASURED_SPEED_LIMIT} m/s command in MuJoCo and falls at 3 m/s; the gait library ends at its fastest gait)",
+            a.speed
+        );
     }
     let stop = hw_driver::log::signal::install_sigint_handler();
     let model = Model::amber3m();

@@ -238,10 +238,14 @@ pub fn inspect(bytes: &[u8]) -> LogInfo {
     }
 }
 
-/// Inspect a log file.
+/// Inspect a log file: [`LogError::NotMcap`] unless it begins with the MCAP magic; a damaged or
+/// truncated MCAP file is read as far as it goes (see [`inspect`]).
 pub fn inspect_file(path: impl AsRef<Path>) -> Result<LogInfo, LogError> {
     let path = path.as_ref();
     let bytes = std::fs::read(path).map_err(|error| LogError::Io { path: path.to_path_buf(), error })?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(LogError::NotMcap(path.to_path_buf()));
+    }
     Ok(inspect(&bytes))
 }
 

@@ -62,6 +62,8 @@ pub enum LogError {
     Closed,
     /// A channel name or schema is unusable.
     InvalidChannel(String),
+    /// The file does not begin with the MCAP magic bytes.
+    NotMcap(PathBuf),
 }
 
 impl fmt::Display for LogError {
@@ -72,6 +74,9 @@ impl fmt::Display for LogError {
             LogError::Json(s) => write!(f, "JSON: {s}"),
             LogError::Closed => write!(f, "the log is finished"),
             LogError::InvalidChannel(s) => write!(f, "invalid channel: {s}"),
+            LogError::NotMcap(path) => {
+                write!(f, "{}: not an MCAP file (it does not begin with the MCAP magic)", path.display())
+            }
         }
     }
 }
