@@ -100,6 +100,45 @@ impl GaitOptions {
             max_step_duration: None,
         }
     }
+
+    /// Check the options: a message naming the first one that cannot work.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64, ok: bool, want: &str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v}: must be {want}"))
+            }
+        };
+        finite("speed", self.speed, self.speed > 0.0, "> 0 m/s")?;
+        if !(2..=MAX_NLP_DEGREE).contains(&self.degree) {
+            return Err(format!("Bezier degree {}: must be 2..={MAX_NLP_DEGREE}", self.degree));
+        }
+        let points = Layout::new(self.scheme, self.intervals, self.degree).points;
+        if self.intervals < 2 || points < self.degree + 1 {
+            return Err(format!(
+                "{} collocation intervals: need at least 2, and at least {} collocation points for a degree-{} Bezier fit ({} has {points})",
+                self.intervals,
+                self.degree + 1,
+                self.degree,
+                self.scheme.name()
+            ));
+        }
+        finite("clearance", self.clearance, self.clearance >= 0.0, ">= 0 m")?;
+        finite("mu", self.mu, self.mu > 0.0, "> 0")?;
+        finite("normal force margin", self.normal_force_margin, self.normal_force_margin >= 0.0, ">= 0 N")?;
+        let (lo, hi) = self.pitch_bounds;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(format!("pitch bounds ({lo}, {hi}): need finite lo < hi"));
+        }
+        if let Some(t) = self.torque_limit {
+            finite("torque limit", t, t > 0.0, "> 0 N m")?;
+        }
+        if let Some(t) = self.max_step_duration {
+            finite("max step duration", t, t > 0.0, "> 0 s")?;
+        }
+        Ok(())
+    }
 }
 
 /// Where every decision variable lives: the point blocks `[q, qd, qdd, tau, lambda]` of every

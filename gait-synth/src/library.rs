@@ -168,6 +168,7 @@ pub fn solve_gait_warm(
     on_iter: impl FnMut(&IterStats) -> ControlFlow<()>,
 ) -> Result<SolvedGait, SynthError> {
     let start = Instant::now();
+    opts.validate().map_err(|message| SynthError { speed: opts.speed, status: None, iterations: 0, message })?;
     let x0 = x0.unwrap_or_else(|| default_guess(model, opts));
     solve_nlp(GaitNlp::new(model, opts, x0), multipliers, settings, on_iter, start)
 }

@@ -122,6 +122,33 @@ fn infeasible_speed_is_reported_with_ipopts_status() {
     assert_eq!(f.status, status.ipopt_name());
 }
 
+#[test]
+fn options_that_cannot_work_are_rejected_before_ipopt_runs() {
+    let model = Model::amber3m();
+    type Spoil = fn(&mut GaitOptions);
+    let bad: [(&str, Spoil); 7] = [
+        ("degree", |o| o.degree = 1),
+        ("degree", |o| o.degree = 10),
+        ("intervals", |o| o.intervals = 1),
+        ("intervals", |o| {
+            o.scheme = Scheme::Trapezoidal;
+            o.intervals = 3;
+            o.degree = 9
+        }),
+        ("clearance", |o| o.clearance = f64::NAN),
+        ("torque limit", |o| o.torque_limit = Some(-1.0)),
+        ("pitch bounds", |o| o.pitch_bounds = (0.2, -0.2)),
+    ];
+    for (what, spoil) in bad {
+        let mut opts = GaitOptions::new(0.5);
+        spoil(&mut opts);
+        let e = solve_gait(&model, &opts, None, &default_settings(), |_| ControlFlow::Continue(())).unwrap_err();
+        assert!(e.status.is_none() && e.iterations == 0, "{what}: {e}");
+        assert!(e.message.contains(what), "{what}: {}", e.message);
+    }
+    assert_eq!(GaitOptions::new(0.5).validate(), Ok(()));
+}
+
 fn shipped() -> (Model, GaitLibrary) {
     let model = Model::amber3m();
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../gaits/amber3m.json");

@@ -619,6 +619,12 @@ pub struct Driver<R: Robot, C: Clock, P: Planner> {
 impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     /// A driver; `model` is the planning model (eq. 14 and the estimator's kinematics).
     pub fn new(robot: R, clock: C, planner: P, model: &Model, cfg: DriverConfig) -> Result<Self, DriverError> {
+        for (t, mode) in &cfg.mode_changes {
+            if !t.is_finite() {
+                return Err(DriverError::Config(format!("mode change at t = {t}: the time must be finite")));
+            }
+            mode.validate().map_err(|e| DriverError::Config(format!("mode change at t = {t} s: {e}")))?;
+        }
         let controller = LowLevelController::new(model, cfg.controller).map_err(DriverError::Config)?;
         let estimator = Estimator::new(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
         let mut scfg = cfg.safety.unwrap_or_else(|| SafetyConfig::from_model(model));

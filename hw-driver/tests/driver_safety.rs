@@ -442,3 +442,29 @@ fn an_orderly_stop_damps_then_switches_off_without_a_fault() {
     assert_eq!(s.decide(&input(0.6, MID, [0.0; 4])), TorqueSource::Off);
     assert!(s.faults().is_empty());
 }
+
+/// A mode change the schedule cannot follow (steps of no duration, a NaN speed) is a typed
+/// configuration error of the driver, not a hang: the schedule would never advance.
+#[test]
+fn mode_changes_that_cannot_work_are_configuration_errors() {
+    use hw_driver::driver::DriverError;
+    use mpc_runtime::Mode;
+    let model = Model::amber3m();
+    for (t, mode) in [
+        (1.0, Mode::StepInPlace { step_duration: 0.0 }),
+        (1.0, Mode::Walk { speed: 0.5, step_duration: f64::NAN }),
+        (1.0, Mode::Walk { speed: f64::INFINITY, step_duration: 0.35 }),
+        (f64::NAN, Mode::Stand),
+    ] {
+        let cfg = DriverConfig { mode_changes: vec![(t, mode)], ..Default::default() };
+        let r = Driver::new(
+            robot(&model, MujocoConfig::default()),
+            LockStepClock::new(0.001),
+            SyncPlanner::new(heuristic_mpc(&model, 0.5), 0.01),
+            &model,
+            cfg,
+        );
+        assert!(matches!(r, Err(DriverError::Config(_))), "{mode:?} at {t}");
+    }
+    assert_eq!(Mode::Walk { speed: 0.5, step_duration: 0.35 }.validate(), Ok(()));
+}

@@ -48,7 +48,24 @@ impl Mode {
             Mode::StepInPlace { step_duration } | Mode::Walk { step_duration, .. } => Some(*step_duration),
         }
     }
+
+    /// Check the command: a finite speed, a finite step duration of at least
+    /// [`MIN_STEP_DURATION`].
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.speed().is_finite() {
+            return Err(format!("{self:?}: the speed must be finite"));
+        }
+        match self.step_duration() {
+            Some(d) if !(d.is_finite() && d >= MIN_STEP_DURATION) => {
+                Err(format!("{self:?}: the step duration must be at least {MIN_STEP_DURATION} s"))
+            }
+            _ => Ok(()),
+        }
+    }
 }
+
+/// Shortest step duration a schedule accepts, s (a few shooting intervals of the MPC).
+pub const MIN_STEP_DURATION: f64 = 0.05;
 
 /// One phase of constant contact.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,7 +89,13 @@ pub struct ContactSchedule {
 impl ContactSchedule {
     /// A schedule of `mode` starting at `t0`, the first single-support phase with `first_stance`
     /// on the ground, and `double_support` seconds of double support between steps.
+    ///
+    /// # Panics
+    /// If `mode` fails [`Mode::validate`] (a schedule of steps of no duration never ends).
     pub fn new(mode: Mode, t0: f64, first_stance: usize, double_support: f64) -> Self {
+        if let Err(e) = mode.validate() {
+            panic!("ContactSchedule::new: {e}");
+        }
         let mut s = ContactSchedule { phases: Vec::new(), mode, double_support: double_support.max(0.0) };
         s.extend_from(t0, first_stance);
         s
@@ -117,7 +140,13 @@ impl ContactSchedule {
     }
 
     /// Switch to `mode` at the end of the phase that contains `t` (immediately when standing).
+    ///
+    /// # Panics
+    /// If `mode` fails [`Mode::validate`] (the driver and the command line check modes first).
     pub fn set_mode(&mut self, mode: Mode, t: f64) {
+        if let Err(e) = mode.validate() {
+            panic!("ContactSchedule::set_mode: {e}");
+        }
         if mode == self.mode {
             return;
         }

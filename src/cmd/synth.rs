@@ -340,6 +340,9 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         None => args.model.load()?,
     };
     let speeds = parse_speeds(&args.speeds)?;
+    for &v in &speeds {
+        GaitOptions { speed: v, ..args.options() }.validate()?;
+    }
     if let Some(out) = &args.worker {
         let (gaits, failures) = run_chain(&model, &args, &speeds, &mut emit);
         let mut lib = GaitLibrary::new(&model, args.generator(&model));
