@@ -217,6 +217,12 @@ impl Figure {
         }
     }
 
+    /// Every axes of the grid, row by row (for tests that read a figure back).
+    #[cfg(test)]
+    pub fn axes_iter(&self) -> impl Iterator<Item = &Axes> {
+        self.axes.iter()
+    }
+
     /// The axes at (row, col).
     pub fn axes(&mut self, row: usize, col: usize) -> &mut Axes {
         assert!(row < self.rows && col < self.cols, "axes ({row}, {col}) outside the {}x{} grid", self.rows, self.cols);

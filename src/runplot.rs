@@ -183,3 +183,29 @@ pub fn stick_strip(
     }
     fig
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A walk's contact force: 200 N of stance with a touchdown spike of 6 kN every 500 samples;
+    /// the force panel's range leaves the spikes out and says so in its title.
+    #[test]
+    fn touchdown_spikes_are_cut_from_the_contact_force_range() {
+        let mut tr = Trace::default();
+        for i in 0..2000 {
+            let fz = if i % 500 == 0 { 6000.0 } else { 200.0 + (i % 7) as f64 };
+            tr.record(i as f64 * 0.001, [0.0; NQ], [0.0; NQ], [0.0; NJ], [[5.0, fz], [0.0, 0.0]]);
+        }
+        assert_eq!(percentile_range([1.0, f64::NAN, 3.0, 2.0].iter(), 0.0), (1.0, 3.0));
+        let fig = response_figure("t", &tr, (0.0, 2.0), &[]);
+        let svg = fig.to_svg();
+        assert!(svg.contains("peaks to 6000 N cut"), "the title names the cut peak");
+        let (lo, hi) = fig_ylim(&fig, "left foot contact force");
+        assert!(lo < 0.0 && (206.0..400.0).contains(&hi), "range {lo}..{hi}");
+    }
+
+    fn fig_ylim(fig: &Figure, title: &str) -> (f64, f64) {
+        fig.axes_iter().find(|a| a.title.starts_with(title)).and_then(|a| a.ylim).expect("a cut range")
+    }
+}
