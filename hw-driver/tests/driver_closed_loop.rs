@@ -28,7 +28,20 @@ fn run(
     step_in_place: f64,
     ramp: &[(f64, f64)],
     step: f64,
+    phases: (f64, f64, f64),
+) -> Outcome {
+    run_with(settle, mpc, step_in_place, ramp, step, phases, false)
+}
+
+/// [`run`], with the controller's Riccati feedback on or off.
+fn run_with(
+    settle: f64,
+    mpc: mpc_runtime::Mpc,
+    step_in_place: f64,
+    ramp: &[(f64, f64)],
+    step: f64,
     (stand, stepping, walking): (f64, f64, f64),
+    riccati_feedback: bool,
 ) -> Outcome {
     let model = Model::amber3m();
     let robot = robot(&model, MujocoConfig::default());
@@ -42,10 +55,7 @@ fn run(
     }
     mode_changes.push((t, Mode::Walk { speed: SPEED, step_duration: step }));
     let mut cfg = DriverConfig { mode_changes, ..Default::default() };
-    cfg.controller.riccati_feedback = std::env::var("RICCATI").is_ok();
-    if let Some(v) = std::env::var("KP").ok().and_then(|v| v.parse().ok()) {
-        cfg.controller.kp = v;
-    }
+    cfg.controller.riccati_feedback = riccati_feedback;
     let mut d = driver(&model, robot, mpc, cfg);
     let mut truth = Truth::default();
     let end = t_walk + walking;
@@ -175,6 +185,23 @@ fn heuristic_reference_stands_steps_and_walks_in_mujoco() {
     assert!(o.truth.err[0].rms() < 0.02 && o.truth.err[1].rms() < 0.005, "position errors");
     assert!(o.truth.err[2].rms() < 0.05 && o.truth.err[3].rms() < 0.05, "velocity errors");
     assert_no_x_estimate_drift(&o);
+}
+
+/// The controller's optional Riccati feedback (eq. 23 with u = u* + K (x - x*), off by default):
+/// stand, step in place, walk, with the torques in bounds (the feedback is left out next to the
+/// plan's contact switches; with it there, 700 N m were asked for at every touchdown).
+#[test]
+fn heuristic_reference_walks_with_the_riccati_feedback_in_the_controller() {
+    let model = Model::amber3m();
+    let (stand, stepping, walking) = (3.0, 4.0, 12.0);
+    let o = run_with(4.0, heuristic_mpc(&model, 0.5), STEP, &[], STEP, (stand, stepping, walking), true);
+    let (stand_drift, step_drift, speed) =
+        report("heuristic h=0.5, Riccati feedback", &o, stand, stepping, walking, 4.0);
+    assert_stood_stepped_and_walked(&o, stand_drift, step_drift, speed);
+    let s = &o.summary;
+    let saturated: u64 = s.saturated_cycles.iter().sum();
+    assert!(saturated < 20, "saturated joint-cycles {:?}", s.saturated_cycles);
+    assert!(s.peak_requested.iter().all(|&t| t < 300.0), "peak requested {:?}", s.peak_requested);
 }
 
 #[test]

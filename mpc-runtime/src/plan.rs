@@ -73,8 +73,23 @@ impl Plan {
         PlanSample { x, u, k, contact: self.contact[k] }
     }
 
-    /// The input with Riccati feedback at measured state `x_meas`: u* + K (x_meas - x*).
+    /// Whether interval `k` touches a contact switch of the plan (it ends where the contact
+    /// changes, or starts there).
+    pub fn near_switch(&self, k: usize) -> bool {
+        let c = |i: usize| self.contact.get(i).copied();
+        c(k) != c(k + 1) || (k > 0 && c(k - 1) != c(k))
+    }
+
+    /// The input with Riccati feedback at measured state `x_meas`: u* + K (x_meas - x*). On the
+    /// intervals next to a contact switch ([`Plan::near_switch`]) the plain u*: there the gains
+    /// carry the impact map's sensitivity of the predicted touchdown, and the real touchdown,
+    /// milliseconds off the schedule, makes `x_meas - x*` jump (measured in MuJoCo with the
+    /// feedback on every interval: 700 N m asked for at every touchdown, 4-8 saturated cycles a
+    /// second).
     pub fn feedback_input(&self, sample: &PlanSample, x_meas: &[f64; NX]) -> [f64; NU] {
+        if self.near_switch(sample.k) {
+            return sample.u;
+        }
         let dx = SVector::<f64, NX>::from_fn(|i, _| x_meas[i] - sample.x[i]);
         let du = self.gains[sample.k] * dx;
         core::array::from_fn(|i| sample.u[i] + du[i])
@@ -111,5 +126,43 @@ impl PlanSlot {
     /// The latest plan, if any.
     pub fn latest(&self) -> Option<Arc<Plan>> {
         self.inner.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Four intervals, the contact switching from node 2 to node 3; gains K = 2 everywhere.
+    fn plan() -> Plan {
+        let n = 4;
+        let single = [true, false];
+        Plan {
+            t0: 0.0,
+            dt: 0.01,
+            times: (0..=n).map(|k| 0.01 * k as f64).collect(),
+            x: vec![[0.0; NX]; n + 1],
+            u: vec![[1.0; NU]; n],
+            gains: vec![SMatrix::from_element(2.0); n],
+            contact: vec![single, single, single, [true, true], [true, true]],
+            stats: SolveStats::default(),
+            seq: 0,
+        }
+    }
+
+    #[test]
+    fn the_feedback_is_u_star_plus_k_dx_away_from_contact_switches() {
+        let p = plan();
+        let x = [0.5; NX];
+        // Interval 0: u* + K dx = 1 + 2 * 14 * 0.5.
+        let u = p.feedback_input(&p.sample(0.005), &x);
+        assert!(u.iter().all(|&v| (v - (1.0 + 2.0 * NX as f64 * 0.5)).abs() < 1e-12), "{u:?}");
+        // Intervals 2 (ends at the switch) and 3 (starts there): u* alone.
+        assert_eq!((0..4).map(|k| p.near_switch(k)).collect::<Vec<_>>(), [false, false, true, true]);
+        for t in [0.025, 0.035] {
+            let s = p.sample(t);
+            assert!(p.near_switch(s.k), "interval {}", s.k);
+            assert_eq!(p.feedback_input(&s, &x), s.u);
+        }
     }
 }
