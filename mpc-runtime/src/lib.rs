@@ -15,7 +15,7 @@
 //! - [`problem`] and [`terms`]: the OCP as one plain struct of term collections (costs eq. 17,
 //!   terminal cost eq. 18 in [`terminal`], equalities eqs. 19-21, barriers eq. 22 in [`barrier`]),
 //!   with a per-node pre-computation of the kinematics shared by every term.
-//! - [`reference`], [`hzd`], [`schedule`]: the heuristic and HZD references (Sec. III-C) and the
+//! - [`reference`](mod@reference), [`hzd`], [`schedule`]: the heuristic and HZD references (Sec. III-C) and the
 //!   contact schedule of the locomotion modes.
 //! - [`sqp`] (with [`parallel`]): the solver, which knows nothing of robots: a
 //!   `ShootingProblem` in, linearizations and steps out.
@@ -23,7 +23,7 @@
 //!   Clarabel as a reference).
 //! - [`settings`], [`stats`], [`error`]: plain-data settings with defaults, per-solve
 //!   statistics, typed errors.
-//! - [`closed_loop`], [`nominal`], [`bench`]: the nominal-model closed loop for tests, and the
+//! - [`closed_loop`], [`nominal`], [`bench`](mod@bench): the nominal-model closed loop for tests, and the
 //!   Table I benchmark.
 
 pub mod qp;
