@@ -55,6 +55,7 @@ pub struct NodeData {
 
 impl NodeData {
     /// Forward kinematics (dual and values) and D at the configuration of `x`.
+    #[inline(always)]
     pub fn new(model: &Model, x: &[f64; NX]) -> Self {
         let xd = seed_state(x);
         let (q, _) = split_state(&xd);
@@ -105,19 +106,16 @@ pub fn linearize_mpc_dynamics_with(
     let mut out = DynamicsLinearization::zeros();
     let xd = seed_state(x);
     let (_, qd) = split_state(&xd);
-    dynamics_into(model, &data.kin, &data.kin_re, &data.mass_matrix, &qd, x, u, &mut out);
+    dynamics_into(model, data, &qd, x, u, &mut out);
     out
 }
 
-/// Eq. 16's linearization from the pieces of a [`NodeData`] (`kin`, its values `kin_re`, the mass
-/// matrix `d`) and the seeded velocities `qd`; every entry of `out` is written.
-#[allow(clippy::too_many_arguments)]
+/// Eq. 16's linearization from a [`NodeData`] and the seeded velocities `qd`; every entry of
+/// `out` is written.
 #[inline(always)]
 fn dynamics_into(
     model: &Model,
-    kin: &Kinematics<Dual<NS>>,
-    kin_re: &Kinematics<f64>,
-    d: &[[f64; NQ]; NQ],
+    data: &NodeData,
     qd: &[Dual<NS>; NQ],
     x: &[f64; NX],
     u: &[f64; NU],
@@ -126,7 +124,8 @@ fn dynamics_into(
     let (qdd_j, lambda) = split_input(u);
     let qdd_jd: [Dual<NS>; NJ] = core::array::from_fn(|i| Dual::constant(qdd_j[i]));
     let lambdad: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(lambda[i]));
-    let (comp, r) = dynamics::base_rows(model, kin, qd, &qdd_jd, &lambdad);
+    let (kin_re, d) = (&data.kin_re, &data.mass_matrix);
+    let (comp, r) = dynamics::base_rows(model, &data.kin, qd, &qdd_jd, &lambdad);
     let qdd_b = comp.solve(&[-r[0], -r[1], -r[2]]);
 
     // Only the base rows of A and B are dense; the rest is the kinematic identity of eq. 16.
@@ -235,17 +234,16 @@ pub fn node_kinematics_with(
     let mut out = NodeKinematics::zeros();
     let xd = seed_state(x);
     let (_, qd) = split_state(&xd);
-    node_kinematics_into(model, &data.kin, &data.mass_matrix, &qd, u, lin, &mut out);
+    node_kinematics_into(model, data, &qd, u, lin, &mut out);
     out
 }
 
-/// [`node_kinematics_with`] from the pieces of a [`NodeData`] (`kin`, the mass matrix `d`) and the
-/// seeded velocities `qd`; every entry of `out` is written.
+/// [`node_kinematics_with`] from a [`NodeData`] and the seeded velocities `qd`; every entry of
+/// `out` is written.
 #[inline(always)]
 fn node_kinematics_into(
     model: &Model,
-    kin: &Kinematics<Dual<NS>>,
-    d: &[[f64; NQ]; NQ],
+    data: &NodeData,
     qd: &[Dual<NS>; NQ],
     u: &[f64; NU],
     lin: &DynamicsLinearization,
@@ -253,6 +251,7 @@ fn node_kinematics_into(
 ) {
     let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
     let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
+    let (kin, d) = (&data.kin, &data.mass_matrix);
     // The link velocities and true accelerations serve both the inverse dynamics and the feet.
     let vel = forward_velocities(model, kin, qd);
     let (id, acc) = dynamics::inverse_dynamics_with_accelerations(model, kin, &vel, qd, &qdd);
@@ -320,9 +319,8 @@ pub fn linearize_node(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> (DynamicsL
 }
 
 /// [`linearize_node`] into caller-provided storage (every entry is overwritten): the MPC's hot
-/// path, one call per shooting node and SQP iteration; allocation-free. The shared work of a
-/// [`NodeData`] (dual forward kinematics, values, mass matrix) stays on this function's stack and
-/// is computed exactly as [`NodeData::new`] does.
+/// path, one call per shooting node and SQP iteration; allocation-free. Its [`NodeData`] stays on
+/// this function's stack.
 pub fn linearize_node_into(
     model: &Model,
     x: &[f64; NX],
@@ -366,13 +364,11 @@ fn linearize_node_body(
     lin: &mut DynamicsLinearization,
     nk: &mut NodeKinematics,
 ) {
+    let data = NodeData::new(model, x);
     let xd = seed_state(x);
-    let (q, qd) = split_state(&xd);
-    let kin = forward_kinematics(model, &q);
-    let kin_re = kin.map(|v| v.re);
-    let d = crba(model, &kin_re);
-    dynamics_into(model, &kin, &kin_re, &d, &qd, x, u, lin);
-    node_kinematics_into(model, &kin, &d, &qd, u, lin, nk);
+    let (_, qd) = split_state(&xd);
+    dynamics_into(model, &data, &qd, x, u, lin);
+    node_kinematics_into(model, &data, &qd, u, lin, nk);
 }
 
 /// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.
