@@ -125,19 +125,65 @@ impl Partition {
     }
 }
 
-/// Marks a part of the Riccati chain as done when dropped, also when the thread unwinds from a
-/// panic (which then fails the chain), so that a waiting thread is never left spinning.
+/// The hand-over between the parts of a round that runs as a chain over the horizon (the
+/// Riccati recursion from the last part to the first, its forward pass from the first to the
+/// last): which parts are done, whether one failed, and the first error.
+struct Chain {
+    done: [AtomicBool; MAX_PARTS],
+    failed: AtomicBool,
+    first_error: Mutex<Option<QpError>>,
+}
+
+impl Chain {
+    fn new() -> Self {
+        Chain {
+            done: core::array::from_fn(|_| AtomicBool::new(false)),
+            failed: AtomicBool::new(false),
+            first_error: Mutex::new(None),
+        }
+    }
+
+    /// A link that marks part `p` done when dropped.
+    fn link(&self, p: usize) -> ChainLink<'_> {
+        ChainLink { chain: self, part: p }
+    }
+
+    /// Wait until part `p` is done.
+    fn wait_for(&self, p: usize) {
+        wait_until(|| self.done[p].load(Ordering::Acquire));
+    }
+
+    fn failed(&self) -> bool {
+        self.failed.load(Ordering::Acquire)
+    }
+
+    /// Fail the chain with `e` (the first error is kept).
+    fn fail(&self, e: QpError) {
+        self.failed.store(true, Ordering::Release);
+        self.first_error.lock().expect("error").get_or_insert(e);
+    }
+
+    fn into_result(self) -> Result<(), QpError> {
+        match self.first_error.into_inner().expect("error") {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Marks a part of a [`Chain`] as done when dropped, also when the thread unwinds from a panic
+/// (which then fails the chain), so that a waiting thread is never left spinning.
 struct ChainLink<'a> {
-    done: &'a AtomicBool,
-    failed: &'a AtomicBool,
+    chain: &'a Chain,
+    part: usize,
 }
 
 impl Drop for ChainLink<'_> {
     fn drop(&mut self) {
         if std::thread::panicking() {
-            self.failed.store(true, Ordering::Release);
+            self.chain.failed.store(true, Ordering::Release);
         }
-        self.done.store(true, Ordering::Release);
+        self.chain.done[self.part].store(true, Ordering::Release);
     }
 }
 
@@ -243,8 +289,8 @@ struct StepSlices<'a, const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> StepSlices<'_, NX, NU> {
-    /// Each stage's step terms, and the full step `x + dx`, `u + du` (written as the line
-    /// search's `x + alpha dx` at `alpha = 1`, so that both give the same bits).
+    /// Each stage's step terms, and the full step `x + dx`, `u + du` (the same bits as the line
+    /// search's `x + alpha dx` at `alpha = 1`: `dx * 1.0 == dx` exactly).
     fn fill(self, qp: &OcpQp<NX, NU>, xs: &[SVector<f64, NX>], us: &[SVector<f64, NU>], k0: usize) {
         for (j, t) in self.terms.iter_mut().enumerate() {
             let (k, dx) = (k0 + j, &self.dx[j]);
@@ -253,7 +299,7 @@ impl<const NX: usize, const NU: usize> StepSlices<'_, NX, NU> {
                 None => StepTerms { slope: qp.q_N.dot(dx), dx_squared: dx.norm_squared(), du_squared: 0.0 },
                 Some(du) => {
                     let st = &qp.stages[k];
-                    self.trial_u[j] = us[k] + du * 1.0;
+                    self.trial_u[j] = us[k] + du;
                     StepTerms {
                         slope: st.q.dot(dx) + st.r.dot(du),
                         dx_squared: dx.norm_squared(),
@@ -261,7 +307,7 @@ impl<const NX: usize, const NU: usize> StepSlices<'_, NX, NU> {
                     }
                 }
             };
-            self.trial_x[j] = xs[k] + dx * 1.0;
+            self.trial_x[j] = xs[k] + dx;
         }
     }
 }
@@ -408,14 +454,12 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         // The terminal cost's model and value (written by the last part's thread).
         let terminal = Mutex::new((Q_N, q_N, 0.0));
         let riccati = Mutex::new(&mut self.riccati);
-        let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
-        let failed = AtomicBool::new(false);
-        let first_error: Mutex<Option<QpError>> = Mutex::new(None);
+        let chain = Chain::new();
         let reports: [Mutex<RoundReport>; MAX_PARTS] = core::array::from_fn(|_| Mutex::new(RoundReport::default()));
         let start = Instant::now();
         self.team.run(|thread| {
             for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
-                let link = ChainLink { done: &done[p], failed: &failed };
+                let link = chain.link(p);
                 let t = Instant::now();
                 let (k0, part) = stage_parts.take(p);
                 let (_, vals) = value_parts.take(p);
@@ -439,9 +483,9 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 if chain_riccati {
                     // Wait for the part after this one (the last part starts at once).
                     if p < last {
-                        wait_until(|| done[p + 1].load(Ordering::Acquire));
+                        chain.wait_for(p + 1);
                     }
-                    if !failed.load(Ordering::Acquire) {
+                    if !chain.failed() {
                         let t = Instant::now();
                         let r = riccati.lock().expect("riccati").backward_segment(
                             k0,
@@ -450,8 +494,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                         );
                         ric = t.elapsed().as_secs_f64();
                         if let Err(e) = r {
-                            failed.store(true, Ordering::Release);
-                            first_error.lock().expect("error").get_or_insert(e);
+                            chain.fail(e);
                         }
                     }
                 }
@@ -465,10 +508,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             }
         });
         let reports = reports.map(|r| r.into_inner().expect("report"));
-        let result = match first_error.into_inner().expect("error") {
-            Some(e) => Err(e),
-            None => Ok(()),
-        };
+        let result = chain.into_result();
         // The caller's linearization ends with that of its earliest part.
         let caller_linearized =
             (0..partition.parts).find(|&p| partition.owner(p) == 0).map_or(0.0, |p| reports[p].linearized_at);
@@ -499,20 +539,18 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let (trial_x_p, trial_u_p) = (Parts::new(&mut self.trial_x, xb), Parts::new(&mut self.trial_u, bounds));
         let (riccati, qp, xs, us) = (&self.riccati, &self.qp, &self.xs, &self.us);
         let x_at: [Mutex<SVector<f64, NX>>; MAX_PARTS + 1] = core::array::from_fn(|_| Mutex::new(qp.dx0));
-        let done: [AtomicBool; MAX_PARTS] = core::array::from_fn(|_| AtomicBool::new(false));
-        let failed = AtomicBool::new(false);
-        let first_error: Mutex<Option<QpError>> = Mutex::new(None);
+        let chain = Chain::new();
         self.team.run(|thread| {
             for p in (0..=last).filter(|&p| partition.owner(p) == thread) {
-                let link = ChainLink { done: &done[p], failed: &failed };
+                let link = chain.link(p);
                 if p > 0 {
-                    wait_until(|| done[p - 1].load(Ordering::Acquire));
+                    chain.wait_for(p - 1);
                 }
                 let (k0, dx) = dx_p.take(p);
                 let (_, du) = du_p.take(p);
                 let (_, lambda) = lambda_p.take(p);
                 let (_, nu) = nu_p.take(p);
-                if failed.load(Ordering::Acquire) {
+                if chain.failed() {
                     continue;
                 }
                 let stages = &qp.stages[k0..k0 + du.len()];
@@ -521,8 +559,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 match riccati.forward_segment(k0, stages, &x_lo, seg) {
                     Ok(x_hi) => *x_at[p + 1].lock().expect("hand-over") = x_hi,
                     Err(e) => {
-                        failed.store(true, Ordering::Release);
-                        first_error.lock().expect("error").get_or_insert(e);
+                        chain.fail(e);
                         continue;
                     }
                 }
@@ -540,10 +577,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 step.fill(qp, xs, us, k0);
             }
         });
-        match first_error.into_inner().expect("error") {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
+        chain.into_result()
     }
 
     /// Solve from the measured initial state `x0`, starting at the current trajectories (warm
@@ -611,17 +645,13 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             // 3. Line search (filter on cost and violation; Armijo once feasible).
             let t = Instant::now();
             // Sums in stage order (whatever thread computed the terms).
-            let mut grad_dot_step_parts = 0.0;
-            for t in &self.step_terms[..n] {
-                grad_dot_step_parts += t.slope;
-            }
-            grad_dot_step_parts += self.step_terms[n].slope;
+            let slope: f64 = self.step_terms.iter().map(|t| t.slope).sum();
             let step: f64 = self.step_terms.iter().map(|t| t.dx_squared).sum::<f64>()
                 + self.step_terms[..n].iter().map(|t| t.du_squared).sum::<f64>();
             let s = self.settings.clone();
             let acceptable = |trial: &Merit, alpha: f64| {
                 let ok = if trial.violation < s.violation_tolerance && merit.violation < s.violation_tolerance {
-                    trial.cost <= merit.cost + s.armijo * alpha * grad_dot_step_parts.min(0.0)
+                    trial.cost <= merit.cost + s.armijo * alpha * slope.min(0.0)
                 } else {
                     trial.violation < (1.0 - s.armijo) * merit.violation
                         || trial.cost < merit.cost - s.armijo * merit.violation
@@ -685,7 +715,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 alpha: accepted.map(|a| a.0).unwrap_or(0.0),
                 new_cost: accepted.map(|a| a.1.cost).unwrap_or(f64::NAN),
                 new_violation: accepted.map(|a| a.1.violation).unwrap_or(f64::NAN),
-                slope: grad_dot_step_parts,
+                slope,
             });
             let Some((alpha, trial)) = accepted else {
                 stats.termination = Some(Termination::LineSearchFailed);
