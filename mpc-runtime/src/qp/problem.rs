@@ -169,15 +169,7 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         if !self.dx0.iter().all(|v| v.is_finite()) {
             return Err(QpError::NonFinite { stage: 0, field: QpField::InitialState });
         }
-        for (k, st) in self.stages.iter().enumerate() {
-            if let Some(field) = st.non_finite_field() {
-                return Err(QpError::NonFinite { stage: k, field });
-            }
-        }
-        if !(self.Q_N.iter().all(|v| v.is_finite()) && self.q_N.iter().all(|v| v.is_finite())) {
-            return Err(QpError::NonFinite { stage: self.horizon(), field: QpField::Cost });
-        }
-        Ok(())
+        check_finite_stages(0, &self.stages, Some((&self.Q_N, &self.q_N)), self.horizon())
     }
 
     /// Objective value `J(dx, du)` of a candidate trajectory (no constraint check).
@@ -190,4 +182,26 @@ impl<const NX: usize, const NU: usize> OcpQp<NX, NU> {
         let x = &dx[self.horizon()];
         j + 0.5 * x.dot(&(self.Q_N * x)) + self.q_N.dot(x)
     }
+}
+
+/// The first non-finite datum of stages `lo..lo + stages.len()` and, when given, of the terminal
+/// cost (reported at stage `n`), as [`OcpQp::check_finite`] reports it for a whole QP.
+#[allow(non_snake_case)]
+pub(crate) fn check_finite_stages<const NX: usize, const NU: usize>(
+    lo: usize,
+    stages: &[Stage<NX, NU>],
+    terminal: Option<(&SMatrix<f64, NX, NX>, &SVector<f64, NX>)>,
+    n: usize,
+) -> Result<(), QpError> {
+    for (i, st) in stages.iter().enumerate() {
+        if let Some(field) = st.non_finite_field() {
+            return Err(QpError::NonFinite { stage: lo + i, field });
+        }
+    }
+    if let Some((Q_N, q_N)) = terminal {
+        if !(Q_N.iter().all(|v| v.is_finite()) && q_N.iter().all(|v| v.is_finite())) {
+            return Err(QpError::NonFinite { stage: n, field: QpField::Cost });
+        }
+    }
+    Ok(())
 }

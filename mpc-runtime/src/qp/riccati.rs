@@ -32,7 +32,7 @@
 
 use super::error::{QpError, QpField};
 use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, symmetrize, transpose, Baseline, Isa, Mat};
-use super::problem::{OcpQp, Stage};
+use super::problem::{check_finite_stages, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
 use super::solution::QpSolution;
@@ -240,16 +240,7 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             _ => backward_impl::<Baseline, NX, NU>(self, lo, stages, terminal),
         };
         if res.is_err() {
-            for (i, st) in stages.iter().enumerate() {
-                if let Some(field) = st.non_finite_field() {
-                    return Err(QpError::NonFinite { stage: lo + i, field });
-                }
-            }
-            if let Some((qn, pn)) = terminal {
-                if !(qn.iter().all(|v| v.is_finite()) && pn.iter().all(|v| v.is_finite())) {
-                    return Err(QpError::NonFinite { stage: self.n, field: QpField::Cost });
-                }
-            }
+            check_finite_stages(lo, stages, terminal, self.n)?;
         }
         res
     }
