@@ -1,8 +1,8 @@
 //! Per-node timing of the problem's stage functions, `BipedOcp::linearize_stage` and
 //! `BipedOcp::evaluate_stage`, on realistic nodes: a short closed-loop walk (as `bench.rs` runs
-//! it: 0.5 m/s, heuristic reference, 2 s horizon) gives the last plan's states, inputs, node
-//! times, contacts and references; the problem is rebuilt from them the way `mpc.rs` builds it,
-//! and every stage of the horizon is linearized and evaluated many times.
+//! it: 0.5 m/s, heuristic reference, 2 s horizon) gives the last solve's problem
+//! ([`Mpc::problem`]) and the plan's states and inputs, and every stage of the horizon is
+//! linearized and evaluated many times.
 //!
 //! ```sh
 //! cargo run --release -p mpc-runtime --example bench_stage [-- --dump FILE | --compare FILE | --batches N]
@@ -20,11 +20,10 @@ use nalgebra::SVector;
 use models::{Model, NU, NX};
 use mpc_runtime::closed_loop::{run_nominal, ClosedLoopConfig};
 use mpc_runtime::nominal::NominalSim;
-use mpc_runtime::problem::{BipedOcp, NodeSetup, ShootingProblem};
+use mpc_runtime::problem::{BipedOcp, ShootingProblem};
 use mpc_runtime::qp::Stage;
 use mpc_runtime::reference::nominal_stance;
 use mpc_runtime::schedule::{ContactSchedule, Mode};
-use mpc_runtime::terms::standard_terms;
 use mpc_runtime::{HeuristicReference, Mpc, MpcSettings};
 
 /// Timed batches (the figure is the median batch; `--batches N` for more, e.g. to profile) and
@@ -32,45 +31,35 @@ use mpc_runtime::{HeuristicReference, Mpc, MpcSettings};
 const BATCHES: usize = 15;
 const SWEEPS: usize = 60;
 
-/// The problem and the trajectory it is linearized about.
+/// The problem (the MPC's, of its last solve) and the trajectory it is linearized about.
 struct Workload {
-    ocp: BipedOcp,
+    mpc: Mpc,
     xs: Vec<SVector<f64, NX>>,
     us: Vec<SVector<f64, NU>>,
 }
 
-/// Walk for `seconds` in closed loop and rebuild the last solve's problem and trajectory.
+impl Workload {
+    fn ocp(&self) -> &BipedOcp {
+        self.mpc.problem()
+    }
+}
+
+/// Walk for `seconds` in closed loop and keep the last solve's problem and trajectory.
 fn workload(seconds: f64) -> Workload {
     let model = Model::amber3m();
     let settings = MpcSettings { horizon: 2.0, ..Default::default() };
     let x0 = nominal_stance(&model, 0.5, 0.0);
     let reference = HeuristicReference::new(&model, 0.5, 0.5, 0.08);
     let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
-    let mut mpc = Mpc::new(&model, settings.clone(), Box::new(reference), schedule).expect("valid settings");
+    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
     let mut sim = NominalSim::new(&model, &x0, [true, false]);
     let cfg = ClosedLoopConfig { duration: seconds, ..Default::default() };
     let _ = run_nominal(&model, &mut mpc, &mut sim, &cfg);
     let plan = mpc.last_plan().expect("the walk solved at least once").clone();
-    let (costs, equalities) = standard_terms(mpc.planning_model(), &settings.weights, &settings.constraints);
-    let nodes = plan
-        .times
-        .iter()
-        .zip(&plan.contact)
-        .map(|(&t, &contact)| NodeSetup { t, contact, reference: mpc.reference_at(t) })
-        .collect();
-    let ocp = BipedOcp {
-        model: mpc.planning_model().clone(),
-        dt: settings.dt,
-        costs,
-        equalities,
-        terminal: None,
-        nodes,
-        impacts: settings.impact_map,
-    };
     Workload {
-        ocp,
         xs: plan.x.iter().map(|x| SVector::from_column_slice(x)).collect(),
         us: plan.u.iter().map(|u| SVector::from_column_slice(u)).collect(),
+        mpc,
     }
 }
 
@@ -96,8 +85,8 @@ fn time_per_node(n: usize, batches: usize, mut f: impl FnMut(usize)) -> (f64, f6
 fn outputs(w: &Workload) -> Vec<f64> {
     let mut out = Vec::new();
     let mut st = Stage::<NX, NU>::zeros();
-    for k in 0..w.ocp.horizon() {
-        let v = w.ocp.linearize_stage(k, &w.xs[k], &w.us[k], &mut st);
+    for k in 0..w.ocp().horizon() {
+        let v = w.ocp().linearize_stage(k, &w.xs[k], &w.us[k], &mut st);
         for m in [st.A.as_slice(), st.B.as_slice(), st.b.as_slice(), st.Q.as_slice(), st.S.as_slice()] {
             out.extend_from_slice(m);
         }
@@ -111,7 +100,7 @@ fn outputs(w: &Workload) -> Vec<f64> {
             out.push(st.eq.e[i]);
         }
         out.extend([v.cost, v.eq_violation]);
-        let (succ, v) = w.ocp.evaluate_stage(k, &w.xs[k], &w.us[k]);
+        let (succ, v) = w.ocp().evaluate_stage(k, &w.xs[k], &w.us[k]);
         out.extend_from_slice(succ.as_slice());
         out.extend([v.cost, v.eq_violation]);
     }
@@ -124,10 +113,10 @@ fn main() {
     let batches = flag("--batches").map_or(BATCHES, |b| b.parse().expect("--batches N"));
     // Two snapshots of the walk (different phases of the gait), timed together.
     let loads = [workload(1.5), workload(1.67)];
-    let nodes: usize = loads.iter().map(|w| w.ocp.horizon()).sum();
+    let nodes: usize = loads.iter().map(|w| w.ocp().horizon()).sum();
     let touchdowns = loads
         .iter()
-        .map(|w| w.ocp.nodes.windows(2).filter(|p| (0..2).any(|f| !p[0].contact[f] && p[1].contact[f])).count())
+        .map(|w| w.ocp().nodes.windows(2).filter(|p| (0..2).any(|f| !p[0].contact[f] && p[1].contact[f])).count())
         .sum::<usize>();
     println!("{nodes} nodes ({} snapshots of the 2 s horizon, {touchdowns} touchdowns)", loads.len());
 
@@ -135,12 +124,12 @@ fn main() {
     let mut lin = Vec::new();
     let mut eval = Vec::new();
     for w in &loads {
-        let n = w.ocp.horizon();
+        let n = w.ocp().horizon();
         lin.push(time_per_node(n, batches, |k| {
-            black_box(w.ocp.linearize_stage(k, black_box(&w.xs[k]), &w.us[k], &mut stage));
+            black_box(w.ocp().linearize_stage(k, black_box(&w.xs[k]), &w.us[k], &mut stage));
         }));
         eval.push(time_per_node(n, batches, |k| {
-            black_box(w.ocp.evaluate_stage(k, black_box(&w.xs[k]), &w.us[k]));
+            black_box(w.ocp().evaluate_stage(k, black_box(&w.xs[k]), &w.us[k]));
         }));
     }
     let mean = |v: &[(f64, f64)], pick: fn(&(f64, f64)) -> f64| v.iter().map(pick).sum::<f64>() / v.len() as f64;

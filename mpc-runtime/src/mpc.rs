@@ -109,6 +109,12 @@ impl Mpc {
         &self.ocp.model
     }
 
+    /// The optimal control problem of the last solve (its nodes, costs and constraints; for
+    /// benchmarks and diagnostics of the stage functions).
+    pub fn problem(&self) -> &BipedOcp {
+        &self.ocp
+    }
+
     /// The contact schedule.
     pub fn schedule(&self) -> &ContactSchedule {
         &self.schedule

@@ -71,9 +71,14 @@ impl NodeJacobians {
     /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (one dual forward
     /// kinematics and one mass matrix for both, see [`linearize_node_into`]).
     pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let mut jac = NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() };
+        let mut jac = NodeJacobians::zeros();
         jac.compute_into(model, x, u);
         jac
+    }
+
+    /// All zero (storage for [`compute_into`](Self::compute_into)).
+    pub fn zeros() -> Self {
+        NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() }
     }
 
     /// [`compute`](Self::compute) into existing storage (every entry is overwritten).
@@ -613,7 +618,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
     ) -> NodeValue {
         let setup = &self.nodes[k];
         let (xa, ua) = (as_array(x), as_array(u));
-        let mut jac = NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() };
+        let mut jac = NodeJacobians::zeros();
         jac.compute_into(&self.model, xa, ua);
         let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
@@ -704,13 +709,10 @@ impl ShootingProblem<NX, NU> for BipedOcp {
 mod tests {
     use super::*;
 
-    /// A small deterministic generator of test numbers in [-1, 1).
+    /// Deterministic test numbers in [-1, 1) from the project's generator.
     fn numbers(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-        }
+        let mut rng = models::sampling::Rng::new(seed);
+        move || rng.range(-1.0, 1.0)
     }
 
     /// The stacked rows give the Hessian and gradient of rank-one updates, also when the blocks
