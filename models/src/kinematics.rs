@@ -167,35 +167,40 @@ pub fn supports(k: usize, link: usize) -> bool {
 
 /// Contact Jacobian of foot `f`: rows (x, z), columns q (eq. 3's J_c block of one foot).
 pub fn foot_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>, f: usize) -> [[T; NQ]; 2] {
-    let link = model.feet[f].link;
-    let r = kin.feet[f];
-    let mut j = [[T::zero(); NQ]; 2];
-    for k in 0..NQ {
-        if supports(k, link) {
-            let pv = spatial::point_velocity(&kin.s[k], &r);
-            j[0][k] = pv[0];
-            j[1][k] = pv[1];
-        }
-    }
-    j
+    let [mut x, mut z] = [[T::zero(); NQ]; 2];
+    write_foot_jacobian(model, kin, f, &mut x, &mut z);
+    [x, z]
 }
 
-/// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1) (each foot's rows as
-/// [`foot_jacobian`], written in place).
+/// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1).
 #[inline(always)]
 pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; 4] {
     let mut j = [[T::zero(); NQ]; 4];
-    for (f, foot) in model.feet.iter().enumerate() {
-        let r = kin.feet[f];
-        for k in 0..NQ {
-            if supports(k, foot.link) {
-                let pv = spatial::point_velocity(&kin.s[k], &r);
-                j[2 * f][k] = pv[0];
-                j[2 * f + 1][k] = pv[1];
-            }
+    let [x0, z0, x1, z1] = &mut j;
+    write_foot_jacobian(model, kin, 0, x0, z0);
+    write_foot_jacobian(model, kin, 1, x1, z1);
+    j
+}
+
+/// Foot `f`'s Jacobian rows (x, z) into `x_row`, `z_row` (zero entries left as they are), in
+/// place: the stacked Jacobian of the MPC's nodes is built without moving dual-number rows.
+#[inline(always)]
+fn write_foot_jacobian<T: Real>(
+    model: &Model,
+    kin: &Kinematics<T>,
+    f: usize,
+    x_row: &mut [T; NQ],
+    z_row: &mut [T; NQ],
+) {
+    let link = model.feet[f].link;
+    let r = kin.feet[f];
+    for k in 0..NQ {
+        if supports(k, link) {
+            let pv = spatial::point_velocity(&kin.s[k], &r);
+            x_row[k] = pv[0];
+            z_row[k] = pv[1];
         }
     }
-    j
 }
 
 /// Foot velocity of foot `f` (world).
