@@ -14,7 +14,7 @@
 //! requested torque non-finite, the saturated torque 0, and is counted.
 
 use models::{dynamics, Model, NB, NJ, NQ, NX};
-use mpc_runtime::tracking::{tracking_torque, TrackingGains};
+use mpc_runtime::tracking::{tracking_torque_at, TrackingGains};
 use mpc_runtime::Plan;
 
 use crate::robot::NUM_JOINTS;
@@ -257,12 +257,10 @@ impl LowLevelController {
 
     /// Eq. 23 at time `t` and estimated state `x`, tracking `plan`.
     pub fn compute(&mut self, plan: &Plan, t: f64, x: &[f64; NX]) -> ControlOutput {
-        let tt = tracking_torque(&self.model, plan, t, x, &self.cfg.gains());
+        let s = plan.sample(t);
+        let tt = tracking_torque_at(&self.model, plan, &s, x, &self.cfg.gains());
         let v: [f64; NJ] = match self.cfg.friction.source {
-            FrictionVelocity::Planned => {
-                let s = plan.sample(t);
-                core::array::from_fn(|j| s.x[NQ + NB + j])
-            }
+            FrictionVelocity::Planned => core::array::from_fn(|j| s.x[NQ + NB + j]),
             FrictionVelocity::Measured => core::array::from_fn(|j| x[NQ + NB + j]),
         };
         let out = ControlOutput {

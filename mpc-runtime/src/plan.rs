@@ -95,15 +95,14 @@ impl Plan {
         core::array::from_fn(|i| sample.u[i] + du[i])
     }
 
-    /// The model-based feed-forward torque tau_MPC of Sec. III-E: the plan interpolated at `t`
-    /// and converted by eq. 14. With `feedback = Some(x_meas)` the Riccati feedback is added to
-    /// the input and eq. 14 is evaluated at the measured state.
-    pub fn torque(&self, model: &Model, t: f64, feedback: Option<&[f64; NX]>) -> [f64; NJ] {
-        let s = self.sample(t);
+    /// The model-based feed-forward torque tau_MPC of Sec. III-E: the plan interpolated at a
+    /// time (`sample`, from [`Plan::sample`]) converted by eq. 14. With `feedback = Some(x_meas)`
+    /// the Riccati feedback is added to the input and eq. 14 is evaluated at the measured state.
+    pub fn torque(&self, model: &Model, sample: &PlanSample, feedback: Option<&[f64; NX]>) -> [f64; NJ] {
         match feedback {
-            None => dynamics::joint_torques(model, &s.x, &s.u).0,
+            None => dynamics::joint_torques(model, &sample.x, &sample.u).0,
             Some(xm) => {
-                let u = self.feedback_input(&s, xm);
+                let u = self.feedback_input(sample, xm);
                 dynamics::joint_torques(model, xm, &u).0
             }
         }

@@ -6,7 +6,7 @@
 use models::{Model, NB, NJ, NQ, NX};
 use serde::{Deserialize, Serialize};
 
-use crate::plan::Plan;
+use crate::plan::{Plan, PlanSample};
 
 /// Gains of the tracking law.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
@@ -40,8 +40,19 @@ pub struct TrackingTorque {
 /// tau = tau_MPC + tau_PD at time `t` and measured (or estimated) state `x`, saturated at the
 /// model's torque limits.
 pub fn tracking_torque(model: &Model, plan: &Plan, t: f64, x: &[f64; NX], gains: &TrackingGains) -> TrackingTorque {
-    let s = plan.sample(t);
-    let feedforward = plan.torque(model, t, if gains.riccati_feedback { Some(x) } else { None });
+    tracking_torque_at(model, plan, &plan.sample(t), x, gains)
+}
+
+/// [`tracking_torque`] on the plan already interpolated at the time (`s = plan.sample(t)`), for
+/// a caller that needs the sample too (one interpolation per control cycle).
+pub fn tracking_torque_at(
+    model: &Model,
+    plan: &Plan,
+    s: &PlanSample,
+    x: &[f64; NX],
+    gains: &TrackingGains,
+) -> TrackingTorque {
+    let feedforward = plan.torque(model, s, if gains.riccati_feedback { Some(x) } else { None });
     let mut out = TrackingTorque { feedforward, ..Default::default() };
     for j in 0..NJ {
         let (iq, iv) = (NB + j, NQ + NB + j);
