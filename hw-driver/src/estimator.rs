@@ -42,8 +42,9 @@ pub struct EstimatorConfig {
     /// the lower foot. Tight, so that a stance foot that lifts before the schedule says so stops
     /// carrying the estimate within a few millimetres of rise (measured in MuJoCo at the HZD
     /// walk start: with 15 mm the lifting foot carried it for 18 ms and left a 2.8 cm offset,
-    /// with 4 mm 1.3 cm); above the kinematic noise of the feet's height difference (pitch and
-    /// encoder noise: well under 1 mm).
+    /// with 4 mm 1.3 cm); above the kinematic noise of the feet's height difference (from the
+    /// sensor figures, not measured: 1 mrad of pitch noise over 0.4 m between the feet is 0.4 mm,
+    /// an encoder step of 0.77 mrad at a 0.8 m leg 0.6 mm).
     pub contact_height: f64,
     /// Anchor a new stance foot at z = 0 (flat ground) instead of at the estimated height.
     pub flat_ground: bool,
