@@ -175,3 +175,35 @@ fn bad_configurations_are_typed_errors() {
         assert!(matches!(r, Err(MujocoError::InvalidConfig(_))), "{cfg:?}");
     }
 }
+
+/// The shipped MJCF with another `<option timestep>`.
+fn mjcf_with_timestep(dt: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(mjcf_path()).unwrap();
+    let text = text.replace(r#"timestep="0.001""#, &format!(r#"timestep="{dt}""#));
+    assert!(text.contains(&format!(r#"timestep="{dt}""#)));
+    temp_file(&format!("amber3m_dt{dt}.xml"), &text)
+}
+
+#[test]
+fn a_finer_timestep_is_substepped_and_robot_time_is_real_time() {
+    use hw_driver::Robot;
+    let mut fine = MujocoRobot::new(MujocoConfig::with_model_path(mjcf_with_timestep("0.0005"))).expect("0.5 ms");
+    assert_eq!((fine.timestep(), fine.substeps()), (0.001, 2));
+    assert_eq!(fine.cycle_period(), 0.001);
+    // Free fall from 0.3 m above the standing height for 200 cycles: 0.2 s of robot time, the
+    // hip falls g t^2 / 2 = 0.196 m whatever the substeps (implicitfast, no contact yet).
+    let mut q = fine.default_q();
+    q[1] += 0.3;
+    for robot in [&mut fine, &mut MujocoRobot::new(MujocoConfig::default()).unwrap()] {
+        robot.reset(&q, &[0.0; 7]).unwrap();
+        robot.step_n(200).unwrap();
+        assert!((robot.time() - 0.2).abs() < 1e-12, "time {}", robot.time());
+        assert!((robot.mj_data().time() - 0.2).abs() < 1e-9);
+        let drop = q[1] - robot.q()[1];
+        assert!((drop - 0.5 * 9.81 * 0.04).abs() < 2e-3, "dropped {drop} m in 0.2 s");
+    }
+    // A timestep that does not divide the period is refused.
+    let r = MujocoRobot::new(MujocoConfig::with_model_path(mjcf_with_timestep("0.0003")));
+    let e = r.err().expect("0.3 ms must be refused");
+    assert!(matches!(e, MujocoError::ModelStructure(_)) && e.to_string().contains("does not divide"), "{e}");
+}

@@ -1,7 +1,8 @@
 //! The simulated AMBER-3M: MuJoCo 3.17 (through `mujoco-rs` 7.0) over `models/amber3m.xml`.
 //!
-//! [`MujocoRobot`] implements [`Robot`]: one control cycle = one MuJoCo step of the model's
-//! timestep (1 ms). On top of the interface it offers what only a simulator can: setting the full
+//! [`MujocoRobot`] implements [`Robot`]: one control cycle of [`MujocoConfig::control_period`]
+//! (1 ms) = as many MuJoCo steps of the model's timestep as fit in it (one for the shipped MJCF;
+//! an MJCF whose timestep does not divide the period is rejected at load). On top of the interface it offers what only a simulator can: setting the full
 //! state, pushes (a force on the torso for a duration, through `xfrc_applied`), joint friction
 //! and damping, sensor noise / quantization / latency (see [`crate::sensors`]) and ground truth
 //! (full `q`, `qdot`, foot positions, foot contact forces, mass matrix, momentum) for tests and
@@ -117,6 +118,9 @@ pub struct MujocoConfig {
     pub sensors: SensorConfig,
     /// Watchdog: fault when enabled and no torque command arrived for this many cycles.
     pub command_timeout_cycles: Option<u64>,
+    /// The control cycle (s): each [`MujocoRobot::step`] integrates this long, in MuJoCo steps
+    /// of the MJCF's timestep, which must divide it.
+    pub control_period: f64,
 }
 
 impl Default for MujocoConfig {
@@ -131,6 +135,7 @@ impl Default for MujocoConfig {
             friction: None,
             sensors: SensorConfig::ideal(),
             command_timeout_cycles: None,
+            control_period: 0.001,
         }
     }
 }
@@ -392,6 +397,22 @@ fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Ids), MujocoError> {
     Ok((Arc::new(model), ids))
 }
 
+/// The control period and the MuJoCo steps per cycle for an MJCF `timestep`: the timestep must
+/// divide the period (a robot stepped once per cycle with a 0.5 ms timestep ran at half time).
+fn substeps(timestep: f64, period: f64) -> Result<(f64, u32), MujocoError> {
+    if !(period.is_finite() && period > 0.0) {
+        return Err(MujocoError::InvalidConfig(format!("control period {period} s is not positive")));
+    }
+    let n = (period / timestep).round();
+    if !(n >= 1.0 && n <= 1000.0 && (n * timestep - period).abs() <= 1e-9 * period) {
+        return Err(MujocoError::ModelStructure(format!(
+            "the MJCF's timestep {timestep} s does not divide the control period {period} s \
+             (use a timestep of {period} s / n, n = 1..1000)"
+        )));
+    }
+    Ok((period, n as u32))
+}
+
 fn check_structure(m: &MjModel) -> Result<Ids, MujocoError> {
     let s = |msg: String| MujocoError::ModelStructure(msg);
     let f = m.ffi();
@@ -557,8 +578,11 @@ pub struct MujocoRobot {
     scratch: MujocoDynamics,
     cfg: MujocoConfig,
     ids: Ids,
+    /// The control period (s), `substeps` MuJoCo timesteps.
     dt: f64,
+    substeps: u32,
     t0: f64,
+    /// Control cycles since the last reset.
     steps: u64,
     limits: [[f64; 2]; NUM_JOINTS],
     command: [f64; NUM_JOINTS],
@@ -581,7 +605,7 @@ impl MujocoRobot {
         let (model, ids) = load_model(&cfg)?;
         let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
         let scratch = MujocoDynamics::from_model(model.clone())?;
-        let dt = model.opt().timestep;
+        let (dt, substeps) = substeps(model.opt().timestep, cfg.control_period)?;
         let mut limits = [[0.0; 2]; NUM_JOINTS];
         for (j, l) in limits.iter_mut().enumerate() {
             *l = model.actuator_ctrlrange()[j];
@@ -595,6 +619,7 @@ impl MujocoRobot {
             cfg,
             ids,
             dt,
+            substeps,
             t0: 0.0,
             steps: 0,
             limits,
@@ -640,9 +665,14 @@ impl MujocoRobot {
         &self.data
     }
 
-    /// Timestep = control cycle (s).
+    /// The control cycle (s), integrated in [`MujocoRobot::substeps`] MuJoCo steps.
     pub fn timestep(&self) -> f64 {
         self.dt
+    }
+
+    /// MuJoCo steps per control cycle (the control period over the MJCF's timestep).
+    pub fn substeps(&self) -> u32 {
+        self.substeps
     }
 
     /// Simulation time (s): `t0 + steps * dt` (no accumulated rounding).
@@ -697,7 +727,8 @@ impl MujocoRobot {
         ]
     }
 
-    /// Advance one step (one control cycle). Fails only when the simulation has diverged
+    /// Advance one control cycle ([`MujocoRobot::substeps`] MuJoCo steps under the same
+    /// command and pushes). Fails only when the simulation has diverged
     /// ([`Fault::SimulationDiverged`]; reset or set a state, then clear the fault).
     pub fn step(&mut self) -> Result<(), RobotError> {
         if self.needs_state {
@@ -717,7 +748,9 @@ impl MujocoRobot {
         let wrench = self.push_wrench(self.steps);
         self.data.xfrc_applied_mut()[self.ids.torso] = wrench;
 
-        self.data.step();
+        for _ in 0..self.substeps {
+            self.data.step();
+        }
         self.steps += 1;
         self.stats.steps += 1;
         let t = self.time();
