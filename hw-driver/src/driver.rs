@@ -32,8 +32,9 @@ use std::time::{Duration, Instant};
 use models::{Model, NB, NQ, NX};
 use mpc_runtime::runner::{MpcCommand, MpcThread};
 use mpc_runtime::stats::SolveStats;
-use mpc_runtime::{Mode, Mpc, Plan};
+use mpc_runtime::{ContactEvent, Mode, Mpc, Plan};
 
+use crate::contact::{ContactDetector, ContactDetectorConfig, ContactStats};
 use crate::control::{ControlOutput, ControllerConfig, LowLevelController};
 use crate::error::RobotError;
 use crate::estimator::{Estimate, Estimator, EstimatorConfig};
@@ -358,6 +359,12 @@ impl Planner for SyncPlanner {
         match c {
             MpcCommand::SetMode(m) => self.mpc.set_mode(m, t),
             MpcCommand::SetSpeed(v) => self.mpc.set_speed(v, t),
+            // A re-timed schedule makes the plan wrong about the contact now: solve at once.
+            MpcCommand::Contact(e) => {
+                if self.mpc.contact_event(e).is_some() {
+                    self.next = None;
+                }
+            }
         }
     }
     fn prime(&mut self, t: f64, x: &[f64; NX], _timeout: Duration) -> bool {
@@ -444,6 +451,9 @@ pub struct DriverConfig {
     pub log_every: u64,
     /// How long to wait for the first plan before enabling (wall).
     pub first_plan_timeout: Duration,
+    /// Contact detection: the estimator takes the detected contact and the planner is told of
+    /// early and late touchdowns ([`crate::contact`]); `None` = the plan's contact, as scheduled.
+    pub contact: Option<ContactDetectorConfig>,
 }
 
 impl Default for DriverConfig {
@@ -456,6 +466,7 @@ impl Default for DriverConfig {
             mode_changes: Vec::new(),
             log_every: 1,
             first_plan_timeout: Duration::from_secs(5),
+            contact: Some(ContactDetectorConfig::default()),
         }
     }
 }
@@ -597,6 +608,9 @@ pub struct Driver<R: Robot, C: Clock, P: Planner> {
     pub planner: P,
     controller: LowLevelController,
     estimator: Estimator,
+    detector: Option<ContactDetector>,
+    /// The torques applied in the last cycle (the detector's eq. 12).
+    applied: [f64; NUM_JOINTS],
     safety: SafetyLayer,
     cfg: DriverConfig,
     log: Option<LogHandle>,
@@ -627,6 +641,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         }
         let controller = LowLevelController::new(model, cfg.controller).map_err(DriverError::Config)?;
         let estimator = Estimator::new(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
+        let detector = cfg.contact.map(|c| ContactDetector::new(model, c)).transpose().map_err(DriverError::Config)?;
         let mut scfg = cfg.safety.unwrap_or_else(|| SafetyConfig::from_model(model));
         // One set of torque limits: the controller's.
         for j in 0..NUM_JOINTS {
@@ -639,6 +654,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             planner,
             controller,
             estimator,
+            detector,
+            applied: [0.0; NUM_JOINTS],
             safety,
             cfg,
             log: None,
@@ -782,6 +799,28 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         Ok(())
     }
 
+    /// The contact detector's step ([`crate::contact`]): its events go to the planner.
+    fn detect_contact(&mut self, s: &SensorSample, plan: Option<&Plan>, scheduled: [bool; 2]) -> [bool; 2] {
+        let Some(d) = &mut self.detector else { return scheduled };
+        let v = self.estimator.last().map(|e| [e.qdot[0], e.qdot[1]]).unwrap_or([0.0; 2]);
+        let lookahead = self.cfg.contact.map(|c| c.late_lookahead).unwrap_or(0.0);
+        let planned = plan.map(|p| (scheduled, p.contact_at(s.stamp + lookahead)));
+        let applied = if self.robot.mode() == RobotMode::Enabled { self.applied } else { [0.0; NUM_JOINTS] };
+        let reading = d.update(s, v, &applied, planned);
+        for e in reading.events.iter().flatten() {
+            self.planner.command(s.stamp, MpcCommand::Contact(*e));
+            if let ContactEvent::Touchdown { leg, .. } = e {
+                self.event(s.stamp, "info", "touchdown_early", format!("foot {leg} landed before the plan"));
+            }
+        }
+        reading.stance()
+    }
+
+    /// What the contact detector has seen (`None` without one).
+    pub fn contact_stats(&self) -> Option<ContactStats> {
+        self.detector.as_ref().map(|d| d.stats())
+    }
+
     fn apply_mode_changes(&mut self, t: f64) {
         while let Some(&(tc, mode)) = self.cfg.mode_changes.get(self.next_change) {
             if tc > t + 1e-9 {
@@ -823,11 +862,15 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         }
         let t = sample.map(|s| s.stamp).unwrap_or(self.last_t);
         self.last_t = t;
-        // 2. Estimate, with the scheduled contact of the latest plan.
+        // 2. Contact and estimate: the detected contact (the plan's, without a detector); the
+        //    planner hears of early and late touchdowns.
         let plan = self.planner.latest();
-        let scheduled = plan.as_ref().map(|p| p.sample(t).contact).unwrap_or([true, true]);
+        let scheduled = plan.as_ref().map(|p| p.contact_at(t)).unwrap_or([true, true]);
         let estimate = match (sample, fresh) {
-            (Some(s), true) => self.estimator.update(&s, scheduled),
+            (Some(s), true) => {
+                let contact = self.detect_contact(&s, plan.as_deref(), scheduled);
+                self.estimator.update(&s, contact)
+            }
             _ => self.estimator.last().copied(),
         };
         // 3. Mode changes, the planner.
@@ -883,6 +926,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         if output.enable {
             match self.robot.write_torques(&output.torque) {
                 Ok(()) => {
+                    self.applied = output.torque;
                     for j in 0..NUM_JOINTS {
                         self.peak_torque[j] = self.peak_torque[j].max(output.torque[j].abs());
                     }

@@ -1,12 +1,12 @@
 //! State estimation: the base position (x, z) and velocity, which AMBER-3M does not measure,
 //! from the torso angle (IMU) and the stance-leg kinematics, filtered.
 //!
-//! Each cycle, from one [`SensorSample`] and the scheduled contact (the plan's, at the sample's
-//! time):
+//! Each cycle, from one [`SensorSample`] and the feet in contact (the contact detector's,
+//! [`crate::contact`], or the plan's at the sample's time):
 //! 1. Leg kinematics at the measured `(pitch, joints)`: every foot's position `r_i` and velocity
 //!    `w_i` relative to the base point (the hip axis), in world axes. They do not depend on the
 //!    base position or velocity.
-//! 2. Stance: the scheduled stance feet that the kinematics confirm are on the ground (at most
+//! 2. Stance: the feet in contact that the kinematics confirm are on the ground (at most
 //!    [`EstimatorConfig::contact_height`] above the lower foot); if none is confirmed (a late
 //!    touchdown, an early lift-off), the lower foot. When the base velocity a stance foot
 //!    implies is further than [`EstimatorConfig::velocity_gate`] from the filter's prediction
@@ -168,8 +168,8 @@ pub struct Estimate {
     pub qdot: [f64; NQ],
     /// Feet used as stance feet.
     pub stance: [bool; NFEET],
-    /// Scheduled contact given to the estimator.
-    pub scheduled: [bool; NFEET],
+    /// The contact given to the estimator.
+    pub contact: [bool; NFEET],
     /// Raw kinematic base measurement (x, z, xdot, zdot) before filtering.
     pub kinematic: [f64; 4],
 }
@@ -250,40 +250,14 @@ impl Estimator {
         self.switches
     }
 
-    /// Feet positions relative to the base (world axes), their velocities, and the shins' world
-    /// angles and angular velocities, from the measured pitch and joints.
-    #[allow(clippy::type_complexity)]
-    fn leg_kinematics(&self, s: &SensorSample) -> ([[f64; 2]; NFEET], [[f64; 2]; NFEET], [[f64; 2]; NFEET]) {
-        let mut q = [0.0; NQ];
-        let mut qd = [0.0; NQ];
-        q[2..].copy_from_slice(&s.measured_q());
-        qd[2..].copy_from_slice(&s.measured_qdot());
-        let kin = forward_kinematics(&self.model, &q);
-        let mut vel = [[0.0; 2]; NFEET];
-        for (f, v) in vel.iter_mut().enumerate() {
-            let j = foot_jacobian(&self.model, &kin, f);
-            // Columns 0, 1 (base x, z) are the identity; the base velocity is not known.
-            for k in 2..NQ {
-                v[0] += j[0][k] * qd[k];
-                v[1] += j[1][k] * qd[k];
-            }
-        }
-        let shin: [[f64; 2]; NFEET] = core::array::from_fn(|f| {
-            let link = Model::LEG_LINKS[f][1];
-            // The shin's world angle and rate: pitch + hip + knee (every joint about +y).
-            let rate = qd[2] + qd[3 + 2 * f] + qd[4 + 2 * f];
-            [kin.angle[link], rate]
-        });
-        (kin.feet, vel, shin)
-    }
-
-    /// One estimate from a sensor sample and the scheduled contact at its time. A non-finite
-    /// sample leaves the estimate unchanged (the last one is returned, or `None` before any).
-    pub fn update(&mut self, s: &SensorSample, scheduled: [bool; NFEET]) -> Option<Estimate> {
+    /// One estimate from a sensor sample and the feet in contact at its time (the contact
+    /// detector's, or the plan's). A non-finite sample leaves the estimate unchanged (the last
+    /// one is returned, or `None` before any).
+    pub fn update(&mut self, s: &SensorSample, contact: [bool; NFEET]) -> Option<Estimate> {
         if !s.is_finite() {
             return self.last;
         }
-        let (r, w, shin) = self.leg_kinematics(s);
+        let LegKinematics { feet: r, vel: w, shin } = leg_kinematics(&self.model, s);
         let rho = self.cfg.foot_radius;
         let lowest = r[0][1].min(r[1][1]);
         let on_ground: [bool; NFEET] = core::array::from_fn(|f| r[f][1] - lowest <= self.cfg.contact_height);
@@ -303,7 +277,7 @@ impl Estimator {
             Some(a) => (implied[f][0] - a[0].v).hypot(implied[f][1] - a[1].v),
             None => 0.0,
         });
-        let mut stance: [bool; NFEET] = core::array::from_fn(|f| scheduled[f] && on_ground[f]);
+        let mut stance: [bool; NFEET] = core::array::from_fn(|f| contact[f] && on_ground[f]);
         if !stance.iter().any(|&c| c) {
             let lower = if r[0][1] <= r[1][1] { 0 } else { 1 };
             stance = [false; NFEET];
@@ -363,10 +337,48 @@ impl Estimator {
         qdot[0] = axes[0].v;
         qdot[1] = axes[1].v;
         qdot[2..].copy_from_slice(&mv);
-        let e = Estimate { t: s.stamp, q, qdot, stance, scheduled, kinematic: [px, pz, vx, vz] };
+        let e = Estimate { t: s.stamp, q, qdot, stance, contact, kinematic: [px, pz, vx, vz] };
         self.last = Some(e);
         Some(e)
     }
+}
+
+/// The legs seen from the base: feet positions relative to the base point (world axes), their
+/// velocities, and the shins' world angles and rates, from the measured pitch and joints only
+/// (the unmeasured base position and velocity do not enter).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LegKinematics {
+    /// Foot point relative to the base, world (x, z), per foot.
+    pub feet: [[f64; 2]; NFEET],
+    /// Its velocity relative to the base.
+    pub vel: [[f64; 2]; NFEET],
+    /// Shin world angle and angular rate, per foot.
+    pub shin: [[f64; 2]; NFEET],
+}
+
+/// [`LegKinematics`] of a sample.
+pub fn leg_kinematics(model: &Model, s: &SensorSample) -> LegKinematics {
+    let mut q = [0.0; NQ];
+    let mut qd = [0.0; NQ];
+    q[2..].copy_from_slice(&s.measured_q());
+    qd[2..].copy_from_slice(&s.measured_qdot());
+    let kin = forward_kinematics(model, &q);
+    let mut vel = [[0.0; 2]; NFEET];
+    for (f, v) in vel.iter_mut().enumerate() {
+        let j = foot_jacobian(model, &kin, f);
+        // Columns 0, 1 (base x, z) are the identity; the base velocity is not known.
+        for k in 2..NQ {
+            v[0] += j[0][k] * qd[k];
+            v[1] += j[1][k] * qd[k];
+        }
+    }
+    let shin: [[f64; 2]; NFEET] = core::array::from_fn(|f| {
+        let link = Model::LEG_LINKS[f][1];
+        // The shin's world angle and rate: pitch + hip + knee (every joint about +y).
+        let rate = qd[2] + qd[3 + 2 * f] + qd[4 + 2 * f];
+        [kin.angle[link], rate]
+    });
+    LegKinematics { feet: kin.feet, vel, shin }
 }
 
 fn mean_over(sel: &[bool; NFEET], f: impl Fn(usize) -> f64) -> f64 {

@@ -21,6 +21,9 @@
 //!   side) and [`net::RobotServer`] (robot side, in front of any robot).
 //! - [`log`]: MCAP logs (JSON channels with JSON Schemas; background writer), and reading
 //!   them back.
+//! - [`contact`]: which feet are on the ground, from the measured state (kinematics and the
+//!   contact forces of eq. 12): the estimator's contact, and the touchdown events that re-time
+//!   the MPC's contact schedule.
 //! - [`estimator`]: base position and velocity from the IMU and stance-leg kinematics (Kalman
 //!   filtered); the estimated state feeds the MPC and the controller.
 //! - [`control`]: the 1 kHz low-level controller of eq. 23 (plan at the current time, eq. 14
@@ -34,6 +37,7 @@
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
 
 pub mod backends;
+pub mod contact;
 pub mod control;
 pub mod driver;
 pub mod error;

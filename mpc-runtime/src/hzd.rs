@@ -11,7 +11,7 @@ use models::gait::{Gait, GaitLibrary};
 use models::kinematics::{foot_position, forward_kinematics};
 use models::{Model, NQ, NX};
 
-use crate::reference::{smoothstep5, HeuristicReference, NodeReference, Reference};
+use crate::reference::{descend_late_swing, late_overrun, smoothstep5, HeuristicReference, NodeReference, Reference};
 use crate::schedule::{ContactSchedule, Mode};
 
 /// The HZD reference.
@@ -176,8 +176,16 @@ impl Reference for HzdReference {
             x_offset += offset;
         }
         let gait = self.gait_for_phase(phase.start);
-        let g = gait.reference_with(&self.model, (t - phase.start).max(0.0), leg, x_offset);
+        // A late touchdown: the gait's step holds at its end (the base going on at its speed)
+        // and the swing foot descends until it lands.
+        let overrun = late_overrun(&phase, t);
+        let tau = (t - phase.start).clamp(0.0, gait.step_duration * (1.0 - 1e-9));
+        let g = gait.reference_with(&self.model, tau, leg, x_offset);
         let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
+        if overrun > 0.0 {
+            r.x[0] += r.x[NQ] * overrun;
+            descend_late_swing(&mut r, 1 - leg, overrun);
+        }
         if offset != 0.0 && phase.end <= from + 1e-9 {
             // The phase under way: its swing foot goes to the moved foothold.
             let dur = (phase.end - phase.start).max(1e-6);

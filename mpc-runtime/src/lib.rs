@@ -46,7 +46,7 @@ pub use error::MpcError;
 pub use mpc::{Mpc, SolveFailure};
 pub use plan::{Plan, PlanSlot};
 pub use reference::{HeuristicReference, NodeReference, Reference};
-pub use schedule::{ContactSchedule, Mode};
+pub use schedule::{ContactEvent, ContactSchedule, Mode};
 pub use settings::MpcSettings;
 pub mod bench;
 pub mod closed_loop;

@@ -12,7 +12,7 @@ use crate::error::MpcError;
 use crate::plan::Plan;
 use crate::problem::{BipedOcp, NodeSetup, TerminalQuadratic};
 use crate::reference::{weight_split, Reference};
-use crate::schedule::{ContactSchedule, Mode};
+use crate::schedule::{ContactEvent, ContactSchedule, Mode};
 use crate::settings::{ModelVariant, MpcSettings, TerminalCost};
 use crate::sqp::SqpSolver;
 use crate::stats::SolveStats;
@@ -145,6 +145,21 @@ impl Mpc {
             self.set_mode(Mode::Walk { speed, step_duration }, t);
         } else {
             self.reference.set_speed(speed);
+        }
+    }
+
+    /// A contact event of the robot: the schedule (and with it the references' phase, which
+    /// both reference kinds take from the schedule's phases) follows an early touchdown, or
+    /// extends a swing whose touchdown has not come ([`crate::settings::ContactTiming`]).
+    /// Returns the shift of the schedule (s), if any.
+    pub fn contact_event(&mut self, event: ContactEvent) -> Option<f64> {
+        let ct = self.settings.contact_timing;
+        if !ct.follow_robot {
+            return None;
+        }
+        match event {
+            ContactEvent::Touchdown { leg, t } => self.schedule.touchdown(leg, t),
+            ContactEvent::Late { leg, t } => self.schedule.extend_swing(leg, t, ct.late_lead, ct.max_extension),
         }
     }
 

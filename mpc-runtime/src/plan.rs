@@ -57,6 +57,12 @@ impl Plan {
         self.times[self.horizon()]
     }
 
+    /// The planned contact at `t` (clamped to the plan), without interpolating the rest.
+    pub fn contact_at(&self, t: f64) -> Contact {
+        let k = self.times.partition_point(|&tk| tk <= t).saturating_sub(1).min(self.horizon() - 1);
+        self.contact[k]
+    }
+
     /// Interpolate at `t` (clamped to the plan): states and inputs linearly between nodes.
     pub fn sample(&self, t: f64) -> PlanSample {
         let n = self.horizon();

@@ -9,7 +9,7 @@
 
 use models::{Model, NB, NJ, NQ, NX};
 
-use crate::schedule::{ContactSchedule, Mode};
+use crate::schedule::{ContactSchedule, Mode, Phase};
 
 /// The references at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -111,6 +111,24 @@ pub fn weight_split(model: &Model, contact: [bool; 2]) -> [f64; 4] {
         }
     }
     l
+}
+
+/// A swing whose touchdown has not come by its scheduled end ([`ContactSchedule::extend_swing`])
+/// brings its foot down at this speed, below the ground, until it lands (m/s).
+pub const LATE_DESCENT_SPEED: f64 = 0.2;
+
+/// How long `t` is past the scheduled end of a swing `phase` that was extended (s; 0 before).
+pub(crate) fn late_overrun(phase: &Phase, t: f64) -> f64 {
+    (t - (phase.start + phase.duration)).max(0.0)
+}
+
+/// The swing foot of a late touchdown goes on down at [`LATE_DESCENT_SPEED`].
+pub(crate) fn descend_late_swing(r: &mut NodeReference, swing: usize, overrun: f64) {
+    if overrun > 0.0 {
+        r.foot_pos[swing][1] = r.foot_pos[swing][1].min(0.0) - LATE_DESCENT_SPEED * overrun;
+        r.foot_vel[swing][1] = -LATE_DESCENT_SPEED;
+        r.foot_acc[swing][1] = 0.0;
+    }
 }
 
 /// Minimum-jerk blend s -> (b, b', b'') on [0, 1] with zero rate and curvature at both ends.
@@ -251,7 +269,10 @@ impl Reference for HeuristicReference {
                 r.foot_pos[leg] = [self.foothold(a, b, t), 0.0];
             } else {
                 let (lo, td) = schedule.leg_interval(leg, t, false);
-                let dur = (td - lo).max(1e-6);
+                // An extended swing keeps the pace of its scheduled duration, then descends.
+                let phase = schedule.phase_at(t);
+                let extended = phase.end - phase.start > phase.duration + 1e-9;
+                let dur = if extended { phase.duration } else { td - lo }.max(1e-6);
                 let s = (t - lo) / dur;
                 // Previous stance ended at `lo`; the next begins at `td`.
                 let (pa, pb) = schedule.leg_interval(leg, lo - 1e-9, true);
@@ -266,6 +287,9 @@ impl Reference for HeuristicReference {
                 r.foot_pos[leg] = [x_start + dx * b0, self.swing_height * h0];
                 r.foot_vel[leg] = [dx * b1 / dur, self.swing_height * h1 / dur];
                 r.foot_acc[leg] = [dx * b2 / (dur * dur), self.swing_height * h2 / (dur * dur)];
+                if extended {
+                    descend_late_swing(&mut r, leg, late_overrun(&phase, t));
+                }
             }
         }
         r

@@ -11,7 +11,7 @@ use models::NX;
 
 use crate::mpc::Mpc;
 use crate::plan::{Plan, PlanSlot};
-use crate::schedule::Mode;
+use crate::schedule::{ContactEvent, Mode};
 use crate::stats::SolveStats;
 
 /// A command to the MPC thread.
@@ -21,6 +21,8 @@ pub enum MpcCommand {
     SetMode(Mode),
     /// Change the commanded speed.
     SetSpeed(f64),
+    /// A contact event of the robot ([`Mpc::contact_event`]).
+    Contact(ContactEvent),
 }
 
 #[derive(Default)]
@@ -80,6 +82,9 @@ impl MpcThread {
                         match c {
                             MpcCommand::SetMode(m) => mpc.set_mode(m, t),
                             MpcCommand::SetSpeed(v) => mpc.set_speed(v, t),
+                            MpcCommand::Contact(e) => {
+                                mpc.contact_event(e);
+                            }
                         }
                     }
                     match mpc.solve(t, &x) {

@@ -6,11 +6,37 @@
 //! optional double-support phase between steps; standing is double support forever. Changing the
 //! mode keeps the phase that is under way and starts the new pattern at its end, so the robot is
 //! never asked to lift a loaded foot mid-phase.
+//!
+//! The switching times follow the robot (our addition; the paper's schedule runs on a fixed
+//! clock): a touchdown detected before its scheduled time ends the swing there
+//! ([`ContactSchedule::touchdown`]), one that has not come by its time extends the swing
+//! ([`ContactSchedule::extend_swing`]); either way every later phase moves by the same amount,
+//! so step durations stay as the mode sets them.
 
 use serde::{Deserialize, Serialize};
 
 /// Which feet are in contact.
 pub type Contact = [bool; 2];
+
+/// A contact event measured on the robot (the driver's contact detector), for the schedule to
+/// follow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ContactEvent {
+    /// `leg` touched down at time `t`.
+    Touchdown {
+        /// The leg.
+        leg: usize,
+        /// Robot time, s.
+        t: f64,
+    },
+    /// The scheduled touchdown of `leg` has not come by time `t`.
+    Late {
+        /// The leg.
+        leg: usize,
+        /// Robot time, s.
+        t: f64,
+    },
+}
 
 /// A locomotion mode with its command.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -76,6 +102,15 @@ pub struct Phase {
     pub end: f64,
     /// Feet in contact.
     pub contact: Contact,
+    /// The duration the mode gave the phase (s; `end - start` until the robot's touchdown
+    /// re-times it).
+    pub duration: f64,
+}
+
+impl Phase {
+    fn new(start: f64, end: f64, contact: Contact) -> Self {
+        Phase { start, end, contact, duration: end - start }
+    }
 }
 
 /// A contact schedule on absolute time.
@@ -108,7 +143,7 @@ impl ContactSchedule {
 
     fn extend_from(&mut self, t0: f64, first_stance: usize) {
         match self.mode.step_duration() {
-            None => self.phases.push(Phase { start: t0, end: f64::INFINITY, contact: [true, true] }),
+            None => self.phases.push(Phase::new(t0, f64::INFINITY, [true, true])),
             Some(ts) => {
                 let mut t = t0;
                 let mut leg = first_stance;
@@ -116,10 +151,10 @@ impl ContactSchedule {
                 for _ in 0..64 {
                     let mut c = [false; 2];
                     c[leg] = true;
-                    self.phases.push(Phase { start: t, end: t + ts, contact: c });
+                    self.phases.push(Phase::new(t, t + ts, c));
                     t += ts;
                     if self.double_support > 0.0 {
-                        self.phases.push(Phase { start: t, end: t + self.double_support, contact: [true, true] });
+                        self.phases.push(Phase::new(t, t + self.double_support, [true, true]));
                         t += self.double_support;
                     }
                     leg = 1 - leg;
@@ -162,11 +197,65 @@ impl ContactSchedule {
         if cur.contact == [true, true] {
             self.phases.pop();
             if self.phases.is_empty() || self.phases.last().map(|p| p.end) != Some(start) {
-                self.phases.push(Phase { start: cur.start.min(t), end: t, contact: [true, true] });
+                self.phases.push(Phase::new(cur.start.min(t), t, [true, true]));
             }
         }
         self.mode = mode;
         self.extend_from(start, next_stance);
+    }
+
+    /// Move every phase from index `i` on by `shift` seconds (the start of phase `i` included).
+    fn shift_from(&mut self, i: usize, shift: f64) {
+        for p in &mut self.phases[i..] {
+            p.start += shift;
+            p.end += shift;
+        }
+    }
+
+    /// The swing phase of `leg` that contains `t`, or that ended at most `lookback` seconds
+    /// before it: its index.
+    fn swing_phase_near(&self, leg: usize, t: f64, lookback: f64) -> Option<usize> {
+        let i = self.phase_index(t);
+        let swings = |p: &Phase| !p.contact[leg] && p.contact[1 - leg];
+        if swings(&self.phases[i]) && self.phases[i].start <= t {
+            return Some(i);
+        }
+        (0..i).rev().take_while(|&j| self.phases[j].end >= t - lookback).find(|&j| swings(&self.phases[j]))
+    }
+
+    /// A touchdown of `leg` detected at `t`. If `leg` is swinging in the phase that contains
+    /// `t` (the touchdown came early), that phase ends at `t` and every later phase moves
+    /// earlier by the same amount. Returns the shift (s, negative), or `None` when the schedule
+    /// already has `leg` on the ground at `t`.
+    pub fn touchdown(&mut self, leg: usize, t: f64) -> Option<f64> {
+        let i = self.phase_index(t);
+        let p = self.phases[i];
+        if p.contact[leg] || !p.contact[1 - leg] || t < p.start || t >= p.end {
+            return None;
+        }
+        let shift = t - p.end;
+        self.phases[i].end = t;
+        self.shift_from(i + 1, shift);
+        Some(shift)
+    }
+
+    /// The touchdown of `leg` has not come by `t`: the swing phase of `leg` that contains `t`
+    /// (or that ended a moment ago) is extended to end no earlier than `t + lead`, but never
+    /// more than `max_extension` s beyond its duration as scheduled (past that the schedule
+    /// goes on as if the foot had landed). Every later phase moves by the same amount. Returns
+    /// the extension made (s, > 0), or `None` when there is nothing to extend.
+    pub fn extend_swing(&mut self, leg: usize, t: f64, lead: f64, max_extension: f64) -> Option<f64> {
+        let i = self.swing_phase_near(leg, t, lead.max(0.0) + 0.05)?;
+        let p = self.phases[i];
+        let latest = p.start + p.duration + max_extension.max(0.0);
+        let end = (t + lead).min(latest);
+        if end <= p.end {
+            return None;
+        }
+        let shift = end - p.end;
+        self.phases[i].end = end;
+        self.shift_from(i + 1, shift);
+        Some(shift)
     }
 
     /// Drop phases that ended before `t` (keeps the schedule small in long runs).
@@ -265,5 +354,43 @@ mod tests {
         assert_eq!(s.contact_at(1.1), [false, true]);
         assert_eq!(s.contact_at(1.35), [true, true]);
         assert_eq!(s.contact_at(1.45), [true, false]);
+    }
+
+    #[test]
+    fn an_early_touchdown_ends_the_swing_and_moves_every_later_phase() {
+        let mut s = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 0.0, 0, 0.0);
+        // Leg 1 swings on [0, 0.4]: it lands at 0.35.
+        assert_eq!(s.touchdown(1, 0.35), Some(0.35 - 0.4));
+        assert_eq!(s.contact_at(0.36), [false, true], "leg 1 stands, leg 0 swings from 0.35");
+        let p = s.phase_at(0.36);
+        assert!((p.start - 0.35).abs() < 1e-12 && (p.end - 0.75).abs() < 1e-12, "{p:?}");
+        assert!((s.phase_at(1.0).start - 0.75).abs() < 1e-12, "later phases keep their durations");
+        // A touchdown of a foot the schedule already has down changes nothing.
+        assert_eq!(s.touchdown(1, 0.5), None);
+        assert_eq!(s.touchdown(0, 0.1), None, "0.1 s is before the phase of the swing of leg 0");
+    }
+
+    #[test]
+    fn a_late_touchdown_extends_the_swing_up_to_the_limit() {
+        let mut s = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 0.0, 0, 0.0);
+        // At 0.398 the touchdown of leg 1 is due and has not come: the swing goes to 0.413.
+        let ext = s.extend_swing(1, 0.398, 0.015, 0.1).expect("extended");
+        assert!((ext - 0.013).abs() < 1e-12, "{ext}");
+        assert_eq!(s.contact_at(0.41), [true, false], "still swinging");
+        assert!((s.phase_at(0.5).start - 0.413).abs() < 1e-12);
+        // Again and again, never beyond 0.4 + 0.1.
+        for k in 0..20 {
+            s.extend_swing(1, 0.41 + 0.01 * k as f64, 0.015, 0.1);
+        }
+        let p = s.phase_at(0.45);
+        assert!((p.end - 0.5).abs() < 1e-12 && p.duration == 0.4, "{p:?}");
+        assert_eq!(s.extend_swing(1, 0.5, 0.015, 0.1), None, "the limit is reached");
+        // The touchdown then comes: the swing ends there.
+        let mut s2 = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 0.0, 0, 0.0);
+        s2.extend_swing(1, 0.398, 0.015, 0.1);
+        assert!(s2.touchdown(1, 0.405).is_some());
+        assert_eq!(s2.contact_at(0.406), [false, true]);
+        // The leg that stands is never "late".
+        assert_eq!(s2.extend_swing(1, 0.6, 0.015, 0.1), None);
     }
 }

@@ -26,6 +26,28 @@ pub struct MpcSettings {
     /// Predict touchdowns with the impact map of eqs. 6-8 (true, our default) or with the
     /// identity as in the paper (false).
     pub impact_map: bool,
+    /// How the contact schedule follows the robot's touchdowns.
+    pub contact_timing: ContactTiming,
+}
+
+/// How the contact schedule follows the robot ([`crate::schedule::ContactSchedule::touchdown`],
+/// [`crate::schedule::ContactSchedule::extend_swing`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContactTiming {
+    /// Re-time the schedule from the robot's touchdowns (false: the fixed clock of the paper).
+    pub follow_robot: bool,
+    /// A touchdown that has not come is expected this much later, s (one shooting interval:
+    /// the plan keeps a swing foot it can still bring down).
+    pub late_lead: f64,
+    /// A swing is extended at most this much beyond its scheduled duration, s.
+    pub max_extension: f64,
+}
+
+impl Default for ContactTiming {
+    fn default() -> Self {
+        ContactTiming { follow_robot: true, late_lead: 0.015, max_extension: 0.15 }
+    }
 }
 
 impl Default for MpcSettings {
@@ -40,6 +62,7 @@ impl Default for MpcSettings {
             qp_solver: QpSolverKind::Riccati,
             model_variant: ModelVariant::WholeBody,
             impact_map: true,
+            contact_timing: ContactTiming::default(),
         }
     }
 }
@@ -94,6 +117,14 @@ impl MpcSettings {
         }
         if let TerminalCost::Lqr { rho } = self.terminal {
             pos("terminal.rho", rho)?;
+        }
+        let ct = &self.contact_timing;
+        for (name, v) in
+            [("contact_timing.late_lead", ct.late_lead), ("contact_timing.max_extension", ct.max_extension)]
+        {
+            if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                return Err(format!("{name} must be within 0..1 s, is {v}"));
+            }
         }
         Ok(())
     }

@@ -170,7 +170,8 @@ fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
         ModeKind::Stand => vec![],
         ModeKind::Step => vec![(a.stand_time, step)],
         ModeKind::Walk => {
-            let mut v = vec![(a.stand_time, step)];
+            // Straight from standing into walking when there is no time of stepping in place.
+            let mut v = if a.step_time > 0.0 { vec![(a.stand_time, step)] } else { vec![] };
             let mut t = a.stand_time + a.step_time;
             // HZD: through the library's gaits from 0.1 m/s up, `--ramp-time` s each.
             if a.reference == ReferenceKind::Hzd && a.ramp_time > 0.0 {
@@ -325,6 +326,28 @@ struct SimRecord {
     min_z: f64,
     q: [f64; NQ],
     trace: Trace,
+    /// MuJoCo's touchdowns: (time, foot, step length = that foot's x minus the other's).
+    steps: Vec<(f64, usize, f64)>,
+    in_contact: [bool; 2],
+}
+
+impl SimRecord {
+    /// Mean step length per landing foot, and the mean |difference| of consecutive steps (the
+    /// limp), over the touchdowns after `t_from`.
+    fn step_stats(&self, t_from: f64) -> ([f64; 2], f64) {
+        let steps: Vec<_> = self.steps.iter().filter(|s| s.0 >= t_from).collect();
+        let mean = |f: usize| {
+            let v: Vec<f64> = steps.iter().filter(|s| s.1 == f).map(|s| s.2).collect();
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let diffs: Vec<f64> = steps.windows(2).map(|w| (w[1].2 - w[0].2).abs()).collect();
+        let limp = if diffs.is_empty() { f64::NAN } else { diffs.iter().sum::<f64>() / diffs.len() as f64 };
+        ([mean(0), mean(1)], limp)
+    }
 }
 
 type SimTruth = Rc<RefCell<SimRecord>>;
@@ -344,6 +367,15 @@ fn sim_extra<C: Clock, P: Planner>(
         let mut t = truth.borrow_mut();
         t.min_z = t.min_z.min(q[1]);
         t.q = q;
+        let contact = d.robot.foot_in_contact();
+        for f in 0..2 {
+            // A landing while the other foot stands.
+            if contact[f] && !t.in_contact[f] && t.in_contact[1 - f] {
+                let feet = d.robot.foot_positions();
+                t.steps.push((rec.t, f, feet[f][0] - feet[1 - f][0]));
+            }
+        }
+        t.in_contact = contact;
         if rec.k.is_multiple_of(10) {
             t.trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
         }
@@ -387,7 +419,10 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
             _ => f64::NAN,
         };
         let fell = rec.min_z < 0.5;
+        let (step_mean, limp) = rec.step_stats(t_from);
         let v = serde_json::json!({
+            "step_length_last_5s_m": {"left": step_mean[0], "right": step_mean[1]},
+            "step_length_asymmetry_last_5s_m": limp,
             "duration_s": s.t_end - s.t_start,
             "wall_s": s.wall,
             "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),
@@ -412,19 +447,22 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
 
 /// MuJoCo's ground truth at the end of a simulated run (before the final safe stop).
 fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
-    let (min_z, q) = {
-        let t = truth.borrow();
-        (t.min_z, t.q)
-    };
+    let t = truth.borrow();
+    let (min_z, q) = (t.min_z, t.q);
     let dt = s.t_end - s.t_start;
+    let (steps, limp) = t.step_stats(s.t_end - 5.0);
     format!(
-        "MuJoCo truth at the end of the run: x {:.3} m (mean speed {:.3} m/s), hip z {:.3} m (lowest {:.3} m{}), pitch {:+.3} rad",
+        "MuJoCo truth at the end of the run: x {:.3} m (mean speed {:.3} m/s), hip z {:.3} m (lowest {:.3} m{}), pitch {:+.3} rad\n\
+         steps over the last 5 s: left {:.3} m, right {:.3} m, mean |difference of consecutive steps| {:.3} m",
         q[0],
         if dt > 0.0 { q[0] / dt } else { 0.0 },
         q[1],
         min_z,
         if min_z < 0.5 { ": fell" } else { "" },
-        q[2]
+        q[2],
+        steps[0],
+        steps[1],
+        limp
     )
 }
 
@@ -442,7 +480,8 @@ fn drive_sim<C: Clock, P: Planner>(
     if let Some(h) = log.clone() {
         d = d.with_log(h);
     }
-    let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
+    let truth: SimTruth =
+        Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, in_contact: [true; 2], ..Default::default() }));
     let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
     sim_outputs(a, model, &truth, &s, pushes);
     let text = format!("{contact}\n{}", sim_truth(&truth, &s));
