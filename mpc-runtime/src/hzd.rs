@@ -34,9 +34,10 @@ pub struct HzdReference {
     was_walking: Option<bool>,
     /// Over this time after walking begins from another mode, the reference blends from the
     /// heuristic one into the gait (the gait's state at its first step is far from a robot that
-    /// was standing or stepping in place), s; 0 (off) by default. Measured in MuJoCo: walking
-    /// straight from stepping in place into the 0.5 m/s gait falls without it and walks with two
-    /// steps of blending; ramping through the library's slower gaits walks without it.
+    /// was standing or stepping in place), s; two of the gait's steps by default
+    /// ([`DEFAULT_BLEND_STEPS`]). Measured in MuJoCo: walking straight from stepping in place
+    /// into the 0.5 m/s gait falls without it and walks with two steps of blending, and so does
+    /// walking straight from standing.
     pub blend_time: f64,
     /// Raibert-style speed feedback on the footholds (our addition to the paper's HZD
     /// reference): the next foothold moves by this gain times the measured base speed minus the
@@ -52,6 +53,10 @@ pub struct HzdReference {
     foothold_offset: (f64, f64),
 }
 
+/// Steps of the gait over which the reference blends in from the heuristic one when walking
+/// begins ([`HzdReference::blend_time`]).
+pub const DEFAULT_BLEND_STEPS: f64 = 2.0;
+
 /// Largest foothold offset of the speed feedback, m.
 const MAX_FOOTHOLD_OFFSET: f64 = 0.3;
 
@@ -59,6 +64,7 @@ impl HzdReference {
     /// A reference from `library`, walking at `speed`, with `fallback` for modes without a gait.
     pub fn new(model: &Model, library: GaitLibrary, speed: f64, fallback: HeuristicReference) -> Result<Self, String> {
         let gait = library.gait_for_speed(speed).map_err(|e| e.to_string())?;
+        let blend_time = DEFAULT_BLEND_STEPS * gait.step_duration;
         Ok(HzdReference {
             model: model.clone(),
             library,
@@ -70,7 +76,7 @@ impl HzdReference {
             anchor: None,
             walk_start: None,
             was_walking: None,
-            blend_time: 0.0,
+            blend_time,
             foothold_speed_gain: 0.2,
             foothold_offset: (0.0, f64::INFINITY),
         })

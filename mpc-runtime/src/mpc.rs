@@ -25,6 +25,43 @@ const MIN_INTERVAL: f64 = 1e-3;
 /// Nominal knee angle of the stance used for the LQR terminal cost and the lumped-mass model.
 pub const NOMINAL_KNEE: f64 = 0.5;
 
+/// The outer speed loop of [`MpcSettings::speed_loop_gain`]: per step, the speed asked of the
+/// reference moves towards what makes the measured speed the command.
+#[derive(Clone, Copy, Debug, Default)]
+struct SpeedLoop {
+    /// The commanded walking speed (m/s).
+    commanded: f64,
+    /// Added to the command for the reference (m/s).
+    correction: f64,
+    /// Start time of the single-support phase under way, the time and base x of the first solve
+    /// in it, and how many steps have been measured since walking began.
+    step: Option<(f64, f64, f64)>,
+    steps: u32,
+}
+
+impl SpeedLoop {
+    /// Steps after walking begins that are not measured (the robot accelerates).
+    const SETTLE_STEPS: u32 = 2;
+
+    /// A new step began at `phase_start`; `t`, `x`: now. Returns the new correction when it
+    /// changed.
+    fn new_step(&mut self, gain: f64, phase_start: f64, t: f64, x: f64) -> Option<f64> {
+        let prev = self.step.replace((phase_start, t, x));
+        let (_, t0, x0) = prev?;
+        self.steps += 1;
+        let v = (x - x0) / (t - t0).max(1e-3);
+        let e = self.commanded - v;
+        let scale = self.commanded.abs().max(0.2);
+        // Transients (the walk start, a push) are not the plant's bias: left out.
+        if self.steps <= Self::SETTLE_STEPS || e.abs() > 0.25 * scale || !e.is_finite() {
+            return None;
+        }
+        let limit = 0.25 * scale;
+        self.correction = (self.correction + gain * e).clamp(-limit, limit);
+        Some(self.correction)
+    }
+}
+
 /// A failed solve: the error and the last good plan (flagged by its age).
 #[derive(Clone, Debug)]
 pub struct SolveFailure {
@@ -48,6 +85,7 @@ pub struct Mpc {
     /// Statistics of every solve, in order.
     pub history: Vec<SolveStats>,
     initialized: bool,
+    speed_loop: SpeedLoop,
 }
 
 impl Mpc {
@@ -96,6 +134,7 @@ impl Mpc {
             seq: 0,
             history: Vec::new(),
             initialized: false,
+            speed_loop: SpeedLoop::default(),
         })
     }
 
@@ -127,6 +166,21 @@ impl Mpc {
 
     /// Change the locomotion mode at time `t` (takes effect at the end of the current phase).
     pub fn set_mode(&mut self, mode: Mode, t: f64) {
+        let commanded = mode.speed();
+        if (commanded - self.speed_loop.commanded).abs() > 1e-9 || !matches!(mode, Mode::Walk { .. }) {
+            self.speed_loop = SpeedLoop { commanded, ..Default::default() };
+        }
+        let mode = match mode {
+            Mode::Walk { speed, step_duration } => {
+                Mode::Walk { speed: speed + self.speed_loop.correction, step_duration }
+            }
+            m => m,
+        };
+        self.apply_mode(mode, t);
+    }
+
+    /// [`Mpc::set_mode`] with the speed for the reference as given.
+    fn apply_mode(&mut self, mode: Mode, t: f64) {
         let mut mode = mode;
         if let Mode::Walk { speed, .. } = mode {
             self.reference.set_speed(speed);
@@ -145,6 +199,33 @@ impl Mpc {
             self.set_mode(Mode::Walk { speed, step_duration }, t);
         } else {
             self.reference.set_speed(speed);
+        }
+    }
+
+    /// The speed the reference is asked for: the command plus the outer speed loop's
+    /// correction ([`MpcSettings::speed_loop_gain`]).
+    pub fn reference_speed(&self) -> f64 {
+        match self.schedule.mode() {
+            Mode::Walk { speed, .. } => speed,
+            _ => 0.0,
+        }
+    }
+
+    /// The outer speed loop, once per solve: at the first solve of each step, the last step's
+    /// mean speed corrects the speed asked of the reference (from the next step on).
+    fn update_speed_loop(&mut self, t0: f64, x0: &[f64; NX]) {
+        let gain = self.settings.speed_loop_gain;
+        let Mode::Walk { step_duration, .. } = self.schedule.mode() else { return };
+        let phase = self.schedule.phase_at(t0);
+        if gain <= 0.0 || phase.contact[0] == phase.contact[1] || phase.start > t0 {
+            return;
+        }
+        if self.speed_loop.step.is_some_and(|(start, _, _)| (start - phase.start).abs() < 1e-9) {
+            return;
+        }
+        if let Some(c) = self.speed_loop.new_step(gain, phase.start, t0, x0[0]) {
+            let speed = self.speed_loop.commanded + c;
+            self.apply_mode(Mode::Walk { speed, step_duration }, t0);
         }
     }
 
@@ -212,6 +293,7 @@ impl Mpc {
         let dt = self.settings.dt;
         self.schedule.extend(t0 + (n as f64 + 2.0) * dt);
         self.schedule.forget_before(t0 - 1.0);
+        self.update_speed_loop(t0, x0);
         self.reference.update(t0, x0, &self.schedule);
         // The time grid: steps of dt, cut at every contact switch so that touchdowns and
         // lift-offs fall exactly on nodes (N stays fixed; the horizon ends up to one dt early).

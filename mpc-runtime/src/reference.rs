@@ -159,8 +159,12 @@ pub struct HeuristicReference {
     pub max_acceleration: f64,
     /// The reference speed at the anchor time (ramping towards `speed`).
     ramp_speed: f64,
-    /// Nominal joint configuration.
+    /// Nominal joint configuration while standing.
     pub joints: [f64; NJ],
+    /// Nominal joint configuration while stepping: both legs alike, so that neither leg is
+    /// favoured (a standing posture with one foot in
+    /// front, kept while walking, made every other step 40 % shorter).
+    pub gait_joints: [f64; NJ],
     /// Nominal hip height, m.
     pub height: f64,
     /// Swing-foot apex height, m.
@@ -189,6 +193,7 @@ impl HeuristicReference {
             max_acceleration: 1.0,
             ramp_speed: speed,
             joints,
+            gait_joints: joints,
             height,
             swing_height,
             max_position_error: 0.1,
@@ -200,9 +205,12 @@ impl HeuristicReference {
         }
     }
 
-    /// The same with another nominal joint configuration and hip height.
+    /// The same with another standing joint configuration and hip height (the stepping posture
+    /// gives both legs the mean of the standing legs' angles).
     pub fn with_posture(mut self, joints: [f64; NJ], height: f64) -> Self {
         self.joints = joints;
+        let (hip, knee) = (0.5 * (joints[0] + joints[2]), 0.5 * (joints[1] + joints[3]));
+        self.gait_joints = [hip, knee, hip, knee];
         self.height = height;
         self
     }
@@ -259,7 +267,8 @@ impl Reference for HeuristicReference {
         let mut r = NodeReference::default();
         r.x[0] = self.base_x(t);
         r.x[1] = self.height;
-        r.x[NB..NQ].copy_from_slice(&self.joints);
+        let posture = if schedule.mode() == Mode::Stand { &self.joints } else { &self.gait_joints };
+        r.x[NB..NQ].copy_from_slice(posture);
         r.x[NQ] = self.base_speed(t);
         let contact = schedule.contact_at(t);
         r.u[NJ..].copy_from_slice(&weight_split(&self.model, contact));

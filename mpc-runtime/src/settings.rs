@@ -28,6 +28,11 @@ pub struct MpcSettings {
     pub impact_map: bool,
     /// How the contact schedule follows the robot's touchdowns.
     pub contact_timing: ContactTiming,
+    /// Outer speed loop (our addition): after each step, the speed the reference is asked for
+    /// moves by this gain times the commanded speed minus the step's measured mean speed, so
+    /// that a plant unlike the model (soft ground, other masses) still walks at the command
+    /// (0 = off, the reference walks at the command as given).
+    pub speed_loop_gain: f64,
 }
 
 /// How the contact schedule follows the robot ([`crate::schedule::ContactSchedule::touchdown`],
@@ -63,6 +68,7 @@ impl Default for MpcSettings {
             model_variant: ModelVariant::WholeBody,
             impact_map: true,
             contact_timing: ContactTiming::default(),
+            speed_loop_gain: 0.3,
         }
     }
 }
@@ -117,6 +123,9 @@ impl MpcSettings {
         }
         if let TerminalCost::Lqr { rho } = self.terminal {
             pos("terminal.rho", rho)?;
+        }
+        if !(self.speed_loop_gain.is_finite() && (0.0..=1.0).contains(&self.speed_loop_gain)) {
+            return Err(format!("speed_loop_gain must be within 0..1, is {}", self.speed_loop_gain));
         }
         let ct = &self.contact_timing;
         for (name, v) in

@@ -59,12 +59,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     } else {
         eprintln!("== gait library {gait} present (delete it to synthesize it again)");
     }
-    // Stand 2 s, step in place 4 s, walk through the library's gaits from 0.1 m/s up (1.5 s
-    // each), then at the speed; push 3 s after reaching it.
-    let (stand, step, ramp) = (2.0, 4.0, 1.5);
-    let ramp_steps = ((a.speed - 0.1) / 0.1).round().max(0.0);
-    let t_speed = stand + step + ramp * ramp_steps;
-    let t_push = t_speed + 3.0;
+    // Stand 2 s, walk straight into the library's gait of the speed (no stepping in place, no
+    // ramp), push 8 s later, watch 6 s.
+    let stand = 2.0;
+    let t_push = stand + 8.0;
     let duration = t_push + 6.0;
     let log = a.out.join("walk.mcap");
     let walk_plot = a.out.join("walk.svg");
@@ -84,10 +82,6 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         format!("{}", a.horizon),
         "--stand-time".into(),
         format!("{stand}"),
-        "--step-time".into(),
-        format!("{step}"),
-        "--ramp-time".into(),
-        format!("{ramp}"),
         "--duration".into(),
         format!("{duration}"),
         "--log".into(),

@@ -3,8 +3,10 @@
 //! (`--robot udp://HOST:PORT`, e.g. `amber robotd`).
 //!
 //! The robot starts standing with its feet split (+-`--half-split` m, hip at 0.82 m). `--mode
-//! walk` stands until `--stand-time`, steps in place for `--step-time`, then walks at
-//! `--speed` (with the HZD reference through a speed ramp from 0.1 m/s, `--ramp-time`); `--mode step` stands then steps in place; `--mode stand` stands. With `--robot
+//! walk` stands until `--stand-time`, steps in place for `--step-time` (default 0: none), then
+//! walks at `--speed` (straight into the library's gait for it, or with the HZD reference
+//! through a speed ramp from 0.1 m/s, `--ramp-time`); `--stop-at` stands again; `--mode step`
+//! stands then steps in place; `--mode stand` stands. With `--robot
 //! sim` the run is lock-step (MuJoCo, controller and MPC advance deterministically, the MPC
 //! solved every 10 ms of simulated time, faster than real time when the solver allows) unless
 //! `--realtime` (wall clock, MPC in its own thread); a UDP robot always runs in real time. A
@@ -75,9 +77,9 @@ pub struct RunArgs {
     /// MPC horizon (s).
     #[arg(long, default_value_t = 0.5)]
     pub horizon: f64,
-    /// Reference of the MPC. Default heuristic: the HZD walk start is fragile in MuJoCo (see
-    /// hw-driver/tests/driver_closed_loop.rs; from a short stand and step it can fall).
-    #[arg(long, value_enum, default_value_t = ReferenceKind::Heuristic)]
+    /// Reference of the MPC: the HZD gait of `--gait` (walking straight from standing into the
+    /// gait of `--speed`), or the heuristic one.
+    #[arg(long, value_enum, default_value_t = ReferenceKind::Hzd)]
     pub reference: ReferenceKind,
     /// Final locomotion mode.
     #[arg(long, value_enum, default_value_t = ModeKind::Walk)]
@@ -85,20 +87,27 @@ pub struct RunArgs {
     /// Standing time before stepping (s).
     #[arg(long, default_value_t = 1.0)]
     pub stand_time: f64,
-    /// Stepping in place before walking (s).
-    #[arg(long, default_value_t = 2.0)]
+    /// Stepping in place before walking (s; 0 = walk straight from standing).
+    #[arg(long, default_value_t = 0.0)]
     pub step_time: f64,
+    /// Stop walking (or stepping) at this robot time and stand (s; default: walk to the end).
+    #[arg(long)]
+    pub stop_at: Option<f64>,
     /// Step duration of the heuristic gait and of stepping in place (s).
     #[arg(long, default_value_t = 0.35)]
     pub step_duration: f64,
-    /// HZD walking starts at 0.1 m/s and goes up by 0.1 m/s every this many seconds to
-    /// `--speed` (0 = straight to `--speed`; a direct start at 0.5 m/s can fall in MuJoCo).
-    #[arg(long, default_value_t = 1.5)]
+    /// HZD: walk through the library's gaits from 0.1 m/s up to `--speed`, this many seconds
+    /// each (0 = straight to `--speed`).
+    #[arg(long, default_value_t = 0.0)]
     pub ramp_time: f64,
     /// HZD: blend from the heuristic reference into the gait over this many steps when walking
-    /// begins (useful with `--ramp-time 0` or a library with one gait).
-    #[arg(long, default_value_t = 0.0)]
+    /// begins (from standing or stepping in place).
+    #[arg(long, default_value_t = 2.0)]
     pub blend_steps: f64,
+    /// HZD: the foothold speed feedback gain (s; the next foothold moves by this times the
+    /// measured minus the gait's base speed; 0 = the plain gait).
+    #[arg(long, default_value_t = 0.2)]
+    pub foothold_gain: f64,
     /// Half the foot split of the standing pose (m).
     #[arg(long, default_value_t = 0.1)]
     pub half_split: f64,
@@ -153,7 +162,9 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
         ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(mpc_runtime::settings::HEURISTIC_RHO), None),
         ReferenceKind::Hzd => {
             let lib = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
-            let r = HzdReference::new(model, lib, a.speed, heuristic)?.with_blend_steps(a.blend_steps);
+            let r = HzdReference::new(model, lib, a.speed, heuristic)?
+                .with_blend_steps(a.blend_steps)
+                .with_foothold_gain(a.foothold_gain);
             let step = r.gait().step_duration;
             (Box::new(r), a.rho.unwrap_or(mpc_runtime::settings::HZD_RHO), Some(step))
         }
@@ -166,7 +177,7 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
 fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
     let step = Mode::StepInPlace { step_duration: a.step_duration };
     let walk = |speed| Mode::Walk { speed, step_duration: gait_step.unwrap_or(a.step_duration) };
-    match a.mode {
+    let mut changes = match a.mode {
         ModeKind::Stand => vec![],
         ModeKind::Step => vec![(a.stand_time, step)],
         ModeKind::Walk => {
@@ -185,7 +196,12 @@ fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
             v.push((t, walk(a.speed)));
             v
         }
+    };
+    if let Some(t) = a.stop_at {
+        changes.retain(|c| c.0 < t);
+        changes.push((t, Mode::Stand));
     }
+    changes
 }
 
 fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
@@ -423,6 +439,7 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
         let v = serde_json::json!({
             "step_length_last_5s_m": {"left": step_mean[0], "right": step_mean[1]},
             "step_length_asymmetry_last_5s_m": limp,
+            "touchdowns": rec.steps.iter().map(|(t, f, l)| serde_json::json!({"t_s": t, "foot": f, "step_m": l})).collect::<Vec<_>>(),
             "duration_s": s.t_end - s.t_start,
             "wall_s": s.wall,
             "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),

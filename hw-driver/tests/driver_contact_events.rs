@@ -1,0 +1,135 @@
+//! Contacts that follow the robot, in MuJoCo (lock-step, deterministic): the MPC + HZD reference
+//! walks straight from standing on ground much softer than the model's (MuJoCo's default
+//! contact, solref 0.02 s, on a 0.5 ms timestep substepped twice per control cycle), at the
+//! command and with symmetric steps, its touchdowns detected and its schedule re-timed; and it
+//! stops from walking to standing.
+#![cfg(feature = "mujoco")]
+
+mod driver_setup;
+
+use driver_setup::{contact_line, driver, gait_path, hzd_mpc, robot, SimDriver};
+use hw_driver::driver::DriverConfig;
+use hw_driver::{MujocoConfig, MujocoRobot};
+use models::Model;
+use mpc_runtime::Mode;
+
+/// The shipped MJCF with MuJoCo's default contact stiffness and a 0.5 ms timestep.
+fn soft_mjcf() -> std::path::PathBuf {
+    let text = std::fs::read_to_string(hw_driver::backends::mujoco::DEFAULT_MODEL_PATH).unwrap();
+    let soft = text
+        .replace(r#"timestep="0.001""#, r#"timestep="0.0005""#)
+        .replace(r#"solref="0.002 1""#, r#"solref="0.02 1""#);
+    assert!(soft.contains(r#"solref="0.02 1""#) && soft.contains(r#"timestep="0.0005""#));
+    let dir = std::env::temp_dir().join(format!("contact-events-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("amber3m_soft.xml");
+    std::fs::write(&p, soft).unwrap();
+    p
+}
+
+/// MuJoCo's touchdowns while the other foot stands: (t, foot, foot x minus the other's).
+#[derive(Default)]
+struct Steps {
+    steps: Vec<(f64, usize, f64)>,
+    last: [bool; 2],
+    /// (t, x) every 10 ms.
+    x: Vec<(f64, f64)>,
+    min_hip: f64,
+}
+
+impl Steps {
+    fn record(&mut self, r: &MujocoRobot, t: f64, k: u64) {
+        let c = r.foot_in_contact();
+        for f in 0..2 {
+            if c[f] && !self.last[f] && self.last[1 - f] {
+                let p = r.foot_positions();
+                self.steps.push((t, f, p[f][0] - p[1 - f][0]));
+            }
+        }
+        self.last = c;
+        if k.is_multiple_of(10) {
+            self.x.push((t, r.q()[0]));
+        }
+        self.min_hip = self.min_hip.min(r.q()[1]);
+    }
+
+    fn speed(&self, a: f64, b: f64) -> f64 {
+        let at = |t: f64| self.x.iter().find(|s| s.0 >= t - 1e-9).map(|s| s.1).unwrap();
+        (at(b) - at(a)) / (b - a)
+    }
+
+    /// Mean step length per landing foot after `t`.
+    fn mean_steps(&self, t: f64) -> [f64; 2] {
+        core::array::from_fn(|f| {
+            let v: Vec<f64> = self.steps.iter().filter(|s| s.0 >= t && s.1 == f).map(|s| s.2).collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        })
+    }
+}
+
+fn walk(d: &mut SimDriver, duration: f64) -> Steps {
+    let mut s = Steps { last: [true; 2], min_hip: f64::INFINITY, ..Default::default() };
+    d.run(duration, None, |d, rec| {
+        s.record(&d.robot, rec.t, rec.k);
+        d.robot.q()[1] > 0.5
+    })
+    .expect("run");
+    s
+}
+
+#[test]
+fn hzd_walks_straight_from_standing_on_soft_ground_at_the_command_with_even_steps() {
+    if !gait_path().exists() {
+        eprintln!("skipped: no gait library at {}", gait_path().display());
+        return;
+    }
+    let model = Model::amber3m();
+    let (mpc, step) = hzd_mpc(&model, 0.5, 0.5).expect("library");
+    let r = robot(&model, MujocoConfig::with_model_path(soft_mjcf()));
+    assert_eq!(r.substeps(), 2);
+    println!("{}", contact_line(&r));
+    let cfg = DriverConfig {
+        mode_changes: vec![(1.0, Mode::Walk { speed: 0.5, step_duration: step })],
+        ..Default::default()
+    };
+    let mut d = driver(&model, r, mpc, cfg);
+    let s = walk(&mut d, 15.0);
+    let v = s.speed(10.0, 15.0);
+    let [left, right] = s.mean_steps(10.0);
+    let cs = d.contact_stats().expect("detector on");
+    println!(
+        "soft ground: speed {v:.3} m/s over 10-15 s, steps left {left:.3} m right {right:.3} m, lowest hip {:.3} m; \
+         detector {cs:?}",
+        s.min_hip
+    );
+    assert!(s.min_hip > 0.7, "fell: hip down to {} m", s.min_hip);
+    // Measured 2026-12-20: 0.495 m/s, steps 0.230 / 0.228 m (the fixed schedule walked
+    // 0.44 m/s with 0.205 m steps on this plant; without the outer speed loop the same).
+    assert!((v - 0.5).abs() < 0.025, "speed {v} m/s not within 5 % of 0.5");
+    assert!((left - right).abs() < 0.02, "steps {left} / {right} m differ by 2 cm or more");
+    // The soft ground meets the swing foot before the model's ground would: early touchdowns,
+    // each one re-timing the schedule.
+    assert!(cs.early > 5, "{cs:?}");
+}
+
+#[test]
+fn hzd_walks_then_stops_and_stands() {
+    if !gait_path().exists() {
+        eprintln!("skipped: no gait library at {}", gait_path().display());
+        return;
+    }
+    let model = Model::amber3m();
+    let (mpc, step) = hzd_mpc(&model, 0.5, 0.5).expect("library");
+    let cfg = DriverConfig {
+        mode_changes: vec![(1.0, Mode::Walk { speed: 0.5, step_duration: step }), (7.0, Mode::Stand)],
+        ..Default::default()
+    };
+    let mut d = driver(&model, robot(&model, MujocoConfig::default()), mpc, cfg);
+    let s = walk(&mut d, 11.0);
+    let (walking, standing) = (s.speed(4.0, 7.0), s.speed(9.0, 11.0));
+    println!("walked {walking:.3} m/s, then {standing:.4} m/s standing; lowest hip {:.3} m", s.min_hip);
+    assert!(s.min_hip > 0.7, "fell: hip down to {} m", s.min_hip);
+    assert!(walking > 0.4, "walked {walking} m/s");
+    assert!(standing.abs() < 0.01, "still moving at {standing} m/s after the stop");
+    assert_eq!(d.robot.foot_in_contact(), [true, true], "both feet down");
+}
