@@ -8,10 +8,14 @@
 //! 2. joint velocities: `qdot_j + N(0, joint_vel_std^2)`, or, with
 //!    [`EncoderVelocity::Difference`], the backward difference of consecutive quantized angles
 //!    divided by their time step (what a hardware driver without a velocity estimator reports);
-//! 3. IMU: `pitch + N(0, pitch_std^2)`, `pitch_rate + N(0, pitch_rate_std^2)`;
+//! 3. IMU: `pitch + bias + N(0, pitch_std^2)`, `pitch_rate + rate bias + N(0, pitch_rate_std^2)`
+//!    (constant biases: a mis-calibrated IMU);
 //! 4. the sample enters a delay line of `latency_cycles + 1` entries; reading returns the oldest,
 //!    i.e. the sample measured `latency_cycles` measurements ago (the first sample of a run until
 //!    the line has filled). Its stamp is the time it was measured.
+//!
+//! The other direction of the same I/O path, actuation latency: [`ActuationDelay`] holds each
+//! torque command `actuation_latency_cycles` cycles before the motors apply it.
 
 use std::collections::VecDeque;
 use std::f64::consts::PI;
@@ -192,6 +196,20 @@ pub struct SensorConfig {
     pub latency_cycles: usize,
     /// Seed of the noise stream.
     pub seed: u64,
+    /// Constant IMU offsets.
+    pub imu_bias: ImuBias,
+    /// Delay, in control cycles, between writing a torque command and the motors applying it
+    /// ([`ActuationDelay`]).
+    pub actuation_latency_cycles: usize,
+}
+
+/// Constant offsets of the IMU's readings (a mis-calibrated or drifting IMU); zero = none.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct ImuBias {
+    /// Added to the torso pitch (rad).
+    pub pitch: f64,
+    /// Added to the torso pitch rate (rad/s).
+    pub pitch_rate: f64,
 }
 
 impl SensorConfig {
@@ -208,6 +226,14 @@ impl SensorConfig {
         }
         if self.latency_cycles > 1_000_000 {
             return Err(format!("latency_cycles {} is unreasonably large", self.latency_cycles));
+        }
+        if self.actuation_latency_cycles > 1_000_000 {
+            return Err(format!("actuation_latency_cycles {} is unreasonably large", self.actuation_latency_cycles));
+        }
+        for (name, v) in [("imu_bias.pitch", self.imu_bias.pitch), ("imu_bias.pitch_rate", self.imu_bias.pitch_rate)] {
+            if !v.is_finite() {
+                return Err(format!("{name} must be finite, got {v}"));
+            }
         }
         Ok(())
     }
@@ -279,11 +305,12 @@ impl SensorModel {
             }
             self.prev_counts = Some((stamp, counts));
         }
-        let mut torso_pitch = q[2];
+        let bias = self.cfg.imu_bias;
+        let mut torso_pitch = q[2] + bias.pitch;
         if n.pitch_std > 0.0 {
             torso_pitch += n.pitch_std * self.rng.gaussian();
         }
-        let mut torso_pitch_rate = qdot[2];
+        let mut torso_pitch_rate = qdot[2] + bias.pitch_rate;
         if n.pitch_rate_std > 0.0 {
             torso_pitch_rate += n.pitch_rate_std * self.rng.gaussian();
         }
@@ -296,6 +323,40 @@ impl SensorModel {
     /// The sample delivered now (the oldest in the delay line); `None` before any measurement.
     pub fn delivered(&self) -> Option<SensorSample> {
         self.line.front().copied()
+    }
+}
+
+/// Actuation latency: a delay line of torque commands. [`ActuationDelay::apply`] takes the
+/// command written in this cycle and returns the one the motors apply now, written `cycles`
+/// cycles ago (zero torque until the line has filled). Fixed storage: no allocation per cycle.
+#[derive(Clone, Debug)]
+pub struct ActuationDelay {
+    line: VecDeque<[f64; NUM_JOINTS]>,
+    cycles: usize,
+}
+
+impl ActuationDelay {
+    /// A delay of `cycles` control cycles (0 = none).
+    pub fn new(cycles: usize) -> Self {
+        ActuationDelay { line: VecDeque::with_capacity(cycles + 1), cycles }
+    }
+
+    /// Forget the queued commands.
+    pub fn reset(&mut self) {
+        self.line.clear();
+    }
+
+    /// Queue `command`; the command applied in this cycle.
+    pub fn apply(&mut self, command: [f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
+        if self.cycles == 0 {
+            return command;
+        }
+        self.line.push_back(command);
+        if self.line.len() > self.cycles {
+            self.line.pop_front().unwrap_or([0.0; NUM_JOINTS])
+        } else {
+            [0.0; NUM_JOINTS]
+        }
     }
 }
 
@@ -369,6 +430,34 @@ mod tests {
             assert_eq!(d.joint_pos[0], expect as f64);
             assert!((d.stamp - expect as f64 * 1e-3).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn imu_bias_offsets_the_readings() {
+        let bias = ImuBias { pitch: 0.01, pitch_rate: -0.02 };
+        let mut s = SensorModel::new(SensorConfig { imu_bias: bias, ..SensorConfig::ideal() }).unwrap();
+        let mut q = [0.0; NQ];
+        let mut v = [0.0; NQ];
+        q[2] = 0.1;
+        v[2] = 0.5;
+        s.reset(0.0, &q, &v);
+        let d = s.delivered().unwrap();
+        assert_eq!(d.torso_pitch, 0.1 + 0.01);
+        assert_eq!(d.torso_pitch_rate, 0.5 - 0.02);
+        let bad = SensorConfig { imu_bias: ImuBias { pitch: f64::NAN, pitch_rate: 0.0 }, ..SensorConfig::ideal() };
+        assert!(SensorModel::new(bad).is_err());
+    }
+
+    #[test]
+    fn actuation_delay_holds_commands_k_cycles() {
+        let mut d = ActuationDelay::new(3);
+        for k in 0..10 {
+            let out = d.apply([k as f64; NUM_JOINTS]);
+            let expect = if k >= 3 { (k - 3) as f64 } else { 0.0 };
+            assert_eq!(out, [expect; NUM_JOINTS], "cycle {k}");
+        }
+        let mut none = ActuationDelay::new(0);
+        assert_eq!(none.apply([2.0; NUM_JOINTS]), [2.0; NUM_JOINTS]);
     }
 
     #[test]

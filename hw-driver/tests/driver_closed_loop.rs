@@ -266,6 +266,7 @@ fn heuristic_reference_walks_with_noisy_quantized_delayed_sensors() {
         encoder: Some(EncoderConfig::amber_joint_side()),
         latency_cycles: 1,
         seed: 7,
+        ..SensorConfig::ideal()
     };
     let mcfg = MujocoConfig { sensors, ..Default::default() };
     let robot = robot(&model, mcfg);

@@ -2,8 +2,12 @@
 //!
 //! - [`mujoco`] (feature `mujoco`): the simulated AMBER-3M, MuJoCo 3.17 over
 //!   `models/amber3m.xml`, with ground-truth access for tests and logs.
+//! - [`plant`] (feature `mujoco`): perturbations of the simulated robot's links and contacts
+//!   (the randomized campaign's plants).
 //!
 //! The hardware backend (the real robot's motor drivers and IMU) goes next to it.
 
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+#[cfg(feature = "mujoco")]
+pub mod plant;

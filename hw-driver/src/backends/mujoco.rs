@@ -28,7 +28,9 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase, MjtWarning};
 
 use crate::error::RobotError;
 use crate::robot::{Fault, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
-use crate::sensors::{SensorConfig, SensorModel};
+use crate::sensors::{ActuationDelay, SensorConfig, SensorModel};
+
+use super::plant::PlantEdit;
 
 /// `models/amber3m.xml` of this workspace (absolute path fixed at compile time).
 pub const DEFAULT_MODEL_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/amber3m.xml");
@@ -117,6 +119,8 @@ pub struct MujocoConfig {
     pub sensors: SensorConfig,
     /// Watchdog: fault when enabled and no torque command arrived for this many cycles.
     pub command_timeout_cycles: Option<u64>,
+    /// Link masses, COMs, inertias, foot radius, contact solimp ([`PlantEdit`]).
+    pub plant: PlantEdit,
 }
 
 impl Default for MujocoConfig {
@@ -131,6 +135,7 @@ impl Default for MujocoConfig {
             friction: None,
             sensors: SensorConfig::ideal(),
             command_timeout_cycles: None,
+            plant: PlantEdit::default(),
         }
     }
 }
@@ -182,6 +187,7 @@ impl MujocoConfig {
         if self.command_timeout_cycles == Some(0) {
             return Err(MujocoError::InvalidConfig("command_timeout_cycles must be >= 1".into()));
         }
+        self.plant.validate().map_err(MujocoError::InvalidConfig)?;
         self.sensors.validate().map_err(MujocoError::InvalidConfig)
     }
 }
@@ -385,6 +391,7 @@ fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Ids), MujocoError> {
             model.geom_friction_mut()[g][0] = mu;
         }
     }
+    cfg.plant.apply(&mut model, ids.floor, ids.foot_geoms).map_err(MujocoError::InvalidConfig)?;
     let dt = model.opt().timestep;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(MujocoError::ModelStructure(format!("timestep {dt} is not positive")));
@@ -568,6 +575,7 @@ pub struct MujocoRobot {
     pushes: Vec<ScheduledPush>,
     torso_com: [f64; 2],
     sensors: SensorModel,
+    actuation: ActuationDelay,
     cycles_since_command: u64,
     warnings_seen: [i32; 3],
     /// Set when the simulation diverged; cleared by `set_state` / `reset`.
@@ -580,6 +588,7 @@ impl MujocoRobot {
     pub fn new(cfg: MujocoConfig) -> Result<Self, MujocoError> {
         let (model, ids) = load_model(&cfg)?;
         let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
+        let actuation = ActuationDelay::new(cfg.sensors.actuation_latency_cycles);
         let scratch = MujocoDynamics::from_model(model.clone())?;
         let dt = model.opt().timestep;
         let mut limits = [[0.0; 2]; NUM_JOINTS];
@@ -604,6 +613,7 @@ impl MujocoRobot {
             fault: None,
             pushes: Vec::new(),
             torso_com,
+            actuation,
             sensors,
             cycles_since_command: 0,
             warnings_seen: [0; 3],
@@ -668,6 +678,7 @@ impl MujocoRobot {
         self.command = [0.0; NUM_JOINTS];
         self.stats = TorqueStats::default();
         self.cycles_since_command = 0;
+        self.actuation.reset();
         self.set_state(q, qdot)
     }
 
@@ -713,6 +724,7 @@ impl MujocoRobot {
             }
         }
         let ctrl = if self.mode == RobotMode::Enabled { self.command } else { [0.0; NUM_JOINTS] };
+        let ctrl = self.actuation.apply(ctrl);
         self.data.ctrl_mut().copy_from_slice(&ctrl);
         let wrench = self.push_wrench(self.steps);
         self.data.xfrc_applied_mut()[self.ids.torso] = wrench;
