@@ -217,8 +217,7 @@ impl Figure {
         }
     }
 
-    /// Every axes of the grid, row by row (for tests that read a figure back).
-    #[cfg(test)]
+    /// Every axes of the grid, row by row (tests read a figure back; galleries reuse them).
     pub fn axes_iter(&self) -> impl Iterator<Item = &Axes> {
         self.axes.iter()
     }

@@ -31,9 +31,13 @@
 //!   state-based phase, joint PD, no MPC) as a planner the driver runs like the MPC.
 //! - [`driver`]: the loop (Fig. 3), generic over robot, clock (lock-step simulated or wall) and
 //!   planner (MPC in the loop or in its own thread).
+//! - [`campaign`] (feature `mujoco`): the randomized robustness campaign (`amber eval robust`)
+//!   and the MuJoCo trial machinery the evaluations share.
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
 
 pub mod backends;
+#[cfg(feature = "mujoco")]
+pub mod campaign;
 pub mod control;
 pub mod driver;
 pub mod error;

@@ -5,6 +5,7 @@
 //!   eigenvalues of the MPC + HZD closed loop itself, estimated from finite perturbations of its
 //!   step-to-step map in the nominal simulation, with a plot of both in the unit circle.
 //! - `push`: Table II, push recovery in MuJoCo (`crate::cmd::push`).
+//! - `robust`: the randomized campaign over perturbed plants (`crate::cmd::robust`).
 
 use std::path::PathBuf;
 
@@ -35,6 +36,10 @@ pub enum EvalCmd {
     /// Table II: push recovery of the five controllers in MuJoCo (largest force survived, step
     /// range; CSV and plots).
     Push(Box<crate::cmd::push::PushArgs>),
+    /// The randomized robustness campaign: each controller on many randomly perturbed plants
+    /// in MuJoCo (success rate with Wilson interval, speed error, step asymmetry, saturation;
+    /// CSV, JSON, plots; seeded, resumable).
+    Robust(Box<crate::cmd::robust::RobustArgs>),
 }
 
 /// Arguments of `amber eval stability`.
@@ -60,6 +65,7 @@ pub fn run(cmd: EvalCmd) -> Result<(), String> {
         EvalCmd::Freq { horizons, seconds } => crate::cmd::bench::bench_mpc(&horizons, seconds, false),
         EvalCmd::Stability(a) => stability(&a),
         EvalCmd::Push(a) => crate::cmd::push::run(*a),
+        EvalCmd::Robust(a) => crate::cmd::robust::run(*a),
     }
 }
 

@@ -7,6 +7,7 @@ pub mod gait;
 pub mod log;
 pub mod model;
 pub mod push;
+pub mod robust;
 pub mod robotd;
 pub mod run;
 pub mod stability;

@@ -20,15 +20,15 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
+use hw_driver::campaign::controllers::{load_robot, MpcBuild, MpcVariant, Start};
+use hw_driver::campaign::watch::{FallCheck, Touchdown, TouchdownWatch};
 use hw_driver::control::ControllerConfig;
 use hw_driver::driver::{Driver, DriverConfig, LockStepClock, Planner, SyncPlanner};
 use hw_driver::hzd_pd::{HzdPdConfig, HzdPdPlanner};
 use hw_driver::{MujocoConfig, MujocoRobot, Push};
 use models::gait::{Gait, GaitLibrary};
 use models::{Model, NQ};
-use mpc_runtime::hzd::HzdReference;
-use mpc_runtime::settings::{ModelVariant, TerminalCost};
-use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+use mpc_runtime::{Mpc, MpcSettings};
 
 use crate::plot::{Figure, PALETTE};
 use crate::runplot::{range_of, response_figure, stick_strip, Trace};
@@ -187,14 +187,6 @@ impl Config {
     }
 }
 
-/// One touchdown.
-#[derive(Clone, Copy, Debug)]
-struct Touchdown {
-    t: f64,
-    /// Touchdown foot x minus the other foot's x, m.
-    length: f64,
-}
-
 /// The outcome of one trial.
 #[derive(Clone, Debug)]
 struct Trial {
@@ -259,39 +251,24 @@ struct Setup {
     args: PushArgs,
 }
 
-/// MuJoCo's XML loading is not documented as thread-safe: one model load at a time.
-static LOAD: Mutex<()> = Mutex::new(());
-
 fn build_mpc(s: &Setup, c: Controller, horizon: f64, threads: usize) -> Result<Mpc, String> {
-    let model = &s.model;
-    let v = s.args.speed;
-    let heuristic = HeuristicReference::new(model, v, 0.5, 0.08);
-    let mut settings = MpcSettings { horizon, ..s.settings.clone() };
-    settings.sqp.threads = threads;
-    let (reference, step): (Box<dyn mpc_runtime::Reference>, f64) = match c {
-        Controller::Hzd => {
-            settings.terminal = TerminalCost::Lqr { rho: s.args.rho.unwrap_or(mpc_runtime::settings::HZD_RHO) };
-            let mut r = HzdReference::new(model, s.library.clone(), v, heuristic)?;
-            if let Some(g) = s.args.hzd_foothold_gain {
-                r = r.with_foothold_gain(g);
-            }
-            (Box::new(r), s.gait.step_duration)
-        }
-        Controller::NoTerminal => {
-            settings.terminal = TerminalCost::None;
-            (Box::new(heuristic), s.args.heuristic_step)
-        }
-        Controller::Heuristic | Controller::Lumped => {
-            settings.terminal = TerminalCost::Lqr { rho: s.args.rho.unwrap_or(mpc_runtime::settings::HEURISTIC_RHO) };
-            if c == Controller::Lumped {
-                settings.model_variant = ModelVariant::LumpedMass;
-            }
-            (Box::new(heuristic), s.args.heuristic_step)
-        }
+    let variant = match c {
+        Controller::Hzd => MpcVariant::Hzd,
+        Controller::NoTerminal => MpcVariant::NoTerminal,
+        Controller::Heuristic => MpcVariant::Heuristic,
+        Controller::Lumped => MpcVariant::Lumped,
         Controller::HzdPd => return Err("HZD + PD has no MPC".into()),
     };
-    let schedule = ContactSchedule::new(Mode::Walk { speed: v, step_duration: step }, 0.0, 0, 0.0);
-    Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())
+    let a = &s.args;
+    let build = MpcBuild {
+        settings: s.settings.clone(),
+        threads,
+        rho: a.rho,
+        hzd_foothold_gain: a.hzd_foothold_gain,
+        heuristic_step: a.heuristic_step,
+        ..MpcBuild::new(variant, horizon, a.speed, Start::Walking)
+    };
+    build.build(&s.model, &s.library)
 }
 
 /// Drive one trial to its end (or its fall) and record it.
@@ -305,13 +282,10 @@ fn simulate<P: Planner>(
     let push_end = a.push_at + a.push_duration;
     let duration = push_end + a.watch;
     let mut trace = Trace::default();
-    let mut steps = Vec::new();
+    let mut touchdowns = TouchdownWatch::default();
     let mut fell: Option<String> = None;
-    // Per foot: in contact, and when it last left the ground.
-    let mut contact = [true, true];
-    let mut lifted = [f64::NEG_INFINITY; 2];
     let mut x_at_push = None;
-    let (fall_h, fall_tilt) = (a.fall_height, a.fall_tilt);
+    let fall = FallCheck { height: a.fall_height, tilt: a.fall_tilt };
     let x0 = d.robot.q()[0];
     let summary = d
         .run(duration, None, |d, rec| {
@@ -322,23 +296,9 @@ fn simulate<P: Planner>(
             if x_at_push.is_none() && rec.t >= a.push_at {
                 x_at_push = Some(q[0]);
             }
-            let now = d.robot.foot_in_contact();
-            let feet = d.robot.foot_positions();
-            for f in 0..2 {
-                if contact[f] && !now[f] {
-                    lifted[f] = rec.t;
-                }
-                // A touchdown after at least 80 ms in the air (no bounces).
-                if !contact[f] && now[f] && rec.t - lifted[f] > 0.08 {
-                    steps.push(Touchdown { t: rec.t, length: feet[f][0] - feet[1 - f][0] });
-                }
-            }
-            contact = now;
-            if q[1] < fall_h || q[2].abs() > fall_tilt {
-                fell = Some(format!("fell at t = {:.2} s (hip {:.2} m, pitch {:+.2} rad)", rec.t, q[1], q[2]));
-                return false;
-            }
-            true
+            touchdowns.update(rec.t, &d.robot);
+            fell = fall.check(rec.t, &q);
+            fell.is_none()
         })
         .map_err(|e| e.to_string())?;
     let fault = (!summary.faults.is_empty()).then(|| {
@@ -352,7 +312,7 @@ fn simulate<P: Planner>(
         force,
         survived: reason.is_none(),
         reason,
-        steps,
+        steps: touchdowns.steps,
         trace,
         speed_before,
         wall: wall0.elapsed().as_secs_f64(),
@@ -368,11 +328,7 @@ fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, St
     let start = s.gait.reference_with(model, 0.0, 0, 0.0);
     let q0: [f64; NQ] = core::array::from_fn(|i| start.x[i]);
     let qd0: [f64; NQ] = core::array::from_fn(|i| start.x[NQ + i]);
-    let mut robot = {
-        let _g = LOAD.lock().unwrap_or_else(|p| p.into_inner());
-        let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
-        MujocoRobot::new(mcfg).map_err(|e| e.to_string())?
-    };
+    let mut robot = load_robot(MujocoConfig::for_mjcf(a.mjcf.as_deref()))?;
     robot.reset(&q0, &qd0).map_err(|e| e.to_string())?;
     if force != 0.0 {
         robot

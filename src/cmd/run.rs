@@ -28,7 +28,7 @@ use hw_driver::{MujocoConfig, MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
 use models::{Model, NQ};
 use mpc_runtime::hzd::HzdReference;
-use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::reference::split_stance;
 use mpc_runtime::settings::TerminalCost;
 use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
 
@@ -188,13 +188,7 @@ fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
 }
 
 fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
-    let joints = split_stance(model, half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
-    let x0 = nominal_stance(model, 0.5, 0.0);
-    let mut q = [0.0; NQ];
-    q.copy_from_slice(&x0[..NQ]);
-    q[1] = HEIGHT;
-    q[3..7].copy_from_slice(&joints);
-    Ok(q)
+    hw_driver::campaign::controllers::standing_pose(model, half_split, HEIGHT)
 }
 
 /// The live status line and its rates.

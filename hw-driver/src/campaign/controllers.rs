@@ -1,0 +1,169 @@
+//! The controllers the evaluations run in MuJoCo trials, built in one place: the whole-body
+//! MPC with the heuristic or the HZD reference (and the paper's variants: no terminal cost,
+//! lumped-mass planning model), and HZD + PD. `amber eval push` and `amber eval robust` both
+//! build their controllers here.
+
+use std::sync::Mutex;
+
+use models::gait::GaitLibrary;
+use models::{Model, NQ};
+use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::settings::{ModelVariant, TerminalCost, HEURISTIC_RHO, HZD_RHO};
+use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+
+use crate::backends::mujoco::{MujocoConfig, MujocoRobot};
+
+/// Hip height of the standing pose, m (as `amber run`).
+pub const STANDING_HEIGHT: f64 = 0.82;
+/// Half the foot split of the standing pose, m (as `amber run`'s default).
+pub const STANDING_HALF_SPLIT: f64 = 0.1;
+/// Step duration of the heuristic reference's walk, s (`amber eval push`'s default).
+pub const HEURISTIC_STEP: f64 = 0.35;
+/// Joint PD gains (kp N m/rad, kd N m s/rad) of HZD + PD: measured in `amber eval push`,
+/// 1000 / 40 survives 21 N where gait-synth's Poincare gains 300 / 20 survive 5 N.
+pub const HZD_PD_GAINS: (f64, f64) = (1000.0, 40.0);
+
+/// Which MPC: its reference, terminal cost and planning model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MpcVariant {
+    /// Heuristic reference, no terminal cost.
+    NoTerminal,
+    /// Heuristic reference, LQR terminal cost (rho = [`HEURISTIC_RHO`]).
+    Heuristic,
+    /// HZD reference, running and terminal (rho = [`HZD_RHO`]).
+    Hzd,
+    /// As `Heuristic`, with the lumped-mass planning model.
+    Lumped,
+}
+
+/// How the MPC starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Start {
+    /// Already walking at the build speed (schedule in walking from t = 0; the robot starts in
+    /// the gait's post-impact state, stance leg 0).
+    Walking,
+    /// Standing in [`standing_q`]'s pose (the heuristic reference holds that posture); the
+    /// driver's mode changes start the walk.
+    Standing,
+}
+
+/// Everything an MPC build needs besides the model and the library.
+#[derive(Clone, Debug)]
+pub struct MpcBuild {
+    /// Base settings (weights, solver); horizon, terminal cost and planning model are set here.
+    pub settings: MpcSettings,
+    /// Which MPC.
+    pub variant: MpcVariant,
+    /// Horizon, s.
+    pub horizon: f64,
+    /// Speed of the first walk (and of the HZD reference's first gait), m/s.
+    pub speed: f64,
+    /// SQP threads.
+    pub threads: usize,
+    /// Terminal weight rho of the LQR variants (`None`: the variant's default).
+    pub rho: Option<f64>,
+    /// Foothold speed-feedback gain of the HZD reference, s (`None`: the reference's).
+    pub hzd_foothold_gain: Option<f64>,
+    /// Step duration of the heuristic reference's walk, s.
+    pub heuristic_step: f64,
+    /// How it starts.
+    pub start: Start,
+}
+
+impl MpcBuild {
+    /// Defaults for `variant` at `horizon` and `speed`: default settings, one SQP thread,
+    /// default rho and foothold gain, [`HEURISTIC_STEP`].
+    pub fn new(variant: MpcVariant, horizon: f64, speed: f64, start: Start) -> Self {
+        MpcBuild {
+            settings: MpcSettings::default(),
+            variant,
+            horizon,
+            speed,
+            threads: 1,
+            rho: None,
+            hzd_foothold_gain: None,
+            heuristic_step: HEURISTIC_STEP,
+            start,
+        }
+    }
+
+    /// The step duration the schedule walks with at `speed` (the library gait's for the HZD
+    /// reference, [`MpcBuild::heuristic_step`] otherwise).
+    pub fn step_duration(&self, library: &GaitLibrary, speed: f64) -> Result<f64, String> {
+        match self.variant {
+            MpcVariant::Hzd => Ok(library.gait_for_speed(speed).map_err(|e| e.to_string())?.step_duration),
+            _ => Ok(self.heuristic_step),
+        }
+    }
+
+    /// Build the MPC.
+    pub fn build(&self, model: &Model, library: &GaitLibrary) -> Result<Mpc, String> {
+        let v = self.speed;
+        // Standing: the heuristic reference holds still until a walking mode gives it a speed.
+        let heuristic = match self.start {
+            Start::Walking => HeuristicReference::new(model, v, 0.5, 0.08),
+            Start::Standing => HeuristicReference::new(model, 0.0, 0.5, 0.08)
+                .with_posture(standing_joints(model)?, STANDING_HEIGHT),
+        };
+        let mut settings = MpcSettings { horizon: self.horizon, ..self.settings.clone() };
+        settings.sqp.threads = self.threads;
+        let reference: Box<dyn mpc_runtime::Reference> = match self.variant {
+            MpcVariant::Hzd => {
+                settings.terminal = TerminalCost::Lqr { rho: self.rho.unwrap_or(HZD_RHO) };
+                let mut r = HzdReference::new(model, library.clone(), v, heuristic)?;
+                if let Some(g) = self.hzd_foothold_gain {
+                    r = r.with_foothold_gain(g);
+                }
+                Box::new(r)
+            }
+            MpcVariant::NoTerminal => {
+                settings.terminal = TerminalCost::None;
+                Box::new(heuristic)
+            }
+            MpcVariant::Heuristic | MpcVariant::Lumped => {
+                settings.terminal = TerminalCost::Lqr { rho: self.rho.unwrap_or(HEURISTIC_RHO) };
+                if self.variant == MpcVariant::Lumped {
+                    settings.model_variant = ModelVariant::LumpedMass;
+                }
+                Box::new(heuristic)
+            }
+        };
+        let mode = match self.start {
+            Start::Walking => Mode::Walk { speed: v, step_duration: self.step_duration(library, v)? },
+            Start::Standing => Mode::Stand,
+        };
+        let schedule = ContactSchedule::new(mode, 0.0, 0, 0.0);
+        Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())
+    }
+}
+
+fn standing_joints(model: &Model) -> Result<[f64; 4], String> {
+    split_stance(model, STANDING_HALF_SPLIT, STANDING_HEIGHT).ok_or_else(|| "the standing pose is out of reach".into())
+}
+
+/// The standing pose `amber run` starts from: feet `2 * half_split` apart, hip at `height`.
+pub fn standing_pose(model: &Model, half_split: f64, height: f64) -> Result<[f64; NQ], String> {
+    let joints = split_stance(model, half_split, height).ok_or("the standing pose is out of reach")?;
+    let x0 = nominal_stance(model, 0.5, 0.0);
+    let mut q = [0.0; NQ];
+    q.copy_from_slice(&x0[..NQ]);
+    q[1] = height;
+    q[3..7].copy_from_slice(&joints);
+    Ok(q)
+}
+
+/// [`standing_pose`] at [`STANDING_HALF_SPLIT`] and [`STANDING_HEIGHT`].
+pub fn standing_q(model: &Model) -> Result<[f64; NQ], String> {
+    standing_pose(model, STANDING_HALF_SPLIT, STANDING_HEIGHT)
+}
+
+/// MuJoCo's XML loading is not documented as thread-safe: one model load at a time.
+static LOAD: Mutex<()> = Mutex::new(());
+
+/// Load a simulated robot (serialized with every other load of this function, so that worker
+/// threads may call it).
+pub fn load_robot(cfg: MujocoConfig) -> Result<MujocoRobot, String> {
+    let _g = LOAD.lock().unwrap_or_else(|p| p.into_inner());
+    MujocoRobot::new(cfg).map_err(|e| e.to_string())
+}
