@@ -1,8 +1,10 @@
 //! The randomized campaign's machinery (`hw_driver::campaign`): seeded draws reproduce and stay
-//! within their ranges, a trial that must fail is reported failed, and a small seeded campaign
-//! keeps a floor on its success rate. Lock-step, deterministic.
+//! within their ranges, bad specs are clear errors, a trial that must fail is reported failed,
+//! a trial is a pure function of (spec, seed, controller). Lock-step, deterministic. (The CLI's
+//! resume and a small seeded campaign with a success-rate floor: tests/eval_robust.rs.)
 
-use hw_driver::campaign::{trial_seed, Campaign, CampaignSpec, Controller};
+use hw_driver::campaign::spec::{CommandSpec, DisturbanceSpec, PlantSpec, SensorSpec, CONTROL_PERIOD};
+use hw_driver::campaign::{trial_seed, Campaign, CampaignSpec, Controller, Draw};
 use models::gait::GaitLibrary;
 use models::Model;
 
@@ -11,96 +13,177 @@ fn library() -> GaitLibrary {
     GaitLibrary::load(std::path::Path::new(path), &Model::amber3m()).expect("gaits/amber3m.json")
 }
 
+/// Every field of a draw lies in its spec range.
+fn assert_within(spec: &CampaignSpec, d: &Draw, speeds: &[f64]) {
+    let inside = |name: &str, v: f64, r: [f64; 2]| assert!(v >= r[0] && v <= r[1], "{name} = {v} outside {r:?}");
+    let p = &spec.plant;
+    for b in 0..5 {
+        inside("link_mass", d.link_mass[b], p.link_mass);
+        inside("link_com", d.link_com[b], p.link_com);
+        inside("link_inertia", d.link_inertia[b], p.link_inertia);
+    }
+    for j in 0..4 {
+        inside("armature", d.armature[j], p.armature);
+        inside("joint_viscous", d.joint_viscous[j], p.joint_viscous);
+        inside("joint_coulomb", d.joint_coulomb[j], p.joint_coulomb);
+    }
+    inside("ground_friction", d.ground_friction, p.ground_friction);
+    inside("solref_time", d.solref[0], p.solref_time);
+    inside("solref_damping", d.solref[1], p.solref_damping);
+    inside("solimp_dmin", d.solimp[0], p.solimp_dmin);
+    assert!(d.solimp[1] >= d.solimp[0] && d.solimp[1] <= p.solimp_dmax[1].max(d.solimp[0]));
+    inside("solimp_width", d.solimp[2], p.solimp_width);
+    inside("foot_radius", d.foot_radius, p.foot_radius);
+    let s = &spec.sensors;
+    assert_eq!(d.encoder_counts_per_rev, 8192);
+    inside("joint_vel_std", d.joint_vel_std, s.joint_vel_std);
+    inside("imu_pitch_std", d.imu_pitch_std, s.imu_pitch_std);
+    inside("imu_rate_std", d.imu_rate_std, s.imu_rate_std);
+    inside("imu_pitch_bias", d.imu_pitch_bias, s.imu_pitch_bias);
+    inside("imu_rate_bias", d.imu_rate_bias, s.imu_rate_bias);
+    for (name, v, r) in [
+        ("sensor_latency", d.sensor_latency, s.sensor_latency),
+        ("actuation_latency", d.actuation_latency, s.actuation_latency),
+    ] {
+        inside(name, v, r);
+        let cycles = v / CONTROL_PERIOD;
+        assert!((cycles - cycles.round()).abs() < 1e-9, "{name} {v} is not whole cycles");
+    }
+    let t = &spec.disturbances;
+    for (x, f, dur) in [("push", d.push, t.push_duration), ("kick", d.kick, t.kick_duration)] {
+        inside(x, f.force.abs(), if x == "push" { t.push_force } else { t.kick_force });
+        inside(x, f.duration, dur);
+        inside(x, f.start, [t.window[0] * spec.duration, t.window[1] * spec.duration]);
+    }
+    assert!(speeds.contains(&d.speed), "speed {}", d.speed);
+    assert!(speeds.contains(&d.speed2.unwrap()));
+    let c = spec.commands.speed_change.unwrap();
+    inside("change_at", d.change_at.unwrap(), [c[0] * spec.duration, c[1] * spec.duration]);
+    assert_eq!(d.stop_at, Some(spec.commands.stop.unwrap() * spec.duration));
+}
+
 #[test]
-#[ignore]
-fn explore() {
-    let spec = CampaignSpec { duration: 6.0, ..Default::default() };
-    let c = Campaign::new(spec, library(), None).unwrap();
-    for i in 0..4 {
-        for ctl in Controller::DEFAULT {
-            let r = c.run_trial(trial_seed(1, i), ctl).unwrap();
-            println!("{i} {} survived {} {:?} err {:?} asym {:?} sat {:.3} dist {:.2} wall {:.1}", ctl.key(), r.survived, r.failure, r.speed_error, r.step_asymmetry, r.saturation_share, r.distance, r.wall);
+fn seeded_draws_reproduce_and_stay_within_their_ranges() {
+    let spec = CampaignSpec::default();
+    let speeds = library().speeds();
+    let mut seen_latency = [false; 5];
+    let (mut forward, mut backward) = (0, 0);
+    for i in 0..500 {
+        let seed = trial_seed(7, i);
+        let a = spec.draw(seed, &speeds).unwrap();
+        assert_eq!(a, spec.draw(seed, &speeds).unwrap(), "draw {i} does not reproduce");
+        assert_within(&spec, &a, &speeds);
+        seen_latency[(a.sensor_latency / CONTROL_PERIOD).round() as usize] = true;
+        if a.push.force > 0.0 {
+            forward += 1;
+        } else {
+            backward += 1;
         }
+    }
+    // Every whole-cycle latency 0..=4 ms occurs; pushes go both ways.
+    assert!(seen_latency.iter().all(|&s| s), "{seen_latency:?}");
+    assert!(forward > 150 && backward > 150, "{forward} forward, {backward} backward");
+    // Seeds differ, draws differ; the campaign seed changes every trial's seed.
+    assert_ne!(spec.draw(trial_seed(7, 0), &speeds).unwrap(), spec.draw(trial_seed(7, 1), &speeds).unwrap());
+    assert_ne!(trial_seed(7, 3), trial_seed(8, 3));
+    // A range can be fixed, and the spec parses back from its JSON.
+    let json = spec.to_json();
+    assert_eq!(CampaignSpec::from_json(&json).unwrap(), spec);
+    let fixed = CampaignSpec::from_json(r#"{"plant": {"ground_friction": [0.7, 0.7]}}"#).unwrap();
+    assert_eq!(fixed.draw(3, &speeds).unwrap().ground_friction, 0.7);
+}
+
+#[test]
+fn bad_specs_are_clear_errors() {
+    for (text, needle) in [
+        (r#"{"plant": {"ground_friction": [1.0, 0.4]}}"#, "plant.ground_friction"),
+        (r#"{"plant": {"solref_time": [0.0005, 0.02]}}"#, "plant.solref_time"),
+        (r#"{"plant": {"frobnicate": 1}}"#, "frobnicate"),
+        (r#"{"duration": -1}"#, "duration"),
+        (r#"{"commands": {"speeds": [0.0]}}"#, "commands.speeds"),
+        (r#"{"disturbances": {"window": [0.5, 2.0]}}"#, "disturbances.window"),
+        ("not json", "campaign spec"),
+    ] {
+        let e = CampaignSpec::from_json(text).unwrap_err();
+        assert!(e.contains(needle), "{text}: {e}");
+    }
+    let spec = CampaignSpec::from_json(r#"{"commands": {"speeds": [1.5]}}"#).unwrap();
+    let e = Campaign::new(spec, library(), None).err().unwrap();
+    assert!(e.contains("1.5"), "{e}");
+}
+
+/// A spec without randomization: the shipped plant, ideal sensors, no disturbance.
+fn nominal_spec(duration: f64) -> CampaignSpec {
+    let p = PlantSpec {
+        link_mass: [0.0; 2],
+        link_com: [0.0; 2],
+        link_inertia: [0.0; 2],
+        armature: [0.0; 2],
+        joint_viscous: [0.0; 2],
+        joint_coulomb: [0.0; 2],
+        ground_friction: [0.6; 2],
+        solref_time: [0.002; 2],
+        solref_damping: [1.0; 2],
+        solimp_dmin: [0.9; 2],
+        solimp_dmax: [0.95; 2],
+        solimp_width: [0.001; 2],
+        foot_radius: [0.005; 2],
+    };
+    let s = SensorSpec {
+        encoder_counts_per_rev: 0,
+        joint_vel_std: [0.0; 2],
+        imu_pitch_std: [0.0; 2],
+        imu_rate_std: [0.0; 2],
+        imu_pitch_bias: [0.0; 2],
+        imu_rate_bias: [0.0; 2],
+        sensor_latency: [0.0; 2],
+        actuation_latency: [0.0; 2],
+    };
+    CampaignSpec {
+        duration,
+        plant: p,
+        sensors: s,
+        disturbances: DisturbanceSpec { push_force: [0.0; 2], kick_force: [0.0; 2], ..Default::default() },
+        commands: CommandSpec { speeds: vec![0.5], speed_change: None, stop: None, ..Default::default() },
+        ..Default::default()
     }
 }
 
 #[test]
-#[ignore]
-fn explore_groups() {
-    use hw_driver::campaign::spec::*;
-    let nominal = CampaignSpec {
-        duration: 4.0,
-        plant: PlantSpec {
-            link_mass: [0.0; 2],
-            link_com: [0.0; 2],
-            link_inertia: [0.0; 2],
-            armature: [0.0; 2],
-            joint_viscous: [0.0; 2],
-            joint_coulomb: [0.0; 2],
-            ground_friction: [0.6; 2],
-            solref_time: [0.002; 2],
-            solref_damping: [1.0; 2],
-            solimp_dmin: [0.9; 2],
-            solimp_dmax: [0.95; 2],
-            solimp_width: [0.001; 2],
-            foot_radius: [0.005; 2],
-        },
-        sensors: SensorSpec {
-            encoder_counts_per_rev: 0,
-            joint_vel_std: [0.0; 2],
-            imu_pitch_std: [0.0; 2],
-            imu_rate_std: [0.0; 2],
-            imu_pitch_bias: [0.0; 2],
-            imu_rate_bias: [0.0; 2],
-            sensor_latency: [0.0; 2],
-            actuation_latency: [0.0; 2],
-        },
-        disturbances: DisturbanceSpec { push_force: [0.0; 2], kick_force: [0.0; 2], ..Default::default() },
-        ..Default::default()
-    };
-    let d = CampaignSpec::default();
-    let mut variants: Vec<(&str, CampaignSpec)> = vec![("nominal", nominal.clone())];
-    let mut v = nominal.clone();
-    v.plant.link_mass = d.plant.link_mass;
-    v.plant.link_com = d.plant.link_com;
-    v.plant.link_inertia = d.plant.link_inertia;
-    v.plant.armature = d.plant.armature;
-    variants.push(("links", v));
-    let mut v = nominal.clone();
-    v.plant.joint_viscous = d.plant.joint_viscous;
-    v.plant.joint_coulomb = d.plant.joint_coulomb;
-    variants.push(("joint friction", v));
-    let mut v = nominal.clone();
-    v.plant.ground_friction = d.plant.ground_friction;
-    v.plant.solref_time = d.plant.solref_time;
-    v.plant.solref_damping = d.plant.solref_damping;
-    v.plant.solimp_dmin = d.plant.solimp_dmin;
-    v.plant.solimp_dmax = d.plant.solimp_dmax;
-    v.plant.solimp_width = d.plant.solimp_width;
-    variants.push(("ground", v));
-    let mut v = nominal.clone();
-    v.plant.foot_radius = d.plant.foot_radius;
-    variants.push(("foot", v));
-    let mut v = nominal.clone();
-    v.sensors = d.sensors.clone();
-    v.sensors.sensor_latency = [0.0; 2];
-    v.sensors.actuation_latency = [0.0; 2];
-    variants.push(("sensors", v));
-    let mut v = nominal.clone();
-    v.sensors.sensor_latency = d.sensors.sensor_latency;
-    v.sensors.actuation_latency = d.sensors.actuation_latency;
-    variants.push(("latency", v));
-    let only = std::env::var("ONLY").ok();
-    for (name, spec) in variants {
-        if only.as_deref().is_some_and(|o| o != name) {
-            continue;
-        }
-        let c = Campaign::new(spec, library(), None).unwrap();
-        let mut line = format!("{name:>15}:");
-        for i in 0..4 {
-            let r = c.run_trial(trial_seed(1, i), Controller::MpcHzd(0.5)).unwrap();
-            line += &format!(" [{:.1} {} {:.2}]", r.draw.speed, if r.survived { "ok".to_string() } else { format!("{:.2}", r.failure_time.unwrap_or(-1.0)) }, r.distance);
-        }
-        println!("{line}");
+fn trials_that_must_fail_are_reported_failed() {
+    // The nominal plant walks (the control for the two failures below).
+    let c = Campaign::new(nominal_spec(4.0), library(), None).unwrap();
+    let ok = c.run_trial(11, Controller::HzdPd).unwrap();
+    assert!(ok.survived, "nominal plant: {:?}", ok.failure);
+    assert!(ok.distance > 1.0, "walked {} m", ok.distance);
+    // A 500 N push for 0.5 s from 1.5 s.
+    let mut push = nominal_spec(4.0);
+    push.disturbances.push_force = [500.0; 2];
+    push.disturbances.push_duration = [0.5; 2];
+    push.disturbances.window = [1.5 / 4.0; 2];
+    let c = Campaign::new(push, library(), None).unwrap();
+    for (seed, ctl) in [(11, Controller::HzdPd), (12, Controller::HzdPd), (11, Controller::MpcHzd(0.5))] {
+        let r = c.run_trial(seed, ctl).unwrap();
+        let force = r.draw.push.force;
+        assert_eq!(force.abs(), 500.0);
+        assert!(!r.survived, "{} survived {force} N", ctl.key());
+        let t = r.failure_time.unwrap();
+        assert!((1.5..4.0).contains(&t), "{}: failed at {t} s: {:?}", ctl.key(), r.failure);
+        assert_eq!((r.speed_error, r.step_asymmetry), (None, None));
+    }
+}
+
+#[test]
+fn a_trial_is_a_pure_function_of_spec_seed_and_controller() {
+    let spec = CampaignSpec { duration: 3.0, ..Default::default() };
+    let c = Campaign::new(spec, library(), None).unwrap();
+    let seed = trial_seed(5, 2);
+    for ctl in [Controller::HzdPd, Controller::MpcHzd(0.2)] {
+        let a = c.run_trial(seed, ctl).unwrap();
+        let b = c.run_trial(seed, ctl).unwrap();
+        assert_eq!(a.draw, b.draw);
+        assert_eq!((a.survived, a.failure.clone(), a.steps), (b.survived, b.failure.clone(), b.steps));
+        assert_eq!(a.distance.to_bits(), b.distance.to_bits(), "{}", ctl.key());
+        assert_eq!(a.trace, b.trace);
     }
 }

@@ -71,7 +71,9 @@ pub struct RobustArgs {
 }
 
 /// The outcome columns of trials.csv, after `trial,seed,controller`.
-const OUTCOMES: [&str; 11] = [
+/// (No wall time: the CSV is a pure function of the campaign, so that a resumed run gives the
+/// same file.)
+const OUTCOMES: [&str; 10] = [
     "survived",
     "failure_time_s",
     "speed_error_m_s",
@@ -81,7 +83,6 @@ const OUTCOMES: [&str; 11] = [
     "steps",
     "distance_m",
     "sim_time_s",
-    "wall_s",
     "failure",
 ];
 
@@ -99,7 +100,8 @@ fn opt(v: Option<f64>) -> String {
 
 /// One CSV row (the failure text has no commas or quotes, so no quoting is needed).
 fn row(i: u64, r: &TrialResult) -> String {
-    let failure: String = r.failure.clone().unwrap_or_default().chars().map(|c| if c == ',' || c == '"' { ';' } else { c }).collect();
+    let failure: String =
+        r.failure.clone().unwrap_or_default().chars().map(|c| if c == ',' || c == '"' { ';' } else { c }).collect();
     let mut f = vec![
         i.to_string(),
         r.draw.seed.to_string(),
@@ -113,7 +115,6 @@ fn row(i: u64, r: &TrialResult) -> String {
         r.steps.to_string(),
         format!("{}", r.distance),
         format!("{}", r.sim_time),
-        format!("{:.2}", r.wall),
         failure,
     ];
     f.extend(r.draw.columns().into_iter().map(|(_, v)| if v.is_nan() { String::new() } else { format!("{v}") }));
@@ -158,7 +159,10 @@ fn read_csv(path: &Path, expect_header: &str) -> Result<Vec<Row>, String> {
         }
         let fields: BTreeMap<String, String> =
             names.iter().zip(&v).map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        let trial = fields.get("trial").and_then(|t| t.parse().ok()).ok_or_else(|| format!("{}: bad trial number on line {}", path.display(), n + 2))?;
+        let trial = fields
+            .get("trial")
+            .and_then(|t| t.parse().ok())
+            .ok_or_else(|| format!("{}: bad trial number on line {}", path.display(), n + 2))?;
         rows.push(Row { trial, controller: fields.get("controller").cloned().unwrap_or_default(), fields });
     }
     Ok(rows)
@@ -210,7 +214,8 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
     let meta_path = a.out.join("campaign.json");
     match std::fs::read_to_string(&meta_path) {
         Ok(old) => {
-            let old: serde_json::Value = serde_json::from_str(&old).map_err(|e| format!("{}: {e}", meta_path.display()))?;
+            let old: serde_json::Value =
+                serde_json::from_str(&old).map_err(|e| format!("{}: {e}", meta_path.display()))?;
             if old != meta {
                 return Err(format!(
                     "{} holds another campaign (seed, spec, MJCF or gait library differ); use another --out or the same settings",
@@ -253,7 +258,8 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
         csv_path.display(),
         jobs.len()
     );
-    let mut file = std::fs::OpenOptions::new().append(true).open(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let mut file =
+        std::fs::OpenOptions::new().append(true).open(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
     let started = Instant::now();
     let next = AtomicUsize::new(0);
     let mut traces: BTreeMap<(u64, String), Vec<(f64, [f64; models::NQ])>> = BTreeMap::new();
@@ -309,18 +315,17 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
         return Err(e);
     }
     let rows = read_csv(&csv_path, &head)?;
-    let rows: Vec<Row> = rows.into_iter().filter(|r| r.trial < a.trials && controllers.iter().any(|c| c.key() == r.controller)).collect();
+    let rows: Vec<Row> = rows
+        .into_iter()
+        .filter(|r| r.trial < a.trials && controllers.iter().any(|c| c.key() == r.controller))
+        .collect();
     let summary = summarize(&controllers, &rows, &spec, a.seed);
     write(&a.out.join("summary.json"), &(serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n"))?;
     print_summary(&summary);
     write(&a.out.join("success.svg"), &success_figure(&controllers, &rows, &columns).to_svg())?;
     let gallery = gallery(&campaign, &model, &rows, &mut traces, a.seed, a.gallery)?;
     write(&a.out.join("failures.svg"), &gallery.to_svg())?;
-    println!(
-        "wrote {}, summary.json, success.svg, failures.svg in {}",
-        csv_path.display(),
-        a.out.display()
-    );
+    println!("wrote {}, summary.json, success.svg, failures.svg in {}", csv_path.display(), a.out.display());
     Ok(())
 }
 
@@ -355,7 +360,11 @@ fn summarize(controllers: &[Controller], rows: &[Row], spec: &CampaignSpec, seed
         let mut reasons: BTreeMap<String, usize> = BTreeMap::new();
         for r in mine.iter().filter(|r| r.num("survived") != Some(1.0)) {
             let f = r.fields.get("failure").cloned().unwrap_or_default();
-            let kind = if f.starts_with("fell") { "fell".to_string() } else { f.split(" at ").next().unwrap_or("").to_string() };
+            let kind = if f.starts_with("fell") {
+                "fell".to_string()
+            } else {
+                f.split(" at ").next().unwrap_or("").to_string()
+            };
             *reasons.entry(kind).or_default() += 1;
         }
         per.push(json!({
@@ -411,7 +420,8 @@ fn success_figure(controllers: &[Controller], rows: &[Row], columns: &[String]) 
         .collect();
     let cols = 4;
     let nrows = varying.len().div_ceil(cols).max(1);
-    let mut fig = Figure::new("amber eval robust: success rate against each randomized parameter (5 bins)", nrows, cols);
+    let mut fig =
+        Figure::new("amber eval robust: success rate against each randomized parameter (5 bins)", nrows, cols);
     fig.width = 1600.0;
     fig.row_height = 240.0;
     const BINS: usize = 5;
@@ -479,11 +489,12 @@ fn gallery(
             r.controller,
             r.fields.get("failure").map(String::as_str).unwrap_or("failed")
         );
-        let pushes: Vec<(f64, f64)> = [("push_start_s", "push_duration_s", "push_force_n"), ("kick_start_s", "kick_duration_s", "kick_force_n")]
-            .iter()
-            .filter(|(_, _, f)| r.num(f).is_some_and(|f| f != 0.0))
-            .filter_map(|(s, d, _)| Some((r.num(s)?, r.num(s)? + r.num(d)?)))
-            .collect();
+        let pushes: Vec<(f64, f64)> =
+            [("push_start_s", "push_duration_s", "push_force_n"), ("kick_start_s", "kick_duration_s", "kick_force_n")]
+                .iter()
+                .filter(|(_, _, f)| r.num(f).is_some_and(|f| f != 0.0))
+                .filter_map(|(s, d, _)| Some((r.num(s)?, r.num(s)? + r.num(d)?)))
+                .collect();
         strips.push(stick_strip(model, &title, &trace, ((end - 2.0).max(0.0), end), 0.1, &pushes));
     }
     // One figure, one strip per row: the strips' axes moved into the gallery.

@@ -103,8 +103,9 @@ impl MpcBuild {
         // Standing: the heuristic reference holds still until a walking mode gives it a speed.
         let heuristic = match self.start {
             Start::Walking => HeuristicReference::new(model, v, 0.5, 0.08),
-            Start::Standing => HeuristicReference::new(model, 0.0, 0.5, 0.08)
-                .with_posture(standing_joints(model)?, STANDING_HEIGHT),
+            Start::Standing => {
+                HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(standing_joints(model)?, STANDING_HEIGHT)
+            }
         };
         let mut settings = MpcSettings { horizon: self.horizon, ..self.settings.clone() };
         settings.sqp.threads = self.threads;

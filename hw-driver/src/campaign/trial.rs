@@ -211,7 +211,8 @@ impl Campaign {
         let q0 = standing_q(model)?;
         robot.reset(&q0, &[0.0; NQ]).map_err(|e| e.to_string())?;
         schedule(&mut robot)?;
-        let build = MpcBuild { settings: self.mpc.clone(), ..MpcBuild::new(variant, horizon, draw.speed, Start::Standing) };
+        let build =
+            MpcBuild { settings: self.mpc.clone(), ..MpcBuild::new(variant, horizon, draw.speed, Start::Standing) };
         let mpc = build.build(model, &self.library)?;
         let walk_at = c.stand + c.step_in_place;
         let walk = |v: f64| -> Result<Mode, String> {
