@@ -70,6 +70,9 @@ pub struct RobustArgs {
     pub gallery: usize,
 }
 
+/// Ground-truth traces of this run's failed trials, by (trial, controller key).
+type Traces = BTreeMap<(u64, String), Vec<(f64, [f64; models::NQ])>>;
+
 /// The outcome columns of trials.csv, after `trial,seed,controller`.
 /// (No wall time: the CSV is a pure function of the campaign, so that a resumed run gives the
 /// same file.)
@@ -262,7 +265,7 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
         std::fs::OpenOptions::new().append(true).open(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
     let started = Instant::now();
     let next = AtomicUsize::new(0);
-    let mut traces: BTreeMap<(u64, String), Vec<(f64, [f64; models::NQ])>> = BTreeMap::new();
+    let mut traces = Traces::new();
     let (tx, rx) = mpsc::channel::<(usize, Result<TrialResult, String>)>();
     let mut first_error = None;
     std::thread::scope(|sc| {
@@ -459,7 +462,7 @@ fn gallery(
     campaign: &Campaign,
     model: &Model,
     rows: &[Row],
-    traces: &mut BTreeMap<(u64, String), Vec<(f64, [f64; models::NQ])>>,
+    traces: &mut Traces,
     seed: u64,
     count: usize,
 ) -> Result<Figure, String> {
