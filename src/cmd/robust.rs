@@ -398,7 +398,7 @@ fn print_summary(s: &serde_json::Value) {
         println!(
             "{:<20} {:>7} {:>8.1}% {:>17} {:>12} {:>12} {:>10}",
             c["controller"].as_str().unwrap_or(""),
-            c["trials"],
+            c["trials"].as_u64().unwrap_or(0),
             100.0 * c["success_rate"].as_f64().unwrap_or(f64::NAN),
             format!(
                 "{:.1}-{:.1} %",
