@@ -8,6 +8,7 @@ pub mod log;
 pub mod model;
 pub mod push;
 pub mod robotd;
+pub mod robust;
 pub mod run;
 pub mod stability;
 pub mod synth;

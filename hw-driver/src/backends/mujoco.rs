@@ -29,7 +29,9 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase, MjtWarning};
 
 use crate::error::RobotError;
 use crate::robot::{Fault, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
-use crate::sensors::{SensorConfig, SensorModel};
+use crate::sensors::{ActuationDelay, SensorConfig, SensorModel};
+
+use super::plant::PlantEdit;
 
 /// `models/amber3m.xml` of this workspace (absolute path fixed at compile time).
 pub const DEFAULT_MODEL_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/amber3m.xml");
@@ -121,6 +123,8 @@ pub struct MujocoConfig {
     /// The control cycle (s): each [`MujocoRobot::step`] integrates this long, in MuJoCo steps
     /// of the MJCF's timestep, which must divide it.
     pub control_period: f64,
+    /// Link masses, COMs, inertias, foot radius, contact solimp ([`PlantEdit`]).
+    pub plant: PlantEdit,
 }
 
 impl Default for MujocoConfig {
@@ -136,6 +140,7 @@ impl Default for MujocoConfig {
             sensors: SensorConfig::ideal(),
             command_timeout_cycles: None,
             control_period: 0.001,
+            plant: PlantEdit::default(),
         }
     }
 }
@@ -187,6 +192,7 @@ impl MujocoConfig {
         if self.command_timeout_cycles == Some(0) {
             return Err(MujocoError::InvalidConfig("command_timeout_cycles must be >= 1".into()));
         }
+        self.plant.validate().map_err(MujocoError::InvalidConfig)?;
         self.sensors.validate().map_err(MujocoError::InvalidConfig)
     }
 }
@@ -390,6 +396,7 @@ fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Ids), MujocoError> {
             model.geom_friction_mut()[g][0] = mu;
         }
     }
+    cfg.plant.apply(&mut model, ids.floor, ids.foot_geoms).map_err(MujocoError::InvalidConfig)?;
     let dt = model.opt().timestep;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(MujocoError::ModelStructure(format!("timestep {dt} is not positive")));
@@ -592,6 +599,7 @@ pub struct MujocoRobot {
     pushes: Vec<ScheduledPush>,
     torso_com: [f64; 2],
     sensors: SensorModel,
+    actuation: ActuationDelay,
     cycles_since_command: u64,
     warnings_seen: [i32; 3],
     /// Set when the simulation diverged; cleared by `set_state` / `reset`.
@@ -604,6 +612,7 @@ impl MujocoRobot {
     pub fn new(cfg: MujocoConfig) -> Result<Self, MujocoError> {
         let (model, ids) = load_model(&cfg)?;
         let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
+        let actuation = ActuationDelay::new(cfg.sensors.actuation_latency_cycles);
         let scratch = MujocoDynamics::from_model(model.clone())?;
         let (dt, substeps) = substeps(model.opt().timestep, cfg.control_period)?;
         let mut limits = [[0.0; 2]; NUM_JOINTS];
@@ -629,6 +638,7 @@ impl MujocoRobot {
             fault: None,
             pushes: Vec::new(),
             torso_com,
+            actuation,
             sensors,
             cycles_since_command: 0,
             warnings_seen: [0; 3],
@@ -698,6 +708,7 @@ impl MujocoRobot {
         self.command = [0.0; NUM_JOINTS];
         self.stats = TorqueStats::default();
         self.cycles_since_command = 0;
+        self.actuation.reset();
         self.set_state(q, qdot)
     }
 
@@ -744,6 +755,7 @@ impl MujocoRobot {
             }
         }
         let ctrl = if self.mode == RobotMode::Enabled { self.command } else { [0.0; NUM_JOINTS] };
+        let ctrl = self.actuation.apply(ctrl);
         self.data.ctrl_mut().copy_from_slice(&ctrl);
         let wrench = self.push_wrench(self.steps);
         self.data.xfrc_applied_mut()[self.ids.torso] = wrench;
