@@ -8,6 +8,7 @@
 mod driver_setup;
 
 use driver_setup::{contact_line, driver, gait_path, hzd_mpc, robot, SimDriver};
+use hw_driver::campaign::watch::TouchdownWatch;
 use hw_driver::driver::DriverConfig;
 use hw_driver::{MujocoConfig, MujocoRobot};
 use models::Model;
@@ -27,26 +28,17 @@ fn soft_mjcf() -> std::path::PathBuf {
     p
 }
 
-/// MuJoCo's touchdowns while the other foot stands: (t, foot, foot x minus the other's).
+/// Ground truth of a walk: MuJoCo's touchdowns, base x every 10 ms, the lowest hip.
 #[derive(Default)]
 struct Steps {
-    steps: Vec<(f64, usize, f64)>,
-    last: [bool; 2],
-    /// (t, x) every 10 ms.
+    watch: TouchdownWatch,
     x: Vec<(f64, f64)>,
     min_hip: f64,
 }
 
 impl Steps {
     fn record(&mut self, r: &MujocoRobot, t: f64, k: u64) {
-        let c = r.foot_in_contact();
-        for f in 0..2 {
-            if c[f] && !self.last[f] && self.last[1 - f] {
-                let p = r.foot_positions();
-                self.steps.push((t, f, p[f][0] - p[1 - f][0]));
-            }
-        }
-        self.last = c;
+        self.watch.update(t, r);
         if k.is_multiple_of(10) {
             self.x.push((t, r.q()[0]));
         }
@@ -57,18 +49,10 @@ impl Steps {
         let at = |t: f64| self.x.iter().find(|s| s.0 >= t - 1e-9).map(|s| s.1).unwrap();
         (at(b) - at(a)) / (b - a)
     }
-
-    /// Mean step length per landing foot after `t`.
-    fn mean_steps(&self, t: f64) -> [f64; 2] {
-        core::array::from_fn(|f| {
-            let v: Vec<f64> = self.steps.iter().filter(|s| s.0 >= t && s.1 == f).map(|s| s.2).collect();
-            v.iter().sum::<f64>() / v.len() as f64
-        })
-    }
 }
 
 fn walk(d: &mut SimDriver, duration: f64) -> Steps {
-    let mut s = Steps { last: [true; 2], min_hip: f64::INFINITY, ..Default::default() };
+    let mut s = Steps { min_hip: f64::INFINITY, ..Default::default() };
     d.run(duration, None, |d, rec| {
         s.record(&d.robot, rec.t, rec.k);
         d.robot.q()[1] > 0.5
@@ -95,7 +79,7 @@ fn hzd_walks_straight_from_standing_on_soft_ground_at_the_command_with_even_step
     let mut d = driver(&model, r, mpc, cfg);
     let s = walk(&mut d, 15.0);
     let v = s.speed(10.0, 15.0);
-    let [left, right] = s.mean_steps(10.0);
+    let ([left, right], _) = s.watch.step_stats(10.0);
     let cs = d.contact_stats().expect("detector on");
     println!(
         "soft ground: speed {v:.3} m/s over 10-15 s, steps left {left:.3} m right {right:.3} m, lowest hip {:.3} m; \

@@ -86,7 +86,17 @@ pub struct Mpc {
     pub history: Vec<SolveStats>,
     initialized: bool,
     speed_loop: SpeedLoop,
+    /// A stop from walking under way: the speed of the step under way and that step's start.
+    stopping: Option<(f64, f64)>,
 }
+
+/// A walking robot stops by slowing down this much per step (m/s), then stands from at most
+/// [`STOP_STAND_SPEED`]: a stop straight into double support from walking speed fell on most
+/// randomized plants of `amber eval robust`, and so did stepping in place first (0.8 m/s).
+pub const STOP_DECELERATION_PER_STEP: f64 = 0.2;
+
+/// The speed from which a stopping robot stands (m/s; the library's slowest gait).
+pub const STOP_STAND_SPEED: f64 = 0.1;
 
 impl Mpc {
     /// An MPC for `model` with `settings`, a reference and a contact schedule.
@@ -135,6 +145,7 @@ impl Mpc {
             history: Vec::new(),
             initialized: false,
             speed_loop: SpeedLoop::default(),
+            stopping: None,
         })
     }
 
@@ -170,13 +181,40 @@ impl Mpc {
         if (commanded - self.speed_loop.commanded).abs() > 1e-9 || !matches!(mode, Mode::Walk { .. }) {
             self.speed_loop = SpeedLoop { commanded, ..Default::default() };
         }
-        let mode = match mode {
-            Mode::Walk { speed, step_duration } => {
+        self.stopping = None;
+        let mode = match (mode, self.schedule.mode()) {
+            (Mode::Walk { speed, step_duration }, _) => {
                 Mode::Walk { speed: speed + self.speed_loop.correction, step_duration }
             }
-            m => m,
+            (Mode::Stand, Mode::Walk { speed, .. }) if speed.abs() > STOP_STAND_SPEED => {
+                // Slow down step by step first (`update_stop`).
+                self.stopping = Some((speed, self.schedule.phase_at(t).start));
+                return;
+            }
+            (m, _) => m,
         };
         self.apply_mode(mode, t);
+    }
+
+    /// A stop under way: at each new step, the next slower speed, and standing from a slow one.
+    fn update_stop(&mut self, t0: f64) {
+        let Some((speed, start)) = self.stopping else { return };
+        let Mode::Walk { step_duration, .. } = self.schedule.mode() else {
+            self.stopping = None;
+            return;
+        };
+        let phase = self.schedule.phase_at(t0);
+        if (phase.start - start).abs() < 1e-9 {
+            return;
+        }
+        if speed.abs() <= STOP_STAND_SPEED + 1e-9 {
+            self.stopping = None;
+            self.apply_mode(Mode::Stand, t0);
+        } else {
+            let slower = speed.signum() * (speed.abs() - STOP_DECELERATION_PER_STEP).max(STOP_STAND_SPEED);
+            self.stopping = Some((slower, phase.start));
+            self.apply_mode(Mode::Walk { speed: slower, step_duration }, t0);
+        }
     }
 
     /// [`Mpc::set_mode`] with the speed for the reference as given.
@@ -293,7 +331,10 @@ impl Mpc {
         let dt = self.settings.dt;
         self.schedule.extend(t0 + (n as f64 + 2.0) * dt);
         self.schedule.forget_before(t0 - 1.0);
-        self.update_speed_loop(t0, x0);
+        self.update_stop(t0);
+        if self.stopping.is_none() {
+            self.update_speed_loop(t0, x0);
+        }
         self.reference.update(t0, x0, &self.schedule);
         // The time grid: steps of dt, cut at every contact switch so that touchdowns and
         // lift-offs fall exactly on nodes (N stays fixed; the horizon ends up to one dt early).

@@ -20,6 +20,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use clap::{Args, ValueEnum};
+use hw_driver::campaign::watch::TouchdownWatch;
 use hw_driver::driver::{
     Clock, CycleRecord, Driver, DriverConfig, LockStepClock, Planner, RunSummary, SyncPlanner, ThreadedPlanner,
     WallClock,
@@ -336,28 +337,8 @@ struct SimRecord {
     min_z: f64,
     q: [f64; NQ],
     trace: Trace,
-    /// MuJoCo's touchdowns: (time, foot, step length = that foot's x minus the other's).
-    steps: Vec<(f64, usize, f64)>,
-    in_contact: [bool; 2],
-}
-
-impl SimRecord {
-    /// Mean step length per landing foot, and the mean |difference| of consecutive steps (the
-    /// limp), over the touchdowns after `t_from`.
-    fn step_stats(&self, t_from: f64) -> ([f64; 2], f64) {
-        let steps: Vec<_> = self.steps.iter().filter(|s| s.0 >= t_from).collect();
-        let mean = |f: usize| {
-            let v: Vec<f64> = steps.iter().filter(|s| s.1 == f).map(|s| s.2).collect();
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.iter().sum::<f64>() / v.len() as f64
-            }
-        };
-        let diffs: Vec<f64> = steps.windows(2).map(|w| (w[1].2 - w[0].2).abs()).collect();
-        let limp = if diffs.is_empty() { f64::NAN } else { diffs.iter().sum::<f64>() / diffs.len() as f64 };
-        ([mean(0), mean(1)], limp)
-    }
+    /// MuJoCo's touchdowns and step lengths.
+    steps: TouchdownWatch,
 }
 
 type SimTruth = Rc<RefCell<SimRecord>>;
@@ -377,15 +358,7 @@ fn sim_extra<C: Clock, P: Planner>(
         let mut t = truth.borrow_mut();
         t.min_z = t.min_z.min(q[1]);
         t.q = q;
-        let contact = d.robot.foot_in_contact();
-        for f in 0..2 {
-            // A landing while the other foot stands.
-            if contact[f] && !t.in_contact[f] && t.in_contact[1 - f] {
-                let feet = d.robot.foot_positions();
-                t.steps.push((rec.t, f, feet[f][0] - feet[1 - f][0]));
-            }
-        }
-        t.in_contact = contact;
+        t.steps.update(rec.t, &d.robot);
         if rec.k.is_multiple_of(10) {
             t.trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
         }
@@ -429,11 +402,11 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
             _ => f64::NAN,
         };
         let fell = rec.min_z < 0.5;
-        let (step_mean, limp) = rec.step_stats(t_from);
+        let (step_mean, limp) = rec.steps.step_stats(t_from);
         let v = serde_json::json!({
             "step_length_last_5s_m": {"left": step_mean[0], "right": step_mean[1]},
             "step_length_asymmetry_last_5s_m": limp,
-            "touchdowns": rec.steps.iter().map(|(t, f, l)| serde_json::json!({"t_s": t, "foot": f, "step_m": l})).collect::<Vec<_>>(),
+            "touchdowns": rec.steps.steps.iter().map(|s| serde_json::json!({"t_s": s.t, "foot": s.foot, "step_m": s.length})).collect::<Vec<_>>(),
             "duration_s": s.t_end - s.t_start,
             "wall_s": s.wall,
             "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),
@@ -461,7 +434,7 @@ fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
     let t = truth.borrow();
     let (min_z, q) = (t.min_z, t.q);
     let dt = s.t_end - s.t_start;
-    let (steps, limp) = t.step_stats(s.t_end - 5.0);
+    let (steps, limp) = t.steps.step_stats(s.t_end - 5.0);
     format!(
         "MuJoCo truth at the end of the run: x {:.3} m (mean speed {:.3} m/s), hip z {:.3} m (lowest {:.3} m{}), pitch {:+.3} rad\n\
          steps over the last 5 s: left {:.3} m, right {:.3} m, mean |difference of consecutive steps| {:.3} m",
@@ -491,8 +464,7 @@ fn drive_sim<C: Clock, P: Planner>(
     if let Some(h) = log.clone() {
         d = d.with_log(h);
     }
-    let truth: SimTruth =
-        Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, in_contact: [true; 2], ..Default::default() }));
+    let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
     let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
     sim_outputs(a, model, &truth, &s, pushes);
     let text = format!("{contact}\n{}", sim_truth(&truth, &s));

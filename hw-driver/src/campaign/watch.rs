@@ -52,6 +52,16 @@ impl TouchdownWatch {
         self.contact = now;
         new
     }
+
+    /// Over the touchdowns at or after `t`: the mean step length per landing foot (NaN where
+    /// there is none) and the mean |difference of consecutive step lengths| (a limp; NaN with
+    /// fewer than two steps).
+    pub fn step_stats(&self, t: f64) -> ([f64; 2], f64) {
+        let steps: Vec<&Touchdown> = self.steps.iter().filter(|s| s.t >= t).collect();
+        let mean = |v: Vec<f64>| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
+        let per_foot = core::array::from_fn(|f| mean(steps.iter().filter(|s| s.foot == f).map(|s| s.length).collect()));
+        (per_foot, mean(steps.windows(2).map(|w| (w[1].length - w[0].length).abs()).collect()))
+    }
 }
 
 /// A fall: the hip below `height` or the torso pitched past `tilt`.
