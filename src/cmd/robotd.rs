@@ -65,6 +65,12 @@ pub struct RobotdArgs {
     /// saturated), /contact_forces (MuJoCo's), /events.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Authenticate every datagram (HMAC-SHA-256, protocol version 2) with the key in this
+    /// file (16 to 1024 bytes, mode 600); the driver needs the same file (`amber run
+    /// --robot-key`). Without it the robot obeys only the address of the driver that enabled it,
+    /// but anyone on the network can forge that address.
+    #[arg(long)]
+    pub key: Option<PathBuf>,
 }
 
 /// Hip and knee angles that put the foot at (dx, dz) from the hip, knee bent backward.
@@ -199,7 +205,12 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     if off.iter().any(|v| v.abs() > 2e-3) {
         return Err(format!("the standing pose does not put the feet on the ground at +-{} m: {feet:?}", a.half_step));
     }
+    let auth = match &a.key {
+        Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
+        None => None,
+    };
     let server_cfg = ServerConfig {
+        auth,
         listen: a.listen,
         command_timeout: Duration::from_secs_f64(a.command_timeout_ms * 1e-3),
         inject_tx: inject(a.seed)?,
@@ -224,13 +235,14 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     };
     eprintln!(
         "amber robotd: MuJoCo AMBER-3M on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
-         duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; Ctrl-C to stop",
+         duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; {}; Ctrl-C to stop",
         a.stand_height,
         100.0 * drop_fraction,
         100.0 * a.duplicate,
         100.0 * a.reorder,
         100.0 * a.corrupt,
-        a.command_timeout_ms
+        a.command_timeout_ms,
+        if a.key.is_some() { "datagrams authenticated (HMAC-SHA-256)" } else { "no authentication (--key)" }
     );
     let started = Instant::now();
     let mut last_status = Instant::now();
@@ -274,6 +286,15 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         stats.tx_datagrams,
         stats.comm_timeouts,
         stats.estops
+    );
+    eprintln!(
+        "  pairings {}, datagrams from other addresses while paired {} (last from {}), authentication failures {}, \
+         commands with a stale robot-time stamp {}",
+        stats.pairings,
+        stats.foreign,
+        stats.last_foreign.map(|p| p.to_string()).unwrap_or_else(|| "none".into()),
+        stats.auth_failures,
+        stats.stale_stamps
     );
     eprintln!("  injected robot -> driver {:?}", stats.injected_tx);
     eprintln!("  injected driver -> robot {:?}", stats.injected_rx);

@@ -133,6 +133,10 @@ pub struct RunArgs {
     /// thread 10 below; 0 = normal scheduling.
     #[arg(long, default_value_t = 0)]
     pub rt_priority: i32,
+    /// UDP robot: authenticate every datagram (HMAC-SHA-256) with the key in this file, the
+    /// same file as `amber robotd --key`.
+    #[arg(long)]
+    pub robot_key: Option<PathBuf>,
 }
 
 const HEIGHT: f64 = 0.82;
@@ -548,7 +552,11 @@ pub fn run(a: RunArgs) -> Result<(), String> {
             return Err("--push needs --robot sim".into());
         }
         let addr = addr.parse().map_err(|e| format!("--robot {}: {e}", a.robot))?;
-        let robot = UdpRobot::connect(UdpConfig::new(addr)).map_err(|e| e.to_string())?;
+        let auth = match &a.robot_key {
+            Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
+            None => None,
+        };
+        let robot = UdpRobot::connect(UdpConfig { auth, ..UdpConfig::new(addr) }).map_err(|e| e.to_string())?;
         let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
         priority(a.rt_priority, "control thread");
         let mut d =

@@ -26,8 +26,9 @@ use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+use super::auth::AuthKey;
 use super::proto::{
-    command_flags, decode, fault_code, heartbeat_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet, Payload, Role,
+    command_flags, decode_with, fault_code, heartbeat_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet, Payload, Role,
     StateMsg, MAX_DATAGRAM,
 };
 use super::sys::wait_readable;
@@ -54,6 +55,8 @@ pub struct UdpConfig {
     pub connect_timeout: Duration,
     /// Sequence number of the first datagram sent (tests start near 2^32 to cross the wrap).
     pub first_seq: u32,
+    /// Shared key: authenticate every datagram (protocol version 2); `None` = version 1.
+    pub auth: Option<AuthKey>,
 }
 
 impl UdpConfig {
@@ -68,6 +71,7 @@ impl UdpConfig {
             heartbeat_period: Duration::from_millis(10),
             connect_timeout: Duration::from_secs(1),
             first_seq: 0,
+            auth: None,
         }
     }
 }
@@ -334,7 +338,7 @@ impl UdpRobot {
     fn send(&mut self, payload: Payload) {
         let p = Packet::new(self.tx_seq, self.robot_stamp_ns(), payload);
         self.tx_seq = self.tx_seq.wrapping_add(1);
-        p.encode_into(&mut self.buf);
+        p.encode_into_with(&mut self.buf, self.cfg.auth.as_ref());
         match self.sock.send(&self.buf) {
             Ok(_) => self.stats.tx_datagrams += 1,
             Err(_) => self.stats.tx_errors += 1,
@@ -397,7 +401,7 @@ impl UdpRobot {
 
     fn handle(&mut self, datagram: &[u8]) {
         let now = Instant::now();
-        let p = match decode(datagram) {
+        let p = match decode_with(datagram, self.cfg.auth.as_ref()) {
             Ok(p) => p,
             Err(_) => {
                 self.tracker.record_corrupt();

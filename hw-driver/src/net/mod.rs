@@ -93,6 +93,7 @@
 //! - Driver: a command per cycle, a heartbeat every 10 ms; comm loss = no state for 5 ms
 //!   ([`crate::RobotError::StaleState`]).
 
+pub mod auth;
 pub mod client;
 pub mod crc;
 pub mod inject;
@@ -105,9 +106,10 @@ use std::fmt;
 use std::net::SocketAddr;
 use std::time::Duration;
 
+pub use auth::AuthKey;
 pub use client::{LatencyStats, LinkStats, UdpConfig, UdpRobot};
 pub use inject::{FaultInjection, FaultInjector};
-pub use proto::{decode, DecodeError, Packet, Payload};
+pub use proto::{decode, decode_with, DecodeError, Packet, Payload};
 pub use server::{CycleInfo, RobotServer, ServerConfig, ServerHandle, ServerStats};
 pub use sys::set_realtime_priority;
 pub use tracker::{LinkCounters, SeqTracker};

@@ -5,13 +5,17 @@
 
 use std::fmt;
 
+use super::auth::{AuthKey, TAG_LEN};
 use super::crc::crc32;
 use crate::robot::{RobotMode, SensorSample, NUM_JOINTS};
 
 /// The four magic bytes at offset 0: ASCII "AMB3".
 pub const MAGIC: [u8; 4] = *b"AMB3";
-/// Protocol version of this implementation.
+/// Protocol version of an unauthenticated datagram.
 pub const VERSION: u8 = 1;
+/// Protocol version of an authenticated datagram: version 1 followed by an HMAC-SHA-256 tag
+/// ([`super::auth`]).
+pub const VERSION_AUTH: u8 = 2;
 /// Header length (bytes before the payload).
 pub const HEADER_LEN: usize = 20;
 /// CRC trailer length.
@@ -20,8 +24,9 @@ pub const CRC_LEN: usize = 4;
 pub const MIN_DATAGRAM: usize = HEADER_LEN + CRC_LEN;
 /// Largest fault text (bytes of UTF-8).
 pub const MAX_FAULT_TEXT: usize = 1024;
-/// Largest datagram this protocol produces (a fault message with the longest text).
-pub const MAX_DATAGRAM: usize = MIN_DATAGRAM + 4 + MAX_FAULT_TEXT;
+/// Largest datagram this protocol produces (an authenticated fault message with the longest
+/// text).
+pub const MAX_DATAGRAM: usize = MIN_DATAGRAM + 4 + MAX_FAULT_TEXT + TAG_LEN;
 
 /// Payload length of a state message.
 pub const STATE_LEN: usize = 128;
@@ -243,6 +248,12 @@ pub enum DecodeError {
         /// Payload bytes present.
         actual: usize,
     },
+    /// An unauthenticated (version 1) datagram at a receiver that has a key.
+    Unauthenticated,
+    /// An authenticated (version 2) datagram at a receiver that has no key.
+    NoKey,
+    /// The HMAC-SHA-256 tag does not match: forged, or sent with another key.
+    BadTag,
     /// CRC mismatch (corrupted in transit).
     BadCrc {
         /// The CRC in the datagram.
@@ -261,6 +272,13 @@ pub enum DecodeError {
     },
 }
 
+impl DecodeError {
+    /// True for a failure of authentication (as opposed to damage in transit).
+    pub fn is_auth(&self) -> bool {
+        matches!(self, DecodeError::Unauthenticated | DecodeError::NoKey | DecodeError::BadTag)
+    }
+}
+
 impl fmt::Display for DecodeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -273,6 +291,9 @@ impl fmt::Display for DecodeError {
             DecodeError::BadCrc { received, computed } => {
                 write!(f, "CRC mismatch: datagram says {received:#010x}, bytes give {computed:#010x}")
             }
+            DecodeError::Unauthenticated => write!(f, "unauthenticated datagram (version 1) but a key is set"),
+            DecodeError::NoKey => write!(f, "authenticated datagram (version 2) but no key is set"),
+            DecodeError::BadTag => write!(f, "HMAC-SHA-256 tag mismatch (forged, or another key)"),
             DecodeError::UnknownType(t) => write!(f, "unknown message type {t}"),
             DecodeError::BadPayload { msg_type, reason } => write!(f, "bad {msg_type:?} payload: {reason}"),
         }
@@ -356,11 +377,17 @@ impl Packet {
         Packet { header: Header { seq, stamp_ns }, payload }
     }
 
-    /// Append the datagram to `buf` (cleared first).
+    /// Append the (unauthenticated, version 1) datagram to `buf` (cleared first).
     pub fn encode_into(&self, buf: &mut Vec<u8>) {
+        self.encode_into_with(buf, None)
+    }
+
+    /// Append the datagram to `buf` (cleared first): version 1 without a key, version 2 (the
+    /// HMAC-SHA-256 tag of everything before it appended after the CRC) with one.
+    pub fn encode_into_with(&self, buf: &mut Vec<u8>, key: Option<&AuthKey>) {
         buf.clear();
         buf.extend_from_slice(&MAGIC);
-        buf.push(VERSION);
+        buf.push(if key.is_some() { VERSION_AUTH } else { VERSION });
         buf.push(self.payload.msg_type() as u8);
         buf.extend_from_slice(&[0, 0]); // payload length, patched below
         buf.extend_from_slice(&self.header.seq.to_le_bytes());
@@ -405,6 +432,10 @@ impl Packet {
         buf[6..8].copy_from_slice(&n.to_le_bytes());
         let crc = crc32(buf);
         buf.extend_from_slice(&crc.to_le_bytes());
+        if let Some(k) = key {
+            let tag = k.tag(buf);
+            buf.extend_from_slice(&tag);
+        }
     }
 
     /// The datagram.
@@ -415,9 +446,16 @@ impl Packet {
     }
 }
 
-/// Decode one datagram. Checks, in this order: length >= 24, magic, version, payload length
-/// against the datagram length, CRC, message type, payload layout.
+/// Decode one unauthenticated (version 1) datagram; see [`decode_with`].
 pub fn decode(bytes: &[u8]) -> Result<Packet, DecodeError> {
+    decode_with(bytes, None)
+}
+
+/// Decode one datagram. Checks, in this order: length >= 24, magic, version (1 without a key,
+/// 2 with one: a receiver that has a key accepts nothing unauthenticated, and one that has none
+/// cannot check a tag), payload length against the datagram length, CRC, tag, message type,
+/// payload layout.
+pub fn decode_with(bytes: &[u8], key: Option<&AuthKey>) -> Result<Packet, DecodeError> {
     if bytes.len() < MIN_DATAGRAM {
         return Err(DecodeError::TooShort { len: bytes.len() });
     }
@@ -427,12 +465,19 @@ pub fn decode(bytes: &[u8]) -> Result<Packet, DecodeError> {
         return Err(DecodeError::BadMagic(magic));
     }
     let version = h.u8();
-    if version != VERSION {
-        return Err(DecodeError::BadVersion(version));
-    }
+    let tag_len = match (version, key) {
+        (VERSION, None) => 0,
+        (VERSION_AUTH, Some(_)) => TAG_LEN,
+        (VERSION, Some(_)) => return Err(DecodeError::Unauthenticated),
+        (VERSION_AUTH, None) => return Err(DecodeError::NoKey),
+        _ => return Err(DecodeError::BadVersion(version)),
+    };
     let type_byte = h.u8();
     let declared = h.u16() as usize;
-    let actual = bytes.len() - MIN_DATAGRAM;
+    if bytes.len() < MIN_DATAGRAM + tag_len {
+        return Err(DecodeError::TooShort { len: bytes.len() });
+    }
+    let actual = bytes.len() - MIN_DATAGRAM - tag_len;
     if declared != actual {
         return Err(DecodeError::BadLength { declared, actual });
     }
@@ -443,6 +488,12 @@ pub fn decode(bytes: &[u8]) -> Result<Packet, DecodeError> {
     let computed = crc32(&bytes[..body_end]);
     if received != computed {
         return Err(DecodeError::BadCrc { received, computed });
+    }
+    if let Some(k) = key {
+        let signed = body_end + CRC_LEN;
+        if !k.verify(&bytes[..signed], &bytes[signed..]) {
+            return Err(DecodeError::BadTag);
+        }
     }
     let msg_type = MsgType::from_u8(type_byte).ok_or(DecodeError::UnknownType(type_byte))?;
     let body = &bytes[HEADER_LEN..body_end];
@@ -633,6 +684,37 @@ mod tests {
         let crc = crc32(&b);
         b.extend_from_slice(&crc.to_le_bytes());
         assert!(matches!(decode(&b), Err(DecodeError::BadPayload { msg_type: MsgType::State, .. })));
+    }
+
+    #[test]
+    fn authenticated_datagrams_round_trip_and_every_bit_flip_or_wrong_key_is_refused() {
+        let key = AuthKey::new(b"0123456789abcdef0123456789abcdef").unwrap();
+        let other = AuthKey::new(b"0123456789abcdef0123456789abcdeF").unwrap();
+        for p in all() {
+            let mut b = Vec::new();
+            p.encode_into_with(&mut b, Some(&key));
+            assert_eq!(b[4], VERSION_AUTH);
+            assert_eq!(b.len(), p.encode().len() + TAG_LEN);
+            assert_eq!(decode_with(&b, Some(&key)).unwrap(), p);
+            assert_eq!(decode_with(&b, Some(&other)), Err(DecodeError::BadTag));
+            assert_eq!(decode_with(&b, None), Err(DecodeError::NoKey));
+            assert_eq!(decode_with(&p.encode(), Some(&key)), Err(DecodeError::Unauthenticated));
+            // A forger who fixes the CRC after changing the payload still lacks the tag.
+            let mut forged = b.clone();
+            let end = forged.len() - TAG_LEN - CRC_LEN;
+            forged[end - 1] ^= 1;
+            let crc = crc32(&forged[..end]);
+            forged[end..end + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
+            assert_eq!(decode_with(&forged, Some(&key)), Err(DecodeError::BadTag));
+            for bit in 0..b.len() * 8 {
+                let mut f = b.clone();
+                f[bit / 8] ^= 1 << (bit % 8);
+                assert!(decode_with(&f, Some(&key)).is_err(), "flip of bit {bit} accepted");
+            }
+            for cut in 0..b.len() {
+                assert!(decode_with(&b[..cut], Some(&key)).is_err(), "truncation to {cut} accepted");
+            }
+        }
     }
 
     #[test]

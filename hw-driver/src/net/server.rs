@@ -14,7 +14,20 @@
 //!
 //! Commands are applied newest-first: one whose command sequence is not newer than the newest
 //! accepted is ignored (counted stale). The e-stop latches until clear-fault, and so does a
-//! fault message from the driver. Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`)
+//! fault message from the driver.
+//!
+//! Security (the model is in the README and the table in [`crate::net`]):
+//! - pairing: the driver whose command enabled the robot is the only one obeyed until the robot
+//!   is disabled or its command timeout fires; datagrams from any other address are counted
+//!   ([`ServerStats::foreign`], [`ServerStats::last_foreign`]) and dropped;
+//! - sequences: without a key, each source address has its own sequences (a datagram from a new
+//!   address while unpaired starts them afresh), so one forged datagram from elsewhere cannot
+//!   make the driver's look stale; a command or fault whose header stamp (the newest robot
+//!   time the driver has seen) is ahead of the robot's clock or older than
+//!   [`ServerConfig::freshness`] is refused (counted in [`ServerStats::stale_stamps`]);
+//! - authentication ([`ServerConfig::auth`]): with a key, only datagrams with a valid
+//!   HMAC-SHA-256 tag are looked at ([`ServerStats::auth_failures`] counts the others) and a
+//!   replay is a duplicate of the key holder's one sequence. Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`)
 //! acts on both directions at this end of the link.
 
 use std::net::{SocketAddr, UdpSocket};
@@ -23,9 +36,10 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use super::auth::AuthKey;
 use super::inject::{FaultInjection, FaultInjector, InjectionCounts};
 use super::proto::{
-    command_flags, decode, fault_code, heartbeat_flags, status_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet,
+    command_flags, decode_with, fault_code, heartbeat_flags, status_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet,
     Payload, Role, StateMsg, MAX_DATAGRAM,
 };
 use super::sys::wait_readable;
@@ -56,6 +70,11 @@ pub struct ServerConfig {
     /// Real-time priority (`SCHED_FIFO`) of the thread that runs the server; `None` = leave
     /// it. Failure to get it is reported in [`ServerStats::realtime`], not an error.
     pub realtime_priority: Option<i32>,
+    /// Shared key: authenticate every datagram (protocol version 2); `None` = version 1.
+    pub auth: Option<AuthKey>,
+    /// Oldest robot time a driver's command or fault may carry in its header stamp, behind the
+    /// robot's clock (older ones are replays or useless: the command timeout is shorter).
+    pub freshness: Duration,
 }
 
 impl Default for ServerConfig {
@@ -69,6 +88,8 @@ impl Default for ServerConfig {
             freeze_until_enabled: false,
             first_seq: 0,
             realtime_priority: None,
+            auth: None,
+            freshness: Duration::from_millis(100),
         }
     }
 }
@@ -109,6 +130,17 @@ pub struct ServerStats {
     /// Whether the serving thread got its real-time priority (`None`: none was asked for), and
     /// why not.
     pub realtime: Option<Result<(), String>>,
+    /// Pairings made (a driver's command enabled the robot).
+    pub pairings: u64,
+    /// Valid datagrams from an address other than the paired driver's (dropped).
+    pub foreign: u64,
+    /// The last address such a datagram came from.
+    pub last_foreign: Option<SocketAddr>,
+    /// Datagrams that failed authentication (no tag, wrong tag, or a tag when no key is set).
+    pub auth_failures: u64,
+    /// Commands and faults refused for a header stamp ahead of the robot's clock or older than
+    /// [`ServerConfig::freshness`].
+    pub stale_stamps: u64,
 }
 
 /// What the per-cycle hook of [`RobotServer::run_with`] sees.
@@ -143,6 +175,12 @@ pub struct RobotServer<R: Robot> {
     cfg: ServerConfig,
     period: Duration,
     peer: Option<SocketAddr>,
+    /// The driver that enabled the robot: the only address obeyed while set.
+    paired: Option<SocketAddr>,
+    /// The address the sequence state (`tracker`, `last_cmd_seq`) belongs to.
+    seq_source: Option<SocketAddr>,
+    /// Header stamp of the newest command accepted.
+    last_cmd_stamp: u64,
     tracker: SeqTracker,
     inject_tx: FaultInjector,
     inject_rx: FaultInjector,
@@ -170,6 +208,9 @@ impl<R: Robot> RobotServer<R> {
         if cfg.command_timeout.is_zero() {
             return Err(NetError::InvalidConfig("command_timeout must be > 0".into()));
         }
+        if cfg.freshness < cfg.command_timeout {
+            return Err(NetError::InvalidConfig("freshness must be at least the command timeout".into()));
+        }
         let p = robot.cycle_period();
         if !(p.is_finite() && p > 0.0 && p < 1.0) {
             return Err(NetError::InvalidConfig(format!("robot cycle period {p} s")));
@@ -184,6 +225,9 @@ impl<R: Robot> RobotServer<R> {
             period: Duration::from_secs_f64(p),
             cfg,
             peer: None,
+            paired: None,
+            seq_source: None,
+            last_cmd_stamp: 0,
             tracker: SeqTracker::new(),
             inject_tx,
             inject_rx,
@@ -283,7 +327,7 @@ impl<R: Robot> RobotServer<R> {
             if late > 0.5 * self.period.as_secs_f64() {
                 self.stats.late_cycles += 1;
             }
-            self.tick(now)?;
+            self.cycle_at(now)?;
             let info = CycleInfo {
                 cycle: self.cycle,
                 robot_time: self.cycle as f64 * self.period.as_secs_f64(),
@@ -304,7 +348,7 @@ impl<R: Robot> RobotServer<R> {
             self.send_raw(&h);
         }
         if let (Some(h), Some(peer)) = (self.inject_rx.flush(), self.peer) {
-            self.handle(&h, peer);
+            self.receive_at(&h, peer, Instant::now());
         }
         Ok(self.stats())
     }
@@ -321,8 +365,9 @@ impl<R: Robot> RobotServer<R> {
                     Ok((n, from)) => {
                         let mut out = std::mem::take(&mut self.out);
                         self.inject_rx.apply(&rx[..n], &mut out);
+                        let now = Instant::now();
                         for d in &out {
-                            self.handle(d, from);
+                            self.receive_at(d, from, now);
                         }
                         self.out = out;
                     }
@@ -346,20 +391,69 @@ impl<R: Robot> RobotServer<R> {
         }
     }
 
-    fn handle(&mut self, datagram: &[u8], from: SocketAddr) {
-        let packet = match decode(datagram) {
+    /// The torque command in force (N m; zero when the motors are off), as the state reports.
+    pub fn torques_in_force(&self) -> [f64; NUM_JOINTS] {
+        self.torques
+    }
+
+    /// The driver paired with the robot (the one whose command enabled it), if any.
+    pub fn paired(&self) -> Option<SocketAddr> {
+        self.paired
+    }
+
+    fn unpair(&mut self) {
+        self.paired = None;
+    }
+
+    /// Handle one datagram that arrived from `from` at `now` (the serving loop calls it for
+    /// everything it receives; tests call it on a lock-step clock together with
+    /// [`RobotServer::cycle_at`]).
+    pub fn receive_at(&mut self, datagram: &[u8], from: SocketAddr, now: Instant) {
+        let packet = match decode_with(datagram, self.cfg.auth.as_ref()) {
             Ok(p) => p,
+            Err(e) if e.is_auth() => {
+                self.stats.auth_failures += 1;
+                return;
+            }
             Err(_) => {
                 self.tracker.record_corrupt();
                 return;
             }
         };
+        match self.paired {
+            Some(p) if p != from => {
+                self.stats.foreign += 1;
+                self.stats.last_foreign = Some(from);
+                return;
+            }
+            Some(_) => {}
+            // Without a key anyone can forge anything: keep each sender's sequences apart so
+            // that one forged datagram cannot make the driver's look stale. With a key every
+            // valid datagram is the key holder's: one sequence, and a replay from elsewhere is a
+            // duplicate of it.
+            None if self.cfg.auth.is_none() && self.seq_source != Some(from) => {
+                self.tracker.restart();
+                self.last_cmd_seq = None;
+                self.last_cmd_stamp = 0;
+            }
+            None => {}
+        }
+        self.seq_source = Some(from);
+        if matches!(packet.payload, Payload::Command(_) | Payload::Fault(_)) {
+            let robot_now = self.robot_time_ns();
+            let oldest = robot_now.saturating_sub(self.cfg.freshness.as_nanos() as u64);
+            if packet.header.stamp_ns > robot_now || packet.header.stamp_ns < oldest {
+                self.stats.stale_stamps += 1;
+                return;
+            }
+        }
+        self.tracker.set_pinned(self.paired.is_some());
         if !self.tracker.record(packet.header.seq).accepted() {
             return;
         }
         self.peer = Some(from);
         match packet.payload {
-            Payload::Command(c) => self.handle_command(&c),
+            Payload::Command(c) => self.handle_command(&c, packet.header.stamp_ns, from, now),
             Payload::Heartbeat(h) => {
                 if h.flags & heartbeat_flags::REPLY == 0 {
                     let reply = HeartbeatMsg {
@@ -391,19 +485,24 @@ impl<R: Robot> RobotServer<R> {
         }
     }
 
-    fn handle_command(&mut self, c: &CommandMsg) {
+    fn handle_command(&mut self, c: &CommandMsg, stamp_ns: u64, from: SocketAddr, now: Instant) {
         if let Some(last) = self.last_cmd_seq {
-            if (c.cmd_seq.wrapping_sub(last) as i32) <= 0 {
+            let d = c.cmd_seq.wrapping_sub(last) as i32 as i64;
+            // Not newer, or a jump no driver makes. Unpaired, a command stamped with a robot
+            // time newer than the last accepted one's is a restarted driver (a replay carries
+            // an older stamp, the one it was sent with).
+            let restarted = self.paired.is_none() && stamp_ns > self.last_cmd_stamp;
+            if (d <= 0 || d > super::tracker::MAX_JUMP) && !restarted {
                 self.stats.commands_stale += 1;
                 return;
             }
         }
-        let now = Instant::now();
         if self.robot.mode() == RobotMode::Enabled && self.latched.is_none() {
-            let gap = (now - self.last_cmd_at).as_secs_f64();
+            let gap = now.saturating_duration_since(self.last_cmd_at).as_secs_f64();
             self.stats.max_command_gap = self.stats.max_command_gap.max(gap);
         }
         self.last_cmd_seq = Some(c.cmd_seq);
+        self.last_cmd_stamp = stamp_ns;
         self.last_cmd_at = now;
         self.stats.commands_accepted += 1;
         let f = c.flags;
@@ -418,6 +517,7 @@ impl<R: Robot> RobotServer<R> {
         if f & command_flags::DISABLE != 0 {
             let _ = self.robot.disable();
             self.torques = [0.0; NUM_JOINTS];
+            self.unpair();
         }
         if f & command_flags::CLEAR_FAULT != 0 {
             self.estop = false;
@@ -434,9 +534,15 @@ impl<R: Robot> RobotServer<R> {
             && self.latched.is_none()
             && self.robot.mode() == RobotMode::Disabled
         {
-            if let Err(e) = self.robot.enable() {
-                let code = self.reported_fault_code();
-                self.send(Payload::Fault(FaultMsg { code, text: format!("enable refused: {e}") }));
+            match self.robot.enable() {
+                Ok(()) => {
+                    self.paired = Some(from);
+                    self.stats.pairings += 1;
+                }
+                Err(e) => {
+                    let code = self.reported_fault_code();
+                    self.send(Payload::Fault(FaultMsg { code, text: format!("enable refused: {e}") }));
+                }
             }
             self.torques = [0.0; NUM_JOINTS];
         }
@@ -451,7 +557,10 @@ impl<R: Robot> RobotServer<R> {
         }
     }
 
-    fn tick(&mut self, now: Instant) -> Result<(), NetError> {
+    /// One control cycle at `now`: the command timeout, one step of the robot, the state (and
+    /// a heartbeat when due) to the driver. The serving loop calls it once per period; tests on
+    /// a lock-step clock call it directly.
+    pub fn cycle_at(&mut self, now: Instant) -> Result<(), NetError> {
         if self.robot.mode() == RobotMode::Enabled
             && self.latched.is_none()
             && now.saturating_duration_since(self.last_cmd_at) > self.cfg.command_timeout
@@ -462,6 +571,8 @@ impl<R: Robot> RobotServer<R> {
         }
         if self.robot.mode() != RobotMode::Enabled {
             self.torques = [0.0; NUM_JOINTS];
+            // Disabled, timed out, e-stopped or faulted: the pairing ends.
+            self.unpair();
         }
         self.ever_enabled |= self.robot.mode() == RobotMode::Enabled;
         let step = self.ever_enabled || !self.cfg.freeze_until_enabled;
@@ -527,7 +638,7 @@ impl<R: Robot> RobotServer<R> {
         let p = Packet::new(self.tx_seq, self.robot_time_ns(), payload);
         self.tx_seq = self.tx_seq.wrapping_add(1);
         let mut buf = std::mem::take(&mut self.buf);
-        p.encode_into(&mut buf);
+        p.encode_into_with(&mut buf, self.cfg.auth.as_ref());
         let mut out = std::mem::take(&mut self.out);
         self.inject_tx.apply(&buf, &mut out);
         for d in &out {

@@ -99,6 +99,8 @@ pub struct SeqTracker {
     /// Bit k set: `newest - k` arrived (bit 0 = newest).
     seen: u64,
     stale_run: u32,
+    /// Never resynchronize (the peer cannot have restarted: a robot paired with its driver).
+    pinned: bool,
     counters: LinkCounters,
 }
 
@@ -116,6 +118,19 @@ impl SeqTracker {
     /// The newest sequence seen.
     pub fn newest(&self) -> Option<u32> {
         self.newest
+    }
+
+    /// Forget the sequence (a new sender), keeping the counters.
+    pub fn restart(&mut self) {
+        self.newest = None;
+        self.seen = 0;
+        self.stale_run = 0;
+    }
+
+    /// While pinned, stale datagrams never resynchronize the tracker: a run of forged or
+    /// replayed ones cannot move it off the real sender's sequence.
+    pub fn set_pinned(&mut self, pinned: bool) {
+        self.pinned = pinned;
     }
 
     /// A datagram that failed to decode.
@@ -155,7 +170,7 @@ impl SeqTracker {
             return Arrival::Reordered;
         }
         self.stale_run += 1;
-        if self.stale_run < RESYNC_AFTER {
+        if self.stale_run < RESYNC_AFTER || self.pinned {
             c.stale += 1;
             return Arrival::Stale;
         }
