@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 
 /// AMBER-3M bipedal locomotion: robot model, HZD gait synthesis, whole-body NMPC, robot driver.
 #[derive(Parser)]
-#[command(name = "amber", version, about, long_about = None)]
+#[command(name = "amber", version, about, long_about = None, after_help = cmd::outcome::EXIT_STATUS_HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -27,6 +27,7 @@ enum Command {
     /// Serve the simulated robot (MuJoCo) over the UDP robot protocol.
     Robotd(cmd::robotd::RobotdArgs),
     /// Run the whole-body MPC on a robot (MuJoCo, or UDP) through the driver.
+    #[command(after_help = cmd::outcome::EXIT_STATUS_HELP)]
     Run(Box<cmd::run::RunArgs>),
     /// Inspect MCAP logs.
     #[command(subcommand)]
@@ -48,20 +49,24 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    let done = |r: Result<(), String>| r.map(|()| 0);
     let result = match cli.command {
-        Command::Model(c) => cmd::model::run(c),
-        Command::Bench(c) => cmd::bench::run(c),
-        Command::Robotd(a) => cmd::robotd::run(a),
         Command::Run(a) => cmd::run::run(*a),
-        Command::Log(c) => cmd::log::run(c),
-        Command::Synth(a) => cmd::synth::run(a),
-        Command::Stability(a) => cmd::stability::run(a),
-        Command::Gait(c) => cmd::gait::run(c),
-        Command::Demo(a) => cmd::demo::run(a),
-        Command::Eval(c) => cmd::eval::run(c),
+        Command::Model(c) => done(cmd::model::run(c)),
+        Command::Bench(c) => done(cmd::bench::run(c)),
+        Command::Robotd(a) => done(cmd::robotd::run(a)),
+        Command::Log(c) => done(cmd::log::run(c)),
+        Command::Synth(a) => done(cmd::synth::run(a)),
+        Command::Stability(a) => done(cmd::stability::run(a)),
+        Command::Gait(c) => done(cmd::gait::run(c)),
+        Command::Demo(a) => done(cmd::demo::run(a)),
+        Command::Eval(c) => done(cmd::eval::run(c)),
     };
-    if let Err(e) = result {
-        eprintln!("error: {e}");
-        std::process::exit(1);
+    match result {
+        Ok(status) => std::process::exit(status),
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
     }
 }

@@ -80,6 +80,10 @@ pub struct GaitOptions {
 /// Largest Bezier degree the NLP supports (the local AD blocks are sized for it).
 pub const MAX_NLP_DEGREE: usize = 9;
 
+/// Most collocation intervals of one gait NLP (its size, and memory, grow with them; 20 is the
+/// default and 100 takes minutes).
+pub const MAX_INTERVALS: usize = 200;
+
 impl GaitOptions {
     /// Defaults at speed `speed`.
     pub fn new(speed: f64) -> Self {
@@ -101,7 +105,8 @@ impl GaitOptions {
         }
     }
 
-    /// Check the options: a message naming the first one that cannot work.
+    /// Check the options: a message naming the first one that cannot work (or is beyond its
+    /// limit: at most [`MAX_INTERVALS`] intervals, speeds up to `models::gait::MAX_SPEED`).
     pub fn validate(&self) -> Result<(), String> {
         let finite = |name: &str, v: f64, ok: bool, want: &str| {
             if v.is_finite() && ok {
@@ -110,7 +115,11 @@ impl GaitOptions {
                 Err(format!("{name} = {v}: must be {want}"))
             }
         };
-        finite("speed", self.speed, self.speed > 0.0, "> 0 m/s")?;
+        let max_speed = models::gait::MAX_SPEED;
+        finite("speed", self.speed, self.speed > 0.0 && self.speed <= max_speed, &format!("in (0, {max_speed}] m/s"))?;
+        if self.intervals > MAX_INTERVALS {
+            return Err(format!("{} collocation intervals: the limit is {MAX_INTERVALS}", self.intervals));
+        }
         if !(2..=MAX_NLP_DEGREE).contains(&self.degree) {
             return Err(format!("Bezier degree {}: must be 2..={MAX_NLP_DEGREE}", self.degree));
         }
@@ -124,7 +133,7 @@ impl GaitOptions {
                 self.scheme.name()
             ));
         }
-        finite("clearance", self.clearance, self.clearance >= 0.0, ">= 0 m")?;
+        finite("clearance", self.clearance, (0.0..=0.5).contains(&self.clearance), "in [0, 0.5] m")?;
         finite("mu", self.mu, self.mu > 0.0, "> 0")?;
         finite("normal force margin", self.normal_force_margin, self.normal_force_margin >= 0.0, ">= 0 N")?;
         let (lo, hi) = self.pitch_bounds;
@@ -132,10 +141,11 @@ impl GaitOptions {
             return Err(format!("pitch bounds ({lo}, {hi}): need finite lo < hi"));
         }
         if let Some(t) = self.torque_limit {
-            finite("torque limit", t, t > 0.0, "> 0 N m")?;
+            finite("torque limit", t, t > 0.0 && t <= 1e4, "in (0, 10^4] N m")?;
         }
         if let Some(t) = self.max_step_duration {
-            finite("max step duration", t, t > 0.0, "> 0 s")?;
+            let most = models::gait::MAX_STEP_DURATION;
+            finite("max step duration", t, t > 0.0 && t <= most, &format!("in (0, {most}] s"))?;
         }
         Ok(())
     }

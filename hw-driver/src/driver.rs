@@ -515,6 +515,12 @@ pub struct CycleRecord {
     pub safety: SafetyState,
 }
 
+/// How [`RunSummary::stopped`] begins when [`Driver::run`] ended because the robot was lost.
+pub const COMM_LOST_STOP: &str = "communication with the robot lost";
+/// [`Driver::run`] ends the run when no fresh state arrived for this long (s; at least the
+/// safety layer's torque-off time).
+pub const COMM_LOST_RUN_END: f64 = 0.1;
+
 /// Summary of a run.
 #[derive(Clone, Debug, Default)]
 pub struct RunSummary {
@@ -1012,6 +1018,9 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let t_begin = self.last_t;
         let clock_end = self.clock.now() + duration;
         let mut stopped = None;
+        // Robot time since which no fresh state arrived (comm loss), if it is lost.
+        let mut lost_since: Option<f64> = None;
+        let give_up = COMM_LOST_RUN_END.max(self.safety.config().comm_torque_off_after);
         while self.clock.now() < clock_end - 1e-9 {
             if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
                 stopped = Some("stop requested".to_string());
@@ -1021,6 +1030,16 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
                 Ok(rec) => {
                     if !hook(self, &rec) {
                         stopped = Some("ended by the hook".into());
+                        break;
+                    }
+                    // The safety layer has switched the motors off; nothing more will come.
+                    let now = self.clock.now();
+                    lost_since = if self.safety.comm_lost() { lost_since.or(Some(now)) } else { None };
+                    if let Some(t0) = lost_since.filter(|&t0| now - t0 >= give_up) {
+                        stopped = Some(format!(
+                            "{COMM_LOST_STOP} at {t0:.3} s: no fresh state for {:.0} ms more, motors switched off",
+                            (now - t0) * 1e3
+                        ));
                         break;
                     }
                 }
@@ -1033,7 +1052,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         Ok(self.summary(t_begin, wall0, stopped))
     }
 
-    /// Summary of the run so far.
+    /// Summary of the run so far. The run ended for comm loss when `stopped` starts with
+    /// [`COMM_LOST_STOP`].
     pub fn summary(&self, t_start: f64, wall0: Instant, stopped: Option<String>) -> RunSummary {
         let ss = self.safety.stats();
         let cs = self.controller.stats();

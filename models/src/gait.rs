@@ -56,6 +56,18 @@ pub const FORMAT: &str = "amber-gait-library";
 pub const VERSION: u32 = 1;
 /// The phase-variable definition used by this version.
 pub const PHASE_DEFINITION: &str = "hip_x_minus_stance_foot_x";
+/// Fastest gait speed a library may hold (m/s; AMBER-3M walks below 1.5 m/s).
+pub const MAX_SPEED: f64 = 5.0;
+/// Longest step (m, either direction; the legs are 0.8 m long).
+pub const MAX_STEP_LENGTH: f64 = 2.0;
+/// Longest step duration (s).
+pub const MAX_STEP_DURATION: f64 = 5.0;
+/// Largest magnitude of any trajectory sample (state, acceleration, torque, force), SI units.
+pub const MAX_SAMPLE: f64 = 1e6;
+/// Most gaits in one library.
+pub const MAX_GAITS: usize = 1000;
+/// Two gaits' speeds must differ by at least this (m/s).
+pub const SPEED_RESOLUTION: f64 = 1e-6;
 
 /// A gait library file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -546,6 +558,19 @@ impl Gait {
         ] {
             finite(format!("{path}.{name}"), v)?;
         }
+        // Physical ranges: a walking speed and step of this robot, angles within a turn.
+        let range = |p: String, v: f64, lo: f64, hi: f64| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(GaitError::Invalid {
+                    message: format!("{path}.{p} = {v} is outside the physical range [{lo}, {hi}]"),
+                })
+            }
+        };
+        range("speed".into(), self.speed, 0.0, MAX_SPEED)?;
+        range("step_length".into(), self.step_length, -MAX_STEP_LENGTH, MAX_STEP_LENGTH)?;
+        range("step_duration".into(), self.step_duration, 0.0, MAX_STEP_DURATION)?;
         if self.phase.definition != PHASE_DEFINITION {
             return Err(GaitError::Invalid {
                 message: format!(
@@ -576,6 +601,9 @@ impl Gait {
             }
             for (i, &v) in a.iter().enumerate() {
                 finite(format!("{path}.alpha[{j}][{i}]"), v)?;
+                // The coefficients are joint angles (eq. 10's Bezier polynomial passes through
+                // its first and last).
+                range(format!("alpha[{j}][{i}]"), v, -std::f64::consts::TAU, std::f64::consts::TAU)?;
             }
         }
         let s = &self.samples;
@@ -595,6 +623,7 @@ impl Gait {
             for (name, row) in rows {
                 for (i, &v) in row.iter().enumerate() {
                     finite(format!("{path}.samples.{name}[{k}][{i}]"), v)?;
+                    range(format!("samples.{name}[{k}][{i}]"), v, -MAX_SAMPLE, MAX_SAMPLE)?;
                 }
             }
         }
@@ -669,6 +698,10 @@ impl GaitLibrary {
 
     /// Parse and validate library text for `model` (see [`GaitLibrary::load`]).
     pub fn from_json_str(text: &str, model: &Model) -> Result<Self, GaitError> {
+        Self::parse(text, model, false)
+    }
+
+    fn parse(text: &str, model: &Model, allow_empty: bool) -> Result<Self, GaitError> {
         let v: serde_json::Value =
             serde_json::from_str(text).map_err(|e| GaitError::Parse { message: e.to_string() })?;
         // Identify the format before anything else, so another file says so.
@@ -691,7 +724,7 @@ impl GaitLibrary {
             // serde's array-length errors name the expected size.
             GaitError::Parse { message: msg }
         })?;
-        lib.validate(model)?;
+        lib.validate_with(model, allow_empty)?;
         Ok(lib)
     }
 
@@ -699,14 +732,25 @@ impl GaitLibrary {
     /// dimensions, non-finite numbers and a model-hash mismatch, with a [`GaitError`] that names
     /// the problem.
     pub fn load(path: impl AsRef<Path>, model: &Model) -> Result<Self, GaitError> {
-        let p = path.as_ref();
-        let text =
-            std::fs::read_to_string(p).map_err(|e| GaitError::Io { path: p.to_path_buf(), message: e.to_string() })?;
-        Self::from_json_str(&text, model)
+        Self::load_with(path, model, false)
     }
 
-    /// Validate against `model`.
+    /// [`GaitLibrary::load`]; `allow_empty`: accept a library without gaits (the output of a
+    /// synthesis worker whose every speed failed: its failures).
+    pub fn load_with(path: impl AsRef<Path>, model: &Model, allow_empty: bool) -> Result<Self, GaitError> {
+        let p = path.as_ref();
+        let text = crate::files::read_text(p, crate::files::MAX_LIBRARY_BYTES, "gait library")
+            .map_err(|message| GaitError::Io { path: p.to_path_buf(), message })?;
+        Self::parse(&text, model, allow_empty)
+    }
+
+    /// Validate against `model`: format, version, model identity, every gait, at least one
+    /// gait, at most [`MAX_GAITS`], no speed twice.
     pub fn validate(&self, model: &Model) -> Result<(), GaitError> {
+        self.validate_with(model, false)
+    }
+
+    fn validate_with(&self, model: &Model, allow_empty: bool) -> Result<(), GaitError> {
         if self.format != FORMAT {
             return Err(GaitError::Format { found: self.format.clone() });
         }
@@ -717,8 +761,26 @@ impl GaitLibrary {
         if self.model != id {
             return Err(GaitError::ModelMismatch { file: self.model.clone(), model: id });
         }
+        if self.gaits.is_empty() && !allow_empty {
+            return Err(GaitError::Invalid { message: "the library has no gaits (it needs at least one)".into() });
+        }
+        if self.gaits.len() > MAX_GAITS {
+            return Err(GaitError::Invalid {
+                message: format!("the library has {} gaits, more than the limit of {MAX_GAITS}", self.gaits.len()),
+            });
+        }
         for (i, g) in self.gaits.iter().enumerate() {
             g.validate(&format!("gaits[{i}]"))?;
+        }
+        let mut speeds: Vec<(f64, usize)> = self.gaits.iter().enumerate().map(|(i, g)| (g.speed, i)).collect();
+        speeds.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some(w) = speeds.windows(2).find(|w| (w[1].0 - w[0].0).abs() < SPEED_RESOLUTION) {
+            return Err(GaitError::Invalid {
+                message: format!(
+                    "gaits[{}] and gaits[{}] have the same speed {} m/s (speeds must differ by at least {SPEED_RESOLUTION} m/s)",
+                    w[0].1, w[1].1, w[0].0
+                ),
+            });
         }
         Ok(())
     }
@@ -729,29 +791,21 @@ impl GaitLibrary {
         serde_json::to_string_pretty(self).map_err(|e| GaitError::Parse { message: e.to_string() })
     }
 
-    /// Write the library atomically: to a temporary file in the same directory, flushed to disk,
-    /// then renamed over `path`, so an interrupted run never leaves a half-written file.
+    /// Write the library atomically ([`crate::files::write_atomic`]: a temporary file in the
+    /// same directory, flushed, renamed over `path`; only a regular file is ever replaced), so
+    /// an interrupted run never leaves a half-written file.
     pub fn save(&self, path: impl AsRef<Path>, model: &Model) -> Result<(), GaitError> {
-        use std::io::Write;
+        self.save_with(path, model, false)
+    }
+
+    /// [`GaitLibrary::save`]; `allow_empty` as in [`GaitLibrary::load_with`].
+    pub fn save_with(&self, path: impl AsRef<Path>, model: &Model, allow_empty: bool) -> Result<(), GaitError> {
         let p = path.as_ref();
-        let text = self.to_json_string(model)?;
-        let io = |e: std::io::Error| GaitError::Io { path: p.to_path_buf(), message: e.to_string() };
-        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        std::fs::create_dir_all(dir).map_err(io)?;
-        let name =
-            p.file_name().ok_or_else(|| GaitError::Io { path: p.to_path_buf(), message: "not a file name".into() })?;
-        let tmp = dir.join(format!(".{}.tmp.{}", name.to_string_lossy(), std::process::id()));
-        let result = (|| {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(text.as_bytes())?;
-            f.write_all(b"\n")?;
-            f.sync_all()?;
-            std::fs::rename(&tmp, p)
-        })();
-        if result.is_err() {
-            let _ = std::fs::remove_file(&tmp);
-        }
-        result.map_err(io)
+        self.validate_with(model, allow_empty)?;
+        let json = serde_json::to_string_pretty(self).map_err(|e| GaitError::Parse { message: e.to_string() })?;
+        let text = json + "\n";
+        crate::files::write_atomic(p, text.as_bytes())
+            .map_err(|message| GaitError::Io { path: p.to_path_buf(), message })
     }
 
     /// The speeds available, ascending.

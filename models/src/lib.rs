@@ -4,7 +4,8 @@
 //! description files (`amber3m.urdf`, `amber3m.xml`), a validated immutable [`Model`], and the
 //! algorithms on it: forward kinematics and contact Jacobians, the mass matrix by CRBA and the bias
 //! forces by RNEA (eq. 2), the base/joint split of eqs. 12-16 (the MPC dynamics), the impact map of
-//! eqs. 6-8, and their exact derivatives.
+//! eqs. 6-8, and their exact derivatives; and the limits on the files it and the pipeline read
+//! and write ([`files`]: sizes, XML depth, outputs that are regular files).
 //!
 //! What it must not depend on: any solver (Ipopt, the QP), the MPC, the driver or a simulator.
 //! It sits below both the offline half (`gait-synth`) and the online half (`mpc-runtime`).
@@ -18,6 +19,7 @@ pub mod contact;
 pub mod derivatives;
 pub mod dual;
 pub mod dynamics;
+pub mod files;
 pub mod impact;
 pub mod kinematics;
 pub mod linalg;

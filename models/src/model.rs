@@ -6,7 +6,11 @@
 //! world-frame contact force at foot `i`. Legs are numbered 0 and 1 in the order the description
 //! file lists them (for `amber3m.urdf`: 0 = left, 1 = right).
 
+use std::f64::consts::TAU;
+
 use serde::Serialize;
+
+use crate::urdf::ModelError;
 
 /// Number of generalized coordinates d (eq. 1).
 pub const NQ: usize = 7;
@@ -127,6 +131,52 @@ impl Model {
     pub const PARENT: [Option<usize>; NLINKS] = [None, Some(0), Some(1), Some(0), Some(3)];
     /// Links of leg `i`: (thigh, shin).
     pub const LEG_LINKS: [[usize; 2]; NFEET] = [[1, 2], [3, 4]];
+
+    /// Check every parameter against a physical range for a robot of this kind (a leg of
+    /// metres, links of kilograms): masses in (0, 1000] kg, inertias in (0, 100] kg m^2,
+    /// offsets within 10 m, joint ranges within +-2 pi rad, speed limits in (0, 1000] rad/s,
+    /// torque limits in (0, 10^4] N m, gears in (0, 1000], rotor inertias in [0, 1] kg m^2 and
+    /// reflected (gear^2 rotor) in [0, 100] kg m^2, gravity in (0, 100] m/s^2. Outside them
+    /// the dynamics overflow or lose every digit, so such a model is refused, naming the
+    /// parameter and its range.
+    pub fn check_physical(&self) -> Result<(), ModelError> {
+        let within = |parameter: String, v: f64, lo: f64, hi: f64, open_lo: bool| {
+            let ok = v.is_finite() && v <= hi && if open_lo { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                Err(ModelError::OutOfRange { parameter, value: v, lo, hi })
+            }
+        };
+        for l in &self.links {
+            let n = &l.name;
+            within(format!("link '{n}' mass (kg)"), l.mass, 0.0, 1000.0, true)?;
+            within(format!("link '{n}' inertia iyy (kg m^2)"), l.inertia, 0.0, 100.0, true)?;
+            for (what, v) in [("joint origin", l.joint_origin), ("centre of mass", l.com)] {
+                for (axis, x) in ["x", "z"].iter().zip(v) {
+                    within(format!("link '{n}' {what} {axis} (m)"), x, -10.0, 10.0, false)?;
+                }
+            }
+            within(format!("link '{n}' joint pitch (rad)"), l.joint_pitch, -TAU, TAU, false)?;
+        }
+        for f in &self.feet {
+            for (axis, x) in ["x", "z"].iter().zip(f.offset) {
+                within(format!("foot '{}' offset {axis} (m)", f.name), x, -10.0, 10.0, false)?;
+            }
+        }
+        for j in &self.joints {
+            let n = &j.name;
+            within(format!("joint '{n}' lower limit (rad)"), j.lower, -TAU, TAU, false)?;
+            within(format!("joint '{n}' upper limit (rad)"), j.upper, -TAU, TAU, false)?;
+            within(format!("joint '{n}' velocity limit (rad/s)"), j.velocity_limit, 0.0, 1000.0, true)?;
+            within(format!("joint '{n}' torque limit (N m)"), j.torque_limit, 0.0, 1e4, true)?;
+            within(format!("joint '{n}' gear ratio"), j.gear_ratio, 0.0, 1000.0, true)?;
+            within(format!("joint '{n}' rotor inertia (kg m^2)"), j.rotor_inertia, 0.0, 1.0, false)?;
+            let reflected = j.gear_ratio * j.gear_ratio * j.rotor_inertia;
+            within(format!("joint '{n}' reflected rotor inertia (kg m^2)"), reflected, 0.0, 100.0, false)?;
+        }
+        within("gravity (m/s^2)".into(), self.gravity, 0.0, 100.0, true)
+    }
 
     /// Total mass, kg.
     pub fn total_mass(&self) -> f64 {

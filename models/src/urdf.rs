@@ -14,6 +14,7 @@ use std::collections::{HashMap, HashSet};
 use std::fmt;
 use std::path::Path;
 
+use crate::files;
 use crate::model::{Foot, Joint, Link, Model, GRAVITY, NJ};
 
 /// What can go wrong when loading a robot description.
@@ -30,6 +31,17 @@ pub enum ModelError {
     Malformed {
         /// The parser's message.
         message: String,
+    },
+    /// A parameter outside its physical range ([`Model::check_physical`]).
+    OutOfRange {
+        /// Which parameter, with its unit.
+        parameter: String,
+        /// Its value.
+        value: f64,
+        /// The range's lower end.
+        lo: f64,
+        /// The range's upper end.
+        hi: f64,
     },
     /// A revolute joint turns about another axis than the pitch axis (+-y), or has no `<axis>`.
     NotPitchAxis {
@@ -96,6 +108,9 @@ impl fmt::Display for ModelError {
             ModelError::NotPitchAxis { joint, axis: Some(a) } => {
                 write!(f, "joint '{joint}': axis ({} {} {}) is not the pitch axis (0 +-1 0)", a[0], a[1], a[2])
             }
+            ModelError::OutOfRange { parameter, value, lo, hi } => {
+                write!(f, "{parameter} = {value} is outside the physical range [{lo}, {hi}]")
+            }
             ModelError::BadLimit { joint, reason } => write!(f, "joint '{joint}' <limit>: {reason}"),
             ModelError::BadInertial { link, reason } => write!(f, "link '{link}' <inertial>: {reason}"),
             ModelError::MissingFoot { shin } => {
@@ -122,16 +137,19 @@ impl Model {
         Model::from_urdf_str(AMBER3M_URDF).expect("the shipped amber3m.urdf is valid (tested)")
     }
 
-    /// Load and validate a URDF file.
+    /// Load and validate a URDF file (at most [`files::MAX_DESCRIPTION_BYTES`]).
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Model, ModelError> {
         let p = path.as_ref();
-        let text = std::fs::read_to_string(p)
-            .map_err(|e| ModelError::Io { path: p.display().to_string(), message: e.to_string() })?;
+        let text = files::read_text(p, files::MAX_DESCRIPTION_BYTES, "URDF")
+            .map_err(|message| ModelError::Io { path: p.display().to_string(), message })?;
         Model::from_urdf_str(&text)
     }
 
-    /// Load and validate URDF text.
+    /// Load and validate URDF text: nested at most [`files::MAX_XML_DEPTH`] levels (checked on
+    /// the raw text: both parsers recurse per level), every parameter in its physical range
+    /// ([`Model::check_physical`]).
     pub fn from_urdf_str(text: &str) -> Result<Model, ModelError> {
+        files::check_xml_depth(text, "URDF").map_err(|message| ModelError::Malformed { message })?;
         // urdf-rs is not documented to be panic-free on arbitrary input: contain it.
         let parsed = std::panic::catch_unwind(|| urdf_rs::read_from_string(text))
             .map_err(|_| ModelError::Malformed { message: "the URDF parser panicked".into() })?
@@ -235,7 +253,9 @@ fn build(robot: &urdf_rs::Robot, doc: &roxmltree::Document) -> Result<Model, Mod
     let joints: [Joint; NJ] =
         out_joints.try_into().map_err(|_| ModelError::Topology { reason: "joint count".into() })?;
     let feet: [Foot; 2] = feet.try_into().map_err(|_| ModelError::Topology { reason: "foot count".into() })?;
-    Ok(Model { name: robot.name.clone(), links, joints, feet, gravity: GRAVITY, rotor_inertia_enabled: true })
+    let model = Model { name: robot.name.clone(), links, joints, feet, gravity: GRAVITY, rotor_inertia_enabled: true };
+    model.check_physical()?;
+    Ok(model)
 }
 
 /// (x, z, pitch) of a pose that must stay in the sagittal plane.

@@ -6,6 +6,7 @@ pub mod eval;
 pub mod gait;
 pub mod log;
 pub mod model;
+pub mod outcome;
 pub mod push;
 pub mod robotd;
 pub mod run;

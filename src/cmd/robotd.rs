@@ -173,7 +173,7 @@ impl Logging {
 /// Run `amber robotd`.
 pub fn run(a: RobotdArgs) -> Result<(), String> {
     // First, so that a Ctrl-C during the set-up (loading MuJoCo) is seen too.
-    let stop = hw_driver::log::signal::install_sigint_handler();
+    let stop = hw_driver::log::signal::install_stop_handler();
     let drop_fraction = fraction("drop", a.drop)?;
     let inject = |seed: u64| -> Result<FaultInjection, String> {
         Ok(FaultInjection {

@@ -32,6 +32,7 @@ use mpc_runtime::reference::{nominal_stance, split_stance};
 use mpc_runtime::settings::TerminalCost;
 use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
 
+use crate::cmd::outcome::Outcome;
 use crate::runplot::{response_figure, stick_strip, Trace};
 
 /// Which reference the MPC tracks.
@@ -322,13 +323,44 @@ fn log_planned_contacts<R: Robot, C: Clock, P: Planner>(d: &Driver<R, C, P>, rec
     }
 }
 
-/// MuJoCo's ground truth during the run: the lowest hip height, the last `q` and a trace every
+/// What was seen of the robot during the run (MuJoCo's ground truth in simulation, the
+/// estimator's over UDP): the lowest and highest hip height, the last `q` and a trace every
 /// 10 ms.
-#[derive(Default)]
 struct SimRecord {
+    /// "mujoco" or "estimator".
+    source: &'static str,
     min_z: f64,
+    max_z: f64,
     q: [f64; NQ],
     trace: Trace,
+}
+
+impl SimRecord {
+    fn new(source: &'static str) -> SimTruth {
+        Rc::new(RefCell::new(SimRecord {
+            source,
+            min_z: f64::INFINITY,
+            max_z: f64::NEG_INFINITY,
+            q: [0.0; NQ],
+            trace: Trace::default(),
+        }))
+    }
+
+    fn see(&mut self, q: [f64; NQ]) {
+        self.min_z = self.min_z.min(q[1]);
+        // A NaN hip height is a diverged simulation (or estimate), not a missing sample.
+        self.max_z = if q[1].is_finite() { self.max_z.max(q[1]) } else { f64::INFINITY };
+        self.q = q;
+    }
+
+    /// Lowest and highest hip height, (NaN, NaN) before any sample.
+    fn hip_range(&self) -> (f64, f64) {
+        if self.min_z > self.max_z {
+            (f64::NAN, f64::NAN)
+        } else {
+            (self.min_z, self.max_z)
+        }
+    }
 }
 
 type SimTruth = Rc<RefCell<SimRecord>>;
@@ -346,17 +378,44 @@ fn sim_extra<C: Clock, P: Planner>(
         }
         let q = d.robot.q();
         let mut t = truth.borrow_mut();
-        t.min_z = t.min_z.min(q[1]);
-        t.q = q;
+        t.see(q);
         if rec.k.is_multiple_of(10) {
             t.trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
         }
     }
 }
 
-/// The plots (`--plot`) and the JSON summary (`--summary-json`) of a simulated run; failures to
-/// write are reported, not fatal (the run itself is done).
-fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pushes: &[Push]) {
+/// Per-cycle work over UDP: the estimator's view of the robot (it has no ground truth).
+fn udp_extra<C: Clock, P: Planner>(truth: SimTruth) -> impl FnMut(&mut Driver<UdpRobot, C, P>, &CycleRecord) {
+    move |_, rec| {
+        if let Some(e) = rec.estimate {
+            let mut t = truth.borrow_mut();
+            t.see(e.q);
+            if rec.k.is_multiple_of(10) {
+                t.trace.record(rec.t, e.q, e.qdot, rec.output.torque, [[0.0; 2]; 2]);
+            }
+        }
+    }
+}
+
+/// The plots (`--plot`) and the JSON summary (`--summary-json`) of a run, with its outcome;
+/// the first failure to write is the error (every output is tried).
+fn outputs(
+    a: &RunArgs,
+    model: &Model,
+    truth: &SimTruth,
+    s: &RunSummary,
+    pushes: &[Push],
+    outcome: &Outcome,
+) -> Result<(), String> {
+    let mut first_error: Option<String> = None;
+    let mut write = |p: &std::path::Path, bytes: &[u8], what: &str| match models::files::write_atomic(p, bytes) {
+        Ok(()) => eprintln!("{what}: {}", p.display()),
+        Err(e) => {
+            eprintln!("{what}: {e}");
+            first_error.get_or_insert(e);
+        }
+    };
     let rec = truth.borrow();
     let tr = &rec.trace;
     let end = tr.end();
@@ -368,18 +427,11 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
         };
         let what = if pushes.is_empty() { String::new() } else { format!(", push {} N", pushes[0].force[0]) };
         let title = format!("amber run: {:?} reference, horizon {} s{what}", a.reference, a.horizon);
-        let sticks = path.with_file_name(format!(
-            "{}_sticks.svg",
-            path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()
-        ));
         for (p, svg) in [
             (path.clone(), response_figure(&title, tr, window, &windows).to_svg()),
-            (sticks, stick_strip(model, &title, tr, window, 0.2, &windows).to_svg()),
+            (sticks_path(path), stick_strip(model, &title, tr, window, 0.2, &windows).to_svg()),
         ] {
-            match std::fs::write(&p, svg) {
-                Ok(()) => eprintln!("plot: {}", p.display()),
-                Err(e) => eprintln!("plot {}: {e}", p.display()),
-            }
+            write(&p, svg.as_bytes(), "plot");
         }
     }
     if let Some(path) = &a.summary_json {
@@ -390,8 +442,15 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
             (Some(x0), Some(q)) if end > t_from => (q[0] - x0) / (end - t_from),
             _ => f64::NAN,
         };
-        let fell = rec.min_z < 0.5;
+        let fell = matches!(outcome, Outcome::Fell(_));
+        let (lo, hi) = rec.hip_range();
         let v = serde_json::json!({
+            "outcome": outcome.name(),
+            "outcome_detail": outcome.describe(),
+            "exit_status": outcome.exit_status(),
+            "robot": a.robot,
+            "hip_height_source": rec.source,
+            "highest_hip_m": hi,
             "duration_s": s.t_end - s.t_start,
             "wall_s": s.wall,
             "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),
@@ -401,17 +460,22 @@ fn sim_outputs(a: &RunArgs, model: &Model, truth: &SimTruth, s: &RunSummary, pus
             "mpc_rate_hz": s.mpc_rate(),
             "mpc_mean_solve_ms": s.planner.mean_solve_time * 1e3,
             "mpc_failures": s.planner.failures,
-            "lowest_hip_m": rec.min_z,
+            "lowest_hip_m": lo,
+            "stopped": s.stopped,
             "fell": fell,
             "faults": s.faults.iter().map(|(t, f)| format!("{} at {t:.3} s", f.name())).collect::<Vec<_>>(),
             "pushes": pushes.iter().map(|p| serde_json::json!({"force_n": p.force[0], "start_s": p.start, "duration_s": p.duration})).collect::<Vec<_>>(),
             "push_survived": !pushes.is_empty() && !fell && s.faults.is_empty(),
         });
-        let text = serde_json::to_string_pretty(&v).unwrap_or_default();
-        if let Err(e) = std::fs::write(path, text) {
-            eprintln!("summary {}: {e}", path.display());
-        }
+        let text = serde_json::to_string_pretty(&v).unwrap_or_default() + "\n";
+        write(path, text.as_bytes(), "summary");
     }
+    first_error.map_or(Ok(()), Err)
+}
+
+/// The stick-figure strip written beside `--plot FILE.svg`: FILE_sticks.svg.
+fn sticks_path(path: &std::path::Path) -> PathBuf {
+    path.with_file_name(format!("{}_sticks.svg", path.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default()))
 }
 
 /// MuJoCo's ground truth at the end of a simulated run (before the final safe stop).
@@ -432,24 +496,21 @@ fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
     )
 }
 
-/// Drive the simulated robot (either clock): log, record MuJoCo's truth, write the plots and the
-/// JSON summary; returns the run's summary and the contact-and-truth text for it.
+/// Drive the simulated robot (either clock): log, record MuJoCo's truth; returns the run's
+/// summary and the contact-and-truth text for it.
 fn drive_sim<C: Clock, P: Planner>(
     a: &RunArgs,
-    model: &Model,
     mut d: Driver<MujocoRobot, C, P>,
     log: Option<LogHandle>,
     stop: &AtomicBool,
-    pushes: &[Push],
+    truth: &SimTruth,
     contact: String,
 ) -> Result<(RunSummary, Option<String>), String> {
     if let Some(h) = log.clone() {
         d = d.with_log(h);
     }
-    let truth: SimTruth = Rc::new(RefCell::new(SimRecord { min_z: f64::INFINITY, ..Default::default() }));
     let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
-    sim_outputs(a, model, &truth, &s, pushes);
-    let text = format!("{contact}\n{}", sim_truth(&truth, &s));
+    let text = format!("{contact}\n{}", sim_truth(truth, &s));
     Ok((s, Some(text)))
 }
 
@@ -476,17 +537,46 @@ fn drive<R: Robot, C: Clock, P: Planner>(
     Ok((s, d))
 }
 
-/// `amber run`.
 /// Largest commanded speed (m/s, either direction) seen to walk in MuJoCo with the heuristic
 /// reference (2026-12-13: 2.0 m/s commanded walked, 1.6 m/s mean over the run; 3.0 fell).
 const MEASURED_SPEED_LIMIT: f64 = 2.0;
+/// Fastest speed accepted at all (m/s).
+const MAX_SPEED: f64 = 5.0;
+/// Longest run (s).
+const MAX_DURATION: f64 = 86_400.0;
 
-pub fn run(a: RunArgs) -> Result<(), String> {
-    if !(a.duration.is_finite() && a.duration > 0.0) {
-        return Err(format!("--duration {} must be > 0", a.duration));
+/// `value` within [lo, hi] (and finite), or an error naming the option and its range.
+fn in_range(option: &str, value: f64, lo: f64, hi: f64, unit: &str) -> Result<(), String> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(format!("--{option} {value}: must be in [{lo}, {hi}]{unit}"))
     }
-    if !a.speed.is_finite() {
-        return Err(format!("--speed {} must be a finite number of m/s", a.speed));
+}
+
+/// Every option's range (also in `--help`), checked before any work.
+fn check_options(a: &RunArgs) -> Result<(), String> {
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= MAX_DURATION) {
+        return Err(format!("--duration {}: must be in (0, {MAX_DURATION}] s", a.duration));
+    }
+    in_range("speed", a.speed, -MAX_SPEED, MAX_SPEED, " m/s")?;
+    in_range("horizon", a.horizon, 0.05, 5.0, " s")?;
+    in_range("stand-time", a.stand_time, 0.0, MAX_DURATION, " s")?;
+    in_range("step-time", a.step_time, 0.0, MAX_DURATION, " s")?;
+    in_range("step-duration", a.step_duration, 0.1, 2.0, " s")?;
+    in_range("ramp-time", a.ramp_time, 0.0, MAX_DURATION, " s")?;
+    in_range("blend-steps", a.blend_steps, 0.0, 100.0, "")?;
+    in_range("half-split", a.half_split, 0.0, 0.4, " m")?;
+    if let Some(rho) = a.rho {
+        if !(rho.is_finite() && rho > 0.0 && rho <= 1e6) {
+            return Err(format!("--rho {rho}: must be in (0, 1e6]"));
+        }
+    }
+    if !(1..=1_000_000).contains(&a.log_every) {
+        return Err(format!("--log-every {}: must be in [1, 1000000]", a.log_every));
+    }
+    if !(0..=99).contains(&a.rt_priority) {
+        return Err(format!("--rt-priority {}: must be in [0, 99]", a.rt_priority));
     }
     if a.speed.abs() > MEASURED_SPEED_LIMIT {
         eprintln!(
@@ -494,12 +584,26 @@ pub fn run(a: RunArgs) -> Result<(), String> {
             a.speed
         );
     }
-    let stop = hw_driver::log::signal::install_sigint_handler();
+    // Outputs: found unwritable now, not after the run.
+    for p in [&a.log, &a.summary_json].into_iter().flatten() {
+        models::files::check_output(p)?;
+    }
+    if let Some(p) = &a.plot {
+        models::files::check_output(p)?;
+        models::files::check_output(&sticks_path(p))?;
+    }
+    Ok(())
+}
+
+/// `amber run`: the exit status of the run's outcome (see [`crate::cmd::outcome`]).
+pub fn run(a: RunArgs) -> Result<i32, String> {
+    check_options(&a)?;
+    let stop = hw_driver::log::signal::install_stop_handler();
     let model = Model::amber3m();
     let (mpc, gait_step) = build_mpc(&a, &model)?;
     let cfg = DriverConfig {
         mode_changes: mode_changes(&a, gait_step),
-        log_every: a.log_every.max(1),
+        log_every: a.log_every,
         controller: hw_driver::control::ControllerConfig { riccati_feedback: a.riccati, ..Default::default() },
         ..Default::default()
     };
@@ -528,11 +632,14 @@ pub fn run(a: RunArgs) -> Result<(), String> {
         }
     };
     priority(a.rt_priority - 10, "MPC thread");
+    let mut pushes: Vec<Push> = Vec::new();
+    let truth;
     let result = if a.robot == "sim" {
+        truth = SimRecord::new("mujoco");
         let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
-        let pushes: Vec<Push> = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
+        pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
         for p in &pushes {
             robot.schedule_push(*p).map_err(|e| e.to_string())?;
         }
@@ -541,13 +648,14 @@ pub fn run(a: RunArgs) -> Result<(), String> {
             let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
             priority(a.rt_priority, "control thread");
             let d = Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, &model, d, handle.clone(), stop, &pushes, contact)
+            drive_sim(&a, d, handle.clone(), stop, &truth, contact)
         } else {
             let planner = SyncPlanner::new(mpc, 0.01);
             let d = Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, &model, d, handle.clone(), stop, &pushes, contact)
+            drive_sim(&a, d, handle.clone(), stop, &truth, contact)
         }
     } else if let Some(addr) = a.robot.strip_prefix("udp://") {
+        truth = SimRecord::new("estimator");
         if !a.push.is_empty() {
             return Err("--push needs --robot sim".into());
         }
@@ -564,7 +672,7 @@ pub fn run(a: RunArgs) -> Result<(), String> {
         if let Some(h) = handle.clone() {
             d = d.with_log(h);
         }
-        drive(d, a.duration, stop, |_, _| {}).map(|(s, mut d)| {
+        drive(d, a.duration, stop, udp_extra(truth.clone())).map(|(s, mut d)| {
             let _ = d.robot.disable();
             let l = d.robot.link_stats();
             eprintln!(
@@ -579,10 +687,17 @@ pub fn run(a: RunArgs) -> Result<(), String> {
     } else {
         return Err(format!("--robot {}: expected sim or udp://HOST:PORT", a.robot));
     };
-    let outcome = result.map(|(s, contact)| print_summary(&s, contact));
-    if let Some(l) = logger.as_mut() {
-        let s = l.finish().map_err(|e| e.to_string())?;
-        eprintln!("log: {} messages ({} dropped) in {}", s.messages, s.dropped, s.path.display());
+    // Whatever happened, the log is finished (its summary section written).
+    let finished = logger.as_mut().map(|l| l.finish().map_err(|e| format!("log: {e}")));
+    let (s, contact) = result?;
+    print_summary(&s, contact);
+    let outcome = Outcome::of(&s, truth.borrow().hip_range(), hw_driver::log::signal::stop_signal());
+    let written = outputs(&a, &model, &truth, &s, &pushes, &outcome);
+    if let Some(done) = finished {
+        let l = done?;
+        eprintln!("log: {} messages ({} dropped) in {}", l.messages, l.dropped, l.path.display());
     }
-    outcome
+    written?;
+    eprintln!("{}", outcome.describe());
+    Ok(outcome.exit_status())
 }

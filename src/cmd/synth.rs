@@ -99,7 +99,11 @@ pub struct SynthArgs {
     pub worker: Option<PathBuf>,
 }
 
-/// Parse `a:b:c` (inclusive) or a comma-separated list of speeds.
+/// Most speeds one `amber synth` synthesizes.
+pub const MAX_SPEEDS: usize = 100;
+
+/// Parse `a:b:c` (inclusive) or a comma-separated list of speeds (at most [`MAX_SPEEDS`], each
+/// in [0.01, `models::gait::MAX_SPEED`] m/s, no speed twice).
 pub fn parse_speeds(s: &str) -> Result<Vec<f64>, String> {
     let num = |t: &str| t.trim().parse::<f64>().map_err(|_| format!("--speeds: '{}' is not a number", t.trim()));
     let v: Vec<f64> = if s.contains(':') {
@@ -108,16 +112,32 @@ pub fn parse_speeds(s: &str) -> Result<Vec<f64>, String> {
             return Err("--speeds: a range is start:stop:step".into());
         }
         let (a, b, c) = (num(p[0])?, num(p[1])?, num(p[2])?);
-        if !(c > 0.0) || b < a {
-            return Err("--speeds: a range needs step > 0 and stop >= start".into());
+        if !(c > 0.0) || b < a || !(a.is_finite() && b.is_finite()) {
+            return Err("--speeds: a range needs finite start and stop, step > 0 and stop >= start".into());
         }
-        let n = ((b - a) / c + 1e-9).floor() as usize + 1;
+        let n = ((b - a) / c + 1e-9).floor() + 1.0;
+        if !(n <= MAX_SPEEDS as f64) {
+            return Err(format!("--speeds {s}: {n:.0} speeds, more than the limit of {MAX_SPEEDS}"));
+        }
+        let n = n as usize;
         (0..n).map(|i| ((a + i as f64 * c) * 1e9).round() / 1e9).collect()
     } else {
         s.split(',').map(num).collect::<Result<_, _>>()?
     };
     if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x < 0.0) {
         return Err("--speeds: need finite speeds >= 0".into());
+    }
+    if v.len() > MAX_SPEEDS {
+        return Err(format!("--speeds: {} speeds, more than the limit of {MAX_SPEEDS}", v.len()));
+    }
+    let most = models::gait::MAX_SPEED;
+    if let Some(x) = v.iter().find(|x| **x > most) {
+        return Err(format!("--speeds: {x} m/s is beyond the limit of {most} m/s"));
+    }
+    let mut sorted = v.clone();
+    sorted.sort_by(f64::total_cmp);
+    if let Some(w) = sorted.windows(2).find(|w| w[1] - w[0] < models::gait::SPEED_RESOLUTION) {
+        return Err(format!("--speeds: {} m/s is given twice", w[0]));
     }
     if v.iter().any(|x| *x < 0.01) {
         return Err("--speeds: speed 0 (stepping in place) is not possible in this formulation: the phase \
@@ -344,12 +364,16 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         GaitOptions { speed: v, ..args.options() }.validate()?;
     }
     if let Some(out) = &args.worker {
+        hw_driver::log::signal::end_with_parent();
         let (gaits, failures) = run_chain(&model, &args, &speeds, &mut emit);
         let mut lib = GaitLibrary::new(&model, args.generator(&model));
         lib.gaits = gaits;
         lib.failures = failures;
-        return lib.save(out, &model).map_err(|e| e.to_string());
+        // A chain whose every speed failed still reports its failures.
+        return lib.save_with(out, &model, true).map_err(|e| e.to_string());
     }
+    // Before the synthesis: an output that cannot be written is found now, not after it.
+    models::files::check_output(&args.output)?;
     let start = Instant::now();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let jobs = if args.jobs == 0 { cores } else { args.jobs }.min(speeds.len()).max(1);
@@ -433,7 +457,8 @@ fn run_workers(
         if !status.success() {
             return Err(format!("a synthesis worker failed ({status})"));
         }
-        let lib = GaitLibrary::load(&out, model).map_err(|e| format!("worker output {}: {e}", out.display()))?;
+        let lib =
+            GaitLibrary::load_with(&out, model, true).map_err(|e| format!("worker output {}: {e}", out.display()))?;
         let _ = std::fs::remove_file(&out);
         gaits.extend(lib.gaits);
         failures.extend(lib.failures);

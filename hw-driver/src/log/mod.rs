@@ -15,7 +15,7 @@
 //! - Finishing: [`McapLogger::finish`] (or dropping the logger) drains the queue and writes the
 //!   summary section (schemas, channels, statistics, chunk indexes, message indexes; what
 //!   the mcap crate's `Writer::finish` writes) and the footer. For Ctrl-C, install
-//!   [`signal::install_sigint_handler`] and stop the run when its flag is set; the logger is
+//!   [`signal::install_stop_handler`] and stop the run when its flag is set; the logger is
 //!   then finished on the normal path. Chunks are also closed every
 //!   [`LoggerConfig::flush_interval`] (default 1 s), so a process killed outright leaves at most
 //!   that much unreadable at the end (see [`info`] for reading such a file).

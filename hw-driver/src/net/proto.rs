@@ -666,8 +666,8 @@ mod tests {
         b[0] = b'X';
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic(_))));
         let mut b = good.clone();
-        b[4] = 2;
-        assert_eq!(decode(&b), Err(DecodeError::BadVersion(2)));
+        b[4] = 3;
+        assert_eq!(decode(&b), Err(DecodeError::BadVersion(3)));
         assert_eq!(decode(&good[..good.len() - 1]), Err(DecodeError::BadLength { declared: 128, actual: 127 }));
         let mut b = good.clone();
         b[30] ^= 0x10;
