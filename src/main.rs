@@ -48,6 +48,7 @@ enum Command {
 }
 
 fn main() {
+    hw_driver::log::signal::default_sigpipe();
     let cli = Cli::parse();
     let done = |r: Result<(), String>| r.map(|()| 0);
     let result = match cli.command {

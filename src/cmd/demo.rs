@@ -120,6 +120,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     )?;
     let summary: Option<serde_json::Value> =
         std::fs::read_to_string(&summary_path).ok().and_then(|t| serde_json::from_str(&t).ok());
+    // The run did not get as far as its summary (bad library, bad option): nothing to report.
+    if summary.is_none() {
+        return Err(format!("the walking run failed before writing {}: see its error above", summary_path.display()));
+    }
     let num = |k: &str| summary.as_ref().and_then(|s| s[k].as_f64()).unwrap_or(f64::NAN);
     let survived = summary.as_ref().and_then(|s| s["push_survived"].as_bool());
     let fell = summary.as_ref().and_then(|s| s["fell"].as_bool()).unwrap_or(true);
@@ -140,14 +144,13 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         }
         _ => println!("  push                   none"),
     }
-    println!(
-        "  files                  {}, {}, {}, {}, {}",
-        log.display(),
-        walk_plot.display(),
-        walk_plot.with_file_name("walk_sticks.svg").display(),
-        plot.display(),
-        summary_path.display()
-    );
+    let files: Vec<String> =
+        [log.clone(), walk_plot.clone(), walk_plot.with_file_name("walk_sticks.svg"), plot, summary_path.clone()]
+            .iter()
+            .filter(|p| p.is_file())
+            .map(|p| p.display().to_string())
+            .collect();
+    println!("  files                  {}", files.join(", "));
     let walked = walked && !fell;
     if walked {
         Ok(())

@@ -1,7 +1,9 @@
 //! `amber log info FILE`: what an MCAP log holds: channels (topic, schema, message count,
 //! rate), duration, and whether the file is complete. From the file's summary section; a file
 //! without one (the writer was killed, or the file is truncated) is scanned as far as it is
-//! readable and reported as incomplete (exit status 0 all the same: the numbers are printed).
+//! readable and reported as incomplete. Every chunk's CRC is checked; a damaged chunk makes the
+//! file incomplete too. Exit status 0 all the same (the numbers are printed), or 1 with
+//! `--verify` when the file is incomplete or damaged.
 
 use std::path::PathBuf;
 
@@ -23,6 +25,10 @@ pub struct InfoArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Exit with status 1 when the file is incomplete or a chunk fails its CRC (every chunk's
+    /// CRC is checked in any case).
+    #[arg(long)]
+    pub verify: bool,
 }
 
 /// Run a `log` subcommand.
@@ -63,6 +69,8 @@ fn info(a: InfoArgs) -> Result<(), String> {
             "end_ns": info.end_ns,
             "duration": info.duration(),
             "chunks": info.chunks,
+            "chunks_verified": info.chunks_verified,
+            "damaged_chunks": info.damaged_chunks,
             "channels": channels,
         });
         println!("{}", serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?);
@@ -70,5 +78,8 @@ fn info(a: InfoArgs) -> Result<(), String> {
         println!("file:      {}", a.file.display());
         print!("{info}");
     }
-    Ok(())
+    match &info.problem {
+        Some(p) if a.verify => Err(format!("{}: {p}", a.file.display())),
+        _ => Ok(()),
+    }
 }

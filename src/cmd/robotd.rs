@@ -194,6 +194,8 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     };
     let cfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
+    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &models::Model::amber3m())
+        .map_err(|e| e.to_string())?;
     let q0 = standing_pose(a.stand_height, a.half_step)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
     let (lo, hi) = models::Model::amber3m().position_limits();

@@ -638,6 +638,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         truth = SimRecord::new("mujoco");
         let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
+        hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
         pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
         for p in &pushes {

@@ -1,9 +1,12 @@
 //! Robot backends: implementations of [`crate::Robot`].
 //!
 //! - [`mujoco`] (feature `mujoco`): the simulated AMBER-3M, MuJoCo 3.17 over
-//!   `models/amber3m.xml`, with ground-truth access for tests and logs.
+//!   `models/amber3m.xml`, with ground-truth access for tests and logs;
+//!   [`consistency`]: its MJCF checked against the controller's model.
 //!
 //! The hardware backend (the real robot's motor drivers and IMU) goes next to it.
 
+#[cfg(feature = "mujoco")]
+pub mod consistency;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;

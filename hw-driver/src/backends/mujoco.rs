@@ -360,6 +360,10 @@ fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Ids), MujocoError> {
     if path_str.contains('\0') || !path.is_file() {
         return Err(MujocoError::ModelNotFound(path.to_path_buf()));
     }
+    // Size and nesting depth on the raw text: MuJoCo's XML parser recurses per level.
+    models::files::read_text(path, models::files::MAX_DESCRIPTION_BYTES, "MJCF")
+        .and_then(|t| models::files::check_xml_depth(&t, "MJCF"))
+        .map_err(|message| MujocoError::Load { path: path.to_path_buf(), message })?;
     let mut model =
         MjModel::from_xml(path).map_err(|e| MujocoError::Load { path: path.to_path_buf(), message: e.to_string() })?;
     let ids = check_structure(&model)?;

@@ -4,6 +4,10 @@
 //! records); otherwise (a file whose writer was killed, or truncated) by scanning the data
 //! section up to the first damaged record, reporting what was readable and why it stopped.
 //! Never panics on any input.
+//!
+//! Every chunk's CRC (the CRC-32 of its records that MCAP stores in the chunk header) is
+//! checked, whatever the summary says: a chunk that fails it makes the file incomplete, and
+//! [`LogInfo::damaged_chunks`] says which.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -55,6 +59,10 @@ pub struct LogInfo {
     pub end_ns: u64,
     /// Chunks (from the summary; 0 after a scan).
     pub chunks: u32,
+    /// Chunks whose CRC was checked and matched.
+    pub chunks_verified: u32,
+    /// Chunks that failed their CRC (or could not be read): which, and why.
+    pub damaged_chunks: Vec<String>,
 }
 
 impl LogInfo {
@@ -149,6 +157,8 @@ fn from_summary(bytes: &[u8], s: &mcap::Summary) -> Option<LogInfo> {
         start_ns: stats.message_start_time,
         end_ns: stats.message_end_time,
         chunks: stats.chunk_count,
+        chunks_verified: 0,
+        damaged_chunks: Vec::new(),
     };
     finish_rates(&mut info);
     Some(info)
@@ -164,6 +174,8 @@ fn scan(bytes: &[u8], why: String) -> LogInfo {
         start_ns: 0,
         end_ns: 0,
         chunks: 0,
+        chunks_verified: 0,
+        damaged_chunks: Vec::new(),
     };
     let stream = match mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into()) {
         Ok(s) => s,
@@ -222,8 +234,66 @@ fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
     })
 }
 
+/// Check the CRC of every chunk (uncompressed chunks: the CRC covers the chunk's data as
+/// stored; a CRC of 0 means the writer did not compute one). Returns (verified, damaged).
+fn verify_chunks(bytes: &[u8]) -> (u32, Vec<String>) {
+    let mut verified = 0;
+    let mut damaged = Vec::new();
+    let Ok(reader) = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into()) else {
+        return (0, damaged);
+    };
+    let mut k = 0u32;
+    let walk = guarded(|| {
+        for r in reader {
+            let Ok(mcap::records::Record::Chunk { header, data }) = r else {
+                // Damage outside chunks is reported by the scan.
+                if r.is_err() {
+                    break;
+                }
+                continue;
+            };
+            k += 1;
+            let what =
+                || format!("chunk {k} (messages {} .. {} ns)", header.message_start_time, header.message_end_time);
+            if !header.compression.is_empty() {
+                damaged.push(format!("{}: compressed ({}), not checked", what(), header.compression));
+            } else if header.uncompressed_crc != 0 {
+                let computed = crate::net::crc::crc32(&data);
+                if computed != header.uncompressed_crc {
+                    damaged.push(format!(
+                        "{}: CRC mismatch (header {:#010x}, data {computed:#010x})",
+                        what(),
+                        header.uncompressed_crc
+                    ));
+                    continue;
+                }
+                verified += 1;
+            }
+        }
+    });
+    if let Err(panic) = walk {
+        damaged.push(format!("chunk {}: unreadable ({panic})", k + 1));
+    }
+    (verified, damaged)
+}
+
 /// Inspect a log held in memory.
 pub fn inspect(bytes: &[u8]) -> LogInfo {
+    let mut info = inspect_records(bytes);
+    let (verified, damaged) = verify_chunks(bytes);
+    info.chunks_verified = verified;
+    if !damaged.is_empty() {
+        let what = format!("{} chunk(s) damaged: {}", damaged.len(), damaged.join("; "));
+        info.problem = Some(match info.problem.take() {
+            Some(p) => format!("{p}; {what}"),
+            None => what,
+        });
+    }
+    info.damaged_chunks = damaged;
+    info
+}
+
+fn inspect_records(bytes: &[u8]) -> LogInfo {
     let summary = match guarded(|| mcap::Summary::read(bytes)) {
         Ok(read) => read.map_err(|e| e.to_string()),
         Err(panic) => Err(format!("the MCAP reader failed: {panic}")),
@@ -253,7 +323,12 @@ impl fmt::Display for LogInfo {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "size:      {} bytes", self.file_bytes)?;
         match &self.problem {
-            None => writeln!(f, "status:    complete (summary section, {} chunks)", self.chunks)?,
+            None => writeln!(
+                f,
+                "status:    complete (summary section, {} chunks, {} CRCs checked)",
+                self.chunks, self.chunks_verified
+            )?,
+            Some(p) if self.from_summary => writeln!(f, "status:    DAMAGED: {p}; numbers from the summary section")?,
             Some(p) => writeln!(f, "status:    INCOMPLETE: {p}; numbers from a scan of what is readable")?,
         }
         writeln!(f, "messages:  {}", self.messages)?;

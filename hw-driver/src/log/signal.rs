@@ -57,6 +57,17 @@ pub fn stop_signal() -> Option<i32> {
     }
 }
 
+/// Let a write to a closed pipe end the process quietly, as it does other Unix tools
+/// (`amber model info | head`); Rust's runtime ignores SIGPIPE, which turns it into a panic in
+/// `println!`.
+pub fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of one signal.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Ask the kernel to kill this process when its parent ends (Linux `PR_SET_PDEATHSIG`), for
 /// worker processes whose parent merges their results: without it, killing the parent leaves
 /// them computing for nobody. Elsewhere a no-op (the parent kills them on its own stop).
