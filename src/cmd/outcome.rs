@@ -44,15 +44,17 @@ impl Outcome {
     /// truth or the estimator's) and the stop signal.
     pub fn of(s: &RunSummary, hip_z: (f64, f64), signal: Option<i32>) -> Outcome {
         let (lo, hi) = hip_z;
+        // No sample at all (stopped before the first cycle): nothing fell.
+        let seen = !(lo.is_nan() && hi.is_nan());
         let lost = s.stopped.as_deref().is_some_and(|w| w.starts_with(COMM_LOST_STOP))
             || s.faults.iter().any(|(_, f)| *f == SafetyFault::CommLoss);
         if lost {
             return Outcome::CommLost(s.stopped.clone().unwrap_or_else(|| "comm loss fault".into()));
         }
-        if !(hi.is_finite() && lo.is_finite()) || hi > DIVERGED_ABOVE {
+        if seen && (!(hi.is_finite() && lo.is_finite()) || hi > DIVERGED_ABOVE) {
             return Outcome::Fell(format!("the simulation diverged (hip height up to {hi:.3} m)"));
         }
-        if lo < FELL_BELOW {
+        if seen && lo < FELL_BELOW {
             return Outcome::Fell(format!("fell (hip down to {lo:.3} m)"));
         }
         if let Some((t, f)) = s.faults.first() {

@@ -2,6 +2,7 @@
 //!
 //! - [`proto`]: the datagrams (below), [`proto::decode`] / [`proto::Packet::encode`];
 //! - [`crc`]: CRC-32 (IEEE 802.3);
+//! - [`auth`]: HMAC-SHA-256 authentication with a shared key (protocol version 2);
 //! - [`tracker`]: receiver-side sequence accounting (lost, duplicated, reordered, corrupted,
 //!   stale);
 //! - [`client::UdpRobot`]: the driver side, a [`crate::Robot`];
@@ -9,7 +10,13 @@
 //!   serves the MuJoCo robot with it);
 //! - [`inject`]: seeded fault injection (drop, duplicate, reorder, corrupt) for tests.
 //!
-//! # Protocol, version 1
+//! # Protocol, versions 1 and 2
+//!
+//! Version 1: the layout below, protected against damage by a CRC-32. Version 2: the same
+//! datagram (version byte 2) followed by a 32-byte HMAC-SHA-256 tag, computed with a key shared
+//! by the driver and the robot (`amber robotd --key FILE`, `amber run --robot-key FILE`) over
+//! every byte before it (header, payload and CRC). A receiver with a key accepts only version
+//! 2 datagrams with a valid tag; one without accepts only version 1 ([`proto::decode_with`]).
 //!
 //! One message per UDP datagram, fixed little-endian layout, no padding between fields, `f64`
 //! = IEEE 754 binary64. Angles in rad, rates in rad/s, torques in N m, joint order
@@ -22,23 +29,40 @@
 //! | offset | size | type | field |
 //! |---|---|---|---|
 //! | 0 | 4 | `[u8; 4]` | magic, ASCII `"AMB3"` (0x41 0x4D 0x42 0x33) |
-//! | 4 | 1 | `u8` | protocol version = 1 |
+//! | 4 | 1 | `u8` | protocol version: 1, or 2 (authenticated: the tag follows the CRC) |
 //! | 5 | 1 | `u8` | message type: 1 state, 2 command, 3 heartbeat, 4 fault |
 //! | 6 | 2 | `u16` | payload length N (bytes); the datagram is exactly 24 + N bytes |
 //! | 8 | 4 | `u32` | sequence number of the sender |
-//! | 12 | 8 | `u64` | time stamp, robot clock (ns). Robot: time of sending. Driver: the newest robot time it has received (0 before any) |
+//! | 12 | 8 | `u64` | time stamp, the robot server's cycle clock (ns; cycles x period since the server started). Robot: time of sending. Driver: the newest robot time it has received (0 before any); the robot refuses a command or fault stamped ahead of its clock or more than 100 ms behind it (a replay) |
 //! | 20 | N | | payload |
 //! | 20 + N | 4 | `u32` | CRC-32 (IEEE 802.3: reflected poly 0xEDB88320, init 0xFFFFFFFF, final xor 0xFFFFFFFF; `"123456789"` -> 0xCBF43926) of bytes 0 .. 20 + N |
+//! | 24 + N | 32 | `[u8; 32]` | version 2 only: HMAC-SHA-256 (RFC 2104) of bytes 0 .. 24 + N with the shared key |
 //!
-//! A receiver checks, in this order: length >= 24, magic, version, N = length - 24, CRC,
-//! type, payload layout, and drops the datagram on the first failure
-//! ([`proto::DecodeError`]).
+//! A receiver checks, in this order: length >= 24, magic, version (against whether it has a
+//! key), N = length - 24 (- 32 in version 2), CRC, tag, type, payload layout, and drops the
+//! datagram on the first failure ([`proto::DecodeError`]).
+//!
+//! ## Pairing and sequences (robot side, [`server`])
+//! The robot obeys only the driver whose command enabled it (its address) until the robot is
+//! disabled (by that driver's command, an e-stop or a fault) or its command timeout fires;
+//! valid datagrams from any other address are counted and dropped, never applied. Without a
+//! key each source address has its own sequences, so one forged datagram from elsewhere
+//! cannot make the driver's look stale; a command sequence more than 4096 ahead is refused.
+//! With a key, every valid datagram is the key holder's: one sequence, replays are duplicates.
+//!
+//! ## Clocks
+//! Two robot clocks appear: the header stamp is the server's cycle clock (above); the state's
+//! sample stamp is the robot backend's measurement clock (MuJoCo: simulated time, 0 at the
+//! start and frozen until the first enable). The driver runs on the sample stamps: its mode
+//! changes (`DriverConfig::mode_changes`) are times on the measurement clock, and `amber run`
+//! writes them as times from 0, i.e. for a robot whose measurement clock starts at 0 with the
+//! run (one whose clock reads 100 s at the start makes every change due at once).
 //!
 //! ## State (type 1, robot -> driver, every control cycle), N = 128
 //!
 //! | offset | size | type | field |
 //! |---|---|---|---|
-//! | 0 | 8 | `f64` | sample stamp: measurement time (s, robot clock) |
+//! | 0 | 8 | `f64` | sample stamp: measurement time (s, the robot's measurement clock; see Clocks) |
 //! | 8 | 32 | `f64[4]` | joint angles (encoders) |
 //! | 40 | 32 | `f64[4]` | joint velocities |
 //! | 72 | 8 | `f64` | torso pitch (IMU) |
@@ -47,13 +71,13 @@
 //! | 89 | 1 | `u8` | status bits: 0 e-stop latched, 1 safe torque off by command timeout |
 //! | 90 | 2 | `u16` | fault code (0 none, 1 command timeout, 2 e-stop, 3 simulation diverged, 4 backend, 5 driver fault) |
 //! | 92 | 4 | `u32` | command echo: command sequence of the newest command accepted (0 none) |
-//! | 96 | 32 | `f64[4]` | torque command in force during the cycle (0 when the motors are off) |
+//! | 96 | 32 | `f64[4]` | torque command in force during the cycle, as commanded (before the robot saturates it to its limits; 0 when the motors are off) |
 //!
 //! ## Command (type 2, driver -> robot), N = 40
 //!
 //! | offset | size | type | field |
 //! |---|---|---|---|
-//! | 0 | 4 | `u32` | command sequence (+1 per command, never 0); not newer than the newest accepted -> ignored |
+//! | 0 | 4 | `u32` | command sequence (+1 per command, never 0); not newer than the newest accepted, or more than 4096 ahead of it -> ignored |
 //! | 4 | 1 | `u8` | flags: bit 0 enable, bit 1 disable, bit 2 e-stop, bit 3 clear fault (applied in the order e-stop, disable, clear fault, enable; idempotent) |
 //! | 5 | 3 | | reserved, 0 |
 //! | 8 | 32 | `f64[4]` | joint torques, applied when enabled (the robot saturates them to its limits) |

@@ -152,8 +152,9 @@ pub struct StateMsg {
     pub fault_code: u16,
     /// Command sequence of the newest command the robot accepted (0 = none yet).
     pub cmd_echo: u32,
-    /// Joint torques applied during the cycle that produced the sample (N m, after
-    /// saturation; zero when the motors are off).
+    /// The torque command in force during the cycle that produced the sample (N m, as
+    /// commanded: before the robot's own saturation to its limits; zero when the motors are
+    /// off).
     pub applied_torques: [f64; NUM_JOINTS],
 }
 
