@@ -13,7 +13,6 @@
 //! Deterministic: no timing is asserted; waits for a process are bounded polls of what it
 //! printed or of /proc.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
@@ -61,7 +60,7 @@ fn option_values_beyond_their_limits_are_refused_before_any_work() {
         (vec!["synth", "--intervals", "100000", "--speeds", "0.3", "-o", o], "the limit is 200"),
         (vec!["synth", "--speeds", "0.1:1.0:0.0000001", "-o", o], "9000001 speeds, more than the limit of 100"),
         (vec!["synth", "--speeds", "0.3,0.3", "-o", o], "0.3 m/s is given twice"),
-        (vec!["synth", "--speeds", "-0.3", "-o", o], "need finite speeds >= 0"),
+        (vec!["synth", "--speeds=-0.3", "-o", o], "need finite speeds >= 0"),
         (vec!["synth", "--speeds", "50", "-o", o], "beyond the limit of 5 m/s"),
         (vec!["synth", "--degree", "1000", "--speeds", "0.3", "-o", o], "Bezier degree 1000"),
         (vec!["run", "--horizon", "1e-9"], "--horizon 0.000000001: must be in [0.05, 5] s"),
@@ -104,9 +103,9 @@ fn non_physical_urdf_parameters_are_refused_naming_the_parameter() {
         (
             "<mass value=\"13.0\"/>",
             "<mass value=\"1e300\"/>",
-            "mass (kg) = 1e300 is outside the physical range [0, 1000]",
+            "link 'torso' mass (kg) = 1e300 is outside the physical range [0.0, 1000.0]",
         ),
-        ("iyy=\"0.1940\"", "iyy=\"1e200\"", "inertia iyy (kg m^2) = 1e200 is outside the physical range [0, 100]"),
+        ("iyy=\"0.1940\"", "iyy=\"1e200\"", "inertia iyy (kg m^2) = 1e200 is outside the physical range [0.0, 100.0]"),
     ] {
         assert!(urdf.contains(from), "{from}");
         let p = d.join("bad.urdf");
@@ -138,7 +137,7 @@ fn non_physical_and_degenerate_gait_libraries_are_refused_by_every_command() {
         (&huge, "gaits[0].alpha[0][1] = 1e300 is outside the physical range"),
         (&empty, "the library has no gaits"),
         (&dup, "gaits[0] and gaits[1] have the same speed"),
-        (&neg, "gaits[0].speed = -0.1 is outside the physical range [0, 5]"),
+        (&neg, "gaits[0].speed = -0.1 is outside the physical range [0.0, 5.0]"),
     ] {
         let l = lib.to_str().unwrap();
         refused(&["gait", "show", l, "--speed", "0.5"], needle);
@@ -186,7 +185,7 @@ fn outputs_that_are_not_regular_files_are_refused_before_the_work() {
     let under_a_file = d.join("file");
     std::fs::write(&under_a_file, "x").unwrap();
     let p = under_a_file.join("summary.json");
-    refused(&["run", "--duration", "0.01", "--summary-json", p.to_str().unwrap()], "is not a directory");
+    refused(&["run", "--duration", "0.01", "--summary-json", p.to_str().unwrap()], "Not a directory");
 }
 
 /// Spawn `amber args` with stderr read on a thread; lines come through the channel.
@@ -195,18 +194,25 @@ fn spawn(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
     let err = child.stderr.take().unwrap();
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        // The status line is rewritten with '\r': split on both.
-        let mut r = BufReader::new(err);
-        let mut buf = Vec::new();
-        while let Ok(n) = r.read_until(b'\r', &mut buf) {
+        // Lines end in '\n', the status line is rewritten after '\r': split on both, as the
+        // bytes arrive.
+        let mut r = err;
+        let mut line = Vec::new();
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = std::io::Read::read(&mut r, &mut buf) {
             if n == 0 {
                 break;
             }
-            for line in String::from_utf8_lossy(&buf).split('\n') {
-                let _ = tx.send(line.to_string());
+            for &b in &buf[..n] {
+                if b == b'\n' || b == b'\r' {
+                    let _ = tx.send(String::from_utf8_lossy(&line).to_string());
+                    line.clear();
+                } else {
+                    line.push(b);
+                }
             }
-            buf.clear();
         }
+        let _ = tx.send(String::from_utf8_lossy(&line).to_string());
     });
     (child, rx)
 }
@@ -359,26 +365,23 @@ fn a_lost_robot_ends_the_run_with_status_4_and_a_summary() {
     let d = dir("commloss");
     let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let listen = format!("127.0.0.1:{port}");
-    // The robot serves for 3 s (wall), then is gone.
-    let (mut robotd, rrx) = spawn(&["robotd", "--listen", &listen, "--duration", "3"]);
+    let (mut robotd, rrx) = spawn(&["robotd", "--listen", &listen]);
     let (up, seen) = wait_for(&rrx, "Ctrl-C to stop", Duration::from_secs(60));
     assert!(up, "robotd did not start: {seen}");
     let sum = d.join("summary.json");
     let robot = format!("udp://{listen}");
-    let o = run(&[
-        "run",
-        "--robot",
-        &robot,
-        "--mode",
-        "stand",
-        "--duration",
-        "60",
-        "--summary-json",
-        sum.to_str().unwrap(),
-    ]);
-    let (code, stderr) = status_and_stderr(&o);
+    let args =
+        ["run", "--robot", &robot, "--mode", "stand", "--duration", "600", "--summary-json", sum.to_str().unwrap()];
+    let (mut driver, drx) = spawn(&args);
+    // The driver runs the robot (its status line); then the robot goes away.
+    let (running, seen) = wait_for(&drx, "MPC", Duration::from_secs(120));
+    assert!(running, "the driver did not start: {seen}");
+    kill(robotd.id(), "KILL");
     robotd.wait().unwrap();
-    assert_eq!(code, 4, "{stderr}");
+    let code = driver.wait().unwrap().code();
+    let stderr = format!("{seen}{}", drain(&drx));
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(code, Some(4), "{stderr}");
     assert!(stderr.contains("communication with the robot lost"), "{stderr}");
     let s = summary(&sum);
     assert_eq!(s["outcome"], "comm_lost", "{s}");

@@ -564,7 +564,7 @@ impl Gait {
                 Ok(())
             } else {
                 Err(GaitError::Invalid {
-                    message: format!("{path}.{p} = {v} is outside the physical range [{lo}, {hi}]"),
+                    message: format!("{path}.{p} = {v:?} is outside the physical range [{lo:?}, {hi:?}]"),
                 })
             }
         };

@@ -109,7 +109,7 @@ impl fmt::Display for ModelError {
                 write!(f, "joint '{joint}': axis ({} {} {}) is not the pitch axis (0 +-1 0)", a[0], a[1], a[2])
             }
             ModelError::OutOfRange { parameter, value, lo, hi } => {
-                write!(f, "{parameter} = {value} is outside the physical range [{lo}, {hi}]")
+                write!(f, "{parameter} = {value:?} is outside the physical range [{lo:?}, {hi:?}]")
             }
             ModelError::BadLimit { joint, reason } => write!(f, "joint '{joint}' <limit>: {reason}"),
             ModelError::BadInertial { link, reason } => write!(f, "link '{link}' <inertial>: {reason}"),

@@ -56,7 +56,10 @@ impl ModelArgs {
     }
 }
 
-/// Parse exactly `N` comma-separated finite numbers.
+/// Largest magnitude of a number given to `model eval` (SI units).
+pub const MAX_VALUE: f64 = 1e6;
+
+/// Parse exactly `N` comma-separated finite numbers, each within +-[`MAX_VALUE`].
 pub fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<[f64; N], String> {
     let v: Vec<f64> = s
         .split(',')
@@ -67,6 +70,10 @@ pub fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<[f64; N], String
     }
     if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
         return Err(format!("--{name}: {bad} is not finite"));
+    }
+    // Angles, rates, accelerations and forces of a robot: beyond this the dynamics overflow.
+    if let Some(bad) = v.iter().find(|x| x.abs() > MAX_VALUE) {
+        return Err(format!("--{name}: {bad} is beyond the limit of +-{MAX_VALUE:e}"));
     }
     Ok(core::array::from_fn(|i| v[i]))
 }
