@@ -128,6 +128,10 @@ fn torque_schema() -> serde_json::Value {
 struct Logging {
     handle: LogHandle,
     last_code: u16,
+    /// Refused datagrams (foreign, unauthenticated) already logged, and when (at most one
+    /// such event per second of a flood).
+    refused: (u64, u64),
+    refused_t: f64,
 }
 
 impl Logging {
@@ -157,6 +161,15 @@ impl Logging {
             in_contact: r.foot_in_contact(),
             source: "measured".into(),
         });
+        if info.refused != self.refused && t - self.refused_t >= 1.0 {
+            let (foreign, auth) = info.refused;
+            let text = format!(
+                "refused datagrams so far: {foreign} from other addresses than the paired driver's, {auth} failing authentication"
+            );
+            let _ = self.handle.log(&EventRecord::new(t, "warn", "refused", text));
+            self.refused = info.refused;
+            self.refused_t = t;
+        }
         if info.fault_code != self.last_code {
             let text = format!(
                 "fault code {} ({})",
@@ -231,7 +244,7 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(l) => {
             let handle = l.handle();
             handle.register_channel(TORQUE_TOPIC, "amber.RobotTorques", &torque_schema()).map_err(|e| e.to_string())?;
-            Some(Logging { handle, last_code: 0 })
+            Some(Logging { handle, last_code: 0, refused: (0, 0), refused_t: f64::NEG_INFINITY })
         }
         None => None,
     };
@@ -256,14 +269,16 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
             last_status = Instant::now();
             let q = r.q();
             eprintln!(
-                "robot clock {:7.3} s  sim {:7.3} s  wall {:7.3} s  {:?} fault {}  hip z {:.3} m  pitch {:+.3} rad",
+                "robot clock {:7.3} s  sim {:7.3} s  wall {:7.3} s  {:?} fault {}  hip z {:.3} m  pitch {:+.3} rad  refused {} foreign {} unauthenticated",
                 info.robot_time,
                 r.time(),
                 info.wall.as_secs_f64(),
                 info.mode,
                 info.fault_code,
                 q[1],
-                q[2]
+                q[2],
+                info.refused.0,
+                info.refused.1
             );
         }
     });

@@ -27,8 +27,10 @@
 //!   [`ServerConfig::freshness`] is refused (counted in [`ServerStats::stale_stamps`]);
 //! - authentication ([`ServerConfig::auth`]): with a key, only datagrams with a valid
 //!   HMAC-SHA-256 tag are looked at ([`ServerStats::auth_failures`] counts the others) and a
-//!   replay is a duplicate of the key holder's one sequence. Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`)
-//! acts on both directions at this end of the link.
+//!   replay is a duplicate of the key holder's one sequence.
+//!
+//! Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`) acts on both directions at this
+//! end of the link.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -158,6 +160,9 @@ pub struct CycleInfo {
     pub fault_code: u16,
     /// The torque command in force during this cycle (zero when the motors are off).
     pub torques: [f64; NUM_JOINTS],
+    /// Datagrams refused so far: from another address while paired, and failing
+    /// authentication ([`ServerStats::foreign`], [`ServerStats::auth_failures`]).
+    pub refused: (u64, u64),
 }
 
 fn fault_to_code(f: &Fault) -> u16 {
@@ -335,6 +340,7 @@ impl<R: Robot> RobotServer<R> {
                 mode: self.reported_mode(),
                 fault_code: self.reported_fault_code(),
                 torques: self.torques,
+                refused: (self.stats.foreign, self.stats.auth_failures),
             };
             hook(&mut self.robot, &info);
             next += self.period;
