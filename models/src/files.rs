@@ -168,7 +168,7 @@ mod tests {
         write_atomic(&f, b"1").unwrap();
         write_atomic(&f, b"2").unwrap();
         assert_eq!(std::fs::read(&f).unwrap(), b"2");
-        assert!(check_output(&f.join("x")).unwrap_err().contains("is not a directory"));
+        assert!(check_output(&f.join("x")).unwrap_err().contains("Not a directory"));
         assert!(read_text(&f, 0, "library").unwrap_err().contains("limit of 0 bytes"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
