@@ -65,6 +65,12 @@ pub struct RobotdArgs {
     /// saturated), /contact_forces (MuJoCo's), /events.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Authenticate every datagram (HMAC-SHA-256, protocol version 2) with the key in this
+    /// file (16 to 1024 bytes, mode 600); the driver needs the same file (`amber run
+    /// --robot-key`). Without it the robot obeys only the address of the driver that enabled it,
+    /// but anyone on the network can forge that address.
+    #[arg(long)]
+    pub key: Option<PathBuf>,
 }
 
 /// Hip and knee angles that put the foot at (dx, dz) from the hip, knee bent backward.
@@ -122,6 +128,10 @@ fn torque_schema() -> serde_json::Value {
 struct Logging {
     handle: LogHandle,
     last_code: u16,
+    /// Refused datagrams (foreign, unauthenticated) already logged, and when (at most one
+    /// such event per second of a flood).
+    refused: (u64, u64),
+    refused_t: f64,
 }
 
 impl Logging {
@@ -151,6 +161,15 @@ impl Logging {
             in_contact: r.foot_in_contact(),
             source: "measured".into(),
         });
+        if info.refused != self.refused && t - self.refused_t >= 1.0 {
+            let (foreign, auth) = info.refused;
+            let text = format!(
+                "refused datagrams so far: {foreign} from other addresses than the paired driver's, {auth} failing authentication"
+            );
+            let _ = self.handle.log(&EventRecord::new(t, "warn", "refused", text));
+            self.refused = info.refused;
+            self.refused_t = t;
+        }
         if info.fault_code != self.last_code {
             let text = format!(
                 "fault code {} ({})",
@@ -167,7 +186,7 @@ impl Logging {
 /// Run `amber robotd`.
 pub fn run(a: RobotdArgs) -> Result<(), String> {
     // First, so that a Ctrl-C during the set-up (loading MuJoCo) is seen too.
-    let stop = hw_driver::log::signal::install_sigint_handler();
+    let stop = hw_driver::log::signal::install_stop_handler();
     let drop_fraction = fraction("drop", a.drop)?;
     let inject = |seed: u64| -> Result<FaultInjection, String> {
         Ok(FaultInjection {
@@ -188,6 +207,8 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     };
     let cfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
+    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &models::Model::amber3m())
+        .map_err(|e| e.to_string())?;
     let q0 = standing_pose(a.stand_height, a.half_step)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
     let (lo, hi) = models::Model::amber3m().position_limits();
@@ -199,7 +220,12 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     if off.iter().any(|v| v.abs() > 2e-3) {
         return Err(format!("the standing pose does not put the feet on the ground at +-{} m: {feet:?}", a.half_step));
     }
+    let auth = match &a.key {
+        Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
+        None => None,
+    };
     let server_cfg = ServerConfig {
+        auth,
         listen: a.listen,
         command_timeout: Duration::from_secs_f64(a.command_timeout_ms * 1e-3),
         inject_tx: inject(a.seed)?,
@@ -218,19 +244,20 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(l) => {
             let handle = l.handle();
             handle.register_channel(TORQUE_TOPIC, "amber.RobotTorques", &torque_schema()).map_err(|e| e.to_string())?;
-            Some(Logging { handle, last_code: 0 })
+            Some(Logging { handle, last_code: 0, refused: (0, 0), refused_t: f64::NEG_INFINITY })
         }
         None => None,
     };
     eprintln!(
         "amber robotd: MuJoCo AMBER-3M on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
-         duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; Ctrl-C to stop",
+         duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; {}; Ctrl-C to stop",
         a.stand_height,
         100.0 * drop_fraction,
         100.0 * a.duplicate,
         100.0 * a.reorder,
         100.0 * a.corrupt,
-        a.command_timeout_ms
+        a.command_timeout_ms,
+        if a.key.is_some() { "datagrams authenticated (HMAC-SHA-256)" } else { "no authentication (--key)" }
     );
     let started = Instant::now();
     let mut last_status = Instant::now();
@@ -242,14 +269,16 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
             last_status = Instant::now();
             let q = r.q();
             eprintln!(
-                "robot clock {:7.3} s  sim {:7.3} s  wall {:7.3} s  {:?} fault {}  hip z {:.3} m  pitch {:+.3} rad",
+                "robot clock {:7.3} s  sim {:7.3} s  wall {:7.3} s  {:?} fault {}  hip z {:.3} m  pitch {:+.3} rad  refused {} foreign {} unauthenticated",
                 info.robot_time,
                 r.time(),
                 info.wall.as_secs_f64(),
                 info.mode,
                 info.fault_code,
                 q[1],
-                q[2]
+                q[2],
+                info.refused.0,
+                info.refused.1
             );
         }
     });
@@ -274,6 +303,15 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         stats.tx_datagrams,
         stats.comm_timeouts,
         stats.estops
+    );
+    eprintln!(
+        "  pairings {}, datagrams from other addresses while paired {} (last from {}), authentication failures {}, \
+         commands with a stale robot-time stamp {}",
+        stats.pairings,
+        stats.foreign,
+        stats.last_foreign.map(|p| p.to_string()).unwrap_or_else(|| "none".into()),
+        stats.auth_failures,
+        stats.stale_stamps
     );
     eprintln!("  injected robot -> driver {:?}", stats.injected_tx);
     eprintln!("  injected driver -> robot {:?}", stats.injected_rx);
