@@ -1,11 +1,14 @@
 # The two commands of the README:
 #   make demo   - the main job
-#   make test   - everything CI checks (formatting, lints, all tests with their oracles)
+#   make test   - everything CI checks (formatting, lints, all tests with their oracles); lock-step,
+#                 deterministic, passes on a busy machine
+#   make test-realtime - the wall-clock runs (jitter, deadline misses, UDP walks in real time):
+#                 an idle machine and permission for SCHED_FIFO (root or CAP_SYS_NICE)
 # Both first run scripts/setup.sh, which installs what a fresh Debian machine lacks (idempotent).
 
 CARGO ?= cargo
 
-.PHONY: setup demo test build bench fmt clean
+.PHONY: setup demo test test-realtime build bench fmt clean
 
 setup:
 	@scripts/setup.sh
@@ -20,6 +23,11 @@ test: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 	$(CARGO) test --workspace
+
+# The real-time tests are #[ignore]d in the default suite; one at a time (they must not share the cores).
+test-realtime: setup
+	$(CARGO) test -p hw-driver --test driver_wallclock --test driver_udp --test net_loopback --test mcap_log -- --ignored --test-threads=1
+	$(CARGO) test -p mpc-runtime --test solver -- --ignored --test-threads=1
 
 bench: build
 	./target/release/amber bench model

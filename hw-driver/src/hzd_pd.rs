@@ -190,6 +190,7 @@ impl Planner for HzdPdPlanner {
             failures: 0,
             mean_solve_time: if n > 0 { sum / n as f64 } else { 0.0 },
             max_solve_time: max,
+            p99_solve_time: f64::NAN,
             mean_iterations: 0.0,
         }
     }

@@ -29,11 +29,12 @@
 //!   plan watchdog (hold, safe stop), communication loss, e-stop; faults latch until reset.
 //! - [`hzd_pd`]: the "HZD + PD" controller of Table II (the gait's virtual constraints on a
 //!   state-based phase, joint PD, no MPC) as a planner the driver runs like the MPC.
-//! - [`driver`]: the loop (Fig. 3), generic over robot, clock (lock-step simulated or wall) and
-//!   planner (MPC in the loop or in its own thread).
+//! - [`driver`]: the loop (Fig. 3), generic over robot, [`clock`] (lock-step simulated or wall)
+//!   and [`planner`] (MPC in the loop or in its own thread); it re-exports both.
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
 
 pub mod backends;
+pub mod clock;
 pub mod control;
 pub mod driver;
 pub mod error;
@@ -41,6 +42,7 @@ pub mod estimator;
 pub mod hzd_pd;
 pub mod log;
 pub mod net;
+pub mod planner;
 pub mod robot;
 pub mod safety;
 pub mod sensors;

@@ -3,9 +3,11 @@
 //! runs) through `UdpRobot`, with 10 % of the datagrams dropped in both directions, in real
 //! time: stand, step in place, walk at 0.5 m/s.
 //!
+//! Real time, so not in `make test`: `make test-realtime` runs these on an idle machine (with
+//! permission for SCHED_FIFO). The lock-step UDP tests of `make test` are in `driver_udp_lockstep.rs`.
 //! The two real-time runs of this binary take turns (they must not share the two cores). A run
 //! that a stall of the machine ended (no state for the 20 ms torque-off time, and the first fault
-//! the comm loss or the robot's command timeout it causes) is reported and run again (at most three runs).
+//! the comm loss or the robot's command timeout it causes) is reported as such.
 
 mod driver_setup;
 
@@ -153,6 +155,7 @@ fn through_the_network(
 }
 
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     let model = Model::amber3m();
     let (stand, stepping, walking) = (3.0, 5.0, 12.0);
@@ -160,15 +163,13 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
         (stand, Mode::StepInPlace { step_duration: STEP }),
         (stand + stepping, Mode::Walk { speed: 0.5, step_duration: STEP }),
     ];
-    with_retries_on_stall(|| {
-        through_the_network(
-            "heuristic",
-            heuristic_mpc(&model, 0.5),
-            changes.clone(),
-            stand + stepping + walking,
-            stand + stepping,
-        )
-    });
+    check_real_time_run(through_the_network(
+        "heuristic",
+        heuristic_mpc(&model, 0.5),
+        changes,
+        stand + stepping + walking,
+        stand + stepping,
+    ));
 }
 
 /// The run with the MPC tracking the HZD gait (0.5 s horizon): stand 10 s, step in place
@@ -178,6 +179,7 @@ fn stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
 /// compiler ran beside it), none by a fall. (With the old 0.67 s-step library and rho = 10 it
 /// fell at the walk start in 2 of 3 runs.)
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn hzd_reference_stands_steps_and_walks_through_the_network_with_ten_percent_loss() {
     let model = Model::amber3m();
     let (_, step) = hzd_mpc(&model, 0.5, 0.5).expect("gaits/amber3m.json");
@@ -189,8 +191,6 @@ fn hzd_reference_stands_steps_and_walks_through_the_network_with_ten_percent_los
         t += ramp;
     }
     changes.push((t, Mode::Walk { speed: 0.5, step_duration: step }));
-    with_retries_on_stall(|| {
-        let (mpc, _) = hzd_mpc(&model, 0.5, 0.5).expect("gaits/amber3m.json");
-        through_the_network("HZD", mpc, changes.clone(), t + walking, t)
-    });
+    let (mpc, _) = hzd_mpc(&model, 0.5, 0.5).expect("gaits/amber3m.json");
+    check_real_time_run(through_the_network("HZD", mpc, changes, t + walking, t));
 }

@@ -4,7 +4,8 @@
 //! controller's jitter and deadline misses are measured and reported; the robot stands 1 s and
 //! steps in place 3 s.
 //!
-//! One test in this binary: no other test competes for the two cores while it runs.
+//! One test in this binary: no other test competes for the two cores while it runs. Real time,
+//! so not in `make test`: `make test-realtime` runs it on an idle machine (SCHED_FIFO allowed).
 
 mod driver_setup;
 
@@ -17,8 +18,9 @@ use models::Model;
 use mpc_runtime::Mode;
 
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn real_time_loop_with_the_mpc_thread_measures_jitter_and_deadline_misses() {
-    with_retries_on_stall(run_four_seconds_in_real_time);
+    check_real_time_run(run_four_seconds_in_real_time());
 }
 
 /// One real-time run; `Err` with `stall` when a cycle started at least 10 ms late while no cycle's

@@ -299,6 +299,7 @@ fn a_full_queue_drops_and_counts_instead_of_blocking() {
 }
 
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn write_throughput() {
     let path = tmp("bench.mcap");
     let n = 100_000;
@@ -342,6 +343,7 @@ fn write_throughput() {
 /// What logging costs a 1 kHz control loop: four records per cycle (state, torques, contact
 /// forces, estimate) for 0.5 s, the loop at real-time priority as a control thread runs.
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn logging_from_a_1khz_loop_costs_microseconds() {
     let path = tmp("loop.mcap");
     let rt = hw_driver::net::set_realtime_priority(10);

@@ -256,6 +256,7 @@ fn print_link(what: &str, r: &UdpRobot, s: &ServerStats, wall: f64, gap: f64) {
 }
 
 #[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
 fn stands_for_two_seconds_through_the_network_with_ten_percent_loss() {
     let _g = serial();
     let cfg = ServerConfig {

@@ -57,8 +57,10 @@ pub fn run(horizon: f64, fixed_iterations: bool, seconds: f64) -> BenchRow {
     let mut sim = NominalSim::new(&model, &x0, [true, false]);
     let cfg = ClosedLoopConfig { duration: 1.0 + seconds, ..Default::default() };
     let _ = run_nominal(&model, &mut mpc, &mut sim, &cfg);
-    let skip = 100;
-    let stats: Vec<_> = mpc.history.iter().skip(skip).copied().collect();
+    // The first 100 solves (1 s) are not timed; the window holds the last solves.
+    let windowed = mpc.history.window();
+    let skip = 100usize.saturating_sub(mpc.history.solves() as usize - windowed.len());
+    let stats: Vec<_> = windowed.into_iter().skip(skip).collect();
     let mut times: Vec<f64> = stats.iter().map(|s| s.total_time).collect();
     times.sort_by(f64::total_cmp);
     let n = times.len().max(1) as f64;

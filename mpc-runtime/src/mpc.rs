@@ -15,7 +15,7 @@ use crate::reference::{weight_split, Reference};
 use crate::schedule::{ContactSchedule, Mode};
 use crate::settings::{ModelVariant, MpcSettings, TerminalCost};
 use crate::sqp::SqpSolver;
-use crate::stats::SolveStats;
+use crate::stats::SolveHistory;
 use crate::terminal::lqr_terminal_matrix;
 use crate::terms::standard_terms;
 
@@ -45,8 +45,8 @@ pub struct Mpc {
     reference: Box<dyn Reference>,
     last_plan: Option<Arc<Plan>>,
     seq: u64,
-    /// Statistics of every solve, in order.
-    pub history: Vec<SolveStats>,
+    /// Statistics of the solves (aggregates of all, the last few in full: bounded memory).
+    pub history: SolveHistory,
     initialized: bool,
 }
 
@@ -94,7 +94,7 @@ impl Mpc {
             reference,
             last_plan: None,
             seq: 0,
-            history: Vec::new(),
+            history: SolveHistory::default(),
             initialized: false,
         })
     }
@@ -237,7 +237,7 @@ impl Mpc {
             stats,
             seq: self.seq,
         });
-        self.history.push(stats);
+        self.history.record(&stats);
         self.last_plan = Some(plan.clone());
         Ok(plan)
     }

@@ -12,7 +12,7 @@ use models::NX;
 use crate::mpc::Mpc;
 use crate::plan::{Plan, PlanSlot};
 use crate::schedule::Mode;
-use crate::stats::SolveStats;
+use crate::stats::SolveHistory;
 
 /// A command to the MPC thread.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -21,6 +21,16 @@ pub enum MpcCommand {
     SetMode(Mode),
     /// Change the commanded speed.
     SetSpeed(f64),
+}
+
+/// Failed solves kept in full (the count covers all).
+const FAILURES_KEPT: usize = 16;
+
+/// Failed solves: how many, and the last [`FAILURES_KEPT`] (time, error), oldest first.
+#[derive(Default)]
+struct Failures {
+    count: u64,
+    last: std::collections::VecDeque<(f64, String)>,
 }
 
 #[derive(Default)]
@@ -35,8 +45,8 @@ struct Shared {
     wake: Condvar,
     plans: PlanSlot,
     stop: AtomicBool,
-    log: Mutex<Vec<SolveStats>>,
-    failures: Mutex<Vec<(f64, String)>>,
+    log: Mutex<SolveHistory>,
+    failures: Mutex<Failures>,
 }
 
 /// Handle of the MPC thread.
@@ -54,8 +64,8 @@ impl MpcThread {
             wake: Condvar::new(),
             plans: PlanSlot::default(),
             stop: AtomicBool::new(false),
-            log: Mutex::new(Vec::new()),
-            failures: Mutex::new(Vec::new()),
+            log: Mutex::new(SolveHistory::default()),
+            failures: Mutex::new(Failures::default()),
         });
         let sh = shared.clone();
         let period = rate_hz.map(|r| Duration::from_secs_f64(1.0 / r));
@@ -84,10 +94,17 @@ impl MpcThread {
                     }
                     match mpc.solve(t, &x) {
                         Ok(plan) => {
-                            sh.log.lock().unwrap_or_else(|e| e.into_inner()).push(plan.stats);
+                            sh.log.lock().unwrap_or_else(|e| e.into_inner()).record(&plan.stats);
                             sh.plans.publish(plan);
                         }
-                        Err(f) => sh.failures.lock().unwrap_or_else(|e| e.into_inner()).push((t, f.error.to_string())),
+                        Err(f) => {
+                            let mut g = sh.failures.lock().unwrap_or_else(|e| e.into_inner());
+                            g.count += 1;
+                            if g.last.len() == FAILURES_KEPT {
+                                g.last.pop_front();
+                            }
+                            g.last.push_back((t, f.error.to_string()));
+                        }
                     }
                     if let Some(p) = period {
                         next += p;
@@ -125,13 +142,23 @@ impl MpcThread {
     }
 
     /// Statistics of the solves so far.
-    pub fn stats(&self) -> Vec<SolveStats> {
+    pub fn stats(&self) -> SolveHistory {
         self.shared.log.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
-    /// Failed solves so far (time, error).
+    /// Failed solves so far.
+    pub fn failure_count(&self) -> u64 {
+        self.shared.failures.lock().unwrap_or_else(|e| e.into_inner()).count
+    }
+
+    /// The last failed solve (time, error).
+    pub fn last_failure(&self) -> Option<(f64, String)> {
+        self.shared.failures.lock().unwrap_or_else(|e| e.into_inner()).last.back().cloned()
+    }
+
+    /// The last few failed solves (time, error), oldest first.
     pub fn failures(&self) -> Vec<(f64, String)> {
-        self.shared.failures.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.shared.failures.lock().unwrap_or_else(|e| e.into_inner()).last.iter().cloned().collect()
     }
 
     /// Stop the thread and get the MPC back.

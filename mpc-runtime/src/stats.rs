@@ -1,4 +1,4 @@
-//! Solver statistics kept for every solve.
+//! Solver statistics: those of one solve, and a run's in bounded memory ([`SolveHistory`]).
 
 use serde::Serialize;
 
@@ -44,4 +44,133 @@ pub struct SolveStats {
     pub step_length: f64,
     /// How the solve ended.
     pub termination: Option<Termination>,
+}
+
+/// Solves kept in a [`SolveHistory`]'s window: 4096 (41 s at 100 Hz, 0.5 MB).
+pub const SOLVE_WINDOW: usize = 4096;
+
+/// The statistics of a run's solves in bounded memory: running aggregates over every solve, and
+/// the last [`SOLVE_WINDOW`] solves' statistics (percentiles, benchmarks). Recording a solve
+/// does not allocate (the window is allocated once, at the first solve).
+#[derive(Clone, Debug, Default)]
+pub struct SolveHistory {
+    solves: u64,
+    sum_time: f64,
+    max_time: f64,
+    sum_iterations: u64,
+    min_iterations: usize,
+    max_iterations: usize,
+    window: Vec<SolveStats>,
+    /// Next slot of `window` to overwrite once it is full.
+    next: usize,
+}
+
+impl SolveHistory {
+    /// Record one solve.
+    pub fn record(&mut self, s: &SolveStats) {
+        if self.solves == 0 {
+            self.min_iterations = s.iterations;
+            self.window.reserve_exact(SOLVE_WINDOW);
+        }
+        self.solves += 1;
+        self.sum_time += s.total_time;
+        self.max_time = self.max_time.max(s.total_time);
+        self.sum_iterations += s.iterations as u64;
+        self.min_iterations = self.min_iterations.min(s.iterations);
+        self.max_iterations = self.max_iterations.max(s.iterations);
+        if self.window.len() < SOLVE_WINDOW {
+            self.window.push(*s);
+        } else {
+            self.window[self.next] = *s;
+            self.next = (self.next + 1) % SOLVE_WINDOW;
+        }
+    }
+
+    /// Solves recorded.
+    pub fn solves(&self) -> u64 {
+        self.solves
+    }
+
+    /// Mean solve time over every solve (s; 0 before the first).
+    pub fn mean_time(&self) -> f64 {
+        if self.solves == 0 {
+            0.0
+        } else {
+            self.sum_time / self.solves as f64
+        }
+    }
+
+    /// Largest solve time (s).
+    pub fn max_time(&self) -> f64 {
+        self.max_time
+    }
+
+    /// Mean SQP iterations per solve.
+    pub fn mean_iterations(&self) -> f64 {
+        if self.solves == 0 {
+            0.0
+        } else {
+            self.sum_iterations as f64 / self.solves as f64
+        }
+    }
+
+    /// Fewest and most SQP iterations of a solve.
+    pub fn iteration_range(&self) -> (usize, usize) {
+        (self.min_iterations, self.max_iterations)
+    }
+
+    /// The last solve's statistics.
+    pub fn last(&self) -> Option<&SolveStats> {
+        if self.window.len() < SOLVE_WINDOW {
+            self.window.last()
+        } else {
+            self.window.get((self.next + SOLVE_WINDOW - 1) % SOLVE_WINDOW)
+        }
+    }
+
+    /// The window's solves, oldest first (the last `min(solves, SOLVE_WINDOW)`).
+    pub fn window(&self) -> Vec<SolveStats> {
+        let (newer, older) = self.window.split_at(self.next);
+        older.iter().chain(newer).copied().collect()
+    }
+
+    /// The `p`-quantile (0..=1) of the solve time over the window (s; NaN when empty).
+    pub fn time_quantile(&self, p: f64) -> f64 {
+        let mut t: Vec<f64> = self.window.iter().map(|s| s.total_time).collect();
+        quantile(&mut t, p)
+    }
+}
+
+/// The `p`-quantile (0..=1, nearest rank) of `v`, sorting it in place (NaN when empty).
+pub fn quantile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p.clamp(0.0, 1.0)).round() as usize]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_window_keeps_the_last_solves_in_order_and_the_aggregates_all() {
+        let mut h = SolveHistory::default();
+        let n = SOLVE_WINDOW + 10;
+        for k in 0..n {
+            h.record(&SolveStats { total_time: k as f64, iterations: k % 3 + 1, ..Default::default() });
+        }
+        assert_eq!(h.solves(), n as u64);
+        let w = h.window();
+        assert_eq!(w.len(), SOLVE_WINDOW);
+        assert_eq!(w[0].total_time, 10.0);
+        assert_eq!(w[SOLVE_WINDOW - 1].total_time, (n - 1) as f64);
+        assert_eq!(h.last().unwrap().total_time, (n - 1) as f64);
+        assert_eq!(h.max_time(), (n - 1) as f64);
+        assert_eq!(h.mean_time(), (n - 1) as f64 / 2.0);
+        assert_eq!(h.iteration_range(), (1, 3));
+        assert_eq!(h.time_quantile(0.0), 10.0);
+        assert_eq!(h.time_quantile(1.0), (n - 1) as f64);
+    }
 }

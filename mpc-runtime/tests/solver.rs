@@ -196,18 +196,16 @@ fn failed_factorizations_and_line_searches_are_typed_not_panics() {
     assert!(r.stationarity < 1e-9 && r.dynamics < 1e-12, "{r:?}");
 }
 
+/// What the thread does (plans in order, commands applied before the next solve), without timing:
+/// it runs until ten plans were seen (at most 60 s, however busy the machine).
 #[test]
-fn the_mpc_thread_publishes_plans_without_blocking_the_consumer() {
+fn the_mpc_thread_publishes_plans_in_order_and_applies_commands() {
     let (mpc, x0) = standing(MpcSettings { horizon: 0.5, ..Default::default() });
     let thread = MpcThread::spawn(mpc, Some(100.0));
     let start = Instant::now();
-    let mut worst_observe = Duration::ZERO;
     let mut seen = Vec::new();
-    while start.elapsed() < Duration::from_millis(400) {
-        let t = start.elapsed().as_secs_f64();
-        let o = Instant::now();
-        thread.observe(t, &x0);
-        worst_observe = worst_observe.max(o.elapsed());
+    while seen.len() < 10 && start.elapsed() < Duration::from_secs(60) {
+        thread.observe(start.elapsed().as_secs_f64(), &x0);
         if let Some(p) = thread.latest_plan() {
             if seen.last() != Some(&p.seq) {
                 seen.push(p.seq);
@@ -216,16 +214,42 @@ fn the_mpc_thread_publishes_plans_without_blocking_the_consumer() {
         std::thread::sleep(Duration::from_millis(1));
     }
     thread.command(MpcCommand::SetMode(Mode::StepInPlace { step_duration: 0.35 }));
-    thread.observe(start.elapsed().as_secs_f64(), &x0); // commands apply before the next solve
-    std::thread::sleep(Duration::from_millis(50));
+    let before = thread.stats().solves();
+    // Commands apply before the next solve: post states until one more solve is done.
+    while thread.stats().solves() == before && start.elapsed() < Duration::from_secs(60) {
+        thread.observe(start.elapsed().as_secs_f64(), &x0);
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let stats = thread.stats();
     let mpc = thread.stop().expect("the thread returns the MPC");
-    eprintln!("plans seen {}, solves {}, worst observe {:?}", seen.len(), stats.len(), worst_observe);
     assert!(seen.len() >= 10, "plans {}", seen.len());
     assert!(seen.windows(2).all(|w| w[0] < w[1]));
-    assert!(stats.len() >= seen.len());
-    assert!(worst_observe < Duration::from_millis(5), "observe blocked for {worst_observe:?}");
+    assert!(stats.solves() as usize >= seen.len());
     assert!(matches!(mpc.schedule().mode(), Mode::StepInPlace { .. }));
+}
+
+/// The consumer never waits on the solver: posting a state takes microseconds while the thread
+/// solves (a timing assertion: real time, an idle machine).
+#[test]
+#[ignore = "real time: make test-realtime (idle machine, SCHED_FIFO)"]
+fn the_mpc_thread_does_not_block_the_consumer() {
+    let (mpc, x0) = standing(MpcSettings { horizon: 0.5, ..Default::default() });
+    let thread = MpcThread::spawn(mpc, Some(100.0));
+    let start = Instant::now();
+    let mut worst_observe = Duration::ZERO;
+    let mut plans = 0;
+    while start.elapsed() < Duration::from_millis(400) {
+        let o = Instant::now();
+        thread.observe(start.elapsed().as_secs_f64(), &x0);
+        worst_observe = worst_observe.max(o.elapsed());
+        plans += thread.latest_plan().is_some() as usize;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let stats = thread.stats();
+    drop(thread);
+    eprintln!("solves {}, worst observe {:?}", stats.solves(), worst_observe);
+    assert!(plans > 0 && stats.solves() >= 10, "solves {}", stats.solves());
+    assert!(worst_observe < Duration::from_millis(5), "observe blocked for {worst_observe:?}");
 }
 
 #[test]
@@ -239,7 +263,7 @@ fn real_time_iteration_does_one_sqp_iteration_per_solve_and_still_stands() {
     let mut sim = NominalSim::new(&model, &x0, [true, true]);
     let r = run_nominal(&model, &mut mpc, &mut sim, &ClosedLoopConfig { duration: 3.0, ..Default::default() });
     assert_eq!(r.fell_at, None);
-    assert!(mpc.history.iter().all(|s| s.iterations == 1), "RTI does one iteration per solve");
+    assert_eq!(mpc.history.iteration_range(), (1, 1), "RTI does one iteration per solve");
     let drift = (r.x.last().unwrap()[0] - x0[0]).abs();
     eprintln!("RTI standing 3 s: {} solves, mean {:.3} ms, base drift {drift:.4} m", r.solves, r.mean_solve_time * 1e3);
     assert!(drift < 0.01, "drift {drift}");

@@ -184,6 +184,10 @@ pub struct UdpRobot {
     hb_rtt: Latencies,
     cmd_lat: Latencies,
     buf: Vec<u8>,
+    /// Lock-step time ([`UdpRobot::set_lockstep_time`]); `None`: the wall clock.
+    lockstep_now: Option<Instant>,
+    /// Datagrams read off the socket (before any check).
+    datagrams_read: u64,
 }
 
 const SENT_RING: usize = 1024;
@@ -233,6 +237,8 @@ impl UdpRobot {
             hb_rtt: Latencies::default(),
             cmd_lat: Latencies::default(),
             buf: Vec::with_capacity(MAX_DATAGRAM),
+            lockstep_now: None,
+            datagrams_read: 0,
             cfg,
         };
         let deadline = now + r.cfg.connect_timeout;
@@ -251,6 +257,23 @@ impl UdpRobot {
         Ok(r)
     }
 
+    /// Lock-step use (tests): from now on the local clock (state ages, the state timeout,
+    /// heartbeats) reads `now` until the next call, e.g. `t0 + k period` from a lock-step driver,
+    /// instead of the wall clock. Waiting for datagrams stays bounded by the wall clock.
+    pub fn set_lockstep_time(&mut self, now: Instant) {
+        self.lockstep_now = Some(now);
+    }
+
+    fn now(&self) -> Instant {
+        self.lockstep_now.unwrap_or_else(Instant::now)
+    }
+
+    /// Datagrams read off the socket so far (valid or not).
+    pub fn datagrams_read(&mut self) -> u64 {
+        self.drain();
+        self.datagrams_read
+    }
+
     /// The configuration.
     pub fn config(&self) -> &UdpConfig {
         &self.cfg
@@ -265,7 +288,8 @@ impl UdpRobot {
     /// is `last_state_age() > state_timeout`.
     pub fn last_state_age(&mut self) -> Option<Duration> {
         self.drain();
-        self.latest.map(|l| l.arrived.elapsed())
+        let now = self.now();
+        self.latest.map(|l| now.saturating_duration_since(l.arrived))
     }
 
     /// True when the freshest state is older than the state timeout (or none arrived).
@@ -322,7 +346,7 @@ impl UdpRobot {
             echo_seq: 0,
             origin_ns: self.epoch.elapsed().as_nanos() as u64,
         };
-        self.last_heartbeat = Instant::now();
+        self.last_heartbeat = self.now();
         self.stats.heartbeats_sent += 1;
         self.send(Payload::Heartbeat(hb));
     }
@@ -339,7 +363,7 @@ impl UdpRobot {
             Ok(_) => self.stats.tx_datagrams += 1,
             Err(_) => self.stats.tx_errors += 1,
         }
-        self.last_sent = Instant::now();
+        self.last_sent = self.now();
     }
 
     fn flags(&self) -> u8 {
@@ -366,7 +390,7 @@ impl UdpRobot {
             self.request_seq = self.cmd_seq;
         }
         let c = CommandMsg { cmd_seq: self.cmd_seq, flags: self.flags(), torques };
-        self.sent_at[self.cmd_seq as usize % SENT_RING] = (self.cmd_seq, Instant::now());
+        self.sent_at[self.cmd_seq as usize % SENT_RING] = (self.cmd_seq, self.now());
         self.stats.commands_sent += 1;
         self.send(Payload::Command(c));
     }
@@ -384,19 +408,22 @@ impl UdpRobot {
         let mut rx = [0u8; 2048];
         loop {
             match self.sock.recv(&mut rx) {
-                Ok(n) => self.handle(&rx[..n]),
+                Ok(n) => {
+                    self.datagrams_read += 1;
+                    self.handle(&rx[..n])
+                }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 // ICMP port unreachable (no server yet / any more), interrupted: nothing to read.
                 Err(_) => break,
             }
         }
-        if self.last_heartbeat.elapsed() >= self.cfg.heartbeat_period {
+        if self.now().saturating_duration_since(self.last_heartbeat) >= self.cfg.heartbeat_period {
             self.send_heartbeat();
         }
     }
 
     fn handle(&mut self, datagram: &[u8]) {
-        let now = Instant::now();
+        let now = self.now();
         let p = match decode(datagram) {
             Ok(p) => p,
             Err(_) => {
@@ -488,7 +515,7 @@ impl Robot for UdpRobot {
                 Err(RobotError::StaleState { age: None, timeout })
             }
             Some(l) => {
-                let age = l.arrived.elapsed();
+                let age = self.now().saturating_duration_since(l.arrived);
                 if age > self.cfg.state_timeout {
                     self.stats.stale_reads += 1;
                     Err(RobotError::StaleState { age: Some(age.as_secs_f64()), timeout })

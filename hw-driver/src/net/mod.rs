@@ -7,6 +7,8 @@
 //! - [`client::UdpRobot`]: the driver side, a [`crate::Robot`];
 //! - [`server::RobotServer`]: the robot side, in front of any [`crate::Robot`] (`amber robotd`
 //!   serves the MuJoCo robot with it);
+//! - [`lockstep::LockStepUdpRobot`]: both ends stepped together on a simulated clock (the
+//!   lock-step tests of the UDP path);
 //! - [`inject`]: seeded fault injection (drop, duplicate, reorder, corrupt) for tests.
 //!
 //! # Protocol, version 1
@@ -96,6 +98,7 @@
 pub mod client;
 pub mod crc;
 pub mod inject;
+pub mod lockstep;
 pub mod proto;
 pub mod server;
 mod sys;
@@ -107,6 +110,7 @@ use std::time::Duration;
 
 pub use client::{LatencyStats, LinkStats, UdpConfig, UdpRobot};
 pub use inject::{FaultInjection, FaultInjector};
+pub use lockstep::LockStepUdpRobot;
 pub use proto::{decode, DecodeError, Packet, Payload};
 pub use server::{CycleInfo, RobotServer, ServerConfig, ServerHandle, ServerStats};
 pub use sys::set_realtime_priority;

@@ -160,6 +160,10 @@ pub struct RobotServer<R: Robot> {
     stats: ServerStats,
     buf: Vec<u8>,
     out: Vec<Vec<u8>>,
+    /// Lock-step time of the current cycle ([`RobotServer::step_at`]); `None`: the wall clock.
+    lockstep_now: Option<Instant>,
+    /// Datagrams read off the socket (before injection and checks).
+    datagrams_read: u64,
 }
 
 impl<R: Robot> RobotServer<R> {
@@ -200,6 +204,8 @@ impl<R: Robot> RobotServer<R> {
             stats: ServerStats::default(),
             buf: Vec::with_capacity(MAX_DATAGRAM),
             out: Vec::with_capacity(4),
+            lockstep_now: None,
+            datagrams_read: 0,
         })
     }
 
@@ -309,40 +315,84 @@ impl<R: Robot> RobotServer<R> {
         Ok(self.stats())
     }
 
+    /// Lock-step serving (tests): one cycle at the caller's robot clock `now` (e.g. `t0 + k
+    /// period`; the command timeout and heartbeats run on it instead of the wall clock). First
+    /// the datagrams that arrived are handled, waiting (at most `wait`, wall) until `sent` have
+    /// been read off the socket in all (loopback loses none: what the caller's peer sent,
+    /// counted before this end's fault injection); then the cycle as in [`RobotServer::run`]
+    /// (command timeout, robot step, state, heartbeat).
+    pub fn step_at(&mut self, now: Instant, sent: u64, wait: Duration) -> Result<CycleInfo, NetError> {
+        let first = self.lockstep_now.is_none();
+        self.lockstep_now = Some(now);
+        if first {
+            self.last_cmd_at = now;
+            self.last_heartbeat = now;
+        }
+        let until = Instant::now() + wait;
+        loop {
+            self.receive_available()?;
+            let left = until.saturating_duration_since(Instant::now());
+            if self.datagrams_read >= sent || left.is_zero() {
+                break;
+            }
+            wait_readable(&self.sock, left);
+        }
+        self.tick(now)?;
+        Ok(CycleInfo {
+            cycle: self.cycle,
+            robot_time: self.cycle as f64 * self.period.as_secs_f64(),
+            wall: Duration::ZERO,
+            mode: self.reported_mode(),
+            fault_code: self.reported_fault_code(),
+            torques: self.torques,
+        })
+    }
+
+    /// Datagrams read off the socket so far (before injection and checks).
+    pub fn datagrams_read(&self) -> u64 {
+        self.datagrams_read
+    }
+
     fn robot_time_ns(&self) -> u64 {
         self.cycle.saturating_mul(self.period.as_nanos() as u64)
     }
 
     fn receive_until(&mut self, deadline: Instant) -> Result<(), NetError> {
-        let mut rx = [0u8; 2048];
         loop {
-            loop {
-                match self.sock.recv_from(&mut rx) {
-                    Ok((n, from)) => {
-                        let mut out = std::mem::take(&mut self.out);
-                        self.inject_rx.apply(&rx[..n], &mut out);
-                        for d in &out {
-                            self.handle(d, from);
-                        }
-                        self.out = out;
-                    }
-                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                    // ICMP errors of earlier sends (peer gone), interrupted calls: go on.
-                    Err(e)
-                        if matches!(
-                            e.kind(),
-                            std::io::ErrorKind::ConnectionRefused
-                                | std::io::ErrorKind::ConnectionReset
-                                | std::io::ErrorKind::Interrupted
-                        ) => {}
-                    Err(e) => return Err(NetError::io("recv_from", e)),
-                }
-            }
+            self.receive_available()?;
             let now = Instant::now();
             if now >= deadline {
                 return Ok(());
             }
             wait_readable(&self.sock, deadline - now);
+        }
+    }
+
+    /// Handle every datagram queued on the socket.
+    fn receive_available(&mut self) -> Result<(), NetError> {
+        let mut rx = [0u8; 2048];
+        loop {
+            match self.sock.recv_from(&mut rx) {
+                Ok((n, from)) => {
+                    self.datagrams_read += 1;
+                    let mut out = std::mem::take(&mut self.out);
+                    self.inject_rx.apply(&rx[..n], &mut out);
+                    for d in &out {
+                        self.handle(d, from);
+                    }
+                    self.out = out;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
+                // ICMP errors of earlier sends (peer gone), interrupted calls: go on.
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::ConnectionRefused
+                            | std::io::ErrorKind::ConnectionReset
+                            | std::io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => return Err(NetError::io("recv_from", e)),
+            }
         }
     }
 
@@ -398,7 +448,7 @@ impl<R: Robot> RobotServer<R> {
                 return;
             }
         }
-        let now = Instant::now();
+        let now = self.lockstep_now.unwrap_or_else(Instant::now);
         if self.robot.mode() == RobotMode::Enabled && self.latched.is_none() {
             let gap = (now - self.last_cmd_at).as_secs_f64();
             self.stats.max_command_gap = self.stats.max_command_gap.max(gap);

@@ -222,18 +222,13 @@ pub struct Failure {
     pub stall: bool,
 }
 
-/// Run `attempt`; again, up to three runs in all, while a run is ended by a stall of the machine
-/// (reported). Measured on this 2-core VM: about one real-time run in three sees a gap of 20-35 ms
-/// (the states and the work of one cycle stop together; nothing else runs), with the real 20 ms
-/// torque-off times kept.
-pub fn with_retries_on_stall(mut attempt: impl FnMut() -> Result<(), Failure>) {
-    for run in 1..=3 {
-        match attempt() {
-            Ok(()) => return,
-            Err(f) if f.stall && run < 3 => {
-                eprintln!("WARNING: run {run} was ended by a stall of this machine ({}); running it again", f.why)
-            }
-            Err(f) => panic!("run {run}: {}", f.why),
-        }
+/// Panic with why a real-time run failed, saying when a stall of the machine ended it (measured
+/// on this 2-core VM: about one real-time run in three under other load sees a 20-35 ms gap, the
+/// states and the work of one cycle stopping together). Real-time runs belong to
+/// `make test-realtime`, on an idle machine.
+pub fn check_real_time_run(r: Result<(), Failure>) {
+    if let Err(f) = r {
+        let stall = if f.stall { " (a stall of the machine: is it idle?)" } else { "" };
+        panic!("{}{stall}", f.why);
     }
 }

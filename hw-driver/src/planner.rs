@@ -1,0 +1,177 @@
+//! Where the driver's plans come from: the MPC solved in the loop every MPC period of robot time
+//! ([`SyncPlanner`], lock-step) or in its own thread ([`ThreadedPlanner`], wall clock).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use models::NX;
+use mpc_runtime::runner::{MpcCommand, MpcThread};
+use mpc_runtime::stats::SolveHistory;
+use mpc_runtime::{Mpc, Plan};
+
+/// Summary of the planner's solves.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlannerSummary {
+    /// Successful solves.
+    pub solves: usize,
+    /// Failed solves.
+    pub failures: usize,
+    /// Mean solve time (s, wall).
+    pub mean_solve_time: f64,
+    /// Largest solve time (s, wall).
+    pub max_solve_time: f64,
+    /// 99th percentile of the solve time over the last solves (`mpc_runtime::stats::SOLVE_WINDOW`; s, wall).
+    pub p99_solve_time: f64,
+    /// Mean SQP iterations.
+    pub mean_iterations: f64,
+}
+
+fn summarize(h: &SolveHistory, failures: u64) -> PlannerSummary {
+    PlannerSummary {
+        solves: h.solves() as usize,
+        failures: failures as usize,
+        mean_solve_time: h.mean_time(),
+        max_solve_time: h.max_time(),
+        p99_solve_time: h.time_quantile(0.99),
+        mean_iterations: h.mean_iterations(),
+    }
+}
+
+/// Where the plans come from: the MPC, solved in the loop or in its own thread.
+pub trait Planner {
+    /// The estimated state at robot time `t` (lock-step: solves when a solve is due).
+    fn observe(&mut self, t: f64, x: &[f64; NX]);
+    /// The latest plan.
+    fn latest(&self) -> Option<Arc<Plan>>;
+    /// A command (mode, speed), effective before the next solve.
+    fn command(&mut self, t: f64, c: MpcCommand);
+    /// Post `x` and wait (at most `timeout`, wall) until a first plan exists.
+    fn prime(&mut self, t: f64, x: &[f64; NX], timeout: Duration) -> bool;
+    /// Statistics of the solves.
+    fn summary(&self) -> PlannerSummary;
+    /// The last failure message, if any.
+    fn last_failure(&self) -> Option<String>;
+}
+
+/// The MPC solved synchronously every `period` seconds of robot time, in the loop's thread
+/// (the lock-step mode).
+pub struct SyncPlanner {
+    mpc: Mpc,
+    period: f64,
+    next: Option<f64>,
+    plan: Option<Arc<Plan>>,
+    failures: u64,
+    last_failure: Option<String>,
+}
+
+impl SyncPlanner {
+    /// Solve `mpc` every `period` seconds (0.01 = 100 Hz, the paper's).
+    pub fn new(mpc: Mpc, period: f64) -> Self {
+        SyncPlanner { mpc, period, next: None, plan: None, failures: 0, last_failure: None }
+    }
+
+    /// The MPC.
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    /// The MPC, mutable.
+    pub fn mpc_mut(&mut self) -> &mut Mpc {
+        &mut self.mpc
+    }
+
+    fn solve(&mut self, t: f64, x: &[f64; NX]) {
+        match self.mpc.solve(t, x) {
+            Ok(p) => self.plan = Some(p),
+            Err(f) => {
+                self.failures += 1;
+                self.last_failure = Some(format!("t = {t:.3}: {}", f.error));
+            }
+        }
+    }
+}
+
+impl Planner for SyncPlanner {
+    fn observe(&mut self, t: f64, x: &[f64; NX]) {
+        // Half a control cycle of slack against rounding of the robot's time stamps.
+        let due = match self.next {
+            None => true,
+            Some(n) => t >= n - 5e-4,
+        };
+        if due {
+            self.solve(t, x);
+            let n = self.next.unwrap_or(t);
+            self.next = Some(if t > n + self.period { t + self.period } else { n + self.period });
+        }
+    }
+    fn latest(&self) -> Option<Arc<Plan>> {
+        self.plan.clone()
+    }
+    fn command(&mut self, t: f64, c: MpcCommand) {
+        match c {
+            MpcCommand::SetMode(m) => self.mpc.set_mode(m, t),
+            MpcCommand::SetSpeed(v) => self.mpc.set_speed(v, t),
+        }
+    }
+    fn prime(&mut self, t: f64, x: &[f64; NX], _timeout: Duration) -> bool {
+        if self.plan.is_none() {
+            self.solve(t, x);
+            self.next = Some(t + self.period);
+        }
+        self.plan.is_some()
+    }
+    fn summary(&self) -> PlannerSummary {
+        summarize(&self.mpc.history, self.failures)
+    }
+    fn last_failure(&self) -> Option<String> {
+        self.last_failure.clone()
+    }
+}
+
+/// The MPC in its own thread (`MpcThread`), the wall-clock mode. The control loop and the
+/// MPC thread share a state slot and a plan slot behind mutexes held for a copy: give the MPC
+/// thread a real-time priority too (below the control thread's; a thread spawned by a
+/// `SCHED_FIFO` thread inherits its policy), or a busy machine may preempt it while it holds a
+/// slot and stall the control loop (priority inversion; measured: an 18 ms cycle).
+pub struct ThreadedPlanner {
+    thread: MpcThread,
+}
+
+impl ThreadedPlanner {
+    /// Start the MPC thread; it solves at most `rate_hz` times a second (`None`: as fast as new
+    /// states arrive).
+    pub fn spawn(mpc: Mpc, rate_hz: Option<f64>) -> Self {
+        ThreadedPlanner { thread: MpcThread::spawn(mpc, rate_hz) }
+    }
+
+    /// Stop the thread and get the MPC back.
+    pub fn stop(self) -> Option<Mpc> {
+        self.thread.stop()
+    }
+}
+
+impl Planner for ThreadedPlanner {
+    fn observe(&mut self, t: f64, x: &[f64; NX]) {
+        self.thread.observe(t, x);
+    }
+    fn latest(&self) -> Option<Arc<Plan>> {
+        self.thread.latest_plan()
+    }
+    fn command(&mut self, _t: f64, c: MpcCommand) {
+        self.thread.command(c);
+    }
+    fn prime(&mut self, t: f64, x: &[f64; NX], timeout: Duration) -> bool {
+        let until = Instant::now() + timeout;
+        while self.thread.latest_plan().is_none() && Instant::now() < until {
+            self.thread.observe(t, x);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.thread.latest_plan().is_some()
+    }
+    fn summary(&self) -> PlannerSummary {
+        summarize(&self.thread.stats(), self.thread.failure_count())
+    }
+    fn last_failure(&self) -> Option<String> {
+        self.thread.last_failure().map(|(t, e)| format!("t = {t:.3}: {e}"))
+    }
+}
