@@ -9,8 +9,7 @@ use models::Model;
 use crate::closed_loop::{run_nominal, ClosedLoopConfig};
 use crate::nominal::NominalSim;
 use crate::reference::nominal_stance;
-use crate::schedule::{ContactSchedule, Mode};
-use crate::{HeuristicReference, Mpc, MpcSettings};
+use crate::MpcSetup;
 
 /// The paper's Table I (Ryzen 9 5950X, 10 SQP iterations), horizon (s) -> Hz.
 pub const PAPER_TABLE_I: [(f64, f64); 4] = [(2.0, 270.0), (1.0, 480.0), (0.5, 670.0), (0.2, 850.0)];
@@ -48,12 +47,10 @@ pub struct BenchRow {
 /// gait, not timed), re-planning at 100 Hz, and time every solve.
 pub fn run(horizon: f64, fixed_iterations: bool, seconds: f64) -> BenchRow {
     let model = Model::amber3m();
-    let mut settings = MpcSettings { horizon, ..Default::default() };
-    settings.sqp.fixed_iterations = fixed_iterations;
+    let mut setup = MpcSetup { speed: 0.5, start_walking: true, ..MpcSetup::heuristic(horizon) };
+    setup.settings.sqp.fixed_iterations = fixed_iterations;
     let x0 = nominal_stance(&model, 0.5, 0.0);
-    let reference = HeuristicReference::new(&model, 0.5, 0.5, 0.08);
-    let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
-    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
+    let (mut mpc, _) = setup.build(&model).expect("valid settings");
     let mut sim = NominalSim::new(&model, &x0, [true, false]);
     let cfg = ClosedLoopConfig { duration: 1.0 + seconds, ..Default::default() };
     let _ = run_nominal(&model, &mut mpc, &mut sim, &cfg);

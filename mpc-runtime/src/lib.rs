@@ -21,8 +21,8 @@
 //!   `ShootingProblem` in, linearizations and steps out.
 //! - [`qp`]: the structured QP and its solvers (Riccati with the stage equalities projected out;
 //!   Clarabel as a reference).
-//! - [`settings`], [`stats`], [`error`]: plain-data settings with defaults, per-solve
-//!   statistics, typed errors.
+//! - [`settings`], [`stats`], [`error`]: plain-data settings with defaults, solve statistics
+//!   (bounded), typed errors; [`setup`]: the one builder of an MPC from settings, for every command.
 //! - [`closed_loop`], [`nominal`], [`bench`](mod@bench): the nominal-model closed loop for tests, and the
 //!   Table I benchmark.
 
@@ -37,6 +37,7 @@ pub mod problem;
 pub mod reference;
 pub mod schedule;
 pub mod settings;
+pub mod setup;
 pub mod sqp;
 pub mod stats;
 pub mod terminal;
@@ -48,6 +49,7 @@ pub use plan::{Plan, PlanSlot};
 pub use reference::{HeuristicReference, NodeReference, Reference};
 pub use schedule::{ContactSchedule, Mode};
 pub use settings::MpcSettings;
+pub use setup::{MpcSetup, ReferenceSetup};
 pub mod bench;
 pub mod closed_loop;
 pub mod hzd;

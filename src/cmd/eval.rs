@@ -12,9 +12,7 @@ use clap::{Args, Subcommand};
 use models::gait::GaitLibrary;
 use models::Model;
 use mpc_runtime::closed_loop::closed_loop_poincare;
-use mpc_runtime::hzd::HzdReference;
-use mpc_runtime::settings::TerminalCost;
-use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+use mpc_runtime::{MpcSetup, ReferenceSetup};
 
 use crate::plot::Figure;
 
@@ -87,18 +85,14 @@ fn stability(a: &StabilityArgs) -> Result<(), String> {
             .map(|s| s.hzd.eigenvalues.iter().map(|e| (e[0], e[1])).collect())
             .unwrap_or_default();
         let gait_max = gait_eig.iter().map(|e| e.0.hypot(e.1)).fold(0.0, f64::max);
-        let make = || {
-            let fallback = HeuristicReference::new(&model, v, 0.5, 0.08);
-            let reference = HzdReference::new(&model, lib.clone(), v, fallback).expect("gait for the speed");
-            let settings = MpcSettings {
-                horizon: a.horizon,
-                terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
-                ..Default::default()
-            };
-            let schedule =
-                ContactSchedule::new(Mode::Walk { speed: v, step_duration: gait.step_duration }, 0.0, 0, 0.0);
-            Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings")
+        let setup = MpcSetup {
+            reference: ReferenceSetup::Hzd { library: lib.clone(), blend_steps: 0.0, foothold_gain: None },
+            speed: v,
+            start_walking: true,
+            ..MpcSetup::heuristic(a.horizon)
         };
+        setup.build(&model)?;
+        let make = || setup.build(&model).expect("built once above").0;
         let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
         eprintln!("analysing the closed loop at {v} m/s ...");
         let p = closed_loop_poincare(&model, &make, &x0, gait.step_duration, 8, 0.05);

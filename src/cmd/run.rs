@@ -27,10 +27,8 @@ use hw_driver::net::{UdpConfig, UdpRobot};
 use hw_driver::{MujocoConfig, MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
 use models::{Model, NQ};
-use mpc_runtime::hzd::HzdReference;
 use mpc_runtime::reference::{nominal_stance, split_stance};
-use mpc_runtime::settings::TerminalCost;
-use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+use mpc_runtime::{Mode, Mpc, MpcSetup, ReferenceSetup};
 
 use crate::runplot::{response_figure, stick_strip, Trace};
 
@@ -147,20 +145,22 @@ fn parse_push(s: &str) -> Result<Push, String> {
 
 fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
     let joints = split_stance(model, a.half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
-    let heuristic = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
-    let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
-    let (reference, rho, gait_step): (Box<dyn mpc_runtime::Reference>, f64, Option<f64>) = match a.reference {
-        ReferenceKind::Heuristic => (Box::new(heuristic), a.rho.unwrap_or(mpc_runtime::settings::HEURISTIC_RHO), None),
+    let reference = match a.reference {
+        ReferenceKind::Heuristic => ReferenceSetup::Heuristic,
         ReferenceKind::Hzd => {
-            let lib = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
-            let r = HzdReference::new(model, lib, a.speed, heuristic)?.with_blend_steps(a.blend_steps);
-            let step = r.gait().step_duration;
-            (Box::new(r), a.rho.unwrap_or(mpc_runtime::settings::HZD_RHO), Some(step))
+            let library = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+            ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: None }
         }
     };
-    let settings = MpcSettings { horizon: a.horizon, terminal: TerminalCost::Lqr { rho }, ..Default::default() };
-    let mpc = Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())?;
-    Ok((mpc, gait_step))
+    let setup = MpcSetup {
+        reference,
+        speed: a.speed,
+        posture: Some((joints, HEIGHT)),
+        rho: a.rho,
+        heuristic_step: a.step_duration,
+        ..MpcSetup::heuristic(a.horizon)
+    };
+    setup.build(model)
 }
 
 fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {

@@ -1,0 +1,92 @@
+//! One way to build an MPC from settings, for every command (`amber run`, `eval`, `push`, the
+//! Table I benchmark): the reference (heuristic or HZD), the terminal cost (eq. 18) that goes
+//! with it, and the contact schedule it starts in.
+
+use models::gait::GaitLibrary;
+use models::Model;
+
+use crate::hzd::HzdReference;
+use crate::reference::{HeuristicReference, Reference};
+use crate::schedule::{ContactSchedule, Mode};
+use crate::settings::{MpcSettings, TerminalCost, HEURISTIC_RHO, HZD_RHO};
+use crate::Mpc;
+
+/// The reference the MPC tracks.
+#[derive(Clone, Debug)]
+pub enum ReferenceSetup {
+    /// The heuristic reference (Sec. III-C b).
+    Heuristic,
+    /// The HZD gait of `library` at the speed (the heuristic reference for standing and stepping
+    /// in place), blended in over `blend_steps` steps when walking begins; an optional foothold
+    /// gain.
+    Hzd { library: GaitLibrary, blend_steps: f64, foothold_gain: Option<f64> },
+}
+
+/// What an MPC is built from.
+#[derive(Clone, Debug)]
+pub struct MpcSetup {
+    /// Solver, horizon, weights; `terminal` is replaced by [`MpcSetup::terminal`]'s choice.
+    pub settings: MpcSettings,
+    /// The reference.
+    pub reference: ReferenceSetup,
+    /// Walking speed of the reference (m/s).
+    pub speed: f64,
+    /// The heuristic reference's standing posture (joint angles, hip height), if not its own.
+    pub posture: Option<([f64; 4], f64)>,
+    /// The terminal cost; `None`: the LQR cost with the reference's rho (`HZD_RHO` or
+    /// `HEURISTIC_RHO`), or `rho` when given.
+    pub terminal: Option<TerminalCost>,
+    /// rho of the LQR terminal cost when `terminal` is `None`.
+    pub rho: Option<f64>,
+    /// Start walking at `speed` (true) or standing (false).
+    pub start_walking: bool,
+    /// Step duration of the heuristic gait (s).
+    pub heuristic_step: f64,
+}
+
+impl MpcSetup {
+    /// The heuristic reference, standing start, the default settings with `horizon`.
+    pub fn heuristic(horizon: f64) -> Self {
+        MpcSetup {
+            settings: MpcSettings { horizon, ..Default::default() },
+            reference: ReferenceSetup::Heuristic,
+            speed: 0.0,
+            posture: None,
+            terminal: None,
+            rho: None,
+            start_walking: false,
+            heuristic_step: 0.35,
+        }
+    }
+
+    /// The MPC, and the step duration of the HZD gait (`None` for the heuristic reference).
+    pub fn build(&self, model: &Model) -> Result<(Mpc, Option<f64>), String> {
+        let mut heuristic =
+            HeuristicReference::new(model, if self.start_walking { self.speed } else { 0.0 }, 0.5, 0.08);
+        if let Some((joints, height)) = self.posture {
+            heuristic = heuristic.with_posture(joints, height);
+        }
+        let (reference, default_rho, gait_step): (Box<dyn Reference>, f64, Option<f64>) = match &self.reference {
+            ReferenceSetup::Heuristic => (Box::new(heuristic), HEURISTIC_RHO, None),
+            ReferenceSetup::Hzd { library, blend_steps, foothold_gain } => {
+                let mut r =
+                    HzdReference::new(model, library.clone(), self.speed, heuristic)?.with_blend_steps(*blend_steps);
+                if let Some(g) = foothold_gain {
+                    r = r.with_foothold_gain(*g);
+                }
+                let step = r.gait().step_duration;
+                (Box::new(r), HZD_RHO, Some(step))
+            }
+        };
+        let mut settings = self.settings.clone();
+        settings.terminal = self.terminal.unwrap_or(TerminalCost::Lqr { rho: self.rho.unwrap_or(default_rho) });
+        let start = if self.start_walking {
+            Mode::Walk { speed: self.speed, step_duration: gait_step.unwrap_or(self.heuristic_step) }
+        } else {
+            Mode::Stand
+        };
+        let schedule = ContactSchedule::new(start, 0.0, 0, 0.0);
+        let mpc = Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())?;
+        Ok((mpc, gait_step))
+    }
+}
