@@ -28,6 +28,9 @@ enum Command {
     Robotd(cmd::robotd::RobotdArgs),
     /// Run the whole-body MPC on a robot (MuJoCo, or UDP) through the driver.
     Run(Box<cmd::run::RunArgs>),
+    /// A long lock-step walk (default 1 h) reporting resident memory and solve-time percentiles
+    /// over time.
+    Soak(cmd::soak::SoakArgs),
     /// Inspect MCAP logs.
     #[command(subcommand)]
     Log(cmd::log::LogCmd),
@@ -53,6 +56,7 @@ fn main() {
         Command::Bench(c) => cmd::bench::run(c),
         Command::Robotd(a) => cmd::robotd::run(a),
         Command::Run(a) => cmd::run::run(*a),
+        Command::Soak(a) => cmd::soak::run(a),
         Command::Log(c) => cmd::log::run(c),
         Command::Synth(a) => cmd::synth::run(a),
         Command::Stability(a) => cmd::stability::run(a),

@@ -55,14 +55,17 @@ fn check(horizon: f64) {
     assert_eq!(r.failures, 0, "{report}");
     // Standing: the base stays put.
     let stand_drift = (x_at(&r, 10.0) - x_at(&r, 1.0)).abs();
-    // Stepping in place: no net travel (less than 0.15 m over the last 8 s).
+    // Stepping in place: no net travel over the last 8 s.
     let step_drift = (x_at(&r, 20.0) - x_at(&r, 12.0)).abs();
-    // Walking: the mean speed over the last 6 s is within 10 % of the command.
+    // Walking: the mean speed over the last 6 s.
     let speed = (x_at(&r, 30.0) - x_at(&r, 24.0)) / 6.0;
     eprintln!("  stand drift {stand_drift:.4} m, step-in-place drift {step_drift:.3} m, walking speed {speed:.3} m/s");
-    assert!(stand_drift < 0.02, "stand drift {stand_drift}");
-    assert!(step_drift < 0.15, "step-in-place drift {step_drift}");
-    assert!((speed - SPEED).abs() <= 0.1 * SPEED, "walking speed {speed} vs {SPEED}");
+    // The README's figures (< 1 mm, < 5 mm, 0.499 m/s) with margins for other floating-point
+    // orders (measured 2026-12-20, both horizons: 0.6-0.7 mm, 2 mm, 0.499 m/s; the loop is
+    // deterministic): 2 mm, 10 mm, 2 % of the command.
+    assert!(stand_drift < 0.002, "stand drift {stand_drift}");
+    assert!(step_drift < 0.010, "step-in-place drift {step_drift}");
+    assert!((speed - SPEED).abs() <= 0.02 * SPEED, "walking speed {speed} vs {SPEED}");
     // The forces were physical: inside the friction cone (mu = 0.6) on loaded feet but for
     // isolated milliseconds of unloading at lift-off (< 0.5 %), and the ground almost never had
     // to pull (a foot it would pull lifts off early; at most at a couple of mode switches).

@@ -104,7 +104,8 @@ fn clarabel_and_riccati_give_the_same_plan() {
         }
     }
     eprintln!("Riccati vs Clarabel plan, worst relative difference {worst:.1e}");
-    assert!(worst < 1e-6, "{worst}");
+    // Measured 4.4e-11 (README: 4.8e-11): equal to rounding, with a margin of 20x.
+    assert!(worst < 1e-9, "{worst}");
 }
 
 #[test]

@@ -9,5 +9,6 @@ pub mod model;
 pub mod push;
 pub mod robotd;
 pub mod run;
+pub mod soak;
 pub mod stability;
 pub mod synth;

@@ -187,7 +187,7 @@ fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
     }
 }
 
-fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
+pub(crate) fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
     let joints = split_stance(model, half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
     let x0 = nominal_stance(model, 0.5, 0.0);
     let mut q = [0.0; NQ];
