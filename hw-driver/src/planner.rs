@@ -169,7 +169,8 @@ impl Planner for ThreadedPlanner {
         self.thread.latest_plan().is_some()
     }
     fn summary(&self) -> PlannerSummary {
-        summarize(&self.thread.stats(), self.thread.failure_count())
+        let failures = self.thread.failure_count();
+        self.thread.with_stats(|h| summarize(h, failures))
     }
     fn last_failure(&self) -> Option<String> {
         self.thread.last_failure().map(|(t, e)| format!("t = {t:.3}: {e}"))

@@ -146,6 +146,11 @@ impl MpcThread {
         self.shared.log.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
+    /// `f` of the statistics of the solves so far, under the lock (no copy of the window).
+    pub fn with_stats<T>(&self, f: impl FnOnce(&SolveHistory) -> T) -> T {
+        f(&self.shared.log.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
     /// Failed solves so far.
     pub fn failure_count(&self) -> u64 {
         self.shared.failures.lock().unwrap_or_else(|e| e.into_inner()).count
