@@ -29,6 +29,9 @@ enum Command {
     /// Run the whole-body MPC on a robot (MuJoCo, or UDP) through the driver.
     #[command(after_help = cmd::outcome::EXIT_STATUS_HELP)]
     Run(Box<cmd::run::RunArgs>),
+    /// A long lock-step walk (default 1 h) reporting resident memory and solve-time percentiles
+    /// over time.
+    Soak(cmd::soak::SoakArgs),
     /// Inspect MCAP logs.
     #[command(subcommand)]
     Log(cmd::log::LogCmd),
@@ -56,6 +59,7 @@ fn main() {
         Command::Model(c) => done(cmd::model::run(c)),
         Command::Bench(c) => done(cmd::bench::run(c)),
         Command::Robotd(a) => done(cmd::robotd::run(a)),
+        Command::Soak(a) => done(cmd::soak::run(a)),
         Command::Log(c) => done(cmd::log::run(c)),
         Command::Synth(a) => done(cmd::synth::run(a)),
         Command::Stability(a) => done(cmd::stability::run(a)),

@@ -32,8 +32,8 @@
 //!   plan watchdog (hold, safe stop), communication loss, e-stop; faults latch until reset.
 //! - [`hzd_pd`]: the "HZD + PD" controller of Table II (the gait's virtual constraints on a
 //!   state-based phase, joint PD, no MPC) as a planner the driver runs like the MPC.
-//! - [`driver`]: the loop (Fig. 3), generic over robot, clock (lock-step simulated or wall) and
-//!   planner (MPC in the loop or in its own thread).
+//! - [`driver`]: the loop (Fig. 3), generic over robot, [`clock`] (lock-step simulated or wall)
+//!   and [`planner`] (MPC in the loop or in its own thread); it re-exports both.
 //! - [`campaign`] (feature `mujoco`): the randomized robustness campaign (`amber eval robust`)
 //!   and the MuJoCo trial machinery the evaluations share.
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
@@ -41,6 +41,7 @@
 pub mod backends;
 #[cfg(feature = "mujoco")]
 pub mod campaign;
+pub mod clock;
 pub mod contact;
 pub mod control;
 pub mod driver;
@@ -49,6 +50,7 @@ pub mod estimator;
 pub mod hzd_pd;
 pub mod log;
 pub mod net;
+pub mod planner;
 pub mod robot;
 pub mod safety;
 pub mod sensors;

@@ -11,5 +11,6 @@ pub mod push;
 pub mod robotd;
 pub mod robust;
 pub mod run;
+pub mod soak;
 pub mod stability;
 pub mod synth;
