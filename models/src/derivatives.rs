@@ -1,30 +1,47 @@
-//! Exact first derivatives for the MPC and the gait optimiser, by forward-mode AD ([`Dual`]) over
-//! the same generic code that computes the values, plus the structure of the problem:
-//! - the dynamics are invariant to the base position (x, z) and, by Galilean invariance, to the
-//!   base linear velocity, so those 4 directions are not seeded (their columns are zero, or the
-//!   identity for world positions) — tests check this against finite differences of all columns;
-//! - eq. 16 is affine in u, so its input Jacobian B comes in closed form from D and J_c.
+//! Exact first derivatives for the MPC and the gait optimiser.
 //!
-//! A shooting node of the MPC needs both eq. 16's linearization and the [`NodeKinematics`] at the
-//! same `(x, u)`; both start from the dual forward kinematics and the mass matrix of `q`. That
-//! shared work is a [`NodeData`] (Pinocchio's `Data`, for one node), computed once by
-//! [`NodeData::new`] and passed to [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`];
-//! [`linearize_node`] does all three, and [`linearize_node_into`] (the MPC's hot path) the same
-//! into caller-provided storage, with no large value moved. [`linearize_mpc_dynamics`] and
-//! [`node_kinematics`] are the stand-alone forms (each computes its own `NodeData`).
+//! The MPC's node linearization ([`linearize_node_into`]: eq. 16's f, A, B; eq. 14's torques and
+//! the feet's positions, velocities and accelerations with their Jacobians) is in closed form,
+//! the analytical derivatives of the recursive Newton-Euler algorithm (in the manner of Carpentier
+//! and Mansard, RSS 2018) specialised to the planar chain:
+//! - every point of interest (a link's COM, a foot) is the base point plus a sum of segments
+//!   `r_s` rigidly fixed to links, each turned by its link's pitch `theta_L`, which is linear in q
+//!   (`d theta_L / d q = c_L`, the link's angle selector); so `d r_s / d theta = E r_s` and
+//!   `d (E r_s) / d theta = -r_s` (E: the quarter turn, see [`crate::spatial::point_velocity`]),
+//!   and a point's velocity `sum E r_s w_L`, its acceleration `sum E r_s a_L - r_s w_L^2` and their
+//!   derivatives by q and qd (the rate terms included) are short closed-form sums;
+//! - the inverse dynamics is the virtual work of the links' forces `m (a + g)` and the contact
+//!   forces `-lambda` through those points, `ID = sum_P J_P^T f_P + sum_L c_L I_L a_L`, so its
+//!   partial derivatives at fixed qdd follow from the points' by the product rule;
+//! - eq. 13 (`ID_b(q, qd, qdd) - J_cb^T lambda = 0`) gives `d qdd_b = -D_bb^-1 d ID_b` and eq. 14
+//!   `d tau = d ID_j + D_jb d qdd_b`; eq. 16 is affine in u, so B comes from D and J_c.
+//!
+//! The dynamics are invariant to the base position (x, z) and, by Galilean invariance, to the base
+//! linear velocity: only the [`SEEDED_STATES`] columns are computed (the others are zero, or the
+//! identity for world positions). The tests check everything against num-dual and central finite
+//! differences of all columns. One forward kinematics and one mass matrix per node, in a
+//! [`NodeData`] shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`].
+//! The impact map's Jacobian and [`jacobian_xu`] (offline, tests) are forward-mode AD ([`Dual`])
+//! over the generic code.
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::dual::Dual;
 use crate::dynamics::{self, crba, split_input, split_state, Composite};
 use crate::impact::Impact;
-use crate::kinematics::{self, forward_kinematics, forward_velocities, Kinematics};
-use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
+use crate::kinematics::{forward_kinematics, joint_coordinate, Kinematics};
+use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 
-/// State indices seeded by the structured derivatives (pitch, joints, and their rates).
-pub const SEEDED_STATES: [usize; 10] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
-/// Number of seeded directions: the dual numbers of the structured derivatives are `Dual<NS>`.
-pub const NS: usize = SEEDED_STATES.len();
+/// Number of angle coordinates: the pitch and the joints, `q[IPITCH..]`; the dynamics depend on
+/// the state only through them and their rates.
+const NA: usize = NQ - IPITCH;
+/// Number of derivative columns computed: d/dq and d/dqd of the angle coordinates.
+pub const NS: usize = 2 * NA;
+/// The state indices of those columns (pitch, joints, and their rates).
+pub const SEEDED_STATES: [usize; NS] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
+
+/// A derivative row along [`SEEDED_STATES`]: `[d/dq_angle; d/dqd_angle]`.
+type Row = [f64; NS];
 
 /// The linearization of eq. 16 about `(x, u)`: `xdot ~ f + A dx + B du`.
 #[derive(Clone, Debug)]
@@ -37,56 +54,6 @@ pub struct DynamicsLinearization {
     pub b: SMatrix<f64, NX, NU>,
 }
 
-/// The per-node work shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`]: the
-/// forward kinematics of `q` over duals seeded along [`SEEDED_STATES`] (only the configuration
-/// directions carry derivatives here), its value part, and the mass matrix D(q) by CRBA. It
-/// depends on the configuration only.
-#[derive(Clone, Debug)]
-pub struct NodeData {
-    /// The configuration it was computed at.
-    pub q: [f64; NQ],
-    /// Forward kinematics with derivatives along the seeded states.
-    pub kin: Kinematics<Dual<NS>>,
-    /// The values of `kin`.
-    pub kin_re: Kinematics<f64>,
-    /// D(q), by CRBA on `kin_re`.
-    pub mass_matrix: [[f64; NQ]; NQ],
-}
-
-impl NodeData {
-    /// Forward kinematics (dual and values) and D at the configuration of `x`.
-    #[inline(always)]
-    pub fn new(model: &Model, x: &[f64; NX]) -> Self {
-        let xd = seed_state(x);
-        let (q, _) = split_state(&xd);
-        let kin = forward_kinematics(model, &q);
-        let kin_re = kin.map(|v| v.re);
-        let mass_matrix = crba(model, &kin_re);
-        NodeData { q: core::array::from_fn(|i| x[i]), kin, kin_re, mass_matrix }
-    }
-
-    /// Whether this data was computed at the configuration of `x`.
-    #[inline]
-    pub fn is_at(&self, x: &[f64; NX]) -> bool {
-        self.q[..] == x[..NQ]
-    }
-}
-
-#[inline(always)]
-fn seed_state(x: &[f64; NX]) -> [Dual<NS>; NX] {
-    let mut xd: [Dual<NS>; NX] = core::array::from_fn(|i| Dual::constant(x[i]));
-    for (dir, &i) in SEEDED_STATES.iter().enumerate() {
-        xd[i] = Dual::variable(x[i], dir);
-    }
-    xd
-}
-
-/// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
-/// allocation-free.
-pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
-    linearize_mpc_dynamics_with(model, &NodeData::new(model, x), x, u)
-}
-
 impl DynamicsLinearization {
     /// All zero (storage for the `_into` functions, which overwrite every entry).
     pub fn zeros() -> Self {
@@ -94,73 +61,252 @@ impl DynamicsLinearization {
     }
 }
 
-/// Linearize the MPC dynamics (eq. 16) given the node's [`NodeData`] (at the configuration of
-/// `x`); allocation-free. The MPC's hot path is [`linearize_node_into`].
-pub fn linearize_mpc_dynamics_with(
-    model: &Model,
-    data: &NodeData,
-    x: &[f64; NX],
-    u: &[f64; NU],
-) -> DynamicsLinearization {
-    debug_assert!(data.is_at(x), "NodeData computed at another configuration");
+/// The motion of a point fixed to a link relative to the base point (world axes; add the base's
+/// for world motion), with its partial derivatives along [`SEEDED_STATES`] at fixed qdd.
+#[derive(Clone, Copy, Debug)]
+pub struct PointMotion {
+    /// Velocity relative to the base point: `J_a qd_a` (J_a: the angle columns of the Jacobian).
+    pub vel: [f64; 2],
+    /// Acceleration relative to the base point: `J_a qdd_a + Jdot_a qd_a`.
+    pub acc: [f64; 2],
+    /// d vel / d (q_a, qd_a); its qd half is J_a.
+    pub dvel: [Row; 2],
+    /// d acc / d (q_a, qd_a) at fixed qdd.
+    pub dacc: [Row; 2],
+}
+
+/// The chain of segments from the base point to the point `pt` (relative to the base point) fixed
+/// to `link`: per segment the link that turns it and the segment vector; returns the count.
+#[inline(always)]
+fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> ([(usize, [f64; 2]); NLINKS], usize) {
+    let mut segs = [(0, [0.0; 2]); NLINKS];
+    let (mut n, mut l, mut tip) = (0, link, pt);
+    loop {
+        let o = kin.joint_pos[l];
+        segs[n] = (l, [tip[0] - o[0], tip[1] - o[1]]);
+        n += 1;
+        match model.links[l].parent {
+            Some(p) => (l, tip) = (p, o),
+            None => return (segs, n),
+        }
+    }
+}
+
+/// Closed-form [`PointMotion`] of a point given its [`segments`], the links' angle selectors
+/// `sel`, pitch rates `w` and pitch accelerations `a`.
+#[inline(always)]
+fn point_motion(
+    segs: &[(usize, [f64; 2])],
+    sel: &[[f64; NA]; NLINKS],
+    w: &[f64; NLINKS],
+    a: &[f64; NLINKS],
+) -> PointMotion {
+    let mut pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    for &(l, r) in segs {
+        let e = [r[1], -r[0]]; // d r / d theta
+        let (wl, al) = (w[l], a[l]);
+        let w2 = wl * wl;
+        for i in 0..2 {
+            pm.vel[i] += e[i] * wl;
+            pm.acc[i] += e[i] * al - r[i] * w2;
+            let (dv_q, dv_qd) = (-(r[i] * wl), e[i]);
+            let (da_q, da_qd) = (-(r[i] * al) - e[i] * w2, -2.0 * r[i] * wl);
+            for k in 0..NA {
+                let c = sel[l][k];
+                pm.dvel[i][k] += dv_q * c;
+                pm.dvel[i][NA + k] += dv_qd * c;
+                pm.dacc[i][k] += da_q * c;
+                pm.dacc[i][NA + k] += da_qd * c;
+            }
+        }
+    }
+    pm
+}
+
+/// The per-node work shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`]
+/// (Pinocchio's `Data`, for one node): the kinematics and mass matrix of `q`, the generalized
+/// acceleration of eq. 13, and the partial derivatives of the inverse dynamics at it.
+#[derive(Clone, Debug)]
+pub struct NodeData {
+    /// The state it was computed at.
+    pub x: [f64; NX],
+    /// The input it was computed at.
+    pub u: [f64; NU],
+    /// Forward kinematics of q.
+    pub kin: Kinematics<f64>,
+    /// D(q), by CRBA.
+    pub mass_matrix: [[f64; NQ]; NQ],
+    /// The composite of all links (D_bb, solved in closed form).
+    pub composite: Composite<f64>,
+    /// The full generalized acceleration: qdd_b by eq. 13, then qdd_j.
+    pub qdd: [f64; NQ],
+    /// `ID(q, qd, qdd) - J_c^T lambda` (gravity included): the joint rows are eq. 14's torques,
+    /// the base rows zero up to rounding.
+    pub tau: [f64; NQ],
+    /// Its partial derivatives along [`SEEDED_STATES`] at fixed qdd (and lambda).
+    pub dtau: [Row; NQ],
+    /// The feet's motion relative to the base point.
+    pub feet: [PointMotion; NFEET],
+}
+
+impl NodeData {
+    /// Kinematics, D, eq. 13 and the derivatives of the inverse dynamics at `(x, u)`.
+    #[inline(always)]
+    pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        let (q, qd) = split_state(x);
+        let (qdd_j, lambda) = split_input(u);
+        let kin = forward_kinematics(model, &q);
+        let mass_matrix = crba(model, &kin);
+        let (composite, r) = dynamics::base_rows(model, &kin, &qd, &qdd_j, &lambda);
+        let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
+        let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
+
+        // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
+        let mut sel = [[0.0; NA]; NLINKS];
+        sel[0][0] = 1.0;
+        for i in 1..NLINKS {
+            let p = model.links[i].parent.expect("non-root link has a parent");
+            sel[i] = sel[p];
+            sel[i][joint_coordinate(i).expect("non-root link has a joint") - IPITCH] = model.links[i].axis_sign;
+        }
+        let (mut w, mut a) = ([0.0; NLINKS], [0.0; NLINKS]);
+        for l in 0..NLINKS {
+            for k in 0..NA {
+                w[l] += sel[l][k] * qd[IPITCH + k];
+                a[l] += sel[l][k] * qdd[IPITCH + k];
+            }
+        }
+
+        // Virtual work of the point forces: the base rows take the force itself, link L's moment
+        // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
+        let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
+        let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
+        let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
+            f_b[0] += f[0];
+            f_b[1] += f[1];
+            if let Some(df) = df {
+                for i in 0..2 {
+                    for k in 0..NS {
+                        df_b[i][k] += df[i][k];
+                    }
+                }
+            }
+            for &(l, r) in segs {
+                let e = [r[1], -r[0]];
+                mu[l] += e[0] * f[0] + e[1] * f[1];
+                let rf = r[0] * f[0] + r[1] * f[1];
+                for k in 0..NA {
+                    dmu[l][k] -= rf * sel[l][k];
+                }
+                if let Some(df) = df {
+                    for k in 0..NS {
+                        dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
+                    }
+                }
+            }
+        };
+        for (l, link) in model.links.iter().enumerate() {
+            let (segs, n) = segments(model, &kin, l, kin.com[l]);
+            let pm = point_motion(&segs[..n], &sel, &w, &a);
+            let m = link.mass;
+            let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + model.gravity)];
+            let df = pm.dacc.map(|row| row.map(|v| m * v));
+            add_force(&segs[..n], f, Some(&df));
+        }
+        let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
+            let link = model.feet[ft].link;
+            let (segs, n) = segments(model, &kin, link, kin.feet[ft]);
+            add_force(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
+            point_motion(&segs[..n], &sel, &w, &a)
+        });
+        for (l, link) in model.links.iter().enumerate() {
+            mu[l] += link.inertia * a[l];
+        }
+
+        // Generalized forces: tau_a = sum_L c_L[a] mu_L (plus the rotor inertia on the joints).
+        let mut tau = [0.0; NQ];
+        let mut dtau = [[0.0; NS]; NQ];
+        tau[IX] = f_b[0];
+        tau[IZ] = f_b[1];
+        dtau[IX] = df_b[0];
+        dtau[IZ] = df_b[1];
+        for l in 0..NLINKS {
+            for k in 0..NA {
+                let c = sel[l][k];
+                if c != 0.0 {
+                    tau[IPITCH + k] += c * mu[l];
+                    for j in 0..NS {
+                        dtau[IPITCH + k][j] += c * dmu[l][j];
+                    }
+                }
+            }
+        }
+        for j in 0..NJ {
+            tau[NB + j] += model.armature(j) * qdd[NB + j];
+        }
+        NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
+    }
+
+    /// Whether this data was computed at `(x, u)`.
+    #[inline]
+    pub fn is_at(&self, x: &[f64; NX], u: &[f64; NU]) -> bool {
+        self.x == *x && self.u == *u
+    }
+}
+
+/// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
+/// allocation-free.
+pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
     let mut out = DynamicsLinearization::zeros();
-    let xd = seed_state(x);
-    let (_, qd) = split_state(&xd);
-    dynamics_into(model, data, &qd, x, u, &mut out);
+    dynamics_into(&NodeData::new(model, x, u), &mut out);
     out
 }
 
-/// Eq. 16's linearization from a [`NodeData`] and the seeded velocities `qd`; every entry of
-/// `out` is written.
-#[inline(always)]
-fn dynamics_into(
-    model: &Model,
-    data: &NodeData,
-    qd: &[Dual<NS>; NQ],
-    x: &[f64; NX],
-    u: &[f64; NU],
-    out: &mut DynamicsLinearization,
-) {
-    let (qdd_j, lambda) = split_input(u);
-    let qdd_jd: [Dual<NS>; NJ] = core::array::from_fn(|i| Dual::constant(qdd_j[i]));
-    let lambdad: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(lambda[i]));
-    let (kin_re, d) = (&data.kin_re, &data.mass_matrix);
-    let (comp, r) = dynamics::base_rows(model, &data.kin, qd, &qdd_jd, &lambdad);
-    let qdd_b = comp.solve(&[-r[0], -r[1], -r[2]]);
+/// Linearize the MPC dynamics (eq. 16) at the point of the node's [`NodeData`]; allocation-free.
+/// The MPC's hot path is [`linearize_node_into`].
+pub fn linearize_mpc_dynamics_with(data: &NodeData) -> DynamicsLinearization {
+    let mut out = DynamicsLinearization::zeros();
+    dynamics_into(data, &mut out);
+    out
+}
 
+/// Eq. 16's linearization from a [`NodeData`]; every entry of `out` is written.
+#[inline(always)]
+fn dynamics_into(data: &NodeData, out: &mut DynamicsLinearization) {
+    let (x, d, comp) = (&data.x, &data.mass_matrix, &data.composite);
     // Only the base rows of A and B are dense; the rest is the kinematic identity of eq. 16.
     // (Filled as slices: nalgebra's `fill` walks a generic strided iterator, many times slower.)
     out.a.as_mut_slice().fill(0.0);
     out.b.as_mut_slice().fill(0.0);
     for i in 0..NQ {
         out.f[i] = x[NQ + i];
+        out.f[NQ + i] = data.qdd[i];
         out.a[(i, NQ + i)] = 1.0;
     }
-    for k in 0..NB {
-        out.f[NQ + k] = qdd_b[k].re;
-        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
-            out.a[(NQ + k, col)] = qdd_b[k].eps[dir];
+    // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
+    for (dir, &col) in SEEDED_STATES.iter().enumerate() {
+        let y = comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]]);
+        for k in 0..NB {
+            out.a[(NQ + k, col)] = y[k];
         }
     }
     for j in 0..NJ {
-        out.f[NQ + NB + j] = qdd_j[j];
         out.b[(NQ + NB + j, j)] = 1.0;
     }
     // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-    let comp_re = Composite::of(model, kin_re);
     for c in 0..NU {
         let rhs = if c < NJ {
             [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
         } else {
             let f = (c - NJ) / 2;
-            let p = kin_re.feet[f];
+            let p = data.kin.feet[f];
             if (c - NJ).is_multiple_of(2) {
                 [1.0, 0.0, p[1]]
             } else {
                 [0.0, 1.0, -p[0]]
             }
         };
-        let y = comp_re.solve(&rhs);
+        let y = comp.solve(&rhs);
         for k in 0..NB {
             out.b[(NQ + k, c)] = y[k];
         }
@@ -215,97 +361,87 @@ impl NodeKinematics {
 /// [`node_kinematics_with`] (it recomputes the [`NodeData`] that the linearization used; the MPC
 /// shares one through [`linearize_node_into`]).
 pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
-    node_kinematics_with(model, &NodeData::new(model, x), x, u, lin)
+    node_kinematics_with(&NodeData::new(model, x, u), lin)
 }
 
 /// Torques and foot kinematics with exact Jacobians (the per-node pre-computation of the MPC),
 /// given the node's [`NodeData`] and its dynamics linearization `lin` (both at the same
-/// `(x, u)`). One forward-mode pass at fixed generalized acceleration gives the explicit
-/// dependence on x; the chain rule through `lin` adds the dependence through the base
-/// acceleration of eq. 13, and the input columns come in closed form from D and J_c.
-pub fn node_kinematics_with(
-    model: &Model,
-    data: &NodeData,
-    x: &[f64; NX],
-    u: &[f64; NU],
-    lin: &DynamicsLinearization,
-) -> NodeKinematics {
-    debug_assert!(data.is_at(x), "NodeData computed at another configuration");
+/// `(x, u)`): the partial derivatives at fixed qdd from the data, the chain rule through `lin`
+/// for the dependence through the base acceleration of eq. 13, and the input columns in closed
+/// form from D and J_c.
+pub fn node_kinematics_with(data: &NodeData, lin: &DynamicsLinearization) -> NodeKinematics {
     let mut out = NodeKinematics::zeros();
-    let xd = seed_state(x);
-    let (_, qd) = split_state(&xd);
-    node_kinematics_into(model, data, &qd, u, lin, &mut out);
+    node_kinematics_into(data, lin, &mut out);
     out
 }
 
-/// [`node_kinematics_with`] from a [`NodeData`] and the seeded velocities `qd`; every entry of
-/// `out` is written.
+/// [`node_kinematics_with`]; every entry of `out` is written.
 #[inline(always)]
-fn node_kinematics_into(
-    model: &Model,
-    data: &NodeData,
-    qd: &[Dual<NS>; NQ],
-    u: &[f64; NU],
-    lin: &DynamicsLinearization,
-    out: &mut NodeKinematics,
-) {
-    let qdd: [Dual<NS>; NQ] = core::array::from_fn(|i| Dual::constant(lin.f[NQ + i]));
-    let lambda: [Dual<NS>; 4] = core::array::from_fn(|i| Dual::constant(u[NJ + i]));
-    let (kin, d) = (&data.kin, &data.mass_matrix);
-    // The link velocities and true accelerations serve both the inverse dynamics and the feet.
-    let vel = forward_velocities(model, kin, qd);
-    let (id, acc) = dynamics::inverse_dynamics_with_accelerations(model, kin, &vel, qd, &qdd);
-    let jc = kinematics::contact_jacobian(model, kin);
-    let jc_re: [[f64; NQ]; 4] = jc.map(|row| row.map(|v| v.re));
-
-    let explicit = |v: &Dual<NS>| -> SMatrix<f64, 1, NX> {
-        let mut row = SMatrix::<f64, 1, NX>::zeros();
-        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
-            row[col] = v.eps[dir];
-        }
-        row
+fn node_kinematics_into(data: &NodeData, lin: &DynamicsLinearization, out: &mut NodeKinematics) {
+    let (x, d) = (&data.x, &data.mass_matrix);
+    // Rows of d qdd_b / d(x, u) from eq. 16's linearization (zero outside SEEDED_STATES).
+    let a_b: [Row; NB] = core::array::from_fn(|k| core::array::from_fn(|dir| lin.a[(NQ + k, SEEDED_STATES[dir])]));
+    let b_b: [[f64; NU]; NB] = core::array::from_fn(|k| core::array::from_fn(|c| lin.b[(NQ + k, c)]));
+    // `row_x + w . a_b` at the seeded columns of `out_row` (the others are left as they are).
+    let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
+        core::array::from_fn(|dir| explicit[dir] + w[0] * a_b[0][dir] + w[1] * a_b[1][dir] + w[2] * a_b[2][dir])
     };
-    // Rows of d qdd_b / d(x, u) from eq. 16's linearization.
-    let a_b = lin.a.fixed_rows::<NB>(NQ);
-    let b_b = lin.b.fixed_rows::<NB>(NQ);
-    // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda.
-    let tau = dynamics::torques_from_inverse_dynamics(&id, &jc, &lambda);
-    for (j, t) in tau.iter().enumerate() {
-        out.tau[j] = t.re;
-        let d_jb = SMatrix::<f64, 1, NB>::from_fn(|_, k| d[NB + j][k]);
-        out.dtau_dx.set_row(j, &(explicit(t) + d_jb * a_b));
-        let mut du = d_jb * b_b;
+    let chain_u = |w: [f64; NB]| -> [f64; NU] {
+        core::array::from_fn(|c| w[0] * b_b[0][c] + w[1] * b_b[1][c] + w[2] * b_b[2][c])
+    };
+    out.dtau_dx.as_mut_slice().fill(0.0);
+    out.dpos_dx.as_mut_slice().fill(0.0);
+    out.dvel_dx.as_mut_slice().fill(0.0);
+    out.dacc_dx.as_mut_slice().fill(0.0);
+    // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
+    for j in 0..NJ {
+        out.tau[j] = data.tau[NB + j];
+        let d_jb = [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
+        let dx = chain_x(&data.dtau[NB + j], d_jb);
+        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
+            out.dtau_dx[(j, col)] = dx[dir];
+        }
+        let mut du = chain_u(d_jb);
         for k in 0..NJ {
             du[k] += d[NB + j][NB + k];
         }
-        for r in 0..4 {
-            du[NJ + r] -= jc_re[r][NB + j];
-        }
-        out.dtau_du.set_row(j, &du);
-    }
-    for f in 0..NFEET {
-        let p = kinematics::foot_position(kin, f);
-        let v = kinematics::foot_velocity(model, kin, &vel, f);
-        let a = kinematics::foot_acceleration(model, kin, &vel, &acc, f);
-        for c in 0..2 {
-            let row = 2 * f + c;
-            out.foot_pos[f][c] = p[c].re;
-            out.foot_vel[f][c] = v[c].re;
-            out.foot_acc[f][c] = a[c].re;
-            let mut dp = explicit(&p[c]);
-            dp[c] = 1.0; // world position = base + relative position
-            out.dpos_dx.set_row(row, &dp);
-            let mut dv = explicit(&v[c]);
-            dv[NQ + c] = 1.0; // and likewise for the velocity
-            out.dvel_dx.set_row(row, &dv);
-            // a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the joint accelerations.
-            let j_b = SMatrix::<f64, 1, NB>::from_fn(|_, k| jc_re[row][k]);
-            out.dacc_dx.set_row(row, &(explicit(&a[c]) + j_b * a_b));
-            let mut du = j_b * b_b;
-            for k in 0..NJ {
-                du[k] += jc_re[row][NB + k];
+        for (ft, pm) in data.feet.iter().enumerate() {
+            for i in 0..2 {
+                du[NJ + 2 * ft + i] -= pm.dvel[i][NA + 1 + j];
             }
-            out.dacc_du.set_row(row, &du);
+        }
+        for c in 0..NU {
+            out.dtau_du[(j, c)] = du[c];
+        }
+    }
+    for (ft, pm) in data.feet.iter().enumerate() {
+        for i in 0..2 {
+            let row = 2 * ft + i;
+            out.foot_pos[ft][i] = x[i] + data.kin.feet[ft][i];
+            out.foot_vel[ft][i] = x[NQ + i] + pm.vel[i];
+            out.foot_acc[ft][i] = data.qdd[i] + pm.acc[i];
+            // J_c's row: the identity on the base slider, the angle columns from the chain.
+            let jac = &pm.dvel[i][NA..];
+            out.dpos_dx[(row, i)] = 1.0; // world position = base + relative position
+            out.dvel_dx[(row, NQ + i)] = 1.0; // and likewise for the velocity
+            for k in 0..NA {
+                out.dpos_dx[(row, IPITCH + k)] = jac[k];
+                out.dvel_dx[(row, IPITCH + k)] = pm.dvel[i][k];
+                out.dvel_dx[(row, NQ + IPITCH + k)] = jac[k];
+            }
+            // a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the joint accelerations.
+            let j_b = [if i == 0 { 1.0 } else { 0.0 }, if i == 1 { 1.0 } else { 0.0 }, jac[0]];
+            let dx = chain_x(&pm.dacc[i], j_b);
+            for (dir, &col) in SEEDED_STATES.iter().enumerate() {
+                out.dacc_dx[(row, col)] = dx[dir];
+            }
+            let mut du = chain_u(j_b);
+            for k in 0..NJ {
+                du[k] += jac[1 + k];
+            }
+            for c in 0..NU {
+                out.dacc_du[(row, c)] = du[c];
+            }
         }
     }
 }
@@ -328,11 +464,11 @@ pub fn linearize_node_into(
     lin: &mut DynamicsLinearization,
     nk: &mut NodeKinematics,
 ) {
-    // The dual arithmetic is lane-parallel over the seeded directions: compiled for AVX2 it runs
-    // on 4-wide vectors instead of SSE2's 2-wide ones. The instruction set is picked at run time
-    // (once, cached by std); mul and add are never fused (no `mul_add` here, and Rust does not
-    // contract), so every target gives the same bits. The generic kinematics and dynamics it calls
-    // are `#[inline(always)]` so that they are compiled into the AVX2 variant too.
+    // The derivative rows are 10 lanes wide: compiled for AVX2 they run on 4-wide vectors instead
+    // of SSE2's 2-wide ones. The instruction set is picked at run time (once, cached by std); mul
+    // and add are never fused (no `mul_add` here, and Rust does not contract), so every target
+    // gives the same bits. What it calls is `#[inline(always)]` so that it is compiled into the
+    // AVX2 variant too.
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
@@ -364,11 +500,9 @@ fn linearize_node_body(
     lin: &mut DynamicsLinearization,
     nk: &mut NodeKinematics,
 ) {
-    let data = NodeData::new(model, x);
-    let xd = seed_state(x);
-    let (_, qd) = split_state(&xd);
-    dynamics_into(model, &data, &qd, x, u, lin);
-    node_kinematics_into(model, &data, &qd, u, lin, nk);
+    let data = NodeData::new(model, x, u);
+    dynamics_into(&data, lin);
+    node_kinematics_into(&data, lin, nk);
 }
 
 /// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.
@@ -428,6 +562,7 @@ pub fn jacobian_xu<const M: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kinematics::forward_velocities;
     use crate::sampling::{random_input, random_state, Rng};
 
     /// The MPC's shared path gives bit for bit what the stand-alone functions give (those are the

@@ -10,6 +10,9 @@ use crate::sampling::{random_input, random_state, Rng};
 
 const STATES: usize = 200;
 const TOL: f64 = 1e-7;
+/// The closed-form node derivatives against forward-mode AD over the generic code: the same
+/// derivative by two routes, so rounding level.
+const TOL_AD: f64 = 1e-12;
 /// FD step: central differences have error ~h^2, rounding ~eps/h; 1e-5 balances them.
 const H: f64 = 1e-5;
 
@@ -123,7 +126,7 @@ fn structured_jacobians_match_num_dual_and_finite_differences() {
     }
     for (g, (name, _)) in GROUPS.iter().enumerate() {
         eprintln!("{name:>18}: vs num-dual {:.1e}, vs central FD {:.1e}", worst_ad[g], worst_fd[g]);
-        assert!(worst_ad[g] < TOL, "{name}: vs num-dual {}", worst_ad[g]);
+        assert!(worst_ad[g] < TOL_AD, "{name}: vs num-dual {}", worst_ad[g]);
         assert!(worst_fd[g] < TOL, "{name}: vs FD {}", worst_fd[g]);
     }
 }
