@@ -49,3 +49,41 @@ pub fn machine() -> String {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     format!("{cpu}, {cores} cores")
 }
+
+/// The instruction sets this build runs its hot paths with on this CPU (all are chosen at run
+/// time; the baseline is what the binary was compiled for).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct InstructionSets {
+    /// Target features the binary was compiled with (the floor every path can use).
+    pub compiled: String,
+    /// Riccati kernels of the QP.
+    pub riccati: String,
+    /// Node linearization (models::derivatives) and the Gauss-Newton products (problem.rs).
+    pub linearization: String,
+}
+
+/// What [`InstructionSets`] reports for this binary on this CPU.
+pub fn instruction_sets() -> InstructionSets {
+    let mut compiled: Vec<&str> = Vec::new();
+    macro_rules! compiled_with {
+        ($($f:tt),*) => {$( if cfg!(target_feature = $f) { compiled.push($f); } )*};
+    }
+    compiled_with!("sse2", "sse4.2", "avx", "avx2", "fma", "avx512f");
+    let riccati = format!("{:?}", mpc_runtime::qp::SimdLevel::detect());
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    let linearization = if avx2 { "AVX2 (no FMA)" } else { "baseline" }.to_string();
+    InstructionSets { compiled: compiled.join(","), riccati, linearization }
+}
+
+impl std::fmt::Display for InstructionSets {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "compiled for {}; Riccati kernels {}; linearization {}",
+            self.compiled, self.riccati, self.linearization
+        )
+    }
+}

@@ -4,7 +4,9 @@ use clap::Subcommand;
 use models::sampling::{random_input, random_state, Rng};
 use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NX};
 
-use crate::bench::{machine, time_calls, Timing};
+use std::path::Path;
+
+use crate::bench::{instruction_sets, machine, time_calls, Timing};
 
 /// Benchmarks.
 #[derive(Subcommand)]
@@ -31,6 +33,13 @@ pub enum BenchCmd {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Save the results (JSON, as `--json` prints them) to FILE, as a baseline for `--compare`.
+        #[arg(long, value_name = "FILE")]
+        save: Option<std::path::PathBuf>,
+        /// Compare every row with the same row of a baseline saved by `--save` (Hz and the
+        /// linearization and QP times, new against old).
+        #[arg(long, value_name = "FILE")]
+        compare: Option<std::path::PathBuf>,
     },
 }
 
@@ -38,7 +47,9 @@ pub enum BenchCmd {
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Model { seconds, json } => bench_model(seconds, json),
-        BenchCmd::Mpc { horizons, seconds, json } => bench_mpc(&horizons, seconds, json),
+        BenchCmd::Mpc { horizons, seconds, json, save, compare } => {
+            bench_mpc_with(&horizons, seconds, json, save.as_deref(), compare.as_deref())
+        }
     }
 }
 
@@ -115,10 +126,11 @@ fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
     if json {
         let v: Vec<serde_json::Value> =
             results.iter().map(|(n, t)| serde_json::json!({"name": n, "timing": t})).collect();
-        println!("{}", serde_json::json!({"machine": machine(), "results": v}));
+        println!("{}", serde_json::json!({"machine": machine(), "instruction_sets": instruction_sets(), "results": v}));
         return Ok(());
     }
     println!("amber bench model  ({})", machine());
+    println!("instruction sets: {}", instruction_sets());
     println!("{:<34} {:>12} {:>12}", "call", "median", "p95");
     for (n, t) in &results {
         println!("{:<34} {:>9.3} us {:>9.3} us", n, t.median_ns / 1e3, t.p95_ns / 1e3);
@@ -126,10 +138,24 @@ fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
     Ok(())
 }
 
+/// Table I as `amber bench mpc` prints it (no baseline file).
 pub fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), String> {
+    bench_mpc_with(horizons, seconds, json, None, None)
+}
+
+/// Table I, saved to `save` and compared with the baseline `compare` when given.
+pub fn bench_mpc_with(
+    horizons: &[f64],
+    seconds: f64,
+    json: bool,
+    save: Option<&Path>,
+    compare: Option<&Path>,
+) -> Result<(), String> {
     if let Some(h) = horizons.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
         return Err(format!("--horizons: {h} is not a positive horizon"));
     }
+    // Read the baseline before the long run, so that a bad file fails at once.
+    let baseline = compare.map(read_baseline).transpose()?;
     let mut rows = Vec::new();
     for &h in horizons {
         for fixed in [true, false] {
@@ -144,11 +170,23 @@ pub fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), Strin
             rows.push(r);
         }
     }
+    let isa = instruction_sets();
+    let report = serde_json::json!({"machine": machine(), "instruction_sets": isa, "rows": rows});
+    if let Some(path) = save {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("--save {}: {e}", path.display()))?;
+    }
+    let comparison = baseline.as_ref().map(|b| compare_rows(&rows, b));
     if json {
-        println!("{}", serde_json::json!({"machine": machine(), "rows": rows}));
+        let mut report = report;
+        if let Some(c) = &comparison {
+            report["compare"] = serde_json::json!(c);
+        }
+        println!("{report}");
         return Ok(());
     }
     println!("amber bench mpc  ({})", machine());
+    println!("instruction sets: {isa}");
     println!(
         "{:>8} {:>4} {:>11} {:>9} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10}",
         "horizon", "N", "iterations", "median", "p95", "Hz", "paper", "lin", "QP", "LS", "mean iter"
@@ -169,5 +207,100 @@ pub fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), Strin
             r.mean_iterations
         );
     }
+    if let (Some(c), Some(path), Some(b)) = (&comparison, compare, &baseline) {
+        println!("against {} ({}):", path.display(), b.machine);
+        println!(
+            "{:>8} {:>11} {:>8} {:>8} {:>7} {:>17} {:>17}",
+            "horizon", "iterations", "old Hz", "new Hz", "ratio", "lin old/new ms", "QP old/new ms"
+        );
+        for r in c {
+            match &r.old {
+                Some(o) => println!(
+                    "{:>7.1}s {:>11} {:>8.0} {:>8.0} {:>6.2}x {:>8.2}/{:<8.2} {:>8.2}/{:<8.2}",
+                    r.horizon,
+                    if r.fixed_iterations { "10" } else { "converged" },
+                    o.frequency,
+                    r.new_frequency,
+                    r.new_frequency / o.frequency,
+                    o.linearization * 1e3,
+                    r.new_linearization * 1e3,
+                    o.qp * 1e3,
+                    r.new_qp * 1e3
+                ),
+                None => println!(
+                    "{:>7.1}s {:>11} {:>8} {:>8.0}   (not in the baseline)",
+                    r.horizon,
+                    if r.fixed_iterations { "10" } else { "converged" },
+                    "-",
+                    r.new_frequency
+                ),
+            }
+        }
+    }
     Ok(())
+}
+
+/// A baseline saved by `amber bench mpc --save`.
+struct Baseline {
+    machine: String,
+    rows: Vec<(f64, bool, BaselineRow)>,
+}
+
+/// The figures of one saved row that `--compare` reports.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+struct BaselineRow {
+    frequency: f64,
+    linearization: f64,
+    qp: f64,
+}
+
+/// One row of the comparison: this run's figures and the baseline's (if it has the row).
+#[derive(Debug, serde::Serialize)]
+struct ComparedRow {
+    horizon: f64,
+    fixed_iterations: bool,
+    new_frequency: f64,
+    new_linearization: f64,
+    new_qp: f64,
+    old: Option<BaselineRow>,
+}
+
+fn read_baseline(path: &Path) -> Result<Baseline, String> {
+    let bad = |what: &str| format!("--compare {}: {what}", path.display());
+    let text = std::fs::read_to_string(path).map_err(|e| bad(&e.to_string()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(&format!("not a saved `amber bench mpc` result: {e}")))?;
+    let rows = v["rows"].as_array().ok_or_else(|| bad("no \"rows\" array (save one with --save)"))?;
+    let num =
+        |r: &serde_json::Value, k: &str| r[k].as_f64().ok_or_else(|| bad(&format!("a row without a number \"{k}\"")));
+    let rows = rows
+        .iter()
+        .map(|r| {
+            let fixed = r["fixed_iterations"].as_bool().ok_or_else(|| bad("a row without \"fixed_iterations\""))?;
+            let row = BaselineRow {
+                frequency: num(r, "frequency")?,
+                linearization: num(r, "linearization")?,
+                qp: num(r, "qp")?,
+            };
+            Ok((num(r, "horizon")?, fixed, row))
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    Ok(Baseline { machine: v["machine"].as_str().unwrap_or("unknown machine").to_string(), rows })
+}
+
+fn compare_rows(rows: &[mpc_runtime::bench::BenchRow], baseline: &Baseline) -> Vec<ComparedRow> {
+    rows.iter()
+        .map(|r| ComparedRow {
+            horizon: r.horizon,
+            fixed_iterations: r.fixed_iterations,
+            new_frequency: r.frequency,
+            new_linearization: r.linearization,
+            new_qp: r.qp,
+            old: baseline
+                .rows
+                .iter()
+                .find(|(h, f, _)| (h - r.horizon).abs() < 1e-9 && *f == r.fixed_iterations)
+                .map(|(_, _, o)| *o),
+        })
+        .collect()
 }
