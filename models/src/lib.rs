@@ -10,8 +10,9 @@
 //! It sits below both the offline half (`gait-synth`) and the online half (`mpc-runtime`).
 //!
 //! Design: every algorithm is written once, generic over the scalar [`Real`], on fixed-size stack
-//! arrays (no allocation). Derivatives are the same code run over the forward-mode [`Dual`]
-//! (see [`derivatives`]). Positions are relative to the base point; see [`spatial`] for the planar
+//! arrays (no allocation). Derivatives are the same code run over the forward-mode [`Dual`],
+//! except the MPC's node linearization, which is in closed form and tested against it (see
+//! [`derivatives`]). Positions are relative to the base point; see [`spatial`] for the planar
 //! spatial-algebra conventions.
 
 pub mod contact;

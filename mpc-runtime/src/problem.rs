@@ -68,8 +68,8 @@ pub struct NodeJacobians {
 }
 
 impl NodeJacobians {
-    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (one dual forward
-    /// kinematics and one mass matrix for both, see [`linearize_node_into`]).
+    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (in closed form, one
+    /// forward kinematics and one mass matrix for both, see [`linearize_node_into`]).
     pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         let mut jac = NodeJacobians::zeros();
         jac.compute_into(model, x, u);

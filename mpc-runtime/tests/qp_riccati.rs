@@ -84,6 +84,21 @@ fn all_simd_levels_agree() {
 }
 
 #[test]
+fn the_simd_cap_bounds_new_solvers() {
+    // Process-wide: the other tests here agree at every level (above), so a cap set meanwhile is
+    // harmless to them.
+    let cpu = AmberRiccati::new(3).simd_level();
+    assert_eq!(SimdLevel::set_cap(SimdLevel::Scalar), SimdLevel::Scalar);
+    assert_eq!(AmberRiccati::new(3).simd_level(), SimdLevel::Scalar);
+    let capped = SimdLevel::set_cap(SimdLevel::Avx2Fma);
+    assert_eq!(capped, cpu.min(SimdLevel::Avx2Fma));
+    let mut solver = AmberRiccati::new(3);
+    assert_eq!(solver.simd_level(), capped);
+    assert!(solver.set_simd_level(SimdLevel::Avx512) <= SimdLevel::Avx2Fma);
+    assert_eq!(SimdLevel::set_cap(SimdLevel::Avx512), cpu);
+}
+
+#[test]
 fn feedback_gains_reproduce_the_solution() {
     for (n, seed) in [(5usize, 30u64), (134, 31)] {
         let mut qp = random_qp::<NX, NU>(n, 5, seed);

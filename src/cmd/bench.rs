@@ -40,14 +40,37 @@ pub enum BenchCmd {
         /// linearization and QP times, new against old).
         #[arg(long, value_name = "FILE")]
         compare: Option<std::path::PathBuf>,
+        /// The best instruction set the Riccati kernels may use (`auto`: the CPU's best), e.g.
+        /// `avx2` to measure the AVX2 + FMA kernels on an AVX-512 CPU.
+        #[arg(long, value_enum, default_value_t = SimdCap::Auto)]
+        simd: SimdCap,
     },
+}
+
+/// `--simd` of `amber bench mpc`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum SimdCap {
+    /// The CPU's best.
+    Auto,
+    /// AVX-512 (+VL, DQ) with FMA, if the CPU has it.
+    Avx512,
+    /// AVX2 with FMA, if the CPU has it.
+    Avx2,
+    /// The baseline target (SSE2), no FMA.
+    Scalar,
 }
 
 /// Run `amber bench ...`.
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Model { seconds, json } => bench_model(seconds, json),
-        BenchCmd::Mpc { horizons, seconds, json, save, compare } => {
+        BenchCmd::Mpc { horizons, seconds, json, save, compare, simd } => {
+            use mpc_runtime::qp::SimdLevel;
+            SimdLevel::set_cap(match simd {
+                SimdCap::Auto | SimdCap::Avx512 => SimdLevel::Avx512,
+                SimdCap::Avx2 => SimdLevel::Avx2Fma,
+                SimdCap::Scalar => SimdLevel::Scalar,
+            });
             bench_mpc_with(&horizons, seconds, json, save.as_deref(), compare.as_deref())
         }
     }

@@ -36,6 +36,7 @@ use super::problem::{check_finite_stages, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
 use super::solution::QpSolution;
+use core::sync::atomic::{AtomicU8, Ordering};
 use nalgebra::{SMatrix, SVector};
 
 /// Relative tolerance for the row-rank test of `D_k` in its QR factorization.
@@ -43,6 +44,7 @@ const RANK_TOL: f64 = 1e-12;
 
 /// Instruction set the Riccati kernels are compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[repr(u8)]
 pub enum SimdLevel {
     /// Baseline target (SSE2 on x86-64), no fused multiply-add.
     Scalar,
@@ -52,9 +54,30 @@ pub enum SimdLevel {
     Avx512,
 }
 
+/// The process-wide cap on [`SimdLevel::detect`] ([`SimdLevel::set_cap`]), as `SimdLevel as u8`.
+static SIMD_CAP: AtomicU8 = AtomicU8::new(SimdLevel::Avx512 as u8);
+
 impl SimdLevel {
-    /// Best level supported by the running CPU.
+    /// Best level supported by the running CPU, at most the cap of [`set_cap`](Self::set_cap).
     pub fn detect() -> Self {
+        let cap = match SIMD_CAP.load(Ordering::Relaxed) {
+            0 => SimdLevel::Scalar,
+            1 => SimdLevel::Avx2Fma,
+            _ => SimdLevel::Avx512,
+        };
+        Self::cpu().min(cap)
+    }
+
+    /// Cap the level that solvers created from now on pick (process-wide; for benchmarks, e.g.
+    /// the AVX2 kernels measured on an AVX-512 CPU). Returns what [`detect`](Self::detect) now
+    /// gives.
+    pub fn set_cap(level: SimdLevel) -> SimdLevel {
+        SIMD_CAP.store(level as u8, Ordering::Relaxed);
+        Self::detect()
+    }
+
+    /// Best level supported by the running CPU.
+    fn cpu() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f")
