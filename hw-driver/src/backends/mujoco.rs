@@ -415,7 +415,7 @@ fn substeps(timestep: f64, period: f64) -> Result<(f64, u32), MujocoError> {
         return Err(MujocoError::InvalidConfig(format!("control period {period} s is not positive")));
     }
     let n = (period / timestep).round();
-    if !(n >= 1.0 && n <= 1000.0 && (n * timestep - period).abs() <= 1e-9 * period) {
+    if !((1.0..=1000.0).contains(&n) && (n * timestep - period).abs() <= 1e-9 * period) {
         return Err(MujocoError::ModelStructure(format!(
             "the MJCF's timestep {timestep} s does not divide the control period {period} s \
              (use a timestep of {period} s / n, n = 1..1000)"
