@@ -157,7 +157,7 @@ fn an_mjcf_that_disagrees_with_the_model_is_refused() {
             "ctrlrange [-0.001, 0.001] N m, the model's torque limit",
         ),
         ("gravity=\"0 0 -9.81\"", "gravity=\"0 0 -5\"", "gravity 5 m/s^2, the model's is 9.81"),
-        ("timestep=\"0.001\"", "timestep=\"0.01\"", "timestep 0.01 s, longer than the driver's cycle"),
+        ("timestep=\"0.001\"", "timestep=\"0.01\"", "timestep 0.01 s does not divide the control period 0.001 s"),
     ] {
         assert!(xml.contains(from), "{from}");
         let p = d.join("bad.xml");
@@ -421,4 +421,30 @@ fn help_documents_the_exit_statuses() {
         assert!(out.contains("Exit status: 0 walked as asked"), "{out}");
         assert!(out.contains("4 communication with the robot lost"), "{out}");
     }
+}
+
+#[test]
+fn a_log_that_cannot_be_written_stops_the_run_at_once() {
+    let d = dir("fulldisk");
+    let log = d.join("run.mcap");
+    // A 256 KiB file-size limit stands in for a full disk: the log's writes fail (EFBIG) within
+    // the first second of logging every cycle.
+    let o = Command::new("prlimit")
+        .arg("--fsize=262144")
+        .arg(env!("CARGO_BIN_EXE_amber"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--mode", "stand", "--duration", "30", "--log", log.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let (code, stderr) = status_and_stderr(&o);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("the log could not be written") && stderr.contains("File too large"), "{stderr}");
+    // It stopped when the write failed, not at the end of the 30 s.
+    let t: f64 = stderr
+        .split("t = ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no time in: {stderr}"));
+    assert!(t < 10.0, "stopped only at t = {t} s: {stderr}");
 }

@@ -57,7 +57,8 @@ pub struct DriverConfig {
     pub safety: Option<SafetyConfig>,
     /// World x of the base at the start (the estimator's origin).
     pub initial_x: f64,
-    /// Mode changes (robot time, mode), in time order.
+    /// Mode changes (seconds after the run's first sample, mode), in time order: a robot whose
+    /// measurement clock does not start at 0 gets them at the same moments of the run.
     pub mode_changes: Vec<(f64, Mode)>,
     /// Log every n-th control cycle's state, estimate and torques (plans and MPC statistics:
     /// every new plan; events: all).
@@ -441,8 +442,9 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     }
 
     fn apply_mode_changes(&mut self, t: f64) {
+        let origin = self.started.map(|s| s.0).unwrap_or(t);
         while let Some(&(tc, mode)) = self.cfg.mode_changes.get(self.next_change) {
-            if tc > t + 1e-9 {
+            if origin + tc > t + 1e-9 {
                 break;
             }
             self.planner.command(t, MpcCommand::SetMode(mode));

@@ -17,8 +17,11 @@ pub const MAX_LIBRARY_BYTES: u64 = 64 << 20;
 /// Deepest element nesting accepted in an XML description (the parsers recurse per level).
 pub const MAX_XML_DEPTH: usize = 64;
 
-/// The text of `path`, refused when it is not a regular file or larger than `limit` bytes.
-pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, String> {
+/// Largest log read whole (`amber log info`; bytes).
+pub const MAX_LOG_BYTES: u64 = 2 << 30;
+
+/// The bytes of `path`, refused when it is not a regular file or larger than `limit` bytes.
+pub fn read_bytes(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, String> {
     let p = path.display();
     let meta = std::fs::metadata(path).map_err(|e| format!("{what} {p}: {e}"))?;
     if !meta.is_file() {
@@ -32,7 +35,13 @@ pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, String> 
     if bytes.len() as u64 > limit {
         return Err(format!("{what} {p}: more than the limit of {limit} bytes"));
     }
-    String::from_utf8(bytes).map_err(|e| format!("{what} {p}: not UTF-8 ({e})"))
+    Ok(bytes)
+}
+
+/// The text of `path`, refused when it is not a regular file or larger than `limit` bytes.
+pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, String> {
+    let bytes = read_bytes(path, limit, what)?;
+    String::from_utf8(bytes).map_err(|e| format!("{what} {}: not UTF-8 ({e})", path.display()))
 }
 
 /// The deepest element nesting of an XML text, counted on the raw text (start tags minus end

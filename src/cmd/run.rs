@@ -543,17 +543,23 @@ fn drive<R: Robot, C: Clock, P: Planner>(
 ) -> Result<(RunSummary, Driver<R, C, P>), String> {
     let mut status = Status::new();
     let mut seq = 0;
+    let mut log_failure = None;
     let s = d
         .run(duration, Some(stop), |d, rec| {
             extra(d, rec);
             log_planned_contacts(d, rec, &mut seq);
             status.update(d, rec, false);
-            true
+            // A log that can no longer be written (a full disk) ends the run now, not at its end.
+            log_failure = d.log().and_then(|l| l.failure()).map(|f| format!("t = {:.3} s: {f}", rec.t));
+            log_failure.is_none()
         })
         .map_err(|e| e.to_string())?;
     // End in order: damping-only safe stop, then the motors off.
     if let Err(e) = d.stop_safely() {
         eprintln!("\nsafe stop: {e}");
+    }
+    if let Some(f) = log_failure {
+        return Err(format!("the log could not be written ({f}); the robot was stopped safely"));
     }
     Ok((s, d))
 }

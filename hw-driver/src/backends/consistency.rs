@@ -1,7 +1,7 @@
 //! Is the simulated robot the robot of the model? The MJCF given to the MuJoCo backend and the
 //! `models::Model` the controller uses must agree on what the controller relies on: the
-//! actuators can give the model's torque limits (ctrlrange covers +-the URDF effort), gravity
-//! is the same, and the timestep is no longer than the driver's 1 ms cycle. An MJCF that
+//! actuators can give the model's torque limits (ctrlrange covers +-the URDF effort) and gravity
+//! is the same (the timestep must divide the control cycle: the backend checks it at load). An MJCF that
 //! disagrees is refused before a run, naming the difference (a run on it would report, e.g.,
 //! "peak written 100 N m" for actuators that give 0.001 N m).
 
@@ -9,8 +9,6 @@ use super::mujoco::{MujocoError, MujocoRobot};
 
 /// Relative tolerance of the comparisons (the files are written by hand to a few digits).
 pub const TOLERANCE: f64 = 1e-6;
-/// Longest MuJoCo timestep accepted (s): the driver's cycle.
-pub const MAX_TIMESTEP: f64 = 1e-3;
 
 /// Check `robot` (its MJCF) against `model`.
 pub fn check_mjcf_against_model(robot: &MujocoRobot, model: &models::Model) -> Result<(), MujocoError> {
@@ -29,10 +27,6 @@ pub fn check_mjcf_against_model(robot: &MujocoRobot, model: &models::Model) -> R
     let (g, gm) = (robot.gravity(), model.gravity);
     if !((g - gm).abs() <= TOLERANCE * gm.abs()) {
         return Err(bad(format!("gravity {g} m/s^2, the model's is {gm} m/s^2")));
-    }
-    let dt = robot.timestep();
-    if !(dt > 0.0 && dt <= MAX_TIMESTEP * (1.0 + TOLERANCE)) {
-        return Err(bad(format!("timestep {dt} s, longer than the driver's cycle of {MAX_TIMESTEP} s")));
     }
     Ok(())
 }

@@ -312,7 +312,7 @@ fn inspect_records(bytes: &[u8]) -> LogInfo {
 /// truncated MCAP file is read as far as it goes (see [`inspect`]).
 pub fn inspect_file(path: impl AsRef<Path>) -> Result<LogInfo, LogError> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|error| LogError::Io { path: path.to_path_buf(), error })?;
+    let bytes = models::files::read_bytes(path, models::files::MAX_LOG_BYTES, "log").map_err(LogError::Limit)?;
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(LogError::NotMcap(path.to_path_buf()));
     }

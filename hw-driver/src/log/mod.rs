@@ -64,6 +64,8 @@ pub enum LogError {
     InvalidChannel(String),
     /// The file does not begin with the MCAP magic bytes.
     NotMcap(PathBuf),
+    /// The file cannot be read within the limits (not a regular file, too large).
+    Limit(String),
 }
 
 impl fmt::Display for LogError {
@@ -77,6 +79,7 @@ impl fmt::Display for LogError {
             LogError::NotMcap(path) => {
                 write!(f, "{}: not an MCAP file (it does not begin with the MCAP magic)", path.display())
             }
+            LogError::Limit(s) => write!(f, "{s}"),
         }
     }
 }
@@ -117,6 +120,8 @@ struct Shared {
     dropped: AtomicU64,
     queued: AtomicU64,
     closed: AtomicBool,
+    /// The writer's first failure (a full disk, an I/O error), as soon as it happens.
+    failure: std::sync::OnceLock<String>,
 }
 
 /// Per-channel outcome of a finished log.
@@ -236,6 +241,13 @@ impl LogHandle {
         self.tx.send(Cmd::Flush).map_err(|_| LogError::Closed)
     }
 
+    /// The writer thread's first failure (e.g. no space left on the device), as soon as it
+    /// happened: the log is lost from there on, and a run should stop rather than go on
+    /// unlogged to its end.
+    pub fn failure(&self) -> Option<&str> {
+        self.shared.failure.get().map(|s| s.as_str())
+    }
+
     /// Messages dropped so far.
     pub fn dropped(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
@@ -308,16 +320,25 @@ impl WriterState {
 /// The writer polls: it drains the queue, then sleeps [`WRITER_POLL`]. So a producer never has
 /// to wake a sleeping writer (no futex call on the logging path: measured 20 us per cycle of
 /// four records with a blocking receive, a few us without).
-fn writer_loop(mut st: WriterState, rx: Receiver<Cmd>, flush_interval: Option<Duration>) -> WriterResult {
+fn writer_loop(
+    mut st: WriterState,
+    rx: Receiver<Cmd>,
+    flush_interval: Option<Duration>,
+    shared: Arc<Shared>,
+) -> WriterResult {
     let mut last_flush = Instant::now();
     let mut first_error: Option<LogError> = None;
+    let note = |err: LogError, first: &mut Option<LogError>| {
+        let _ = shared.failure.set(err.to_string());
+        first.get_or_insert(err);
+    };
     'run: loop {
         loop {
             match rx.try_recv() {
                 Ok(Cmd::Finish) | Err(TryRecvError::Disconnected) => break 'run,
                 Ok(cmd) => {
                     if let Err(err) = st.apply(cmd) {
-                        first_error.get_or_insert(err);
+                        note(err, &mut first_error);
                     }
                 }
                 Err(TryRecvError::Empty) => break,
@@ -325,7 +346,7 @@ fn writer_loop(mut st: WriterState, rx: Receiver<Cmd>, flush_interval: Option<Du
         }
         if flush_interval.is_some_and(|f| last_flush.elapsed() >= f) {
             if let Err(err) = st.flush() {
-                first_error.get_or_insert(err);
+                note(err, &mut first_error);
             }
             last_flush = Instant::now();
         }
@@ -367,16 +388,13 @@ impl McapLogger {
         let (tx, rx) = sync_channel(cfg.queue_capacity);
         let st = WriterState { writer, channels: BTreeMap::new(), payload_bytes: 0, dirty: false };
         let flush = cfg.flush_interval;
+        let shared = Arc::new(Shared::default());
+        let writer_shared = shared.clone();
         let thread = std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || writer_loop(st, rx, flush))
+            .spawn(move || writer_loop(st, rx, flush, writer_shared))
             .map_err(|error| LogError::Io { path: path.clone(), error })?;
-        Ok(McapLogger {
-            handle: LogHandle { tx, shared: Arc::new(Shared::default()) },
-            path,
-            thread: Some(thread),
-            started: Instant::now(),
-        })
+        Ok(McapLogger { handle: LogHandle { tx, shared }, path, thread: Some(thread), started: Instant::now() })
     }
 
     /// A handle to log through.

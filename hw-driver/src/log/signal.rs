@@ -60,11 +60,15 @@ pub fn stop_signal() -> Option<i32> {
 /// Let a write to a closed pipe end the process quietly, as it does other Unix tools
 /// (`amber model info | head`); Rust's runtime ignores SIGPIPE, which turns it into a panic in
 /// `println!`.
+///
+/// And let a write beyond a file-size limit fail (`EFBIG`, reported like a full disk) instead of
+/// killing the process (SIGXFSZ), so that the run stops in order with a clear message.
 pub fn default_sigpipe() {
     #[cfg(unix)]
-    // SAFETY: restores the default disposition of one signal.
+    // SAFETY: sets the disposition of two signals (no handler).
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
     }
 }
 

@@ -55,10 +55,10 @@
 //! ## Clocks
 //! Two robot clocks appear: the header stamp is the server's cycle clock (above); the state's
 //! sample stamp is the robot backend's measurement clock (MuJoCo: simulated time, 0 at the
-//! start and frozen until the first enable). The driver runs on the sample stamps: its mode
-//! changes (`DriverConfig::mode_changes`) are times on the measurement clock, and `amber run`
-//! writes them as times from 0, i.e. for a robot whose measurement clock starts at 0 with the
-//! run (one whose clock reads 100 s at the start makes every change due at once).
+//! start and frozen until the first enable). The driver runs on the sample stamps (plans are
+//! made for and interpolated at them); its mode changes (`DriverConfig::mode_changes`) are
+//! seconds after the run's first sample, so a robot whose measurement clock reads 100 s at the
+//! start gets them at the same moments of the run as one whose clock starts at 0.
 //!
 //! ## State (type 1, robot -> driver, every control cycle), N = 128
 //!
