@@ -86,6 +86,16 @@ impl fmt::Display for LogError {
 
 impl std::error::Error for LogError {}
 
+/// An error of the mcap crate with its cause (the OS error of a failed write: "No space left on
+/// device", "File too large"), which its own message leaves out.
+fn mcap_error(e: mcap::McapError) -> LogError {
+    use std::error::Error as _;
+    match e.source() {
+        Some(cause) => LogError::Mcap(format!("{e}: {cause}")),
+        None => LogError::Mcap(e.to_string()),
+    }
+}
+
 /// Set-up of a [`McapLogger`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoggerConfig {
@@ -280,7 +290,7 @@ struct WriterState {
 
 impl WriterState {
     fn apply(&mut self, cmd: Cmd) -> Result<(), LogError> {
-        let e = |e: mcap::McapError| LogError::Mcap(e.to_string());
+        let e = mcap_error;
         match cmd {
             Cmd::Channel { id, topic, schema_name, schema } => {
                 let sid = self.writer.add_schema(&schema_name, "jsonschema", &schema).map_err(e)?;
@@ -310,7 +320,7 @@ impl WriterState {
 
     fn flush(&mut self) -> Result<(), LogError> {
         if self.dirty {
-            self.writer.flush().map_err(|e| LogError::Mcap(e.to_string()))?;
+            self.writer.flush().map_err(mcap_error)?;
             self.dirty = false;
         }
         Ok(())
@@ -358,7 +368,7 @@ fn writer_loop(
             first_error.get_or_insert(err);
         }
     }
-    st.writer.finish().map_err(|e| LogError::Mcap(e.to_string()))?;
+    st.writer.finish().map_err(mcap_error)?;
     if let Some(err) = first_error {
         return Err(err);
     }
@@ -384,7 +394,7 @@ impl McapLogger {
             .chunk_size(Some(cfg.chunk_size))
             .profile("")
             .library(concat!("amber hw-driver ", env!("CARGO_PKG_VERSION"), " / mcap-rs"));
-        let writer = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(|e| LogError::Mcap(e.to_string()))?;
+        let writer = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(mcap_error)?;
         let (tx, rx) = sync_channel(cfg.queue_capacity);
         let st = WriterState { writer, channels: BTreeMap::new(), payload_bytes: 0, dirty: false };
         let flush = cfg.flush_interval;
