@@ -28,6 +28,7 @@ test: setup
 test-realtime: setup
 	$(CARGO) test -p hw-driver --test driver_wallclock --test driver_udp --test net_loopback --test mcap_log -- --ignored --test-threads=1
 	$(CARGO) test -p mpc-runtime --test solver -- --ignored --test-threads=1
+	$(CARGO) test -p amber --test robotd -- --ignored --test-threads=1
 
 bench: build
 	./target/release/amber bench model

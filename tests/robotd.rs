@@ -10,6 +10,7 @@ use hw_driver::net::{UdpConfig, UdpRobot};
 use hw_driver::{Robot, RobotMode};
 
 #[test]
+#[ignore = "real time (wall-clock UDP, stale-read share): make test-realtime"]
 fn robotd_serves_the_simulated_robot_and_finishes_its_log_on_ctrl_c() {
     let dir = std::env::temp_dir().join(format!("amber-robotd-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
