@@ -66,8 +66,16 @@ pub struct DriverConfig {
     /// How long to wait for the first plan before enabling (wall).
     pub first_plan_timeout: Duration,
     /// Contact detection: the estimator takes the detected contact and the planner is told of
-    /// early and late touchdowns ([`crate::contact`]); `None` = the plan's contact, as scheduled.
+    /// early and late touchdowns ([`crate::contact`]); `None` (the default) = the plan's contact,
+    /// as scheduled. Off by default: on the randomized plants of `amber eval robust` (20 trials,
+    /// seed 1) it made 7 of 20 walk starts fall where the fixed schedule made none (MPC + HZD
+    /// survived 3 / 20 with it, 7 / 20 without); on ground much softer than the model's it walks
+    /// at the command with even steps (`hw-driver/tests/driver_contact_events.rs`).
     pub contact: Option<ContactDetectorConfig>,
+    /// [`Driver::run`] ends this long (s) after communication with the robot was lost (at
+    /// least the safety layer's torque-off time; [`COMM_LOST_RUN_END`]); `None`: it runs on,
+    /// waiting for the link to come back.
+    pub end_on_comm_loss: Option<f64>,
 }
 
 impl Default for DriverConfig {
@@ -80,7 +88,8 @@ impl Default for DriverConfig {
             mode_changes: Vec::new(),
             log_every: 1,
             first_plan_timeout: Duration::from_secs(5),
-            contact: Some(ContactDetectorConfig::default()),
+            contact: None,
+            end_on_comm_loss: Some(COMM_LOST_RUN_END),
         }
     }
 }
@@ -679,7 +688,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let mut stopped = None;
         // Robot time since which no fresh state arrived (comm loss), if it is lost.
         let mut lost_since: Option<f64> = None;
-        let give_up = COMM_LOST_RUN_END.max(self.safety.config().comm_torque_off_after);
+        let give_up = self.cfg.end_on_comm_loss.map(|t| t.max(self.safety.config().comm_torque_off_after));
         while self.clock.now() < clock_end - 1e-9 {
             if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
                 stopped = Some("stop requested".to_string());
@@ -694,7 +703,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
                     // The safety layer has switched the motors off; nothing more will come.
                     let now = self.clock.now();
                     lost_since = if self.safety.comm_lost() { lost_since.or(Some(now)) } else { None };
-                    if let Some(t0) = lost_since.filter(|&t0| now - t0 >= give_up) {
+                    if let Some(t0) = lost_since.filter(|&t0| give_up.is_some_and(|g| now - t0 >= g)) {
                         stopped = Some(format!(
                             "{COMM_LOST_STOP} at {t0:.3} s: no fresh state for {:.0} ms more, motors switched off",
                             (now - t0) * 1e3

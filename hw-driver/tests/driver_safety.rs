@@ -235,7 +235,8 @@ fn comm_loss_case(stale_error: bool, torque_off_after: f64) {
     let planner = SyncPlanner::new(heuristic_mpc(&model, 0.5), 0.01);
     let mut safety = SafetyConfig::from_model(&model);
     safety.comm_torque_off_after = torque_off_after;
-    let cfg = DriverConfig { safety: Some(safety), ..Default::default() };
+    // The run goes on through the loss: the link comes back later.
+    let cfg = DriverConfig { safety: Some(safety), end_on_comm_loss: None, ..Default::default() };
     let mut d = Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).unwrap();
     let mut lost_at = None;
     let mut off_at = None;

@@ -45,6 +45,15 @@ pub enum ReferenceKind {
     Heuristic,
 }
 
+/// Where the contact timing comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ContactSource {
+    /// The MPC's contact schedule, on a fixed clock.
+    Schedule,
+    /// Detected on the robot; the schedule follows.
+    Robot,
+}
+
 /// The locomotion mode to end in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ModeKind {
@@ -93,6 +102,14 @@ pub struct RunArgs {
     /// Stop walking (or stepping) at this robot time and stand (s; default: walk to the end).
     #[arg(long)]
     pub stop_at: Option<f64>,
+    /// The outer speed loop's gain (MpcSettings::speed_loop_gain; 0 = off, 0.3 measured on soft
+    /// ground).
+    #[arg(long, default_value_t = 0.0)]
+    pub speed_loop_gain: f64,
+    /// Contacts: `schedule` (the MPC's fixed clock, the paper's) or `robot` (touchdowns and
+    /// lift-offs detected from the measured state re-time the schedule; hw_driver::contact).
+    #[arg(long, value_enum, default_value_t = ContactSource::Schedule)]
+    pub contacts: ContactSource,
     /// Step duration of the heuristic gait and of stepping in place (s).
     #[arg(long, default_value_t = 0.35)]
     pub step_duration: f64,
@@ -167,7 +184,10 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
             ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: Some(a.foothold_gain) }
         }
     };
+    let mut settings = MpcSetup::heuristic(a.horizon).settings;
+    settings.speed_loop_gain = a.speed_loop_gain;
     let setup = MpcSetup {
+        settings,
         reference,
         speed: a.speed,
         posture: Some((joints, HEIGHT)),
@@ -632,6 +652,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         mode_changes: mode_changes(&a, gait_step),
         log_every: a.log_every,
         controller: hw_driver::control::ControllerConfig { riccati_feedback: a.riccati, ..Default::default() },
+        contact: (a.contacts == ContactSource::Robot).then(hw_driver::contact::ContactDetectorConfig::default),
         ..Default::default()
     };
     let mut logger = match &a.log {

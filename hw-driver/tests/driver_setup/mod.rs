@@ -49,6 +49,16 @@ pub fn heuristic_mpc(model: &Model, horizon: f64) -> Mpc {
 /// The MPC with the HZD reference of the library at `speed` (rho = `HZD_RHO`; the heuristic reference
 /// for standing and stepping in place), starting in `Stand`. `None` when the library is absent.
 pub fn hzd_mpc(model: &Model, horizon: f64, speed: f64) -> Option<(Mpc, f64)> {
+    hzd_mpc_with(model, horizon, speed, |_| {})
+}
+
+/// [`hzd_mpc`] with its settings changed by `edit`.
+pub fn hzd_mpc_with(
+    model: &Model,
+    horizon: f64,
+    speed: f64,
+    edit: impl FnOnce(&mut MpcSettings),
+) -> Option<(Mpc, f64)> {
     let path = gait_path();
     if !path.exists() {
         return None;
@@ -58,11 +68,12 @@ pub fn hzd_mpc(model: &Model, horizon: f64, speed: f64) -> Option<(Mpc, f64)> {
     let fallback = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
     let reference = HzdReference::new(model, lib, speed, fallback).expect("gait for the speed");
     let step = reference.gait().step_duration;
-    let settings = MpcSettings {
+    let mut settings = MpcSettings {
         horizon,
         terminal: TerminalCost::Lqr { rho: mpc_runtime::settings::HZD_RHO },
         ..Default::default()
     };
+    edit(&mut settings);
     let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
     Some((Mpc::new(model, settings, Box::new(reference), schedule).expect("valid settings"), step))
 }
