@@ -281,6 +281,11 @@ fn verify_chunks(bytes: &[u8]) -> (u32, Vec<String>) {
 pub fn inspect(bytes: &[u8]) -> LogInfo {
     let mut info = inspect_records(bytes);
     let (verified, damaged) = verify_chunks(bytes);
+    if !damaged.is_empty() && info.from_summary {
+        // A file with damaged chunks may have a damaged summary too (a corrupted statistics
+        // record claimed 4e9 messages): count what is readable instead.
+        info = scan(bytes, "chunks damaged: numbers not taken from the summary".into());
+    }
     info.chunks_verified = verified;
     if !damaged.is_empty() {
         let what = format!("{} chunk(s) damaged: {}", damaged.len(), damaged.join("; "));
