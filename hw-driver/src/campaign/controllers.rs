@@ -7,10 +7,10 @@ use std::sync::Mutex;
 
 use models::gait::GaitLibrary;
 use models::{Model, NQ};
-use mpc_runtime::hzd::HzdReference;
+use mpc_runtime::hzd::DEFAULT_BLEND_STEPS;
 use mpc_runtime::reference::{nominal_stance, split_stance};
-use mpc_runtime::settings::{ModelVariant, TerminalCost, HEURISTIC_RHO, HZD_RHO};
-use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
+use mpc_runtime::settings::{ModelVariant, TerminalCost};
+use mpc_runtime::{Mpc, MpcSettings, MpcSetup, ReferenceSetup};
 
 use crate::backends::mujoco::{MujocoConfig, MujocoRobot};
 
@@ -29,9 +29,9 @@ pub const HZD_PD_GAINS: (f64, f64) = (1000.0, 40.0);
 pub enum MpcVariant {
     /// Heuristic reference, no terminal cost.
     NoTerminal,
-    /// Heuristic reference, LQR terminal cost (rho = [`HEURISTIC_RHO`]).
+    /// Heuristic reference, LQR terminal cost (rho = [`mpc_runtime::settings::HEURISTIC_RHO`]).
     Heuristic,
-    /// HZD reference, running and terminal (rho = [`HZD_RHO`]).
+    /// HZD reference, running and terminal (rho = [`mpc_runtime::settings::HZD_RHO`]).
     Hzd,
     /// As `Heuristic`, with the lumped-mass planning model.
     Lumped,
@@ -97,45 +97,37 @@ impl MpcBuild {
         }
     }
 
-    /// Build the MPC.
+    /// Build the MPC: this build as an [`MpcSetup`], the one place MPCs are built.
     pub fn build(&self, model: &Model, library: &GaitLibrary) -> Result<Mpc, String> {
-        let v = self.speed;
-        // Standing: the heuristic reference holds still until a walking mode gives it a speed.
-        let heuristic = match self.start {
-            Start::Walking => HeuristicReference::new(model, v, 0.5, 0.08),
-            Start::Standing => {
-                HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(standing_joints(model)?, STANDING_HEIGHT)
-            }
-        };
         let mut settings = MpcSettings { horizon: self.horizon, ..self.settings.clone() };
         settings.sqp.threads = self.threads;
-        let reference: Box<dyn mpc_runtime::Reference> = match self.variant {
-            MpcVariant::Hzd => {
-                settings.terminal = TerminalCost::Lqr { rho: self.rho.unwrap_or(HZD_RHO) };
-                let mut r = HzdReference::new(model, library.clone(), v, heuristic)?;
-                if let Some(g) = self.hzd_foothold_gain {
-                    r = r.with_foothold_gain(g);
-                }
-                Box::new(r)
-            }
-            MpcVariant::NoTerminal => {
-                settings.terminal = TerminalCost::None;
-                Box::new(heuristic)
-            }
-            MpcVariant::Heuristic | MpcVariant::Lumped => {
-                settings.terminal = TerminalCost::Lqr { rho: self.rho.unwrap_or(HEURISTIC_RHO) };
-                if self.variant == MpcVariant::Lumped {
-                    settings.model_variant = ModelVariant::LumpedMass;
-                }
-                Box::new(heuristic)
-            }
+        if self.variant == MpcVariant::Lumped {
+            settings.model_variant = ModelVariant::LumpedMass;
+        }
+        let reference = match self.variant {
+            MpcVariant::Hzd => ReferenceSetup::Hzd {
+                library: library.clone(),
+                blend_steps: DEFAULT_BLEND_STEPS,
+                foothold_gain: self.hzd_foothold_gain,
+            },
+            _ => ReferenceSetup::Heuristic,
         };
-        let mode = match self.start {
-            Start::Walking => Mode::Walk { speed: v, step_duration: self.step_duration(library, v)? },
-            Start::Standing => Mode::Stand,
+        let posture = match self.start {
+            Start::Walking => None,
+            // Standing: the heuristic reference holds still until a walking mode gives it a speed.
+            Start::Standing => Some((standing_joints(model)?, STANDING_HEIGHT)),
         };
-        let schedule = ContactSchedule::new(mode, 0.0, 0, 0.0);
-        Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())
+        let setup = MpcSetup {
+            settings,
+            reference,
+            speed: self.speed,
+            posture,
+            terminal: (self.variant == MpcVariant::NoTerminal).then_some(TerminalCost::None),
+            rho: self.rho,
+            start_walking: self.start == Start::Walking,
+            heuristic_step: self.heuristic_step,
+        };
+        setup.build(model).map(|(mpc, _)| mpc)
     }
 }
 
