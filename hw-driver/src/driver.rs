@@ -40,6 +40,7 @@ use crate::contact::{ContactDetector, ContactDetectorConfig, ContactStats};
 use crate::control::{ControlOutput, ControllerConfig, LowLevelController};
 use crate::error::RobotError;
 use crate::estimator::{Estimate, Estimator, EstimatorConfig};
+use crate::imu_calibration::{ImuCalibration, ImuCalibrationConfig};
 use crate::log::{EstimateRecord, EventRecord, LogHandle, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord};
 use crate::robot::{Robot, RobotMode, SensorSample, NUM_JOINTS};
 use crate::safety::{
@@ -76,6 +77,9 @@ pub struct DriverConfig {
     /// least the safety layer's torque-off time; [`COMM_LOST_RUN_END`]); `None`: it runs on,
     /// waiting for the link to come back.
     pub end_on_comm_loss: Option<f64>,
+    /// The IMU's pitch offset and rate bias, calibrated while standing still on flat ground
+    /// ([`crate::imu_calibration`]); `None`: the IMU as it reads.
+    pub imu_calibration: Option<ImuCalibrationConfig>,
 }
 
 impl Default for DriverConfig {
@@ -90,6 +94,7 @@ impl Default for DriverConfig {
             first_plan_timeout: Duration::from_secs(5),
             contact: None,
             end_on_comm_loss: Some(COMM_LOST_RUN_END),
+            imu_calibration: Some(ImuCalibrationConfig::default()),
         }
     }
 }
@@ -238,6 +243,7 @@ pub struct Driver<R: Robot, C: Clock, P: Planner> {
     controller: LowLevelController,
     estimator: Estimator,
     detector: Option<ContactDetector>,
+    imu: Option<ImuCalibration>,
     /// The torques applied in the last cycle (the detector's eq. 12).
     applied: [f64; NUM_JOINTS],
     safety: SafetyLayer,
@@ -271,6 +277,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let controller = LowLevelController::new(model, cfg.controller).map_err(DriverError::Config)?;
         let estimator = Estimator::new(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
         let detector = cfg.contact.map(|c| ContactDetector::new(model, c)).transpose().map_err(DriverError::Config)?;
+        let imu =
+            cfg.imu_calibration.map(|c| ImuCalibration::new(model, c)).transpose().map_err(DriverError::Config)?;
         let mut scfg = cfg.safety.unwrap_or_else(|| SafetyConfig::from_model(model));
         // One set of torque limits: the controller's.
         for j in 0..NUM_JOINTS {
@@ -284,6 +292,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             controller,
             estimator,
             detector,
+            imu,
             applied: [0.0; NUM_JOINTS],
             safety,
             cfg,
@@ -410,7 +419,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             return Err(DriverError::NoState("the first sample is not finite".into()));
         }
         let contact = [true, true];
-        let est = self.estimator.update(&s, contact).ok_or_else(|| DriverError::NoState("estimator".into()))?;
+        let corrected = self.imu.as_ref().map(|c| c.correct(&s)).unwrap_or(s);
+        let est = self.estimator.update(&corrected, contact).ok_or_else(|| DriverError::NoState("estimator".into()))?;
         self.apply_mode_changes(s.stamp);
         if !self.planner.prime(s.stamp, &est.x(), self.cfg.first_plan_timeout) {
             let why = self.planner.last_failure().unwrap_or_else(|| "timeout".into());
@@ -497,7 +507,9 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let plan = self.planner.latest();
         let scheduled = plan.as_ref().map(|p| p.contact_at(t)).unwrap_or([true, true]);
         let estimate = match (sample, fresh) {
-            (Some(s), true) => {
+            (Some(raw), true) => {
+                let standing = scheduled == [true, true];
+                let s = self.imu.as_mut().map(|c| c.observe(&raw, standing)).unwrap_or(raw);
                 let contact = self.detect_contact(&s, plan.as_deref(), scheduled);
                 self.estimator.update(&s, contact)
             }

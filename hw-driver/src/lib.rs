@@ -48,6 +48,7 @@ pub mod driver;
 pub mod error;
 pub mod estimator;
 pub mod hzd_pd;
+pub mod imu_calibration;
 pub mod log;
 pub mod net;
 pub mod planner;

@@ -127,7 +127,8 @@ fn hzd_walks_then_stops_and_stands() {
     println!("walked {walking:.3} m/s, then {standing:.4} m/s standing; lowest hip {:.3} m", s.min_hip);
     assert!(s.min_hip > 0.7, "fell: hip down to {} m", s.min_hip);
     assert!(walking > 0.4, "walked {walking} m/s");
-    // Measured: -0.013 m/s over 9-11 s (still settling back after the last steps).
-    assert!(standing.abs() < 0.02, "still moving at {standing} m/s after the stop");
+    // Measured: -0.002 m/s over 9-11 s (standing over the feet's midpoint; -0.013 m/s when the
+    // standing reference held its posture where the robot happened to be).
+    assert!(standing.abs() < 0.01, "still moving at {standing} m/s after the stop");
     assert_eq!(d.robot.foot_in_contact(), [true, true], "both feet down");
 }

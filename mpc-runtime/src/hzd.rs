@@ -41,12 +41,14 @@ pub struct HzdReference {
     pub blend_time: f64,
     /// Raibert-style speed feedback on the footholds (our addition to the paper's HZD
     /// reference): the next foothold moves by this gain times the measured base speed minus the
-    /// gait's base speed at the same instant (s; default 0.2; 0 gives the plain gait, as the
+    /// gait's base speed at the same instant (s; default 0.3; 0 gives the plain gait, as the
     /// paper). The swing foot's reference moves with it over the step (minimum-jerk), and the
     /// following steps are anchored at the moved foothold. Measured in MuJoCo (`amber eval
     /// push`, 0.5 s-step gait, rho 0.1): the largest push survived at 2.0 / 0.5 / 0.2 s horizons
     /// goes from 18 / 45 / 34 N without it to 38 / 49 / 48 N with 0.15, 41 / 50 / 53 N with 0.2
-    /// and 36 / 48 / 52 N with 0.3.
+    /// and 36 / 48 / 52 N with 0.3. On `amber eval robust`'s randomized plants 0.3 halves the
+    /// step-length asymmetry of 0.2 (mean 0.067 against 0.134 m over 20 trials, same survivals):
+    /// the feedback damps the limp, a long step followed by a short one.
     pub foothold_speed_gain: f64,
     /// The foothold offset of the latest update (m) and the time from which it applies (the end
     /// of the phase under way).
@@ -77,7 +79,7 @@ impl HzdReference {
             walk_start: None,
             was_walking: None,
             blend_time,
-            foothold_speed_gain: 0.2,
+            foothold_speed_gain: 0.3,
             foothold_offset: (0.0, f64::INFINITY),
         })
     }
@@ -116,15 +118,18 @@ impl Reference for HzdReference {
     fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
         self.fallback.update(t0, x0, schedule);
         let phase = schedule.phase_at(t0);
-        // A pending speed change takes over at the end of the phase under way; once that phase
-        // has begun, the new gait is the current one.
-        if let Some(g) = self.pending.take() {
-            self.next = Some((phase.end, g));
-        }
+        // A gait change whose phase has begun makes the new gait the current one; only then a
+        // pending speed change is set to take over at the end of the phase under way (the other
+        // order let a command every step, as a stop or the speed loop gives, replace the next
+        // gait before it ever took over: the reference stayed in the first gait while the
+        // schedule's steps followed the commands).
         if let Some((t, _)) = &self.next {
             if phase.start >= *t - 1e-9 {
                 self.gait = self.next.take().map(|n| n.1).expect("checked");
             }
+        }
+        if let Some(g) = self.pending.take() {
+            self.next = Some((phase.end, g));
         }
         let single = phase.contact[0] != phase.contact[1];
         let walking = Self::walking(schedule);
@@ -248,6 +253,47 @@ impl Reference for HzdReference {
                 Some(self.pending.as_ref().or(self.next.as_ref().map(|n| &n.1)).unwrap_or(&self.gait).step_duration)
             }
             _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn library(model: &Model) -> GaitLibrary {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../gaits/amber3m.json");
+        GaitLibrary::load(&path, model).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    }
+
+    /// A stop slows down by a new speed at every step (and so does the outer speed loop): each
+    /// one's gait must take over at the next step, not be replaced before it ever did.
+    #[test]
+    fn a_new_speed_every_step_takes_over_at_the_next_step_each_time() {
+        let model = Model::amber3m();
+        let fallback = HeuristicReference::new(&model, 1.0, 0.5, 0.08);
+        let mut r = HzdReference::new(&model, library(&model), 1.0, fallback).expect("gait");
+        let x0 = r.gait().reference_with(&model, 0.0, 0, 0.0).x;
+        let walk = |v: f64, r: &HzdReference| Mode::Walk {
+            speed: v,
+            step_duration: r.step_duration(&Mode::Walk { speed: v, step_duration: 0.5 }).expect("walking"),
+        };
+        let mut schedule = ContactSchedule::new(walk(1.0, &r), 0.0, 0, 0.0);
+        let mut t = 0.001;
+        r.update(t, &x0, &schedule);
+        let mut in_use = Vec::new();
+        for v in [0.8, 0.6, 0.4, 0.2] {
+            r.set_speed(v);
+            schedule.set_mode(walk(v, &r), t);
+            r.update(t, &x0, &schedule);
+            t = schedule.phase_at(t).end + 0.001;
+            r.update(t, &x0, &schedule);
+            in_use.push((r.gait().speed, schedule.phase_at(t).duration));
+        }
+        for ((speed, duration), v) in in_use.iter().zip([0.8, 0.6, 0.4, 0.2]) {
+            assert!((speed - v).abs() < 1e-9, "gaits in use {in_use:?}");
+            let gait = library(&model).gait_for_speed(v).expect("gait");
+            assert!((duration - gait.step_duration).abs() < 1e-9, "the schedule's steps follow: {in_use:?}");
         }
     }
 }

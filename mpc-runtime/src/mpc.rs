@@ -6,7 +6,8 @@ use std::time::Instant;
 
 use nalgebra::SVector;
 
-use models::{Model, NU, NX};
+use models::kinematics::{foot_position, forward_kinematics};
+use models::{Model, NQ, NU, NX};
 
 use crate::error::MpcError;
 use crate::plan::Plan;
@@ -95,8 +96,10 @@ pub struct Mpc {
 /// randomized plants of `amber eval robust`, and so did stepping in place first (0.8 m/s).
 pub const STOP_DECELERATION_PER_STEP: f64 = 0.2;
 
-/// The speed from which a stopping robot stands (m/s; the library's slowest gait).
-pub const STOP_STAND_SPEED: f64 = 0.1;
+/// The speed from which a stopping robot stands (m/s). From the slowest gaits (0.1-0.2 m/s,
+/// steps of 5-10 cm) the robot ended up standing on feet a few centimetres apart and tipped
+/// over on some randomized plants; the 0.3 m/s gait's 15 cm steps leave room to balance.
+pub const STOP_STAND_SPEED: f64 = 0.3;
 
 impl Mpc {
     /// An MPC for `model` with `settings`, a reference and a contact schedule.
@@ -228,7 +231,29 @@ impl Mpc {
         } else {
             self.reference.set_speed(0.0);
         }
-        self.schedule.set_mode(mode, t);
+        let stance = self.first_stance(&mode);
+        self.schedule.set_mode_with_stance(mode, t, stance);
+    }
+
+    /// The stance leg of the first step when stepping begins from double support: the rear foot
+    /// in the direction of travel, so that the robot tips forward over it and the front foot
+    /// steps out. Standing on the front foot first (the robot's weight behind it) made every walk
+    /// start tip backwards: the first step landed behind, and on randomized plants the robot
+    /// kept the limp that followed (`amber eval robust`).
+    fn first_stance(&self, mode: &Mode) -> usize {
+        let Mode::Walk { speed, .. } = *mode else { return 0 };
+        if !self.initialized || speed == 0.0 || self.schedule.mode() != Mode::Stand {
+            return 0;
+        }
+        let x = self.sqp.xs[0];
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let fk = forward_kinematics(&self.ocp.model, &q);
+        let (f0, f1) = (foot_position(&fk, 0)[0], foot_position(&fk, 1)[0]);
+        if (f0 - f1) * speed.signum() <= 0.0 {
+            0
+        } else {
+            1
+        }
     }
 
     /// Change the commanded speed (while walking, the step duration follows the reference's).

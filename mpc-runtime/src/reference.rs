@@ -10,6 +10,7 @@
 use models::{Model, NB, NJ, NQ, NX};
 
 use crate::schedule::{ContactSchedule, Mode, Phase};
+use models::kinematics::{foot_position, forward_kinematics};
 
 /// The references at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -180,6 +181,8 @@ pub struct HeuristicReference {
     anchor_t: f64,
     anchor_x: f64,
     anchored: bool,
+    /// Standing: the feet's world x where they stand (from the latest state).
+    stand_feet: Option<[f64; 2]>,
 }
 
 impl HeuristicReference {
@@ -202,6 +205,7 @@ impl HeuristicReference {
             anchor_t: 0.0,
             anchor_x: 0.0,
             anchored: false,
+            stand_feet: None,
         }
     }
 
@@ -244,10 +248,34 @@ impl HeuristicReference {
             if a > self.anchor_t { self.foothold_speed_gain * (self.measured_speed - self.speed) } else { 0.0 };
         self.base_x(mid) + feedback
     }
+
+    /// Standing where the feet are: the hip above their midpoint (the middle of the support
+    /// polygon) at the standing height, the legs reaching the feet (lower if they are too far
+    /// apart), at rest. A stop ends with the feet as the last steps left them, often closer or
+    /// wider than the standing posture's split: holding that posture and the base where the
+    /// robot happened to be put the hip behind both feet (measured: 6 cm apart, hip 1.3 cm behind
+    /// the rear one) and the robot tipped over backwards.
+    fn stand_over_feet(&self, r: &mut NodeReference) {
+        let Some([f0, f1]) = self.stand_feet else { return };
+        let mid = 0.5 * (f0 + f1);
+        let reach = |h: f64| Some([leg_ik(&self.model, f0 - mid, h)?, leg_ik(&self.model, f1 - mid, h)?]);
+        let mut height = self.height;
+        let mut legs = reach(height);
+        while legs.is_none() && height > 0.5 * self.height {
+            height -= 0.01;
+            legs = reach(height);
+        }
+        let Some([(h0, k0), (h1, k1)]) = legs else { return };
+        r.x[0] = mid;
+        r.x[1] = height;
+        r.x[NB..NQ].copy_from_slice(&[h0, k0, h1, k1]);
+        r.x[NQ] = 0.0;
+        r.foot_pos = [[f0, 0.0], [f1, 0.0]];
+    }
 }
 
 impl Reference for HeuristicReference {
-    fn update(&mut self, t0: f64, x0: &[f64; NX], _schedule: &ContactSchedule) {
+    fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
         let expected = self.base_x(t0);
         let err = x0[0] - expected;
         if !self.anchored || !err.is_finite() {
@@ -261,6 +289,14 @@ impl Reference for HeuristicReference {
         self.ramp_speed = self.base_speed(t0);
         self.anchor_t = t0;
         self.measured_speed = if x0[NQ].is_finite() { x0[NQ] } else { self.speed };
+        self.stand_feet = None;
+        if schedule.mode() == Mode::Stand && schedule.phase_at(t0).contact == [true, true] {
+            let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
+            if q.iter().all(|v| v.is_finite()) {
+                let kin = forward_kinematics(&self.model, &q);
+                self.stand_feet = Some([foot_position(&kin, 0)[0], foot_position(&kin, 1)[0]]);
+            }
+        }
     }
 
     fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference {
@@ -300,6 +336,9 @@ impl Reference for HeuristicReference {
                     descend_late_swing(&mut r, leg, late_overrun(&phase, t));
                 }
             }
+        }
+        if schedule.mode() == Mode::Stand && contact == [true, true] {
+            self.stand_over_feet(&mut r);
         }
         r
     }

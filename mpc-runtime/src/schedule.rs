@@ -179,6 +179,15 @@ impl ContactSchedule {
     /// # Panics
     /// If `mode` fails [`Mode::validate`] (the driver and the command line check modes first).
     pub fn set_mode(&mut self, mode: Mode, t: f64) {
+        self.set_mode_with_stance(mode, t, 0);
+    }
+
+    /// [`ContactSchedule::set_mode`], where stepping begins from double support with
+    /// `first_stance` on the ground (from single support the legs keep alternating).
+    ///
+    /// # Panics
+    /// If `mode` fails [`Mode::validate`].
+    pub fn set_mode_with_stance(&mut self, mode: Mode, t: f64, first_stance: usize) {
         if let Err(e) = mode.validate() {
             panic!("ContactSchedule::set_mode: {e}");
         }
@@ -190,7 +199,7 @@ impl ContactSchedule {
         self.phases.truncate(idx + 1);
         let (start, next_stance) = if cur.contact == [true, true] {
             self.phases[idx].end = t;
-            (t, 0)
+            (t, first_stance.min(1))
         } else {
             (cur.end, if cur.contact[0] { 1 } else { 0 })
         };
@@ -326,6 +335,19 @@ impl ContactSchedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stepping_from_standing_begins_on_the_given_stance_leg_and_walking_keeps_alternating() {
+        let mut s = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+        s.set_mode_with_stance(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 1.0, 1);
+        assert_eq!(s.contact_at(1.1), [false, true], "leg 1 stands first");
+        assert_eq!(s.contact_at(1.5), [true, false]);
+        // From single support the stance leg given does not matter: the legs alternate.
+        s.set_mode_with_stance(Mode::Walk { speed: 0.3, step_duration: 0.5 }, 1.5, 1);
+        assert_eq!(s.contact_at(1.7), [true, false], "the step under way finishes");
+        assert_eq!(s.contact_at(1.9), [false, true]);
+        assert!((s.phase_at(1.9).duration - 0.5).abs() < 1e-12);
+    }
 
     #[test]
     fn walking_alternates_legs_and_mode_changes_wait_for_the_phase_end() {
