@@ -7,7 +7,10 @@ use models::{Model, NJ, NQ};
 
 use crate::plot::{Axes, Figure, PALETTE};
 
-/// What a run records (every 10 ms): MuJoCo's truth and the torques written.
+/// What a run records (every 10 ms): MuJoCo's truth and the torques written. Unbounded by
+/// default ([`Trace::default`], short runs); [`Trace::windowed`] keeps memory bounded over a long
+/// run: the last `window` seconds, the pinned intervals (a push and its response) and the first
+/// sample.
 #[derive(Clone, Debug, Default)]
 pub struct Trace {
     /// Times, s.
@@ -20,16 +23,58 @@ pub struct Trace {
     pub tau: Vec<[f64; NJ]>,
     /// Contact forces (x, z) on the left and right foot, N.
     pub forces: Vec<[[f64; 2]; 2]>,
+    /// The first sample's time and coordinates (kept when the window has moved past it).
+    pub first: Option<(f64, [f64; NQ])>,
+    /// Seconds kept before the last sample (`None`: everything).
+    window: Option<f64>,
+    /// Intervals (s) kept whatever the window.
+    pinned: Vec<(f64, f64)>,
+    /// Samples at which the old ones are dropped next.
+    compact_at: usize,
 }
 
+/// Samples a windowed trace holds at least before it drops old ones.
+const MIN_COMPACT: usize = 1024;
+
 impl Trace {
+    /// A trace that keeps the last `window` seconds and the `pinned` intervals: at most twice
+    /// the samples of those (old ones are dropped in batches, so that recording stays O(1)).
+    pub fn windowed(window: f64, pinned: Vec<(f64, f64)>) -> Self {
+        Trace { window: Some(window), pinned, compact_at: MIN_COMPACT, ..Default::default() }
+    }
+
     /// Append one sample.
     pub fn record(&mut self, t: f64, q: [f64; NQ], qd: [f64; NQ], tau: [f64; NJ], forces: [[f64; 2]; 2]) {
+        self.first.get_or_insert((t, q));
         self.t.push(t);
         self.q.push(q);
         self.qd.push(qd);
         self.tau.push(tau);
         self.forces.push(forces);
+        if self.window.is_some() && self.t.len() >= self.compact_at {
+            self.compact();
+        }
+    }
+
+    /// Drop the samples outside the window and the pinned intervals.
+    fn compact(&mut self) {
+        let Some(w) = self.window else { return };
+        let from = self.end() - w;
+        let keep: Vec<bool> =
+            self.t.iter().map(|&t| t >= from || self.pinned.iter().any(|&(a, b)| t >= a && t <= b)).collect();
+        fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+            let mut i = 0;
+            v.retain(|_| {
+                i += 1;
+                keep[i - 1]
+            });
+        }
+        retain(&mut self.t, &keep);
+        retain(&mut self.q, &keep);
+        retain(&mut self.qd, &keep);
+        retain(&mut self.tau, &keep);
+        retain(&mut self.forces, &keep);
+        self.compact_at = (2 * self.t.len()).max(MIN_COMPACT);
     }
 
     /// Time of the last sample (0 when empty).
@@ -207,5 +252,27 @@ mod tests {
 
     fn fig_ylim(fig: &Figure, title: &str) -> (f64, f64) {
         fig.axes_iter().find(|a| a.title.starts_with(title)).and_then(|a| a.ylim).expect("a cut range")
+    }
+
+    #[test]
+    fn a_windowed_trace_keeps_the_window_the_pins_and_the_first_sample_in_bounded_memory() {
+        let mut tr = Trace::windowed(10.0, vec![(100.0, 105.0)]);
+        let mut most = 0;
+        // One hour at 100 Hz.
+        for i in 0..360_000 {
+            let t = i as f64 * 0.01;
+            tr.record(t, [t; NQ], [0.0; NQ], [0.0; NJ], [[0.0; 2]; 2]);
+            most = most.max(tr.t.len());
+        }
+        // Window (1000 samples) + pin (501), at most twice that between compactions.
+        assert!(most <= 2 * 1501 + MIN_COMPACT, "{most} samples held");
+        assert_eq!(tr.first, Some((0.0, [0.0; NQ])));
+        assert!((tr.end() - 3599.99).abs() < 1e-9);
+        let last10 = tr.t.iter().filter(|&&t| t >= 3589.99 - 1e-9).count();
+        assert_eq!(last10, 1001);
+        let pinned = tr.t.iter().filter(|&&t| (100.0..=105.0).contains(&t)).count();
+        assert!(pinned >= 500, "{pinned} pinned samples");
+        assert!(tr.t.windows(2).all(|w| w[0] < w[1]));
+        assert!(tr.t.iter().zip(&tr.q).all(|(t, q)| q[0] == *t));
     }
 }

@@ -1,6 +1,6 @@
 //! The low-level controller of Sec. III-E (eq. 23), run at the control rate (1 kHz):
 //!
-//! `tau = tau_MPC + tau_PD + tau_FC`, saturated at the torque limits, where
+//! `tau = tau_MPC + tau_PD + tau_FC`, where
 //! - `tau_MPC` is the latest plan interpolated at the current time and converted to joint
 //!   torques by eq. 14, optionally with the plan's Riccati feedback `u = u* + K (x - x*)`
 //!   (eq. 14 then at the estimated state);
@@ -9,9 +9,10 @@
 //!
 //! The eq. 14 + PD part is `mpc_runtime::tracking::tracking_torque` (one implementation for the
 //! nominal closed loop of mpc-runtime and for the driver); this module adds the friction
-//! compensation, the saturation after the sum and its bookkeeping, and a hold law used by the
-//! safety watchdog. Nothing here panics on bad input: a non-finite term makes that joint's
-//! requested torque non-finite, the saturated torque 0, and is counted.
+//! compensation and a hold law used by the safety watchdog. The torque is not limited here:
+//! the safety layer saturates it, in one place ([`crate::safety::SafetyLayer::filter`]).
+//! Nothing here panics on bad input: a non-finite term makes that joint's requested torque
+//! non-finite (the safety layer writes 0 for it), and is counted.
 
 use models::{dynamics, Model, NB, NJ, NQ, NX};
 use mpc_runtime::tracking::{tracking_torque_at, TrackingGains};
@@ -97,7 +98,8 @@ pub struct ControllerConfig {
     pub riccati_feedback: bool,
     /// Friction compensation.
     pub friction: FrictionCompensation,
-    /// Torque limits per joint (N m, symmetric); `None` = the model's.
+    /// Torque limits per joint (N m, symmetric) for the safety layer, which saturates at the
+    /// smaller of these and its own; `None` = the model's.
     pub torque_limits: Option<[f64; NUM_JOINTS]>,
     /// Hold law of the watchdog: PD stiffness towards the held joint positions (N m/rad).
     pub hold_kp: f64,
@@ -153,29 +155,21 @@ pub struct ControlOutput {
     pub pd: [f64; NUM_JOINTS],
     /// tau_FC.
     pub friction: [f64; NUM_JOINTS],
-    /// The sum before saturation (may be non-finite when the plan is).
+    /// The sum, what the safety layer is asked for (may be non-finite when the plan is).
     pub requested: [f64; NUM_JOINTS],
-    /// The sum saturated at the torque limits (0 where `requested` is not finite).
-    pub total: [f64; NUM_JOINTS],
-    /// Which joints were saturated (or zeroed because non-finite).
-    pub saturated: [bool; NUM_JOINTS],
     /// Sequence number of the plan used.
     pub plan_seq: u64,
 }
 
-/// Saturation bookkeeping of a run.
+/// What the controller asked for over a run (the safety layer counts the saturation).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ControlStats {
     /// Control cycles computed.
     pub cycles: u64,
-    /// Cycles in which each joint was saturated.
-    pub saturated: [u64; NUM_JOINTS],
-    /// Cycles in which a joint's requested torque was not finite (set to 0).
+    /// Cycles in which a joint's requested torque was not finite.
     pub non_finite: u64,
     /// Largest |requested| torque per joint (finite ones).
     pub peak_requested: [f64; NUM_JOINTS],
-    /// Largest |total| (saturated) torque per joint.
-    pub peak_total: [f64; NUM_JOINTS],
 }
 
 /// The low-level controller (eq. 23).
@@ -185,23 +179,6 @@ pub struct LowLevelController {
     cfg: ControllerConfig,
     limits: [f64; NUM_JOINTS],
     stats: ControlStats,
-}
-
-/// Saturate `requested` at `+-limits`: (torques, saturated flags). Non-finite entries become 0
-/// (and are flagged).
-pub fn saturate(requested: &[f64; NUM_JOINTS], limits: &[f64; NUM_JOINTS]) -> ([f64; NUM_JOINTS], [bool; NUM_JOINTS]) {
-    let mut out = [0.0; NUM_JOINTS];
-    let mut sat = [false; NUM_JOINTS];
-    for j in 0..NUM_JOINTS {
-        let (r, l) = (requested[j], limits[j].abs());
-        if r.is_finite() && l.is_finite() {
-            out[j] = r.clamp(-l, l);
-            sat[j] = out[j] != r;
-        } else {
-            sat[j] = true;
-        }
-    }
-    (out, sat)
 }
 
 impl LowLevelController {
@@ -236,21 +213,14 @@ impl LowLevelController {
         for j in 0..NUM_JOINTS {
             out.requested[j] = out.feedforward[j] + out.pd[j] + out.friction[j];
         }
-        let (total, sat) = saturate(&out.requested, &self.limits);
-        out.total = total;
-        out.saturated = sat;
         self.stats.cycles += 1;
         if out.requested.iter().any(|v| !v.is_finite()) {
             self.stats.non_finite += 1;
         }
         for j in 0..NUM_JOINTS {
-            if sat[j] {
-                self.stats.saturated[j] += 1;
-            }
             if out.requested[j].is_finite() {
                 self.stats.peak_requested[j] = self.stats.peak_requested[j].max(out.requested[j].abs());
             }
-            self.stats.peak_total[j] = self.stats.peak_total[j].max(total[j].abs());
         }
         out
     }

@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use models::{Model, NB, NQ};
+use models::{Model, NB};
 use mpc_runtime::runner::MpcCommand;
 use mpc_runtime::{ContactEvent, Mode, Plan};
 
@@ -40,7 +40,8 @@ use crate::contact::{ContactDetector, ContactDetectorConfig, ContactStats};
 use crate::control::{ControlOutput, ControllerConfig, LowLevelController};
 use crate::error::RobotError;
 use crate::estimator::{Estimate, Estimator, EstimatorConfig};
-use crate::log::{EstimateRecord, EventRecord, LogHandle, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord};
+use crate::log::driver::{CycleEntry, DriverEntry, DriverEvent, DriverLog};
+use crate::log::LogHandle;
 use crate::robot::{Robot, RobotMode, SensorSample, NUM_JOINTS};
 use crate::safety::{
     Candidate, SafetyConfig, SafetyFault, SafetyInput, SafetyLayer, SafetyOutput, SafetyState, TorqueSource,
@@ -243,6 +244,8 @@ pub struct Driver<R: Robot, C: Clock, P: Planner> {
     safety: SafetyLayer,
     cfg: DriverConfig,
     log: Option<LogHandle>,
+    /// The driver's own records, built and encoded on the log writer's thread.
+    dlog: Option<DriverLog>,
     next_change: usize,
     k: u64,
     last_stamp: Option<f64>,
@@ -288,6 +291,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             safety,
             cfg,
             log: None,
+            dlog: None,
             next_change: 0,
             k: 0,
             last_stamp: None,
@@ -305,10 +309,15 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         })
     }
 
-    /// Log to an MCAP log (state, estimate, plan, torques, MPC statistics, events).
-    pub fn with_log(mut self, log: LogHandle) -> Self {
+    /// Log to an MCAP log (state, estimate, plan, torques, MPC statistics, events). The control
+    /// loop hands plain data to the writer's thread, which builds and encodes the records
+    /// ([`crate::log::driver`]). Errors when the log is finished already.
+    pub fn with_log(mut self, log: LogHandle) -> Result<Self, DriverError> {
+        let dlog =
+            DriverLog::attach(&log, self.controller.model()).map_err(|e| DriverError::Config(format!("log: {e}")))?;
+        self.dlog = Some(dlog);
         self.log = Some(log);
-        self
+        Ok(self)
     }
 
     /// An e-stop flag another thread may set (e.g. a keyboard or a network command).
@@ -342,9 +351,9 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         self.log.as_ref()
     }
 
-    fn event(&self, t: f64, level: &str, kind: &str, text: String) {
-        if let Some(l) = &self.log {
-            let _ = l.log(&EventRecord::new(t, level, kind, text));
+    fn event(&self, t: f64, event: DriverEvent) {
+        if let Some(l) = &self.dlog {
+            l.send(DriverEntry::Event { t, event });
         }
     }
 
@@ -355,7 +364,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         self.safety.estop(t);
         let _ = self.robot.disable();
         self.disabled_by_safety = true;
-        self.event(t, "error", "estop", "e-stop".into());
+        self.event(t, DriverEvent::Text { level: "error", kind: "estop", text: "e-stop" });
     }
 
     /// End a run in order: the safety layer's damping-only safe stop for its stop duration,
@@ -364,7 +373,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     pub fn stop_safely(&mut self) -> Result<(), DriverError> {
         let now = self.clock.now();
         self.safety.request_stop(now);
-        self.event(self.last_t, "info", "stop", "safe stop requested".into());
+        self.event(self.last_t, DriverEvent::Text { level: "info", kind: "stop", text: "safe stop requested" });
         let limit = self.safety.config().stop_duration + 0.1;
         let end = now + limit;
         while self.safety.state() != SafetyState::Off && self.clock.now() < end {
@@ -380,7 +389,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     pub fn command(&mut self, c: MpcCommand) {
         let t = self.last_t;
         self.planner.command(t, c);
-        self.event(t, "info", "command", format!("{c:?}"));
+        self.event(t, DriverEvent::Command(c));
     }
 
     /// Clear the safety layer's faults (refused while a cause persists), clear the robot's
@@ -395,7 +404,10 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         self.robot.enable().map_err(DriverError::Robot)?;
         self.disabled_by_safety = false;
         self.faults_logged = 0;
-        self.event(self.last_t, "info", "reset", "faults cleared, motors enabled".into());
+        self.event(
+            self.last_t,
+            DriverEvent::Text { level: "info", kind: "reset", text: "faults cleared, motors enabled" },
+        );
         Ok(())
     }
 
@@ -424,7 +436,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         self.last_sample = Some(s);
         self.last_t = s.stamp;
         self.started = Some((s.stamp, Instant::now()));
-        self.event(s.stamp, "info", "start", "motors enabled".into());
+        self.event(s.stamp, DriverEvent::Text { level: "info", kind: "start", text: "motors enabled" });
         Ok(())
     }
 
@@ -438,8 +450,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let reading = d.update(s, v, &applied, planned);
         for e in reading.events.iter().flatten() {
             self.planner.command(s.stamp, MpcCommand::Contact(*e));
-            if let ContactEvent::Touchdown { leg, .. } = e {
-                self.event(s.stamp, "info", "touchdown_early", format!("foot {leg} landed before the plan"));
+            if let ContactEvent::Touchdown { leg, .. } = *e {
+                self.event(s.stamp, DriverEvent::TouchdownEarly { leg });
             }
         }
         reading.stance()
@@ -457,7 +469,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
                 break;
             }
             self.planner.command(t, MpcCommand::SetMode(mode));
-            self.event(t, "info", "mode", format!("{mode:?}"));
+            self.event(t, DriverEvent::Mode(mode));
             self.next_change += 1;
         }
     }
@@ -515,7 +527,9 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         if let Some(p) = &plan {
             if p.seq != self.last_plan_seq {
                 self.last_plan_seq = p.seq;
-                self.log_plan(p);
+                if let Some(l) = &self.dlog {
+                    l.send(DriverEntry::Plan(p.clone()));
+                }
             }
         }
         // 4. The safety layer decides.
@@ -536,7 +550,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let source = self.safety.decide(&input);
         if self.safety.comm_lost() != was_lost {
             let text = if was_lost { "fresh states again" } else { "no fresh state within the comm timeout" };
-            self.event(t, "warn", "comm_loss", text.into());
+            self.event(t, DriverEvent::Text { level: "warn", kind: "comm_loss", text });
         }
         // 5. The controller.
         let x = estimate.map(|e| e.x());
@@ -561,31 +575,29 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
                         self.peak_torque[j] = self.peak_torque[j].max(output.torque[j].abs());
                     }
                 }
-                Err(RobotError::Faulted(f)) => {
-                    self.event(t, "error", "robot_fault", f.to_string());
-                }
+                Err(RobotError::Faulted(f)) => self.event(t, DriverEvent::RobotFault(f)),
                 Err(RobotError::NotEnabled) => {}
-                Err(e) => self.event(t, "error", "write", e.to_string()),
+                Err(e) => self.event(t, DriverEvent::WriteError(e)),
             }
         } else if !self.disabled_by_safety {
             let _ = self.robot.disable();
             self.disabled_by_safety = true;
-            self.event(t, "error", "torque_off", format!("safety: motors off ({:?})", self.safety.faults()));
+            self.event(t, DriverEvent::TorqueOff(self.safety.fault_set()));
         }
         // 8. Logs.
         let state = self.safety.state();
         if state.name() != self.last_state_name {
-            self.event(t, "warn", "safety_state", format!("{} -> {}", self.last_state_name, state.name()));
+            self.event(t, DriverEvent::SafetyState { from: self.last_state_name, to: state.name() });
             self.last_state_name = state.name();
         }
         let hist = self.safety.history().len();
         if hist > self.faults_logged {
             for &(tf, f) in &self.safety.history()[self.faults_logged..] {
-                self.event(tf, "error", f.name(), format!("fault latched: {}", f.name()));
+                self.event(tf, DriverEvent::Fault(f));
             }
             self.faults_logged = hist;
         }
-        if self.log.is_some() && self.k.is_multiple_of(self.cfg.log_every.max(1)) {
+        if self.dlog.is_some() && self.k.is_multiple_of(self.cfg.log_every.max(1)) {
             self.log_cycle(t, sample.filter(|_| fresh), estimate, control, &output);
         }
         let rec = CycleRecord {
@@ -617,29 +629,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         Ok(rec)
     }
 
-    fn log_plan(&self, p: &Plan) {
-        let Some(l) = &self.log else { return };
-        let t = p.times.clone();
-        let q = p.x.iter().map(|x| core::array::from_fn(|i| x[i])).collect();
-        let qdot = p.x.iter().map(|x| core::array::from_fn(|i| x[NQ + i])).collect();
-        let model = self.controller_model();
-        let tau = (0..p.u.len()).map(|k| models::dynamics::joint_torques(model, &p.x[k], &p.u[k]).0).collect();
-        let _ = l.log(&PlanRecord { stamp: p.t0, t, q, qdot, tau });
-        let st = &p.stats;
-        let _ = l.log(&MpcStatsRecord {
-            stamp: p.t0,
-            solve_time: st.total_time,
-            sqp_iterations: st.iterations as u32,
-            cost: st.cost,
-            constraint_violation: st.constraint_violation,
-            status: st.termination.map(|t| format!("{t:?}")).unwrap_or_else(|| "unknown".into()),
-        });
-    }
-
-    fn controller_model(&self) -> &Model {
-        self.controller.model()
-    }
-
+    /// Hand the cycle's data to the log writer (which builds the records).
     fn log_cycle(
         &self,
         t: f64,
@@ -648,25 +638,21 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         control: Option<ControlOutput>,
         out: &SafetyOutput,
     ) {
-        let Some(l) = &self.log else { return };
-        if let Some(s) = sample {
-            let code = if self.safety.faults().is_empty() { 0 } else { 5 };
-            let _ = l.log(&StateRecord::new(&s, self.robot.mode(), code));
-        }
-        if let Some(e) = estimate {
-            let _ = l.log(&EstimateRecord { stamp: e.t, q: e.q, qdot: e.qdot, stance: e.stance_name().into() });
-        }
-        let (ff, fb) = match control {
+        let Some(l) = &self.dlog else { return };
+        let code = if self.safety.fault_set().is_empty() { 0 } else { 5 };
+        let (feedforward, feedback) = match control {
             Some(c) => (c.feedforward, core::array::from_fn(|j| c.pd[j] + c.friction[j])),
             None => ([0.0; NUM_JOINTS], out.torque),
         };
-        let _ = l.log(&TorqueRecord {
-            stamp: t,
+        l.send(DriverEntry::Cycle(CycleEntry {
+            t,
+            sample: sample.map(|s| (s, self.robot.mode(), code)),
+            estimate,
             commanded: out.torque,
-            feedforward: ff,
-            feedback: fb,
+            feedforward,
+            feedback,
             saturated: out.saturated,
-        });
+        }));
     }
 
     /// Run for `duration` seconds by the loop's clock (lock-step: simulated time; wall clock:

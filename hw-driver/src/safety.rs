@@ -179,6 +179,22 @@ impl SafetyFault {
     ];
 }
 
+/// A set of [`SafetyFault`]s.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FaultSet(u8);
+
+impl FaultSet {
+    /// No fault in the set.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The faults, in [`SafetyFault`] order.
+    pub fn iter(self) -> impl Iterator<Item = SafetyFault> {
+        SafetyFault::ALL.into_iter().filter(move |f| self.0 & f.bit() != 0)
+    }
+}
+
 /// What the layer is doing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SafetyState {
@@ -332,7 +348,12 @@ impl SafetyLayer {
 
     /// The latched faults.
     pub fn faults(&self) -> Vec<SafetyFault> {
-        SafetyFault::ALL.iter().copied().filter(|f| self.faults & f.bit() != 0).collect()
+        self.fault_set().iter().collect()
+    }
+
+    /// The latched faults as a set (a copy, no allocation: for the 1 kHz thread's logs).
+    pub fn fault_set(&self) -> FaultSet {
+        FaultSet(self.faults)
     }
 
     /// True when `f` is latched.

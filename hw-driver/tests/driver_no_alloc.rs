@@ -1,15 +1,19 @@
-//! The 1 kHz cycle allocates nothing in steady state: a counting global allocator around
-//! `Driver::cycle` (lock-step, MuJoCo, no log) while the robot steps in place. The cycles that
-//! solve the MPC (every 10th, in the loop: `SyncPlanner`) are counted apart: on the robot the MPC
-//! has its own thread. One test in this binary (the counter is global).
+//! The 1 kHz cycle allocates nothing in steady state, with the MCAP log on: a counting global
+//! allocator around `Driver::cycle` (lock-step, MuJoCo) while the robot steps in place. Only the
+//! control thread's allocations are counted: the log writer's thread builds and encodes the
+//! records (its allocations are its own), and the MPC's workers are the MPC's. The cycles that
+//! solve the MPC (every 10th, in the loop: `SyncPlanner`) are counted apart; they allocate
+//! nothing either (`Mpc::solve` reuses its plans: mpc-runtime's `solve_no_alloc`).
 
 mod driver_setup;
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use driver_setup::*;
 use hw_driver::driver::{DriverConfig, Planner};
+use hw_driver::log::McapLogger;
 use hw_driver::MujocoConfig;
 use models::Model;
 use mpc_runtime::Mode;
@@ -18,9 +22,20 @@ struct Counting;
 
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted (const-initialized: no allocation).
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.with(|c| c.get()) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.alloc(l) }
     }
@@ -29,7 +44,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: as for `dealloc`; `n` is the caller's new size.
         unsafe { System.realloc(p, l, n) }
     }
@@ -41,9 +56,15 @@ static A: Counting = Counting;
 #[test]
 fn a_control_cycle_allocates_nothing_in_steady_state() {
     let model = Model::amber3m();
+    let dir = std::env::temp_dir().join(format!("amber-no-alloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("run.mcap");
+    let mut logger = McapLogger::create(&path).expect("log");
     let cfg =
         DriverConfig { mode_changes: vec![(0.5, Mode::StepInPlace { step_duration: STEP })], ..Default::default() };
-    let mut d = driver(&model, robot(&model, MujocoConfig::default()), heuristic_mpc(&model, 0.5), cfg);
+    let mut d = driver(&model, robot(&model, MujocoConfig::default()), heuristic_mpc(&model, 0.5), cfg)
+        .with_log(logger.handle())
+        .expect("log attached");
     // Warm up: the first plans, the mode change, the first steps (buffers reach their size).
     for _ in 0..2000 {
         d.cycle().expect("cycle");
@@ -53,7 +74,9 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
     for _ in 0..2000 {
         let seq = d.planner.latest().map(|p| p.seq);
         let before = ALLOCS.load(Ordering::Relaxed);
+        COUNTED.with(|c| c.set(true));
         d.cycle().expect("cycle");
+        COUNTED.with(|c| c.set(false));
         let n = ALLOCS.load(Ordering::Relaxed) - before;
         if d.planner.latest().map(|p| p.seq) == seq {
             plain += 1;
@@ -64,10 +87,22 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
             solving_allocs += n;
         }
     }
+    drop(d);
+    let summary = logger.finish().expect("log finished");
+    let _ = std::fs::remove_dir_all(&dir);
     eprintln!(
-        "cycles without a solve: {plain}, {plain_allocs} allocations (most in one {worst_plain}); cycles with an MPC solve: {solving}, {:.1} allocations each",
-        solving_allocs as f64 / solving.max(1) as f64
+        "cycles without a solve: {plain}, {plain_allocs} allocations (most in one {worst_plain}); cycles with an MPC solve: {solving}, {solving_allocs} allocations; log: {} messages, {} dropped",
+        summary.messages, summary.dropped
     );
     assert!(plain > 1500 && solving > 150);
     assert_eq!(plain_allocs, 0, "the control cycle allocated");
+    assert_eq!(solving_allocs, 0, "the control cycle with an MPC solve allocated");
+    // Every cycle's /state, /estimate, /torques and every plan's /plan and /mpc_stats were
+    // written (none dropped): the records were built on the writer's thread.
+    let count = |topic: &str| summary.channels.iter().find(|c| c.topic == topic).map(|c| c.messages).unwrap_or(0);
+    assert_eq!(summary.dropped, 0);
+    for topic in ["/state", "/estimate", "/torques"] {
+        assert!(count(topic) >= 4000, "{topic}: {}", count(topic));
+    }
+    assert!(count("/plan") >= 400 && count("/plan") == count("/mpc_stats"), "{:?}", summary.channels);
 }

@@ -412,11 +412,6 @@ fn property_the_torque_never_exceeds_its_limit_whatever_the_plan_says() {
             TorqueSource::Off => [0.0; 4],
         };
         seen[source as usize] += 1;
-        // The controller's own saturated total respects the limits too.
-        let c = ctl.compute(&plan, t, &x);
-        for j in 0..4 {
-            assert!(c.total[j].is_finite() && c.total[j].abs() <= limits[j], "case {case}: controller {c:?}");
-        }
         let out = s.filter(&i, &Candidate { torque: candidate, source });
         for j in 0..4 {
             let tq = out.torque[j];

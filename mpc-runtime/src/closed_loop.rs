@@ -48,7 +48,7 @@ pub struct ClosedLoopResult {
     pub t: Vec<f64>,
     /// Recorded states.
     pub x: Vec<[f64; NX]>,
-    /// Recorded torques.
+    /// Recorded torques (as applied by the actuators).
     pub tau: Vec<[f64; NJ]>,
     /// Number of MPC solves.
     pub solves: usize,
@@ -60,7 +60,7 @@ pub struct ClosedLoopResult {
     pub max_solve_time: f64,
     /// Time of a fall, if any.
     pub fell_at: Option<f64>,
-    /// Peak |tau| over the run.
+    /// Peak |tau| applied over the run.
     pub peak_torque: f64,
     /// Touchdowns (time, foot, x).
     pub footholds: Vec<(f64, usize, f64)>,
@@ -148,16 +148,17 @@ pub fn run_nominal(model: &Model, mpc: &mut Mpc, sim: &mut NominalSim, cfg: &Clo
         }
         let Some(p) = plan.as_ref() else { break };
         let tt = tracking_torque(model, p, t, &x, &cfg.gains);
-        for v in &tt.total {
+        let (now, after) = (mpc.schedule().contact_at(t), mpc.schedule().contact_at(t + cfg.control_dt));
+        let stepped = sim.step(&tt.total, cfg.control_dt, now, after);
+        for v in &sim.applied {
             res.peak_torque = res.peak_torque.max(v.abs());
         }
         if i % cfg.record_every.max(1) == 0 {
             res.t.push(t);
             res.x.push(x);
-            res.tau.push(tt.total);
+            res.tau.push(sim.applied);
         }
-        let (now, after) = (mpc.schedule().contact_at(t), mpc.schedule().contact_at(t + cfg.control_dt));
-        match sim.step(&tt.total, cfg.control_dt, now, after) {
+        match stepped {
             Ok(()) => {}
             Err(SimError::Fell { t }) => {
                 res.fell_at = Some(t);

@@ -15,7 +15,7 @@ use crate::reference::{weight_split, Reference};
 use crate::schedule::{ContactEvent, ContactSchedule, Mode};
 use crate::settings::{ModelVariant, MpcSettings, TerminalCost};
 use crate::sqp::SqpSolver;
-use crate::stats::SolveHistory;
+use crate::stats::{SolveHistory, SolveStats};
 use crate::terminal::lqr_terminal_matrix;
 use crate::terms::standard_terms;
 
@@ -81,6 +81,8 @@ pub struct Mpc {
     schedule: ContactSchedule,
     reference: Box<dyn Reference>,
     last_plan: Option<Arc<Plan>>,
+    /// The plans handed out, refilled in place once nobody else holds them ([`PLAN_POOL`]).
+    plans: Vec<Arc<Plan>>,
     seq: u64,
     /// Statistics of the solves (aggregates of all, the last few in full: bounded memory).
     pub history: SolveHistory,
@@ -89,6 +91,11 @@ pub struct Mpc {
     /// A stop from walking under way: the speed of the step under way and that step's start.
     stopping: Option<(f64, f64)>,
 }
+
+/// Plans the MPC keeps for reuse: a steady-state solve refills one that nobody else holds any
+/// more (the MPC's last plan, the plan slot's, a controller's and a log writer's are held at
+/// once), so it allocates nothing. When all are held, a solve allocates a plan outside the pool.
+pub const PLAN_POOL: usize = 8;
 
 /// A walking robot stops by slowing down this much per step (m/s), then stands from at most
 /// [`STOP_STAND_SPEED`]: a stop straight into double support from walking speed fell on most
@@ -141,6 +148,7 @@ impl Mpc {
             schedule,
             reference,
             last_plan: None,
+            plans: Vec::with_capacity(PLAN_POOL),
             seq: 0,
             history: SolveHistory::default(),
             initialized: false,
@@ -364,20 +372,32 @@ impl Mpc {
         };
         stats.total_time = started.elapsed().as_secs_f64();
         self.seq += 1;
-        let plan = Arc::new(Plan {
-            t0,
-            dt,
-            times: self.ocp.nodes.iter().map(|n| n.t).collect(),
-            x: self.sqp.xs.iter().map(|v| core::array::from_fn(|i| v[i])).collect(),
-            u: self.sqp.us.iter().map(|v| core::array::from_fn(|i| v[i])).collect(),
-            gains: self.sqp.gains.clone(),
-            contact: self.ocp.nodes.iter().map(|n| n.contact).collect(),
-            stats,
-            seq: self.seq,
-        });
+        let plan = self.publish_plan(t0, stats);
         self.history.record(&stats);
         self.last_plan = Some(plan.clone());
         Ok(plan)
+    }
+
+    /// The solution as a plan, in a pooled plan nobody else holds ([`PLAN_POOL`]): its buffers
+    /// have the horizon's size already, so that filling them allocates nothing.
+    fn publish_plan(&mut self, t0: f64, stats: SolveStats) -> Arc<Plan> {
+        let n = self.sqp.horizon();
+        let free = self.plans.iter().position(|p| Arc::strong_count(p) == 1 && Arc::weak_count(p) == 0);
+        let i = match free {
+            Some(i) => i,
+            None if self.plans.len() < PLAN_POOL => {
+                self.plans.push(Arc::new(Plan::with_capacity(n)));
+                self.plans.len() - 1
+            }
+            None => {
+                let mut p = Plan::with_capacity(n);
+                p.fill(t0, self.settings.dt, &self.ocp.nodes, &self.sqp, stats, self.seq);
+                return Arc::new(p);
+            }
+        };
+        let p = Arc::get_mut(&mut self.plans[i]).expect("a free plan is held by the pool alone");
+        p.fill(t0, self.settings.dt, &self.ocp.nodes, &self.sqp, stats, self.seq);
+        self.plans[i].clone()
     }
 
     /// The reference at time `t` (for logs and plots).

@@ -22,6 +22,8 @@ pub struct NominalSim {
     anchors: [[f64; 2]; 2],
     /// Contact forces of the last step.
     pub lambda: [f64; 4],
+    /// The joint torques the actuators applied in the last step (the command within their limits).
+    pub applied: [f64; NJ],
     /// Touchdowns so far.
     pub touchdowns: usize,
     /// World x of every touchdown, per foot.
@@ -76,6 +78,7 @@ impl NominalSim {
             contact,
             anchors,
             lambda: [0.0; 4],
+            applied: [0.0; NJ],
             touchdowns: 0,
             footholds: Vec::new(),
             min_normal_force: f64::INFINITY,
@@ -101,6 +104,18 @@ impl NominalSim {
     /// the MPC against its own contact schedule: a swing foot that dips below the ground earlier
     /// passes through.
     pub fn step(&mut self, tau: &[f64; NJ], dt: f64, now: ContactSet, after: ContactSet) -> Result<(), SimError> {
+        // The actuators' limit (as MuJoCo's ctrlrange, a robot's drives): the hardware's, not a
+        // controller's; a non-finite command drives nothing.
+        let tau: [f64; NJ] = core::array::from_fn(|j| {
+            let l = self.model.joints[j].torque_limit;
+            if tau[j].is_finite() {
+                tau[j].clamp(-l, l)
+            } else {
+                0.0
+            }
+        });
+        self.applied = tau;
+        let tau = &tau;
         for f in 0..2 {
             if self.contact[f] && !now[f] {
                 self.contact[f] = false;

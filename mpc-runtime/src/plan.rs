@@ -7,7 +7,9 @@ use nalgebra::{SMatrix, SVector};
 
 use models::{dynamics, Model, NJ, NU, NX};
 
+use crate::problem::NodeSetup;
 use crate::schedule::Contact;
+use crate::sqp::SqpSolver;
 use crate::stats::SolveStats;
 
 /// An optimized trajectory with its Riccati feedback.
@@ -47,6 +49,47 @@ pub struct PlanSample {
 }
 
 impl Plan {
+    /// An empty plan with room for `n` intervals (what [`Plan::fill`] writes without allocating).
+    pub fn with_capacity(n: usize) -> Self {
+        Plan {
+            t0: 0.0,
+            dt: 0.0,
+            times: Vec::with_capacity(n + 1),
+            x: Vec::with_capacity(n + 1),
+            u: Vec::with_capacity(n),
+            gains: Vec::with_capacity(n),
+            contact: Vec::with_capacity(n + 1),
+            stats: SolveStats::default(),
+            seq: 0,
+        }
+    }
+
+    /// Overwrite the plan with the SQP's solution on the problem's nodes (the buffers are
+    /// reused: no allocation once they have the horizon's size).
+    pub(crate) fn fill(
+        &mut self,
+        t0: f64,
+        dt: f64,
+        nodes: &[NodeSetup],
+        sqp: &SqpSolver<NX, NU>,
+        stats: SolveStats,
+        seq: u64,
+    ) {
+        self.t0 = t0;
+        self.dt = dt;
+        self.times.clear();
+        self.times.extend(nodes.iter().map(|n| n.t));
+        self.contact.clear();
+        self.contact.extend(nodes.iter().map(|n| n.contact));
+        self.x.clear();
+        self.x.extend(sqp.xs.iter().map(|v| -> [f64; NX] { core::array::from_fn(|i| v[i]) }));
+        self.u.clear();
+        self.u.extend(sqp.us.iter().map(|v| -> [f64; NU] { core::array::from_fn(|i| v[i]) }));
+        self.gains.clone_from(&sqp.gains);
+        self.stats = stats;
+        self.seq = seq;
+    }
+
     /// Number of intervals.
     pub fn horizon(&self) -> usize {
         self.u.len()

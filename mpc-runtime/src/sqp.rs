@@ -63,16 +63,13 @@ impl Partition {
         // with two threads the ideal sizes from the last part down are 1, 1 + rho,
         // rho (1 + rho), rho^2 (1 + rho) ...; `balance` corrects them from measured times.
         let rho: f64 = 0.35;
-        let weights: Vec<f64> = (0..parts)
-            .map(|i| {
-                let from_end = parts - 1 - i;
-                match from_end {
-                    0 => 1.0,
-                    1 => 1.0 + rho,
-                    j => rho.powi(j as i32 - 1) * (1.0 + rho),
-                }
-            })
-            .collect();
+        // A fixed array: `ensure_team` builds a partition at every solve, which must not allocate.
+        let weights: [f64; MAX_PARTS] = core::array::from_fn(|i| match parts.checked_sub(i + 1) {
+            None => 0.0,
+            Some(0) => 1.0,
+            Some(1) => 1.0 + rho,
+            Some(j) => rho.powi(j as i32 - 1) * (1.0 + rho),
+        });
         let total: f64 = weights.iter().sum();
         let mut acc = 0.0;
         for i in 0..parts {

@@ -1,7 +1,8 @@
 //! The tracking law of Sec. III-E (eq. 23 without the hardware's friction compensation, which
 //! the driver adds): the plan interpolated at the current time, converted to a feed-forward torque
 //! by eq. 14, optionally with the plan's Riccati feedback, plus joint PD on the planned joint
-//! trajectory, saturated at the torque limits.
+//! trajectory. Not limited here: the driver's safety layer saturates the torque (one place), and
+//! the nominal simulator's actuators clip at their limits as a robot's do.
 
 use models::{Model, NB, NJ, NQ, NX};
 use serde::{Deserialize, Serialize};
@@ -26,19 +27,18 @@ impl Default for TrackingGains {
     }
 }
 
-/// The torque terms of one control step, before and after saturation.
+/// The torque terms of one control step.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct TrackingTorque {
     /// tau_MPC (eq. 14 on the plan).
     pub feedforward: [f64; NJ],
     /// tau_PD.
     pub pd: [f64; NJ],
-    /// The sum, saturated at the torque limits.
+    /// The sum (not limited; may be non-finite when the plan is).
     pub total: [f64; NJ],
 }
 
-/// tau = tau_MPC + tau_PD at time `t` and measured (or estimated) state `x`, saturated at the
-/// model's torque limits.
+/// tau = tau_MPC + tau_PD at time `t` and measured (or estimated) state `x`.
 pub fn tracking_torque(model: &Model, plan: &Plan, t: f64, x: &[f64; NX], gains: &TrackingGains) -> TrackingTorque {
     tracking_torque_at(model, plan, &plan.sample(t), x, gains)
 }
@@ -57,9 +57,7 @@ pub fn tracking_torque_at(
     for j in 0..NJ {
         let (iq, iv) = (NB + j, NQ + NB + j);
         out.pd[j] = gains.kp * (s.x[iq] - x[iq]) + gains.kd * (s.x[iv] - x[iv]);
-        let lim = model.joints[j].torque_limit;
-        let t = out.feedforward[j] + out.pd[j];
-        out.total[j] = if t.is_finite() { t.clamp(-lim, lim) } else { 0.0 };
+        out.total[j] = out.feedforward[j] + out.pd[j];
     }
     out
 }

@@ -148,7 +148,8 @@ pub struct RunArgs {
     pub log_every: u64,
     /// Plots of the run (sim): FILE.svg (states, torques, contact forces; the pushes marked,
     /// as the paper's Fig. 5) and FILE_sticks.svg (a stick-figure strip); around the first push,
-    /// or the last 6 s without one.
+    /// or the last 6 s without one. The run keeps its trace in bounded memory: the last 60 s
+    /// and each push's plot window (2 s before it to 5 s after it), sampled every 10 ms.
     #[arg(long)]
     pub plot: Option<PathBuf>,
     /// Summary of the run as JSON (distance, speeds, peak torque, MPC rate, lowest hip, fell,
@@ -355,7 +356,7 @@ fn log_planned_contacts<R: Robot, C: Clock, P: Planner>(d: &Driver<R, C, P>, rec
 
 /// What was seen of the robot during the run (MuJoCo's ground truth in simulation, the
 /// estimator's over UDP): the lowest and highest hip height, the last `q` and a trace every
-/// 10 ms.
+/// 10 ms, bounded over long runs: the last [`TRACE_WINDOW`] seconds and every push's plot window.
 struct SimRecord {
     /// "mujoco" or "estimator".
     source: &'static str,
@@ -367,14 +368,22 @@ struct SimRecord {
     steps: TouchdownWatch,
 }
 
+/// Seconds of the trace kept before its end (the plot without pushes shows the last 6 s, the
+/// summary's speed is over the last 5 s).
+pub const TRACE_WINDOW: f64 = 60.0;
+
+/// The part of the run the plot shows around a push (s before its start, after its end).
+const PUSH_PLOT: (f64, f64) = (2.0, 5.0);
+
 impl SimRecord {
-    fn new(source: &'static str) -> SimTruth {
+    fn new(source: &'static str, pushes: &[Push]) -> SimTruth {
+        let pinned = pushes.iter().map(|p| (p.start - PUSH_PLOT.0, p.start + p.duration + PUSH_PLOT.1)).collect();
         Rc::new(RefCell::new(SimRecord {
             source,
             min_z: f64::INFINITY,
             max_z: f64::NEG_INFINITY,
             q: [0.0; NQ],
-            trace: Trace::default(),
+            trace: Trace::windowed(TRACE_WINDOW, pinned),
             steps: TouchdownWatch::default(),
         }))
     }
@@ -456,7 +465,7 @@ fn outputs(
     let windows: Vec<(f64, f64)> = pushes.iter().map(|p| (p.start, p.start + p.duration)).collect();
     if let Some(path) = &a.plot {
         let window = match pushes.first() {
-            Some(p) => ((p.start - 2.0).max(0.0), (p.start + p.duration + 5.0).min(end)),
+            Some(p) => ((p.start - PUSH_PLOT.0).max(0.0), (p.start + p.duration + PUSH_PLOT.1).min(end)),
             None => ((end - 6.0).max(0.0), end),
         };
         let what = if pushes.is_empty() { String::new() } else { format!(", push {} N", pushes[0].force[0]) };
@@ -471,7 +480,7 @@ fn outputs(
     if let Some(path) = &a.summary_json {
         // Walking speed over the last 5 s (or the whole run when shorter).
         let x_at = |t: f64| tr.t.iter().position(|&ti| ti >= t).map(|i| tr.q[i][0]);
-        let t_from = (end - 5.0).max(tr.t.first().copied().unwrap_or(0.0));
+        let t_from = (end - 5.0).max(tr.first.map(|(t, _)| t).unwrap_or(0.0));
         let speed_end = match (x_at(t_from), tr.q.last()) {
             (Some(x0), Some(q)) if end > t_from => (q[0] - x0) / (end - t_from),
             _ => f64::NAN,
@@ -491,7 +500,7 @@ fn outputs(
             "touchdowns": rec.steps.steps.iter().map(|s| serde_json::json!({"t_s": s.t, "foot": s.foot, "step_m": s.length})).collect::<Vec<_>>(),
             "duration_s": s.t_end - s.t_start,
             "wall_s": s.wall,
-            "distance_m": rec.q[0] - tr.q.first().map(|q| q[0]).unwrap_or(0.0),
+            "distance_m": rec.q[0] - tr.first.map(|(_, q)| q[0]).unwrap_or(0.0),
             "speed_last_5s_m_s": speed_end,
             "commanded_speed_m_s": a.speed,
             "peak_torque_nm": s.max_torque(),
@@ -548,7 +557,7 @@ fn drive_sim<C: Clock, P: Planner>(
     contact: String,
 ) -> Result<(RunSummary, Option<String>), String> {
     if let Some(h) = log.clone() {
-        d = d.with_log(h);
+        d = d.with_log(h).map_err(|e| e.to_string())?;
     }
     let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
     let text = format!("{contact}\n{}", sim_truth(truth, &s));
@@ -683,12 +692,12 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     let mut pushes: Vec<Push> = Vec::new();
     let truth;
     let result = if a.robot == "sim" {
-        truth = SimRecord::new("mujoco");
+        pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
+        truth = SimRecord::new("mujoco", &pushes);
         let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
-        pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
         for p in &pushes {
             robot.schedule_push(*p).map_err(|e| e.to_string())?;
         }
@@ -704,7 +713,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
             drive_sim(&a, d, handle.clone(), stop, &truth, contact)
         }
     } else if let Some(addr) = a.robot.strip_prefix("udp://") {
-        truth = SimRecord::new("estimator");
+        truth = SimRecord::new("estimator", &[]);
         if !a.push.is_empty() {
             return Err("--push needs --robot sim".into());
         }
@@ -719,7 +728,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         let mut d =
             Driver::new(robot, WallClock::new(0.001, false), planner, &model, cfg).map_err(|e| e.to_string())?;
         if let Some(h) = handle.clone() {
-            d = d.with_log(h);
+            d = d.with_log(h).map_err(|e| e.to_string())?;
         }
         drive(d, a.duration, stop, udp_extra(truth.clone())).map(|(s, mut d)| {
             let _ = d.robot.disable();

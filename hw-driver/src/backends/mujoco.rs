@@ -1092,6 +1092,8 @@ impl Robot for MujocoRobot {
             return Err(RobotError::NonFiniteTorque { joint, value });
         }
         for (j, &t) in tau.iter().enumerate() {
+            // The actuators' own limit (ctrlrange), as a robot's drives clip: the hardware's
+            // limit, not the controller's saturation (the safety layer's, before the write).
             let [lo, hi] = self.limits[j];
             let applied = t.clamp(lo, hi);
             if applied != t {

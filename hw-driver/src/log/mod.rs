@@ -12,6 +12,10 @@
 //!   bounded queue ([`LoggerConfig::queue_capacity`]) with `try_send`; when the queue is full
 //!   the message is dropped and counted ([`LogHandle::dropped`]). Only the first message of a
 //!   new channel waits for room (its channel record must not be lost).
+//! - Building and encoding nothing on the producer's thread: a [`RecordSource`] attached with
+//!   [`LogHandle::attach_source`] is drained by the writer thread, which builds and encodes its
+//!   records there ([`driver::DriverLog`]: the control loop hands plain fixed-size data over its
+//!   own bounded queue).
 //! - Finishing: [`McapLogger::finish`] (or dropping the logger) drains the queue and writes the
 //!   summary section (schemas, channels, statistics, chunk indexes, message indexes; what
 //!   the mcap crate's `Writer::finish` writes) and the footer. For Ctrl-C, install
@@ -22,6 +26,7 @@
 //! - Chunks are not compressed (the crate is built without zstd / lz4; Foxglove reads
 //!   uncompressed chunks).
 
+pub mod driver;
 pub mod info;
 pub mod messages;
 pub mod signal;
@@ -117,9 +122,64 @@ impl Default for LoggerConfig {
 /// 8 M messages/s of it).
 pub const WRITER_POLL: Duration = Duration::from_millis(2);
 
+/// Plain data that the writer thread turns into records: building and encoding them there
+/// keeps the producer (the 1 kHz control thread) to a copy into a bounded queue.
+pub trait RecordSource: Send {
+    /// Build and write what is queued (called on the writer thread at every poll and once more
+    /// when the log is finished).
+    fn drain(&mut self, sink: &mut RecordSink<'_>);
+}
+
+/// Where a [`RecordSource`] writes its records, on the writer thread.
+pub struct RecordSink<'a> {
+    w: &'a mut Writer,
+}
+
+impl RecordSink<'_> {
+    /// Encode `record` and write it on its channel (registering the channel on first use).
+    pub fn log<R: LogRecord>(&mut self, record: &R) {
+        if let Err(err) = self.try_log(record) {
+            self.w.note(err);
+        }
+    }
+
+    fn try_log<R: LogRecord>(&mut self, record: &R) -> Result<(), LogError> {
+        let id = {
+            let mut map = self.w.shared.channels.lock().unwrap_or_else(|e| e.into_inner());
+            match map.get(R::TOPIC) {
+                Some(&id) => id,
+                None => {
+                    let id = u16::try_from(map.len() + 1)
+                        .map_err(|_| LogError::InvalidChannel("too many channels".into()))?;
+                    self.w.st.apply(Cmd::Channel {
+                        id,
+                        topic: R::TOPIC.to_string(),
+                        schema_name: R::SCHEMA_NAME.to_string(),
+                        schema: R::schema().to_string().into_bytes(),
+                    })?;
+                    map.insert(R::TOPIC.to_string(), id);
+                    id
+                }
+            }
+        };
+        // Another thread registered the channel and its channel record is still queued.
+        if !self.w.st.channels.contains_key(&id) {
+            self.w.drain_queue();
+        }
+        let data = serde_json::to_vec(record).map_err(|e| LogError::Json(e.to_string()))?;
+        self.w.st.apply(Cmd::Message { id, log_time: stamp_to_ns(record.stamp()), data })
+    }
+
+    /// Count a record lost before it reached the writer (its source's queue was full).
+    pub fn count_dropped(&mut self, n: u64) {
+        self.w.shared.dropped.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
 enum Cmd {
     Channel { id: u16, topic: String, schema_name: String, schema: Vec<u8> },
     Message { id: u16, log_time: u64, data: Vec<u8> },
+    Source(Box<dyn RecordSource>),
     Flush,
     Finish,
 }
@@ -246,6 +306,19 @@ impl LogHandle {
         self.channel_id(topic, || (schema_name.to_string(), schema.to_string().into_bytes())).map(|_| ())
     }
 
+    /// Have the writer thread drain `source` from now on (see [`RecordSource`]).
+    pub fn attach_source(&self, source: Box<dyn RecordSource>) -> Result<(), LogError> {
+        if self.shared.closed.load(Ordering::Relaxed) {
+            return Err(LogError::Closed);
+        }
+        self.tx.send(Cmd::Source(source)).map_err(|_| LogError::Closed)
+    }
+
+    /// Count messages lost before they were queued (a [`RecordSource`]'s full queue).
+    pub fn count_dropped(&self, n: u64) {
+        self.shared.dropped.fetch_add(n, Ordering::Relaxed);
+    }
+
     /// Close the current chunk (so far everything is readable even if the process dies).
     pub fn flush(&self) -> Result<(), LogError> {
         self.tx.send(Cmd::Flush).map_err(|_| LogError::Closed)
@@ -313,7 +386,7 @@ impl WriterState {
                 self.dirty = true;
             }
             Cmd::Flush => self.flush()?,
-            Cmd::Finish => {}
+            Cmd::Source(_) | Cmd::Finish => {}
         }
         Ok(())
     }
@@ -327,47 +400,81 @@ impl WriterState {
     }
 }
 
-/// The writer polls: it drains the queue, then sleeps [`WRITER_POLL`]. So a producer never has
-/// to wake a sleeping writer (no futex call on the logging path: measured 20 us per cycle of
-/// four records with a blocking receive, a few us without).
+/// The writer thread: the file, the queue, the attached sources.
+struct Writer {
+    st: WriterState,
+    rx: Receiver<Cmd>,
+    shared: Arc<Shared>,
+    /// Sources attached while the sources were being drained (moved to `sources` after).
+    attached: Vec<Box<dyn RecordSource>>,
+    first_error: Option<LogError>,
+    finishing: bool,
+}
+
+impl Writer {
+    fn note(&mut self, err: LogError) {
+        let _ = self.shared.failure.set(err.to_string());
+        self.first_error.get_or_insert(err);
+    }
+
+    /// Apply everything queued; a finish request (or every handle gone) sets `finishing`.
+    fn drain_queue(&mut self) {
+        loop {
+            match self.rx.try_recv() {
+                // What was queued before the finish request is still written.
+                Ok(Cmd::Finish) => self.finishing = true,
+                Err(TryRecvError::Disconnected) => {
+                    self.finishing = true;
+                    return;
+                }
+                Ok(Cmd::Source(s)) => self.attached.push(s),
+                Ok(cmd) => {
+                    if let Err(err) = self.st.apply(cmd) {
+                        self.note(err);
+                    }
+                }
+                Err(TryRecvError::Empty) => return,
+            }
+        }
+    }
+}
+
+/// The writer polls: it drains the queue and the sources, then sleeps [`WRITER_POLL`]. So a
+/// producer never has to wake a sleeping writer (no futex call on the logging path: measured
+/// 20 us per cycle of four records with a blocking receive, a few us without).
 fn writer_loop(
-    mut st: WriterState,
+    st: WriterState,
     rx: Receiver<Cmd>,
     flush_interval: Option<Duration>,
     shared: Arc<Shared>,
 ) -> WriterResult {
+    let mut w = Writer { st, rx, shared, attached: Vec::new(), first_error: None, finishing: false };
+    let mut sources: Vec<Box<dyn RecordSource>> = Vec::new();
     let mut last_flush = Instant::now();
-    let mut first_error: Option<LogError> = None;
-    let note = |err: LogError, first: &mut Option<LogError>| {
-        let _ = shared.failure.set(err.to_string());
-        first.get_or_insert(err);
-    };
-    'run: loop {
-        loop {
-            match rx.try_recv() {
-                Ok(Cmd::Finish) | Err(TryRecvError::Disconnected) => break 'run,
-                Ok(cmd) => {
-                    if let Err(err) = st.apply(cmd) {
-                        note(err, &mut first_error);
-                    }
-                }
-                Err(TryRecvError::Empty) => break,
-            }
+    loop {
+        w.drain_queue();
+        sources.append(&mut w.attached);
+        for s in &mut sources {
+            s.drain(&mut RecordSink { w: &mut w });
+        }
+        if w.finishing {
+            break;
         }
         if flush_interval.is_some_and(|f| last_flush.elapsed() >= f) {
-            if let Err(err) = st.flush() {
-                note(err, &mut first_error);
+            if let Err(err) = w.st.flush() {
+                w.note(err);
             }
             last_flush = Instant::now();
         }
         std::thread::sleep(WRITER_POLL);
     }
     // Whatever is still queued (from handles that logged before the finish request).
-    while let Ok(cmd) = rx.try_recv() {
-        if let Err(err) = st.apply(cmd) {
-            first_error.get_or_insert(err);
-        }
+    w.drain_queue();
+    sources.append(&mut w.attached);
+    for s in &mut sources {
+        s.drain(&mut RecordSink { w: &mut w });
     }
+    let Writer { mut st, first_error, .. } = w;
     st.writer.finish().map_err(mcap_error)?;
     if let Some(err) = first_error {
         return Err(err);
