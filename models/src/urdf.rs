@@ -130,11 +130,28 @@ impl std::error::Error for ModelError {}
 
 /// The AMBER-3M description shipped with the crate.
 pub const AMBER3M_URDF: &str = include_str!("../amber3m.urdf");
+/// The RABBIT description shipped with the crate (Chevallereau et al. 2003).
+pub const RABBIT_URDF: &str = include_str!("../rabbit.urdf");
+/// The robots shipped with the crate: name (the URDF's robot name and the stem of
+/// `models/NAME.urdf` / `NAME.xml`, `gaits/NAME.json`) and description.
+pub const SHIPPED_ROBOTS: [(&str, &str); 2] = [("amber3m", AMBER3M_URDF), ("rabbit", RABBIT_URDF)];
 
 impl Model {
     /// The AMBER-3M model from the description shipped in `models/amber3m.urdf`, rotor inertia on.
     pub fn amber3m() -> Model {
         Model::from_urdf_str(AMBER3M_URDF).expect("the shipped amber3m.urdf is valid (tested)")
+    }
+
+    /// A shipped robot by name ([`SHIPPED_ROBOTS`]), rotor inertia on.
+    pub fn shipped(name: &str) -> Result<Model, ModelError> {
+        let (_, text) = SHIPPED_ROBOTS.iter().find(|(n, _)| *n == name).ok_or_else(|| ModelError::Io {
+            path: name.to_string(),
+            message: format!(
+                "no shipped robot of that name (there are: {})",
+                SHIPPED_ROBOTS.map(|(n, _)| n).join(", ")
+            ),
+        })?;
+        Model::from_urdf_str(text)
     }
 
     /// Load and validate a URDF file (at most [`files::MAX_DESCRIPTION_BYTES`]).

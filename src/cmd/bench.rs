@@ -19,6 +19,8 @@ pub enum BenchCmd {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        model: crate::cmd::model::ModelArgs,
     },
     /// Table I: MPC planning frequency while walking (0.5 m/s, heuristic reference, 15 ms
     /// intervals), warm-started receding-horizon solves, 10 SQP iterations per solve and until
@@ -63,7 +65,7 @@ pub enum SimdCap {
 /// Run `amber bench ...`.
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
-        BenchCmd::Model { seconds, json } => bench_model(seconds, json),
+        BenchCmd::Model { seconds, json, model } => bench_model(&model.load()?, seconds, json),
         BenchCmd::Mpc { horizons, seconds, json, save, compare, simd } => {
             use mpc_runtime::qp::SimdLevel;
             SimdLevel::set_cap(match simd {
@@ -76,8 +78,8 @@ pub fn run(cmd: BenchCmd) -> Result<(), String> {
     }
 }
 
-fn bench_model(seconds: f64, json: bool) -> Result<(), String> {
-    let m = Model::amber3m();
+fn bench_model(model: &Model, seconds: f64, json: bool) -> Result<(), String> {
+    let m = model.clone();
     let mut rng = Rng::new(42);
     // A pool of states so that the branch predictor cannot learn one point.
     let pool: Vec<([f64; NX], [f64; 8])> =

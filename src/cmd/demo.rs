@@ -13,9 +13,11 @@ use clap::Args;
 /// Arguments of `amber demo`.
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Gait library (synthesized there if missing).
-    #[arg(long, default_value = "gaits/amber3m.json")]
-    pub gait: PathBuf,
+    /// Gait library (synthesized there if missing); default gaits/NAME.json of the robot.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Output folder for the log and the plots.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
@@ -43,17 +45,23 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         return Err("--speed and --horizon must be positive, --push non-negative".into());
     }
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    let gait = a.gait.display().to_string();
+    let model = a.model.load()?;
+    let gait_path = a.model.gait(a.gait.as_deref(), &model);
+    let gait = gait_path.display().to_string();
     let started = std::time::Instant::now();
-    if !a.gait.exists() {
-        if let Some(dir) = a.gait.parent() {
+    if !gait_path.exists() {
+        if let Some(dir) = gait_path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| e.to_string())?;
         }
         let ok = stage(
             "synthesize the gait library",
-            &["synth".into(), "--speeds".into(), "0.1:1.0:0.1".into(), "-o".into(), gait.clone()],
+            &[
+                ["synth".into(), "--speeds".into(), "0.1:1.0:0.1".into(), "-o".into(), gait.clone()].to_vec(),
+                a.model.to_args(),
+            ]
+            .concat(),
         )?;
-        if !ok && !a.gait.exists() {
+        if !ok && !gait_path.exists() {
             return Err("gait synthesis failed".into());
         }
     } else {
@@ -93,6 +101,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         "--summary-json".into(),
         summary_path.display().to_string(),
     ];
+    run.extend(a.model.to_args());
     if a.push > 0.0 {
         run.push("--push".into());
         run.push(format!("{}@{t_push}:1", a.push));
@@ -110,7 +119,10 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
             format!("{}", a.speed),
             "--plot".into(),
             plot.display().to_string(),
-        ],
+        ]
+        .into_iter()
+        .chain(a.model.to_args())
+        .collect::<Vec<_>>(),
     )?;
     let summary: Option<serde_json::Value> =
         std::fs::read_to_string(&summary_path).ok().and_then(|t| serde_json::from_str(&t).ok());
@@ -124,7 +136,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     println!("\n== demo summary (MuJoCo truth; {} s in {:.0} s wall)", duration, started.elapsed().as_secs_f64());
     println!("  distance walked        {:.2} m", num("distance_m"));
     println!("  speed, last 5 s        {:.3} m/s (command {} m/s)", num("speed_last_5s_m_s"), a.speed);
-    println!("  peak torque            {:.1} N m (limit 100)", num("peak_torque_nm"));
+    println!("  peak torque            {:.1} N m (limit {})", num("peak_torque_nm"), model.joints[0].torque_limit);
     println!(
         "  MPC                    {:.1} Hz, mean solve {:.2} ms, horizon {} s",
         num("mpc_rate_hz"),

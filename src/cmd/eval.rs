@@ -11,7 +11,6 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use models::gait::GaitLibrary;
-use models::Model;
 use mpc_runtime::closed_loop::closed_loop_poincare;
 use mpc_runtime::{MpcSetup, ReferenceSetup};
 
@@ -43,9 +42,11 @@ pub enum EvalCmd {
 /// Arguments of `amber eval stability`.
 #[derive(Args)]
 pub struct StabilityArgs {
-    /// Gait library.
-    #[arg(long, default_value = "gaits/amber3m.json")]
-    pub gait: PathBuf,
+    /// Gait library; default gaits/NAME.json of the robot.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Speeds whose closed loop is analysed, m/s.
     #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.7])]
     pub speeds: Vec<f64>,
@@ -68,8 +69,9 @@ pub fn run(cmd: EvalCmd) -> Result<(), String> {
 }
 
 fn stability(a: &StabilityArgs) -> Result<(), String> {
-    let model = Model::amber3m();
-    let lib = GaitLibrary::load(&a.gait, &model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+    let model = a.model.load()?;
+    let gait = a.model.gait(a.gait.as_deref(), &model);
+    let lib = GaitLibrary::load(&gait, &model).map_err(|e| format!("{}: {e}", gait.display()))?;
     let mut fig = Figure::new("Poincare eigenvalues: gaits (HZD controller) and the MPC + HZD closed loop", 1, 2);
     let circle: Vec<[f64; 2]> =
         (0..=128).map(|i| (i as f64) * std::f64::consts::TAU / 128.0).map(|t| [t.cos(), t.sin()]).collect();

@@ -1,6 +1,6 @@
 //! `amber model info|eval`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
@@ -9,21 +9,106 @@ use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
 #[derive(Subcommand)]
 pub enum ModelCmd {
     /// Print the model: links, masses, total mass and leg fraction, limits, rotor inertia.
-    Info(ModelArgs),
+    Info(InfoArgs),
     /// Evaluate D, h, foot positions, contact Jacobians (and eq. 16, eq. 14, the impact maps when
     /// --u is given) at one state, as JSON on stdout.
     Eval(EvalArgs),
 }
 
-/// Which model to load.
-#[derive(Args, Clone)]
+/// Which robot: one argument struct shared by every command that needs the model.
+///
+/// The model comes from `--urdf FILE`, or from a shipped robot by `--model NAME` (`amber3m`,
+/// the default, or `rabbit`: `models/NAME.urdf`). The robot's other files follow from it unless
+/// given: its MJCF (`models/NAME.xml` for a shipped robot, `FILE.xml` beside `FILE.urdf`) and its
+/// gait library (`gaits/NAME.json`, NAME = the URDF's robot name). A gait library whose model hash
+/// is not this model's is refused (exit status 1).
+#[derive(Args, Clone, Debug, Default)]
 pub struct ModelArgs {
-    /// Robot description (URDF); default: the shipped models/amber3m.urdf.
-    #[arg(long)]
+    /// Robot description (URDF); default: the shipped robot of --model.
+    #[arg(long, conflicts_with = "model")]
     pub urdf: Option<PathBuf>,
+    /// A shipped robot by name: amber3m (default) or rabbit.
+    #[arg(long = "model", value_name = "NAME")]
+    pub model: Option<String>,
     /// Leave out the reflected rotor inertia.
     #[arg(long)]
     pub no_rotor_inertia: bool,
+}
+
+/// Where the shipped robots' files are (this workspace's `models/`).
+pub const MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models");
+
+impl ModelArgs {
+    /// Load the model these arguments name.
+    pub fn load(&self) -> Result<Model, String> {
+        let m = match (&self.urdf, &self.model) {
+            (Some(p), _) => Model::from_urdf_file(p).map_err(|e| e.to_string())?,
+            (None, Some(name)) => Model::shipped(name).map_err(|e| format!("--model {name}: {e}"))?,
+            (None, None) => Model::amber3m(),
+        };
+        Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
+    }
+
+    /// The robot's MJCF: `given` (a command's `--mjcf`), else `models/NAME.xml` of a shipped
+    /// robot, else the `.xml` beside the `--urdf` file; an error naming `amber model mjcf` when
+    /// there is none.
+    pub fn mjcf(&self, given: Option<&Path>) -> Result<PathBuf, String> {
+        if let Some(p) = given {
+            return Ok(p.to_path_buf());
+        }
+        let p = match &self.urdf {
+            Some(u) => u.with_extension("xml"),
+            None => Path::new(MODELS_DIR).join(format!("{}.xml", self.model.as_deref().unwrap_or("amber3m"))),
+        };
+        if p.is_file() {
+            Ok(p)
+        } else {
+            let urdf = self.urdf.as_ref().map(|u| u.display().to_string()).unwrap_or_default();
+            Err(format!(
+                "no MJCF for this robot ({} does not exist): make one with `amber model mjcf --urdf {urdf} -o {}` or give --mjcf",
+                p.display(),
+                p.display()
+            ))
+        }
+    }
+
+    /// The MuJoCo configuration of the robot's MJCF ([`ModelArgs::mjcf`]), its armature switched
+    /// off with `--no-rotor-inertia` as the model's is.
+    pub fn mujoco_config(&self, given: Option<&Path>) -> Result<hw_driver::MujocoConfig, String> {
+        let mut cfg = hw_driver::MujocoConfig::with_model_path(self.mjcf(given)?);
+        if self.no_rotor_inertia {
+            cfg.armature = Some([0.0; models::NJ]);
+        }
+        Ok(cfg)
+    }
+
+    /// The robot's gait library: `given` (a command's `--gait`), else `gaits/NAME.json` with the
+    /// model's name.
+    pub fn gait(&self, given: Option<&Path>, model: &Model) -> PathBuf {
+        given.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(format!("gaits/{}.json", model.name)))
+    }
+
+    /// These arguments as a command line (for child processes).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(u) = &self.urdf {
+            a.extend(["--urdf".into(), u.display().to_string()]);
+        }
+        if let Some(m) = &self.model {
+            a.extend(["--model".into(), m.clone()]);
+        }
+        if self.no_rotor_inertia {
+            a.push("--no-rotor-inertia".into());
+        }
+        a
+    }
+}
+
+/// Arguments of `model info`.
+#[derive(Args)]
+pub struct InfoArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -43,17 +128,6 @@ pub struct EvalArgs {
     /// MPC input u = (joint accelerations (4), contact forces fx0, fz0, fx1, fz1), comma-separated.
     #[arg(long, allow_hyphen_values = true)]
     pub u: Option<String>,
-}
-
-impl ModelArgs {
-    /// Load the model these arguments name.
-    pub fn load(&self) -> Result<Model, String> {
-        let m = match &self.urdf {
-            Some(p) => Model::from_urdf_file(p).map_err(|e| e.to_string())?,
-            None => Model::amber3m(),
-        };
-        Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
-    }
 }
 
 /// Largest magnitude of a number given to `model eval` (SI units).
@@ -86,8 +160,8 @@ pub fn run(cmd: ModelCmd) -> Result<(), String> {
     }
 }
 
-fn info(a: &ModelArgs) -> Result<(), String> {
-    let m = a.load()?;
+fn info(a: &InfoArgs) -> Result<(), String> {
+    let m = a.model.load()?;
     if a.json {
         let v = serde_json::json!({
             "model": &m,

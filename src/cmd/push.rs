@@ -93,9 +93,11 @@ impl Controller {
 #[derive(Args, Clone)]
 pub struct PushArgs {
     /// Gait library (the gait at `--speed` is the HZD reference, the start state and the HZD + PD
-    /// controller's gait).
-    #[arg(long, default_value = "gaits/amber3m.json")]
-    pub gait: PathBuf,
+    /// controller's gait); default gaits/NAME.json of the robot.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Controllers (default: all five of Table II).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub controllers: Vec<Controller>,
@@ -138,7 +140,7 @@ pub struct PushArgs {
     /// Output folder: table2.csv, trials.csv, plots.
     #[arg(long, default_value = "out/push")]
     pub out: PathBuf,
-    /// The robot's MJCF; default models/amber3m.xml.
+    /// The robot's MJCF; default: the robot's (models/NAME.xml, or FILE.xml beside --urdf FILE).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
     /// MPC settings (JSON, `MpcSettings`: weights, constraints, solver; missing fields take
@@ -452,8 +454,10 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     if a.horizons.iter().any(|h| !(*h > 0.0 && h.is_finite())) {
         return Err("--horizons must be positive".into());
     }
-    let model = Model::amber3m();
-    let library = GaitLibrary::load(&a.gait, &model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+    let model = a.model.load()?;
+    a.mjcf = Some(a.model.mjcf(a.mjcf.as_deref())?);
+    let gait_path = a.model.gait(a.gait.as_deref(), &model);
+    let library = GaitLibrary::load(&gait_path, &model).map_err(|e| format!("{}: {e}", gait_path.display()))?;
     let gait = library.gait_for_speed(a.speed).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let mut configs = Vec::new();

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
 use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
-use hw_driver::{MujocoConfig, MujocoRobot, Robot};
+use hw_driver::{MujocoRobot, Robot};
 
 /// Serve the simulated robot over UDP.
 #[derive(Args)]
@@ -25,9 +25,11 @@ pub struct RobotdArgs {
     /// UDP address to listen on, e.g. 127.0.0.1:9870.
     #[arg(long)]
     pub listen: SocketAddr,
-    /// The robot's MJCF; default: the shipped models/amber3m.xml.
+    /// The robot's MJCF; default: the robot's (models/NAME.xml, or FILE.xml beside --urdf FILE).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Drop this fraction of the datagrams, in both directions (fault injection).
     #[arg(long, default_value_t = 0.0)]
     pub drop: f64,
@@ -71,33 +73,6 @@ pub struct RobotdArgs {
     /// but anyone on the network can forge that address.
     #[arg(long)]
     pub key: Option<PathBuf>,
-}
-
-/// Hip and knee angles that put the foot at (dx, dz) from the hip, knee bent backward.
-fn leg_ik(dx: f64, dz: f64, thigh: f64, shin: f64) -> Result<(f64, f64), String> {
-    let d2 = dx * dx + dz * dz;
-    let c = (d2 - thigh * thigh - shin * shin) / (2.0 * thigh * shin);
-    if !(-1.0..=1.0).contains(&c) {
-        return Err(format!("foot at ({dx}, {dz}) m from the hip is out of reach"));
-    }
-    let knee = c.acos();
-    let (ux, uz) = (-shin * knee.sin(), -thigh - shin * knee.cos());
-    // The difference of two atan2 values: wrap into (-pi, pi] (a hip angle 2 pi off puts the
-    // foot in the same place and the joint far outside its limits).
-    let hip = (dx.atan2(dz) - ux.atan2(uz) + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-        - std::f64::consts::PI;
-    Ok((hip, knee))
-}
-
-fn standing_pose(height: f64, half_step: f64) -> Result<[f64; 7], String> {
-    let m = models::Model::amber3m();
-    let norm = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
-    let shin_link = models::Model::LEG_LINKS[0][1];
-    let thigh = norm(m.links[shin_link].joint_origin);
-    let shin = norm(m.feet[0].offset);
-    let (lh, lk) = leg_ik(half_step, -height, thigh, shin)?;
-    let (rh, rk) = leg_ik(-half_step, -height, thigh, shin)?;
-    Ok([0.0, height, 0.0, lh, lk, rh, rk])
 }
 
 fn fraction(name: &str, v: f64) -> Result<f64, String> {
@@ -205,13 +180,13 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(d) => Some(Duration::from_secs_f64(d)),
         None => None,
     };
-    let cfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
+    let model = a.model.load()?;
+    let cfg = a.model.mujoco_config(a.mjcf.as_deref())?;
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
-    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &models::Model::amber3m())
-        .map_err(|e| e.to_string())?;
-    let q0 = standing_pose(a.stand_height, a.half_step)?;
+    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
+    let q0 = hw_driver::campaign::controllers::standing_pose(&model, a.half_step, a.stand_height)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
-    let (lo, hi) = models::Model::amber3m().position_limits();
+    let (lo, hi) = model.position_limits();
     if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
         return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
     }

@@ -27,12 +27,13 @@ use hw_driver::driver::{
 };
 use hw_driver::log::{ContactRecord, LogHandle, McapLogger};
 use hw_driver::net::{UdpConfig, UdpRobot};
-use hw_driver::{MujocoConfig, MujocoRobot, Push, Robot};
+use hw_driver::{MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
 use models::{Model, NQ};
 use mpc_runtime::reference::split_stance;
 use mpc_runtime::{Mode, Mpc, MpcSetup, ReferenceSetup};
 
+use crate::cmd::model::ModelArgs;
 use crate::cmd::outcome::Outcome;
 use crate::runplot::{response_figure, stick_strip, Trace};
 
@@ -68,9 +69,9 @@ pub enum ModeKind {
 /// Run the MPC on a robot.
 #[derive(Args)]
 pub struct RunArgs {
-    /// Gait library (for `--reference hzd`).
-    #[arg(long, default_value = "gaits/amber3m.json")]
-    pub gait: PathBuf,
+    /// Gait library (for `--reference hzd`); default gaits/NAME.json of the robot.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
     /// Walking speed (m/s).
     #[arg(long, default_value_t = 0.5)]
     pub speed: f64,
@@ -140,7 +141,7 @@ pub struct RunArgs {
     /// Simulation in real time (wall clock, MPC in its own thread) instead of lock-step.
     #[arg(long)]
     pub realtime: bool,
-    /// The robot's MJCF (sim); default: models/amber3m.xml.
+    /// The robot's MJCF (sim); default: the robot's (models/NAME.xml, or FILE.xml beside --urdf FILE).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
     /// Log every n-th cycle's state, estimate and torques.
@@ -163,6 +164,8 @@ pub struct RunArgs {
     /// same file as `amber robotd --key`.
     #[arg(long)]
     pub robot_key: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: ModelArgs,
 }
 
 const HEIGHT: f64 = 0.82;
@@ -180,7 +183,8 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
     let reference = match a.reference {
         ReferenceKind::Heuristic => ReferenceSetup::Heuristic,
         ReferenceKind::Hzd => {
-            let library = GaitLibrary::load(&a.gait, model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+            let gait = a.model.gait(a.gait.as_deref(), model);
+            let library = GaitLibrary::load(&gait, model).map_err(|e| format!("{}: {e}", gait.display()))?;
             ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: Some(a.foothold_gain) }
         }
     };
@@ -646,7 +650,7 @@ fn check_options(a: &RunArgs) -> Result<(), String> {
 pub fn run(a: RunArgs) -> Result<i32, String> {
     check_options(&a)?;
     let stop = hw_driver::log::signal::install_stop_handler();
-    let model = Model::amber3m();
+    let model = a.model.load()?;
     let (mpc, gait_step) = build_mpc(&a, &model)?;
     let cfg = DriverConfig {
         mode_changes: mode_changes(&a, gait_step),
@@ -684,7 +688,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     let truth;
     let result = if a.robot == "sim" {
         truth = SimRecord::new("mujoco");
-        let mcfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
+        let mcfg = a.model.mujoco_config(a.mjcf.as_deref())?;
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;

@@ -10,8 +10,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 use hw_driver::driver::{Driver, DriverConfig, LockStepClock, SyncPlanner};
-use hw_driver::{MujocoConfig, MujocoRobot};
-use models::{Model, NQ};
+use hw_driver::MujocoRobot;
+use models::NQ;
 use mpc_runtime::reference::split_stance;
 use mpc_runtime::stats::quantile;
 use mpc_runtime::{Mode, MpcSetup};
@@ -38,6 +38,8 @@ pub struct SoakArgs {
     /// Exit status 1 when a goal is not met.
     #[arg(long)]
     pub strict: bool,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
 }
 
 /// One interval of the soak.
@@ -78,7 +80,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
     if !(a.speed.is_finite() && a.speed.abs() <= 1.0) {
         return Err(format!("--speed {} must be within +-1 m/s", a.speed));
     }
-    let model = Model::amber3m();
+    let model = a.model.load()?;
     let half_split = 0.1;
     let joints = split_stance(&model, half_split, 0.82).ok_or("the standing pose is out of reach")?;
     let setup = MpcSetup { speed: a.speed, posture: Some((joints, 0.82)), ..MpcSetup::heuristic(a.horizon) };
@@ -91,7 +93,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
         ],
         ..Default::default()
     };
-    let mut robot = MujocoRobot::new(MujocoConfig::default()).map_err(|e| e.to_string())?;
+    let mut robot = MujocoRobot::new(a.model.mujoco_config(None)?).map_err(|e| e.to_string())?;
     robot.reset(&super::run::standing_q(&model, half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(robot, LockStepClock::new(0.001), SyncPlanner::new(mpc, 0.01), &model, cfg)
         .map_err(|e| e.to_string())?;

@@ -56,9 +56,12 @@ pub struct SynthArgs {
     /// Speeds in m/s: `start:stop:step` (inclusive) or a list `0.3,0.5`.
     #[arg(long, default_value = "0.1:1.0:0.1")]
     pub speeds: String,
-    /// Output gait library.
-    #[arg(short, long, default_value = "gaits/amber3m.json")]
-    pub output: PathBuf,
+    /// Output gait library (default: gaits/NAME.json, NAME = the robot's name).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
     /// Collocation intervals N.
     #[arg(long, default_value_t = 20)]
     pub intervals: usize,
@@ -212,12 +215,7 @@ impl SynthArgs {
         if self.no_stability {
             a.push("--no-stability".into());
         }
-        if let Some(u) = &self.model.urdf {
-            a.extend(["--urdf".into(), u.display().to_string()]);
-        }
-        if self.model.no_rotor_inertia {
-            a.push("--no-rotor-inertia".into());
-        }
+        a.extend(self.model.to_args());
         a
     }
 }
@@ -373,7 +371,8 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
         return lib.save_with(out, &model, true).map_err(|e| e.to_string());
     }
     // Before the synthesis: an output that cannot be written is found now, not after it.
-    models::files::check_output(&args.output)?;
+    let output = args.model.gait(args.output.as_deref(), &model);
+    models::files::check_output(&output)?;
     let start = Instant::now();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let jobs = if args.jobs == 0 { cores } else { args.jobs }.min(speeds.len()).max(1);
@@ -387,17 +386,13 @@ pub fn run(args: SynthArgs) -> Result<(), String> {
     let gaits = merge_gaits(gaits);
     let mut failures = failures;
     failures.sort_by(|a, b| a.speed.total_cmp(&b.speed));
-    print_summary(&gaits, &failures, args.model.json);
+    print_summary(&gaits, &failures, args.json);
     if !gaits.is_empty() {
         let mut lib = GaitLibrary::new(&model, args.generator(&model));
         lib.gaits = gaits;
         lib.failures = failures.clone();
-        lib.save(&args.output, &model).map_err(|e| e.to_string())?;
-        eprintln!(
-            "wrote {} gait(s) to {} in {wall:.2} s wall ({jobs} chain(s))",
-            lib.gaits.len(),
-            args.output.display()
-        );
+        lib.save(&output, &model).map_err(|e| e.to_string())?;
+        eprintln!("wrote {} gait(s) to {} in {wall:.2} s wall ({jobs} chain(s))", lib.gaits.len(), output.display());
     }
     if failures.is_empty() {
         Ok(())
