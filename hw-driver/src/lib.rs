@@ -60,5 +60,5 @@ pub use robot::{Fault, Robot, RobotMode, SensorSample, JOINT_NAMES, NQ, NUM_JOIN
 
 #[cfg(feature = "mujoco")]
 pub use backends::mujoco::{
-    ContactParams, Integrator, MujocoConfig, MujocoDynamics, MujocoError, MujocoRobot, Push, TorqueStats,
+    ContactParams, Integrator, MjcfNames, MujocoConfig, MujocoDynamics, MujocoError, MujocoRobot, Push, TorqueStats,
 };

@@ -24,6 +24,7 @@ pub mod files;
 pub mod impact;
 pub mod kinematics;
 pub mod linalg;
+pub mod mjcf;
 pub mod model;
 pub mod real;
 pub mod sampling;

@@ -10,6 +10,9 @@ use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
 pub enum ModelCmd {
     /// Print the model: links, masses, total mass and leg fraction, limits, rotor inertia.
     Info(InfoArgs),
+    /// Write the robot's MuJoCo model (MJCF) made from its URDF, checked against the model's
+    /// D(q) and h(q, qd) in MuJoCo before it is written (models/src/mjcf.rs documents what it holds).
+    Mjcf(MjcfArgs),
     /// Evaluate D, h, foot positions, contact Jacobians (and eq. 16, eq. 14, the impact maps when
     /// --u is given) at one state, as JSON on stdout.
     Eval(EvalArgs),
@@ -74,8 +77,9 @@ impl ModelArgs {
 
     /// The MuJoCo configuration of the robot's MJCF ([`ModelArgs::mjcf`]), its armature switched
     /// off with `--no-rotor-inertia` as the model's is.
-    pub fn mujoco_config(&self, given: Option<&Path>) -> Result<hw_driver::MujocoConfig, String> {
-        let mut cfg = hw_driver::MujocoConfig::with_model_path(self.mjcf(given)?);
+    /// Its joints and feet are named as in the model's URDF.
+    pub fn mujoco_config(&self, given: Option<&Path>, model: &Model) -> Result<hw_driver::MujocoConfig, String> {
+        let mut cfg = hw_driver::MujocoConfig::for_model(self.mjcf(given)?, model);
         if self.no_rotor_inertia {
             cfg.armature = Some([0.0; models::NJ]);
         }
@@ -102,6 +106,16 @@ impl ModelArgs {
         }
         a
     }
+}
+
+/// Arguments of `model mjcf`.
+#[derive(Args)]
+pub struct MjcfArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output MJCF file.
+    #[arg(short, long)]
+    pub output: PathBuf,
 }
 
 /// Arguments of `model info`.
@@ -157,6 +171,7 @@ pub fn run(cmd: ModelCmd) -> Result<(), String> {
     match cmd {
         ModelCmd::Info(a) => info(&a),
         ModelCmd::Eval(a) => eval(&a),
+        ModelCmd::Mjcf(a) => write_mjcf(&a),
     }
 }
 
@@ -222,6 +237,25 @@ fn info(a: &InfoArgs) -> Result<(), String> {
         println!("foot {:<11} on {:<11} at ({:.4}, {:.4}) m", f.name, m.links[f.link].name, f.offset[0], f.offset[1]);
     }
     println!("leg length hip-foot {:.4} m, gravity {} m/s^2", m.leg_length(0), m.gravity);
+    Ok(())
+}
+
+fn write_mjcf(a: &MjcfArgs) -> Result<(), String> {
+    let m = a.model.load()?;
+    models::files::check_output(&a.output)?;
+    let text = models::mjcf::mjcf(&m);
+    // Checked in MuJoCo from a temporary file beside the output before the output is replaced.
+    let tmp = a.output.with_extension(format!("check.{}.xml", std::process::id()));
+    models::files::write_atomic(&tmp, text.as_bytes())?;
+    let check = (|| {
+        let cfg = hw_driver::MujocoConfig::for_model(&tmp, &m);
+        let robot = hw_driver::MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
+        hw_driver::backends::consistency::check_mjcf_against_model(&robot, &m).map_err(|e| e.to_string())
+    })();
+    let _ = std::fs::remove_file(&tmp);
+    let report = check?;
+    models::files::write_atomic(&a.output, text.as_bytes())?;
+    println!("wrote {} ({} of {}); {report}", a.output.display(), m.name, m.identity().hash);
     Ok(())
 }
 

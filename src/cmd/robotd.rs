@@ -181,7 +181,7 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         None => None,
     };
     let model = a.model.load()?;
-    let cfg = a.model.mujoco_config(a.mjcf.as_deref())?;
+    let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
     hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
     let q0 = hw_driver::campaign::controllers::standing_pose(&model, a.half_step, a.stand_height)?;

@@ -688,7 +688,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     let truth;
     let result = if a.robot == "sim" {
         truth = SimRecord::new("mujoco");
-        let mcfg = a.model.mujoco_config(a.mjcf.as_deref())?;
+        let mcfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
         robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;

@@ -1,8 +1,10 @@
 //! Robot backends: implementations of [`crate::Robot`].
 //!
-//! - [`mujoco`] (feature `mujoco`): the simulated AMBER-3M, MuJoCo 3.17 over
-//!   `models/amber3m.xml`, with ground-truth access for tests and logs;
-//!   [`consistency`]: its MJCF checked against the controller's model.
+//! - [`mujoco`] (feature `mujoco`): the simulated robot, MuJoCo 3.17 over the robot's MJCF
+//!   (`models/amber3m.xml`, `models/rabbit.xml`, or any made by `amber model mjcf`), with
+//!   ground-truth access for tests and logs: its configuration and names, its dynamics
+//!   oracle and the robot in three files;
+//!   [`consistency`]: its MJCF checked against the controller's model (limits, gravity, D and h).
 //! - [`plant`] (feature `mujoco`): perturbations of the simulated robot's links and contacts
 //!   (the randomized campaign's plants).
 //!

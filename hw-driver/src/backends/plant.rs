@@ -11,7 +11,7 @@
 //! [`super::mujoco::MujocoConfig`]. After the edits MuJoCo's constant fields (subtree masses,
 //! inverse weights used by the constraint solver) are recomputed (`mj_setConst`).
 
-use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use mujoco_rs::prelude::{MjData, MjModel};
 
 /// The bodies a [`PlantEdit`] perturbs, in the order of its arrays.
 pub const BODIES: [&str; 5] = ["torso", "left_thigh", "left_shin", "right_thigh", "right_shin"];
@@ -90,13 +90,19 @@ impl PlantEdit {
     }
 
     /// Apply to a freshly loaded model whose floor and foot geoms are `floor` and `feet`.
-    pub(crate) fn apply(&self, model: &mut MjModel, floor: usize, feet: [usize; 2]) -> Result<(), String> {
+    /// `bodies`: the MuJoCo bodies of the links in [`BODIES`] order.
+    pub(crate) fn apply(
+        &self,
+        model: &mut MjModel,
+        bodies: [usize; 5],
+        floor: usize,
+        feet: [usize; 2],
+    ) -> Result<(), String> {
         self.validate()?;
         if self.is_identity() {
             return Ok(());
         }
-        for (b, name) in BODIES.iter().enumerate() {
-            let id = model.name_to_id(MjtObjBase::mjOBJ_BODY, name).ok_or_else(|| format!("no body {name}"))?;
+        for (b, &id) in bodies.iter().enumerate() {
             model.body_mass_mut()[id] *= self.mass_scale[b];
             model.body_ipos_mut()[id][2] += self.com_shift[b];
             for v in model.body_inertia_mut()[id].iter_mut() {

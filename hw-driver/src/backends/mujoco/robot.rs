@@ -1,261 +1,18 @@
-//! The simulated AMBER-3M: MuJoCo 3.17 (through `mujoco-rs` 7.0) over `models/amber3m.xml`.
-//!
-//! [`MujocoRobot`] implements [`Robot`]: one control cycle of [`MujocoConfig::control_period`]
-//! (1 ms) = as many MuJoCo steps of the model's timestep as fit in it (one for the shipped MJCF;
-//! an MJCF whose timestep does not divide the period is rejected at load). On top of the interface it offers what only a simulator can: setting the full
-//! state, pushes (a force on the torso for a duration, through `xfrc_applied`), joint friction
-//! and damping, sensor noise / quantization / latency (see [`crate::sensors`]) and ground truth
-//! (full `q`, `qdot`, foot positions, foot contact forces, mass matrix, momentum) for tests and
-//! logs. [`MujocoDynamics`] evaluates MuJoCo's mass matrix and bias forces at arbitrary states.
-//!
-//! The MJCF must have the structure of `models/amber3m.xml` (checked at load): root joints
-//! `root_x`, `root_z`, `root_pitch` and joints `left_hip`, `left_knee`, `right_hip`,
-//! `right_knee` at qpos / qvel addresses 0..7 in that order (so MuJoCo's qpos/qvel are our
-//! q/qdot), motors `left_hip_motor` ... `right_knee_motor` on those joints with gear 1, body
-//! `torso`, foot geoms and sites `left_foot` / `right_foot`, geom `floor`.
-//!
-//! Timing of one [`MujocoRobot::step`] from time `t_k` to `t_{k+1} = t_k + dt`: the held torque
-//! command (zero unless enabled) and the pushes active at step k act over the whole step;
-//! MuJoCo integrates; the kinematics are refreshed at `q_{k+1}` (foot positions, COM); the
-//! sensors measure `(q_{k+1}, qdot_{k+1})` stamped `t_{k+1}`. Contact forces are those the
-//! constraint solver applied during the step just taken.
+//! The simulated robot: [`MujocoRobot`] implements [`Robot`] (see the module doc of
+//! [`super`] for the timing of a step).
 
 use std::fmt;
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mujoco_rs::mujoco_c::{mjVERSION_HEADER, mj_version};
-use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase, MjtWarning};
+use mujoco_rs::prelude::{MjData, MjModel, MjtWarning};
 
 use crate::error::RobotError;
 use crate::robot::{Fault, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
-use crate::sensors::{ActuationDelay, SensorConfig, SensorModel};
+use crate::sensors::{ActuationDelay, SensorModel};
 
-use super::plant::PlantEdit;
-
-/// `models/amber3m.xml` of this workspace (absolute path fixed at compile time).
-pub const DEFAULT_MODEL_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/amber3m.xml");
-
-/// The MJCF's joints in qpos order.
-pub const QPOS_JOINTS: [&str; NQ] =
-    ["root_x", "root_z", "root_pitch", "left_hip", "left_knee", "right_hip", "right_knee"];
-/// The MJCF's motors, in joint order.
-pub const MOTORS: [&str; NUM_JOINTS] = ["left_hip_motor", "left_knee_motor", "right_hip_motor", "right_knee_motor"];
-/// Foot geoms (and sites of the same names), left then right.
-pub const FEET: [&str; 2] = ["left_foot", "right_foot"];
-
-/// Largest |qpos| / |qvel| entry accepted as a state and before a step counts as diverged.
-const STATE_BOUND: f64 = 1.0e6;
-
-/// MuJoCo's integrators (`<option integrator=...>`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Integrator {
-    /// Semi-implicit Euler (MuJoCo's "Euler"; joint damping is integrated implicitly).
-    Euler,
-    /// 4th-order Runge-Kutta (four force evaluations per step).
-    Rk4,
-    /// Implicit in velocity, with the RNE derivative.
-    Implicit,
-    /// Implicit in velocity without the RNE derivative (the model's choice).
-    ImplicitFast,
-    /// MuJoCo 3.17's discrete step map (constraint solve in the effective metric).
-    Discrete,
-}
-
-impl Integrator {
-    fn to_mj(self) -> i32 {
-        match self {
-            Integrator::Euler => 0,
-            Integrator::Rk4 => 1,
-            Integrator::Implicit => 2,
-            Integrator::ImplicitFast => 3,
-            Integrator::Discrete => 4,
-        }
-    }
-
-    fn from_mj(v: i32) -> Option<Self> {
-        Some(match v {
-            0 => Integrator::Euler,
-            1 => Integrator::Rk4,
-            2 => Integrator::Implicit,
-            3 => Integrator::ImplicitFast,
-            4 => Integrator::Discrete,
-            _ => return None,
-        })
-    }
-
-    /// The MJCF keyword.
-    pub fn name(self) -> &'static str {
-        match self {
-            Integrator::Euler => "Euler",
-            Integrator::Rk4 => "RK4",
-            Integrator::Implicit => "implicit",
-            Integrator::ImplicitFast => "implicitfast",
-            Integrator::Discrete => "discrete",
-        }
-    }
-}
-
-/// Set-up of the simulated robot. `Default` = the MJCF as written (ideal joints, ideal
-/// sensors) from [`DEFAULT_MODEL_PATH`].
-#[derive(Clone, Debug, PartialEq)]
-pub struct MujocoConfig {
-    /// The MJCF file.
-    pub model_path: PathBuf,
-    /// Viscous joint damping (N m s/rad) per actuated joint; replaces the MJCF's.
-    pub joint_damping: [f64; NUM_JOINTS],
-    /// Coulomb joint friction (N m) per actuated joint (MuJoCo `frictionloss`); replaces the MJCF's.
-    pub joint_frictionloss: [f64; NUM_JOINTS],
-    /// Reflected rotor inertia (kg m^2) per actuated joint; `None` = the MJCF's (0.4263186),
-    /// `Some([0.0; 4])` = a robot without it. The MPC's model must agree.
-    pub armature: Option<[f64; NUM_JOINTS]>,
-    /// Integrator; `None` = the MJCF's (implicitfast).
-    pub integrator: Option<Integrator>,
-    /// Contact `solref` (time constant s, damping ratio) of feet and floor; `None` = the MJCF's
-    /// (0.002, 1).
-    pub contact_solref: Option<[f64; 2]>,
-    /// Sliding friction coefficient of feet and floor; `None` = the MJCF's (0.6).
-    pub friction: Option<f64>,
-    /// Sensor noise, quantization, latency.
-    pub sensors: SensorConfig,
-    /// Watchdog: fault when enabled and no torque command arrived for this many cycles.
-    pub command_timeout_cycles: Option<u64>,
-    /// The control cycle (s): each [`MujocoRobot::step`] integrates this long, in MuJoCo steps
-    /// of the MJCF's timestep, which must divide it.
-    pub control_period: f64,
-    /// Link masses, COMs, inertias, foot radius, contact solimp ([`PlantEdit`]).
-    pub plant: PlantEdit,
-}
-
-impl Default for MujocoConfig {
-    fn default() -> Self {
-        MujocoConfig {
-            model_path: PathBuf::from(DEFAULT_MODEL_PATH),
-            joint_damping: [0.0; NUM_JOINTS],
-            joint_frictionloss: [0.0; NUM_JOINTS],
-            armature: None,
-            integrator: None,
-            contact_solref: None,
-            friction: None,
-            sensors: SensorConfig::ideal(),
-            command_timeout_cycles: None,
-            control_period: 0.001,
-            plant: PlantEdit::default(),
-        }
-    }
-}
-
-impl MujocoConfig {
-    /// Default configuration for another MJCF file.
-    pub fn with_model_path(path: impl Into<PathBuf>) -> Self {
-        MujocoConfig { model_path: path.into(), ..Self::default() }
-    }
-
-    /// Default configuration for `path` if given, else for the shipped `models/amber3m.xml` (a
-    /// command line's `--mjcf`).
-    pub fn for_mjcf(path: Option<&std::path::Path>) -> Self {
-        path.map(Self::with_model_path).unwrap_or_default()
-    }
-
-    /// Check every number.
-    pub fn validate(&self) -> Result<(), MujocoError> {
-        let bad = |what: &str, v: f64| MujocoError::InvalidConfig(format!("{what} = {v}"));
-        for &v in &self.joint_damping {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad("joint_damping (must be finite, >= 0)", v));
-            }
-        }
-        for &v in &self.joint_frictionloss {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad("joint_frictionloss (must be finite, >= 0)", v));
-            }
-        }
-        if let Some(a) = &self.armature {
-            for &v in a {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(bad("armature (must be finite, >= 0)", v));
-                }
-            }
-        }
-        if let Some([tc, dr]) = self.contact_solref {
-            if !(tc.is_finite() && dr.is_finite() && tc > 0.0 && dr > 0.0) {
-                return Err(MujocoError::InvalidConfig(format!(
-                    "contact_solref = [{tc}, {dr}] (both must be finite and > 0)"
-                )));
-            }
-        }
-        if let Some(mu) = self.friction {
-            if !(mu.is_finite() && mu >= 0.0) {
-                return Err(bad("friction (must be finite, >= 0)", mu));
-            }
-        }
-        if self.command_timeout_cycles == Some(0) {
-            return Err(MujocoError::InvalidConfig("command_timeout_cycles must be >= 1".into()));
-        }
-        self.plant.validate().map_err(MujocoError::InvalidConfig)?;
-        self.sensors.validate().map_err(MujocoError::InvalidConfig)
-    }
-}
-
-/// Errors of the MuJoCo backend's set-up and simulator-only calls.
-#[derive(Clone, Debug, PartialEq)]
-pub enum MujocoError {
-    /// The linked libmujoco is not the version mujoco-rs was generated for.
-    VersionMismatch {
-        /// `mj_version()` of the loaded library.
-        linked: i32,
-        /// What mujoco-rs expects (3017000 = 3.17.0).
-        expected: i32,
-    },
-    /// The model file does not exist or its path is unusable.
-    ModelNotFound(PathBuf),
-    /// MuJoCo refused the model; its message is attached.
-    Load {
-        /// The file.
-        path: PathBuf,
-        /// MuJoCo's error message.
-        message: String,
-    },
-    /// The model loads but lacks what this backend needs (see the module doc).
-    ModelStructure(String),
-    /// A configuration value is out of range.
-    InvalidConfig(String),
-    /// A state (q, qdot) is not finite or out of range.
-    InvalidState(String),
-    /// A push is malformed (non-finite, in the past, shorter than a step).
-    InvalidPush(String),
-    /// MuJoCo failed (allocation, incompatible model swap).
-    Mujoco(String),
-}
-
-impl fmt::Display for MujocoError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            MujocoError::VersionMismatch { linked, expected } => write!(
-                f,
-                "libmujoco version {linked} is linked, mujoco-rs expects {expected} \
-                 (run scripts/setup-mujoco.sh; MUJOCO_DYNAMIC_LINK_DIR must point at MuJoCo 3.17.0)"
-            ),
-            MujocoError::ModelNotFound(p) => write!(f, "model file not found: {}", p.display()),
-            MujocoError::Load { path, message } => {
-                write!(f, "MuJoCo could not load {}: {message}", path.display())
-            }
-            MujocoError::ModelStructure(s) => write!(f, "model structure: {s}"),
-            MujocoError::InvalidConfig(s) => write!(f, "invalid configuration: {s}"),
-            MujocoError::InvalidState(s) => write!(f, "invalid state: {s}"),
-            MujocoError::InvalidPush(s) => write!(f, "invalid push: {s}"),
-            MujocoError::Mujoco(s) => write!(f, "MuJoCo: {s}"),
-        }
-    }
-}
-
-impl std::error::Error for MujocoError {}
-
-impl From<MujocoError> for RobotError {
-    fn from(e: MujocoError) -> Self {
-        RobotError::Backend(e.to_string())
-    }
-}
+use super::{
+    check_state, load_model, substeps, Integrator, Layout, MujocoConfig, MujocoDynamics, MujocoError, STATE_BOUND,
+};
 
 /// A push: a constant force on the torso over `[start, start + duration)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -344,251 +101,14 @@ impl fmt::Display for ContactParams {
     }
 }
 
-#[derive(Clone, Copy, Debug)]
-struct Ids {
-    torso: usize,
-    floor: usize,
-    foot_geoms: [usize; 2],
-    foot_sites: [usize; 2],
-}
-
-fn check_version() -> Result<(), MujocoError> {
-    // SAFETY: mj_version is a pure query of the loaded library.
-    let linked = unsafe { mj_version() };
-    let expected = mjVERSION_HEADER as i32;
-    if linked != expected {
-        return Err(MujocoError::VersionMismatch { linked, expected });
-    }
-    Ok(())
-}
-
-/// Load the MJCF and apply the configuration (before any MjData exists).
-fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Ids), MujocoError> {
-    cfg.validate()?;
-    check_version()?;
-    let path = cfg.model_path.as_path();
-    let path_str = path.to_str().ok_or_else(|| MujocoError::ModelNotFound(path.to_path_buf()))?;
-    if path_str.contains('\0') || !path.is_file() {
-        return Err(MujocoError::ModelNotFound(path.to_path_buf()));
-    }
-    // Size and nesting depth on the raw text: MuJoCo's XML parser recurses per level.
-    models::files::read_text(path, models::files::MAX_DESCRIPTION_BYTES, "MJCF")
-        .and_then(|t| models::files::check_xml_depth(&t, "MJCF"))
-        .map_err(|message| MujocoError::Load { path: path.to_path_buf(), message })?;
-    let mut model =
-        MjModel::from_xml(path).map_err(|e| MujocoError::Load { path: path.to_path_buf(), message: e.to_string() })?;
-    let ids = check_structure(&model)?;
-
-    for j in 0..NUM_JOINTS {
-        model.dof_damping_mut()[3 + j] = cfg.joint_damping[j];
-        model.dof_frictionloss_mut()[3 + j] = cfg.joint_frictionloss[j];
-        if let Some(a) = &cfg.armature {
-            model.dof_armature_mut()[3 + j] = a[j];
-        }
-    }
-    if let Some(i) = cfg.integrator {
-        model.opt_mut().integrator = i.to_mj();
-    }
-    let contact_geoms = [ids.floor, ids.foot_geoms[0], ids.foot_geoms[1]];
-    if let Some(sr) = cfg.contact_solref {
-        for &g in &contact_geoms {
-            model.geom_solref_mut()[g] = sr;
-        }
-    }
-    if let Some(mu) = cfg.friction {
-        for &g in &contact_geoms {
-            model.geom_friction_mut()[g][0] = mu;
-        }
-    }
-    cfg.plant.apply(&mut model, ids.floor, ids.foot_geoms).map_err(MujocoError::InvalidConfig)?;
-    let dt = model.opt().timestep;
-    if !(dt.is_finite() && dt > 0.0) {
-        return Err(MujocoError::ModelStructure(format!("timestep {dt} is not positive")));
-    }
-    Ok((Arc::new(model), ids))
-}
-
-/// The control period and the MuJoCo steps per cycle for an MJCF `timestep`: the timestep must
-/// divide the period (a robot stepped once per cycle with a 0.5 ms timestep ran at half time).
-fn substeps(timestep: f64, period: f64) -> Result<(f64, u32), MujocoError> {
-    if !(period.is_finite() && period > 0.0) {
-        return Err(MujocoError::InvalidConfig(format!("control period {period} s is not positive")));
-    }
-    let n = (period / timestep).round();
-    if !((1.0..=1000.0).contains(&n) && (n * timestep - period).abs() <= 1e-9 * period) {
-        return Err(MujocoError::ModelStructure(format!(
-            "the MJCF's timestep {timestep} s does not divide the control period {period} s \
-             (use a timestep of {period} s / n, n = 1..1000)"
-        )));
-    }
-    Ok((period, n as u32))
-}
-
-fn check_structure(m: &MjModel) -> Result<Ids, MujocoError> {
-    let s = |msg: String| MujocoError::ModelStructure(msg);
-    let f = m.ffi();
-    if f.nq != NQ as i64 || f.nv != NQ as i64 || f.nu != NUM_JOINTS as i64 {
-        return Err(s(format!("need nq = nv = 7, nu = 4; got nq = {}, nv = {}, nu = {}", f.nq, f.nv, f.nu)));
-    }
-    let mut joint_ids = [0usize; NQ];
-    for (i, name) in QPOS_JOINTS.iter().enumerate() {
-        let id = m.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or_else(|| s(format!("no joint {name}")))?;
-        let qadr = m.jnt_qposadr().get(id).copied().unwrap_or(-1);
-        let dadr = m.jnt_dofadr().get(id).copied().unwrap_or(-1);
-        if qadr != i as i32 || dadr != i as i32 {
-            return Err(s(format!("joint {name} must be at qpos/qvel address {i} (is at {qadr}/{dadr})")));
-        }
-        joint_ids[i] = id;
-    }
-    for (j, name) in MOTORS.iter().enumerate() {
-        let id = m.name_to_id(MjtObjBase::mjOBJ_ACTUATOR, name).ok_or_else(|| s(format!("no actuator {name}")))?;
-        if id != j {
-            return Err(s(format!("actuator {name} must be actuator number {j} (is {id})")));
-        }
-        let trn = m.actuator_trnid()[id][0];
-        if trn != joint_ids[3 + j] as i32 {
-            return Err(s(format!("actuator {name} must drive joint {}", QPOS_JOINTS[3 + j])));
-        }
-        let gear = m.actuator_gear()[id][0];
-        if gear != 1.0 {
-            return Err(s(format!("actuator {name} must have gear 1 (has {gear})")));
-        }
-        let [lo, hi] = m.actuator_ctrlrange()[id];
-        if !(lo.is_finite() && hi.is_finite() && lo < 0.0 && hi > 0.0) {
-            return Err(s(format!("actuator {name} needs a finite ctrlrange around 0 (has [{lo}, {hi}])")));
-        }
-    }
-    let torso = m.name_to_id(MjtObjBase::mjOBJ_BODY, "torso").ok_or_else(|| s("no body torso".into()))?;
-    let floor = m.name_to_id(MjtObjBase::mjOBJ_GEOM, "floor").ok_or_else(|| s("no geom floor".into()))?;
-    let mut foot_geoms = [0usize; 2];
-    let mut foot_sites = [0usize; 2];
-    for (k, name) in FEET.iter().enumerate() {
-        foot_geoms[k] = m.name_to_id(MjtObjBase::mjOBJ_GEOM, name).ok_or_else(|| s(format!("no geom {name}")))?;
-        foot_sites[k] = m.name_to_id(MjtObjBase::mjOBJ_SITE, name).ok_or_else(|| s(format!("no site {name}")))?;
-    }
-    Ok(Ids { torso, floor, foot_geoms, foot_sites })
-}
-
-fn check_state(q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
-    for (i, v) in q.iter().enumerate() {
-        if !(v.is_finite() && v.abs() < STATE_BOUND) {
-            return Err(MujocoError::InvalidState(format!("q[{i}] = {v}")));
-        }
-    }
-    for (i, v) in qdot.iter().enumerate() {
-        if !(v.is_finite() && v.abs() < STATE_BOUND) {
-            return Err(MujocoError::InvalidState(format!("qdot[{i}] = {v}")));
-        }
-    }
-    Ok(())
-}
-
-fn mat7(buf: &[f64; NQ * NQ]) -> [[f64; NQ]; NQ] {
-    let mut m = [[0.0; NQ]; NQ];
-    for (r, row) in m.iter_mut().enumerate() {
-        row.copy_from_slice(&buf[r * NQ..(r + 1) * NQ]);
-    }
-    m
-}
-
-/// MuJoCo's rigid-body dynamics of the model at arbitrary states: mass matrix (`mj_fullM`
-/// after `mj_forward`, armature included) and bias forces `qfrc_bias` = Coriolis, centrifugal
-/// and gravity terms, i.e. `h(q, qdot)` of `D(q) qddot + h(q, qdot) = B tau + J^T lambda`.
-pub struct MujocoDynamics {
-    data: MjData<Arc<MjModel>>,
-}
-
-impl MujocoDynamics {
-    /// Load `path` with the default configuration.
-    pub fn load(path: impl AsRef<Path>) -> Result<Self, MujocoError> {
-        Self::from_config(&MujocoConfig::with_model_path(path.as_ref()))
-    }
-
-    /// Load with a configuration (armature, damping ... as the robot would have them).
-    pub fn from_config(cfg: &MujocoConfig) -> Result<Self, MujocoError> {
-        let (model, _) = load_model(cfg)?;
-        Self::from_model(model)
-    }
-
-    fn from_model(model: Arc<MjModel>) -> Result<Self, MujocoError> {
-        let data = MjData::try_new(model).map_err(|e| MujocoError::Mujoco(e.to_string()))?;
-        Ok(MujocoDynamics { data })
-    }
-
-    /// The MuJoCo model.
-    pub fn model(&self) -> &MjModel {
-        self.data.model()
-    }
-
-    /// Total mass (kg).
-    pub fn total_mass(&self) -> f64 {
-        self.model().body_mass().iter().sum()
-    }
-
-    /// Gravity (m/s^2, positive = down).
-    pub fn gravity(&self) -> f64 {
-        -self.model().opt().gravity[2]
-    }
-
-    fn forward(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
-        check_state(q, qdot)?;
-        self.data.qpos_mut().copy_from_slice(q);
-        self.data.qvel_mut().copy_from_slice(qdot);
-        self.data.ctrl_mut().fill(0.0);
-        self.data.forward();
-        Ok(())
-    }
-
-    fn full_m(&self) -> Result<[[f64; NQ]; NQ], MujocoError> {
-        let mut buf = [0.0; NQ * NQ];
-        self.data.full_m(&mut buf).map_err(|e| MujocoError::Mujoco(e.to_string()))?;
-        Ok(mat7(&buf))
-    }
-
-    /// `D(q)` (7 x 7, row-major).
-    pub fn mass_matrix(&mut self, q: &[f64; NQ]) -> Result<[[f64; NQ]; NQ], MujocoError> {
-        self.forward(q, &[0.0; NQ])?;
-        self.full_m()
-    }
-
-    /// `h(q, qdot)` (MuJoCo's `qfrc_bias`).
-    pub fn bias_forces(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<[f64; NQ], MujocoError> {
-        self.forward(q, qdot)?;
-        let mut h = [0.0; NQ];
-        h.copy_from_slice(self.data.qfrc_bias());
-        Ok(h)
-    }
-
-    /// `(D(q), h(q, qdot))` from one `mj_forward`.
-    pub fn dynamics(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<([[f64; NQ]; NQ], [f64; NQ]), MujocoError> {
-        self.forward(q, qdot)?;
-        let mut h = [0.0; NQ];
-        h.copy_from_slice(self.data.qfrc_bias());
-        Ok((self.full_m()?, h))
-    }
-
-    /// World (x, z) of the foot points (sites), left then right.
-    pub fn foot_positions(&mut self, q: &[f64; NQ]) -> Result<[[f64; 2]; 2], MujocoError> {
-        self.forward(q, &[0.0; NQ])?;
-        let mut out = [[0.0; 2]; 2];
-        for (k, name) in FEET.iter().enumerate() {
-            let id = self
-                .model()
-                .name_to_id(MjtObjBase::mjOBJ_SITE, name)
-                .ok_or_else(|| MujocoError::ModelStructure(format!("no site {name}")))?;
-            let p = self.data.site_xpos()[id];
-            out[k] = [p[0], p[2]];
-        }
-        Ok(out)
-    }
-}
-
 /// The simulated AMBER-3M. See the module doc.
 pub struct MujocoRobot {
     data: MjData<Arc<MjModel>>,
     scratch: MujocoDynamics,
     cfg: MujocoConfig,
-    ids: Ids,
+    ids: Layout,
+    /// Hip height with every angle zero and the feet on the floor (m).
+    straight_height: f64,
     /// The control period (s), `substeps` MuJoCo timesteps.
     dt: f64,
     substeps: u32,
@@ -617,11 +137,12 @@ impl MujocoRobot {
         let (model, ids) = load_model(&cfg)?;
         let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
         let actuation = ActuationDelay::new(cfg.sensors.actuation_latency_cycles);
-        let scratch = MujocoDynamics::from_model(model.clone())?;
+        let mut scratch = MujocoDynamics::from_model(model.clone(), ids)?;
+        let straight_height = -scratch.foot_positions(&[0.0; NQ])?[0][1];
         let (dt, substeps) = substeps(model.opt().timestep, cfg.control_period)?;
         let mut limits = [[0.0; 2]; NUM_JOINTS];
         for (j, l) in limits.iter_mut().enumerate() {
-            *l = model.actuator_ctrlrange()[j];
+            *l = model.actuator_ctrlrange()[ids.actuator[j]];
         }
         let ipos = model.body_ipos()[ids.torso];
         let torso_com = [ipos[0], ipos[2]];
@@ -631,6 +152,7 @@ impl MujocoRobot {
             scratch,
             cfg,
             ids,
+            straight_height,
             dt,
             substeps,
             t0: 0.0,
@@ -654,13 +176,10 @@ impl MujocoRobot {
     }
 
     /// Standing straight with both feet at x = 0 on the floor: hip at z = thigh + shin length
-    /// (taken from the model), all angles zero.
+    /// (foot 0's, from the MJCF), all angles zero.
     pub fn default_q(&self) -> [f64; NQ] {
-        let m = self.data.model();
-        let site = m.site_pos()[self.ids.foot_sites[0]];
-        let shin = m.name_to_id(MjtObjBase::mjOBJ_BODY, "left_shin").map(|b| m.body_pos()[b][2]).unwrap_or(0.0);
         let mut q = [0.0; NQ];
-        q[1] = -(shin + site[2]);
+        q[1] = self.straight_height;
         q
     }
 
@@ -720,8 +239,8 @@ impl MujocoRobot {
     /// again from this state).
     pub fn set_state(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
         check_state(q, qdot)?;
-        self.data.qpos_mut().copy_from_slice(q);
-        self.data.qvel_mut().copy_from_slice(qdot);
+        self.ids.set_q(q, self.data.qpos_mut());
+        self.ids.set_qdot(qdot, self.data.qvel_mut());
         self.data.qacc_warmstart_mut().fill(0.0);
         self.data.xfrc_applied_mut().iter_mut().for_each(|w| *w = [0.0; 6]);
         let t = self.time();
@@ -760,7 +279,10 @@ impl MujocoRobot {
         }
         let ctrl = if self.mode == RobotMode::Enabled { self.command } else { [0.0; NUM_JOINTS] };
         let ctrl = self.actuation.apply(ctrl);
-        self.data.ctrl_mut().copy_from_slice(&ctrl);
+        let out = self.data.ctrl_mut();
+        for (j, &a) in self.ids.actuator.iter().enumerate() {
+            out[a] = ctrl[j];
+        }
         let wrench = self.push_wrench(self.steps);
         self.data.xfrc_applied_mut()[self.ids.torso] = wrench;
 
@@ -820,7 +342,7 @@ impl MujocoRobot {
 
     fn push_wrench(&self, step: u64) -> [f64; 6] {
         let mut w = [0.0; 6];
-        let pitch = self.data.qpos()[2];
+        let pitch = self.data.qpos()[self.ids.qpos[2]];
         let (s, c) = pitch.sin_cos();
         for p in &self.pushes {
             if step >= p.first_step && step < p.end_step {
@@ -888,16 +410,12 @@ impl MujocoRobot {
 
     /// Full `q` (x, z, pitch, joints).
     pub fn q(&self) -> [f64; NQ] {
-        let mut q = [0.0; NQ];
-        q.copy_from_slice(self.data.qpos());
-        q
+        self.ids.q(self.data.qpos())
     }
 
     /// Full `qdot`.
     pub fn qdot(&self) -> [f64; NQ] {
-        let mut v = [0.0; NQ];
-        v.copy_from_slice(self.data.qvel());
-        v
+        self.ids.qdot(self.data.qvel())
     }
 
     /// World (x, z) of the foot points (shin ends = sphere centres), left then right.
@@ -1041,8 +559,11 @@ impl MujocoRobot {
     pub fn set_joint_damping(&mut self, damping: [f64; NUM_JOINTS]) -> Result<(), MujocoError> {
         let cfg = MujocoConfig { joint_damping: damping, ..self.cfg.clone() };
         cfg.validate()?;
+        let ids = self.ids;
         self.edit_model(|m| {
-            m.dof_damping_mut()[3..].copy_from_slice(&damping);
+            for (j, &d) in damping.iter().enumerate() {
+                m.dof_damping_mut()[ids.joint_dof(j)] = d;
+            }
         })?;
         self.cfg.joint_damping = damping;
         Ok(())
@@ -1052,8 +573,11 @@ impl MujocoRobot {
     pub fn set_joint_frictionloss(&mut self, friction: [f64; NUM_JOINTS]) -> Result<(), MujocoError> {
         let cfg = MujocoConfig { joint_frictionloss: friction, ..self.cfg.clone() };
         cfg.validate()?;
+        let ids = self.ids;
         self.edit_model(|m| {
-            m.dof_frictionloss_mut()[3..].copy_from_slice(&friction);
+            for (j, &f) in friction.iter().enumerate() {
+                m.dof_frictionloss_mut()[ids.joint_dof(j)] = f;
+            }
         })?;
         self.cfg.joint_frictionloss = friction;
         Ok(())

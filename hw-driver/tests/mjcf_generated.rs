@@ -1,0 +1,104 @@
+//! MJCF made from a URDF (`models::mjcf`, `amber model mjcf`) and MJCF of other names: the
+//! backend maps them by the URDF's names (or a given `MjcfNames`) and checks them against the
+//! model's D(q) and h(q, qdot) (`consistency::check_mjcf_against_model`).
+#![cfg(feature = "mujoco")]
+
+use hw_driver::backends::consistency::{check_mjcf_against_model, dynamics_error};
+use hw_driver::backends::mujoco::MjcfNames;
+use hw_driver::{MujocoConfig, MujocoDynamics, MujocoRobot};
+use models::Model;
+
+fn dir() -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("amber-mjcf-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write(name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir().join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn the_generated_mjcf_of_each_shipped_robot_is_its_model() {
+    for name in ["amber3m", "rabbit"] {
+        let model = Model::shipped(name).unwrap();
+        let path = write(&format!("{name}.xml"), &models::mjcf::mjcf(&model));
+        let robot = MujocoRobot::new(MujocoConfig::for_model(&path, &model)).unwrap();
+        let report = check_mjcf_against_model(&robot, &model).unwrap();
+        println!("{name}: {report}");
+        let mut dynamics = MujocoDynamics::load(&path).unwrap();
+        let (ed, eh) = dynamics_error(&mut dynamics, &model).unwrap();
+        assert!(ed < 1e-12 && eh < 1e-12, "{name}: D {ed:e}, h {eh:e}");
+        assert!((dynamics.total_mass() - model.total_mass()).abs() < 1e-12);
+        let p = robot.contact_params();
+        assert_eq!((p.solref, p.friction, p.foot_radius, p.timestep), ([0.002, 1.0], 0.6, 0.005, 0.001));
+        assert_eq!(robot.torque_limits(), [[-model.joints[0].torque_limit, model.joints[0].torque_limit]; 4]);
+        // Standing straight, the feet are on the floor (z = 0 at the foot point).
+        let feet = robot.foot_positions();
+        assert!(feet.iter().all(|f| f[1].abs() < 1e-12), "{name}: feet {feet:?}");
+    }
+}
+
+#[test]
+fn the_shipped_rabbit_mjcf_is_what_amber_model_mjcf_makes() {
+    let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/rabbit.xml")).unwrap();
+    assert_eq!(shipped, models::mjcf::mjcf(&Model::shipped("rabbit").unwrap()));
+}
+
+#[test]
+fn an_mjcf_of_other_names_and_joint_order_is_mapped_and_checked() {
+    let model = Model::shipped("rabbit").unwrap();
+    let text = models::mjcf::mjcf(&model);
+    // Other names for every joint, motor, foot geom and site, and the legs in the other order.
+    let renamed = text
+        .replace("\"left_hip\"", "\"LH\"")
+        .replace("\"left_knee\"", "\"LK\"")
+        .replace("\"right_hip\"", "\"RH\"")
+        .replace("\"right_knee\"", "\"RK\"")
+        .replace("left_foot", "L_toe")
+        .replace("right_foot", "R_toe")
+        .replace("_motor", "_drive")
+        .replace("root_", "base_");
+    let l = renamed.find("      <body name=\"left_femur\"").unwrap();
+    let r = renamed.find("      <body name=\"right_femur\"").unwrap();
+    let end = renamed.find("    </body>\n  </worldbody>").unwrap();
+    let swapped = format!("{}{}{}{}", &renamed[..l], &renamed[r..end], &renamed[l..r], &renamed[end..]);
+    let path = write("renamed.xml", &swapped);
+    // Without the mapping the names are not found, and the error says which.
+    let e = MujocoRobot::new(MujocoConfig::for_model(&path, &model)).err().unwrap().to_string();
+    assert!(e.contains("no joint left_hip"), "{e}");
+    let names =
+        MjcfNames { joints: ["LH", "LK", "RH", "RK"].map(String::from), feet: ["L_toe", "R_toe"].map(String::from) };
+    let cfg = MujocoConfig { names, ..MujocoConfig::with_model_path(&path) };
+    let mut robot = MujocoRobot::new(cfg.clone()).unwrap();
+    assert_ne!(
+        robot.mj_model().jnt_qposadr()
+            [robot.mj_model().name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_JOINT, "LH").unwrap()],
+        3,
+        "the legs were not reordered"
+    );
+    check_mjcf_against_model(&robot, &model).unwrap();
+    let (ed, eh) = dynamics_error(&mut MujocoDynamics::from_config(&cfg).unwrap(), &model).unwrap();
+    assert!(ed < 1e-12 && eh < 1e-12, "D {ed:e}, h {eh:e}");
+    // q and qdot go through the mapping both ways, and the feet are the model's.
+    let q = [0.1, 0.9, 0.05, 0.3, 0.2, -0.25, 0.4];
+    let qd = [0.2, -0.1, 0.3, 1.0, -2.0, 0.5, 0.7];
+    robot.set_state(&q, &qd).unwrap();
+    assert_eq!((robot.q(), robot.qdot()), (q, qd));
+    let kin = models::kinematics::forward_kinematics(&model, &q);
+    for (k, f) in robot.foot_positions().iter().enumerate() {
+        let m = models::kinematics::foot_position(&kin, k);
+        assert!((f[0] - m[0]).abs() < 1e-12 && (f[1] - m[1]).abs() < 1e-12, "foot {k}: {f:?} vs {m:?}");
+    }
+}
+
+#[test]
+fn an_mjcf_of_another_robot_is_refused_naming_the_dynamics() {
+    let rabbit = Model::shipped("rabbit").unwrap().with_torque_limit(100.0);
+    let robot =
+        MujocoRobot::new(MujocoConfig::for_model(hw_driver::backends::mujoco::DEFAULT_MODEL_PATH, &rabbit)).unwrap();
+    let e = check_mjcf_against_model(&robot, &rabbit).unwrap_err().to_string();
+    assert!(e.contains("D(q) / h(q, qdot) differ"), "{e}");
+}
