@@ -32,6 +32,9 @@ enum Command {
     /// A long lock-step walk (default 1 h) reporting resident memory and solve-time percentiles
     /// over time.
     Soak(cmd::soak::SoakArgs),
+    /// The robot's settings (stand height, gains, MPC scales) scaled from AMBER-3M's, as JSON
+    /// (`--settings FILE` reads them back).
+    Settings(cmd::settings::SettingsArgs),
     /// Inspect MCAP logs.
     #[command(subcommand)]
     Log(cmd::log::LogCmd),
@@ -61,6 +64,7 @@ fn main() {
         Command::Robotd(a) => done(cmd::robotd::run(a)),
         Command::Soak(a) => done(cmd::soak::run(a)),
         Command::Log(c) => done(cmd::log::run(c)),
+        Command::Settings(a) => done(cmd::settings::run(a)),
         Command::Synth(a) => done(cmd::synth::run(a)),
         Command::Stability(a) => done(cmd::stability::run(a)),
         Command::Gait(c) => done(cmd::gait::run(c)),

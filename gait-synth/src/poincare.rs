@@ -58,6 +58,13 @@ impl Controller {
     /// The default joint PD: kp = 300 N m/rad, kd = 20 N m s/rad.
     pub const PD: Controller = Controller::JointPd { kp: 300.0, kd: 20.0 };
 
+    /// The joint PD of `model`: [`Controller::PD`]'s gains scaled by its joint-space inertia
+    /// ([`models::robot_settings`]; exactly [`Controller::PD`] for AMBER-3M).
+    pub fn pd_for(model: &Model) -> Controller {
+        let [kp, kd] = models::robot_settings::RobotSettings::for_model(model).poincare_pd;
+        Controller::JointPd { kp, kd }
+    }
+
     /// Description for files and tables.
     pub fn describe(&self) -> String {
         match self {
@@ -559,13 +566,13 @@ pub fn nominal_pre_impact(gait: &Gait) -> [f64; NX] {
 }
 
 /// The full stability analysis of a gait: Poincare map under the HZD controller and under joint
-/// PD, and the zero-dynamics eigenvalue.
+/// PD (the robot's gains, [`Controller::pd_for`]), and the zero-dynamics eigenvalue.
 /// The two closed loops are analysed in two threads (they are independent and take about as
 /// long; the results do not depend on it).
 pub fn analyse_gait(model: &Model, gait: &Gait) -> Result<Stability, SimError> {
     let x0 = nominal_pre_impact(gait);
     let (hzd, pd) = std::thread::scope(|scope| {
-        let pd = scope.spawn(|| HybridSystem::new(model, gait, Controller::PD).analyse(&x0).ok());
+        let pd = scope.spawn(|| HybridSystem::new(model, gait, Controller::pd_for(model)).analyse(&x0).ok());
         let hzd_sys = HybridSystem::new(model, gait, Controller::HZD);
         let hzd =
             hzd_sys.analyse(&x0).and_then(|h| hzd_sys.zero_dynamics_eigenvalue(&h.fixed_point).map(|zero| (h, zero)));

@@ -27,6 +27,7 @@ pub mod linalg;
 pub mod mjcf;
 pub mod model;
 pub mod real;
+pub mod robot_settings;
 pub mod sampling;
 pub mod spatial;
 pub mod urdf;

@@ -49,7 +49,7 @@ fn workload(seconds: f64) -> Workload {
     let model = Model::amber3m();
     let settings = MpcSettings { horizon: 2.0, ..Default::default() };
     let x0 = nominal_stance(&model, 0.5, 0.0);
-    let reference = HeuristicReference::new(&model, 0.5, 0.5, 0.08);
+    let reference = HeuristicReference::for_model(&model, 0.5);
     let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
     let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
     let mut sim = NominalSim::new(&model, &x0, [true, false]);

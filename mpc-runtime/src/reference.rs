@@ -7,6 +7,7 @@
 //!   of each contact phase.
 //! - The HZD reference (Sec. III-C a) is built from a gait of the library; see [`crate::hzd`].
 
+use models::robot_settings::RobotSettings;
 use models::{Model, NB, NJ, NQ, NX};
 
 use crate::schedule::{ContactSchedule, Mode, Phase};
@@ -183,6 +184,17 @@ pub struct HeuristicReference {
 }
 
 impl HeuristicReference {
+    /// The reference of `model` with its knee angle and swing height scaled from AMBER-3M's
+    /// (0.5 rad, 0.08 m: [`RobotSettings::for_model`]).
+    pub fn for_model(model: &Model, speed: f64) -> Self {
+        Self::for_robot(model, speed, &RobotSettings::for_model(model))
+    }
+
+    /// The reference of `model` with the knee angle and swing height of `settings`.
+    pub fn for_robot(model: &Model, speed: f64, settings: &RobotSettings) -> Self {
+        Self::new(model, speed, settings.heuristic_knee, settings.swing_height)
+    }
+
     /// A heuristic reference for `model` with the nominal knee angle `knee` (rad), both feet below
     /// the hip.
     pub fn new(model: &Model, speed: f64, knee: f64, swing_height: f64) -> Self {
@@ -351,7 +363,7 @@ mod tests {
     #[test]
     fn swing_references_are_smooth_and_land_below_the_hip() {
         let m = Model::amber3m();
-        let mut r = HeuristicReference::new(&m, 0.5, 0.5, 0.08);
+        let mut r = HeuristicReference::for_model(&m, 0.5);
         let s = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.4 }, 0.0, 0, 0.0);
         let mut x0 = nominal_stance(&m, 0.5, 0.0);
         x0[NQ] = 0.5; // walking at the commanded speed: no foothold correction

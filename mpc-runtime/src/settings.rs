@@ -77,6 +77,17 @@ impl Default for MpcSettings {
 }
 
 impl MpcSettings {
+    /// The defaults with the robot-dependent numbers of `robot` (the force and torque barrier
+    /// relaxations and the contact-force input weights, scaled from AMBER-3M's by mass and
+    /// torque limit: [`models::robot_settings`]); AMBER-3M's are the defaults.
+    pub fn for_robot(robot: &models::robot_settings::RobotSettings) -> Self {
+        let mut s = MpcSettings::default();
+        s.constraints.barrier_delta_force = robot.barrier_delta_force;
+        s.constraints.barrier_delta_torque = robot.barrier_delta_torque;
+        s.weights.input[4..].fill(robot.force_weight);
+        s
+    }
+
     /// Number of shooting intervals N = round(horizon / dt) (at least 1).
     pub fn intervals(&self) -> usize {
         ((self.horizon / self.dt).round() as usize).max(1)
@@ -306,4 +317,22 @@ pub enum ModelVariant {
     WholeBody,
     /// All leg inertia moved into the torso (the paper's lumped-mass comparison).
     LumpedMass,
+}
+
+#[cfg(test)]
+mod robot_tests {
+    use super::*;
+    use models::robot_settings::RobotSettings;
+
+    #[test]
+    fn amber3m_settings_are_the_defaults_and_rabbit_scales_the_force_and_torque_terms() {
+        let json = |s: &MpcSettings| serde_json::to_value(s).unwrap();
+        let amber = RobotSettings::for_model(&models::Model::amber3m());
+        assert_eq!(json(&MpcSettings::for_robot(&amber)), json(&MpcSettings::default()));
+        let rabbit = RobotSettings::for_model(&models::Model::shipped("rabbit").unwrap());
+        let s = MpcSettings::for_robot(&rabbit);
+        assert!(s.constraints.barrier_delta_force > 7.0 && s.constraints.barrier_delta_torque == 7.5);
+        assert!(s.weights.input[4] < 1e-4 && s.weights.input[0] == 1e-3);
+        s.validate().unwrap();
+    }
 }

@@ -3,6 +3,7 @@
 //! with it, and the contact schedule it starts in.
 
 use models::gait::GaitLibrary;
+use models::robot_settings::RobotSettings;
 use models::Model;
 
 use crate::hzd::HzdReference;
@@ -59,10 +60,16 @@ impl MpcSetup {
         }
     }
 
-    /// The MPC, and the step duration of the HZD gait (`None` for the heuristic reference).
+    /// The MPC, and the step duration of the HZD gait (`None` for the heuristic reference), with
+    /// the robot's settings scaled from AMBER-3M's ([`RobotSettings::for_model`]).
     pub fn build(&self, model: &Model) -> Result<(Mpc, Option<f64>), String> {
+        self.build_with(model, &RobotSettings::for_model(model))
+    }
+
+    /// [`MpcSetup::build`] with the heuristic reference's knee and swing height of `robot`.
+    pub fn build_with(&self, model: &Model, robot: &RobotSettings) -> Result<(Mpc, Option<f64>), String> {
         let mut heuristic =
-            HeuristicReference::new(model, if self.start_walking { self.speed } else { 0.0 }, 0.5, 0.08);
+            HeuristicReference::for_robot(model, if self.start_walking { self.speed } else { 0.0 }, robot);
         if let Some((joints, height)) = self.posture {
             heuristic = heuristic.with_posture(joints, height);
         }

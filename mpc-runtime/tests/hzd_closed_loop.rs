@@ -19,7 +19,7 @@ fn library(model: &Model) -> GaitLibrary {
 fn walk_hzd(horizon: f64, speed: f64, seconds: f64) -> (ClosedLoopResult, f64) {
     let model = Model::amber3m();
     let lib = library(&model);
-    let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
+    let fallback = HeuristicReference::for_model(&model, speed);
     let reference = HzdReference::new(&model, lib, speed, fallback).expect("gait for the speed");
     let gait = reference.gait().clone();
     let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
@@ -70,7 +70,7 @@ fn hzd_reference_follows_speed_changes() {
     let model = Model::amber3m();
     let lib = library(&model);
     let v0 = 0.3;
-    let fallback = HeuristicReference::new(&model, v0, 0.5, 0.08);
+    let fallback = HeuristicReference::for_model(&model, v0);
     let reference = HzdReference::new(&model, lib, v0, fallback).unwrap();
     let gait = reference.gait().clone();
     let x0 = gait.reference_with(&model, 0.0, 0, 0.0).x;
@@ -115,7 +115,7 @@ fn mpc_hzd_closed_loop_is_orbitally_stable() {
     let speed = 0.5;
     let gait = library(&model).gait_for_speed(speed).unwrap();
     let make = || {
-        let fallback = HeuristicReference::new(&model, speed, 0.5, 0.08);
+        let fallback = HeuristicReference::for_model(&model, speed);
         let reference = HzdReference::new(&model, library(&model), speed, fallback).unwrap();
         let settings = MpcSettings {
             horizon: 0.5,

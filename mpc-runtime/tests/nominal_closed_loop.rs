@@ -20,7 +20,7 @@ fn stand_step_walk(horizon: f64) -> (ClosedLoopResult, (usize, usize)) {
     let mut x0 = nominal_stance(&model, 0.5, 0.0);
     x0[1] = height;
     x0[3..7].copy_from_slice(&joints);
-    let reference = HeuristicReference::new(&model, 0.0, 0.5, 0.08).with_posture(joints, height);
+    let reference = HeuristicReference::for_model(&model, 0.0).with_posture(joints, height);
     let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
     let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
     let mut sim = NominalSim::new(&model, &x0, [true, true]);

@@ -22,7 +22,7 @@ fn standing(settings: MpcSettings) -> (Mpc, [f64; 14]) {
     x0[1] = h;
     x0[3..7].copy_from_slice(&j);
     x0[7] = 0.1; // moving: the problem is not trivially at rest
-    let reference = HeuristicReference::new(&model, 0.0, 0.5, 0.08).with_posture(j, h);
+    let reference = HeuristicReference::for_model(&model, 0.0).with_posture(j, h);
     let mpc = Mpc::new(&model, settings, Box::new(reference), ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0)).unwrap();
     (mpc, x0)
 }
@@ -31,7 +31,7 @@ fn walking(settings: MpcSettings) -> (Mpc, [f64; 14]) {
     let model = Model::amber3m();
     let mut x0 = nominal_stance(&model, 0.5, 0.0);
     x0[7] = 0.4;
-    let reference = HeuristicReference::new(&model, 0.5, 0.5, 0.08);
+    let reference = HeuristicReference::for_model(&model, 0.5);
     let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
     (Mpc::new(&model, settings, Box::new(reference), schedule).unwrap(), x0)
 }

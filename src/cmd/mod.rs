@@ -11,6 +11,7 @@ pub mod push;
 pub mod robotd;
 pub mod robust;
 pub mod run;
+pub mod settings;
 pub mod soak;
 pub mod stability;
 pub mod synth;

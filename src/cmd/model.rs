@@ -36,6 +36,10 @@ pub struct ModelArgs {
     /// Leave out the reflected rotor inertia.
     #[arg(long)]
     pub no_rotor_inertia: bool,
+    /// The robot's settings (JSON; any subset of the fields `amber settings` writes, the others
+    /// scaled from AMBER-3M's to the robot).
+    #[arg(long, value_name = "FILE")]
+    pub settings: Option<PathBuf>,
 }
 
 /// Where the shipped robots' files are (this workspace's `models/`).
@@ -50,6 +54,11 @@ impl ModelArgs {
             (None, None) => Model::amber3m(),
         };
         Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
+    }
+
+    /// The robot's settings: scaled from AMBER-3M's to `model`, with the fields of `--settings`.
+    pub fn settings(&self, model: &Model) -> Result<models::robot_settings::RobotSettings, String> {
+        models::robot_settings::RobotSettings::load(model, self.settings.as_deref())
     }
 
     /// The robot's MJCF: `given` (a command's `--mjcf`), else `models/NAME.xml` of a shipped
@@ -103,6 +112,9 @@ impl ModelArgs {
         }
         if self.no_rotor_inertia {
             a.push("--no-rotor-inertia".into());
+        }
+        if let Some(s) = &self.settings {
+            a.extend(["--settings".into(), s.display().to_string()]);
         }
         a
     }

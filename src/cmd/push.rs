@@ -154,11 +154,13 @@ pub struct PushArgs {
     pub rho: Option<f64>,
     /// Joint PD stiffness of the HZD + PD controller, N m/rad (measured: 1000 with kd 40 survives
     /// 21 N, gait-synth's 300 with kd 20 only 5 N).
-    #[arg(long, default_value_t = 1000.0)]
-    pub pd_kp: f64,
+    /// Default: the robot's (`amber settings`: AMBER-3M's 1000, scaled by the joint-space inertia).
+    #[arg(long)]
+    pub pd_kp: Option<f64>,
     /// Joint PD damping of the HZD + PD controller, N m s/rad.
-    #[arg(long, default_value_t = 40.0)]
-    pub pd_kd: f64,
+    /// Default: the robot's (AMBER-3M's 40, scaled as --pd-kp).
+    #[arg(long)]
+    pub pd_kd: Option<f64>,
     /// Foothold speed-feedback gain of the HZD reference, s (default: the reference's, 0.2; 0:
     /// the plain gait, as the paper).
     #[arg(long)]
@@ -346,7 +348,8 @@ fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, St
             simulate(d, s, force, wall0)
         }
         _ => {
-            dcfg.controller = ControllerConfig { kp: a.pd_kp, kd: a.pd_kd, ..Default::default() };
+            let [kp, kd] = [a.pd_kp, a.pd_kd].map(|g| g.unwrap_or(f64::NAN));
+            dcfg.controller = ControllerConfig { kp, kd, ..Default::default() };
             let planner = HzdPdPlanner::new(model, s.gait.clone(), start.stance_leg, HzdPdConfig::default());
             let d = Driver::new(robot, clock, planner, model, dcfg).map_err(|e| e.to_string())?;
             simulate(d, s, force, wall0)
@@ -456,6 +459,9 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     }
     let model = a.model.load()?;
     a.mjcf = Some(a.model.mjcf(a.mjcf.as_deref())?);
+    let robot = a.model.settings(&model)?;
+    a.pd_kp = Some(a.pd_kp.unwrap_or(robot.hzd_pd[0]));
+    a.pd_kd = Some(a.pd_kd.unwrap_or(robot.hzd_pd[1]));
     let gait_path = a.model.gait(a.gait.as_deref(), &model);
     let library = GaitLibrary::load(&gait_path, &model).map_err(|e| format!("{}: {e}", gait_path.display()))?;
     let gait = library.gait_for_speed(a.speed).map_err(|e| e.to_string())?;
@@ -475,7 +481,7 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     let threads = if jobs >= cores { 1 } else { (cores / jobs).max(1) };
     let settings = match &a.mpc_settings {
         Some(p) => MpcSettings::from_json_file(p)?,
-        None => MpcSettings::default(),
+        None => MpcSettings::for_robot(&robot),
     };
     let setup = Setup { model: model.clone(), settings, library, gait, args: a.clone() };
     eprintln!(

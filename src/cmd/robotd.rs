@@ -51,12 +51,14 @@ pub struct RobotdArgs {
     /// Safe torque off when enabled and no command arrived for this long (ms).
     #[arg(long, default_value_t = 20.0)]
     pub command_timeout_ms: f64,
-    /// Initial hip height (m) of the standing pose.
-    #[arg(long, default_value_t = 0.82)]
-    pub stand_height: f64,
-    /// Initial feet positions: x = +-half step (m) from the hip.
-    #[arg(long, default_value_t = 0.12)]
-    pub half_step: f64,
+    /// Initial hip height (m) of the standing pose; default the robot's (0.82 m for AMBER-3M:
+    /// `amber settings`).
+    #[arg(long)]
+    pub stand_height: Option<f64>,
+    /// Initial feet positions: x = +-half step (m) from the hip; default the robot's (0.12 m for
+    /// AMBER-3M).
+    #[arg(long)]
+    pub half_step: Option<f64>,
     /// Step the simulation from the start, not from the driver's first enable.
     #[arg(long)]
     pub no_freeze: bool,
@@ -184,16 +186,19 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
     hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
-    let q0 = hw_driver::campaign::controllers::standing_pose(&model, a.half_step, a.stand_height)?;
+    let rs = a.model.settings(&model)?;
+    let (half_step, stand_height) =
+        (a.half_step.unwrap_or(rs.server_foot_split), a.stand_height.unwrap_or(rs.stand_height));
+    let q0 = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
     let (lo, hi) = model.position_limits();
     if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
         return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
     }
     let feet = robot.foot_positions();
-    let off = [(feet[0][0] - a.half_step), feet[0][1], (feet[1][0] + a.half_step), feet[1][1]];
+    let off = [(feet[0][0] - half_step), feet[0][1], (feet[1][0] + half_step), feet[1][1]];
     if off.iter().any(|v| v.abs() > 2e-3) {
-        return Err(format!("the standing pose does not put the feet on the ground at +-{} m: {feet:?}", a.half_step));
+        return Err(format!("the standing pose does not put the feet on the ground at +-{half_step} m: {feet:?}"));
     }
     let auth = match &a.key {
         Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
@@ -224,9 +229,10 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         None => None,
     };
     eprintln!(
-        "amber robotd: MuJoCo AMBER-3M on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
+        "amber robotd: MuJoCo {} on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
          duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; {}; Ctrl-C to stop",
-        a.stand_height,
+        model.name,
+        stand_height,
         100.0 * drop_fraction,
         100.0 * a.duplicate,
         100.0 * a.reorder,

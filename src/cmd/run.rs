@@ -29,9 +29,10 @@ use hw_driver::log::{ContactRecord, LogHandle, McapLogger};
 use hw_driver::net::{UdpConfig, UdpRobot};
 use hw_driver::{MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
+use models::robot_settings::RobotSettings;
 use models::{Model, NQ};
 use mpc_runtime::reference::split_stance;
-use mpc_runtime::{Mode, Mpc, MpcSetup, ReferenceSetup};
+use mpc_runtime::{Mode, Mpc, MpcSettings, MpcSetup, ReferenceSetup};
 
 use crate::cmd::model::ModelArgs;
 use crate::cmd::outcome::Outcome;
@@ -111,9 +112,10 @@ pub struct RunArgs {
     /// lift-offs detected from the measured state re-time the schedule; hw_driver::contact).
     #[arg(long, value_enum, default_value_t = ContactSource::Schedule)]
     pub contacts: ContactSource,
-    /// Step duration of the heuristic gait and of stepping in place (s).
-    #[arg(long, default_value_t = 0.35)]
-    pub step_duration: f64,
+    /// Step duration of the heuristic gait and of stepping in place (s); default the robot's
+    /// (0.35 s for AMBER-3M, scaled by the square root of the leg length: `amber settings`).
+    #[arg(long)]
+    pub step_duration: Option<f64>,
     /// HZD: walk through the library's gaits from 0.1 m/s up to `--speed`, this many seconds
     /// each (0 = straight to `--speed`).
     #[arg(long, default_value_t = 0.0)]
@@ -126,9 +128,10 @@ pub struct RunArgs {
     /// measured minus the gait's base speed; 0 = the plain gait).
     #[arg(long, default_value_t = 0.2)]
     pub foothold_gain: f64,
-    /// Half the foot split of the standing pose (m).
-    #[arg(long, default_value_t = 0.1)]
-    pub half_split: f64,
+    /// Half the foot split of the standing pose (m); default the robot's (0.1 m for AMBER-3M,
+    /// scaled by the leg length: `amber settings`).
+    #[arg(long)]
+    pub half_split: Option<f64>,
     /// Terminal weight rho (default: 0.1 for HZD, 1 for heuristic; see `mpc_runtime::settings::HZD_RHO`).
     #[arg(long)]
     pub rho: Option<f64>,
@@ -168,7 +171,12 @@ pub struct RunArgs {
     pub model: ModelArgs,
 }
 
-const HEIGHT: f64 = 0.82;
+/// The robot's settings ([`ModelArgs::settings`]) with this run's overrides.
+struct RobotSetup {
+    robot: RobotSettings,
+    half_split: f64,
+    step_duration: f64,
+}
 
 fn parse_push(s: &str) -> Result<Push, String> {
     let bad = || format!("--push {s}: expected FORCE@START:DURATION, e.g. 20@3:1");
@@ -178,8 +186,9 @@ fn parse_push(s: &str) -> Result<Push, String> {
     Ok(Push { force: [num(f)?, 0.0], start: num(t)?, duration: num(d)?, point: None })
 }
 
-fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
-    let joints = split_stance(model, a.half_split, HEIGHT).ok_or("the standing pose is out of reach")?;
+fn build_mpc(a: &RunArgs, model: &Model, r: &RobotSetup) -> Result<(Mpc, Option<f64>), String> {
+    let height = r.robot.stand_height;
+    let joints = split_stance(model, r.half_split, height).ok_or("the standing pose is out of reach")?;
     let reference = match a.reference {
         ReferenceKind::Heuristic => ReferenceSetup::Heuristic,
         ReferenceKind::Hzd => {
@@ -188,23 +197,23 @@ fn build_mpc(a: &RunArgs, model: &Model) -> Result<(Mpc, Option<f64>), String> {
             ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: Some(a.foothold_gain) }
         }
     };
-    let mut settings = MpcSetup::heuristic(a.horizon).settings;
+    let mut settings = MpcSettings { horizon: a.horizon, ..MpcSettings::for_robot(&r.robot) };
     settings.speed_loop_gain = a.speed_loop_gain;
     let setup = MpcSetup {
         settings,
         reference,
         speed: a.speed,
-        posture: Some((joints, HEIGHT)),
+        posture: Some((joints, height)),
         rho: a.rho,
-        heuristic_step: a.step_duration,
+        heuristic_step: r.step_duration,
         ..MpcSetup::heuristic(a.horizon)
     };
-    setup.build(model)
+    setup.build_with(model, &r.robot)
 }
 
-fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
-    let step = Mode::StepInPlace { step_duration: a.step_duration };
-    let walk = |speed| Mode::Walk { speed, step_duration: gait_step.unwrap_or(a.step_duration) };
+fn mode_changes(a: &RunArgs, r: &RobotSetup, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
+    let step = Mode::StepInPlace { step_duration: r.step_duration };
+    let walk = |speed| Mode::Walk { speed, step_duration: gait_step.unwrap_or(r.step_duration) };
     let mut changes = match a.mode {
         ModeKind::Stand => vec![],
         ModeKind::Step => vec![(a.stand_time, step)],
@@ -232,8 +241,8 @@ fn mode_changes(a: &RunArgs, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
     changes
 }
 
-pub(crate) fn standing_q(model: &Model, half_split: f64) -> Result<[f64; NQ], String> {
-    hw_driver::campaign::controllers::standing_pose(model, half_split, HEIGHT)
+pub(crate) fn standing_q(model: &Model, half_split: f64, height: f64) -> Result<[f64; NQ], String> {
+    hw_driver::campaign::controllers::standing_pose(model, half_split, height)
 }
 
 /// The live status line and its rates.
@@ -614,10 +623,14 @@ fn check_options(a: &RunArgs) -> Result<(), String> {
     in_range("horizon", a.horizon, 0.05, 5.0, " s")?;
     in_range("stand-time", a.stand_time, 0.0, MAX_DURATION, " s")?;
     in_range("step-time", a.step_time, 0.0, MAX_DURATION, " s")?;
-    in_range("step-duration", a.step_duration, 0.1, 2.0, " s")?;
+    if let Some(s) = a.step_duration {
+        in_range("step-duration", s, 0.1, 2.0, " s")?;
+    }
     in_range("ramp-time", a.ramp_time, 0.0, MAX_DURATION, " s")?;
     in_range("blend-steps", a.blend_steps, 0.0, 100.0, "")?;
-    in_range("half-split", a.half_split, 0.0, 0.4, " m")?;
+    if let Some(s) = a.half_split {
+        in_range("half-split", s, 0.0, 0.4, " m")?;
+    }
     if let Some(rho) = a.rho {
         if !(rho.is_finite() && rho > 0.0 && rho <= 1e6) {
             return Err(format!("--rho {rho}: must be in (0, 1e6]"));
@@ -651,11 +664,26 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     check_options(&a)?;
     let stop = hw_driver::log::signal::install_stop_handler();
     let model = a.model.load()?;
-    let (mpc, gait_step) = build_mpc(&a, &model)?;
+    let robot = a.model.settings(&model)?;
+    let r = RobotSetup {
+        half_split: a.half_split.unwrap_or(robot.foot_split),
+        step_duration: a.step_duration.unwrap_or(robot.heuristic_step),
+        robot,
+    };
+    let (mpc, gait_step) = build_mpc(&a, &model, &r)?;
+    let [kp, kd] = r.robot.tracking_pd;
+    let [hold_kp, hold_kd] = r.robot.hold_pd;
     let cfg = DriverConfig {
-        mode_changes: mode_changes(&a, gait_step),
+        mode_changes: mode_changes(&a, &r, gait_step),
         log_every: a.log_every,
-        controller: hw_driver::control::ControllerConfig { riccati_feedback: a.riccati, ..Default::default() },
+        controller: hw_driver::control::ControllerConfig {
+            riccati_feedback: a.riccati,
+            kp,
+            kd,
+            hold_kp,
+            hold_kd,
+            ..Default::default()
+        },
         contact: (a.contacts == ContactSource::Robot).then(hw_driver::contact::ContactDetectorConfig::default),
         ..Default::default()
     };
@@ -691,7 +719,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         let mcfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
         let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
         hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
-        robot.reset(&standing_q(&model, a.half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
+        robot.reset(&standing_q(&model, r.half_split, r.robot.stand_height)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
         pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
         for p in &pushes {
             robot.schedule_push(*p).map_err(|e| e.to_string())?;

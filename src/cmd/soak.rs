@@ -81,10 +81,17 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
         return Err(format!("--speed {} must be within +-1 m/s", a.speed));
     }
     let model = a.model.load()?;
-    let half_split = 0.1;
-    let joints = split_stance(&model, half_split, 0.82).ok_or("the standing pose is out of reach")?;
-    let setup = MpcSetup { speed: a.speed, posture: Some((joints, 0.82)), ..MpcSetup::heuristic(a.horizon) };
-    let (mpc, _) = setup.build(&model)?;
+    let rs = a.model.settings(&model)?;
+    let (half_split, height) = (rs.foot_split, rs.stand_height);
+    let joints = split_stance(&model, half_split, height).ok_or("the standing pose is out of reach")?;
+    let setup = MpcSetup {
+        speed: a.speed,
+        posture: Some((joints, height)),
+        settings: mpc_runtime::MpcSettings { horizon: a.horizon, ..mpc_runtime::MpcSettings::for_robot(&rs) },
+        heuristic_step: rs.heuristic_step,
+        ..MpcSetup::heuristic(a.horizon)
+    };
+    let (mpc, _) = setup.build_with(&model, &rs)?;
     let step = setup.heuristic_step;
     let cfg = DriverConfig {
         mode_changes: vec![
@@ -94,7 +101,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
         ..Default::default()
     };
     let mut robot = MujocoRobot::new(a.model.mujoco_config(None, &model)?).map_err(|e| e.to_string())?;
-    robot.reset(&super::run::standing_q(&model, half_split)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
+    robot.reset(&super::run::standing_q(&model, half_split, height)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(robot, LockStepClock::new(0.001), SyncPlanner::new(mpc, 0.01), &model, cfg)
         .map_err(|e| e.to_string())?;
     let stop = hw_driver::log::signal::install_stop_handler();

@@ -40,7 +40,7 @@ pub fn gait_path() -> PathBuf {
 /// The MPC with the heuristic reference (rho = 1), starting in `Stand`.
 pub fn heuristic_mpc(model: &Model, horizon: f64) -> Mpc {
     let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
-    let reference = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
+    let reference = HeuristicReference::for_model(model, 0.0).with_posture(joints, HEIGHT);
     let settings = MpcSettings { horizon, ..Default::default() };
     let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
     Mpc::new(model, settings, Box::new(reference), schedule).expect("valid settings")
@@ -65,7 +65,7 @@ pub fn hzd_mpc_with(
     }
     let lib = GaitLibrary::load(&path, model).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
-    let fallback = HeuristicReference::new(model, 0.0, 0.5, 0.08).with_posture(joints, HEIGHT);
+    let fallback = HeuristicReference::for_model(model, 0.0).with_posture(joints, HEIGHT);
     let reference = HzdReference::new(model, lib, speed, fallback).expect("gait for the speed");
     let step = reference.gait().step_duration;
     let mut settings = MpcSettings {
