@@ -1,7 +1,10 @@
-//! # models: the AMBER-3M robot and its planar whole-body rigid-body dynamics
+//! # models: the robot (AMBER-3M, RABBIT, or any 5-link planar point-foot biped from its URDF)
+//! and its planar whole-body rigid-body dynamics
 //!
 //! What it is for: everything the rest of the pipeline needs to know about the robot — the
-//! description files (`amber3m.urdf`, `amber3m.xml`), a validated immutable [`Model`], and the
+//! description files (`amber3m.urdf` / `.xml`, `rabbit.urdf` / `.xml`), the MJCF made from a
+//! URDF ([`mjcf`]), the robot-dependent settings scaled from AMBER-3M's ([`robot_settings`]),
+//! a validated immutable [`Model`], and the
 //! algorithms on it: forward kinematics and contact Jacobians, the mass matrix by CRBA and the bias
 //! forces by RNEA (eq. 2), the base/joint split of eqs. 12-16 (the MPC dynamics), the impact map of
 //! eqs. 6-8, and their exact derivatives; and the limits on the files it and the pipeline read
