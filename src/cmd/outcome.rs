@@ -19,8 +19,15 @@ pub const EXIT_STATUS_HELP: &str = "Exit status: 0 walked as asked (ran to --dur
 4 communication with the robot lost; 128+N stopped by signal N (SIGINT 130, SIGTERM 143, SIGHUP 129), \
 with the log and the summary finished.";
 
-/// Lowest hip height (m) of a robot still walking; below it, it fell.
+/// Lowest hip height (m) of AMBER-3M still walking; below it, it fell (another robot's:
+/// [`fell_below`]).
 pub const FELL_BELOW: f64 = 0.5;
+
+/// Lowest hip height (m) of `model` still walking: [`FELL_BELOW`] scaled by its leg length
+/// (0.46 m for RABBIT; exactly 0.5 m for AMBER-3M).
+pub fn fell_below(model: &models::Model) -> f64 {
+    FELL_BELOW * (model.leg_length(0) / models::Model::amber3m().leg_length(0))
+}
 /// Highest plausible hip height (m); above it (or not finite), the simulation diverged.
 pub const DIVERGED_ABOVE: f64 = 2.0;
 
@@ -41,8 +48,9 @@ pub enum Outcome {
 
 impl Outcome {
     /// Decide from the driver's summary, the hip heights seen (lowest, highest; MuJoCo's
-    /// truth or the estimator's) and the stop signal.
-    pub fn of(s: &RunSummary, hip_z: (f64, f64), signal: Option<i32>) -> Outcome {
+    /// truth or the estimator's), the robot's lowest hip still walking ([`fell_below`]) and the
+    /// stop signal.
+    pub fn of(s: &RunSummary, hip_z: (f64, f64), fell_below: f64, signal: Option<i32>) -> Outcome {
         let (lo, hi) = hip_z;
         // No sample at all (stopped before the first cycle): nothing fell.
         let seen = !(lo.is_nan() && hi.is_nan());
@@ -54,7 +62,7 @@ impl Outcome {
         if seen && (!(hi.is_finite() && lo.is_finite()) || hi > DIVERGED_ABOVE) {
             return Outcome::Fell(format!("the simulation diverged (hip height up to {hi:.3} m)"));
         }
-        if seen && lo < FELL_BELOW {
+        if seen && lo < fell_below {
             return Outcome::Fell(format!("fell (hip down to {lo:.3} m)"));
         }
         if let Some((t, f)) = s.faults.first() {

@@ -772,7 +772,8 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     let finished = logger.as_mut().map(|l| l.finish().map_err(|e| format!("log: {e}")));
     let (s, contact) = result?;
     print_summary(&s, contact);
-    let outcome = Outcome::of(&s, truth.borrow().hip_range(), hw_driver::log::signal::stop_signal());
+    let fell_below = crate::cmd::outcome::fell_below(&model);
+    let outcome = Outcome::of(&s, truth.borrow().hip_range(), fell_below, hw_driver::log::signal::stop_signal());
     let written = outputs(&a, &model, &truth, &s, &pushes, &outcome);
     if let Some(done) = finished {
         let l = done?;
