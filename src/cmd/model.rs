@@ -1,6 +1,6 @@
 //! `amber model info|eval`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
@@ -9,21 +9,132 @@ use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
 #[derive(Subcommand)]
 pub enum ModelCmd {
     /// Print the model: links, masses, total mass and leg fraction, limits, rotor inertia.
-    Info(ModelArgs),
+    Info(InfoArgs),
+    /// Write the robot's MuJoCo model (MJCF) made from its URDF, checked against the model's
+    /// D(q) and h(q, qd) in MuJoCo before it is written (models/src/mjcf.rs documents what it holds).
+    Mjcf(MjcfArgs),
     /// Evaluate D, h, foot positions, contact Jacobians (and eq. 16, eq. 14, the impact maps when
     /// --u is given) at one state, as JSON on stdout.
     Eval(EvalArgs),
 }
 
-/// Which model to load.
-#[derive(Args, Clone)]
+/// Which robot: one argument struct shared by every command that needs the model.
+///
+/// The model comes from `--urdf FILE`, or from a shipped robot by `--model NAME` (`amber3m`,
+/// the default, or `rabbit`: `models/NAME.urdf`). The robot's other files follow from it unless
+/// given: its MJCF (`models/NAME.xml` for a shipped robot, `FILE.xml` beside `FILE.urdf`) and its
+/// gait library (`gaits/NAME.json`, NAME = the URDF's robot name). A gait library whose model hash
+/// is not this model's is refused (exit status 1).
+#[derive(Args, Clone, Debug, Default)]
 pub struct ModelArgs {
-    /// Robot description (URDF); default: the shipped models/amber3m.urdf.
-    #[arg(long)]
+    /// Robot description (URDF); default: the shipped robot of --model.
+    #[arg(long, conflicts_with = "model")]
     pub urdf: Option<PathBuf>,
+    /// A shipped robot by name: amber3m (default) or rabbit.
+    #[arg(long = "model", value_name = "NAME")]
+    pub model: Option<String>,
     /// Leave out the reflected rotor inertia.
     #[arg(long)]
     pub no_rotor_inertia: bool,
+    /// The robot's settings (JSON; any subset of the fields `amber settings` writes, the others
+    /// scaled from AMBER-3M's to the robot).
+    #[arg(long, value_name = "FILE")]
+    pub settings: Option<PathBuf>,
+}
+
+/// Where the shipped robots' files are (this workspace's `models/`).
+pub const MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models");
+
+impl ModelArgs {
+    /// Load the model these arguments name.
+    pub fn load(&self) -> Result<Model, String> {
+        let m = match (&self.urdf, &self.model) {
+            (Some(p), _) => Model::from_urdf_file(p).map_err(|e| e.to_string())?,
+            (None, Some(name)) => Model::shipped(name).map_err(|e| format!("--model {name}: {e}"))?,
+            (None, None) => Model::amber3m(),
+        };
+        Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
+    }
+
+    /// The robot's settings: scaled from AMBER-3M's to `model`, with the fields of `--settings`.
+    pub fn settings(&self, model: &Model) -> Result<models::robot_settings::RobotSettings, String> {
+        models::robot_settings::RobotSettings::load(model, self.settings.as_deref())
+    }
+
+    /// The robot's MJCF: `given` (a command's `--mjcf`), else `models/NAME.xml` of a shipped
+    /// robot, else the `.xml` beside the `--urdf` file; an error naming `amber model mjcf` when
+    /// there is none.
+    pub fn mjcf(&self, given: Option<&Path>) -> Result<PathBuf, String> {
+        if let Some(p) = given {
+            return Ok(p.to_path_buf());
+        }
+        let p = match &self.urdf {
+            Some(u) => u.with_extension("xml"),
+            None => Path::new(MODELS_DIR).join(format!("{}.xml", self.model.as_deref().unwrap_or("amber3m"))),
+        };
+        if p.is_file() {
+            Ok(p)
+        } else {
+            let urdf = self.urdf.as_ref().map(|u| u.display().to_string()).unwrap_or_default();
+            Err(format!(
+                "no MJCF for this robot ({} does not exist): make one with `amber model mjcf --urdf {urdf} -o {}` or give --mjcf",
+                p.display(),
+                p.display()
+            ))
+        }
+    }
+
+    /// The MuJoCo configuration of the robot's MJCF ([`ModelArgs::mjcf`]), its armature switched
+    /// off with `--no-rotor-inertia` as the model's is.
+    /// Its joints and feet are named as in the model's URDF.
+    pub fn mujoco_config(&self, given: Option<&Path>, model: &Model) -> Result<hw_driver::MujocoConfig, String> {
+        let mut cfg = hw_driver::MujocoConfig::for_model(self.mjcf(given)?, model);
+        if self.no_rotor_inertia {
+            cfg.armature = Some([0.0; models::NJ]);
+        }
+        Ok(cfg)
+    }
+
+    /// The robot's gait library: `given` (a command's `--gait`), else `gaits/NAME.json` with the
+    /// model's name.
+    pub fn gait(&self, given: Option<&Path>, model: &Model) -> PathBuf {
+        given.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(format!("gaits/{}.json", model.name)))
+    }
+
+    /// These arguments as a command line (for child processes).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(u) = &self.urdf {
+            a.extend(["--urdf".into(), u.display().to_string()]);
+        }
+        if let Some(m) = &self.model {
+            a.extend(["--model".into(), m.clone()]);
+        }
+        if self.no_rotor_inertia {
+            a.push("--no-rotor-inertia".into());
+        }
+        if let Some(s) = &self.settings {
+            a.extend(["--settings".into(), s.display().to_string()]);
+        }
+        a
+    }
+}
+
+/// Arguments of `model mjcf`.
+#[derive(Args)]
+pub struct MjcfArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output MJCF file.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+/// Arguments of `model info`.
+#[derive(Args)]
+pub struct InfoArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -43,17 +154,6 @@ pub struct EvalArgs {
     /// MPC input u = (joint accelerations (4), contact forces fx0, fz0, fx1, fz1), comma-separated.
     #[arg(long, allow_hyphen_values = true)]
     pub u: Option<String>,
-}
-
-impl ModelArgs {
-    /// Load the model these arguments name.
-    pub fn load(&self) -> Result<Model, String> {
-        let m = match &self.urdf {
-            Some(p) => Model::from_urdf_file(p).map_err(|e| e.to_string())?,
-            None => Model::amber3m(),
-        };
-        Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
-    }
 }
 
 /// Largest magnitude of a number given to `model eval` (SI units).
@@ -83,11 +183,12 @@ pub fn run(cmd: ModelCmd) -> Result<(), String> {
     match cmd {
         ModelCmd::Info(a) => info(&a),
         ModelCmd::Eval(a) => eval(&a),
+        ModelCmd::Mjcf(a) => write_mjcf(&a),
     }
 }
 
-fn info(a: &ModelArgs) -> Result<(), String> {
-    let m = a.load()?;
+fn info(a: &InfoArgs) -> Result<(), String> {
+    let m = a.model.load()?;
     if a.json {
         let v = serde_json::json!({
             "model": &m,
@@ -148,6 +249,25 @@ fn info(a: &ModelArgs) -> Result<(), String> {
         println!("foot {:<11} on {:<11} at ({:.4}, {:.4}) m", f.name, m.links[f.link].name, f.offset[0], f.offset[1]);
     }
     println!("leg length hip-foot {:.4} m, gravity {} m/s^2", m.leg_length(0), m.gravity);
+    Ok(())
+}
+
+fn write_mjcf(a: &MjcfArgs) -> Result<(), String> {
+    let m = a.model.load()?;
+    models::files::check_output(&a.output)?;
+    let text = models::mjcf::mjcf(&m);
+    // Checked in MuJoCo from a temporary file beside the output before the output is replaced.
+    let tmp = a.output.with_extension(format!("check.{}.xml", std::process::id()));
+    models::files::write_atomic(&tmp, text.as_bytes())?;
+    let check = (|| {
+        let cfg = hw_driver::MujocoConfig::for_model(&tmp, &m);
+        let robot = hw_driver::MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
+        hw_driver::backends::consistency::check_mjcf_against_model(&robot, &m).map_err(|e| e.to_string())
+    })();
+    let _ = std::fs::remove_file(&tmp);
+    let report = check?;
+    models::files::write_atomic(&a.output, text.as_bytes())?;
+    println!("wrote {} ({} of {}); {report}", a.output.display(), m.name, m.identity().hash);
     Ok(())
 }
 

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
 use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
-use hw_driver::{MujocoConfig, MujocoRobot, Robot};
+use hw_driver::{MujocoRobot, Robot};
 
 /// Serve the simulated robot over UDP.
 #[derive(Args)]
@@ -25,9 +25,11 @@ pub struct RobotdArgs {
     /// UDP address to listen on, e.g. 127.0.0.1:9870.
     #[arg(long)]
     pub listen: SocketAddr,
-    /// The robot's MJCF; default: the shipped models/amber3m.xml.
+    /// The robot's MJCF; default: the robot's (models/NAME.xml, or FILE.xml beside --urdf FILE).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Drop this fraction of the datagrams, in both directions (fault injection).
     #[arg(long, default_value_t = 0.0)]
     pub drop: f64,
@@ -49,12 +51,14 @@ pub struct RobotdArgs {
     /// Safe torque off when enabled and no command arrived for this long (ms).
     #[arg(long, default_value_t = 20.0)]
     pub command_timeout_ms: f64,
-    /// Initial hip height (m) of the standing pose.
-    #[arg(long, default_value_t = 0.82)]
-    pub stand_height: f64,
-    /// Initial feet positions: x = +-half step (m) from the hip.
-    #[arg(long, default_value_t = 0.12)]
-    pub half_step: f64,
+    /// Initial hip height (m) of the standing pose; default the robot's (0.82 m for AMBER-3M:
+    /// `amber settings`).
+    #[arg(long)]
+    pub stand_height: Option<f64>,
+    /// Initial feet positions: x = +-half step (m) from the hip; default the robot's (0.12 m for
+    /// AMBER-3M).
+    #[arg(long)]
+    pub half_step: Option<f64>,
     /// Step the simulation from the start, not from the driver's first enable.
     #[arg(long)]
     pub no_freeze: bool,
@@ -71,33 +75,6 @@ pub struct RobotdArgs {
     /// but anyone on the network can forge that address.
     #[arg(long)]
     pub key: Option<PathBuf>,
-}
-
-/// Hip and knee angles that put the foot at (dx, dz) from the hip, knee bent backward.
-fn leg_ik(dx: f64, dz: f64, thigh: f64, shin: f64) -> Result<(f64, f64), String> {
-    let d2 = dx * dx + dz * dz;
-    let c = (d2 - thigh * thigh - shin * shin) / (2.0 * thigh * shin);
-    if !(-1.0..=1.0).contains(&c) {
-        return Err(format!("foot at ({dx}, {dz}) m from the hip is out of reach"));
-    }
-    let knee = c.acos();
-    let (ux, uz) = (-shin * knee.sin(), -thigh - shin * knee.cos());
-    // The difference of two atan2 values: wrap into (-pi, pi] (a hip angle 2 pi off puts the
-    // foot in the same place and the joint far outside its limits).
-    let hip = (dx.atan2(dz) - ux.atan2(uz) + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
-        - std::f64::consts::PI;
-    Ok((hip, knee))
-}
-
-fn standing_pose(height: f64, half_step: f64) -> Result<[f64; 7], String> {
-    let m = models::Model::amber3m();
-    let norm = |v: [f64; 2]| (v[0] * v[0] + v[1] * v[1]).sqrt();
-    let shin_link = models::Model::LEG_LINKS[0][1];
-    let thigh = norm(m.links[shin_link].joint_origin);
-    let shin = norm(m.feet[0].offset);
-    let (lh, lk) = leg_ik(half_step, -height, thigh, shin)?;
-    let (rh, rk) = leg_ik(-half_step, -height, thigh, shin)?;
-    Ok([0.0, height, 0.0, lh, lk, rh, rk])
 }
 
 fn fraction(name: &str, v: f64) -> Result<f64, String> {
@@ -205,20 +182,23 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(d) => Some(Duration::from_secs_f64(d)),
         None => None,
     };
-    let cfg = MujocoConfig::for_mjcf(a.mjcf.as_deref());
+    let model = a.model.load()?;
+    let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
-    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &models::Model::amber3m())
-        .map_err(|e| e.to_string())?;
-    let q0 = standing_pose(a.stand_height, a.half_step)?;
+    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
+    let rs = a.model.settings(&model)?;
+    let (half_step, stand_height) =
+        (a.half_step.unwrap_or(rs.server_foot_split), a.stand_height.unwrap_or(rs.stand_height));
+    let q0 = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
-    let (lo, hi) = models::Model::amber3m().position_limits();
+    let (lo, hi) = model.position_limits();
     if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
         return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
     }
     let feet = robot.foot_positions();
-    let off = [(feet[0][0] - a.half_step), feet[0][1], (feet[1][0] + a.half_step), feet[1][1]];
+    let off = [(feet[0][0] - half_step), feet[0][1], (feet[1][0] + half_step), feet[1][1]];
     if off.iter().any(|v| v.abs() > 2e-3) {
-        return Err(format!("the standing pose does not put the feet on the ground at +-{} m: {feet:?}", a.half_step));
+        return Err(format!("the standing pose does not put the feet on the ground at +-{half_step} m: {feet:?}"));
     }
     let auth = match &a.key {
         Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
@@ -249,9 +229,10 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         None => None,
     };
     eprintln!(
-        "amber robotd: MuJoCo AMBER-3M on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
+        "amber robotd: MuJoCo {} on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
          duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; {}; Ctrl-C to stop",
-        a.stand_height,
+        model.name,
+        stand_height,
         100.0 * drop_fraction,
         100.0 * a.duplicate,
         100.0 * a.reorder,

@@ -176,7 +176,8 @@ fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, St
             simulate(d, s, force, wall0)
         }
         _ => {
-            dcfg.controller = ControllerConfig { kp: a.pd_kp, kd: a.pd_kd, ..Default::default() };
+            let [kp, kd] = [a.pd_kp, a.pd_kd].map(|g| g.unwrap_or(f64::NAN));
+            dcfg.controller = ControllerConfig { kp, kd, ..Default::default() };
             let planner = HzdPdPlanner::new(model, s.gait.clone(), start.stance_leg, HzdPdConfig::default());
             let d = Driver::new(robot, clock, planner, model, dcfg).map_err(|e| e.to_string())?;
             simulate(d, s, force, wall0)

@@ -25,7 +25,6 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use hw_driver::{MujocoConfig, MujocoRobot};
 use models::gait::GaitLibrary;
-use models::Model;
 use mpc_runtime::MpcSettings;
 
 use eval::{sweep, Outcome, Progress, Setup};
@@ -90,9 +89,11 @@ impl Controller {
 #[derive(Args, Clone)]
 pub struct PushArgs {
     /// Gait library (the gait at `--speed` is the HZD reference, the start state and the HZD + PD
-    /// controller's gait).
-    #[arg(long, default_value = "gaits/amber3m.json")]
-    pub gait: PathBuf,
+    /// controller's gait); default gaits/NAME.json of the robot.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
+    #[command(flatten)]
+    pub model: crate::cmd::model::ModelArgs,
     /// Controllers (default: all five of Table II).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub controllers: Vec<Controller>,
@@ -135,7 +136,7 @@ pub struct PushArgs {
     /// Output folder: table2.csv, trials.csv, plots.
     #[arg(long, default_value = "out/push")]
     pub out: PathBuf,
-    /// The robot's MJCF; default models/amber3m.xml.
+    /// The robot's MJCF; default: the robot's (models/NAME.xml, or FILE.xml beside --urdf FILE).
     #[arg(long)]
     pub mjcf: Option<PathBuf>,
     /// MPC settings (JSON, `MpcSettings`: weights, constraints, solver; missing fields take
@@ -149,11 +150,13 @@ pub struct PushArgs {
     pub rho: Option<f64>,
     /// Joint PD stiffness of the HZD + PD controller, N m/rad (measured: 1000 with kd 40 survives
     /// 21 N, gait-synth's 300 with kd 20 only 5 N).
-    #[arg(long, default_value_t = 1000.0)]
-    pub pd_kp: f64,
+    /// Default: the robot's (`amber settings`: AMBER-3M's 1000, scaled by the joint-space inertia).
+    #[arg(long)]
+    pub pd_kp: Option<f64>,
     /// Joint PD damping of the HZD + PD controller, N m s/rad.
-    #[arg(long, default_value_t = 40.0)]
-    pub pd_kd: f64,
+    /// Default: the robot's (AMBER-3M's 40, scaled as --pd-kp).
+    #[arg(long)]
+    pub pd_kd: Option<f64>,
     /// Foothold speed-feedback gain of the HZD reference, s (default: the reference's, 0.2; 0:
     /// the plain gait, as the paper).
     #[arg(long)]
@@ -195,8 +198,13 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     if a.horizons.iter().any(|h| !(*h > 0.0 && h.is_finite())) {
         return Err("--horizons must be positive".into());
     }
-    let model = Model::amber3m();
-    let library = GaitLibrary::load(&a.gait, &model).map_err(|e| format!("{}: {e}", a.gait.display()))?;
+    let model = a.model.load()?;
+    a.mjcf = Some(a.model.mjcf(a.mjcf.as_deref())?);
+    let robot = a.model.settings(&model)?;
+    a.pd_kp = Some(a.pd_kp.unwrap_or(robot.hzd_pd[0]));
+    a.pd_kd = Some(a.pd_kd.unwrap_or(robot.hzd_pd[1]));
+    let gait_path = a.model.gait(a.gait.as_deref(), &model);
+    let library = GaitLibrary::load(&gait_path, &model).map_err(|e| format!("{}: {e}", gait_path.display()))?;
     let gait = library.gait_for_speed(a.speed).map_err(|e| e.to_string())?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let mut configs = Vec::new();
@@ -214,7 +222,7 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     let threads = if jobs >= cores { 1 } else { (cores / jobs).max(1) };
     let settings = match &a.mpc_settings {
         Some(p) => MpcSettings::from_json_file(p)?,
-        None => MpcSettings::default(),
+        None => MpcSettings::for_robot(&robot),
     };
     let setup = Setup { model: model.clone(), settings, library, gait, args: a.clone() };
     eprintln!(
