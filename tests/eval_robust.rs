@@ -129,3 +129,71 @@ fn small_seeded_campaign_keeps_its_success_floor() {
     assert!(pd >= 2, "HZD + PD survived {pd} of 4 (measured 3)");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+fn merge(args: &[&std::ffi::OsStr], out: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_amber"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["eval", "merge"])
+        .args(args)
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// `--shard K/N` runs trial i in shard i mod N; `amber eval merge` of the shards (in any order)
+/// gives byte for byte the files of the unsharded run; a missing shard, a shard given twice,
+/// shards of another campaign and a bad `--shard` are clear errors.
+#[test]
+fn shards_merge_into_the_unsharded_run() {
+    let root = out_dir("shards");
+    let args =
+        ["--trials", "3", "--controllers", "hzd-pd,mpc-hzd:0.5", "--duration", "2", "--seed", "3", "--jobs", "1"];
+    let o = amber(&args, &root.join("all"));
+    assert!(o.status.success(), "{}", text(&o));
+    let mut csvs = Vec::new();
+    for k in 0..2 {
+        let dir = root.join(format!("shard{k}"));
+        let mut a = args.to_vec();
+        let shard = format!("{k}/2");
+        a.extend(["--shard", &shard]);
+        let o = amber(&a, &dir);
+        assert!(o.status.success(), "{}", text(&o));
+        let csv = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
+        let trials: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(trials, if k == 0 { vec!["0", "0", "2", "2"] } else { vec!["1", "1"] }, "{csv}");
+        csvs.push(dir.join("trials.csv"));
+    }
+    let merged = root.join("merged");
+    let o = merge(&[csvs[1].as_os_str(), csvs[0].as_os_str()], &merged);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["trials.csv", "campaign.json", "summary.json", "success.svg", "failures.svg"] {
+        let (a, b) = (std::fs::read(root.join("all").join(f)).unwrap(), std::fs::read(merged.join(f)).unwrap());
+        assert!(a == b, "{f} of the merge differs from the unsharded run's");
+    }
+    // Shard 0 alone lacks trial 1; shard 1 twice has it twice.
+    let o = merge(&[csvs[0].as_os_str()], &root.join("m1"));
+    assert!(!o.status.success() && text(&o).contains("trial 1 (hzd-pd) is in none"), "{}", text(&o));
+    let o = merge(&[csvs[0].as_os_str(), csvs[1].as_os_str(), csvs[1].as_os_str()], &root.join("m2"));
+    assert!(!o.status.success() && text(&o).contains("twice"), "{}", text(&o));
+    // Another campaign (another seed).
+    let mut other = args.to_vec();
+    other[7] = "4";
+    other.extend(["--shard", "1/2"]);
+    let o = amber(&other, &root.join("other"));
+    assert!(o.status.success(), "{}", text(&o));
+    let o = merge(&[csvs[0].as_os_str(), root.join("other/trials.csv").as_os_str()], &root.join("m3"));
+    assert!(!o.status.success() && text(&o).contains("different campaigns"), "{}", text(&o));
+    // A resumed shard must be the same shard.
+    let mut a = args.to_vec();
+    a.extend(["--shard", "1/3"]);
+    let o = amber(&a, &root.join("shard0"));
+    assert!(!o.status.success() && text(&o).contains("another campaign"), "{}", text(&o));
+    for bad in ["2/2", "x/2", "1"] {
+        let mut a = args.to_vec();
+        a.extend(["--shard", bad]);
+        let o = amber(&a, &root.join("bad"));
+        assert!(!o.status.success() && text(&o).contains("--shard"), "{bad}: {}", text(&o));
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -5,7 +5,8 @@
 //!   eigenvalues of the MPC + HZD closed loop itself, estimated from finite perturbations of its
 //!   step-to-step map in the nominal simulation, with a plot of both in the unit circle.
 //! - `push`: Table II, push recovery in MuJoCo (`crate::cmd::push`).
-//! - `robust`: the randomized campaign over perturbed plants (`crate::cmd::robust`).
+//! - `robust`: the randomized campaign over perturbed plants (`crate::cmd::robust`); `merge`:
+//!   its shards into one run's files.
 
 use std::path::PathBuf;
 
@@ -38,6 +39,9 @@ pub enum EvalCmd {
     /// in MuJoCo (success rate with Wilson interval, speed error, step asymmetry, saturation;
     /// CSV, JSON, plots; seeded, resumable).
     Robust(Box<crate::cmd::robust::RobustArgs>),
+    /// Merge the trials.csv of shards (`amber eval robust --shard K/N`) or of distributed runs
+    /// into the CSV, summary and plots of one unsharded run.
+    Merge(crate::cmd::robust::MergeArgs),
 }
 
 /// Arguments of `amber eval stability`.
@@ -64,6 +68,7 @@ pub fn run(cmd: EvalCmd) -> Result<(), String> {
         EvalCmd::Stability(a) => stability(&a),
         EvalCmd::Push(a) => crate::cmd::push::run(*a),
         EvalCmd::Robust(a) => crate::cmd::robust::run(*a),
+        EvalCmd::Merge(a) => crate::cmd::robust::merge(a),
     }
 }
 

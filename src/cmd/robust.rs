@@ -23,10 +23,10 @@ use std::sync::mpsc;
 use std::time::Instant;
 
 use clap::Args;
-use hw_driver::campaign::{trial_seed, Campaign, CampaignSpec, Controller, TrialResult};
+use hw_driver::campaign::report::{self, Row};
+use hw_driver::campaign::{trial_seed, Campaign, CampaignSpec, Controller, Shard, TrialResult};
 use models::gait::GaitLibrary;
 use models::Model;
-use serde_json::json;
 
 use crate::plot::{Figure, PALETTE};
 use crate::runplot::{stick_strip, Trace};
@@ -68,120 +68,43 @@ pub struct RobustArgs {
     /// Failures shown in failures.svg.
     #[arg(long, default_value_t = 8)]
     pub gallery: usize,
+    /// Run only shard K of N (trial i runs in shard i mod N), for batch schedulers; each shard
+    /// into its own --out, then `amber eval merge` gives the unsharded run's files.
+    #[arg(long, value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
+}
+
+/// Arguments of `amber eval merge`.
+#[derive(Args, Clone)]
+pub struct MergeArgs {
+    /// The shards' trials.csv files (each with its campaign.json beside it).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output folder: trials.csv, campaign.json, summary.json, success.svg, failures.svg as
+    /// one unsharded `amber eval robust` writes them.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Failures shown in failures.svg.
+    #[arg(long, default_value_t = 8)]
+    pub gallery: usize,
 }
 
 /// Ground-truth traces of this run's failed trials, by (trial, controller key).
 type Traces = BTreeMap<(u64, String), Vec<(f64, [f64; models::NQ])>>;
 
-/// The outcome columns of trials.csv, after `trial,seed,controller`.
-/// (No wall time: the CSV is a pure function of the campaign, so that a resumed run gives the
-/// same file.)
-const OUTCOMES: [&str; 10] = [
-    "survived",
-    "failure_time_s",
-    "speed_error_m_s",
-    "speed_error_rel",
-    "step_asymmetry_m",
-    "saturation_share",
-    "steps",
-    "distance_m",
-    "sim_time_s",
-    "failure",
-];
-
-/// The CSV header for a draw's columns.
-fn header(result_columns: &[String]) -> String {
-    let mut h = vec!["trial".to_string(), "seed".into(), "controller".into()];
-    h.extend(OUTCOMES.iter().map(|s| s.to_string()));
-    h.extend(result_columns.iter().cloned());
-    h.join(",")
-}
-
-fn opt(v: Option<f64>) -> String {
-    v.map(|v| format!("{v}")).unwrap_or_default()
-}
-
-/// One CSV row (the failure text has no commas or quotes, so no quoting is needed).
-fn row(i: u64, r: &TrialResult) -> String {
-    let failure: String =
-        r.failure.clone().unwrap_or_default().chars().map(|c| if c == ',' || c == '"' { ';' } else { c }).collect();
-    let mut f = vec![
-        i.to_string(),
-        r.draw.seed.to_string(),
-        r.controller.key(),
-        (r.survived as u8).to_string(),
-        opt(r.failure_time),
-        opt(r.speed_error),
-        opt(r.speed_error_rel),
-        opt(r.step_asymmetry),
-        format!("{}", r.saturation_share),
-        r.steps.to_string(),
-        format!("{}", r.distance),
-        format!("{}", r.sim_time),
-        failure,
-    ];
-    f.extend(r.draw.columns().into_iter().map(|(_, v)| if v.is_nan() { String::new() } else { format!("{v}") }));
-    f.join(",")
-}
-
-/// A row read back from trials.csv.
-struct Row {
-    trial: u64,
-    controller: String,
-    fields: BTreeMap<String, String>,
-}
-
-impl Row {
-    fn num(&self, k: &str) -> Option<f64> {
-        self.fields.get(k).and_then(|v| v.parse().ok())
-    }
-}
-
+/// The rows of trials.csv at `path` (none when it is missing), checked against the header.
 fn read_csv(path: &Path, expect_header: &str) -> Result<Vec<Row>, String> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(format!("{}: {e}", path.display())),
     };
-    let mut lines = text.lines();
-    let Some(h) = lines.next() else { return Ok(Vec::new()) };
-    if h != expect_header {
-        return Err(format!(
-            "{}: its columns differ from this campaign's (another version or spec); use another --out",
-            path.display()
-        ));
-    }
-    let names: Vec<&str> = h.split(',').collect();
-    let mut rows = Vec::new();
-    for (n, line) in lines.enumerate() {
-        let v: Vec<&str> = line.split(',').collect();
-        if v.len() != names.len() {
-            // A row cut by an interrupted run: it is run again.
-            eprintln!("{}: line {} is incomplete; that trial runs again", path.display(), n + 2);
-            continue;
-        }
-        let fields: BTreeMap<String, String> =
-            names.iter().zip(&v).map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        let trial = fields
-            .get("trial")
-            .and_then(|t| t.parse().ok())
-            .ok_or_else(|| format!("{}: bad trial number on line {}", path.display(), n + 2))?;
-        rows.push(Row { trial, controller: fields.get("controller").cloned().unwrap_or_default(), fields });
+    let (_, rows, cut) = report::parse_csv(&text, Some(expect_header), &path.display().to_string())?;
+    for n in cut {
+        // A row cut by an interrupted run: it is run again.
+        eprintln!("{}: line {n} is incomplete; that trial runs again", path.display());
     }
     Ok(rows)
-}
-
-/// Wilson score interval (95 %) of `k` successes in `n` trials.
-pub fn wilson(k: usize, n: usize) -> (f64, f64) {
-    if n == 0 {
-        return (0.0, 1.0);
-    }
-    let (k, n, z) = (k as f64, n as f64, 1.959_964);
-    let p = k / n;
-    let d = 1.0 + z * z / n;
-    let c = (p + z * z / (2.0 * n)) / d;
-    let h = z / d * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
-    ((c - h).max(0.0), (c + h).min(1.0))
 }
 
 /// Run `amber eval robust`.
@@ -213,7 +136,9 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
     let campaign = Campaign::new(spec.clone(), library, a.mjcf.clone())?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     // The campaign's identity: a rerun into the same folder must be the same campaign.
-    let meta = json!({ "seed": a.seed, "spec": spec, "mjcf": campaign.mjcf.display().to_string(), "gait": a.gait.display().to_string() });
+    let shard = a.shard.unwrap_or(Shard::ALL);
+    let meta =
+        report::identity(a.seed, &spec, &campaign.mjcf.display().to_string(), &a.gait.display().to_string(), shard);
     let meta_path = a.out.join("campaign.json");
     match std::fs::read_to_string(&meta_path) {
         Ok(old) => {
@@ -221,15 +146,14 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
                 serde_json::from_str(&old).map_err(|e| format!("{}: {e}", meta_path.display()))?;
             if old != meta {
                 return Err(format!(
-                    "{} holds another campaign (seed, spec, MJCF or gait library differ); use another --out or the same settings",
+                    "{} holds another campaign (seed, spec, MJCF, gait library or shard differ); use another --out or the same settings",
                     meta_path.display()
                 ));
             }
         }
         Err(_) => write(&meta_path, &(serde_json::to_string_pretty(&meta).unwrap_or_default() + "\n"))?,
     }
-    let columns: Vec<String> = campaign.draw(trial_seed(a.seed, 0))?.columns().into_iter().map(|(k, _)| k).collect();
-    let head = header(&columns);
+    let head = campaign.csv_header()?;
     let csv_path = a.out.join("trials.csv");
     let previous = read_csv(&csv_path, &head)?;
     let done: HashSet<(u64, String)> = previous.iter().map(|r| (r.trial, r.controller.clone())).collect();
@@ -246,14 +170,16 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
         write(&csv_path, &text)?;
     }
     let jobs: Vec<(u64, Controller)> = (0..a.trials)
+        .filter(|&i| shard.contains(i))
         .flat_map(|i| controllers.iter().map(move |&c| (i, c)))
         .filter(|(i, c)| !done.contains(&(*i, c.key())))
         .collect();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let workers = a.jobs.unwrap_or(cores).clamp(1, jobs.len().max(1));
     eprintln!(
-        "amber eval robust: {} trials x {} controllers of {} s, seed {}, {} already in {}, {} to run on {workers} worker(s)",
+        "amber eval robust: {} trials{} x {} controllers of {} s, seed {}, {} already in {}, {} to run on {workers} worker(s)",
         a.trials,
+        if shard == Shard::ALL { String::new() } else { format!(" (shard {shard}: trial i mod {} = {})", shard.n, shard.k) },
         controllers.len(),
         spec.duration,
         a.seed,
@@ -293,7 +219,7 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
                 let (i, c) = jobs[written];
                 match r {
                     Ok(r) => {
-                        if let Err(e) = writeln!(file, "{}", row(i, &r)).and_then(|_| file.flush()) {
+                        if let Err(e) = writeln!(file, "{}", report::row(i, &r)).and_then(|_| file.flush()) {
                             first_error.get_or_insert(format!("{}: {e}", csv_path.display()));
                         }
                         if !r.survived {
@@ -320,15 +246,128 @@ pub fn run(a: RobustArgs) -> Result<(), String> {
     let rows = read_csv(&csv_path, &head)?;
     let rows: Vec<Row> = rows
         .into_iter()
-        .filter(|r| r.trial < a.trials && controllers.iter().any(|c| c.key() == r.controller))
+        .filter(|r| {
+            r.trial < a.trials && shard.contains(r.trial) && controllers.iter().any(|c| c.key() == r.controller)
+        })
         .collect();
-    let summary = summarize(&controllers, &rows, &spec, a.seed);
-    write(&a.out.join("summary.json"), &(serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n"))?;
-    print_summary(&summary);
-    write(&a.out.join("success.svg"), &success_figure(&controllers, &rows, &columns).to_svg())?;
-    let gallery = gallery(&campaign, &model, &rows, &mut traces, a.seed, a.gallery)?;
-    write(&a.out.join("failures.svg"), &gallery.to_svg())?;
+    outputs(&a.out, &campaign, &controllers, &rows, &mut traces, a.seed, a.gallery)?;
     println!("wrote {}, summary.json, success.svg, failures.svg in {}", csv_path.display(), a.out.display());
+    Ok(())
+}
+
+/// summary.json (printed too), success.svg and failures.svg of a campaign's rows.
+fn outputs(
+    out: &Path,
+    campaign: &Campaign,
+    controllers: &[Controller],
+    rows: &[Row],
+    traces: &mut Traces,
+    seed: u64,
+    gallery_count: usize,
+) -> Result<(), String> {
+    let summary = report::summarize(controllers, rows, &campaign.spec, seed);
+    write(&out.join("summary.json"), &(serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n"))?;
+    print_summary(&summary);
+    let columns: Vec<String> = campaign.draw(0)?.columns().into_iter().map(|(k, _)| k).collect();
+    write(&out.join("success.svg"), &success_figure(controllers, rows, &columns).to_svg())?;
+    let gallery = gallery(campaign, &campaign.model, rows, traces, seed, gallery_count)?;
+    write(&out.join("failures.svg"), &gallery.to_svg())
+}
+
+/// Run `amber eval merge`: the shards' rows in the unsharded run's order (trial, then the
+/// controllers in their order within a trial), every (trial, controller) of trials
+/// 0..=max exactly once, the shards' campaign.json equal but for the shard.
+pub fn merge(a: MergeArgs) -> Result<(), String> {
+    let mut identity: Option<(serde_json::Value, PathBuf)> = None;
+    let mut head: Option<String> = None;
+    let mut rows: Vec<Row> = Vec::new();
+    for p in &a.inputs {
+        let meta_path = p.parent().unwrap_or(Path::new(".")).join("campaign.json");
+        let text = std::fs::read_to_string(&meta_path).map_err(|e| {
+            format!("{}: {e} (each input needs the campaign.json of its run beside it)", meta_path.display())
+        })?;
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", meta_path.display()))?;
+        if let Some(m) = meta.as_object_mut() {
+            m.remove("shard");
+        }
+        match &identity {
+            Some((first, from)) if *first != meta => {
+                return Err(format!(
+                    "{} and {} are different campaigns (seed, spec, MJCF or gait library differ)",
+                    from.display(),
+                    meta_path.display()
+                ))
+            }
+            Some(_) => {}
+            None => identity = Some((meta, meta_path.clone())),
+        }
+        let text = std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?;
+        let (h, mut r, cut) = report::parse_csv(&text, head.as_deref(), &p.display().to_string())?;
+        if let Some(n) = cut.first() {
+            return Err(format!("{}: line {n} is incomplete (an interrupted shard: rerun it to resume)", p.display()));
+        }
+        head.get_or_insert(h);
+        rows.append(&mut r);
+    }
+    let (meta, _) = identity.ok_or("no inputs")?;
+    let head = head.unwrap_or_default();
+    let seed = meta["seed"].as_u64().ok_or("campaign.json: no seed")?;
+    let spec: CampaignSpec =
+        serde_json::from_value(meta["spec"].clone()).map_err(|e| format!("campaign.json: spec: {e}"))?;
+    let gait = PathBuf::from(meta["gait"].as_str().ok_or("campaign.json: no gait")?);
+    let mjcf = PathBuf::from(meta["mjcf"].as_str().ok_or("campaign.json: no mjcf")?);
+    // The controllers in their order within a trial (the same in every trial of a run).
+    let mut controllers: Vec<String> = Vec::new();
+    let first_trial = rows.iter().map(|r| r.trial).min().ok_or("the inputs hold no trials")?;
+    for r in rows.iter().filter(|r| r.trial == first_trial) {
+        if !controllers.contains(&r.controller) {
+            controllers.push(r.controller.clone());
+        }
+    }
+    let position = |c: &str| controllers.iter().position(|k| k == c);
+    if let Some(r) = rows.iter().find(|r| position(&r.controller).is_none()) {
+        return Err(format!("trial {} has controller {} that trial {first_trial} lacks", r.trial, r.controller));
+    }
+    rows.sort_by_key(|r| (r.trial, position(&r.controller)));
+    let trials = rows.last().map(|r| r.trial + 1).unwrap_or(0);
+    let mut expect = (0..trials).flat_map(|i| controllers.iter().map(move |c| (i, c)));
+    for r in &rows {
+        match expect.next() {
+            Some((i, c)) if (i, c) == (r.trial, &r.controller) => {}
+            Some((i, c)) if (i, c) < (r.trial, &r.controller) => {
+                return Err(format!("trial {i} ({c}) is in none of the inputs"))
+            }
+            _ => return Err(format!("trial {} ({}) is in the inputs twice", r.trial, r.controller)),
+        }
+    }
+    let model = Model::amber3m();
+    let library = GaitLibrary::load(&gait, &model).map_err(|e| format!("{}: {e}", gait.display()))?;
+    let campaign = Campaign::new(spec, library, Some(mjcf))?;
+    if campaign.csv_header()? != head {
+        return Err("the inputs' columns differ from this version's campaign (another version of amber?)".into());
+    }
+    let controllers: Vec<Controller> = controllers.iter().map(|c| Controller::parse(c)).collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    write(&a.out.join("campaign.json"), &(serde_json::to_string_pretty(&meta).unwrap_or_default() + "\n"))?;
+    let csv_path = a.out.join("trials.csv");
+    let text: String = std::iter::once(head.as_str())
+        .chain(rows.iter().map(|r| r.line.as_str()))
+        .map(|l| l.to_string() + "\n")
+        .collect();
+    write(&csv_path, &text)?;
+    eprintln!(
+        "amber eval merge: {} rows ({trials} trials x {} controllers) from {} file(s)",
+        rows.len(),
+        controllers.len(),
+        a.inputs.len()
+    );
+    outputs(&a.out, &campaign, &controllers, &rows, &mut Traces::new(), seed, a.gallery)?;
+    println!(
+        "wrote {}, campaign.json, summary.json, success.svg, failures.svg in {}",
+        csv_path.display(),
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -346,45 +385,6 @@ fn progress(done: usize, total: usize, failed: usize, started: Instant, what: &s
         eta % 60.0
     );
     let _ = std::io::stderr().flush();
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-}
-
-fn summarize(controllers: &[Controller], rows: &[Row], spec: &CampaignSpec, seed: u64) -> serde_json::Value {
-    let mut per = Vec::new();
-    for c in controllers {
-        let mine: Vec<&Row> = rows.iter().filter(|r| r.controller == c.key()).collect();
-        let n = mine.len();
-        let k = mine.iter().filter(|r| r.num("survived") == Some(1.0)).count();
-        let (lo, hi) = wilson(k, n);
-        let col = |name: &str| -> Vec<f64> { mine.iter().filter_map(|r| r.num(name)).collect() };
-        let mut reasons: BTreeMap<String, usize> = BTreeMap::new();
-        for r in mine.iter().filter(|r| r.num("survived") != Some(1.0)) {
-            let f = r.fields.get("failure").cloned().unwrap_or_default();
-            let kind = if f.starts_with("fell") {
-                "fell".to_string()
-            } else {
-                f.split(" at ").next().unwrap_or("").to_string()
-            };
-            *reasons.entry(kind).or_default() += 1;
-        }
-        per.push(json!({
-            "controller": c.key(),
-            "trials": n,
-            "survived": k,
-            "success_rate": if n > 0 { k as f64 / n as f64 } else { f64::NAN },
-            "wilson_95": [lo, hi],
-            "speed_error_m_s": mean(&col("speed_error_m_s")),
-            "speed_error_rel": mean(&col("speed_error_rel")),
-            "step_asymmetry_m": mean(&col("step_asymmetry_m")),
-            "saturation_share": mean(&col("saturation_share")),
-            "failures": reasons,
-        }));
-    }
-    json!({ "seed": seed, "duration_s": spec.duration, "controllers": per,
-            "note": "speed error and step asymmetry: means over the surviving trials' steady windows" })
 }
 
 fn print_summary(s: &serde_json::Value) {

@@ -13,12 +13,16 @@
 //! - [`spec`]: the spec (JSON), its defaults and the draw.
 //! - [`controllers`]: how each controller is built (one place for every evaluation).
 //! - [`watch`]: touchdowns and falls from the ground truth.
+//! - [`report`]: the trials.csv row every runner writes, its reading back, the summary, shards
+//!   (`--shard K/N`) and the campaign's identity (`campaign.json`).
 //! - [`trial`]: the trial.
 
 pub mod controllers;
+pub mod report;
 pub mod spec;
 pub mod trial;
 pub mod watch;
 
+pub use report::Shard;
 pub use spec::{trial_seed, CampaignSpec, Draw};
 pub use trial::{Campaign, Controller, TrialResult};

@@ -163,6 +163,20 @@ impl Campaign {
         }
     }
 
+    /// The header of this campaign's trials.csv ([`super::report::header`]).
+    pub fn csv_header(&self) -> Result<String, String> {
+        let columns: Vec<String> = self.draw(0)?.columns().into_iter().map(|(k, _)| k).collect();
+        Ok(super::report::header(&columns))
+    }
+
+    /// Trial `i` of the campaign seeded `campaign_seed` with `controller`, as its trials.csv row:
+    /// the row `amber eval robust --seed campaign_seed` writes for it, whichever process or
+    /// machine runs it.
+    pub fn csv_row(&self, campaign_seed: u64, i: u64, controller: Controller) -> Result<String, String> {
+        let r = self.run_trial(super::spec::trial_seed(campaign_seed, i), controller)?;
+        Ok(super::report::row(i, &r))
+    }
+
     /// Run trial `seed` with `controller`: a pure function of (spec, seed, controller) given the
     /// library (lock-step; the MPC solves with one SQP thread). Err only when the trial could
     /// not be set up (the spec or library is unusable); a fall or fault is a result.
