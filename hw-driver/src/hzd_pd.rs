@@ -161,11 +161,14 @@ impl Planner for HzdPdPlanner {
         self.plan = Some(Arc::new(Plan {
             t0: t,
             dt: h,
-            times: vec![t, t + h],
-            x: vec![x0, x1],
+            // Two intervals, u interpolated over the first; the second holds x1 and u1, so that
+            // a plan read after its lookahead (no new plan came: a non-finite state) is read
+            // within its bounds.
+            times: vec![t, t + h, t + 2.0 * h],
+            x: vec![x0, x1, x1],
             u: vec![u0, u1],
-            gains: vec![SMatrix::zeros()],
-            contact: vec![contact],
+            gains: vec![SMatrix::zeros(); 2],
+            contact: vec![contact; 2],
             stats,
             seq: self.seq,
         }));
