@@ -1,14 +1,14 @@
 # The two commands of the README:
 #   make demo   - the main job
-#   make test   - everything CI checks (formatting, lints, all tests with their oracles); lock-step,
-#                 deterministic, passes on a busy machine
+#   make test   - everything CI checks (formatting, lints, all tests with their oracles, the Python
+#                 package's pytest tests); lock-step, deterministic, passes on a busy machine
 #   make test-realtime - the wall-clock runs (jitter, deadline misses, UDP walks in real time):
 #                 an idle machine and permission for SCHED_FIFO (root or CAP_SYS_NICE)
 # Both first run scripts/setup.sh, which installs what a fresh Debian machine lacks (idempotent).
 
 CARGO ?= cargo
 
-.PHONY: setup demo test test-realtime build bench fmt clean
+.PHONY: setup demo test test-python test-realtime build bench fmt clean
 
 setup:
 	@scripts/setup.sh
@@ -23,6 +23,18 @@ test: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 	$(CARGO) test --workspace
+	$(MAKE) test-python
+
+# The Python package (python/: PyO3 + maturin, abi3) built and installed into target/venv, then its
+# pytest tests against the CLI that `cargo test` has just built (target/debug/amber). maturin,
+# pytest and ray (the campaign test's local cluster) are installed when missing.
+PY = target/venv/bin/python
+test-python: setup
+	@$(PY) -c "import maturin, pytest, ray" 2>/dev/null || \
+	  $(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" pytest ray
+	$(PY) -m pip install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
+	@test -x target/debug/amber || $(CARGO) build -p amber
+	AMBER_BIN=$(CURDIR)/target/debug/amber $(PY) -m pytest -q python/tests
 
 # The real-time tests are #[ignore]d in the default suite; one at a time (they must not share the cores).
 test-realtime: setup

@@ -56,6 +56,8 @@ def run_campaign(
         if address:
             ray.init(address=address)
         else:
+            # Ray starts its workers at nice 15; a local campaign's workers are the job itself.
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
     try:
         # One trial per task, one CPU each. The task's closure travels by value; its `cache`

@@ -14,6 +14,10 @@
 //! failure reasons), `success.svg` (success rate against each randomized parameter, binned) and
 //! `failures.svg` (a gallery of failures: the last seconds of each as a stick strip). One trial
 //! per core. Exit status 0 when the campaign ran (success rates are results).
+//!
+//! `--shard K/N` runs only the trials i with i mod N = K (for batch schedulers), and `amber eval
+//! merge` ([`merge`]) turns the shards' CSVs, or rows written by any other runner of
+//! `Campaign::csv_row` (Python, Ray), into the files of one unsharded run.
 
 use std::collections::{BTreeMap, HashSet};
 use std::io::Write as _;
