@@ -27,12 +27,13 @@ test: setup
 
 # The Python package (python/: PyO3 + maturin, abi3) built and installed into target/venv, then its
 # pytest tests against the CLI that `cargo test` has just built (target/debug/amber). maturin,
-# pytest and ray (the campaign test's local cluster) are installed when missing.
+# pytest, ray (the campaign test's local cluster) and matplotlib (the examples) are installed when
+# missing. The venv's bin on PATH: maturin's build hook runs the `maturin` command.
 PY = target/venv/bin/python
 test-python: setup
-	@$(PY) -c "import maturin, pytest, ray" 2>/dev/null || \
-	  $(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" pytest ray
-	$(PY) -m pip install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
+	@$(PY) -c "import maturin, pytest, ray, matplotlib" 2>/dev/null || \
+	  $(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" pytest ray matplotlib
+	PATH="$(CURDIR)/target/venv/bin:$$PATH" $(PY) -m pip install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
 	@test -x target/debug/amber || $(CARGO) build -p amber
 	AMBER_BIN=$(CURDIR)/target/debug/amber $(PY) -m pytest -q python/tests
 
