@@ -55,3 +55,34 @@ fn hzd_pd_walks_the_gait_in_mujoco() {
     // Every MuJoCo touchdown swapped the legs once (the initial double support may add one).
     assert!((swaps as i64 - truth.touchdowns.len() as i64).abs() <= 1, "{swaps} swaps");
 }
+
+/// A plan read after its lookahead (no new plan came: the state was not finite) is read within
+/// its bounds: the one-interval plan with two inputs made `Plan::contact_at` and `Plan::sample`
+/// index past its vectors (a panic that ended `amber eval robust --trials 100 --seed 1` at trial
+/// 92, HZD + PD).
+#[test]
+fn a_stale_hzd_pd_plan_is_read_within_bounds() {
+    use hw_driver::driver::Planner;
+    let path = gait_path();
+    if !path.exists() {
+        eprintln!("skipped: no gait library at {}", path.display());
+        return;
+    }
+    let model = Model::amber3m();
+    let gait = GaitLibrary::load(&path, &model).unwrap().gait_for_speed(0.5).unwrap();
+    let start = gait.reference_with(&model, 0.0, 0, 0.0);
+    let mut planner = HzdPdPlanner::new(&model, gait, start.stance_leg, HzdPdConfig::default());
+    planner.observe(1.0, &start.x);
+    let mut bad = start.x;
+    bad[3] = f64::NAN;
+    planner.observe(1.5, &bad);
+    let plan = planner.latest().expect("a plan");
+    assert_eq!(plan.t0, 1.0, "a non-finite state builds no plan");
+    for t in [1.0, 1.01, 1.02, 1.03, 1.5, 10.0] {
+        let s = plan.sample(t);
+        assert!(s.x.iter().chain(&s.u).all(|v| v.is_finite()), "t = {t}");
+        assert_eq!(plan.contact_at(t), s.contact, "t = {t}");
+        let _ = plan.feedback_input(&s, &start.x);
+    }
+    assert_eq!(plan.sample(10.0).x, plan.x[1], "after the lookahead the plan holds its end");
+}
