@@ -81,14 +81,15 @@ def test_synthesize_equals_amber_synth(tmp_path):
     cli("synth", "--speeds", "0.5", "--jobs", "1", "-o", str(out))
     want = amber.GaitLibrary.load(out).gait(0.5)
     got = amber.synthesize([0.5]).gait(0.5)
-    # The same solve; bit for bit against a release CLI, within rounding against a debug one
-    # (measured 3e-16 in the step length).
-    close = dict(rtol=1e-9, atol=1e-9)
+    # The same NLP by the same code: bit for bit against a release CLI; against the debug CLI of
+    # `make test` the rounding differs and Ipopt stops at another point within its tolerance
+    # (1e-8): measured 3e-16 to 1e-8 apart, depending on the build.
+    close = dict(rtol=1e-6, atol=1e-6)
     assert np.isclose(got.step_duration, want.step_duration, **close)
     assert np.isclose(got.step_length, want.step_length, **close)
     assert np.allclose(got.alpha, want.alpha, **close)
     assert np.allclose(got.samples["x"], want.samples["x"], **close)
-    assert np.allclose(got.stability["hzd"]["eigenvalues"], want.stability["hzd"]["eigenvalues"], rtol=1e-7, atol=1e-7)
+    assert np.allclose(got.stability["hzd"]["eigenvalues"], want.stability["hzd"]["eigenvalues"], rtol=1e-5, atol=1e-5)
     assert got.stability["hzd"]["stable"]
     with pytest.raises(ValueError):
         amber.synthesize([])
