@@ -106,9 +106,10 @@ fn campaign_writes_results_and_resumes_to_the_same_csv() {
 }
 
 /// A small seeded campaign: 4 randomized plants (the default spec) of 6 s, MPC + HZD at 0.5 s
-/// (from standing straight into walking) and HZD + PD. Measured on this code: MPC + HZD 2 of 4,
-/// HZD + PD 3 of 4 (the trials are deterministic). Floors: one trial below each (margin one
-/// trial of four), so that a change that loses more than one plant fails the test.
+/// (from standing straight into walking) and HZD + PD. Measured on this code: MPC + HZD 4 of 4
+/// (2 of 4 before the walk start on the rear foot and the IMU calibration), HZD + PD 3 of 4 (the
+/// trials are deterministic). Floors: one trial below each (margin one trial of four), so that a
+/// change that loses more than one plant fails the test.
 #[test]
 fn small_seeded_campaign_keeps_its_success_floor() {
     let out = out_dir("floor");
@@ -125,7 +126,7 @@ fn small_seeded_campaign_keeps_its_success_floor() {
     };
     let (mpc, pd) = (survived("mpc-hzd:0.5"), survived("hzd-pd"));
     eprintln!("small campaign: mpc-hzd:0.5 {mpc}/4, hzd-pd {pd}/4");
-    assert!(mpc >= 1, "MPC + HZD survived {mpc} of 4 (measured 2)");
+    assert!(mpc >= 3, "MPC + HZD survived {mpc} of 4 (measured 4)");
     assert!(pd >= 2, "HZD + PD survived {pd} of 4 (measured 3)");
     let _ = std::fs::remove_dir_all(&out);
 }

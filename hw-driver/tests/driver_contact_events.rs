@@ -117,18 +117,20 @@ fn hzd_walks_then_stops_and_stands() {
     let model = Model::amber3m();
     let (mpc, step) = hzd_mpc(&model, 0.5, 0.5).expect("library");
     let cfg = DriverConfig {
-        mode_changes: vec![(1.0, Mode::Walk { speed: 0.5, step_duration: step }), (7.0, Mode::Stand)],
+        mode_changes: vec![(1.0, Mode::Walk { speed: 0.5, step_duration: step }), (6.0, Mode::Stand)],
         ..Default::default()
     };
     let mut d = driver(&model, robot(&model, MujocoConfig::default()), mpc, cfg);
-    let s = walk(&mut d, 11.0);
+    // The stop slows down 0.1 m/s per step (0.5 s steps): standing from about 8.5 s.
+    let s = walk(&mut d, 13.0);
     assert!(s.min_hip > 0.7, "fell at {:?}: hip down to {} m", s.x.last(), s.min_hip);
-    let (walking, standing) = (s.speed(4.0, 7.0), s.speed(9.0, 11.0));
+    let (walking, standing) = (s.speed(3.5, 6.0), s.speed(11.0, 13.0));
     println!("walked {walking:.3} m/s, then {standing:.4} m/s standing; lowest hip {:.3} m", s.min_hip);
     assert!(s.min_hip > 0.7, "fell: hip down to {} m", s.min_hip);
     assert!(walking > 0.4, "walked {walking} m/s");
-    // Measured: -0.002 m/s over 9-11 s (standing over the feet's midpoint; -0.013 m/s when the
-    // standing reference held its posture where the robot happened to be).
+    // Measured: 0.0004 m/s over 11-13 s (standing over the feet's midpoint; -0.013 m/s two
+    // seconds after standing began when the standing reference held its posture where the robot
+    // happened to be).
     assert!(standing.abs() < 0.01, "still moving at {standing} m/s after the stop");
     assert_eq!(d.robot.foot_in_contact(), [true, true], "both feet down");
 }

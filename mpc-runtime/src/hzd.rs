@@ -59,6 +59,9 @@ pub struct HzdReference {
 /// begins ([`HzdReference::blend_time`]).
 pub const DEFAULT_BLEND_STEPS: f64 = 2.0;
 
+/// The foothold speed feedback gain of [`HzdReference::foothold_speed_gain`] by default, s.
+pub const DEFAULT_FOOTHOLD_GAIN: f64 = 0.3;
+
 /// Largest foothold offset of the speed feedback, m.
 const MAX_FOOTHOLD_OFFSET: f64 = 0.3;
 
@@ -79,7 +82,7 @@ impl HzdReference {
             walk_start: None,
             was_walking: None,
             blend_time,
-            foothold_speed_gain: 0.3,
+            foothold_speed_gain: DEFAULT_FOOTHOLD_GAIN,
             foothold_offset: (0.0, f64::INFINITY),
         })
     }

@@ -99,14 +99,17 @@ pub struct Mpc {
 pub const PLAN_POOL: usize = 8;
 
 /// A walking robot stops by slowing down this much per step (m/s), then stands from at most
-/// [`STOP_STAND_SPEED`]: a stop straight into double support from walking speed fell on most
-/// randomized plants of `amber eval robust`, and so did stepping in place first (0.8 m/s).
-pub const STOP_DECELERATION_PER_STEP: f64 = 0.2;
+/// [`STOP_STAND_SPEED`]. Measured on `amber eval robust`'s plants (the 40 trials of 200 that fell
+/// with 0.2 m/s per step and standing from 0.3 m/s, 36 of them after the stop, and 40 that
+/// survived): 0.1 m/s per step and standing from 0.1 m/s saved 29 of the 40 and lost 4 of the
+/// others; 0.2 / 0.1 saved 23, 0.1 / 0.3 only 9. Standing from speed needs the last foot beyond
+/// the capture point, which the slower last steps of the library's gaits do not reach.
+pub const STOP_DECELERATION_PER_STEP: f64 = 0.1;
 
-/// The speed from which a stopping robot stands (m/s). From the slowest gaits (0.1-0.2 m/s,
-/// steps of 5-10 cm) the robot ended up standing on feet a few centimetres apart and tipped
-/// over on some randomized plants; the 0.3 m/s gait's 15 cm steps leave room to balance.
-pub const STOP_STAND_SPEED: f64 = 0.3;
+/// The speed from which a stopping robot stands (m/s; the library's slowest gait: its 5 cm steps
+/// leave the feet close together, which the standing reference balances over,
+/// [`crate::reference::HeuristicReference`]).
+pub const STOP_STAND_SPEED: f64 = 0.1;
 
 impl Mpc {
     /// An MPC for `model` with `settings`, a reference and a contact schedule.

@@ -126,7 +126,7 @@ pub struct RunArgs {
     pub blend_steps: f64,
     /// HZD: the foothold speed feedback gain (s; the next foothold moves by this times the
     /// measured minus the gait's base speed; 0 = the plain gait).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = mpc_runtime::hzd::DEFAULT_FOOTHOLD_GAIN)]
     pub foothold_gain: f64,
     /// Half the foot split of the standing pose (m); default the robot's (0.1 m for AMBER-3M,
     /// scaled by the leg length: `amber settings`).

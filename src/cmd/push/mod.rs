@@ -157,7 +157,7 @@ pub struct PushArgs {
     /// Default: the robot's (AMBER-3M's 40, scaled as --pd-kp).
     #[arg(long)]
     pub pd_kd: Option<f64>,
-    /// Foothold speed-feedback gain of the HZD reference, s (default: the reference's, 0.2; 0:
+    /// Foothold speed-feedback gain of the HZD reference, s (default: the reference's, 0.3; 0:
     /// the plain gait, as the paper).
     #[arg(long)]
     pub hzd_foothold_gain: Option<f64>,
