@@ -19,7 +19,7 @@
 use models::Model;
 
 use crate::estimator::leg_kinematics;
-use crate::robot::{SensorSample, NUM_JOINTS};
+use crate::robot::SensorSample;
 
 /// Set-up of the [`ImuCalibration`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,8 +142,6 @@ impl ImuCalibration {
         Some(z / slope)
     }
 }
-
-const _: () = assert!(NUM_JOINTS == 4);
 
 #[cfg(test)]
 mod tests {

@@ -77,6 +77,73 @@ pub enum RobotMode {
     Faulted,
 }
 
+/// The motors of a simulated robot as the [`Robot`] contract has them (one implementation for
+/// every simulated backend): the mode, the latched fault and the torque command; a write is
+/// refused unless enabled and with finite torques, enabling is refused while faulted, disabling
+/// and enabling zero the command, only clearing the fault leaves `Faulted`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Motors {
+    /// The power state.
+    pub mode: RobotMode,
+    /// The latched fault.
+    pub fault: Option<Fault>,
+    /// The torques in force while enabled (N m).
+    pub command: [f64; NUM_JOINTS],
+}
+
+impl Default for Motors {
+    fn default() -> Self {
+        Motors { mode: RobotMode::Disabled, fault: None, command: [0.0; NUM_JOINTS] }
+    }
+}
+
+impl Motors {
+    /// Whether `tau` may be written now ([`Robot::write_torques`]'s refusals).
+    pub fn check_write(&self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
+        match self.mode {
+            RobotMode::Faulted => {
+                return Err(RobotError::Faulted(self.fault.clone().unwrap_or(Fault::Backend("faulted".into()))))
+            }
+            RobotMode::Disabled => return Err(RobotError::NotEnabled),
+            RobotMode::Enabled => {}
+        }
+        match tau.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            Some((joint, &value)) => Err(RobotError::NonFiniteTorque { joint, value }),
+            None => Ok(()),
+        }
+    }
+
+    /// [`Robot::enable`].
+    pub fn enable(&mut self) -> Result<(), RobotError> {
+        if let Some(f) = &self.fault {
+            return Err(RobotError::Faulted(f.clone()));
+        }
+        self.mode = RobotMode::Enabled;
+        self.command = [0.0; NUM_JOINTS];
+        Ok(())
+    }
+
+    /// [`Robot::disable`].
+    pub fn disable(&mut self) {
+        self.command = [0.0; NUM_JOINTS];
+        self.mode = if self.fault.is_some() { RobotMode::Faulted } else { RobotMode::Disabled };
+    }
+
+    /// [`Robot::clear_fault`], once the backend allows it.
+    pub fn clear_fault(&mut self) {
+        *self = Motors::default();
+    }
+
+    /// The torques acting now: the command while enabled, none otherwise.
+    pub fn acting(&self) -> [f64; NUM_JOINTS] {
+        if self.mode == RobotMode::Enabled {
+            self.command
+        } else {
+            [0.0; NUM_JOINTS]
+        }
+    }
+}
+
 /// Why a robot switched its motors off.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Fault {

@@ -10,15 +10,13 @@ use models::{Model, NB, NX};
 use mpc_runtime::nominal::{NominalSim, SimError};
 
 use crate::error::RobotError;
-use crate::robot::{Fault, Robot, RobotMode, SensorSample, NUM_JOINTS};
+use crate::robot::{Fault, Motors, Robot, RobotMode, SensorSample, NUM_JOINTS};
 
 /// The nominal robot.
 pub struct NominalRobot {
     sim: NominalSim,
     dt: f64,
-    mode: RobotMode,
-    fault: Option<Fault>,
-    command: [f64; NUM_JOINTS],
+    motors: Motors,
     /// When the torso fell (hip below 0.4 m or pitch past 1 rad), if it did.
     fell_at: Option<f64>,
 }
@@ -33,14 +31,7 @@ impl NominalRobot {
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
             return Err(format!("nominal robot: the start state's entry {i} is not finite"));
         }
-        Ok(NominalRobot {
-            sim: NominalSim::new(model, x, contact),
-            dt,
-            mode: RobotMode::Disabled,
-            fault: None,
-            command: [0.0; NUM_JOINTS],
-            fell_at: None,
-        })
+        Ok(NominalRobot { sim: NominalSim::new(model, x, contact), dt, motors: Motors::default(), fell_at: None })
     }
 
     /// The simulator: the true state, contact forces, touchdowns (ground truth for tests).
@@ -71,58 +62,41 @@ impl Robot for NominalRobot {
     }
 
     fn write_torques(&mut self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
-        match self.mode {
-            RobotMode::Faulted => {
-                return Err(RobotError::Faulted(self.fault.clone().unwrap_or(Fault::Backend("faulted".into()))))
-            }
-            RobotMode::Disabled => return Err(RobotError::NotEnabled),
-            RobotMode::Enabled => {}
-        }
-        if let Some((joint, &value)) = tau.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(RobotError::NonFiniteTorque { joint, value });
-        }
-        self.command = *tau;
+        self.motors.check_write(tau)?;
+        self.motors.command = *tau;
         Ok(())
     }
 
     fn enable(&mut self) -> Result<(), RobotError> {
-        if let Some(f) = &self.fault {
-            return Err(RobotError::Faulted(f.clone()));
-        }
-        self.mode = RobotMode::Enabled;
-        self.command = [0.0; NUM_JOINTS];
-        Ok(())
+        self.motors.enable()
     }
 
     fn disable(&mut self) -> Result<(), RobotError> {
-        self.command = [0.0; NUM_JOINTS];
-        self.mode = if self.fault.is_some() { RobotMode::Faulted } else { RobotMode::Disabled };
+        self.motors.disable();
         Ok(())
     }
 
     fn mode(&self) -> RobotMode {
-        self.mode
+        self.motors.mode
     }
 
     fn fault(&self) -> Option<&Fault> {
-        self.fault.as_ref()
+        self.motors.fault.as_ref()
     }
 
     fn clear_fault(&mut self) -> Result<(), RobotError> {
-        if matches!(self.fault, Some(Fault::SimulationDiverged { .. })) {
+        if matches!(self.motors.fault, Some(Fault::SimulationDiverged { .. })) {
             return Err(RobotError::CannotClearFault("the nominal simulation diverged".into()));
         }
-        self.fault = None;
-        self.mode = RobotMode::Disabled;
-        self.command = [0.0; NUM_JOINTS];
+        self.motors.clear_fault();
         Ok(())
     }
 
     fn wait_next_cycle(&mut self) -> Result<(), RobotError> {
-        if matches!(self.fault, Some(Fault::SimulationDiverged { .. })) {
-            return Err(RobotError::Faulted(self.fault.clone().expect("a fault")));
+        if matches!(self.motors.fault, Some(Fault::SimulationDiverged { .. })) {
+            return Err(RobotError::Faulted(self.motors.fault.clone().expect("a fault")));
         }
-        let tau = if self.mode == RobotMode::Enabled { self.command } else { [0.0; NUM_JOINTS] };
+        let tau = self.motors.acting();
         // Physical contact: no foot is released by a schedule (`now` = the feet on the ground);
         // any swing foot may touch down (`after` = both).
         let now = self.sim.contact;
@@ -137,8 +111,8 @@ impl Robot for NominalRobot {
                     time: self.sim.t,
                     detail: "the contact dynamics were singular or not finite".into(),
                 };
-                self.fault = Some(f.clone());
-                self.mode = RobotMode::Faulted;
+                self.motors.fault = Some(f.clone());
+                self.motors.mode = RobotMode::Faulted;
                 Err(RobotError::Faulted(f))
             }
         }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use mujoco_rs::prelude::{MjData, MjModel, MjtWarning};
 
 use crate::error::RobotError;
-use crate::robot::{Fault, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
+use crate::robot::{Fault, Motors, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
 use crate::sensors::{ActuationDelay, SensorModel};
 
 use super::{
@@ -116,10 +116,9 @@ pub struct MujocoRobot {
     /// Control cycles since the last reset.
     steps: u64,
     limits: [[f64; 2]; NUM_JOINTS],
-    command: [f64; NUM_JOINTS],
     stats: TorqueStats,
-    mode: RobotMode,
-    fault: Option<Fault>,
+    /// Mode, fault and the (clipped) torque command.
+    motors: Motors,
     pushes: Vec<ScheduledPush>,
     torso_com: [f64; 2],
     sensors: SensorModel,
@@ -158,10 +157,8 @@ impl MujocoRobot {
             t0: 0.0,
             steps: 0,
             limits,
-            command: [0.0; NUM_JOINTS],
             stats: TorqueStats::default(),
-            mode: RobotMode::Disabled,
-            fault: None,
+            motors: Motors::default(),
             pushes: Vec::new(),
             torso_com,
             actuation,
@@ -225,10 +222,10 @@ impl MujocoRobot {
         self.data.reset();
         self.t0 = 0.0;
         self.steps = 0;
-        self.mode = RobotMode::Disabled;
-        self.fault = None;
+        self.motors.mode = RobotMode::Disabled;
+        self.motors.fault = None;
         self.pushes.clear();
-        self.command = [0.0; NUM_JOINTS];
+        self.motors.command = [0.0; NUM_JOINTS];
         self.stats = TorqueStats::default();
         self.cycles_since_command = 0;
         self.actuation.reset();
@@ -266,10 +263,10 @@ impl MujocoRobot {
     /// ([`Fault::SimulationDiverged`]; reset or set a state, then clear the fault).
     pub fn step(&mut self) -> Result<(), RobotError> {
         if self.needs_state {
-            let f = self.fault.clone().unwrap_or(Fault::Backend("simulation diverged".into()));
+            let f = self.motors.fault.clone().unwrap_or(Fault::Backend("simulation diverged".into()));
             return Err(RobotError::Faulted(f));
         }
-        if self.mode == RobotMode::Enabled {
+        if self.motors.mode == RobotMode::Enabled {
             self.cycles_since_command += 1;
             if let Some(n) = self.cfg.command_timeout_cycles {
                 if self.cycles_since_command > n {
@@ -277,7 +274,7 @@ impl MujocoRobot {
                 }
             }
         }
-        let ctrl = if self.mode == RobotMode::Enabled { self.command } else { [0.0; NUM_JOINTS] };
+        let ctrl = self.motors.acting();
         let ctrl = self.actuation.apply(ctrl);
         let out = self.data.ctrl_mut();
         for (j, &a) in self.ids.actuator.iter().enumerate() {
@@ -333,11 +330,11 @@ impl MujocoRobot {
     }
 
     fn set_fault(&mut self, fault: Fault) {
-        if self.fault.is_none() {
-            self.fault = Some(fault);
+        if self.motors.fault.is_none() {
+            self.motors.fault = Some(fault);
         }
-        self.mode = RobotMode::Faulted;
-        self.command = [0.0; NUM_JOINTS];
+        self.motors.mode = RobotMode::Faulted;
+        self.motors.command = [0.0; NUM_JOINTS];
     }
 
     fn push_wrench(&self, step: u64) -> [f64; 6] {
@@ -516,8 +513,8 @@ impl MujocoRobot {
 
     /// The torques acting now (saturated; zero unless enabled).
     pub fn applied_torques(&self) -> [f64; NUM_JOINTS] {
-        if self.mode == RobotMode::Enabled {
-            self.command
+        if self.motors.mode == RobotMode::Enabled {
+            self.motors.command
         } else {
             [0.0; NUM_JOINTS]
         }
@@ -604,17 +601,7 @@ impl Robot for MujocoRobot {
     }
 
     fn write_torques(&mut self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
-        match self.mode {
-            RobotMode::Faulted => {
-                let f = self.fault.clone().unwrap_or(Fault::Backend("faulted".into()));
-                return Err(RobotError::Faulted(f));
-            }
-            RobotMode::Disabled => return Err(RobotError::NotEnabled),
-            RobotMode::Enabled => {}
-        }
-        if let Some((joint, &value)) = tau.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(RobotError::NonFiniteTorque { joint, value });
-        }
+        self.motors.check_write(tau)?;
         for (j, &t) in tau.iter().enumerate() {
             // The actuators' own limit (ctrlrange), as a robot's drives clip: the hardware's
             // limit, not the controller's saturation (the safety layer's, before the write).
@@ -625,7 +612,7 @@ impl Robot for MujocoRobot {
             }
             self.stats.peak_requested[j] = self.stats.peak_requested[j].max(t.abs());
             self.stats.peak_applied[j] = self.stats.peak_applied[j].max(applied.abs());
-            self.command[j] = applied;
+            self.motors.command[j] = applied;
         }
         self.stats.writes += 1;
         self.cycles_since_command = 0;
@@ -633,27 +620,22 @@ impl Robot for MujocoRobot {
     }
 
     fn enable(&mut self) -> Result<(), RobotError> {
-        if let Some(f) = &self.fault {
-            return Err(RobotError::Faulted(f.clone()));
-        }
-        self.mode = RobotMode::Enabled;
-        self.command = [0.0; NUM_JOINTS];
+        self.motors.enable()?;
         self.cycles_since_command = 0;
         Ok(())
     }
 
     fn disable(&mut self) -> Result<(), RobotError> {
-        self.command = [0.0; NUM_JOINTS];
-        self.mode = if self.fault.is_some() { RobotMode::Faulted } else { RobotMode::Disabled };
+        self.motors.disable();
         Ok(())
     }
 
     fn mode(&self) -> RobotMode {
-        self.mode
+        self.motors.mode
     }
 
     fn fault(&self) -> Option<&Fault> {
-        self.fault.as_ref()
+        self.motors.fault.as_ref()
     }
 
     fn clear_fault(&mut self) -> Result<(), RobotError> {
@@ -662,9 +644,7 @@ impl Robot for MujocoRobot {
                 "the simulation diverged: set a state (set_state / reset) first".into(),
             ));
         }
-        self.fault = None;
-        self.mode = RobotMode::Disabled;
-        self.command = [0.0; NUM_JOINTS];
+        self.motors.clear_fault();
         Ok(())
     }
 
