@@ -101,15 +101,16 @@ pub const PLAN_POOL: usize = 8;
 /// A walking robot stops by slowing down this much per step (m/s), then stands from at most
 /// [`STOP_STAND_SPEED`]. Measured on `amber eval robust`'s plants (the 40 trials of 200 that fell
 /// with 0.2 m/s per step and standing from 0.3 m/s, 36 of them after the stop, and 40 that
-/// survived): 0.1 m/s per step and standing from 0.1 m/s saved 29 of the 40 and lost 4 of the
-/// others; 0.2 / 0.1 saved 23, 0.1 / 0.3 only 9. Standing from speed needs the last foot beyond
-/// the capture point, which the slower last steps of the library's gaits do not reach.
+/// survived): 0.1 m/s per step saved 29 of the 40 and lost 4 of the others; 0.2 saved 23.
 pub const STOP_DECELERATION_PER_STEP: f64 = 0.1;
 
-/// The speed from which a stopping robot stands (m/s; the library's slowest gait: its 5 cm steps
-/// leave the feet close together, which the standing reference balances over,
-/// [`crate::reference::HeuristicReference`]).
-pub const STOP_STAND_SPEED: f64 = 0.1;
+/// The speed from which a stopping robot stands (m/s): the last step, planned by the standing
+/// reference ([`crate::reference::HeuristicReference`]), opens the stance to the standing split
+/// ahead of the stance foot and the robot comes to rest with its centre of mass over the middle.
+/// Measured on `amber eval robust` (200 trials of seed 1, MPC + HZD 0.5 s): standing from 0.2 m/s
+/// 193 survived (4 falls after the stop), from 0.1 m/s 31 of the 35 trials tried against 33 of
+/// 35 (the robot barely vaults over the stance foot at 0.1 m/s and the step's direction is a guess).
+pub const STOP_STAND_SPEED: f64 = 0.2;
 
 impl Mpc {
     /// An MPC for `model` with `settings`, a reference and a contact schedule.

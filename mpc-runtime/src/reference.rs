@@ -11,7 +11,7 @@ use models::robot_settings::RobotSettings;
 use models::{Model, NB, NJ, NQ, NX};
 
 use crate::schedule::{ContactSchedule, Mode, Phase};
-use models::kinematics::{foot_position, forward_kinematics};
+use models::kinematics::{center_of_mass, foot_position, forward_kinematics};
 
 /// The references at one time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -182,8 +182,50 @@ pub struct HeuristicReference {
     anchor_t: f64,
     anchor_x: f64,
     anchored: bool,
-    /// Standing: the feet's world x where they stand (from the latest state).
-    stand_feet: Option<[f64; 2]>,
+    /// Standing: the configuration over the feet where they stand (from the latest state), or
+    /// will stand after the last step of a stop.
+    stand_target: Option<StandingTarget>,
+    /// The feet's distance the last step of a stop opens, m (twice the robot's standing
+    /// half split, [`RobotSettings::foot_split`]).
+    pub stop_split: f64,
+    /// The last step of a stop under way (a single-support phase of a standing schedule).
+    stop_step: Option<StopStep>,
+    /// The latest non-zero speed asked for (the walk a stop ends), m/s.
+    travel: f64,
+}
+
+/// The last step of a stop: the swing foot goes from where it lifted off to `to`, the stance
+/// foot stays at `stance_x`, the hip goes to rest over the feet
+/// ([`HeuristicReference::plan_stop_step`]).
+#[derive(Clone, Copy, Debug)]
+struct StopStep {
+    /// Start and end of the phase, s.
+    start: f64,
+    end: f64,
+    swing: usize,
+    /// The swing foot's world x at lift-off and at touchdown, m.
+    from: f64,
+    to: f64,
+    /// The stance foot's world x, m.
+    stance_x: f64,
+    /// The hip's x and speed when the step began.
+    hip: (f64, f64),
+    /// The hip's x standing over the feet after the step (the centre of mass over their middle).
+    hip_to: f64,
+}
+
+impl StopStep {
+    /// The hip's reference over the step: a cubic from its state when the step began to rest
+    /// at `hip_to` at touchdown (position, velocity).
+    fn hip_at(&self, t: f64) -> (f64, f64) {
+        let d = (self.end - self.start).max(1e-6);
+        let s = ((t - self.start) / d).clamp(0.0, 1.0);
+        let (p0, v0, p1) = (self.hip.0, self.hip.1 * d, self.hip_to);
+        let (h00, h10, h01) =
+            (2.0 * s.powi(3) - 3.0 * s * s + 1.0, s.powi(3) - 2.0 * s * s + s, 3.0 * s * s - 2.0 * s.powi(3));
+        let (d00, d10, d01) = (6.0 * s * s - 6.0 * s, 3.0 * s * s - 4.0 * s + 1.0, 6.0 * s - 6.0 * s * s);
+        (h00 * p0 + h10 * v0 + h01 * p1, (d00 * p0 + d10 * v0 + d01 * p1) / d)
+    }
 }
 
 impl HeuristicReference {
@@ -195,7 +237,9 @@ impl HeuristicReference {
 
     /// The reference of `model` with the knee angle and swing height of `settings`.
     pub fn for_robot(model: &Model, speed: f64, settings: &RobotSettings) -> Self {
-        Self::new(model, speed, settings.heuristic_knee, settings.swing_height)
+        let mut r = Self::new(model, speed, settings.heuristic_knee, settings.swing_height);
+        r.stop_split = 2.0 * settings.foot_split;
+        r
     }
 
     /// A heuristic reference for `model` with the nominal knee angle `knee` (rad), both feet below
@@ -217,7 +261,10 @@ impl HeuristicReference {
             anchor_t: 0.0,
             anchor_x: 0.0,
             anchored: false,
-            stand_feet: None,
+            stand_target: None,
+            stop_split: 2.0 * RobotSettings::for_model(model).foot_split,
+            stop_step: None,
+            travel: if speed != 0.0 { speed } else { 1e-3 },
         }
     }
 
@@ -261,29 +308,108 @@ impl HeuristicReference {
         self.base_x(mid) + feedback
     }
 
-    /// Standing where the feet are: the hip above their midpoint (the middle of the support
-    /// polygon) at the standing height, the legs reaching the feet (lower if they are too far
-    /// apart), at rest. A stop ends with the feet as the last steps left them, often closer or
-    /// wider than the standing posture's split: holding that posture and the base where the
-    /// robot happened to be put the hip behind both feet (measured: 6 cm apart, hip 1.3 cm behind
-    /// the rear one) and the robot tipped over backwards.
-    fn stand_over_feet(&self, r: &mut NodeReference) {
-        let Some([f0, f1]) = self.stand_feet else { return };
+    /// Standing where the feet are: the centre of mass above their midpoint (the middle of the
+    /// support polygon) at the standing height, the legs reaching the feet (lower if they are too
+    /// far apart), at rest. A stop ends with the feet as the last steps left them, often closer or
+    /// wider than the standing posture's split. Holding the standing posture where the robot
+    /// happened to be put the hip behind both feet (measured: 6 cm apart, hip 1.3 cm behind the
+    /// rear one) and the robot tipped over backwards; the hip above the midpoint put the centre
+    /// of mass 2.5 cm ahead of it (the bent knees carry the shins forward), which on feet 8 cm
+    /// apart left 1.5 cm to the front foot, and on soft ground the robot crept over it and fell
+    /// forwards (`amber eval robust`: 15 of 19 falls, all 2-5 s after a stop).
+    fn standing_target(&self, [f0, f1]: [f64; 2]) -> Option<StandingTarget> {
         let mid = 0.5 * (f0 + f1);
-        let reach = |h: f64| Some([leg_ik(&self.model, f0 - mid, h)?, leg_ik(&self.model, f1 - mid, h)?]);
-        let mut height = self.height;
-        let mut legs = reach(height);
-        while legs.is_none() && height > 0.5 * self.height {
-            height -= 0.01;
-            legs = reach(height);
+        let mut hip = mid;
+        let mut target = None;
+        // The centre of mass moves with the hip almost one to one: a few fixed-point steps.
+        for _ in 0..4 {
+            let reach = |h: f64| Some([leg_ik(&self.model, f0 - hip, h)?, leg_ik(&self.model, f1 - hip, h)?]);
+            let mut height = self.height;
+            let mut legs = reach(height);
+            while legs.is_none() && height > 0.5 * self.height {
+                height -= 0.01;
+                legs = reach(height);
+            }
+            let [(h0, k0), (h1, k1)] = legs?;
+            let joints = [h0, k0, h1, k1];
+            let mut q = [0.0; NQ];
+            q[0] = hip;
+            q[1] = height;
+            q[NB..].copy_from_slice(&joints);
+            let com = center_of_mass(&self.model, &forward_kinematics(&self.model, &q))[0];
+            target = Some(StandingTarget { x: hip, height, joints, feet: [f0, f1] });
+            hip += mid - com;
         }
-        let Some([(h0, k0), (h1, k1)]) = legs else { return };
-        r.x[0] = mid;
-        r.x[1] = height;
-        r.x[NB..NQ].copy_from_slice(&[h0, k0, h1, k1]);
-        r.x[NQ] = 0.0;
-        r.foot_pos = [[f0, 0.0], [f1, 0.0]];
+        target
     }
+
+    /// The last step of a stop, planned when it begins: the swing foot lands [`Self::stop_split`]
+    /// beyond the stance foot in the direction of the walk the stop ends, so that the robot comes
+    /// to rest over the middle of a stance as wide as the standing one. Letting the foot land
+    /// below the hip, as a step of the standing reference does, ended stops with the feet 0-8 cm
+    /// apart: balancing on two points that close, without ankles, the robots of `amber eval
+    /// robust` fell over 2-5 s later.
+    fn plan_stop_step(&self, phase: &Phase, feet: &[f64; 2], x0: &[f64; NX]) -> StopStep {
+        let stance = if phase.contact[0] { 0 } else { 1 };
+        let swing = 1 - stance;
+        // The walk's direction and speed before the stop: the estimated velocity at the touchdown
+        // that begins this step is not to be trusted (measured: -0.13 m/s with the robot going
+        // +0.21 m/s), and a step the wrong way made the robot fall.
+        let (dir, speed) = (self.travel.signum(), self.travel);
+        let split = self.stop_split;
+        let to = feet[stance] + dir * split;
+        StopStep {
+            start: phase.start,
+            end: phase.end,
+            swing,
+            from: feet[swing],
+            to,
+            stance_x: feet[stance],
+            hip: (x0[0], speed),
+            hip_to: 0.5 * (to + feet[stance]),
+        }
+    }
+
+    /// The last step of a stop: the hip on its way to standing over the feet, the stance foot
+    /// where it is, and the legs reaching both feet's references (the standing posture's legs
+    /// point the other way for one of them; on the stops of `amber eval robust` they drew the
+    /// swing foot back below the hip).
+    fn over_stop_step(&self, st: &StopStep, t: f64, r: &mut NodeReference) {
+        let (x, xd) = st.hip_at(t);
+        r.x[0] = x;
+        r.x[NQ] = xd;
+        r.foot_pos[1 - st.swing] = [st.stance_x, 0.0];
+        r.foot_vel[1 - st.swing] = [0.0; 2];
+        r.foot_acc[1 - st.swing] = [0.0; 2];
+        for leg in 0..2 {
+            let f = r.foot_pos[leg];
+            if let Some((hip, knee)) = leg_ik(&self.model, f[0] - x, r.x[1] - f[1]) {
+                r.x[NB + 2 * leg] = hip;
+                r.x[NB + 2 * leg + 1] = knee;
+            }
+        }
+    }
+
+    fn stand_over_feet(&self, r: &mut NodeReference) {
+        let Some(t) = self.stand_target else { return };
+        r.x[0] = t.x;
+        r.x[1] = t.height;
+        r.x[NB..NQ].copy_from_slice(&t.joints);
+        r.x[NQ] = 0.0;
+        r.foot_pos = [[t.feet[0], 0.0], [t.feet[1], 0.0]];
+    }
+}
+
+/// The standing configuration over the feet where they are ([`HeuristicReference::standing_target`]).
+#[derive(Clone, Copy, Debug)]
+struct StandingTarget {
+    /// Base x, m.
+    x: f64,
+    /// Hip height, m.
+    height: f64,
+    joints: [f64; NJ],
+    /// The feet's world x, m.
+    feet: [f64; 2],
 }
 
 impl Reference for HeuristicReference {
@@ -301,13 +427,26 @@ impl Reference for HeuristicReference {
         self.ramp_speed = self.base_speed(t0);
         self.anchor_t = t0;
         self.measured_speed = if x0[NQ].is_finite() { x0[NQ] } else { self.speed };
-        self.stand_feet = None;
-        if schedule.mode() == Mode::Stand && schedule.phase_at(t0).contact == [true, true] {
-            let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
-            if q.iter().all(|v| v.is_finite()) {
-                let kin = forward_kinematics(&self.model, &q);
-                self.stand_feet = Some([foot_position(&kin, 0)[0], foot_position(&kin, 1)[0]]);
-            }
+        self.stand_target = None;
+        let phase = schedule.phase_at(t0);
+        let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
+        if schedule.mode() != Mode::Stand || !q.iter().all(|v| v.is_finite()) {
+            self.stop_step = None;
+            return;
+        }
+        let kin = forward_kinematics(&self.model, &q);
+        let mut feet = [foot_position(&kin, 0)[0], foot_position(&kin, 1)[0]];
+        if phase.contact[0] != phase.contact[1] {
+            let step = match self.stop_step {
+                Some(s) if (s.start - phase.start).abs() < 1e-9 => s,
+                _ => self.plan_stop_step(&phase, &feet, x0),
+            };
+            feet[step.swing] = step.to;
+            self.stand_target = self.standing_target(feet);
+            self.stop_step = Some(StopStep { hip_to: self.stand_target.map_or(step.hip_to, |t| t.x), ..step });
+        } else {
+            self.stop_step = None;
+            self.stand_target = self.standing_target(feet);
         }
     }
 
@@ -338,6 +477,10 @@ impl Reference for HeuristicReference {
                     Some((a, b)) => self.foothold(a, b, td),
                     None => self.base_x(td),
                 };
+                let (x_start, x_end) = match self.stop_step {
+                    Some(st) if st.swing == leg && (st.start - phase.start).abs() < 1e-9 => (st.from, st.to),
+                    _ => (x_start, x_end),
+                };
                 let (b0, b1, b2) = smoothstep5(s);
                 let (h0, h1, h2) = swing_bump(s);
                 let dx = x_end - x_start;
@@ -352,6 +495,9 @@ impl Reference for HeuristicReference {
         if schedule.mode() == Mode::Stand && contact == [true, true] {
             self.stand_over_feet(&mut r);
         }
+        if let Some(st) = self.stop_step.filter(|st| t >= st.start - 1e-9 && t < st.end) {
+            self.over_stop_step(&st, t, &mut r);
+        }
         r
     }
 
@@ -362,6 +508,9 @@ impl Reference for HeuristicReference {
     fn set_speed(&mut self, speed: f64) {
         // The reference speed ramps from where it is; position stays continuous.
         self.speed = speed;
+        if speed != 0.0 {
+            self.travel = speed;
+        }
     }
 }
 
@@ -423,5 +572,70 @@ mod tests {
                 assert!((acc - b.foot_acc[1][k]).abs() < 1e-4, "{t} {k}");
             }
         }
+    }
+
+    /// A state standing (or in single support) on feet `dx0`, `dx1` from the hip at `x`.
+    fn standing_state(m: &Model, x: f64, dx0: f64, dx1: f64, speed: f64) -> [f64; NX] {
+        let (h0, k0) = leg_ik(m, dx0, 0.82).unwrap();
+        let (h1, k1) = leg_ik(m, dx1, 0.82).unwrap();
+        let mut s = [0.0; NX];
+        s[0] = x;
+        s[1] = 0.82;
+        s[NB..NQ].copy_from_slice(&[h0, k0, h1, k1]);
+        s[NQ] = speed;
+        s
+    }
+
+    fn com_x(m: &Model, x: &[f64; NX]) -> f64 {
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        center_of_mass(m, &forward_kinematics(m, &q))[0]
+    }
+
+    /// Standing over narrow feet: the centre of mass (not the hip, 2.5 cm behind it in this
+    /// posture) over their middle, the legs reaching the feet.
+    #[test]
+    fn standing_puts_the_centre_of_mass_over_the_middle_of_the_feet() {
+        let m = Model::amber3m();
+        let mut r = HeuristicReference::for_model(&m, 0.0);
+        let s = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+        let x0 = standing_state(&m, 1.0, 0.04, -0.04, 0.0);
+        r.update(0.0, &x0, &s);
+        let n = r.evaluate(0.2, &s);
+        assert!((com_x(&m, &n.x) - 1.0).abs() < 1e-3, "centre of mass at {}", com_x(&m, &n.x));
+        assert!(n.x[0] < 1.0 - 0.015, "the hip moves back: {}", n.x[0]);
+        let q: [f64; NQ] = core::array::from_fn(|i| n.x[i]);
+        let kin = forward_kinematics(&m, &q);
+        for (f, x) in [(0, 1.04), (1, 0.96)] {
+            let p = foot_position(&kin, f);
+            assert!((p[0] - x).abs() < 1e-9 && p[1].abs() < 1e-9, "foot {f}: {p:?}");
+        }
+    }
+
+    /// The last step of a stop opens the stance to the standing split in the direction of the
+    /// walk, whatever the estimated velocity at its start says, and the standing that follows is
+    /// over the middle of the feet.
+    #[test]
+    fn the_last_step_of_a_stop_lands_a_standing_split_ahead_of_the_stance_foot() {
+        let m = Model::amber3m();
+        let mut r = HeuristicReference::for_model(&m, 0.2);
+        let mut s = ContactSchedule::new(Mode::Walk { speed: 0.2, step_duration: 0.4 }, 0.0, 0, 0.0);
+        r.set_speed(0.0);
+        s.set_mode(Mode::Stand, 0.0);
+        // Leg 0 stands 3 cm ahead of the hip, leg 1 lifts 5 cm behind; the estimate says the
+        // robot goes backwards (as at a touchdown's impact).
+        let x0 = standing_state(&m, 2.0, 0.03, -0.05, -0.15);
+        r.update(0.0, &x0, &s);
+        assert_eq!(s.phase_at(0.1).contact, [true, false]);
+        let land = r.evaluate(0.4 - 1e-9, &s);
+        let split = 2.0 * RobotSettings::for_model(&m).foot_split;
+        assert!((land.foot_pos[1][0] - (2.03 + split)).abs() < 1e-6, "lands at {:?}", land.foot_pos[1]);
+        assert!((land.foot_pos[0][0] - 2.03).abs() < 1e-12, "the stance foot stays");
+        let lift = r.evaluate(1e-9, &s);
+        assert!((lift.foot_pos[1][0] - 1.95).abs() < 1e-6, "from where it lifted: {:?}", lift.foot_pos[1]);
+        let stand = r.evaluate(0.6, &s);
+        assert_eq!(s.phase_at(0.6).contact, [true, true]);
+        assert!((com_x(&m, &stand.x) - (2.03 + 0.5 * split)).abs() < 1e-3, "{}", com_x(&m, &stand.x));
+        // The hip's reference goes from where it is to there, at rest at touchdown.
+        assert!((lift.x[0] - 2.0).abs() < 1e-6 && (land.x[0] - stand.x[0]).abs() < 1e-6 && land.x[NQ].abs() < 1e-6);
     }
 }
