@@ -34,11 +34,15 @@
 //!   state-based phase, joint PD, no MPC) as a planner the driver runs like the MPC.
 //! - [`driver`]: the loop (Fig. 3), generic over robot, [`clock`] (lock-step simulated or wall)
 //!   and [`planner`] (MPC in the loop or in its own thread); it re-exports both.
+//! - [`poincare`]: the Poincare map of the MPC closed loop itself (perturbed step-to-step map of
+//!   the nominal closed loop); [`bench`](mod@bench): Table I's benchmark on the nominal closed
+//!   loop. Every closed loop of the project runs through the [`driver`].
 //! - [`campaign`] (feature `mujoco`): the randomized robustness campaign (`amber eval robust`)
 //!   and the MuJoCo trial machinery the evaluations share.
 //! - [`error`]: typed errors; nothing in this crate panics on bad input.
 
 pub mod backends;
+pub mod bench;
 #[cfg(feature = "mujoco")]
 pub mod campaign;
 pub mod clock;
@@ -52,6 +56,7 @@ pub mod imu_calibration;
 pub mod log;
 pub mod net;
 pub mod planner;
+pub mod poincare;
 pub mod robot;
 pub mod safety;
 pub mod sensors;

@@ -80,6 +80,11 @@ impl SyncPlanner {
         &mut self.mpc
     }
 
+    /// The MPC, after the run.
+    pub fn into_mpc(self) -> Mpc {
+        self.mpc
+    }
+
     fn solve(&mut self, t: f64, x: &[f64; NX]) {
         match self.mpc.solve(t, x) {
             Ok(p) => self.plan = Some(p),

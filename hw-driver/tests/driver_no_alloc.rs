@@ -3,7 +3,7 @@
 //! control thread's allocations are counted: the log writer's thread builds and encodes the
 //! records (its allocations are its own), and the MPC's workers are the MPC's. The cycles that
 //! solve the MPC (every 10th, in the loop: `SyncPlanner`) are counted apart; they allocate
-//! nothing either (`Mpc::solve` reuses its plans: mpc-runtime's `solve_no_alloc`).
+//! nothing either (`Mpc::solve` reuses its plans: `solve_no_alloc.rs`).
 
 mod driver_setup;
 

@@ -1,15 +1,14 @@
 //! The planning-frequency benchmark of Table I: warm-started receding-horizon solves along a
 //! walking trajectory, at the paper's horizons, with exactly 10 SQP iterations per solve (and,
-//! separately, until converged).
+//! separately, until converged): its MPC, start state and the row made of the solves. The walk
+//! itself is a closed loop, so it runs in the driver (`hw_driver::bench`).
 
 use serde::Serialize;
 
-use models::Model;
+use models::{Model, NX};
 
-use crate::closed_loop::{run_nominal, ClosedLoopConfig};
-use crate::nominal::NominalSim;
 use crate::reference::nominal_stance;
-use crate::MpcSetup;
+use crate::{Mpc, MpcSetup};
 
 /// The paper's Table I (Ryzen 9 5950X, 10 SQP iterations), horizon (s) -> Hz.
 pub const PAPER_TABLE_I: [(f64, f64); 4] = [(2.0, 270.0), (1.0, 480.0), (0.5, 670.0), (0.2, 850.0)];
@@ -43,39 +42,54 @@ pub struct BenchRow {
     pub paper: Option<f64>,
 }
 
-/// Walk at 0.5 m/s with the heuristic reference for `seconds` (after 1 s of settling into the
-/// gait, not timed), re-planning at 100 Hz, and time every solve.
-pub fn run(horizon: f64, fixed_iterations: bool, seconds: f64) -> BenchRow {
-    let model = Model::amber3m();
-    let mut setup = MpcSetup { speed: 0.5, start_walking: true, ..MpcSetup::heuristic(horizon) };
+/// Solves of the walk before the timed ones (1 s at 100 Hz: settling into the gait).
+pub const SETTLE_SOLVES: u64 = 100;
+
+/// The benchmark's walking speed, m/s.
+pub const SPEED: f64 = 0.5;
+
+/// The MPC of the benchmark: the heuristic reference walking at [`SPEED`] from the first solve,
+/// the default settings with `horizon`, exactly 10 SQP iterations per solve or until converged.
+pub fn setup(horizon: f64, fixed_iterations: bool) -> MpcSetup {
+    let mut setup = MpcSetup { speed: SPEED, start_walking: true, ..MpcSetup::heuristic(horizon) };
     setup.settings.sqp.fixed_iterations = fixed_iterations;
-    let x0 = nominal_stance(&model, 0.5, 0.0);
-    let (mut mpc, _) = setup.build(&model).expect("valid settings");
-    let mut sim = NominalSim::new(&model, &x0, [true, false]);
-    let cfg = ClosedLoopConfig { duration: 1.0 + seconds, ..Default::default() };
-    let _ = run_nominal(&model, &mut mpc, &mut sim, &cfg);
-    // The first 100 solves (1 s) are not timed; the window holds the last solves.
-    let windowed = mpc.history.window();
-    let skip = 100usize.saturating_sub(mpc.history.solves() as usize - windowed.len());
-    let stats: Vec<_> = windowed.into_iter().skip(skip).collect();
-    let mut times: Vec<f64> = stats.iter().map(|s| s.total_time).collect();
-    times.sort_by(f64::total_cmp);
-    let n = times.len().max(1) as f64;
-    let pick =
-        |p: f64| times.get(((times.len().saturating_sub(1)) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
-    let median = pick(0.5);
-    BenchRow {
-        horizon,
-        intervals: mpc.settings().intervals(),
-        fixed_iterations,
-        solves: times.len(),
-        median,
-        p95: pick(0.95),
-        frequency: 1.0 / median,
-        mean_iterations: stats.iter().map(|s| s.iterations as f64).sum::<f64>() / n,
-        linearization: stats.iter().map(|s| s.linearization_time).sum::<f64>() / n,
-        qp: stats.iter().map(|s| s.qp_time).sum::<f64>() / n,
-        line_search: stats.iter().map(|s| s.line_search_time).sum::<f64>() / n,
-        paper: PAPER_TABLE_I.iter().find(|(h, _)| (h - horizon).abs() < 1e-9).map(|p| p.1),
+    setup
+}
+
+/// The start state of the benchmark's walk: the nominal stance, at rest.
+pub fn start_state(model: &Model) -> [f64; NX] {
+    nominal_stance(model, SPEED, 0.0)
+}
+
+impl BenchRow {
+    /// The row from the solves `mpc` made along a closed-loop walk ([`Mpc::history`]), the first
+    /// [`SETTLE_SOLVES`] not counted (the window holds the last solves).
+    pub fn from_walk(mpc: &Mpc, fixed_iterations: bool) -> BenchRow {
+        let horizon = mpc.settings().horizon;
+        let windowed = mpc.history.window();
+        let before_window = mpc.history.solves().saturating_sub(windowed.len() as u64);
+        let skip = SETTLE_SOLVES.saturating_sub(before_window) as usize;
+        let stats: Vec<_> = windowed.into_iter().skip(skip).collect();
+        let mut times: Vec<f64> = stats.iter().map(|s| s.total_time).collect();
+        times.sort_by(f64::total_cmp);
+        let n = times.len().max(1) as f64;
+        let pick = |p: f64| {
+            times.get(((times.len().saturating_sub(1)) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN)
+        };
+        let median = pick(0.5);
+        BenchRow {
+            horizon,
+            intervals: mpc.settings().intervals(),
+            fixed_iterations,
+            solves: times.len(),
+            median,
+            p95: pick(0.95),
+            frequency: 1.0 / median,
+            mean_iterations: stats.iter().map(|s| s.iterations as f64).sum::<f64>() / n,
+            linearization: stats.iter().map(|s| s.linearization_time).sum::<f64>() / n,
+            qp: stats.iter().map(|s| s.qp_time).sum::<f64>() / n,
+            line_search: stats.iter().map(|s| s.line_search_time).sum::<f64>() / n,
+            paper: PAPER_TABLE_I.iter().find(|(h, _)| (h - horizon).abs() < 1e-9).map(|p| p.1),
+        }
     }
 }

@@ -23,8 +23,8 @@
 //!   Clarabel as a reference).
 //! - [`settings`], [`stats`], [`error`]: plain-data settings with defaults, solve statistics
 //!   (bounded), typed errors; [`setup`]: the one builder of an MPC from settings, for every command.
-//! - [`closed_loop`], [`nominal`], [`bench`](mod@bench): the nominal-model closed loop for tests, and the
-//!   Table I benchmark.
+//! - [`bench`](mod@bench): the Table I benchmark's MPC and its rows. No closed loop lives here:
+//!   every one (the nominal model's too) runs through `hw_driver`'s driver with a robot backend.
 
 pub mod qp;
 
@@ -51,8 +51,6 @@ pub use schedule::{ContactEvent, ContactSchedule, Mode};
 pub use settings::MpcSettings;
 pub use setup::{MpcSetup, ReferenceSetup};
 pub mod bench;
-pub mod closed_loop;
 pub mod hzd;
-pub mod nominal;
 pub mod runner;
 pub mod tracking;

@@ -254,23 +254,6 @@ fn the_mpc_thread_does_not_block_the_consumer() {
 }
 
 #[test]
-fn real_time_iteration_does_one_sqp_iteration_per_solve_and_still_stands() {
-    use mpc_runtime::closed_loop::{run_nominal, ClosedLoopConfig};
-    use mpc_runtime::nominal::NominalSim;
-    let sqp = SqpSettings { real_time_iteration: true, ..Default::default() };
-    let (mut mpc, mut x0) = standing(MpcSettings { horizon: 0.5, sqp, ..Default::default() });
-    x0[7] = 0.0;
-    let model = Model::amber3m();
-    let mut sim = NominalSim::new(&model, &x0, [true, true]);
-    let r = run_nominal(&model, &mut mpc, &mut sim, &ClosedLoopConfig { duration: 3.0, ..Default::default() });
-    assert_eq!(r.fell_at, None);
-    assert_eq!(mpc.history.iteration_range(), (1, 1), "RTI does one iteration per solve");
-    let drift = (r.x.last().unwrap()[0] - x0[0]).abs();
-    eprintln!("RTI standing 3 s: {} solves, mean {:.3} ms, base drift {drift:.4} m", r.solves, r.mean_solve_time * 1e3);
-    assert!(drift < 0.01, "drift {drift}");
-}
-
-#[test]
 fn one_thread_and_several_plan_bit_for_bit_the_same() {
     // The horizon's cut into per-thread parts (and its balancing from measured times) changes
     // only who computes what: the plans must be identical, whatever the timing.

@@ -184,7 +184,7 @@ pub fn bench_mpc_with(
     let mut rows = Vec::new();
     for &h in horizons {
         for fixed in [true, false] {
-            let r = mpc_runtime::bench::run(h, fixed, seconds);
+            let r = hw_driver::bench::run(h, fixed, seconds)?;
             if !json {
                 eprintln!(
                     "  horizon {h} s ({}): {:.0} Hz",

@@ -3,7 +3,7 @@
 //! - `freq`: Table I (the MPC benchmark, as `amber bench mpc`).
 //! - `stability`: besides each gait's own Poincare eigenvalues (from the library), the Poincare
 //!   eigenvalues of the MPC + HZD closed loop itself, estimated from finite perturbations of its
-//!   step-to-step map in the nominal simulation, with a plot of both in the unit circle.
+//!   step-to-step map in the nominal closed loop (the driver on the nominal robot), with a plot of both in the unit circle.
 //! - `push`: Table II, push recovery in MuJoCo (`crate::cmd::push`).
 //! - `robust`: the randomized campaign over perturbed plants (`crate::cmd::robust`); `merge`:
 //!   its shards into one run's files.
@@ -11,8 +11,8 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
+use hw_driver::poincare::closed_loop_poincare;
 use models::gait::GaitLibrary;
-use mpc_runtime::closed_loop::closed_loop_poincare;
 use mpc_runtime::{MpcSetup, ReferenceSetup};
 
 use crate::plot::Figure;

@@ -1,11 +1,11 @@
 //! Per-node timing of the problem's stage functions, `BipedOcp::linearize_stage` and
-//! `BipedOcp::evaluate_stage`, on realistic nodes: a short closed-loop walk (as `bench.rs` runs
-//! it: 0.5 m/s, heuristic reference, 2 s horizon) gives the last solve's problem
-//! ([`Mpc::problem`]) and the plan's states and inputs, and every stage of the horizon is
-//! linearized and evaluated many times.
+//! `BipedOcp::evaluate_stage`, on realistic nodes: a short closed-loop walk (Table I's,
+//! `hw_driver::bench::walk`: 0.5 m/s, heuristic reference, 2 s horizon, 10 SQP iterations, the
+//! driver on the nominal robot) gives the last solve's problem ([`Mpc::problem`]) and the plan's
+//! states and inputs, and every stage of the horizon is linearized and evaluated many times.
 //!
 //! ```sh
-//! cargo run --release -p mpc-runtime --example bench_stage [-- --dump FILE | --compare FILE | --batches N]
+//! cargo run --release -p hw-driver --example bench_stage [-- --dump FILE | --compare FILE | --batches N]
 //! ```
 //!
 //! `--dump FILE` writes every output (stage matrices, successors, values) to FILE;
@@ -17,14 +17,10 @@ use std::time::Instant;
 
 use nalgebra::SVector;
 
-use models::{Model, NU, NX};
-use mpc_runtime::closed_loop::{run_nominal, ClosedLoopConfig};
-use mpc_runtime::nominal::NominalSim;
+use models::{NU, NX};
 use mpc_runtime::problem::{BipedOcp, ShootingProblem};
 use mpc_runtime::qp::Stage;
-use mpc_runtime::reference::nominal_stance;
-use mpc_runtime::schedule::{ContactSchedule, Mode};
-use mpc_runtime::{HeuristicReference, Mpc, MpcSettings};
+use mpc_runtime::Mpc;
 
 /// Timed batches (the figure is the median batch; `--batches N` for more, e.g. to profile) and
 /// sweeps over the horizon per batch.
@@ -44,17 +40,11 @@ impl Workload {
     }
 }
 
-/// Walk for `seconds` in closed loop and keep the last solve's problem and trajectory.
+/// Walk for `seconds` in closed loop (the first second settling into the gait, as Table I's
+/// walk) and keep the last solve's problem and trajectory.
 fn workload(seconds: f64) -> Workload {
-    let model = Model::amber3m();
-    let settings = MpcSettings { horizon: 2.0, ..Default::default() };
-    let x0 = nominal_stance(&model, 0.5, 0.0);
-    let reference = HeuristicReference::for_model(&model, 0.5);
-    let schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
-    let mut mpc = Mpc::new(&model, settings, Box::new(reference), schedule).expect("valid settings");
-    let mut sim = NominalSim::new(&model, &x0, [true, false]);
-    let cfg = ClosedLoopConfig { duration: seconds, ..Default::default() };
-    let _ = run_nominal(&model, &mut mpc, &mut sim, &cfg);
+    let settle = mpc_runtime::bench::SETTLE_SOLVES as f64 * hw_driver::backends::nominal::MPC_PERIOD;
+    let mpc = hw_driver::bench::walk(2.0, true, seconds - settle).unwrap_or_else(|e| panic!("{e}"));
     let plan = mpc.last_plan().expect("the walk solved at least once").clone();
     Workload {
         xs: plan.x.iter().map(|x| SVector::from_column_slice(x)).collect(),
