@@ -82,13 +82,20 @@ fn walk(
     Walked { xs, fell, summary, robot: d.robot, mpc: d.planner.into_mpc() }
 }
 
-fn check(horizon: f64) {
-    let model = Model::amber3m();
+/// The standing start: hip 0.82 m high, feet 0.1 m either side of it, at rest (the state, its
+/// joint angles and the height).
+fn standing_start(model: &Model) -> ([f64; NX], [f64; 4], f64) {
     let (height, half_split) = (0.82, 0.1);
-    let joints = split_stance(&model, half_split, height).expect("reachable stance");
-    let mut x0 = nominal_stance(&model, 0.5, 0.0);
+    let joints = split_stance(model, half_split, height).expect("reachable stance");
+    let mut x0 = nominal_stance(model, 0.5, 0.0);
     x0[1] = height;
     x0[3..7].copy_from_slice(&joints);
+    (x0, joints, height)
+}
+
+fn check(horizon: f64) {
+    let model = Model::amber3m();
+    let (x0, joints, height) = standing_start(&model);
     let reference = HeuristicReference::new(&model, 0.0, 0.5, 0.08).with_posture(joints, height);
     let schedule = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
     let settings = MpcSettings { horizon, ..Default::default() };
@@ -224,11 +231,7 @@ fn mpc_hzd_closed_loop_is_orbitally_stable() {
 #[test]
 fn real_time_iteration_does_one_sqp_iteration_per_solve_and_still_stands() {
     let model = Model::amber3m();
-    let (height, half_split) = (0.82, 0.1);
-    let joints = split_stance(&model, half_split, height).expect("reachable stance");
-    let mut x0 = nominal_stance(&model, 0.5, 0.0);
-    x0[1] = height;
-    x0[3..7].copy_from_slice(&joints);
+    let (x0, joints, height) = standing_start(&model);
     let reference = HeuristicReference::for_model(&model, 0.0).with_posture(joints, height);
     let sqp = SqpSettings { real_time_iteration: true, ..Default::default() };
     let settings = MpcSettings { horizon: 0.5, sqp, ..Default::default() };
