@@ -10,6 +10,8 @@
 //! model's torque limits (the hardware's limit; the driver's safety layer saturates first).
 //! [`NominalRobot::lock_step`] makes the lock-step driver of the nominal closed loop.
 
+use std::collections::VecDeque;
+
 use models::contact::{constrained_forward_dynamics, impact, ContactSet};
 use models::kinematics::{foot_position, foot_velocity, forward_kinematics, forward_velocities};
 use models::{Model, NB, NJ, NQ, NX};
@@ -38,8 +40,8 @@ pub struct NominalSim {
     pub applied: [f64; NJ],
     /// Touchdowns so far.
     pub touchdowns: usize,
-    /// World x of every touchdown, per foot.
-    pub footholds: Vec<(f64, usize, f64)>,
+    /// The last [`TOUCHDOWNS_KEPT`] touchdowns: time, foot, world x.
+    pub footholds: VecDeque<(f64, usize, f64)>,
     /// Smallest normal force seen on a stance foot (a negative value means the ground pulled).
     pub min_normal_force: f64,
     /// Largest |f_x| / f_z seen on a loaded stance foot (f_z above 10 % of the weight).
@@ -50,8 +52,9 @@ pub struct NominalSim {
     /// Stance feet released at a touchdown because the impact's impulse would have pulled them
     /// (the old stance foot of a walking step, as the impact map of eqs. 6-8 assumes).
     pub impact_liftoffs: usize,
-    /// The state just after every touchdown, with the new stance leg and its world x.
-    pub section_states: Vec<([f64; NX], usize, f64)>,
+    /// The state just after each of the last [`TOUCHDOWNS_KEPT`] touchdowns onto one foot, with
+    /// the new stance leg and its world x.
+    pub section_states: VecDeque<([f64; NX], usize, f64)>,
     /// Foot-steps (per foot and control step) with a loaded stance foot.
     pub loaded_steps: usize,
     /// Of those, the ones where |f_x| exceeded 0.6 f_z (a real foot would slip).
@@ -64,6 +67,18 @@ pub struct NominalSim {
 /// A swing foot below the ground within this time after lift-off is taken as still leaving it
 /// (a plan lifts a foot with zero initial vertical speed), not as a touchdown.
 const LIFTOFF_GRACE: f64 = 0.03;
+
+/// Touchdowns kept in [`NominalSim::footholds`] and [`NominalSim::section_states`] (the last
+/// ones: bounded memory, no allocation after the start, however long the walk).
+pub const TOUCHDOWNS_KEPT: usize = 256;
+
+/// Append `v` to `q`, dropping the oldest entry when `q` holds [`TOUCHDOWNS_KEPT`].
+fn keep_last<T>(q: &mut VecDeque<T>, v: T) {
+    if q.len() == TOUCHDOWNS_KEPT {
+        q.pop_front();
+    }
+    q.push_back(v);
+}
 
 /// A stance foot counts as loaded above this normal force, N (about 10 % of the weight).
 const LOADED: f64 = 20.0;
@@ -96,12 +111,12 @@ impl NominalSim {
             lambda: [0.0; 4],
             applied: [0.0; NJ],
             touchdowns: 0,
-            footholds: Vec::new(),
+            footholds: VecDeque::with_capacity(TOUCHDOWNS_KEPT),
             min_normal_force: f64::INFINITY,
             max_friction_ratio: 0.0,
             early_liftoffs: 0,
             impact_liftoffs: 0,
-            section_states: Vec::new(),
+            section_states: VecDeque::with_capacity(TOUCHDOWNS_KEPT),
             loaded_steps: 0,
             friction_violations: 0,
             liftoff_time: [f64::NEG_INFINITY; 2],
@@ -228,7 +243,7 @@ impl NominalSim {
                     new_contact[f] = true;
                     self.anchors[f] = [p[0], 0.0];
                     self.touchdowns += 1;
-                    self.footholds.push((self.t, f, p[0]));
+                    keep_last(&mut self.footholds, (self.t, f, p[0]));
                 }
             }
         }
@@ -239,7 +254,8 @@ impl NominalSim {
             let new_contact = contact;
             if new_contact[0] != new_contact[1] {
                 let leg = if new_contact[0] { 0 } else { 1 };
-                self.section_states.push((self.state(), leg, self.anchors[leg][0]));
+                let section = (self.state(), leg, self.anchors[leg][0]);
+                keep_last(&mut self.section_states, section);
             }
         }
         let com_height = self.q[1];
