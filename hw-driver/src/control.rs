@@ -7,8 +7,7 @@
 //! - `tau_PD` is joint PD on the planned joint trajectory;
 //! - `tau_FC` is friction compensation, Coulomb and viscous, per joint.
 //!
-//! The eq. 14 + PD part is `mpc_runtime::tracking::tracking_torque` (one implementation for the
-//! nominal closed loop of mpc-runtime and for the driver); this module adds the friction
+//! The eq. 14 + PD part is `mpc_runtime::tracking::tracking_torque_at`; this module adds the friction
 //! compensation and a hold law used by the safety watchdog. The torque is not limited here:
 //! the safety layer saturates it, in one place ([`crate::safety::SafetyLayer::filter`]).
 //! Nothing here panics on bad input: a non-finite term makes that joint's requested torque

@@ -2,7 +2,7 @@
 //! the driver adds): the plan interpolated at the current time, converted to a feed-forward torque
 //! by eq. 14, optionally with the plan's Riccati feedback, plus joint PD on the planned joint
 //! trajectory. Not limited here: the driver's safety layer saturates the torque (one place), and
-//! the nominal simulator's actuators clip at their limits as a robot's do.
+//! the nominal robot's actuators clip at their limits as a robot's do.
 
 use models::{Model, NB, NJ, NQ, NX};
 use serde::{Deserialize, Serialize};
@@ -38,13 +38,8 @@ pub struct TrackingTorque {
     pub total: [f64; NJ],
 }
 
-/// tau = tau_MPC + tau_PD at time `t` and measured (or estimated) state `x`.
-pub fn tracking_torque(model: &Model, plan: &Plan, t: f64, x: &[f64; NX], gains: &TrackingGains) -> TrackingTorque {
-    tracking_torque_at(model, plan, &plan.sample(t), x, gains)
-}
-
-/// [`tracking_torque`] on the plan already interpolated at the time (`s = plan.sample(t)`), for
-/// a caller that needs the sample too (one interpolation per control cycle).
+/// tau = tau_MPC + tau_PD on the plan interpolated at the current time (`s = plan.sample(t)`,
+/// once per control cycle) and the measured (or estimated) state `x`.
 pub fn tracking_torque_at(
     model: &Model,
     plan: &Plan,
