@@ -27,12 +27,14 @@ test: setup
 
 # The Python package (python/: PyO3 + maturin, abi3) built and installed into target/venv, then its
 # pytest tests against the CLI that `cargo test` has just built (target/debug/amber). maturin,
-# pytest, ray (the campaign test's local cluster) and matplotlib (the examples) are installed when
+# pytest, ray (the campaign test's local cluster), matplotlib (the examples) and the log test's
+# readers (mcap, mcap-protobuf-support, foxglove-schemas-protobuf, jsonschema) are installed when
 # missing. The venv's bin on PATH: maturin's build hook runs the `maturin` command.
 PY = target/venv/bin/python
 test-python: setup
-	@$(PY) -c "import maturin, pytest, ray, matplotlib" 2>/dev/null || \
-	  $(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" pytest ray matplotlib
+	@$(PY) -c "import maturin, pytest, ray, matplotlib, mcap, mcap_protobuf, foxglove_schemas_protobuf, jsonschema" 2>/dev/null || \
+	  $(PY) -m pip install -q --disable-pip-version-check "maturin>=1.5,<2" pytest ray matplotlib \
+	    mcap mcap-protobuf-support foxglove-schemas-protobuf jsonschema
 	PATH="$(CURDIR)/target/venv/bin:$$PATH" $(PY) -m pip install -q --disable-pip-version-check --no-build-isolation --no-deps ./python
 	@test -x target/debug/amber || $(CARGO) build -p amber
 	AMBER_BIN=$(CURDIR)/target/debug/amber $(PY) -m pytest -q python/tests

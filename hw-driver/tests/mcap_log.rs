@@ -5,7 +5,8 @@
 
 use std::time::{Duration, Instant};
 
-use hw_driver::log::messages::{mode_name, LogRecord};
+use foxglove::Encode;
+use hw_driver::log::messages::{mode_name, JsonRecord};
 use hw_driver::log::{
     inspect, inspect_file, ContactRecord, EstimateRecord, EventRecord, LoggerConfig, McapLogger, MpcStatsRecord,
     PlanRecord, StateRecord, TorqueRecord,
@@ -97,15 +98,16 @@ fn write_run(path: &std::path::Path, cfg: LoggerConfig) -> hw_driver::log::LogSu
     summary
 }
 
-const EXPECTED: [(&str, &str, u64); 8] = [
-    ("/state", "amber.State", 1000),
-    ("/torques", "amber.Torques", 1000),
-    ("/contact_forces", "amber.ContactForces", 1000),
-    ("/estimate", "amber.Estimate", 500),
-    ("/events", "amber.Event", 3),
-    ("/plan", "amber.Plan", 100),
-    ("/mpc_stats", "amber.MpcStats", 100),
-    ("/custom/solver_debug", "custom/solver_debug", 10),
+/// Topic, schema, schema encoding, messages.
+const EXPECTED: [(&str, &str, &str, u64); 8] = [
+    ("/state", "amber.State", "jsonschema", 1000),
+    ("/torques", "amber.Torques", "jsonschema", 1000),
+    ("/contact_forces", "amber.ContactForces", "jsonschema", 1000),
+    ("/estimate", "amber.Estimate", "jsonschema", 500),
+    ("/events", "foxglove.Log", "protobuf", 3),
+    ("/plan", "amber.Plan", "jsonschema", 100),
+    ("/mpc_stats", "amber.MpcStats", "jsonschema", 100),
+    ("/custom/solver_debug", "custom/solver_debug", "jsonschema", 10),
 ];
 
 #[test]
@@ -125,14 +127,20 @@ fn a_log_reads_back_with_the_mcap_reader() {
     assert_eq!(stats.message_start_time, 0);
     assert_eq!(stats.message_end_time, 999_000_000);
     assert!(!s.chunk_indexes.is_empty());
-    for (topic, schema, n) in EXPECTED {
+    for (topic, schema, encoding, n) in EXPECTED {
         let c = s.channels.values().find(|c| c.topic == topic).unwrap_or_else(|| panic!("no channel {topic}"));
-        assert_eq!(c.message_encoding, "json");
         let sc = c.schema.as_ref().unwrap();
         assert_eq!(sc.name, schema);
-        assert_eq!(sc.encoding, "jsonschema");
-        let schema_json: serde_json::Value = serde_json::from_slice(&sc.data).unwrap();
-        assert_eq!(schema_json["type"], "object");
+        assert_eq!(sc.encoding, encoding);
+        if encoding == "jsonschema" {
+            assert_eq!(c.message_encoding, "json");
+            let schema_json: serde_json::Value = serde_json::from_slice(&sc.data).unwrap();
+            assert_eq!(schema_json["type"], "object");
+        } else {
+            // The SDK's file descriptor set.
+            assert_eq!(c.message_encoding, "protobuf");
+            assert_eq!(*sc.data, *foxglove::messages::Log::get_schema().unwrap().data);
+        }
         assert_eq!(stats.channel_message_counts[&c.id], n, "{topic}");
     }
     let state_schema: serde_json::Value = serde_json::from_slice(

@@ -11,7 +11,8 @@
 //! solved every 10 ms of simulated time, faster than real time when the solver allows) unless
 //! `--realtime` (wall clock, MPC in its own thread); a UDP robot always runs in real time. A
 //! status line on stderr shows t, x, speed, MPC rate, solve time, torque peak and faults. Ctrl-C
-//! stops the run and finishes `--log`.
+//! stops the run and finishes `--log`. `--live [ADDR]` streams the log's messages to Foxglove over
+//! a WebSocket while the robot runs (hw_driver::log::live).
 
 use std::cell::RefCell;
 use std::path::PathBuf;
@@ -25,7 +26,8 @@ use hw_driver::driver::{
     Clock, CycleRecord, Driver, DriverConfig, LockStepClock, Planner, RunSummary, SyncPlanner, ThreadedPlanner,
     WallClock,
 };
-use hw_driver::log::{ContactRecord, LogHandle, McapLogger};
+use hw_driver::log::contacts::{ContactEntry, ContactLog};
+use hw_driver::log::{LogHandle, McapLogger};
 use hw_driver::net::{UdpConfig, UdpRobot};
 use hw_driver::{MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
@@ -138,9 +140,16 @@ pub struct RunArgs {
     /// Add the plan's Riccati feedback in the controller.
     #[arg(long)]
     pub riccati: bool,
-    /// MCAP log (state, estimate, plan, torques, contact forces, MPC statistics, events).
+    /// MCAP log (state, estimate, plan, torques, contact forces, MPC statistics, events, and the
+    /// 3D view: the robot's frames and body, the plan's paths, contact-force arrows), in
+    /// Foxglove's schemas: open it in Foxglove with foxglove/amber.json as the layout.
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Serve the same messages live to Foxglove while the robot runs (a Foxglove WebSocket on
+    /// ADDR, default 127.0.0.1:8765; port 0 picks a free one). In Foxglove: Open connection,
+    /// Foxglove WebSocket, ws://ADDR. With or without --log.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
     /// Simulation in real time (wall clock, MPC in its own thread) instead of lock-step.
     #[arg(long)]
     pub realtime: bool,
@@ -338,35 +347,6 @@ fn print_summary(s: &RunSummary, contact: Option<String>) {
     );
 }
 
-fn log_contacts(log: &LogHandle, r: &MujocoRobot, t: f64) {
-    let f = r.foot_contact_forces();
-    let _ = log.log(&ContactRecord {
-        stamp: t,
-        left: f[0],
-        right: f[1],
-        in_contact: r.foot_in_contact(),
-        source: "measured".into(),
-    });
-}
-
-fn log_planned_contacts<R: Robot, C: Clock, P: Planner>(d: &Driver<R, C, P>, rec: &CycleRecord, last_seq: &mut u64) {
-    let Some(log) = d.log() else { return };
-    if rec.plan_seq == *last_seq {
-        return;
-    }
-    *last_seq = rec.plan_seq;
-    if let Some(p) = d.planner.latest() {
-        let s = p.sample(p.t0);
-        let _ = log.log(&ContactRecord {
-            stamp: p.t0,
-            left: [s.u[4], s.u[5]],
-            right: [s.u[6], s.u[7]],
-            in_contact: s.contact,
-            source: "planned".into(),
-        });
-    }
-}
-
 /// What was seen of the robot during the run (MuJoCo's ground truth in simulation, the
 /// estimator's over UDP): the lowest and highest hip height, the last `q` and a trace every
 /// 10 ms, bounded over long runs: the last [`TRACE_WINDOW`] seconds and every push's plot window.
@@ -420,18 +400,20 @@ impl SimRecord {
 
 type SimTruth = Rc<RefCell<SimRecord>>;
 
-/// Per-cycle work of a simulated robot: MuJoCo's contact forces into the log, the ground truth.
+/// Per-cycle work of a simulated robot: MuJoCo's contact forces into the log (handed to the
+/// log's writer, which encodes them), the ground truth.
 fn sim_extra<C: Clock, P: Planner>(
-    log: Option<LogHandle>,
+    contacts: Option<ContactLog>,
     truth: SimTruth,
 ) -> impl FnMut(&mut Driver<MujocoRobot, C, P>, &CycleRecord) {
     move |d, rec| {
-        if let Some(l) = &log {
+        let q = d.robot.q();
+        if let Some(l) = &contacts {
             if rec.k.is_multiple_of(d.config().log_every) {
-                log_contacts(l, &d.robot, rec.t);
+                let r = &d.robot;
+                l.send(ContactEntry { t: rec.t, q, forces: r.foot_contact_forces(), in_contact: r.foot_in_contact() });
             }
         }
-        let q = d.robot.q();
         let mut t = truth.borrow_mut();
         t.see(q);
         t.steps.update(rec.t, &d.robot);
@@ -564,15 +546,18 @@ fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
 fn drive_sim<C: Clock, P: Planner>(
     a: &RunArgs,
     mut d: Driver<MujocoRobot, C, P>,
+    model: &Model,
     log: Option<LogHandle>,
     stop: &AtomicBool,
     truth: &SimTruth,
     contact: String,
 ) -> Result<(RunSummary, Option<String>), String> {
-    if let Some(h) = log.clone() {
+    let mut contacts = None;
+    if let Some(h) = log {
+        contacts = Some(ContactLog::attach(&h, model).map_err(|e| format!("log: {e}"))?);
         d = d.with_log(h).map_err(|e| e.to_string())?;
     }
-    let (s, _) = drive(d, a.duration, stop, sim_extra(log, truth.clone()))?;
+    let (s, _) = drive(d, a.duration, stop, sim_extra(contacts, truth.clone()))?;
     let text = format!("{contact}\n{}", sim_truth(truth, &s));
     Ok((s, Some(text)))
 }
@@ -584,12 +569,10 @@ fn drive<R: Robot, C: Clock, P: Planner>(
     mut extra: impl FnMut(&mut Driver<R, C, P>, &CycleRecord),
 ) -> Result<(RunSummary, Driver<R, C, P>), String> {
     let mut status = Status::new();
-    let mut seq = 0;
     let mut log_failure = None;
     let s = d
         .run(duration, Some(stop), |d, rec| {
             extra(d, rec);
-            log_planned_contacts(d, rec, &mut seq);
             status.update(d, rec, false);
             // A log that can no longer be written (a full disk) ends the run now, not at its end.
             log_failure = d.log().and_then(|l| l.failure()).map(|f| format!("t = {:.3} s: {f}", rec.t));
@@ -668,6 +651,40 @@ fn check_options(a: &RunArgs) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(feature = "live")]
+type LiveServer = hw_driver::log::live::LiveServer;
+#[cfg(not(feature = "live"))]
+type LiveServer = std::convert::Infallible;
+
+/// The live view's server on `addr`, if asked for.
+fn start_live(addr: Option<&str>) -> Result<Option<LiveServer>, String> {
+    let Some(addr) = addr else { return Ok(None) };
+    #[cfg(feature = "live")]
+    {
+        use hw_driver::log::live;
+        let (host, port) = live::parse_addr(addr).map_err(|e| format!("--live {e}"))?;
+        let server = live::LiveServer::start(&host, port).map_err(|e| format!("--live: {e}"))?;
+        eprintln!("live: Foxglove WebSocket at {} (Foxglove: Open connection, Foxglove WebSocket)", server.url());
+        Ok(Some(server))
+    }
+    #[cfg(not(feature = "live"))]
+    Err(format!("--live {addr}: this amber was built without the `live` feature (cargo build --features live)"))
+}
+
+/// The log writer: to `--log`'s file, and to the live view.
+fn open_log(a: &RunArgs, live: Option<&LiveServer>) -> Result<Option<McapLogger>, String> {
+    match (live, &a.log) {
+        #[cfg(feature = "live")]
+        (Some(server), path) => {
+            McapLogger::with_live(path.as_deref(), Default::default(), server).map(Some).map_err(|e| e.to_string())
+        }
+        #[cfg(not(feature = "live"))]
+        (Some(never), _) => match *never {},
+        (None, Some(p)) => McapLogger::create(p).map(Some).map_err(|e| e.to_string()),
+        (None, None) => Ok(None),
+    }
+}
+
 /// `amber run`: the exit status of the run's outcome (see [`crate::cmd::outcome`]).
 pub fn run(a: RunArgs) -> Result<i32, String> {
     check_options(&a)?;
@@ -696,10 +713,8 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         contact: (a.contacts == ContactSource::Robot).then(hw_driver::contact::ContactDetectorConfig::default),
         ..Default::default()
     };
-    let mut logger = match &a.log {
-        Some(p) => Some(McapLogger::create(p).map_err(|e| e.to_string())?),
-        None => None,
-    };
+    let live = start_live(a.live.as_deref())?;
+    let mut logger = open_log(&a, live.as_ref())?;
     let handle = logger.as_ref().map(|l| l.handle());
     eprintln!(
         "amber run: {:?} reference, horizon {} s, mode {:?}, speed {} m/s, robot {}{}",
@@ -738,11 +753,11 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
             let planner = ThreadedPlanner::spawn(mpc, Some(100.0));
             priority(a.rt_priority, "control thread");
             let d = Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, d, handle.clone(), stop, &truth, contact)
+            drive_sim(&a, d, &model, handle.clone(), stop, &truth, contact)
         } else {
             let planner = SyncPlanner::new(mpc, 0.01);
             let d = Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, d, handle.clone(), stop, &truth, contact)
+            drive_sim(&a, d, &model, handle.clone(), stop, &truth, contact)
         }
     } else if let Some(addr) = a.robot.strip_prefix("udp://") {
         truth = SimRecord::new("estimator", &[]);
@@ -786,7 +801,10 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     let written = outputs(&a, &model, &truth, &s, &pushes, &outcome);
     if let Some(done) = finished {
         let l = done?;
-        eprintln!("log: {} messages ({} dropped) in {}", l.messages, l.dropped, l.path.display());
+        match &a.log {
+            Some(_) => eprintln!("log: {} messages ({} dropped) in {}", l.messages, l.dropped, l.path.display()),
+            None => eprintln!("live: {} messages ({} dropped)", l.messages, l.dropped),
+        }
     }
     written?;
     eprintln!("{}", outcome.describe());

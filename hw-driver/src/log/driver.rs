@@ -1,18 +1,22 @@
 //! The driver's log: the 1 kHz control thread hands plain fixed-size data ([`DriverEntry`]) to
-//! a bounded queue with `try_send` and goes on; the MCAP writer's thread ([`super::RecordSource`])
+//! a bounded queue with `try_send` and goes on ([`super::Feed`]); the MCAP writer's thread
 //! builds and encodes every record from it: `/state`, `/estimate`, `/torques` of a cycle, the
-//! `/plan` of a new plan with its eq. 14 torques at every node, its `/mpc_stats`, and `/events`.
+//! `/plan` of a new plan with its eq. 14 torques at every node, its `/mpc_stats`, and `/events`;
+//! the 3D view ([`super::scene`]): the robot's frames at the estimate (`/tf`, 100 Hz of robot
+//! time) and its body (`/scene/robot`, 1 Hz), each plan's predicted paths (`/scene/plan`) and
+//! its planned contact forces (`/contact_forces` with source `planned`, and their arrows).
 //! A full queue drops the entry and counts it ([`super::LogHandle::dropped`]).
 
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::Arc;
 
 use models::{dynamics, Model, NQ};
 use mpc_runtime::runner::MpcCommand;
 use mpc_runtime::{Mode, Plan};
 
+use super::contacts::{ContactEntry, ContactSource};
 use super::messages::{EstimateRecord, EventRecord, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord};
-use super::{LogError, LogHandle, RecordSink, RecordSource};
+use super::scene::{self, PlanSceneRecord, RobotSceneRecord, TransformsRecord};
+use super::{Feed, LogError, LogHandle, RecordSink};
 use crate::error::RobotError;
 use crate::estimator::Estimate;
 use crate::robot::{Fault, RobotMode, SensorSample, NUM_JOINTS};
@@ -125,37 +129,35 @@ pub enum DriverEntry {
 }
 
 /// The control thread's end of the driver's log.
-pub struct DriverLog {
-    tx: SyncSender<DriverEntry>,
-    handle: LogHandle,
-}
+pub struct DriverLog(Feed<DriverEntry>);
 
 impl DriverLog {
-    /// Attach a new driver log to `handle`'s writer; `model` converts plans to torques (eq. 14).
+    /// Attach a new driver log to `handle`'s writer; `model` converts plans to torques (eq. 14)
+    /// and gives the 3D view its frames.
     pub fn attach(handle: &LogHandle, model: &Model) -> Result<Self, LogError> {
-        let (tx, rx) = sync_channel(DRIVER_QUEUE);
-        handle.attach_source(Box::new(DriverSource { rx, model: model.clone() }))?;
-        Ok(DriverLog { tx, handle: handle.clone() })
+        let mut source =
+            DriverSource { model: model.clone(), next_transforms: f64::NEG_INFINITY, next_body: f64::NEG_INFINITY };
+        Feed::attach(handle, DRIVER_QUEUE, move |entry, sink| source.write(entry, sink)).map(DriverLog)
     }
 
     /// Hand `entry` over without waiting (no allocation); dropped and counted when the queue is
     /// full or the log finished.
     pub fn send(&self, entry: DriverEntry) {
-        match self.tx.try_send(entry) {
-            Ok(()) => {}
-            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => self.handle.count_dropped(1),
-        }
+        self.0.send(entry)
     }
 }
 
 /// The writer thread's end: builds and encodes the records.
 struct DriverSource {
-    rx: Receiver<DriverEntry>,
     model: Model,
+    /// Robot time of the next `/tf` and `/scene/robot` (every [`scene::TRANSFORM_PERIOD`] and
+    /// [`scene::BODY_PERIOD`]).
+    next_transforms: f64,
+    next_body: f64,
 }
 
 impl DriverSource {
-    fn write(&self, entry: DriverEntry, sink: &mut RecordSink<'_>) {
+    fn write(&mut self, entry: DriverEntry, sink: &mut RecordSink<'_>) {
         match entry {
             DriverEntry::Cycle(c) => {
                 if let Some((s, mode, code)) = c.sample {
@@ -163,6 +165,7 @@ impl DriverSource {
                 }
                 if let Some(e) = c.estimate {
                     sink.log(&EstimateRecord { stamp: e.t, q: e.q, qdot: e.qdot, stance: e.stance_name().into() });
+                    self.view(e.t, &e.q, sink);
                 }
                 sink.log(&TorqueRecord {
                     stamp: c.t,
@@ -190,16 +193,33 @@ impl DriverSource {
                     constraint_violation: st.constraint_violation,
                     status: st.termination.map(|t| format!("{t:?}")).unwrap_or_else(|| "unknown".into()),
                 });
+                sink.log(&PlanSceneRecord { stamp: p.t0, msg: scene::plan_paths(&self.model, &p.x, p.t0) });
+                // The planned contact forces at the plan's start (its first input's lambda).
+                if let (Some(x), Some(u)) = (p.x.first(), p.u.first()) {
+                    let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+                    let contact = ContactEntry {
+                        t: p.t0,
+                        q,
+                        forces: [[u[NUM_JOINTS], u[NUM_JOINTS + 1]], [u[NUM_JOINTS + 2], u[NUM_JOINTS + 3]]],
+                        in_contact: p.contact.first().copied().unwrap_or([false; 2]),
+                    };
+                    contact.write(&self.model, ContactSource::Planned, sink);
+                }
             }
             DriverEntry::Event { t, event } => sink.log(&event.record(t)),
         }
     }
-}
 
-impl RecordSource for DriverSource {
-    fn drain(&mut self, sink: &mut RecordSink<'_>) {
-        while let Ok(entry) = self.rx.try_recv() {
-            self.write(entry, sink);
+    /// The 3D view's robot at `q` (the estimate), at its periods of robot time.
+    fn view(&mut self, t: f64, q: &[f64; NQ], sink: &mut RecordSink<'_>) {
+        if t >= self.next_body {
+            sink.log(&RobotSceneRecord { stamp: t, msg: scene::robot_body(&self.model, t) });
+            self.next_body = t + scene::BODY_PERIOD;
+        }
+        if t >= self.next_transforms {
+            sink.log(&TransformsRecord { stamp: t, msg: scene::link_transforms(&self.model, q, t) });
+            // Half a cycle early: robot times of cycles are not exact multiples.
+            self.next_transforms = t + scene::TRANSFORM_PERIOD - 5e-4;
         }
     }
 }

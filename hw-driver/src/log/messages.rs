@@ -1,29 +1,63 @@
-//! The record types of the standard channels and their JSON Schemas.
+//! The record types of the standard channels and their encodings.
 //!
-//! Each record serializes (serde_json) to one JSON object; its schema (draft 2020-12) lists
-//! every property with its type, all required, no others, and is what the channel's schema
-//! record carries (schema encoding `jsonschema`), so Foxglove shows and plots the fields.
+//! Every record is a [`foxglove::Encode`] (its schema, message encoding and encoder): where
+//! Foxglove's SDK has a schema for it, the SDK's protobuf message (`/events`: `foxglove.Log`;
+//! the 3D view's records in [`super::scene`]); elsewhere ([`JsonRecord`]) one JSON object whose
+//! schema (draft 2020-12) lists every property with its type, all required, no others (schema
+//! encoding `jsonschema`), so Foxglove shows and plots the fields.
 //! `stamp` is the robot time in s (the message's log and publish time in ns). Vectors of the
 //! joints are in `JOINT_NAMES` order, `q` / `qdot` in the project's order
 //! `(x, z, pitch, left_hip, left_knee, right_hip, right_knee)`. Non-finite numbers are written
 //! as `null` (JSON has no NaN).
 
+use foxglove::bytes::BufMut;
+use foxglove::messages::{log, Log, Timestamp};
+use foxglove::{Encode, Schema};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
 use crate::robot::{RobotMode, SensorSample, NQ, NUM_JOINTS};
 
-/// A record of one of the standard channels.
-pub trait LogRecord: Serialize {
+/// A record of one of the standard channels: its topic and time stamp; schema and encoding
+/// from [`Encode`].
+pub trait LogRecord: Encode {
     /// Channel topic.
     const TOPIC: &'static str;
+    /// Robot time of the record (s).
+    fn stamp(&self) -> f64;
+}
+
+/// A record written as JSON with its own JSON Schema (no schema of Foxglove's SDK fits it).
+pub trait JsonRecord: Serialize {
     /// Schema name.
     const SCHEMA_NAME: &'static str;
     /// JSON Schema of the serialized record.
     fn schema() -> Value;
-    /// Robot time of the record (s).
-    fn stamp(&self) -> f64;
 }
+
+/// [`Encode`] of [`JsonRecord`]s: schema encoding `jsonschema`, message encoding `json`.
+macro_rules! json_encode {
+    ($($t:ty),*) => {$(
+        impl Encode for $t {
+            type Error = serde_json::Error;
+            fn get_schema() -> Option<Schema> {
+                Some(Schema::new(
+                    <$t as JsonRecord>::SCHEMA_NAME,
+                    "jsonschema",
+                    <$t as JsonRecord>::schema().to_string().into_bytes(),
+                ))
+            }
+            fn get_message_encoding() -> String {
+                "json".into()
+            }
+            fn encode(&self, buf: &mut impl BufMut) -> Result<(), Self::Error> {
+                serde_json::to_writer(buf.writer(), self)
+            }
+        }
+    )*};
+}
+
+json_encode!(StateRecord, EstimateRecord, PlanRecord, TorqueRecord, ContactRecord, MpcStatsRecord);
 
 fn number() -> Value {
     json!({ "type": "number" })
@@ -109,8 +143,7 @@ impl StateRecord {
     }
 }
 
-impl LogRecord for StateRecord {
-    const TOPIC: &'static str = "/state";
+impl JsonRecord for StateRecord {
     const SCHEMA_NAME: &'static str = "amber.State";
     fn schema() -> Value {
         object(
@@ -127,6 +160,10 @@ impl LogRecord for StateRecord {
             ],
         )
     }
+}
+
+impl LogRecord for StateRecord {
+    const TOPIC: &'static str = "/state";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -145,8 +182,7 @@ pub struct EstimateRecord {
     pub stance: String,
 }
 
-impl LogRecord for EstimateRecord {
-    const TOPIC: &'static str = "/estimate";
+impl JsonRecord for EstimateRecord {
     const SCHEMA_NAME: &'static str = "amber.Estimate";
     fn schema() -> Value {
         object(
@@ -155,6 +191,10 @@ impl LogRecord for EstimateRecord {
             &[("stamp", number()), ("q", fixed(NQ, number())), ("qdot", fixed(NQ, number())), ("stance", string())],
         )
     }
+}
+
+impl LogRecord for EstimateRecord {
+    const TOPIC: &'static str = "/estimate";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -175,8 +215,7 @@ pub struct PlanRecord {
     pub tau: Vec<[f64; NUM_JOINTS]>,
 }
 
-impl LogRecord for PlanRecord {
-    const TOPIC: &'static str = "/plan";
+impl JsonRecord for PlanRecord {
     const SCHEMA_NAME: &'static str = "amber.Plan";
     fn schema() -> Value {
         object(
@@ -191,6 +230,10 @@ impl LogRecord for PlanRecord {
             ],
         )
     }
+}
+
+impl LogRecord for PlanRecord {
+    const TOPIC: &'static str = "/plan";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -211,8 +254,7 @@ pub struct TorqueRecord {
     pub saturated: [bool; NUM_JOINTS],
 }
 
-impl LogRecord for TorqueRecord {
-    const TOPIC: &'static str = "/torques";
+impl JsonRecord for TorqueRecord {
     const SCHEMA_NAME: &'static str = "amber.Torques";
     fn schema() -> Value {
         object(
@@ -227,6 +269,10 @@ impl LogRecord for TorqueRecord {
             ],
         )
     }
+}
+
+impl LogRecord for TorqueRecord {
+    const TOPIC: &'static str = "/torques";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -247,8 +293,7 @@ pub struct ContactRecord {
     pub source: String,
 }
 
-impl LogRecord for ContactRecord {
-    const TOPIC: &'static str = "/contact_forces";
+impl JsonRecord for ContactRecord {
     const SCHEMA_NAME: &'static str = "amber.ContactForces";
     fn schema() -> Value {
         object(
@@ -263,6 +308,10 @@ impl LogRecord for ContactRecord {
             ],
         )
     }
+}
+
+impl LogRecord for ContactRecord {
+    const TOPIC: &'static str = "/contact_forces";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -285,8 +334,7 @@ pub struct MpcStatsRecord {
     pub status: String,
 }
 
-impl LogRecord for MpcStatsRecord {
-    const TOPIC: &'static str = "/mpc_stats";
+impl JsonRecord for MpcStatsRecord {
     const SCHEMA_NAME: &'static str = "amber.MpcStats";
     fn schema() -> Value {
         object(
@@ -302,6 +350,10 @@ impl LogRecord for MpcStatsRecord {
             ],
         )
     }
+}
+
+impl LogRecord for MpcStatsRecord {
+    const TOPIC: &'static str = "/mpc_stats";
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -327,21 +379,49 @@ impl EventRecord {
     }
 }
 
+impl EventRecord {
+    /// The SDK's log message of the event: `kind` its name, `text` its message.
+    pub fn to_log(&self) -> Log {
+        let level = match self.level.as_str() {
+            "info" => log::Level::Info,
+            "warn" => log::Level::Warning,
+            "error" => log::Level::Error,
+            _ => log::Level::Unknown,
+        };
+        Log {
+            timestamp: Some(timestamp(self.stamp)),
+            level: level as i32,
+            message: self.text.clone(),
+            name: self.kind.clone(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+}
+
+/// `foxglove.Log` (Foxglove's Log panel lists it, by level).
+impl Encode for EventRecord {
+    type Error = <Log as Encode>::Error;
+    fn get_schema() -> Option<Schema> {
+        Log::get_schema()
+    }
+    fn get_message_encoding() -> String {
+        Log::get_message_encoding()
+    }
+    fn encode(&self, buf: &mut impl BufMut) -> Result<(), Self::Error> {
+        self.to_log().encode(buf)
+    }
+}
+
+/// Robot time (s) as the SDK's time stamp (the time since the robot clock's 0; negative and
+/// non-finite times become 0).
+pub fn timestamp(stamp: f64) -> Timestamp {
+    let ns = super::stamp_to_ns(stamp);
+    Timestamp::new((ns / 1_000_000_000).min(u32::MAX as u64) as u32, (ns % 1_000_000_000) as u32)
+}
+
 impl LogRecord for EventRecord {
     const TOPIC: &'static str = "/events";
-    const SCHEMA_NAME: &'static str = "amber.Event";
-    fn schema() -> Value {
-        object(
-            Self::SCHEMA_NAME,
-            "Driver events",
-            &[
-                ("stamp", number()),
-                ("level", json!({ "type": "string", "enum": ["info", "warn", "error"] })),
-                ("kind", string()),
-                ("text", string()),
-            ],
-        )
-    }
     fn stamp(&self) -> f64 {
         self.stamp
     }
@@ -400,7 +480,7 @@ mod tests {
         }
     }
 
-    fn check<R: LogRecord>(r: &R) {
+    fn check<R: JsonRecord + LogRecord>(r: &R) {
         let v = serde_json::to_value(r).unwrap();
         conforms(&v, &R::schema()).unwrap_or_else(|e| panic!("{}: {e}", R::TOPIC));
         // Sanity of the checker itself: a record without a required field fails.
@@ -449,8 +529,21 @@ mod tests {
             constraint_violation: 1e-9,
             status: "converged".into(),
         });
-        check(&EventRecord::new(1.0, "warn", "comm_loss", "no state for 5 ms"));
-        let bad = EventRecord::new(1.0, "loud", "x", "y");
-        assert!(conforms(&serde_json::to_value(&bad).unwrap(), &EventRecord::schema()).is_err());
+    }
+
+    #[test]
+    fn events_are_the_sdks_log_messages() {
+        use foxglove::Decode;
+        let e = EventRecord::new(1.25, "warn", "comm_loss", "no state for 5 ms");
+        let mut buf = Vec::new();
+        e.encode(&mut buf).unwrap();
+        let l = Log::decode(&buf[..]).unwrap();
+        assert_eq!(
+            (l.level, l.name.as_str(), l.message.as_str()),
+            (log::Level::Warning as i32, "comm_loss", e.text.as_str())
+        );
+        assert_eq!(l.timestamp, Some(Timestamp::new(1, 250_000_000)));
+        assert_eq!(EventRecord::get_schema().unwrap().name, "foxglove.Log");
+        assert_eq!(EventRecord::new(0.0, "loud", "x", "y").to_log().level, log::Level::Unknown as i32);
     }
 }

@@ -1,21 +1,28 @@
-//! MCAP logs: JSON channels with JSON Schemas, written by a background thread, readable by
-//! Foxglove and by `amber log info`.
+//! MCAP logs in Foxglove's schemas, written by a background thread, readable by Foxglove and by
+//! `amber log info`, and (feature `live`) streamed at the same time to Foxglove over a WebSocket
+//! ([`live`]).
 //!
 //! - [`McapLogger::create`] opens the file and starts the writer thread; [`LogHandle`]s
 //!   (cheap clones, `Send + Sync`) log from any thread: [`LogHandle::log`] for the standard
 //!   records of [`messages`] (`/state`, `/estimate`, `/plan`, `/torques`, `/contact_forces`,
-//!   `/mpc_stats`, `/events`), [`LogHandle::log_json`] for any serializable value on any topic
-//!   (a channel added later; [`LogHandle::register_channel`] gives it a real schema).
-//! - Channels: message encoding `json`, schema encoding `jsonschema`, one schema per channel.
+//!   `/mpc_stats`, `/events`) and of the 3D view ([`scene`]: `/tf`, `/scene/robot`,
+//!   `/scene/plan`, `/scene/contact_forces`), [`LogHandle::log_json`] for any serializable value
+//!   on any topic (a channel added later; [`LogHandle::register_channel`] gives it a real schema).
+//! - Channels: one schema per channel, from the record's [`foxglove::Encode`]: the SDK's
+//!   protobuf messages (schema encoding `protobuf`, the SDK's file descriptor set; message
+//!   encoding `protobuf`) where the SDK has one, else JSON (`jsonschema` / `json`).
 //!   Messages: log time = publish time = the record's robot time stamp, in ns.
-//! - Not blocking a 1 kHz loop: a call serializes the record (a few us) and hands it to a
+//! - Not blocking a 1 kHz loop: a call encodes the record (a few us) and hands it to a
 //!   bounded queue ([`LoggerConfig::queue_capacity`]) with `try_send`; when the queue is full
 //!   the message is dropped and counted ([`LogHandle::dropped`]). Only the first message of a
 //!   new channel waits for room (its channel record must not be lost).
 //! - Building and encoding nothing on the producer's thread: a [`RecordSource`] attached with
 //!   [`LogHandle::attach_source`] is drained by the writer thread, which builds and encodes its
-//!   records there ([`driver::DriverLog`]: the control loop hands plain fixed-size data over its
-//!   own bounded queue).
+//!   records there ([`Feed`]: the producer hands plain fixed-size data over its own bounded
+//!   queue; [`driver::DriverLog`] for the control loop, [`contacts::ContactLog`] for a
+//!   simulator's contact forces).
+//! - The writer encodes each message once: the same bytes go to the file and to the live
+//!   view's channel (only while a client subscribes to it).
 //! - Finishing: [`McapLogger::finish`] (or dropping the logger) drains the queue and writes the
 //!   summary section (schemas, channels, statistics, chunk indexes, message indexes; what
 //!   the mcap crate's `Writer::finish` writes) and the footer. For Ctrl-C, install
@@ -26,9 +33,13 @@
 //! - Chunks are not compressed (the crate is built without zstd / lz4; Foxglove reads
 //!   uncompressed chunks).
 
+pub mod contacts;
 pub mod driver;
 pub mod info;
+#[cfg(feature = "live")]
+pub mod live;
 pub mod messages;
+pub mod scene;
 pub mod signal;
 
 use std::collections::{BTreeMap, HashMap};
@@ -46,7 +57,8 @@ use serde::Serialize;
 
 pub use info::{inspect, inspect_file, ChannelInfo, LogInfo};
 pub use messages::{
-    ContactRecord, EstimateRecord, EventRecord, LogRecord, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord,
+    ContactRecord, EstimateRecord, EventRecord, JsonRecord, LogRecord, MpcStatsRecord, PlanRecord, StateRecord,
+    TorqueRecord,
 };
 
 /// Errors of the logs.
@@ -63,6 +75,10 @@ pub enum LogError {
     Mcap(String),
     /// A value could not be serialized to JSON.
     Json(String),
+    /// A record could not be encoded (its topic and why).
+    Encode(String),
+    /// The live view's server could not start, or a channel could not be added to it.
+    Live(String),
     /// The logger was finished (or its thread died); nothing more can be logged.
     Closed,
     /// A channel name or schema is unusable.
@@ -79,6 +95,8 @@ impl fmt::Display for LogError {
             LogError::Io { path, error } => write!(f, "{}: {error}", path.display()),
             LogError::Mcap(s) => write!(f, "MCAP: {s}"),
             LogError::Json(s) => write!(f, "JSON: {s}"),
+            LogError::Encode(s) => write!(f, "encoding {s}"),
+            LogError::Live(s) => write!(f, "live view: {s}"),
             LogError::Closed => write!(f, "the log is finished"),
             LogError::InvalidChannel(s) => write!(f, "invalid channel: {s}"),
             LogError::NotMcap(path) => {
@@ -130,6 +148,49 @@ pub trait RecordSource: Send {
     fn drain(&mut self, sink: &mut RecordSink<'_>);
 }
 
+/// A producer's bounded queue of plain entries `E` that the writer thread turns into records
+/// (`write`, on the writer thread): the producer copies an entry into the queue and goes on (no
+/// allocation, no encoding); a full queue drops the entry and counts it
+/// ([`LogHandle::dropped`]).
+pub struct Feed<E> {
+    tx: SyncSender<E>,
+    handle: LogHandle,
+}
+
+impl<E: Send + 'static> Feed<E> {
+    /// A queue of `capacity` entries drained by `handle`'s writer through `write`.
+    pub fn attach(
+        handle: &LogHandle,
+        capacity: usize,
+        write: impl FnMut(E, &mut RecordSink<'_>) + Send + 'static,
+    ) -> Result<Self, LogError> {
+        let (tx, rx) = sync_channel(capacity);
+        handle.attach_source(Box::new(FeedSource { rx, write }))?;
+        Ok(Feed { tx, handle: handle.clone() })
+    }
+
+    /// Hand `entry` over without waiting; dropped and counted when the queue is full or the log
+    /// finished.
+    pub fn send(&self, entry: E) {
+        if self.tx.try_send(entry).is_err() {
+            self.handle.count_dropped(1);
+        }
+    }
+}
+
+struct FeedSource<E, W> {
+    rx: Receiver<E>,
+    write: W,
+}
+
+impl<E: Send, W: FnMut(E, &mut RecordSink<'_>) + Send> RecordSource for FeedSource<E, W> {
+    fn drain(&mut self, sink: &mut RecordSink<'_>) {
+        while let Ok(entry) = self.rx.try_recv() {
+            (self.write)(entry, sink);
+        }
+    }
+}
+
 /// Where a [`RecordSource`] writes its records, on the writer thread.
 pub struct RecordSink<'a> {
     w: &'a mut Writer,
@@ -151,12 +212,7 @@ impl RecordSink<'_> {
                 None => {
                     let id = u16::try_from(map.len() + 1)
                         .map_err(|_| LogError::InvalidChannel("too many channels".into()))?;
-                    self.w.st.apply(Cmd::Channel {
-                        id,
-                        topic: R::TOPIC.to_string(),
-                        schema_name: R::SCHEMA_NAME.to_string(),
-                        schema: R::schema().to_string().into_bytes(),
-                    })?;
+                    self.w.st.apply(Cmd::Channel { id, spec: ChannelSpec::of::<R>() })?;
                     map.insert(R::TOPIC.to_string(), id);
                     id
                 }
@@ -166,8 +222,12 @@ impl RecordSink<'_> {
         if !self.w.st.channels.contains_key(&id) {
             self.w.drain_queue();
         }
-        let data = serde_json::to_vec(record).map_err(|e| LogError::Json(e.to_string()))?;
-        self.w.st.apply(Cmd::Message { id, log_time: stamp_to_ns(record.stamp()), data })
+        // One buffer for every record the writer encodes.
+        let mut buf = std::mem::take(&mut self.w.buf);
+        buf.clear();
+        let written = encode(record, &mut buf).and_then(|()| self.w.st.write(id, stamp_to_ns(record.stamp()), &buf));
+        self.w.buf = buf;
+        written
     }
 
     /// Count a record lost before it reached the writer (its source's queue was full).
@@ -176,8 +236,34 @@ impl RecordSink<'_> {
     }
 }
 
+/// Encode `record` into `buf` (appending).
+fn encode<R: LogRecord>(record: &R, buf: &mut Vec<u8>) -> Result<(), LogError> {
+    record.encode(buf).map_err(|e| LogError::Encode(format!("{}: {e}", R::TOPIC)))
+}
+
+/// A channel: its topic, schema and message encoding.
+struct ChannelSpec {
+    topic: String,
+    schema: Option<foxglove::Schema>,
+    message_encoding: String,
+}
+
+impl ChannelSpec {
+    fn of<R: LogRecord>() -> Self {
+        ChannelSpec { topic: R::TOPIC.into(), schema: R::get_schema(), message_encoding: R::get_message_encoding() }
+    }
+
+    fn json(topic: &str, schema_name: String, schema: Vec<u8>) -> Self {
+        ChannelSpec {
+            topic: topic.into(),
+            schema: Some(foxglove::Schema::new(schema_name, "jsonschema", schema)),
+            message_encoding: "json".into(),
+        }
+    }
+}
+
 enum Cmd {
-    Channel { id: u16, topic: String, schema_name: String, schema: Vec<u8> },
+    Channel { id: u16, spec: ChannelSpec },
     Message { id: u16, log_time: u64, data: Vec<u8> },
     Source(Box<dyn RecordSource>),
     Flush,
@@ -239,7 +325,7 @@ pub struct LogHandle {
 }
 
 impl LogHandle {
-    fn channel_id(&self, topic: &str, schema: impl FnOnce() -> (String, Vec<u8>)) -> Result<u16, LogError> {
+    fn channel_id(&self, topic: &str, spec: impl FnOnce() -> ChannelSpec) -> Result<u16, LogError> {
         let mut map = self.shared.channels.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(&id) = map.get(topic) {
             return Ok(id);
@@ -248,12 +334,9 @@ impl LogHandle {
             return Err(LogError::InvalidChannel("empty topic".into()));
         }
         let id = u16::try_from(map.len() + 1).map_err(|_| LogError::InvalidChannel("too many channels".into()))?;
-        let (schema_name, schema) = schema();
         // Blocking send while holding the lock: the channel record is queued before any message
         // of the channel from any thread.
-        self.tx
-            .send(Cmd::Channel { id, topic: topic.to_string(), schema_name, schema })
-            .map_err(|_| LogError::Closed)?;
+        self.tx.send(Cmd::Channel { id, spec: spec() }).map_err(|_| LogError::Closed)?;
         map.insert(topic.to_string(), id);
         Ok(id)
     }
@@ -279,10 +362,12 @@ impl LogHandle {
         }
     }
 
-    /// Log a standard record on its channel. `Ok(false)`: dropped (queue full).
+    /// Log a standard record on its channel (encoded on the calling thread). `Ok(false)`:
+    /// dropped (queue full).
     pub fn log<R: LogRecord>(&self, record: &R) -> Result<bool, LogError> {
-        let id = self.channel_id(R::TOPIC, || (R::SCHEMA_NAME.to_string(), R::schema().to_string().into_bytes()))?;
-        let data = serde_json::to_vec(record).map_err(|e| LogError::Json(e.to_string()))?;
+        let id = self.channel_id(R::TOPIC, ChannelSpec::of::<R>)?;
+        let mut data = Vec::with_capacity(record.encoded_len().unwrap_or(256));
+        encode(record, &mut data)?;
         self.enqueue(id, record.stamp(), data)
     }
 
@@ -291,7 +376,11 @@ impl LogHandle {
     /// [`LogHandle::register_channel`]. `Ok(false)`: dropped (queue full).
     pub fn log_json(&self, topic: &str, stamp: f64, value: &impl Serialize) -> Result<bool, LogError> {
         let id = self.channel_id(topic, || {
-            (topic.trim_start_matches('/').to_string(), messages::generic_schema(topic).to_string().into_bytes())
+            ChannelSpec::json(
+                topic,
+                topic.trim_start_matches('/').to_string(),
+                messages::generic_schema(topic).to_string().into_bytes(),
+            )
         })?;
         let data = serde_json::to_vec(value).map_err(|e| LogError::Json(e.to_string()))?;
         self.enqueue(id, stamp, data)
@@ -303,7 +392,8 @@ impl LogHandle {
         if self.shared.channels.lock().unwrap_or_else(|e| e.into_inner()).contains_key(topic) {
             return Err(LogError::InvalidChannel(format!("{topic} exists already")));
         }
-        self.channel_id(topic, || (schema_name.to_string(), schema.to_string().into_bytes())).map(|_| ())
+        self.channel_id(topic, || ChannelSpec::json(topic, schema_name.to_string(), schema.to_string().into_bytes()))
+            .map(|_| ())
     }
 
     /// Have the writer thread drain `source` from now on (see [`RecordSource`]).
@@ -345,6 +435,13 @@ impl LogHandle {
 /// What the writer thread hands back: messages per channel, message bytes.
 type WriterResult = Result<(Vec<ChannelSummary>, u64), LogError>;
 
+/// Where the writer writes besides the file.
+#[derive(Default)]
+struct WriterTargets {
+    #[cfg(feature = "live")]
+    live: Option<Arc<foxglove::Context>>,
+}
+
 /// The logger: owns the writer thread. Finished on [`McapLogger::finish`] or on drop.
 pub struct McapLogger {
     handle: LogHandle,
@@ -353,47 +450,104 @@ pub struct McapLogger {
     started: Instant,
 }
 
+/// One channel on the writer's side.
+struct ChannelOut {
+    /// The channel's id in the file (none without a file).
+    mcap: u16,
+    topic: String,
+    messages: u64,
+    /// The same channel in the live view.
+    #[cfg(feature = "live")]
+    live: Option<std::sync::Arc<foxglove::RawChannel>>,
+}
+
 struct WriterState {
-    writer: mcap::Writer<BufWriter<File>>,
-    /// Our id -> (mcap channel id, topic, count).
-    channels: BTreeMap<u16, (u16, String, u64)>,
+    /// The file (none: live view only).
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// Our id -> the channel.
+    channels: BTreeMap<u16, ChannelOut>,
     payload_bytes: u64,
     dirty: bool,
+    /// The live view's context (its WebSocket server is a sink of it).
+    #[cfg(feature = "live")]
+    live: Option<Arc<foxglove::Context>>,
 }
 
 impl WriterState {
     fn apply(&mut self, cmd: Cmd) -> Result<(), LogError> {
-        let e = mcap_error;
         match cmd {
-            Cmd::Channel { id, topic, schema_name, schema } => {
-                let sid = self.writer.add_schema(&schema_name, "jsonschema", &schema).map_err(e)?;
-                let cid = self.writer.add_channel(sid, &topic, "json", &BTreeMap::new()).map_err(e)?;
-                self.channels.insert(id, (cid, topic, 0));
-            }
-            Cmd::Message { id, log_time, data } => {
-                let Some((cid, _, count)) = self.channels.get_mut(&id) else {
-                    return Err(LogError::InvalidChannel(format!("message on unknown channel {id}")));
-                };
-                let header = mcap::records::MessageHeader {
-                    channel_id: *cid,
-                    sequence: *count as u32,
-                    log_time,
-                    publish_time: log_time,
-                };
-                *count += 1;
-                self.writer.write_to_known_channel(&header, &data).map_err(e)?;
-                self.payload_bytes += data.len() as u64;
-                self.dirty = true;
-            }
+            Cmd::Channel { id, spec } => self.add_channel(id, spec)?,
+            Cmd::Message { id, log_time, data } => self.write(id, log_time, &data)?,
             Cmd::Flush => self.flush()?,
             Cmd::Source(_) | Cmd::Finish => {}
         }
         Ok(())
     }
 
+    fn add_channel(&mut self, id: u16, spec: ChannelSpec) -> Result<(), LogError> {
+        let e = mcap_error;
+        let mcap = match &mut self.writer {
+            Some(w) => {
+                let sid = match &spec.schema {
+                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data).map_err(e)?,
+                    None => 0,
+                };
+                w.add_channel(sid, &spec.topic, &spec.message_encoding, &BTreeMap::new()).map_err(e)?
+            }
+            None => 0,
+        };
+        #[cfg(feature = "live")]
+        let live = match &self.live {
+            Some(ctx) => Some(
+                ctx.channel_builder(spec.topic.clone())
+                    .message_encoding(spec.message_encoding.clone())
+                    .schema(spec.schema.clone())
+                    .build_raw()
+                    .map_err(|err| LogError::Live(format!("{}: {err}", spec.topic)))?,
+            ),
+            None => None,
+        };
+        self.channels.insert(
+            id,
+            ChannelOut {
+                mcap,
+                topic: spec.topic,
+                messages: 0,
+                #[cfg(feature = "live")]
+                live,
+            },
+        );
+        Ok(())
+    }
+
+    /// Write one encoded message to the file and the live view.
+    fn write(&mut self, id: u16, log_time: u64, data: &[u8]) -> Result<(), LogError> {
+        let Some(ch) = self.channels.get_mut(&id) else {
+            return Err(LogError::InvalidChannel(format!("message on unknown channel {id}")));
+        };
+        if let Some(w) = &mut self.writer {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch.mcap,
+                sequence: ch.messages as u32,
+                log_time,
+                publish_time: log_time,
+            };
+            w.write_to_known_channel(&header, data).map_err(mcap_error)?;
+            self.dirty = true;
+        }
+        #[cfg(feature = "live")]
+        if let Some(l) = &ch.live {
+            // A no-op while no client subscribes to the channel.
+            l.log_with_meta(data, foxglove::PartialMetadata { log_time: Some(log_time) });
+        }
+        ch.messages += 1;
+        self.payload_bytes += data.len() as u64;
+        Ok(())
+    }
+
     fn flush(&mut self) -> Result<(), LogError> {
-        if self.dirty {
-            self.writer.flush().map_err(mcap_error)?;
+        if let (true, Some(w)) = (self.dirty, &mut self.writer) {
+            w.flush().map_err(mcap_error)?;
             self.dirty = false;
         }
         Ok(())
@@ -403,6 +557,8 @@ impl WriterState {
 /// The writer thread: the file, the queue, the attached sources.
 struct Writer {
     st: WriterState,
+    /// The buffer records are encoded into.
+    buf: Vec<u8>,
     rx: Receiver<Cmd>,
     shared: Arc<Shared>,
     /// Sources attached while the sources were being drained (moved to `sources` after).
@@ -448,7 +604,7 @@ fn writer_loop(
     flush_interval: Option<Duration>,
     shared: Arc<Shared>,
 ) -> WriterResult {
-    let mut w = Writer { st, rx, shared, attached: Vec::new(), first_error: None, finishing: false };
+    let mut w = Writer { st, rx, shared, buf: Vec::new(), attached: Vec::new(), first_error: None, finishing: false };
     let mut sources: Vec<Box<dyn RecordSource>> = Vec::new();
     let mut last_flush = Instant::now();
     loop {
@@ -475,11 +631,13 @@ fn writer_loop(
         s.drain(&mut RecordSink { w: &mut w });
     }
     let Writer { mut st, first_error, .. } = w;
-    st.writer.finish().map_err(mcap_error)?;
+    if let Some(writer) = &mut st.writer {
+        writer.finish().map_err(mcap_error)?;
+    }
     if let Some(err) = first_error {
         return Err(err);
     }
-    let channels = st.channels.into_values().map(|(_, topic, messages)| ChannelSummary { topic, messages }).collect();
+    let channels = st.channels.into_values().map(|c| ChannelSummary { topic: c.topic, messages: c.messages }).collect();
     Ok((channels, st.payload_bytes))
 }
 
@@ -491,19 +649,45 @@ impl McapLogger {
 
     /// Create (truncate) `path` and start the writer thread.
     pub fn with_config(path: impl AsRef<Path>, cfg: LoggerConfig) -> Result<Self, LogError> {
-        let path = path.as_ref().to_path_buf();
+        Self::start(Some(path.as_ref()), cfg, WriterTargets::default())
+    }
+
+    /// Log to `path` (when given) and stream every message to `server`'s clients.
+    #[cfg(feature = "live")]
+    pub fn with_live(path: Option<&Path>, cfg: LoggerConfig, server: &live::LiveServer) -> Result<Self, LogError> {
+        Self::start(path, cfg, WriterTargets { live: Some(server.context().clone()) })
+    }
+
+    fn start(path: Option<&Path>, cfg: LoggerConfig, targets: WriterTargets) -> Result<Self, LogError> {
         if cfg.queue_capacity == 0 || cfg.chunk_size == 0 {
             return Err(LogError::InvalidChannel("queue_capacity and chunk_size must be > 0".into()));
         }
-        let file = File::create(&path).map_err(|error| LogError::Io { path: path.clone(), error })?;
-        let opts = mcap::WriteOptions::new()
-            .compression(None)
-            .chunk_size(Some(cfg.chunk_size))
-            .profile("")
-            .library(concat!("amber hw-driver ", env!("CARGO_PKG_VERSION"), " / mcap-rs"));
-        let writer = opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(mcap_error)?;
+        let writer = match path {
+            Some(path) => {
+                let file = File::create(path).map_err(|error| LogError::Io { path: path.into(), error })?;
+                let opts = mcap::WriteOptions::new()
+                    .compression(None)
+                    .chunk_size(Some(cfg.chunk_size))
+                    .profile("")
+                    .library(concat!("amber hw-driver ", env!("CARGO_PKG_VERSION"), " / mcap-rs + foxglove"));
+                Some(opts.create(BufWriter::with_capacity(1 << 16, file)).map_err(mcap_error)?)
+            }
+            None => None,
+        };
+        let path = path.map(Path::to_path_buf).unwrap_or_default();
+        let WriterTargets {
+            #[cfg(feature = "live")]
+            live,
+        } = targets;
         let (tx, rx) = sync_channel(cfg.queue_capacity);
-        let st = WriterState { writer, channels: BTreeMap::new(), payload_bytes: 0, dirty: false };
+        let st = WriterState {
+            writer,
+            channels: BTreeMap::new(),
+            payload_bytes: 0,
+            dirty: false,
+            #[cfg(feature = "live")]
+            live,
+        };
         let flush = cfg.flush_interval;
         let shared = Arc::new(Shared::default());
         let writer_shared = shared.clone();
@@ -519,7 +703,7 @@ impl McapLogger {
         self.handle.clone()
     }
 
-    /// The file.
+    /// The file (empty when streaming to the live view only).
     pub fn path(&self) -> &Path {
         &self.path
     }
