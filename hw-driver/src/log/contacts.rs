@@ -1,13 +1,14 @@
 //! Contact forces into the log: `/contact_forces` (JSON, for plots) and their arrows at the feet
-//! (`/scene/contact_forces`, [`super::scene::contact_arrows`]), both built on the writer thread
-//! from a plain [`ContactEntry`]. A simulator's measured forces come through a [`ContactLog`]
+//! (`/scene/contact_forces`, [`super::scene::contact_arrows`]; measured ones at the 3D view's
+//! rate, [`super::scene::TRANSFORM_PERIOD`]), both built on the writer thread from a plain
+//! [`ContactEntry`]. A simulator's measured forces come through a [`ContactLog`]
 //! (its own bounded queue, [`super::Feed`]); the plans' planned forces through the driver's log
 //! ([`super::driver`]).
 
 use models::{Model, NQ};
 
 use super::messages::ContactRecord;
-use super::scene::{contact_arrows, ContactSceneRecord};
+use super::scene::{contact_arrows, next_view, ContactSceneRecord};
 use super::{Feed, LogError, LogHandle, RecordSink};
 
 /// Entries a [`ContactLog`]'s queue holds (2 s at 1 kHz).
@@ -47,8 +48,8 @@ pub struct ContactEntry {
 }
 
 impl ContactEntry {
-    /// Write `/contact_forces` and its arrows.
-    pub fn write(&self, model: &Model, source: ContactSource, sink: &mut RecordSink<'_>) {
+    /// Write `/contact_forces`, and its arrows when `arrows`.
+    pub fn write(&self, model: &Model, source: ContactSource, arrows: bool, sink: &mut RecordSink<'_>) {
         sink.log(&ContactRecord {
             stamp: self.t,
             left: self.forces[0],
@@ -56,6 +57,9 @@ impl ContactEntry {
             in_contact: self.in_contact,
             source: source.name().into(),
         });
+        if !arrows {
+            return;
+        }
         let msg = contact_arrows(model, &self.q, self.forces, self.in_contact, source.name(), self.t);
         sink.log(&ContactSceneRecord { stamp: self.t, msg });
     }
@@ -68,8 +72,15 @@ impl ContactLog {
     /// Attach a new contact log to `handle`'s writer; `model` places the feet.
     pub fn attach(handle: &LogHandle, model: &Model) -> Result<Self, LogError> {
         let model = model.clone();
-        Feed::attach(handle, CONTACT_QUEUE, move |e: ContactEntry, sink| e.write(&model, ContactSource::Measured, sink))
-            .map(ContactLog)
+        let mut next_arrows = f64::NEG_INFINITY;
+        Feed::attach(handle, CONTACT_QUEUE, move |e: ContactEntry, sink| {
+            let arrows = e.t >= next_arrows;
+            if arrows {
+                next_arrows = next_view(e.t);
+            }
+            e.write(&model, ContactSource::Measured, arrows, sink)
+        })
+        .map(ContactLog)
     }
 
     /// Hand `entry` over without waiting (no allocation, no encoding).

@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use models::{dynamics, Model, NQ};
+use models::{dynamics, Model, NJ, NQ};
 use mpc_runtime::runner::MpcCommand;
 use mpc_runtime::{Mode, Plan};
 
@@ -200,10 +200,10 @@ impl DriverSource {
                     let contact = ContactEntry {
                         t: p.t0,
                         q,
-                        forces: [[u[NUM_JOINTS], u[NUM_JOINTS + 1]], [u[NUM_JOINTS + 2], u[NUM_JOINTS + 3]]],
+                        forces: [[u[NJ], u[NJ + 1]], [u[NJ + 2], u[NJ + 3]]],
                         in_contact: p.contact.first().copied().unwrap_or([false; 2]),
                     };
-                    contact.write(&self.model, ContactSource::Planned, sink);
+                    contact.write(&self.model, ContactSource::Planned, true, sink);
                 }
             }
             DriverEntry::Event { t, event } => sink.log(&event.record(t)),
@@ -218,8 +218,7 @@ impl DriverSource {
         }
         if t >= self.next_transforms {
             sink.log(&TransformsRecord { stamp: t, msg: scene::link_transforms(&self.model, q, t) });
-            // Half a cycle early: robot times of cycles are not exact multiples.
-            self.next_transforms = t + scene::TRANSFORM_PERIOD - 5e-4;
+            self.next_transforms = scene::next_view(t);
         }
     }
 }

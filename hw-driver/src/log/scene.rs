@@ -34,6 +34,12 @@ pub const ARROW_M_PER_N: f64 = 0.002;
 /// Robot time between two `/tf` messages (s): the 3D view at 100 Hz of robot time.
 pub const TRANSFORM_PERIOD: f64 = 0.01;
 
+/// The robot time of the 3D view's next message after one at `t` ([`TRANSFORM_PERIOD`] later;
+/// half a control cycle early, as the cycles' robot times are not exact multiples of it).
+pub fn next_view(t: f64) -> f64 {
+    t + TRANSFORM_PERIOD - 5e-4
+}
+
 /// Robot time between two `/scene/robot` messages (s): the body does not change, but a client
 /// that joins a live view late, or a player that seeks, needs one.
 pub const BODY_PERIOD: f64 = 1.0;
