@@ -210,3 +210,9 @@ def test_amber_log_info_reads_the_new_log(log):
         for p in config.get("paths", []):
             assert p["value"].split(".")[0] in CHANNELS, (panel, p["value"])
     assert not math.isnan(info["duration"])
+
+
+def test_a_bad_live_address_is_refused_before_the_run():
+    r = cli("run", "--robot", "sim", "--duration", "1", "--live", "nowhere", check=False)
+    assert r.returncode != 0
+    assert "--live nowhere: no port" in r.stderr

@@ -640,6 +640,10 @@ fn check_options(a: &RunArgs) -> Result<(), String> {
             a.speed
         );
     }
+    #[cfg(feature = "live")]
+    if let Some(addr) = &a.live {
+        hw_driver::log::live::parse_addr(addr).map_err(|e| format!("--live {e}"))?;
+    }
     // Outputs: found unwritable now, not after the run.
     for p in [&a.log, &a.summary_json].into_iter().flatten() {
         models::files::check_output(p)?;

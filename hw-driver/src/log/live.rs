@@ -21,9 +21,10 @@ pub const DEFAULT_PORT: u16 = 8765;
 /// The default address: this machine only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
-/// Split `HOST:PORT` (a host name, an IPv4 address, or `[IPv6]`); port 0 picks a free one.
-pub fn parse_addr(addr: &str) -> Result<(String, u16), LogError> {
-    let bad = |why: &str| LogError::Live(format!("{addr}: {why} (expected HOST:PORT, e.g. {DEFAULT_ADDR})"));
+/// Split `HOST:PORT` (a host name, an IPv4 address, or `[IPv6]`); port 0 picks a free one. The
+/// error says what is wrong with `addr`.
+pub fn parse_addr(addr: &str) -> Result<(String, u16), String> {
+    let bad = |why: &str| format!("{addr}: {why} (expected HOST:PORT, e.g. {DEFAULT_ADDR})");
     let (host, port) = addr.rsplit_once(':').ok_or_else(|| bad("no port"))?;
     let port: u16 = port.parse().map_err(|_| bad("the port is not a number in 0..65535"))?;
     let host = host.strip_prefix('[').and_then(|h| h.strip_suffix(']')).unwrap_or(host);

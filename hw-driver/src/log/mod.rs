@@ -300,7 +300,7 @@ pub struct LogSummary {
     pub dropped: u64,
     /// Per channel.
     pub channels: Vec<ChannelSummary>,
-    /// Bytes of message data (JSON) written.
+    /// Bytes of encoded message data written.
     pub payload_bytes: u64,
     /// File size.
     pub file_bytes: u64,
