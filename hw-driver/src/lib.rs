@@ -19,8 +19,9 @@
 //!   simulated AMBER-3M over `models/amber3m.xml`.
 //! - [`net`]: the network transport: a documented UDP protocol, [`net::UdpRobot`] (driver
 //!   side) and [`net::RobotServer`] (robot side, in front of any robot).
-//! - [`log`]: MCAP logs (JSON channels with JSON Schemas; background writer), and reading
-//!   them back.
+//! - [`log`]: MCAP logs in Foxglove's schemas (the SDK's protobuf messages for the 3D view and
+//!   the events, JSON with JSON Schemas for the rest; background writer), the live view
+//!   (feature `live`: the SDK's WebSocket server), and reading them back.
 //! - [`contact`]: which feet are on the ground, from the measured state (kinematics and the
 //!   contact forces of eq. 12): the estimator's contact, and the touchdown events that re-time
 //!   the MPC's contact schedule.
