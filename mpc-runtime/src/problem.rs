@@ -559,21 +559,22 @@ pub fn discretize_into(
     bd: &mut SMatrix<f64, NX, NU>,
 ) {
     const NQ: usize = NX / 2;
-    let dt2 = dt * dt;
     // Column by column over the column-major storage; `eye` is the identity's entry.
     let eye = |r: usize, c: usize| if r == c { 1.0 } else { 0.0 };
     for (c, (src, dst)) in a.as_slice().chunks_exact(NX).zip(ad.as_mut_slice().chunks_exact_mut(NX)).enumerate() {
         let (pos, vel) = dst.split_at_mut(NQ);
         for (r, (&acc, (p, v))) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())).enumerate() {
-            *p = dt2 * acc + eye(r, c) + dt * eye(NQ + r, c);
+            // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure
+            // the Riccati recursion uses (`Stage::semi_implicit`).
             *v = dt * acc + eye(NQ + r, c);
+            *p = eye(r, c) + dt * *v;
         }
     }
     for (src, dst) in b.as_slice().chunks_exact(NX).zip(bd.as_mut_slice().chunks_exact_mut(NX)) {
         let (pos, vel) = dst.split_at_mut(NQ);
         for (&acc, (p, v)) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())) {
-            *p = dt2 * acc;
             *v = dt * acc;
+            *p = dt * *v;
         }
     }
 }
@@ -623,6 +624,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
         discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
+        stage.semi_implicit = Some(dt);
         let mut succ = discrete_successor(xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.
@@ -637,6 +639,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
                 }
                 stage.A = jd * stage.A;
                 stage.B = jd * stage.B;
+                stage.semi_implicit = None;
                 succ[NQ..].copy_from_slice(&v_plus);
             }
         }

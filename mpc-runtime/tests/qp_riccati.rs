@@ -2,7 +2,7 @@
 //! policy, KKT and error-path checks.
 
 use mpc_runtime::qp::error::QpField;
-use mpc_runtime::qp::testgen::{random_qp, SplitMix64};
+use mpc_runtime::qp::testgen::{random_qp, random_semi_implicit_qp, SplitMix64};
 use mpc_runtime::qp::{
     kkt_residual, solve_clarabel, AmberQp, AmberQpSolution, AmberRiccati, ClarabelOptions, QpError, QpSolution,
     RiccatiSolver, SimdLevel, SolutionSegment, AMBER_NU, AMBER_NX,
@@ -80,6 +80,35 @@ fn all_simd_levels_agree() {
         solver.solve(&qp, &mut sol).unwrap();
         let (dp, dl, dn) = sol.rel_diff(&best);
         assert!(dp < 1e-11 && dl < 1e-11 && dn < 1e-11, "{level:?}: {dp:e} {dl:e} {dn:e}");
+    }
+}
+
+/// The recursion through the semi-implicit Euler structure of A and B gives the dense
+/// recursion's solution (to rounding: 1e-10 relative) at every SIMD level, on horizons with
+/// dense (impact) stages among the structured ones, and Clarabel's.
+#[test]
+fn semi_implicit_structure_gives_the_dense_solution() {
+    for (n, seed, impact_every) in [(5usize, 31u64, 0usize), (67, 32, 9), (134, 33, 20)] {
+        let qp = random_semi_implicit_qp::<NX, NU>(n, 5, seed, 0.015, impact_every);
+        assert!(qp.stages.iter().all(|s| s.semi_implicit.is_some()) == (impact_every == 0));
+        let mut dense = qp.clone();
+        for st in dense.stages.iter_mut() {
+            st.semi_implicit = None;
+        }
+        let (_, reference) = riccati(&dense);
+        for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+            let mut solver = AmberRiccati::new(n);
+            solver.set_simd_level(level);
+            let mut sol = QpSolution::zeros(n);
+            solver.solve(&qp, &mut sol).unwrap();
+            let (dp, dl, dn) = sol.rel_diff(&reference);
+            assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "N={n} {level:?}: {dp:e} {dl:e} {dn:e}");
+        }
+        if n <= 67 {
+            let clarabel = solve_clarabel(&qp, None, &ClarabelOptions::tight()).expect("Clarabel");
+            let (dp, dl, dn) = reference.rel_diff(&clarabel.sol);
+            assert!(dp < 1e-8 && dl < 1e-8 && dn < 1e-8, "N={n} vs Clarabel: {dp:e} {dl:e} {dn:e}");
+        }
     }
 }
 

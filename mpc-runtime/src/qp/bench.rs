@@ -5,7 +5,7 @@ use super::clarabel_ref::{solve_clarabel, ClarabelOptions};
 use super::error::QpError;
 use super::riccati::{flop_count, RiccatiSolver, SimdLevel};
 use super::solution::QpSolution;
-use super::testgen::random_qp;
+use super::testgen::{random_qp, random_semi_implicit_qp};
 use super::{AMBER_NU, AMBER_NX};
 use std::time::Instant;
 
@@ -45,9 +45,16 @@ impl BenchStats {
 }
 
 /// Time `samples` Riccati solves of a random `nx = 14, nu = 8` QP of horizon
-/// `n` (after a warm-up), at the given SIMD level (`None`: best available).
-pub fn run(n: usize, samples: usize, simd: Option<SimdLevel>) -> Result<BenchStats, QpError> {
-    let qp = random_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, 0xB0B0 + n as u64);
+/// `n` (after a warm-up), at the given SIMD level (`None`: best available); with
+/// `semi_implicit`, its dynamics have the MPC's semi-implicit Euler structure
+/// (`dt` = 15 ms, no impact stage) and the recursion uses it.
+pub fn run(n: usize, samples: usize, simd: Option<SimdLevel>, semi_implicit: bool) -> Result<BenchStats, QpError> {
+    let seed = 0xB0B0 + n as u64;
+    let qp = if semi_implicit {
+        random_semi_implicit_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, seed, 0.015, 0)
+    } else {
+        random_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, seed)
+    };
     let mut solver = RiccatiSolver::<AMBER_NX, AMBER_NU>::new(n);
     if let Some(level) = simd {
         solver.set_simd_level(level);
@@ -81,7 +88,8 @@ pub fn run_clarabel(n: usize, samples: usize) -> Result<BenchStats, QpError> {
 }
 
 /// Human-readable table: Riccati at `N = 14, 34, 67, 134` for every SIMD level
-/// the CPU has, and Clarabel at `N = 134`.
+/// the CPU has, on dense dynamics and (`+si`) on the semi-implicit Euler
+/// structure, and Clarabel at `N = 134`.
 pub fn report(samples: usize) -> Result<String, QpError> {
     use std::fmt::Write;
     let mut s = String::new();
@@ -95,12 +103,12 @@ pub fn report(samples: usize) -> Result<String, QpError> {
         if level > best {
             continue;
         }
-        for n in [14, 34, 67, 134] {
-            let st = run(n, samples, Some(level))?;
+        for (n, si) in [14, 34, 67, 134].into_iter().flat_map(|n| [(n, false), (n, true)]) {
+            let st = run(n, samples, Some(level), si)?;
             let _ = writeln!(
                 s,
                 "{:<10} {:>4} {:>10.1} {:>10.1} {:>10.1} {:>10.3} {:>8.2}",
-                format!("{level:?}"),
+                format!("{level:?}{}", if si { "+si" } else { "" }),
                 n,
                 st.median_us,
                 st.p95_us,

@@ -5,6 +5,8 @@
 //! unrolls and vectorizes it inside the caller, which is compiled once per
 //! instruction set (see `riccati`); `F: Isa` selects fused multiply-add.
 
+use core::ops::Range;
+
 /// Column-major `R x C` matrix: `m[j][i]` is entry `(i, j)`.
 pub(crate) type Mat<const R: usize, const C: usize> = [[f64; R]; C];
 
@@ -19,6 +21,17 @@ pub(crate) trait Isa {
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         b: &Mat<K, N>,
+        accumulate: bool,
+    );
+
+    /// Columns `cols` of `c = a * b` (or `c += a * b`) over the inner indices `ks` only (the
+    /// columns `ks` of `a`, the rows `ks` of `b`); the other columns of `c` are not touched.
+    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
         accumulate: bool,
     );
 
@@ -48,7 +61,19 @@ impl Isa for Baseline {
         b: &Mat<K, N>,
         accumulate: bool,
     ) {
-        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
     }
 
     #[inline(always)]
@@ -58,7 +83,7 @@ impl Isa for Baseline {
         bt: &Mat<N, K>,
         accumulate: bool,
     ) {
-        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
     }
 }
 
@@ -87,23 +112,29 @@ pub(crate) unsafe fn b_entry<const K: usize, const N: usize, const TB: bool>(
 }
 
 /// Portable `c (+)= a * b` (or `a * bt'` when `TB`, `bp` pointing to the
-/// `K * N` entries of `b` or `bt`): column (axpy) form, `JB` output columns at
-/// a time, so the inner loop runs over the `M` rows of a column of `a`.
+/// `K * N` entries of `b` or `bt`) on the output columns `cols`, summed over the
+/// inner indices `ks` (`0..K`, `0..N` for the whole product): column (axpy)
+/// form, `JB` output columns at a time, so the inner loop runs over the `M`
+/// rows of a column of `a`.
 #[inline(always)]
 pub(crate) fn gemm_portable<F: Isa, const M: usize, const K: usize, const N: usize, const TB: bool>(
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
+    ks: Range<usize>,
+    cols: Range<usize>,
     accumulate: bool,
 ) {
-    // SAFETY (all `b_entry` calls): callers pass a `&Mat<K, N>` or `&Mat<N, K>`.
-    let mut j = 0;
-    while j + JB <= N {
+    assert!(ks.end <= K && cols.end <= N);
+    // SAFETY (all `b_entry` calls): callers pass a `&Mat<K, N>` or `&Mat<N, K>`; `kk < K`,
+    // `j < N` by the assertion.
+    let mut j = cols.start;
+    while j + JB <= cols.end {
         let mut acc = [[0.0; M]; JB];
         if accumulate {
             acc.copy_from_slice(&c[j..j + JB]);
         }
-        for kk in 0..K {
+        for kk in ks.clone() {
             let col = &a[kk];
             for jj in 0..JB {
                 let s = unsafe { b_entry::<K, N, TB>(bp, kk, j + jj) };
@@ -115,9 +146,9 @@ pub(crate) fn gemm_portable<F: Isa, const M: usize, const K: usize, const N: usi
         c[j..j + JB].copy_from_slice(&acc);
         j += JB;
     }
-    while j < N {
+    while j < cols.end {
         let mut acc = if accumulate { c[j] } else { [0.0; M] };
-        for kk in 0..K {
+        for kk in ks.clone() {
             let s = unsafe { b_entry::<K, N, TB>(bp, kk, j) };
             for i in 0..M {
                 acc[i] = F::madd(a[kk][i], s, acc[i]);

@@ -75,6 +75,13 @@ pub struct Stage<const NX: usize, const NU: usize> {
     pub r: SVector<f64, NU>,
     /// Stage equalities `C_k dx + D_k du + e_k = 0`.
     pub eq: StageEqualities<NX, NU>,
+    /// `Some(dt)` when `A_k`, `B_k` have the structure of a semi-implicit Euler step of a
+    /// second-order system over `dt` (the state is `(q, qd)`, `NX / 2` each):
+    /// `A = [[I, 0], [0, 0]] + [dt I; I] A_v`, `B = [dt I; I] B_v`, where `A_v`, `B_v` are the
+    /// velocity rows of `A`, `B` (the top rows are `[I, 0] + dt A_v` and `dt B_v`). The Riccati
+    /// recursion then forms `A' P A`, `A' P B`, `B' P B` through `NX / 2`-dimensional products.
+    /// `None`: dense `A`, `B` (always correct).
+    pub semi_implicit: Option<f64>,
 }
 
 impl<const NX: usize, const NU: usize> Stage<NX, NU> {
@@ -90,6 +97,7 @@ impl<const NX: usize, const NU: usize> Stage<NX, NU> {
             q: SVector::zeros(),
             r: SVector::zeros(),
             eq: StageEqualities::none(),
+            semi_implicit: None,
         }
     }
 

@@ -539,16 +539,22 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
     let eqp = if m > 0 { Some(EqProjection::<NX, NU>::new::<F>(st)?) } else { None };
 
-    // A'P, B'P (P symmetric), then Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
-    let mut atp: Mat<NX, NX> = [[0.0; NX]; NX];
-    F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
-    let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
-    F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
+    // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
     let mut qt = st.Q.data.0;
-    F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
-    F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
     let mut h = st.R.data.0;
-    F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+    match st.semi_implicit {
+        Some(dt) => semi_implicit_products::<F, NX, NU>(P1, a, b, &at, &bt, dt, &mut qt, &mut gt, &mut h),
+        None => {
+            // A'P, B'P (P symmetric), then the products with A and B.
+            let mut atp: Mat<NX, NX> = [[0.0; NX]; NX];
+            F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
+            let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
+            F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
+            F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
+            F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
+            F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+        }
+    }
 
     // Gradients: w = P b + p, q~ = q + A'w, g = r + B'w.
     let mut w = *p1;
@@ -702,6 +708,75 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     Ok(())
 }
 
+/// `qt += A'PA`, `gt += A'PB`, `h += B'PB` for a stage with the semi-implicit Euler structure
+/// of [`Stage::semi_implicit`](super::problem::Stage): with `F = [[I, 0], [0, 0]]`,
+/// `V = [dt I; I]` (`NX x NQ`, `NQ = NX / 2`) and the velocity rows `A_v`, `B_v`,
+/// `W = P V`, `P_v = V' P V`, `Y = F' W + A_v' P_v`, `X = F' W + A_v' P_v / 2`, so that
+/// `A'PA` is the symmetric part of `F'PF + 2 X A_v` (which is what this adds to `qt`: the
+/// recursion keeps the symmetric part of `Q~ + ...`):
+///
+/// ```text
+/// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v
+/// ```
+///
+/// The `NQ`-dimensional quantities live in full-size arrays, in the columns (and rows) `NQ..`,
+/// so that `A_v`, `B_v` are the rows `NQ..` of `A`, `B` and the products run over the inner
+/// indices `NQ..` only: about 40 % of the dense products' flops.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
+    p1: &Mat<NX, NX>,
+    a: &Mat<NX, NX>,
+    b: &Mat<NX, NU>,
+    at: &Mat<NX, NX>,
+    bt: &Mat<NU, NX>,
+    dt: f64,
+    qt: &mut Mat<NX, NX>,
+    gt: &mut Mat<NX, NU>,
+    h: &mut Mat<NU, NU>,
+) {
+    let nq = NX / 2;
+    let v = nq..NX;
+    // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
+    let mut w: Mat<NX, NX> = [[0.0; NX]; NX];
+    for i in 0..nq {
+        for r in 0..NX {
+            w[nq + i][r] = F::madd(dt, p1[i][r], p1[nq + i][r]);
+        }
+    }
+    let mut pv: Mat<NX, NX> = [[0.0; NX]; NX];
+    for j in v.clone() {
+        for i in 0..nq {
+            pv[j][nq + i] = F::madd(dt, w[j][i], w[j][nq + i]);
+        }
+    }
+    // A_v' P_v (columns NQ..), then Y and 2 X (F' W is the rows 0..NQ of W).
+    let mut avpv: Mat<NX, NX> = [[0.0; NX]; NX];
+    F::gemm_sub::<NX, NX, NX>(&mut avpv, at, &pv, v.clone(), v.clone(), false);
+    let mut y: Mat<NX, NX> = [[0.0; NX]; NX];
+    let mut x2: Mat<NX, NX> = [[0.0; NX]; NX];
+    for j in v.clone() {
+        for r in 0..NX {
+            let fw = if r < nq { w[j][r] } else { 0.0 };
+            y[j][r] = fw + avpv[j][r];
+            x2[j][r] = F::madd(2.0, fw, avpv[j][r]);
+        }
+    }
+    // Q~ += F'PF + 2 X A_v: the caller keeps only the symmetric part of Q~ (and of what it adds
+    // to it), which is that of F'PF + X A_v + (X A_v)'.
+    for j in 0..nq {
+        for r in 0..nq {
+            qt[j][r] += p1[j][r];
+        }
+    }
+    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, v.clone(), 0..NX, true);
+    // G' += Y B_v;  H += B_v' (P_v B_v).
+    F::gemm_sub::<NX, NX, NU>(gt, &y, b, v.clone(), 0..NU, true);
+    let mut pvb: Mat<NX, NU> = [[0.0; NX]; NU];
+    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, v.clone(), 0..NU, false);
+    F::gemm_sub::<NU, NX, NU>(h, bt, &pvb, v.clone(), 0..NU, true);
+}
+
 /// The P-independent part of a constrained stage: `D' = T [R_D; 0]`
 /// (Householder QR, `T = [Q1 Z]` orthogonal) and the input part fixed by the
 /// equalities, `v1 = Q1' du = Kv1 dx + kv1` with `Kv1 = -R_D^{-T} C`,
@@ -812,8 +887,15 @@ pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
     for st in &qp.stages {
         let m = st.eq.n_eq.min(NU) as u64;
         let nw = nu - m;
-        // A'P, B'P, Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
-        f += 2 * nx * nx * nx * 2 + 2 * nu * nx * nx + 2 * nx * nx * nu + 2 * nx * nu * nu;
+        if st.semi_implicit.is_some() {
+            // W, P_v; A_v' P_v, X A_v, Y B_v, P_v B_v (full-height columns), B_v' P_v B_v.
+            let nq = nx / 2;
+            f += 2 * nx * nq + 2 * nq * nq + 2 * nx * nq * nq + 2 * nx * nq * nx + 2 * 2 * nx * nq * nu;
+            f += 2 * nu * nq * nu;
+        } else {
+            // A'P, B'P, Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
+            f += 2 * nx * nx * nx * 2 + 2 * nu * nx * nx + 2 * nx * nx * nu + 2 * nx * nu * nu;
+        }
         // w = P b + p, q~ = q + A'w, g = r + B'w.
         f += 2 * nx * nx * 2 + 2 * nu * nx;
         // LDL' of the (reduced) Hessian and -H^{-1} (sweeps on nu-long columns).

@@ -9,6 +9,7 @@
 
 use super::kernels::{b_entry, gemm_portable, Isa, Mat};
 use core::arch::x86_64::*;
+use core::ops::Range;
 
 /// AVX2 + FMA kernels.
 pub(crate) struct Avx2;
@@ -28,7 +29,19 @@ impl Isa for Avx2 {
         b: &Mat<K, N>,
         accumulate: bool,
     ) {
-        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
     }
 
     #[inline(always)]
@@ -38,7 +51,7 @@ impl Isa for Avx2 {
         bt: &Mat<N, K>,
         accumulate: bool,
     ) {
-        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
     }
 }
 
@@ -55,7 +68,19 @@ impl Isa for Avx512 {
         b: &Mat<K, N>,
         accumulate: bool,
     ) {
-        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), accumulate)
+        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
+    }
+
+    #[inline(always)]
+    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
     }
 
     #[inline(always)]
@@ -65,63 +90,71 @@ impl Isa for Avx512 {
         bt: &Mat<N, K>,
         accumulate: bool,
     ) {
-        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), accumulate)
+        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
     }
 }
 
-/// AVX2 driver: `c (+)= a * b` (`b` or, if `TB`, `bt` at `bp`), two output
-/// columns at a time.
+/// AVX2 driver: columns `cols` of `c (+)= a * b` (`b` or, if `TB`, `bt` at
+/// `bp`) over the inner indices `ks`, two output columns at a time.
 #[inline(always)]
 fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
+    ks: Range<usize>,
+    cols: Range<usize>,
     accumulate: bool,
 ) {
     if M > 16 {
-        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, accumulate);
+        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, ks, cols, accumulate);
     }
-    let mut j = 0;
+    assert!(ks.end <= K && cols.end <= N);
+    let mut j = cols.start;
     // SAFETY: only reached from code compiled with avx2+fma on a CPU that has
     // them (module invariant); `bp` points to `K * N` entries (caller passes a
-    // matrix reference) and the tail rows are masked.
+    // matrix reference), `ks` and `cols` are in bounds (asserted) and the tail rows
+    // are masked.
     unsafe {
-        while j + 2 <= N {
-            block256::<M, K, N, 2, TB>(c, a, bp, j, accumulate);
+        while j + 2 <= cols.end {
+            block256::<M, K, N, 2, TB>(c, a, bp, ks.clone(), j, accumulate);
             j += 2;
         }
-        if j < N {
-            block256::<M, K, N, 1, TB>(c, a, bp, j, accumulate);
+        if j < cols.end {
+            block256::<M, K, N, 1, TB>(c, a, bp, ks.clone(), j, accumulate);
         }
     }
 }
 
-/// AVX-512 driver: `c (+)= a * b` (`b` or, if `TB`, `bt` at `bp`), four, then
-/// two, then one output column at a time.
+/// AVX-512 driver: columns `cols` of `c (+)= a * b` (`b` or, if `TB`, `bt` at
+/// `bp`) over the inner indices `ks`, four, then two, then one output column at
+/// a time.
 #[inline(always)]
 fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
+    ks: Range<usize>,
+    cols: Range<usize>,
     accumulate: bool,
 ) {
     if M > 16 {
-        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, accumulate);
+        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, ks, cols, accumulate);
     }
-    let mut j = 0;
+    assert!(ks.end <= K && cols.end <= N);
+    let mut j = cols.start;
     // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that
     // has them (module invariant); in-bounds as for `gemm256`.
     unsafe {
-        while j + 4 <= N {
-            block512::<M, K, N, 4, TB>(c, a, bp, j, accumulate);
+        while j + 4 <= cols.end {
+            block512::<M, K, N, 4, TB>(c, a, bp, ks.clone(), j, accumulate);
             j += 4;
         }
-        if j + 2 <= N {
-            block512::<M, K, N, 2, TB>(c, a, bp, j, accumulate);
+        if j + 2 <= cols.end {
+            block512::<M, K, N, 2, TB>(c, a, bp, ks.clone(), j, accumulate);
             j += 2;
         }
-        if j < N {
-            block512::<M, K, N, 1, TB>(c, a, bp, j, accumulate);
+        if j < cols.end {
+            block512::<M, K, N, 1, TB>(c, a, bp, ks.clone(), j, accumulate);
         }
     }
 }
@@ -133,6 +166,7 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
+    ks: Range<usize>,
     j: usize,
     accumulate: bool,
 ) {
@@ -159,7 +193,7 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
             }
         }
     }
-    for kk in 0..K {
+    for kk in ks {
         let a0 = ld0(ap.add(kk * M));
         let a1 = if two { ld1(ap.add(kk * M + 8)) } else { _mm512_setzero_pd() };
         for jj in 0..JB {
@@ -184,24 +218,25 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
 }
 
 /// Output columns `j..j + JB` of `c (+)= a * b`, AVX2, `M <= 16`: rows in up
-/// to four 4-lane chunks, the last one masked if `M % 4 != 0`.
+/// to four 4-lane chunks; a short last chunk (`M % 4` rows) is moved with
+/// 128-bit and scalar loads and stores (AMD's `vmaskmovpd` store is slow),
+/// its unused lanes zero.
 #[inline(always)]
 unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usize, const TB: bool>(
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
+    ks: Range<usize>,
     j: usize,
     accumulate: bool,
 ) {
     let ch = M.div_ceil(4);
     let tail = M % 4;
-    let mask = _mm256_setr_epi64x(-((tail > 0) as i64), -((tail > 1) as i64), -((tail > 2) as i64), 0);
-    let masked = |q: usize| tail != 0 && q + 1 == ch;
     let ap = a.as_ptr() as *const f64;
     let cp = c.as_mut_ptr() as *mut f64;
     let ld = |p: *const f64, q: usize| {
-        if masked(q) {
-            _mm256_maskload_pd(p, mask)
+        if tail != 0 && q + 1 == ch {
+            load_tail256(p, tail)
         } else {
             _mm256_loadu_pd(p)
         }
@@ -214,7 +249,7 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
             }
         }
     }
-    for kk in 0..K {
+    for kk in ks {
         let mut av = [_mm256_setzero_pd(); 4];
         for q in 0..ch {
             av[q] = ld(ap.add(kk * M + 4 * q), q);
@@ -229,11 +264,35 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
     for jj in 0..JB {
         for q in 0..ch {
             let p = cp.add((j + jj) * M + 4 * q);
-            if masked(q) {
-                _mm256_maskstore_pd(p, mask, x[jj][q])
+            if tail != 0 && q + 1 == ch {
+                store_tail256(p, tail, x[jj][q])
             } else {
                 _mm256_storeu_pd(p, x[jj][q])
             }
+        }
+    }
+}
+
+/// The first `n` (1..=3) entries at `p` in the low lanes, the others zero.
+#[inline(always)]
+unsafe fn load_tail256(p: *const f64, n: usize) -> __m256d {
+    match n {
+        1 => _mm256_zextpd128_pd256(_mm_load_sd(p)),
+        2 => _mm256_zextpd128_pd256(_mm_loadu_pd(p)),
+        _ => _mm256_insertf128_pd::<1>(_mm256_zextpd128_pd256(_mm_loadu_pd(p)), _mm_load_sd(p.add(2))),
+    }
+}
+
+/// Store the low `n` (1..=3) lanes of `v` at `p`.
+#[inline(always)]
+unsafe fn store_tail256(p: *mut f64, n: usize, v: __m256d) {
+    let lo = _mm256_castpd256_pd128(v);
+    match n {
+        1 => _mm_store_sd(p, lo),
+        2 => _mm_storeu_pd(p, lo),
+        _ => {
+            _mm_storeu_pd(p, lo);
+            _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(v));
         }
     }
 }

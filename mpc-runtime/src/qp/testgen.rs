@@ -61,6 +61,52 @@ pub fn random_qp<const NX: usize, const NU: usize>(n: usize, max_eq: usize, seed
     qp
 }
 
+/// [`random_qp`] with the dynamics of a semi-implicit Euler step over `dt` of a second-order
+/// system (`x = (q, qd)`, `NX / 2` each): velocity rows `A_v = [dt N_q, I + dt N_v]`,
+/// `B_v = N_u` with random `N`, position rows `[I, 0] + dt A_v` and `dt B_v`, and
+/// [`Stage::semi_implicit`] set, except at every `impact_every`-th stage (if not 0), whose
+/// `A`, `B` are then multiplied from the left by a random `[[I, 0], [J_q, J_v]]`, as the
+/// impact map does, and marked dense.
+pub fn random_semi_implicit_qp<const NX: usize, const NU: usize>(
+    n: usize,
+    max_eq: usize,
+    seed: u64,
+    dt: f64,
+    impact_every: usize,
+) -> OcpQp<NX, NU> {
+    let mut qp = random_qp::<NX, NU>(n, max_eq, seed);
+    let mut rng = SplitMix64::new(seed ^ 0x5EC0_0D0F);
+    let nq = NX / 2;
+    for (k, st) in qp.stages.iter_mut().enumerate() {
+        let nav: SMatrix<f64, NX, NX> = rng.matrix(1.0);
+        let nbu: SMatrix<f64, NX, NU> = rng.matrix(1.0);
+        for r in 0..nq {
+            for c in 0..NX {
+                let av = dt * nav[(r, c)] + if c == nq + r { 1.0 } else { 0.0 };
+                st.A[(nq + r, c)] = av;
+                st.A[(r, c)] = dt * av + if c == r { 1.0 } else { 0.0 };
+            }
+            for c in 0..NU {
+                st.B[(nq + r, c)] = nbu[(r, c)];
+                st.B[(r, c)] = dt * nbu[(r, c)];
+            }
+        }
+        st.semi_implicit = Some(dt);
+        if impact_every > 0 && k % impact_every == impact_every - 1 {
+            let mut j = SMatrix::<f64, NX, NX>::identity();
+            for r in nq..NX {
+                for c in 0..NX {
+                    j[(r, c)] = if r == c { 0.5 } else { 0.0 } + 0.1 * rng.uniform();
+                }
+            }
+            st.A = j * st.A;
+            st.B = j * st.B;
+            st.semi_implicit = None;
+        }
+    }
+    qp
+}
+
 fn random_stage<const NX: usize, const NU: usize>(rng: &mut SplitMix64, noise: f64, max_eq: usize) -> Stage<NX, NU> {
     let mut st = Stage::<NX, NU>::zeros();
     st.A = SMatrix::<f64, NX, NX>::identity() * 0.99 + rng.matrix::<NX, NX>(noise);
