@@ -13,6 +13,7 @@ use models::derivatives::{impact_jacobian, linearize_node_into, DynamicsLineariz
 use models::kinematics::{self, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NJ, NQ, NU, NX};
 
+use crate::qp::kernels::Isa;
 use crate::qp::{Stage, StageEqualities};
 use crate::reference::NodeReference;
 use crate::schedule::Contact;
@@ -351,111 +352,74 @@ impl<'s> StageQuadratic<'s> {
     }
 
     /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
-    /// `J^T W J` on the lower triangles of Q and R, mirrored. Compiled for AVX2 as well (picked
-    /// at run time, cached by std); no fused multiply-add, so both give the same bits.
+    /// `J^T W J` as matrix products on the Riccati recursion's kernels (the rows are the columns
+    /// of `J^T`), the lower triangles of Q and R kept and mirrored. Compiled for AVX2 + FMA as
+    /// well (picked at run time, cached by std); the two differ by rounding only.
     fn reduce(&mut self) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above), what `Avx2` needs.
             unsafe { self.reduce_avx2() };
             return;
         }
-        self.reduce_body();
+        self.reduce_body::<crate::qp::kernels::Baseline>();
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     unsafe fn reduce_avx2(&mut self) {
-        self.reduce_body();
+        self.reduce_body::<crate::qp::simd::Avx2>();
     }
 
     #[inline(always)]
-    fn reduce_body(&mut self) {
+    fn reduce_body<F: Isa>(&mut self) {
         let add = self.reduced;
         self.reduced = true;
         let s = self.scale;
-        let (xr, nxr) = weighted_rows(0..self.n_x, X_ROWS..X_ROWS + self.n_xu, &self.wx, s);
-        let (ur, nur) = weighted_rows(0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u, &self.wu, s);
-        gram(self.q_xx, &self.jx, &xr[..nxr], &self.diag_x, s, add);
-        gram(self.q_uu, &self.ju, &ur[..nur], &self.diag_u, s, add);
-        self.diag_x = [0.0; NX];
-        self.diag_u = [0.0; NU];
-        // S, column c: the state-input rows only (the others have no cross term).
-        for c in 0..NX {
-            let mut col = [0.0; NU];
-            for m in 0..self.n_xu {
-                let (row_u, w) = (&self.ju[m], s * self.wu[m]);
-                let a = w * self.jx[X_ROWS + m][c];
-                for i in 0..NU {
-                    col[i] += a * row_u[i];
-                }
-            }
-            for i in 0..NU {
-                put(&mut self.q_ux[(i, c)], col[i], add);
+        let (x_rows, xu_x_rows) = (0..self.n_x, X_ROWS..X_ROWS + self.n_xu);
+        let (xu_u_rows, u_rows) = (0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u);
+        // The rows scaled by their weights: Q = sum_m jx_m (s w_m jx_m)' etc.
+        let mut jxw = [[0.0; NX]; ROWS_WITH_X];
+        for m in x_rows.clone().chain(xu_x_rows.clone()) {
+            let w = s * self.wx[m];
+            for (o, v) in jxw[m].iter_mut().zip(&self.jx[m]) {
+                *o = w * v;
             }
         }
+        let mut juw = [[0.0; NU]; ROWS_WITH_U];
+        for m in xu_u_rows.clone().chain(u_rows.clone()) {
+            let w = s * self.wu[m];
+            for (o, v) in juw[m].iter_mut().zip(&self.ju[m]) {
+                *o = w * v;
+            }
+        }
+        let q = &mut self.q_xx.data.0;
+        F::gemm_nt_sub::<NX, ROWS_WITH_X, NX>(q, &self.jx, &jxw, x_rows, add);
+        F::gemm_nt_sub::<NX, ROWS_WITH_X, NX>(q, &self.jx, &jxw, xu_x_rows.clone(), true);
+        let r = &mut self.q_uu.data.0;
+        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, xu_u_rows.clone(), add);
+        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, u_rows, true);
+        for c in 0..NX {
+            q[c][c] += s * self.diag_x[c];
+        }
+        for c in 0..NU {
+            r[c][c] += s * self.diag_u[c];
+        }
+        mirror_lower(self.q_xx);
+        mirror_lower(self.q_uu);
+        self.diag_x = [0.0; NX];
+        self.diag_u = [0.0; NU];
+        // S = sum over the state-input rows of ju_m (s w_m jx_m)': row m of the input parts goes
+        // with row X_ROWS + m of the state parts.
+        let ju_xu: &[[f64; NU]; XU_ROWS] = self.ju[..XU_ROWS].try_into().expect("XU_ROWS rows");
+        let jxw_xu: &[[f64; NX]; XU_ROWS] = jxw[X_ROWS..].try_into().expect("XU_ROWS rows");
+        F::gemm_nt_sub::<NU, XU_ROWS, NX>(&mut self.q_ux.data.0, ju_xu, jxw_xu, xu_u_rows, add);
     }
 
     /// Form the Hessian blocks: call once, after the last term.
     pub fn finish(&mut self) {
         self.reduce();
     }
-}
-
-/// The rows `m` of `first` then `second`, with their scaled weights `s w_m`, and their count.
-#[inline(always)]
-fn weighted_rows<const M: usize>(
-    first: std::ops::Range<usize>,
-    second: std::ops::Range<usize>,
-    w: &[f64; M],
-    s: f64,
-) -> ([(usize, f64); M], usize) {
-    let mut used = [(0usize, 0.0f64); M];
-    let mut n = 0;
-    for m in first.chain(second) {
-        used[n] = (m, s * w[m]);
-        n += 1;
-    }
-    (used, n)
-}
-
-/// Overwrite (or, with `add`, add to) an entry.
-#[inline(always)]
-fn put(target: &mut f64, v: f64, add: bool) {
-    if add {
-        *target += v;
-    } else {
-        *target = v;
-    }
-}
-
-/// `out (+)= sum_m w_m j_m j_m^T + s diag(d)` over the weighted rows `used` of `rows`: column by
-/// column, each accumulated in registers over the rows (vector operations on whole columns, no
-/// horizontal sums), the lower triangle kept and mirrored.
-#[inline(always)]
-fn gram<const N: usize>(
-    out: &mut SMatrix<f64, N, N>,
-    rows: &[[f64; N]],
-    used: &[(usize, f64)],
-    d: &[f64; N],
-    s: f64,
-    add: bool,
-) {
-    for c in 0..N {
-        let mut col = [0.0; N];
-        for &(m, w) in used {
-            let row = &rows[m];
-            let a = w * row[c];
-            for r in 0..N {
-                col[r] += a * row[r];
-            }
-        }
-        col[c] += s * d[c];
-        for r in c..N {
-            put(&mut out[(r, c)], col[r], add);
-        }
-    }
-    mirror_lower(out);
 }
 
 /// Copy the lower triangle of a square matrix to its upper triangle.

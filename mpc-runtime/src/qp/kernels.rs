@@ -17,12 +17,15 @@ pub(crate) trait Isa {
     fn madd(a: f64, b: f64, c: f64) -> f64;
 
     /// `c = a * b` (or `c += a * b` when `accumulate`), `a: M x K`, `b: K x N`.
+    #[inline(always)]
     fn gemm<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         b: &Mat<K, N>,
         accumulate: bool,
-    );
+    ) {
+        Self::gemm_sub::<M, K, N>(c, a, b, 0..K, 0..N, accumulate)
+    }
 
     /// Columns `cols` of `c = a * b` (or `c += a * b`) over the inner indices `ks` only (the
     /// columns `ks` of `a`, the rows `ks` of `b`); the other columns of `c` are not touched.
@@ -36,10 +39,22 @@ pub(crate) trait Isa {
     );
 
     /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
+    #[inline(always)]
     fn gemm_nt<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         bt: &Mat<N, K>,
+        accumulate: bool,
+    ) {
+        Self::gemm_nt_sub::<M, K, N>(c, a, bt, 0..K, accumulate)
+    }
+
+    /// `c (+)= a * bt'` over the inner indices `ks` only (the columns `ks` of `a` and `bt`).
+    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        bt: &Mat<N, K>,
+        ks: Range<usize>,
         accumulate: bool,
     );
 }
@@ -55,16 +70,6 @@ impl Isa for Baseline {
     }
 
     #[inline(always)]
-    fn gemm<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        accumulate: bool,
-    ) {
-        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
-    }
-
-    #[inline(always)]
     fn gemm_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -77,13 +82,14 @@ impl Isa for Baseline {
     }
 
     #[inline(always)]
-    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         bt: &Mat<N, K>,
+        ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
+        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
     }
 }
 

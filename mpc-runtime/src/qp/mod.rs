@@ -34,12 +34,12 @@
 pub mod bench;
 pub mod clarabel_ref;
 pub mod error;
-mod kernels;
+pub(crate) mod kernels;
 pub mod kkt;
 pub mod problem;
 pub mod riccati;
 #[cfg(target_arch = "x86_64")]
-mod simd;
+pub(crate) mod simd;
 pub mod solution;
 pub mod testgen;
 

@@ -23,16 +23,6 @@ impl Isa for Avx2 {
     }
 
     #[inline(always)]
-    fn gemm<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        accumulate: bool,
-    ) {
-        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
-    }
-
-    #[inline(always)]
     fn gemm_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -45,13 +35,14 @@ impl Isa for Avx2 {
     }
 
     #[inline(always)]
-    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         bt: &Mat<N, K>,
+        ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
+        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
     }
 }
 
@@ -59,16 +50,6 @@ impl Isa for Avx512 {
     #[inline(always)]
     fn madd(a: f64, b: f64, c: f64) -> f64 {
         a.mul_add(b, c)
-    }
-
-    #[inline(always)]
-    fn gemm<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        accumulate: bool,
-    ) {
-        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), 0..K, 0..N, accumulate)
     }
 
     #[inline(always)]
@@ -84,13 +65,14 @@ impl Isa for Avx512 {
     }
 
     #[inline(always)]
-    fn gemm_nt<const M: usize, const K: usize, const N: usize>(
+    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
         bt: &Mat<N, K>,
+        ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), 0..K, 0..N, accumulate)
+        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
     }
 }
 
