@@ -187,3 +187,25 @@ fn a_trial_is_a_pure_function_of_spec_seed_and_controller() {
         assert_eq!(a.trace, b.trace);
     }
 }
+
+/// A stop on soft ground (trial 40 of seed 1, default spec: solref 0.020 s, 0.5 then 0.4 m/s,
+/// a -35 N push, the stop at 24 s). Before the stop's last step opened the stance and standing
+/// put the centre of mass over the feet, its last step landed 8 cm from the other foot and the
+/// robot crept over the front one and fell at 28.75 s. Now it stands still on a stance at least
+/// 15 cm wide (0.2 m is planned; the MPC's feet may land up to 5 cm off).
+#[test]
+fn a_stop_on_soft_ground_ends_standing_on_a_wide_stance() {
+    use models::kinematics::{foot_position, forward_kinematics};
+    let c = Campaign::new(CampaignSpec::default(), library(), None).unwrap();
+    let r = c.run_trial(trial_seed(1, 40), Controller::MpcHzd(0.5)).unwrap();
+    assert!(r.draw.solref[0] > 0.015 && r.draw.stop_at == Some(24.0), "{:?}", r.draw);
+    assert!(r.survived, "{:?} at {:?}", r.failure, r.failure_time);
+    let (t1, q1) = *r.trace.last().unwrap();
+    let (t0, q0) = r.trace.iter().find(|(t, _)| *t >= t1 - 1.0).copied().unwrap();
+    let m = Model::amber3m();
+    let kin = forward_kinematics(&m, &q1);
+    let split = (foot_position(&kin, 0)[0] - foot_position(&kin, 1)[0]).abs();
+    assert!(split > 0.15, "feet {split} m apart");
+    let drift = (q1[0] - q0[0]).abs() / (t1 - t0);
+    assert!(drift < 0.005, "the hip still moves {drift} m/s over the last second");
+}
