@@ -15,7 +15,7 @@ use hw_driver::poincare::closed_loop_poincare;
 use models::gait::GaitLibrary;
 use models::{Model, NX};
 use mpc_runtime::hzd::HzdReference;
-use mpc_runtime::reference::{nominal_stance, split_stance};
+use mpc_runtime::reference::standing_over_feet;
 use mpc_runtime::settings::{SqpSettings, TerminalCost, HZD_RHO};
 use mpc_runtime::{ContactSchedule, HeuristicReference, Mode, Mpc, MpcSettings};
 
@@ -85,12 +85,12 @@ fn walk(
 /// The standing start: hip 0.82 m high, feet 0.1 m either side of it, at rest (the state, its
 /// joint angles and the height).
 fn standing_start(model: &Model) -> ([f64; NX], [f64; 4], f64) {
+    // Feet at +-0.1 m, the centre of mass over their middle: the pose the standing reference holds.
     let (height, half_split) = (0.82, 0.1);
-    let joints = split_stance(model, half_split, height).expect("reachable stance");
-    let mut x0 = nominal_stance(model, 0.5, 0.0);
-    x0[1] = height;
-    x0[3..7].copy_from_slice(&joints);
-    (x0, joints, height)
+    let q = standing_over_feet(model, [half_split, -half_split], height).expect("reachable stance");
+    let mut x0 = [0.0; NX];
+    x0[..7].copy_from_slice(&q);
+    (x0, [q[3], q[4], q[5], q[6]], q[1])
 }
 
 fn check(horizon: f64) {
@@ -115,7 +115,8 @@ fn check(horizon: f64) {
     );
     w.assert_clean();
     // The README's figures (stand drift < 0.6 mm, step-in-place drift < 8 mm, 0.496 m/s;
-    // measured 2026-12-20 at horizons 0.5 / 1.0 s: 0.3 / 0.4 mm, 4.1 / 6.1 mm, 0.496 m/s; the loop
+    // measured 2026-12-20 at horizons 0.5 / 1.0 s: 0.2 / 0.2 mm, 3.2 / 6.7 mm, 0.496 m/s, from the
+    // pose with the centre of mass over the feet that standing holds; the loop
     // is deterministic): margins 30 % on the drifts, 1 % of the command on the speed.
     assert!(stand_drift < 0.0006, "stand drift {stand_drift}");
     assert!(step_drift < 0.008, "step-in-place drift {step_drift}");

@@ -82,6 +82,32 @@ pub fn leg_ik(model: &Model, dx: f64, height: f64) -> Option<(f64, f64)> {
     Some((phi - alpha, knee))
 }
 
+/// Standing on the feet at world x `feet` (legs 0, 1) with the centre of mass above their middle,
+/// upright, at hip height `height` or lower if the legs do not reach (down to half of it):
+/// `[x, z, pitch, hip0, knee0, hip1, knee1]` (the standing reference's target,
+/// [`HeuristicReference`], and the pose to start a robot in that it holds).
+pub fn standing_over_feet(model: &Model, [f0, f1]: [f64; 2], height: f64) -> Option<[f64; NQ]> {
+    let mid = 0.5 * (f0 + f1);
+    let mut hip = mid;
+    let mut pose = None;
+    // The centre of mass moves with the hip almost one to one: a few fixed-point steps.
+    for _ in 0..4 {
+        let reach = |h: f64| Some([leg_ik(model, f0 - hip, h)?, leg_ik(model, f1 - hip, h)?]);
+        let mut h = height;
+        let mut legs = reach(h);
+        while legs.is_none() && h > 0.5 * height {
+            h -= 0.01;
+            legs = reach(h);
+        }
+        let [(h0, k0), (h1, k1)] = legs?;
+        let q = [hip, h, 0.0, h0, k0, h1, k1];
+        let com = center_of_mass(model, &forward_kinematics(model, &q))[0];
+        pose = Some(q);
+        hip += mid - com;
+    }
+    pose
+}
+
 /// A standing configuration with the feet `half_split` in front of and behind the hip (leg 0
 /// in front) at hip height `height`: `[hip0, knee0, hip1, knee1]`.
 pub fn split_stance(model: &Model, half_split: f64, height: f64) -> Option<[f64; NJ]> {
@@ -317,30 +343,9 @@ impl HeuristicReference {
     /// of mass 2.5 cm ahead of it (the bent knees carry the shins forward), which on feet 8 cm
     /// apart left 1.5 cm to the front foot, and on soft ground the robot crept over it and fell
     /// forwards (`amber eval robust`: 15 of 19 falls, all 2-5 s after a stop).
-    fn standing_target(&self, [f0, f1]: [f64; 2]) -> Option<StandingTarget> {
-        let mid = 0.5 * (f0 + f1);
-        let mut hip = mid;
-        let mut target = None;
-        // The centre of mass moves with the hip almost one to one: a few fixed-point steps.
-        for _ in 0..4 {
-            let reach = |h: f64| Some([leg_ik(&self.model, f0 - hip, h)?, leg_ik(&self.model, f1 - hip, h)?]);
-            let mut height = self.height;
-            let mut legs = reach(height);
-            while legs.is_none() && height > 0.5 * self.height {
-                height -= 0.01;
-                legs = reach(height);
-            }
-            let [(h0, k0), (h1, k1)] = legs?;
-            let joints = [h0, k0, h1, k1];
-            let mut q = [0.0; NQ];
-            q[0] = hip;
-            q[1] = height;
-            q[NB..].copy_from_slice(&joints);
-            let com = center_of_mass(&self.model, &forward_kinematics(&self.model, &q))[0];
-            target = Some(StandingTarget { x: hip, height, joints, feet: [f0, f1] });
-            hip += mid - com;
-        }
-        target
+    fn standing_target(&self, feet: [f64; 2]) -> Option<StandingTarget> {
+        let q = standing_over_feet(&self.model, feet, self.height)?;
+        Some(StandingTarget { x: q[0], height: q[1], joints: [q[3], q[4], q[5], q[6]], feet })
     }
 
     /// The last step of a stop, planned when it begins: the swing foot lands [`Self::stop_split`]
