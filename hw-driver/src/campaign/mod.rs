@@ -1,5 +1,5 @@
 //! The randomized robustness campaign of `amber eval robust` (issue 11, part 3), and the trial
-//! machinery it shares with `amber eval push`.
+//! machinery it shares with `amber eval push` ([`push`]).
 //!
 //! A trial is a pure function of (spec, seed, controller) given the gait library:
 //! [`Campaign::run_trial`] draws a plant from the spec ([`CampaignSpec::draw`]: links, joint
@@ -16,8 +16,10 @@
 //! - [`report`]: the trials.csv row every runner writes, its reading back, the summary, shards
 //!   (`--shard K/N`) and the campaign's identity (`campaign.json`).
 //! - [`trial`]: the trial.
+//! - [`push`]: one push trial of `amber eval push` (Table II).
 
 pub mod controllers;
+pub mod push;
 pub mod report;
 pub mod spec;
 pub mod trial;

@@ -1,48 +1,27 @@
-//! `amber eval push`'s evaluation: one trial (MuJoCo reset to the gait's post-impact state, the
-//! controller walking, the push, the watch time), and the sweep of forces of one configuration.
+//! `amber eval push`'s evaluation: the sweep of forces of one configuration, each force one
+//! trial ([`hw_driver::campaign::push::push_trial`]) recorded for the plots.
 
 use std::io::Write as _;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use hw_driver::campaign::controllers::{load_robot, MpcBuild, MpcVariant, Start};
-use hw_driver::campaign::watch::{FallCheck, Touchdown, TouchdownWatch};
-use hw_driver::control::ControllerConfig;
-use hw_driver::driver::{Driver, DriverConfig, LockStepClock, Planner, SyncPlanner};
-use hw_driver::hzd_pd::{HzdPdConfig, HzdPdPlanner};
-use hw_driver::{MujocoConfig, MujocoRobot, Push};
-use models::gait::{Gait, GaitLibrary};
-use models::{Model, NQ};
-use mpc_runtime::{Mpc, MpcSettings};
+use hw_driver::campaign::push::{push_trial, PushSetup, PushTrial};
 
-use super::{Config, Controller, PushArgs};
+use super::{Config, PushArgs};
 use crate::runplot::Trace;
 
-/// The outcome of one trial.
+/// One trial and its ground truth (the plots).
 #[derive(Clone, Debug)]
 pub(super) struct Trial {
-    pub(super) force: f64,
-    pub(super) survived: bool,
-    /// Why it failed.
-    pub(super) reason: Option<String>,
-    pub(super) steps: Vec<Touchdown>,
+    pub(super) result: PushTrial,
     pub(super) trace: Trace,
-    /// Mean speed over the walk before the push, m/s.
-    pub(super) speed_before: f64,
-    pub(super) wall: f64,
-    pub(super) mpc_rate: f64,
-    pub(super) peak_torque: f64,
 }
 
-impl Trial {
-    /// Step lengths from `t0` on: (min, max).
-    pub(super) fn step_extremes(&self, t0: f64) -> Option<(f64, f64)> {
-        let v: Vec<f64> = self.steps.iter().filter(|s| s.t >= t0).map(|s| s.length).collect();
-        if v.is_empty() {
-            return None;
-        }
-        Some((v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max)))
+impl std::ops::Deref for Trial {
+    type Target = PushTrial;
+    fn deref(&self) -> &PushTrial {
+        &self.result
     }
 }
 
@@ -74,115 +53,12 @@ impl Outcome {
     }
 }
 
-/// Everything a trial needs (shared by the workers).
-pub(super) struct Setup {
-    pub(super) model: Model,
-    pub(super) settings: MpcSettings,
-    pub(super) library: GaitLibrary,
-    pub(super) gait: Gait,
-    pub(super) args: PushArgs,
-}
-
-fn build_mpc(s: &Setup, c: Controller, horizon: f64, threads: usize) -> Result<Mpc, String> {
-    let variant = match c {
-        Controller::Hzd => MpcVariant::Hzd,
-        Controller::NoTerminal => MpcVariant::NoTerminal,
-        Controller::Heuristic => MpcVariant::Heuristic,
-        Controller::Lumped => MpcVariant::Lumped,
-        Controller::HzdPd => return Err("HZD + PD has no MPC".into()),
-    };
-    let a = &s.args;
-    let build = MpcBuild {
-        settings: s.settings.clone(),
-        threads,
-        rho: a.rho,
-        hzd_foothold_gain: a.hzd_foothold_gain,
-        heuristic_step: a.heuristic_step,
-        ..MpcBuild::new(variant, horizon, a.speed, Start::Walking)
-    };
-    build.build(&s.model, &s.library)
-}
-
-/// Drive one trial to its end (or its fall) and record it.
-fn simulate<P: Planner>(
-    mut d: Driver<MujocoRobot, LockStepClock, P>,
-    s: &Setup,
-    force: f64,
-    wall0: Instant,
-) -> Result<Trial, String> {
-    let a = &s.args;
-    let push_end = a.push_at + a.push_duration;
-    let duration = push_end + a.watch;
+fn trial(s: &PushSetup, cfg: Config, force: f64, threads: usize) -> Result<Trial, String> {
     let mut trace = Trace::default();
-    let mut touchdowns = TouchdownWatch::default();
-    let mut fell: Option<String> = None;
-    let mut x_at_push = None;
-    let fall = FallCheck { height: a.fall_height, tilt: a.fall_tilt };
-    let x0 = d.robot.q()[0];
-    let summary = d
-        .run(duration, None, |d, rec| {
-            let q = d.robot.q();
-            if rec.k.is_multiple_of(10) {
-                trace.record(rec.t, q, d.robot.qdot(), rec.output.torque, d.robot.foot_contact_forces());
-            }
-            if x_at_push.is_none() && rec.t >= a.push_at {
-                x_at_push = Some(q[0]);
-            }
-            touchdowns.update(rec.t, &d.robot);
-            fell = fall.check(rec.t, &q);
-            fell.is_none()
-        })
-        .map_err(|e| e.to_string())?;
-    let fault = (!summary.faults.is_empty()).then(|| {
-        let names: Vec<&str> = summary.faults.iter().map(|(_, f)| f.name()).collect();
-        format!("safety fault {}", names.join(","))
-    });
-    let stopped = summary.stopped.clone().filter(|w| !w.contains("hook"));
-    let reason = fell.or(fault).or(stopped);
-    let speed_before = x_at_push.map(|x| (x - x0) / a.push_at).unwrap_or(f64::NAN);
-    Ok(Trial {
-        force,
-        survived: reason.is_none(),
-        reason,
-        steps: touchdowns.steps,
-        trace,
-        speed_before,
-        wall: wall0.elapsed().as_secs_f64(),
-        mpc_rate: summary.mpc_rate(),
-        peak_torque: summary.max_torque(),
-    })
-}
-
-fn trial(s: &Setup, cfg: Config, force: f64, threads: usize) -> Result<Trial, String> {
-    let wall0 = Instant::now();
-    let a = &s.args;
-    let model = &s.model;
-    let start = s.gait.reference_with(model, 0.0, 0, 0.0);
-    let q0: [f64; NQ] = core::array::from_fn(|i| start.x[i]);
-    let qd0: [f64; NQ] = core::array::from_fn(|i| start.x[NQ + i]);
-    let mut robot = load_robot(MujocoConfig::for_mjcf(a.mjcf.as_deref()))?;
-    robot.reset(&q0, &qd0).map_err(|e| e.to_string())?;
-    if force != 0.0 {
-        robot
-            .schedule_push(Push { force: [force, 0.0], start: a.push_at, duration: a.push_duration, point: None })
-            .map_err(|e| e.to_string())?;
-    }
-    let mut dcfg = DriverConfig { initial_x: q0[0], ..Default::default() };
-    let clock = LockStepClock::new(0.001);
-    match cfg.horizon {
-        Some(h) if cfg.controller.uses_mpc() => {
-            let mpc = build_mpc(s, cfg.controller, h, threads)?;
-            let d = Driver::new(robot, clock, SyncPlanner::new(mpc, 0.01), model, dcfg).map_err(|e| e.to_string())?;
-            simulate(d, s, force, wall0)
-        }
-        _ => {
-            let [kp, kd] = [a.pd_kp, a.pd_kd].map(|g| g.unwrap_or(f64::NAN));
-            dcfg.controller = ControllerConfig { kp, kd, ..Default::default() };
-            let planner = HzdPdPlanner::new(model, s.gait.clone(), start.stance_leg, HzdPdConfig::default());
-            let d = Driver::new(robot, clock, planner, model, dcfg).map_err(|e| e.to_string())?;
-            simulate(d, s, force, wall0)
-        }
-    }
+    let result = push_trial(s, cfg.controller.push(), cfg.horizon, force, threads, |p| {
+        trace.record(p.t, p.q, p.qd, p.tau, p.forces)
+    })?;
+    Ok(Trial { result, trace })
 }
 
 /// The live progress line.
@@ -221,8 +97,7 @@ fn truncate(s: &str, n: usize) -> String {
 
 /// The forces of a sweep: coarse steps up to the first failure, then 1 N steps from the last
 /// force survived.
-pub(super) fn sweep(s: &Setup, cfg: Config, threads: usize, progress: &Progress) -> Outcome {
-    let a = &s.args;
+pub(super) fn sweep(s: &PushSetup, a: &PushArgs, cfg: Config, threads: usize, progress: &Progress) -> Outcome {
     let mut out = Outcome { config: cfg, trials: Vec::new(), error: None };
     let run = |f: f64, out: &mut Outcome| -> Option<bool> {
         match trial(s, cfg, f, threads) {

@@ -23,11 +23,12 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
+use hw_driver::campaign::push::{PushController, PushSetup, PushSpec};
 use hw_driver::{MujocoConfig, MujocoRobot};
 use models::gait::GaitLibrary;
 use mpc_runtime::MpcSettings;
 
-use eval::{sweep, Outcome, Progress, Setup};
+use eval::{sweep, Outcome, Progress};
 
 /// The controllers of Table II.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -58,14 +59,19 @@ impl Controller {
         }
     }
 
-    fn key(self) -> &'static str {
+    /// The trial's controller.
+    fn push(self) -> PushController {
         match self {
-            Controller::NoTerminal => "no_terminal",
-            Controller::Heuristic => "heuristic",
-            Controller::Hzd => "hzd",
-            Controller::Lumped => "lumped",
-            Controller::HzdPd => "hzd_pd",
+            Controller::NoTerminal => PushController::NoTerminal,
+            Controller::Heuristic => PushController::Heuristic,
+            Controller::Hzd => PushController::Hzd,
+            Controller::Lumped => PushController::Lumped,
+            Controller::HzdPd => PushController::HzdPd,
         }
+    }
+
+    fn key(self) -> &'static str {
+        self.push().key()
     }
 
     /// Table II of the paper (`../shared/amber3m.md`): largest force at 2 / 0.5 / 0.2 s (None:
@@ -81,7 +87,7 @@ impl Controller {
     }
 
     fn uses_mpc(self) -> bool {
-        self != Controller::HzdPd
+        self.push().mpc_variant().is_some()
     }
 }
 
@@ -101,16 +107,16 @@ pub struct PushArgs {
     #[arg(long, value_delimiter = ',', default_values_t = [2.0, 0.5, 0.2])]
     pub horizons: Vec<f64>,
     /// Walking speed, m/s.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.speed)]
     pub speed: f64,
     /// Walking time before the push, s.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.push_at)]
     pub push_at: f64,
     /// Push duration, s.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.push_duration)]
     pub push_duration: f64,
     /// Watch time after the push ends, s.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.watch)]
     pub watch: f64,
     /// Coarse force step of the sweep, N (then 1 N steps from the last force survived).
     #[arg(long, default_value_t = 5.0)]
@@ -122,13 +128,13 @@ pub struct PushArgs {
     #[arg(long, value_delimiter = ',')]
     pub forces: Vec<f64>,
     /// A fall: hip below this height, m.
-    #[arg(long, default_value_t = 0.55)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.fall_height)]
     pub fall_height: f64,
     /// A fall: torso pitch beyond this angle, rad.
-    #[arg(long, default_value_t = 0.7)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.fall_tilt)]
     pub fall_tilt: f64,
     /// Step duration of the heuristic reference's walk, s.
-    #[arg(long, default_value_t = 0.35)]
+    #[arg(long, default_value_t = PushSpec::DEFAULT.heuristic_step)]
     pub heuristic_step: f64,
     /// Parallel workers (default: the number of cores).
     #[arg(long)]
@@ -192,20 +198,34 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     if a.controllers.is_empty() {
         a.controllers = Controller::ALL.to_vec();
     }
-    if !(a.speed > 0.0 && a.push_at > 0.0 && a.push_duration > 0.0 && a.watch > 0.0) {
-        return Err("--speed, --push-at, --push-duration and --watch must be positive".into());
-    }
+    let mut spec = PushSpec {
+        speed: a.speed,
+        push_at: a.push_at,
+        push_duration: a.push_duration,
+        watch: a.watch,
+        fall_height: a.fall_height,
+        fall_tilt: a.fall_tilt,
+        heuristic_step: a.heuristic_step,
+        rho: a.rho,
+        hzd_foothold_gain: a.hzd_foothold_gain,
+        ..PushSpec::DEFAULT
+    };
+    spec.validate()?;
     if a.horizons.iter().any(|h| !(*h > 0.0 && h.is_finite())) {
         return Err("--horizons must be positive".into());
     }
     let model = a.model.load()?;
     a.mjcf = Some(a.model.mjcf(a.mjcf.as_deref())?);
     let robot = a.model.settings(&model)?;
-    a.pd_kp = Some(a.pd_kp.unwrap_or(robot.hzd_pd[0]));
-    a.pd_kd = Some(a.pd_kd.unwrap_or(robot.hzd_pd[1]));
+    spec.mjcf = a.mjcf.clone();
+    spec.pd_gains = [a.pd_kp.unwrap_or(robot.hzd_pd[0]), a.pd_kd.unwrap_or(robot.hzd_pd[1])];
     let gait_path = a.model.gait(a.gait.as_deref(), &model);
     let library = GaitLibrary::load(&gait_path, &model).map_err(|e| format!("{}: {e}", gait_path.display()))?;
-    let gait = library.gait_for_speed(a.speed).map_err(|e| e.to_string())?;
+    let settings = match &a.mpc_settings {
+        Some(p) => MpcSettings::from_json_file(p)?,
+        None => MpcSettings::for_robot(&robot),
+    };
+    let setup = PushSetup::new(model, settings, library, spec)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let mut configs = Vec::new();
     for &c in &a.controllers {
@@ -220,11 +240,6 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let jobs = a.jobs.unwrap_or(cores).clamp(1, configs.len().max(1));
     let threads = if jobs >= cores { 1 } else { (cores / jobs).max(1) };
-    let settings = match &a.mpc_settings {
-        Some(p) => MpcSettings::from_json_file(p)?,
-        None => MpcSettings::for_robot(&robot),
-    };
-    let setup = Setup { model: model.clone(), settings, library, gait, args: a.clone() };
     eprintln!(
         "amber eval push: {} configurations on {jobs} worker(s), walking at {} m/s, push at {} s for {} s, watch {} s; fall: hip < {} m or |pitch| > {} rad",
         configs.len(),
@@ -254,7 +269,7 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
             sc.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&cfg) = configs.get(i) else { break };
-                let o = sweep(&setup, cfg, threads, &progress);
+                let o = sweep(&setup, &a, cfg, threads, &progress);
                 progress.done.fetch_add(1, Ordering::Relaxed);
                 let best = o.best().map(|t| format!("{} N", t.force)).unwrap_or_else(|| "-".into());
                 progress.report(format!("{} done: {best}", cfg.name()));

@@ -2,7 +2,9 @@
 //! as the paper's Fig. 5), a stick-figure strip of the walk, the largest push survived against
 //! the horizon beside the paper's.
 
-use super::eval::{Outcome, Setup, Trial};
+use hw_driver::campaign::push::PushSetup;
+
+use super::eval::{Outcome, Trial};
 use super::report::write;
 use super::PushArgs;
 use crate::plot::{Figure, PALETTE};
@@ -10,7 +12,7 @@ use crate::runplot::{range_of, response_figure, stick_strip};
 
 /// Each configuration's response at its largest force survived (Fig. 5) and at the first force
 /// it failed at, a stick-figure strip of the walk, the summary figure; the files written.
-pub(super) fn write_plots(a: &PushArgs, s: &Setup, results: &[Outcome]) -> Result<Vec<String>, String> {
+pub(super) fn write_plots(a: &PushArgs, s: &PushSetup, results: &[Outcome]) -> Result<Vec<String>, String> {
     let mut written = Vec::new();
     for o in results {
         if let Some(t) = o.best() {

@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use super::eval::{Outcome, Setup};
+use hw_driver::campaign::push::{csv_opt, PushSetup, TRIALS_CSV_HEADER};
+
+use super::eval::Outcome;
 use super::plots;
 use super::PushArgs;
 
@@ -11,7 +13,7 @@ fn fmt_force(f: Option<f64>) -> String {
     f.map(|f| format!("{f:.0} N")).unwrap_or_else(|| "-".into())
 }
 
-pub(super) fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str) -> Result<(), String> {
+pub(super) fn report(a: &PushArgs, s: &PushSetup, results: &[Outcome], contact: &str) -> Result<(), String> {
     let push_t = a.push_at;
     // The table beside the paper's.
     let mut cols: Vec<f64> = a.horizons.clone();
@@ -60,9 +62,7 @@ pub(super) fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str
     let mut csv = String::from(
         "controller,horizon_s,max_force_n,first_failed_n,failure,step_range_m,step_min_m,step_max_m,trials,paper_force_n,paper_step_range_m\n",
     );
-    let mut trials_csv = String::from(
-        "controller,horizon_s,force_n,survived,reason,speed_before_m_s,steps,step_min_m,step_max_m,peak_torque_nm,mpc_hz,wall_s\n",
-    );
+    let mut trials_csv = format!("{TRIALS_CSV_HEADER}\n");
     for o in results {
         let c = o.config.controller;
         let (paper, paper_range) = c.paper();
@@ -72,7 +72,7 @@ pub(super) fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str
         let best = o.best();
         let ext = best.and_then(|t| t.step_extremes(push_t));
         let ff = o.first_failure();
-        let opt = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
+        let opt = csv_opt;
         csv.push_str(&format!(
             "{},{},{},{},\"{}\",{},{},{},{},{},{}\n",
             c.key(),
@@ -88,22 +88,8 @@ pub(super) fn report(a: &PushArgs, s: &Setup, results: &[Outcome], contact: &str
             opt(if h == Some(2.0) || !c.uses_mpc() { paper_range } else { None }),
         ));
         for t in &o.trials {
-            let e = t.step_extremes(push_t);
-            trials_csv.push_str(&format!(
-                "{},{},{},{},\"{}\",{:.4},{},{},{},{:.2},{:.1},{:.2}\n",
-                c.key(),
-                opt(h),
-                t.force,
-                t.survived,
-                t.reason.clone().unwrap_or_default().replace('"', "'"),
-                t.speed_before,
-                t.steps.len(),
-                opt(e.map(|e| e.0)),
-                opt(e.map(|e| e.1)),
-                t.peak_torque,
-                t.mpc_rate,
-                t.wall
-            ));
+            trials_csv.push_str(&t.csv_row(c.push(), h, push_t));
+            trials_csv.push('\n');
         }
     }
     write(&a.out.join("table2.csv"), &csv)?;
