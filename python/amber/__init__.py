@@ -12,10 +12,15 @@ The Rust crates of the repository, built into this package by maturin through Py
 - ``RobustCampaign``, ``trial_seed``: one trial of ``amber eval robust`` as a pure function of
   (spec, seed, trial, controller), returning the CSV row the CLI writes (see
   ``examples/ray_campaign.py``).
+- ``PushExperiment``, ``push_trial``: one push trial of ``amber eval push`` (Table II) as a
+  pure function of (experiment, controller, horizon, force), returning the trials.csv row the
+  CLI writes; the CLI's force sweep is a loop over it.
 
 Arrays are numpy arrays (float64); errors are ``AmberError`` and its subclasses (bad shapes
 and values: ``ValueError``).
 """
+
+from typing import Any, Dict, Optional
 
 from ._amber import (  # noqa: F401
     NJ,
@@ -32,6 +37,7 @@ from ._amber import (  # noqa: F401
     Mpc,
     MpcError,
     Plan,
+    PushExperiment,
     RobustCampaign,
     SimulationError,
     SynthesisError,
@@ -57,12 +63,23 @@ __all__ = [
     "Mpc",
     "MpcError",
     "Plan",
+    "PushExperiment",
     "RobustCampaign",
     "SimulationError",
     "SynthesisError",
     "__version__",
+    "push_trial",
     "run_mujoco",
     "stability",
     "synthesize",
     "trial_seed",
 ]
+
+
+def push_trial(
+    controller: str, horizon: Optional[float], force: float, threads: int = 1, **experiment: Any
+) -> Dict[str, Any]:
+    """One push trial of ``amber eval push``: ``PushExperiment(**experiment).trial(controller,
+    horizon, force, threads)`` (a dict: survived, reason, steps, ..., row). For a sweep of
+    forces, make the ``PushExperiment`` once (it loads the gait library) and call its ``trial``."""
+    return PushExperiment(**experiment).trial(controller, horizon, force, threads)

@@ -189,3 +189,28 @@ class RobustCampaign:
     def default_controllers() -> List[str]: ...
 
 def trial_seed(seed: int, trial: int) -> int: ...
+
+class PushExperiment:
+    def __init__(
+        self,
+        gait: str = "gaits/amber3m.json",
+        mjcf: Optional[PathLike] = None,
+        mpc_settings: Optional[PathLike] = None,
+        speed: Optional[float] = None,
+        push_at: Optional[float] = None,
+        push_duration: Optional[float] = None,
+        watch: Optional[float] = None,
+        fall_height: Optional[float] = None,
+        fall_tilt: Optional[float] = None,
+        heuristic_step: Optional[float] = None,
+        rho: Optional[float] = None,
+        hzd_foothold_gain: Optional[float] = None,
+        pd_kp: Optional[float] = None,
+        pd_kd: Optional[float] = None,
+    ) -> None: ...
+    @staticmethod
+    def header() -> str: ...
+    def row(self, controller: str, horizon: Optional[float], force: float, threads: int = 1) -> str: ...
+    def trial(self, controller: str, horizon: Optional[float], force: float, threads: int = 1) -> Dict[str, Any]: ...
+    @staticmethod
+    def controllers() -> List[str]: ...

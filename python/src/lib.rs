@@ -4,8 +4,8 @@
 //! robot model ([`model`]: D(q), h(q, qd), feet, eq. 14 torques and eq. 16 dynamics with their
 //! derivatives, the impact map of eqs. 6-8), gait synthesis and libraries ([`gait`]), the MPC
 //! built by `mpc_runtime::MpcSetup::build` ([`mpc`]), a lock-step MuJoCo closed-loop run
-//! ([`sim`]) and one trial of the robustness campaign as the row `amber eval robust` writes
-//! ([`campaign`]). Arrays come back as numpy arrays; typed errors become Python exceptions
+//! ([`sim`]), one trial of the robustness campaign as the row `amber eval robust` writes
+//! ([`campaign`]) and one push trial as the row `amber eval push` writes ([`push`]). Arrays come back as numpy arrays; typed errors become Python exceptions
 //! (`amber.AmberError` and its subclasses); long computations release the GIL.
 //!
 //! What it must not do: hold any mathematics of its own (every number comes from `models`,
@@ -20,6 +20,7 @@ mod campaign;
 mod gait;
 mod model;
 mod mpc;
+mod push;
 mod sim;
 
 pyo3::create_exception!(_amber, AmberError, PyException, "Any error of the amber package.");
@@ -108,5 +109,6 @@ fn _amber(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::run_mujoco, m)?)?;
     m.add_class::<campaign::RobustCampaign>()?;
     m.add_function(wrap_pyfunction!(campaign::trial_seed, m)?)?;
+    m.add_class::<push::PushExperiment>()?;
     Ok(())
 }
