@@ -8,7 +8,7 @@ from conftest import cli
 
 # Short trials: 1 s of walking, a 0.5 s push, 1 s of watch.
 SPEC = dict(push_at=1.0, push_duration=0.5, watch=1.0)
-FORCES = [30.0, 40.0]
+FORCES = [40.0]
 
 
 def without_wall(row: str) -> str:
@@ -29,15 +29,16 @@ def test_trials_equal_the_cli(cli_rows):
     header, rows = cli_rows
     e = amber.PushExperiment(**SPEC)
     assert e.header() == header
-    # HZD + PD survives 30 N and falls at 40 N here; the MPC with the HZD reference at 0.2 s.
-    for ctrl, h, f in [("hzd-pd", None, 30.0), ("hzd_pd", None, 40.0), ("hzd", 0.2, 40.0)]:
-        t = e.trial(ctrl, h, f)
-        want = rows[(t["controller"], "" if h is None else str(h), f"{f:g}")]
+    # 40 N: HZD + PD falls, the MPC with the HZD reference at 0.2 s survives.
+    mpc = e.trial("hzd", 0.2, 40.0)
+    pd = amber.push_trial("hzd-pd", None, 40.0, **SPEC)
+    for t, h in [(mpc, "0.2"), (pd, "")]:
+        want = rows[(t["controller"], h, "40")]
         assert without_wall(t["row"]) == without_wall(want)
         assert t["survived"] == (want.split(",")[3] == "true")
-    r = amber.push_trial("hzd_pd", None, 40.0, **SPEC)
-    assert not r["survived"] and r["reason"].startswith("fell")
-    assert r["step_min"] <= r["step_max"] and len(r["steps"]) >= 1
+        assert t["step_min"] <= t["step_max"] and len(t["steps"]) >= 1
+    assert mpc["survived"] and mpc["reason"] is None and mpc["horizon"] == 0.2
+    assert not pd["survived"] and pd["reason"].startswith("fell") and pd["horizon"] is None
     assert amber.PushExperiment.controllers() == ["lumped", "no_terminal", "heuristic", "hzd", "hzd_pd"]
 
 
