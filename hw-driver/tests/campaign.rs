@@ -1,8 +1,10 @@
 //! The randomized campaign's machinery (`hw_driver::campaign`): seeded draws reproduce and stay
 //! within their ranges, bad specs are clear errors, a trial that must fail is reported failed,
-//! a trial is a pure function of (spec, seed, controller). Lock-step, deterministic. (The CLI's
+//! a trial is a pure function of (spec, seed, controller), and so is a push trial of `amber eval
+//! push` (`campaign::push`). Lock-step, deterministic. (The CLI's
 //! resume and a small seeded campaign with a success-rate floor: tests/eval_robust.rs.)
 
+use hw_driver::campaign::push::{push_trial, PushController, PushSetup, PushSpec};
 use hw_driver::campaign::spec::{CommandSpec, DisturbanceSpec, PlantSpec, SensorSpec, CONTROL_PERIOD};
 use hw_driver::campaign::{trial_seed, Campaign, CampaignSpec, Controller, Draw};
 use models::gait::GaitLibrary;
@@ -186,6 +188,41 @@ fn a_trial_is_a_pure_function_of_spec_seed_and_controller() {
         assert_eq!(a.distance.to_bits(), b.distance.to_bits(), "{}", ctl.key());
         assert_eq!(a.trace, b.trace);
     }
+}
+
+#[test]
+fn a_push_trial_is_a_pure_function_of_its_inputs() {
+    let model = Model::amber3m();
+    let robot = models::robot_settings::RobotSettings::load(&model, None).unwrap();
+    let settings = mpc_runtime::MpcSettings::for_robot(&robot);
+    let spec = PushSpec { push_at: 1.0, push_duration: 0.5, watch: 1.0, ..PushSpec::DEFAULT };
+    let s = PushSetup::new(model, settings, library(), spec.clone()).unwrap();
+    let row = |c, h, f| {
+        let mut samples = 0;
+        let t = push_trial(&s, c, h, f, 1, |_| samples += 1).unwrap();
+        // 2.5 s sampled every 10 ms (fewer after a fall).
+        assert!((100..=251).contains(&samples), "{samples} samples");
+        let r = t.csv_row(c, h, spec.push_at);
+        (t, r.rsplit_once(',').unwrap().0.to_string())
+    };
+    // HZD + PD walks through no push and falls at 40 N (as `amber eval push` measures it).
+    let (walk, _) = row(PushController::HzdPd, None, 0.0);
+    assert!(walk.survived && walk.reason.is_none() && walk.steps.len() >= 4, "{walk:?}");
+    assert!((walk.speed_before - spec.speed).abs() < 0.05, "speed {}", walk.speed_before);
+    let (a, ra) = row(PushController::HzdPd, Some(0.5), 40.0);
+    let (b, rb) = row(PushController::HzdPd, None, 40.0);
+    assert!(!a.survived && a.reason.as_deref().unwrap().starts_with("fell"), "{a:?}");
+    assert_eq!(ra, rb, "same trial, same row (HZD + PD has no horizon)");
+    assert!(ra.starts_with("hzd_pd,,40,false,"), "{ra}");
+    assert_eq!(a.steps, b.steps);
+    // Bad inputs are clear errors.
+    let err = |c, h, f| push_trial(&s, c, h, f, 1, |_| {}).unwrap_err();
+    assert!(err(PushController::Hzd, None, 10.0).contains("horizon"));
+    assert!(err(PushController::HzdPd, None, f64::NAN).contains("not finite"));
+    assert!(PushController::parse("mpc-foo").unwrap_err().contains("unknown push controller"));
+    assert_eq!(PushController::parse("no-terminal"), Ok(PushController::NoTerminal));
+    let bad = PushSpec { watch: 0.0, ..PushSpec::DEFAULT };
+    assert!(PushSetup::new(Model::amber3m(), mpc_runtime::MpcSettings::default(), library(), bad).is_err());
 }
 
 /// A stop on soft ground (trial 40 of seed 1, default spec: solref 0.020 s, 0.5 then 0.4 m/s,
