@@ -106,3 +106,54 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
     }
     assert!(count("/plan") >= 400 && count("/plan") == count("/mpc_stats"), "{:?}", summary.channels);
 }
+
+/// The control thread's side of the MPC thread (`ThreadedPlanner`: the driver's planner in real
+/// time) allocates nothing: posting states, handing over commands (mode and speed changes,
+/// contact events: a few a step) and taking the latest plan, while the MPC thread solves
+/// beside it. Deterministic whatever the two threads' timing: a hand-over that finds the inbox
+/// busy or full keeps the command in the planner's preallocated queue for the next cycle.
+#[test]
+fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
+    use hw_driver::planner::ThreadedPlanner;
+    use mpc_runtime::runner::MpcCommand;
+    use std::time::{Duration, Instant};
+
+    let model = Model::amber3m();
+    let mut x0 = [0.0; 14];
+    x0[..7].copy_from_slice(&standing_q(&model));
+    let mut planner = ThreadedPlanner::spawn(heuristic_mpc(&model, 0.5), Some(200.0));
+    assert!(planner.prime(0.0, &x0, Duration::from_secs(60)), "a first plan");
+    let (mut cycles, mut allocs, mut commands) = (0u64, 0u64, 0u64);
+    let start = Instant::now();
+    let mut seqs = (u64::MAX, 0u64);
+    // At least 2000 cycles and ten new plans (at most 60 s, however busy the machine).
+    while (cycles < 2000 || seqs.1 < 10) && start.elapsed() < Duration::from_secs(60) {
+        let t = cycles as f64 * 0.001;
+        let before = ALLOCS.load(Ordering::Relaxed);
+        COUNTED.with(|c| c.set(true));
+        if cycles % 50 == 0 {
+            let speed = if (cycles / 50) % 2 == 0 { 0.0 } else { 0.1 };
+            planner.command(t, MpcCommand::SetSpeed(speed));
+            commands += 1;
+        }
+        planner.observe(t, &x0);
+        let seq = planner.latest().map(|p| p.seq);
+        COUNTED.with(|c| c.set(false));
+        allocs += ALLOCS.load(Ordering::Relaxed) - before;
+        if let Some(s) = seq {
+            if s != seqs.0 {
+                seqs = (s, seqs.1 + 1);
+            }
+        }
+        cycles += 1;
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let busy = planner.busy_handovers();
+    drop(planner);
+    eprintln!(
+        "{cycles} cycles, {commands} commands, {} new plans, {busy} busy hand-overs: {allocs} allocations",
+        seqs.1
+    );
+    assert!(cycles >= 2000 && seqs.1 >= 10, "cycles {cycles}, new plans {}", seqs.1);
+    assert_eq!(allocs, 0, "the control thread's hand-over to the MPC thread allocated");
+}

@@ -35,11 +35,23 @@ struct Failures {
     last: std::collections::VecDeque<(f64, String)>,
 }
 
-#[derive(Default)]
+/// Commands the inbox holds until the MPC thread takes them; a caller that finds it full is told
+/// so ([`MpcThread::try_command`]) instead of the queue growing (which would allocate on the
+/// caller's thread).
+pub const INBOX_COMMANDS: usize = 32;
+
 struct Inbox {
     state: Option<(f64, [f64; NX])>,
     fresh: bool,
+    /// Queued commands (`try_command` keeps them within the capacity); the MPC thread swaps it with its own buffer
+    /// of the same capacity, so that neither side ever allocates.
     commands: Vec<MpcCommand>,
+}
+
+impl Default for Inbox {
+    fn default() -> Self {
+        Inbox { state: None, fresh: false, commands: Vec::with_capacity(INBOX_COMMANDS) }
+    }
 }
 
 struct Shared {
@@ -75,8 +87,9 @@ impl MpcThread {
             .name("mpc".into())
             .spawn(move || {
                 let mut next = Instant::now();
+                let mut commands = Vec::with_capacity(INBOX_COMMANDS);
                 while !sh.stop.load(Ordering::Acquire) {
-                    let (t, x, commands) = {
+                    let (t, x) = {
                         let mut g = sh.inbox.lock().unwrap_or_else(|e| e.into_inner());
                         while !g.fresh && !sh.stop.load(Ordering::Acquire) {
                             g = sh.wake.wait_timeout(g, Duration::from_millis(50)).unwrap_or_else(|e| e.into_inner()).0;
@@ -86,9 +99,10 @@ impl MpcThread {
                         }
                         g.fresh = false;
                         let (t, x) = g.state.expect("fresh implies a state");
-                        (t, x, std::mem::take(&mut g.commands))
+                        std::mem::swap(&mut g.commands, &mut commands);
+                        (t, x)
                     };
-                    for c in commands {
+                    for c in commands.drain(..) {
                         match c {
                             MpcCommand::SetMode(m) => mpc.set_mode(m, t),
                             MpcCommand::SetSpeed(v) => mpc.set_speed(v, t),
@@ -155,20 +169,22 @@ impl MpcThread {
         self.shared.wake.notify_one();
     }
 
-    /// Queue a command; it takes effect before the next solve.
+    /// Queue a command; it takes effect before the next solve. Beyond [`INBOX_COMMANDS`] queued
+    /// the queue grows (an allocation: not for a real-time caller, which uses `try_command`).
     pub fn command(&self, c: MpcCommand) {
         self.shared.inbox.lock().unwrap_or_else(|e| e.into_inner()).commands.push(c);
     }
 
-    /// [`MpcThread::command`] without waiting: false (not queued) when the MPC thread holds the
-    /// inbox at this instant (see [`MpcThread::try_observe`]).
+    /// [`MpcThread::command`] without waiting and without allocating: false (not queued) when
+    /// the MPC thread holds the inbox at this instant (see [`MpcThread::try_observe`]) or when
+    /// [`INBOX_COMMANDS`] commands wait already.
     pub fn try_command(&self, c: MpcCommand) -> bool {
         match try_lock(&self.shared.inbox) {
-            Some(mut g) => {
+            Some(mut g) if g.commands.len() < g.commands.capacity() => {
                 g.commands.push(c);
                 true
             }
-            None => false,
+            _ => false,
         }
     }
 
