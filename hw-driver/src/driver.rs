@@ -480,7 +480,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         let Some(d) = &mut self.detector else { return scheduled };
         let v = self.estimator.last().map(|e| [e.qdot[0], e.qdot[1]]).unwrap_or([0.0; 2]);
         let lookahead = self.cfg.contact.map(|c| c.late_lookahead).unwrap_or(0.0);
-        let planned = plan.map(|p| (scheduled, p.contact_at(s.stamp + lookahead)));
+        let planned = plan.map(|p| (scheduled, p.phase_at(s.stamp + lookahead)));
         let applied = if self.robot.mode() == RobotMode::Enabled { self.applied } else { [0.0; NUM_JOINTS] };
         let reading = d.update(s, v, &applied, planned);
         for e in reading.events.iter().flatten() {
@@ -542,7 +542,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         // 2. Contact and estimate: the detected contact (the plan's, without a detector); the
         //    planner hears of early and late touchdowns.
         let plan = self.planner.latest();
-        let scheduled = plan.as_ref().map(|p| p.contact_at(t)).unwrap_or([true, true]);
+        let scheduled = plan.as_ref().map(|p| p.phase_at(t)).unwrap_or([true, true]);
         let estimate = match (sample, fresh) {
             (Some(raw), true) => {
                 let standing = scheduled == [true, true];

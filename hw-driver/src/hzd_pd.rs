@@ -168,7 +168,7 @@ impl Planner for HzdPdPlanner {
             x: vec![x0, x1, x1],
             u: vec![u0, u1],
             gains: vec![SMatrix::zeros(); 2],
-            contact: vec![contact; 3],
+            phase: vec![contact; 3],
             stats,
             seq: self.seq,
         }));

@@ -7,8 +7,8 @@
 //!
 //! Conventions (the project's, shared with `models`): sagittal plane x forward / z up, every joint
 //! about +y; generalized coordinates `q = (x, z, pitch, left_hip, left_knee, right_hip,
-//! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; 4]`) are always in
-//! the order [`JOINT_NAMES`].
+//! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; NUM_JOINTS]`, the
+//! model's `NJ`) are always in the order [`JOINT_NAMES`].
 //!
 //! Modules:
 //! - [`robot`]: the [`Robot`] trait every backend implements (sensor sample in, joint torques out,

@@ -19,10 +19,10 @@
 
 use crate::error::RobotError;
 
-/// Number of actuated joints.
-pub const NUM_JOINTS: usize = 4;
-/// Number of generalized coordinates (x, z, pitch and the four joints).
-pub const NQ: usize = 7;
+/// Number of actuated joints: the model's.
+pub use models::NJ as NUM_JOINTS;
+/// Number of generalized coordinates (x, z, pitch and the joints): the model's.
+pub use models::NQ;
 /// The actuated joints, in the order of every `[f64; 4]` of this crate (and of `q[3..7]`).
 pub const JOINT_NAMES: [&str; NUM_JOINTS] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 
@@ -45,15 +45,13 @@ pub struct SensorSample {
 
 impl SensorSample {
     /// The measured part of `q`: `(pitch, left_hip, left_knee, right_hip, right_knee)`.
-    pub fn measured_q(&self) -> [f64; 5] {
-        let j = self.joint_pos;
-        [self.torso_pitch, j[0], j[1], j[2], j[3]]
+    pub fn measured_q(&self) -> [f64; 1 + NUM_JOINTS] {
+        core::array::from_fn(|i| if i == 0 { self.torso_pitch } else { self.joint_pos[i - 1] })
     }
 
     /// The measured part of `qdot`, same order as [`SensorSample::measured_q`].
-    pub fn measured_qdot(&self) -> [f64; 5] {
-        let j = self.joint_vel;
-        [self.torso_pitch_rate, j[0], j[1], j[2], j[3]]
+    pub fn measured_qdot(&self) -> [f64; 1 + NUM_JOINTS] {
+        core::array::from_fn(|i| if i == 0 { self.torso_pitch_rate } else { self.joint_vel[i - 1] })
     }
 
     /// True when every field is finite.

@@ -81,7 +81,7 @@ fn a_stale_hzd_pd_plan_is_read_within_bounds() {
     for t in [1.0, 1.01, 1.02, 1.03, 1.5, 10.0] {
         let s = plan.sample(t);
         assert!(s.x.iter().chain(&s.u).all(|v| v.is_finite()), "t = {t}");
-        assert_eq!(plan.contact_at(t), s.contact, "t = {t}");
+        assert_eq!(plan.phase_at(t), s.phase, "t = {t}");
         let _ = plan.feedback_input(&s, &start.x);
     }
     assert_eq!(plan.sample(10.0).x, plan.x[1], "after the lookahead the plan holds its end");

@@ -391,7 +391,7 @@ fn random_plan(rng: &mut Rng, t0: f64) -> Plan {
     let dt = if rng.uniform() < 0.1 { random_value(rng, 0.01) } else { 0.015 };
     let times =
         (0..=n).map(|k| if rng.uniform() < 0.05 { random_value(rng, 1.0) } else { t0 + k as f64 * dt }).collect();
-    Plan { t0, dt, times, x, u, gains, contact, stats: SolveStats::default(), seq: rng.next_u64() }
+    Plan { t0, dt, times, x, u, gains, phase: contact, stats: SolveStats::default(), seq: rng.next_u64() }
 }
 
 #[test]

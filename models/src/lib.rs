@@ -36,7 +36,7 @@ pub mod spatial;
 pub mod urdf;
 
 pub use dual::Dual;
-pub use model::{Model, ModelIdentity, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
+pub use model::{Model, ModelIdentity, NB, NFEET, NJ, NLAMBDA, NLINKS, NQ, NU, NX};
 pub use real::Real;
 pub use urdf::ModelError;
 

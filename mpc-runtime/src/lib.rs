@@ -1,45 +1,42 @@
-//! # mpc-runtime: online whole-body NMPC for the AMBER-3M biped
+//! # mpc-runtime: online whole-body NMPC for planar point-foot bipeds (AMBER-3M, RABBIT, ...)
 //!
-//! What it is for: the online planner of the pipeline. It loads a gait (or uses the heuristic
+//! What it is for: the biped layer of the online planner. It loads a gait (or uses the heuristic
 //! reference), builds the optimal control problem of eq. 9 for the whole-body dynamics of
-//! eq. 16 (inputs: joint accelerations and contact forces, eq. 15), solves it by multiple-shooting
-//! Gauss-Newton SQP with relaxed log barriers, and publishes plans with their Riccati gains.
+//! eq. 16 (inputs: joint accelerations and contact forces, eq. 15) of the robot its `models::Model`
+//! describes, and runs it on `ocp-core`'s solver (multiple-shooting Gauss-Newton SQP, Riccati QP)
+//! and planner thread, publishing plans with their Riccati gains and the feet's contact.
 //!
 //! What it must not depend on: Ipopt or `gait-synth` (it runs on the robot's control computer),
 //! `hw-driver` or any simulator. It uses `models` for the dynamics, the Bezier outputs and the
-//! gait library format.
+//! gait library format, and `ocp-core` for everything that knows nothing of robots (re-exported
+//! here as [`qp`], [`sqp`], [`parallel`], [`stats`], [`error`]).
 //!
-//! Layers, each swappable (acados-style), top down:
+//! Layers, top down (OCS2's split: the robot above, the solver below):
 //! - [`mpc`]: the user-facing MPC: problem + schedule + reference + solver; [`runner`] runs it in
-//!   its own thread (Fig. 3) and [`plan`] is all it shares with the controller ([`tracking`]).
+//!   the core's planner thread (Fig. 3) and [`plan`] (the core's plan with the feet's contact as
+//!   each node's phase) is all it shares with the controller ([`tracking`]).
 //! - [`problem`] and [`terms`]: the OCP as one plain struct of term collections (costs eq. 17,
 //!   terminal cost eq. 18 in [`terminal`], equalities eqs. 19-21, barriers eq. 22 in [`barrier`]),
-//!   with a per-node pre-computation of the kinematics shared by every term.
+//!   with a per-node pre-computation of the kinematics shared by every term; it implements the
+//!   core's `ShootingProblem`.
 //! - [`reference`](mod@reference), [`hzd`], [`schedule`]: the heuristic and HZD references (Sec. III-C) and the
 //!   contact schedule of the locomotion modes.
-//! - [`sqp`] (with [`parallel`]): the solver, which knows nothing of robots: a
-//!   `ShootingProblem` in, linearizations and steps out.
-//! - [`qp`]: the structured QP and its solvers (Riccati with the stage equalities projected out;
-//!   Clarabel as a reference).
-//! - [`settings`], [`stats`], [`error`]: plain-data settings with defaults, solve statistics
-//!   (bounded), typed errors; [`setup`]: the one builder of an MPC from settings, for every command.
+//! - `ocp-core` below: [`sqp`] (with [`parallel`]), [`qp`], the generic plan and planner thread.
+//! - [`settings`] (the core's `SqpSettings` inside), [`setup`]: plain-data settings with
+//!   defaults, the one builder of an MPC from settings, for every command.
 //! - [`bench`](mod@bench): the Table I benchmark's MPC and its rows. No closed loop lives here:
 //!   every one (the nominal model's too) runs through `hw_driver`'s driver with a robot backend.
 
-pub mod qp;
+pub use ocp_core::{error, parallel, qp, sqp, stats};
 
 pub mod barrier;
-pub mod error;
 pub mod mpc;
-pub mod parallel;
 pub mod plan;
 pub mod problem;
 pub mod reference;
 pub mod schedule;
 pub mod settings;
 pub mod setup;
-pub mod sqp;
-pub mod stats;
 pub mod terminal;
 pub mod terms;
 

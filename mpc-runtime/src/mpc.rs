@@ -83,6 +83,12 @@ pub struct SolveFailure {
     pub age: Option<f64>,
 }
 
+impl std::fmt::Display for SolveFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
 /// The receding-horizon MPC.
 pub struct Mpc {
     settings: MpcSettings,
@@ -441,12 +447,18 @@ impl Mpc {
             }
             None => {
                 let mut p = Plan::with_capacity(n);
-                p.fill(t0, self.settings.dt, &self.ocp.nodes, &self.sqp, stats, self.seq);
+                p.fill(
+                    (t0, self.settings.dt),
+                    self.ocp.nodes.iter().map(|n| (n.t, n.contact)),
+                    &self.sqp,
+                    stats,
+                    self.seq,
+                );
                 return Arc::new(p);
             }
         };
         let p = Arc::get_mut(&mut self.plans[i]).expect("a free plan is held by the pool alone");
-        p.fill(t0, self.settings.dt, &self.ocp.nodes, &self.sqp, stats, self.seq);
+        p.fill((t0, self.settings.dt), self.ocp.nodes.iter().map(|n| (n.t, n.contact)), &self.sqp, stats, self.seq);
         self.plans[i].clone()
     }
 

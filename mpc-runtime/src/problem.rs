@@ -13,52 +13,12 @@ use models::derivatives::{impact_jacobian, linearize_node_into, DynamicsLineariz
 use models::kinematics::{self, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NJ, NQ, NU, NX};
 
-use crate::qp::kernels::Isa;
 use crate::qp::{Stage, StageEqualities};
 use crate::reference::NodeReference;
 use crate::schedule::Contact;
+use ocp_core::qp::kernels::Isa;
 
-/// Cost and constraint violation of one node (for the line search).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct NodeValue {
-    /// Stage cost (including barrier penalties).
-    pub cost: f64,
-    /// L1 norm of the equality-constraint residual.
-    pub eq_violation: f64,
-    /// L1 norm of the dynamics defect (filled by the solver).
-    pub defect_l1: f64,
-    /// Largest dynamics defect (filled by the solver).
-    pub defect_max: f64,
-}
-
-/// What the SQP needs from a problem: nothing here knows of robots.
-pub trait ShootingProblem<const NX_: usize, const NU_: usize>: Sync {
-    /// Number of shooting intervals N.
-    fn horizon(&self) -> usize;
-    /// Linearize stage `k` at `(x, u)`: fill the dynamics (A, B, and `b = F(x, u)`, the discrete
-    /// successor, from which the solver subtracts the next node), the quadratic cost model and
-    /// the equalities of `stage`, and return the node's value — the same as
-    /// [`evaluate_stage`](Self::evaluate_stage) gives at `(x, u)` (up to rounding): the SQP takes
-    /// it as the merit of a full step that it linearizes before the line search has accepted it.
-    fn linearize_stage(
-        &self,
-        k: usize,
-        x: &SVector<f64, NX_>,
-        u: &SVector<f64, NU_>,
-        stage: &mut Stage<NX_, NU_>,
-    ) -> NodeValue;
-    /// Evaluate stage `k` (no derivatives): the discrete successor F(x, u) and the node's value.
-    fn evaluate_stage(&self, k: usize, x: &SVector<f64, NX_>, u: &SVector<f64, NU_>) -> (SVector<f64, NX_>, NodeValue);
-    /// Terminal cost with its Hessian and gradient (written into `hess`, `grad`).
-    fn linearize_terminal(
-        &self,
-        x: &SVector<f64, NX_>,
-        hess: &mut SMatrix<f64, NX_, NX_>,
-        grad: &mut SVector<f64, NX_>,
-    ) -> f64;
-    /// Terminal cost.
-    fn terminal_cost(&self, x: &SVector<f64, NX_>) -> f64;
-}
+pub use ocp_core::shooting::{NodeValue, ShootingProblem};
 
 /// The Jacobians of a node's quantities.
 pub struct NodeJacobians {
@@ -362,13 +322,13 @@ impl<'s> StageQuadratic<'s> {
             unsafe { self.reduce_avx2() };
             return;
         }
-        self.reduce_body::<crate::qp::kernels::Baseline>();
+        self.reduce_body::<ocp_core::qp::kernels::Baseline>();
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn reduce_avx2(&mut self) {
-        self.reduce_body::<crate::qp::simd::Avx2>();
+        self.reduce_body::<ocp_core::qp::simd::Avx2>();
     }
 
     #[inline(always)]

@@ -8,7 +8,7 @@
 //! - The HZD reference (Sec. III-C a) is built from a gait of the library; see [`crate::hzd`].
 
 use models::robot_settings::RobotSettings;
-use models::{Model, NB, NJ, NQ, NX};
+use models::{Model, NB, NJ, NLAMBDA, NQ, NU, NX};
 
 use crate::schedule::{ContactSchedule, Mode, Phase};
 use models::kinematics::{center_of_mass, foot_position, forward_kinematics};
@@ -19,7 +19,7 @@ pub struct NodeReference {
     /// x_ref.
     pub x: [f64; NX],
     /// u_ref = (joint accelerations, contact forces), eq. 15.
-    pub u: [f64; 8],
+    pub u: [f64; NU],
     /// Foot positions (x, z) per foot.
     pub foot_pos: [[f64; 2]; 2],
     /// Foot velocities.
@@ -127,7 +127,7 @@ pub fn nominal_stance(model: &Model, knee: f64, x: f64) -> [f64; NX] {
 }
 
 /// Contact forces that carry the robot's weight, split evenly over the feet in `contact`.
-pub fn weight_split(model: &Model, contact: [bool; 2]) -> [f64; 4] {
+pub fn weight_split(model: &Model, contact: [bool; 2]) -> [f64; NLAMBDA] {
     let n = contact.iter().filter(|c| **c).count();
     let mut l = [0.0; 4];
     if n > 0 {

@@ -4,7 +4,7 @@
 
 use models::gait::GaitLibrary;
 use models::robot_settings::RobotSettings;
-use models::Model;
+use models::{Model, NJ};
 
 use crate::hzd::HzdReference;
 use crate::reference::{HeuristicReference, Reference};
@@ -33,7 +33,7 @@ pub struct MpcSetup {
     /// Walking speed of the reference (m/s).
     pub speed: f64,
     /// The heuristic reference's standing posture (joint angles, hip height), if not its own.
-    pub posture: Option<([f64; 4], f64)>,
+    pub posture: Option<([f64; NJ], f64)>,
     /// The terminal cost; `None`: the LQR cost with the reference's rho (`HZD_RHO` or
     /// `HEURISTIC_RHO`), or `rho` when given.
     pub terminal: Option<TerminalCost>,

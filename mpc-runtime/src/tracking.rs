@@ -47,7 +47,8 @@ pub fn tracking_torque_at(
     x: &[f64; NX],
     gains: &TrackingGains,
 ) -> TrackingTorque {
-    let feedforward = plan.torque(model, s, if gains.riccati_feedback { Some(x) } else { None });
+    let feedforward =
+        crate::plan::feedforward_torque(model, plan, s, if gains.riccati_feedback { Some(x) } else { None });
     let mut out = TrackingTorque { feedforward, ..Default::default() };
     for j in 0..NJ {
         let (iq, iv) = (NB + j, NQ + NB + j);

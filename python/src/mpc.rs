@@ -164,7 +164,7 @@ impl Plan {
     /// Feet in contact at each node, N + 1 pairs (left, right) of bool.
     #[getter]
     fn contact(&self) -> Vec<(bool, bool)> {
-        self.inner.contact.iter().map(|c| (c[0], c[1])).collect()
+        self.inner.phase.iter().map(|c| (c[0], c[1])).collect()
     }
 
     /// The solve's statistics (iterations, times in s, cost, violations, ...), dict.

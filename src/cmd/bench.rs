@@ -2,7 +2,7 @@
 
 use clap::Subcommand;
 use models::sampling::{random_input, random_state, Rng};
-use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NX};
+use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
 
 use std::path::Path;
 
@@ -87,7 +87,7 @@ fn bench_model(model: &Model, seconds: f64, json: bool) -> Result<(), String> {
     let m = model.clone();
     let mut rng = Rng::new(42);
     // A pool of states so that the branch predictor cannot learn one point.
-    let pool: Vec<([f64; NX], [f64; 8])> =
+    let pool: Vec<([f64; NX], [f64; NU])> =
         (0..64).map(|_| (random_state(&m, &mut rng), random_input(&mut rng))).collect();
     let mut i = 0usize;
     let mut next = move || {

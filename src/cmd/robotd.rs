@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
 use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
-use hw_driver::{MujocoRobot, Robot};
+use hw_driver::{MujocoRobot, Robot, NUM_JOINTS};
 
 /// Serve the simulated robot over UDP.
 #[derive(Args)]
@@ -124,7 +124,7 @@ impl Logging {
         }
         let tau = info.torques;
         let limits = r.torque_limits();
-        let applied: [f64; 4] = std::array::from_fn(|j| tau[j].clamp(limits[j][0], limits[j][1]));
+        let applied: [f64; NUM_JOINTS] = std::array::from_fn(|j| tau[j].clamp(limits[j][0], limits[j][1]));
         let _ = self.handle.log_json(
             TORQUE_TOPIC,
             t,

@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 
 use models::contact::{constrained_forward_dynamics, impact, ContactSet};
 use models::kinematics::{foot_position, foot_velocity, forward_kinematics, forward_velocities};
-use models::{Model, NB, NJ, NQ, NX};
+use models::{Model, NB, NJ, NLAMBDA, NQ, NX};
 use mpc_runtime::Mpc;
 
 use crate::driver::{Driver, DriverConfig, DriverError, LockStepClock, SyncPlanner};
@@ -35,7 +35,7 @@ pub struct NominalSim {
     pub contact: ContactSet,
     anchors: [[f64; 2]; 2],
     /// Contact forces of the last step.
-    pub lambda: [f64; 4],
+    pub lambda: [f64; NLAMBDA],
     /// The joint torques the actuators applied in the last step (the command within their limits).
     pub applied: [f64; NJ],
     /// Touchdowns so far.

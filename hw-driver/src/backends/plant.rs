@@ -11,6 +11,7 @@
 //! [`super::mujoco::MujocoConfig`]. After the edits MuJoCo's constant fields (subtree masses,
 //! inverse weights used by the constraint solver) are recomputed (`mj_setConst`).
 
+use models::NLINKS;
 use mujoco_rs::prelude::{MjData, MjModel};
 
 /// The bodies a [`PlantEdit`] perturbs, in the order of its arrays.
@@ -20,11 +21,11 @@ pub const BODIES: [&str; 5] = ["torso", "left_thigh", "left_shin", "right_thigh"
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlantEdit {
     /// Mass factor per body (1 = nominal).
-    pub mass_scale: [f64; 5],
+    pub mass_scale: [f64; NLINKS],
     /// Shift of the centre of mass along the link axis (body z), m.
-    pub com_shift: [f64; 5],
+    pub com_shift: [f64; NLINKS],
     /// Factor on the rotational inertia per body (1 = nominal).
-    pub inertia_scale: [f64; 5],
+    pub inertia_scale: [f64; NLINKS],
     /// Foot sphere radius, m; `None` = the MJCF's (0.005). MuJoCo needs it > 0.
     pub foot_radius: Option<f64>,
     /// Contact solimp (dmin, dmax, width, midpoint, power) of feet and floor; `None` = the
@@ -35,9 +36,9 @@ pub struct PlantEdit {
 impl Default for PlantEdit {
     fn default() -> Self {
         PlantEdit {
-            mass_scale: [1.0; 5],
-            com_shift: [0.0; 5],
-            inertia_scale: [1.0; 5],
+            mass_scale: [1.0; NLINKS],
+            com_shift: [0.0; NLINKS],
+            inertia_scale: [1.0; NLINKS],
             foot_radius: None,
             contact_solimp: None,
         }

@@ -6,7 +6,7 @@
 use std::sync::Mutex;
 
 use models::gait::GaitLibrary;
-use models::{Model, NQ};
+use models::{Model, NJ, NQ};
 use mpc_runtime::hzd::DEFAULT_BLEND_STEPS;
 use mpc_runtime::reference::{nominal_stance, split_stance};
 use mpc_runtime::settings::{ModelVariant, TerminalCost};
@@ -131,7 +131,7 @@ impl MpcBuild {
     }
 }
 
-fn standing_joints(model: &Model) -> Result<[f64; 4], String> {
+fn standing_joints(model: &Model) -> Result<[f64; NJ], String> {
     split_stance(model, STANDING_HALF_SPLIT, STANDING_HEIGHT).ok_or_else(|| "the standing pose is out of reach".into())
 }
 

@@ -14,6 +14,7 @@
 //! JSON, every field optional (missing = default): `amber eval robust --write-spec FILE`
 //! writes the defaults.
 
+use models::{NJ, NLINKS};
 use serde::{Deserialize, Serialize};
 
 use crate::backends::plant::{PlantEdit, BODIES};
@@ -325,12 +326,12 @@ impl CampaignSpec {
         let mut rng = Rng::new(seed);
         let mut u = |r: Range| if r[0] == r[1] { r[0] } else { rng.uniform_in(r[0], r[1]) };
         let p = &self.plant;
-        let link_mass: [f64; 5] = core::array::from_fn(|_| u(p.link_mass));
-        let link_com: [f64; 5] = core::array::from_fn(|_| u(p.link_com));
-        let link_inertia: [f64; 5] = core::array::from_fn(|_| u(p.link_inertia));
-        let armature: [f64; 4] = core::array::from_fn(|_| u(p.armature));
-        let joint_viscous: [f64; 4] = core::array::from_fn(|_| u(p.joint_viscous));
-        let joint_coulomb: [f64; 4] = core::array::from_fn(|_| u(p.joint_coulomb));
+        let link_mass: [f64; NLINKS] = core::array::from_fn(|_| u(p.link_mass));
+        let link_com: [f64; NLINKS] = core::array::from_fn(|_| u(p.link_com));
+        let link_inertia: [f64; NLINKS] = core::array::from_fn(|_| u(p.link_inertia));
+        let armature: [f64; NJ] = core::array::from_fn(|_| u(p.armature));
+        let joint_viscous: [f64; NJ] = core::array::from_fn(|_| u(p.joint_viscous));
+        let joint_coulomb: [f64; NJ] = core::array::from_fn(|_| u(p.joint_coulomb));
         let ground_friction = u(p.ground_friction);
         let solref = [u(p.solref_time), u(p.solref_damping)];
         let dmin = u(p.solimp_dmin);
@@ -421,17 +422,17 @@ pub struct Draw {
     /// The trial's seed.
     pub seed: u64,
     /// Relative mass change per link ([`BODIES`] order).
-    pub link_mass: [f64; 5],
+    pub link_mass: [f64; NLINKS],
     /// COM shift along each link, m.
-    pub link_com: [f64; 5],
+    pub link_com: [f64; NLINKS],
     /// Relative inertia change per link.
-    pub link_inertia: [f64; 5],
+    pub link_inertia: [f64; NLINKS],
     /// Relative armature change per joint.
-    pub armature: [f64; 4],
+    pub armature: [f64; NJ],
     /// Viscous friction per joint, N m s/rad.
-    pub joint_viscous: [f64; 4],
+    pub joint_viscous: [f64; NJ],
     /// Coulomb friction per joint, N m.
-    pub joint_coulomb: [f64; 4],
+    pub joint_coulomb: [f64; NJ],
     /// Ground friction coefficient.
     pub ground_friction: f64,
     /// Contact solref (time constant s, damping ratio).

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use models::gait::GaitLibrary;
-use models::{Model, NQ};
+use models::{Model, NJ, NQ};
 use mpc_runtime::Mode;
 
 use super::controllers::{load_robot, standing_q, MpcBuild, MpcVariant, Start, HZD_PD_GAINS};
@@ -108,7 +108,7 @@ pub struct Campaign {
     /// The plant's MJCF (`models/amber3m.xml` by default).
     pub mjcf: std::path::PathBuf,
     speeds: Vec<f64>,
-    nominal_armature: [f64; 4],
+    nominal_armature: [f64; NJ],
 }
 
 /// A steady window: `[t0, t1)` at commanded speed `v`.

@@ -201,7 +201,7 @@ impl DriverSource {
                         t: p.t0,
                         q,
                         forces: [[u[NJ], u[NJ + 1]], [u[NJ + 2], u[NJ + 3]]],
-                        in_contact: p.contact.first().copied().unwrap_or([false; 2]),
+                        in_contact: p.phase.first().copied().unwrap_or([false; 2]),
                     };
                     contact.write(&self.model, ContactSource::Planned, true, sink);
                 }

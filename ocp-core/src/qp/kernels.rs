@@ -8,11 +8,11 @@
 use core::ops::Range;
 
 /// Column-major `R x C` matrix: `m[j][i]` is entry `(i, j)`.
-pub(crate) type Mat<const R: usize, const C: usize> = [[f64; R]; C];
+pub type Mat<const R: usize, const C: usize> = [[f64; R]; C];
 
 /// Instruction-set flavour of the kernels: fused multiply-add or not, and the
 /// matrix-product microkernel.
-pub(crate) trait Isa {
+pub trait Isa {
     /// `a * b + c`.
     fn madd(a: f64, b: f64, c: f64) -> f64;
 
@@ -61,7 +61,7 @@ pub(crate) trait Isa {
 
 /// Baseline target (SSE2 on x86-64, anything elsewhere): separate multiply
 /// and add, auto-vectorized portable kernels.
-pub(crate) struct Baseline;
+pub struct Baseline;
 
 impl Isa for Baseline {
     #[inline(always)]

@@ -6,7 +6,7 @@ use super::error::QpError;
 use super::riccati::{flop_count, RiccatiSolver, SimdLevel};
 use super::solution::QpSolution;
 use super::testgen::{random_qp, random_semi_implicit_qp};
-use super::{AMBER_NU, AMBER_NX};
+use super::{BENCH_NU, BENCH_NX};
 use std::time::Instant;
 
 /// Largest number of stage equalities in the benchmark QPs (uniform `0..=5`).
@@ -51,11 +51,11 @@ impl BenchStats {
 pub fn run(n: usize, samples: usize, simd: Option<SimdLevel>, semi_implicit: bool) -> Result<BenchStats, QpError> {
     let seed = 0xB0B0 + n as u64;
     let qp = if semi_implicit {
-        random_semi_implicit_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, seed, 0.015, 0)
+        random_semi_implicit_qp::<BENCH_NX, BENCH_NU>(n, BENCH_MAX_EQ, seed, 0.015, 0)
     } else {
-        random_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, seed)
+        random_qp::<BENCH_NX, BENCH_NU>(n, BENCH_MAX_EQ, seed)
     };
-    let mut solver = RiccatiSolver::<AMBER_NX, AMBER_NU>::new(n);
+    let mut solver = RiccatiSolver::<BENCH_NX, BENCH_NU>::new(n);
     if let Some(level) = simd {
         solver.set_simd_level(level);
     }
@@ -75,7 +75,7 @@ pub fn run(n: usize, samples: usize, simd: Option<SimdLevel>, semi_implicit: boo
 /// Time `samples` Clarabel solves (setup included, default `1e-8` tolerances)
 /// of the same QP as [`run`].
 pub fn run_clarabel(n: usize, samples: usize) -> Result<BenchStats, QpError> {
-    let qp = random_qp::<AMBER_NX, AMBER_NU>(n, BENCH_MAX_EQ, 0xB0B0 + n as u64);
+    let qp = random_qp::<BENCH_NX, BENCH_NU>(n, BENCH_MAX_EQ, 0xB0B0 + n as u64);
     let opts = ClarabelOptions::default();
     solve_clarabel(&qp, None, &opts)?;
     let mut times = Vec::with_capacity(samples);

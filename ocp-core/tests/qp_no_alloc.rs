@@ -4,8 +4,8 @@
 //! allocates now and then while a test runs (a few times right after it starts the test), which
 //! made a global count fail at random once the solves got short.
 
-use mpc_runtime::qp::testgen::random_qp;
-use mpc_runtime::qp::{QpSolution, RiccatiSolver};
+use ocp_core::qp::testgen::random_qp;
+use ocp_core::qp::{QpSolution, RiccatiSolver};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};

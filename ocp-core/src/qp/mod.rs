@@ -30,16 +30,18 @@
 //! - [`clarabel_ref`]: the same QP (plus inequalities and cones) solved by Clarabel.
 //! - [`testgen`]: random QPs of the MPC's shape, for tests and benchmarks.
 //! - [`bench`](mod@bench): timing of both solvers, callable from a bench target or the CLI.
+//! - [`kernels`] (and [`simd`] on x86-64): the small dense products of the recursion for each
+//!   instruction set, public for problems that form their QP data with the same kernels.
 
 pub mod bench;
 pub mod clarabel_ref;
 pub mod error;
-pub(crate) mod kernels;
+pub mod kernels;
 pub mod kkt;
 pub mod problem;
 pub mod riccati;
 #[cfg(target_arch = "x86_64")]
-pub(crate) mod simd;
+pub mod simd;
 pub mod solution;
 pub mod testgen;
 
@@ -52,14 +54,16 @@ pub use problem::{OcpQp, Stage, StageEqualities};
 pub use riccati::{RiccatiSolver, SimdLevel, SolutionSegment};
 pub use solution::QpSolution;
 
-/// State dimension of the planar AMBER-3M model.
-pub const AMBER_NX: usize = 14;
-/// Input dimension of the planar AMBER-3M model.
-pub const AMBER_NU: usize = 8;
+/// State dimension of the benchmark's and the tests' QPs: that of a 5-link planar biped's MPC
+/// (7 coordinates and their rates).
+pub const BENCH_NX: usize = 14;
+/// Input dimension of the benchmark's and the tests' QPs (4 joint accelerations, 2 planar
+/// contact forces).
+pub const BENCH_NU: usize = 8;
 
-/// The MPC's QP (`nx = 14`, `nu = 8`).
-pub type AmberQp = OcpQp<AMBER_NX, AMBER_NU>;
-/// The MPC's Riccati solver (`nx = 14`, `nu = 8`).
-pub type AmberRiccati = RiccatiSolver<AMBER_NX, AMBER_NU>;
-/// The MPC's QP solution (`nx = 14`, `nu = 8`).
-pub type AmberQpSolution = QpSolution<AMBER_NX, AMBER_NU>;
+/// A QP of the benchmark's shape.
+pub type BenchQp = OcpQp<BENCH_NX, BENCH_NU>;
+/// The Riccati solver for it.
+pub type BenchRiccati = RiccatiSolver<BENCH_NX, BENCH_NU>;
+/// Its solution.
+pub type BenchQpSolution = QpSolution<BENCH_NX, BENCH_NU>;

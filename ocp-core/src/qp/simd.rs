@@ -12,9 +12,9 @@ use core::arch::x86_64::*;
 use core::ops::Range;
 
 /// AVX2 + FMA kernels.
-pub(crate) struct Avx2;
+pub struct Avx2;
 /// AVX-512F (+VL, DQ) kernels.
-pub(crate) struct Avx512;
+pub struct Avx512;
 
 impl Isa for Avx2 {
     #[inline(always)]

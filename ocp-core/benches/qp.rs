@@ -1,8 +1,8 @@
-//! Riccati vs. Clarabel timing: `cargo bench -p mpc-runtime --bench qp`.
+//! Riccati vs. Clarabel timing: `cargo bench -p ocp-core --bench qp`.
 
 fn main() {
     let samples = std::env::args().skip(1).find_map(|a| a.parse::<usize>().ok()).unwrap_or(2000);
-    match mpc_runtime::qp::bench::report(samples) {
+    match ocp_core::qp::bench::report(samples) {
         Ok(table) => print!("{table}"),
         Err(e) => {
             eprintln!("benchmark failed: {e}");

@@ -4,25 +4,31 @@
 use super::problem::{OcpQp, Stage};
 use nalgebra::{SMatrix, SVector};
 
-/// The project's SplitMix64 generator (`models::sampling::Rng`) with the helpers the QP tests
-/// need (deterministic, not cryptographic).
+/// SplitMix64 (Steele, Lea and Flood 2014) with the helpers the QP tests need: deterministic, the
+/// same sequence on every platform, not cryptographic. The core depends on no robot crate, so it
+/// has its own; the sequence is that of `models::sampling::Rng` (the QPs did not change when the
+/// core left `mpc-runtime`).
 #[derive(Clone, Debug)]
-pub struct SplitMix64(models::sampling::Rng);
+pub struct SplitMix64(u64);
 
 impl SplitMix64 {
     /// Generator seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        Self(models::sampling::Rng::new(seed))
+        Self(seed)
     }
 
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0.next_u64()
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
     }
 
     /// Uniform sample in `[-1, 1)`.
     pub fn uniform(&mut self) -> f64 {
-        self.0.range(-1.0, 1.0)
+        -1.0 + 2.0 * ((self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64))
     }
 
     /// Uniform integer in `0..n` (`n > 0`).

@@ -2,12 +2,12 @@
 //! brute-force active-set enumeration, a closed-form cone projection, and the
 //! full conic KKT conditions on a problem of the MPC's shape.
 
-use mpc_runtime::qp::testgen::{random_qp, SplitMix64};
-use mpc_runtime::qp::{
+use nalgebra::{DMatrix, DVector, SVector};
+use ocp_core::qp::testgen::{random_qp, SplitMix64};
+use ocp_core::qp::{
     solve_clarabel, ClarabelOptions, FrictionCone, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver,
     StageHardConstraints,
 };
-use nalgebra::{DMatrix, DVector, SVector};
 
 /// Dense stacked form of an OCP-QP with inequalities: min 1/2 z'Hz + g'z,
 /// Aeq z = beq, Ain z <= bin (an independent re-implementation for the tests).

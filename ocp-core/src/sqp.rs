@@ -22,11 +22,11 @@ use nalgebra::{SMatrix, SVector};
 
 use crate::error::MpcError;
 use crate::parallel::{wait_until, Parts, Team, TeamSettings, MAX_PARTS};
-use crate::problem::{NodeValue, ShootingProblem};
 use crate::qp::{
     solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver, SolutionSegment,
 };
 use crate::settings::{QpSolverKind, SqpSettings};
+use crate::shooting::{NodeValue, ShootingProblem};
 use crate::stats::{SolveStats, Termination};
 
 /// Horizons shorter than this run on the calling thread alone (a part of the horizon per

@@ -1,20 +1,20 @@
 //! Riccati solver vs. Clarabel on random QPs of the MPC's shape, plus the
 //! policy, KKT and error-path checks.
 
-use mpc_runtime::qp::error::QpField;
-use mpc_runtime::qp::testgen::{random_qp, random_semi_implicit_qp, SplitMix64};
-use mpc_runtime::qp::{
-    kkt_residual, solve_clarabel, AmberQp, AmberQpSolution, AmberRiccati, ClarabelOptions, QpError, QpSolution,
-    RiccatiSolver, SimdLevel, SolutionSegment, AMBER_NU, AMBER_NX,
-};
 use nalgebra::SVector;
+use ocp_core::qp::error::QpField;
+use ocp_core::qp::testgen::{random_qp, random_semi_implicit_qp, SplitMix64};
+use ocp_core::qp::{
+    kkt_residual, solve_clarabel, BenchQp, BenchQpSolution, BenchRiccati, ClarabelOptions, QpError, QpSolution,
+    RiccatiSolver, SimdLevel, SolutionSegment, BENCH_NU, BENCH_NX,
+};
 
-const NX: usize = AMBER_NX;
-const NU: usize = AMBER_NU;
+const NX: usize = BENCH_NX;
+const NU: usize = BENCH_NU;
 
-fn riccati(qp: &AmberQp) -> (AmberRiccati, AmberQpSolution) {
+fn riccati(qp: &BenchQp) -> (BenchRiccati, BenchQpSolution) {
     let n = qp.horizon();
-    let mut solver = AmberRiccati::new(n);
+    let mut solver = BenchRiccati::new(n);
     let mut sol = QpSolution::zeros(n);
     solver.solve(qp, &mut sol).expect("Riccati solve");
     (solver, sol)
@@ -23,7 +23,7 @@ fn riccati(qp: &AmberQp) -> (AmberRiccati, AmberQpSolution) {
 /// Scale of a solution, for relative residuals.
 /// The backward pass of `qp` in segments cut at `cuts` (the SQP's parts), last segment first;
 /// returns the segments' bounds `[0, cuts.., N]`.
-fn backward_in_segments(seg: &mut AmberRiccati, qp: &AmberQp, cuts: &[usize]) -> Vec<usize> {
+fn backward_in_segments(seg: &mut BenchRiccati, qp: &BenchQp, cuts: &[usize]) -> Vec<usize> {
     let n = qp.stages.len();
     let mut bounds = vec![0];
     bounds.extend(cuts);
@@ -35,7 +35,7 @@ fn backward_in_segments(seg: &mut AmberRiccati, qp: &AmberQp, cuts: &[usize]) ->
     bounds
 }
 
-fn scale(sol: &AmberQpSolution) -> f64 {
+fn scale(sol: &BenchQpSolution) -> f64 {
     let m = |v: &[SVector<f64, NX>]| v.iter().map(|x| x.amax()).fold(1.0, f64::max);
     let mu = sol.du.iter().map(|x| x.amax()).fold(1.0, f64::max);
     m(&sol.dx).max(m(&sol.lambda)).max(mu)
@@ -87,7 +87,7 @@ fn all_simd_levels_agree() {
     let qp = random_qp::<NX, NU>(67, 5, 7);
     let (_, best) = riccati(&qp);
     for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
-        let mut solver = AmberRiccati::new(67);
+        let mut solver = BenchRiccati::new(67);
         let used = solver.set_simd_level(level);
         assert!(used <= level);
         let mut sol = QpSolution::zeros(67);
@@ -111,7 +111,7 @@ fn semi_implicit_structure_gives_the_dense_solution() {
         }
         let (_, reference) = riccati(&dense);
         for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
-            let mut solver = AmberRiccati::new(n);
+            let mut solver = BenchRiccati::new(n);
             solver.set_simd_level(level);
             let mut sol = QpSolution::zeros(n);
             solver.solve(&qp, &mut sol).unwrap();
@@ -130,12 +130,12 @@ fn semi_implicit_structure_gives_the_dense_solution() {
 fn the_simd_cap_bounds_new_solvers() {
     // Process-wide: the other tests here agree at every level (above), so a cap set meanwhile is
     // harmless to them.
-    let cpu = AmberRiccati::new(3).simd_level();
+    let cpu = BenchRiccati::new(3).simd_level();
     assert_eq!(SimdLevel::set_cap(SimdLevel::Scalar), SimdLevel::Scalar);
-    assert_eq!(AmberRiccati::new(3).simd_level(), SimdLevel::Scalar);
+    assert_eq!(BenchRiccati::new(3).simd_level(), SimdLevel::Scalar);
     let capped = SimdLevel::set_cap(SimdLevel::Avx2Fma);
     assert_eq!(capped, cpu.min(SimdLevel::Avx2Fma));
-    let mut solver = AmberRiccati::new(3);
+    let mut solver = BenchRiccati::new(3);
     assert_eq!(solver.simd_level(), capped);
     assert!(solver.set_simd_level(SimdLevel::Avx512) <= SimdLevel::Avx2Fma);
     assert_eq!(SimdLevel::set_cap(SimdLevel::Avx512), cpu);
@@ -206,7 +206,7 @@ fn indefinite_reduced_hessian_is_reported() {
     qp.stages[k].eq.push_row(&SVector::zeros(), &SVector::from_fn(|i, _| (i == 0) as u8 as f64), 0.0);
     // Negative curvature along du_1, which the single equality (on du_0) leaves free.
     qp.stages[k].R[(1, 1)] = -50.0;
-    let mut solver = AmberRiccati::new(14);
+    let mut solver = BenchRiccati::new(14);
     let mut sol = QpSolution::zeros(14);
     assert_eq!(solver.solve(&qp, &mut sol), Err(QpError::NotPositiveDefinite { stage: k }));
     // The same curvature on the direction fixed by the equality is harmless.
@@ -225,7 +225,7 @@ fn indefinite_reduced_hessian_is_reported() {
     assert_eq!(solver_for(5).solve(&qp, &mut QpSolution::zeros(5)), Err(QpError::NotPositiveDefinite { stage: 2 }));
 }
 
-fn solver_for(n: usize) -> AmberRiccati {
+fn solver_for(n: usize) -> BenchRiccati {
     RiccatiSolver::new(n)
 }
 
@@ -233,7 +233,7 @@ fn solver_for(n: usize) -> AmberRiccati {
 fn non_finite_data_are_reported() {
     let base = random_qp::<NX, NU>(14, 5, 60);
     let k = (0..14).find(|&k| base.stages[k].eq.n_eq > 0).unwrap();
-    type Edit = fn(&mut AmberQp, usize);
+    type Edit = fn(&mut BenchQp, usize);
     let cases: [(Edit, usize, QpField); 8] = [
         (|qp, k| qp.stages[k].Q[(3, 2)] = f64::NAN, k, QpField::Cost),
         (|qp, k| qp.stages[k].r[7] = f64::INFINITY, k, QpField::Cost),
@@ -244,7 +244,7 @@ fn non_finite_data_are_reported() {
         (|qp, _| qp.Q_N[(4, 4)] = f64::NAN, 14, QpField::Cost),
         (|qp, _| qp.dx0[2] = f64::NAN, 0, QpField::InitialState),
     ];
-    let mut solver = AmberRiccati::new(14);
+    let mut solver = BenchRiccati::new(14);
     let mut sol = QpSolution::zeros(14);
     for (i, (edit, stage, field)) in cases.into_iter().enumerate() {
         let mut qp = base.clone();
@@ -266,7 +266,7 @@ fn non_finite_data_are_reported() {
 #[test]
 fn malformed_input_is_reported() {
     let mut qp = random_qp::<NX, NU>(5, 3, 70);
-    let mut solver = AmberRiccati::new(5);
+    let mut solver = BenchRiccati::new(5);
     let mut sol = QpSolution::zeros(5);
     // Rank-deficient D: two identical rows.
     let mut bad = qp.clone();
@@ -308,7 +308,7 @@ fn backward_segments_reproduce_the_one_pass_solve_exactly() {
     let qp = random_qp::<NX, NU>(n, 5, 77);
     let (whole, sol) = riccati(&qp);
     for cuts in [vec![67usize], vec![1, 100], vec![40, 41, 90], vec![133]] {
-        let mut seg = AmberRiccati::new(n);
+        let mut seg = BenchRiccati::new(n);
         let bounds = backward_in_segments(&mut seg, &qp, &cuts);
         let mut sol2 = QpSolution::zeros(n);
         seg.forward(&qp, &mut sol2).expect("forward");
@@ -335,7 +335,7 @@ fn backward_segments_reproduce_the_one_pass_solve_exactly() {
         assert_eq!(seg.feedback_gains(), whole.feedback_gains());
     }
     // A segment that does not end at N needs no terminal cost; the one that does needs it.
-    let mut seg = AmberRiccati::new(n);
+    let mut seg = BenchRiccati::new(n);
     assert!(matches!(
         seg.backward_segment(0, &qp.stages[..10], Some((&qp.Q_N, &qp.q_N))),
         Err(QpError::DimensionMismatch { .. })
@@ -354,7 +354,7 @@ fn without_multipliers_the_primal_solution_is_the_same() {
     let n = 67;
     let qp = random_qp::<NX, NU>(n, 5, 91);
     let (_, sol) = riccati(&qp);
-    let mut solver = AmberRiccati::new(n);
+    let mut solver = BenchRiccati::new(n);
     solver.set_multipliers(false);
     let mut lean = QpSolution::zeros(n);
     solver.solve(&qp, &mut lean).expect("solve");
@@ -369,7 +369,7 @@ fn without_multipliers_the_primal_solution_is_the_same() {
     // Without multipliers the cost-to-go is kept only at each segment's start: chained segments
     // (the SQP's parts) still give the same bits, and P_0 is the full recursion's.
     for cuts in [vec![20usize], vec![1, 33, 66]] {
-        let mut seg = AmberRiccati::new(n);
+        let mut seg = BenchRiccati::new(n);
         seg.set_multipliers(false);
         backward_in_segments(&mut seg, &qp, &cuts);
         let mut chained = QpSolution::zeros(n);
