@@ -20,21 +20,15 @@ pub struct ContactDynamics {
     pub lambda: [f64; 4],
 }
 
-/// The KKT system `[D -J^T; J 0] [y; lambda] = [rhs; c]` over the feet in `contact`; the rows of
-/// the feet not in contact are replaced by `lambda = 0`.
-fn solve_kkt<T: Real>(
-    d: &[[T; NQ]; NQ],
-    jc: &[[T; NQ]; 4],
-    rhs: &[T; NQ],
-    c: &[T; 4],
-    contact: ContactSet,
-) -> Option<([T; NQ], [T; 4])> {
-    const K: usize = NQ + 4;
-    let mut a = [[T::zero(); K]; K];
-    let mut b = [T::zero(); K];
+/// Size of the KKT systems: the coordinates and the four contact force components.
+pub(crate) const NKKT: usize = NQ + 4;
+
+/// The KKT matrix `[D -J^T; J 0]` over the feet in `contact`; the rows of the feet not in
+/// contact are replaced by `lambda = 0`.
+pub(crate) fn kkt_matrix<T: Real>(d: &[[T; NQ]; NQ], jc: &[[T; NQ]; 4], contact: ContactSet) -> [[T; NKKT]; NKKT] {
+    let mut a = [[T::zero(); NKKT]; NKKT];
     for r in 0..NQ {
         a[r][..NQ].copy_from_slice(&d[r]);
-        b[r] = rhs[r];
     }
     for (row, jrow) in jc.iter().enumerate() {
         let k = NQ + row;
@@ -43,13 +37,37 @@ fn solve_kkt<T: Real>(
                 a[col][k] = -jrow[col];
                 a[k][col] = jrow[col];
             }
-            b[k] = c[row];
         } else {
             a[k][k] = T::cst(1.0);
         }
     }
-    let s = linalg::solve(a, b)?;
+    a
+}
+
+/// The KKT system `[D -J^T; J 0] [y; lambda] = [rhs; c]` over the feet in `contact` (see
+/// [`kkt_matrix`]; `c` is not read for the feet not in contact).
+fn solve_kkt<T: Real>(
+    d: &[[T; NQ]; NQ],
+    jc: &[[T; NQ]; 4],
+    rhs: &[T; NQ],
+    c: &[T; 4],
+    contact: ContactSet,
+) -> Option<([T; NQ], [T; 4])> {
+    let s = linalg::solve(kkt_matrix(d, jc, contact), kkt_rhs(rhs, c, contact))?;
     Some((core::array::from_fn(|i| s[i]), core::array::from_fn(|i| s[NQ + i])))
+}
+
+/// The right-hand side `[rhs; c]` of a KKT system, zero in the rows of the feet not in contact.
+#[inline]
+pub(crate) fn kkt_rhs<T: Real>(rhs: &[T; NQ], c: &[T; 4], contact: ContactSet) -> [T; NKKT] {
+    let mut b = [T::zero(); NKKT];
+    b[..NQ].copy_from_slice(rhs);
+    for row in 0..4 {
+        if contact[row / 2] {
+            b[NQ + row] = c[row];
+        }
+    }
+    b
 }
 
 /// Eqs. 2-3 with the feet in `contact` held: `D qdd + h = B tau + J^T lambda`,

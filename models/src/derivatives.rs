@@ -30,18 +30,19 @@ use crate::dual::Dual;
 use crate::dynamics::{self, crba, split_input, split_state, Composite};
 use crate::impact::Impact;
 use crate::kinematics::{forward_kinematics, joint_coordinate, Kinematics};
+use crate::linalg::Lu;
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 
 /// Number of angle coordinates: the pitch and the joints, `q[IPITCH..]`; the dynamics depend on
 /// the state only through them and their rates.
-const NA: usize = NQ - IPITCH;
+pub const NA: usize = NQ - IPITCH;
 /// Number of derivative columns computed: d/dq and d/dqd of the angle coordinates.
 pub const NS: usize = 2 * NA;
 /// The state indices of those columns (pitch, joints, and their rates).
 pub const SEEDED_STATES: [usize; NS] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
 
 /// A derivative row along [`SEEDED_STATES`]: `[d/dq_angle; d/dqd_angle]`.
-type Row = [f64; NS];
+pub type Row = [f64; NS];
 
 /// The linearization of eq. 16 about `(x, u)`: `xdot ~ f + A dx + B du`.
 #[derive(Clone, Debug)]
@@ -149,6 +150,118 @@ pub struct NodeData {
     pub feet: [PointMotion; NFEET],
 }
 
+/// The angle selectors `c_L = d theta_L / d q_a` of the links.
+#[inline(always)]
+fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
+    let mut sel = [[0.0; NA]; NLINKS];
+    sel[0][0] = 1.0;
+    for i in 1..NLINKS {
+        let p = model.links[i].parent.expect("non-root link has a parent");
+        sel[i] = sel[p];
+        sel[i][joint_coordinate(i).expect("non-root link has a joint") - IPITCH] = model.links[i].axis_sign;
+    }
+    sel
+}
+
+/// The links' pitch rates `c_L . qd_a` for generalized velocities `qd` (or accelerations).
+#[inline(always)]
+fn link_rates(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
+    let mut w = [0.0; NLINKS];
+    for l in 0..NLINKS {
+        for k in 0..NA {
+            w[l] += sel[l][k] * qd[IPITCH + k];
+        }
+    }
+    w
+}
+
+/// The inverse dynamics as the virtual work of the point forces, `ID(q, qd, qdd) - J_c^T lambda`
+/// under gravity `gravity` (the joint rows eq. 14's torques when qdd solves eq. 13; at `qd = 0`
+/// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
+/// [`SEEDED_STATES`] at fixed qdd and lambda, and the feet's motion relative to the base point.
+#[inline(always)]
+fn virtual_work(
+    model: &Model,
+    kin: &Kinematics<f64>,
+    qd: &[f64; NQ],
+    qdd: &[f64; NQ],
+    lambda: &[f64; NFEET * 2],
+    gravity: f64,
+) -> ([f64; NQ], [Row; NQ], [PointMotion; NFEET]) {
+    // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
+    let sel = angle_selectors(model);
+    let (w, a) = (link_rates(&sel, qd), link_rates(&sel, qdd));
+
+    // Virtual work of the point forces: the base rows take the force itself, link L's moment
+    // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
+    let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
+    let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
+    let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
+        f_b[0] += f[0];
+        f_b[1] += f[1];
+        if let Some(df) = df {
+            for i in 0..2 {
+                for k in 0..NS {
+                    df_b[i][k] += df[i][k];
+                }
+            }
+        }
+        for &(l, r) in segs {
+            let e = [r[1], -r[0]];
+            mu[l] += e[0] * f[0] + e[1] * f[1];
+            let rf = r[0] * f[0] + r[1] * f[1];
+            for k in 0..NA {
+                dmu[l][k] -= rf * sel[l][k];
+            }
+            if let Some(df) = df {
+                for k in 0..NS {
+                    dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
+                }
+            }
+        }
+    };
+    for (l, link) in model.links.iter().enumerate() {
+        let (segs, n) = segments(model, kin, l, kin.com[l]);
+        let pm = point_motion(&segs[..n], &sel, &w, &a);
+        let m = link.mass;
+        let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + gravity)];
+        let df = pm.dacc.map(|row| row.map(|v| m * v));
+        add_force(&segs[..n], f, Some(&df));
+    }
+    let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
+        let link = model.feet[ft].link;
+        let (segs, n) = segments(model, kin, link, kin.feet[ft]);
+        add_force(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
+        point_motion(&segs[..n], &sel, &w, &a)
+    });
+    for (l, link) in model.links.iter().enumerate() {
+        mu[l] += link.inertia * a[l];
+    }
+
+    // Generalized forces: tau_a = sum_L c_L[a] mu_L (plus the rotor inertia on the joints).
+    let mut tau = [0.0; NQ];
+    let mut dtau = [[0.0; NS]; NQ];
+    tau[IX] = f_b[0];
+    tau[IZ] = f_b[1];
+    dtau[IX] = df_b[0];
+    dtau[IZ] = df_b[1];
+    for l in 0..NLINKS {
+        for k in 0..NA {
+            let c = sel[l][k];
+            if c != 0.0 {
+                tau[IPITCH + k] += c * mu[l];
+                for j in 0..NS {
+                    dtau[IPITCH + k][j] += c * dmu[l][j];
+                }
+            }
+        }
+    }
+    for j in 0..NJ {
+        tau[NB + j] += model.armature(j) * qdd[NB + j];
+    }
+    (tau, dtau, feet)
+}
+
 impl NodeData {
     /// Kinematics, D, eq. 13 and the derivatives of the inverse dynamics at `(x, u)`.
     #[inline(always)]
@@ -161,89 +274,7 @@ impl NodeData {
         let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
         let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
 
-        // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
-        let mut sel = [[0.0; NA]; NLINKS];
-        sel[0][0] = 1.0;
-        for i in 1..NLINKS {
-            let p = model.links[i].parent.expect("non-root link has a parent");
-            sel[i] = sel[p];
-            sel[i][joint_coordinate(i).expect("non-root link has a joint") - IPITCH] = model.links[i].axis_sign;
-        }
-        let (mut w, mut a) = ([0.0; NLINKS], [0.0; NLINKS]);
-        for l in 0..NLINKS {
-            for k in 0..NA {
-                w[l] += sel[l][k] * qd[IPITCH + k];
-                a[l] += sel[l][k] * qdd[IPITCH + k];
-            }
-        }
-
-        // Virtual work of the point forces: the base rows take the force itself, link L's moment
-        // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-        let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
-        let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
-        let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
-            f_b[0] += f[0];
-            f_b[1] += f[1];
-            if let Some(df) = df {
-                for i in 0..2 {
-                    for k in 0..NS {
-                        df_b[i][k] += df[i][k];
-                    }
-                }
-            }
-            for &(l, r) in segs {
-                let e = [r[1], -r[0]];
-                mu[l] += e[0] * f[0] + e[1] * f[1];
-                let rf = r[0] * f[0] + r[1] * f[1];
-                for k in 0..NA {
-                    dmu[l][k] -= rf * sel[l][k];
-                }
-                if let Some(df) = df {
-                    for k in 0..NS {
-                        dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
-                    }
-                }
-            }
-        };
-        for (l, link) in model.links.iter().enumerate() {
-            let (segs, n) = segments(model, &kin, l, kin.com[l]);
-            let pm = point_motion(&segs[..n], &sel, &w, &a);
-            let m = link.mass;
-            let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + model.gravity)];
-            let df = pm.dacc.map(|row| row.map(|v| m * v));
-            add_force(&segs[..n], f, Some(&df));
-        }
-        let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
-            let link = model.feet[ft].link;
-            let (segs, n) = segments(model, &kin, link, kin.feet[ft]);
-            add_force(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-            point_motion(&segs[..n], &sel, &w, &a)
-        });
-        for (l, link) in model.links.iter().enumerate() {
-            mu[l] += link.inertia * a[l];
-        }
-
-        // Generalized forces: tau_a = sum_L c_L[a] mu_L (plus the rotor inertia on the joints).
-        let mut tau = [0.0; NQ];
-        let mut dtau = [[0.0; NS]; NQ];
-        tau[IX] = f_b[0];
-        tau[IZ] = f_b[1];
-        dtau[IX] = df_b[0];
-        dtau[IZ] = df_b[1];
-        for l in 0..NLINKS {
-            for k in 0..NA {
-                let c = sel[l][k];
-                if c != 0.0 {
-                    tau[IPITCH + k] += c * mu[l];
-                    for j in 0..NS {
-                        dtau[IPITCH + k][j] += c * dmu[l][j];
-                    }
-                }
-            }
-        }
-        for j in 0..NJ {
-            tau[NB + j] += model.armature(j) * qdd[NB + j];
-        }
+        let (tau, dtau, feet) = virtual_work(model, &kin, &qd, &qdd, &lambda, model.gravity);
         NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
     }
 
@@ -257,58 +288,303 @@ impl NodeData {
 /// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
 /// allocation-free.
 pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
-    let mut out = DynamicsLinearization::zeros();
-    dynamics_into(&NodeData::new(model, x, u), &mut out);
-    out
+    linearize_mpc_dynamics_with(&NodeData::new(model, x, u))
 }
 
 /// Linearize the MPC dynamics (eq. 16) at the point of the node's [`NodeData`]; allocation-free.
-/// The MPC's hot path is [`linearize_node_into`].
+/// The MPC's hot path is [`NodeLinearization::new`].
 pub fn linearize_mpc_dynamics_with(data: &NodeData) -> DynamicsLinearization {
-    let mut out = DynamicsLinearization::zeros();
-    dynamics_into(data, &mut out);
-    out
+    let mut lin = DynamicsLinearization::zeros();
+    NodeLinearization::from_data(data).dense_dynamics_into(&mut lin);
+    lin
 }
 
-/// Eq. 16's linearization from a [`NodeData`]; every entry of `out` is written.
-#[inline(always)]
-fn dynamics_into(data: &NodeData, out: &mut DynamicsLinearization) {
-    let (x, d, comp) = (&data.x, &data.mass_matrix, &data.composite);
-    // Only the base rows of A and B are dense; the rest is the kinematic identity of eq. 16.
-    // (Filled as slices: nalgebra's `fill` walks a generic strided iterator, many times slower.)
-    out.a.as_mut_slice().fill(0.0);
-    out.b.as_mut_slice().fill(0.0);
-    for i in 0..NQ {
-        out.f[i] = x[NQ + i];
-        out.f[NQ + i] = data.qdd[i];
-        out.a[(i, NQ + i)] = 1.0;
-    }
-    // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
-    for (dir, &col) in SEEDED_STATES.iter().enumerate() {
-        let y = comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]]);
-        for k in 0..NB {
-            out.a[(NQ + k, col)] = y[k];
+/// The whole per-node linearization of the MPC in its structure: eq. 16's f and the base rows
+/// of its A, B (the other rows are the kinematic identity `d q/dt = qd` and `qdd_j = u_j`),
+/// eq. 14's torques and the feet's positions, velocities and accelerations with the non-zero
+/// parts of their Jacobians. A state derivative here is along [`SEEDED_STATES`] (the other
+/// columns are zero) unless said otherwise; the dense matrices are
+/// [`DynamicsLinearization`] and [`NodeKinematics`] ([`dense_dynamics_into`],
+/// [`dense_kinematics_into`]), the same numbers with the zeros written out. Every field is
+/// built by [`new`], so nothing needs zeroing first.
+///
+/// [`dense_dynamics_into`]: Self::dense_dynamics_into
+/// [`dense_kinematics_into`]: Self::dense_kinematics_into
+/// [`new`]: Self::new
+#[derive(Clone, Debug)]
+pub struct NodeLinearization {
+    /// xdot = f(x, u) of eq. 16.
+    pub f: [f64; NX],
+    /// d qdd_b / d x along [`SEEDED_STATES`] (rows x, z, pitch): the base rows of eq. 16's A.
+    pub dqdd_b_dx: [Row; NB],
+    /// d qdd_b / d u: the base rows of eq. 16's B.
+    pub dqdd_b_du: [[f64; NU]; NB],
+    /// Joint torques of eq. 14.
+    pub tau: [f64; NJ],
+    /// d tau / d x along [`SEEDED_STATES`].
+    pub dtau_dx: [Row; NJ],
+    /// d tau / d u.
+    pub dtau_du: [[f64; NU]; NJ],
+    /// Foot positions (x, z), per foot.
+    pub foot_pos: [[f64; 2]; NFEET],
+    /// Foot velocities.
+    pub foot_vel: [[f64; 2]; NFEET],
+    /// Foot accelerations (under eq. 16).
+    pub foot_acc: [[f64; 2]; NFEET],
+    /// Rows x0, z0, x1, z1 of the contact Jacobian's angle columns, `d p / d q_a = d v / d qd_a`
+    /// (the base columns are the identity).
+    pub foot_jac: [[f64; NA]; 4],
+    /// d foot_vel / d q_a (rows x0, z0, x1, z1).
+    pub dvel_dq: [[f64; NA]; 4],
+    /// d foot_acc / d x along [`SEEDED_STATES`].
+    pub dacc_dx: [Row; 4],
+    /// d foot_acc / d u.
+    pub dacc_du: [[f64; NU]; 4],
+}
+
+impl NodeLinearization {
+    /// All zero.
+    pub fn zeros() -> Self {
+        NodeLinearization {
+            f: [0.0; NX],
+            dqdd_b_dx: [[0.0; NS]; NB],
+            dqdd_b_du: [[0.0; NU]; NB],
+            tau: [0.0; NJ],
+            dtau_dx: [[0.0; NS]; NJ],
+            dtau_du: [[0.0; NU]; NJ],
+            foot_pos: [[0.0; 2]; NFEET],
+            foot_vel: [[0.0; 2]; NFEET],
+            foot_acc: [[0.0; 2]; NFEET],
+            foot_jac: [[0.0; NA]; 4],
+            dvel_dq: [[0.0; NA]; 4],
+            dacc_dx: [[0.0; NS]; 4],
+            dacc_du: [[0.0; NU]; 4],
         }
     }
-    for j in 0..NJ {
-        out.b[(NQ + NB + j, j)] = 1.0;
+
+    /// Linearize at `(x, u)` (one forward kinematics and one mass matrix, see [`NodeData`]):
+    /// the MPC's hot path, one call per shooting node and SQP iteration; allocation-free, built
+    /// in place (no storage zeroed first).
+    #[inline]
+    pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        // The derivative rows are 10 lanes wide: compiled for AVX2 they run on 4-wide vectors
+        // instead of SSE2's 2-wide ones. The instruction set is picked at run time (once, cached
+        // by std); mul and add are never fused (no `mul_add` here, and Rust does not contract),
+        // so every target gives the same bits. What it calls is `#[inline(always)]` so that it is
+        // compiled into the AVX2 variant too.
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { Self::new_avx2(model, x, u) };
+        }
+        Self::from_data(&NodeData::new(model, x, u))
     }
-    // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-    for c in 0..NU {
-        let rhs = if c < NJ {
-            [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
-        } else {
-            let f = (c - NJ) / 2;
-            let p = data.kin.feet[f];
-            if (c - NJ).is_multiple_of(2) {
-                [1.0, 0.0, p[1]]
+
+    /// [`new`](Self::new) into existing storage.
+    pub fn compute_into(&mut self, model: &Model, x: &[f64; NX], u: &[f64; NU]) {
+        *self = Self::new(model, x, u);
+    }
+
+    /// [`new`](Self::new)'s body compiled with AVX2 enabled (everything it calls is inlined
+    /// into it).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn new_avx2(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        Self::from_data(&NodeData::new(model, x, u))
+    }
+
+    /// The linearization from a [`NodeData`]: eq. 16's base rows of A and B, then the rest.
+    #[inline(always)]
+    fn from_data(data: &NodeData) -> Self {
+        let (d, comp) = (&data.mass_matrix, &data.composite);
+        // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
+        let cols: [[f64; NB]; NS] = core::array::from_fn(|dir| {
+            comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]])
+        });
+        // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
+        let cols_u: [[f64; NB]; NU] = core::array::from_fn(|c| {
+            let rhs = if c < NJ {
+                [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
             } else {
-                [0.0, 1.0, -p[0]]
-            }
+                let f = (c - NJ) / 2;
+                let p = data.kin.feet[f];
+                if (c - NJ).is_multiple_of(2) {
+                    [1.0, 0.0, p[1]]
+                } else {
+                    [0.0, 1.0, -p[0]]
+                }
+            };
+            comp.solve(&rhs)
+        });
+        let dqdd_b_dx = core::array::from_fn(|k| core::array::from_fn(|dir| cols[dir][k]));
+        let dqdd_b_du = core::array::from_fn(|k| core::array::from_fn(|c| cols_u[c][k]));
+        Self::with_base_rows(data, dqdd_b_dx, dqdd_b_du)
+    }
+
+    /// The linearization from a [`NodeData`] and the base rows of eq. 16's A and B: eq. 14's
+    /// torques and the feet from the partial derivatives at fixed qdd, the chain rule through
+    /// the base rows for the dependence through the base acceleration of eq. 13, and the input
+    /// columns in closed form from D and J_c.
+    #[inline(always)]
+    fn with_base_rows(data: &NodeData, dqdd_b_dx: [Row; NB], dqdd_b_du: [[f64; NU]; NB]) -> Self {
+        let (x, d) = (&data.x, &data.mass_matrix);
+        let (a_b, b_b) = (&dqdd_b_dx, &dqdd_b_du);
+        // `explicit + w . d qdd_b / dx` along the seeded columns.
+        let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
+            core::array::from_fn(|dir| explicit[dir] + w[0] * a_b[0][dir] + w[1] * a_b[1][dir] + w[2] * a_b[2][dir])
         };
-        let y = comp.solve(&rhs);
-        for k in 0..NB {
-            out.b[(NQ + k, c)] = y[k];
+        let chain_u = |w: [f64; NB]| -> [f64; NU] {
+            core::array::from_fn(|c| w[0] * b_b[0][c] + w[1] * b_b[1][c] + w[2] * b_b[2][c])
+        };
+        // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
+        let d_jb = |j: usize| [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
+        let dtau_du = core::array::from_fn(|j| {
+            let mut du = chain_u(d_jb(j));
+            for k in 0..NJ {
+                du[k] += d[NB + j][NB + k];
+            }
+            for (ft, pm) in data.feet.iter().enumerate() {
+                for i in 0..2 {
+                    du[NJ + 2 * ft + i] -= pm.dvel[i][NA + 1 + j];
+                }
+            }
+            du
+        });
+        // Foot row r = 2 ft + i: J_c's row is the identity on the base slider and the angle
+        // columns from the chain; a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the
+        // joint accelerations.
+        let pm = |r: usize| (&data.feet[r / 2], r % 2);
+        let foot_jac: [[f64; NA]; 4] = core::array::from_fn(|r| {
+            let (pm, i) = pm(r);
+            core::array::from_fn(|k| pm.dvel[i][NA + k])
+        });
+        let j_b = |r: usize| {
+            let i = r % 2;
+            [if i == 0 { 1.0 } else { 0.0 }, if i == 1 { 1.0 } else { 0.0 }, foot_jac[r][0]]
+        };
+        NodeLinearization {
+            f: core::array::from_fn(|i| if i < NQ { x[NQ + i] } else { data.qdd[i - NQ] }),
+            tau: core::array::from_fn(|j| data.tau[NB + j]),
+            dtau_dx: core::array::from_fn(|j| chain_x(&data.dtau[NB + j], d_jb(j))),
+            dtau_du,
+            foot_pos: core::array::from_fn(|ft| core::array::from_fn(|i| x[i] + data.kin.feet[ft][i])),
+            foot_vel: core::array::from_fn(|ft| core::array::from_fn(|i| x[NQ + i] + data.feet[ft].vel[i])),
+            foot_acc: core::array::from_fn(|ft| core::array::from_fn(|i| data.qdd[i] + data.feet[ft].acc[i])),
+            dvel_dq: core::array::from_fn(|r| {
+                let (pm, i) = pm(r);
+                core::array::from_fn(|k| pm.dvel[i][k])
+            }),
+            dacc_dx: core::array::from_fn(|r| {
+                let (pm, i) = pm(r);
+                chain_x(&pm.dacc[i], j_b(r))
+            }),
+            dacc_du: core::array::from_fn(|r| {
+                let mut du = chain_u(j_b(r));
+                for k in 0..NJ {
+                    du[k] += foot_jac[r][1 + k];
+                }
+                du
+            }),
+            foot_jac,
+            dqdd_b_dx,
+            dqdd_b_du,
+        }
+    }
+
+    /// A state row given along [`SEEDED_STATES`] with its zeros written out.
+    #[inline(always)]
+    pub fn seeded_row(row: &Row) -> [f64; NX] {
+        let mut out = [0.0; NX];
+        for (dir, &c) in SEEDED_STATES.iter().enumerate() {
+            out[c] = row[dir];
+        }
+        out
+    }
+
+    /// Row `r` of the acceleration rows of eq. 16's A (`r < NQ`: d qdd_r / d x).
+    #[inline(always)]
+    pub fn acc_a_row(&self, r: usize) -> [f64; NX] {
+        if r < NB {
+            Self::seeded_row(&self.dqdd_b_dx[r])
+        } else {
+            [0.0; NX]
+        }
+    }
+
+    /// Row `r` of the acceleration rows of eq. 16's B (`r < NQ`: d qdd_r / d u).
+    #[inline(always)]
+    pub fn acc_b_row(&self, r: usize) -> [f64; NU] {
+        if r < NB {
+            self.dqdd_b_du[r]
+        } else {
+            core::array::from_fn(|c| if c == r - NB { 1.0 } else { 0.0 })
+        }
+    }
+
+    /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x along [`SEEDED_STATES`] (the angle columns);
+    /// the row's only other entry is the base slider's unit, at state column `r % 2`.
+    #[inline(always)]
+    pub fn dpos_dx_seeded(&self, r: usize) -> Row {
+        core::array::from_fn(|dir| if dir < NA { self.foot_jac[r][dir] } else { 0.0 })
+    }
+
+    /// Row `r` (x0, z0, x1, z1) of d foot_vel / d x along [`SEEDED_STATES`]; the row's only other
+    /// entry is the base slider's unit, at state column `NQ + r % 2`.
+    #[inline(always)]
+    pub fn dvel_dx_seeded(&self, r: usize) -> Row {
+        core::array::from_fn(|dir| if dir < NA { self.dvel_dq[r][dir] } else { self.foot_jac[r][dir - NA] })
+    }
+
+    /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x.
+    #[inline(always)]
+    pub fn dpos_dx_row(&self, r: usize) -> [f64; NX] {
+        let mut out = Self::seeded_row(&self.dpos_dx_seeded(r));
+        out[r % 2] = 1.0;
+        out
+    }
+
+    /// Row `r` (x0, z0, x1, z1) of d foot_vel / d x.
+    #[inline(always)]
+    pub fn dvel_dx_row(&self, r: usize) -> [f64; NX] {
+        let mut out = Self::seeded_row(&self.dvel_dx_seeded(r));
+        out[NQ + r % 2] = 1.0;
+        out
+    }
+
+    /// Eq. 16's linearization as dense matrices (every entry written).
+    pub fn dense_dynamics_into(&self, out: &mut DynamicsLinearization) {
+        for r in 0..NQ {
+            let (a, b) = (self.acc_a_row(r), self.acc_b_row(r));
+            for c in 0..NX {
+                out.a[(r, c)] = if c == NQ + r { 1.0 } else { 0.0 };
+                out.a[(NQ + r, c)] = a[c];
+            }
+            for c in 0..NU {
+                out.b[(r, c)] = 0.0;
+                out.b[(NQ + r, c)] = b[c];
+            }
+        }
+        out.f = SVector::from(self.f);
+    }
+
+    /// Torques and feet with dense Jacobians (every entry written).
+    pub fn dense_kinematics_into(&self, out: &mut NodeKinematics) {
+        out.tau = self.tau;
+        out.foot_pos = self.foot_pos;
+        out.foot_vel = self.foot_vel;
+        out.foot_acc = self.foot_acc;
+        let set = |m: &mut SMatrix<f64, 4, NX>, r: usize, row: [f64; NX]| {
+            m.set_row(r, &SVector::from(row).transpose());
+        };
+        for j in 0..NJ {
+            out.dtau_dx.set_row(j, &SVector::from(Self::seeded_row(&self.dtau_dx[j])).transpose());
+            out.dtau_du.set_row(j, &SVector::from(self.dtau_du[j]).transpose());
+        }
+        for r in 0..4 {
+            set(&mut out.dpos_dx, r, self.dpos_dx_row(r));
+            set(&mut out.dvel_dx, r, self.dvel_dx_row(r));
+            set(&mut out.dacc_dx, r, Self::seeded_row(&self.dacc_dx[r]));
+            out.dacc_du.set_row(r, &SVector::from(self.dacc_du[r]).transpose());
         }
     }
 }
@@ -359,104 +635,32 @@ impl NodeKinematics {
 
 /// Torques and foot kinematics with exact Jacobians. Stand-alone form of
 /// [`node_kinematics_with`] (it recomputes the [`NodeData`] that the linearization used; the MPC
-/// shares one through [`linearize_node_into`]).
+/// shares one through [`NodeLinearization::new`]).
 pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &DynamicsLinearization) -> NodeKinematics {
     node_kinematics_with(&NodeData::new(model, x, u), lin)
 }
 
-/// Torques and foot kinematics with exact Jacobians (the per-node pre-computation of the MPC),
-/// given the node's [`NodeData`] and its dynamics linearization `lin` (both at the same
-/// `(x, u)`): the partial derivatives at fixed qdd from the data, the chain rule through `lin`
-/// for the dependence through the base acceleration of eq. 13, and the input columns in closed
-/// form from D and J_c.
+/// Torques and foot kinematics with exact Jacobians, given the node's [`NodeData`] and its
+/// dynamics linearization `lin` (both at the same `(x, u)`; the chain rule through the base
+/// acceleration of eq. 13 reads the base rows of `lin`).
 pub fn node_kinematics_with(data: &NodeData, lin: &DynamicsLinearization) -> NodeKinematics {
+    let dqdd_b_dx = core::array::from_fn(|k| core::array::from_fn(|dir| lin.a[(NQ + k, SEEDED_STATES[dir])]));
+    let dqdd_b_du = core::array::from_fn(|k| core::array::from_fn(|c| lin.b[(NQ + k, c)]));
+    let nl = NodeLinearization::with_base_rows(data, dqdd_b_dx, dqdd_b_du);
     let mut out = NodeKinematics::zeros();
-    node_kinematics_into(data, lin, &mut out);
+    nl.dense_kinematics_into(&mut out);
     out
 }
 
-/// [`node_kinematics_with`]; every entry of `out` is written.
-#[inline(always)]
-fn node_kinematics_into(data: &NodeData, lin: &DynamicsLinearization, out: &mut NodeKinematics) {
-    let (x, d) = (&data.x, &data.mass_matrix);
-    // Rows of d qdd_b / d(x, u) from eq. 16's linearization (zero outside SEEDED_STATES).
-    let a_b: [Row; NB] = core::array::from_fn(|k| core::array::from_fn(|dir| lin.a[(NQ + k, SEEDED_STATES[dir])]));
-    let b_b: [[f64; NU]; NB] = core::array::from_fn(|k| core::array::from_fn(|c| lin.b[(NQ + k, c)]));
-    // `row_x + w . a_b` at the seeded columns of `out_row` (the others are left as they are).
-    let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
-        core::array::from_fn(|dir| explicit[dir] + w[0] * a_b[0][dir] + w[1] * a_b[1][dir] + w[2] * a_b[2][dir])
-    };
-    let chain_u = |w: [f64; NB]| -> [f64; NU] {
-        core::array::from_fn(|c| w[0] * b_b[0][c] + w[1] * b_b[1][c] + w[2] * b_b[2][c])
-    };
-    out.dtau_dx.as_mut_slice().fill(0.0);
-    out.dpos_dx.as_mut_slice().fill(0.0);
-    out.dvel_dx.as_mut_slice().fill(0.0);
-    out.dacc_dx.as_mut_slice().fill(0.0);
-    // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
-    for j in 0..NJ {
-        out.tau[j] = data.tau[NB + j];
-        let d_jb = [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
-        let dx = chain_x(&data.dtau[NB + j], d_jb);
-        for (dir, &col) in SEEDED_STATES.iter().enumerate() {
-            out.dtau_dx[(j, col)] = dx[dir];
-        }
-        let mut du = chain_u(d_jb);
-        for k in 0..NJ {
-            du[k] += d[NB + j][NB + k];
-        }
-        for (ft, pm) in data.feet.iter().enumerate() {
-            for i in 0..2 {
-                du[NJ + 2 * ft + i] -= pm.dvel[i][NA + 1 + j];
-            }
-        }
-        for c in 0..NU {
-            out.dtau_du[(j, c)] = du[c];
-        }
-    }
-    for (ft, pm) in data.feet.iter().enumerate() {
-        for i in 0..2 {
-            let row = 2 * ft + i;
-            out.foot_pos[ft][i] = x[i] + data.kin.feet[ft][i];
-            out.foot_vel[ft][i] = x[NQ + i] + pm.vel[i];
-            out.foot_acc[ft][i] = data.qdd[i] + pm.acc[i];
-            // J_c's row: the identity on the base slider, the angle columns from the chain.
-            let jac = &pm.dvel[i][NA..];
-            out.dpos_dx[(row, i)] = 1.0; // world position = base + relative position
-            out.dvel_dx[(row, NQ + i)] = 1.0; // and likewise for the velocity
-            for k in 0..NA {
-                out.dpos_dx[(row, IPITCH + k)] = jac[k];
-                out.dvel_dx[(row, IPITCH + k)] = pm.dvel[i][k];
-                out.dvel_dx[(row, NQ + IPITCH + k)] = jac[k];
-            }
-            // a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the joint accelerations.
-            let j_b = [if i == 0 { 1.0 } else { 0.0 }, if i == 1 { 1.0 } else { 0.0 }, jac[0]];
-            let dx = chain_x(&pm.dacc[i], j_b);
-            for (dir, &col) in SEEDED_STATES.iter().enumerate() {
-                out.dacc_dx[(row, col)] = dx[dir];
-            }
-            let mut du = chain_u(j_b);
-            for k in 0..NJ {
-                du[k] += jac[1 + k];
-            }
-            for c in 0..NU {
-                out.dacc_du[(row, c)] = du[c];
-            }
-        }
-    }
-}
-
-/// Eq. 16's linearization and the node kinematics at `(x, u)`, sharing one [`NodeData`]: the
-/// whole per-node linearization of the MPC. By value; see [`linearize_node_into`].
+/// Eq. 16's linearization and the node kinematics at `(x, u)`, sharing one [`NodeData`], as
+/// dense matrices (the MPC uses [`NodeLinearization`] itself).
 pub fn linearize_node(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> (DynamicsLinearization, NodeKinematics) {
     let (mut lin, mut kin) = (DynamicsLinearization::zeros(), NodeKinematics::zeros());
     linearize_node_into(model, x, u, &mut lin, &mut kin);
     (lin, kin)
 }
 
-/// [`linearize_node`] into caller-provided storage (every entry is overwritten): the MPC's hot
-/// path, one call per shooting node and SQP iteration; allocation-free. Its [`NodeData`] stays on
-/// this function's stack.
+/// [`linearize_node`] into caller-provided storage (every entry is overwritten); allocation-free.
 pub fn linearize_node_into(
     model: &Model,
     x: &[f64; NX],
@@ -464,45 +668,9 @@ pub fn linearize_node_into(
     lin: &mut DynamicsLinearization,
     nk: &mut NodeKinematics,
 ) {
-    // The derivative rows are 10 lanes wide: compiled for AVX2 they run on 4-wide vectors instead
-    // of SSE2's 2-wide ones. The instruction set is picked at run time (once, cached by std); mul
-    // and add are never fused (no `mul_add` here, and Rust does not contract), so every target
-    // gives the same bits. What it calls is `#[inline(always)]` so that it is compiled into the
-    // AVX2 variant too.
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2 (checked just above).
-        unsafe { linearize_node_avx2(model, x, u, lin, nk) };
-        return;
-    }
-    linearize_node_body(model, x, u, lin, nk);
-}
-
-/// [`linearize_node_body`] compiled with AVX2 enabled (everything it calls is inlined into it).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn linearize_node_avx2(
-    model: &Model,
-    x: &[f64; NX],
-    u: &[f64; NU],
-    lin: &mut DynamicsLinearization,
-    nk: &mut NodeKinematics,
-) {
-    linearize_node_body(model, x, u, lin, nk);
-}
-
-/// The body of [`linearize_node_into`], inlined into each instruction-set variant.
-#[inline(always)]
-fn linearize_node_body(
-    model: &Model,
-    x: &[f64; NX],
-    u: &[f64; NU],
-    lin: &mut DynamicsLinearization,
-    nk: &mut NodeKinematics,
-) {
-    let data = NodeData::new(model, x, u);
-    dynamics_into(&data, lin);
-    node_kinematics_into(&data, lin, nk);
+    let nl = NodeLinearization::new(model, x, u);
+    nl.dense_dynamics_into(lin);
+    nl.dense_kinematics_into(nk);
 }
 
 /// The Jacobian of the impact map (eqs. 6-8) of `foot`: d qd^+ / d (q, qd^-), with the values.
@@ -517,8 +685,68 @@ pub fn impact_map_jacobian(
 }
 
 /// The impact of eqs. 6-8 for the feet in `contact` after it ([`crate::contact::impact`]) with
-/// its Jacobian d qd^+ / d (q, qd^-): returns `(qd+, F, jacobian)`.
+/// its Jacobian d qd^+ / d (q, qd^-) in closed form: returns `(qd+, F, jacobian)`.
+///
+/// The impact solves `K(q) [qd+; F] = [D(q) qd-; 0]`, `K = [D -J^T; J 0]` (the rows of the feet
+/// not in contact replaced by `F = 0`), so by the implicit function theorem, with the same
+/// factorization of K: `K d[qd+; F] = [D dqd-; 0] - [d(D w - J^T F)/dq; d(J qd+)/dq] dq` at
+/// `w = qd+ - qd-` and F fixed. `D w - J^T F` is the inverse dynamics at `qd = 0`, `qdd = w`
+/// without gravity and `J qd+` the feet's velocities at `qd+`, whose q-derivatives are the
+/// closed-form ones of the node linearization ([`virtual_work`]); neither depends on the base
+/// position. Agrees with [`impact_jacobian_dual`] to rounding (tested, with central differences).
 pub fn impact_jacobian(
+    model: &Model,
+    q: &[f64; NQ],
+    qd_minus: &[f64; NQ],
+    contact: crate::contact::ContactSet,
+) -> Option<([f64; NQ], [f64; 4], SMatrix<f64, NQ, NX>)> {
+    use crate::contact::{kkt_matrix, kkt_rhs};
+    let kin = forward_kinematics(model, q);
+    let d = crba(model, &kin);
+    let jc = crate::kinematics::contact_jacobian(model, &kin);
+    let lu = Lu::factor(kkt_matrix(&d, &jc, contact))?;
+    let mut d_qd = [0.0; NQ];
+    for r in 0..NQ {
+        for c in 0..NQ {
+            d_qd[r] += d[r][c] * qd_minus[c];
+        }
+    }
+    // The same operations as `contact::impact` (one elimination, replayed): the same bits.
+    let s = lu.solve(kkt_rhs(&d_qd, &[0.0; 4], contact));
+    let qd_plus: [f64; NQ] = core::array::from_fn(|i| s[i]);
+    let f: [f64; 4] = core::array::from_fn(|i| s[NQ + i]);
+    let mut jac = SMatrix::<f64, NQ, NX>::zeros();
+    // d / d qd-: K^-1 [D; 0], column by column.
+    for c in 0..NQ {
+        let col: [f64; NQ] = core::array::from_fn(|r| d[r][c]);
+        let y = lu.solve(kkt_rhs(&col, &[0.0; 4], contact));
+        for r in 0..NQ {
+            jac[(r, NQ + c)] = y[r];
+        }
+    }
+    // d / d q_a: -K^-1 [d(D w - J^T F)/dq_a; d(J qd+)/dq_a] (zero in the base x, z columns).
+    let w: [f64; NQ] = core::array::from_fn(|i| qd_plus[i] - qd_minus[i]);
+    let (_, dres, _) = virtual_work(model, &kin, &[0.0; NQ], &w, &f, 0.0);
+    let sel = angle_selectors(model);
+    let rates = link_rates(&sel, &qd_plus);
+    let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
+        let (segs, n) = segments(model, &kin, model.feet[ft].link, kin.feet[ft]);
+        point_motion(&segs[..n], &sel, &rates, &[0.0; NLINKS])
+    });
+    for k in 0..NA {
+        let top: [f64; NQ] = core::array::from_fn(|r| -dres[r][k]);
+        let vel: [f64; 4] = core::array::from_fn(|row| -feet[row / 2].dvel[row % 2][k]);
+        let y = lu.solve(kkt_rhs(&top, &vel, contact));
+        for r in 0..NQ {
+            jac[(r, IPITCH + k)] = y[r];
+        }
+    }
+    Some((qd_plus, f, jac))
+}
+
+/// [`impact_jacobian`] by forward-mode dual numbers over the generic impact map (all 14
+/// directions): the oracle of the closed form, for tests.
+pub fn impact_jacobian_dual(
     model: &Model,
     q: &[f64; NQ],
     qd_minus: &[f64; NQ],

@@ -9,7 +9,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
-use models::derivatives::{impact_jacobian, linearize_node_into, DynamicsLinearization, NodeKinematics};
+use models::derivatives::{impact_jacobian, NodeLinearization, Row, SEEDED_STATES};
 use models::kinematics::{self, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NJ, NQ, NU, NX};
 
@@ -60,35 +60,6 @@ pub trait ShootingProblem<const NX_: usize, const NU_: usize>: Sync {
     fn terminal_cost(&self, x: &SVector<f64, NX_>) -> f64;
 }
 
-/// The Jacobians of a node's quantities.
-pub struct NodeJacobians {
-    /// Eq. 16 and its linearization.
-    pub lin: DynamicsLinearization,
-    /// Torques (eq. 14) and feet, with Jacobians.
-    pub kin: NodeKinematics,
-}
-
-impl NodeJacobians {
-    /// Linearize eq. 16 and the node's kinematics and torques at `(x, u)` (in closed form, one
-    /// forward kinematics and one mass matrix for both, see [`linearize_node_into`]).
-    pub fn compute(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let mut jac = NodeJacobians::zeros();
-        jac.compute_into(model, x, u);
-        jac
-    }
-
-    /// All zero (storage for [`compute_into`](Self::compute_into)).
-    pub fn zeros() -> Self {
-        NodeJacobians { lin: DynamicsLinearization::zeros(), kin: NodeKinematics::zeros() }
-    }
-
-    /// [`compute`](Self::compute) into existing storage (every entry is overwritten).
-    #[inline]
-    pub fn compute_into(&mut self, model: &Model, x: &[f64; NX], u: &[f64; NU]) {
-        linearize_node_into(model, x, u, &mut self.lin, &mut self.kin);
-    }
-}
-
 /// A vector's entries as an array, by reference (no copy).
 #[inline(always)]
 fn as_array<const N: usize>(v: &SVector<f64, N>) -> &[f64; N] {
@@ -119,14 +90,15 @@ pub struct Node<'a> {
     pub foot_vel: [[f64; 2]; 2],
     /// Foot accelerations.
     pub foot_acc: [[f64; 2]; 2],
-    /// Jacobians (present when linearizing).
-    pub jac: Option<&'a NodeJacobians>,
+    /// The node's linearization (present when linearizing): eq. 16, eq. 14 and the feet with
+    /// the non-zero parts of their Jacobians.
+    pub jac: Option<&'a NodeLinearization>,
 }
 
 impl<'a> Node<'a> {
     /// Values and Jacobians.
     pub fn linearized(
-        jac: &'a NodeJacobians,
+        jac: &'a NodeLinearization,
         k: usize,
         t: f64,
         x: &'a [f64; NX],
@@ -134,7 +106,6 @@ impl<'a> Node<'a> {
         contact: Contact,
         reference: &'a NodeReference,
     ) -> Self {
-        let (lin, kin) = (&jac.lin, &jac.kin);
         Node {
             k,
             t,
@@ -142,11 +113,11 @@ impl<'a> Node<'a> {
             u,
             contact,
             reference,
-            xdot: core::array::from_fn(|i| lin.f[i]),
-            tau: kin.tau,
-            foot_pos: kin.foot_pos,
-            foot_vel: kin.foot_vel,
-            foot_acc: kin.foot_acc,
+            xdot: jac.f,
+            tau: jac.tau,
+            foot_pos: jac.foot_pos,
+            foot_vel: jac.foot_vel,
+            foot_acc: jac.foot_acc,
             jac: Some(jac),
         }
     }
@@ -186,6 +157,76 @@ impl<'a> Node<'a> {
     }
 }
 
+/// Number of state columns along [`SEEDED_STATES`] (the angles and their rates).
+const NS: usize = models::derivatives::NS;
+/// Number of the other state columns: the base position and linear velocity (x, z, vx, vz), on
+/// which no node quantity depends but through the identity (a foot's world position, velocity).
+const NSL: usize = NX - NS;
+
+/// Where a state column sits in a [`StateRow`]: along [`SEEDED_STATES`], or the n-th of the
+/// base's position and velocity columns.
+#[derive(Clone, Copy)]
+enum Slot {
+    Seeded(usize),
+    Slider(usize),
+}
+
+/// [`Slot`] of every state column.
+const SLOTS: [Slot; NX] = {
+    let mut slots = [Slot::Slider(0); NX];
+    let (mut dir, mut n, mut c) = (0, 0, 0);
+    while c < NX {
+        if dir < NS && SEEDED_STATES[dir] == c {
+            slots[c] = Slot::Seeded(dir);
+            dir += 1;
+        } else {
+            slots[c] = Slot::Slider(n);
+            n += 1;
+        }
+        c += 1;
+    }
+    slots
+};
+
+/// A state row of a Gauss-Newton term in the structure of the node's linearization
+/// ([`NodeLinearization`]): its entries along [`SEEDED_STATES`] and at most one unit entry at a
+/// state column outside them (a foot's world position and velocity have the base's); every other
+/// entry is zero. The Hessian products then run over 10 columns instead of 14.
+#[derive(Clone, Copy, Debug)]
+pub struct StateRow {
+    /// Entries along [`SEEDED_STATES`].
+    pub seeded: Row,
+    /// State column of the unit entry, if any (not one of [`SEEDED_STATES`]).
+    pub unit: Option<usize>,
+}
+
+impl StateRow {
+    /// A row with entries along [`SEEDED_STATES`] only.
+    #[inline(always)]
+    pub fn seeded(seeded: Row) -> Self {
+        StateRow { seeded, unit: None }
+    }
+
+    /// The row with its zeros written out.
+    pub fn dense(&self) -> SVector<f64, NX> {
+        let mut v = SVector::from(NodeLinearization::seeded_row(&self.seeded));
+        if let Some(c) = self.unit {
+            v[c] += 1.0;
+        }
+        v
+    }
+
+    /// The slider index of the unit entry. Panics if the unit sits at a seeded column (a
+    /// programming error of the term that built the row).
+    #[inline(always)]
+    fn slider(&self) -> Option<usize> {
+        self.unit.map(|c| match SLOTS[c] {
+            Slot::Slider(a) => a,
+            Slot::Seeded(_) => panic!("a StateRow's unit entry must be outside SEEDED_STATES (column {c})"),
+        })
+    }
+}
+
 /// Capacity of the block of state-only Gauss-Newton rows of a [`StageQuadratic`] (the feet's
 /// position and velocity rows of eq. 17 need 8). More rows are fine: a full block is reduced early.
 const X_ROWS: usize = 8;
@@ -202,13 +243,12 @@ const ROWS_WITH_U: usize = XU_ROWS + U_ROWS;
 /// interval length: the running cost is integrated over the interval).
 ///
 /// Terms add Gauss-Newton rows `c j j^T` (Hessian) and `g j` (gradient) for a row `j = (j_x, j_u)`
-/// of a residual's or a constraint's Jacobian, and diagonal entries. The gradients are added at
-/// once; the rows are stacked into three small blocks by what they depend on (state only, state
-/// and input, input only) and the Hessian blocks are formed once per node by
-/// [`finish`](Self::finish), `Q = J_x^T W J_x`, `S = J_u^T W J_x` (state-input rows only),
-/// `R = J_u^T W J_u`: column by column, each column accumulated in registers over the rows in
-/// use (vector operations on whole columns, no horizontal sums), on one triangle of Q and R and
-/// mirrored.
+/// of a residual's or a constraint's Jacobian (state parts as [`StateRow`]s), and diagonal
+/// entries. The gradients are added at once; the rows are stacked into three small blocks by what
+/// they depend on (state only, state and input, input only) and the Hessian blocks are formed once
+/// per node by [`finish`](Self::finish), `Q = J_x^T W J_x`, `S = J_u^T W J_x` (state-input rows
+/// only), `R = J_u^T W J_u`, as matrix products over the seeded state columns (the rows' unit
+/// entries add sums of weighted rows) written into Q and S with their zeros.
 pub struct StageQuadratic<'s> {
     q_xx: &'s mut SMatrix<f64, NX, NX>,
     q_ux: &'s mut SMatrix<f64, NU, NX>,
@@ -217,9 +257,11 @@ pub struct StageQuadratic<'s> {
     g_u: &'s mut SVector<f64, NU>,
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
-    /// `jx[m]`: the state part of row m, for the rows with one (state-only rows at `0..X_ROWS`,
-    /// state-input rows at `X_ROWS..`).
-    jx: [[f64; NX]; ROWS_WITH_X],
+    /// `jx[m]`: the seeded part of the state part of row m, for the rows with one (state-only
+    /// rows at `0..X_ROWS`, state-input rows at `X_ROWS..`).
+    jx: [Row; ROWS_WITH_X],
+    /// The slider index of its unit entry, if any.
+    unit_x: [Option<usize>; ROWS_WITH_X],
     /// Curvature weights of those rows.
     wx: [f64; ROWS_WITH_X],
     /// `ju[m]`: the input part of row m, for the rows with one (state-input rows at
@@ -259,7 +301,8 @@ impl<'s> StageQuadratic<'s> {
             g_x,
             g_u,
             scale,
-            jx: [[0.0; NX]; ROWS_WITH_X],
+            jx: [[0.0; NS]; ROWS_WITH_X],
+            unit_x: [None; ROWS_WITH_X],
             wx: [0.0; ROWS_WITH_X],
             ju: [[0.0; NU]; ROWS_WITH_U],
             wu: [0.0; ROWS_WITH_U],
@@ -274,12 +317,12 @@ impl<'s> StageQuadratic<'s> {
 
     /// Add `w/2 (r + jx dx + ju du)^2`'s Gauss-Newton model: Hessian `w j j^T`, gradient `w r j`.
     #[inline]
-    pub fn add_residual(&mut self, w: f64, r: f64, jx: Option<&SVector<f64, NX>>, ju: Option<&SVector<f64, NU>>) {
+    pub fn add_residual(&mut self, w: f64, r: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
         self.add_row(w, w * r, jx, ju);
     }
 
     /// Add the row `j = (jx, ju)` (a missing part is zero): Hessian `c j j^T`, gradient `g j`.
-    pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&SVector<f64, NX>>, ju: Option<&SVector<f64, NU>>) {
+    pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
         match (jx, ju) {
             (Some(jx), Some(ju)) => {
                 if self.n_xu == XU_ROWS {
@@ -310,7 +353,12 @@ impl<'s> StageQuadratic<'s> {
         }
         let gs = g * self.scale;
         if let Some(jx) = jx {
-            self.g_x.axpy(gs, jx, 1.0);
+            for (&col, v) in SEEDED_STATES.iter().zip(&jx.seeded) {
+                self.g_x[col] += gs * v;
+            }
+            if let Some(col) = jx.unit {
+                self.g_x[col] += gs;
+            }
         }
         if let Some(ju) = ju {
             self.g_u.axpy(gs, ju, 1.0);
@@ -332,9 +380,10 @@ impl<'s> StageQuadratic<'s> {
     }
 
     #[inline(always)]
-    fn set_x_row(&mut self, m: usize, c: f64, jx: &SVector<f64, NX>) {
+    fn set_x_row(&mut self, m: usize, c: f64, jx: &StateRow) {
         self.wx[m] = c;
-        self.jx[m] = jx.data.0[0];
+        self.jx[m] = jx.seeded;
+        self.unit_x[m] = jx.slider();
     }
 
     #[inline(always)]
@@ -353,8 +402,9 @@ impl<'s> StageQuadratic<'s> {
 
     /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
     /// `J^T W J` as matrix products on the Riccati recursion's kernels (the rows are the columns
-    /// of `J^T`), the lower triangles of Q and R kept and mirrored. Compiled for AVX2 + FMA as
-    /// well (picked at run time, cached by std); the two differ by rounding only.
+    /// of `J^T`) over the seeded state columns, the lower triangles of Q and R kept and mirrored.
+    /// Compiled for AVX2 + FMA as well (picked at run time, cached by std); the two differ by
+    /// rounding only.
     fn reduce(&mut self) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -378,12 +428,20 @@ impl<'s> StageQuadratic<'s> {
         let s = self.scale;
         let (x_rows, xu_x_rows) = (0..self.n_x, X_ROWS..X_ROWS + self.n_xu);
         let (xu_u_rows, u_rows) = (0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u);
-        // The rows scaled by their weights: Q = sum_m jx_m (s w_m jx_m)' etc.
-        let mut jxw = [[0.0; NX]; ROWS_WITH_X];
+        // The rows scaled by their weights: Q = sum_m jx_m (s w_m jx_m)' etc.; a row's unit entry
+        // at slider a adds its weighted row to Q's row a and its weight to Q's (a, a).
+        let mut jxw = [[0.0; NS]; ROWS_WITH_X];
+        let (mut cross, mut slider) = ([[0.0; NS]; NSL], [0.0; NSL]);
         for m in x_rows.clone().chain(xu_x_rows.clone()) {
             let w = s * self.wx[m];
             for (o, v) in jxw[m].iter_mut().zip(&self.jx[m]) {
                 *o = w * v;
+            }
+            if let Some(a) = self.unit_x[m] {
+                for (o, v) in cross[a].iter_mut().zip(&jxw[m]) {
+                    *o += v;
+                }
+                slider[a] += w;
             }
         }
         let mut juw = [[0.0; NU]; ROWS_WITH_U];
@@ -393,27 +451,66 @@ impl<'s> StageQuadratic<'s> {
                 *o = w * v;
             }
         }
+        let mut qs = [[0.0; NS]; NS];
+        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, x_rows, false);
+        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, xu_x_rows.clone(), true);
+        // Q's lower triangle from the blocks (SEEDED_STATES is increasing, so qs's lower one).
         let q = &mut self.q_xx.data.0;
-        F::gemm_nt_sub::<NX, ROWS_WITH_X, NX>(q, &self.jx, &jxw, x_rows, add);
-        F::gemm_nt_sub::<NX, ROWS_WITH_X, NX>(q, &self.jx, &jxw, xu_x_rows.clone(), true);
+        for c in 0..NX {
+            for r in c..NX {
+                let mut v = match (SLOTS[r], SLOTS[c]) {
+                    (Slot::Seeded(i), Slot::Seeded(j)) => qs[j][i],
+                    (Slot::Slider(a), Slot::Seeded(j)) => cross[a][j],
+                    (Slot::Seeded(i), Slot::Slider(a)) => cross[a][i],
+                    (Slot::Slider(a), Slot::Slider(b)) => {
+                        if a == b {
+                            slider[a]
+                        } else {
+                            0.0
+                        }
+                    }
+                };
+                if r == c {
+                    v += s * self.diag_x[c];
+                }
+                let v = if add { q[c][r] + v } else { v };
+                q[c][r] = v;
+                q[r][c] = v;
+            }
+        }
         let r = &mut self.q_uu.data.0;
         F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, xu_u_rows.clone(), add);
         F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, u_rows, true);
-        for c in 0..NX {
-            q[c][c] += s * self.diag_x[c];
-        }
         for c in 0..NU {
             r[c][c] += s * self.diag_u[c];
         }
-        mirror_lower(self.q_xx);
         mirror_lower(self.q_uu);
         self.diag_x = [0.0; NX];
         self.diag_u = [0.0; NU];
         // S = sum over the state-input rows of ju_m (s w_m jx_m)': row m of the input parts goes
-        // with row X_ROWS + m of the state parts.
+        // with row X_ROWS + m of the state parts; a unit entry at slider a adds s w_m ju_m to
+        // column a.
         let ju_xu: &[[f64; NU]; XU_ROWS] = self.ju[..XU_ROWS].try_into().expect("XU_ROWS rows");
-        let jxw_xu: &[[f64; NX]; XU_ROWS] = jxw[X_ROWS..].try_into().expect("XU_ROWS rows");
-        F::gemm_nt_sub::<NU, XU_ROWS, NX>(&mut self.q_ux.data.0, ju_xu, jxw_xu, xu_u_rows, add);
+        let jxw_xu: &[Row; XU_ROWS] = jxw[X_ROWS..].try_into().expect("XU_ROWS rows");
+        let mut ss = [[0.0; NU]; NS];
+        F::gemm_nt_sub::<NU, XU_ROWS, NS>(&mut ss, ju_xu, jxw_xu, xu_u_rows.clone(), false);
+        let mut s_slider = [[0.0; NU]; NSL];
+        for m in xu_u_rows {
+            if let Some(a) = self.unit_x[X_ROWS + m] {
+                for (o, v) in s_slider[a].iter_mut().zip(&juw[m]) {
+                    *o += v;
+                }
+            }
+        }
+        for (col, out) in self.q_ux.data.0.iter_mut().enumerate() {
+            let v = match SLOTS[col] {
+                Slot::Seeded(j) => &ss[j],
+                Slot::Slider(a) => &s_slider[a],
+            };
+            for (o, v) in out.iter_mut().zip(v) {
+                *o = if add { *o + v } else { *v };
+            }
+        }
     }
 
     /// Form the Hessian blocks: call once, after the last term.
@@ -502,43 +599,29 @@ pub fn discrete_successor(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX]
 
 /// Semi-implicit Euler discretization of the linearized eq. 16 (the same map as
 /// [`discrete_successor`]): `A_d = [[I + dt^2 A_q, dt I + dt^2 A_v], [dt A_q, I + dt A_v]]`.
-pub fn discretize(
-    a: &SMatrix<f64, NX, NX>,
-    b: &SMatrix<f64, NX, NU>,
-    dt: f64,
-) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+pub fn discretize(lin: &NodeLinearization, dt: f64) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
     let mut ad = SMatrix::<f64, NX, NX>::zeros();
     let mut bd = SMatrix::<f64, NX, NU>::zeros();
-    discretize_into(a, b, dt, &mut ad, &mut bd);
+    discretize_into(lin, dt, &mut ad, &mut bd);
     (ad, bd)
 }
 
-/// [`discretize`] into existing matrices (every entry is overwritten). Only the acceleration rows
-/// of `a` and `b` are read (the velocity rows of eq. 16 are the identity by construction).
-pub fn discretize_into(
-    a: &SMatrix<f64, NX, NX>,
-    b: &SMatrix<f64, NX, NU>,
-    dt: f64,
-    ad: &mut SMatrix<f64, NX, NX>,
-    bd: &mut SMatrix<f64, NX, NU>,
-) {
-    const NQ: usize = NX / 2;
-    // Column by column over the column-major storage; `eye` is the identity's entry.
-    let eye = |r: usize, c: usize| if r == c { 1.0 } else { 0.0 };
-    for (c, (src, dst)) in a.as_slice().chunks_exact(NX).zip(ad.as_mut_slice().chunks_exact_mut(NX)).enumerate() {
-        let (pos, vel) = dst.split_at_mut(NQ);
-        for (r, (&acc, (p, v))) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())).enumerate() {
+/// [`discretize`] into existing matrices (every entry is overwritten), from the acceleration
+/// rows of eq. 16 (its velocity rows are the identity by construction).
+pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, NX, NX>, bd: &mut SMatrix<f64, NX, NU>) {
+    for r in 0..NQ {
+        let (acc_a, acc_b) = (lin.acc_a_row(r), lin.acc_b_row(r));
+        for (c, &acc) in acc_a.iter().enumerate() {
             // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure
             // the Riccati recursion uses (`Stage::semi_implicit`).
-            *v = dt * acc + eye(NQ + r, c);
-            *p = eye(r, c) + dt * *v;
+            let v = dt * acc + if c == NQ + r { 1.0 } else { 0.0 };
+            ad[(NQ + r, c)] = v;
+            ad[(r, c)] = if c == r { 1.0 } else { 0.0 } + dt * v;
         }
-    }
-    for (src, dst) in b.as_slice().chunks_exact(NX).zip(bd.as_mut_slice().chunks_exact_mut(NX)) {
-        let (pos, vel) = dst.split_at_mut(NQ);
-        for (&acc, (p, v)) in src[NQ..].iter().zip(pos.iter_mut().zip(vel.iter_mut())) {
-            *v = dt * acc;
-            *p = dt * *v;
+        for (c, &acc) in acc_b.iter().enumerate() {
+            let v = dt * acc;
+            bd[(NQ + r, c)] = v;
+            bd[(r, c)] = dt * v;
         }
     }
 }
@@ -583,11 +666,10 @@ impl ShootingProblem<NX, NU> for BipedOcp {
     ) -> NodeValue {
         let setup = &self.nodes[k];
         let (xa, ua) = (as_array(x), as_array(u));
-        let mut jac = NodeJacobians::zeros();
-        jac.compute_into(&self.model, xa, ua);
+        let jac = NodeLinearization::new(&self.model, xa, ua);
         let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
-        discretize_into(&jac.lin.a, &jac.lin.b, dt, &mut stage.A, &mut stage.B);
+        discretize_into(&jac, dt, &mut stage.A, &mut stage.B);
         stage.semi_implicit = Some(dt);
         let mut succ = discrete_successor(xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
@@ -595,14 +677,10 @@ impl ShootingProblem<NX, NU> for BipedOcp {
             let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
             let v: [f64; NQ] = core::array::from_fn(|i| succ[NQ + i]);
             if let Some((v_plus, _, jv)) = impact_jacobian(&self.model, &q, &v, contact) {
-                let mut jd = SMatrix::<f64, NX, NX>::identity();
-                for r in 0..NQ {
-                    for c in 0..NX {
-                        jd[(NQ + r, c)] = jv[(r, c)];
-                    }
-                }
-                stage.A = jd * stage.A;
-                stage.B = jd * stage.B;
+                // J = [[I, 0], J_v]: the position rows stay, the velocity rows become J_v A, J_v B.
+                let (va, vb) = (jv * stage.A, jv * stage.B);
+                stage.A.fixed_rows_mut::<NQ>(NQ).copy_from(&va);
+                stage.B.fixed_rows_mut::<NQ>(NQ).copy_from(&vb);
                 stage.semi_implicit = None;
                 succ[NQ..].copy_from_slice(&v_plus);
             }
@@ -682,12 +760,14 @@ mod tests {
         move || rng.range(-1.0, 1.0)
     }
 
-    /// The stacked rows give the Hessian and gradient of rank-one updates, also when the blocks
-    /// overflow (early reductions), with the scale applied to everything.
+    /// The stacked rows give the Hessian and gradient of rank-one updates of their dense forms,
+    /// also when the blocks overflow (early reductions), with the scale applied to everything;
+    /// state rows with and without a unit entry at each of the base's columns.
     #[test]
     fn stacked_rows_give_the_rank_one_model() {
         let mut rnd = numbers(7);
         let scale = 0.015;
+        let units = [None, Some(0), Some(1), Some(NQ), Some(NQ + 1)];
         for rows in [0usize, 3, 8, 30] {
             let (mut q, mut s, mut r) =
                 (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
@@ -697,11 +777,12 @@ mod tests {
             let (mut gx0, mut gu0) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
             let mut quad = StageQuadratic::new(scale, &mut q, &mut s, &mut r, &mut gx, &mut gu);
             for i in 0..rows {
-                let jx = SVector::<f64, NX>::from_fn(|_, _| rnd());
+                let row = StateRow { seeded: core::array::from_fn(|_| rnd()), unit: units[i % units.len()] };
+                let jx = row.dense();
                 let ju = SVector::<f64, NU>::from_fn(|_, _| rnd());
                 let (c, g) = (rnd().abs() * 10.0, rnd());
                 let (with_x, with_u) = [(true, false), (true, true), (false, true)][i % 3];
-                quad.add_row(c, g, with_x.then_some(&jx), with_u.then_some(&ju));
+                quad.add_row(c, g, with_x.then_some(&row), with_u.then_some(&ju));
                 if with_x {
                     q0.ger(c, &jx, &jx, 1.0);
                     gx0.axpy(g, &jx, 1.0);
@@ -715,10 +796,13 @@ mod tests {
                 }
             }
             quad.add_state_diagonal(3, 2.0, 0.5);
+            quad.add_state_diagonal(NQ, 1.0, 0.25);
             quad.add_input_diagonal(6, 4.0, -0.5);
             quad.finish();
             q0[(3, 3)] += 2.0;
             gx0[3] += 0.5;
+            q0[(NQ, NQ)] += 1.0;
+            gx0[NQ] += 0.25;
             r0[(6, 6)] += 4.0;
             gu0[6] -= 0.5;
             let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| (a - scale * b).abs() < 1e-13);
@@ -731,25 +815,71 @@ mod tests {
         }
     }
 
+    /// The portable and the AVX2 + FMA reductions give the same model to rounding (1e-14 of the
+    /// entries' scale), on the rows of a real node (a walking stance at random inputs).
+    #[test]
+    fn the_reductions_agree_at_every_simd_level() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            let model = Model::amber3m();
+            let mut rnd = numbers(5);
+            let mut rng = models::sampling::Rng::new(5);
+            for _ in 0..20 {
+                let x = models::sampling::random_state(&model, &mut rng);
+                let u: [f64; NU] = core::array::from_fn(|_| 50.0 * rnd());
+                let lin = NodeLinearization::new(&model, &x, &u);
+                let reference = NodeReference { x, u, ..NodeReference::default() };
+                let node = Node::linearized(&lin, 0, 0.0, &x, &u, [true, false], &reference);
+                let settings = crate::settings::MpcSettings::default();
+                let (costs, _) = crate::terms::standard_terms(&model, &settings.weights, &settings.constraints);
+                let model_with = |avx2: bool| {
+                    let (mut q, mut s, mut r) = (SMatrix::zeros(), SMatrix::zeros(), SMatrix::zeros());
+                    let (mut gx, mut gu) = (SVector::zeros(), SVector::zeros());
+                    let mut quad = StageQuadratic::new(0.015, &mut q, &mut s, &mut r, &mut gx, &mut gu);
+                    for term in &costs {
+                        term.apply(&node, Some(&mut quad));
+                    }
+                    if avx2 {
+                        // SAFETY: AVX2 and FMA are present (checked above).
+                        unsafe { quad.reduce_avx2() };
+                    } else {
+                        quad.reduce_body::<crate::qp::kernels::Baseline>();
+                    }
+                    (q, s, r)
+                };
+                let (a, b) = (model_with(false), model_with(true));
+                for (x, y) in [
+                    (a.0.as_slice(), b.0.as_slice()),
+                    (a.1.as_slice(), b.1.as_slice()),
+                    (a.2.as_slice(), b.2.as_slice()),
+                ] {
+                    let scale = x.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                    let worst = x.iter().zip(y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+                    assert!(worst <= 1e-14 * scale, "{worst:e} of {scale:e}");
+                }
+            }
+        }
+    }
+
     /// `discretize` is the linearization of `discrete_successor` under eq. 16's structure (the
-    /// velocity rows of A are [0 I], those of B zero), and it overwrites every entry.
+    /// dense A, B of a random linearization), and it overwrites every entry.
     #[test]
     fn discretize_is_the_linear_map_of_the_discrete_successor() {
         let mut rnd = numbers(11);
         let dt = 0.015;
-        let mut a = SMatrix::<f64, NX, NX>::from_fn(|_, _| rnd());
-        let mut b = SMatrix::<f64, NX, NU>::from_fn(|_, _| rnd());
-        for i in 0..NQ {
-            a.row_mut(i).fill(0.0);
-            a[(i, NQ + i)] = 1.0;
-            b.row_mut(i).fill(0.0);
+        let mut lin = NodeLinearization::zeros();
+        for k in 0..models::NB {
+            lin.dqdd_b_dx[k] = core::array::from_fn(|_| rnd());
+            lin.dqdd_b_du[k] = core::array::from_fn(|_| rnd());
         }
+        let mut dense = models::derivatives::DynamicsLinearization::zeros();
+        lin.dense_dynamics_into(&mut dense);
         let (mut ad, mut bd) = (SMatrix::from_element(f64::NAN), SMatrix::from_element(f64::NAN));
-        discretize_into(&a, &b, dt, &mut ad, &mut bd);
+        discretize_into(&lin, dt, &mut ad, &mut bd);
         for _ in 0..5 {
             let dx = SVector::<f64, NX>::from_fn(|_, _| rnd());
             let du = SVector::<f64, NU>::from_fn(|_, _| rnd());
-            let xdot = a * dx + b * du;
+            let xdot = dense.a * dx + dense.b * du;
             let y = discrete_successor(as_array(&dx), as_array(&xdot), dt);
             let e = ad * dx + bd * du - SVector::<f64, NX>::from_column_slice(&y);
             assert!(e.amax() < 1e-14, "{e}");

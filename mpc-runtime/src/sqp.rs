@@ -8,11 +8,12 @@
 //!
 //! The work of an iteration runs on a persistent team of threads ([`crate::parallel::Team`]),
 //! each owning fixed parts of the horizon (`Partition`), in rounds: linearize and run the
-//! Riccati backward recursion part by part; roll the policy out part by part (with the gains,
-//! the step's slope and size, and the full-step trial point); then the line search. As the full
-//! step is nearly always accepted in receding-horizon use, it is linearized right away — the
-//! next iteration's first round, whose stage values are the trial's merit — and the line search
-//! backtracks (evaluating trial points in parallel) only if that merit is not acceptable.
+//! Riccati backward recursion part by part; roll the policy out part by part (with the step's
+//! slope and size, and the full-step trial point; the gains are then exchanged, not copied);
+//! then the line search. As the full step is nearly always accepted in receding-horizon use, it
+//! is linearized right away — the next iteration's first round, whose stage values are the
+//! trial's merit — and the line search backtracks (evaluating trial points in parallel) only if
+//! that merit is not acceptable.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
@@ -521,7 +522,8 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// The Riccati forward pass, part by part on the thread that owns the part (first part to
     /// last, each starting from the state the one before it ended with), so that every stage's
     /// data, gains and solution stay in one core's cache; each thread then forms its stages'
-    /// gains, step terms and the full-step trial point.
+    /// step terms and the full-step trial point. On success the plan's gains are exchanged with
+    /// the recursion's.
     fn forward_round(&mut self) -> Result<(), QpError> {
         let n = self.horizon();
         let partition = &self.partition;
@@ -532,7 +534,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let QpSolution { dx, du, lambda, nu } = &mut self.sol;
         let (dx_p, du_p, lambda_p, nu_p) =
             (Parts::new(dx, xb), Parts::new(du, bounds), Parts::new(lambda, xb), Parts::new(nu, bounds));
-        let (gains_p, terms_p) = (Parts::new(&mut self.gains, bounds), Parts::new(&mut self.step_terms, xb));
+        let terms_p = Parts::new(&mut self.step_terms, xb);
         let (trial_x_p, trial_u_p) = (Parts::new(&mut self.trial_x, xb), Parts::new(&mut self.trial_u, bounds));
         let (riccati, qp, xs, us) = (&self.riccati, &self.qp, &self.xs, &self.us);
         let x_at: [Mutex<SVector<f64, NX>>; MAX_PARTS + 1] = core::array::from_fn(|_| Mutex::new(qp.dx0));
@@ -562,8 +564,6 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 }
                 drop(link);
                 // The rest of the part needs only its own results.
-                let (_, gains) = gains_p.take(p);
-                gains.copy_from_slice(&riccati.feedback_gains()[k0..k0 + du.len()]);
                 let step = StepSlices {
                     dx,
                     du,
@@ -574,7 +574,10 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 step.fill(qp, xs, us, k0);
             }
         });
-        chain.into_result()
+        chain.into_result()?;
+        // `gains` must stay those of the last QP solved (a speculative linearization's backward
+        // pass rewrites the workspace's): exchanged, not copied (119 kB per iteration at N = 133).
+        self.riccati.swap_feedback_gains(&mut self.gains)
     }
 
     /// Solve from the measured initial state `x0`, starting at the current trajectories (warm

@@ -6,7 +6,9 @@ use nalgebra::{SMatrix, SVector};
 
 use models::{Model, NU, NX};
 
-use crate::problem::{discretize, Node, NodeJacobians, StageCost, StageQuadratic};
+use models::derivatives::NodeLinearization;
+
+use crate::problem::{discretize, Node, StageCost, StageQuadratic};
 use crate::reference::{nominal_stance, weight_split, NodeReference};
 use crate::settings::Weights;
 use crate::terms::{FootTrackingCost, StateInputCost};
@@ -36,8 +38,8 @@ pub fn lqr_terminal_matrix(
     let mut u = [0.0; NU];
     u[4..].copy_from_slice(&weight_split(model, [true, true]));
     let mut reference = NodeReference { x, u, ..NodeReference::default() };
-    let jac = NodeJacobians::compute(model, &x, &u);
-    reference.foot_pos = jac.kin.foot_pos;
+    let jac = NodeLinearization::new(model, &x, &u);
+    reference.foot_pos = jac.foot_pos;
     let node = Node::linearized(&jac, 0, 0.0, &x, &u, [true, true], &reference);
     // Running cost model (tracking terms of eq. 17 only, times dt as in the MPC).
     let (mut q, mut s, mut r) =
@@ -48,7 +50,7 @@ pub fn lqr_terminal_matrix(
     FootTrackingCost::new(weights).apply(&node, Some(&mut quad));
     quad.finish();
     // Discrete dynamics as in the MPC (semi-implicit Euler).
-    let (a, b) = discretize(&jac.lin.a, &jac.lin.b, dt);
+    let (a, b) = discretize(&jac, dt);
     // Riccati iteration to the fixed point.
     let mut p = q;
     let max_it = 200_000;

@@ -5,18 +5,39 @@
 //! (through eq. 14). Hard equalities: [`StanceFoot`] (eq. 20), [`SwingFootHeight`] (eq. 19),
 //! [`SwingFootForce`] (eq. 21).
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
+
+use models::derivatives::{NodeLinearization, Row};
 
 use models::{Model, NB, NJ, NQ, NU, NX};
 
 use crate::barrier::RelaxedBarrier;
-use crate::problem::{EqualityConstraint, Node, StageCost, StageQuadratic};
+use crate::problem::{EqualityConstraint, Node, StageCost, StageQuadratic, StateRow};
 use crate::qp::StageEqualities;
 use crate::settings::{ConstraintSettings, Weights};
 
-#[inline]
-fn row<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>, r: usize) -> SVector<f64, C> {
-    m.row(r).transpose()
+/// A Jacobian row as a vector.
+#[inline(always)]
+fn row<const N: usize>(r: [f64; N]) -> SVector<f64, N> {
+    SVector::from(r)
+}
+
+/// A state row of [`NodeLinearization`] along its seeded columns, as a vector.
+#[inline(always)]
+fn seeded(r: &Row) -> SVector<f64, NX> {
+    SVector::from(NodeLinearization::seeded_row(r))
+}
+
+/// Row `r` (x0, z0, x1, z1) of d foot_pos / d x in its structure.
+#[inline(always)]
+fn foot_position_row(j: &NodeLinearization, r: usize) -> StateRow {
+    StateRow { seeded: j.dpos_dx_seeded(r), unit: Some(r % 2) }
+}
+
+/// Row `r` (x0, z0, x1, z1) of d foot_vel / d x in its structure.
+#[inline(always)]
+fn foot_velocity_row(j: &NodeLinearization, r: usize) -> StateRow {
+    StateRow { seeded: j.dvel_dx_seeded(r), unit: Some(NQ + r % 2) }
 }
 
 /// Unit vector.
@@ -106,13 +127,13 @@ impl StageCost for FootTrackingCost {
                 c += 0.5 * (wp * ep * ep + wv * ev * ev + wa * ea * ea);
                 if let (Some(q), Some(j)) = (quad.as_deref_mut(), node.jac.as_ref()) {
                     if wp > 0.0 {
-                        q.add_residual(wp, ep, Some(&row(&j.kin.dpos_dx, row_i)), None);
+                        q.add_residual(wp, ep, Some(&foot_position_row(j, row_i)), None);
                     }
                     if wv > 0.0 {
-                        q.add_residual(wv, ev, Some(&row(&j.kin.dvel_dx, row_i)), None);
+                        q.add_residual(wv, ev, Some(&foot_velocity_row(j, row_i)), None);
                     }
                     if wa > 0.0 {
-                        let (jx, ju) = (row(&j.kin.dacc_dx, row_i), row(&j.kin.dacc_du, row_i));
+                        let (jx, ju) = (StateRow::seeded(j.dacc_dx[row_i]), row(j.dacc_du[row_i]));
                         q.add_residual(wa, ea, Some(&jx), Some(&ju));
                     }
                 }
@@ -127,7 +148,7 @@ impl StageCost for FootTrackingCost {
 fn barrier_term(
     b: &RelaxedBarrier,
     h: f64,
-    jx: Option<&SVector<f64, NX>>,
+    jx: Option<&StateRow>,
     ju: Option<&SVector<f64, NU>>,
     quad: Option<&mut StageQuadratic>,
 ) -> f64 {
@@ -241,8 +262,8 @@ impl StageCost for TorqueLimits {
             let (v2, a2, b2) = self.barrier.derivatives(t + self.limit[j]);
             c += v1 + v2;
             if let (Some(q), Some(jac)) = (quad.as_deref_mut(), node.jac.as_ref()) {
-                let jx = row(&jac.kin.dtau_dx, j);
-                let ju = row(&jac.kin.dtau_du, j);
+                let jx = StateRow::seeded(jac.dtau_dx[j]);
+                let ju = row(jac.dtau_du[j]);
                 q.add_row(b1 + b2, a2 - a1, Some(&jx), Some(&ju));
             }
         }
@@ -272,8 +293,8 @@ impl EqualityConstraint for StanceFoot {
                 viol += e.abs();
                 if let (Some(eq), Some(j)) = (eq.as_deref_mut(), node.jac.as_ref()) {
                     let r = 2 * leg + ax;
-                    let c = row(&j.kin.dacc_dx, r) + row(&j.kin.dvel_dx, r) * self.kd;
-                    eq.push_row(&c, &row(&j.kin.dacc_du, r), e);
+                    let c = seeded(&j.dacc_dx[r]) + foot_velocity_row(j, r).dense() * self.kd;
+                    eq.push_row(&c, &row(j.dacc_du[r]), e);
                 }
             }
         }
@@ -309,8 +330,10 @@ impl EqualityConstraint for SwingFootHeight {
             viol += e.abs();
             if let (Some(eq), Some(j)) = (eq.as_deref_mut(), node.jac.as_ref()) {
                 let ri = 2 * leg + 1;
-                let c = row(&j.kin.dacc_dx, ri) + row(&j.kin.dvel_dx, ri) * self.kd + row(&j.kin.dpos_dx, ri) * self.kp;
-                eq.push_row(&c, &row(&j.kin.dacc_du, ri), e);
+                let c = seeded(&j.dacc_dx[ri])
+                    + foot_velocity_row(j, ri).dense() * self.kd
+                    + foot_position_row(j, ri).dense() * self.kp;
+                eq.push_row(&c, &row(j.dacc_du[ri]), e);
             }
         }
         viol
@@ -370,4 +393,44 @@ pub fn standard_terms(model: &Model, weights: &Weights, c: &ConstraintSettings) 
         Box::new(SwingFootForce),
     ];
     (costs, equalities)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use models::derivatives::NodeKinematics;
+    use models::sampling::{random_input, random_state, Rng};
+
+    /// The terms' structured rows are the rows of the dense Jacobians, bit for bit.
+    #[test]
+    fn structured_rows_are_the_dense_jacobians_rows() {
+        let m = Model::amber3m();
+        let mut rng = Rng::new(31);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for _ in 0..50 {
+            let (x, u) = (random_state(&m, &mut rng), random_input(&mut rng));
+            let lin = NodeLinearization::new(&m, &x, &u);
+            let mut dense = NodeKinematics::zeros();
+            lin.dense_kinematics_into(&mut dense);
+            for r in 0..4 {
+                let row_of = |mat: &nalgebra::SMatrix<f64, 4, NX>| mat.row(r).transpose();
+                assert_eq!(
+                    bits(foot_position_row(&lin, r).dense().as_slice()),
+                    bits(row_of(&dense.dpos_dx).as_slice())
+                );
+                assert_eq!(
+                    bits(foot_velocity_row(&lin, r).dense().as_slice()),
+                    bits(row_of(&dense.dvel_dx).as_slice())
+                );
+                assert_eq!(
+                    bits(StateRow::seeded(lin.dacc_dx[r]).dense().as_slice()),
+                    bits(row_of(&dense.dacc_dx).as_slice())
+                );
+            }
+            for j in 0..NJ {
+                let row = dense.dtau_dx.row(j).transpose();
+                assert_eq!(bits(StateRow::seeded(lin.dtau_dx[j]).dense().as_slice()), bits(row.as_slice()));
+            }
+        }
+    }
 }

@@ -358,3 +358,25 @@ fn a_rejected_full_step_falls_back_to_backtracking_and_the_solve_converges() {
     assert_eq!(solves[1].2, solves[0].2);
     assert_eq!(solves[1].3, solves[0].3);
 }
+
+#[test]
+fn the_gains_are_those_of_the_last_qp_solved_after_a_rejected_look_ahead() {
+    // The full step is rejected and the line search then fails (min_step above the half step):
+    // the look-ahead linearization has run the Riccati backward pass at the rejected point, yet
+    // the solver's gains must be those of the QP solved at the start, i.e. the gains of a
+    // one-iteration solve from the same start (which makes no look-ahead); one thread and two.
+    let x0 = SVector::from_element(0.3);
+    let mut one =
+        SqpSolver::<1, 1>::new(12, SqpSettings { max_iterations: 1, ..Default::default() }, QpSolverKind::Riccati);
+    one.xs.iter_mut().for_each(|x| *x = x0);
+    one.solve(&Overshoot, &x0).expect("solve");
+    assert!(one.gains.iter().any(|g| g[0] != 0.0), "the problem has feedback");
+    for threads in [1usize, 2] {
+        let settings = SqpSettings { threads, max_iterations: 30, min_step: 0.75, ..Default::default() };
+        let mut sqp = SqpSolver::<1, 1>::new(12, settings, QpSolverKind::Riccati);
+        sqp.xs.iter_mut().for_each(|x| *x = x0);
+        let stats = sqp.solve(&Overshoot, &x0).expect("solve");
+        assert_eq!(stats.termination, Some(Termination::LineSearchFailed), "{stats:?}");
+        assert_eq!(sqp.gains, one.gains, "{threads} threads");
+    }
+}

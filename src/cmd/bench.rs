@@ -121,8 +121,10 @@ fn bench_model(model: &Model, seconds: f64, json: bool) -> Result<(), String> {
     results.push((
         "node: eq. 16 + tau + feet, all Jacobians",
         time_calls(seconds, 1000, || {
+            // The MPC's form: the Jacobians' non-zero parts (the dense matrices would add their
+            // zeros' writes, which the MPC never reads).
             let (x, u) = &pool[next()];
-            derivatives::linearize_node(&m, x, u)
+            derivatives::NodeLinearization::new(&m, x, u)
         }),
     ));
     results.push((

@@ -1,6 +1,8 @@
 use super::oracle::{fd_column, num_dual_column};
 use super::rel_err;
-use crate::derivatives::{impact_map_jacobian, linearize_mpc_dynamics, node_kinematics};
+use crate::derivatives::{
+    impact_jacobian, impact_jacobian_dual, impact_map_jacobian, linearize_mpc_dynamics, node_kinematics,
+};
 use crate::dynamics::{joint_torques, mpc_dynamics};
 use crate::impact::impact_map;
 use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities};
@@ -162,6 +164,44 @@ fn impact_map_jacobian_matches_num_dual_and_finite_differences() {
     }
     eprintln!("impact map Jacobian: vs num-dual {w_ad:.1e}, vs FD {w_fd:.1e}");
     assert!(w_ad < TOL && w_fd < TOL);
+}
+
+/// The closed-form impact Jacobian for every contact set after the impact (one foot, both)
+/// against the dual-number one over the generic impact map and central differences: the values
+/// bit for bit those of the f64 impact map (the same elimination), the Jacobians to rounding
+/// (TOL_AD, relative) and to TOL.
+#[test]
+fn closed_form_impact_jacobian_matches_dual_numbers_for_every_contact_set() {
+    let m = Model::amber3m();
+    let mut rng = Rng::new(23);
+    let (mut w_ad, mut w_fd) = (0.0f64, 0.0f64);
+    for s in 0..STATES {
+        let x = random_state(&m, &mut rng);
+        let contact = [[true, false], [false, true], [true, true]][s % 3];
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let v: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let (qd_plus, f, jac) = impact_jacobian(&m, &q, &v, contact).expect("regular configuration");
+        let (qd_dual, f_dual, jac_dual) = impact_jacobian_dual(&m, &q, &v, contact).expect("regular configuration");
+        let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let plain = crate::contact::impact(&m, &q, &v, contact).expect("regular configuration");
+        assert_eq!(bits(&qd_plus), bits(&plain.0), "qd+ against the f64 impact map ({contact:?})");
+        assert_eq!(bits(&f), bits(&plain.1), "F against the f64 impact map ({contact:?})");
+        // The dual numbers' value parts round differently (their division) by an ulp or so.
+        assert!(rel_err(&qd_plus, &qd_dual) < 1e-14 && rel_err(&f, &f_dual) < 1e-14, "{contact:?}");
+        w_ad = w_ad.max(rel_err(jac.as_slice(), jac_dual.as_slice()));
+        for c in 0..NX {
+            let colf = fd_column(&x, c, H, |z: &[f64; NX]| {
+                let q: [f64; NQ] = core::array::from_fn(|i| z[i]);
+                let v: [f64; NQ] = core::array::from_fn(|i| z[NQ + i]);
+                crate::contact::impact(&m, &q, &v, contact).expect("regular configuration").0
+            });
+            let mine: Vec<f64> = (0..NQ).map(|r| jac[(r, c)]).collect();
+            w_fd = w_fd.max(rel_err(&mine, &colf));
+        }
+    }
+    eprintln!("closed-form impact Jacobian: vs num-dual {w_ad:.1e}, vs FD {w_fd:.1e}");
+    assert!(w_ad < TOL_AD, "vs num-dual {w_ad}");
+    assert!(w_fd < TOL, "vs FD {w_fd}");
 }
 
 #[test]

@@ -171,6 +171,18 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
         &self.K
     }
 
+    /// Exchange the feedback gains with `gains` without copying them: `gains` then holds the
+    /// gains of the last backward pass, and the workspace the entries `gains` held, which the
+    /// next backward pass overwrites (every stage's `K_k` is written in full).
+    /// [`QpError::DimensionMismatch`] (and nothing exchanged) unless `gains` has `N` entries.
+    pub fn swap_feedback_gains(&mut self, gains: &mut Vec<SMatrix<f64, NU, NX>>) -> Result<(), QpError> {
+        if gains.len() != self.n {
+            return Err(QpError::DimensionMismatch { what: "feedback gains", expected: self.n, found: gains.len() });
+        }
+        core::mem::swap(&mut self.K, gains);
+        Ok(())
+    }
+
     /// Feedforward terms `k_k` of `du_k = K_k dx_k + k_k` (`N` entries).
     pub fn feedforward(&self) -> &[SVector<f64, NU>] {
         &self.k
