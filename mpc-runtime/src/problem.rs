@@ -188,6 +188,19 @@ const SLOTS: [Slot; NX] = {
     slots
 };
 
+/// The state columns outside [`SEEDED_STATES`], in order ([`Slot::Slider`]'s index).
+const SLIDERS: [usize; NSL] = {
+    let mut cols = [0; NSL];
+    let mut c = 0;
+    while c < NX {
+        if let Slot::Slider(a) = SLOTS[c] {
+            cols[a] = c;
+        }
+        c += 1;
+    }
+    cols
+};
+
 /// A state row of a Gauss-Newton term in the structure of the node's linearization
 /// ([`NodeLinearization`]): its entries along [`SEEDED_STATES`] and at most one unit entry at a
 /// state column outside them (a foot's world position and velocity have the base's); every other
@@ -454,28 +467,52 @@ impl<'s> StageQuadratic<'s> {
         let mut qs = [[0.0; NS]; NS];
         F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, x_rows, false);
         F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, xu_x_rows.clone(), true);
-        // Q's lower triangle from the blocks (SEEDED_STATES is increasing, so qs's lower one).
         let q = &mut self.q_xx.data.0;
-        for c in 0..NX {
-            for r in c..NX {
-                let mut v = match (SLOTS[r], SLOTS[c]) {
-                    (Slot::Seeded(i), Slot::Seeded(j)) => qs[j][i],
-                    (Slot::Slider(a), Slot::Seeded(j)) => cross[a][j],
-                    (Slot::Seeded(i), Slot::Slider(a)) => cross[a][i],
-                    (Slot::Slider(a), Slot::Slider(b)) => {
-                        if a == b {
-                            slider[a]
-                        } else {
-                            0.0
+        if add {
+            // After an early reduction (more rows than the blocks hold): entry by entry, the
+            // lower triangle (SEEDED_STATES is increasing, so qs's lower one) added and mirrored.
+            for c in 0..NX {
+                for r in c..NX {
+                    let mut v = match (SLOTS[r], SLOTS[c]) {
+                        (Slot::Seeded(i), Slot::Seeded(j)) => qs[j][i],
+                        (Slot::Slider(a), Slot::Seeded(j)) => cross[a][j],
+                        (Slot::Seeded(i), Slot::Slider(a)) => cross[a][i],
+                        (Slot::Slider(a), Slot::Slider(b)) => {
+                            if a == b {
+                                slider[a]
+                            } else {
+                                0.0
+                            }
                         }
+                    };
+                    if r == c {
+                        v += s * self.diag_x[c];
                     }
-                };
-                if r == c {
-                    v += s * self.diag_x[c];
+                    q[c][r] += v;
+                    q[r][c] = q[c][r];
                 }
-                let v = if add { q[c][r] + v } else { v };
-                q[c][r] = v;
-                q[r][c] = v;
+            }
+        } else {
+            // Every entry written once: the seeded block from qs's lower triangle, the sliders'
+            // rows and columns, the diagonal terms.
+            for (j, &cj) in SEEDED_STATES.iter().enumerate() {
+                for (i, &ri) in SEEDED_STATES.iter().enumerate().skip(j) {
+                    let v = qs[j][i];
+                    q[cj][ri] = v;
+                    q[ri][cj] = v;
+                }
+            }
+            for (a, &ca) in SLIDERS.iter().enumerate() {
+                for (j, &cj) in SEEDED_STATES.iter().enumerate() {
+                    q[ca][cj] = cross[a][j];
+                    q[cj][ca] = cross[a][j];
+                }
+                for (b, &cb) in SLIDERS.iter().enumerate() {
+                    q[ca][cb] = if a == b { slider[a] } else { 0.0 };
+                }
+            }
+            for c in 0..NX {
+                q[c][c] += s * self.diag_x[c];
             }
         }
         let r = &mut self.q_uu.data.0;
