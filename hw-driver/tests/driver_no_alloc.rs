@@ -119,8 +119,8 @@ fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
     use std::time::{Duration, Instant};
 
     let model = Model::amber3m();
-    let mut x0 = [0.0; 14];
-    x0[..7].copy_from_slice(&standing_q(&model));
+    let mut x0 = [0.0; models::NX];
+    x0[..models::NQ].copy_from_slice(&standing_q(&model));
     let mut planner = ThreadedPlanner::spawn(heuristic_mpc(&model, 0.5), Some(200.0));
     assert!(planner.prime(0.0, &x0, Duration::from_secs(60)), "a first plan");
     let (mut cycles, mut allocs, mut commands) = (0u64, 0u64, 0u64);
