@@ -334,8 +334,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     /// loop hands plain data to the writer's thread, which builds and encodes the records
     /// ([`crate::log::driver`]). Errors when the log is finished already.
     pub fn with_log(mut self, log: LogHandle) -> Result<Self, DriverError> {
-        let dlog =
-            DriverLog::attach(&log, self.controller.model()).map_err(|e| DriverError::Config(format!("log: {e}")))?;
+        let dlog = DriverLog::attach(&log, self.controller.model(), self.clock.is_lockstep())
+            .map_err(|e| DriverError::Config(format!("log: {e}")))?;
         self.dlog = Some(dlog);
         self.log = Some(log);
         Ok(self)

@@ -3,7 +3,9 @@
 //! control thread's allocations are counted: the log writer's thread builds and encodes the
 //! records (its allocations are its own), and the MPC's workers are the MPC's. The cycles that
 //! solve the MPC (every 10th, in the loop: `SyncPlanner`) are counted apart; they allocate
-//! nothing either (`Mpc::solve` reuses its plans: `solve_no_alloc.rs`).
+//! nothing either (`Mpc::solve` reuses its plans: `solve_no_alloc.rs`). The writer is made slow
+//! (a source that sleeps at every poll), as on a busy machine: a lock-step run waits for it
+//! rather than letting the log hold more plans than the MPC's pool has.
 
 mod driver_setup;
 
@@ -13,7 +15,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use driver_setup::*;
 use hw_driver::driver::{DriverConfig, Planner};
-use hw_driver::log::McapLogger;
+use hw_driver::log::{McapLogger, RecordSink, RecordSource};
 use hw_driver::MujocoConfig;
 use models::Model;
 use mpc_runtime::Mode;
@@ -53,6 +55,15 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// A source that writes nothing and sleeps at every poll: the writer falls behind.
+struct SlowWriter;
+
+impl RecordSource for SlowWriter {
+    fn drain(&mut self, _: &mut RecordSink<'_>) {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
 #[test]
 fn a_control_cycle_allocates_nothing_in_steady_state() {
     let model = Model::amber3m();
@@ -60,6 +71,7 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("run.mcap");
     let mut logger = McapLogger::create(&path).expect("log");
+    logger.handle().attach_source(Box::new(SlowWriter)).expect("slow source");
     let cfg =
         DriverConfig { mode_changes: vec![(0.5, Mode::StepInPlace { step_duration: STEP })], ..Default::default() };
     let mut d = driver(&model, robot(&model, MujocoConfig::default()), heuristic_mpc(&model, 0.5), cfg)

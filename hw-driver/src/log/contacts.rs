@@ -85,6 +85,6 @@ impl ContactLog {
 
     /// Hand `entry` over without waiting (no allocation, no encoding).
     pub fn send(&self, entry: ContactEntry) {
-        self.0.send(entry)
+        self.0.send(entry);
     }
 }

@@ -5,9 +5,12 @@
 //! the 3D view ([`super::scene`]): the robot's frames at the estimate (`/tf`, 100 Hz of robot
 //! time) and its body (`/scene/robot`, 1 Hz), each plan's predicted paths (`/scene/plan`) and
 //! its planned contact forces (`/contact_forces` with source `planned`, and their arrows).
-//! A full queue drops the entry and counts it ([`super::LogHandle::dropped`]).
+//! A full queue drops the entry and counts it ([`super::LogHandle::dropped`]) in real time; a
+//! lock-step run waits for the writer instead, so that its log is complete on any machine.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use models::{dynamics, Model, NJ, NQ};
 use mpc_runtime::runner::MpcCommand;
@@ -25,6 +28,17 @@ use crate::safety::{FaultSet, SafetyFault};
 /// Entries the queue holds (2 s of cycles at 1 kHz; the writer drains it every
 /// [`super::WRITER_POLL`]).
 pub const DRIVER_QUEUE: usize = 2048;
+
+/// Plans the log holds at most (queued or being written). Each is one of the MPC's pooled plans
+/// ([`mpc_runtime::mpc::PLAN_POOL`]), and a pool with none free makes the MPC allocate: a writer
+/// behind by more plans than the pool has would make the solves allocate. Besides the log's,
+/// at most three plans are held at once: the MPC's last, the plan slot's, the control thread's.
+pub const LOG_PLANS: usize = 4;
+const _: () = assert!(LOG_PLANS + 3 < mpc_runtime::mpc::PLAN_POOL);
+
+/// How long a lock-step run waits for the writer to take a plan before it drops it (a writer
+/// this slow is stuck: it drains every [`super::WRITER_POLL`]).
+const LOCKSTEP_PLAN_WAIT: Duration = Duration::from_secs(10);
 
 /// What one logged control cycle hands over.
 #[derive(Clone, Copy, Debug)]
@@ -129,27 +143,73 @@ pub enum DriverEntry {
 }
 
 /// The control thread's end of the driver's log.
-pub struct DriverLog(Feed<DriverEntry>);
+pub struct DriverLog {
+    feed: Feed<DriverEntry>,
+    /// Plans handed over and not yet written ([`LOG_PLANS`] at most): the control thread adds,
+    /// the writer subtracts once it has let go of the plan.
+    plans: Arc<AtomicUsize>,
+    lockstep: bool,
+}
 
 impl DriverLog {
     /// Attach a new driver log to `handle`'s writer; `model` converts plans to torques (eq. 14)
-    /// and gives the 3D view its frames.
-    pub fn attach(handle: &LogHandle, model: &Model) -> Result<Self, LogError> {
-        let mut source =
-            DriverSource { model: model.clone(), next_transforms: f64::NEG_INFINITY, next_body: f64::NEG_INFINITY };
-        Feed::attach(handle, DRIVER_QUEUE, move |entry, sink| source.write(entry, sink)).map(DriverLog)
+    /// and gives the 3D view its frames. `lockstep`: the loop runs by simulated time, and a
+    /// full queue waits for the writer instead of dropping.
+    pub fn attach(handle: &LogHandle, model: &Model, lockstep: bool) -> Result<Self, LogError> {
+        let plans = Arc::new(AtomicUsize::new(0));
+        let mut source = DriverSource {
+            model: model.clone(),
+            next_transforms: f64::NEG_INFINITY,
+            next_body: f64::NEG_INFINITY,
+            plans: plans.clone(),
+        };
+        let feed = Feed::attach(handle, DRIVER_QUEUE, move |entry, sink| source.write(entry, sink))?;
+        Ok(DriverLog { feed, plans, lockstep })
     }
 
-    /// Hand `entry` over without waiting (no allocation); dropped and counted when the queue is
-    /// full or the log finished.
+    /// Hand `entry` over (no allocation). In real time without waiting: dropped and counted when
+    /// the queue is full, or for a plan when the log holds [`LOG_PLANS`]. In lock-step it waits
+    /// for the writer; dropped only when the log finished.
     pub fn send(&self, entry: DriverEntry) {
-        self.0.send(entry)
+        let plan = matches!(entry, DriverEntry::Plan(_));
+        if plan {
+            if !self.room_for_a_plan() {
+                self.feed.count_dropped();
+                return;
+            }
+            // Only this thread adds: the room seen above is still there.
+            self.plans.fetch_add(1, Ordering::AcqRel);
+        }
+        let queued = if self.lockstep { self.feed.send_waiting(entry) } else { self.feed.send(entry) };
+        if plan && !queued {
+            self.plans.fetch_sub(1, Ordering::AcqRel);
+        }
+    }
+
+    fn room_for_a_plan(&self) -> bool {
+        let room = || self.plans.load(Ordering::Acquire) < LOG_PLANS;
+        if room() {
+            return true;
+        }
+        if !self.lockstep {
+            return false;
+        }
+        let start = Instant::now();
+        while start.elapsed() < LOCKSTEP_PLAN_WAIT {
+            std::thread::sleep(super::WRITER_POLL / 4);
+            if room() {
+                return true;
+            }
+        }
+        false
     }
 }
 
 /// The writer thread's end: builds and encodes the records.
 struct DriverSource {
     model: Model,
+    /// The log's plans in flight ([`DriverLog::plans`]).
+    plans: Arc<AtomicUsize>,
     /// Robot time of the next `/tf` and `/scene/robot` (every [`scene::TRANSFORM_PERIOD`] and
     /// [`scene::BODY_PERIOD`]).
     next_transforms: f64,
@@ -205,6 +265,9 @@ impl DriverSource {
                     };
                     contact.write(&self.model, ContactSource::Planned, true, sink);
                 }
+                // The plan goes back to the MPC's pool once nobody holds it.
+                drop(p);
+                self.plans.fetch_sub(1, Ordering::AcqRel);
             }
             DriverEntry::Event { t, event } => sink.log(&event.record(t)),
         }
@@ -220,5 +283,48 @@ impl DriverSource {
             sink.log(&TransformsRecord { stamp: t, msg: scene::link_transforms(&self.model, q, t) });
             self.next_transforms = scene::next_view(t);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::{McapLogger, RecordSource};
+    use std::sync::mpsc::{channel, Receiver};
+
+    /// A source that holds the writer at every poll until its sender is dropped: attached first,
+    /// it keeps the writer from reaching the driver's queue.
+    struct Gate(Receiver<()>);
+
+    impl RecordSource for Gate {
+        fn drain(&mut self, _: &mut RecordSink<'_>) {
+            let _ = self.0.recv();
+        }
+    }
+
+    #[test]
+    fn in_real_time_the_log_holds_at_most_log_plans_and_counts_the_rest_dropped() {
+        let dir = std::env::temp_dir().join(format!("amber-log-plans-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut logger = McapLogger::create(dir.join("plans.mcap")).unwrap();
+        let (release, gate) = channel();
+        logger.handle().attach_source(Box::new(Gate(gate))).unwrap();
+        let log = DriverLog::attach(&logger.handle(), &Model::amber3m(), false).unwrap();
+        let plans: Vec<Arc<Plan>> = (0..10).map(|_| Arc::new(Plan::with_capacity(0))).collect();
+        for p in &plans {
+            log.send(DriverEntry::Plan(p.clone()));
+        }
+        // The writer is held: the log keeps the first LOG_PLANS and let go of the others.
+        let held = plans.iter().filter(|p| Arc::strong_count(p) > 1).count();
+        assert_eq!(held, LOG_PLANS);
+        assert_eq!(logger.handle().dropped(), (10 - LOG_PLANS) as u64);
+        drop(release);
+        drop(log);
+        let summary = logger.finish().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let written = summary.channels.iter().find(|c| c.topic == "/plan").map(|c| c.messages);
+        assert_eq!(written, Some(LOG_PLANS as u64));
+        // Every plan written went back: none is held by the log any more.
+        assert!(plans.iter().all(|p| Arc::strong_count(p) == 1));
     }
 }

@@ -170,11 +170,29 @@ impl<E: Send + 'static> Feed<E> {
     }
 
     /// Hand `entry` over without waiting; dropped and counted when the queue is full or the log
-    /// finished.
-    pub fn send(&self, entry: E) {
-        if self.tx.try_send(entry).is_err() {
+    /// finished. `true`: queued.
+    pub fn send(&self, entry: E) -> bool {
+        let queued = self.tx.try_send(entry).is_ok();
+        if !queued {
             self.handle.count_dropped(1);
         }
+        queued
+    }
+
+    /// Count an entry the producer dropped itself.
+    pub fn count_dropped(&self) {
+        self.handle.count_dropped(1);
+    }
+
+    /// Hand `entry` over, waiting while the queue is full (a lock-step run: waiting costs no robot
+    /// time, and its log is complete however slow the writer); dropped and counted only when
+    /// the log finished. `true`: queued.
+    pub fn send_waiting(&self, entry: E) -> bool {
+        let queued = self.tx.send(entry).is_ok();
+        if !queued {
+            self.handle.count_dropped(1);
+        }
+        queued
     }
 }
 
