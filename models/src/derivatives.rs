@@ -95,6 +95,13 @@ fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> 
 
 /// Closed-form [`PointMotion`] of a point given its [`segments`], the links' angle selectors
 /// `sel`, pitch rates `w` and pitch accelerations `a`.
+///
+/// Link `L`'s pitch is `theta_L = sum_a sel[L][a] q_a` with `sel[L] = sel[parent] + s_L e_L`
+/// (angle `a = L` is link L's own joint, or the base pitch for the torso, with sign `s_L`), so
+/// the derivative along angle `a` is `s_a` times the sum of the segment terms of link `a` and its
+/// descendants on the chain: running sums from the point's link towards the root, one per
+/// segment, instead of a product with the (mostly zero) selectors; the columns of the angles not
+/// on the chain are zero. The same bits as the product (the selectors are +-1 or 0).
 #[inline(always)]
 fn point_motion(
     segs: &[(usize, [f64; 2])],
@@ -103,22 +110,25 @@ fn point_motion(
     a: &[f64; NLINKS],
 ) -> PointMotion {
     let mut pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    // Running sums of the segment terms: d vel / d theta, d vel / d theta_dot, d acc / d theta,
+    // d acc / d theta_dot, per axis.
+    let (mut sv_q, mut sv_qd, mut sa_q, mut sa_qd) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
     for &(l, r) in segs {
         let e = [r[1], -r[0]]; // d r / d theta
         let (wl, al) = (w[l], a[l]);
         let w2 = wl * wl;
+        let sign = sel[l][l];
         for i in 0..2 {
             pm.vel[i] += e[i] * wl;
             pm.acc[i] += e[i] * al - r[i] * w2;
-            let (dv_q, dv_qd) = (-(r[i] * wl), e[i]);
-            let (da_q, da_qd) = (-(r[i] * al) - e[i] * w2, -2.0 * r[i] * wl);
-            for k in 0..NA {
-                let c = sel[l][k];
-                pm.dvel[i][k] += dv_q * c;
-                pm.dvel[i][NA + k] += dv_qd * c;
-                pm.dacc[i][k] += da_q * c;
-                pm.dacc[i][NA + k] += da_qd * c;
-            }
+            sv_q[i] += -(r[i] * wl);
+            sv_qd[i] += e[i];
+            sa_q[i] += -(r[i] * al) - e[i] * w2;
+            sa_qd[i] += -2.0 * r[i] * wl;
+            pm.dvel[i][l] = sign * sv_q[i];
+            pm.dvel[i][NA + l] = sign * sv_qd[i];
+            pm.dacc[i][l] = sign * sa_q[i];
+            pm.dacc[i][NA + l] = sign * sa_qd[i];
         }
     }
     pm
@@ -150,7 +160,9 @@ pub struct NodeData {
     pub feet: [PointMotion; NFEET],
 }
 
-/// The angle selectors `c_L = d theta_L / d q_a` of the links.
+/// The angle selectors `c_L = d theta_L / d q_a` of the links. Angle `a` is link `a`'s own
+/// (the torso's is the base pitch, link L's joint coordinate is `IPITCH + L`), so `c_L[L]` is the
+/// sign of link L's own angle, the diagonal [`point_motion`] reads.
 #[inline(always)]
 fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
     let mut sel = [[0.0; NA]; NLINKS];
@@ -158,7 +170,9 @@ fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
     for i in 1..NLINKS {
         let p = model.links[i].parent.expect("non-root link has a parent");
         sel[i] = sel[p];
-        sel[i][joint_coordinate(i).expect("non-root link has a joint") - IPITCH] = model.links[i].axis_sign;
+        let a = joint_coordinate(i).expect("non-root link has a joint") - IPITCH;
+        debug_assert_eq!(a, i, "link i's joint is angle i");
+        sel[i][a] = model.links[i].axis_sign;
     }
     sel
 }
@@ -196,6 +210,8 @@ fn virtual_work(
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
     let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
     let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
+    // sum of r . f over link L's segments: its moments' q-derivative at fixed f is -rf_sum c_L.
+    let mut rf_sum = [0.0; NLINKS];
     let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
         f_b[0] += f[0];
         f_b[1] += f[1];
@@ -209,10 +225,7 @@ fn virtual_work(
         for &(l, r) in segs {
             let e = [r[1], -r[0]];
             mu[l] += e[0] * f[0] + e[1] * f[1];
-            let rf = r[0] * f[0] + r[1] * f[1];
-            for k in 0..NA {
-                dmu[l][k] -= rf * sel[l][k];
-            }
+            rf_sum[l] += r[0] * f[0] + r[1] * f[1];
             if let Some(df) = df {
                 for k in 0..NS {
                     dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
@@ -236,25 +249,34 @@ fn virtual_work(
     });
     for (l, link) in model.links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
+        for k in 0..NA {
+            dmu[l][k] -= rf_sum[l] * sel[l][k];
+        }
     }
 
     // Generalized forces: tau_a = sum_L c_L[a] mu_L (plus the rotor inertia on the joints).
+    // c_L[a] is s_a for the links L of angle a's subtree and zero elsewhere, so tau_a is s_a
+    // times the subtree's sum: sums from the leaves up (a parent's index is below its
+    // children's), no products with the selectors' zeros.
+    let (mut sub, mut dsub) = (mu, dmu);
+    for l in (1..NLINKS).rev() {
+        let p = model.links[l].parent.expect("non-root link has a parent");
+        debug_assert!(p < l, "links are ordered parents first");
+        sub[p] += sub[l];
+        for j in 0..NS {
+            dsub[p][j] += dsub[l][j];
+        }
+    }
     let mut tau = [0.0; NQ];
     let mut dtau = [[0.0; NS]; NQ];
     tau[IX] = f_b[0];
     tau[IZ] = f_b[1];
     dtau[IX] = df_b[0];
     dtau[IZ] = df_b[1];
-    for l in 0..NLINKS {
-        for k in 0..NA {
-            let c = sel[l][k];
-            if c != 0.0 {
-                tau[IPITCH + k] += c * mu[l];
-                for j in 0..NS {
-                    dtau[IPITCH + k][j] += c * dmu[l][j];
-                }
-            }
-        }
+    for a in 0..NA {
+        let s = sel[a][a];
+        tau[IPITCH + a] = s * sub[a];
+        dtau[IPITCH + a] = dsub[a].map(|v| s * v);
     }
     for j in 0..NJ {
         tau[NB + j] += model.armature(j) * qdd[NB + j];

@@ -32,12 +32,74 @@ impl RelaxedBarrier {
     /// Value, first and second derivative (B, B', B'').
     #[inline]
     pub fn derivatives(&self, h: f64) -> (f64, f64, f64) {
+        let (d1, d2) = self.slopes(h);
+        (self.value(h), d1, d2)
+    }
+
+    /// First and second derivative (B', B'').
+    #[inline]
+    pub fn slopes(&self, h: f64) -> (f64, f64) {
         if h > self.delta {
-            (-self.mu * h.ln(), -self.mu / h, self.mu / (h * h))
+            (-self.mu / h, self.mu / (h * h))
         } else {
             let d2 = self.delta * self.delta;
-            (self.value(h), self.mu * (h - 2.0 * self.delta) / d2, self.mu / d2)
+            (self.mu * (h - 2.0 * self.delta) / d2, self.mu / d2)
         }
+    }
+}
+
+/// The summed values of one [`RelaxedBarrier`] over several constraints with one logarithm: the
+/// logarithmic branches' `-mu sum ln h_i` as `-mu ln prod h_i` (the product folded into a
+/// logarithm before it can leave the normal range), the quadratic branches summed as they come.
+/// Equal to the sum of [`RelaxedBarrier::value`]s up to rounding; a logarithm costs some 70
+/// instructions, a product one.
+#[derive(Clone, Copy, Debug)]
+pub struct BarrierSum {
+    barrier: RelaxedBarrier,
+    /// Product of the logarithmic branches' `h` not yet folded.
+    prod: f64,
+    /// Sum of the folded logarithms.
+    logs: f64,
+    /// Sum of the quadratic branches' values.
+    quadratic: f64,
+}
+
+impl BarrierSum {
+    /// Products beyond this are folded into a logarithm (far inside the normal range, so that
+    /// one more factor within it cannot overflow or underflow).
+    const FOLD: f64 = 1e100;
+
+    /// No constraints yet.
+    #[inline]
+    pub fn new(barrier: RelaxedBarrier) -> Self {
+        BarrierSum { barrier, prod: 1.0, logs: 0.0, quadratic: 0.0 }
+    }
+
+    /// Add `B(h)` and return its derivatives (B', B'').
+    #[inline]
+    pub fn add(&mut self, h: f64) -> (f64, f64) {
+        let b = &self.barrier;
+        if h > b.delta {
+            if h < Self::FOLD && h > 1.0 / Self::FOLD {
+                self.prod *= h;
+                if !(self.prod < Self::FOLD && self.prod > 1.0 / Self::FOLD) {
+                    self.logs += self.prod.ln();
+                    self.prod = 1.0;
+                }
+            } else {
+                self.logs += h.ln();
+            }
+        } else {
+            self.quadratic += b.value(h);
+        }
+        b.slopes(h)
+    }
+
+    /// The sum of the values added.
+    #[inline]
+    pub fn value(&self) -> f64 {
+        let ln = if self.prod == 1.0 { self.logs } else { self.logs + self.prod.ln() };
+        self.quadratic - self.barrier.mu * ln
     }
 }
 
@@ -61,5 +123,35 @@ mod tests {
             assert!((hh - fd2).abs() < 1e-3 * (1.0 + hh.abs()), "{h}: {hh} vs {fd2}");
         }
         assert!(b.value(-10.0).is_finite());
+    }
+
+    /// One logarithm of a product gives the sum of the values, for every branch and for
+    /// products far outside the normal range.
+    #[test]
+    fn the_summed_values_are_the_sum_of_the_values() {
+        let b = RelaxedBarrier { mu: 0.3, delta: 0.5 };
+        let sets: [&[f64]; 4] = [
+            &[-3.0, -0.1, 0.2, 0.5, 0.9, 4.0],
+            &[1e-80, 1e-90, 1e-70, 3.0, 1e-60],
+            &[1e120, 1e90, 1e95, 1e-3, 7.0, 1e200, 1e-150],
+            &[2.0; 40],
+        ];
+        for hs in sets {
+            let b = if hs[0] > 0.0 && hs[0] < 1e-10 { RelaxedBarrier { delta: 1e-200, ..b } } else { b };
+            let mut sum = BarrierSum::new(b);
+            let mut direct = 0.0;
+            for &h in hs {
+                let (d1, d2) = sum.add(h);
+                let (v, e1, e2) = b.derivatives(h);
+                assert_eq!((d1, d2), (e1, e2));
+                direct += v;
+            }
+            assert!(
+                (sum.value() - direct).abs() <= 1e-13 * (1.0 + direct.abs()),
+                "{hs:?}: {} vs {direct}",
+                sum.value()
+            );
+        }
+        assert_eq!(BarrierSum::new(b).value(), 0.0);
     }
 }

@@ -11,7 +11,7 @@ use nalgebra::{SMatrix, SVector};
 use models::contact::impact;
 use models::derivatives::{impact_jacobian, NodeLinearization, Row, SEEDED_STATES};
 use models::kinematics::{self, forward_kinematics, forward_velocities};
-use models::{dynamics, Model, NJ, NQ, NU, NX};
+use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
 
 use crate::qp::{Stage, StageEqualities};
 use crate::reference::NodeReference;
@@ -228,6 +228,9 @@ pub struct StageQuadratic<'s> {
     q_uu: &'s mut SMatrix<f64, NU, NU>,
     g_x: &'s mut SVector<f64, NX>,
     g_u: &'s mut SVector<f64, NU>,
+    /// The rows' scaled gradient along [`SEEDED_STATES`], added to `g_x` by
+    /// [`finish`](Self::finish) (contiguous here, scattered once).
+    g_seeded: Row,
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
     /// `jx[m]`: the seeded part of the state part of row m, for the rows with one (state-only
@@ -273,6 +276,7 @@ impl<'s> StageQuadratic<'s> {
             q_uu,
             g_x,
             g_u,
+            g_seeded: [0.0; NS],
             scale,
             jx: [[0.0; NS]; ROWS_WITH_X],
             unit_x: [None; ROWS_WITH_X],
@@ -326,8 +330,8 @@ impl<'s> StageQuadratic<'s> {
         }
         let gs = g * self.scale;
         if let Some(jx) = jx {
-            for (&col, v) in SEEDED_STATES.iter().zip(&jx.seeded) {
-                self.g_x[col] += gs * v;
+            for (o, v) in self.g_seeded.iter_mut().zip(&jx.seeded) {
+                *o += gs * v;
             }
             if let Some(col) = jx.unit {
                 self.g_x[col] += gs;
@@ -510,9 +514,13 @@ impl<'s> StageQuadratic<'s> {
         }
     }
 
-    /// Form the Hessian blocks: call once, after the last term.
+    /// Form the Hessian blocks and the gradient: call once, after the last term.
     pub fn finish(&mut self) {
         self.reduce();
+        for (&col, v) in SEEDED_STATES.iter().zip(&self.g_seeded) {
+            self.g_x[col] += v;
+        }
+        self.g_seeded = [0.0; NS];
     }
 }
 
@@ -604,22 +612,40 @@ pub fn discretize(lin: &NodeLinearization, dt: f64) -> (SMatrix<f64, NX, NX>, SM
 }
 
 /// [`discretize`] into existing matrices (every entry is overwritten), from the acceleration
-/// rows of eq. 16 (its velocity rows are the identity by construction).
+/// rows of eq. 16 (its velocity rows are the identity by construction): the identity blocks and
+/// `qdd_j = u_j` written directly, the base rows along [`SEEDED_STATES`] (their other columns
+/// are zero), column by column as the matrices are stored.
 pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, NX, NX>, bd: &mut SMatrix<f64, NX, NU>) {
-    for r in 0..NQ {
-        let (acc_a, acc_b) = (lin.acc_a_row(r), lin.acc_b_row(r));
-        for (c, &acc) in acc_a.iter().enumerate() {
-            // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure
-            // the Riccati recursion uses (`Stage::semi_implicit`).
-            let v = dt * acc + if c == NQ + r { 1.0 } else { 0.0 };
-            ad[(NQ + r, c)] = v;
-            ad[(r, c)] = if c == r { 1.0 } else { 0.0 } + dt * v;
+    let (a, b) = (&mut ad.data.0, &mut bd.data.0);
+    for col in a.iter_mut() {
+        *col = [0.0; NX];
+    }
+    for col in b.iter_mut() {
+        *col = [0.0; NX];
+    }
+    // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure the
+    // Riccati recursion uses (`Stage::semi_implicit`): velocity rows `v = dt acc + [0, I]`,
+    // position rows `[I, 0] + dt v`.
+    for i in 0..NQ {
+        a[i][i] = 1.0;
+        a[NQ + i][NQ + i] = 1.0;
+        a[NQ + i][i] = dt;
+    }
+    for r in 0..NB {
+        for (dir, &c) in SEEDED_STATES.iter().enumerate() {
+            let v = dt * lin.dqdd_b_dx[r][dir] + if c == NQ + r { 1.0 } else { 0.0 };
+            a[c][NQ + r] = v;
+            a[c][r] = if c == r { 1.0 } else { 0.0 } + dt * v;
         }
-        for (c, &acc) in acc_b.iter().enumerate() {
-            let v = dt * acc;
-            bd[(NQ + r, c)] = v;
-            bd[(r, c)] = dt * v;
+        for (c, col) in b.iter_mut().enumerate() {
+            let v = dt * lin.dqdd_b_du[r][c];
+            col[NQ + r] = v;
+            col[r] = dt * v;
         }
+    }
+    for j in 0..NJ {
+        b[j][NQ + NB + j] = dt;
+        b[j][NB + j] = dt * dt;
     }
 }
 

@@ -11,7 +11,7 @@ use models::derivatives::{NodeLinearization, Row};
 
 use models::{Model, NB, NJ, NQ, NU, NX};
 
-use crate::barrier::RelaxedBarrier;
+use crate::barrier::{BarrierSum, RelaxedBarrier};
 use crate::problem::{EqualityConstraint, Node, StageCost, StageQuadratic, StateRow};
 use crate::qp::StageEqualities;
 use crate::settings::{ConstraintSettings, Weights};
@@ -143,22 +143,6 @@ impl StageCost for FootTrackingCost {
     }
 }
 
-/// Apply a barrier to `h >= 0` with gradient `(jx, ju)`: value, plus GN curvature and gradient.
-#[inline]
-fn barrier_term(
-    b: &RelaxedBarrier,
-    h: f64,
-    jx: Option<&StateRow>,
-    ju: Option<&SVector<f64, NU>>,
-    quad: Option<&mut StageQuadratic>,
-) -> f64 {
-    let (v, d1, d2) = b.derivatives(h);
-    if let Some(q) = quad {
-        q.add_row(d2, d1, jx, ju);
-    }
-    v
-}
-
 /// The friction cone of eq. 22 on every stance foot: in the plane it is the pair of half-planes
 /// `mu f_z - f_x >= 0`, `mu f_z + f_x >= 0` (exact), which also keeps `f_z >= 0`.
 pub struct FrictionCone {
@@ -174,7 +158,7 @@ impl StageCost for FrictionCone {
     }
 
     fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
-        let mut c = 0.0;
+        let mut sum = BarrierSum::new(self.barrier);
         for leg in 0..2 {
             if !node.contact[leg] {
                 continue;
@@ -183,13 +167,16 @@ impl StageCost for FrictionCone {
             let (fx, fz) = (node.u[ix], node.u[iz]);
             for s in [-1.0, 1.0] {
                 let h = self.mu * fz + s * fx;
-                let mut ju = SVector::<f64, NU>::zeros();
-                ju[iz] = self.mu;
-                ju[ix] = s;
-                c += barrier_term(&self.barrier, h, None, Some(&ju), quad.as_deref_mut());
+                let (d1, d2) = sum.add(h);
+                if let Some(q) = quad.as_deref_mut() {
+                    let mut ju = SVector::<f64, NU>::zeros();
+                    ju[iz] = self.mu;
+                    ju[ix] = s;
+                    q.add_row(d2, d1, None, Some(&ju));
+                }
             }
         }
-        c
+        sum.value()
     }
 }
 
@@ -220,7 +207,7 @@ impl StageCost for JointLimits {
     }
 
     fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
-        let mut c = 0.0;
+        let mut sum = BarrierSum::new(self.barrier);
         for j in 0..NJ {
             let (iq, iv) = (NB + j, NQ + NB + j);
             let (lo, hi) = self.position[j];
@@ -230,14 +217,13 @@ impl StageCost for JointLimits {
                 (self.velocity[j] - node.x[iv], iv, -1.0),
                 (node.x[iv] + self.velocity[j], iv, 1.0),
             ] {
-                let (v, d1, d2) = self.barrier.derivatives(h);
-                c += v;
+                let (d1, d2) = sum.add(h);
                 if let Some(q) = quad.as_deref_mut() {
                     q.add_state_diagonal(idx, d2, d1 * sign);
                 }
             }
         }
-        c
+        sum.value()
     }
 }
 
@@ -255,19 +241,18 @@ impl StageCost for TorqueLimits {
     }
 
     fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
-        let mut c = 0.0;
+        let mut sum = BarrierSum::new(self.barrier);
         for j in 0..NJ {
             let t = node.tau[j];
-            let (v1, a1, b1) = self.barrier.derivatives(self.limit[j] - t);
-            let (v2, a2, b2) = self.barrier.derivatives(t + self.limit[j]);
-            c += v1 + v2;
+            let (a1, b1) = sum.add(self.limit[j] - t);
+            let (a2, b2) = sum.add(t + self.limit[j]);
             if let (Some(q), Some(jac)) = (quad.as_deref_mut(), node.jac.as_ref()) {
                 let jx = StateRow::seeded(jac.dtau_dx[j]);
                 let ju = row(jac.dtau_du[j]);
                 q.add_row(b1 + b2, a2 - a1, Some(&jx), Some(&ju));
             }
         }
-        c
+        sum.value()
     }
 }
 
