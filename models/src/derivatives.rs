@@ -189,6 +189,57 @@ fn link_rates(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
     w
 }
 
+/// `[f(0), .., f(N - 1)]`, inlined whole into its caller: under [`NodeLinearization::new`]'s
+/// AVX2 variant it is compiled for AVX2 too, where `core::array::from_fn` with a large closure
+/// stays an out-of-line call compiled without it.
+#[inline(always)]
+fn build<T: Copy, const N: usize>(zero: T, mut f: impl FnMut(usize) -> T) -> [T; N] {
+    let mut out = [zero; N];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = f(i);
+    }
+    out
+}
+
+/// The sums of [`virtual_work`]: the point forces and their derivatives at fixed qdd on the
+/// base rows (`f_b`, `df_b`), the links' moments (`mu`, `dmu`) and `rf_sum[L]`, the sum of
+/// `r . f` over link L's segments (its moments' q-derivative at fixed f is `-rf_sum c_L`).
+struct ForceSums {
+    f_b: [f64; 2],
+    df_b: [Row; 2],
+    mu: [f64; NLINKS],
+    dmu: [Row; NLINKS],
+    rf_sum: [f64; NLINKS],
+}
+
+impl ForceSums {
+    /// Add the force `f` (with its derivative `df`, if it has one) acting at the point at the
+    /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
+    /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
+    #[inline(always)]
+    fn add(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>) {
+        self.f_b[0] += f[0];
+        self.f_b[1] += f[1];
+        if let Some(df) = df {
+            for i in 0..2 {
+                for k in 0..NS {
+                    self.df_b[i][k] += df[i][k];
+                }
+            }
+        }
+        for &(l, r) in segs {
+            let e = [r[1], -r[0]];
+            self.mu[l] += e[0] * f[0] + e[1] * f[1];
+            self.rf_sum[l] += r[0] * f[0] + r[1] * f[1];
+            if let Some(df) = df {
+                for k in 0..NS {
+                    self.dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
+                }
+            }
+        }
+    }
+}
+
 /// The inverse dynamics as the virtual work of the point forces, `ID(q, qd, qdd) - J_c^T lambda`
 /// under gravity `gravity` (the joint rows eq. 14's torques when qdd solves eq. 13; at `qd = 0`
 /// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
@@ -208,30 +259,12 @@ fn virtual_work(
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-    let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
-    let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
-    // sum of r . f over link L's segments: its moments' q-derivative at fixed f is -rf_sum c_L.
-    let mut rf_sum = [0.0; NLINKS];
-    let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
-        f_b[0] += f[0];
-        f_b[1] += f[1];
-        if let Some(df) = df {
-            for i in 0..2 {
-                for k in 0..NS {
-                    df_b[i][k] += df[i][k];
-                }
-            }
-        }
-        for &(l, r) in segs {
-            let e = [r[1], -r[0]];
-            mu[l] += e[0] * f[0] + e[1] * f[1];
-            rf_sum[l] += r[0] * f[0] + r[1] * f[1];
-            if let Some(df) = df {
-                for k in 0..NS {
-                    dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
-                }
-            }
-        }
+    let mut sums = ForceSums {
+        f_b: [0.0; 2],
+        df_b: [[0.0; NS]; 2],
+        mu: [0.0; NLINKS],
+        dmu: [[0.0; NS]; NLINKS],
+        rf_sum: [0.0; NLINKS],
     };
     for (l, link) in model.links.iter().enumerate() {
         let (segs, n) = segments(model, kin, l, kin.com[l]);
@@ -239,14 +272,17 @@ fn virtual_work(
         let m = link.mass;
         let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + gravity)];
         let df = pm.dacc.map(|row| row.map(|v| m * v));
-        add_force(&segs[..n], f, Some(&df));
+        sums.add(&segs[..n], f, Some(&df));
     }
-    let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
+    let zero = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    let mut feet = [zero; NFEET];
+    for (ft, pm) in feet.iter_mut().enumerate() {
         let link = model.feet[ft].link;
         let (segs, n) = segments(model, kin, link, kin.feet[ft]);
-        add_force(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        point_motion(&segs[..n], &sel, &w, &a)
-    });
+        sums.add(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
+        *pm = point_motion(&segs[..n], &sel, &w, &a);
+    }
+    let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in model.links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
         for k in 0..NA {
@@ -420,11 +456,10 @@ impl NodeLinearization {
     fn from_data(data: &NodeData) -> Self {
         let (d, comp) = (&data.mass_matrix, &data.composite);
         // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
-        let cols: [[f64; NB]; NS] = core::array::from_fn(|dir| {
-            comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]])
-        });
+        let cols: [[f64; NB]; NS] =
+            build([0.0; NB], |dir| comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]]));
         // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-        let cols_u: [[f64; NB]; NU] = core::array::from_fn(|c| {
+        let cols_u: [[f64; NB]; NU] = build([0.0; NB], |c| {
             let rhs = if c < NJ {
                 [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
             } else {
@@ -438,8 +473,8 @@ impl NodeLinearization {
             };
             comp.solve(&rhs)
         });
-        let dqdd_b_dx = core::array::from_fn(|k| core::array::from_fn(|dir| cols[dir][k]));
-        let dqdd_b_du = core::array::from_fn(|k| core::array::from_fn(|c| cols_u[c][k]));
+        let dqdd_b_dx = build([0.0; NS], |k| build(0.0, |dir| cols[dir][k]));
+        let dqdd_b_du = build([0.0; NU], |k| build(0.0, |c| cols_u[c][k]));
         Self::with_base_rows(data, dqdd_b_dx, dqdd_b_du)
     }
 
@@ -452,15 +487,28 @@ impl NodeLinearization {
         let (x, d) = (&data.x, &data.mass_matrix);
         let (a_b, b_b) = (&dqdd_b_dx, &dqdd_b_du);
         // `explicit + w . d qdd_b / dx` along the seeded columns.
+        // (Whole rows at a time, left to right as written, so that they run as vectors.)
         let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
-            core::array::from_fn(|dir| explicit[dir] + w[0] * a_b[0][dir] + w[1] * a_b[1][dir] + w[2] * a_b[2][dir])
+            let mut out = *explicit;
+            for (wk, row) in w.iter().zip(a_b) {
+                for (o, v) in out.iter_mut().zip(row) {
+                    *o += wk * v;
+                }
+            }
+            out
         };
         let chain_u = |w: [f64; NB]| -> [f64; NU] {
-            core::array::from_fn(|c| w[0] * b_b[0][c] + w[1] * b_b[1][c] + w[2] * b_b[2][c])
+            let mut out = b_b[0].map(|v| w[0] * v);
+            for (wk, row) in w.iter().zip(b_b).skip(1) {
+                for (o, v) in out.iter_mut().zip(row) {
+                    *o += wk * v;
+                }
+            }
+            out
         };
         // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
         let d_jb = |j: usize| [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
-        let dtau_du = core::array::from_fn(|j| {
+        let dtau_du = build([0.0; NU], |j| {
             let mut du = chain_u(d_jb(j));
             for k in 0..NJ {
                 du[k] += d[NB + j][NB + k];
@@ -476,9 +524,9 @@ impl NodeLinearization {
         // columns from the chain; a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the
         // joint accelerations.
         let pm = |r: usize| (&data.feet[r / 2], r % 2);
-        let foot_jac: [[f64; NA]; 4] = core::array::from_fn(|r| {
+        let foot_jac: [[f64; NA]; 4] = build([0.0; NA], |r| {
             let (pm, i) = pm(r);
-            core::array::from_fn(|k| pm.dvel[i][NA + k])
+            build(0.0, |k| pm.dvel[i][NA + k])
         });
         let j_b = |r: usize| {
             let i = r % 2;
@@ -487,20 +535,20 @@ impl NodeLinearization {
         NodeLinearization {
             f: core::array::from_fn(|i| if i < NQ { x[NQ + i] } else { data.qdd[i - NQ] }),
             tau: core::array::from_fn(|j| data.tau[NB + j]),
-            dtau_dx: core::array::from_fn(|j| chain_x(&data.dtau[NB + j], d_jb(j))),
+            dtau_dx: build([0.0; NS], |j| chain_x(&data.dtau[NB + j], d_jb(j))),
             dtau_du,
             foot_pos: core::array::from_fn(|ft| core::array::from_fn(|i| x[i] + data.kin.feet[ft][i])),
             foot_vel: core::array::from_fn(|ft| core::array::from_fn(|i| x[NQ + i] + data.feet[ft].vel[i])),
             foot_acc: core::array::from_fn(|ft| core::array::from_fn(|i| data.qdd[i] + data.feet[ft].acc[i])),
-            dvel_dq: core::array::from_fn(|r| {
+            dvel_dq: build([0.0; NA], |r| {
                 let (pm, i) = pm(r);
-                core::array::from_fn(|k| pm.dvel[i][k])
+                build(0.0, |k| pm.dvel[i][k])
             }),
-            dacc_dx: core::array::from_fn(|r| {
+            dacc_dx: build([0.0; NS], |r| {
                 let (pm, i) = pm(r);
                 chain_x(&pm.dacc[i], j_b(r))
             }),
-            dacc_du: core::array::from_fn(|r| {
+            dacc_du: build([0.0; NU], |r| {
                 let mut du = chain_u(j_b(r));
                 for k in 0..NJ {
                     du[k] += foot_jac[r][1 + k];
