@@ -343,10 +343,13 @@ impl NodeData {
     }
 }
 
-/// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
-/// allocation-free.
+/// Linearize the MPC dynamics (eq. 16), dense; allocation-free. The node linearization
+/// ([`NodeLinearization::new`], AVX2 when the CPU has it) with the zeros written out: the same
+/// numbers as [`linearize_mpc_dynamics_with`] of a fresh [`NodeData`].
 pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
-    linearize_mpc_dynamics_with(&NodeData::new(model, x, u))
+    let mut lin = DynamicsLinearization::zeros();
+    NodeLinearization::new(model, x, u).dense_dynamics_into(&mut lin);
+    lin
 }
 
 /// Linearize the MPC dynamics (eq. 16) at the point of the node's [`NodeData`]; allocation-free.
@@ -571,26 +574,6 @@ impl NodeLinearization {
         out
     }
 
-    /// Row `r` of the acceleration rows of eq. 16's A (`r < NQ`: d qdd_r / d x).
-    #[inline(always)]
-    pub fn acc_a_row(&self, r: usize) -> [f64; NX] {
-        if r < NB {
-            Self::seeded_row(&self.dqdd_b_dx[r])
-        } else {
-            [0.0; NX]
-        }
-    }
-
-    /// Row `r` of the acceleration rows of eq. 16's B (`r < NQ`: d qdd_r / d u).
-    #[inline(always)]
-    pub fn acc_b_row(&self, r: usize) -> [f64; NU] {
-        if r < NB {
-            self.dqdd_b_du[r]
-        } else {
-            core::array::from_fn(|c| if c == r - NB { 1.0 } else { 0.0 })
-        }
-    }
-
     /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x along [`SEEDED_STATES`] (the angle columns);
     /// the row's only other entry is the base slider's unit, at state column `r % 2`.
     #[inline(always)]
@@ -621,18 +604,30 @@ impl NodeLinearization {
         out
     }
 
-    /// Eq. 16's linearization as dense matrices (every entry written).
+    /// Eq. 16's linearization as dense matrices (every entry written), column by column as
+    /// they are stored: the kinematic identity `d q / dt = qd`, the base rows along
+    /// [`SEEDED_STATES`] (zero elsewhere) and `qdd_j = u_j`.
     pub fn dense_dynamics_into(&self, out: &mut DynamicsLinearization) {
-        for r in 0..NQ {
-            let (a, b) = (self.acc_a_row(r), self.acc_b_row(r));
-            for c in 0..NX {
-                out.a[(r, c)] = if c == NQ + r { 1.0 } else { 0.0 };
-                out.a[(NQ + r, c)] = a[c];
+        let (a, b) = (&mut out.a.data.0, &mut out.b.data.0);
+        for col in a.iter_mut() {
+            *col = [0.0; NX];
+        }
+        for col in b.iter_mut() {
+            *col = [0.0; NX];
+        }
+        for i in 0..NQ {
+            a[NQ + i][i] = 1.0;
+        }
+        for r in 0..NB {
+            for (dir, &c) in SEEDED_STATES.iter().enumerate() {
+                a[c][NQ + r] = self.dqdd_b_dx[r][dir];
             }
-            for c in 0..NU {
-                out.b[(r, c)] = 0.0;
-                out.b[(NQ + r, c)] = b[c];
+            for (c, col) in b.iter_mut().enumerate() {
+                col[NQ + r] = self.dqdd_b_du[r][c];
             }
+        }
+        for j in 0..NJ {
+            b[j][NQ + NB + j] = 1.0;
         }
         out.f = SVector::from(self.f);
     }
@@ -874,9 +869,13 @@ mod tests {
             let x = random_state(&m, &mut rng);
             let u = random_input(&mut rng);
             let (lin, nk) = linearize_node(&m, &x, &u);
-            let lin_alone = linearize_mpc_dynamics(&m, &x, &u);
+            // The portable path (NodeData, compiled without AVX2) against the dispatched one.
+            let lin_alone = linearize_mpc_dynamics_with(&NodeData::new(&m, &x, &u));
+            let lin_dense = linearize_mpc_dynamics(&m, &x, &u);
             let nk_alone = node_kinematics(&m, &x, &u, &lin_alone);
             for (a, b) in [
+                (lin_dense.a.as_slice(), lin_alone.a.as_slice()),
+                (lin_dense.b.as_slice(), lin_alone.b.as_slice()),
                 (lin.f.as_slice(), lin_alone.f.as_slice()),
                 (lin.a.as_slice(), lin_alone.a.as_slice()),
                 (lin.b.as_slice(), lin_alone.b.as_slice()),
