@@ -95,6 +95,13 @@ fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> 
 
 /// Closed-form [`PointMotion`] of a point given its [`segments`], the links' angle selectors
 /// `sel`, pitch rates `w` and pitch accelerations `a`.
+///
+/// Link `L`'s pitch is `theta_L = sum_a sel[L][a] q_a` with `sel[L] = sel[parent] + s_L e_L`
+/// (angle `a = L` is link L's own joint, or the base pitch for the torso, with sign `s_L`), so
+/// the derivative along angle `a` is `s_a` times the sum of the segment terms of link `a` and its
+/// descendants on the chain: running sums from the point's link towards the root, one per
+/// segment, instead of a product with the (mostly zero) selectors; the columns of the angles not
+/// on the chain are zero. The same bits as the product (the selectors are +-1 or 0).
 #[inline(always)]
 fn point_motion(
     segs: &[(usize, [f64; 2])],
@@ -103,22 +110,25 @@ fn point_motion(
     a: &[f64; NLINKS],
 ) -> PointMotion {
     let mut pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    // Running sums of the segment terms: d vel / d theta, d vel / d theta_dot, d acc / d theta,
+    // d acc / d theta_dot, per axis.
+    let (mut sv_q, mut sv_qd, mut sa_q, mut sa_qd) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
     for &(l, r) in segs {
         let e = [r[1], -r[0]]; // d r / d theta
         let (wl, al) = (w[l], a[l]);
         let w2 = wl * wl;
+        let sign = sel[l][l];
         for i in 0..2 {
             pm.vel[i] += e[i] * wl;
             pm.acc[i] += e[i] * al - r[i] * w2;
-            let (dv_q, dv_qd) = (-(r[i] * wl), e[i]);
-            let (da_q, da_qd) = (-(r[i] * al) - e[i] * w2, -2.0 * r[i] * wl);
-            for k in 0..NA {
-                let c = sel[l][k];
-                pm.dvel[i][k] += dv_q * c;
-                pm.dvel[i][NA + k] += dv_qd * c;
-                pm.dacc[i][k] += da_q * c;
-                pm.dacc[i][NA + k] += da_qd * c;
-            }
+            sv_q[i] += -(r[i] * wl);
+            sv_qd[i] += e[i];
+            sa_q[i] += -(r[i] * al) - e[i] * w2;
+            sa_qd[i] += -2.0 * r[i] * wl;
+            pm.dvel[i][l] = sign * sv_q[i];
+            pm.dvel[i][NA + l] = sign * sv_qd[i];
+            pm.dacc[i][l] = sign * sa_q[i];
+            pm.dacc[i][NA + l] = sign * sa_qd[i];
         }
     }
     pm
@@ -150,7 +160,9 @@ pub struct NodeData {
     pub feet: [PointMotion; NFEET],
 }
 
-/// The angle selectors `c_L = d theta_L / d q_a` of the links.
+/// The angle selectors `c_L = d theta_L / d q_a` of the links. Angle `a` is link `a`'s own
+/// (the torso's is the base pitch, link L's joint coordinate is `IPITCH + L`), so `c_L[L]` is the
+/// sign of link L's own angle, the diagonal [`point_motion`] reads.
 #[inline(always)]
 fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
     let mut sel = [[0.0; NA]; NLINKS];
@@ -158,7 +170,9 @@ fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
     for i in 1..NLINKS {
         let p = model.links[i].parent.expect("non-root link has a parent");
         sel[i] = sel[p];
-        sel[i][joint_coordinate(i).expect("non-root link has a joint") - IPITCH] = model.links[i].axis_sign;
+        let a = joint_coordinate(i).expect("non-root link has a joint") - IPITCH;
+        debug_assert_eq!(a, i, "link i's joint is angle i");
+        sel[i][a] = model.links[i].axis_sign;
     }
     sel
 }
@@ -173,6 +187,57 @@ fn link_rates(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
         }
     }
     w
+}
+
+/// `[f(0), .., f(N - 1)]`, inlined whole into its caller: under [`NodeLinearization::new`]'s
+/// AVX2 variant it is compiled for AVX2 too, where `core::array::from_fn` with a large closure
+/// stays an out-of-line call compiled without it.
+#[inline(always)]
+fn build<T: Copy, const N: usize>(zero: T, mut f: impl FnMut(usize) -> T) -> [T; N] {
+    let mut out = [zero; N];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = f(i);
+    }
+    out
+}
+
+/// The sums of [`virtual_work`]: the point forces and their derivatives at fixed qdd on the
+/// base rows (`f_b`, `df_b`), the links' moments (`mu`, `dmu`) and `rf_sum[L]`, the sum of
+/// `r . f` over link L's segments (its moments' q-derivative at fixed f is `-rf_sum c_L`).
+struct ForceSums {
+    f_b: [f64; 2],
+    df_b: [Row; 2],
+    mu: [f64; NLINKS],
+    dmu: [Row; NLINKS],
+    rf_sum: [f64; NLINKS],
+}
+
+impl ForceSums {
+    /// Add the force `f` (with its derivative `df`, if it has one) acting at the point at the
+    /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
+    /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
+    #[inline(always)]
+    fn add(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>) {
+        self.f_b[0] += f[0];
+        self.f_b[1] += f[1];
+        if let Some(df) = df {
+            for i in 0..2 {
+                for k in 0..NS {
+                    self.df_b[i][k] += df[i][k];
+                }
+            }
+        }
+        for &(l, r) in segs {
+            let e = [r[1], -r[0]];
+            self.mu[l] += e[0] * f[0] + e[1] * f[1];
+            self.rf_sum[l] += r[0] * f[0] + r[1] * f[1];
+            if let Some(df) = df {
+                for k in 0..NS {
+                    self.dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
+                }
+            }
+        }
+    }
 }
 
 /// The inverse dynamics as the virtual work of the point forces, `ID(q, qd, qdd) - J_c^T lambda`
@@ -194,31 +259,12 @@ fn virtual_work(
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-    let (mut f_b, mut df_b) = ([0.0; 2], [[0.0; NS]; 2]);
-    let (mut mu, mut dmu) = ([0.0; NLINKS], [[0.0; NS]; NLINKS]);
-    let mut add_force = |segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>| {
-        f_b[0] += f[0];
-        f_b[1] += f[1];
-        if let Some(df) = df {
-            for i in 0..2 {
-                for k in 0..NS {
-                    df_b[i][k] += df[i][k];
-                }
-            }
-        }
-        for &(l, r) in segs {
-            let e = [r[1], -r[0]];
-            mu[l] += e[0] * f[0] + e[1] * f[1];
-            let rf = r[0] * f[0] + r[1] * f[1];
-            for k in 0..NA {
-                dmu[l][k] -= rf * sel[l][k];
-            }
-            if let Some(df) = df {
-                for k in 0..NS {
-                    dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
-                }
-            }
-        }
+    let mut sums = ForceSums {
+        f_b: [0.0; 2],
+        df_b: [[0.0; NS]; 2],
+        mu: [0.0; NLINKS],
+        dmu: [[0.0; NS]; NLINKS],
+        rf_sum: [0.0; NLINKS],
     };
     for (l, link) in model.links.iter().enumerate() {
         let (segs, n) = segments(model, kin, l, kin.com[l]);
@@ -226,35 +272,47 @@ fn virtual_work(
         let m = link.mass;
         let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + gravity)];
         let df = pm.dacc.map(|row| row.map(|v| m * v));
-        add_force(&segs[..n], f, Some(&df));
+        sums.add(&segs[..n], f, Some(&df));
     }
-    let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
+    let zero = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    let mut feet = [zero; NFEET];
+    for (ft, pm) in feet.iter_mut().enumerate() {
         let link = model.feet[ft].link;
         let (segs, n) = segments(model, kin, link, kin.feet[ft]);
-        add_force(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        point_motion(&segs[..n], &sel, &w, &a)
-    });
+        sums.add(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
+        *pm = point_motion(&segs[..n], &sel, &w, &a);
+    }
+    let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in model.links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
+        for k in 0..NA {
+            dmu[l][k] -= rf_sum[l] * sel[l][k];
+        }
     }
 
     // Generalized forces: tau_a = sum_L c_L[a] mu_L (plus the rotor inertia on the joints).
+    // c_L[a] is s_a for the links L of angle a's subtree and zero elsewhere, so tau_a is s_a
+    // times the subtree's sum: sums from the leaves up (a parent's index is below its
+    // children's), no products with the selectors' zeros.
+    let (mut sub, mut dsub) = (mu, dmu);
+    for l in (1..NLINKS).rev() {
+        let p = model.links[l].parent.expect("non-root link has a parent");
+        debug_assert!(p < l, "links are ordered parents first");
+        sub[p] += sub[l];
+        for j in 0..NS {
+            dsub[p][j] += dsub[l][j];
+        }
+    }
     let mut tau = [0.0; NQ];
     let mut dtau = [[0.0; NS]; NQ];
     tau[IX] = f_b[0];
     tau[IZ] = f_b[1];
     dtau[IX] = df_b[0];
     dtau[IZ] = df_b[1];
-    for l in 0..NLINKS {
-        for k in 0..NA {
-            let c = sel[l][k];
-            if c != 0.0 {
-                tau[IPITCH + k] += c * mu[l];
-                for j in 0..NS {
-                    dtau[IPITCH + k][j] += c * dmu[l][j];
-                }
-            }
-        }
+    for a in 0..NA {
+        let s = sel[a][a];
+        tau[IPITCH + a] = s * sub[a];
+        dtau[IPITCH + a] = dsub[a].map(|v| s * v);
     }
     for j in 0..NJ {
         tau[NB + j] += model.armature(j) * qdd[NB + j];
@@ -285,10 +343,13 @@ impl NodeData {
     }
 }
 
-/// Linearize the MPC dynamics (eq. 16). Stand-alone form of [`linearize_mpc_dynamics_with`];
-/// allocation-free.
+/// Linearize the MPC dynamics (eq. 16), dense; allocation-free. The node linearization
+/// ([`NodeLinearization::new`], AVX2 when the CPU has it) with the zeros written out: the same
+/// numbers as [`linearize_mpc_dynamics_with`] of a fresh [`NodeData`].
 pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> DynamicsLinearization {
-    linearize_mpc_dynamics_with(&NodeData::new(model, x, u))
+    let mut lin = DynamicsLinearization::zeros();
+    NodeLinearization::new(model, x, u).dense_dynamics_into(&mut lin);
+    lin
 }
 
 /// Linearize the MPC dynamics (eq. 16) at the point of the node's [`NodeData`]; allocation-free.
@@ -398,11 +459,10 @@ impl NodeLinearization {
     fn from_data(data: &NodeData) -> Self {
         let (d, comp) = (&data.mass_matrix, &data.composite);
         // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
-        let cols: [[f64; NB]; NS] = core::array::from_fn(|dir| {
-            comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]])
-        });
+        let cols: [[f64; NB]; NS] =
+            build([0.0; NB], |dir| comp.solve(&[-data.dtau[IX][dir], -data.dtau[IZ][dir], -data.dtau[IPITCH][dir]]));
         // B of the base rows, closed form: D_bb^-1 [-D_bj, J_cb^T] (eq. 16 is affine in u).
-        let cols_u: [[f64; NB]; NU] = core::array::from_fn(|c| {
+        let cols_u: [[f64; NB]; NU] = build([0.0; NB], |c| {
             let rhs = if c < NJ {
                 [-d[IX][NB + c], -d[IZ][NB + c], -d[IPITCH][NB + c]]
             } else {
@@ -416,8 +476,8 @@ impl NodeLinearization {
             };
             comp.solve(&rhs)
         });
-        let dqdd_b_dx = core::array::from_fn(|k| core::array::from_fn(|dir| cols[dir][k]));
-        let dqdd_b_du = core::array::from_fn(|k| core::array::from_fn(|c| cols_u[c][k]));
+        let dqdd_b_dx = build([0.0; NS], |k| build(0.0, |dir| cols[dir][k]));
+        let dqdd_b_du = build([0.0; NU], |k| build(0.0, |c| cols_u[c][k]));
         Self::with_base_rows(data, dqdd_b_dx, dqdd_b_du)
     }
 
@@ -430,15 +490,28 @@ impl NodeLinearization {
         let (x, d) = (&data.x, &data.mass_matrix);
         let (a_b, b_b) = (&dqdd_b_dx, &dqdd_b_du);
         // `explicit + w . d qdd_b / dx` along the seeded columns.
+        // (Whole rows at a time, left to right as written, so that they run as vectors.)
         let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
-            core::array::from_fn(|dir| explicit[dir] + w[0] * a_b[0][dir] + w[1] * a_b[1][dir] + w[2] * a_b[2][dir])
+            let mut out = *explicit;
+            for (wk, row) in w.iter().zip(a_b) {
+                for (o, v) in out.iter_mut().zip(row) {
+                    *o += wk * v;
+                }
+            }
+            out
         };
         let chain_u = |w: [f64; NB]| -> [f64; NU] {
-            core::array::from_fn(|c| w[0] * b_b[0][c] + w[1] * b_b[1][c] + w[2] * b_b[2][c])
+            let mut out = b_b[0].map(|v| w[0] * v);
+            for (wk, row) in w.iter().zip(b_b).skip(1) {
+                for (o, v) in out.iter_mut().zip(row) {
+                    *o += wk * v;
+                }
+            }
+            out
         };
         // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
         let d_jb = |j: usize| [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
-        let dtau_du = core::array::from_fn(|j| {
+        let dtau_du = build([0.0; NU], |j| {
             let mut du = chain_u(d_jb(j));
             for k in 0..NJ {
                 du[k] += d[NB + j][NB + k];
@@ -454,9 +527,9 @@ impl NodeLinearization {
         // columns from the chain; a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the
         // joint accelerations.
         let pm = |r: usize| (&data.feet[r / 2], r % 2);
-        let foot_jac: [[f64; NA]; 4] = core::array::from_fn(|r| {
+        let foot_jac: [[f64; NA]; 4] = build([0.0; NA], |r| {
             let (pm, i) = pm(r);
-            core::array::from_fn(|k| pm.dvel[i][NA + k])
+            build(0.0, |k| pm.dvel[i][NA + k])
         });
         let j_b = |r: usize| {
             let i = r % 2;
@@ -465,20 +538,20 @@ impl NodeLinearization {
         NodeLinearization {
             f: core::array::from_fn(|i| if i < NQ { x[NQ + i] } else { data.qdd[i - NQ] }),
             tau: core::array::from_fn(|j| data.tau[NB + j]),
-            dtau_dx: core::array::from_fn(|j| chain_x(&data.dtau[NB + j], d_jb(j))),
+            dtau_dx: build([0.0; NS], |j| chain_x(&data.dtau[NB + j], d_jb(j))),
             dtau_du,
             foot_pos: core::array::from_fn(|ft| core::array::from_fn(|i| x[i] + data.kin.feet[ft][i])),
             foot_vel: core::array::from_fn(|ft| core::array::from_fn(|i| x[NQ + i] + data.feet[ft].vel[i])),
             foot_acc: core::array::from_fn(|ft| core::array::from_fn(|i| data.qdd[i] + data.feet[ft].acc[i])),
-            dvel_dq: core::array::from_fn(|r| {
+            dvel_dq: build([0.0; NA], |r| {
                 let (pm, i) = pm(r);
-                core::array::from_fn(|k| pm.dvel[i][k])
+                build(0.0, |k| pm.dvel[i][k])
             }),
-            dacc_dx: core::array::from_fn(|r| {
+            dacc_dx: build([0.0; NS], |r| {
                 let (pm, i) = pm(r);
                 chain_x(&pm.dacc[i], j_b(r))
             }),
-            dacc_du: core::array::from_fn(|r| {
+            dacc_du: build([0.0; NU], |r| {
                 let mut du = chain_u(j_b(r));
                 for k in 0..NJ {
                     du[k] += foot_jac[r][1 + k];
@@ -499,26 +572,6 @@ impl NodeLinearization {
             out[c] = row[dir];
         }
         out
-    }
-
-    /// Row `r` of the acceleration rows of eq. 16's A (`r < NQ`: d qdd_r / d x).
-    #[inline(always)]
-    pub fn acc_a_row(&self, r: usize) -> [f64; NX] {
-        if r < NB {
-            Self::seeded_row(&self.dqdd_b_dx[r])
-        } else {
-            [0.0; NX]
-        }
-    }
-
-    /// Row `r` of the acceleration rows of eq. 16's B (`r < NQ`: d qdd_r / d u).
-    #[inline(always)]
-    pub fn acc_b_row(&self, r: usize) -> [f64; NU] {
-        if r < NB {
-            self.dqdd_b_du[r]
-        } else {
-            core::array::from_fn(|c| if c == r - NB { 1.0 } else { 0.0 })
-        }
     }
 
     /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x along [`SEEDED_STATES`] (the angle columns);
@@ -551,18 +604,30 @@ impl NodeLinearization {
         out
     }
 
-    /// Eq. 16's linearization as dense matrices (every entry written).
+    /// Eq. 16's linearization as dense matrices (every entry written), column by column as
+    /// they are stored: the kinematic identity `d q / dt = qd`, the base rows along
+    /// [`SEEDED_STATES`] (zero elsewhere) and `qdd_j = u_j`.
     pub fn dense_dynamics_into(&self, out: &mut DynamicsLinearization) {
-        for r in 0..NQ {
-            let (a, b) = (self.acc_a_row(r), self.acc_b_row(r));
-            for c in 0..NX {
-                out.a[(r, c)] = if c == NQ + r { 1.0 } else { 0.0 };
-                out.a[(NQ + r, c)] = a[c];
+        let (a, b) = (&mut out.a.data.0, &mut out.b.data.0);
+        for col in a.iter_mut() {
+            *col = [0.0; NX];
+        }
+        for col in b.iter_mut() {
+            *col = [0.0; NX];
+        }
+        for i in 0..NQ {
+            a[NQ + i][i] = 1.0;
+        }
+        for r in 0..NB {
+            for (dir, &c) in SEEDED_STATES.iter().enumerate() {
+                a[c][NQ + r] = self.dqdd_b_dx[r][dir];
             }
-            for c in 0..NU {
-                out.b[(r, c)] = 0.0;
-                out.b[(NQ + r, c)] = b[c];
+            for (c, col) in b.iter_mut().enumerate() {
+                col[NQ + r] = self.dqdd_b_du[r][c];
             }
+        }
+        for j in 0..NJ {
+            b[j][NQ + NB + j] = 1.0;
         }
         out.f = SVector::from(self.f);
     }
@@ -804,9 +869,13 @@ mod tests {
             let x = random_state(&m, &mut rng);
             let u = random_input(&mut rng);
             let (lin, nk) = linearize_node(&m, &x, &u);
-            let lin_alone = linearize_mpc_dynamics(&m, &x, &u);
+            // The portable path (NodeData, compiled without AVX2) against the dispatched one.
+            let lin_alone = linearize_mpc_dynamics_with(&NodeData::new(&m, &x, &u));
+            let lin_dense = linearize_mpc_dynamics(&m, &x, &u);
             let nk_alone = node_kinematics(&m, &x, &u, &lin_alone);
             for (a, b) in [
+                (lin_dense.a.as_slice(), lin_alone.a.as_slice()),
+                (lin_dense.b.as_slice(), lin_alone.b.as_slice()),
                 (lin.f.as_slice(), lin_alone.f.as_slice()),
                 (lin.a.as_slice(), lin_alone.a.as_slice()),
                 (lin.b.as_slice(), lin_alone.b.as_slice()),
