@@ -3,7 +3,7 @@
 
 use nalgebra::SVector;
 use ocp_core::qp::error::QpField;
-use ocp_core::qp::testgen::{random_qp, random_semi_implicit_qp, SplitMix64};
+use ocp_core::qp::testgen::{drive_velocity_rows, random_qp, random_semi_implicit_qp, SplitMix64};
 use ocp_core::qp::{
     kkt_residual, solve_clarabel, BenchQp, BenchQpSolution, BenchRiccati, ClarabelOptions, QpError, QpSolution,
     RiccatiSolver, SimdLevel, SolutionSegment, BENCH_NU, BENCH_NX,
@@ -99,11 +99,23 @@ fn all_simd_levels_agree() {
 
 /// The recursion through the semi-implicit Euler structure of A and B gives the dense
 /// recursion's solution (to rounding: 1e-10 relative) at every SIMD level, on horizons with
-/// dense (impact) stages among the structured ones, and Clarabel's.
+/// dense (impact) stages among the structured ones, with none, 4 (the MPC's joints) and all
+/// velocity rows driven by one input each, and Clarabel's.
 #[test]
 fn semi_implicit_structure_gives_the_dense_solution() {
-    for (n, seed, impact_every) in [(5usize, 31u64, 0usize), (67, 32, 9), (134, 33, 20)] {
-        let qp = random_semi_implicit_qp::<NX, NU>(n, 5, seed, 0.015, impact_every);
+    for (n, seed, impact_every, driven) in [
+        (5usize, 31u64, 0usize, 0usize),
+        (67, 32, 9, 0),
+        (134, 33, 20, 0),
+        (5, 34, 0, 4),
+        (67, 35, 9, 4),
+        (14, 36, 5, NX / 2),
+    ] {
+        let mut qp = random_semi_implicit_qp::<NX, NU>(n, 5, seed, 0.015, impact_every);
+        drive_velocity_rows(&mut qp, driven);
+        for st in &qp.stages {
+            assert_eq!(st.driven_velocity_rows(), if st.semi_implicit.is_some() { driven } else { 0 });
+        }
         assert!(qp.stages.iter().all(|s| s.semi_implicit.is_some()) == (impact_every == 0));
         let mut dense = qp.clone();
         for st in dense.stages.iter_mut() {

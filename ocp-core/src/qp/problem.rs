@@ -101,6 +101,18 @@ impl<const NX: usize, const NU: usize> Stage<NX, NU> {
         }
     }
 
+    /// Number of trailing velocity rows `r` (`NX - n..NX`, at most `NX / 2`) of a semi-implicit
+    /// stage that are a velocity driven by one input, `dqd_r+ = dqd_r + beta du_c` (row `r` of `A`
+    /// the unit row `e_r`, row `r` of `B` one non-zero entry, checked exactly; the MPC's joints,
+    /// `qdd_j = u_j`). The Riccati recursion adds them as single columns instead of running its
+    /// products over them. 0 for a dense stage.
+    pub fn driven_velocity_rows(&self) -> usize {
+        match self.semi_implicit {
+            Some(_) => NX - driven_rows_from(&self.A.data.0, &self.B.data.0, &mut [(0, 0.0); NX]),
+            None => 0,
+        }
+    }
+
     /// First non-finite field of this stage, if any (active equality rows only).
     pub fn non_finite_field(&self) -> Option<QpField> {
         let fin = |s: &[f64]| s.iter().all(|v| v.is_finite());
@@ -126,6 +138,30 @@ impl<const NX: usize, const NU: usize> Stage<NX, NU> {
         }
         None
     }
+}
+
+/// First row `vd` (`NX / 2 <= vd <= NX`) of the trailing driven velocity rows of column-major
+/// `a`, `b` (see [`Stage::driven_velocity_rows`]); `drive[r] = (c, beta)` for the rows `vd..`.
+#[inline(always)]
+pub(crate) fn driven_rows_from<const NX: usize, const NU: usize>(
+    a: &[[f64; NX]; NX],
+    b: &[[f64; NX]; NU],
+    drive: &mut [(usize, f64); NX],
+) -> usize {
+    let mut vd = NX;
+    while vd > NX / 2 {
+        let r = vd - 1;
+        if (0..NX).any(|c| a[c][r] != if c == r { 1.0 } else { 0.0 }) {
+            break;
+        }
+        let Some(c) = (0..NU).find(|&c| b[c][r] != 0.0) else { break };
+        if ((c + 1)..NU).any(|c2| b[c2][r] != 0.0) {
+            break;
+        }
+        drive[r] = (c, b[c][r]);
+        vd = r;
+    }
+    vd
 }
 
 /// One SQP iteration's QP over the horizon `N = stages.len()`.

@@ -16,8 +16,10 @@
 //! forms its (8 x 8 at most) inverse, minimizes over `w` and returns to the
 //! full input: `du_k = K_k dx_k + k_k`. The cost-to-go
 //! `V_k(dx) = 1/2 dx' P_k dx + p_k' dx` follows from
-//! `P_k = Q~ + G' K + K'(G + H K)` where the last term reduces to the
-//! rank-`n_eq` product `Kv1' M1` because `Z'(G + H K) = 0`.
+//! `P_k = Q~ + K'H K + G' K + K' G`; in the blocks of `v` (`Gq = T' G = [G1; Gw]`,
+//! `Hq = T' H T`, `Kv = [Kv1; Kw]`) that is the symmetric part of `[X2 rt] Kv`, with
+//! `X2 = 2 G1' + Kv1' H11` and `rt = Gw' + Kv1' H1w` the free part's right-hand sides,
+//! because the terms in `Kw'` vanish (`Hww Kw = -rt'`).
 //!
 //! The forward pass rolls out `dx`, `du`, the costates `lambda_k = P_k dx_k + p_k`
 //! and the equality multipliers `nu_k = K^nu_k dx_k + k^nu_k` (from the input
@@ -32,7 +34,7 @@
 
 use super::error::{QpError, QpField};
 use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, symmetrize, transpose, Baseline, Isa, Mat};
-use super::problem::{check_finite_stages, OcpQp, Stage};
+use super::problem::{check_finite_stages, driven_rows_from, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
 use super::solution::QpSolution;
@@ -641,72 +643,42 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     let mut gq = [0.0; NU];
     gemv::<F, NU, NU>(&mut gq, &ep.tt, &g);
 
-    // Free part w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw): right-hand
-    // sides (transposed) in the columns m.. of rt / entries m.. of rk.
-    let mut rt: Mat<NX, NU> = [[0.0; NX]; NU];
-    let mut rk = [0.0; NU];
-    for j in m..NU {
-        let mut col = gqt[j];
-        let mut s = gq[j];
-        for i in 0..m {
-            let hij = hq[j][i];
-            for r in 0..NX {
-                col[r] = F::madd(ep.kv1t[i][r], hij, col[r]);
-            }
-            s = F::madd(hij, ep.kv1[i], s);
+    // In the blocks of v = [v1; w]: columns 0..m of xr are X2 = 2 G1' + Kv1' H11, columns m..
+    // the right-hand sides rt = Gw' + Kv1' H1w of the free part
+    // w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw); one product over the m inner indices.
+    let mut xr = gqt;
+    for col in xr[..m].iter_mut() {
+        for v in col.iter_mut() {
+            *v += *v;
         }
-        rt[j] = col;
-        rk[j] = s;
     }
+    F::gemm_sub::<NX, NU, NU>(&mut xr, &ep.kv1t, &hq, 0..m, 0..NU, true);
+    // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
+    let mut rk = gq;
+    gemv::<F, NU, NU>(&mut rk, &hq, &ep.kv1);
     if !ldlt::<F, NU>(&hq, m, &mut l, &mut dinv) {
         return Err(StageFail::NotPd);
     }
     // -Hww^{-1}, zero outside the trailing block, so the products below leave
-    // the columns/entries 0..m at zero; those then get Kv1', kv1.
+    // the entries 0..m of kvv at zero; those then get kv1 (and the columns 0..m of Kv', Kv1').
     let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, m);
     let mut kvt: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm::<NX, NU, NU>(&mut kvt, &rt, &nhinv, false);
+    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
+    F::gemm_sub::<NX, NU, NU>(&mut kvt, &xr, &nhinv, m..NU, m..NU, false);
     let mut kvv = [0.0; NU];
     gemv::<F, NU, NU>(&mut kvv, &nhinv, &rk);
-    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
     kvv[..m].copy_from_slice(&ep.kv1[..m]);
 
-    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
-    let mut m1t: Mat<NX, NU> = [[0.0; NX]; NU];
-    let mut mv1 = [0.0; NU];
-    for i in 0..m {
-        let mut col = gqt[i];
-        let mut s = gq[i];
-        for j in 0..NU {
-            let hji = hq[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(kvt[j][r], hji, col[r]);
-            }
-            s = F::madd(hji, kvv[j], s);
-        }
-        m1t[i] = col;
-        mv1[i] = s;
-    }
+    // mv1 = (gq + Hq kv)_{1:m}, the part of the gradient along range(D').
+    let mut mv1 = gq;
+    gemv::<F, NU, NU>(&mut mv1, &hq, &kvv);
+    mv1[m..].fill(0.0);
 
-    // P = Q~ + Gq' Kv + Kv1' M1,  p = q~ + Gq' kv + Kv1' mv1.
-    F::gemm_nt::<NX, NU, NX>(&mut qt, &gqt, &kvt, true);
-    for j in 0..NX {
-        let mut col = qt[j];
-        for i in 0..m {
-            let s = m1t[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(kvt[i][r], s, col[r]);
-            }
-        }
-        qt[j] = col;
-    }
+    // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
+    // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1.
+    F::gemm_nt::<NX, NU, NX>(&mut qt, &xr, &kvt, true);
     gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
-    for i in 0..m {
-        let s = mv1[i];
-        for r in 0..NX {
-            qv[r] = F::madd(kvt[i][r], s, qv[r]);
-        }
-    }
+    gemv::<F, NX, NU>(&mut qv, &kvt, &mv1);
     symmetrize(&mut qt);
 
     // Back to the full input: K = T Kv, k = T kv.
@@ -720,7 +692,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     if !multipliers {
         return Ok(());
     }
-    // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward).
+    // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward), with
+    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
+    let mut m1t = gqt;
+    F::gemm_sub::<NX, NU, NU>(&mut m1t, &kvt, &hq, 0..NU, 0..m, true);
     let rr = &ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
     let mut knu = [0.0; NU];
@@ -760,7 +735,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 ///
 /// The `NQ`-dimensional quantities live in full-size arrays, in the columns (and rows) `NQ..`,
 /// so that `A_v`, `B_v` are the rows `NQ..` of `A`, `B` and the products run over the inner
-/// indices `NQ..` only: about 40 % of the dense products' flops.
+/// indices `NQ..` only: about 40 % of the dense products' flops. Velocity rows that are a
+/// velocity driven by one input (`A_v` row a unit row of the velocity block, `B_v` row
+/// `beta e_c`, checked exactly), when they are the trailing ones, cost one column update each
+/// instead of a kernel's inner index.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
@@ -789,9 +767,20 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             pv[j][nq + i] = F::madd(dt, w[j][i], w[j][nq + i]);
         }
     }
+    // The trailing velocity rows r that are `qd_r+ = qd_r + beta_r du_{c_r}` (A row e_r, B row
+    // beta_r e_{c_r}: the MPC's joints, qdd_j = u_j) enter the products below as single
+    // columns; the kernels run over the other velocity rows NQ..vd only.
+    let mut drive = [(0usize, 0.0f64); NX];
+    let vd = driven_rows_from(a, b, &mut drive);
+    let (vk, vr) = (nq..vd, vd..NX);
     // A_v' P_v (columns NQ..), then Y and 2 X (F' W is the rows 0..NQ of W).
     let mut avpv: Mat<NX, NX> = [[0.0; NX]; NX];
-    F::gemm_sub::<NX, NX, NX>(&mut avpv, at, &pv, v.clone(), v.clone(), false);
+    F::gemm_sub::<NX, NX, NX>(&mut avpv, at, &pv, vk.clone(), v.clone(), false);
+    for kk in vr.clone() {
+        for j in v.clone() {
+            avpv[j][kk] += pv[j][kk];
+        }
+    }
     let mut y: Mat<NX, NX> = [[0.0; NX]; NX];
     let mut x2: Mat<NX, NX> = [[0.0; NX]; NX];
     for j in v.clone() {
@@ -808,12 +797,27 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             qt[j][r] += p1[j][r];
         }
     }
-    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, v.clone(), 0..NX, true);
+    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, vk.clone(), 0..NX, true);
     // G' += Y B_v;  H += B_v' (P_v B_v).
-    F::gemm_sub::<NX, NX, NU>(gt, &y, b, v.clone(), 0..NU, true);
+    F::gemm_sub::<NX, NX, NU>(gt, &y, b, vk.clone(), 0..NU, true);
     let mut pvb: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, v.clone(), 0..NU, false);
-    F::gemm_sub::<NU, NX, NU>(h, bt, &pvb, v.clone(), 0..NU, true);
+    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, vk.clone(), 0..NU, false);
+    for kk in vr.clone() {
+        let (c, beta) = drive[kk];
+        for r in 0..NX {
+            qt[kk][r] += x2[kk][r];
+            gt[c][r] = F::madd(beta, y[kk][r], gt[c][r]);
+            pvb[c][r] = F::madd(beta, pv[kk][r], pvb[c][r]);
+        }
+    }
+    F::gemm_sub::<NU, NX, NU>(h, bt, &pvb, vk, 0..NU, true);
+    for kk in vr {
+        let (c, beta) = drive[kk];
+        for col in h.iter_mut().zip(pvb.iter()) {
+            let (hj, pj) = col;
+            hj[c] = F::madd(beta, pj[kk], hj[c]);
+        }
+    }
 }
 
 /// The P-independent part of a constrained stage: `D' = T [R_D; 0]`
@@ -867,26 +871,28 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             let vtv = sigma - x0 * x0 + v[j] * v[j];
             let bj = 2.0 / vtv;
             rr[j][j] = alpha;
+            // Full-length columns (v is zero above j), so that the updates vectorize.
             for c in (j + 1)..m {
-                let s = bj * dot::<F, NU>(&v, &wq[c]);
-                for r in j..NU {
-                    wq[c][r] -= s * v[r];
+                let s = -bj * dot::<F, NU>(&v, &wq[c]);
+                for r in 0..NU {
+                    wq[c][r] = F::madd(s, v[r], wq[c][r]);
                 }
                 rr[c][j] = wq[c][j];
             }
             vs[j] = v;
             beta[j] = bj;
         }
-        // T = H_0 H_1 ... H_{m-1}.
+        // T = H_0 H_1 ... H_{m-1}, applied to I from the left; H_j leaves the columns 0..j
+        // (still those of I) unchanged.
         let mut t: Mat<NU, NU> = [[0.0; NU]; NU];
         for (i, col) in t.iter_mut().enumerate() {
             col[i] = 1.0;
         }
         for j in (0..m).rev() {
-            for col in t.iter_mut() {
-                let s = beta[j] * dot::<F, NU>(&vs[j], col);
-                for r in j..NU {
-                    col[r] -= s * vs[j][r];
+            for col in t[j..].iter_mut() {
+                let s = -beta[j] * dot::<F, NU>(&vs[j], col);
+                for r in 0..NU {
+                    col[r] = F::madd(s, vs[j][r], col[r]);
                 }
             }
         }
@@ -939,17 +945,18 @@ pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
         f += 2 * nx * nx * 2 + 2 * nu * nx;
         // LDL' of the (reduced) Hessian and -H^{-1} (sweeps on nu-long columns).
         f += nw * nw * nw / 3 + 2 * nu * nw * nw;
-        // K = -H^{-1} G (or Kw' = -R' Hww^{-1}) and k; P += G'K, p += G'k.
-        f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
-        if m > 0 {
+        if m == 0 {
+            // K = -H^{-1} G and k; P += G'K, p += G'k.
+            f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
+        } else {
             // Householder QR of D', T, Kv1, kv1.
             f += 4 * m * nu * nu + 2 * m * m * nu + (nx + 1) * m * m;
             // G'T, T'HT, T'g.
             f += 2 * nx * nu * nu + 4 * nu * nu * nu + 2 * nu * nu;
-            // Right-hand sides of w; M1, mv1.
-            f += 2 * (nx + 1) * m * nw + 2 * (nx + 1) * m * nu;
-            // Kv1' M1, Kv1' mv1; K = T Kv, k = T kv; K_nu, k_nu.
-            f += 2 * nx * nx * m + 2 * nx * m + 2 * nu * nu * (nx + 1) + (nx + 1) * m * m;
+            // [X2 rt], rk; Kw' = rt (-Hww^{-1}), kv; mv1.
+            f += 2 * nx * m * nu + 2 * nu * nu + 2 * nx * nw * nw + 4 * nu * nu;
+            // P += [X2 rt] Kv, p += Gq' kv + Kv1' mv1; K = T Kv, k = T kv; M1, K_nu, k_nu.
+            f += 2 * nx * nu * nx + 4 * nx * nu + 2 * nu * nu * (nx + 1) + 2 * nx * nu * m + (nx + 1) * m * m;
         }
         // Forward pass: du, lambda, nu, dx_{k+1}.
         f += 2 * nu * nx + 2 * nx * nx + 2 * m * nx + 2 * nx * nx + 2 * nx * nu;

@@ -113,6 +113,28 @@ pub fn random_semi_implicit_qp<const NX: usize, const NU: usize>(
     qp
 }
 
+/// Make the last `rows` (at most `NX / 2`) velocity rows of every semi-implicit stage of `qp`
+/// a velocity driven by one input, as the MPC's joints are (`qdd_j = u_j`):
+/// `qd_r+ = qd_r + dt du_c` with `c` the row's index among them (modulo `NU`), the position
+/// rows to match (`A` rows `e_r` and `e_{r - NX/2} + dt e_r`, `B` rows `dt e_c` and `dt^2 e_c`).
+pub fn drive_velocity_rows<const NX: usize, const NU: usize>(qp: &mut OcpQp<NX, NU>, rows: usize) {
+    let nq = NX / 2;
+    for st in qp.stages.iter_mut() {
+        let Some(dt) = st.semi_implicit else { continue };
+        for (i, r) in (NX - rows.min(nq)..NX).enumerate() {
+            let c = i % NU;
+            for j in 0..NX {
+                st.A[(r, j)] = if j == r { 1.0 } else { 0.0 };
+                st.A[(r - nq, j)] = if j == r - nq { 1.0 } else { 0.0 } + dt * st.A[(r, j)];
+            }
+            for j in 0..NU {
+                st.B[(r, j)] = if j == c { dt } else { 0.0 };
+                st.B[(r - nq, j)] = dt * st.B[(r, j)];
+            }
+        }
+    }
+}
+
 fn random_stage<const NX: usize, const NU: usize>(rng: &mut SplitMix64, noise: f64, max_eq: usize) -> Stage<NX, NU> {
     let mut st = Stage::<NX, NU>::zeros();
     st.A = SMatrix::<f64, NX, NX>::identity() * 0.99 + rng.matrix::<NX, NX>(noise);
