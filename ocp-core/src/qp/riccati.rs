@@ -27,8 +27,8 @@
 //!
 //! The hot loop is compiled three times (baseline, AVX2+FMA, AVX-512; the
 //! matrix products use explicit intrinsics, module `simd`) and the best one
-//! for the CPU is picked at run time. The data transposes (`A'`, `B'`, `S'`)
-//! and the QR of `D_k` do not depend on `P_{k+1}` and come first in a stage, so
+//! for the CPU is picked at run time. The transpose `S'` and the QR of `D_k` do not
+//! depend on `P_{k+1}` and come first in a stage, so
 //! the CPU overlaps them with the previous stage's dependency chain. No
 //! allocation happens in [`RiccatiSolver::solve`].
 
@@ -575,18 +575,26 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
-    let at: Mat<NX, NX> = transpose(a);
-    let bt: Mat<NU, NX> = transpose(b);
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
     let eqp = if m > 0 { Some(EqProjection::<NX, NU>::new::<F>(st)?) } else { None };
 
-    // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
+    // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB; gradients w = P b + p, q~ = q + A'w,
+    // g = r + B'w.
     let mut qt = st.Q.data.0;
     let mut h = st.R.data.0;
+    let mut w = *p1;
+    gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
+    let mut qv = st.q.data.0[0];
+    let mut g = st.r.data.0[0];
     match st.semi_implicit {
-        Some(dt) => semi_implicit_products::<F, NX, NU>(P1, a, b, &at, &bt, dt, &mut qt, &mut gt, &mut h),
+        Some(dt) => {
+            let out = SemiImplicitOut { qt: &mut qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
+            semi_implicit_products::<F, NX, NU>(P1, a, b, dt, &w, out)
+        }
         None => {
             // A'P, B'P (P symmetric), then the products with A and B.
+            let at: Mat<NX, NX> = transpose(a);
+            let bt: Mat<NU, NX> = transpose(b);
             let mut atp: Mat<NX, NX> = [[0.0; NX]; NX];
             F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
             let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
@@ -594,16 +602,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
             F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
             F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+            gemv::<F, NX, NX>(&mut qv, &at, &w);
+            gemv::<F, NU, NX>(&mut g, &bt, &w);
         }
     }
-
-    // Gradients: w = P b + p, q~ = q + A'w, g = r + B'w.
-    let mut w = *p1;
-    gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
-    let mut qv = st.q.data.0[0];
-    gemv::<F, NX, NX>(&mut qv, &at, &w);
-    let mut g = st.r.data.0[0];
-    gemv::<F, NU, NX>(&mut g, &bt, &w);
 
     let mut l: Mat<NU, NU> = [[0.0; NU]; NU];
     let mut dinv = [0.0; NU];
@@ -722,15 +724,26 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     Ok(())
 }
 
-/// `qt += A'PA`, `gt += A'PB`, `h += B'PB` for a stage with the semi-implicit Euler structure
-/// of [`Stage::semi_implicit`](super::problem::Stage): with `F = [[I, 0], [0, 0]]`,
+/// What [`semi_implicit_products`] adds to.
+struct SemiImplicitOut<'a, const NX: usize, const NU: usize> {
+    qt: &'a mut Mat<NX, NX>,
+    gt: &'a mut Mat<NX, NU>,
+    h: &'a mut Mat<NU, NU>,
+    qv: &'a mut [f64; NX],
+    g: &'a mut [f64; NU],
+}
+
+/// `qt += A'PA`, `gt += A'PB`, `h += B'PB`, `qv += A'wb`, `g += B'wb` for a stage with the
+/// semi-implicit Euler structure of [`Stage::semi_implicit`](super::problem::Stage): with
+/// `F = [[I, 0], [0, 0]]`,
 /// `V = [dt I; I]` (`NX x NQ`, `NQ = NX / 2`) and the velocity rows `A_v`, `B_v`,
 /// `W = P V`, `P_v = V' P V`, `Y = F' W + A_v' P_v`, `X = F' W + A_v' P_v / 2`, so that
 /// `A'PA` is the symmetric part of `F'PF + 2 X A_v` (which is what this adds to `qt`: the
 /// recursion keeps the symmetric part of `Q~ + ...`):
 ///
 /// ```text
-/// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v
+/// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v,
+/// A'wb = F'wb + A_v' V'wb,           B'wb = B_v' V'wb
 /// ```
 ///
 /// The `NQ`-dimensional quantities live in full-size arrays, in the columns (and rows) `NQ..`,
@@ -740,18 +753,15 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 /// `beta e_c`, checked exactly), when they are the trailing ones, cost one column update each
 /// instead of a kernel's inner index.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     p1: &Mat<NX, NX>,
     a: &Mat<NX, NX>,
     b: &Mat<NX, NU>,
-    at: &Mat<NX, NX>,
-    bt: &Mat<NU, NX>,
     dt: f64,
-    qt: &mut Mat<NX, NX>,
-    gt: &mut Mat<NX, NU>,
-    h: &mut Mat<NU, NU>,
+    wb: &[f64; NX],
+    out: SemiImplicitOut<'_, NX, NU>,
 ) {
+    let SemiImplicitOut { qt, gt, h, qv, g } = out;
     let nq = NX / 2;
     let v = nq..NX;
     // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
@@ -773,9 +783,39 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     let mut drive = [(0usize, 0.0f64); NX];
     let vd = driven_rows_from(a, b, &mut drive);
     let (vk, vr) = (nq..vd, vd..NX);
+    // The rows NQ..vd of A and B as columns (the only transposed rows the products read).
+    let mut at: Mat<NX, NX> = [[0.0; NX]; NX];
+    let mut bt: Mat<NU, NX> = [[0.0; NU]; NX];
+    for kk in vk.clone() {
+        for c in 0..NX {
+            at[kk][c] = a[c][kk];
+        }
+        for c in 0..NU {
+            bt[kk][c] = b[c][kk];
+        }
+    }
+    // Gradients: A'w = F'w + A_v' z and B'w = B_v' z with z = V'w.
+    let mut z = [0.0; NX];
+    for i in 0..nq {
+        z[nq + i] = F::madd(dt, wb[i], wb[nq + i]);
+        qv[i] += wb[i];
+    }
+    for kk in vk.clone() {
+        for r in 0..NX {
+            qv[r] = F::madd(at[kk][r], z[kk], qv[r]);
+        }
+        for r in 0..NU {
+            g[r] = F::madd(bt[kk][r], z[kk], g[r]);
+        }
+    }
+    for kk in vr.clone() {
+        let (c, beta) = drive[kk];
+        qv[kk] += z[kk];
+        g[c] = F::madd(beta, z[kk], g[c]);
+    }
     // A_v' P_v (columns NQ..), then Y and 2 X (F' W is the rows 0..NQ of W).
     let mut avpv: Mat<NX, NX> = [[0.0; NX]; NX];
-    F::gemm_sub::<NX, NX, NX>(&mut avpv, at, &pv, vk.clone(), v.clone(), false);
+    F::gemm_sub::<NX, NX, NX>(&mut avpv, &at, &pv, vk.clone(), v.clone(), false);
     for kk in vr.clone() {
         for j in v.clone() {
             avpv[j][kk] += pv[j][kk];
@@ -810,7 +850,7 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             pvb[c][r] = F::madd(beta, pv[kk][r], pvb[c][r]);
         }
     }
-    F::gemm_sub::<NU, NX, NU>(h, bt, &pvb, vk, 0..NU, true);
+    F::gemm_sub::<NU, NX, NU>(h, &bt, &pvb, vk, 0..NU, true);
     for kk in vr {
         let (c, beta) = drive[kk];
         for col in h.iter_mut().zip(pvb.iter()) {
