@@ -576,11 +576,17 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
-    let eqp = if m > 0 { Some(EqProjection::<NX, NU>::new::<F>(st)?) } else { None };
+    // (Filled in place: the projection is 2.5 KB, which moves would copy.)
+    let mut ep = EqProjection::<NX, NU>::zeros();
+    if m > 0 {
+        ep.factor::<F>(st)?;
+    }
 
     // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB; gradients w = P b + p, q~ = q + A'w,
     // g = r + B'w.
-    let mut qt = st.Q.data.0;
+    // Q~ and then P_k are formed in place, in the output.
+    let qt: &mut Mat<NX, NX> = out.P;
+    *qt = st.Q.data.0;
     let mut h = st.R.data.0;
     let mut w = *p1;
     gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
@@ -588,7 +594,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     let mut g = st.r.data.0[0];
     match st.semi_implicit {
         Some(dt) => {
-            let out = SemiImplicitOut { qt: &mut qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
+            let out = SemiImplicitOut { qt: &mut *qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
             semi_implicit_products::<F, NX, NU>(P1, a, b, dt, &w, out)
         }
         None => {
@@ -599,7 +605,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
             let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
             F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
-            F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
+            F::gemm::<NX, NX, NX>(qt, &atp, a, true);
             F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
             F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
             gemv::<F, NX, NX>(&mut qv, &at, &w);
@@ -609,7 +615,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     let mut l: Mat<NU, NU> = [[0.0; NU]; NU];
     let mut dinv = [0.0; NU];
-    let Some(ep) = eqp else {
+    if m == 0 {
         // Unconstrained stage: K = -H^{-1} G (from G' as transposed operand),
         // k = -H^{-1} g.
         if !ldlt::<F, NU>(&h, 0, &mut l, &mut dinv) {
@@ -621,16 +627,15 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut kff = [0.0; NU];
         gemv::<F, NU, NU>(&mut kff, &nhinv, &g);
         // P = Q~ + G'K, p = q~ + G'k.
-        F::gemm::<NX, NU, NX>(&mut qt, &gt, &kmat, true);
+        F::gemm::<NX, NU, NX>(qt, &gt, &kmat, true);
         gemv::<F, NX, NU>(&mut qv, &gt, &kff);
-        symmetrize(&mut qt);
-        *out.P = qt;
+        symmetrize(qt);
         *out.p = qv;
         *out.K = kmat;
         *out.k = kff;
         *out.k_nu = [0.0; NU];
         return Ok(());
-    };
+    }
 
     // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
     let tm = &ep.t;
@@ -678,17 +683,16 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
     // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1.
-    F::gemm_nt::<NX, NU, NX>(&mut qt, &xr, &kvt, true);
+    F::gemm_nt::<NX, NU, NX>(qt, &xr, &kvt, true);
     gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
     gemv::<F, NX, NU>(&mut qv, &kvt, &mv1);
-    symmetrize(&mut qt);
+    symmetrize(qt);
 
     // Back to the full input: K = T Kv, k = T kv.
     F::gemm_nt::<NU, NU, NX>(out.K, tm, &kvt, false);
     let mut kff = [0.0; NU];
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
-    *out.P = qt;
     *out.p = qv;
     *out.k = kff;
     if !multipliers {
@@ -878,8 +882,16 @@ struct EqProjection<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
+    /// Storage for [`factor`](Self::factor) (for an unconstrained stage: unused).
     #[inline(always)]
-    fn new<F: Isa>(st: &Stage<NX, NU>) -> Result<Self, StageFail> {
+    fn zeros() -> Self {
+        Self { t: [[0.0; NU]; NU], tt: [[0.0; NU]; NU], r: [[0.0; NU]; NU], kv1t: [[0.0; NX]; NU], kv1: [0.0; NU] }
+    }
+
+    /// Factor the stage's `n_eq > 0` equalities into `self` (whose `r`, `kv1t` and `kv1` must
+    /// be zero, as [`zeros`](Self::zeros) leaves them).
+    #[inline(always)]
+    fn factor<F: Isa>(&mut self, st: &Stage<NX, NU>) -> Result<(), StageFail> {
         let m = st.eq.n_eq;
         let dm = &st.eq.D.data.0;
         let cm = &st.eq.C.data.0;
@@ -892,7 +904,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         }
         let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
         let mut beta = [0.0; NU];
-        let mut rr: Mat<NU, NU> = [[0.0; NU]; NU];
+        let rr = &mut self.r;
         for j in 0..m {
             let rown = dot::<F, NU>(&wq[j], &wq[j]).sqrt();
             let mut sigma = 0.0;
@@ -924,8 +936,9 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         }
         // T = H_0 H_1 ... H_{m-1}, applied to I from the left; H_j leaves the columns 0..j
         // (still those of I) unchanged.
-        let mut t: Mat<NU, NU> = [[0.0; NU]; NU];
+        let t = &mut self.t;
         for (i, col) in t.iter_mut().enumerate() {
+            *col = [0.0; NU];
             col[i] = 1.0;
         }
         for j in (0..m).rev() {
@@ -937,8 +950,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             }
         }
         // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
-        let mut kv1t: Mat<NX, NU> = [[0.0; NX]; NU];
-        let mut kv1 = [0.0; NU];
+        let (kv1t, kv1) = (&mut self.kv1t, &mut self.kv1);
         for j in 0..m {
             let mut col = [0.0; NX];
             for r in 0..NX {
@@ -959,7 +971,8 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             kv1t[j] = col;
             kv1[j] = s * inv;
         }
-        Ok(Self { tt: transpose(&t), t, r: rr, kv1t, kv1 })
+        self.tt = transpose(&self.t);
+        Ok(())
     }
 }
 
