@@ -38,6 +38,14 @@ pub trait Isa {
         accumulate: bool,
     );
 
+    /// `y += a x` on a column of `M` rows.
+    #[inline(always)]
+    fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+        for i in 0..M {
+            y[i] = Self::madd(x[i], a, y[i]);
+        }
+    }
+
     /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
     #[inline(always)]
     fn gemm_nt<const M: usize, const K: usize, const N: usize>(
@@ -171,22 +179,15 @@ pub(crate) fn gemv<F: Isa, const M: usize, const N: usize>(y: &mut [f64; M], a: 
     let mut y1 = [0.0; M];
     let mut k = 0;
     while k + 2 <= N {
-        let (s0, s1) = (x[k], x[k + 1]);
-        for i in 0..M {
-            y[i] = F::madd(a[k][i], s0, y[i]);
-            y1[i] = F::madd(a[k + 1][i], s1, y1[i]);
-        }
+        F::axpy(y, x[k], &a[k]);
+        F::axpy(&mut y1, x[k + 1], &a[k + 1]);
         k += 2;
     }
     if k < N {
-        let s0 = x[k];
-        for i in 0..M {
-            y[i] = F::madd(a[k][i], s0, y[i]);
-        }
+        F::axpy(y, x[k], &a[k]);
     }
-    for i in 0..M {
-        y[i] += y1[i];
-    }
+    // (1 y1 + y rounds once, as the sum does.)
+    F::axpy(y, 1.0, &y1);
 }
 
 /// `a' b` of two columns.
@@ -259,9 +260,7 @@ pub(crate) fn ldlt<F: Isa, const N: usize>(h: &Mat<N, N>, o: usize, l: &mut Mat<
         // above the diagonal get garbage that is never read) so it vectorizes.
         for r in (j + 1)..N {
             let s = -a[j][r];
-            for i in 0..N {
-                a[r][i] = F::madd(col[i], s, a[r][i]);
-            }
+            F::axpy(&mut a[r], s, &col);
         }
         l[j] = col;
     }
@@ -279,10 +278,7 @@ pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f6
         let mut col = [0.0; N];
         col[j] = -1.0;
         for i in o..j {
-            let s = -l[i][j];
-            for r in 0..N {
-                col[r] = F::madd(x[i][r], s, col[r]);
-            }
+            F::axpy(&mut col, -l[i][j], &x[i]);
         }
         x[j] = col;
     }
@@ -297,10 +293,7 @@ pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f6
     for j in (o..N).rev() {
         let mut col = x[j];
         for i in (j + 1)..N {
-            let s = -l[j][i];
-            for r in 0..N {
-                col[r] = F::madd(x[i][r], s, col[r]);
-            }
+            F::axpy(&mut col, -l[j][i], &x[i]);
         }
         x[j] = col;
     }

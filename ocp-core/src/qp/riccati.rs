@@ -710,9 +710,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut s = mv1[j];
         for i in (j + 1)..m {
             let rji = rr[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(knut[i][r], rji, col[r]);
-            }
+            F::axpy(&mut col, rji, &knut[i]);
             s = F::madd(rji, knu[i], s);
         }
         let inv = -1.0 / rr[j][j];
@@ -771,9 +769,8 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
     let mut w: Mat<NX, NX> = [[0.0; NX]; NX];
     for i in 0..nq {
-        for r in 0..NX {
-            w[nq + i][r] = F::madd(dt, p1[i][r], p1[nq + i][r]);
-        }
+        w[nq + i] = p1[nq + i];
+        F::axpy(&mut w[nq + i], dt, &p1[i]);
     }
     let mut pv: Mat<NX, NX> = [[0.0; NX]; NX];
     for j in v.clone() {
@@ -805,12 +802,8 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
         qv[i] += wb[i];
     }
     for kk in vk.clone() {
-        for r in 0..NX {
-            qv[r] = F::madd(at[kk][r], z[kk], qv[r]);
-        }
-        for r in 0..NU {
-            g[r] = F::madd(bt[kk][r], z[kk], g[r]);
-        }
+        F::axpy(qv, z[kk], &at[kk]);
+        F::axpy(g, z[kk], &bt[kk]);
     }
     for kk in vr.clone() {
         let (c, beta) = drive[kk];
@@ -848,11 +841,9 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, vk.clone(), 0..NU, false);
     for kk in vr.clone() {
         let (c, beta) = drive[kk];
-        for r in 0..NX {
-            qt[kk][r] += x2[kk][r];
-            gt[c][r] = F::madd(beta, y[kk][r], gt[c][r]);
-            pvb[c][r] = F::madd(beta, pv[kk][r], pvb[c][r]);
-        }
+        F::axpy(&mut qt[kk], 1.0, &x2[kk]);
+        F::axpy(&mut gt[c], beta, &y[kk]);
+        F::axpy(&mut pvb[c], beta, &pv[kk]);
     }
     F::gemm_sub::<NU, NX, NU>(h, &bt, &pvb, vk, 0..NU, true);
     for kk in vr {
@@ -926,9 +917,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             // Full-length columns (v is zero above j), so that the updates vectorize.
             for c in (j + 1)..m {
                 let s = -bj * dot::<F, NU>(&v, &wq[c]);
-                for r in 0..NU {
-                    wq[c][r] = F::madd(s, v[r], wq[c][r]);
-                }
+                F::axpy(&mut wq[c], s, &v);
                 rr[c][j] = wq[c][j];
             }
             vs[j] = v;
@@ -944,9 +933,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         for j in (0..m).rev() {
             for col in t[j..].iter_mut() {
                 let s = -beta[j] * dot::<F, NU>(&vs[j], col);
-                for r in 0..NU {
-                    col[r] = F::madd(s, vs[j][r], col[r]);
-                }
+                F::axpy(col, s, &vs[j]);
             }
         }
         // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
@@ -959,9 +946,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             let mut s = -st.eq.e[j];
             for i in 0..j {
                 let rij = -rr[j][i];
-                for r in 0..NX {
-                    col[r] = F::madd(kv1t[i][r], rij, col[r]);
-                }
+                F::axpy(&mut col, rij, &kv1t[i]);
                 s = F::madd(kv1[i], rij, s);
             }
             let inv = 1.0 / rr[j][j];

@@ -23,6 +23,34 @@ impl Isa for Avx2 {
     }
 
     #[inline(always)]
+    fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+        if M > 16 {
+            for i in 0..M {
+                y[i] = x[i].mul_add(a, y[i]);
+            }
+            return;
+        }
+        // SAFETY: only reached from code compiled with avx2+fma on a CPU that has them (module
+        // invariant); the chunks stay within the M entries (the short last one by
+        // `load_tail256` / `store_tail256`).
+        unsafe {
+            let ch = M.div_ceil(4);
+            let tail = M % 4;
+            let s = _mm256_set1_pd(a);
+            let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            for q in 0..ch {
+                if tail != 0 && q + 1 == ch {
+                    let v = _mm256_fmadd_pd(load_tail256(xp.add(4 * q), tail), s, load_tail256(yp.add(4 * q), tail));
+                    store_tail256(yp.add(4 * q), tail, v);
+                } else {
+                    let v = _mm256_fmadd_pd(_mm256_loadu_pd(xp.add(4 * q)), s, _mm256_loadu_pd(yp.add(4 * q)));
+                    _mm256_storeu_pd(yp.add(4 * q), v);
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
     fn gemm_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -50,6 +78,30 @@ impl Isa for Avx512 {
     #[inline(always)]
     fn madd(a: f64, b: f64, c: f64) -> f64 {
         a.mul_add(b, c)
+    }
+
+    #[inline(always)]
+    fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+        if M > 16 {
+            for i in 0..M {
+                y[i] = x[i].mul_add(a, y[i]);
+            }
+            return;
+        }
+        // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that has them
+        // (module invariant); the masks keep the chunks within the M entries.
+        unsafe {
+            let m0: __mmask8 = if M >= 8 { 0xff } else { ((1u32 << M) - 1) as u8 };
+            let m1: __mmask8 = if M > 8 { ((1u32 << (M - 8)) - 1) as u8 } else { 0 };
+            let s = _mm512_set1_pd(a);
+            let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            let v = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m0, xp), s, _mm512_maskz_loadu_pd(m0, yp));
+            _mm512_mask_storeu_pd(yp, m0, v);
+            if M > 8 {
+                let v = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m1, xp.add(8)), s, _mm512_maskz_loadu_pd(m1, yp.add(8)));
+                _mm512_mask_storeu_pd(yp.add(8), m1, v);
+            }
+        }
     }
 
     #[inline(always)]
