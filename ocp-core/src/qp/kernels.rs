@@ -46,6 +46,12 @@ pub trait Isa {
         }
     }
 
+    /// Replace a square matrix by its symmetric part `(a + a') / 2`.
+    #[inline(always)]
+    fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+        symmetrize(a)
+    }
+
     /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
     #[inline(always)]
     fn gemm_nt<const M: usize, const K: usize, const N: usize>(

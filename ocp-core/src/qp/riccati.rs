@@ -33,7 +33,7 @@
 //! allocation happens in [`RiccatiSolver::solve`].
 
 use super::error::{QpError, QpField};
-use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, symmetrize, transpose, Baseline, Isa, Mat};
+use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, transpose, Baseline, Isa, Mat};
 use super::problem::{check_finite_stages, driven_rows_from, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
@@ -436,7 +436,7 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
     let multipliers = ws.multipliers;
     if let Some((q_n, p_n)) = terminal {
         let mut pn = q_n.data.0;
-        symmetrize(&mut pn);
+        F::symmetrize(&mut pn);
         ws.P[hi].data.0 = pn;
         ws.p[hi] = *p_n;
     }
@@ -629,7 +629,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         // P = Q~ + G'K, p = q~ + G'k.
         F::gemm::<NX, NU, NX>(qt, &gt, &kmat, true);
         gemv::<F, NX, NU>(&mut qv, &gt, &kff);
-        symmetrize(qt);
+        F::symmetrize(qt);
         *out.p = qv;
         *out.K = kmat;
         *out.k = kff;
@@ -646,7 +646,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
     let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
     F::gemm::<NU, NU, NU>(&mut hq, &ep.tt, &ht, false);
-    symmetrize(&mut hq);
+    F::symmetrize(&mut hq);
     let mut gq = [0.0; NU];
     gemv::<F, NU, NU>(&mut gq, &ep.tt, &g);
 
@@ -686,7 +686,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     F::gemm_nt::<NX, NU, NX>(qt, &xr, &kvt, true);
     gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
     gemv::<F, NX, NU>(&mut qv, &kvt, &mv1);
-    symmetrize(qt);
+    F::symmetrize(qt);
 
     // Back to the full input: K = T Kv, k = T kv.
     F::gemm_nt::<NU, NU, NX>(out.K, tm, &kvt, false);

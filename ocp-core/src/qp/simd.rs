@@ -7,7 +7,7 @@
 //! with the matching target features and reached after run-time detection
 //! (`riccati::solve_avx2`, `riccati::solve_avx512`).
 
-use super::kernels::{b_entry, gemm_portable, Isa, Mat};
+use super::kernels::{b_entry, gemm_portable, symmetrize, Isa, Mat};
 use core::arch::x86_64::*;
 use core::ops::Range;
 
@@ -63,6 +63,12 @@ impl Isa for Avx2 {
     }
 
     #[inline(always)]
+    fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+        // SAFETY: only reached from code compiled with avx2 (module invariant).
+        unsafe { symmetrize256(a) }
+    }
+
+    #[inline(always)]
     fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -114,6 +120,13 @@ impl Isa for Avx512 {
         accumulate: bool,
     ) {
         gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+    }
+
+    #[inline(always)]
+    fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+        // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
+        // invariant).
+        unsafe { symmetrize256(a) }
     }
 
     #[inline(always)]
@@ -303,6 +316,54 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
             } else {
                 _mm256_storeu_pd(p, x[jj][q])
             }
+        }
+    }
+}
+
+/// `a <- (a + a') / 2` (the bits of [`symmetrize`]): the leading `4 * (M / 4)` rows and columns
+/// in 4 x 4 blocks (AVX2 transposes), the rest entry by entry.
+#[inline(always)]
+unsafe fn symmetrize256<const M: usize>(a: &mut Mat<M, M>) {
+    let nb = M / 4;
+    if M > 16 || nb == 0 {
+        return symmetrize(a);
+    }
+    let p = a.as_mut_ptr() as *mut f64;
+    // Columns 4 j0 .. 4 j0 + 4 of the rows 4 i0 .. 4 i0 + 4, and the 4 x 4 transpose.
+    let ld = |j0: usize, i0: usize| -> [__m256d; 4] {
+        core::array::from_fn(|k| _mm256_loadu_pd(p.add((4 * j0 + k) * M + 4 * i0)))
+    };
+    let tr = |c: [__m256d; 4]| -> [__m256d; 4] {
+        let t0 = _mm256_unpacklo_pd(c[0], c[1]);
+        let t1 = _mm256_unpackhi_pd(c[0], c[1]);
+        let t2 = _mm256_unpacklo_pd(c[2], c[3]);
+        let t3 = _mm256_unpackhi_pd(c[2], c[3]);
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    };
+    let half = _mm256_set1_pd(0.5);
+    for bj in 0..nb {
+        for bi in bj..nb {
+            // Lower block (rows bi, columns bj) and the transpose of the upper one.
+            let x = ld(bj, bi);
+            let yt = tr(ld(bi, bj));
+            let s: [__m256d; 4] = core::array::from_fn(|k| _mm256_mul_pd(half, _mm256_add_pd(x[k], yt[k])));
+            let st = tr(s);
+            for k in 0..4 {
+                _mm256_storeu_pd(p.add((4 * bj + k) * M + 4 * bi), s[k]);
+                _mm256_storeu_pd(p.add((4 * bi + k) * M + 4 * bj), st[k]);
+            }
+        }
+    }
+    for j in 0..M {
+        for i in (4 * nb).max(j + 1)..M {
+            let s = 0.5 * (a[j][i] + a[i][j]);
+            a[j][i] = s;
+            a[i][j] = s;
         }
     }
 }
