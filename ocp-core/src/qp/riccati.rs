@@ -577,7 +577,9 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
     // (Filled in place: the projection is 2.5 KB, which moves would copy.)
-    let mut ep = EqProjection::<NX, NU>::zeros();
+    let (mut t, mut tt, mut rr) = ([[0.0; NU]; NU], [[0.0; NU]; NU], [[0.0; NU]; NU]);
+    let (mut kv1t, mut kv1) = ([[0.0; NX]; NU], [0.0; NU]);
+    let mut ep = EqProjection::<NX, NU> { t: &mut t, tt: &mut tt, r: &mut rr, kv1t: &mut kv1t, kv1: &mut kv1 };
     if m > 0 {
         ep.factor::<F>(st)?;
     }
@@ -638,17 +640,17 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     }
 
     // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
-    let tm = &ep.t;
+    let tm = &*ep.t;
     // Gq' = G' T, Hq = T' H T, gq = T' g.
     let mut gqt: Mat<NX, NU> = [[0.0; NX]; NU];
     F::gemm::<NX, NU, NU>(&mut gqt, &gt, tm, false);
     let mut ht: Mat<NU, NU> = [[0.0; NU]; NU];
     F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
     let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
-    F::gemm::<NU, NU, NU>(&mut hq, &ep.tt, &ht, false);
+    F::gemm::<NU, NU, NU>(&mut hq, ep.tt, &ht, false);
     F::symmetrize(&mut hq);
     let mut gq = [0.0; NU];
-    gemv::<F, NU, NU>(&mut gq, &ep.tt, &g);
+    gemv::<F, NU, NU>(&mut gq, ep.tt, &g);
 
     // In the blocks of v = [v1; w]: columns 0..m of xr are X2 = 2 G1' + Kv1' H11, columns m..
     // the right-hand sides rt = Gw' + Kv1' H1w of the free part
@@ -659,10 +661,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             *v += *v;
         }
     }
-    F::gemm_sub::<NX, NU, NU>(&mut xr, &ep.kv1t, &hq, 0..m, 0..NU, true);
+    F::gemm_sub::<NX, NU, NU>(&mut xr, ep.kv1t, &hq, 0..m, 0..NU, true);
     // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
     let mut rk = gq;
-    gemv::<F, NU, NU>(&mut rk, &hq, &ep.kv1);
+    gemv::<F, NU, NU>(&mut rk, &hq, ep.kv1);
     if !ldlt::<F, NU>(&hq, m, &mut l, &mut dinv) {
         return Err(StageFail::NotPd);
     }
@@ -702,7 +704,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
     let mut m1t = gqt;
     F::gemm_sub::<NX, NU, NU>(&mut m1t, &kvt, &hq, 0..NU, 0..m, true);
-    let rr = &ep.r;
+    let rr = &*ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
     let mut knu = [0.0; NU];
     for j in (0..m).rev() {
@@ -859,28 +861,23 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
 /// (Householder QR, `T = [Q1 Z]` orthogonal) and the input part fixed by the
 /// equalities, `v1 = Q1' du = Kv1 dx + kv1` with `Kv1 = -R_D^{-T} C`,
 /// `kv1 = -R_D^{-T} e`.
-struct EqProjection<const NX: usize, const NU: usize> {
+/// The fields are the caller's arrays, each zeroed on its own (one 2.5 KB struct would be
+/// zeroed, or moved, as one block).
+struct EqProjection<'a, const NX: usize, const NU: usize> {
     /// `T` (`NU x NU`).
-    t: Mat<NU, NU>,
+    t: &'a mut Mat<NU, NU>,
     /// `T'`.
-    tt: Mat<NU, NU>,
-    /// `R_D` (upper `m x m`, `r[j][i] = R_ij`).
-    r: Mat<NU, NU>,
-    /// `Kv1'` in columns `0..m`.
-    kv1t: Mat<NX, NU>,
-    /// `kv1` in entries `0..m`.
-    kv1: [f64; NU],
+    tt: &'a mut Mat<NU, NU>,
+    /// `R_D` (upper `m x m`, `r[j][i] = R_ij`; only those entries are written).
+    r: &'a mut Mat<NU, NU>,
+    /// `Kv1'` in columns `0..m` (only those are written).
+    kv1t: &'a mut Mat<NX, NU>,
+    /// `kv1` in entries `0..m`, zero in the others.
+    kv1: &'a mut [f64; NU],
 }
 
-impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
-    /// Storage for [`factor`](Self::factor) (for an unconstrained stage: unused).
-    #[inline(always)]
-    fn zeros() -> Self {
-        Self { t: [[0.0; NU]; NU], tt: [[0.0; NU]; NU], r: [[0.0; NU]; NU], kv1t: [[0.0; NX]; NU], kv1: [0.0; NU] }
-    }
-
-    /// Factor the stage's `n_eq > 0` equalities into `self` (whose `r`, `kv1t` and `kv1` must
-    /// be zero, as [`zeros`](Self::zeros) leaves them).
+impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
+    /// Factor the stage's `n_eq > 0` equalities into `self`.
     #[inline(always)]
     fn factor<F: Isa>(&mut self, st: &Stage<NX, NU>) -> Result<(), StageFail> {
         let m = st.eq.n_eq;
@@ -895,7 +892,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         }
         let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
         let mut beta = [0.0; NU];
-        let rr = &mut self.r;
+        let rr = &mut *self.r;
         for j in 0..m {
             let rown = dot::<F, NU>(&wq[j], &wq[j]).sqrt();
             let mut sigma = 0.0;
@@ -925,7 +922,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         }
         // T = H_0 H_1 ... H_{m-1}, applied to I from the left; H_j leaves the columns 0..j
         // (still those of I) unchanged.
-        let t = &mut self.t;
+        let t = &mut *self.t;
         for (i, col) in t.iter_mut().enumerate() {
             *col = [0.0; NU];
             col[i] = 1.0;
@@ -937,7 +934,8 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             }
         }
         // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
-        let (kv1t, kv1) = (&mut self.kv1t, &mut self.kv1);
+        let (kv1t, kv1) = (&mut *self.kv1t, &mut *self.kv1);
+        *kv1 = [0.0; NU];
         for j in 0..m {
             let mut col = [0.0; NX];
             for r in 0..NX {
@@ -956,7 +954,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             kv1t[j] = col;
             kv1[j] = s * inv;
         }
-        self.tt = transpose(&self.t);
+        *self.tt = transpose(self.t);
         Ok(())
     }
 }
