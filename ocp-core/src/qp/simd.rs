@@ -391,3 +391,68 @@ unsafe fn store_tail256(p: *mut f64, n: usize, v: __m256d) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::qp::kernels::Baseline;
+    use crate::qp::testgen::SplitMix64;
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_ops<const M: usize>(a: &mut Mat<M, M>, y: &mut [f64; M], s: f64, x: &[f64; M]) {
+        Avx2::symmetrize(a);
+        Avx2::axpy(y, s, x);
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_ops<const M: usize>(a: &mut Mat<M, M>, y: &mut [f64; M], s: f64, x: &[f64; M]) {
+        Avx512::symmetrize(a);
+        Avx512::axpy(y, s, x);
+    }
+
+    /// The blocked symmetric part and the column axpy give the entry-by-entry results bit for bit
+    /// (`(a_ij + a_ji) / 2`, one rounding of `x s + y`) at every size the tail handling
+    /// distinguishes, on each instruction set this CPU has.
+    fn check<const M: usize>(rng: &mut SplitMix64) {
+        let a: Mat<M, M> = core::array::from_fn(|_| core::array::from_fn(|_| rng.uniform() - 0.5));
+        let x: [f64; M] = core::array::from_fn(|_| rng.uniform() - 0.5);
+        let y: [f64; M] = core::array::from_fn(|_| rng.uniform() - 0.5);
+        let s = rng.uniform() - 0.5;
+        let mut sym = a;
+        Baseline::symmetrize(&mut sym);
+        let fused: [f64; M] = core::array::from_fn(|i| x[i].mul_add(s, y[i]));
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        if avx2 {
+            let (mut a2, mut y2) = (a, y);
+            // SAFETY: the CPU has the features (checked above).
+            unsafe { avx2_ops(&mut a2, &mut y2, s, &x) };
+            assert_eq!((a2, y2), (sym, fused), "AVX2, M = {M}");
+        }
+        if avx2
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+        {
+            let (mut a5, mut y5) = (a, y);
+            // SAFETY: as above.
+            unsafe { avx512_ops(&mut a5, &mut y5, s, &x) };
+            assert_eq!((a5, y5), (sym, fused), "AVX-512, M = {M}");
+        }
+    }
+
+    #[test]
+    fn blocked_symmetric_part_and_axpy_match_the_scalar_bits() {
+        let mut rng = SplitMix64::new(15);
+        for _ in 0..20 {
+            check::<1>(&mut rng);
+            check::<3>(&mut rng);
+            check::<4>(&mut rng);
+            check::<5>(&mut rng);
+            check::<8>(&mut rng);
+            check::<13>(&mut rng);
+            check::<14>(&mut rng);
+            check::<16>(&mut rng);
+            check::<17>(&mut rng);
+        }
+    }
+}
