@@ -16,8 +16,10 @@
 //! forms its (8 x 8 at most) inverse, minimizes over `w` and returns to the
 //! full input: `du_k = K_k dx_k + k_k`. The cost-to-go
 //! `V_k(dx) = 1/2 dx' P_k dx + p_k' dx` follows from
-//! `P_k = Q~ + G' K + K'(G + H K)` where the last term reduces to the
-//! rank-`n_eq` product `Kv1' M1` because `Z'(G + H K) = 0`.
+//! `P_k = Q~ + K'H K + G' K + K' G`; in the blocks of `v` (`Gq = T' G = [G1; Gw]`,
+//! `Hq = T' H T`, `Kv = [Kv1; Kw]`) that is the symmetric part of `[X2 rt] Kv`, with
+//! `X2 = 2 G1' + Kv1' H11` and `rt = Gw' + Kv1' H1w` the free part's right-hand sides,
+//! because the terms in `Kw'` vanish (`Hww Kw = -rt'`).
 //!
 //! The forward pass rolls out `dx`, `du`, the costates `lambda_k = P_k dx_k + p_k`
 //! and the equality multipliers `nu_k = K^nu_k dx_k + k^nu_k` (from the input
@@ -25,14 +27,14 @@
 //!
 //! The hot loop is compiled three times (baseline, AVX2+FMA, AVX-512; the
 //! matrix products use explicit intrinsics, module `simd`) and the best one
-//! for the CPU is picked at run time. The data transposes (`A'`, `B'`, `S'`)
-//! and the QR of `D_k` do not depend on `P_{k+1}` and come first in a stage, so
+//! for the CPU is picked at run time. The transpose `S'` and the QR of `D_k` do not
+//! depend on `P_{k+1}` and come first in a stage, so
 //! the CPU overlaps them with the previous stage's dependency chain. No
 //! allocation happens in [`RiccatiSolver::solve`].
 
 use super::error::{QpError, QpField};
-use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, symmetrize, transpose, Baseline, Isa, Mat};
-use super::problem::{check_finite_stages, OcpQp, Stage};
+use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, transpose, Baseline, Isa, Mat};
+use super::problem::{check_finite_stages, driven_rows_from, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
 use super::solution::QpSolution;
@@ -434,7 +436,7 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
     let multipliers = ws.multipliers;
     if let Some((q_n, p_n)) = terminal {
         let mut pn = q_n.data.0;
-        symmetrize(&mut pn);
+        F::symmetrize(&mut pn);
         ws.P[hi].data.0 = pn;
         ws.p[hi] = *p_n;
     }
@@ -573,39 +575,49 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
-    let at: Mat<NX, NX> = transpose(a);
-    let bt: Mat<NU, NX> = transpose(b);
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
-    let eqp = if m > 0 { Some(EqProjection::<NX, NU>::new::<F>(st)?) } else { None };
+    // (Filled in place: the projection is 2.5 KB, which moves would copy.)
+    let (mut t, mut tt, mut rr) = ([[0.0; NU]; NU], [[0.0; NU]; NU], [[0.0; NU]; NU]);
+    let (mut kv1t, mut kv1) = ([[0.0; NX]; NU], [0.0; NU]);
+    let mut ep = EqProjection::<NX, NU> { t: &mut t, tt: &mut tt, r: &mut rr, kv1t: &mut kv1t, kv1: &mut kv1 };
+    if m > 0 {
+        ep.factor::<F>(st)?;
+    }
 
-    // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB.
-    let mut qt = st.Q.data.0;
+    // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB; gradients w = P b + p, q~ = q + A'w,
+    // g = r + B'w.
+    // Q~ and then P_k are formed in place, in the output.
+    let qt: &mut Mat<NX, NX> = out.P;
+    *qt = st.Q.data.0;
     let mut h = st.R.data.0;
+    let mut w = *p1;
+    gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
+    let mut qv = st.q.data.0[0];
+    let mut g = st.r.data.0[0];
     match st.semi_implicit {
-        Some(dt) => semi_implicit_products::<F, NX, NU>(P1, a, b, &at, &bt, dt, &mut qt, &mut gt, &mut h),
+        Some(dt) => {
+            let out = SemiImplicitOut { qt: &mut *qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
+            semi_implicit_products::<F, NX, NU>(P1, a, b, dt, &w, out)
+        }
         None => {
             // A'P, B'P (P symmetric), then the products with A and B.
+            let at: Mat<NX, NX> = transpose(a);
+            let bt: Mat<NU, NX> = transpose(b);
             let mut atp: Mat<NX, NX> = [[0.0; NX]; NX];
             F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
             let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
             F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
-            F::gemm::<NX, NX, NX>(&mut qt, &atp, a, true);
+            F::gemm::<NX, NX, NX>(qt, &atp, a, true);
             F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
             F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+            gemv::<F, NX, NX>(&mut qv, &at, &w);
+            gemv::<F, NU, NX>(&mut g, &bt, &w);
         }
     }
 
-    // Gradients: w = P b + p, q~ = q + A'w, g = r + B'w.
-    let mut w = *p1;
-    gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
-    let mut qv = st.q.data.0[0];
-    gemv::<F, NX, NX>(&mut qv, &at, &w);
-    let mut g = st.r.data.0[0];
-    gemv::<F, NU, NX>(&mut g, &bt, &w);
-
     let mut l: Mat<NU, NU> = [[0.0; NU]; NU];
     let mut dinv = [0.0; NU];
-    let Some(ep) = eqp else {
+    if m == 0 {
         // Unconstrained stage: K = -H^{-1} G (from G' as transposed operand),
         // k = -H^{-1} g.
         if !ldlt::<F, NU>(&h, 0, &mut l, &mut dinv) {
@@ -617,111 +629,82 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut kff = [0.0; NU];
         gemv::<F, NU, NU>(&mut kff, &nhinv, &g);
         // P = Q~ + G'K, p = q~ + G'k.
-        F::gemm::<NX, NU, NX>(&mut qt, &gt, &kmat, true);
+        F::gemm::<NX, NU, NX>(qt, &gt, &kmat, true);
         gemv::<F, NX, NU>(&mut qv, &gt, &kff);
-        symmetrize(&mut qt);
-        *out.P = qt;
+        F::symmetrize(qt);
         *out.p = qv;
         *out.K = kmat;
         *out.k = kff;
         *out.k_nu = [0.0; NU];
         return Ok(());
-    };
+    }
 
     // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
-    let tm = &ep.t;
+    let tm = &*ep.t;
     // Gq' = G' T, Hq = T' H T, gq = T' g.
     let mut gqt: Mat<NX, NU> = [[0.0; NX]; NU];
     F::gemm::<NX, NU, NU>(&mut gqt, &gt, tm, false);
     let mut ht: Mat<NU, NU> = [[0.0; NU]; NU];
     F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
     let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
-    F::gemm::<NU, NU, NU>(&mut hq, &ep.tt, &ht, false);
-    symmetrize(&mut hq);
+    F::gemm::<NU, NU, NU>(&mut hq, ep.tt, &ht, false);
+    F::symmetrize(&mut hq);
     let mut gq = [0.0; NU];
-    gemv::<F, NU, NU>(&mut gq, &ep.tt, &g);
+    gemv::<F, NU, NU>(&mut gq, ep.tt, &g);
 
-    // Free part w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw): right-hand
-    // sides (transposed) in the columns m.. of rt / entries m.. of rk.
-    let mut rt: Mat<NX, NU> = [[0.0; NX]; NU];
-    let mut rk = [0.0; NU];
-    for j in m..NU {
-        let mut col = gqt[j];
-        let mut s = gq[j];
-        for i in 0..m {
-            let hij = hq[j][i];
-            for r in 0..NX {
-                col[r] = F::madd(ep.kv1t[i][r], hij, col[r]);
-            }
-            s = F::madd(hij, ep.kv1[i], s);
+    // In the blocks of v = [v1; w]: columns 0..m of xr are X2 = 2 G1' + Kv1' H11, columns m..
+    // the right-hand sides rt = Gw' + Kv1' H1w of the free part
+    // w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw); one product over the m inner indices.
+    let mut xr = gqt;
+    for col in xr[..m].iter_mut() {
+        for v in col.iter_mut() {
+            *v += *v;
         }
-        rt[j] = col;
-        rk[j] = s;
     }
+    F::gemm_sub::<NX, NU, NU>(&mut xr, ep.kv1t, &hq, 0..m, 0..NU, true);
+    // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
+    let mut rk = gq;
+    gemv::<F, NU, NU>(&mut rk, &hq, ep.kv1);
     if !ldlt::<F, NU>(&hq, m, &mut l, &mut dinv) {
         return Err(StageFail::NotPd);
     }
     // -Hww^{-1}, zero outside the trailing block, so the products below leave
-    // the columns/entries 0..m at zero; those then get Kv1', kv1.
+    // the entries 0..m of kvv at zero; those then get kv1 (and the columns 0..m of Kv', Kv1').
     let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, m);
     let mut kvt: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm::<NX, NU, NU>(&mut kvt, &rt, &nhinv, false);
+    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
+    F::gemm_sub::<NX, NU, NU>(&mut kvt, &xr, &nhinv, m..NU, m..NU, false);
     let mut kvv = [0.0; NU];
     gemv::<F, NU, NU>(&mut kvv, &nhinv, &rk);
-    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
     kvv[..m].copy_from_slice(&ep.kv1[..m]);
 
-    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
-    let mut m1t: Mat<NX, NU> = [[0.0; NX]; NU];
-    let mut mv1 = [0.0; NU];
-    for i in 0..m {
-        let mut col = gqt[i];
-        let mut s = gq[i];
-        for j in 0..NU {
-            let hji = hq[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(kvt[j][r], hji, col[r]);
-            }
-            s = F::madd(hji, kvv[j], s);
-        }
-        m1t[i] = col;
-        mv1[i] = s;
-    }
+    // mv1 = (gq + Hq kv)_{1:m}, the part of the gradient along range(D').
+    let mut mv1 = gq;
+    gemv::<F, NU, NU>(&mut mv1, &hq, &kvv);
+    mv1[m..].fill(0.0);
 
-    // P = Q~ + Gq' Kv + Kv1' M1,  p = q~ + Gq' kv + Kv1' mv1.
-    F::gemm_nt::<NX, NU, NX>(&mut qt, &gqt, &kvt, true);
-    for j in 0..NX {
-        let mut col = qt[j];
-        for i in 0..m {
-            let s = m1t[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(kvt[i][r], s, col[r]);
-            }
-        }
-        qt[j] = col;
-    }
+    // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
+    // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1.
+    F::gemm_nt::<NX, NU, NX>(qt, &xr, &kvt, true);
     gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
-    for i in 0..m {
-        let s = mv1[i];
-        for r in 0..NX {
-            qv[r] = F::madd(kvt[i][r], s, qv[r]);
-        }
-    }
-    symmetrize(&mut qt);
+    gemv::<F, NX, NU>(&mut qv, &kvt, &mv1);
+    F::symmetrize(qt);
 
     // Back to the full input: K = T Kv, k = T kv.
     F::gemm_nt::<NU, NU, NX>(out.K, tm, &kvt, false);
     let mut kff = [0.0; NU];
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
-    *out.P = qt;
     *out.p = qv;
     *out.k = kff;
     if !multipliers {
         return Ok(());
     }
-    // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward).
-    let rr = &ep.r;
+    // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward), with
+    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
+    let mut m1t = gqt;
+    F::gemm_sub::<NX, NU, NU>(&mut m1t, &kvt, &hq, 0..NU, 0..m, true);
+    let rr = &*ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
     let mut knu = [0.0; NU];
     for j in (0..m).rev() {
@@ -729,9 +712,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut s = mv1[j];
         for i in (j + 1)..m {
             let rji = rr[i][j];
-            for r in 0..NX {
-                col[r] = F::madd(knut[i][r], rji, col[r]);
-            }
+            F::axpy(&mut col, rji, &knut[i]);
             s = F::madd(rji, knu[i], s);
         }
         let inv = -1.0 / rr[j][j];
@@ -747,41 +728,51 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     Ok(())
 }
 
-/// `qt += A'PA`, `gt += A'PB`, `h += B'PB` for a stage with the semi-implicit Euler structure
-/// of [`Stage::semi_implicit`](super::problem::Stage): with `F = [[I, 0], [0, 0]]`,
+/// What [`semi_implicit_products`] adds to.
+struct SemiImplicitOut<'a, const NX: usize, const NU: usize> {
+    qt: &'a mut Mat<NX, NX>,
+    gt: &'a mut Mat<NX, NU>,
+    h: &'a mut Mat<NU, NU>,
+    qv: &'a mut [f64; NX],
+    g: &'a mut [f64; NU],
+}
+
+/// `qt += A'PA`, `gt += A'PB`, `h += B'PB`, `qv += A'wb`, `g += B'wb` for a stage with the
+/// semi-implicit Euler structure of [`Stage::semi_implicit`](super::problem::Stage): with
+/// `F = [[I, 0], [0, 0]]`,
 /// `V = [dt I; I]` (`NX x NQ`, `NQ = NX / 2`) and the velocity rows `A_v`, `B_v`,
 /// `W = P V`, `P_v = V' P V`, `Y = F' W + A_v' P_v`, `X = F' W + A_v' P_v / 2`, so that
 /// `A'PA` is the symmetric part of `F'PF + 2 X A_v` (which is what this adds to `qt`: the
 /// recursion keeps the symmetric part of `Q~ + ...`):
 ///
 /// ```text
-/// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v
+/// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v,
+/// A'wb = F'wb + A_v' V'wb,           B'wb = B_v' V'wb
 /// ```
 ///
 /// The `NQ`-dimensional quantities live in full-size arrays, in the columns (and rows) `NQ..`,
 /// so that `A_v`, `B_v` are the rows `NQ..` of `A`, `B` and the products run over the inner
-/// indices `NQ..` only: about 40 % of the dense products' flops.
+/// indices `NQ..` only: about 40 % of the dense products' flops. Velocity rows that are a
+/// velocity driven by one input (`A_v` row a unit row of the velocity block, `B_v` row
+/// `beta e_c`, checked exactly), when they are the trailing ones, cost one column update each
+/// instead of a kernel's inner index.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     p1: &Mat<NX, NX>,
     a: &Mat<NX, NX>,
     b: &Mat<NX, NU>,
-    at: &Mat<NX, NX>,
-    bt: &Mat<NU, NX>,
     dt: f64,
-    qt: &mut Mat<NX, NX>,
-    gt: &mut Mat<NX, NU>,
-    h: &mut Mat<NU, NU>,
+    wb: &[f64; NX],
+    out: SemiImplicitOut<'_, NX, NU>,
 ) {
+    let SemiImplicitOut { qt, gt, h, qv, g } = out;
     let nq = NX / 2;
     let v = nq..NX;
     // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
     let mut w: Mat<NX, NX> = [[0.0; NX]; NX];
     for i in 0..nq {
-        for r in 0..NX {
-            w[nq + i][r] = F::madd(dt, p1[i][r], p1[nq + i][r]);
-        }
+        w[nq + i] = p1[nq + i];
+        F::axpy(&mut w[nq + i], dt, &p1[i]);
     }
     let mut pv: Mat<NX, NX> = [[0.0; NX]; NX];
     for j in v.clone() {
@@ -789,9 +780,46 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             pv[j][nq + i] = F::madd(dt, w[j][i], w[j][nq + i]);
         }
     }
+    // The trailing velocity rows r that are `qd_r+ = qd_r + beta_r du_{c_r}` (A row e_r, B row
+    // beta_r e_{c_r}: the MPC's joints, qdd_j = u_j) enter the products below as single
+    // columns; the kernels run over the other velocity rows NQ..vd only.
+    let mut drive = [(0usize, 0.0f64); NX];
+    let vd = driven_rows_from(a, b, &mut drive);
+    let (vk, vr) = (nq..vd, vd..NX);
+    // The rows NQ..vd of A and B as columns (the only transposed rows the products read).
+    let mut at: Mat<NX, NX> = [[0.0; NX]; NX];
+    let mut bt: Mat<NU, NX> = [[0.0; NU]; NX];
+    for kk in vk.clone() {
+        for c in 0..NX {
+            at[kk][c] = a[c][kk];
+        }
+        for c in 0..NU {
+            bt[kk][c] = b[c][kk];
+        }
+    }
+    // Gradients: A'w = F'w + A_v' z and B'w = B_v' z with z = V'w.
+    let mut z = [0.0; NX];
+    for i in 0..nq {
+        z[nq + i] = F::madd(dt, wb[i], wb[nq + i]);
+        qv[i] += wb[i];
+    }
+    for kk in vk.clone() {
+        F::axpy(qv, z[kk], &at[kk]);
+        F::axpy(g, z[kk], &bt[kk]);
+    }
+    for kk in vr.clone() {
+        let (c, beta) = drive[kk];
+        qv[kk] += z[kk];
+        g[c] = F::madd(beta, z[kk], g[c]);
+    }
     // A_v' P_v (columns NQ..), then Y and 2 X (F' W is the rows 0..NQ of W).
     let mut avpv: Mat<NX, NX> = [[0.0; NX]; NX];
-    F::gemm_sub::<NX, NX, NX>(&mut avpv, at, &pv, v.clone(), v.clone(), false);
+    F::gemm_sub::<NX, NX, NX>(&mut avpv, &at, &pv, vk.clone(), v.clone(), false);
+    for kk in vr.clone() {
+        for j in v.clone() {
+            avpv[j][kk] += pv[j][kk];
+        }
+    }
     let mut y: Mat<NX, NX> = [[0.0; NX]; NX];
     let mut x2: Mat<NX, NX> = [[0.0; NX]; NX];
     for j in v.clone() {
@@ -808,34 +836,50 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             qt[j][r] += p1[j][r];
         }
     }
-    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, v.clone(), 0..NX, true);
+    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, vk.clone(), 0..NX, true);
     // G' += Y B_v;  H += B_v' (P_v B_v).
-    F::gemm_sub::<NX, NX, NU>(gt, &y, b, v.clone(), 0..NU, true);
+    F::gemm_sub::<NX, NX, NU>(gt, &y, b, vk.clone(), 0..NU, true);
     let mut pvb: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, v.clone(), 0..NU, false);
-    F::gemm_sub::<NU, NX, NU>(h, bt, &pvb, v.clone(), 0..NU, true);
+    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, vk.clone(), 0..NU, false);
+    for kk in vr.clone() {
+        let (c, beta) = drive[kk];
+        F::axpy(&mut qt[kk], 1.0, &x2[kk]);
+        F::axpy(&mut gt[c], beta, &y[kk]);
+        F::axpy(&mut pvb[c], beta, &pv[kk]);
+    }
+    F::gemm_sub::<NU, NX, NU>(h, &bt, &pvb, vk, 0..NU, true);
+    for kk in vr {
+        let (c, beta) = drive[kk];
+        for col in h.iter_mut().zip(pvb.iter()) {
+            let (hj, pj) = col;
+            hj[c] = F::madd(beta, pj[kk], hj[c]);
+        }
+    }
 }
 
 /// The P-independent part of a constrained stage: `D' = T [R_D; 0]`
 /// (Householder QR, `T = [Q1 Z]` orthogonal) and the input part fixed by the
 /// equalities, `v1 = Q1' du = Kv1 dx + kv1` with `Kv1 = -R_D^{-T} C`,
 /// `kv1 = -R_D^{-T} e`.
-struct EqProjection<const NX: usize, const NU: usize> {
+/// The fields are the caller's arrays, each zeroed on its own (one 2.5 KB struct would be
+/// zeroed, or moved, as one block).
+struct EqProjection<'a, const NX: usize, const NU: usize> {
     /// `T` (`NU x NU`).
-    t: Mat<NU, NU>,
+    t: &'a mut Mat<NU, NU>,
     /// `T'`.
-    tt: Mat<NU, NU>,
-    /// `R_D` (upper `m x m`, `r[j][i] = R_ij`).
-    r: Mat<NU, NU>,
-    /// `Kv1'` in columns `0..m`.
-    kv1t: Mat<NX, NU>,
-    /// `kv1` in entries `0..m`.
-    kv1: [f64; NU],
+    tt: &'a mut Mat<NU, NU>,
+    /// `R_D` (upper `m x m`, `r[j][i] = R_ij`; only those entries are written).
+    r: &'a mut Mat<NU, NU>,
+    /// `Kv1'` in columns `0..m` (only those are written).
+    kv1t: &'a mut Mat<NX, NU>,
+    /// `kv1` in entries `0..m`, zero in the others.
+    kv1: &'a mut [f64; NU],
 }
 
-impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
+impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
+    /// Factor the stage's `n_eq > 0` equalities into `self`.
     #[inline(always)]
-    fn new<F: Isa>(st: &Stage<NX, NU>) -> Result<Self, StageFail> {
+    fn factor<F: Isa>(&mut self, st: &Stage<NX, NU>) -> Result<(), StageFail> {
         let m = st.eq.n_eq;
         let dm = &st.eq.D.data.0;
         let cm = &st.eq.C.data.0;
@@ -848,7 +892,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
         }
         let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
         let mut beta = [0.0; NU];
-        let mut rr: Mat<NU, NU> = [[0.0; NU]; NU];
+        let rr = &mut *self.r;
         for j in 0..m {
             let rown = dot::<F, NU>(&wq[j], &wq[j]).sqrt();
             let mut sigma = 0.0;
@@ -867,32 +911,31 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             let vtv = sigma - x0 * x0 + v[j] * v[j];
             let bj = 2.0 / vtv;
             rr[j][j] = alpha;
+            // Full-length columns (v is zero above j), so that the updates vectorize.
             for c in (j + 1)..m {
-                let s = bj * dot::<F, NU>(&v, &wq[c]);
-                for r in j..NU {
-                    wq[c][r] -= s * v[r];
-                }
+                let s = -bj * dot::<F, NU>(&v, &wq[c]);
+                F::axpy(&mut wq[c], s, &v);
                 rr[c][j] = wq[c][j];
             }
             vs[j] = v;
             beta[j] = bj;
         }
-        // T = H_0 H_1 ... H_{m-1}.
-        let mut t: Mat<NU, NU> = [[0.0; NU]; NU];
+        // T = H_0 H_1 ... H_{m-1}, applied to I from the left; H_j leaves the columns 0..j
+        // (still those of I) unchanged.
+        let t = &mut *self.t;
         for (i, col) in t.iter_mut().enumerate() {
+            *col = [0.0; NU];
             col[i] = 1.0;
         }
         for j in (0..m).rev() {
-            for col in t.iter_mut() {
-                let s = beta[j] * dot::<F, NU>(&vs[j], col);
-                for r in j..NU {
-                    col[r] -= s * vs[j][r];
-                }
+            for col in t[j..].iter_mut() {
+                let s = -beta[j] * dot::<F, NU>(&vs[j], col);
+                F::axpy(col, s, &vs[j]);
             }
         }
         // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
-        let mut kv1t: Mat<NX, NU> = [[0.0; NX]; NU];
-        let mut kv1 = [0.0; NU];
+        let (kv1t, kv1) = (&mut *self.kv1t, &mut *self.kv1);
+        *kv1 = [0.0; NU];
         for j in 0..m {
             let mut col = [0.0; NX];
             for r in 0..NX {
@@ -901,9 +944,7 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             let mut s = -st.eq.e[j];
             for i in 0..j {
                 let rij = -rr[j][i];
-                for r in 0..NX {
-                    col[r] = F::madd(kv1t[i][r], rij, col[r]);
-                }
+                F::axpy(&mut col, rij, &kv1t[i]);
                 s = F::madd(kv1[i], rij, s);
             }
             let inv = 1.0 / rr[j][j];
@@ -913,7 +954,8 @@ impl<const NX: usize, const NU: usize> EqProjection<NX, NU> {
             kv1t[j] = col;
             kv1[j] = s * inv;
         }
-        Ok(Self { tt: transpose(&t), t, r: rr, kv1t, kv1 })
+        *self.tt = transpose(self.t);
+        Ok(())
     }
 }
 
@@ -939,17 +981,18 @@ pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
         f += 2 * nx * nx * 2 + 2 * nu * nx;
         // LDL' of the (reduced) Hessian and -H^{-1} (sweeps on nu-long columns).
         f += nw * nw * nw / 3 + 2 * nu * nw * nw;
-        // K = -H^{-1} G (or Kw' = -R' Hww^{-1}) and k; P += G'K, p += G'k.
-        f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
-        if m > 0 {
+        if m == 0 {
+            // K = -H^{-1} G and k; P += G'K, p += G'k.
+            f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
+        } else {
             // Householder QR of D', T, Kv1, kv1.
             f += 4 * m * nu * nu + 2 * m * m * nu + (nx + 1) * m * m;
             // G'T, T'HT, T'g.
             f += 2 * nx * nu * nu + 4 * nu * nu * nu + 2 * nu * nu;
-            // Right-hand sides of w; M1, mv1.
-            f += 2 * (nx + 1) * m * nw + 2 * (nx + 1) * m * nu;
-            // Kv1' M1, Kv1' mv1; K = T Kv, k = T kv; K_nu, k_nu.
-            f += 2 * nx * nx * m + 2 * nx * m + 2 * nu * nu * (nx + 1) + (nx + 1) * m * m;
+            // [X2 rt], rk; Kw' = rt (-Hww^{-1}), kv; mv1.
+            f += 2 * nx * m * nu + 2 * nu * nu + 2 * nx * nw * nw + 4 * nu * nu;
+            // P += [X2 rt] Kv, p += Gq' kv + Kv1' mv1; K = T Kv, k = T kv; M1, K_nu, k_nu.
+            f += 2 * nx * nu * nx + 4 * nx * nu + 2 * nu * nu * (nx + 1) + 2 * nx * nu * m + (nx + 1) * m * m;
         }
         // Forward pass: du, lambda, nu, dx_{k+1}.
         f += 2 * nu * nx + 2 * nx * nx + 2 * m * nx + 2 * nx * nx + 2 * nx * nu;

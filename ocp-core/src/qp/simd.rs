@@ -7,7 +7,7 @@
 //! with the matching target features and reached after run-time detection
 //! (`riccati::solve_avx2`, `riccati::solve_avx512`).
 
-use super::kernels::{b_entry, gemm_portable, Isa, Mat};
+use super::kernels::{b_entry, gemm_portable, symmetrize, Isa, Mat};
 use core::arch::x86_64::*;
 use core::ops::Range;
 
@@ -23,6 +23,34 @@ impl Isa for Avx2 {
     }
 
     #[inline(always)]
+    fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+        if M > 16 {
+            for i in 0..M {
+                y[i] = x[i].mul_add(a, y[i]);
+            }
+            return;
+        }
+        // SAFETY: only reached from code compiled with avx2+fma on a CPU that has them (module
+        // invariant); the chunks stay within the M entries (the short last one by
+        // `load_tail256` / `store_tail256`).
+        unsafe {
+            let ch = M.div_ceil(4);
+            let tail = M % 4;
+            let s = _mm256_set1_pd(a);
+            let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            for q in 0..ch {
+                if tail != 0 && q + 1 == ch {
+                    let v = _mm256_fmadd_pd(load_tail256(xp.add(4 * q), tail), s, load_tail256(yp.add(4 * q), tail));
+                    store_tail256(yp.add(4 * q), tail, v);
+                } else {
+                    let v = _mm256_fmadd_pd(_mm256_loadu_pd(xp.add(4 * q)), s, _mm256_loadu_pd(yp.add(4 * q)));
+                    _mm256_storeu_pd(yp.add(4 * q), v);
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
     fn gemm_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -32,6 +60,12 @@ impl Isa for Avx2 {
         accumulate: bool,
     ) {
         gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+    }
+
+    #[inline(always)]
+    fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+        // SAFETY: only reached from code compiled with avx2 (module invariant).
+        unsafe { symmetrize256(a) }
     }
 
     #[inline(always)]
@@ -53,6 +87,30 @@ impl Isa for Avx512 {
     }
 
     #[inline(always)]
+    fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+        if M > 16 {
+            for i in 0..M {
+                y[i] = x[i].mul_add(a, y[i]);
+            }
+            return;
+        }
+        // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that has them
+        // (module invariant); the masks keep the chunks within the M entries.
+        unsafe {
+            let m0: __mmask8 = if M >= 8 { 0xff } else { ((1u32 << M) - 1) as u8 };
+            let m1: __mmask8 = if M > 8 { ((1u32 << (M - 8)) - 1) as u8 } else { 0 };
+            let s = _mm512_set1_pd(a);
+            let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+            let v = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m0, xp), s, _mm512_maskz_loadu_pd(m0, yp));
+            _mm512_mask_storeu_pd(yp, m0, v);
+            if M > 8 {
+                let v = _mm512_fmadd_pd(_mm512_maskz_loadu_pd(m1, xp.add(8)), s, _mm512_maskz_loadu_pd(m1, yp.add(8)));
+                _mm512_mask_storeu_pd(yp.add(8), m1, v);
+            }
+        }
+    }
+
+    #[inline(always)]
     fn gemm_sub<const M: usize, const K: usize, const N: usize>(
         c: &mut Mat<M, N>,
         a: &Mat<M, K>,
@@ -62,6 +120,13 @@ impl Isa for Avx512 {
         accumulate: bool,
     ) {
         gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+    }
+
+    #[inline(always)]
+    fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
+        // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
+        // invariant).
+        unsafe { symmetrize256(a) }
     }
 
     #[inline(always)]
@@ -255,6 +320,54 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
     }
 }
 
+/// `a <- (a + a') / 2` (the bits of [`symmetrize`]): the leading `4 * (M / 4)` rows and columns
+/// in 4 x 4 blocks (AVX2 transposes), the rest entry by entry.
+#[inline(always)]
+unsafe fn symmetrize256<const M: usize>(a: &mut Mat<M, M>) {
+    let nb = M / 4;
+    if M > 16 || nb == 0 {
+        return symmetrize(a);
+    }
+    let p = a.as_mut_ptr() as *mut f64;
+    // Columns 4 j0 .. 4 j0 + 4 of the rows 4 i0 .. 4 i0 + 4, and the 4 x 4 transpose.
+    let ld = |j0: usize, i0: usize| -> [__m256d; 4] {
+        core::array::from_fn(|k| _mm256_loadu_pd(p.add((4 * j0 + k) * M + 4 * i0)))
+    };
+    let tr = |c: [__m256d; 4]| -> [__m256d; 4] {
+        let t0 = _mm256_unpacklo_pd(c[0], c[1]);
+        let t1 = _mm256_unpackhi_pd(c[0], c[1]);
+        let t2 = _mm256_unpacklo_pd(c[2], c[3]);
+        let t3 = _mm256_unpackhi_pd(c[2], c[3]);
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    };
+    let half = _mm256_set1_pd(0.5);
+    for bj in 0..nb {
+        for bi in bj..nb {
+            // Lower block (rows bi, columns bj) and the transpose of the upper one.
+            let x = ld(bj, bi);
+            let yt = tr(ld(bi, bj));
+            let s: [__m256d; 4] = core::array::from_fn(|k| _mm256_mul_pd(half, _mm256_add_pd(x[k], yt[k])));
+            let st = tr(s);
+            for k in 0..4 {
+                _mm256_storeu_pd(p.add((4 * bj + k) * M + 4 * bi), s[k]);
+                _mm256_storeu_pd(p.add((4 * bi + k) * M + 4 * bj), st[k]);
+            }
+        }
+    }
+    for j in 0..M {
+        for i in (4 * nb).max(j + 1)..M {
+            let s = 0.5 * (a[j][i] + a[i][j]);
+            a[j][i] = s;
+            a[i][j] = s;
+        }
+    }
+}
+
 /// The first `n` (1..=3) entries at `p` in the low lanes, the others zero.
 #[inline(always)]
 unsafe fn load_tail256(p: *const f64, n: usize) -> __m256d {
@@ -275,6 +388,71 @@ unsafe fn store_tail256(p: *mut f64, n: usize, v: __m256d) {
         _ => {
             _mm_storeu_pd(p, lo);
             _mm_store_sd(p.add(2), _mm256_extractf128_pd::<1>(v));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::qp::kernels::Baseline;
+    use crate::qp::testgen::SplitMix64;
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_ops<const M: usize>(a: &mut Mat<M, M>, y: &mut [f64; M], s: f64, x: &[f64; M]) {
+        Avx2::symmetrize(a);
+        Avx2::axpy(y, s, x);
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_ops<const M: usize>(a: &mut Mat<M, M>, y: &mut [f64; M], s: f64, x: &[f64; M]) {
+        Avx512::symmetrize(a);
+        Avx512::axpy(y, s, x);
+    }
+
+    /// The blocked symmetric part and the column axpy give the entry-by-entry results bit for bit
+    /// (`(a_ij + a_ji) / 2`, one rounding of `x s + y`) at every size the tail handling
+    /// distinguishes, on each instruction set this CPU has.
+    fn check<const M: usize>(rng: &mut SplitMix64) {
+        let a: Mat<M, M> = core::array::from_fn(|_| core::array::from_fn(|_| rng.uniform() - 0.5));
+        let x: [f64; M] = core::array::from_fn(|_| rng.uniform() - 0.5);
+        let y: [f64; M] = core::array::from_fn(|_| rng.uniform() - 0.5);
+        let s = rng.uniform() - 0.5;
+        let mut sym = a;
+        Baseline::symmetrize(&mut sym);
+        let fused: [f64; M] = core::array::from_fn(|i| x[i].mul_add(s, y[i]));
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        if avx2 {
+            let (mut a2, mut y2) = (a, y);
+            // SAFETY: the CPU has the features (checked above).
+            unsafe { avx2_ops(&mut a2, &mut y2, s, &x) };
+            assert_eq!((a2, y2), (sym, fused), "AVX2, M = {M}");
+        }
+        if avx2
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+        {
+            let (mut a5, mut y5) = (a, y);
+            // SAFETY: as above.
+            unsafe { avx512_ops(&mut a5, &mut y5, s, &x) };
+            assert_eq!((a5, y5), (sym, fused), "AVX-512, M = {M}");
+        }
+    }
+
+    #[test]
+    fn blocked_symmetric_part_and_axpy_match_the_scalar_bits() {
+        let mut rng = SplitMix64::new(15);
+        for _ in 0..20 {
+            check::<1>(&mut rng);
+            check::<3>(&mut rng);
+            check::<4>(&mut rng);
+            check::<5>(&mut rng);
+            check::<8>(&mut rng);
+            check::<13>(&mut rng);
+            check::<14>(&mut rng);
+            check::<16>(&mut rng);
+            check::<17>(&mut rng);
         }
     }
 }
