@@ -41,9 +41,7 @@ pub trait Isa {
     /// `y += a x` on a column of `M` rows.
     #[inline(always)]
     fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
-        for i in 0..M {
-            y[i] = Self::madd(x[i], a, y[i]);
-        }
+        axpy_scalar::<Self, M>(y, a, x)
     }
 
     /// Replace a square matrix by its symmetric part `(a + a') / 2`.
@@ -224,6 +222,15 @@ pub(crate) fn transpose<const M: usize, const N: usize>(a: &Mat<M, N>) -> Mat<N,
         }
     }
     t
+}
+
+/// `y += a x` entry by entry with `F`'s multiply-add (the vector kernels' fallback for long
+/// columns).
+#[inline(always)]
+pub(crate) fn axpy_scalar<F: Isa + ?Sized, const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
+    for i in 0..M {
+        y[i] = F::madd(x[i], a, y[i]);
+    }
 }
 
 /// Replace a square matrix by its symmetric part `(a + a') / 2`.

@@ -7,7 +7,7 @@
 //! with the matching target features and reached after run-time detection
 //! (`riccati::solve_avx2`, `riccati::solve_avx512`).
 
-use super::kernels::{b_entry, gemm_portable, symmetrize, Isa, Mat};
+use super::kernels::{axpy_scalar, b_entry, gemm_portable, symmetrize, Isa, Mat};
 use core::arch::x86_64::*;
 use core::ops::Range;
 
@@ -25,10 +25,7 @@ impl Isa for Avx2 {
     #[inline(always)]
     fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
         if M > 16 {
-            for i in 0..M {
-                y[i] = x[i].mul_add(a, y[i]);
-            }
-            return;
+            return axpy_scalar::<Self, M>(y, a, x);
         }
         // SAFETY: only reached from code compiled with avx2+fma on a CPU that has them (module
         // invariant); the chunks stay within the M entries (the short last one by
@@ -89,10 +86,7 @@ impl Isa for Avx512 {
     #[inline(always)]
     fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
         if M > 16 {
-            for i in 0..M {
-                y[i] = x[i].mul_add(a, y[i]);
-            }
-            return;
+            return axpy_scalar::<Self, M>(y, a, x);
         }
         // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that has them
         // (module invariant); the masks keep the chunks within the M entries.
