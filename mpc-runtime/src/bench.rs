@@ -38,6 +38,15 @@ pub struct BenchRow {
     pub qp: f64,
     /// Mean time per solve in the line search, s.
     pub line_search: f64,
+    /// How busy the SQP threads were in the linearization rounds: their core time over
+    /// threads x the rounds' wall time (1 = no thread ever waited), over all timed solves.
+    pub round_busy: f64,
+    /// The Riccati backward recursion's core time over the rounds' wall time: the recursion is
+    /// one sequential chain, so near 1 it is what bounds a round (the critical path).
+    pub recursion_share: f64,
+    /// Share of the timed solves that ran on more than one thread (with adaptive threads, the
+    /// others ran on the solving thread alone: probes, or a machine busy with other work).
+    pub team_share: f64,
     /// The paper's figure at this horizon, Hz.
     pub paper: Option<f64>,
 }
@@ -89,7 +98,25 @@ impl BenchRow {
             linearization: stats.iter().map(|s| s.linearization_time).sum::<f64>() / n,
             qp: stats.iter().map(|s| s.qp_time).sum::<f64>() / n,
             line_search: stats.iter().map(|s| s.line_search_time).sum::<f64>() / n,
+            round_busy: ratio(
+                stats.iter().map(|s| s.round_busy).sum(),
+                stats.iter().map(|s| s.threads.max(1) as f64 * s.round_time).sum(),
+            ),
+            recursion_share: ratio(
+                stats.iter().map(|s| s.recursion_chain).sum(),
+                stats.iter().map(|s| s.round_time).sum(),
+            ),
+            team_share: stats.iter().filter(|s| s.threads > 1).count() as f64 / n,
             paper: PAPER_TABLE_I.iter().find(|(h, _)| (h - horizon).abs() < 1e-9).map(|p| p.1),
         }
+    }
+}
+
+/// `a / b`, NaN when there is nothing to divide (no timed solve).
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 {
+        a / b
+    } else {
+        f64::NAN
     }
 }

@@ -263,6 +263,7 @@ fn one_thread_and_several_plan_bit_for_bit_the_same() {
         .map(|&threads| {
             let mut settings = MpcSettings { horizon: 1.0, ..Default::default() };
             settings.sqp.threads = threads;
+            settings.sqp.adaptive_threads = false;
             let (mut mpc, x0) = walking(settings);
             let mut last = None;
             for i in 0..4 {
@@ -275,6 +276,27 @@ fn one_thread_and_several_plan_bit_for_bit_the_same() {
         assert_eq!(p.x, plans[0].x);
         assert_eq!(p.u, plans[0].u);
         assert_eq!(p.gains, plans[0].gains);
+    }
+}
+
+#[test]
+fn the_round_accounting_is_nested_in_the_rounds_wall_time() {
+    // `amber bench mpc`'s "busy" and "chain" columns: every part's linearization and recursion
+    // is timed inside its round on one thread, so the team's work can never exceed threads x
+    // the rounds' wall time, nor the recursion the work, nor the rounds the solve.
+    for threads in [1usize, 2] {
+        let mut settings = MpcSettings { horizon: 1.0, ..Default::default() };
+        settings.sqp.threads = threads;
+        settings.sqp.adaptive_threads = false;
+        let (mut mpc, x0) = walking(settings);
+        for i in 0..3 {
+            mpc.solve(0.01 * i as f64, &x0).expect("solve");
+        }
+        let s = mpc.history.last().expect("a solve");
+        assert_eq!(s.threads, threads);
+        assert!(s.round_time > 0.0 && s.round_time <= s.total_time, "{s:?}");
+        assert!(s.recursion_chain > 0.0 && s.recursion_chain <= s.round_busy, "{s:?}");
+        assert!(s.round_busy <= threads as f64 * s.round_time, "{s:?}");
     }
 }
 

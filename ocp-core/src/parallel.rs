@@ -262,6 +262,83 @@ impl<'a, T> Parts<'a, T> {
     }
 }
 
+/// Solves between two probes of the thread count not in use ([`ThreadChoice`]).
+pub const PROBE_EVERY: u32 = 50;
+
+/// How much faster, as a fraction, the other thread count must have been to be switched to
+/// (measurements of single solves on a shared machine scatter; without a margin the choice
+/// would flap).
+const SWITCH_MARGIN: f64 = 0.1;
+
+/// Weight of a new solve in the running mean of the thread count in use.
+const MEAN_WEIGHT: f64 = 0.25;
+
+/// Which of two thread counts the next solve uses: the whole team, or the calling thread alone.
+///
+/// On an idle machine a team of two solves the Table I walk 1.3-1.4 times faster than one
+/// thread; on a machine that also runs other work it is slower (measured with two builds
+/// beside it: 62 against 82 Hz at the 2.0 s horizon, 252 against 529 Hz at 0.5 s), because the
+/// pipeline's hand-overs wait for whichever thread the operating system has preempted. Since a
+/// solve's result does not depend on how many threads compute it (the parts change who
+/// computes what, not the arithmetic), the count can follow the machine: keep a running mean
+/// of the time per SQP iteration with the count in use, measure the other count once every
+/// [`PROBE_EVERY`] solves, and switch when it was faster by [`SWITCH_MARGIN`].
+#[derive(Clone, Copy, Debug)]
+pub struct ThreadChoice {
+    /// Seconds per SQP iteration: `[alone, team]` (the running mean for the count in use, the
+    /// last probe for the other; NaN before the first solve with it).
+    per_iteration: [f64; 2],
+    team: bool,
+    since_probe: u32,
+    probing: bool,
+}
+
+impl Default for ThreadChoice {
+    fn default() -> Self {
+        ThreadChoice { per_iteration: [f64::NAN; 2], team: true, since_probe: 0, probing: false }
+    }
+}
+
+impl ThreadChoice {
+    /// Whether the next solve uses the whole team (else the calling thread alone).
+    pub fn next_uses_team(&mut self) -> bool {
+        self.since_probe += 1;
+        // The first probe of the other count comes early (after a few solves to warm up).
+        let due = if self.per_iteration[!self.team as usize].is_nan() { 4 } else { PROBE_EVERY };
+        self.probing = self.since_probe >= due;
+        if self.probing {
+            self.since_probe = 0;
+            !self.team
+        } else {
+            self.team
+        }
+    }
+
+    /// Record a solve's time per SQP iteration (s), made with the team or alone as
+    /// [`next_uses_team`](Self::next_uses_team) said; then choose the count to keep.
+    pub fn record(&mut self, team: bool, per_iteration: f64) {
+        if !(per_iteration.is_finite() && per_iteration > 0.0) {
+            return;
+        }
+        let slot = &mut self.per_iteration[team as usize];
+        *slot = if team != self.team || slot.is_nan() {
+            per_iteration
+        } else {
+            *slot + MEAN_WEIGHT * (per_iteration - *slot)
+        };
+        let (current, other) = (self.per_iteration[self.team as usize], self.per_iteration[!self.team as usize]);
+        if self.probing && other < (1.0 - SWITCH_MARGIN) * current {
+            self.team = !self.team;
+        }
+        self.probing = false;
+    }
+
+    /// Whether the team is the count in use (probes aside).
+    pub fn prefers_team(&self) -> bool {
+        self.team
+    }
+}
+
 impl std::fmt::Debug for Team {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Team").field("threads", &self.threads()).field("spin", &self.shared.spin).finish()
@@ -272,6 +349,44 @@ impl std::fmt::Debug for Team {
 mod tests {
     use super::*;
     use std::sync::atomic::AtomicUsize;
+
+    /// Drive a [`ThreadChoice`] for `solves` solves with the given times per iteration (s) for
+    /// one thread and the team; returns how many used the team.
+    fn drive(choice: &mut ThreadChoice, solves: usize, alone: f64, team: f64) -> usize {
+        (0..solves)
+            .filter(|_| {
+                let t = choice.next_uses_team();
+                choice.record(t, if t { team } else { alone });
+                t
+            })
+            .count()
+    }
+
+    #[test]
+    fn the_thread_choice_follows_the_faster_count_and_probes_the_other() {
+        let mut c = ThreadChoice::default();
+        // Idle machine: the team is faster; one probe alone at the 4th solve, then one every
+        // PROBE_EVERY solves.
+        assert_eq!(drive(&mut c, 200, 1.0e-3, 0.7e-3), 200 - 1 - (200 - 4) / PROBE_EVERY as usize);
+        assert!(c.prefers_team());
+        // The machine gets busy (the team twice as slow as one thread): the next probe alone
+        // switches, and the team is then only probed.
+        let used = drive(&mut c, 200, 1.0e-3, 2.0e-3);
+        assert!(!c.prefers_team());
+        // (Three solves on the team before the probe that switches, then one per probe.)
+        assert!(used <= 3 + 200 / PROBE_EVERY as usize, "{used} solves on the team");
+        // Idle again: back to the team at its next probe.
+        drive(&mut c, PROBE_EVERY as usize + 1, 1.0e-3, 0.7e-3);
+        assert!(c.prefers_team());
+        // Within the margin no switch: a team 5 % slower stays (no flapping on noise).
+        drive(&mut c, 500, 1.0e-3, 1.05e-3);
+        assert!(c.prefers_team());
+        // Failed or empty solves (no time) change nothing.
+        let before = c.per_iteration;
+        c.record(true, f64::NAN);
+        c.record(false, 0.0);
+        assert_eq!(format!("{before:?}"), format!("{:?}", c.per_iteration));
+    }
 
     #[test]
     fn every_index_runs_once_per_round_and_borrows_work() {

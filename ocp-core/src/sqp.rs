@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use nalgebra::{SMatrix, SVector};
 
 use crate::error::MpcError;
-use crate::parallel::{wait_until, Parts, Team, TeamSettings, MAX_PARTS};
+use crate::parallel::{wait_until, Parts, Team, TeamSettings, ThreadChoice, MAX_PARTS};
 use crate::qp::{
     solve_clarabel, ClarabelOptions, HardConstraints, OcpQp, QpError, QpSolution, RiccatiSolver, SolutionSegment,
 };
@@ -194,6 +194,25 @@ struct RoundReport {
     finished_at: f64,
 }
 
+/// Run a round's job on the team, or on the calling thread alone when the cut has one part (the
+/// workers are then not woken: a preempted worker must not delay a solve that does not need it).
+fn run_round<F: Fn(usize) + Sync>(team: &Team, partition: &Partition, job: F) {
+    if partition.threads == 1 {
+        job(0)
+    } else {
+        team.run(job)
+    }
+}
+
+/// The linearization rounds of one solve, summed ([`SolveStats::round_time`] and the two after
+/// it).
+#[derive(Clone, Copy, Debug, Default)]
+struct RoundTotals {
+    round_time: f64,
+    round_busy: f64,
+    recursion_chain: f64,
+}
+
 /// What a linearization round leaves besides the QP data: the backward recursion's outcome, the
 /// times, and the terminal cost at the point.
 struct LinearizedPoint {
@@ -261,9 +280,15 @@ pub struct SqpSolver<const NX: usize, const NU: usize> {
     /// The iterations of the last solve.
     pub log: Vec<IterationLog>,
     team: Team,
-    partition: Partition,
+    /// The cut for the team and for the calling thread alone (one part); `use_team` says which
+    /// the current solve uses (each keeps its balance while the other is in use).
+    partitions: [Partition; 2],
+    use_team: bool,
+    choice: ThreadChoice,
     /// Per stage, the terms of the step's slope and size (summed in stage order).
     step_terms: Vec<StepTerms>,
+    /// The current solve's linearization rounds.
+    rounds: RoundTotals,
 }
 
 /// One stage's share of the QP step's directional derivative and squared norm.
@@ -352,8 +377,11 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
             gains: vec![SMatrix::zeros(); n],
             log: Vec::with_capacity(64),
             team: Team::new(TeamSettings { threads: 1, ..TeamSettings::default() }),
-            partition: Partition::new(n, 1),
+            partitions: [Partition::new(n, 1), Partition::new(n, 1)],
+            use_team: true,
+            choice: ThreadChoice::default(),
             step_terms: vec![StepTerms::default(); n + 1],
+            rounds: RoundTotals::default(),
             settings,
             qp_solver,
         }
@@ -371,8 +399,15 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         if self.team.threads() != wanted || (wanted > 1 && self.team.owner() != here) {
             let spin = Duration::from_secs_f64(self.settings.worker_spin.max(0.0));
             self.team = Team::new(TeamSettings { threads: wanted, spin });
-            self.partition = Partition::new(n, wanted);
+            self.partitions[1] = Partition::new(n, wanted);
+            self.choice = ThreadChoice::default();
         }
+        self.use_team = wanted == 1 || !self.settings.adaptive_threads || self.choice.next_uses_team();
+    }
+
+    /// The cut the current solve uses.
+    fn partition(&self) -> &Partition {
+        &self.partitions[self.use_team as usize]
     }
 
     /// Horizon N.
@@ -404,7 +439,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let (trial_x, trial_u) = (Parts::new(step.trial_x, &xb[..=last + 1]), Parts::new(step.trial_u, bounds));
         {
             let value_parts = Parts::new(values, bounds);
-            team.run(|thread| {
+            run_round(team, partition, |thread| {
                 for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
                     let (k0, vals) = value_parts.take(p);
                     let (tx, tu) = (trial_x.take(p).1, trial_u.take(p).1);
@@ -434,8 +469,12 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// [`Partition`]).
     fn linearize_round<P: ShootingProblem<NX, NU>>(&mut self, problem: &P, chain_riccati: bool) -> LinearizedPoint {
         let point = self.linearize_parts(problem, chain_riccati);
+        let parts = &point.reports[..self.partition().parts];
+        self.rounds.round_time += point.round;
+        self.rounds.round_busy += parts.iter().map(|r| r.linearize + r.riccati).sum::<f64>();
+        self.rounds.recursion_chain += parts.iter().map(|r| r.riccati).sum::<f64>();
         if chain_riccati {
-            self.partition.balance(&point.reports);
+            self.partitions[self.use_team as usize].balance(&point.reports);
         }
         point
     }
@@ -443,7 +482,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// [`linearize_round`](Self::linearize_round) without the balancing of the cut.
     fn linearize_parts<P: ShootingProblem<NX, NU>>(&mut self, problem: &P, chain_riccati: bool) -> LinearizedPoint {
         let n = self.horizon();
-        let partition = &self.partition;
+        let partition = &self.partitions[self.use_team as usize];
         let value_parts = Parts::new(&mut self.values, partition.bounds());
         let last = partition.parts - 1;
         let (xs, us) = (&self.xs, &self.us);
@@ -455,7 +494,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let chain = Chain::new();
         let reports: [Mutex<RoundReport>; MAX_PARTS] = core::array::from_fn(|_| Mutex::new(RoundReport::default()));
         let start = Instant::now();
-        self.team.run(|thread| {
+        run_round(&self.team, partition, |thread| {
             for p in (0..=last).rev().filter(|&p| partition.owner(p) == thread) {
                 let link = chain.link(p);
                 let t = Instant::now();
@@ -526,7 +565,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
     /// the recursion's.
     fn forward_round(&mut self) -> Result<(), QpError> {
         let n = self.horizon();
-        let partition = &self.partition;
+        let partition = &self.partitions[self.use_team as usize];
         let bounds = partition.bounds();
         let last = partition.parts - 1;
         let xb = partition.state_bounds(n);
@@ -539,7 +578,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let (riccati, qp, xs, us) = (&self.riccati, &self.qp, &self.xs, &self.us);
         let x_at: [Mutex<SVector<f64, NX>>; MAX_PARTS + 1] = core::array::from_fn(|_| Mutex::new(qp.dx0));
         let chain = Chain::new();
-        self.team.run(|thread| {
+        run_round(&self.team, partition, |thread| {
             for p in (0..=last).filter(|&p| partition.owner(p) == thread) {
                 let link = chain.link(p);
                 if p > 0 {
@@ -595,6 +634,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         self.ensure_team();
         self.riccati.set_multipliers(self.settings.qp_multipliers);
         let mut stats = SolveStats::default();
+        self.rounds = RoundTotals::default();
         let iterations = if self.settings.real_time_iteration { 1 } else { self.settings.max_iterations };
         stats.termination = Some(Termination::MaxIterations);
         self.log.clear();
@@ -689,7 +729,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 while alpha >= s.min_step {
                     let trial = Self::evaluate(
                         &self.team,
-                        &self.partition,
+                        &self.partitions[self.use_team as usize],
                         problem,
                         x0,
                         (&self.xs, &self.us),
@@ -735,6 +775,13 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 break;
             }
         }
+        if self.settings.adaptive_threads && self.team.threads() > 1 && stats.iterations > 0 {
+            self.choice.record(self.use_team, start.elapsed().as_secs_f64() / stats.iterations as f64);
+        }
+        stats.round_time = self.rounds.round_time;
+        stats.round_busy = self.rounds.round_busy;
+        stats.recursion_chain = self.rounds.recursion_chain;
+        stats.threads = self.partition().threads;
         stats.cost = merit.cost;
         stats.constraint_violation = merit.violation;
         stats.max_defect = merit.max_defect;

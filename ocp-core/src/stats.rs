@@ -30,6 +30,17 @@ pub struct SolveStats {
     /// Wall time in the line search, s (trial evaluations; a full step linearized before its
     /// acceptance counts as the next iteration's linearization and QP).
     pub line_search_time: f64,
+    /// Wall time of the solve's linearization rounds (each: every stage linearized and, with
+    /// the Riccati solver, the backward recursion run part by part behind it), s.
+    pub round_time: f64,
+    /// Core time the team's threads worked in those rounds (linearization plus recursion, summed
+    /// over the threads), s: `round_busy / (threads * round_time)` is how busy the team kept.
+    pub round_busy: f64,
+    /// Of `round_busy`, the Riccati backward recursion's share, s: one sequential chain over the
+    /// horizon, so a round lasts at least this long (plus the last part's linearization).
+    pub recursion_chain: f64,
+    /// Threads the rounds ran on (the solving thread included).
+    pub threads: usize,
     /// Cost of the final iterate (running + terminal).
     pub cost: f64,
     /// Dynamics defects + equality violation (L1) of the final iterate.

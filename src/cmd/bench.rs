@@ -46,8 +46,9 @@ pub enum BenchCmd {
         /// `avx2` to measure the AVX2 + FMA kernels on an AVX-512 CPU.
         #[arg(long, value_enum, default_value_t = SimdCap::Auto)]
         simd: SimdCap,
-        /// Threads of the SQP (the solving thread included; default: the settings' default, at
-        /// most 2), e.g. 1 to measure what the second core gives.
+        /// Threads of the SQP, fixed for every solve (the solving thread included), e.g. 1 to
+        /// measure what the second core gives; default: the settings' (at most 2, adaptive: each
+        /// solve on the team or on the solving thread alone, whichever was faster lately).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4))]
         threads: Option<u64>,
     },
@@ -196,6 +197,7 @@ pub fn bench_mpc_with(
             let mut setup = mpc_runtime::bench::setup(h, fixed);
             if let Some(t) = threads {
                 setup.settings.sqp.threads = t;
+                setup.settings.sqp.adaptive_threads = false;
             }
             let r = hw_driver::bench::run_with(&setup, seconds)?;
             if !json {
@@ -209,9 +211,10 @@ pub fn bench_mpc_with(
         }
     }
     let isa = instruction_sets();
-    let sqp_threads = threads.unwrap_or(mpc_runtime::settings::SqpSettings::default().threads);
-    let report =
-        serde_json::json!({"machine": machine(), "instruction_sets": isa, "sqp_threads": sqp_threads, "rows": rows});
+    let defaults = mpc_runtime::settings::SqpSettings::default();
+    let sqp_threads = threads.unwrap_or(defaults.threads);
+    let adaptive = threads.is_none() && defaults.adaptive_threads && sqp_threads > 1;
+    let report = serde_json::json!({"machine": machine(), "instruction_sets": isa, "sqp_threads": sqp_threads, "adaptive_threads": adaptive, "rows": rows});
     if let Some(path) = save {
         let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
         std::fs::write(path, text + "\n").map_err(|e| format!("--save {}: {e}", path.display()))?;
@@ -225,15 +228,29 @@ pub fn bench_mpc_with(
         println!("{report}");
         return Ok(());
     }
-    println!("amber bench mpc  ({}; SQP threads: {sqp_threads})", machine());
+    let mode = if adaptive { " (adaptive: per solve the team or the solving thread alone)" } else { "" };
+    println!("amber bench mpc  ({}; SQP threads: {sqp_threads}{mode})", machine());
     println!("instruction sets: {isa}");
     println!(
-        "{:>8} {:>4} {:>11} {:>9} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10}",
-        "horizon", "N", "iterations", "median", "p95", "Hz", "paper", "lin", "QP", "LS", "mean iter"
+        "{:>8} {:>4} {:>11} {:>9} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>10} {:>6} {:>6} {:>6}",
+        "horizon",
+        "N",
+        "iterations",
+        "median",
+        "p95",
+        "Hz",
+        "paper",
+        "lin",
+        "QP",
+        "LS",
+        "mean iter",
+        "team",
+        "busy",
+        "chain"
     );
     for r in &rows {
         println!(
-            "{:>7.1}s {:>4} {:>11} {:>6.2} ms {:>6.2} ms {:>8.0} {:>8} {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>10.1}",
+            "{:>7.1}s {:>4} {:>11} {:>6.2} ms {:>6.2} ms {:>8.0} {:>8} {:>6.2} ms {:>6.2} ms {:>6.2} ms {:>10.1} {:>5.0}% {:>5.0}% {:>5.0}%",
             r.horizon,
             r.intervals,
             if r.fixed_iterations { "10" } else { "converged" },
@@ -244,9 +261,17 @@ pub fn bench_mpc_with(
             r.linearization * 1e3,
             r.qp * 1e3,
             r.line_search * 1e3,
-            r.mean_iterations
+            r.mean_iterations,
+            100.0 * r.team_share,
+            100.0 * r.round_busy,
+            100.0 * r.recursion_share
         );
     }
+    println!(
+        "team: solves on more than one thread; busy: the SQP threads' work over threads x wall time in \
+         the linearization rounds; chain: the Riccati recursion (one sequential chain behind the \
+         linearization) over a round's wall time"
+    );
     if let (Some(c), Some(path), Some(b)) = (&comparison, compare, &baseline) {
         println!("against {} ({}):", path.display(), b.machine);
         println!(
