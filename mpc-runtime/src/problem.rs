@@ -680,6 +680,12 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         self.nodes.len() - 1
     }
 
+    /// Without the base's forward position: the dynamics (eq. 16) and the references (anchored
+    /// at the robot) do not depend on it, so neither may the step tolerance.
+    fn state_size_squared(&self, x: &SVector<f64, NX>) -> f64 {
+        x.iter().enumerate().filter(|&(i, _)| i != models::model::IX).map(|(_, v)| v * v).sum()
+    }
+
     fn linearize_stage(
         &self,
         k: usize,

@@ -280,6 +280,37 @@ fn one_thread_and_several_plan_bit_for_bit_the_same() {
 }
 
 #[test]
+fn solves_do_not_depend_on_how_far_the_robot_has_walked() {
+    // The dynamics and costs are invariant to the base's forward position, so must the solves
+    // be: the same walk 1 km further on takes the same iterations and plans the same motion
+    // (up to the digits a 1 km coordinate leaves).
+    let runs: Vec<_> = [0.0, 1000.0]
+        .iter()
+        .map(|&shift| {
+            let (mut mpc, mut x0) = walking(MpcSettings { horizon: 1.0, ..Default::default() });
+            x0[0] += shift;
+            let mut iterations = Vec::new();
+            let mut last = None;
+            for i in 0..8 {
+                let plan = mpc.solve(0.01 * i as f64, &x0).expect("solve");
+                iterations.push(mpc.history.last().expect("a solve").iterations);
+                last = Some(plan);
+            }
+            (iterations, last.unwrap(), shift)
+        })
+        .collect();
+    let (it0, p0, _) = &runs[0];
+    let (it1, p1, shift) = &runs[1];
+    assert_eq!(it0, it1, "SQP iterations per solve at x and at x + 1 km");
+    for (a, b) in p0.x.iter().zip(&p1.x) {
+        assert!((b[0] - shift - a[0]).abs() < 1e-6, "base x {} vs {}", a[0], b[0] - shift);
+        for i in 1..a.len() {
+            assert!((b[i] - a[i]).abs() < 1e-6, "state {i}: {} vs {}", a[i], b[i]);
+        }
+    }
+}
+
+#[test]
 fn the_round_accounting_is_nested_in_the_rounds_wall_time() {
     // `amber bench mpc`'s "busy" and "chain" columns: every part's linearization and recursion
     // is timed inside its round on one thread, so the team's work can never exceed threads x

@@ -45,4 +45,12 @@ pub trait ShootingProblem<const NX_: usize, const NU_: usize>: Sync {
     ) -> f64;
     /// Terminal cost.
     fn terminal_cost(&self, x: &SVector<f64, NX_>) -> f64;
+    /// The squared size of a node's state for the SQP's relative step tolerance
+    /// (`|dw| <= tol (1 + |w|)`, `w` all states and inputs). The default is `|x|^2`; a problem
+    /// whose dynamics and costs do not depend on a coordinate (a walking robot's forward
+    /// position) leaves it out, or the tolerance loosens as the robot walks away from the
+    /// origin and the solves stop earlier the farther it has walked.
+    fn state_size_squared(&self, x: &SVector<f64, NX_>) -> f64 {
+        x.norm_squared()
+    }
 }

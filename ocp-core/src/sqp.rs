@@ -246,9 +246,14 @@ impl Merit {
     }
 }
 
-/// `sum |x_k|^2 + sum |u_k|^2`.
-fn trajectory_size<const NX: usize, const NU: usize>(xs: &[SVector<f64, NX>], us: &[SVector<f64, NU>]) -> f64 {
-    xs.iter().map(|d| d.norm_squared()).sum::<f64>() + us.iter().map(|d| d.norm_squared()).sum::<f64>()
+/// `sum |x_k|^2 + sum |u_k|^2`, the states' sizes as the problem measures them
+/// ([`ShootingProblem::state_size_squared`]).
+fn trajectory_size<const NX: usize, const NU: usize, P: ShootingProblem<NX, NU>>(
+    problem: &P,
+    xs: &[SVector<f64, NX>],
+    us: &[SVector<f64, NU>],
+) -> f64 {
+    xs.iter().map(|x| problem.state_size_squared(x)).sum::<f64>() + us.iter().map(|u| u.norm_squared()).sum::<f64>()
 }
 
 /// A line-search trial point: `x + alpha dx`, `u + alpha du`, written into the trial buffers.
@@ -645,7 +650,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
         let first = self.linearize_round(problem, riccati);
         let mut merit = Merit::of(&self.values, &(x0 - self.xs[0]), first.terminal_cost);
         // Squared norm of the current iterate (for the step tolerance).
-        let mut size = trajectory_size(&self.xs, &self.us);
+        let mut size = trajectory_size(problem, &self.xs, &self.us);
         let mut linearized = Some(first);
         for it in 0..iterations {
             // 1. Linearize (dynamics, cost model, equalities) and, with the Riccati solver, run
@@ -761,7 +766,7 @@ impl<const NX: usize, const NU: usize> SqpSolver<NX, NU> {
                 stats.termination = Some(Termination::LineSearchFailed);
                 break;
             };
-            size = trajectory_size(&self.xs, &self.us);
+            size = trajectory_size(problem, &self.xs, &self.us);
             stats.step_norm = alpha * step.sqrt();
             stats.step_length = alpha;
             let cost_change = (merit.cost - trial.cost).abs();

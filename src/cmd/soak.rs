@@ -55,6 +55,8 @@ struct Row {
     p50_ms: f64,
     p99_ms: f64,
     max_ms: f64,
+    /// Mean SQP iterations per solve (lock-step: the same on every machine, unlike the times).
+    iterations: f64,
     /// Base x (m, MuJoCo).
     x: f64,
 }
@@ -116,14 +118,15 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
     let mut next_report = a.interval;
     let mut fell = None;
     let mut scratch: Vec<f64> = Vec::with_capacity(per_window);
+    let mut interval_iterations = 0usize;
     let wall0 = std::time::Instant::now();
     eprintln!(
         "amber soak: {} s lock-step walk at {} m/s, heuristic reference, horizon {} s; a line every {} s",
         a.duration, a.speed, a.horizon, a.interval
     );
     eprintln!(
-        "{:>8} {:>8} {:>10} {:>7} {:>8} {:>8} {:>8} {:>9}",
-        "t s", "wall s", "RSS kB", "solves", "p50 ms", "p99 ms", "max ms", "x m"
+        "{:>8} {:>8} {:>10} {:>7} {:>8} {:>8} {:>8} {:>6} {:>9}",
+        "t s", "wall s", "RSS kB", "solves", "p50 ms", "p99 ms", "max ms", "iter", "x m"
     );
     let mut report_error = None;
     let s = d
@@ -133,6 +136,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
                 if let Some(st) = d.planner.mpc().history.last() {
                     let t = st.total_time;
                     interval.push(t);
+                    interval_iterations += st.iterations;
                     if rec.t < WINDOW {
                         first.push(t);
                     }
@@ -168,14 +172,16 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
                     p50_ms: quantile(&mut scratch, 0.5) * 1e3,
                     p99_ms: quantile(&mut scratch, 0.99) * 1e3,
                     max_ms: quantile(&mut scratch, 1.0) * 1e3,
+                    iterations: interval_iterations as f64 / interval.len().max(1) as f64,
                     x: q[0],
                 };
                 eprintln!(
-                    "{:>8.0} {:>8.1} {:>10} {:>7} {:>8.3} {:>8.3} {:>8.3} {:>9.2}",
-                    row.t, row.wall, row.rss_kb, row.solves, row.p50_ms, row.p99_ms, row.max_ms, row.x
+                    "{:>8.0} {:>8.1} {:>10} {:>7} {:>8.3} {:>8.3} {:>8.3} {:>6.2} {:>9.2}",
+                    row.t, row.wall, row.rss_kb, row.solves, row.p50_ms, row.p99_ms, row.max_ms, row.iterations, row.x
                 );
                 rows.push(row);
                 interval.clear();
+                interval_iterations = 0;
             }
             true
         })
