@@ -85,3 +85,32 @@ fn synthesis_library_mpc_mujoco_and_log() {
     assert!(z_min > 0.6, "hip height fell to {z_min}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn soak_reports_memory_and_iterations_per_interval_and_refuses_bad_input() {
+    // A short `amber soak` (lock-step, so its iterations are the same on every machine): one
+    // row per interval with the resident memory and the mean SQP iterations per solve, no fall.
+    let dir = std::env::temp_dir().join(format!("amber-soak-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    amber(&["soak", "--duration", "8", "--interval", "4", "--json", "soak.json"], &dir);
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("soak.json")).unwrap()).unwrap();
+    assert!(v["fell"].is_null(), "{v}");
+    assert_eq!(v["faults"], 0, "{v}");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2, "{v}");
+    for r in rows {
+        let it = r["iterations"].as_f64().expect("iterations");
+        // Converged solves with the cap of 10 (the walk takes several per solve).
+        assert!(it > 1.0 && it <= 10.0, "{r}");
+        assert!(r["rss_kb"].as_u64().is_some_and(|kb| kb > 1000), "{r}");
+        assert!(r["solves"].as_u64().is_some_and(|n| n >= 390), "{r}");
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["soak", "--duration", "10", "--interval", "20"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--interval"), "{}", String::from_utf8_lossy(&bad.stderr));
+    std::fs::remove_dir_all(&dir).ok();
+}

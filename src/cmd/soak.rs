@@ -61,6 +61,38 @@ struct Row {
     x: f64,
 }
 
+impl Row {
+    /// The row of an interval ending at `t` (simulated s) from its solve times (s) and summed
+    /// SQP iterations, printed as it is made; `scratch` is the caller's buffer for the quantiles.
+    fn of(
+        t: f64,
+        wall0: std::time::Instant,
+        rss_kb: u64,
+        (times, iterations): (&[f64], usize),
+        scratch: &mut Vec<f64>,
+        x: f64,
+    ) -> Row {
+        scratch.clear();
+        scratch.extend_from_slice(times);
+        let row = Row {
+            t,
+            wall: wall0.elapsed().as_secs_f64(),
+            rss_kb,
+            solves: times.len(),
+            p50_ms: quantile(scratch, 0.5) * 1e3,
+            p99_ms: quantile(scratch, 0.99) * 1e3,
+            max_ms: quantile(scratch, 1.0) * 1e3,
+            iterations: iterations as f64 / times.len().max(1) as f64,
+            x,
+        };
+        eprintln!(
+            "{:>8.0} {:>8.1} {:>10} {:>7} {:>8.3} {:>8.3} {:>8.3} {:>6.2} {:>9.2}",
+            row.t, row.wall, row.rss_kb, row.solves, row.p50_ms, row.p99_ms, row.max_ms, row.iterations, row.x
+        );
+        row
+    }
+}
+
 /// Solve times of a 5-minute window: the first one kept, the latest one as a ring.
 const WINDOW: f64 = 300.0;
 
@@ -162,23 +194,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
                         return false;
                     }
                 };
-                scratch.clear();
-                scratch.extend_from_slice(&interval);
-                let row = Row {
-                    t: rec.t,
-                    wall: wall0.elapsed().as_secs_f64(),
-                    rss_kb: rss,
-                    solves: interval.len(),
-                    p50_ms: quantile(&mut scratch, 0.5) * 1e3,
-                    p99_ms: quantile(&mut scratch, 0.99) * 1e3,
-                    max_ms: quantile(&mut scratch, 1.0) * 1e3,
-                    iterations: interval_iterations as f64 / interval.len().max(1) as f64,
-                    x: q[0],
-                };
-                eprintln!(
-                    "{:>8.0} {:>8.1} {:>10} {:>7} {:>8.3} {:>8.3} {:>8.3} {:>6.2} {:>9.2}",
-                    row.t, row.wall, row.rss_kb, row.solves, row.p50_ms, row.p99_ms, row.max_ms, row.iterations, row.x
-                );
+                let row = Row::of(rec.t, wall0, rss, (&interval, interval_iterations), &mut scratch, q[0]);
                 rows.push(row);
                 interval.clear();
                 interval_iterations = 0;
@@ -188,6 +204,12 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     if let Some(e) = report_error {
         return Err(e);
+    }
+    // The last interval ends with the run (its last cycle is one period short of it).
+    if !interval.is_empty() {
+        let rss = rss_kb()?;
+        let t = s.t_end - s.t_start + hw_driver::driver::Clock::period(&d.clock);
+        rows.push(Row::of(t, wall0, rss, (&interval, interval_iterations), &mut scratch, d.robot.q()[0]));
     }
     // Goals: RSS growth after the first minute; p99 of the last 5 minutes vs the first 5.
     let after_minute = rows.iter().find(|r| r.t >= 60.0 - 1e-6).map(|r| r.rss_kb);
