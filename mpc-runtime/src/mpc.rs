@@ -13,7 +13,7 @@ use crate::error::MpcError;
 use crate::plan::Plan;
 use crate::problem::{BipedOcp, NodeSetup, TerminalQuadratic};
 use crate::reference::{weight_split, Reference};
-use crate::schedule::{ContactEvent, ContactSchedule, Mode};
+use crate::schedule::{ContactEvent, ContactSchedule, Mode, SWITCH_TIE};
 use crate::settings::{ModelVariant, MpcSettings, TerminalCost};
 use crate::sqp::SqpSolver;
 use crate::stats::{SolveHistory, SolveStats};
@@ -22,6 +22,19 @@ use crate::terms::standard_terms;
 
 /// Shortest shooting interval the event-aligned grid makes, s.
 const MIN_INTERVAL: f64 = 1e-3;
+
+/// The event-aligned grid's node after `t`: `t + dt`, or the contact switch `switch` when it
+/// comes first by more than [`MIN_INTERVAL`] or meets `t + dt` up to rounding
+/// ([`SWITCH_TIE`]: else the node may land an ulp before the switch, with the old contact, and
+/// an interval of one ulp follow it).
+fn next_node_time(t: f64, dt: f64, switch: f64) -> f64 {
+    let next = t + dt;
+    if switch < next - MIN_INTERVAL || (switch - next).abs() <= SWITCH_TIE {
+        switch
+    } else {
+        next
+    }
+}
 
 /// Nominal knee angle of the stance used for the LQR terminal cost and the lumped-mass model.
 pub const NOMINAL_KNEE: f64 = 0.5;
@@ -411,9 +424,7 @@ impl Mpc {
                 reference: self.reference.evaluate(t, &self.schedule),
             });
             if k < n {
-                let next = t + dt;
-                let switch = self.schedule.next_switch_after(t);
-                t = if switch < next - MIN_INTERVAL { switch } else { next };
+                t = next_node_time(t, dt, self.schedule.next_switch_after(t));
             }
         }
         self.warm_start(x0);
@@ -477,7 +488,38 @@ impl Mpc {
 
 #[cfg(test)]
 mod tests {
-    use super::SpeedLoop;
+    use super::{next_node_time, SpeedLoop, MIN_INTERVAL};
+    use crate::schedule::{ContactSchedule, Mode};
+
+    #[test]
+    fn the_grid_has_no_interval_of_rounding_length_however_long_the_walk() {
+        // Solves every 10 ms, a 15 ms grid and 0.35 s steps: the grid meets a switch exactly
+        // at every third solve of a step or so, so ties are frequent; over 200 s (past 128 s,
+        // where the time's exponent changes the rounding) no interval may be an ulp long, and
+        // a tie puts the node exactly on the switch.
+        let mut schedule = ContactSchedule::new(Mode::Walk { speed: 0.5, step_duration: 0.35 }, 0.0, 0, 0.0);
+        let (dt, n) = (0.015, 33);
+        let (mut shortest, mut ties) = (f64::INFINITY, 0);
+        for i in 0..20_000 {
+            let t0 = i as f64 * 0.01;
+            schedule.extend(t0 + (n as f64 + 2.0) * dt);
+            schedule.forget_before(t0 - 1.0);
+            let mut t = t0;
+            for _ in 0..n {
+                let switch = schedule.next_switch_after(t);
+                let next = next_node_time(t, dt, switch);
+                if next == switch && (t + dt - switch).abs() < 1e-9 {
+                    ties += 1;
+                }
+                shortest = shortest.min(next - t);
+                t = next;
+            }
+        }
+        assert!(ties > 1000, "{ties} ties: the test must meet them");
+        // The shortest interval is a switch just after a grid point (below MIN_INTERVAL is
+        // possible there), never a rounding error.
+        assert!(shortest > 1e-6 && shortest <= MIN_INTERVAL + 1e-9 || shortest > MIN_INTERVAL, "{shortest}");
+    }
 
     #[test]
     fn the_speed_loop_measures_a_step_by_the_mean_of_the_feet_and_the_estimate() {

@@ -15,6 +15,11 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Times this close to a contact switch (s) are at the switch: far below any physical time, far
+/// above the rounding of sums of times (about 1e-14 s at a minute). Without it, whether a grid
+/// point or a measured time that meets a switch exactly lies before or after it was left to
+/// rounding, and changed with the exponent of the time.
+pub const SWITCH_TIE: f64 = 1e-9;
 /// Which feet are in contact.
 pub type Contact = [bool; 2];
 
@@ -276,7 +281,8 @@ impl ContactSchedule {
     }
 
     fn phase_index(&self, t: f64) -> usize {
-        match self.phases.iter().position(|p| t < p.end) {
+        // A time within rounding of a switch is at the switch (see `SWITCH_TIE`).
+        match self.phases.iter().position(|p| t < p.end - SWITCH_TIE) {
             Some(i) => i,
             None => self.phases.len() - 1,
         }
