@@ -44,6 +44,35 @@ pub const SEEDED_STATES: [usize; NS] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
 /// A derivative row along [`SEEDED_STATES`]: `[d/dq_angle; d/dqd_angle]`.
 pub type Row = [f64; NS];
 
+/// How the node linearization evaluates `a * b + c`: rounded twice ([`Unfused`], every target),
+/// or fused into one rounding ([`Fused`], only in the variant compiled for FMA, where it is one
+/// instruction; elsewhere `mul_add` is a slow library call). Rust never fuses on its own.
+trait Madd {
+    fn madd(a: f64, b: f64, c: f64) -> f64;
+}
+
+/// `a * b + c` as written.
+struct Unfused;
+
+impl Madd for Unfused {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+}
+
+/// `a * b + c` with one rounding (FMA).
+#[cfg(target_arch = "x86_64")]
+struct Fused;
+
+#[cfg(target_arch = "x86_64")]
+impl Madd for Fused {
+    #[inline(always)]
+    fn madd(a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+}
+
 /// The linearization of eq. 16 about `(x, u)`: `xdot ~ f + A dx + B du`.
 #[derive(Clone, Debug)]
 pub struct DynamicsLinearization {
@@ -103,7 +132,7 @@ fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> 
 /// segment, instead of a product with the (mostly zero) selectors; the columns of the angles not
 /// on the chain are zero. The same bits as the product (the selectors are +-1 or 0).
 #[inline(always)]
-fn point_motion(
+fn point_motion<M: Madd>(
     segs: &[(usize, [f64; 2])],
     sel: &[[f64; NA]; NLINKS],
     w: &[f64; NLINKS],
@@ -119,12 +148,12 @@ fn point_motion(
         let w2 = wl * wl;
         let sign = sel[l][l];
         for i in 0..2 {
-            pm.vel[i] += e[i] * wl;
-            pm.acc[i] += e[i] * al - r[i] * w2;
-            sv_q[i] += -(r[i] * wl);
+            pm.vel[i] = M::madd(e[i], wl, pm.vel[i]);
+            pm.acc[i] += M::madd(e[i], al, -(r[i] * w2));
+            sv_q[i] = M::madd(-r[i], wl, sv_q[i]);
             sv_qd[i] += e[i];
-            sa_q[i] += -(r[i] * al) - e[i] * w2;
-            sa_qd[i] += -2.0 * r[i] * wl;
+            sa_q[i] += M::madd(-r[i], al, -(e[i] * w2));
+            sa_qd[i] = M::madd(-2.0 * r[i], wl, sa_qd[i]);
             pm.dvel[i][l] = sign * sv_q[i];
             pm.dvel[i][NA + l] = sign * sv_qd[i];
             pm.dacc[i][l] = sign * sa_q[i];
@@ -179,11 +208,11 @@ fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
 
 /// The links' pitch rates `c_L . qd_a` for generalized velocities `qd` (or accelerations).
 #[inline(always)]
-fn link_rates(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
+fn link_rates<M: Madd>(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
     let mut w = [0.0; NLINKS];
     for l in 0..NLINKS {
         for k in 0..NA {
-            w[l] += sel[l][k] * qd[IPITCH + k];
+            w[l] = M::madd(sel[l][k], qd[IPITCH + k], w[l]);
         }
     }
     w
@@ -217,7 +246,7 @@ impl ForceSums {
     /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
     /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
     #[inline(always)]
-    fn add(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>) {
+    fn add<M: Madd>(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>) {
         self.f_b[0] += f[0];
         self.f_b[1] += f[1];
         if let Some(df) = df {
@@ -229,11 +258,11 @@ impl ForceSums {
         }
         for &(l, r) in segs {
             let e = [r[1], -r[0]];
-            self.mu[l] += e[0] * f[0] + e[1] * f[1];
-            self.rf_sum[l] += r[0] * f[0] + r[1] * f[1];
+            self.mu[l] += M::madd(e[0], f[0], e[1] * f[1]);
+            self.rf_sum[l] += M::madd(r[0], f[0], r[1] * f[1]);
             if let Some(df) = df {
                 for k in 0..NS {
-                    self.dmu[l][k] += e[0] * df[0][k] + e[1] * df[1][k];
+                    self.dmu[l][k] += M::madd(e[0], df[0][k], e[1] * df[1][k]);
                 }
             }
         }
@@ -245,7 +274,7 @@ impl ForceSums {
 /// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
 /// [`SEEDED_STATES`] at fixed qdd and lambda, and the feet's motion relative to the base point.
 #[inline(always)]
-fn virtual_work(
+fn virtual_work<M: Madd>(
     model: &Model,
     kin: &Kinematics<f64>,
     qd: &[f64; NQ],
@@ -255,7 +284,7 @@ fn virtual_work(
 ) -> ([f64; NQ], [Row; NQ], [PointMotion; NFEET]) {
     // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
     let sel = angle_selectors(model);
-    let (w, a) = (link_rates(&sel, qd), link_rates(&sel, qdd));
+    let (w, a) = (link_rates::<M>(&sel, qd), link_rates::<M>(&sel, qdd));
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
@@ -268,25 +297,25 @@ fn virtual_work(
     };
     for (l, link) in model.links.iter().enumerate() {
         let (segs, n) = segments(model, kin, l, kin.com[l]);
-        let pm = point_motion(&segs[..n], &sel, &w, &a);
+        let pm = point_motion::<M>(&segs[..n], &sel, &w, &a);
         let m = link.mass;
         let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + gravity)];
         let df = pm.dacc.map(|row| row.map(|v| m * v));
-        sums.add(&segs[..n], f, Some(&df));
+        sums.add::<M>(&segs[..n], f, Some(&df));
     }
     let zero = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
     let mut feet = [zero; NFEET];
     for (ft, pm) in feet.iter_mut().enumerate() {
         let link = model.feet[ft].link;
         let (segs, n) = segments(model, kin, link, kin.feet[ft]);
-        sums.add(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        *pm = point_motion(&segs[..n], &sel, &w, &a);
+        sums.add::<M>(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
+        *pm = point_motion::<M>(&segs[..n], &sel, &w, &a);
     }
     let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in model.links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
         for k in 0..NA {
-            dmu[l][k] -= rf_sum[l] * sel[l][k];
+            dmu[l][k] = M::madd(-rf_sum[l], sel[l][k], dmu[l][k]);
         }
     }
 
@@ -320,10 +349,43 @@ fn virtual_work(
     (tau, dtau, feet)
 }
 
+/// `explicit + w . d qdd_b / dx` along the seeded columns, for the base rows `a_b` of eq. 16's
+/// A: the chain rule through the base acceleration of eq. 13. (Whole rows at a time, left to
+/// right as written, so that they run as vectors; a function, not a closure, so that it is
+/// inlined into the AVX2 variant of the node linearization, not compiled apart without AVX2.)
+#[inline(always)]
+fn chain_x<M: Madd>(a_b: &[Row; NB], explicit: &Row, w: [f64; NB]) -> Row {
+    let mut out = *explicit;
+    for (wk, row) in w.iter().zip(a_b) {
+        for (o, v) in out.iter_mut().zip(row) {
+            *o = M::madd(*wk, *v, *o);
+        }
+    }
+    out
+}
+
+/// `w . d qdd_b / du` for the base rows `b_b` of eq. 16's B (as [`chain_x`]).
+#[inline(always)]
+fn chain_u<M: Madd>(b_b: &[[f64; NU]; NB], w: [f64; NB]) -> [f64; NU] {
+    let mut out = b_b[0].map(|v| w[0] * v);
+    for (wk, row) in w.iter().zip(b_b).skip(1) {
+        for (o, v) in out.iter_mut().zip(row) {
+            *o = M::madd(*wk, *v, *o);
+        }
+    }
+    out
+}
+
 impl NodeData {
     /// Kinematics, D, eq. 13 and the derivatives of the inverse dynamics at `(x, u)`.
     #[inline(always)]
     pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        Self::compute::<Unfused>(model, x, u)
+    }
+
+    /// [`new`](Self::new), its sums of products evaluated by `M`.
+    #[inline(always)]
+    fn compute<M: Madd>(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         let (q, qd) = split_state(x);
         let (qdd_j, lambda) = split_input(u);
         let kin = forward_kinematics(model, &q);
@@ -332,7 +394,7 @@ impl NodeData {
         let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
         let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
 
-        let (tau, dtau, feet) = virtual_work(model, &kin, &qd, &qdd, &lambda, model.gravity);
+        let (tau, dtau, feet) = virtual_work::<M>(model, &kin, &qd, &qdd, &lambda, model.gravity);
         NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
     }
 
@@ -356,7 +418,7 @@ pub fn linearize_mpc_dynamics(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Dy
 /// The MPC's hot path is [`NodeLinearization::new`].
 pub fn linearize_mpc_dynamics_with(data: &NodeData) -> DynamicsLinearization {
     let mut lin = DynamicsLinearization::zeros();
-    NodeLinearization::from_data(data).dense_dynamics_into(&mut lin);
+    NodeLinearization::from_data::<Unfused>(data).dense_dynamics_into(&mut lin);
     lin
 }
 
@@ -429,16 +491,20 @@ impl NodeLinearization {
     #[inline]
     pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         // The derivative rows are 10 lanes wide: compiled for AVX2 they run on 4-wide vectors
-        // instead of SSE2's 2-wide ones. The instruction set is picked at run time (once, cached
-        // by std); mul and add are never fused (no `mul_add` here, and Rust does not contract),
-        // so every target gives the same bits. What it calls is `#[inline(always)]` so that it is
-        // compiled into the AVX2 variant too.
+        // instead of SSE2's 2-wide ones, and with FMA the sums of products are fused
+        // ([`Fused`]: other bits than the portable path, within rounding). The instruction set is
+        // picked at run time (once, cached by std). What it calls is `#[inline(always)]` so that
+        // it is compiled into the variant too.
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
+            if std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports AVX2 and FMA (checked just above).
+                return unsafe { Self::new_avx2_fma(model, x, u) };
+            }
             // SAFETY: the CPU supports AVX2 (checked just above).
             return unsafe { Self::new_avx2(model, x, u) };
         }
-        Self::from_data(&NodeData::new(model, x, u))
+        Self::from_data::<Unfused>(&NodeData::new(model, x, u))
     }
 
     /// [`new`](Self::new) into existing storage.
@@ -447,16 +513,23 @@ impl NodeLinearization {
     }
 
     /// [`new`](Self::new)'s body compiled with AVX2 enabled (everything it calls is inlined
-    /// into it).
+    /// into it), unfused: the portable path's bits.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn new_avx2(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        Self::from_data(&NodeData::new(model, x, u))
+        Self::from_data::<Unfused>(&NodeData::new(model, x, u))
+    }
+
+    /// [`new`](Self::new)'s body compiled with AVX2 and FMA enabled, fused.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn new_avx2_fma(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
+        Self::from_data::<Fused>(&NodeData::compute::<Fused>(model, x, u))
     }
 
     /// The linearization from a [`NodeData`]: eq. 16's base rows of A and B, then the rest.
     #[inline(always)]
-    fn from_data(data: &NodeData) -> Self {
+    fn from_data<M: Madd>(data: &NodeData) -> Self {
         let (d, comp) = (&data.mass_matrix, &data.composite);
         // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
         let cols: [[f64; NB]; NS] =
@@ -478,7 +551,7 @@ impl NodeLinearization {
         });
         let dqdd_b_dx = build([0.0; NS], |k| build(0.0, |dir| cols[dir][k]));
         let dqdd_b_du = build([0.0; NU], |k| build(0.0, |c| cols_u[c][k]));
-        Self::with_base_rows(data, dqdd_b_dx, dqdd_b_du)
+        Self::with_base_rows::<M>(data, dqdd_b_dx, dqdd_b_du)
     }
 
     /// The linearization from a [`NodeData`] and the base rows of eq. 16's A and B: eq. 14's
@@ -486,33 +559,16 @@ impl NodeLinearization {
     /// the base rows for the dependence through the base acceleration of eq. 13, and the input
     /// columns in closed form from D and J_c.
     #[inline(always)]
-    fn with_base_rows(data: &NodeData, dqdd_b_dx: [Row; NB], dqdd_b_du: [[f64; NU]; NB]) -> Self {
+    fn with_base_rows<M: Madd>(data: &NodeData, dqdd_b_dx: [Row; NB], dqdd_b_du: [[f64; NU]; NB]) -> Self {
         let (x, d) = (&data.x, &data.mass_matrix);
         let (a_b, b_b) = (&dqdd_b_dx, &dqdd_b_du);
-        // `explicit + w . d qdd_b / dx` along the seeded columns.
-        // (Whole rows at a time, left to right as written, so that they run as vectors.)
-        let chain_x = |explicit: &Row, w: [f64; NB]| -> Row {
-            let mut out = *explicit;
-            for (wk, row) in w.iter().zip(a_b) {
-                for (o, v) in out.iter_mut().zip(row) {
-                    *o += wk * v;
-                }
-            }
-            out
-        };
-        let chain_u = |w: [f64; NB]| -> [f64; NU] {
-            let mut out = b_b[0].map(|v| w[0] * v);
-            for (wk, row) in w.iter().zip(b_b).skip(1) {
-                for (o, v) in out.iter_mut().zip(row) {
-                    *o += wk * v;
-                }
-            }
-            out
-        };
         // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
         let d_jb = |j: usize| [d[NB + j][IX], d[NB + j][IZ], d[NB + j][IPITCH]];
-        let dtau_du = build([0.0; NU], |j| {
-            let mut du = chain_u(d_jb(j));
+        // (Loops, not `build` closures: closures this large stay out-of-line calls compiled
+        // without AVX2.)
+        let mut dtau_du = [[0.0; NU]; NJ];
+        for (j, du) in dtau_du.iter_mut().enumerate() {
+            *du = chain_u::<M>(b_b, d_jb(j));
             for k in 0..NJ {
                 du[k] += d[NB + j][NB + k];
             }
@@ -521,8 +577,7 @@ impl NodeLinearization {
                     du[NJ + 2 * ft + i] -= pm.dvel[i][NA + 1 + j];
                 }
             }
-            du
-        });
+        }
         // Foot row r = 2 ft + i: J_c's row is the identity on the base slider and the angle
         // columns from the chain; a = J qdd + Jdot qd: chain rule through qdd_b, and J_j for the
         // joint accelerations.
@@ -535,10 +590,17 @@ impl NodeLinearization {
             let i = r % 2;
             [if i == 0 { 1.0 } else { 0.0 }, if i == 1 { 1.0 } else { 0.0 }, foot_jac[r][0]]
         };
+        let mut dacc_du = [[0.0; NU]; 4];
+        for (r, du) in dacc_du.iter_mut().enumerate() {
+            *du = chain_u::<M>(b_b, j_b(r));
+            for k in 0..NJ {
+                du[k] += foot_jac[r][1 + k];
+            }
+        }
         NodeLinearization {
             f: core::array::from_fn(|i| if i < NQ { x[NQ + i] } else { data.qdd[i - NQ] }),
             tau: core::array::from_fn(|j| data.tau[NB + j]),
-            dtau_dx: build([0.0; NS], |j| chain_x(&data.dtau[NB + j], d_jb(j))),
+            dtau_dx: build([0.0; NS], |j| chain_x::<M>(a_b, &data.dtau[NB + j], d_jb(j))),
             dtau_du,
             foot_pos: core::array::from_fn(|ft| core::array::from_fn(|i| x[i] + data.kin.feet[ft][i])),
             foot_vel: core::array::from_fn(|ft| core::array::from_fn(|i| x[NQ + i] + data.feet[ft].vel[i])),
@@ -549,15 +611,9 @@ impl NodeLinearization {
             }),
             dacc_dx: build([0.0; NS], |r| {
                 let (pm, i) = pm(r);
-                chain_x(&pm.dacc[i], j_b(r))
+                chain_x::<M>(a_b, &pm.dacc[i], j_b(r))
             }),
-            dacc_du: build([0.0; NU], |r| {
-                let mut du = chain_u(j_b(r));
-                for k in 0..NJ {
-                    du[k] += foot_jac[r][1 + k];
-                }
-                du
-            }),
+            dacc_du,
             foot_jac,
             dqdd_b_dx,
             dqdd_b_du,
@@ -711,7 +767,7 @@ pub fn node_kinematics(model: &Model, x: &[f64; NX], u: &[f64; NU], lin: &Dynami
 pub fn node_kinematics_with(data: &NodeData, lin: &DynamicsLinearization) -> NodeKinematics {
     let dqdd_b_dx = core::array::from_fn(|k| core::array::from_fn(|dir| lin.a[(NQ + k, SEEDED_STATES[dir])]));
     let dqdd_b_du = core::array::from_fn(|k| core::array::from_fn(|c| lin.b[(NQ + k, c)]));
-    let nl = NodeLinearization::with_base_rows(data, dqdd_b_dx, dqdd_b_du);
+    let nl = NodeLinearization::with_base_rows::<Unfused>(data, dqdd_b_dx, dqdd_b_du);
     let mut out = NodeKinematics::zeros();
     nl.dense_kinematics_into(&mut out);
     out
@@ -780,30 +836,39 @@ pub fn impact_jacobian(
     let s = lu.solve(kkt_rhs(&d_qd, &[0.0; 4], contact));
     let qd_plus: [f64; NQ] = core::array::from_fn(|i| s[i]);
     let f: [f64; 4] = core::array::from_fn(|i| s[NQ + i]);
-    let mut jac = SMatrix::<f64, NQ, NX>::zeros();
-    // d / d qd-: K^-1 [D; 0], column by column.
-    for c in 0..NQ {
-        let col: [f64; NQ] = core::array::from_fn(|r| d[r][c]);
-        let y = lu.solve(kkt_rhs(&col, &[0.0; 4], contact));
-        for r in 0..NQ {
-            jac[(r, NQ + c)] = y[r];
-        }
-    }
-    // d / d q_a: -K^-1 [d(D w - J^T F)/dq_a; d(J qd+)/dq_a] (zero in the base x, z columns).
+    // The 12 right-hand sides at once (each solved with the operations of one `Lu::solve`):
+    // d / d qd-: K^-1 [D; 0] (columns 0..NQ); d / d q_a: -K^-1 [d(D w - J^T F)/dq_a;
+    // d(J qd+)/dq_a] (columns NQ.., the angles; zero in the base x, z columns).
     let w: [f64; NQ] = core::array::from_fn(|i| qd_plus[i] - qd_minus[i]);
-    let (_, dres, _) = virtual_work(model, &kin, &[0.0; NQ], &w, &f, 0.0);
+    let (_, dres, _) = virtual_work::<Unfused>(model, &kin, &[0.0; NQ], &w, &f, 0.0);
     let sel = angle_selectors(model);
-    let rates = link_rates(&sel, &qd_plus);
+    let rates = link_rates::<Unfused>(&sel, &qd_plus);
     let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
         let (segs, n) = segments(model, &kin, model.feet[ft].link, kin.feet[ft]);
-        point_motion(&segs[..n], &sel, &rates, &[0.0; NLINKS])
+        point_motion::<Unfused>(&segs[..n], &sel, &rates, &[0.0; NLINKS])
     });
-    for k in 0..NA {
-        let top: [f64; NQ] = core::array::from_fn(|r| -dres[r][k]);
-        let vel: [f64; 4] = core::array::from_fn(|row| -feet[row / 2].dvel[row % 2][k]);
-        let y = lu.solve(kkt_rhs(&top, &vel, contact));
-        for r in 0..NQ {
-            jac[(r, IPITCH + k)] = y[r];
+    let mut rhs = [[0.0; NQ + NA]; crate::contact::NKKT];
+    for c in 0..NQ + NA {
+        let col = if c < NQ {
+            kkt_rhs(&core::array::from_fn(|r| d[r][c]), &[0.0; 4], contact)
+        } else {
+            let k = c - NQ;
+            let top: [f64; NQ] = core::array::from_fn(|r| -dres[r][k]);
+            let vel: [f64; 4] = core::array::from_fn(|row| -feet[row / 2].dvel[row % 2][k]);
+            kkt_rhs(&top, &vel, contact)
+        };
+        for (row, v) in rhs.iter_mut().zip(col) {
+            row[c] = v;
+        }
+    }
+    let y = lu.solve_columns(rhs);
+    let mut jac = SMatrix::<f64, NQ, NX>::zeros();
+    for r in 0..NQ {
+        for c in 0..NQ {
+            jac[(r, NQ + c)] = y[r][c];
+        }
+        for k in 0..NA {
+            jac[(r, IPITCH + k)] = y[r][NQ + k];
         }
     }
     Some((qd_plus, f, jac))
@@ -859,38 +924,57 @@ mod tests {
     use crate::sampling::{random_input, random_state, Rng};
 
     /// The MPC's shared path gives bit for bit what the stand-alone functions give (those are the
-    /// ones checked against num-dual and finite differences in `tests/derivatives.rs`).
+    /// ones checked against num-dual and finite differences in `tests/derivatives.rs`) when both
+    /// evaluate unfused; the dispatched path (fused sums of products where the CPU has FMA)
+    /// differs from it by rounding only: at most `CROSS_ISA` relative to `1 + |value|`.
     #[test]
     fn shared_node_data_gives_the_stand_alone_results_exactly() {
+        const CROSS_ISA: f64 = 1e-13;
         let m = Model::amber3m();
         let mut rng = Rng::new(19);
         let bits = |s: &[f64]| s.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let mut worst = 0.0f64;
         for _ in 0..200 {
             let x = random_state(&m, &mut rng);
             let u = random_input(&mut rng);
-            let (lin, nk) = linearize_node(&m, &x, &u);
-            // The portable path (NodeData, compiled without AVX2) against the dispatched one.
-            let lin_alone = linearize_mpc_dynamics_with(&NodeData::new(&m, &x, &u));
+            // The shared path unfused (as on a CPU without FMA), and as dispatched.
+            let shared = NodeLinearization::from_data::<Unfused>(&NodeData::new(&m, &x, &u));
+            let (mut lin, mut nk) = (DynamicsLinearization::zeros(), NodeKinematics::zeros());
+            shared.dense_dynamics_into(&mut lin);
+            shared.dense_kinematics_into(&mut nk);
+            let (lin_isa, nk_isa) = linearize_node(&m, &x, &u);
             let lin_dense = linearize_mpc_dynamics(&m, &x, &u);
+            // The stand-alone functions.
+            let lin_alone = linearize_mpc_dynamics_with(&NodeData::new(&m, &x, &u));
             let nk_alone = node_kinematics(&m, &x, &u, &lin_alone);
-            for (a, b) in [
-                (lin_dense.a.as_slice(), lin_alone.a.as_slice()),
-                (lin_dense.b.as_slice(), lin_alone.b.as_slice()),
-                (lin.f.as_slice(), lin_alone.f.as_slice()),
-                (lin.a.as_slice(), lin_alone.a.as_slice()),
-                (lin.b.as_slice(), lin_alone.b.as_slice()),
-                (&nk.tau[..], &nk_alone.tau[..]),
-                (nk.dtau_dx.as_slice(), nk_alone.dtau_dx.as_slice()),
-                (nk.dtau_du.as_slice(), nk_alone.dtau_du.as_slice()),
-                (nk.foot_pos.as_flattened(), nk_alone.foot_pos.as_flattened()),
-                (nk.foot_vel.as_flattened(), nk_alone.foot_vel.as_flattened()),
-                (nk.foot_acc.as_flattened(), nk_alone.foot_acc.as_flattened()),
-                (nk.dpos_dx.as_slice(), nk_alone.dpos_dx.as_slice()),
-                (nk.dvel_dx.as_slice(), nk_alone.dvel_dx.as_slice()),
-                (nk.dacc_dx.as_slice(), nk_alone.dacc_dx.as_slice()),
-                (nk.dacc_du.as_slice(), nk_alone.dacc_du.as_slice()),
-            ] {
-                assert_eq!(bits(a), bits(b));
+            let pairs = |lin: &DynamicsLinearization, nk: &NodeKinematics| {
+                [
+                    (lin.f.as_slice().to_vec(), lin_alone.f.as_slice().to_vec()),
+                    (lin.a.as_slice().to_vec(), lin_alone.a.as_slice().to_vec()),
+                    (lin.b.as_slice().to_vec(), lin_alone.b.as_slice().to_vec()),
+                    (nk.tau.to_vec(), nk_alone.tau.to_vec()),
+                    (nk.dtau_dx.as_slice().to_vec(), nk_alone.dtau_dx.as_slice().to_vec()),
+                    (nk.dtau_du.as_slice().to_vec(), nk_alone.dtau_du.as_slice().to_vec()),
+                    (nk.foot_pos.as_flattened().to_vec(), nk_alone.foot_pos.as_flattened().to_vec()),
+                    (nk.foot_vel.as_flattened().to_vec(), nk_alone.foot_vel.as_flattened().to_vec()),
+                    (nk.foot_acc.as_flattened().to_vec(), nk_alone.foot_acc.as_flattened().to_vec()),
+                    (nk.dpos_dx.as_slice().to_vec(), nk_alone.dpos_dx.as_slice().to_vec()),
+                    (nk.dvel_dx.as_slice().to_vec(), nk_alone.dvel_dx.as_slice().to_vec()),
+                    (nk.dacc_dx.as_slice().to_vec(), nk_alone.dacc_dx.as_slice().to_vec()),
+                    (nk.dacc_du.as_slice().to_vec(), nk_alone.dacc_du.as_slice().to_vec()),
+                ]
+            };
+            for (a, b) in pairs(&lin, &nk) {
+                assert_eq!(bits(&a), bits(&b));
+            }
+            let dense = [
+                (lin_dense.a.as_slice().to_vec(), lin_isa.a.as_slice().to_vec()),
+                (lin_dense.b.as_slice().to_vec(), lin_isa.b.as_slice().to_vec()),
+            ];
+            for (a, b) in pairs(&lin_isa, &nk_isa).into_iter().chain(dense) {
+                for (a, b) in a.iter().zip(&b) {
+                    worst = worst.max((a - b).abs() / (1.0 + b.abs()));
+                }
             }
             // eq. 14 on shared kinematics and velocities is the stand-alone eq. 14.
             let (q, qd) = split_state(&x);
@@ -901,5 +985,7 @@ mod tests {
             assert_eq!(bits(&tau), bits(&tau_alone));
             assert_eq!(bits(&qdd), bits(&qdd_alone));
         }
+        println!("dispatched against unfused: {worst:e} relative to 1 + |value|");
+        assert!(worst <= CROSS_ISA, "dispatched against unfused: {worst:e}");
     }
 }

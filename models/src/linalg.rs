@@ -102,7 +102,14 @@ impl<T: Real, const N: usize> Lu<T, N> {
     }
 
     /// Solve `a x = b` for the factored `a`.
-    pub fn solve(&self, mut b: [T; N]) -> [T; N] {
+    pub fn solve(&self, b: [T; N]) -> [T; N] {
+        self.solve_columns(b.map(|v| [v])).map(|[v]| v)
+    }
+
+    /// Solve `a X = B` for `K` right-hand sides at once, `b[row][k]` the entry of column k:
+    /// every column with the operations of [`solve`](Self::solve) (the same bits), the columns
+    /// side by side (as vectors).
+    pub fn solve_columns<const K: usize>(&self, mut b: [[T; K]; N]) -> [[T; K]; N] {
         for col in 0..N {
             b.swap(col, self.piv[col]);
             for r in col + 1..N {
@@ -111,10 +118,24 @@ impl<T: Real, const N: usize> Lu<T, N> {
                     continue;
                 }
                 let v = b[col];
-                b[r] -= m * v;
+                for (o, v) in b[r].iter_mut().zip(v) {
+                    *o -= m * v;
+                }
             }
         }
-        back_substitute(&self.u, b)
+        // Back substitution, as `back_substitute` column by column.
+        for r in (0..N).rev() {
+            let mut s = b[r];
+            for c in r + 1..N {
+                let u = self.u[r][c];
+                for (o, x) in s.iter_mut().zip(b[c]) {
+                    *o -= u * x;
+                }
+            }
+            let d = self.u[r][r];
+            b[r] = s.map(|v| v / d);
+        }
+        b
     }
 }
 

@@ -80,14 +80,15 @@ impl BarrierSum {
     pub fn add(&mut self, h: f64) -> (f64, f64) {
         let b = &self.barrier;
         if h > b.delta {
-            if h < Self::FOLD && h > 1.0 / Self::FOLD {
-                self.prod *= h;
-                if !(self.prod < Self::FOLD && self.prod > 1.0 / Self::FOLD) {
-                    self.logs += self.prod.ln();
-                    self.prod = 1.0;
-                }
+            // The product stays within [1/FOLD, FOLD]; a factor that would take it out (or that
+            // is itself beyond any range: the product may then overflow, and is not used) is
+            // folded with it into the logarithms.
+            let p = self.prod * h;
+            if p < Self::FOLD && p > 1.0 / Self::FOLD {
+                self.prod = p;
             } else {
-                self.logs += h.ln();
+                self.logs += self.prod.ln() + h.ln();
+                self.prod = 1.0;
             }
         } else {
             self.quadratic += b.value(h);

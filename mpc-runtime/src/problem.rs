@@ -148,6 +148,20 @@ const SLOTS: [Slot; NX] = {
     slots
 };
 
+/// Number of angle coordinates (half of [`SEEDED_STATES`]).
+const NA: usize = models::derivatives::NA;
+/// [`SEEDED_STATES`] as the two runs of state columns it is: the angles, then their rates.
+const ANGLES: core::ops::Range<usize> = models::model::IPITCH..NQ;
+const RATES: core::ops::Range<usize> = NQ + models::model::IPITCH..NX;
+const _: () = {
+    let mut dir = 0;
+    while dir < NS {
+        let c = if dir < NA { ANGLES.start + dir } else { RATES.start + dir - NA };
+        assert!(SEEDED_STATES[dir] == c, "SEEDED_STATES is the angles' and the rates' runs");
+        dir += 1;
+    }
+};
+
 /// The state columns outside [`SEEDED_STATES`], in order ([`Slot::Slider`]'s index).
 const SLIDERS: [usize; NSL] = {
     let mut cols = [0; NSL];
@@ -234,21 +248,30 @@ pub struct StageQuadratic<'s> {
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
     /// `jx[m]`: the seeded part of the state part of row m, for the rows with one (state-only
-    /// rows at `0..X_ROWS`, state-input rows at `X_ROWS..`).
+    /// rows at `0..X_ROWS`, filled from the end, state-input rows at `X_ROWS..`: the rows used
+    /// are one run, one product).
     jx: [Row; ROWS_WITH_X],
     /// The slider index of its unit entry, if any.
     unit_x: [Option<usize>; ROWS_WITH_X],
     /// Curvature weights of those rows.
     wx: [f64; ROWS_WITH_X],
+    /// Their scaled gradient weights (the gradient is `sum_m gx_m jx_m`).
+    gx: [f64; ROWS_WITH_X],
     /// `ju[m]`: the input part of row m, for the rows with one (state-input rows at
     /// `0..XU_ROWS`, input-only rows at `XU_ROWS..`).
     ju: [[f64; NU]; ROWS_WITH_U],
     /// Curvature weights of those rows.
     wu: [f64; ROWS_WITH_U],
+    /// Their scaled gradient weights.
+    gu: [f64; ROWS_WITH_U],
     /// Rows used in each block.
     n_x: usize,
     n_xu: usize,
     n_u: usize,
+    /// Input-only rows with two entries ([`add_input_pair`](Self::add_input_pair)): their
+    /// off-diagonal Hessian entries `(i, k, c a b)` (the diagonal ones are in `diag_u`).
+    pairs: [(usize, usize, f64); U_ROWS],
+    n_pairs: usize,
     /// Diagonal Hessian entries.
     diag_x: [f64; NX],
     diag_u: [f64; NU],
@@ -281,11 +304,15 @@ impl<'s> StageQuadratic<'s> {
             jx: [[0.0; NS]; ROWS_WITH_X],
             unit_x: [None; ROWS_WITH_X],
             wx: [0.0; ROWS_WITH_X],
+            gx: [0.0; ROWS_WITH_X],
             ju: [[0.0; NU]; ROWS_WITH_U],
             wu: [0.0; ROWS_WITH_U],
+            gu: [0.0; ROWS_WITH_U],
             n_x: 0,
             n_xu: 0,
             n_u: 0,
+            pairs: [(0, 0, 0.0); U_ROWS],
+            n_pairs: 0,
             diag_x: [0.0; NX],
             diag_u: [0.0; NU],
             reduced: false,
@@ -299,7 +326,10 @@ impl<'s> StageQuadratic<'s> {
     }
 
     /// Add the row `j = (jx, ju)` (a missing part is zero): Hessian `c j j^T`, gradient `g j`.
+    /// The curvature `c` must be non-negative (a Gauss-Newton or barrier curvature).
     pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
+        debug_assert!(c >= 0.0, "a row's curvature is non-negative ({c})");
+        let gs = g * self.scale;
         match (jx, ju) {
             (Some(jx), Some(ju)) => {
                 if self.n_xu == XU_ROWS {
@@ -307,16 +337,16 @@ impl<'s> StageQuadratic<'s> {
                 }
                 let (mx, mu) = (X_ROWS + self.n_xu, self.n_xu);
                 self.n_xu += 1;
-                self.set_x_row(mx, c, jx);
-                self.set_u_row(mu, c, ju);
+                self.set_x_row(mx, c, gs, jx);
+                self.set_u_row(mu, c, gs, ju);
             }
             (Some(jx), None) => {
                 if self.n_x == X_ROWS {
                     self.flush();
                 }
-                let m = self.n_x;
                 self.n_x += 1;
-                self.set_x_row(m, c, jx);
+                let m = X_ROWS - self.n_x;
+                self.set_x_row(m, c, gs, jx);
             }
             (None, Some(ju)) => {
                 if self.n_u == U_ROWS {
@@ -324,21 +354,14 @@ impl<'s> StageQuadratic<'s> {
                 }
                 let m = XU_ROWS + self.n_u;
                 self.n_u += 1;
-                self.set_u_row(m, c, ju);
+                self.set_u_row(m, c, gs, ju);
             }
             (None, None) => return,
         }
-        let gs = g * self.scale;
-        if let Some(jx) = jx {
-            for (o, v) in self.g_seeded.iter_mut().zip(&jx.seeded) {
-                *o += gs * v;
-            }
-            if let Some(col) = jx.unit {
-                self.g_x[col] += gs;
-            }
-        }
-        if let Some(ju) = ju {
-            self.g_u.axpy(gs, ju, 1.0);
+        // The rows' gradient `gs j` is added by the reduction (vectors of the rows at once);
+        // a unit entry's now.
+        if let Some(col) = jx.and_then(|jx| jx.unit) {
+            self.g_x[col] += gs;
         }
     }
 
@@ -356,16 +379,36 @@ impl<'s> StageQuadratic<'s> {
         self.g_u[i] += self.scale * g;
     }
 
+    /// Add the input-only row with the two entries `a` at input `i` and `b` at input `k`
+    /// (`i != k`; a friction cone's half-plane): Hessian `c j j^T`, gradient `g j`, as
+    /// [`add_row`](Self::add_row) with that row but written entry by entry.
+    #[inline]
+    pub fn add_input_pair(&mut self, c: f64, g: f64, (i, a): (usize, f64), (k, b): (usize, f64)) {
+        debug_assert_ne!(i, k, "the pair's entries are at two inputs");
+        if self.n_pairs == U_ROWS {
+            self.flush();
+        }
+        self.pairs[self.n_pairs] = (i, k, c * a * b);
+        self.n_pairs += 1;
+        self.diag_u[i] += c * a * a;
+        self.diag_u[k] += c * b * b;
+        let gs = self.scale * g;
+        self.g_u[i] += gs * a;
+        self.g_u[k] += gs * b;
+    }
+
     #[inline(always)]
-    fn set_x_row(&mut self, m: usize, c: f64, jx: &StateRow) {
+    fn set_x_row(&mut self, m: usize, c: f64, gs: f64, jx: &StateRow) {
         self.wx[m] = c;
+        self.gx[m] = gs;
         self.jx[m] = jx.seeded;
         self.unit_x[m] = jx.slider();
     }
 
     #[inline(always)]
-    fn set_u_row(&mut self, m: usize, c: f64, ju: &SVector<f64, NU>) {
+    fn set_u_row(&mut self, m: usize, c: f64, gs: f64, ju: &SVector<f64, NU>) {
         self.wu[m] = c;
+        self.gu[m] = gs;
         self.ju[m] = ju.data.0[0];
     }
 
@@ -374,12 +417,12 @@ impl<'s> StageQuadratic<'s> {
     #[cold]
     fn flush(&mut self) {
         self.reduce();
-        (self.n_x, self.n_xu, self.n_u) = (0, 0, 0);
+        (self.n_x, self.n_xu, self.n_u, self.n_pairs) = (0, 0, 0, 0);
     }
 
     /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
     /// `J^T W J` as matrix products on the Riccati recursion's kernels (the rows are the columns
-    /// of `J^T`) over the seeded state columns, the lower triangles of Q and R kept and mirrored.
+    /// of `J^T`) over the seeded state columns, of the rows scaled by `sqrt(W)`.
     /// Compiled for AVX2 + FMA as well (picked at run time, cached by std); the two differ by
     /// rounding only.
     fn reduce(&mut self) {
@@ -403,113 +446,122 @@ impl<'s> StageQuadratic<'s> {
         let add = self.reduced;
         self.reduced = true;
         let s = self.scale;
-        let (x_rows, xu_x_rows) = (0..self.n_x, X_ROWS..X_ROWS + self.n_xu);
+        let x_rows = X_ROWS - self.n_x..X_ROWS + self.n_xu;
         let (xu_u_rows, u_rows) = (0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u);
-        // The rows scaled by their weights: Q = sum_m jx_m (s w_m jx_m)' etc.; a row's unit entry
-        // at slider a adds its weighted row to Q's row a and its weight to Q's (a, a).
-        let mut jxw = [[0.0; NS]; ROWS_WITH_X];
+        // The rows scaled by the square roots of their (non-negative) weights, `sqrt(s w_m) j_m`:
+        // then Q = sum_m jx_m' jx_m etc. are exactly symmetric (each entry's products are those of
+        // its mirror, in the same order), so Q and R are written whole, without mirroring. A
+        // row's unit entry at slider a adds its weighted row `s w_m jx_m` to Q's row and column
+        // a and its weight to Q's (a, a).
+        let mut jxs = [[0.0; NS]; ROWS_WITH_X];
         let (mut cross, mut slider) = ([[0.0; NS]; NSL], [0.0; NSL]);
-        for m in x_rows.clone().chain(xu_x_rows.clone()) {
+        for m in x_rows.clone() {
             let w = s * self.wx[m];
-            for (o, v) in jxw[m].iter_mut().zip(&self.jx[m]) {
-                *o = w * v;
+            let sw = w.sqrt();
+            for (o, v) in jxs[m].iter_mut().zip(&self.jx[m]) {
+                *o = sw * v;
             }
             if let Some(a) = self.unit_x[m] {
-                for (o, v) in cross[a].iter_mut().zip(&jxw[m]) {
-                    *o += v;
+                for (o, v) in cross[a].iter_mut().zip(&self.jx[m]) {
+                    *o += w * v;
                 }
                 slider[a] += w;
             }
         }
-        let mut juw = [[0.0; NU]; ROWS_WITH_U];
+        for m in x_rows.clone() {
+            F::axpy::<NS>(&mut self.g_seeded, self.gx[m], &self.jx[m]);
+        }
+        let g_u = &mut self.g_u.data.0[0];
         for m in xu_u_rows.clone().chain(u_rows.clone()) {
-            let w = s * self.wu[m];
-            for (o, v) in juw[m].iter_mut().zip(&self.ju[m]) {
-                *o = w * v;
+            F::axpy::<NU>(g_u, self.gu[m], &self.ju[m]);
+        }
+        let mut jus = [[0.0; NU]; ROWS_WITH_U];
+        for m in xu_u_rows.clone().chain(u_rows.clone()) {
+            let sw = (s * self.wu[m]).sqrt();
+            for (o, v) in jus[m].iter_mut().zip(&self.ju[m]) {
+                *o = sw * v;
             }
         }
         let mut qs = [[0.0; NS]; NS];
-        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, x_rows, false);
-        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &self.jx, &jxw, xu_x_rows.clone(), true);
-        let q = &mut self.q_xx.data.0;
-        if add {
-            // After an early reduction (more rows than the blocks hold): entry by entry, the
-            // lower triangle (SEEDED_STATES is increasing, so qs's lower one) added and mirrored.
-            for c in 0..NX {
-                for r in c..NX {
-                    let mut v = match (SLOTS[r], SLOTS[c]) {
-                        (Slot::Seeded(i), Slot::Seeded(j)) => qs[j][i],
-                        (Slot::Slider(a), Slot::Seeded(j)) => cross[a][j],
-                        (Slot::Seeded(i), Slot::Slider(a)) => cross[a][i],
-                        (Slot::Slider(a), Slot::Slider(b)) => {
-                            if a == b {
-                                slider[a]
-                            } else {
-                                0.0
-                            }
-                        }
-                    };
-                    if r == c {
-                        v += s * self.diag_x[c];
-                    }
-                    q[c][r] += v;
-                    q[r][c] = q[c][r];
-                }
-            }
-        } else {
-            // Every entry written once: the seeded block from qs's lower triangle, the sliders'
-            // rows and columns, the diagonal terms.
-            for (j, &cj) in SEEDED_STATES.iter().enumerate() {
-                for (i, &ri) in SEEDED_STATES.iter().enumerate().skip(j) {
-                    let v = qs[j][i];
-                    q[cj][ri] = v;
-                    q[ri][cj] = v;
-                }
-            }
+        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &jxs, &jxs, x_rows, false);
+        // Q column by column as stored: a seeded column is qs's (its seeded rows in the two
+        // runs of SEEDED_STATES) with the sliders' entries; a slider's column is its cross terms
+        // and its weight.
+        let mut qf = [[0.0; NX]; NX];
+        let scatter = |col: &mut [f64; NX], seeded: &Row| {
+            col[ANGLES].copy_from_slice(&seeded[..NA]);
+            col[RATES].copy_from_slice(&seeded[NA..]);
+        };
+        for (j, &cj) in SEEDED_STATES.iter().enumerate() {
+            scatter(&mut qf[cj], &qs[j]);
             for (a, &ca) in SLIDERS.iter().enumerate() {
-                for (j, &cj) in SEEDED_STATES.iter().enumerate() {
-                    q[ca][cj] = cross[a][j];
-                    q[cj][ca] = cross[a][j];
-                }
-                for (b, &cb) in SLIDERS.iter().enumerate() {
-                    q[ca][cb] = if a == b { slider[a] } else { 0.0 };
-                }
-            }
-            for c in 0..NX {
-                q[c][c] += s * self.diag_x[c];
+                qf[cj][ca] = cross[a][j];
             }
         }
+        for (a, &ca) in SLIDERS.iter().enumerate() {
+            scatter(&mut qf[ca], &cross[a]);
+            qf[ca][ca] = slider[a];
+        }
+        for c in 0..NX {
+            qf[c][c] += s * self.diag_x[c];
+        }
+        let q = &mut self.q_xx.data.0;
+        if add {
+            // After an early reduction (more rows than the blocks hold): added.
+            for (o, v) in q.as_flattened_mut().iter_mut().zip(qf.as_flattened()) {
+                *o += v;
+            }
+        } else {
+            *q = qf;
+        }
         let r = &mut self.q_uu.data.0;
-        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, xu_u_rows.clone(), add);
-        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &self.ju, &juw, u_rows, true);
+        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &jus, &jus, xu_u_rows.clone(), add);
+        if !u_rows.is_empty() {
+            F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &jus, &jus, u_rows, true);
+        }
         for c in 0..NU {
             r[c][c] += s * self.diag_u[c];
         }
-        mirror_lower(self.q_uu);
+        for &(i, k, v) in &self.pairs[..self.n_pairs] {
+            r[k][i] += s * v;
+            r[i][k] += s * v;
+        }
         self.diag_x = [0.0; NX];
         self.diag_u = [0.0; NU];
-        // S = sum over the state-input rows of ju_m (s w_m jx_m)': row m of the input parts goes
-        // with row X_ROWS + m of the state parts; a unit entry at slider a adds s w_m ju_m to
-        // column a.
-        let ju_xu: &[[f64; NU]; XU_ROWS] = self.ju[..XU_ROWS].try_into().expect("XU_ROWS rows");
-        let jxw_xu: &[Row; XU_ROWS] = jxw[X_ROWS..].try_into().expect("XU_ROWS rows");
+        self.n_pairs = 0;
+        // S = sum over the state-input rows of ju_m jx_m' (both scaled): row m of the input parts
+        // goes with row X_ROWS + m of the state parts; a unit entry at slider a adds s w_m ju_m
+        // to column a.
+        let ju_xu: &[[f64; NU]; XU_ROWS] = jus[..XU_ROWS].try_into().expect("XU_ROWS rows");
+        let jx_xu: &[Row; XU_ROWS] = jxs[X_ROWS..].try_into().expect("XU_ROWS rows");
         let mut ss = [[0.0; NU]; NS];
-        F::gemm_nt_sub::<NU, XU_ROWS, NS>(&mut ss, ju_xu, jxw_xu, xu_u_rows.clone(), false);
+        F::gemm_nt_sub::<NU, XU_ROWS, NS>(&mut ss, ju_xu, jx_xu, xu_u_rows.clone(), false);
         let mut s_slider = [[0.0; NU]; NSL];
         for m in xu_u_rows {
             if let Some(a) = self.unit_x[X_ROWS + m] {
-                for (o, v) in s_slider[a].iter_mut().zip(&juw[m]) {
-                    *o += v;
+                let w = s * self.wu[m];
+                for (o, v) in s_slider[a].iter_mut().zip(&self.ju[m]) {
+                    *o += w * v;
                 }
             }
         }
-        for (col, out) in self.q_ux.data.0.iter_mut().enumerate() {
-            let v = match SLOTS[col] {
-                Slot::Seeded(j) => &ss[j],
-                Slot::Slider(a) => &s_slider[a],
-            };
-            for (o, v) in out.iter_mut().zip(v) {
-                *o = if add { *o + v } else { *v };
+        let out = &mut self.q_ux.data.0;
+        if add {
+            for (col, out) in out.iter_mut().enumerate() {
+                let v = match SLOTS[col] {
+                    Slot::Seeded(j) => &ss[j],
+                    Slot::Slider(a) => &s_slider[a],
+                };
+                for (o, v) in out.iter_mut().zip(v) {
+                    *o += v;
+                }
+            }
+        } else {
+            for (col, out) in out.iter_mut().enumerate() {
+                *out = match SLOTS[col] {
+                    Slot::Seeded(j) => ss[j],
+                    Slot::Slider(a) => s_slider[a],
+                };
             }
         }
     }
@@ -521,16 +573,6 @@ impl<'s> StageQuadratic<'s> {
             self.g_x[col] += v;
         }
         self.g_seeded = [0.0; NS];
-    }
-}
-
-/// Copy the lower triangle of a square matrix to its upper triangle.
-#[inline]
-fn mirror_lower<const N: usize>(m: &mut SMatrix<f64, N, N>) {
-    for c in 1..N {
-        for r in 0..c {
-            m[(r, c)] = m[(c, r)];
-        }
     }
 }
 
@@ -785,7 +827,8 @@ mod tests {
 
     /// The stacked rows give the Hessian and gradient of rank-one updates of their dense forms,
     /// also when the blocks overflow (early reductions), with the scale applied to everything;
-    /// state rows with and without a unit entry at each of the base's columns.
+    /// state rows with and without a unit entry at each of the base's columns, and input rows
+    /// with two entries ([`StageQuadratic::add_input_pair`]); Q and R exactly symmetric.
     #[test]
     fn stacked_rows_give_the_rank_one_model() {
         let mut rnd = numbers(7);
@@ -816,6 +859,16 @@ mod tests {
                 if with_u {
                     r0.ger(c, &ju, &ju, 1.0);
                     gu0.axpy(g, &ju, 1.0);
+                }
+                // An input row with two entries, as a pair and densely.
+                let (pi, pk) = (i % NU, (i + 1 + i / NU) % NU);
+                let (a, b, cp, gp) = (rnd(), rnd(), rnd().abs() * 10.0, rnd());
+                if pi != pk {
+                    quad.add_input_pair(cp, gp, (pi, a), (pk, b));
+                    let mut jp = SVector::<f64, NU>::zeros();
+                    (jp[pi], jp[pk]) = (a, b);
+                    r0.ger(cp, &jp, &jp, 1.0);
+                    gu0.axpy(gp, &jp, 1.0);
                 }
             }
             quad.add_state_diagonal(3, 2.0, 0.5);

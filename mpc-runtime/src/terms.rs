@@ -169,10 +169,7 @@ impl StageCost for FrictionCone {
                 let h = self.mu * fz + s * fx;
                 let (d1, d2) = sum.add(h);
                 if let Some(q) = quad.as_deref_mut() {
-                    let mut ju = SVector::<f64, NU>::zeros();
-                    ju[iz] = self.mu;
-                    ju[ix] = s;
-                    q.add_row(d2, d1, None, Some(&ju));
+                    q.add_input_pair(d2, d1, (iz, self.mu), (ix, s));
                 }
             }
         }
