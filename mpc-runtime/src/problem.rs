@@ -13,7 +13,7 @@ use models::derivatives::{impact_jacobian, NodeLinearization, Row, SEEDED_STATES
 use models::kinematics::{self, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
 
-use crate::qp::{Stage, StageEqualities};
+use crate::qp::{DrivenVelocityRows, Stage, StageEqualities};
 use crate::reference::NodeReference;
 use crate::schedule::Contact;
 use ocp_core::qp::kernels::Isa;
@@ -694,6 +694,8 @@ impl ShootingProblem<NX, NU> for BipedOcp {
         let dt = self.interval(k);
         discretize_into(&jac, dt, &mut stage.A, &mut stage.B);
         stage.semi_implicit = Some(dt);
+        // The joint velocity rows `qdd_j = u_j` that `discretize_into` writes, for the recursion.
+        stage.declare_driven_rows(Some(DrivenVelocityRows { first_row: NQ + NB, first_input: 0, beta: dt }));
         let mut succ = discrete_successor(xa, &node.xdot, dt);
         if let Some(contact) = self.touchdown_after(k) {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.

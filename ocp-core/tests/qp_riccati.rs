@@ -5,8 +5,8 @@ use nalgebra::SVector;
 use ocp_core::qp::error::QpField;
 use ocp_core::qp::testgen::{drive_velocity_rows, random_qp, random_semi_implicit_qp, SplitMix64};
 use ocp_core::qp::{
-    kkt_residual, solve_clarabel, BenchQp, BenchQpSolution, BenchRiccati, ClarabelOptions, QpError, QpSolution,
-    RiccatiSolver, SimdLevel, SolutionSegment, BENCH_NU, BENCH_NX,
+    kkt_residual, solve_clarabel, BenchQp, BenchQpSolution, BenchRiccati, ClarabelOptions, DrivenVelocityRows, QpError,
+    QpSolution, RiccatiSolver, SimdLevel, SolutionSegment, BENCH_NU, BENCH_NX,
 };
 
 const NX: usize = BENCH_NX;
@@ -97,6 +97,26 @@ fn all_simd_levels_agree() {
     }
 }
 
+/// `qp` solved at every SIMD level gives the solution of the dense recursion (every stage's
+/// `semi_implicit` off) to 1e-10 relative; returns that solution.
+fn matches_the_dense_recursion(qp: &BenchQp) -> BenchQpSolution {
+    let n = qp.horizon();
+    let mut dense = qp.clone();
+    for st in dense.stages.iter_mut() {
+        st.semi_implicit = None;
+    }
+    let (_, reference) = riccati(&dense);
+    for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+        let mut solver = BenchRiccati::new(n);
+        solver.set_simd_level(level);
+        let mut sol = QpSolution::zeros(n);
+        solver.solve(qp, &mut sol).unwrap();
+        let (dp, dl, dn) = sol.rel_diff(&reference);
+        assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "N={n} {level:?}: {dp:e} {dl:e} {dn:e}");
+    }
+    reference
+}
+
 /// The recursion through the semi-implicit Euler structure of A and B gives the dense
 /// recursion's solution (to rounding: 1e-10 relative) at every SIMD level, on horizons with
 /// dense (impact) stages among the structured ones, with none, 4 (the MPC's joints) and all
@@ -115,21 +135,12 @@ fn semi_implicit_structure_gives_the_dense_solution() {
         drive_velocity_rows(&mut qp, driven);
         for st in &qp.stages {
             assert_eq!(st.driven_velocity_rows(), if st.semi_implicit.is_some() { driven } else { 0 });
+            // The declaration the recursion uses is what the search finds.
+            let declared = st.driven_rows().map_or(0, |d| NX - d.first_row);
+            assert_eq!(declared, if st.semi_implicit.is_some() { driven } else { 0 });
         }
         assert!(qp.stages.iter().all(|s| s.semi_implicit.is_some()) == (impact_every == 0));
-        let mut dense = qp.clone();
-        for st in dense.stages.iter_mut() {
-            st.semi_implicit = None;
-        }
-        let (_, reference) = riccati(&dense);
-        for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
-            let mut solver = BenchRiccati::new(n);
-            solver.set_simd_level(level);
-            let mut sol = QpSolution::zeros(n);
-            solver.solve(&qp, &mut sol).unwrap();
-            let (dp, dl, dn) = sol.rel_diff(&reference);
-            assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "N={n} {level:?}: {dp:e} {dl:e} {dn:e}");
-        }
+        let reference = matches_the_dense_recursion(&qp);
         if n <= 67 {
             let clarabel = solve_clarabel(&qp, None, &ClarabelOptions::tight()).expect("Clarabel");
             let (dp, dl, dn) = reference.rel_diff(&clarabel.sol);
@@ -391,4 +402,38 @@ fn without_multipliers_the_primal_solution_is_the_same() {
         assert_eq!(seg.feedback_gains(), whole.feedback_gains());
         assert_eq!(seg.cost_to_go_hessians()[0], whole.cost_to_go_hessians()[0]);
     }
+}
+
+/// A declaration of driven velocity rows that `A`, `B` do not match (an entry off in a driven row
+/// of `A`, then of `B`; the wrong input; a coefficient one rounding off) is refused, so that the recursion
+/// runs the general products and gives the dense solution; the right one is kept.
+#[test]
+fn driven_rows_are_declared_only_where_they_hold() {
+    let n = 6;
+    let mut qp = random_semi_implicit_qp::<NX, NU>(n, 5, 41, 0.015, 0);
+    drive_velocity_rows(&mut qp, 4);
+    let right = qp.stages[0].driven_rows().expect("declared by drive_velocity_rows");
+    assert_eq!((right.first_row, right.first_input), (NX - 4, 0));
+    let mut wrong = qp.clone();
+    for (k, st) in wrong.stages.iter_mut().enumerate() {
+        // (The position rows follow, so that the stage keeps its semi-implicit structure.)
+        let (nq, dt) = (NX / 2, 0.015);
+        match k % 4 {
+            0 => (st.A[(NX - 2, 3)], st.A[(NX - 2 - nq, 3)]) = (0.25, dt * 0.25),
+            1 => (st.B[(NX - 1, 7)], st.B[(NX - 1 - nq, 7)]) = (0.25, dt * 0.25),
+            _ => {}
+        }
+        let d = match k % 4 {
+            2 => DrivenVelocityRows { first_input: 1, ..right },
+            3 => DrivenVelocityRows { beta: f64::from_bits(right.beta.to_bits() + 1), ..right },
+            _ => right,
+        };
+        assert!(!st.declare_driven_rows(Some(d)), "stage {k}: a false declaration was kept");
+        assert!(st.driven_rows().is_none());
+        assert_eq!(st.driven_velocity_rows() < 4, k % 4 < 2);
+    }
+    matches_the_dense_recursion(&wrong);
+    let mut st = qp.stages[1].clone();
+    assert!(st.declare_driven_rows(Some(right)) && st.driven_rows() == Some(right));
+    assert!(!st.declare_driven_rows(None) && st.driven_rows().is_none());
 }

@@ -38,6 +38,21 @@ pub trait Isa {
         accumulate: bool,
     );
 
+    /// Columns `cols` of `c = c0 + a * b` over the inner indices `ks` (the other columns of `c`
+    /// are not touched): the accumulating product that starts from `c0` instead of a copy of it.
+    #[inline(always)]
+    fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        c0: &Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+    ) {
+        c[cols.clone()].copy_from_slice(&c0[cols.clone()]);
+        Self::gemm_sub::<M, K, N>(c, a, b, ks, cols, true)
+    }
+
     /// `y += a x` on a column of `M` rows.
     #[inline(always)]
     fn axpy<const M: usize>(y: &mut [f64; M], a: f64, x: &[f64; M]) {
@@ -280,12 +295,12 @@ pub(crate) fn ldlt<F: Isa, const N: usize>(h: &Mat<N, N>, o: usize, l: &mut Mat<
     true
 }
 
-/// `-H^{-1}` of the trailing block `o..` from the [`ldlt`] factors, zero in
-/// the rows and columns `< o` (left-looking sweeps on the columns of the
-/// identity, so every column is read only once it is final).
+/// `-H^{-1}` of the trailing block `o..` from the [`ldlt`] factors into `x`, whose rows and
+/// columns `< o` must be zero (left-looking sweeps on the columns of the identity, so every
+/// column is read only once it is final; written in place, as the caller's array is zeroed
+/// anyway and a returned 8 x 8 array is copied).
 #[inline(always)]
-pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f64; N], o: usize) -> Mat<N, N> {
-    let mut x = [[0.0; N]; N];
+pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f64; N], o: usize, x: &mut Mat<N, N>) {
     // x <- -I L^{-T}  (columns j: e_j minus the earlier columns).
     for j in o..N {
         let mut col = [0.0; N];
@@ -310,5 +325,4 @@ pub(crate) fn ldlt_neg_inverse<F: Isa, const N: usize>(l: &Mat<N, N>, dinv: &[f6
         }
         x[j] = col;
     }
-    x
 }

@@ -50,7 +50,7 @@ pub use clarabel_ref::{
 };
 pub use error::QpError;
 pub use kkt::{kkt_residual, KktResidual};
-pub use problem::{OcpQp, Stage, StageEqualities};
+pub use problem::{DrivenVelocityRows, OcpQp, Stage, StageEqualities};
 pub use riccati::{RiccatiSolver, SimdLevel, SolutionSegment};
 pub use solution::QpSolution;
 

@@ -82,6 +82,56 @@ pub struct Stage<const NX: usize, const NU: usize> {
     /// recursion then forms `A' P A`, `A' P B`, `B' P B` through `NX / 2`-dimensional products.
     /// `None`: dense `A`, `B` (always correct).
     pub semi_implicit: Option<f64>,
+    /// The trailing velocity rows that are a velocity driven by one input, as the problem that
+    /// wrote `A`, `B` declares them ([`declare_driven_rows`](Self::declare_driven_rows), which
+    /// checks them exactly, off the recursion's chain); read only with
+    /// [`semi_implicit`](Self::semi_implicit). The Riccati recursion then adds them as single
+    /// columns instead of running its products over them, without searching for them again.
+    driven_rows: Option<DrivenVelocityRows>,
+}
+
+/// Trailing velocity rows `r0..NX` of a semi-implicit stage (`NX / 2 <= r0 < NX`), each a velocity
+/// driven by one input, `dqd_r+ = dqd_r + beta du_c` with `c = c0 + (r - r0)`: row `r` of `A` the
+/// unit row `e_r`, row `r` of `B` the row `beta e_c` (the MPC's joints, `qdd_j = u_j`, with
+/// `beta = dt`). The position rows follow from [`Stage::semi_implicit`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DrivenVelocityRows {
+    /// `r0`, the first driven row.
+    pub first_row: usize,
+    /// `c0`, the input that drives row `r0` (row `r0 + i` is driven by input `c0 + i`).
+    pub first_input: usize,
+    /// `beta`, the rows' common input coefficient.
+    pub beta: f64,
+}
+
+impl DrivenVelocityRows {
+    /// Whether the rows hold in `st`'s `A`, `B` exactly (see [`Stage::declare_driven_rows`]).
+    pub fn hold_in<const NX: usize, const NU: usize>(&self, st: &Stage<NX, NU>) -> bool {
+        self.hold(&st.A.data.0, &st.B.data.0)
+    }
+
+    /// [`hold_in`](Self::hold_in) on column-major `a`, `b`: the bits of every entry of the rows
+    /// against those expected (so a `-0.0` counts as a mismatch).
+    #[inline(always)]
+    pub(crate) fn hold<const NX: usize, const NU: usize>(&self, a: &[[f64; NX]; NX], b: &[[f64; NX]; NU]) -> bool {
+        let (r0, c0) = (self.first_row, self.first_input);
+        if !(NX / 2 <= r0 && r0 < NX && c0 + (NX - r0) <= NU) {
+            return false;
+        }
+        let (one, beta) = (1.0f64.to_bits(), self.beta.to_bits());
+        let mut diff = 0u64;
+        for r in r0..NX {
+            // Row r: A's unit entry, and B's (c0 + r - r0) entry, first.
+            diff |= (a[r][r].to_bits() ^ one) | (b[c0 + r - r0][r].to_bits() ^ beta);
+            for c in 0..NX {
+                diff |= a[c][r].to_bits() & !(((c == r) as u64).wrapping_neg());
+            }
+            for c in 0..NU {
+                diff |= b[c][r].to_bits() & !(((c + r0 == r + c0) as u64).wrapping_neg());
+            }
+        }
+        diff == 0
+    }
 }
 
 impl<const NX: usize, const NU: usize> Stage<NX, NU> {
@@ -98,6 +148,7 @@ impl<const NX: usize, const NU: usize> Stage<NX, NU> {
             r: SVector::zeros(),
             eq: StageEqualities::none(),
             semi_implicit: None,
+            driven_rows: None,
         }
     }
 
@@ -105,12 +156,30 @@ impl<const NX: usize, const NU: usize> Stage<NX, NU> {
     /// stage that are a velocity driven by one input, `dqd_r+ = dqd_r + beta du_c` (row `r` of `A`
     /// the unit row `e_r`, row `r` of `B` one non-zero entry, checked exactly; the MPC's joints,
     /// `qdd_j = u_j`). The Riccati recursion adds them as single columns instead of running its
-    /// products over them. 0 for a dense stage.
+    /// products over them when the problem declares them
+    /// ([`declare_driven_rows`](Self::declare_driven_rows)):
+    /// this search is the check of such declarations in tests. 0 for a dense stage.
     pub fn driven_velocity_rows(&self) -> usize {
         match self.semi_implicit {
             Some(_) => NX - driven_rows_from(&self.A.data.0, &self.B.data.0, &mut [(0, 0.0); NX]),
             None => 0,
         }
+    }
+
+    /// Declare the trailing velocity rows that are driven by one input (see
+    /// [`DrivenVelocityRows`]), once `A` and `B` are written: the declaration is kept only if it
+    /// holds exactly in `A`, `B` (otherwise, or with `None`, the recursion treats no row as
+    /// driven, which is always correct). Returns whether it was kept. A later change to the rows
+    /// must be declared again (debug builds check every declaration in the recursion, so tests
+    /// catch a stale one; a release build would use it).
+    pub fn declare_driven_rows(&mut self, rows: Option<DrivenVelocityRows>) -> bool {
+        self.driven_rows = rows.filter(|d| d.hold_in(self));
+        self.driven_rows.is_some()
+    }
+
+    /// The declared driven velocity rows ([`declare_driven_rows`](Self::declare_driven_rows)).
+    pub fn driven_rows(&self) -> Option<DrivenVelocityRows> {
+        self.driven_rows
     }
 
     /// First non-finite field of this stage, if any (active equality rows only).

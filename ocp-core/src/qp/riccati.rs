@@ -34,7 +34,7 @@
 
 use super::error::{QpError, QpField};
 use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, transpose, Baseline, Isa, Mat};
-use super::problem::{check_finite_stages, driven_rows_from, OcpQp, Stage};
+use super::problem::{check_finite_stages, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
 use super::solution::QpSolution;
@@ -120,6 +120,55 @@ pub struct RiccatiSolver<const NX: usize, const NU: usize> {
     k_nu: Vec<SVector<f64, NU>>,
     /// Whether the costates and equality multipliers are computed (see `set_multipliers`).
     multipliers: bool,
+    /// Work arrays of the backward stages (boxed: about 11 KB).
+    scratch: Box<StageScratch<NX, NU>>,
+}
+
+/// Work arrays of a backward stage that every stage writes before it reads them (or never
+/// writes, and reads as the zeros they start as): kept from stage to stage, so that no stage
+/// zeroes them again.
+#[derive(Clone, Debug)]
+struct StageScratch<const NX: usize, const NU: usize> {
+    /// `W = P V` (columns `NQ..`; then `2 X`).
+    w: Mat<NX, NX>,
+    /// `P_v` (block `(NQ.., NQ..)`; the rows `0..NQ` stay zero).
+    pv: Mat<NX, NX>,
+    /// The dense velocity rows of `A` as columns (`NQ..vd`).
+    at: Mat<NX, NX>,
+    /// The dense velocity rows of `B` as columns.
+    bt: Mat<NU, NX>,
+    /// `A_v' P_v` (columns `NQ..`; then `Y`).
+    avpv: Mat<NX, NX>,
+    /// `P_v B_v`.
+    pvb: Mat<NX, NU>,
+    /// `R_D` of the projection (the entries of the stage's `m` written).
+    rr: Mat<NU, NU>,
+    /// `T'`.
+    tt: Mat<NU, NU>,
+    /// `Kv1'` in the columns `0..m`, then `Kw'` in the others.
+    kv1t: Mat<NX, NU>,
+    /// `[X2 rt]`.
+    xr: Mat<NX, NU>,
+    /// `L` of the reduced Hessian (columns `m..` written).
+    l: Mat<NU, NU>,
+}
+
+impl<const NX: usize, const NU: usize> StageScratch<NX, NU> {
+    fn zeros() -> Box<Self> {
+        Box::new(Self {
+            w: [[0.0; NX]; NX],
+            pv: [[0.0; NX]; NX],
+            at: [[0.0; NX]; NX],
+            bt: [[0.0; NU]; NX],
+            avpv: [[0.0; NX]; NX],
+            pvb: [[0.0; NX]; NU],
+            rr: [[0.0; NU]; NU],
+            tt: [[0.0; NU]; NU],
+            kv1t: [[0.0; NX]; NU],
+            xr: [[0.0; NX]; NU],
+            l: [[0.0; NU]; NU],
+        })
+    }
 }
 
 impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
@@ -135,6 +184,7 @@ impl<const NX: usize, const NU: usize> RiccatiSolver<NX, NU> {
             K_nu_t: vec![SMatrix::zeros(); n],
             k_nu: vec![SVector::zeros(); n],
             multipliers: true,
+            scratch: StageScratch::zeros(),
         }
     }
 
@@ -462,7 +512,8 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
                 K_nu_t: &mut ws.K_nu_t[k].data.0,
                 k_nu: &mut ws.k_nu[k].data.0[0],
             };
-            backward_stage::<F, NX, NU>(&stages[k - lo], &next.0, &next.1, out, false).map_err(fail(k))?;
+            backward_stage::<F, NX, NU>(&stages[k - lo], &next.0, &next.1, out, &mut ws.scratch, false)
+                .map_err(fail(k))?;
             core::mem::swap(&mut next, &mut cur);
         }
         (ws.P[lo].data.0, ws.p[lo].data.0[0]) = *next;
@@ -479,8 +530,15 @@ fn backward_impl<F: Isa, const NX: usize, const NU: usize>(
             K_nu_t: &mut ws.K_nu_t[k].data.0,
             k_nu: &mut ws.k_nu[k].data.0[0],
         };
-        backward_stage::<F, NX, NU>(&stages[k - lo], &p_tail[0].data.0, &v_tail[0].data.0[0], out, true)
-            .map_err(fail(k))?;
+        backward_stage::<F, NX, NU>(
+            &stages[k - lo],
+            &p_tail[0].data.0,
+            &v_tail[0].data.0[0],
+            out,
+            &mut ws.scratch,
+            true,
+        )
+        .map_err(fail(k))?;
     }
     Ok(())
 }
@@ -567,6 +625,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     P1: &Mat<NX, NX>,
     p1: &[f64; NX],
     out: StageOut<'_, NX, NU>,
+    sc: &mut StageScratch<NX, NU>,
     multipliers: bool,
 ) -> Result<(), StageFail> {
     let a = &st.A.data.0;
@@ -577,18 +636,17 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
     let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
     // (Filled in place: the projection is 2.5 KB, which moves would copy.)
-    let (mut t, mut tt, mut rr) = ([[0.0; NU]; NU], [[0.0; NU]; NU], [[0.0; NU]; NU]);
-    let (mut kv1t, mut kv1) = ([[0.0; NX]; NU], [0.0; NU]);
-    let mut ep = EqProjection::<NX, NU> { t: &mut t, tt: &mut tt, r: &mut rr, kv1t: &mut kv1t, kv1: &mut kv1 };
+    let (mut t, mut kv1) = ([[0.0; NU]; NU], [0.0; NU]);
+    let StageScratch { w: sw, pv, at, bt, avpv, pvb, rr, tt, kv1t, xr, l } = sc;
+    let mut ep = EqProjection::<NX, NU> { t: &mut t, tt, r: rr, kv1t, kv1: &mut kv1 };
     if m > 0 {
         ep.factor::<F>(st)?;
     }
 
     // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB; gradients w = P b + p, q~ = q + A'w,
     // g = r + B'w.
-    // Q~ and then P_k are formed in place, in the output.
+    // Q~ and then P_k are formed in place, in the output (the first product starts from Q).
     let qt: &mut Mat<NX, NX> = out.P;
-    *qt = st.Q.data.0;
     let mut h = st.R.data.0;
     let mut w = *p1;
     gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
@@ -596,8 +654,18 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     let mut g = st.r.data.0[0];
     match st.semi_implicit {
         Some(dt) => {
+            // The declared driven rows (checked when declared; again here in debug builds, so
+            // that tests catch a declaration that A or B no longer match).
+            let vd = match st.driven_rows() {
+                Some(d) => {
+                    debug_assert!(d.hold(a, b), "stale driven-row declaration {d:?}");
+                    (d.first_row, d.first_input, d.beta)
+                }
+                None => (NX, 0, 0.0),
+            };
             let out = SemiImplicitOut { qt: &mut *qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
-            semi_implicit_products::<F, NX, NU>(P1, a, b, dt, &w, out)
+            let work = SemiImplicitWork { w: sw, pv, at, bt, avpv, pvb };
+            semi_implicit_products::<F, NX, NU>(P1, &st.Q.data.0, a, b, dt, vd, &w, out, work)
         }
         None => {
             // A'P, B'P (P symmetric), then the products with A and B.
@@ -607,7 +675,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             F::gemm::<NX, NX, NX>(&mut atp, &at, P1, false);
             let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
             F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
-            F::gemm::<NX, NX, NX>(qt, &atp, a, true);
+            F::gemm_sub_from::<NX, NX, NX>(qt, &st.Q.data.0, &atp, a, 0..NX, 0..NX);
             F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
             F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
             gemv::<F, NX, NX>(&mut qv, &at, &w);
@@ -615,15 +683,15 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         }
     }
 
-    let mut l: Mat<NU, NU> = [[0.0; NU]; NU];
     let mut dinv = [0.0; NU];
     if m == 0 {
         // Unconstrained stage: K = -H^{-1} G (from G' as transposed operand),
         // k = -H^{-1} g.
-        if !ldlt::<F, NU>(&h, 0, &mut l, &mut dinv) {
+        if !ldlt::<F, NU>(&h, 0, l, &mut dinv) {
             return Err(StageFail::NotPd);
         }
-        let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, 0);
+        let mut nhinv = [[0.0; NU]; NU];
+        ldlt_neg_inverse::<F, NU>(l, &dinv, 0, &mut nhinv);
         let mut kmat: Mat<NU, NX> = [[0.0; NU]; NX];
         F::gemm_nt::<NU, NU, NX>(&mut kmat, &nhinv, &gt, false);
         let mut kff = [0.0; NU];
@@ -641,9 +709,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
     let tm = &*ep.t;
-    // Gq' = G' T, Hq = T' H T, gq = T' g.
-    let mut gqt: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm::<NX, NU, NU>(&mut gqt, &gt, tm, false);
+    // Gq' = G' T (in xr, below), Hq = T' H T, gq = T' g.
+    F::gemm::<NX, NU, NU>(xr, &gt, tm, false);
+    // (Gq' is read again only for the multipliers.)
+    let gqt = multipliers.then_some(*xr);
     let mut ht: Mat<NU, NU> = [[0.0; NU]; NU];
     F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
     let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
@@ -655,55 +724,55 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // In the blocks of v = [v1; w]: columns 0..m of xr are X2 = 2 G1' + Kv1' H11, columns m..
     // the right-hand sides rt = Gw' + Kv1' H1w of the free part
     // w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw); one product over the m inner indices.
-    let mut xr = gqt;
     for col in xr[..m].iter_mut() {
         for v in col.iter_mut() {
             *v += *v;
         }
     }
-    F::gemm_sub::<NX, NU, NU>(&mut xr, ep.kv1t, &hq, 0..m, 0..NU, true);
+    F::gemm_sub::<NX, NU, NU>(xr, ep.kv1t, &hq, 0..m, 0..NU, true);
     // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
     let mut rk = gq;
     gemv::<F, NU, NU>(&mut rk, &hq, ep.kv1);
-    if !ldlt::<F, NU>(&hq, m, &mut l, &mut dinv) {
+    if !ldlt::<F, NU>(&hq, m, l, &mut dinv) {
         return Err(StageFail::NotPd);
     }
     // -Hww^{-1}, zero outside the trailing block, so the products below leave
     // the entries 0..m of kvv at zero; those then get kv1 (and the columns 0..m of Kv', Kv1').
-    let nhinv = ldlt_neg_inverse::<F, NU>(&l, &dinv, m);
-    let mut kvt: Mat<NX, NU> = [[0.0; NX]; NU];
-    kvt[..m].copy_from_slice(&ep.kv1t[..m]);
-    F::gemm_sub::<NX, NU, NU>(&mut kvt, &xr, &nhinv, m..NU, m..NU, false);
-    let mut kvv = [0.0; NU];
+    let mut nhinv = [[0.0; NU]; NU];
+    ldlt_neg_inverse::<F, NU>(l, &dinv, m, &mut nhinv);
+    // Kv' is Kv1' with the columns m.. (free in Kv1') filled by Kw'; kv = kv1 + (-Hww^{-1}) rk
+    // adds exact zeros to the entries 0..m.
+    let kvt = &mut *ep.kv1t;
+    F::gemm_sub::<NX, NU, NU>(kvt, xr, &nhinv, m..NU, m..NU, false);
+    let kvt = &*kvt;
+    let mut kvv = *ep.kv1;
     gemv::<F, NU, NU>(&mut kvv, &nhinv, &rk);
-    kvv[..m].copy_from_slice(&ep.kv1[..m]);
 
     // mv1 = (gq + Hq kv)_{1:m}, the part of the gradient along range(D').
     let mut mv1 = gq;
     gemv::<F, NU, NU>(&mut mv1, &hq, &kvv);
     mv1[m..].fill(0.0);
 
-    // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
-    // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1.
-    F::gemm_nt::<NX, NU, NX>(qt, &xr, &kvt, true);
-    gemv::<F, NX, NU>(&mut qv, &gqt, &kvv);
-    gemv::<F, NX, NU>(&mut qv, &kvt, &mv1);
-    F::symmetrize(qt);
-
     // Back to the full input: K = T Kv, k = T kv.
-    F::gemm_nt::<NU, NU, NX>(out.K, tm, &kvt, false);
+    F::gemm_nt::<NU, NU, NX>(out.K, tm, kvt, false);
     let mut kff = [0.0; NU];
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
+    // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
+    // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1, with Gq' kv = G' k.
+    F::gemm_nt::<NX, NU, NX>(qt, xr, kvt, true);
+    gemv::<F, NX, NU>(&mut qv, &gt, &kff);
+    gemv::<F, NX, NU>(&mut qv, kvt, &mv1);
+    F::symmetrize(qt);
+
     *out.p = qv;
     *out.k = kff;
-    if !multipliers {
+    let Some(mut m1t) = gqt else {
         return Ok(());
-    }
+    };
     // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward), with
     // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
-    let mut m1t = gqt;
-    F::gemm_sub::<NX, NU, NU>(&mut m1t, &kvt, &hq, 0..NU, 0..m, true);
+    F::gemm_sub::<NX, NU, NU>(&mut m1t, kvt, &hq, 0..NU, 0..m, true);
     let rr = &*ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
     let mut knu = [0.0; NU];
@@ -737,7 +806,17 @@ struct SemiImplicitOut<'a, const NX: usize, const NU: usize> {
     g: &'a mut [f64; NU],
 }
 
-/// `qt += A'PA`, `gt += A'PB`, `h += B'PB`, `qv += A'wb`, `g += B'wb` for a stage with the
+/// The work arrays of [`semi_implicit_products`] (see [`StageScratch`]).
+struct SemiImplicitWork<'a, const NX: usize, const NU: usize> {
+    w: &'a mut Mat<NX, NX>,
+    pv: &'a mut Mat<NX, NX>,
+    at: &'a mut Mat<NX, NX>,
+    bt: &'a mut Mat<NU, NX>,
+    avpv: &'a mut Mat<NX, NX>,
+    pvb: &'a mut Mat<NX, NU>,
+}
+
+/// `qt = q + A'PA`, `gt += A'PB`, `h += B'PB`, `qv += A'wb`, `g += B'wb` for a stage with the
 /// semi-implicit Euler structure of [`Stage::semi_implicit`](super::problem::Stage): with
 /// `F = [[I, 0], [0, 0]]`,
 /// `V = [dt I; I]` (`NX x NQ`, `NQ = NX / 2`) and the velocity rows `A_v`, `B_v`,
@@ -752,43 +831,45 @@ struct SemiImplicitOut<'a, const NX: usize, const NU: usize> {
 ///
 /// The `NQ`-dimensional quantities live in full-size arrays, in the columns (and rows) `NQ..`,
 /// so that `A_v`, `B_v` are the rows `NQ..` of `A`, `B` and the products run over the inner
-/// indices `NQ..` only: about 40 % of the dense products' flops. Velocity rows that are a
-/// velocity driven by one input (`A_v` row a unit row of the velocity block, `B_v` row
-/// `beta e_c`, checked exactly), when they are the trailing ones, cost one column update each
-/// instead of a kernel's inner index.
+/// indices `NQ..` only: about 40 % of the dense products' flops. The trailing velocity rows that
+/// are a velocity driven by one input (`A_v` row a unit row of the velocity block, `B_v` row
+/// `beta e_c`; [`Stage::declare_driven_rows`](super::problem::Stage)) cost one column update
+/// each instead of a kernel's inner index: the rows `vd..` with input `c0 + r - vd` and
+/// coefficient `beta` (`vd = NX`: none). `q` is the stage's `Q`, which `qt` starts from.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     p1: &Mat<NX, NX>,
+    q: &Mat<NX, NX>,
     a: &Mat<NX, NX>,
     b: &Mat<NX, NU>,
     dt: f64,
+    (vd, c0, beta): (usize, usize, f64),
     wb: &[f64; NX],
     out: SemiImplicitOut<'_, NX, NU>,
+    work: SemiImplicitWork<'_, NX, NU>,
 ) {
     let SemiImplicitOut { qt, gt, h, qv, g } = out;
+    let SemiImplicitWork { w, pv, at, bt, avpv, pvb } = work;
     let nq = NX / 2;
     let v = nq..NX;
     // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
-    let mut w: Mat<NX, NX> = [[0.0; NX]; NX];
     for i in 0..nq {
         w[nq + i] = p1[nq + i];
         F::axpy(&mut w[nq + i], dt, &p1[i]);
     }
-    let mut pv: Mat<NX, NX> = [[0.0; NX]; NX];
     for j in v.clone() {
         for i in 0..nq {
             pv[j][nq + i] = F::madd(dt, w[j][i], w[j][nq + i]);
         }
     }
-    // The trailing velocity rows r that are `qd_r+ = qd_r + beta_r du_{c_r}` (A row e_r, B row
-    // beta_r e_{c_r}: the MPC's joints, qdd_j = u_j) enter the products below as single
-    // columns; the kernels run over the other velocity rows NQ..vd only.
-    let mut drive = [(0usize, 0.0f64); NX];
-    let vd = driven_rows_from(a, b, &mut drive);
+    // The trailing velocity rows r = vd.. that are `qd_r+ = qd_r + beta du_c`, c = c0 + r - vd
+    // (A row e_r, B row beta e_c: the MPC's joints, qdd_j = u_j) enter the products below as
+    // single columns; the kernels run over the other velocity rows NQ..vd only.
+    let vd = vd.clamp(nq, NX);
     let (vk, vr) = (nq..vd, vd..NX);
+    let input = |r: usize| c0 + (r - vd);
     // The rows NQ..vd of A and B as columns (the only transposed rows the products read).
-    let mut at: Mat<NX, NX> = [[0.0; NX]; NX];
-    let mut bt: Mat<NU, NX> = [[0.0; NU]; NX];
     for kk in vk.clone() {
         for c in 0..NX {
             at[kk][c] = a[c][kk];
@@ -808,48 +889,46 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
         F::axpy(g, z[kk], &bt[kk]);
     }
     for kk in vr.clone() {
-        let (c, beta) = drive[kk];
+        let c = input(kk);
         qv[kk] += z[kk];
         g[c] = F::madd(beta, z[kk], g[c]);
     }
     // A_v' P_v (columns NQ..), then Y and 2 X (F' W is the rows 0..NQ of W).
-    let mut avpv: Mat<NX, NX> = [[0.0; NX]; NX];
-    F::gemm_sub::<NX, NX, NX>(&mut avpv, &at, &pv, vk.clone(), v.clone(), false);
+    F::gemm_sub::<NX, NX, NX>(avpv, at, pv, vk.clone(), v.clone(), false);
     for kk in vr.clone() {
         for j in v.clone() {
             avpv[j][kk] += pv[j][kk];
         }
     }
-    let mut y: Mat<NX, NX> = [[0.0; NX]; NX];
-    let mut x2: Mat<NX, NX> = [[0.0; NX]; NX];
+    // (In place: Y over A_v' P_v, 2 X over W, both read in the columns NQ.. only.)
     for j in v.clone() {
         for r in 0..NX {
-            let fw = if r < nq { w[j][r] } else { 0.0 };
-            y[j][r] = fw + avpv[j][r];
-            x2[j][r] = F::madd(2.0, fw, avpv[j][r]);
+            let (fw, av) = (if r < nq { w[j][r] } else { 0.0 }, avpv[j][r]);
+            avpv[j][r] = fw + av;
+            w[j][r] = F::madd(2.0, fw, av);
         }
     }
+    let (y, x2, pv) = (&*avpv, &*w, &*pv);
     // Q~ += F'PF + 2 X A_v: the caller keeps only the symmetric part of Q~ (and of what it adds
     // to it), which is that of F'PF + X A_v + (X A_v)'.
+    F::gemm_sub_from::<NX, NX, NX>(qt, q, x2, a, vk.clone(), 0..NX);
     for j in 0..nq {
         for r in 0..nq {
             qt[j][r] += p1[j][r];
         }
     }
-    F::gemm_sub::<NX, NX, NX>(qt, &x2, a, vk.clone(), 0..NX, true);
     // G' += Y B_v;  H += B_v' (P_v B_v).
-    F::gemm_sub::<NX, NX, NU>(gt, &y, b, vk.clone(), 0..NU, true);
-    let mut pvb: Mat<NX, NU> = [[0.0; NX]; NU];
-    F::gemm_sub::<NX, NX, NU>(&mut pvb, &pv, b, vk.clone(), 0..NU, false);
+    F::gemm_sub::<NX, NX, NU>(gt, y, b, vk.clone(), 0..NU, true);
+    F::gemm_sub::<NX, NX, NU>(pvb, pv, b, vk.clone(), 0..NU, false);
     for kk in vr.clone() {
-        let (c, beta) = drive[kk];
+        let c = input(kk);
         F::axpy(&mut qt[kk], 1.0, &x2[kk]);
         F::axpy(&mut gt[c], beta, &y[kk]);
         F::axpy(&mut pvb[c], beta, &pv[kk]);
     }
-    F::gemm_sub::<NU, NX, NU>(h, &bt, &pvb, vk, 0..NU, true);
+    F::gemm_sub::<NU, NX, NU>(h, bt, pvb, vk, 0..NU, true);
     for kk in vr {
-        let (c, beta) = drive[kk];
+        let c = input(kk);
         for col in h.iter_mut().zip(pvb.iter()) {
             let (hj, pj) = col;
             hj[c] = F::madd(beta, pj[kk], hj[c]);
@@ -864,13 +943,14 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
 /// The fields are the caller's arrays, each zeroed on its own (one 2.5 KB struct would be
 /// zeroed, or moved, as one block).
 struct EqProjection<'a, const NX: usize, const NU: usize> {
-    /// `T` (`NU x NU`).
+    /// `T` (`NU x NU`; zero on entry).
     t: &'a mut Mat<NU, NU>,
     /// `T'`.
     tt: &'a mut Mat<NU, NU>,
     /// `R_D` (upper `m x m`, `r[j][i] = R_ij`; only those entries are written).
     r: &'a mut Mat<NU, NU>,
-    /// `Kv1'` in columns `0..m` (only those are written).
+    /// `Kv1'` in columns `0..m` (only those are written; the recursion then writes `Kw'` into
+    /// the others).
     kv1t: &'a mut Mat<NX, NU>,
     /// `kv1` in entries `0..m`, zero in the others.
     kv1: &'a mut [f64; NU],
@@ -924,7 +1004,6 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
         // (still those of I) unchanged.
         let t = &mut *self.t;
         for (i, col) in t.iter_mut().enumerate() {
-            *col = [0.0; NU];
             col[i] = 1.0;
         }
         for j in (0..m).rev() {

@@ -56,7 +56,20 @@ impl Isa for Avx2 {
         cols: Range<usize>,
         accumulate: bool,
     ) {
-        gemm256::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+        let src = acc_src(c, accumulate);
+        gemm256::<M, K, N, false>(c, src, a, b.as_ptr().cast(), ks, cols)
+    }
+
+    #[inline(always)]
+    fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        c0: &Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+    ) {
+        gemm256::<M, K, N, false>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
     }
 
     #[inline(always)]
@@ -73,7 +86,8 @@ impl Isa for Avx2 {
         ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm256::<M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
+        let src = acc_src(c, accumulate);
+        gemm256::<M, K, N, true>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
@@ -113,7 +127,20 @@ impl Isa for Avx512 {
         cols: Range<usize>,
         accumulate: bool,
     ) {
-        gemm512::<M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+        let src = acc_src(c, accumulate);
+        gemm512::<M, K, N, false>(c, src, a, b.as_ptr().cast(), ks, cols)
+    }
+
+    #[inline(always)]
+    fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        c0: &Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: Range<usize>,
+        cols: Range<usize>,
+    ) {
+        gemm512::<M, K, N, false>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
     }
 
     #[inline(always)]
@@ -131,23 +158,32 @@ impl Isa for Avx512 {
         ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm512::<M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
+        let src = acc_src(c, accumulate);
+        gemm512::<M, K, N, true>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
 /// AVX2 driver: columns `cols` of `c (+)= a * b` (`b` or, if `TB`, `bt` at
-/// `bp`) over the inner indices `ks`, two output columns at a time.
+/// `bp`) over the inner indices `ks`: four output columns at a time for up to 8 rows, then two,
+/// then one.
 #[inline(always)]
 fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
     c: &mut Mat<M, N>,
+    src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
     ks: Range<usize>,
     cols: Range<usize>,
-    accumulate: bool,
 ) {
     if M > 16 {
-        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, ks, cols, accumulate);
+        if !src.is_null() {
+            // SAFETY: `src` is `c` or another `M x N` matrix (`acc_src`, `gemm_sub_from`).
+            let c0 = unsafe { &*(src as *const Mat<M, N>) };
+            if !core::ptr::eq(c0, c) {
+                c[cols.clone()].copy_from_slice(&c0[cols.clone()]);
+            }
+        }
+        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, ks, cols, !src.is_null());
     }
     assert!(ks.end <= K && cols.end <= N);
     let mut j = cols.start;
@@ -156,12 +192,20 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
     // matrix reference), `ks` and `cols` are in bounds (asserted) and the tail rows
     // are masked.
     unsafe {
+        // Columns of up to 8 rows four at a time (8 accumulators, the column of `a` and the four
+        // broadcast entries of `b` fit the 16 registers; three columns of 9-16 rows spill).
+        if M <= 8 {
+            while j + 4 <= cols.end {
+                block256::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j);
+                j += 4;
+            }
+        }
         while j + 2 <= cols.end {
-            block256::<M, K, N, 2, TB>(c, a, bp, ks.clone(), j, accumulate);
+            block256::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j);
             j += 2;
         }
         if j < cols.end {
-            block256::<M, K, N, 1, TB>(c, a, bp, ks.clone(), j, accumulate);
+            block256::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j);
         }
     }
 }
@@ -172,14 +216,21 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
 #[inline(always)]
 fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
     c: &mut Mat<M, N>,
+    src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
     ks: Range<usize>,
     cols: Range<usize>,
-    accumulate: bool,
 ) {
     if M > 16 {
-        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, ks, cols, accumulate);
+        if !src.is_null() {
+            // SAFETY: `src` is `c` or another `M x N` matrix (`acc_src`, `gemm_sub_from`).
+            let c0 = unsafe { &*(src as *const Mat<M, N>) };
+            if !core::ptr::eq(c0, c) {
+                c[cols.clone()].copy_from_slice(&c0[cols.clone()]);
+            }
+        }
+        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, ks, cols, !src.is_null());
     }
     assert!(ks.end <= K && cols.end <= N);
     let mut j = cols.start;
@@ -187,29 +238,29 @@ fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
     // has them (module invariant); in-bounds as for `gemm256`.
     unsafe {
         while j + 4 <= cols.end {
-            block512::<M, K, N, 4, TB>(c, a, bp, ks.clone(), j, accumulate);
+            block512::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j);
             j += 4;
         }
         if j + 2 <= cols.end {
-            block512::<M, K, N, 2, TB>(c, a, bp, ks.clone(), j, accumulate);
+            block512::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j);
             j += 2;
         }
         if j < cols.end {
-            block512::<M, K, N, 1, TB>(c, a, bp, ks.clone(), j, accumulate);
+            block512::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j);
         }
     }
 }
 
-/// Output columns `j..j + JB` of `c (+)= a * b`, AVX-512, `M <= 16`: rows in
+/// Output columns `j..j + JB` of `c = [src +] a * b` (`src` null: none), AVX-512, `M <= 16`: rows in
 /// two 8-lane chunks, the second (and a short first) one masked.
 #[inline(always)]
 unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usize, const TB: bool>(
     c: &mut Mat<M, N>,
+    src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
     ks: Range<usize>,
     j: usize,
-    accumulate: bool,
 ) {
     let two = M > 8;
     let m0: __mmask8 = if M >= 8 { 0xff } else { ((1u32 << M) - 1) as u8 };
@@ -226,11 +277,11 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
     let ld1 = |p: *const f64| _mm512_maskz_loadu_pd(m1, p);
     let mut x0 = [_mm512_setzero_pd(); JB];
     let mut x1 = [_mm512_setzero_pd(); JB];
-    if accumulate {
+    if !src.is_null() {
         for jj in 0..JB {
-            x0[jj] = ld0(cp.add((j + jj) * M));
+            x0[jj] = ld0(src.add((j + jj) * M));
             if two {
-                x1[jj] = ld1(cp.add((j + jj) * M + 8));
+                x1[jj] = ld1(src.add((j + jj) * M + 8));
             }
         }
     }
@@ -258,18 +309,18 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
     }
 }
 
-/// Output columns `j..j + JB` of `c (+)= a * b`, AVX2, `M <= 16`: rows in up
+/// Output columns `j..j + JB` of `c = [src +] a * b` (`src` null: none), AVX2, `M <= 16`: rows in up
 /// to four 4-lane chunks; a short last chunk (`M % 4` rows) is moved with
 /// 128-bit and scalar loads and stores (AMD's `vmaskmovpd` store is slow),
 /// its unused lanes zero.
 #[inline(always)]
 unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usize, const TB: bool>(
     c: &mut Mat<M, N>,
+    src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
     ks: Range<usize>,
     j: usize,
-    accumulate: bool,
 ) {
     let ch = M.div_ceil(4);
     let tail = M % 4;
@@ -283,10 +334,10 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
         }
     };
     let mut x = [[_mm256_setzero_pd(); 4]; JB];
-    if accumulate {
+    if !src.is_null() {
         for jj in 0..JB {
             for q in 0..ch {
-                x[jj][q] = ld(cp.add((j + jj) * M + 4 * q), q);
+                x[jj][q] = ld(src.add((j + jj) * M + 4 * q), q);
             }
         }
     }
@@ -359,6 +410,16 @@ unsafe fn symmetrize256<const M: usize>(a: &mut Mat<M, M>) {
             a[j][i] = s;
             a[i][j] = s;
         }
+    }
+}
+
+/// Where the kernels' accumulators start: `c` itself when accumulating, none (null) otherwise.
+#[inline(always)]
+fn acc_src<const M: usize, const N: usize>(c: &Mat<M, N>, accumulate: bool) -> *const f64 {
+    if accumulate {
+        c.as_ptr().cast()
+    } else {
+        core::ptr::null()
     }
 }
 

@@ -1,7 +1,7 @@
 //! Random QPs of the MPC's shape (dependency-free deterministic RNG), for tests
 //! and benchmarks.
 
-use super::problem::{OcpQp, Stage};
+use super::problem::{DrivenVelocityRows, OcpQp, Stage};
 use nalgebra::{SMatrix, SVector};
 
 /// SplitMix64 (Steele, Lea and Flood 2014) with the helpers the QP tests need: deterministic, the
@@ -116,11 +116,13 @@ pub fn random_semi_implicit_qp<const NX: usize, const NU: usize>(
 /// Make the last `rows` (at most `NX / 2`) velocity rows of every semi-implicit stage of `qp`
 /// a velocity driven by one input, as the MPC's joints are (`qdd_j = u_j`):
 /// `qd_r+ = qd_r + dt du_c` with `c` the row's index among them (modulo `NU`), the position
-/// rows to match (`A` rows `e_r` and `e_{r - NX/2} + dt e_r`, `B` rows `dt e_c` and `dt^2 e_c`).
+/// rows to match (`A` rows `e_r` and `e_{r - NX/2} + dt e_r`, `B` rows `dt e_c` and `dt^2 e_c`),
+/// and declare them ([`Stage::declare_driven_rows`]) when `rows > 0`.
 pub fn drive_velocity_rows<const NX: usize, const NU: usize>(qp: &mut OcpQp<NX, NU>, rows: usize) {
     let nq = NX / 2;
     for st in qp.stages.iter_mut() {
         let Some(dt) = st.semi_implicit else { continue };
+
         for (i, r) in (NX - rows.min(nq)..NX).enumerate() {
             let c = i % NU;
             for j in 0..NX {
@@ -132,6 +134,8 @@ pub fn drive_velocity_rows<const NX: usize, const NU: usize>(qp: &mut OcpQp<NX, 
                 st.B[(r - nq, j)] = dt * st.B[(r, j)];
             }
         }
+        let first_row = NX - rows.min(nq);
+        st.declare_driven_rows((rows > 0).then_some(DrivenVelocityRows { first_row, first_input: 0, beta: dt }));
     }
 }
 
