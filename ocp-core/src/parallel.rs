@@ -265,72 +265,97 @@ impl<'a, T> Parts<'a, T> {
 /// Solves between two probes of the thread count not in use ([`ThreadChoice`]).
 pub const PROBE_EVERY: u32 = 50;
 
+/// Consecutive solves a probe makes with the other count (the first one also pays for waking
+/// the parked workers, so the probe is judged by the median of its solves).
+pub const PROBE_SOLVES: usize = 3;
+
+/// Recent solves per count whose median stands for it.
+const RECENT: usize = 8;
+
 /// How much faster, as a fraction, the other thread count must have been to be switched to
 /// (measurements of single solves on a shared machine scatter; without a margin the choice
 /// would flap).
 const SWITCH_MARGIN: f64 = 0.1;
 
-/// Weight of a new solve in the running mean of the thread count in use.
-const MEAN_WEIGHT: f64 = 0.25;
-
 /// Which of two thread counts the next solve uses: the whole team, or the calling thread alone.
 ///
 /// On an idle machine a team of two solves the Table I walk 1.3-1.4 times faster than one
 /// thread; on a machine that also runs other work it is slower (measured with two builds
-/// beside it: 62 against 82 Hz at the 2.0 s horizon, 252 against 529 Hz at 0.5 s), because the
+/// beside it: 73 against 92 Hz at the 2.0 s horizon, 188 against 604 Hz at 0.5 s), because the
 /// pipeline's hand-overs wait for whichever thread the operating system has preempted. Since a
 /// solve's result does not depend on how many threads compute it (the parts change who
-/// computes what, not the arithmetic), the count can follow the machine: keep a running mean
-/// of the time per SQP iteration with the count in use, measure the other count once every
-/// [`PROBE_EVERY`] solves, and switch when it was faster by [`SWITCH_MARGIN`].
+/// computes what, not the arithmetic), the count can follow the machine: every [`PROBE_EVERY`]
+/// solves, [`PROBE_SOLVES`] solves run with the other count, and the choice switches when
+/// their median time per SQP iteration beats the median of the last [`RECENT`] solves with the
+/// count in use by [`SWITCH_MARGIN`]. Medians, because a host that takes a CPU for a few
+/// milliseconds makes single solves several times slower.
 #[derive(Clone, Copy, Debug)]
 pub struct ThreadChoice {
-    /// Seconds per SQP iteration: `[alone, team]` (the running mean for the count in use, the
-    /// last probe for the other; NaN before the first solve with it).
-    per_iteration: [f64; 2],
+    /// Seconds per SQP iteration of the latest solves, per count `[alone, team]` (a ring).
+    recent: [[f64; RECENT]; 2],
+    seen: [usize; 2],
     team: bool,
     since_probe: u32,
-    probing: bool,
+    probe_left: usize,
 }
 
 impl Default for ThreadChoice {
     fn default() -> Self {
-        ThreadChoice { per_iteration: [f64::NAN; 2], team: true, since_probe: 0, probing: false }
+        ThreadChoice { recent: [[0.0; RECENT]; 2], seen: [0; 2], team: true, since_probe: 0, probe_left: 0 }
     }
 }
 
 impl ThreadChoice {
     /// Whether the next solve uses the whole team (else the calling thread alone).
     pub fn next_uses_team(&mut self) -> bool {
-        self.since_probe += 1;
-        // The first probe of the other count comes early (after a few solves to warm up).
-        let due = if self.per_iteration[!self.team as usize].is_nan() { 4 } else { PROBE_EVERY };
-        self.probing = self.since_probe >= due;
-        if self.probing {
-            self.since_probe = 0;
-            !self.team
-        } else {
-            self.team
+        if self.probe_left == 0 {
+            self.since_probe += 1;
+            // The first probe of the other count comes early (after a few solves to warm up).
+            let due = if self.seen[!self.team as usize] == 0 { RECENT as u32 } else { PROBE_EVERY };
+            if self.since_probe >= due {
+                self.since_probe = 0;
+                self.probe_left = PROBE_SOLVES;
+            }
         }
+        self.team != (self.probe_left > 0)
     }
 
     /// Record a solve's time per SQP iteration (s), made with the team or alone as
-    /// [`next_uses_team`](Self::next_uses_team) said; then choose the count to keep.
+    /// [`next_uses_team`](Self::next_uses_team) said; at the end of a probe, choose the count.
     pub fn record(&mut self, team: bool, per_iteration: f64) {
-        if !(per_iteration.is_finite() && per_iteration > 0.0) {
+        let probing = self.probe_left > 0;
+        if per_iteration.is_finite() && per_iteration > 0.0 {
+            let m = team as usize;
+            self.recent[m][self.seen[m] % RECENT] = per_iteration;
+            self.seen[m] += 1;
+        }
+        if !probing {
             return;
         }
-        let slot = &mut self.per_iteration[team as usize];
-        *slot = if team != self.team || slot.is_nan() {
-            per_iteration
-        } else {
-            *slot + MEAN_WEIGHT * (per_iteration - *slot)
-        };
-        let (current, other) = (self.per_iteration[self.team as usize], self.per_iteration[!self.team as usize]);
-        if self.probing && other < (1.0 - SWITCH_MARGIN) * current {
+        self.probe_left -= 1;
+        if self.probe_left > 0 {
+            return;
+        }
+        let other = self.median(!self.team, PROBE_SOLVES);
+        let current = self.median(self.team, RECENT);
+        if other < (1.0 - SWITCH_MARGIN) * current {
             self.team = !self.team;
         }
-        self.probing = false;
+    }
+
+    /// Median of the latest `n` recorded solves with the team or alone (infinite if none).
+    fn median(&self, team: bool, n: usize) -> f64 {
+        let m = team as usize;
+        let n = n.min(self.seen[m]).min(RECENT);
+        if n == 0 {
+            return f64::INFINITY;
+        }
+        let mut v = [0.0; RECENT];
+        for (i, slot) in v[..n].iter_mut().enumerate() {
+            *slot = self.recent[m][(self.seen[m] - 1 - i) % RECENT];
+        }
+        v[..n].sort_by(f64::total_cmp);
+        v[n / 2]
     }
 
     /// Whether the team is the count in use (probes aside).
@@ -364,28 +389,54 @@ mod tests {
 
     #[test]
     fn the_thread_choice_follows_the_faster_count_and_probes_the_other() {
+        let probes = |solves: usize| solves / PROBE_EVERY as usize * PROBE_SOLVES;
         let mut c = ThreadChoice::default();
-        // Idle machine: the team is faster; one probe alone at the 4th solve, then one every
-        // PROBE_EVERY solves.
-        assert_eq!(drive(&mut c, 200, 1.0e-3, 0.7e-3), 200 - 1 - (200 - 4) / PROBE_EVERY as usize);
+        // Idle machine: the team is faster; a probe alone after RECENT solves, then one every
+        // PROBE_EVERY solves, each of PROBE_SOLVES solves.
+        let used = drive(&mut c, 400, 1.0e-3, 0.7e-3);
+        assert!(c.prefers_team());
+        assert!(used >= 400 - PROBE_SOLVES - probes(400), "{used} of 400 on the team");
+        // The first solve of each probe is slow (waking the workers, or the host took a CPU):
+        // the median decides, the team stays.
+        let mut k = 0;
+        for _ in 0..400 {
+            let t = c.next_uses_team();
+            let slow = if k % PROBE_SOLVES == 0 { 3.0 } else { 1.0 };
+            c.record(t, if t { 0.7e-3 } else { 1.0e-3 * slow });
+            if !t {
+                k += 1;
+            }
+        }
         assert!(c.prefers_team());
         // The machine gets busy (the team twice as slow as one thread): the next probe alone
         // switches, and the team is then only probed.
-        let used = drive(&mut c, 200, 1.0e-3, 2.0e-3);
+        let used = drive(&mut c, 400, 1.0e-3, 2.0e-3);
         assert!(!c.prefers_team());
-        // (Three solves on the team before the probe that switches, then one per probe.)
-        assert!(used <= 3 + 200 / PROBE_EVERY as usize, "{used} solves on the team");
-        // Idle again: back to the team at its next probe.
-        drive(&mut c, PROBE_EVERY as usize + 1, 1.0e-3, 0.7e-3);
+        assert!(used <= PROBE_EVERY as usize + probes(400), "{used} solves on the team");
+        // Idle again, the team's probe solves slow at their start (parked workers wake): back
+        // to the team at its next probe all the same.
+        let mut first = true;
+        for _ in 0..(PROBE_EVERY as usize + PROBE_SOLVES) {
+            let t = c.next_uses_team();
+            let time = if t && first {
+                2.0e-3
+            } else if t {
+                0.7e-3
+            } else {
+                1.0e-3
+            };
+            first &= !t;
+            c.record(t, time);
+        }
         assert!(c.prefers_team());
         // Within the margin no switch: a team 5 % slower stays (no flapping on noise).
         drive(&mut c, 500, 1.0e-3, 1.05e-3);
         assert!(c.prefers_team());
-        // Failed or empty solves (no time) change nothing.
-        let before = c.per_iteration;
+        // Failed or empty solves (no time) are not recorded.
+        let before = (c.recent, c.seen);
         c.record(true, f64::NAN);
-        c.record(false, 0.0);
-        assert_eq!(format!("{before:?}"), format!("{:?}", c.per_iteration));
+        c.record(true, 0.0);
+        assert_eq!(format!("{before:?}"), format!("{:?}", (c.recent, c.seen)));
     }
 
     #[test]

@@ -29,6 +29,8 @@ pub struct SqpSettings {
     /// Let each solve choose between `threads` and the calling thread alone, by which was faster
     /// in recent solves ([`crate::parallel::ThreadChoice`]): on a machine that runs other work a
     /// team can be slower than one thread. The result of a solve does not depend on the choice.
+    /// Off by default: its probes of the other count are slower solves, which on an idle
+    /// machine show in the tail of the solve times.
     pub adaptive_threads: bool,
     /// How long, s, an idle worker thread spins for the next job before it sleeps (a wake-up
     /// from sleep costs tens of microseconds; the spin bridges the serial parts of an SQP
@@ -51,7 +53,7 @@ impl Default for SqpSettings {
             armijo: 1e-4,
             violation_tolerance: 1e-6,
             threads: std::thread::available_parallelism().map(|n| n.get().min(2)).unwrap_or(1),
-            adaptive_threads: true,
+            adaptive_threads: false,
             worker_spin: 300e-6,
             qp_multipliers: false,
         }

@@ -46,11 +46,14 @@ pub enum BenchCmd {
         /// `avx2` to measure the AVX2 + FMA kernels on an AVX-512 CPU.
         #[arg(long, value_enum, default_value_t = SimdCap::Auto)]
         simd: SimdCap,
-        /// Threads of the SQP, fixed for every solve (the solving thread included), e.g. 1 to
-        /// measure what the second core gives; default: the settings' (at most 2, adaptive: each
-        /// solve on the team or on the solving thread alone, whichever was faster lately).
+        /// Threads of the SQP (the solving thread included), e.g. 1 to measure what the second
+        /// core gives; default: the settings' (at most 2).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4))]
         threads: Option<u64>,
+        /// Let each solve run on the threads or on the solving thread alone, whichever was faster
+        /// lately (`SqpSettings::adaptive_threads`; for a machine that runs other work).
+        #[arg(long)]
+        adaptive_threads: bool,
     },
 }
 
@@ -71,7 +74,7 @@ pub enum SimdCap {
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
         BenchCmd::Model { seconds, json, model } => bench_model(&model.load()?, seconds, json),
-        BenchCmd::Mpc { horizons, seconds, json, save, compare, simd, threads } => {
+        BenchCmd::Mpc { horizons, seconds, json, save, compare, simd, threads, adaptive_threads } => {
             use mpc_runtime::qp::SimdLevel;
             SimdLevel::set_cap(match simd {
                 SimdCap::Auto | SimdCap::Avx512 => SimdLevel::Avx512,
@@ -79,7 +82,7 @@ pub fn run(cmd: BenchCmd) -> Result<(), String> {
                 SimdCap::Scalar => SimdLevel::Scalar,
             });
             let threads = threads.map(|t| t as usize);
-            bench_mpc_with(&horizons, seconds, json, save.as_deref(), compare.as_deref(), threads)
+            bench_mpc_with(&horizons, seconds, json, save.as_deref(), compare.as_deref(), (threads, adaptive_threads))
         }
     }
 }
@@ -173,18 +176,18 @@ fn bench_model(model: &Model, seconds: f64, json: bool) -> Result<(), String> {
 
 /// Table I as `amber bench mpc` prints it (no baseline file).
 pub fn bench_mpc(horizons: &[f64], seconds: f64, json: bool) -> Result<(), String> {
-    bench_mpc_with(horizons, seconds, json, None, None, None)
+    bench_mpc_with(horizons, seconds, json, None, None, (None, false))
 }
 
 /// Table I, saved to `save` and compared with the baseline `compare` when given, with the SQP on
-/// `threads` threads (`None`: the settings' default).
+/// `threads` threads (`None`: the settings' default), adaptive or not.
 pub fn bench_mpc_with(
     horizons: &[f64],
     seconds: f64,
     json: bool,
     save: Option<&Path>,
     compare: Option<&Path>,
-    threads: Option<usize>,
+    (threads, adaptive): (Option<usize>, bool),
 ) -> Result<(), String> {
     if let Some(h) = horizons.iter().find(|h| !(h.is_finite() && **h > 0.0)) {
         return Err(format!("--horizons: {h} is not a positive horizon"));
@@ -197,8 +200,8 @@ pub fn bench_mpc_with(
             let mut setup = mpc_runtime::bench::setup(h, fixed);
             if let Some(t) = threads {
                 setup.settings.sqp.threads = t;
-                setup.settings.sqp.adaptive_threads = false;
             }
+            setup.settings.sqp.adaptive_threads = adaptive;
             let r = hw_driver::bench::run_with(&setup, seconds)?;
             if !json {
                 eprintln!(
@@ -211,9 +214,8 @@ pub fn bench_mpc_with(
         }
     }
     let isa = instruction_sets();
-    let defaults = mpc_runtime::settings::SqpSettings::default();
-    let sqp_threads = threads.unwrap_or(defaults.threads);
-    let adaptive = threads.is_none() && defaults.adaptive_threads && sqp_threads > 1;
+    let sqp_threads = threads.unwrap_or(mpc_runtime::settings::SqpSettings::default().threads);
+    let adaptive = adaptive && sqp_threads > 1;
     let report = serde_json::json!({"machine": machine(), "instruction_sets": isa, "sqp_threads": sqp_threads, "adaptive_threads": adaptive, "rows": rows});
     if let Some(path) = save {
         let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
