@@ -488,7 +488,7 @@ impl Mpc {
 
 #[cfg(test)]
 mod tests {
-    use super::{next_node_time, SpeedLoop, MIN_INTERVAL};
+    use super::{next_node_time, SpeedLoop};
     use crate::schedule::{ContactSchedule, Mode};
 
     #[test]
@@ -516,9 +516,9 @@ mod tests {
             }
         }
         assert!(ties > 1000, "{ties} ties: the test must meet them");
-        // The shortest interval is a switch just after a grid point (below MIN_INTERVAL is
-        // possible there), never a rounding error.
-        assert!(shortest > 1e-6 && shortest <= MIN_INTERVAL + 1e-9 || shortest > MIN_INTERVAL, "{shortest}");
+        // The shortest interval is a switch just after a grid point (it may be below
+        // MIN_INTERVAL there), never a rounding error.
+        assert!(shortest > 1e-6, "{shortest}");
     }
 
     #[test]
