@@ -70,11 +70,17 @@ pub fn instruction_sets() -> InstructionSets {
     }
     compiled_with!("sse2", "sse4.2", "avx", "avx2", "fma", "avx512f");
     let riccati = format!("{:?}", mpc_runtime::qp::SimdLevel::detect());
+    // As `models::derivatives::NodeLinearization::new` and the Gauss-Newton reduction dispatch.
     #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    let (avx2, fma) = (std::arch::is_x86_feature_detected!("avx2"), std::arch::is_x86_feature_detected!("fma"));
     #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
-    let linearization = if avx2 { "AVX2 (no FMA)" } else { "baseline" }.to_string();
+    let (avx2, fma) = (false, false);
+    let linearization = match (avx2, fma) {
+        (true, true) => "AVX2 + FMA",
+        (true, false) => "AVX2 (no FMA)",
+        _ => "baseline",
+    }
+    .to_string();
     InstructionSets { compiled: compiled.join(","), riccati, linearization }
 }
 
