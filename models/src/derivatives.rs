@@ -139,6 +139,20 @@ fn point_motion<M: Madd>(
     a: &[f64; NLINKS],
 ) -> PointMotion {
     let mut pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    point_motion_into::<M>(&mut pm, segs, sel, w, a);
+    pm
+}
+
+/// [`point_motion`] written into `pm` (every entry; built in place, not moved there).
+#[inline(always)]
+fn point_motion_into<M: Madd>(
+    pm: &mut PointMotion,
+    segs: &[(usize, [f64; 2])],
+    sel: &[[f64; NA]; NLINKS],
+    w: &[f64; NLINKS],
+    a: &[f64; NLINKS],
+) {
+    *pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
     // Running sums of the segment terms: d vel / d theta, d vel / d theta_dot, d acc / d theta,
     // d acc / d theta_dot, per axis.
     let (mut sv_q, mut sv_qd, mut sa_q, mut sa_qd) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
@@ -160,7 +174,6 @@ fn point_motion<M: Madd>(
             pm.dacc[i][NA + l] = sign * sa_qd[i];
         }
     }
-    pm
 }
 
 /// The per-node work shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`]
@@ -309,7 +322,7 @@ fn virtual_work<M: Madd>(
         let link = model.feet[ft].link;
         let (segs, n) = segments(model, kin, link, kin.feet[ft]);
         sums.add::<M>(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        *pm = point_motion::<M>(&segs[..n], &sel, &w, &a);
+        point_motion_into::<M>(pm, &segs[..n], &sel, &w, &a);
     }
     let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in model.links.iter().enumerate() {
@@ -323,7 +336,8 @@ fn virtual_work<M: Madd>(
     // c_L[a] is s_a for the links L of angle a's subtree and zero elsewhere, so tau_a is s_a
     // times the subtree's sum: sums from the leaves up (a parent's index is below its
     // children's), no products with the selectors' zeros.
-    let (mut sub, mut dsub) = (mu, dmu);
+    // (In place: `mu` and `dmu` are not needed apart.)
+    let (sub, dsub) = (&mut mu, &mut dmu);
     for l in (1..NLINKS).rev() {
         let p = model.links[l].parent.expect("non-root link has a parent");
         debug_assert!(p < l, "links are ordered parents first");

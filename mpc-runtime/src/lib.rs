@@ -30,6 +30,7 @@
 pub use ocp_core::{error, parallel, qp, sqp, stats};
 
 pub mod barrier;
+pub mod gram;
 pub mod mpc;
 pub mod plan;
 pub mod problem;

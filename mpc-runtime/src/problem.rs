@@ -6,6 +6,8 @@
 //!
 //! The SQP sees only the [`ShootingProblem`] trait: it knows nothing of robots.
 
+use core::mem::MaybeUninit;
+
 use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
@@ -13,6 +15,7 @@ use models::derivatives::{impact_jacobian, NodeLinearization, Row, SEEDED_STATES
 use models::kinematics::{self, forward_kinematics, forward_velocities};
 use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
 
+use crate::gram::Gram;
 use crate::qp::{DrivenVelocityRows, Stage, StageEqualities};
 use crate::reference::NodeReference;
 use crate::schedule::Contact;
@@ -231,11 +234,12 @@ const ROWS_WITH_U: usize = XU_ROWS + U_ROWS;
 ///
 /// Terms add Gauss-Newton rows `c j j^T` (Hessian) and `g j` (gradient) for a row `j = (j_x, j_u)`
 /// of a residual's or a constraint's Jacobian (state parts as [`StateRow`]s), and diagonal
-/// entries. The gradients are added at once; the rows are stacked into three small blocks by what
-/// they depend on (state only, state and input, input only) and the Hessian blocks are formed once
-/// per node by [`finish`](Self::finish), `Q = J_x^T W J_x`, `S = J_u^T W J_x` (state-input rows
-/// only), `R = J_u^T W J_u`, as matrix products over the seeded state columns (the rows' unit
-/// entries add sums of weighted rows) written into Q and S with their zeros.
+/// entries. The rows are stacked into three small blocks by what they depend on (state only,
+/// state and input, input only), each written once, and the Hessian blocks and the rows'
+/// gradient are formed once per node by [`finish`](Self::finish), `Q = J_x^T W J_x`,
+/// `S = J_u^T W J_x` (state-input rows only), `R = J_u^T W J_u`, as products over the seeded
+/// state columns ([`crate::gram`]; the rows' unit entries add sums of weighted rows) written
+/// into Q and S with their zeros.
 pub struct StageQuadratic<'s> {
     q_xx: &'s mut SMatrix<f64, NX, NX>,
     q_ux: &'s mut SMatrix<f64, NU, NX>,
@@ -247,23 +251,13 @@ pub struct StageQuadratic<'s> {
     g_seeded: Row,
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
-    /// `jx[m]`: the seeded part of the state part of row m, for the rows with one (state-only
-    /// rows at `0..X_ROWS`, filled from the end, state-input rows at `X_ROWS..`: the rows used
-    /// are one run, one product).
-    jx: [Row; ROWS_WITH_X],
-    /// The slider index of its unit entry, if any.
-    unit_x: [Option<usize>; ROWS_WITH_X],
-    /// Curvature weights of those rows.
-    wx: [f64; ROWS_WITH_X],
-    /// Their scaled gradient weights (the gradient is `sum_m gx_m jx_m`).
-    gx: [f64; ROWS_WITH_X],
-    /// `ju[m]`: the input part of row m, for the rows with one (state-input rows at
-    /// `0..XU_ROWS`, input-only rows at `XU_ROWS..`).
-    ju: [[f64; NU]; ROWS_WITH_U],
-    /// Curvature weights of those rows.
-    wu: [f64; ROWS_WITH_U],
-    /// Their scaled gradient weights.
-    gu: [f64; ROWS_WITH_U],
+    /// The rows with a state part: state-only rows at `0..X_ROWS`, filled from the end, state-input
+    /// rows at `X_ROWS..` (the rows used are one run, one product). Only the rows counted by
+    /// `n_x`, `n_xu` are written (nothing is zeroed per stage).
+    xrows: [MaybeUninit<XRow>; ROWS_WITH_X],
+    /// The rows with an input part: state-input rows at `0..XU_ROWS` (row m with `xrows[X_ROWS +
+    /// m]`), input-only rows at `XU_ROWS..`; the used ones written, as `xrows`.
+    urows: [MaybeUninit<URow>; ROWS_WITH_U],
     /// Rows used in each block.
     n_x: usize,
     n_xu: usize,
@@ -277,6 +271,35 @@ pub struct StageQuadratic<'s> {
     diag_u: [f64; NU],
     /// Whether the Hessian blocks hold an early reduction already (to add to, not overwrite).
     reduced: bool,
+}
+
+/// A stacked row's state part as added: its seeded entries, curvature, scaled gradient weight
+/// and the slider index of its unit entry.
+#[derive(Clone, Copy)]
+struct XRow {
+    j: Row,
+    c: f64,
+    g: f64,
+    unit: Option<usize>,
+}
+
+/// A stacked row's input part as added: its entries, curvature and scaled gradient weight.
+#[derive(Clone, Copy)]
+struct URow {
+    j: [f64; NU],
+    c: f64,
+    g: f64,
+}
+
+/// The initialized rows `range` of a block.
+///
+/// # Safety
+/// Every row in `range` must have been written.
+#[inline(always)]
+unsafe fn written<T>(rows: &[MaybeUninit<T>], range: core::ops::Range<usize>) -> &[T] {
+    let rows = &rows[range];
+    // SAFETY: the rows are initialized (the caller's contract); `MaybeUninit<T>` has T's layout.
+    unsafe { core::slice::from_raw_parts(rows.as_ptr().cast::<T>(), rows.len()) }
 }
 
 impl<'s> StageQuadratic<'s> {
@@ -301,13 +324,8 @@ impl<'s> StageQuadratic<'s> {
             g_u,
             g_seeded: [0.0; NS],
             scale,
-            jx: [[0.0; NS]; ROWS_WITH_X],
-            unit_x: [None; ROWS_WITH_X],
-            wx: [0.0; ROWS_WITH_X],
-            gx: [0.0; ROWS_WITH_X],
-            ju: [[0.0; NU]; ROWS_WITH_U],
-            wu: [0.0; ROWS_WITH_U],
-            gu: [0.0; ROWS_WITH_U],
+            xrows: [const { MaybeUninit::uninit() }; ROWS_WITH_X],
+            urows: [const { MaybeUninit::uninit() }; ROWS_WITH_U],
             n_x: 0,
             n_xu: 0,
             n_u: 0,
@@ -327,6 +345,7 @@ impl<'s> StageQuadratic<'s> {
 
     /// Add the row `j = (jx, ju)` (a missing part is zero): Hessian `c j j^T`, gradient `g j`.
     /// The curvature `c` must be non-negative (a Gauss-Newton or barrier curvature).
+    #[inline]
     pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
         debug_assert!(c >= 0.0, "a row's curvature is non-negative ({c})");
         let gs = g * self.scale;
@@ -337,16 +356,15 @@ impl<'s> StageQuadratic<'s> {
                 }
                 let (mx, mu) = (X_ROWS + self.n_xu, self.n_xu);
                 self.n_xu += 1;
-                self.set_x_row(mx, c, gs, jx);
-                self.set_u_row(mu, c, gs, ju);
+                self.xrows[mx].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider() });
+                self.urows[mu].write(URow { j: ju.data.0[0], c, g: gs });
             }
             (Some(jx), None) => {
                 if self.n_x == X_ROWS {
                     self.flush();
                 }
                 self.n_x += 1;
-                let m = X_ROWS - self.n_x;
-                self.set_x_row(m, c, gs, jx);
+                self.xrows[X_ROWS - self.n_x].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider() });
             }
             (None, Some(ju)) => {
                 if self.n_u == U_ROWS {
@@ -354,7 +372,7 @@ impl<'s> StageQuadratic<'s> {
                 }
                 let m = XU_ROWS + self.n_u;
                 self.n_u += 1;
-                self.set_u_row(m, c, gs, ju);
+                self.urows[m].write(URow { j: ju.data.0[0], c, g: gs });
             }
             (None, None) => return,
         }
@@ -397,34 +415,19 @@ impl<'s> StageQuadratic<'s> {
         self.g_u[k] += gs * b;
     }
 
-    #[inline(always)]
-    fn set_x_row(&mut self, m: usize, c: f64, gs: f64, jx: &StateRow) {
-        self.wx[m] = c;
-        self.gx[m] = gs;
-        self.jx[m] = jx.seeded;
-        self.unit_x[m] = jx.slider();
-    }
-
-    #[inline(always)]
-    fn set_u_row(&mut self, m: usize, c: f64, gs: f64, ju: &SVector<f64, NU>) {
-        self.wu[m] = c;
-        self.gu[m] = gs;
-        self.ju[m] = ju.data.0[0];
-    }
-
     /// Reduce full row blocks early and start them afresh (only when a problem has more rows
     /// than the blocks hold).
     #[cold]
+    #[inline(never)]
     fn flush(&mut self) {
         self.reduce();
         (self.n_x, self.n_xu, self.n_u, self.n_pairs) = (0, 0, 0, 0);
     }
 
-    /// Form (or, after an early reduction, add) the scaled Hessian blocks of the stacked rows:
-    /// `J^T W J` as matrix products on the Riccati recursion's kernels (the rows are the columns
-    /// of `J^T`) over the seeded state columns, of the rows scaled by `sqrt(W)`.
-    /// Compiled for AVX2 + FMA as well (picked at run time, cached by std); the two differ by
-    /// rounding only.
+    /// Form (or, after an early reduction, add) the scaled Hessian blocks and the gradient of
+    /// the stacked rows: `J^T W J` as products of the rows scaled by `sqrt(W)` over the seeded
+    /// state columns ([`crate::gram`]). Compiled for AVX2 + FMA as well (picked at run time,
+    /// cached by std); the two differ by rounding only.
     fn reduce(&mut self) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
@@ -432,92 +435,79 @@ impl<'s> StageQuadratic<'s> {
             unsafe { self.reduce_avx2() };
             return;
         }
-        self.reduce_body::<ocp_core::qp::kernels::Baseline>();
+        self.reduce_body::<ocp_core::qp::kernels::Baseline, crate::gram::Portable>();
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn reduce_avx2(&mut self) {
-        self.reduce_body::<ocp_core::qp::simd::Avx2>();
+        self.reduce_body::<ocp_core::qp::simd::Avx2, crate::gram::Avx2Fma>();
     }
 
     #[inline(always)]
-    fn reduce_body<F: Isa>(&mut self) {
+    fn reduce_body<F: Isa, G: Gram>(&mut self) {
         let add = self.reduced;
         self.reduced = true;
         let s = self.scale;
-        let x_rows = X_ROWS - self.n_x..X_ROWS + self.n_xu;
-        let (xu_u_rows, u_rows) = (0..self.n_xu, XU_ROWS..XU_ROWS + self.n_u);
+        let (n_x, n_xu, n_u) = (self.n_x, self.n_xu, self.n_u);
+        // SAFETY: `add_row` wrote exactly these rows (the counts are those it incremented).
+        let xrows = unsafe { written(&self.xrows, X_ROWS - n_x..X_ROWS + n_xu) };
+        let (xu_urows, u_urows) =
+            unsafe { (written(&self.urows, 0..n_xu), written(&self.urows, XU_ROWS..XU_ROWS + n_u)) };
         // The rows scaled by the square roots of their (non-negative) weights, `sqrt(s w_m) j_m`:
         // then Q = sum_m jx_m' jx_m etc. are exactly symmetric (each entry's products are those of
         // its mirror, in the same order), so Q and R are written whole, without mirroring. A
         // row's unit entry at slider a adds its weighted row `s w_m jx_m` to Q's row and column
-        // a and its weight to Q's (a, a).
-        let mut jxs = [[0.0; NS]; ROWS_WITH_X];
+        // a and its weight to Q's (a, a). The scaled rows are written before they are read
+        // (uninitialized storage: nothing zeroed).
+        let mut jxs = [MaybeUninit::<Row>::uninit(); ROWS_WITH_X];
         let (mut cross, mut slider) = ([[0.0; NS]; NSL], [0.0; NSL]);
-        for m in x_rows.clone() {
-            let w = s * self.wx[m];
+        let mut any_unit = false;
+        for (o, r) in jxs.iter_mut().zip(xrows) {
+            let w = s * r.c;
             let sw = w.sqrt();
-            for (o, v) in jxs[m].iter_mut().zip(&self.jx[m]) {
-                *o = sw * v;
-            }
-            if let Some(a) = self.unit_x[m] {
-                for (o, v) in cross[a].iter_mut().zip(&self.jx[m]) {
+            o.write(r.j.map(|v| sw * v));
+            if let Some(a) = r.unit {
+                for (o, v) in cross[a].iter_mut().zip(&r.j) {
                     *o += w * v;
                 }
                 slider[a] += w;
+                any_unit = true;
             }
         }
-        for m in x_rows.clone() {
-            F::axpy::<NS>(&mut self.g_seeded, self.gx[m], &self.jx[m]);
+        for r in xrows {
+            F::axpy::<NS>(&mut self.g_seeded, r.g, &r.j);
         }
         let g_u = &mut self.g_u.data.0[0];
-        for m in xu_u_rows.clone().chain(u_rows.clone()) {
-            F::axpy::<NU>(g_u, self.gu[m], &self.ju[m]);
+        for r in xu_urows.iter().chain(u_urows) {
+            F::axpy::<NU>(g_u, r.g, &r.j);
         }
-        let mut jus = [[0.0; NU]; ROWS_WITH_U];
-        for m in xu_u_rows.clone().chain(u_rows.clone()) {
-            let sw = (s * self.wu[m]).sqrt();
-            for (o, v) in jus[m].iter_mut().zip(&self.ju[m]) {
-                *o = sw * v;
-            }
+        let mut jus = [MaybeUninit::<[f64; NU]>::uninit(); ROWS_WITH_U];
+        let (jus_a, jus_b) = jus.split_at_mut(XU_ROWS);
+        for (o, r) in jus_a.iter_mut().zip(xu_urows).chain(jus_b.iter_mut().zip(u_urows)) {
+            let sw = (s * r.c).sqrt();
+            o.write(r.j.map(|v| sw * v));
         }
+        // SAFETY: the scaled rows were written above, as many as the rows they scale.
+        let (jxs, jus_xu, jus_u) =
+            unsafe { (written(&jxs, 0..n_x + n_xu), written(&jus, 0..n_xu), written(&jus, XU_ROWS..XU_ROWS + n_u)) };
         let mut qs = [[0.0; NS]; NS];
-        F::gemm_nt_sub::<NS, ROWS_WITH_X, NS>(&mut qs, &jxs, &jxs, x_rows, false);
-        // Q column by column as stored: a seeded column is qs's (its seeded rows in the two
-        // runs of SEEDED_STATES) with the sliders' entries; a slider's column is its cross terms
-        // and its weight.
-        let mut qf = [[0.0; NX]; NX];
-        let scatter = |col: &mut [f64; NX], seeded: &Row| {
-            col[ANGLES].copy_from_slice(&seeded[..NA]);
-            col[RATES].copy_from_slice(&seeded[NA..]);
-        };
-        for (j, &cj) in SEEDED_STATES.iter().enumerate() {
-            scatter(&mut qf[cj], &qs[j]);
-            for (a, &ca) in SLIDERS.iter().enumerate() {
-                qf[cj][ca] = cross[a][j];
-            }
-        }
-        for (a, &ca) in SLIDERS.iter().enumerate() {
-            scatter(&mut qf[ca], &cross[a]);
-            qf[ca][ca] = slider[a];
-        }
-        for c in 0..NX {
-            qf[c][c] += s * self.diag_x[c];
-        }
+        G::gram(&mut qs, jxs, jxs, false);
         let q = &mut self.q_xx.data.0;
         if add {
             // After an early reduction (more rows than the blocks hold): added.
+            let mut qf = [[0.0; NX]; NX];
+            assemble_q(&mut qf, &qs, &cross, &slider, &self.diag_x, s);
             for (o, v) in q.as_flattened_mut().iter_mut().zip(qf.as_flattened()) {
                 *o += v;
             }
         } else {
-            *q = qf;
+            assemble_q(q, &qs, &cross, &slider, &self.diag_x, s);
         }
         let r = &mut self.q_uu.data.0;
-        F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &jus, &jus, xu_u_rows.clone(), add);
-        if !u_rows.is_empty() {
-            F::gemm_nt_sub::<NU, ROWS_WITH_U, NU>(r, &jus, &jus, u_rows, true);
+        G::gram(r, jus_xu, jus_xu, add);
+        if n_u > 0 {
+            G::gram(r, jus_u, jus_u, true);
         }
         for c in 0..NU {
             r[c][c] += s * self.diag_u[c];
@@ -529,39 +519,29 @@ impl<'s> StageQuadratic<'s> {
         self.diag_x = [0.0; NX];
         self.diag_u = [0.0; NU];
         self.n_pairs = 0;
-        // S = sum over the state-input rows of ju_m jx_m' (both scaled): row m of the input parts
-        // goes with row X_ROWS + m of the state parts; a unit entry at slider a adds s w_m ju_m
-        // to column a.
-        let ju_xu: &[[f64; NU]; XU_ROWS] = jus[..XU_ROWS].try_into().expect("XU_ROWS rows");
-        let jx_xu: &[Row; XU_ROWS] = jxs[X_ROWS..].try_into().expect("XU_ROWS rows");
-        let mut ss = [[0.0; NU]; NS];
-        F::gemm_nt_sub::<NU, XU_ROWS, NS>(&mut ss, ju_xu, jx_xu, xu_u_rows.clone(), false);
+        // S = sum over the state-input rows of ju_m jx_m' (both scaled): input row m goes with
+        // state row X_ROWS + m (the last n_xu of the scaled state rows), the product's columns
+        // stored as S's seeded ones; a unit entry at slider a adds s w_m ju_m to column a.
+        let out = &mut self.q_ux.data.0;
+        G::gram_into(out, &SEEDED_STATES, jus_xu, &jxs[n_x..], add);
         let mut s_slider = [[0.0; NU]; NSL];
-        for m in xu_u_rows {
-            if let Some(a) = self.unit_x[X_ROWS + m] {
-                let w = s * self.wu[m];
-                for (o, v) in s_slider[a].iter_mut().zip(&self.ju[m]) {
-                    *o += w * v;
+        if any_unit {
+            for (xr, ur) in xrows[n_x..].iter().zip(xu_urows) {
+                if let Some(a) = xr.unit {
+                    let w = s * ur.c;
+                    for (o, v) in s_slider[a].iter_mut().zip(&ur.j) {
+                        *o += w * v;
+                    }
                 }
             }
         }
-        let out = &mut self.q_ux.data.0;
-        if add {
-            for (col, out) in out.iter_mut().enumerate() {
-                let v = match SLOTS[col] {
-                    Slot::Seeded(j) => &ss[j],
-                    Slot::Slider(a) => &s_slider[a],
-                };
-                for (o, v) in out.iter_mut().zip(v) {
+        for (a, &ca) in SLIDERS.iter().enumerate() {
+            if add {
+                for (o, v) in out[ca].iter_mut().zip(&s_slider[a]) {
                     *o += v;
                 }
-            }
-        } else {
-            for (col, out) in out.iter_mut().enumerate() {
-                *out = match SLOTS[col] {
-                    Slot::Seeded(j) => ss[j],
-                    Slot::Slider(a) => s_slider[a],
-                };
+            } else {
+                out[ca] = s_slider[a];
             }
         }
     }
@@ -573,6 +553,41 @@ impl<'s> StageQuadratic<'s> {
             self.g_x[col] += v;
         }
         self.g_seeded = [0.0; NS];
+    }
+}
+
+/// Q with its zeros from the seeded block `qs`, the unit entries' cross terms and weights, and
+/// the diagonal entries `s diag`: column by column as stored (a seeded column is qs's, its seeded
+/// rows in the two runs of SEEDED_STATES, with the sliders' entries; a slider's column is its
+/// cross terms and its weight). Every entry is written.
+#[inline(always)]
+fn assemble_q(
+    q: &mut [[f64; NX]; NX],
+    qs: &[Row; NS],
+    cross: &[Row; NSL],
+    slider: &[f64; NSL],
+    diag: &[f64; NX],
+    s: f64,
+) {
+    let scatter = |col: &mut [f64; NX], seeded: &Row| {
+        col[ANGLES].copy_from_slice(&seeded[..NA]);
+        col[RATES].copy_from_slice(&seeded[NA..]);
+    };
+    for (j, &cj) in SEEDED_STATES.iter().enumerate() {
+        scatter(&mut q[cj], &qs[j]);
+        for (a, &ca) in SLIDERS.iter().enumerate() {
+            q[cj][ca] = cross[a][j];
+        }
+    }
+    for (a, &ca) in SLIDERS.iter().enumerate() {
+        scatter(&mut q[ca], &cross[a]);
+        for &cb in &SLIDERS {
+            q[ca][cb] = 0.0;
+        }
+        q[ca][ca] = slider[a];
+    }
+    for c in 0..NX {
+        q[c][c] += s * diag[c];
     }
 }
 
@@ -656,38 +671,40 @@ pub fn discretize(lin: &NodeLinearization, dt: f64) -> (SMatrix<f64, NX, NX>, SM
 /// [`discretize`] into existing matrices (every entry is overwritten), from the acceleration
 /// rows of eq. 16 (its velocity rows are the identity by construction): the identity blocks and
 /// `qdd_j = u_j` written directly, the base rows along [`SEEDED_STATES`] (their other columns
-/// are zero), column by column as the matrices are stored.
+/// are zero), column by column as the matrices are stored, each column once (built whole, so
+/// that nothing is zeroed first and written again).
 pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, NX, NX>, bd: &mut SMatrix<f64, NX, NU>) {
     let (a, b) = (&mut ad.data.0, &mut bd.data.0);
-    for col in a.iter_mut() {
-        *col = [0.0; NX];
-    }
-    for col in b.iter_mut() {
-        *col = [0.0; NX];
-    }
     // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure the
     // Riccati recursion uses (`Stage::semi_implicit`): velocity rows `v = dt acc + [0, I]`,
     // position rows `[I, 0] + dt v`.
-    for i in 0..NQ {
-        a[i][i] = 1.0;
-        a[NQ + i][NQ + i] = 1.0;
-        a[NQ + i][i] = dt;
-    }
-    for r in 0..NB {
-        for (dir, &c) in SEEDED_STATES.iter().enumerate() {
-            let v = dt * lin.dqdd_b_dx[r][dir] + if c == NQ + r { 1.0 } else { 0.0 };
-            a[c][NQ + r] = v;
-            a[c][r] = if c == r { 1.0 } else { 0.0 } + dt * v;
+    for (c, out) in a.iter_mut().enumerate() {
+        let mut col = [0.0; NX];
+        col[c] = 1.0;
+        if c >= NQ {
+            col[c - NQ] = dt;
         }
-        for (c, col) in b.iter_mut().enumerate() {
+        if let Slot::Seeded(dir) = SLOTS[c] {
+            for r in 0..NB {
+                let v = dt * lin.dqdd_b_dx[r][dir] + if c == NQ + r { 1.0 } else { 0.0 };
+                col[NQ + r] = v;
+                col[r] = if c == r { 1.0 } else { 0.0 } + dt * v;
+            }
+        }
+        *out = col;
+    }
+    for (c, out) in b.iter_mut().enumerate() {
+        let mut col = [0.0; NX];
+        for r in 0..NB {
             let v = dt * lin.dqdd_b_du[r][c];
             col[NQ + r] = v;
             col[r] = dt * v;
         }
-    }
-    for j in 0..NJ {
-        b[j][NQ + NB + j] = dt;
-        b[j][NB + j] = dt * dt;
+        if c < NJ {
+            col[NQ + NB + c] = dt;
+            col[NB + c] = dt * dt;
+        }
+        *out = col;
     }
 }
 
@@ -927,7 +944,7 @@ mod tests {
                         // SAFETY: AVX2 and FMA are present (checked above).
                         unsafe { quad.reduce_avx2() };
                     } else {
-                        quad.reduce_body::<crate::qp::kernels::Baseline>();
+                        quad.reduce_body::<crate::qp::kernels::Baseline, crate::gram::Portable>();
                     }
                     (q, s, r)
                 };
