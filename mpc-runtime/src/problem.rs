@@ -460,12 +460,16 @@ impl<'s> StageQuadratic<'s> {
         // row's unit entry at slider a adds its weighted row `s w_m jx_m` to Q's row and column
         // a and its weight to Q's (a, a). The scaled rows are written before they are read
         // (uninitialized storage: nothing zeroed).
+        // One pass over the rows: the gradient `sum_m g_m j_m` (accumulated in registers, in the
+        // rows' order), the unit entries' sums and the scaled rows.
         let mut jxs = [MaybeUninit::<Row>::uninit(); ROWS_WITH_X];
         let (mut cross, mut slider) = ([[0.0; NS]; NSL], [0.0; NSL]);
         let mut any_unit = false;
+        let mut g_seeded = self.g_seeded;
         for (o, r) in jxs.iter_mut().zip(xrows) {
             let w = s * r.c;
             let sw = w.sqrt();
+            F::axpy::<NS>(&mut g_seeded, r.g, &r.j);
             o.write(r.j.map(|v| sw * v));
             if let Some(a) = r.unit {
                 for (o, v) in cross[a].iter_mut().zip(&r.j) {
@@ -475,19 +479,21 @@ impl<'s> StageQuadratic<'s> {
                 any_unit = true;
             }
         }
-        for r in xrows {
-            F::axpy::<NS>(&mut self.g_seeded, r.g, &r.j);
-        }
-        let g_u = &mut self.g_u.data.0[0];
-        for r in xu_urows.iter().chain(u_urows) {
-            F::axpy::<NU>(g_u, r.g, &r.j);
-        }
+        self.g_seeded = g_seeded;
+        let mut g_u = self.g_u.data.0[0];
         let mut jus = [MaybeUninit::<[f64; NU]>::uninit(); ROWS_WITH_U];
         let (jus_a, jus_b) = jus.split_at_mut(XU_ROWS);
-        for (o, r) in jus_a.iter_mut().zip(xu_urows).chain(jus_b.iter_mut().zip(u_urows)) {
+        for (o, r) in jus_a.iter_mut().zip(xu_urows) {
             let sw = (s * r.c).sqrt();
+            F::axpy::<NU>(&mut g_u, r.g, &r.j);
             o.write(r.j.map(|v| sw * v));
         }
+        for (o, r) in jus_b.iter_mut().zip(u_urows) {
+            let sw = (s * r.c).sqrt();
+            F::axpy::<NU>(&mut g_u, r.g, &r.j);
+            o.write(r.j.map(|v| sw * v));
+        }
+        self.g_u.data.0[0] = g_u;
         // SAFETY: the scaled rows were written above, as many as the rows they scale.
         let (jxs, jus_xu, jus_u) =
             unsafe { (written(&jxs, 0..n_x + n_xu), written(&jus, 0..n_xu), written(&jus, XU_ROWS..XU_ROWS + n_u)) };
