@@ -437,3 +437,225 @@ fn driven_rows_are_declared_only_where_they_hold() {
     assert!(st.declare_driven_rows(Some(right)) && st.driven_rows() == Some(right));
     assert!(!st.declare_driven_rows(None) && st.driven_rows().is_none());
 }
+
+/// An equality row `(c, d, e)`: `c' dx + d' du + e = 0`.
+type Row = (SVector<f64, NX>, SVector<f64, NU>, f64);
+
+/// Random dense row `(c, d, e)`.
+fn dense_row(rng: &mut SplitMix64) -> Row {
+    (rng.matrix(1.0), rng.matrix(1.0), 0.1 * rng.uniform())
+}
+
+/// The unit row `alpha du_col + e = 0`.
+fn unit_row(col: usize, alpha: f64, e: f64) -> Row {
+    (SVector::zeros(), SVector::from_fn(|i, _| if i == col { alpha } else { 0.0 }), e)
+}
+
+/// Rewrites the equalities of `qp`'s stages with unit rows among dense ones, in patterns that
+/// cycle over the stages: none (the stage's own rows), the MPC's single support (three dense
+/// rows, then the swing forces on inputs 4, 5 or 6, 7), unit rows before, between and after
+/// dense ones with `alpha != 1`, unit rows only, `NU` rows (no free input left) with and without
+/// dense ones (in every other cycle); every `e` non-zero.
+fn with_unit_rows(qp: &mut BenchQp, seed: u64) {
+    let mut rng = SplitMix64::new(seed);
+    for (k, st) in qp.stages.iter_mut().enumerate() {
+        // `true`: a dense row; `Some((col, alpha))` in `u`: a unit row.
+        let pattern: &[Option<(usize, f64)>] = match k % 8 {
+            0 => continue,
+            // (A stage without a free input leaves the state to its dynamics: twice in 16 stages,
+            // so that the horizon stays well conditioned for the 1e-10 comparisons.)
+            1 | 5 | 6 if k % 16 < 8 => &[None, None, None, Some((4, 1.0)), Some((5, 1.0))],
+            2 => &[None, None, None, Some((6, 1.0)), Some((7, 1.0))],
+            3 => &[Some((0, -2.5)), None, Some((3, 0.7)), None],
+            4 => &[Some((2, 1.0)), Some((7, -1.0))],
+            5 => &[None, Some((1, 3.0)), None, None, Some((6, 1.0)), None, Some((5, 0.5)), None],
+            6 => &[
+                Some((3, 1.0)),
+                Some((0, 1.0)),
+                Some((1, 2.0)),
+                Some((2, 1.0)),
+                Some((7, 1.0)),
+                Some((6, 1.0)),
+                Some((5, 1.0)),
+                Some((4, 1.0)),
+            ],
+            _ => &[Some((5, 1.0)), None],
+        };
+        st.eq.clear();
+        for row in pattern {
+            let (c, d, e) = match row {
+                None => dense_row(&mut rng),
+                Some((col, alpha)) => unit_row(*col, *alpha, 0.1 + 0.1 * rng.uniform()),
+            };
+            assert!(st.eq.push_row(&c, &d, e));
+        }
+        for (i, row) in pattern.iter().enumerate() {
+            assert_eq!(st.eq.unit_row(i), row.map(|(col, _)| col), "stage {k}, row {i}");
+        }
+        assert!(st.eq.unit_rows_hold());
+    }
+}
+
+/// The same equalities without the unit-row records (the rows treated as dense).
+fn forget_unit_rows(qp: &BenchQp) -> BenchQp {
+    let mut dense = qp.clone();
+    for st in dense.stages.iter_mut() {
+        let m = st.eq.n_eq;
+        st.eq.clear();
+        st.eq.n_eq = m;
+        assert!((0..m).all(|i| st.eq.unit_row(i).is_none()));
+    }
+    dense
+}
+
+/// Stages whose unit rows are taken out of the projection give the solution of the dense
+/// projection (the rows not recorded as unit rows) and of the dense recursion to 1e-10 at every
+/// SIMD level, multipliers included (in the rows' order), and without multipliers the same
+/// primal solution; Clarabel's to 1e-8.
+#[test]
+fn unit_rows_give_the_dense_projection() {
+    for (n, seed, semi) in
+        [(16usize, 101u64, false), (67, 102, false), (16, 103, true), (67, 104, true), (67, 109, true)]
+    {
+        let mut qp = if semi {
+            let mut qp = random_semi_implicit_qp::<NX, NU>(n, 5, seed, 0.015, 7);
+            drive_velocity_rows(&mut qp, 4);
+            qp
+        } else {
+            random_qp::<NX, NU>(n, 5, seed)
+        };
+        with_unit_rows(&mut qp, seed + 1000);
+        let dense = forget_unit_rows(&qp);
+        let (_, reference) = riccati(&dense);
+        let structured = matches_the_dense_recursion(&qp);
+        let (dp, dl, dn) = structured.rel_diff(&reference);
+        assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "N={n}: dense projection's {dp:e} {dl:e} {dn:e}");
+        for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+            let mut solver = BenchRiccati::new(n);
+            solver.set_simd_level(level);
+            let mut sol = QpSolution::zeros(n);
+            solver.solve(&qp, &mut sol).unwrap();
+            let (dp, dl, dn) = sol.rel_diff(&reference);
+            assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "N={n} {level:?}: {dp:e} {dl:e} {dn:e}");
+            assert!(kkt_residual(&qp, &sol).equalities < 1e-10);
+            solver.set_multipliers(false);
+            let mut lean = QpSolution::zeros(n);
+            solver.solve(&qp, &mut lean).unwrap();
+            assert_eq!((&lean.dx, &lean.du), (&sol.dx, &sol.du), "{level:?} without multipliers");
+        }
+        if n <= 16 {
+            let clarabel = solve_clarabel(&qp, None, &ClarabelOptions::tight()).expect("Clarabel");
+            let (dp, dl, dn) = reference.rel_diff(&clarabel.sol);
+            assert!(dp < 1e-8 && dl < 1e-8 && dn < 1e-8, "N={n} vs Clarabel: {dp:e} {dl:e} {dn:e}");
+        }
+    }
+}
+
+/// What `push_row` records: a row with `c = 0` and one non-zero, finite entry of `d`; not one
+/// with an entry of `c`, two entries of `d`, none, or a non-finite one; a row pushed again over a
+/// recorded one (after `n_eq` was lowered) is judged anew, and `clear` forgets every record.
+#[test]
+fn unit_rows_are_recorded_exactly() {
+    let mut eq = ocp_core::qp::StageEqualities::<NX, NU>::none();
+    let (c0, d0, _) = unit_row(3, -0.5, 0.0);
+    assert!(eq.push_row(&c0, &d0, 1.0));
+    let mut c = c0;
+    c[13] = 1e-300;
+    assert!(eq.push_row(&c, &d0, 1.0));
+    let mut d = d0;
+    d[4] = 1e-300;
+    assert!(eq.push_row(&c0, &d, 1.0));
+    assert!(eq.push_row(&c0, &SVector::zeros(), 1.0));
+    let mut d = SVector::zeros();
+    d[1] = f64::NAN;
+    assert!(eq.push_row(&c0, &d, 1.0));
+    assert_eq!((0..5).map(|i| eq.unit_row(i)).collect::<Vec<_>>(), [Some(3), None, None, None, None]);
+    assert!(eq.unit_rows_hold());
+    eq.D[(0, 3)] = 0.0;
+    eq.D[(0, 2)] = 1.0;
+    assert!(!eq.unit_rows_hold());
+    eq.n_eq = 0;
+    let (c1, d1, _) = dense_row(&mut SplitMix64::new(5));
+    assert!(eq.push_row(&c1, &d1, 0.0));
+    assert_eq!(eq.unit_row(0), None);
+    assert!(eq.push_row(&c0, &d0, 0.0) && eq.unit_row(1) == Some(3));
+    eq.clear();
+    eq.n_eq = 2;
+    assert!(eq.unit_row(1).is_none() && eq.unit_rows_hold());
+}
+
+/// With unit rows the typed errors stay: two unit rows on one input, a dense row that the unit
+/// rows span (its part on the free inputs zero) and a zero unit coefficient are rank deficient,
+/// as in the dense projection; negative curvature along a free input is not positive definite,
+/// along a fixed one it is harmless.
+#[test]
+fn unit_rows_keep_the_typed_errors() {
+    let n = 5;
+    let k = 2;
+    let base = random_qp::<NX, NU>(n, 3, 110);
+    let mut rng = SplitMix64::new(111);
+    let push = |qp: &mut BenchQp, rows: &[Row]| {
+        qp.stages[k].eq.clear();
+        for (c, d, e) in rows {
+            assert!(qp.stages[k].eq.push_row(c, d, *e));
+        }
+    };
+    let rank_cases: Vec<Vec<Row>> = vec![vec![dense_row(&mut rng), unit_row(4, 1.0, 0.3), unit_row(4, -2.0, 0.1)], {
+        // c' dx + du_4 + 2 du_6 + e = 0 with du_4, du_6 fixed: its D part lies in the unit rows'.
+        let (c, _, e) = dense_row(&mut rng);
+        let d = SVector::from_fn(|i, _| match i {
+            4 => 1.0,
+            6 => 2.0,
+            _ => 0.0,
+        });
+        vec![unit_row(6, 1.0, 0.2), (c, d, e), unit_row(4, 1.0, 0.1)]
+    }];
+    for (i, rows) in rank_cases.iter().enumerate() {
+        let mut qp = base.clone();
+        push(&mut qp, rows);
+        assert!((0..rows.len()).any(|r| qp.stages[k].eq.unit_row(r).is_some()));
+        for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+            let mut solver = BenchRiccati::new(n);
+            solver.set_simd_level(level);
+            let mut sol = QpSolution::zeros(n);
+            assert_eq!(solver.solve(&qp, &mut sol), Err(QpError::RankDeficientEqualities { stage: k }), "case {i}");
+            let dense = forget_unit_rows(&qp);
+            assert_eq!(solver.solve(&dense, &mut sol), Err(QpError::RankDeficientEqualities { stage: k }), "case {i}");
+        }
+    }
+    // A recorded unit row whose coefficient was zeroed afterwards (a stale record) is still
+    // rank deficient, not a division by zero.
+    let mut qp = base.clone();
+    push(&mut qp, &[unit_row(1, 1.0, 0.2)]);
+    qp.stages[k].eq.D[(0, 1)] = 0.0;
+    let mut sol = QpSolution::zeros(n);
+    if !cfg!(debug_assertions) {
+        assert_eq!(BenchRiccati::new(n).solve(&qp, &mut sol), Err(QpError::RankDeficientEqualities { stage: k }));
+    }
+    // Negative curvature along du_1 (free) or along du_0 (fixed by a unit row).
+    for (fixed, ok) in [(0usize, false), (1, true)] {
+        let mut qp = base.clone();
+        let rows = [dense_row(&mut rng), unit_row(fixed, 2.0, 0.3), unit_row(5, 1.0, -0.1)];
+        push(&mut qp, &rows);
+        let st = &mut qp.stages[k];
+        st.R.row_mut(1).fill(0.0);
+        st.R.column_mut(1).fill(0.0);
+        st.S.row_mut(1).fill(0.0);
+        st.B.column_mut(1).fill(0.0);
+        st.R[(1, 1)] = -50.0;
+        for level in [SimdLevel::Scalar, SimdLevel::Avx2Fma, SimdLevel::Avx512] {
+            let mut solver = BenchRiccati::new(n);
+            solver.set_simd_level(level);
+            let res = solver.solve(&qp, &mut sol);
+            if ok {
+                assert!(res.is_ok(), "{level:?}: {res:?}");
+                let mut dense_sol = QpSolution::zeros(n);
+                BenchRiccati::new(n).solve(&forget_unit_rows(&qp), &mut dense_sol).unwrap();
+                let (dp, dl, dn) = sol.rel_diff(&dense_sol);
+                assert!(dp < 1e-10 && dl < 1e-10 && dn < 1e-10, "{level:?}: {dp:e} {dl:e} {dn:e}");
+            } else {
+                assert_eq!(res, Err(QpError::NotPositiveDefinite { stage: k }), "{level:?}");
+            }
+        }
+    }
+}

@@ -65,6 +65,12 @@ pub trait Isa {
         symmetrize(a)
     }
 
+    /// `t = a'`.
+    #[inline(always)]
+    fn transpose_into<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+        *t = transpose(a)
+    }
+
     /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
     #[inline(always)]
     fn gemm_nt<const M: usize, const K: usize, const N: usize>(
@@ -74,6 +80,21 @@ pub trait Isa {
         accumulate: bool,
     ) {
         Self::gemm_nt_sub::<M, K, N>(c, a, bt, 0..K, accumulate)
+    }
+
+    /// Columns `cols` of `c = a * b` (or `c += a * b`) over the inner indices listed in `ks`
+    /// (each below `K`), as [`gemm_sub`](Self::gemm_sub) over a range: for operands whose zero
+    /// rows of `b` are not contiguous (the projection of stages with unit equality rows).
+    #[inline(always)]
+    fn gemm_idx<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: &[usize],
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        gemm_portable::<Self, M, K, N, false, _>(c, a, b.as_ptr().cast(), ks.iter().copied(), cols, accumulate)
     }
 
     /// `c (+)= a * bt'` over the inner indices `ks` only (the columns `ks` of `a` and `bt`).
@@ -105,7 +126,7 @@ impl Isa for Baseline {
         cols: Range<usize>,
         accumulate: bool,
     ) {
-        gemm_portable::<Self, M, K, N, false>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
+        gemm_portable::<Self, M, K, N, false, _>(c, a, b.as_ptr().cast(), ks, cols, accumulate)
     }
 
     #[inline(always)]
@@ -116,7 +137,27 @@ impl Isa for Baseline {
         ks: Range<usize>,
         accumulate: bool,
     ) {
-        gemm_portable::<Self, M, K, N, true>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
+        gemm_portable::<Self, M, K, N, true, _>(c, a, bt.as_ptr().cast(), ks, 0..N, accumulate)
+    }
+}
+
+/// The inner indices of a product: a range, or the entries of a list.
+pub(crate) trait InnerIdx: Iterator<Item = usize> + Clone {
+    /// Whether every index is below `k` (the kernels' bounds check).
+    fn below(&self, k: usize) -> bool;
+}
+
+impl InnerIdx for Range<usize> {
+    #[inline(always)]
+    fn below(&self, k: usize) -> bool {
+        self.end <= k
+    }
+}
+
+impl InnerIdx for core::iter::Copied<core::slice::Iter<'_, usize>> {
+    #[inline(always)]
+    fn below(&self, k: usize) -> bool {
+        self.clone().all(|i| i < k)
     }
 }
 
@@ -150,15 +191,22 @@ pub(crate) unsafe fn b_entry<const K: usize, const N: usize, const TB: bool>(
 /// form, `JB` output columns at a time, so the inner loop runs over the `M`
 /// rows of a column of `a`.
 #[inline(always)]
-pub(crate) fn gemm_portable<F: Isa, const M: usize, const K: usize, const N: usize, const TB: bool>(
+pub(crate) fn gemm_portable<
+    F: Isa + ?Sized,
+    const M: usize,
+    const K: usize,
+    const N: usize,
+    const TB: bool,
+    I: InnerIdx,
+>(
     c: &mut Mat<M, N>,
     a: &Mat<M, K>,
     bp: *const f64,
-    ks: Range<usize>,
+    ks: I,
     cols: Range<usize>,
     accumulate: bool,
 ) {
-    assert!(ks.end <= K && cols.end <= N);
+    assert!(ks.below(K) && cols.end <= N);
     // SAFETY (all `b_entry` calls): callers pass a `&Mat<K, N>` or `&Mat<N, K>`; `kk < K`,
     // `j < N` by the assertion.
     let mut j = cols.start;

@@ -12,6 +12,14 @@ use nalgebra::{SMatrix, SVector};
 /// Only the first `n_eq` rows of `C`, `D` and `e` are part of the problem; the
 /// remaining rows are ignored (their content does not matter). The active rows
 /// of `D` must have full row rank.
+///
+/// A row appended with [`push_row`](Self::push_row) that fixes one input, `alpha du_c + e = 0`
+/// (the row of `C` zero, one non-zero entry of `D`: the MPC's swing-foot forces, eq. 21), is
+/// recorded as such ([`unit_row`](Self::unit_row)); the Riccati recursion then takes the input
+/// out of the projection instead of treating the row as dense. The record is made by
+/// `push_row` only: a recorded row changed through the fields afterwards (except `e`, which
+/// may change freely) must be pushed again ([`clear`](Self::clear) forgets all records; debug
+/// builds check them in the recursion, [`unit_rows_hold`](Self::unit_rows_hold)).
 #[allow(non_snake_case)]
 #[derive(Clone, Debug, PartialEq)]
 pub struct StageEqualities<const NX: usize, const NU: usize> {
@@ -23,21 +31,29 @@ pub struct StageEqualities<const NX: usize, const NU: usize> {
     pub D: SMatrix<f64, NU, NU>,
     /// `e_k` (entries `0..n_eq` active).
     pub e: SVector<f64, NU>,
+    /// Bit `i` set: row `i` was pushed as a unit row (rows below 64, `NU <= 64`).
+    unit_rows: u64,
+    /// The input a recorded unit row fixes.
+    unit_col: [u8; NU],
 }
 
 impl<const NX: usize, const NU: usize> StageEqualities<NX, NU> {
     /// No equality at this stage.
     pub fn none() -> Self {
-        Self { n_eq: 0, C: SMatrix::zeros(), D: SMatrix::zeros(), e: SVector::zeros() }
+        Self { n_eq: 0, C: SMatrix::zeros(), D: SMatrix::zeros(), e: SVector::zeros(), unit_rows: 0, unit_col: [0; NU] }
     }
 
     /// Remove all rows (keeps the storage).
     pub fn clear(&mut self) {
         self.n_eq = 0;
+        self.unit_rows = 0;
     }
 
     /// Append the row `c' dx + d' du + e = 0`; returns `false` (and changes
-    /// nothing) when `NU` rows are already present.
+    /// nothing) when `NU` rows are already present. A row with `c = 0` and one non-zero, finite
+    /// entry of `d` is recorded as a unit row (see the type's documentation). (Inlined: the
+    /// callers' rows are often known in part, e.g. `c = 0`, and the check then folds.)
+    #[inline(always)]
     pub fn push_row(&mut self, c: &SVector<f64, NX>, d: &SVector<f64, NU>, e: f64) -> bool {
         let i = self.n_eq;
         if i >= NU {
@@ -47,7 +63,60 @@ impl<const NX: usize, const NU: usize> StageEqualities<NX, NU> {
         self.D.set_row(i, &d.transpose());
         self.e[i] = e;
         self.n_eq += 1;
+        if NU <= 64 {
+            self.unit_rows &= !(1u64 << i);
+            // `d` first: a dense row costs its first two non-zero entries.
+            let (cb, db) = (&c.data.0[0], &d.data.0[0]);
+            let mut col = NU;
+            for (j, v) in db.iter().enumerate() {
+                if *v != 0.0 {
+                    if col < NU {
+                        return true;
+                    }
+                    col = j;
+                }
+            }
+            if col < NU && db[col].is_finite() && cb.iter().all(|v| *v == 0.0) {
+                self.unit_rows |= 1u64 << i;
+                self.unit_col[i] = col as u8;
+            }
+        }
         true
+    }
+
+    /// The input that active row `i` fixes if it was pushed as a unit row
+    /// ([`push_row`](Self::push_row)), else `None`.
+    pub fn unit_row(&self, i: usize) -> Option<usize> {
+        (i < self.n_eq.min(NU) && self.unit_mask() >> i & 1 == 1).then(|| self.unit_col[i] as usize)
+    }
+
+    /// The input of recorded unit row `i` (see [`unit_mask`](Self::unit_mask)).
+    #[inline(always)]
+    pub(crate) fn unit_col_of(&self, i: usize) -> usize {
+        self.unit_col[i] as usize
+    }
+
+    /// The recorded unit rows among the active ones, bit `i` for row `i`.
+    #[inline(always)]
+    pub(crate) fn unit_mask(&self) -> u64 {
+        let m = self.n_eq.min(NU);
+        if m >= 64 {
+            self.unit_rows
+        } else {
+            self.unit_rows & ((1u64 << m) - 1)
+        }
+    }
+
+    /// Whether every recorded active unit row still is one in `C`, `D` (the row of `C` zero,
+    /// the row of `D` zero but for a non-zero entry in the recorded input).
+    pub fn unit_rows_hold(&self) -> bool {
+        (0..self.n_eq.min(NU)).all(|i| match self.unit_row(i) {
+            None => true,
+            Some(col) => {
+                self.C.row(i).iter().all(|v| *v == 0.0)
+                    && self.D.row(i).iter().enumerate().all(|(c, v)| (*v != 0.0) == (c == col))
+            }
+        })
     }
 }
 

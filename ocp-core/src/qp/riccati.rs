@@ -21,6 +21,13 @@
 //! `X2 = 2 G1' + Kv1' H11` and `rt = Gw' + Kv1' H1w` the free part's right-hand sides,
 //! because the terms in `Kw'` vanish (`Hww Kw = -rt'`).
 //!
+//! Rows of `D_k` that fix one input, `alpha du_c + e = 0` with a zero row of `C_k` (the MPC's
+//! swing-foot forces, eq. 21; recorded when pushed, `StageEqualities::push_row`), come first in
+//! the factorization: `T = [E_F | T_U]` with the unit vectors of the fixed inputs `F` and an
+//! orthogonal part over the free inputs only (the QR of the other rows restricted to them), so
+//! that `v_F = -e_F / alpha` has no feedback and the products with `T` and `Kv` run over the
+//! free inputs (`EqProjection::factor_unit`).
+//!
 //! The forward pass rolls out `dx`, `du`, the costates `lambda_k = P_k dx_k + p_k`
 //! and the equality multipliers `nu_k = K^nu_k dx_k + k^nu_k` (from the input
 //! stationarity condition, at no extra factorization).
@@ -151,6 +158,25 @@ struct StageScratch<const NX: usize, const NU: usize> {
     xr: Mat<NX, NU>,
     /// `L` of the reduced Hessian (columns `m..` written).
     l: Mat<NU, NU>,
+    /// The layout of a projection with unit rows ([`UnitLayout`]).
+    lay: UnitLayout<NU>,
+    /// `G'` (from `S'`).
+    gt: Mat<NX, NU>,
+    /// `H T`.
+    ht: Mat<NU, NU>,
+    /// `Hq = T' H T`.
+    hq: Mat<NU, NU>,
+}
+
+/// How a stage's projection orders the inputs and rows when `mf > 0` of its equality rows are
+/// unit rows (see [`EqProjection::factor_unit`]); written by every such stage before it is read.
+#[derive(Clone, Debug)]
+struct UnitLayout<const NU: usize> {
+    /// The fixed inputs `c_0..c_{mf-1}` (of the unit rows, in row order), then the free ones in
+    /// increasing order.
+    cols: [usize; NU],
+    /// The equality rows in the order of the factorization: the unit rows, then the others.
+    rows: [usize; NU],
 }
 
 impl<const NX: usize, const NU: usize> StageScratch<NX, NU> {
@@ -167,6 +193,10 @@ impl<const NX: usize, const NU: usize> StageScratch<NX, NU> {
             kv1t: [[0.0; NX]; NU],
             xr: [[0.0; NX]; NU],
             l: [[0.0; NU]; NU],
+            lay: UnitLayout { cols: [0; NU], rows: [0; NU] },
+            gt: [[0.0; NX]; NU],
+            ht: [[0.0; NU]; NU],
+            hq: [[0.0; NU]; NU],
         })
     }
 }
@@ -634,13 +664,22 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
-    let mut gt: Mat<NX, NU> = transpose(&st.S.data.0);
+    let StageScratch { w: sw, pv, at, bt, avpv, pvb, rr, tt, kv1t, xr, l, lay, gt: gt_s, ht: ht_s, hq: hq_s } = sc;
+    let (gt, ht, hq) = (&mut *gt_s, &mut *ht_s, &mut *hq_s);
+    F::transpose_into(&st.S.data.0, gt);
     // (Filled in place: the projection is 2.5 KB, which moves would copy.)
     let (mut t, mut kv1) = ([[0.0; NU]; NU], [0.0; NU]);
-    let StageScratch { w: sw, pv, at, bt, avpv, pvb, rr, tt, kv1t, xr, l } = sc;
     let mut ep = EqProjection::<NX, NU> { t: &mut t, tt, r: rr, kv1t, kv1: &mut kv1 };
+    // mf: the unit rows taken out of the projection (0: the dense projection).
+    let mut mf = 0;
     if m > 0 {
-        ep.factor::<F>(st)?;
+        let unit = st.eq.unit_mask();
+        if unit == 0 {
+            ep.factor::<F>(st)?;
+        } else {
+            debug_assert!(st.eq.unit_rows_hold(), "stale unit-row record");
+            mf = ep.factor_unit::<F>(st, unit, lay)?;
+        }
     }
 
     // Q~ = Q + A'PA, G' = S' + A'PB, H = R + B'PB; gradients w = P b + p, q~ = q + A'w,
@@ -663,7 +702,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
                 }
                 None => (NX, 0, 0.0),
             };
-            let out = SemiImplicitOut { qt: &mut *qt, gt: &mut gt, h: &mut h, qv: &mut qv, g: &mut g };
+            let out = SemiImplicitOut { qt: &mut *qt, gt: &mut *gt, h: &mut h, qv: &mut qv, g: &mut g };
             let work = SemiImplicitWork { w: sw, pv, at, bt, avpv, pvb };
             semi_implicit_products::<F, NX, NU>(P1, &st.Q.data.0, a, b, dt, vd, &w, out, work)
         }
@@ -676,7 +715,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             let mut btp: Mat<NU, NX> = [[0.0; NU]; NX];
             F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
             F::gemm_sub_from::<NX, NX, NX>(qt, &st.Q.data.0, &atp, a, 0..NX, 0..NX);
-            F::gemm::<NX, NX, NU>(&mut gt, &atp, b, true);
+            F::gemm::<NX, NX, NU>(&mut *gt, &atp, b, true);
             F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
             gemv::<F, NX, NX>(&mut qv, &at, &w);
             gemv::<F, NU, NX>(&mut g, &bt, &w);
@@ -693,12 +732,12 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut nhinv = [[0.0; NU]; NU];
         ldlt_neg_inverse::<F, NU>(l, &dinv, 0, &mut nhinv);
         let mut kmat: Mat<NU, NX> = [[0.0; NU]; NX];
-        F::gemm_nt::<NU, NU, NX>(&mut kmat, &nhinv, &gt, false);
+        F::gemm_nt::<NU, NU, NX>(&mut kmat, &nhinv, &*gt, false);
         let mut kff = [0.0; NU];
         gemv::<F, NU, NU>(&mut kff, &nhinv, &g);
         // P = Q~ + G'K, p = q~ + G'k.
-        F::gemm::<NX, NU, NX>(qt, &gt, &kmat, true);
-        gemv::<F, NX, NU>(&mut qv, &gt, &kff);
+        F::gemm::<NX, NU, NX>(qt, &*gt, &kmat, true);
+        gemv::<F, NX, NU>(&mut qv, &*gt, &kff);
         F::symmetrize(qt);
         *out.p = qv;
         *out.K = kmat;
@@ -708,32 +747,58 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     }
 
     // --- Constrained stage, in the rotated input v = T' du = [v1; w]. ---
+    // With mf unit rows, T = [E_F | T_U]: its columns 0..mf are the unit vectors of the fixed
+    // inputs c_i and the others vanish on them (`factor_unit`), so the products with T run over
+    // the free inputs only, and the rows 0..mf of Kv (v_F = -e_F / alpha, no feedback) vanish.
     let tm = &*ep.t;
+    let (fixed, free) = lay.cols.split_at(mf);
     // Gq' = G' T (in xr, below), Hq = T' H T, gq = T' g.
-    F::gemm::<NX, NU, NU>(xr, &gt, tm, false);
+    if mf == 0 {
+        F::gemm::<NX, NU, NU>(xr, &*gt, tm, false);
+        F::gemm::<NU, NU, NU>(&mut *ht, &h, tm, false);
+        F::gemm::<NU, NU, NU>(&mut *hq, ep.tt, &*ht, false);
+    } else {
+        // Gq' column i < mf is G' e_{c_i}, read again only for the multipliers (the columns
+        // 0..mf of [X2 rt] meet the zero rows of Kv).
+        if multipliers {
+            for (i, &c) in fixed.iter().enumerate() {
+                xr[i] = gt[c];
+            }
+        }
+        F::gemm_idx::<NX, NU, NU>(xr, &*gt, tm, free, mf..NU, false);
+        for (i, &c) in fixed.iter().enumerate() {
+            ht[i] = h[c];
+        }
+        F::gemm_idx::<NU, NU, NU>(&mut *ht, &h, tm, free, mf..NU, false);
+        // T' = [E_F'; T_U']: the rows 0..mf of T' H T are the rows c_i of H T (the product over
+        // the free inputs leaves them zero).
+        F::gemm_idx::<NU, NU, NU>(&mut *hq, ep.tt, &*ht, free, 0..NU, false);
+        for (hqj, htj) in hq.iter_mut().zip(ht.iter()) {
+            for (i, &c) in fixed.iter().enumerate() {
+                hqj[i] = htj[c];
+            }
+        }
+    }
     // (Gq' is read again only for the multipliers.)
     let gqt = multipliers.then_some(*xr);
-    let mut ht: Mat<NU, NU> = [[0.0; NU]; NU];
-    F::gemm::<NU, NU, NU>(&mut ht, &h, tm, false);
-    let mut hq: Mat<NU, NU> = [[0.0; NU]; NU];
-    F::gemm::<NU, NU, NU>(&mut hq, ep.tt, &ht, false);
-    F::symmetrize(&mut hq);
+    F::symmetrize(&mut *hq);
     let mut gq = [0.0; NU];
     gemv::<F, NU, NU>(&mut gq, ep.tt, &g);
 
     // In the blocks of v = [v1; w]: columns 0..m of xr are X2 = 2 G1' + Kv1' H11, columns m..
     // the right-hand sides rt = Gw' + Kv1' H1w of the free part
-    // w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw); one product over the m inner indices.
-    for col in xr[..m].iter_mut() {
+    // w = Kw dx + kw = -Hww^{-1} (Gw dx + Hw1 v1 + gw); one product over the m inner indices
+    // (mf..m: the rows 0..mf of Kv1 vanish; so do the columns 0..mf of X2 that it would give).
+    for col in xr[mf..m].iter_mut() {
         for v in col.iter_mut() {
             *v += *v;
         }
     }
-    F::gemm_sub::<NX, NU, NU>(xr, ep.kv1t, &hq, 0..m, 0..NU, true);
+    F::gemm_sub::<NX, NU, NU>(xr, ep.kv1t, &*hq, mf..m, mf..NU, true);
     // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
     let mut rk = gq;
-    gemv::<F, NU, NU>(&mut rk, &hq, ep.kv1);
-    if !ldlt::<F, NU>(&hq, m, l, &mut dinv) {
+    gemv::<F, NU, NU>(&mut rk, &*hq, ep.kv1);
+    if !ldlt::<F, NU>(&*hq, m, l, &mut dinv) {
         return Err(StageFail::NotPd);
     }
     // -Hww^{-1}, zero outside the trailing block, so the products below leave
@@ -750,18 +815,19 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // mv1 = (gq + Hq kv)_{1:m}, the part of the gradient along range(D').
     let mut mv1 = gq;
-    gemv::<F, NU, NU>(&mut mv1, &hq, &kvv);
+    gemv::<F, NU, NU>(&mut mv1, &*hq, &kvv);
     mv1[m..].fill(0.0);
 
-    // Back to the full input: K = T Kv, k = T kv.
-    F::gemm_nt::<NU, NU, NX>(out.K, tm, kvt, false);
+    // Back to the full input: K = T Kv (over the rows mf.. of Kv), k = T kv.
+    F::gemm_nt_sub::<NU, NU, NX>(out.K, tm, kvt, mf..NU, false);
     let mut kff = [0.0; NU];
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
     // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
-    // Hww Kw = -rt'): one product [X2 rt] Kv. p = q~ + Gq' kv + Kv1' mv1, with Gq' kv = G' k.
-    F::gemm_nt::<NX, NU, NX>(qt, xr, kvt, true);
-    gemv::<F, NX, NU>(&mut qv, &gt, &kff);
+    // Hww Kw = -rt'): one product [X2 rt] Kv (over the rows mf.. of Kv). p = q~ + Gq' kv +
+    // Kv1' mv1, with Gq' kv = G' k.
+    F::gemm_nt_sub::<NX, NU, NX>(qt, xr, kvt, mf..NU, true);
+    gemv::<F, NX, NU>(&mut qv, &*gt, &kff);
     gemv::<F, NX, NU>(&mut qv, kvt, &mv1);
     F::symmetrize(qt);
 
@@ -771,8 +837,9 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         return Ok(());
     };
     // Multipliers: R_D nu = -(M1 dx + mv1)  =>  K_nu' = -M1' R_D^{-T} (backward), with
-    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed.
-    F::gemm_sub::<NX, NU, NU>(&mut m1t, kvt, &hq, 0..NU, 0..m, true);
+    // M1 = (Gq + Hq Kv)_{1:m} (the part of G + H K along range(D')), transposed; in the order of
+    // the factorization's rows (`UnitLayout::rows` when mf > 0).
+    F::gemm_sub::<NX, NU, NU>(&mut m1t, kvt, &*hq, mf..NU, 0..m, true);
     let rr = &*ep.r;
     let mut knut: Mat<NX, NU> = [[0.0; NX]; NU];
     let mut knu = [0.0; NU];
@@ -792,8 +859,17 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         knu[j] = s * inv;
     }
 
-    *out.K_nu_t = knut;
-    *out.k_nu = knu;
+    if mf == 0 {
+        *out.K_nu_t = knut;
+        *out.k_nu = knu;
+    } else {
+        *out.K_nu_t = [[0.0; NX]; NU];
+        *out.k_nu = [0.0; NU];
+        for (j, &row) in lay.rows[..m].iter().enumerate() {
+            out.K_nu_t[row] = knut[j];
+            out.k_nu[row] = knu[j];
+        }
+    }
     Ok(())
 }
 
@@ -1033,8 +1109,167 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
             kv1t[j] = col;
             kv1[j] = s * inv;
         }
-        *self.tt = transpose(self.t);
+        F::transpose_into(self.t, self.tt);
         Ok(())
+    }
+}
+
+impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
+    /// Factor the stage's equalities into `self` when the rows in `unit` (a bit per row, not
+    /// empty) are unit rows `alpha_i du_{c_i} + e_i = 0` (the row of `C` zero; recorded by
+    /// [`StageEqualities::push_row`](super::problem::StageEqualities)), with the layout in `lay`;
+    /// returns their number `mf`. The unit rows come first: with `F` the fixed inputs `c_i` and
+    /// `U` the others (increasing), the other `md = m - mf` rows restricted to `U`,
+    /// `D_U' = Q_U [R_U; 0]` (Householder QR in the coordinates `U`), give
+    ///
+    /// ```text
+    /// T = [E_F | Q_U Z_U],   R_D = [[diag(alpha), D_F'], [0, R_U]],   D' = T [R_D; 0]
+    /// ```
+    ///
+    /// (rows of `D` in the order unit rows, others), so that `v_F = du_F = -e_F / alpha` has no
+    /// feedback (`Kv1` rows `0..mf` zero) and `T` vanishes on the fixed inputs outside its
+    /// columns `0..mf`. Two unit rows on one input are rank deficient; a dense row's rank test is
+    /// that of [`factor`](Self::factor) (its part orthogonal to the rows before it against its
+    /// norm).
+    #[inline(always)]
+    fn factor_unit<F: Isa>(
+        &mut self,
+        st: &Stage<NX, NU>,
+        unit: u64,
+        lay: &mut UnitLayout<NU>,
+    ) -> Result<usize, StageFail> {
+        let m = st.eq.n_eq;
+        let dm = &st.eq.D.data.0;
+        let cm = &st.eq.C.data.0;
+        let rr = &mut *self.r;
+        let (cols, rows) = (&mut lay.cols, &mut lay.rows);
+        // The unit rows and their inputs, then the other rows and the free inputs.
+        let (mut mf, mut fixed) = (0, 0u64);
+        for i in 0..m {
+            if unit >> i & 1 == 1 {
+                let c = st.eq.unit_col_of(i);
+                let alpha = dm[c][i];
+                if fixed >> c & 1 == 1 || !(alpha != 0.0 && alpha.is_finite()) {
+                    return Err(StageFail::RankDeficient);
+                }
+                fixed |= 1 << c;
+                cols[mf] = c;
+                rows[mf] = i;
+                mf += 1;
+            }
+        }
+        let mut md = 0;
+        for i in 0..m {
+            if unit >> i & 1 == 0 {
+                rows[mf + md] = i;
+                md += 1;
+            }
+        }
+        let mut nf = mf;
+        for c in 0..NU {
+            if fixed >> c & 1 == 0 {
+                cols[nf] = c;
+                nf += 1;
+            }
+        }
+        let (fc, free) = cols.split_at(mf);
+        // R_D's unit block: diag(alpha), zero above the diagonal.
+        for i in 0..mf {
+            for j in 0..i {
+                rr[i][j] = 0.0;
+            }
+            rr[i][i] = dm[fc[i]][rows[i]];
+        }
+        // Columns 0..md of wq: the other rows of D with the fixed inputs' entries zeroed (those
+        // go to R_D's block D_F'), reduced in place over the free inputs.
+        let ufree: [f64; NU] = core::array::from_fn(|c| if fixed >> c & 1 == 1 { 0.0 } else { 1.0 });
+        let mut wq: Mat<NU, NU> = [[0.0; NU]; NU];
+        let mut rown = [0.0; NU];
+        for d in 0..md {
+            let row = rows[mf + d];
+            let full: [f64; NU] = core::array::from_fn(|c| dm[c][row]);
+            rown[d] = dot::<F, NU>(&full, &full).sqrt();
+            for c in 0..NU {
+                wq[d][c] = full[c] * ufree[c];
+            }
+            for (i, &c) in fc.iter().enumerate() {
+                rr[mf + d][i] = full[c];
+            }
+        }
+        let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
+        let mut beta = [0.0; NU];
+        for j in 0..md {
+            // Pivot on the j-th free input; the active coordinates are the free ones from it on.
+            let p = free[j];
+            let mut sigma = 0.0;
+            for &c in &free[j..] {
+                sigma += wq[j][c] * wq[j][c];
+            }
+            let norm = sigma.sqrt();
+            if !(norm > RANK_TOL * rown[j]) {
+                return Err(StageFail::RankDeficient);
+            }
+            let x0 = wq[j][p];
+            let alpha = if x0 >= 0.0 { -norm } else { norm };
+            let mut v = [0.0; NU];
+            for &c in &free[(j + 1)..] {
+                v[c] = wq[j][c];
+            }
+            v[p] = x0 - alpha;
+            let vtv = sigma - x0 * x0 + v[p] * v[p];
+            let bj = 2.0 / vtv;
+            rr[mf + j][mf + j] = alpha;
+            for c in (j + 1)..md {
+                let s = -bj * dot::<F, NU>(&v, &wq[c]);
+                F::axpy(&mut wq[c], s, &v);
+                rr[mf + c][mf + j] = wq[c][p];
+            }
+            vs[j] = v;
+            beta[j] = bj;
+        }
+        // T: the columns 0..mf e_{c_i}; the columns mf + j = H_0 ... H_{md-1} e_{u_j}, where H_j
+        // leaves e_{u_0} .. e_{u_{j-1}} unchanged (v_j vanishes on them and on F).
+        let t = &mut *self.t;
+        for (i, &c) in cols.iter().enumerate() {
+            t[i][c] = 1.0;
+        }
+        for j in (0..md).rev() {
+            for col in t[(mf + j)..].iter_mut() {
+                let s = -beta[j] * dot::<F, NU>(&vs[j], col);
+                F::axpy(col, s, &vs[j]);
+            }
+        }
+        // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution; the unit rows' C rows are
+        // zero, so their Kv1' columns are, and the dense rows' sums skip them).
+        let (kv1t, kv1) = (&mut *self.kv1t, &mut *self.kv1);
+        *kv1 = [0.0; NU];
+        for j in 0..mf {
+            kv1t[j] = [0.0; NX];
+            kv1[j] = -st.eq.e[rows[j]] / rr[j][j];
+        }
+        for j in mf..m {
+            let row = rows[j];
+            let mut col = [0.0; NX];
+            for r in 0..NX {
+                col[r] = -cm[r][row];
+            }
+            let mut s = -st.eq.e[row];
+            for i in 0..j {
+                let rij = -rr[j][i];
+                if i >= mf {
+                    F::axpy(&mut col, rij, &kv1t[i]);
+                }
+                s = F::madd(kv1[i], rij, s);
+            }
+            let inv = 1.0 / rr[j][j];
+            for v in col.iter_mut() {
+                *v *= inv;
+            }
+            kv1t[j] = col;
+            kv1[j] = s * inv;
+        }
+        F::transpose_into(self.t, self.tt);
+        Ok(mf)
     }
 }
 
@@ -1047,6 +1282,9 @@ pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
     for st in &qp.stages {
         let m = st.eq.n_eq.min(NU) as u64;
         let nw = nu - m;
+        // Unit rows taken out of the projection, the other rows, the free inputs.
+        let mf = if m > 0 { u64::from(st.eq.unit_mask().count_ones()) } else { 0 };
+        let (md, nf) = (m - mf, nu - mf);
         if st.semi_implicit.is_some() {
             // W, P_v; A_v' P_v, X A_v, Y B_v, P_v B_v (full-height columns), B_v' P_v B_v.
             let nq = nx / 2;
@@ -1064,14 +1302,15 @@ pub fn flop_count<const NX: usize, const NU: usize>(qp: &OcpQp<NX, NU>) -> u64 {
             // K = -H^{-1} G and k; P += G'K, p += G'k.
             f += 2 * nu * nu * nx + 2 * nu * nu + 2 * nx * nx * nu + 2 * nx * nu;
         } else {
-            // Householder QR of D', T, Kv1, kv1.
-            f += 4 * m * nu * nu + 2 * m * m * nu + (nx + 1) * m * m;
-            // G'T, T'HT, T'g.
-            f += 2 * nx * nu * nu + 4 * nu * nu * nu + 2 * nu * nu;
+            // Householder QR of D' (its dense rows over the free inputs), T, Kv1, kv1.
+            f += 4 * md * nf * nf + 2 * md * md * nf + (nx + 1) * m * m;
+            // G'T, T'HT, T'g (over the free inputs).
+            f += 2 * nx * nf * nf + 2 * nu * nf * nf + 2 * nu * nf * nu + 2 * nu * nu;
             // [X2 rt], rk; Kw' = rt (-Hww^{-1}), kv; mv1.
-            f += 2 * nx * m * nu + 2 * nu * nu + 2 * nx * nw * nw + 4 * nu * nu;
-            // P += [X2 rt] Kv, p += Gq' kv + Kv1' mv1; K = T Kv, k = T kv; M1, K_nu, k_nu.
-            f += 2 * nx * nu * nx + 4 * nx * nu + 2 * nu * nu * (nx + 1) + 2 * nx * nu * m + (nx + 1) * m * m;
+            f += 2 * nx * md * nf + 2 * nu * nu + 2 * nx * nw * nw + 4 * nu * nu;
+            // P += [X2 rt] Kv, p += Gq' kv + Kv1' mv1; K = T Kv, k = T kv (over the rows of Kv
+            // the unit rows leave); M1, K_nu, k_nu.
+            f += 2 * nx * nf * nx + 4 * nx * nu + 2 * nu * nf * nx + 2 * nu * nu + 2 * nx * nf * m + (nx + 1) * m * m;
         }
         // Forward pass: du, lambda, nu, dx_{k+1}.
         f += 2 * nu * nx + 2 * nx * nx + 2 * m * nx + 2 * nx * nx + 2 * nx * nu;

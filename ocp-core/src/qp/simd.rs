@@ -7,7 +7,7 @@
 //! with the matching target features and reached after run-time detection
 //! (`riccati::solve_avx2`, `riccati::solve_avx512`).
 
-use super::kernels::{axpy_scalar, b_entry, gemm_portable, symmetrize, Isa, Mat};
+use super::kernels::{axpy_scalar, b_entry, gemm_portable, symmetrize, InnerIdx, Isa, Mat};
 use core::arch::x86_64::*;
 use core::ops::Range;
 
@@ -57,7 +57,7 @@ impl Isa for Avx2 {
         accumulate: bool,
     ) {
         let src = acc_src(c, accumulate);
-        gemm256::<M, K, N, false>(c, src, a, b.as_ptr().cast(), ks, cols)
+        gemm256::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
     }
 
     #[inline(always)]
@@ -69,13 +69,32 @@ impl Isa for Avx2 {
         ks: Range<usize>,
         cols: Range<usize>,
     ) {
-        gemm256::<M, K, N, false>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+        gemm256::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+    }
+
+    #[inline(always)]
+    fn gemm_idx<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: &[usize],
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        let src = acc_src(c, accumulate);
+        gemm256::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
     }
 
     #[inline(always)]
     fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
         // SAFETY: only reached from code compiled with avx2 (module invariant).
         unsafe { symmetrize256(a) }
+    }
+
+    #[inline(always)]
+    fn transpose_into<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+        // SAFETY: only reached from code compiled with avx2 (module invariant).
+        unsafe { transpose256(a, t) }
     }
 
     #[inline(always)]
@@ -87,7 +106,7 @@ impl Isa for Avx2 {
         accumulate: bool,
     ) {
         let src = acc_src(c, accumulate);
-        gemm256::<M, K, N, true>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
+        gemm256::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
@@ -128,7 +147,7 @@ impl Isa for Avx512 {
         accumulate: bool,
     ) {
         let src = acc_src(c, accumulate);
-        gemm512::<M, K, N, false>(c, src, a, b.as_ptr().cast(), ks, cols)
+        gemm512::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
     }
 
     #[inline(always)]
@@ -140,7 +159,20 @@ impl Isa for Avx512 {
         ks: Range<usize>,
         cols: Range<usize>,
     ) {
-        gemm512::<M, K, N, false>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+        gemm512::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+    }
+
+    #[inline(always)]
+    fn gemm_idx<const M: usize, const K: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        a: &Mat<M, K>,
+        b: &Mat<K, N>,
+        ks: &[usize],
+        cols: Range<usize>,
+        accumulate: bool,
+    ) {
+        let src = acc_src(c, accumulate);
+        gemm512::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
     }
 
     #[inline(always)]
@@ -148,6 +180,13 @@ impl Isa for Avx512 {
         // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
         // invariant).
         unsafe { symmetrize256(a) }
+    }
+
+    #[inline(always)]
+    fn transpose_into<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+        // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
+        // invariant).
+        unsafe { transpose256(a, t) }
     }
 
     #[inline(always)]
@@ -159,7 +198,7 @@ impl Isa for Avx512 {
         accumulate: bool,
     ) {
         let src = acc_src(c, accumulate);
-        gemm512::<M, K, N, true>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
+        gemm512::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
@@ -167,12 +206,12 @@ impl Isa for Avx512 {
 /// `bp`) over the inner indices `ks`: four output columns at a time for up to 8 rows, then two,
 /// then one.
 #[inline(always)]
-fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
+fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool, I: InnerIdx>(
     c: &mut Mat<M, N>,
     src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
-    ks: Range<usize>,
+    ks: I,
     cols: Range<usize>,
 ) {
     if M > 16 {
@@ -183,9 +222,9 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
                 c[cols.clone()].copy_from_slice(&c0[cols.clone()]);
             }
         }
-        return gemm_portable::<Avx2, M, K, N, TB>(c, a, bp, ks, cols, !src.is_null());
+        return gemm_portable::<Avx2, M, K, N, TB, I>(c, a, bp, ks, cols, !src.is_null());
     }
-    assert!(ks.end <= K && cols.end <= N);
+    assert!(ks.below(K) && cols.end <= N);
     let mut j = cols.start;
     // SAFETY: only reached from code compiled with avx2+fma on a CPU that has
     // them (module invariant); `bp` points to `K * N` entries (caller passes a
@@ -214,12 +253,12 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool>(
 /// `bp`) over the inner indices `ks`, four, then two, then one output column at
 /// a time.
 #[inline(always)]
-fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
+fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool, I: InnerIdx>(
     c: &mut Mat<M, N>,
     src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
-    ks: Range<usize>,
+    ks: I,
     cols: Range<usize>,
 ) {
     if M > 16 {
@@ -230,9 +269,9 @@ fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool>(
                 c[cols.clone()].copy_from_slice(&c0[cols.clone()]);
             }
         }
-        return gemm_portable::<Avx512, M, K, N, TB>(c, a, bp, ks, cols, !src.is_null());
+        return gemm_portable::<Avx512, M, K, N, TB, I>(c, a, bp, ks, cols, !src.is_null());
     }
-    assert!(ks.end <= K && cols.end <= N);
+    assert!(ks.below(K) && cols.end <= N);
     let mut j = cols.start;
     // SAFETY: only reached from code compiled with avx512f/vl/dq on a CPU that
     // has them (module invariant); in-bounds as for `gemm256`.
@@ -259,7 +298,7 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
     src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
-    ks: Range<usize>,
+    ks: impl Iterator<Item = usize>,
     j: usize,
 ) {
     let two = M > 8;
@@ -319,7 +358,7 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
     src: *const f64,
     a: &Mat<M, K>,
     bp: *const f64,
-    ks: Range<usize>,
+    ks: impl Iterator<Item = usize>,
     j: usize,
 ) {
     let ch = M.div_ceil(4);
@@ -413,6 +452,44 @@ unsafe fn symmetrize256<const M: usize>(a: &mut Mat<M, M>) {
     }
 }
 
+/// `t = a'` (the bits of [`transpose`](super::kernels::transpose)): the leading
+/// `4 * (M / 4)` rows and `4 * (N / 4)` columns in 4 x 4 blocks (AVX2 transposes), the rest
+/// entry by entry.
+#[inline(always)]
+unsafe fn transpose256<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+    let (mb, nb) = (M / 4, N / 4);
+    if M > 16 || N > 16 || mb == 0 || nb == 0 {
+        *t = super::kernels::transpose(a);
+        return;
+    }
+    let (p, q) = (a.as_ptr() as *const f64, t.as_mut_ptr() as *mut f64);
+    for bj in 0..nb {
+        for bi in 0..mb {
+            // Columns 4 bj .. 4 bj + 4 of a, rows 4 bi .. 4 bi + 4.
+            let c: [__m256d; 4] = core::array::from_fn(|k| _mm256_loadu_pd(p.add((4 * bj + k) * M + 4 * bi)));
+            let t0 = _mm256_unpacklo_pd(c[0], c[1]);
+            let t1 = _mm256_unpackhi_pd(c[0], c[1]);
+            let t2 = _mm256_unpacklo_pd(c[2], c[3]);
+            let t3 = _mm256_unpackhi_pd(c[2], c[3]);
+            let r = [
+                _mm256_permute2f128_pd::<0x20>(t0, t2),
+                _mm256_permute2f128_pd::<0x20>(t1, t3),
+                _mm256_permute2f128_pd::<0x31>(t0, t2),
+                _mm256_permute2f128_pd::<0x31>(t1, t3),
+            ];
+            for (k, v) in r.iter().enumerate() {
+                _mm256_storeu_pd(q.add((4 * bi + k) * N + 4 * bj), *v);
+            }
+        }
+    }
+    for j in 0..N {
+        let i0 = if j < 4 * nb { 4 * mb } else { 0 };
+        for i in i0..M {
+            t[i][j] = a[j][i];
+        }
+    }
+}
+
 /// Where the kernels' accumulators start: `c` itself when accumulating, none (null) otherwise.
 #[inline(always)]
 fn acc_src<const M: usize, const N: usize>(c: &Mat<M, N>, accumulate: bool) -> *const f64 {
@@ -457,6 +534,50 @@ mod tests {
     unsafe fn avx2_ops<const M: usize>(a: &mut Mat<M, M>, y: &mut [f64; M], s: f64, x: &[f64; M]) {
         Avx2::symmetrize(a);
         Avx2::axpy(y, s, x);
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_transpose<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+        Avx2::transpose_into(a, t);
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_transpose<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
+        Avx512::transpose_into(a, t);
+    }
+
+    /// The blocked transpose gives the entry-by-entry one at the shapes the Riccati recursion
+    /// uses and at the edges of the blocking.
+    fn check_transpose<const M: usize, const N: usize>(rng: &mut SplitMix64) {
+        let a: Mat<M, N> = core::array::from_fn(|_| core::array::from_fn(|_| rng.uniform()));
+        let want = crate::qp::kernels::transpose(&a);
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            let mut t = [[f64::NAN; N]; M];
+            // SAFETY: the CPU has the features (checked above).
+            unsafe { avx2_transpose(&a, &mut t) };
+            assert_eq!(t, want, "AVX2, {M} x {N}");
+        }
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+        {
+            let mut t = [[f64::NAN; N]; M];
+            // SAFETY: as above.
+            unsafe { avx512_transpose(&a, &mut t) };
+            assert_eq!(t, want, "AVX-512, {M} x {N}");
+        }
+    }
+
+    #[test]
+    fn blocked_transpose_matches_the_scalar_one() {
+        let mut rng = SplitMix64::new(16);
+        check_transpose::<8, 14>(&mut rng);
+        check_transpose::<8, 8>(&mut rng);
+        check_transpose::<14, 8>(&mut rng);
+        check_transpose::<5, 7>(&mut rng);
+        check_transpose::<3, 9>(&mut rng);
+        check_transpose::<16, 16>(&mut rng);
+        check_transpose::<17, 4>(&mut rng);
     }
 
     #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
