@@ -1038,7 +1038,6 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
     fn factor<F: Isa>(&mut self, st: &Stage<NX, NU>) -> Result<(), StageFail> {
         let m = st.eq.n_eq;
         let dm = &st.eq.D.data.0;
-        let cm = &st.eq.C.data.0;
         // Columns 0..m of wq: D' (row i of D), reduced in place.
         let mut wq: Mat<NU, NU> = [[0.0; NU]; NU];
         for i in 0..m {
@@ -1088,27 +1087,7 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
                 F::axpy(col, s, &vs[j]);
             }
         }
-        // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution).
-        let (kv1t, kv1) = (&mut *self.kv1t, &mut *self.kv1);
-        *kv1 = [0.0; NU];
-        for j in 0..m {
-            let mut col = [0.0; NX];
-            for r in 0..NX {
-                col[r] = -cm[r][j];
-            }
-            let mut s = -st.eq.e[j];
-            for i in 0..j {
-                let rij = -rr[j][i];
-                F::axpy(&mut col, rij, &kv1t[i]);
-                s = F::madd(kv1[i], rij, s);
-            }
-            let inv = 1.0 / rr[j][j];
-            for v in col.iter_mut() {
-                *v *= inv;
-            }
-            kv1t[j] = col;
-            kv1[j] = s * inv;
-        }
+        equality_feedforward::<F, NX, NU>(st, rr, |j| j, 0, m, self.kv1t, self.kv1);
         F::transpose_into(self.t, self.tt);
         Ok(())
     }
@@ -1140,7 +1119,6 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
     ) -> Result<usize, StageFail> {
         let m = st.eq.n_eq;
         let dm = &st.eq.D.data.0;
-        let cm = &st.eq.C.data.0;
         let rr = &mut *self.r;
         let (cols, rows) = (&mut lay.cols, &mut lay.rows);
         // The unit rows and their inputs, then the other rows and the free inputs.
@@ -1239,37 +1217,52 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
                 F::axpy(col, s, &vs[j]);
             }
         }
-        // Kv1' = -C' R^{-1}, kv1 = -R^{-T} e (forward substitution; the unit rows' C rows are
-        // zero, so their Kv1' columns are, and the dense rows' sums skip them).
-        let (kv1t, kv1) = (&mut *self.kv1t, &mut *self.kv1);
-        *kv1 = [0.0; NU];
-        for j in 0..mf {
-            kv1t[j] = [0.0; NX];
-            kv1[j] = -st.eq.e[rows[j]] / rr[j][j];
-        }
-        for j in mf..m {
-            let row = rows[j];
-            let mut col = [0.0; NX];
-            for r in 0..NX {
-                col[r] = -cm[r][row];
-            }
-            let mut s = -st.eq.e[row];
-            for i in 0..j {
-                let rij = -rr[j][i];
-                if i >= mf {
-                    F::axpy(&mut col, rij, &kv1t[i]);
-                }
-                s = F::madd(kv1[i], rij, s);
-            }
-            let inv = 1.0 / rr[j][j];
-            for v in col.iter_mut() {
-                *v *= inv;
-            }
-            kv1t[j] = col;
-            kv1[j] = s * inv;
-        }
+        equality_feedforward::<F, NX, NU>(st, rr, |j| rows[j], mf, m, self.kv1t, self.kv1);
         F::transpose_into(self.t, self.tt);
         Ok(mf)
+    }
+}
+
+/// The part of the input fixed by the equalities, `Kv1' = -C' R_D^{-1}` and `kv1 = -R_D^{-T} e`
+/// (forward substitution over the `m` factored rows; factored row `j` is the stage's equality row
+/// `row(j)`). The first `mf` factored rows are unit rows: their rows of `C` are zero, so their
+/// columns of `Kv1'` are, and the other rows' sums skip them. `kv1` is zero past `m`.
+#[inline(always)]
+fn equality_feedforward<F: Isa, const NX: usize, const NU: usize>(
+    st: &Stage<NX, NU>,
+    rr: &Mat<NU, NU>,
+    row: impl Fn(usize) -> usize,
+    mf: usize,
+    m: usize,
+    kv1t: &mut Mat<NX, NU>,
+    kv1: &mut [f64; NU],
+) {
+    let cm = &st.eq.C.data.0;
+    *kv1 = [0.0; NU];
+    for j in 0..mf {
+        kv1t[j] = [0.0; NX];
+        kv1[j] = -st.eq.e[row(j)] / rr[j][j];
+    }
+    for j in mf..m {
+        let r = row(j);
+        let mut col = [0.0; NX];
+        for (c, cr) in col.iter_mut().zip(cm.iter()) {
+            *c = -cr[r];
+        }
+        let mut s = -st.eq.e[r];
+        for i in 0..j {
+            let rij = -rr[j][i];
+            if i >= mf {
+                F::axpy(&mut col, rij, &kv1t[i]);
+            }
+            s = F::madd(kv1[i], rij, s);
+        }
+        let inv = 1.0 / rr[j][j];
+        for v in col.iter_mut() {
+            *v *= inv;
+        }
+        kv1t[j] = col;
+        kv1[j] = s * inv;
     }
 }
 
