@@ -483,12 +483,7 @@ impl<'s> StageQuadratic<'s> {
         let mut g_u = self.g_u.data.0[0];
         let mut jus = [MaybeUninit::<[f64; NU]>::uninit(); ROWS_WITH_U];
         let (jus_a, jus_b) = jus.split_at_mut(XU_ROWS);
-        for (o, r) in jus_a.iter_mut().zip(xu_urows) {
-            let sw = (s * r.c).sqrt();
-            F::axpy::<NU>(&mut g_u, r.g, &r.j);
-            o.write(r.j.map(|v| sw * v));
-        }
-        for (o, r) in jus_b.iter_mut().zip(u_urows) {
+        for (o, r) in jus_a.iter_mut().zip(xu_urows).chain(jus_b.iter_mut().zip(u_urows)) {
             let sw = (s * r.c).sqrt();
             F::axpy::<NU>(&mut g_u, r.g, &r.j);
             o.write(r.j.map(|v| sw * v));

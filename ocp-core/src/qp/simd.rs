@@ -16,6 +16,62 @@ pub struct Avx2;
 /// AVX-512F (+VL, DQ) kernels.
 pub struct Avx512;
 
+/// The `Isa` products of an instruction set, each a call of its driver `$kern` (`gemm256`,
+/// `gemm512`): the same wrappers for both.
+macro_rules! products_on {
+    ($kern:ident) => {
+        #[inline(always)]
+        fn gemm_sub<const M: usize, const K: usize, const N: usize>(
+            c: &mut Mat<M, N>,
+            a: &Mat<M, K>,
+            b: &Mat<K, N>,
+            ks: Range<usize>,
+            cols: Range<usize>,
+            accumulate: bool,
+        ) {
+            let src = acc_src(c, accumulate);
+            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
+        }
+
+        #[inline(always)]
+        fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
+            c: &mut Mat<M, N>,
+            c0: &Mat<M, N>,
+            a: &Mat<M, K>,
+            b: &Mat<K, N>,
+            ks: Range<usize>,
+            cols: Range<usize>,
+        ) {
+            $kern::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+        }
+
+        #[inline(always)]
+        fn gemm_idx<const M: usize, const K: usize, const N: usize>(
+            c: &mut Mat<M, N>,
+            a: &Mat<M, K>,
+            b: &Mat<K, N>,
+            ks: &[usize],
+            cols: Range<usize>,
+            accumulate: bool,
+        ) {
+            let src = acc_src(c, accumulate);
+            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
+        }
+
+        #[inline(always)]
+        fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
+            c: &mut Mat<M, N>,
+            a: &Mat<M, K>,
+            bt: &Mat<N, K>,
+            ks: Range<usize>,
+            accumulate: bool,
+        ) {
+            let src = acc_src(c, accumulate);
+            $kern::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
+        }
+    };
+}
+
 impl Isa for Avx2 {
     #[inline(always)]
     fn madd(a: f64, b: f64, c: f64) -> f64 {
@@ -47,43 +103,7 @@ impl Isa for Avx2 {
         }
     }
 
-    #[inline(always)]
-    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: Range<usize>,
-        cols: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm256::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
-    }
-
-    #[inline(always)]
-    fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        c0: &Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: Range<usize>,
-        cols: Range<usize>,
-    ) {
-        gemm256::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
-    }
-
-    #[inline(always)]
-    fn gemm_idx<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: &[usize],
-        cols: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm256::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
-    }
+    products_on!(gemm256);
 
     #[inline(always)]
     fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
@@ -95,18 +115,6 @@ impl Isa for Avx2 {
     fn transpose_into<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Mat<N, M>) {
         // SAFETY: only reached from code compiled with avx2 (module invariant).
         unsafe { transpose256(a, t) }
-    }
-
-    #[inline(always)]
-    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        bt: &Mat<N, K>,
-        ks: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm256::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
@@ -137,43 +145,7 @@ impl Isa for Avx512 {
         }
     }
 
-    #[inline(always)]
-    fn gemm_sub<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: Range<usize>,
-        cols: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm512::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
-    }
-
-    #[inline(always)]
-    fn gemm_sub_from<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        c0: &Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: Range<usize>,
-        cols: Range<usize>,
-    ) {
-        gemm512::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
-    }
-
-    #[inline(always)]
-    fn gemm_idx<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        b: &Mat<K, N>,
-        ks: &[usize],
-        cols: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm512::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
-    }
+    products_on!(gemm512);
 
     #[inline(always)]
     fn symmetrize<const M: usize>(a: &mut Mat<M, M>) {
@@ -187,18 +159,6 @@ impl Isa for Avx512 {
         // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
         // invariant).
         unsafe { transpose256(a, t) }
-    }
-
-    #[inline(always)]
-    fn gemm_nt_sub<const M: usize, const K: usize, const N: usize>(
-        c: &mut Mat<M, N>,
-        a: &Mat<M, K>,
-        bt: &Mat<N, K>,
-        ks: Range<usize>,
-        accumulate: bool,
-    ) {
-        let src = acc_src(c, accumulate);
-        gemm512::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
     }
 }
 
