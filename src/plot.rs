@@ -32,8 +32,11 @@ pub fn stick_figure(ax: &mut Axes, model: &Model, q: &[f64; NQ]) {
     let top = [base[0] + s * TORSO_DRAW, base[1] + c * TORSO_DRAW];
     ax.polyline(&[base, top], "#333333", 2.5);
     for (leg, color) in [(0, "#0072b2"), (1, "#d55e00")] {
-        let [_, shin] = Model::LEG_LINKS[leg];
-        ax.polyline(&[base, w(kin.joint_pos[shin]), w(kin.feet[leg])], color, 2.0);
+        // Hip, every joint below it, the foot.
+        let mut line = vec![base];
+        line.extend(model.leg_links(leg).skip(1).map(|l| w(kin.joint_pos[l])));
+        line.push(w(kin.feet[leg]));
+        ax.polyline(&line, color, 2.0);
     }
 }
 

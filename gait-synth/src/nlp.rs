@@ -920,7 +920,7 @@ impl NlpProblem for GaitNlp {
 
     fn variable_bounds(&self, x_l: &mut [f64], x_u: &mut [f64]) {
         let l = &self.layout;
-        let (qlo, qhi) = self.model.position_limits();
+        let (qlo, qhi) = self.model.position_limits::<NQ>();
         for k in 0..l.points {
             let z = l.z(k);
             for i in 0..NQ {

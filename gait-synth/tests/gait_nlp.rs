@@ -76,7 +76,7 @@ fn synthesized_gait_satisfies_every_constraint_and_is_periodic() {
     for i in 0..NX {
         assert!((next[i] - x0[i]).abs() < 1e-6, "periodicity {i}: {} vs {}", next[i], x0[i]);
     }
-    let limits = model.torque_limits();
+    let limits = model.torque_limits::<NJ>();
     for k in 0..l.points {
         let q = sol.q(k);
         let kin = forward_kinematics(&model, &q);

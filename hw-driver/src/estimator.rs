@@ -403,7 +403,7 @@ pub fn leg_kinematics(model: &Model, s: &SensorSample) -> LegKinematics {
         }
     }
     let shin: [[f64; 2]; NFEET] = core::array::from_fn(|f| {
-        let link = Model::LEG_LINKS[f][1];
+        let link = model.feet[f].link;
         // The shin's world angle and rate: pitch + hip + knee (every joint about +y).
         let rate = qd[2] + qd[3 + 2 * f] + qd[4 + 2 * f];
         [kin.angle[link], rate]

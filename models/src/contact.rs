@@ -5,7 +5,7 @@
 use crate::dynamics::{crba, rnea_with};
 use crate::kinematics::{contact_jacobian, contact_jacobian_dot_times_v, forward_kinematics};
 use crate::linalg;
-use crate::model::{Model, NB, NJ, NQ};
+use crate::model::{Model, MAX_NQ, NB};
 use crate::real::Real;
 
 /// Feet in contact.
@@ -13,7 +13,7 @@ pub type ContactSet = [bool; 2];
 
 /// Result of the constrained forward dynamics.
 #[derive(Clone, Copy, Debug)]
-pub struct ContactDynamics {
+pub struct ContactDynamics<const NQ: usize = 7> {
     /// Generalized acceleration.
     pub qdd: [f64; NQ],
     /// Contact forces (fx0, fz0, fx1, fz1), zero for feet not in contact.
@@ -21,12 +21,29 @@ pub struct ContactDynamics {
 }
 
 /// Size of the KKT systems: the coordinates and the four contact force components.
-pub(crate) const NKKT: usize = NQ + 4;
+pub(crate) const KKT_CAPACITY: usize = MAX_NQ + 4;
+
+/// The leading `N x N` block of a KKT matrix (for code of one fixed size that keeps its own
+/// factorization, `N = kkt_size(NQ)`).
+#[inline(always)]
+pub(crate) fn kkt_leading<T: Copy, const N: usize>(a: &[[T; KKT_CAPACITY]; KKT_CAPACITY]) -> [[T; N]; N] {
+    core::array::from_fn(|r| core::array::from_fn(|c| a[r][c]))
+}
+
+/// Rows of the contact KKT system for `nq` coordinates.
+#[inline(always)]
+pub(crate) const fn kkt_size(nq: usize) -> usize {
+    nq + 4
+}
 
 /// The KKT matrix `[D -J^T; J 0]` over the feet in `contact`; the rows of the feet not in
 /// contact are replaced by `lambda = 0`.
-pub(crate) fn kkt_matrix<T: Real>(d: &[[T; NQ]; NQ], jc: &[[T; NQ]; 4], contact: ContactSet) -> [[T; NKKT]; NKKT] {
-    let mut a = [[T::zero(); NKKT]; NKKT];
+pub(crate) fn kkt_matrix<T: Real, const NQ: usize>(
+    d: &[[T; NQ]; NQ],
+    jc: &[[T; NQ]; 4],
+    contact: ContactSet,
+) -> [[T; KKT_CAPACITY]; KKT_CAPACITY] {
+    let mut a = [[T::zero(); KKT_CAPACITY]; KKT_CAPACITY];
     for r in 0..NQ {
         a[r][..NQ].copy_from_slice(&d[r]);
     }
@@ -46,21 +63,21 @@ pub(crate) fn kkt_matrix<T: Real>(d: &[[T; NQ]; NQ], jc: &[[T; NQ]; 4], contact:
 
 /// The KKT system `[D -J^T; J 0] [y; lambda] = [rhs; c]` over the feet in `contact` (see
 /// [`kkt_matrix`]; `c` is not read for the feet not in contact).
-fn solve_kkt<T: Real>(
+fn solve_kkt<T: Real, const NQ: usize>(
     d: &[[T; NQ]; NQ],
     jc: &[[T; NQ]; 4],
     rhs: &[T; NQ],
     c: &[T; 4],
     contact: ContactSet,
 ) -> Option<([T; NQ], [T; 4])> {
-    let s = linalg::solve(kkt_matrix(d, jc, contact), kkt_rhs(rhs, c, contact))?;
+    let s = linalg::solve_leading(kkt_matrix(d, jc, contact), kkt_rhs(rhs, c, contact), kkt_size(NQ))?;
     Some((core::array::from_fn(|i| s[i]), core::array::from_fn(|i| s[NQ + i])))
 }
 
 /// The right-hand side `[rhs; c]` of a KKT system, zero in the rows of the feet not in contact.
 #[inline]
-pub(crate) fn kkt_rhs<T: Real>(rhs: &[T; NQ], c: &[T; 4], contact: ContactSet) -> [T; NKKT] {
-    let mut b = [T::zero(); NKKT];
+pub(crate) fn kkt_rhs<T: Real, const NQ: usize>(rhs: &[T; NQ], c: &[T; 4], contact: ContactSet) -> [T; KKT_CAPACITY] {
+    let mut b = [T::zero(); KKT_CAPACITY];
     b[..NQ].copy_from_slice(rhs);
     for row in 0..4 {
         if contact[row / 2] {
@@ -74,7 +91,7 @@ pub(crate) fn kkt_rhs<T: Real>(rhs: &[T; NQ], c: &[T; 4], contact: ContactSet) -
 /// `J qdd + Jdot qd = -kd J qd - kp (p - anchor)` (Baumgarte; `kp = kd = 0` gives eq. 3 exactly).
 /// `None` if the system is singular or the data are not finite.
 #[allow(clippy::too_many_arguments)]
-pub fn constrained_forward_dynamics(
+pub fn constrained_forward_dynamics<const NQ: usize, const NJ: usize>(
     model: &Model,
     q: &[f64; NQ],
     qd: &[f64; NQ],
@@ -83,7 +100,8 @@ pub fn constrained_forward_dynamics(
     anchors: &[[f64; 2]; 2],
     kp: f64,
     kd: f64,
-) -> Option<ContactDynamics> {
+) -> Option<ContactDynamics<NQ>> {
+    const { assert!(NQ == NB + NJ) };
     let kin = forward_kinematics(model, q);
     let d = crba(model, &kin);
     let h = rnea_with(model, &kin, qd, &[0.0; NQ], true);
@@ -107,7 +125,7 @@ pub fn constrained_forward_dynamics(
 /// Eqs. 6-8 for the feet in `contact` after the impact (plastic, no slip): `D (qd+ - qd-) = J^T F`,
 /// `J qd+ = 0`. Returns `(qd+, F)` with `F = (F_x0, F_z0, F_x1, F_z1)`, zero for feet not in
 /// `contact`. Generic, so that derivatives come from the same code.
-pub fn impact<T: Real>(
+pub fn impact<T: Real, const NQ: usize>(
     model: &Model,
     q: &[T; NQ],
     qd_minus: &[T; NQ],
@@ -130,6 +148,7 @@ mod tests {
     use super::*;
     use crate::dynamics::joint_torques;
     use crate::impact::impact_map;
+    use crate::model::{NJ, NQ};
     use crate::sampling::{random_state, Rng};
 
     #[test]

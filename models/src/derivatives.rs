@@ -835,11 +835,12 @@ pub fn impact_jacobian(
     qd_minus: &[f64; NQ],
     contact: crate::contact::ContactSet,
 ) -> Option<([f64; NQ], [f64; 4], SMatrix<f64, NQ, NX>)> {
-    use crate::contact::{kkt_matrix, kkt_rhs};
+    use crate::contact::{kkt_leading, kkt_matrix, kkt_rhs, kkt_size};
+    const NKKT: usize = kkt_size(NQ);
     let kin = forward_kinematics(model, q);
     let d = crba(model, &kin);
     let jc = crate::kinematics::contact_jacobian(model, &kin);
-    let lu = Lu::factor(kkt_matrix(&d, &jc, contact))?;
+    let lu = Lu::factor(kkt_leading::<_, NKKT>(&kkt_matrix(&d, &jc, contact)))?;
     let mut d_qd = [0.0; NQ];
     for r in 0..NQ {
         for c in 0..NQ {
@@ -847,7 +848,8 @@ pub fn impact_jacobian(
         }
     }
     // The same operations as `contact::impact` (one elimination, replayed): the same bits.
-    let s = lu.solve(kkt_rhs(&d_qd, &[0.0; 4], contact));
+    let rhs0 = kkt_rhs(&d_qd, &[0.0; 4], contact);
+    let s = lu.solve(core::array::from_fn(|i| rhs0[i]));
     let qd_plus: [f64; NQ] = core::array::from_fn(|i| s[i]);
     let f: [f64; 4] = core::array::from_fn(|i| s[NQ + i]);
     // The 12 right-hand sides at once (each solved with the operations of one `Lu::solve`):
@@ -861,10 +863,10 @@ pub fn impact_jacobian(
         let (segs, n) = segments(model, &kin, model.feet[ft].link, kin.feet[ft]);
         point_motion::<Unfused>(&segs[..n], &sel, &rates, &[0.0; NLINKS])
     });
-    let mut rhs = [[0.0; NQ + NA]; crate::contact::NKKT];
+    let mut rhs = [[0.0; NQ + NA]; NKKT];
     for c in 0..NQ + NA {
         let col = if c < NQ {
-            kkt_rhs(&core::array::from_fn(|r| d[r][c]), &[0.0; 4], contact)
+            kkt_rhs::<f64, NQ>(&core::array::from_fn(|r| d[r][c]), &[0.0; 4], contact)
         } else {
             let k = c - NQ;
             let top: [f64; NQ] = core::array::from_fn(|r| -dres[r][k]);

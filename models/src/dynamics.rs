@@ -1,29 +1,45 @@
 //! Whole-body dynamics (eq. 2): mass matrix by the composite rigid body algorithm, inverse
 //! dynamics by recursive Newton-Euler, energies, and the base/joint split of eqs. 12-16.
+//!
+//! Generic over the coordinate count `NQ` (and the joint count `NJ = NQ - 3` where joint arrays
+//! appear, checked at compile time); the MPC's eq. 15-16 form (`x`, `u`) is written for the
+//! two-joint-per-leg dimensions the MPC is built for.
 
-use crate::kinematics::{self, forward_accelerations, forward_kinematics, forward_velocities, Kinematics, Velocities};
+use crate::kinematics::{
+    self, forward_accelerations, forward_kinematics, forward_velocities, link_count, Kinematics, Velocities,
+};
 use crate::linalg;
-use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
+use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NQ, NU, NX};
 use crate::real::Real;
 use crate::spatial::{cross_force, dot, Force, Inertia, Motion};
 
 /// Spatial inertias of every link about the base point.
 #[inline(always)]
-pub fn link_inertias<T: Real>(model: &Model, kin: &Kinematics<T>) -> [Inertia<T>; NLINKS] {
-    core::array::from_fn(|i| Inertia::new(model.links[i].mass, model.links[i].inertia, &kin.com[i]))
+pub fn link_inertias<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> [Inertia<T>; NQ] {
+    let links = &model.links[..link_count(NQ)];
+    core::array::from_fn(|i| match links.get(i) {
+        Some(l) => Inertia::new(l.mass, l.inertia, &kin.com[i]),
+        None => Inertia::new(0.0, 0.0, &kin.com[i]),
+    })
 }
 
 /// Recursive Newton-Euler inverse dynamics: `D(q) qdd + h(q, qd)` (eq. 2's left side), with
 /// gravity when `with_gravity`. Includes the reflected rotor inertia when the model enables it.
-pub fn rnea<T: Real>(model: &Model, q: &[T; NQ], qd: &[T; NQ], qdd: &[T; NQ], with_gravity: bool) -> [T; NQ] {
+pub fn rnea<T: Real, const NQ: usize>(
+    model: &Model,
+    q: &[T; NQ],
+    qd: &[T; NQ],
+    qdd: &[T; NQ],
+    with_gravity: bool,
+) -> [T; NQ] {
     let kin = forward_kinematics(model, q);
     rnea_with(model, &kin, qd, qdd, with_gravity)
 }
 
 /// RNEA on precomputed kinematics.
-pub fn rnea_with<T: Real>(
+pub fn rnea_with<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
+    kin: &Kinematics<T, NQ>,
     qd: &[T; NQ],
     qdd: &[T; NQ],
     with_gravity: bool,
@@ -39,16 +55,17 @@ pub fn rnea_with<T: Real>(
 /// `(0, 0, g)` when wanted: it adds to every link's acceleration alike), for callers that need the
 /// accelerations themselves too.
 #[inline(always)]
-pub fn rnea_with_accelerations<T: Real>(
+pub fn rnea_with_accelerations<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
-    vel: &Velocities<T>,
-    acc: &[Motion<T>; NLINKS],
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
+    acc: &[Motion<T>; NQ],
     qdd: &[T; NQ],
 ) -> [T; NQ] {
+    let links = &model.links[..link_count(NQ)];
     let inertia = link_inertias(model, kin);
     // Forward: link forces f_i = I_i a_i + v_i x* I_i v_i.
-    let mut f: [Force<T>; NLINKS] = core::array::from_fn(|i| {
+    let mut f: [Force<T>; NQ] = core::array::from_fn(|i| {
         let ia = inertia[i].apply(&acc[i]);
         let iv = inertia[i].apply(&vel.v[i]);
         let c = cross_force(&vel.v[i], &iv);
@@ -56,10 +73,10 @@ pub fn rnea_with_accelerations<T: Real>(
     });
     // Backward: accumulate into parents and project on the joint axes.
     let mut tau = [T::zero(); NQ];
-    for i in (1..NLINKS).rev() {
+    for i in (1..link_count(NQ)).rev() {
         let qi = NB + i - 1;
         tau[qi] = dot(&kin.s[qi], &f[i]) + qdd[qi] * model.armature(i - 1);
-        let p = model.links[i].parent.expect("non-root link has a parent");
+        let p = links[i].parent.expect("non-root link has a parent");
         let fi = f[i];
         f[p] = [f[p][0] + fi[0], f[p][1] + fi[1], f[p][2] + fi[2]];
     }
@@ -70,30 +87,31 @@ pub fn rnea_with_accelerations<T: Real>(
 }
 
 /// Bias forces h(q, qd): Coriolis, centrifugal and gravity (eq. 2).
-pub fn bias_forces<T: Real>(model: &Model, q: &[T; NQ], qd: &[T; NQ]) -> [T; NQ] {
+pub fn bias_forces<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ], qd: &[T; NQ]) -> [T; NQ] {
     rnea(model, q, qd, &[T::zero(); NQ], true)
 }
 
 /// Generalized gravity forces G(q) = h(q, 0).
-pub fn gravity_forces<T: Real>(model: &Model, q: &[T; NQ]) -> [T; NQ] {
+pub fn gravity_forces<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) -> [T; NQ] {
     rnea(model, q, &[T::zero(); NQ], &[T::zero(); NQ], true)
 }
 
 /// Composite rigid body algorithm: the mass matrix D(q) (eq. 2), including the reflected rotor
 /// inertia on the joint diagonal when the model enables it.
 #[inline(always)]
-pub fn crba<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; NQ] {
+pub fn crba<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> [[T; NQ]; NQ] {
+    let links = &model.links[..link_count(NQ)];
     let mut ic = link_inertias(model, kin);
-    for i in (1..NLINKS).rev() {
-        let p = model.links[i].parent.expect("non-root link has a parent");
+    for i in (1..link_count(NQ)).rev() {
+        let p = links[i].parent.expect("non-root link has a parent");
         ic[p] = ic[p].add(&ic[i]);
     }
     let mut d = [[T::zero(); NQ]; NQ];
-    for i in (1..NLINKS).rev() {
+    for i in (1..link_count(NQ)).rev() {
         let qi = NB + i - 1;
         let f = ic[i].apply(&kin.s[qi]);
         d[qi][qi] = dot(&kin.s[qi], &f) + model.armature(i - 1);
-        let mut l = model.links[i].parent;
+        let mut l = links[i].parent;
         while let Some(j) = l {
             if j == 0 {
                 break;
@@ -101,7 +119,7 @@ pub fn crba<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; NQ] {
             let qj = NB + j - 1;
             d[qi][qj] = dot(&kin.s[qj], &f);
             d[qj][qi] = d[qi][qj];
-            l = model.links[j].parent;
+            l = links[j].parent;
         }
         for k in [IX, IZ, IPITCH] {
             d[qi][k] = dot(&kin.s[k], &f);
@@ -118,12 +136,12 @@ pub fn crba<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; NQ] {
 }
 
 /// Mass matrix D(q).
-pub fn mass_matrix<T: Real>(model: &Model, q: &[T; NQ]) -> [[T; NQ]; NQ] {
+pub fn mass_matrix<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) -> [[T; NQ]; NQ] {
     crba(model, &forward_kinematics(model, q))
 }
 
 /// Kinetic energy 1/2 qd^T D(q) qd (with the rotor inertia when enabled).
-pub fn kinetic_energy<T: Real>(model: &Model, q: &[T; NQ], qd: &[T; NQ]) -> T {
+pub fn kinetic_energy<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ], qd: &[T; NQ]) -> T {
     let d = mass_matrix(model, q);
     let mut e = T::zero();
     for i in 0..NQ {
@@ -135,10 +153,10 @@ pub fn kinetic_energy<T: Real>(model: &Model, q: &[T; NQ], qd: &[T; NQ]) -> T {
 }
 
 /// Potential energy of gravity, zero at z = 0.
-pub fn potential_energy<T: Real>(model: &Model, q: &[T; NQ]) -> T {
+pub fn potential_energy<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) -> T {
     let kin = forward_kinematics(model, q);
     let mut e = T::zero();
-    for (i, l) in model.links.iter().enumerate() {
+    for (i, l) in model.links[..link_count(NQ)].iter().enumerate() {
         e += (kin.com[i][1] + kin.base[1]) * (l.mass * model.gravity);
     }
     e
@@ -146,13 +164,14 @@ pub fn potential_energy<T: Real>(model: &Model, q: &[T; NQ]) -> T {
 
 /// Forward dynamics of eq. 5 with given torques and contact forces: qdd = D^-1 (B tau + J_c^T lambda - h).
 /// Returns `None` if D is singular.
-pub fn forward_dynamics<T: Real>(
+pub fn forward_dynamics<T: Real, const NQ: usize, const NJ: usize>(
     model: &Model,
     q: &[T; NQ],
     qd: &[T; NQ],
     tau: &[T; NJ],
     lambda: &[T; 4],
 ) -> Option<[T; NQ]> {
+    const { assert!(NQ == NB + NJ) };
     let kin = forward_kinematics(model, q);
     let d = crba(model, &kin);
     let h = rnea_with(model, &kin, qd, &[T::zero(); NQ], true);
@@ -185,9 +204,9 @@ pub struct Composite<T> {
 impl<T: Real> Composite<T> {
     /// The composite of all links.
     #[inline(always)]
-    pub fn of(model: &Model, kin: &Kinematics<T>) -> Self {
+    pub fn of<const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> Self {
         let mut c = Composite { mass: 0.0, mc: [T::zero(); 2], i_o: T::zero() };
-        for (i, l) in model.links.iter().enumerate() {
+        for (i, l) in model.links[..link_count(NQ)].iter().enumerate() {
             let p = kin.com[i];
             c.mass += l.mass;
             c.mc[0] += p[0] * l.mass;
@@ -229,21 +248,23 @@ fn relative_acceleration<T: Real>(w: T, a: T, r: &[T; 2]) -> [T; 2] {
 /// gravity and contact), so that eq. 13 reads `qdd_b = -D_bb^-1 r`. Independent of the base
 /// position and linear velocity by construction.
 #[inline(always)]
-pub fn base_rows<T: Real>(
+pub fn base_rows<T: Real, const NQ: usize, const NJ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
+    kin: &Kinematics<T, NQ>,
     qd: &[T; NQ],
     qdd_j: &[T; NJ],
     lambda: &[T; 4],
 ) -> (Composite<T>, [T; NB]) {
+    const { assert!(NQ == NB + NJ) };
+    let links = &model.links[..link_count(NQ)];
     let z = T::zero();
-    let mut omega = [z; NLINKS];
-    let mut alpha = [z; NLINKS];
-    let mut a_joint = [[z; 2]; NLINKS];
+    let mut omega = [z; NQ];
+    let mut alpha = [z; NQ];
+    let mut a_joint = [[z; 2]; NQ];
     omega[0] = qd[IPITCH];
-    for i in 1..NLINKS {
-        let p = model.links[i].parent.expect("non-root link has a parent");
-        let (qi, sg) = (NB + i - 1, model.links[i].axis_sign);
+    for i in 1..link_count(NQ) {
+        let p = links[i].parent.expect("non-root link has a parent");
+        let (qi, sg) = (NB + i - 1, links[i].axis_sign);
         omega[i] = omega[p] + qd[qi] * sg;
         alpha[i] = alpha[p] + qdd_j[qi - NB] * sg;
         let r = [kin.joint_pos[i][0] - kin.joint_pos[p][0], kin.joint_pos[i][1] - kin.joint_pos[p][1]];
@@ -251,7 +272,7 @@ pub fn base_rows<T: Real>(
         a_joint[i] = [a_joint[p][0] + ar[0], a_joint[p][1] + ar[1]];
     }
     let mut r = [z; NB];
-    for (i, l) in model.links.iter().enumerate() {
+    for (i, l) in links.iter().enumerate() {
         let c = kin.com[i];
         let d = [c[0] - kin.joint_pos[i][0], c[1] - kin.joint_pos[i][1]];
         let ad = relative_acceleration(omega[i], alpha[i], &d);
@@ -272,9 +293,9 @@ pub fn base_rows<T: Real>(
 }
 
 /// Eq. 13: the base acceleration implied by joint accelerations and contact forces.
-pub fn base_acceleration<T: Real>(
+pub fn base_acceleration<T: Real, const NQ: usize, const NJ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
+    kin: &Kinematics<T, NQ>,
     qd: &[T; NQ],
     qdd_j: &[T; NJ],
     lambda: &[T; 4],
@@ -327,15 +348,30 @@ pub fn joint_torques_with<T: Real>(
     vel: &Velocities<T>,
     qd: &[T; NQ],
     u: &[T; NU],
-) -> ([T; NJ], [T; NQ], [Motion<T>; NLINKS]) {
+) -> ([T; NJ], [T; NQ], [Motion<T>; NQ]) {
     let (qdd_j, lambda) = split_input(u);
-    let qdd_b = base_acceleration(model, kin, qd, &qdd_j, &lambda);
+    joint_torques_of(model, kin, vel, qd, &qdd_j, &lambda)
+}
+
+/// Eq. 14 for any leg length: the joint torques that realise the joint accelerations `qdd_j` and
+/// contact forces `lambda` on precomputed kinematics and link velocities, with the full
+/// generalized acceleration (base part from eq. 13) and the true link accelerations.
+#[inline(always)]
+pub fn joint_torques_of<T: Real, const NQ: usize, const NJ: usize>(
+    model: &Model,
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
+    qd: &[T; NQ],
+    qdd_j: &[T; NJ],
+    lambda: &[T; 4],
+) -> ([T; NJ], [T; NQ], [Motion<T>; NQ]) {
+    let qdd_b = base_acceleration(model, kin, qd, qdd_j, lambda);
     let mut qdd = [T::zero(); NQ];
     qdd[..NB].copy_from_slice(&qdd_b);
-    qdd[NB..].copy_from_slice(&qdd_j);
+    qdd[NB..].copy_from_slice(qdd_j);
     let (id, acc) = inverse_dynamics_with_accelerations(model, kin, vel, qd, &qdd);
     let jc = kinematics::contact_jacobian(model, kin);
-    (torques_from_inverse_dynamics(&id, &jc, &lambda), qdd, acc)
+    (torques_from_inverse_dynamics(&id, &jc, lambda), qdd, acc)
 }
 
 /// The inverse dynamics `D qdd + h` (gravity included) on precomputed kinematics and link
@@ -343,13 +379,13 @@ pub fn joint_torques_with<T: Real>(
 /// feet's accelerations need too: one acceleration pass for both. Gravity enters the inverse
 /// dynamics as the same upward acceleration of every link.
 #[inline(always)]
-pub fn inverse_dynamics_with_accelerations<T: Real>(
+pub fn inverse_dynamics_with_accelerations<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
-    vel: &Velocities<T>,
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
     qd: &[T; NQ],
     qdd: &[T; NQ],
-) -> ([T; NQ], [Motion<T>; NLINKS]) {
+) -> ([T; NQ], [Motion<T>; NQ]) {
     let acc = forward_accelerations(model, kin, vel, qd, qdd, [T::zero(); 3]);
     let acc_g = acc.map(|a| [a[0], a[1], a[2] + T::cst(model.gravity)]);
     (rnea_with_accelerations(model, kin, vel, &acc_g, qdd), acc)
@@ -358,7 +394,12 @@ pub fn inverse_dynamics_with_accelerations<T: Real>(
 /// The joint rows of eq. 14 given the inverse dynamics `id = D qdd + h` at the full generalized
 /// acceleration and the contact Jacobian: `tau = ID_j - J_cj^T lambda`.
 #[inline(always)]
-pub fn torques_from_inverse_dynamics<T: Real>(id: &[T; NQ], jc: &[[T; NQ]; 4], lambda: &[T; 4]) -> [T; NJ] {
+pub fn torques_from_inverse_dynamics<T: Real, const NQ: usize, const NJ: usize>(
+    id: &[T; NQ],
+    jc: &[[T; NQ]; 4],
+    lambda: &[T; 4],
+) -> [T; NJ] {
+    const { assert!(NQ == NB + NJ) };
     core::array::from_fn(|j| {
         let mut t = id[NB + j];
         for (r, row) in jc.iter().enumerate() {

@@ -2,35 +2,36 @@
 //!
 //! Positions in [`Kinematics`] are relative to the base point (the hip axis) in world axes; add
 //! `base` for world positions. Everything is generic over [`Real`] so that derivatives come from
-//! the same code.
+//! the same code, and over the coordinate count `NQ = 3 + 2 n` (n joints per leg): arrays per
+//! link have `NQ` entries, of which the first `NQ - 2` (the links) are used.
 
-use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NLINKS, NQ};
+use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET};
 use crate::real::Real;
 use crate::spatial::{self, cross_motion, Motion};
 
 /// Positions and motion subspaces for one configuration `q`.
 #[derive(Clone, Copy, Debug)]
-pub struct Kinematics<T> {
+pub struct Kinematics<T, const NQ: usize = 7> {
     /// Base position (x, z) in the world.
     pub base: [T; 2],
-    /// World pitch angle of each link.
-    pub angle: [T; NLINKS],
+    /// World pitch angle of each link (entries from `NQ - 2` on unused).
+    pub angle: [T; NQ],
     /// (sin, cos) of each link's pitch.
-    pub sin_cos: [(T, T); NLINKS],
+    pub sin_cos: [(T, T); NQ],
     /// Joint point of each link relative to the base (torso: zero).
-    pub joint_pos: [[T; 2]; NLINKS],
+    pub joint_pos: [[T; 2]; NQ],
     /// Centre of mass of each link relative to the base.
-    pub com: [[T; 2]; NLINKS],
+    pub com: [[T; 2]; NQ],
     /// Foot positions relative to the base.
     pub feet: [[T; 2]; NFEET],
     /// Motion subspace S_k of every coordinate (world axes, about the base point).
     pub s: [Motion<T>; NQ],
 }
 
-impl<T: Real> Kinematics<T> {
+impl<T: Real, const NQ: usize> Kinematics<T, NQ> {
     /// The same kinematics with every number mapped (e.g. the value parts of dual numbers).
     #[inline(always)]
-    pub fn map<U: Real>(&self, f: impl Fn(T) -> U) -> Kinematics<U> {
+    pub fn map<U: Real>(&self, f: impl Fn(T) -> U) -> Kinematics<U, NQ> {
         let p2 = |a: &[T; 2]| [f(a[0]), f(a[1])];
         Kinematics {
             base: p2(&self.base),
@@ -46,9 +47,15 @@ impl<T: Real> Kinematics<T> {
 
 /// Link spatial velocities for `(q, qdot)`.
 #[derive(Clone, Copy, Debug)]
-pub struct Velocities<T> {
-    /// Spatial velocity of each link.
-    pub v: [Motion<T>; NLINKS],
+pub struct Velocities<T, const NQ: usize = 7> {
+    /// Spatial velocity of each link (entries from `NQ - 2` on unused).
+    pub v: [Motion<T>; NQ],
+}
+
+/// Number of links for `NQ` coordinates: the torso and two legs of `(NQ - 3) / 2`.
+#[inline(always)]
+pub const fn link_count(nq: usize) -> usize {
+    nq - 2
 }
 
 /// The coordinate index that moves link `i` (`None` for the torso).
@@ -63,21 +70,22 @@ pub fn joint_coordinate(link: usize) -> Option<usize> {
 
 /// Forward kinematics: link poses, COMs, feet and motion subspaces.
 #[inline(always)]
-pub fn forward_kinematics<T: Real>(model: &Model, q: &[T; NQ]) -> Kinematics<T> {
+pub fn forward_kinematics<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) -> Kinematics<T, NQ> {
+    debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
     let z = T::zero();
     let mut k = Kinematics {
         base: [q[IX], q[IZ]],
-        angle: [z; NLINKS],
-        sin_cos: [(z, z); NLINKS],
-        joint_pos: [[z; 2]; NLINKS],
-        com: [[z; 2]; NLINKS],
+        angle: [z; NQ],
+        sin_cos: [(z, z); NQ],
+        joint_pos: [[z; 2]; NQ],
+        com: [[z; 2]; NQ],
         feet: [[z; 2]; NFEET],
         s: [[z; 3]; NQ],
     };
     k.s[IX] = [z, T::cst(1.0), z];
     k.s[IZ] = [z, z, T::cst(1.0)];
     k.s[IPITCH] = [T::cst(1.0), z, z];
-    for (i, link) in model.links.iter().enumerate() {
+    for (i, link) in model.links[..link_count(NQ)].iter().enumerate() {
         match link.parent {
             None => {
                 k.angle[i] = q[IPITCH];
@@ -105,11 +113,16 @@ pub fn forward_kinematics<T: Real>(model: &Model, q: &[T; NQ]) -> Kinematics<T> 
 
 /// Link spatial velocities (first-order forward kinematics).
 #[inline(always)]
-pub fn forward_velocities<T: Real>(model: &Model, kin: &Kinematics<T>, qd: &[T; NQ]) -> Velocities<T> {
-    let mut v = [[T::zero(); 3]; NLINKS];
+pub fn forward_velocities<T: Real, const NQ: usize>(
+    model: &Model,
+    kin: &Kinematics<T, NQ>,
+    qd: &[T; NQ],
+) -> Velocities<T, NQ> {
+    let links = &model.links[..link_count(NQ)];
+    let mut v = [[T::zero(); 3]; NQ];
     v[0] = [qd[IPITCH], qd[IX], qd[IZ]];
-    for i in 1..NLINKS {
-        let p = model.links[i].parent.expect("non-root link has a parent");
+    for i in 1..link_count(NQ) {
+        let p = links[i].parent.expect("non-root link has a parent");
         let qi = NB + i - 1;
         let s = &kin.s[qi];
         v[i] = [v[p][0] + s[0] * qd[qi], v[p][1] + s[1] * qd[qi], v[p][2] + s[2] * qd[qi]];
@@ -120,15 +133,16 @@ pub fn forward_velocities<T: Real>(model: &Model, kin: &Kinematics<T>, qd: &[T; 
 /// Link spatial accelerations for `(q, qdot, qddot)`, plus `a0` added to the root (use
 /// `(0, 0, g)` to fold gravity in, as RNEA does, or zero for true accelerations).
 #[inline(always)]
-pub fn forward_accelerations<T: Real>(
+pub fn forward_accelerations<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
-    vel: &Velocities<T>,
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
     qd: &[T; NQ],
     qdd: &[T; NQ],
     a0: Motion<T>,
-) -> [Motion<T>; NLINKS] {
-    let mut a = [[T::zero(); 3]; NLINKS];
+) -> [Motion<T>; NQ] {
+    let links = &model.links[..link_count(NQ)];
+    let mut a = [[T::zero(); 3]; NQ];
     // Root: x and z sliders, then the pitch hinge about the base point; the hinge's subspace
     // moves with the sliders' velocity (0, xd, zd).
     let slider_v: Motion<T> = [T::zero(), qd[IX], qd[IZ]];
@@ -138,8 +152,8 @@ pub fn forward_accelerations<T: Real>(
         a0[1] + qdd[IX] + c[1] * qd[IPITCH],
         a0[2] + qdd[IZ] + c[2] * qd[IPITCH],
     ];
-    for i in 1..NLINKS {
-        let p = model.links[i].parent.expect("non-root link has a parent");
+    for i in 1..link_count(NQ) {
+        let p = links[i].parent.expect("non-root link has a parent");
         let qi = NB + i - 1;
         let s = &kin.s[qi];
         let sqd = [s[0] * qd[qi], s[1] * qd[qi], s[2] * qd[qi]];
@@ -149,24 +163,24 @@ pub fn forward_accelerations<T: Real>(
     a
 }
 
-/// Whether coordinate `k` moves link `link` (is the base or a joint on its path to the torso).
+/// Whether coordinate `k` moves link `link` (is the base or a joint on its path to the torso):
+/// with the links ordered leg by leg from the hip down ([`Model`]), joint `j` moves link `l` when
+/// both are in the same leg and `j` is at or above `l`.
 #[inline(always)]
-pub fn supports(k: usize, link: usize) -> bool {
+pub fn supports<const NQ: usize>(k: usize, link: usize) -> bool {
     if k < NB {
         return true;
     }
-    let mut l = Some(link);
-    while let Some(i) = l {
-        if joint_coordinate(i) == Some(k) {
-            return true;
-        }
-        l = Model::PARENT[i];
+    if link == 0 {
+        return false;
     }
-    false
+    let n = (NQ - NB) / NFEET;
+    let (joint, leg_link) = (k - NB, link - 1);
+    joint / n == leg_link / n && joint <= leg_link
 }
 
 /// Contact Jacobian of foot `f`: rows (x, z), columns q (eq. 3's J_c block of one foot).
-pub fn foot_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>, f: usize) -> [[T; NQ]; 2] {
+pub fn foot_jacobian<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>, f: usize) -> [[T; NQ]; 2] {
     let [mut x, mut z] = [[T::zero(); NQ]; 2];
     write_foot_jacobian(model, kin, f, &mut x, &mut z);
     [x, z]
@@ -174,7 +188,7 @@ pub fn foot_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>, f: usize) -> [
 
 /// The stacked contact Jacobian J_c of both feet: rows (x_0, z_0, x_1, z_1).
 #[inline(always)]
-pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]; 4] {
+pub fn contact_jacobian<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> [[T; NQ]; 4] {
     let mut j = [[T::zero(); NQ]; 4];
     let [x0, z0, x1, z1] = &mut j;
     write_foot_jacobian(model, kin, 0, x0, z0);
@@ -185,9 +199,9 @@ pub fn contact_jacobian<T: Real>(model: &Model, kin: &Kinematics<T>) -> [[T; NQ]
 /// Foot `f`'s Jacobian rows (x, z) into `x_row`, `z_row` (zero entries left as they are), in
 /// place: the stacked Jacobian of the MPC's nodes is built without moving dual-number rows.
 #[inline(always)]
-fn write_foot_jacobian<T: Real>(
+fn write_foot_jacobian<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
+    kin: &Kinematics<T, NQ>,
     f: usize,
     x_row: &mut [T; NQ],
     z_row: &mut [T; NQ],
@@ -195,7 +209,7 @@ fn write_foot_jacobian<T: Real>(
     let link = model.feet[f].link;
     let r = kin.feet[f];
     for k in 0..NQ {
-        if supports(k, link) {
+        if supports::<NQ>(k, link) {
             let pv = spatial::point_velocity(&kin.s[k], &r);
             x_row[k] = pv[0];
             z_row[k] = pv[1];
@@ -205,17 +219,22 @@ fn write_foot_jacobian<T: Real>(
 
 /// Foot velocity of foot `f` (world).
 #[inline(always)]
-pub fn foot_velocity<T: Real>(model: &Model, kin: &Kinematics<T>, vel: &Velocities<T>, f: usize) -> [T; 2] {
+pub fn foot_velocity<T: Real, const NQ: usize>(
+    model: &Model,
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
+    f: usize,
+) -> [T; 2] {
     spatial::point_velocity(&vel.v[model.feet[f].link], &kin.feet[f])
 }
 
 /// Foot acceleration of foot `f` given the links' true spatial accelerations `acc` (no gravity).
 #[inline(always)]
-pub fn foot_acceleration<T: Real>(
+pub fn foot_acceleration<T: Real, const NQ: usize>(
     model: &Model,
-    kin: &Kinematics<T>,
-    vel: &Velocities<T>,
-    acc: &[Motion<T>; NLINKS],
+    kin: &Kinematics<T, NQ>,
+    vel: &Velocities<T, NQ>,
+    acc: &[Motion<T>; NQ],
     f: usize,
 ) -> [T; 2] {
     let l = model.feet[f].link;
@@ -224,7 +243,11 @@ pub fn foot_acceleration<T: Real>(
 }
 
 /// The term J_c_dot * qdot of both feet, rows (x_0, z_0, x_1, z_1) (eq. 3).
-pub fn contact_jacobian_dot_times_v<T: Real>(model: &Model, kin: &Kinematics<T>, qd: &[T; NQ]) -> [T; 4] {
+pub fn contact_jacobian_dot_times_v<T: Real, const NQ: usize>(
+    model: &Model,
+    kin: &Kinematics<T, NQ>,
+    qd: &[T; NQ],
+) -> [T; 4] {
     let vel = forward_velocities(model, kin, qd);
     let acc = forward_accelerations(model, kin, &vel, qd, &[T::zero(); NQ], [T::zero(); 3]);
     let a0 = foot_acceleration(model, kin, &vel, &acc, 0);
@@ -233,9 +256,9 @@ pub fn contact_jacobian_dot_times_v<T: Real>(model: &Model, kin: &Kinematics<T>,
 }
 
 /// Centre of mass of the whole robot (world).
-pub fn center_of_mass<T: Real>(model: &Model, kin: &Kinematics<T>) -> [T; 2] {
+pub fn center_of_mass<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> [T; 2] {
     let mut c = [T::zero(); 2];
-    for (i, l) in model.links.iter().enumerate() {
+    for (i, l) in model.links[..link_count(NQ)].iter().enumerate() {
         c[0] += kin.com[i][0] * l.mass;
         c[1] += kin.com[i][1] * l.mass;
     }
@@ -245,6 +268,6 @@ pub fn center_of_mass<T: Real>(model: &Model, kin: &Kinematics<T>) -> [T; 2] {
 
 /// World position of foot `f`.
 #[inline(always)]
-pub fn foot_position<T: Real>(kin: &Kinematics<T>, f: usize) -> [T; 2] {
+pub fn foot_position<T: Real, const NQ: usize>(kin: &Kinematics<T, NQ>, f: usize) -> [T; 2] {
     [kin.feet[f][0] + kin.base[0], kin.feet[f][1] + kin.base[1]]
 }

@@ -1,5 +1,5 @@
-//! # models: the robot (AMBER-3M, RABBIT, or any 5-link planar point-foot biped from its URDF)
-//! and its planar whole-body rigid-body dynamics
+//! # models: the robot (AMBER-3M, RABBIT, or any planar point-foot biped from its URDF, with one to
+//! four revolute joints per leg) and its planar whole-body rigid-body dynamics
 //!
 //! What it is for: everything the rest of the pipeline needs to know about the robot — the
 //! description files (`amber3m.urdf` / `.xml`, `rabbit.urdf` / `.xml`), the MJCF made from a
@@ -13,8 +13,9 @@
 //! What it must not depend on: any solver (Ipopt, the QP), the MPC, the driver or a simulator.
 //! It sits below both the offline half (`gait-synth`) and the online half (`mpc-runtime`).
 //!
-//! Design: every algorithm is written once, generic over the scalar [`Real`], on fixed-size stack
-//! arrays (no allocation). Derivatives are the same code run over the forward-mode [`Dual`],
+//! Design: every algorithm is written once, generic over the scalar [`Real`] and the coordinate
+//! count (`const NQ`, see [`model`]; [`with_nq!`] turns a model's size into it), on fixed-size
+//! stack arrays (no allocation). Derivatives are the same code run over the forward-mode [`Dual`],
 //! except the MPC's node linearization, which is in closed form and tested against it (see
 //! [`derivatives`]). Positions are relative to the base point; see [`spatial`] for the planar
 //! spatial-algebra conventions.

@@ -5,16 +5,26 @@ use crate::real::Real;
 
 /// Solve `a x = b` by Gaussian elimination with partial pivoting. `None` when `a` is singular
 /// (a pivot below 1e-300 in magnitude) or the data are not finite.
-pub fn solve<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N]) -> Option<[T; N]> {
+pub fn solve<T: Real, const N: usize>(a: [[T; N]; N], b: [T; N]) -> Option<[T; N]> {
+    solve_leading(a, b, N)
+}
+
+/// [`solve`] for the leading `n x n` block of `a` and the first `n` entries of `b` (the rest is
+/// neither read nor changed): for systems whose size follows from a const parameter (the contact
+/// KKT system of `NQ + 4` rows), kept in arrays of a fixed capacity. With `n = N` it is
+/// [`solve`], operation for operation.
+#[inline(always)]
+pub fn solve_leading<T: Real, const N: usize>(mut a: [[T; N]; N], mut b: [T; N], n: usize) -> Option<[T; N]> {
+    assert!(n <= N, "system of {n} rows in arrays of {N}");
     // `b` follows the elimination as it happens (no multipliers stored).
-    eliminate(&mut a, |step| match step {
+    eliminate(&mut a, n, |step| match step {
         Step::Swap { col, pivot } => b.swap(col, pivot),
         Step::Multiplier { col, row, m } => {
             let v = b[col];
             b[row] -= m * v;
         }
     })?;
-    Some(back_substitute(&a, b))
+    Some(back_substitute(&a, b, n))
 }
 
 /// One step of [`eliminate`], for the right-hand sides to follow.
@@ -31,11 +41,11 @@ enum Step<T> {
 /// `None` when `a` is singular (a pivot below 1e-300 in magnitude) or not finite. Pivoting
 /// decisions are taken on the value part.
 #[inline(always)]
-fn eliminate<T: Real, const N: usize>(a: &mut [[T; N]; N], mut on_step: impl FnMut(Step<T>)) -> Option<()> {
-    for col in 0..N {
+fn eliminate<T: Real, const N: usize>(a: &mut [[T; N]; N], n: usize, mut on_step: impl FnMut(Step<T>)) -> Option<()> {
+    for col in 0..n {
         let mut pivot = col;
         let mut best = a[col][col].re().abs();
-        for r in col + 1..N {
+        for r in col + 1..n {
             let v = a[r][col].re().abs();
             if v > best {
                 best = v;
@@ -48,12 +58,12 @@ fn eliminate<T: Real, const N: usize>(a: &mut [[T; N]; N], mut on_step: impl FnM
         a.swap(col, pivot);
         on_step(Step::Swap { col, pivot });
         let inv = T::cst(1.0) / a[col][col];
-        for row in col + 1..N {
+        for row in col + 1..n {
             let m = a[row][col] * inv;
             if m.re() == 0.0 {
                 continue;
             }
-            for c in col + 1..N {
+            for c in col + 1..n {
                 let v = a[col][c];
                 a[row][c] -= m * v;
             }
@@ -65,11 +75,11 @@ fn eliminate<T: Real, const N: usize>(a: &mut [[T; N]; N], mut on_step: impl FnM
 
 /// `x` with `u x = b`, `u` upper triangular.
 #[inline(always)]
-fn back_substitute<T: Real, const N: usize>(u: &[[T; N]; N], b: [T; N]) -> [T; N] {
+fn back_substitute<T: Real, const N: usize>(u: &[[T; N]; N], b: [T; N], n: usize) -> [T; N] {
     let mut x = b;
-    for r in (0..N).rev() {
+    for r in (0..n).rev() {
         let mut s = x[r];
-        for c in r + 1..N {
+        for c in r + 1..n {
             s -= u[r][c] * x[c];
         }
         x[r] = s / u[r][r];
@@ -94,7 +104,7 @@ impl<T: Real, const N: usize> Lu<T, N> {
     pub fn factor(mut a: [[T; N]; N]) -> Option<Self> {
         let mut piv = [0; N];
         let mut mult = [[T::zero(); N]; N];
-        eliminate(&mut a, |step| match step {
+        eliminate(&mut a, N, |step| match step {
             Step::Swap { col, pivot } => piv[col] = pivot,
             Step::Multiplier { col, row, m } => mult[col][row] = m,
         })?;

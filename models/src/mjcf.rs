@@ -99,7 +99,9 @@ pub fn mjcf(model: &Model) -> String {
         torso.name,
         f(top)
     );
-    for (leg, links) in Model::LEG_LINKS.iter().enumerate() {
+    for leg in 0..2 {
+        let links: Vec<usize> = model.leg_links(leg).collect();
+        let last = links.len() - 1;
         let y = if leg == 0 { 0.05 } else { -0.05 };
         let mut indent = 6;
         for (k, &li) in links.iter().enumerate() {
@@ -124,17 +126,17 @@ pub fn mjcf(model: &Model) -> String {
                 f(model.armature(li - 1))
             );
             inertial(&mut s, indent + 2, l.com, l.mass, l.inertia);
-            // The link's capsule: to the next joint (thigh) or to the foot (shin).
-            let end = if k == 0 { model.links[links[1]].joint_origin } else { model.feet[leg].offset };
+            // The link's capsule: to the next joint, or to the foot from the last link.
+            let end = if k < last { model.links[links[k + 1]].joint_origin } else { model.feet[leg].offset };
             let _ = writeln!(
                 s,
                 "{pad}  <geom name=\"{}_vis\" type=\"capsule\" fromto=\"0 {y} 0 {} {y} {}\" size=\"{}\"/>",
                 l.name,
                 f(end[0]),
                 f(end[1]),
-                if k == 0 { "0.025" } else { "0.02" }
+                if k < last { "0.025" } else { "0.02" }
             );
-            if k == 1 {
+            if k == last {
                 let foot = &model.feet[leg];
                 let (x, z) = (f(foot.offset[0]), f(foot.offset[1]));
                 let _ = writeln!(s, "{pad}  <geom name=\"{}\" class=\"foot\" pos=\"{x} 0 {z}\"/>", foot.name);

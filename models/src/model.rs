@@ -1,10 +1,17 @@
-//! The immutable robot model: a planar floating-base tree of five links with point feet.
+//! The immutable robot model: a planar floating-base tree of a torso and two legs of `n` links
+//! each (any `n >= 1`: hip, knee, ... joints), with point feet.
 //!
-//! Generalized coordinates (eq. 1, planar): `q = (x, z, pitch, q_hip0, q_knee0, q_hip1, q_knee1)`,
-//! the base being the torso frame at the hip axis; the state is `x = (q, qdot)` (eq. 4) in R^14 and
-//! the MPC input `u = (qdd_j, lambda_0, lambda_1)` (eq. 15) in R^8, with `lambda_i = (f_x, f_z)` the
-//! world-frame contact force at foot `i`. Legs are numbered 0 and 1 in the order the description
-//! file lists them (for `amber3m.urdf`: 0 = left, 1 = right).
+//! Generalized coordinates (eq. 1, planar): `q = (x, z, pitch, q_leg0[0..n], q_leg1[0..n])`, the
+//! base being the torso frame at the hip axis, so `d = 3 + 2 n`; the state is `x = (q, qdot)`
+//! (eq. 4) in R^2d and the MPC input `u = (qdd_j, lambda_0, lambda_1)` (eq. 15) in R^(2n + 4), with
+//! `lambda_i = (f_x, f_z)` the world-frame contact force at foot `i`. Legs are numbered 0 and 1 in
+//! the order the description file lists them (for `amber3m.urdf`: 0 = left, 1 = right).
+//!
+//! The rigid-body algorithms of this crate are generic over the coordinate count (`const NQ`, the
+//! length of the `q` arrays they are given; the model's own count must match, checked in debug
+//! builds and by [`Model::require_nq`] where a model enters a fixed-size layer). The constants
+//! below are the two-joint-per-leg class (AMBER-3M, RABBIT: `n = 2`) that the MPC and the driver
+//! are still built for.
 
 use std::f64::consts::TAU;
 
@@ -12,11 +19,11 @@ use serde::Serialize;
 
 use crate::urdf::ModelError;
 
-/// Number of generalized coordinates d (eq. 1).
+/// Number of generalized coordinates d (eq. 1) of a robot with two joints per leg.
 pub const NQ: usize = 7;
 /// Number of base coordinates (x, z, pitch).
 pub const NB: usize = 3;
-/// Number of actuated joints.
+/// Number of actuated joints (two per leg).
 pub const NJ: usize = 4;
 /// State dimension (eq. 4).
 pub const NX: usize = 2 * NQ;
@@ -26,8 +33,46 @@ pub const NFEET: usize = 2;
 pub const NLAMBDA: usize = 2 * NFEET;
 /// MPC input dimension (eq. 15).
 pub const NU: usize = NJ + NLAMBDA;
-/// Number of rigid links (torso, 2 thighs, 2 shins).
+/// Number of rigid links with two joints per leg (torso, 2 thighs, 2 shins).
 pub const NLINKS: usize = 5;
+/// Joints per leg the loader accepts (1: a compass biped; 2: hip and knee; 3: with an ankle; 4).
+pub const MAX_JOINTS_PER_LEG: usize = 4;
+/// The largest coordinate count, with [`MAX_JOINTS_PER_LEG`].
+pub const MAX_NQ: usize = NB + NFEET * MAX_JOINTS_PER_LEG;
+/// Evaluate `$body` with the constant `$n` set to `$nq`, a model's coordinate count, for every
+/// count the loader accepts (1 to [`MAX_JOINTS_PER_LEG`] joints per leg): the one place where a
+/// model's run-time size becomes the compile-time size of the generic algorithms.
+///
+/// ```
+/// let model = models::Model::amber3m();
+/// let d00 = models::with_nq!(model.nq(), N => models::dynamics::mass_matrix(&model, &[0.0; N])[0][0]);
+/// assert!((d00 - model.total_mass()).abs() < 1e-12);
+/// ```
+#[macro_export]
+macro_rules! with_nq {
+    ($nq:expr, $n:ident => $body:expr) => {
+        match $nq {
+            5 => {
+                const $n: usize = 5;
+                $body
+            }
+            7 => {
+                const $n: usize = 7;
+                $body
+            }
+            9 => {
+                const $n: usize = 9;
+                $body
+            }
+            11 => {
+                const $n: usize = 11;
+                $body
+            }
+            other => unreachable!("a model of {other} coordinates (the loader makes 5, 7, 9 or 11)"),
+        }
+    };
+}
+
 /// Standard gravity, m/s^2.
 pub const GRAVITY: f64 = 9.81;
 
@@ -98,15 +143,17 @@ pub struct Foot {
 
 /// The immutable robot model. Link `i >= 1` is moved by joint `i - 1`, i.e. coordinate `NB + i - 1`.
 ///
-/// Links: 0 torso, 1 thigh 0, 2 shin 0, 3 thigh 1, 4 shin 1.
+/// Links: 0 torso, then leg 0's `n` links from the hip down (`1..=n`), then leg 1's
+/// (`n + 1..=2 n`); each link's parent is the one above it in its leg, the first's the torso.
+/// With two joints per leg: 0 torso, 1 thigh 0, 2 shin 0, 3 thigh 1, 4 shin 1.
 #[derive(Clone, Debug, Serialize)]
 pub struct Model {
     /// Robot name.
     pub name: String,
-    /// Links in the fixed order above.
-    pub links: [Link; NLINKS],
-    /// Actuated joints, ordered as in `q` (hip 0, knee 0, hip 1, knee 1).
-    pub joints: [Joint; NJ],
+    /// Links in the fixed order above (`1 + 2 n`).
+    pub links: Vec<Link>,
+    /// Actuated joints, ordered as in `q` (leg 0 from the hip down, then leg 1; `2 n`).
+    pub joints: Vec<Joint>,
     /// Feet 0 and 1.
     pub feet: [Foot; NFEET],
     /// Gravity, m/s^2 (acts along -z).
@@ -127,10 +174,46 @@ pub struct ModelIdentity {
 }
 
 impl Model {
-    /// The parent link of each link (torso: none).
-    pub const PARENT: [Option<usize>; NLINKS] = [None, Some(0), Some(1), Some(0), Some(3)];
-    /// Links of leg `i`: (thigh, shin).
-    pub const LEG_LINKS: [[usize; 2]; NFEET] = [[1, 2], [3, 4]];
+    /// Number of generalized coordinates d = 3 + 2 n (eq. 1).
+    #[inline(always)]
+    pub fn nq(&self) -> usize {
+        NB + self.joints.len()
+    }
+
+    /// Number of actuated joints 2 n.
+    #[inline(always)]
+    pub fn nj(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Joints (and links) per leg, n.
+    #[inline(always)]
+    pub fn joints_per_leg(&self) -> usize {
+        self.joints.len() / NFEET
+    }
+
+    /// The links of leg `leg`, from the hip down (the last carries the foot).
+    pub fn leg_links(&self, leg: usize) -> core::ops::Range<usize> {
+        let n = self.joints_per_leg();
+        1 + leg * n..1 + (leg + 1) * n
+    }
+
+    /// Refuse a model whose coordinate count is not `nq` (where a model enters code built for one
+    /// leg length), naming what the code supports.
+    pub fn require_nq(&self, nq: usize, what: &str) -> Result<(), ModelError> {
+        if self.nq() == nq {
+            return Ok(());
+        }
+        Err(ModelError::Unsupported {
+            reason: format!(
+                "{what} supports {} joints per leg; robot '{}' has {} ({} coordinates)",
+                (nq - NB) / NFEET,
+                self.name,
+                self.joints_per_leg(),
+                self.nq()
+            ),
+        })
+    }
 
     /// Check every parameter against a physical range for a robot of this kind (a leg of
     /// metres, links of kilograms): masses in (0, 1000] kg, inertias in (0, 100] kg m^2,
@@ -202,8 +285,9 @@ impl Model {
         Model { rotor_inertia_enabled: enabled, ..self.clone() }
     }
 
-    /// Torque limits of the four joints.
-    pub fn torque_limits(&self) -> [f64; NJ] {
+    /// Torque limits of the joints (`NJ` = the model's joint count).
+    pub fn torque_limits<const NJ: usize>(&self) -> [f64; NJ] {
+        debug_assert_eq!(self.nj(), NJ);
         core::array::from_fn(|j| self.joints[j].torque_limit)
     }
 
@@ -220,7 +304,7 @@ impl Model {
     /// the torso as one rigid body, frozen at configuration `q_nominal` (the legs keep their
     /// kinematics but become massless; the reflected rotor inertia is kept so that the joint
     /// dynamics stay regular).
-    pub fn lumped_mass(&self, q_nominal: &[f64; NQ]) -> Model {
+    pub fn lumped_mass<const NQ: usize>(&self, q_nominal: &[f64; NQ]) -> Model {
         let kin = crate::kinematics::forward_kinematics(self, q_nominal);
         // Composite of all links about the base point, expressed in the world-aligned frame.
         let (m_tot, mut cx, mut cz) = (self.total_mass(), 0.0, 0.0);
@@ -283,16 +367,17 @@ impl Model {
         ModelIdentity { name: self.name.clone(), hash: format!("{:016x}", h.0) }
     }
 
-    /// Leg length from hip to foot (thigh + shin) of leg `i`.
+    /// Leg length of leg `i`: the sum of its segments, hip to knee to ... to the foot (the
+    /// length of the straightened leg).
     pub fn leg_length(&self, i: usize) -> f64 {
-        let [_, shin] = Self::LEG_LINKS[i];
-        let o = self.links[shin].joint_origin;
-        let f = self.feet[i].offset;
-        (o[0] * o[0] + o[1] * o[1]).sqrt() + (f[0] * f[0] + f[1] * f[1]).sqrt()
+        let norm = |o: [f64; 2]| (o[0] * o[0] + o[1] * o[1]).sqrt();
+        let below_hip: f64 = self.leg_links(i).skip(1).map(|l| norm(self.links[l].joint_origin)).sum();
+        below_hip + norm(self.feet[i].offset)
     }
 
     /// Joint position limits as (lower, upper) of the full `q` (the base is unbounded).
-    pub fn position_limits(&self) -> ([f64; NQ], [f64; NQ]) {
+    pub fn position_limits<const NQ: usize>(&self) -> ([f64; NQ], [f64; NQ]) {
+        debug_assert_eq!(self.nq(), NQ);
         let mut lo = [f64::NEG_INFINITY; NQ];
         let mut hi = [f64::INFINITY; NQ];
         for (j, jt) in self.joints.iter().enumerate() {

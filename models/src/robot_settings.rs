@@ -24,7 +24,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::kinematics::forward_kinematics;
-use crate::model::{Model, NB, NJ, NQ};
+use crate::model::{Model, NB};
 
 /// AMBER-3M's measured numbers the scaling starts from.
 pub mod amber3m {
@@ -94,13 +94,15 @@ pub struct RobotSettings {
 /// The mean diagonal of the joint block of D(q) standing straight (kg m^2), reflected rotor
 /// inertia included.
 pub fn joint_inertia(model: &Model) -> f64 {
-    let q = [0.0; NQ];
-    let d = crate::dynamics::crba(model, &forward_kinematics(model, &q));
-    (0..NJ).map(|j| d[NB + j][NB + j]).sum::<f64>() / NJ as f64
+    let nj = model.nj();
+    crate::with_nq!(model.nq(), N => {
+        let d = crate::dynamics::crba(model, &forward_kinematics(model, &[0.0; N]));
+        (0..nj).map(|j| d[NB + j][NB + j]).sum::<f64>() / nj as f64
+    })
 }
 
 fn mean_torque_limit(model: &Model) -> f64 {
-    model.joints.iter().map(|j| j.torque_limit).sum::<f64>() / NJ as f64
+    model.joints.iter().map(|j| j.torque_limit).sum::<f64>() / model.nj() as f64
 }
 
 impl RobotSettings {

@@ -1,6 +1,6 @@
 //! Deterministic pseudo-random states for tests, benchmarks and oracles (no `rand` dependency).
 
-use crate::model::{Model, NB, NJ, NQ, NU, NX};
+use crate::model::{Model, NB, NJ, NU};
 
 /// SplitMix64: small, fast, and the same sequence on every platform.
 #[derive(Clone, Debug)]
@@ -41,16 +41,17 @@ impl Rng {
 
 /// A random state: joints within their limits, pitch within +-0.6 rad, base anywhere within
 /// +-2 m, velocities within +-4 (rad or m)/s.
-pub fn random_state(model: &Model, rng: &mut Rng) -> [f64; NX] {
+/// The state has `NX = 2 NQ` entries for the model's `NQ` coordinates, any leg length.
+pub fn random_state<const NX: usize>(model: &Model, rng: &mut Rng) -> [f64; NX] {
+    assert_eq!(2 * model.nq(), NX, "state size of another leg length");
     let mut x = [0.0; NX];
     x[0] = rng.range(-2.0, 2.0);
     x[1] = rng.range(-0.5, 1.5);
     x[2] = rng.range(-0.6, 0.6);
-    for j in 0..NJ {
-        let jt = &model.joints[j];
+    for (j, jt) in model.joints.iter().enumerate() {
         x[NB + j] = rng.range(jt.lower, jt.upper);
     }
-    for v in &mut x[NQ..] {
+    for v in &mut x[NX / 2..] {
         *v = rng.range(-4.0, 4.0);
     }
     x

@@ -15,7 +15,7 @@ use std::fmt;
 use std::path::Path;
 
 use crate::files;
-use crate::model::{Foot, Joint, Link, Model, GRAVITY, NJ};
+use crate::model::{Foot, Joint, Link, Model, GRAVITY, MAX_JOINTS_PER_LEG};
 
 /// What can go wrong when loading a robot description.
 #[derive(Debug, Clone, PartialEq)]
@@ -83,9 +83,15 @@ pub enum ModelError {
         /// What is wrong.
         reason: String,
     },
-    /// The tree is not a torso with two legs of hip, knee and a point foot.
+    /// The tree is not a torso with two legs of equal chains of revolute joints, each ending in a
+    /// point foot.
     Topology {
         /// What is wrong.
+        reason: String,
+    },
+    /// A valid model that the code it is given to is not built for (e.g. its joints per leg).
+    Unsupported {
+        /// What is supported and what the model has.
         reason: String,
     },
     /// A `<transmission>` is malformed or names an unknown joint.
@@ -118,7 +124,8 @@ impl fmt::Display for ModelError {
             }
             ModelError::DuplicateName { kind, name } => write!(f, "duplicate {kind} name '{name}'"),
             ModelError::NotPlanar { element, reason } => write!(f, "{element}: not planar: {reason}"),
-            ModelError::Topology { reason } => write!(f, "not a 5-link planar biped: {reason}"),
+            ModelError::Topology { reason } => write!(f, "not a planar biped with point feet: {reason}"),
+            ModelError::Unsupported { reason } => write!(f, "{reason}"),
             ModelError::BadTransmission { transmission, reason } => {
                 write!(f, "transmission '{transmission}': {reason}")
             }
@@ -235,23 +242,53 @@ fn build(robot: &urdf_rs::Robot, doc: &roxmltree::Document) -> Result<Model, Mod
     }
 
     let mut out_links: Vec<Link> = vec![make_link(links[torso], None, None, inertial_present.contains(torso))?];
-    let mut out_joints: Vec<Joint> = Vec::with_capacity(NJ);
+    let mut out_joints: Vec<Joint> = Vec::new();
     let mut feet: Vec<Foot> = Vec::with_capacity(2);
+    let mut per_leg: Vec<(String, usize)> = Vec::with_capacity(2);
     for hip in hips {
-        let thigh_idx = out_links.len();
-        let thigh = hip.child.link.as_str();
-        out_joints.push(make_joint(hip, &xml, &transmissions)?);
-        out_links.push(make_link(links[thigh], Some(0), Some(hip), inertial_present.contains(thigh))?);
-        let knees = children(thigh);
-        if knees.len() != 1 || knees[0].joint_type != urdf_rs::JointType::Revolute {
-            return Err(ModelError::Topology {
-                reason: format!("thigh '{thigh}' must carry exactly one revolute knee joint"),
-            });
-        }
-        let knee = knees[0];
-        let shin = knee.child.link.as_str();
-        out_joints.push(make_joint(knee, &xml, &transmissions)?);
-        out_links.push(make_link(links[shin], Some(thigh_idx), Some(knee), inertial_present.contains(shin))?);
+        // Down the leg: each link carries one revolute joint to the next, until the last, which
+        // carries the foot frame.
+        let mut parent_idx = 0;
+        let mut joint = hip;
+        let mut count = 0;
+        let last = loop {
+            let idx = out_links.len();
+            let child = joint.child.link.as_str();
+            out_joints.push(make_joint(joint, &xml, &transmissions)?);
+            out_links.push(make_link(links[child], Some(parent_idx), Some(joint), inertial_present.contains(child))?);
+            count += 1;
+            let next: Vec<&urdf_rs::Joint> =
+                children(child).into_iter().filter(|j| j.joint_type != urdf_rs::JointType::Fixed).collect();
+            match next.as_slice() {
+                [] => break (idx, child),
+                [j] if count < MAX_JOINTS_PER_LEG => {
+                    if children(child).iter().any(|j| j.joint_type == urdf_rs::JointType::Fixed) {
+                        return Err(ModelError::Topology {
+                            reason: format!(
+                                "link '{child}' carries both a joint down the leg and a fixed frame; \
+                                 only the last link of a leg carries the foot"
+                            ),
+                        });
+                    }
+                    (parent_idx, joint) = (idx, j);
+                }
+                [_] => {
+                    return Err(ModelError::Topology {
+                        reason: format!("the leg from hip '{}' has more than {MAX_JOINTS_PER_LEG} joints", hip.name),
+                    })
+                }
+                _ => {
+                    return Err(ModelError::Topology {
+                        reason: format!(
+                            "link '{child}' must carry at most one joint down the leg, found {}",
+                            next.len()
+                        ),
+                    })
+                }
+            }
+        };
+        let (foot_parent, shin) = last;
+        per_leg.push((hip.name.clone(), count));
         let foot_joint = children(shin).into_iter().find(|j| j.joint_type == urdf_rs::JointType::Fixed);
         let Some(fj) = foot_joint else {
             return Err(ModelError::MissingFoot { shin: shin.to_string() });
@@ -264,11 +301,18 @@ fn build(robot: &urdf_rs::Robot, doc: &roxmltree::Document) -> Result<Model, Mod
             });
         }
         let offset = planar_origin(&fj.origin, &format!("joint '{}' origin", fj.name))?;
-        feet.push(Foot { name: foot_link.name.clone(), link: thigh_idx + 1, offset: [offset.0, offset.1] });
+        feet.push(Foot { name: foot_link.name.clone(), link: foot_parent, offset: [offset.0, offset.1] });
     }
-    let links: [Link; 5] = out_links.try_into().map_err(|_| ModelError::Topology { reason: "link count".into() })?;
-    let joints: [Joint; NJ] =
-        out_joints.try_into().map_err(|_| ModelError::Topology { reason: "joint count".into() })?;
+    if per_leg[0].1 != per_leg[1].1 {
+        return Err(ModelError::Topology {
+            reason: format!(
+                "the legs differ: hip '{}' starts {} joints, hip '{}' {}",
+                per_leg[0].0, per_leg[0].1, per_leg[1].0, per_leg[1].1
+            ),
+        });
+    }
+    let links = out_links;
+    let joints = out_joints;
     let feet: [Foot; 2] = feet.try_into().map_err(|_| ModelError::Topology { reason: "foot count".into() })?;
     let model = Model { name: robot.name.clone(), links, joints, feet, gravity: GRAVITY, rotor_inertia_enabled: true };
     model.check_physical()?;

@@ -16,10 +16,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use models::dynamics::{bias_forces, joint_torques, mass_matrix, mpc_dynamics};
+use models::dynamics::{base_acceleration, bias_forces, joint_torques_of, mass_matrix};
 use models::impact::impact_map;
-use models::kinematics::{center_of_mass, contact_jacobian, foot_position, forward_kinematics};
-use models::{Model, NJ, NQ, NU, NX};
+use models::kinematics::{center_of_mass, contact_jacobian, foot_position, forward_kinematics, forward_velocities};
+use models::{Model, NJ};
 use serde_json::{json, Value};
 
 /// Number of random states.
@@ -32,34 +32,29 @@ const ORACLE_TIMEOUT: Duration = Duration::from_secs(300);
 const JOINT_ORDER: [&str; NJ] = ["left_hip", "left_knee", "right_hip", "right_knee"];
 const FOOT_ORDER: [&str; 2] = ["left_foot", "right_foot"];
 
-/// One random sample: state x = (q, qd) and MPC input u = (`qdd_j`, lambda).
-struct Sample {
-    x: [f64; NX],
-    u: [f64; NU],
+/// One random sample: state (q, qd) and MPC input (`qdd_j`, lambda), for `N` coordinates.
+struct Sample<const N: usize, const NJ: usize> {
+    q: [f64; N],
+    qd: [f64; N],
+    qdd_j: [f64; NJ],
+    lambda: [f64; 4],
 }
 
-fn samples(model: &Model) -> Vec<Sample> {
+fn samples<const N: usize, const NJ: usize>(model: &Model) -> Vec<Sample<N, NJ>> {
     let mut rng = models::sampling::Rng::new(0x0A3B_E320_2400_0001);
     (0..N_STATES)
         .map(|_| {
-            let mut x = [0.0; NX];
-            x[0] = rng.range(-10.0, 10.0); // base x
-            x[1] = rng.range(-10.0, 10.0); // base z
-            x[2] = rng.range(-0.6, 0.6); // pitch
+            let mut q = [0.0; N];
+            q[0] = rng.range(-10.0, 10.0); // base x
+            q[1] = rng.range(-10.0, 10.0); // base z
+            q[2] = rng.range(-0.6, 0.6); // pitch
             for (j, jt) in model.joints.iter().enumerate() {
-                x[3 + j] = rng.range(jt.lower, jt.upper);
+                q[3 + j] = rng.range(jt.lower, jt.upper);
             }
-            for v in &mut x[NQ..] {
-                *v = rng.range(-4.0, 4.0);
-            }
-            let mut u = [0.0; NU];
-            for a in &mut u[..NJ] {
-                *a = rng.range(-30.0, 30.0);
-            }
-            for f in &mut u[NJ..] {
-                *f = rng.range(-200.0, 200.0);
-            }
-            Sample { x, u }
+            let qd = core::array::from_fn(|_| rng.range(-4.0, 4.0));
+            let qdd_j = core::array::from_fn(|_| rng.range(-30.0, 30.0));
+            let lambda = core::array::from_fn(|_| rng.range(-200.0, 200.0));
+            Sample { q, qd, qdd_j, lambda }
         })
         .collect()
 }
@@ -186,16 +181,15 @@ impl Worst {
     }
 }
 
-#[test]
-fn pinocchio_oracle_agrees() {
-    let t_start = Instant::now();
-    let python = match find_python() {
-        Ok(p) => p,
+/// The interpreter with Pinocchio, or `None` when the oracles are skipped (`AMBER_SKIP_ORACLES=1`).
+fn oracle_python() -> Option<PathBuf> {
+    match find_python() {
+        Ok(p) => Some(p),
         Err(why) => {
             if std::env::var("AMBER_SKIP_ORACLES").as_deref() == Ok("1") {
                 // Straight to stderr, past libtest's capture, so the skip is never silent.
                 let _ = writeln!(std::io::stderr(), "NOTICE: Pinocchio oracle skipped (AMBER_SKIP_ORACLES=1): {why}");
-                return;
+                return None;
             }
             panic!(
                 "Pinocchio oracle unavailable: {why}.\nRun `make test` (which installs the Python \
@@ -203,28 +197,52 @@ fn pinocchio_oracle_agrees() {
                  with `pin` and `numpy` installed; set AMBER_SKIP_ORACLES=1 to skip this oracle."
             );
         }
-    };
+    }
+}
 
+#[test]
+fn pinocchio_oracle_agrees() {
+    let Some(python) = oracle_python() else { return };
     let model = Model::amber3m();
     let joint_names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
     let foot_names: Vec<&str> = model.feet.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(joint_names, JOINT_ORDER, "models' joint order is not q = (x, z, pitch, lh, lk, rh, rk)");
     assert_eq!(foot_names, FOOT_ORDER, "models' foot order is not (left, right)");
+    agrees::<7, NJ>(&python, &model, &Path::new(env!("CARGO_MANIFEST_DIR")).join("amber3m.urdf"));
+}
 
-    let samples = samples(&model);
+/// The same oracle for the test robots of one and three joints per leg (the algorithms are generic
+/// over the leg length; Pinocchio builds each from its URDF alone).
+#[test]
+fn pinocchio_oracle_agrees_for_one_and_three_joints_per_leg() {
+    let Some(python) = oracle_python() else { return };
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    let heron = Model::from_urdf_file(dir.join("heron.urdf")).expect("heron.urdf");
+    agrees::<9, 6>(&python, &heron, &dir.join("heron.urdf"));
+    let compass = Model::from_urdf_file(dir.join("compass.urdf")).expect("compass.urdf");
+    agrees::<5, 2>(&python, &compass, &dir.join("compass.urdf"));
+}
+
+/// `models` against Pinocchio on `N_STATES` random states of `model` (loaded from `urdf`).
+fn agrees<const N: usize, const NJ: usize>(python: &Path, model: &Model, urdf: &Path) {
+    let t_start = Instant::now();
+    assert_eq!(model.nq(), N);
+    let joint_names: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+    let foot_names: Vec<&str> = model.feet.iter().map(|f| f.name.as_str()).collect();
+    let samples = samples::<N, NJ>(model);
     let states: Vec<Value> = samples
         .iter()
-        .map(|s| json!({ "q": &s.x[..NQ], "qd": &s.x[NQ..], "qdd_j": &s.u[..NJ], "lambda": &s.u[NJ..] }))
+        .map(|s| json!({ "q": &s.q[..], "qd": &s.qd[..], "qdd_j": &s.qdd_j[..], "lambda": &s.lambda[..] }))
         .collect();
     let input = json!({
-        "urdf": Path::new(env!("CARGO_MANIFEST_DIR")).join("amber3m.urdf"),
+        "urdf": urdf,
         "joint_names": joint_names,
         "foot_names": foot_names,
         "states": states,
     });
     let dir = TempDir::new();
     let t_oracle = Instant::now();
-    let oracle = run_oracle(&python, &dir, &input);
+    let oracle = run_oracle(python, &dir, &input);
     let oracle_time = t_oracle.elapsed();
     let results = oracle["results"].as_array().expect("results array");
     assert_eq!(results.len(), N_STATES, "the oracle answered for {} of {N_STATES} states", results.len());
@@ -252,31 +270,34 @@ fn pinocchio_oracle_agrees() {
     let mut worst: Vec<Worst> = names.iter().map(|n| Worst::new(n)).collect();
     let t_rust = Instant::now();
     for (s, (sample, r)) in samples.iter().zip(results).enumerate() {
-        let q: [f64; NQ] = core::array::from_fn(|i| sample.x[i]);
-        let qd: [f64; NQ] = core::array::from_fn(|i| sample.x[NQ + i]);
-        let kin = forward_kinematics(&model, &q);
-        let d = mass_matrix(&model, &q);
+        let (q, qd) = (&sample.q, &sample.qd);
+        let kin = forward_kinematics(model, q);
+        let d = mass_matrix(model, q);
         worst[0].add(s, d.as_flattened(), &flat(&r["D"]));
-        worst[1].add(s, &bias_forces(&model, &q, &qd), &flat(&r["h"]));
+        worst[1].add(s, &bias_forces(model, q, qd), &flat(&r["h"]));
         let feet = [foot_position(&kin, 0), foot_position(&kin, 1)];
         worst[2].add(s, feet.as_flattened(), &flat(&r["feet"]));
-        worst[3].add(s, contact_jacobian(&model, &kin).as_flattened(), &flat(&r["J"]));
-        worst[4].add(s, &mpc_dynamics(&model, &sample.x, &sample.u), &flat(&r["xdot"]));
-        let (tau, qdd) = joint_torques(&model, &sample.x, &sample.u);
+        worst[3].add(s, contact_jacobian(model, &kin).as_flattened(), &flat(&r["J"]));
+        let qdd_b = base_acceleration(model, &kin, qd, &sample.qdd_j, &sample.lambda);
+        let xdot: Vec<f64> = qd.iter().chain(&qdd_b).chain(&sample.qdd_j).copied().collect();
+        worst[4].add(s, &xdot, &flat(&r["xdot"]));
+        let vel = forward_velocities(model, &kin, qd);
+        let (tau, qdd, _) = joint_torques_of(model, &kin, &vel, qd, &sample.qdd_j, &sample.lambda);
         worst[5].add(s, &tau, &flat(&r["tau"]));
         worst[6].add(s, &qdd, &flat(&r["qdd"]));
         for foot in 0..2 {
-            let imp = impact_map(&model, &q, &qd, foot)
+            let imp = impact_map(model, q, qd, foot)
                 .unwrap_or_else(|| panic!("state {s}: models' impact map of foot {foot} found a singular KKT system"));
             worst[7 + 2 * foot].add(s, &imp.qd_plus, &flat(&r["impact"][foot]["qd_plus"]));
             worst[8 + 2 * foot].add(s, &imp.impulse, &flat(&r["impact"][foot]["impulse"]));
         }
-        worst[11].add(s, &center_of_mass(&model, &kin), &flat(&r["com"]));
+        worst[11].add(s, &center_of_mass(model, &kin), &flat(&r["com"]));
     }
     let rust_time = t_rust.elapsed();
 
     println!(
-        "Pinocchio {} oracle, {N_STATES} states (coordinate map {}), self-check {}",
+        "{}: Pinocchio {} oracle, {N_STATES} states (coordinate map {}), self-check {}",
+        model.name,
         oracle["pinocchio_version"].as_str().unwrap_or("?"),
         oracle["coordinate_map"],
         oracle["self_check"]
@@ -298,5 +319,5 @@ fn pinocchio_oracle_agrees() {
         .filter(|w| w.err.is_nan() || w.err >= TOL)
         .map(|w| format!("{}: {:.3e} at state {}", w.name, w.err, w.state))
         .collect();
-    assert!(bad.is_empty(), "models disagrees with Pinocchio beyond {TOL:e}:\n  {}", bad.join("\n  "));
+    assert!(bad.is_empty(), "{}: models disagrees with Pinocchio beyond {TOL:e}:\n  {}", model.name, bad.join("\n  "));
 }

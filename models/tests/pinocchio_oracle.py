@@ -3,9 +3,9 @@
 
 Usage: pinocchio_oracle.py INPUT.json OUTPUT.json
 
-INPUT  = {"urdf": path, "joint_names": [4 names in the order of our q[3..7]],
+INPUT  = {"urdf": path, "joint_names": [2 n names in the order of our q[3..]],
           "foot_names": [2 frame names, foot 0 then foot 1],
-          "states": [{"q": [7], "qd": [7], "qdd_j": [4], "lambda": [4]}, ...]}
+          "states": [{"q": [3 + 2 n], "qd": [3 + 2 n], "qdd_j": [2 n], "lambda": [4]}, ...]}
 OUTPUT = model-level facts plus, per state, every quantity in OUR coordinate order
          q = (x, z, pitch, joint_0..joint_3), lambda = (f_x0, f_z0, f_x1, f_z1), world frame.
 
@@ -28,7 +28,8 @@ except ImportError as e:  # The Rust side probes first; this is a second line of
     sys.exit(3)
 
 GRAVITY = 9.81  # m/s^2 along -z, as the brief fixes it (not taken from the Rust model).
-NQ, NB, NJ = 7, 3, 4
+NB = 3
+NQ, NJ = 7, 4  # set from the input's joint names in main(): any number of joints per leg
 
 
 def fail(msg):
@@ -61,7 +62,7 @@ def build_model(urdf_path):
 def coordinate_map(model, joint_names):
     """idx[k] = Pinocchio's q/v index of our coordinate k (our order is checked by joint name)."""
     if model.nq != NQ or model.nv != NQ:
-        fail(f"Pinocchio model has nq={model.nq}, nv={model.nv}; expected 7 and 7")
+        fail(f"Pinocchio model has nq={model.nq}, nv={model.nv}; expected {NQ} and {NQ}")
     names = list(model.names)
     if names[1] != "root_joint":
         fail(f"Pinocchio joint 1 is '{names[1]}', expected the composite root_joint")
@@ -102,6 +103,9 @@ def main():
     urdf = inp["urdf"]
     joint_names = inp["joint_names"]
     foot_names = inp["foot_names"]
+    global NQ, NJ
+    NJ = len(joint_names)
+    NQ = NB + NJ
 
     model = build_model(urdf)
     data = model.createData()
@@ -151,7 +155,7 @@ def main():
             jf = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
             jac.append(jf[0][idx])
             jac.append(jf[2][idx])
-        jac = np.array(jac)  # 4 x 7, rows (x0, z0, x1, z1)
+        jac = np.array(jac)  # 4 x NQ, rows (x0, z0, x1, z1)
 
         # Eq. 16: base rows of D qdd + h = J^T lambda with the joint accelerations given.
         jt_lam = jac.T @ lam

@@ -153,7 +153,7 @@ impl Mpc {
             ModelVariant::WholeBody => model.clone(),
             ModelVariant::LumpedMass => {
                 let x = crate::reference::nominal_stance(model, NOMINAL_KNEE, 0.0);
-                model.lumped_mass(&core::array::from_fn(|i| x[i]))
+                model.lumped_mass::<NQ>(&core::array::from_fn(|i| x[i]))
             }
         };
         let (costs, equalities) = standard_terms(&planning, &settings.weights, &settings.constraints);

@@ -87,10 +87,12 @@ impl Model {
         self.inner.joints.iter().map(|j| j.name.clone()).collect()
     }
 
-    /// Joint torque limits, N m (4,).
+    /// Joint torque limits, N m (one per joint).
     #[getter]
     fn torque_limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        array(py, self.inner.torque_limits().to_vec(), &[4])
+        let limits: Vec<f64> = self.inner.joints.iter().map(|j| j.torque_limit).collect();
+        let n = limits.len();
+        array(py, limits, &[n])
     }
 
     /// Mass matrix D(q) by CRBA (eq. 2), (7, 7).

@@ -191,7 +191,7 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         (a.half_step.unwrap_or(rs.server_foot_split), a.stand_height.unwrap_or(rs.stand_height));
     let q0 = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
     robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
-    let (lo, hi) = model.position_limits();
+    let (lo, hi) = model.position_limits::<7>();
     if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
         return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
     }

@@ -180,7 +180,7 @@ impl SynthArgs {
             o.intervals,
             o.degree,
             o.clearance,
-            o.torque_limit.unwrap_or(model.torque_limits()[0]),
+            o.torque_limit.unwrap_or(model.joints[0].torque_limit),
             o.cost.name(),
             self.hessian,
             o.mu,

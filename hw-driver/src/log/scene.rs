@@ -135,8 +135,8 @@ fn color((r, g, b): (f64, f64, f64)) -> Color {
 }
 
 /// The leg (0 left, 1 right) of a link, `None` for the torso.
-fn leg_of(link: usize) -> Option<usize> {
-    Model::LEG_LINKS.iter().position(|l| l.contains(&link))
+fn leg_of(model: &Model, link: usize) -> Option<usize> {
+    (0..2).find(|&leg| model.leg_links(leg).contains(&link))
 }
 
 /// The frames of the robot at `q` (`x, z, pitch`, joints), stamped `stamp`: world -> torso ->
@@ -179,7 +179,7 @@ pub fn robot_body(model: &Model, stamp: f64) -> SceneUpdate {
     let mut entities = Vec::new();
     for (i, link) in model.links.iter().enumerate() {
         let mut e = entity(&link.name, format!("body/{}", link.name));
-        match leg_of(i) {
+        match leg_of(model, i) {
             None => {
                 let h = (2.0 * link.com[1].abs()).max(0.1);
                 e.cubes.push(CubePrimitive {

@@ -152,8 +152,8 @@ fn impact_map_jacobian_matches_num_dual_and_finite_differences() {
         assert!(rel_err(&imp.qd_plus, &f(&x)) < 1e-14);
         for c in 0..NX {
             let (_, col) = num_dual_column(&x, c, |z| {
-                let q = core::array::from_fn(|i| z[i]);
-                let v = core::array::from_fn(|i| z[NQ + i]);
+                let q: [_; NQ] = core::array::from_fn(|i| z[i]);
+                let v: [_; NQ] = core::array::from_fn(|i| z[NQ + i]);
                 impact_map(&m, &q, &v, foot).unwrap().qd_plus
             });
             let colf = fd_column(&x, c, H, f);
