@@ -69,8 +69,10 @@ fn an_mjcf_of_other_names_and_joint_order_is_mapped_and_checked() {
     // Without the mapping the names are not found, and the error says which.
     let e = MujocoRobot::new(MujocoConfig::for_model(&path, &model)).err().unwrap().to_string();
     assert!(e.contains("no joint left_hip"), "{e}");
-    let names =
-        MjcfNames { joints: ["LH", "LK", "RH", "RK"].map(String::from), feet: ["L_toe", "R_toe"].map(String::from) };
+    let names = MjcfNames {
+        joints: ["LH", "LK", "RH", "RK"].map(String::from).to_vec(),
+        feet: ["L_toe", "R_toe"].map(String::from),
+    };
     let cfg = MujocoConfig { names, ..MujocoConfig::with_model_path(&path) };
     let mut robot = MujocoRobot::new(cfg.clone()).unwrap();
     assert_ne!(
@@ -101,4 +103,50 @@ fn an_mjcf_of_another_robot_is_refused_naming_the_dynamics() {
         MujocoRobot::new(MujocoConfig::for_model(hw_driver::backends::mujoco::DEFAULT_MODEL_PATH, &rabbit)).unwrap();
     let e = check_mjcf_against_model(&robot, &rabbit).unwrap_err().to_string();
     assert!(e.contains("D(q) / h(q, qdot) differ"), "{e}");
+}
+
+#[test]
+fn the_generated_mjcf_of_a_robot_of_one_or_three_joints_per_leg_is_its_model() {
+    let tests = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tests");
+    for (name, nq) in [("heron", 9), ("compass", 5)] {
+        let model = Model::from_urdf_file(format!("{tests}/{name}.urdf")).unwrap();
+        let path = write(&format!("{name}.xml"), &models::mjcf::mjcf(&model));
+        let cfg = MujocoConfig::for_model(&path, &model);
+        let report = hw_driver::backends::consistency::check_mjcf(&cfg, &model).unwrap();
+        println!("{name}: {report}");
+        let mut dynamics = MujocoDynamics::from_config(&cfg).unwrap();
+        assert_eq!(dynamics.nq(), nq);
+        let (ed, eh) = dynamics_error(&mut dynamics, &model).unwrap();
+        assert!(ed < 1e-12 && eh < 1e-12, "{name}: D {ed:e}, h {eh:e}");
+        assert!((dynamics.total_mass() - model.total_mass()).abs() < 1e-12);
+        let limits = dynamics.torque_limits();
+        assert_eq!(limits.len(), model.nj());
+        assert!(limits.iter().zip(&model.joints).all(|(l, j)| *l == [-j.torque_limit, j.torque_limit]));
+        // MuJoCo's foot sites are the model's feet (the foot sphere's centre, the floor lowered by
+        // its radius), at random configurations.
+        models::with_nq!(model.nq(), N => {
+            let mut rng = models::sampling::Rng::new(7);
+            for _ in 0..20 {
+                let (q, _) = models::sampling::random_coordinates::<N>(&model, &mut rng);
+                let ours = models::kinematics::forward_kinematics(&model, &q);
+                let theirs = dynamics.foot_positions(&q).unwrap();
+                for (f, t) in theirs.iter().enumerate() {
+                    let p = models::kinematics::foot_position(&ours, f);
+                    assert!((p[0] - t[0]).abs() < 1e-12 && (p[1] - t[1]).abs() < 1e-12, "{name}: {p:?} vs {t:?}");
+                }
+            }
+        });
+        // A state of another size is an error, not a panic.
+        assert!(dynamics.mass_matrix(&[0.0; 7]).is_err());
+        // The simulated robot is not built for this leg length yet: a clear error.
+        let e = MujocoRobot::new(cfg).err().expect("refused").to_string();
+        assert!(e.contains("two joints per leg"), "{e}");
+    }
+    // A user's MJCF of the heron with its motors' ranges too small is refused by name.
+    let model = Model::from_urdf_file(format!("{tests}/heron.urdf")).unwrap();
+    let text = models::mjcf::mjcf(&model)
+        .replace("joint=\"left_ankle\" ctrlrange=\"-60.0 60.0\"", "joint=\"left_ankle\" ctrlrange=\"-6 6\"");
+    let path = write("heron-weak.xml", &text);
+    let e = hw_driver::backends::consistency::check_mjcf(&MujocoConfig::for_model(&path, &model), &model).unwrap_err();
+    assert!(e.to_string().contains("actuator of left_ankle has ctrlrange [-6, 6]"), "{e}");
 }

@@ -109,13 +109,14 @@ pub struct PointMotion {
 /// to `link`: per segment the link that turns it and the segment vector; returns the count.
 #[inline(always)]
 fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> ([(usize, [f64; 2]); NLINKS], usize) {
+    let links = model.link_array::<NLINKS>();
     let mut segs = [(0, [0.0; 2]); NLINKS];
     let (mut n, mut l, mut tip) = (0, link, pt);
     loop {
         let o = kin.joint_pos[l];
         segs[n] = (l, [tip[0] - o[0], tip[1] - o[1]]);
         n += 1;
-        match model.links[l].parent {
+        match links[l].parent {
             Some(p) => (l, tip) = (p, o),
             None => return (segs, n),
         }
@@ -207,14 +208,15 @@ pub struct NodeData {
 /// sign of link L's own angle, the diagonal [`point_motion`] reads.
 #[inline(always)]
 fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
+    let links = model.link_array::<NLINKS>();
     let mut sel = [[0.0; NA]; NLINKS];
     sel[0][0] = 1.0;
     for i in 1..NLINKS {
-        let p = model.links[i].parent.expect("non-root link has a parent");
+        let p = links[i].parent.expect("non-root link has a parent");
         sel[i] = sel[p];
         let a = joint_coordinate(i).expect("non-root link has a joint") - IPITCH;
         debug_assert_eq!(a, i, "link i's joint is angle i");
-        sel[i][a] = model.links[i].axis_sign;
+        sel[i][a] = links[i].axis_sign;
     }
     sel
 }
@@ -308,7 +310,8 @@ fn virtual_work<M: Madd>(
         dmu: [[0.0; NS]; NLINKS],
         rf_sum: [0.0; NLINKS],
     };
-    for (l, link) in model.links.iter().enumerate() {
+    let links = model.link_array::<NLINKS>();
+    for (l, link) in links.iter().enumerate() {
         let (segs, n) = segments(model, kin, l, kin.com[l]);
         let pm = point_motion::<M>(&segs[..n], &sel, &w, &a);
         let m = link.mass;
@@ -325,7 +328,7 @@ fn virtual_work<M: Madd>(
         point_motion_into::<M>(pm, &segs[..n], &sel, &w, &a);
     }
     let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
-    for (l, link) in model.links.iter().enumerate() {
+    for (l, link) in links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
         for k in 0..NA {
             dmu[l][k] = M::madd(-rf_sum[l], sel[l][k], dmu[l][k]);
@@ -339,7 +342,7 @@ fn virtual_work<M: Madd>(
     // (In place: `mu` and `dmu` are not needed apart.)
     let (sub, dsub) = (&mut mu, &mut dmu);
     for l in (1..NLINKS).rev() {
-        let p = model.links[l].parent.expect("non-root link has a parent");
+        let p = links[l].parent.expect("non-root link has a parent");
         debug_assert!(p < l, "links are ordered parents first");
         sub[p] += sub[l];
         for j in 0..NS {
@@ -933,6 +936,37 @@ pub fn jacobian_xu<const M: usize>(
     (core::array::from_fn(|r| y[r].re), jx, ju)
 }
 
+/// Derivative lanes of [`linearize_eq16_dual`]: the state (2 NQ) and the input (NQ + 1) of the
+/// largest robot.
+pub const EQ16_DUAL_LANES: usize = 3 * crate::model::MAX_NQ + 1;
+
+/// Eq. 16 and its Jacobians for a robot of any leg length, by forward-mode dual numbers over the
+/// generic eqs. 12-13: `(xdot, A, B)` at the state `(q, qd)` and the input `(qdd_j, lambda)`, with
+/// `A = d xdot / d(q, qd)` (2 NQ x 2 NQ) and `B = d xdot / d(qdd_j, lambda)` (2 NQ x (NJ + 4)).
+/// Not for the MPC's hot path (the two-joint-per-leg closed form, [`NodeLinearization`], is the
+/// one it uses and is tested against this); for commands, tests and other leg lengths.
+pub fn linearize_eq16_dual<const N: usize, const NJ: usize>(
+    model: &Model,
+    q: &[f64; N],
+    qd: &[f64; N],
+    qdd_j: &[f64; NJ],
+    lambda: &[f64; 4],
+) -> (nalgebra::DVector<f64>, nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>) {
+    type D = Dual<EQ16_DUAL_LANES>;
+    let qv: [D; N] = core::array::from_fn(|i| Dual::variable(q[i], i));
+    let qdv: [D; N] = core::array::from_fn(|i| Dual::variable(qd[i], N + i));
+    let av: [D; NJ] = core::array::from_fn(|i| Dual::variable(qdd_j[i], 2 * N + i));
+    let lv: [D; 4] = core::array::from_fn(|i| Dual::variable(lambda[i], 2 * N + NJ + i));
+    let kin = forward_kinematics(model, &qv);
+    let qdd_b = dynamics::base_acceleration(model, &kin, &qdv, &av, &lv);
+    let xdot: Vec<D> = qdv.iter().chain(&qdd_b).chain(&av).copied().collect();
+    let (nx, nu) = (2 * N, NJ + 4);
+    let f = nalgebra::DVector::from_fn(nx, |r, _| xdot[r].re);
+    let a = nalgebra::DMatrix::from_fn(nx, nx, |r, c| xdot[r].eps[c]);
+    let b = nalgebra::DMatrix::from_fn(nx, nu, |r, c| xdot[r].eps[nx + c]);
+    (f, a, b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1003,5 +1037,24 @@ mod tests {
         }
         println!("dispatched against unfused: {worst:e} relative to 1 + |value|");
         assert!(worst <= CROSS_ISA, "dispatched against unfused: {worst:e}");
+    }
+
+    /// The generic dual-number eq. 16 linearization is the closed form's for AMBER-3M.
+    #[test]
+    fn the_dual_number_linearization_of_any_leg_length_is_the_closed_forms_for_two() {
+        let m = Model::amber3m();
+        let mut rng = Rng::new(23);
+        for _ in 0..50 {
+            let x = random_state(&m, &mut rng);
+            let u = random_input(&mut rng);
+            let lin = linearize_mpc_dynamics(&m, &x, &u);
+            let (q, qd) = split_state(&x);
+            let (qdd_j, lambda) = dynamics::split_input(&u);
+            let (f, a, b) = linearize_eq16_dual(&m, &q, &qd, &qdd_j, &lambda);
+            let err = |x: &[f64], y: &[f64]| crate::tests::rel_err(x, y);
+            assert!(err(f.as_slice(), lin.f.as_slice()) < 1e-13);
+            assert!(err(a.as_slice(), lin.a.as_slice()) < 1e-12, "{}", err(a.as_slice(), lin.a.as_slice()));
+            assert!(err(b.as_slice(), lin.b.as_slice()) < 1e-12);
+        }
     }
 }

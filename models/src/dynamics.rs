@@ -17,9 +17,13 @@ use crate::spatial::{cross_force, dot, Force, Inertia, Motion};
 #[inline(always)]
 pub fn link_inertias<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) -> [Inertia<T>; NQ] {
     let links = &model.links[..link_count(NQ)];
-    core::array::from_fn(|i| match links.get(i) {
-        Some(l) => Inertia::new(l.mass, l.inertia, &kin.com[i]),
-        None => Inertia::new(0.0, 0.0, &kin.com[i]),
+    // Entries past the last link (the arrays have NQ) stay zero, with no arithmetic.
+    core::array::from_fn(|i| {
+        if i < link_count(NQ) {
+            Inertia::new(links[i].mass, links[i].inertia, &kin.com[i])
+        } else {
+            Inertia::zero()
+        }
     })
 }
 
@@ -66,6 +70,9 @@ pub fn rnea_with_accelerations<T: Real, const NQ: usize>(
     let inertia = link_inertias(model, kin);
     // Forward: link forces f_i = I_i a_i + v_i x* I_i v_i.
     let mut f: [Force<T>; NQ] = core::array::from_fn(|i| {
+        if i >= link_count(NQ) {
+            return [T::zero(); 3];
+        }
         let ia = inertia[i].apply(&acc[i]);
         let iv = inertia[i].apply(&vel.v[i]);
         let c = cross_force(&vel.v[i], &iv);

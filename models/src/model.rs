@@ -198,6 +198,13 @@ impl Model {
         1 + leg * n..1 + (leg + 1) * n
     }
 
+    /// The links as an array of `NL` (checked once), for code built for one leg length: a
+    /// loop over it has a length known at compile time, as over `Kinematics`' arrays.
+    #[inline(always)]
+    pub fn link_array<const NL: usize>(&self) -> &[Link; NL] {
+        self.links.as_slice().try_into().expect("the model's link count is the code's")
+    }
+
     /// Refuse a model whose coordinate count is not `nq` (where a model enters code built for one
     /// leg length), naming what the code supports.
     pub fn require_nq(&self, nq: usize, what: &str) -> Result<(), ModelError> {

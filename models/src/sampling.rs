@@ -1,6 +1,6 @@
 //! Deterministic pseudo-random states for tests, benchmarks and oracles (no `rand` dependency).
 
-use crate::model::{Model, NB, NJ, NU};
+use crate::model::{Model, MAX_NQ, NB, NJ, NU};
 
 /// SplitMix64: small, fast, and the same sequence on every platform.
 #[derive(Clone, Debug)]
@@ -43,18 +43,30 @@ impl Rng {
 /// +-2 m, velocities within +-4 (rad or m)/s.
 /// The state has `NX = 2 NQ` entries for the model's `NQ` coordinates, any leg length.
 pub fn random_state<const NX: usize>(model: &Model, rng: &mut Rng) -> [f64; NX] {
-    assert_eq!(2 * model.nq(), NX, "state size of another leg length");
     let mut x = [0.0; NX];
+    fill_random_state(model, rng, &mut x);
+    x
+}
+
+/// [`random_state`] as `(q, qdot)` (the same draws), for code generic over the coordinate count.
+pub fn random_coordinates<const NQ: usize>(model: &Model, rng: &mut Rng) -> ([f64; NQ], [f64; NQ]) {
+    let mut x = [0.0; MAX_NQ * 2];
+    fill_random_state(model, rng, &mut x[..2 * NQ]);
+    (core::array::from_fn(|i| x[i]), core::array::from_fn(|i| x[NQ + i]))
+}
+
+fn fill_random_state(model: &Model, rng: &mut Rng, x: &mut [f64]) {
+    assert_eq!(2 * model.nq(), x.len(), "state size of another leg length");
     x[0] = rng.range(-2.0, 2.0);
     x[1] = rng.range(-0.5, 1.5);
     x[2] = rng.range(-0.6, 0.6);
     for (j, jt) in model.joints.iter().enumerate() {
         x[NB + j] = rng.range(jt.lower, jt.upper);
     }
-    for v in &mut x[NX / 2..] {
+    let nq = model.nq();
+    for v in &mut x[nq..] {
         *v = rng.range(-4.0, 4.0);
     }
-    x
 }
 
 /// A random MPC input: joint accelerations within +-30 rad/s^2, contact forces within +-200 N.

@@ -73,7 +73,7 @@ pub enum SimdCap {
 /// Run `amber bench ...`.
 pub fn run(cmd: BenchCmd) -> Result<(), String> {
     match cmd {
-        BenchCmd::Model { seconds, json, model } => bench_model(&model.load()?, seconds, json),
+        BenchCmd::Model { seconds, json, model } => bench_model(&model.load_walking("bench model")?, seconds, json),
         BenchCmd::Mpc { horizons, seconds, json, save, compare, simd, threads, adaptive_threads } => {
             use mpc_runtime::qp::SimdLevel;
             SimdLevel::set_cap(match simd {

@@ -45,7 +45,7 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         return Err("--speed and --horizon must be positive, --push non-negative".into());
     }
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    let model = a.model.load()?;
+    let model = a.model.load_walking("demo")?;
     let gait_path = a.model.gait(a.gait.as_deref(), &model);
     let gait = gait_path.display().to_string();
     let started = std::time::Instant::now();

@@ -74,7 +74,7 @@ pub fn run(cmd: EvalCmd) -> Result<(), String> {
 }
 
 fn stability(a: &StabilityArgs) -> Result<(), String> {
-    let model = a.model.load()?;
+    let model = a.model.load_walking("eval")?;
     let gait = a.model.gait(a.gait.as_deref(), &model);
     let lib = GaitLibrary::load(&gait, &model).map_err(|e| format!("{}: {e}", gait.display()))?;
     let mut fig = Figure::new("Poincare eigenvalues: gaits (HZD controller) and the MPC + HZD closed loop", 1, 2);

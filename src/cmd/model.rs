@@ -56,6 +56,20 @@ impl ModelArgs {
         Ok(m.with_rotor_inertia(!self.no_rotor_inertia))
     }
 
+    /// Load the model for a command that walks it (the MPC, the driver, the simulated robot):
+    /// those are built for two joints per leg today, so another leg length is refused here,
+    /// naming what works for it.
+    pub fn load_walking(&self, command: &str) -> Result<Model, String> {
+        let m = self.load()?;
+        m.require_nq(NQ, &format!("amber {command} (the MPC and the driver)")).map_err(|e| {
+            format!(
+                "{e}. For this robot today: amber model info / eval / mjcf, amber settings, amber synth, \
+                 amber stability"
+            )
+        })?;
+        Ok(m)
+    }
+
     /// The robot's settings: scaled from AMBER-3M's to `model`, with the fields of `--settings`.
     pub fn settings(&self, model: &Model) -> Result<models::robot_settings::RobotSettings, String> {
         models::robot_settings::RobotSettings::load(model, self.settings.as_deref())
@@ -145,13 +159,15 @@ pub struct InfoArgs {
 pub struct EvalArgs {
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Configuration q = (x, z, pitch, hip0, knee0, hip1, knee1), comma-separated.
+    /// Configuration q = (x, z, pitch, the joints of leg 0 from the hip down, then leg 1's; for
+    /// AMBER-3M hip0, knee0, hip1, knee1), comma-separated.
     #[arg(long, allow_hyphen_values = true)]
     pub q: String,
-    /// Velocity qdot (7 numbers), comma-separated; default zero.
+    /// Velocity qdot (as many numbers as q), comma-separated; default zero.
     #[arg(long, allow_hyphen_values = true)]
     pub qd: Option<String>,
-    /// MPC input u = (joint accelerations (4), contact forces fx0, fz0, fx1, fz1), comma-separated.
+    /// MPC input u = (joint accelerations (one per joint), contact forces fx0, fz0, fx1, fz1),
+    /// comma-separated.
     #[arg(long, allow_hyphen_values = true)]
     pub u: Option<String>,
 }
@@ -161,12 +177,18 @@ pub const MAX_VALUE: f64 = 1e6;
 
 /// Parse exactly `N` comma-separated finite numbers, each within +-[`MAX_VALUE`].
 pub fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<[f64; N], String> {
+    let v = parse_numbers(name, s, N)?;
+    Ok(core::array::from_fn(|i| v[i]))
+}
+
+/// Parse exactly `n` comma-separated finite numbers, each within +-[`MAX_VALUE`].
+pub fn parse_numbers(name: &str, s: &str, n: usize) -> Result<Vec<f64>, String> {
     let v: Vec<f64> = s
         .split(',')
         .map(|t| t.trim().parse::<f64>().map_err(|_| format!("--{name}: '{}' is not a number", t.trim())))
         .collect::<Result<_, _>>()?;
-    if v.len() != N {
-        return Err(format!("--{name} needs {N} numbers, got {}", v.len()));
+    if v.len() != n {
+        return Err(format!("--{name} needs {n} numbers, got {}", v.len()));
     }
     if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
         return Err(format!("--{name}: {bad} is not finite"));
@@ -175,7 +197,7 @@ pub fn parse_vec<const N: usize>(name: &str, s: &str) -> Result<[f64; N], String
     if let Some(bad) = v.iter().find(|x| x.abs() > MAX_VALUE) {
         return Err(format!("--{name}: {bad} is beyond the limit of +-{MAX_VALUE:e}"));
     }
-    Ok(core::array::from_fn(|i| v[i]))
+    Ok(v)
 }
 
 /// Run `amber model ...`.
@@ -202,9 +224,13 @@ fn info(a: &InfoArgs) -> Result<(), String> {
     }
     let id = m.identity();
     println!("robot {}  (model hash {})", m.name, id.hash);
+    let names: Vec<&str> = m.joints.iter().map(|j| j.name.as_str()).collect();
     println!(
-        "coordinates q = (x, z, pitch, {}, {}, {}, {}); state in R^{NX}, MPC input in R^{NU}",
-        m.joints[0].name, m.joints[1].name, m.joints[2].name, m.joints[3].name
+        "coordinates q = (x, z, pitch, {}); {} joints per leg; state in R^{}, MPC input in R^{}",
+        names.join(", "),
+        m.joints_per_leg(),
+        2 * m.nq(),
+        m.nj() + 4
     );
     println!();
     println!(
@@ -259,11 +285,8 @@ fn write_mjcf(a: &MjcfArgs) -> Result<(), String> {
     // Checked in MuJoCo from a temporary file beside the output before the output is replaced.
     let tmp = a.output.with_extension(format!("check.{}.xml", std::process::id()));
     models::files::write_atomic(&tmp, text.as_bytes())?;
-    let check = (|| {
-        let cfg = hw_driver::MujocoConfig::for_model(&tmp, &m);
-        let robot = hw_driver::MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
-        hw_driver::backends::consistency::check_mjcf_against_model(&robot, &m).map_err(|e| e.to_string())
-    })();
+    let cfg = hw_driver::MujocoConfig::for_model(&tmp, &m);
+    let check = hw_driver::backends::consistency::check_mjcf(&cfg, &m).map_err(|e| e.to_string());
     let _ = std::fs::remove_file(&tmp);
     let report = check?;
     models::files::write_atomic(&a.output, text.as_bytes())?;
@@ -277,52 +300,69 @@ fn rows<const R: usize, const C: usize>(a: &[[f64; C]; R]) -> Vec<Vec<f64>> {
 
 fn eval(a: &EvalArgs) -> Result<(), String> {
     let m = a.model.load()?;
-    let q: [f64; NQ] = parse_vec("q", &a.q)?;
-    let qd: [f64; NQ] = match &a.qd {
+    let out = models::with_nq!(m.nq(), N => { const NJ: usize = N - models::NB; eval_of::<N, NJ>(a, &m)? });
+    println!("{}", serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?);
+    Ok(())
+}
+
+/// `model eval` for a robot of `N` coordinates and `NJ` joints.
+fn eval_of<const N: usize, const NJ: usize>(a: &EvalArgs, m: &Model) -> Result<serde_json::Value, String> {
+    let q: [f64; N] = parse_vec("q", &a.q)?;
+    let qd: [f64; N] = match &a.qd {
         Some(s) => parse_vec("qd", s)?,
-        None => [0.0; NQ],
+        None => [0.0; N],
     };
-    let kin = kinematics::forward_kinematics(&m, &q);
-    let d = dynamics::crba(&m, &kin);
-    let h = dynamics::bias_forces(&m, &q, &qd);
-    let jc = kinematics::contact_jacobian(&m, &kin);
+    let kin = kinematics::forward_kinematics(m, &q);
+    let d = dynamics::crba(m, &kin);
+    let h = dynamics::bias_forces(m, &q, &qd);
+    let jc = kinematics::contact_jacobian(m, &kin);
     let feet: Vec<[f64; 2]> = (0..2).map(|f| kinematics::foot_position(&kin, f)).collect();
     let mut out = serde_json::json!({
         "identity": m.identity(),
-        "q": q, "qd": qd,
+        "q": q.to_vec(), "qd": qd.to_vec(),
         "D": rows(&d),
-        "h": h,
-        "gravity_forces": dynamics::gravity_forces(&m, &q),
+        "h": h.to_vec(),
+        "gravity_forces": dynamics::gravity_forces(m, &q).to_vec(),
         "feet": feet,
         "Jc": rows(&jc),
-        "Jc_dot_qd": kinematics::contact_jacobian_dot_times_v(&m, &kin, &qd),
-        "com": kinematics::center_of_mass(&m, &kin),
-        "kinetic_energy": dynamics::kinetic_energy(&m, &q, &qd),
-        "potential_energy": dynamics::potential_energy(&m, &q),
+        "Jc_dot_qd": kinematics::contact_jacobian_dot_times_v(m, &kin, &qd),
+        "com": kinematics::center_of_mass(m, &kin),
+        "kinetic_energy": dynamics::kinetic_energy(m, &q, &qd),
+        "potential_energy": dynamics::potential_energy(m, &q),
     });
-    let mut x = [0.0; NX];
-    x[..NQ].copy_from_slice(&q);
-    x[NQ..].copy_from_slice(&qd);
     if let Some(s) = &a.u {
-        let u: [f64; NU] = parse_vec("u", s)?;
-        let lin = derivatives::linearize_mpc_dynamics(&m, &x, &u);
-        let (tau, qdd) = dynamics::joint_torques(&m, &x, &u);
+        let u = parse_numbers("u", s, NJ + 4)?;
+        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
+        let vel = kinematics::forward_velocities(m, &kin, &qd);
+        let (tau, qdd, _) = dynamics::joint_torques_of(m, &kin, &vel, &qd, &qdd_j, &lambda);
+        let (f, jx, ju): (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) = if N == NQ {
+            // The MPC's closed form (eq. 16), as the Python package and the MPC give it.
+            let x: [f64; NX] = core::array::from_fn(|i| if i < NQ { q[i] } else { qd[i - NQ] });
+            let u: [f64; NU] = core::array::from_fn(|i| u[i]);
+            let lin = derivatives::linearize_mpc_dynamics(m, &x, &u);
+            let a = (0..NX).map(|r| lin.a.row(r).iter().copied().collect()).collect();
+            let b = (0..NX).map(|r| lin.b.row(r).iter().copied().collect()).collect();
+            (lin.f.as_slice().to_vec(), a, b)
+        } else {
+            let (f, jx, ju) = derivatives::linearize_eq16_dual(m, &q, &qd, &qdd_j, &lambda);
+            let a = (0..jx.nrows()).map(|r| jx.row(r).iter().copied().collect()).collect();
+            let b = (0..ju.nrows()).map(|r| ju.row(r).iter().copied().collect()).collect();
+            (f.as_slice().to_vec(), a, b)
+        };
         out["u"] = serde_json::json!(u);
-        out["xdot_eq16"] = serde_json::json!(lin.f.as_slice());
-        out["A"] =
-            serde_json::json!((0..NX).map(|r| lin.a.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>());
-        out["B"] =
-            serde_json::json!((0..NX).map(|r| lin.b.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>());
-        out["tau_eq14"] = serde_json::json!(tau);
-        out["qdd"] = serde_json::json!(qdd);
+        out["xdot_eq16"] = serde_json::json!(f);
+        out["A"] = serde_json::json!(jx);
+        out["B"] = serde_json::json!(ju);
+        out["tau_eq14"] = serde_json::json!(tau.to_vec());
+        out["qdd"] = serde_json::json!(qdd.to_vec());
     }
     let impacts: Vec<serde_json::Value> = (0..2)
-        .map(|f| match impact::impact_map(&m, &q, &qd, f) {
-            Some(i) => serde_json::json!({"foot": f, "qd_plus": i.qd_plus, "impulse": i.impulse}),
+        .map(|f| match impact::impact_map(m, &q, &qd, f) {
+            Some(i) => serde_json::json!({"foot": f, "qd_plus": i.qd_plus.to_vec(), "impulse": i.impulse}),
             None => serde_json::json!({"foot": f, "error": "singular impact system"}),
         })
         .collect();
     out["impact"] = serde_json::json!(impacts);
-    println!("{}", serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?);
-    Ok(())
+    Ok(out)
 }

@@ -182,7 +182,7 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(d) => Some(Duration::from_secs_f64(d)),
         None => None,
     };
-    let model = a.model.load()?;
+    let model = a.model.load_walking("robotd")?;
     let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
     let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
     hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;

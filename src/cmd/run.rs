@@ -717,7 +717,7 @@ fn open_log(a: &RunArgs, live: Option<&LiveServer>) -> Result<Option<McapLogger>
 pub fn run(a: RunArgs) -> Result<i32, String> {
     check_options(&a)?;
     let stop = hw_driver::log::signal::install_stop_handler();
-    let model = a.model.load()?;
+    let model = a.model.load_walking("run")?;
     let robot = a.model.settings(&model)?;
     let r = RobotSetup {
         half_split: a.half_split.unwrap_or(robot.foot_split),

@@ -114,7 +114,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
     if !(a.speed.is_finite() && a.speed.abs() <= 1.0) {
         return Err(format!("--speed {} must be within +-1 m/s", a.speed));
     }
-    let model = a.model.load()?;
+    let model = a.model.load_walking("soak")?;
     let rs = a.model.settings(&model)?;
     let (half_split, height) = (rs.foot_split, rs.stand_height);
     let joints = split_stance(&model, half_split, height).ok_or("the standing pose is out of reach")?;

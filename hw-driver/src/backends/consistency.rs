@@ -23,8 +23,22 @@ pub const DYNAMICS_TOLERANCE: f64 = 1e-5;
 
 /// Check `robot` (its MJCF) against `model`; on success, the worst relative errors of D and h.
 pub fn check_mjcf_against_model(robot: &MujocoRobot, model: &models::Model) -> Result<String, MujocoError> {
+    check_mjcf(robot.config(), model)
+}
+
+/// Check the MJCF of `cfg` against `model`, for a robot of any leg length (the simulated robot
+/// itself is built for two joints per leg, [`MujocoRobot`]); on success, the worst relative
+/// errors of D and h.
+pub fn check_mjcf(cfg: &MujocoConfig, model: &models::Model) -> Result<String, MujocoError> {
     let bad = |m: String| MujocoError::ModelStructure(format!("the MJCF disagrees with the model: {m}"));
-    let limits = robot.torque_limits();
+    // The plant as the MJCF and the configuration's armature give it (a deliberately perturbed
+    // plant, PlantEdit, is not the model by design).
+    let cfg = MujocoConfig { plant: Default::default(), ..cfg.clone() };
+    let mut dynamics = MujocoDynamics::from_config(&cfg)?;
+    if dynamics.nq() != model.nq() {
+        return Err(bad(format!("{} coordinates, the model has {}", dynamics.nq(), model.nq())));
+    }
+    let limits = dynamics.torque_limits();
     for (j, joint) in model.joints.iter().enumerate() {
         let need = joint.torque_limit * (1.0 - TOLERANCE);
         let [lo, hi] = limits[j];
@@ -35,14 +49,10 @@ pub fn check_mjcf_against_model(robot: &MujocoRobot, model: &models::Model) -> R
             )));
         }
     }
-    let (g, gm) = (robot.gravity(), model.gravity);
+    let (g, gm) = (dynamics.gravity(), model.gravity);
     if !((g - gm).abs() <= TOLERANCE * gm.abs()) {
         return Err(bad(format!("gravity {g} m/s^2, the model's is {gm} m/s^2")));
     }
-    // The plant as the MJCF and the configuration's armature give it (a deliberately perturbed
-    // plant, PlantEdit, is not the model by design).
-    let cfg = MujocoConfig { plant: Default::default(), ..robot.config().clone() };
-    let mut dynamics = MujocoDynamics::from_config(&cfg)?;
     let (ed, eh) = dynamics_error(&mut dynamics, model)?;
     if !(ed <= DYNAMICS_TOLERANCE && eh <= DYNAMICS_TOLERANCE) {
         return Err(bad(format!(
@@ -56,7 +66,13 @@ pub fn check_mjcf_against_model(robot: &MujocoRobot, model: &models::Model) -> R
 /// Worst relative errors (largest entry error over the largest entry) of MuJoCo's D and h
 /// against the model's, over [`DYNAMICS_STATES`] seeded random states within the joint limits.
 pub fn dynamics_error(dynamics: &mut MujocoDynamics, model: &models::Model) -> Result<(f64, f64), MujocoError> {
-    use models::{NQ, NX};
+    models::with_nq!(model.nq(), N => dynamics_error_of::<N>(dynamics, model))
+}
+
+fn dynamics_error_of<const N: usize>(
+    dynamics: &mut MujocoDynamics,
+    model: &models::Model,
+) -> Result<(f64, f64), MujocoError> {
     let rel = |a: &[f64], b: &[f64]| {
         let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
         a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / scale
@@ -64,9 +80,7 @@ pub fn dynamics_error(dynamics: &mut MujocoDynamics, model: &models::Model) -> R
     let mut rng = models::sampling::Rng::new(2026);
     let (mut ed, mut eh) = (0.0f64, 0.0f64);
     for _ in 0..DYNAMICS_STATES {
-        let x: [f64; NX] = models::sampling::random_state(model, &mut rng);
-        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
-        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let (q, qd) = models::sampling::random_coordinates::<N>(model, &mut rng);
         let (d_mj, h_mj) = dynamics.dynamics(&q, &qd)?;
         let kin = models::kinematics::forward_kinematics(model, &q);
         let d = models::dynamics::crba(model, &kin);

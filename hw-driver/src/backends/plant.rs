@@ -95,13 +95,19 @@ impl PlantEdit {
     pub(crate) fn apply(
         &self,
         model: &mut MjModel,
-        bodies: [usize; 5],
+        bodies: &[usize],
         floor: usize,
         feet: [usize; 2],
     ) -> Result<(), String> {
         self.validate()?;
         if self.is_identity() {
             return Ok(());
+        }
+        if bodies.len() != NLINKS {
+            return Err(format!(
+                "plant edits are per link of a robot of {NLINKS} links (two joints per leg); this one has {}",
+                bodies.len()
+            ));
         }
         for (b, &id) in bodies.iter().enumerate() {
             model.body_mass_mut()[id] *= self.mass_scale[b];

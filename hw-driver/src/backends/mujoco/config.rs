@@ -65,8 +65,8 @@ impl Integrator {
 /// URDF's names ([`MjcfNames::of_model`]); a user's MJCF of other names gives its own.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MjcfNames {
-    /// Hinge joints of the actuated joints, in the order of `q`.
-    pub joints: [String; NUM_JOINTS],
+    /// Hinge joints of the actuated joints, in the order of `q` (as many as the robot has).
+    pub joints: Vec<String>,
     /// Foot geoms and sites, foot 0 then foot 1.
     pub feet: [String; 2],
 }
@@ -75,7 +75,7 @@ impl MjcfNames {
     /// The names of `model`'s URDF (its joints and foot frames).
     pub fn of_model(model: &models::Model) -> Self {
         MjcfNames {
-            joints: core::array::from_fn(|j| model.joints[j].name.clone()),
+            joints: model.joints.iter().map(|j| j.name.clone()).collect(),
             feet: core::array::from_fn(|k| model.feet[k].name.clone()),
         }
     }
@@ -85,7 +85,7 @@ impl Default for MjcfNames {
     /// AMBER-3M's (and RABBIT's) names.
     fn default() -> Self {
         MjcfNames {
-            joints: ["left_hip", "left_knee", "right_hip", "right_knee"].map(String::from),
+            joints: ["left_hip", "left_knee", "right_hip", "right_knee"].map(String::from).to_vec(),
             feet: ["left_foot", "right_foot"].map(String::from),
         }
     }

@@ -5,9 +5,8 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use models::model::MAX_NQ;
 use mujoco_rs::prelude::{MjData, MjModel};
-
-use crate::robot::NQ;
 
 use super::{check_state, load_model, Layout, MujocoConfig, MujocoError};
 
@@ -52,7 +51,23 @@ impl MujocoDynamics {
         -self.model().opt().gravity[2]
     }
 
-    fn forward(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
+    /// Coordinates of `q` of the loaded robot (3 + its actuated joints).
+    pub fn nq(&self) -> usize {
+        self.layout.nq()
+    }
+
+    /// Torque range (ctrlrange, N m) of each actuated joint's motor, in the order of `q`.
+    pub fn torque_limits(&self) -> Vec<[f64; 2]> {
+        self.layout.actuators().iter().map(|&a| self.model().actuator_ctrlrange()[a]).collect()
+    }
+
+    fn forward<const NQ: usize>(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
+        if NQ != self.layout.nq() {
+            return Err(MujocoError::InvalidState(format!(
+                "a state of {NQ} coordinates for a robot of {}",
+                self.layout.nq()
+            )));
+        }
         check_state(q, qdot)?;
         self.layout.set_q(q, self.data.qpos_mut());
         self.layout.set_qdot(qdot, self.data.qvel_mut());
@@ -61,33 +76,38 @@ impl MujocoDynamics {
         Ok(())
     }
 
-    fn full_m(&self) -> Result<[[f64; NQ]; NQ], MujocoError> {
-        let mut buf = [0.0; NQ * NQ];
-        self.data.full_m(&mut buf).map_err(|e| MujocoError::Mujoco(e.to_string()))?;
-        Ok(self.layout.matrix(&buf))
+    fn full_m<const NQ: usize>(&self) -> Result<[[f64; NQ]; NQ], MujocoError> {
+        let mut buf = [0.0; MAX_NQ * MAX_NQ];
+        let buf = &mut buf[..NQ * NQ];
+        self.data.full_m(buf).map_err(|e| MujocoError::Mujoco(e.to_string()))?;
+        Ok(self.layout.matrix(buf))
     }
 
-    /// `D(q)` (7 x 7, row-major).
-    pub fn mass_matrix(&mut self, q: &[f64; NQ]) -> Result<[[f64; NQ]; NQ], MujocoError> {
+    /// `D(q)` (`NQ x NQ`, row-major).
+    pub fn mass_matrix<const NQ: usize>(&mut self, q: &[f64; NQ]) -> Result<[[f64; NQ]; NQ], MujocoError> {
         self.forward(q, &[0.0; NQ])?;
         self.full_m()
     }
 
     /// `h(q, qdot)` (MuJoCo's `qfrc_bias`).
-    pub fn bias_forces(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<[f64; NQ], MujocoError> {
+    pub fn bias_forces<const NQ: usize>(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<[f64; NQ], MujocoError> {
         self.forward(q, qdot)?;
         Ok(self.layout.qdot(self.data.qfrc_bias()))
     }
 
     /// `(D(q), h(q, qdot))` from one `mj_forward`.
-    pub fn dynamics(&mut self, q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<([[f64; NQ]; NQ], [f64; NQ]), MujocoError> {
+    pub fn dynamics<const NQ: usize>(
+        &mut self,
+        q: &[f64; NQ],
+        qdot: &[f64; NQ],
+    ) -> Result<([[f64; NQ]; NQ], [f64; NQ]), MujocoError> {
         self.forward(q, qdot)?;
         let h = self.layout.qdot(self.data.qfrc_bias());
         Ok((self.full_m()?, h))
     }
 
     /// World (x, z) of the foot points (sites), foot 0 then foot 1.
-    pub fn foot_positions(&mut self, q: &[f64; NQ]) -> Result<[[f64; 2]; 2], MujocoError> {
+    pub fn foot_positions<const NQ: usize>(&mut self, q: &[f64; NQ]) -> Result<[[f64; 2]; 2], MujocoError> {
         self.forward(q, &[0.0; NQ])?;
         let xs = self.data.site_xpos();
         Ok(self.layout.foot_sites.map(|s| [xs[s][0], xs[s][2]]))

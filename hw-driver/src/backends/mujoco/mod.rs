@@ -35,7 +35,9 @@ use std::sync::Arc;
 use mujoco_rs::mujoco_c::{mjVERSION_HEADER, mj_version};
 use mujoco_rs::prelude::{MjModel, MjtObjBase};
 
-use crate::robot::{NQ, NUM_JOINTS};
+use models::model::MAX_NQ;
+
+use crate::robot::NUM_JOINTS;
 
 pub use config::{Integrator, MjcfNames, MujocoConfig, MujocoError};
 pub use dynamics::MujocoDynamics;
@@ -47,17 +49,20 @@ pub const DEFAULT_MODEL_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../mo
 /// Largest |qpos| / |qvel| entry accepted as a state and before a step counts as diverged.
 pub(crate) const STATE_BOUND: f64 = 1.0e6;
 
-/// Where the robot's coordinates and parts are in the loaded MuJoCo model.
+/// Where the robot's coordinates and parts are in the loaded MuJoCo model, for a robot of any
+/// leg length (`nq` coordinates; the arrays have room for the largest, [`MAX_NQ`]).
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Layout {
+    /// Coordinates of `q`: 3 + the actuated joints.
+    nq: usize,
     /// qpos address of each coordinate of `q`.
-    qpos: [usize; NQ],
+    qpos: [usize; MAX_NQ],
     /// qvel (dof) address of each coordinate of `qdot`.
-    dof: [usize; NQ],
+    dof: [usize; MAX_NQ],
     /// Actuator of each actuated joint.
-    actuator: [usize; NUM_JOINTS],
-    /// Bodies of the links in the model's order (torso, thigh 0, shin 0, thigh 1, shin 1).
-    bodies: [usize; 5],
+    actuator: [usize; MAX_NQ],
+    /// Bodies of the links in the model's order (torso, leg 0 from the hip down, leg 1).
+    bodies: [usize; MAX_NQ],
     torso: usize,
     floor: usize,
     foot_geoms: [usize; 2],
@@ -66,41 +71,59 @@ pub(crate) struct Layout {
 
 impl Layout {
     /// `q` (or `qdot` with `dof`) from MuJoCo's qpos (qvel).
-    fn gather(adr: &[usize; NQ], v: &[f64]) -> [f64; NQ] {
+    fn gather<const N: usize>(&self, adr: &[usize; MAX_NQ], v: &[f64]) -> [f64; N] {
+        debug_assert_eq!(N, self.nq);
         core::array::from_fn(|i| v[adr[i]])
     }
 
     /// Write `q` (or `qdot`) into MuJoCo's qpos (qvel).
-    fn scatter(adr: &[usize; NQ], q: &[f64; NQ], out: &mut [f64]) {
-        for (i, &a) in adr.iter().enumerate() {
-            out[a] = q[i];
+    fn scatter<const N: usize>(&self, adr: &[usize; MAX_NQ], q: &[f64; N], out: &mut [f64]) {
+        debug_assert_eq!(N, self.nq);
+        for (i, &v) in q.iter().enumerate() {
+            out[adr[i]] = v;
         }
     }
 
-    pub(crate) fn q(&self, qpos: &[f64]) -> [f64; NQ] {
-        Self::gather(&self.qpos, qpos)
+    /// Coordinates of `q`.
+    pub(crate) fn nq(&self) -> usize {
+        self.nq
     }
 
-    pub(crate) fn qdot(&self, qvel: &[f64]) -> [f64; NQ] {
-        Self::gather(&self.dof, qvel)
+    pub(crate) fn q<const N: usize>(&self, qpos: &[f64]) -> [f64; N] {
+        self.gather(&self.qpos, qpos)
     }
 
-    pub(crate) fn set_q(&self, q: &[f64; NQ], qpos: &mut [f64]) {
-        Self::scatter(&self.qpos, q, qpos)
+    pub(crate) fn qdot<const N: usize>(&self, qvel: &[f64]) -> [f64; N] {
+        self.gather(&self.dof, qvel)
     }
 
-    pub(crate) fn set_qdot(&self, qdot: &[f64; NQ], qvel: &mut [f64]) {
-        Self::scatter(&self.dof, qdot, qvel)
+    pub(crate) fn set_q<const N: usize>(&self, q: &[f64; N], qpos: &mut [f64]) {
+        self.scatter(&self.qpos, q, qpos)
+    }
+
+    pub(crate) fn set_qdot<const N: usize>(&self, qdot: &[f64; N], qvel: &mut [f64]) {
+        self.scatter(&self.dof, qdot, qvel)
     }
 
     /// A dof-ordered nv x nv row-major matrix in the order of `q`.
-    pub(crate) fn matrix(&self, m: &[f64; NQ * NQ]) -> [[f64; NQ]; NQ] {
-        core::array::from_fn(|r| core::array::from_fn(|c| m[self.dof[r] * NQ + self.dof[c]]))
+    pub(crate) fn matrix<const N: usize>(&self, m: &[f64]) -> [[f64; N]; N] {
+        debug_assert_eq!(N, self.nq);
+        core::array::from_fn(|r| core::array::from_fn(|c| m[self.dof[r] * N + self.dof[c]]))
     }
 
     /// The dof address of actuated joint `j`.
     pub(crate) fn joint_dof(&self, j: usize) -> usize {
         self.dof[3 + j]
+    }
+
+    /// The actuator of each actuated joint, in the order of `q`.
+    pub(crate) fn actuators(&self) -> &[usize] {
+        &self.actuator[..self.nq - 3]
+    }
+
+    /// The links' bodies (torso, leg 0 from the hip down, leg 1).
+    pub(crate) fn bodies(&self) -> &[usize] {
+        &self.bodies[..self.nq - 2]
     }
 }
 
@@ -131,13 +154,21 @@ pub(crate) fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Layout), M
         MjModel::from_xml(path).map_err(|e| MujocoError::Load { path: path.to_path_buf(), message: e.to_string() })?;
     let ids = check_structure(&model, &cfg.names)?;
 
-    for j in 0..NUM_JOINTS {
-        let d = ids.joint_dof(j);
-        model.dof_damping_mut()[d] = cfg.joint_damping[j];
-        model.dof_frictionloss_mut()[d] = cfg.joint_frictionloss[j];
-        if let Some(a) = &cfg.armature {
-            model.dof_armature_mut()[d] = a[j];
+    let nj = ids.nq - 3;
+    if nj == NUM_JOINTS {
+        for j in 0..NUM_JOINTS {
+            let d = ids.joint_dof(j);
+            model.dof_damping_mut()[d] = cfg.joint_damping[j];
+            model.dof_frictionloss_mut()[d] = cfg.joint_frictionloss[j];
+            if let Some(a) = &cfg.armature {
+                model.dof_armature_mut()[d] = a[j];
+            }
         }
+    } else if cfg.joint_damping.iter().chain(&cfg.joint_frictionloss).any(|&v| v != 0.0) || cfg.armature.is_some() {
+        return Err(MujocoError::InvalidConfig(format!(
+            "per-joint damping, friction and armature settings are for robots of {NUM_JOINTS} actuated joints; \
+             this MJCF has {nj} (its own values are used)"
+        )));
     }
     if let Some(i) = cfg.integrator {
         model.opt_mut().integrator = i.to_mj();
@@ -153,7 +184,7 @@ pub(crate) fn load_model(cfg: &MujocoConfig) -> Result<(Arc<MjModel>, Layout), M
             model.geom_friction_mut()[g][0] = mu;
         }
     }
-    cfg.plant.apply(&mut model, ids.bodies, ids.floor, ids.foot_geoms).map_err(MujocoError::InvalidConfig)?;
+    cfg.plant.apply(&mut model, ids.bodies(), ids.floor, ids.foot_geoms).map_err(MujocoError::InvalidConfig)?;
     let dt = model.opt().timestep;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(MujocoError::ModelStructure(format!("timestep {dt} is not positive")));
@@ -181,12 +212,20 @@ fn check_structure(m: &MjModel, names: &MjcfNames) -> Result<Layout, MujocoError
     use mujoco_rs::prelude::{MjtGeomBase, MjtJoint, MjtTrn};
     let s = |msg: String| MujocoError::ModelStructure(msg);
     let f = m.ffi();
-    if f.nq != NQ as i64 || f.nv != NQ as i64 || f.nu != NUM_JOINTS as i64 {
-        return Err(s(format!("need nq = nv = 7, nu = 4; got nq = {}, nv = {}, nu = {}", f.nq, f.nv, f.nu)));
+    let nj = names.joints.len();
+    let nq = 3 + nj;
+    if !(2..=MAX_NQ - 3).contains(&nj) || !nj.is_multiple_of(2) {
+        return Err(s(format!("{nj} actuated joints named; a biped has 2 to {} (the same on each leg)", MAX_NQ - 3)));
     }
-    let mut qpos = [0usize; NQ];
-    let mut dof = [0usize; NQ];
-    let mut joint_ids = [0usize; NQ];
+    if f.nq != nq as i64 || f.nv != nq as i64 || f.nu != nj as i64 {
+        return Err(s(format!(
+            "need nq = nv = {nq}, nu = {nj} (the planar root and {nj} actuated joints); got nq = {}, nv = {}, nu = {}",
+            f.nq, f.nv, f.nu
+        )));
+    }
+    let mut qpos = [0usize; MAX_NQ];
+    let mut dof = [0usize; MAX_NQ];
+    let mut joint_ids = [0usize; MAX_NQ];
     // The planar root: the joints at qpos 0, 1, 2 must be slide x, slide z, hinge y.
     let root = [
         ("slide along x", MjtJoint::mjJNT_SLIDE, 0usize),
@@ -213,16 +252,16 @@ fn check_structure(m: &MjModel, names: &MjcfNames) -> Result<Layout, MujocoError
             return Err(s(format!("joint {name} must be a hinge")));
         }
         let (qa, da) = (m.jnt_qposadr()[id], m.jnt_dofadr()[id]);
-        if !(3..NQ as i32).contains(&qa) || !(3..NQ as i32).contains(&da) {
+        if !(3..nq as i32).contains(&qa) || !(3..nq as i32).contains(&da) {
             return Err(s(format!("joint {name} is at qpos/qvel address {qa}/{da}, not after the planar root")));
         }
         (qpos[3 + j], dof[3 + j], joint_ids[3 + j]) = (qa as usize, da as usize, id);
     }
-    let mut actuator = [usize::MAX; NUM_JOINTS];
-    for a in 0..NUM_JOINTS {
+    let mut actuator = [usize::MAX; MAX_NQ];
+    for a in 0..nj {
         let name = m.id_to_name(MjtObjBase::mjOBJ_ACTUATOR, a).unwrap_or("(unnamed)").to_string();
         let trn = m.actuator_trnid()[a][0];
-        let Some(j) = (0..NUM_JOINTS).find(|&j| trn == joint_ids[3 + j] as i32) else {
+        let Some(j) = (0..nj).find(|&j| trn == joint_ids[3 + j] as i32) else {
             return Err(s(format!("actuator {name} drives none of the joints {:?}", names.joints)));
         };
         if m.actuator_trntype()[a] != MjtTrn::mjTRN_JOINT {
@@ -245,8 +284,8 @@ fn check_structure(m: &MjModel, names: &MjcfNames) -> Result<Layout, MujocoError
     if joint_ids[..3].iter().any(|&id| m.jnt_bodyid()[id] as usize != torso) {
         return Err(s("the three root joints must be on one body (the torso)".into()));
     }
-    let mut bodies = [torso; 5];
-    for j in 0..NUM_JOINTS {
+    let mut bodies = [torso; MAX_NQ];
+    for j in 0..nj {
         bodies[1 + j] = m.jnt_bodyid()[joint_ids[3 + j]] as usize;
     }
     let planes: Vec<usize> = (0..f.ngeom as usize).filter(|&g| m.geom_type()[g] == MjtGeomBase::mjGEOM_PLANE).collect();
@@ -264,10 +303,10 @@ fn check_structure(m: &MjModel, names: &MjcfNames) -> Result<Layout, MujocoError
         foot_sites[k] =
             m.name_to_id(MjtObjBase::mjOBJ_SITE, name).ok_or_else(|| s(format!("no site {name} (a foot)")))?;
     }
-    Ok(Layout { qpos, dof, actuator, bodies, torso, floor, foot_geoms, foot_sites })
+    Ok(Layout { nq, qpos, dof, actuator, bodies, torso, floor, foot_geoms, foot_sites })
 }
 
-pub(crate) fn check_state(q: &[f64; NQ], qdot: &[f64; NQ]) -> Result<(), MujocoError> {
+pub(crate) fn check_state<const N: usize>(q: &[f64; N], qdot: &[f64; N]) -> Result<(), MujocoError> {
     for (i, v) in q.iter().enumerate() {
         if !(v.is_finite() && v.abs() < STATE_BOUND) {
             return Err(MujocoError::InvalidState(format!("q[{i}] = {v}")));

@@ -134,6 +134,13 @@ impl MujocoRobot {
     /// [`MujocoRobot::default_q`] at rest.
     pub fn new(cfg: MujocoConfig) -> Result<Self, MujocoError> {
         let (model, ids) = load_model(&cfg)?;
+        if ids.nq() != NQ {
+            return Err(MujocoError::ModelStructure(format!(
+                "the simulated robot is built for two joints per leg ({NQ} coordinates); this MJCF has {} \
+                 (its dynamics can be checked, MujocoDynamics, but not yet run)",
+                ids.nq()
+            )));
+        }
         let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
         let actuation = ActuationDelay::new(cfg.sensors.actuation_latency_cycles);
         let mut scratch = MujocoDynamics::from_model(model.clone(), ids)?;
@@ -141,7 +148,7 @@ impl MujocoRobot {
         let (dt, substeps) = substeps(model.opt().timestep, cfg.control_period)?;
         let mut limits = [[0.0; 2]; NUM_JOINTS];
         for (j, l) in limits.iter_mut().enumerate() {
-            *l = model.actuator_ctrlrange()[ids.actuator[j]];
+            *l = model.actuator_ctrlrange()[ids.actuators()[j]];
         }
         let ipos = model.body_ipos()[ids.torso];
         let torso_com = [ipos[0], ipos[2]];
@@ -277,7 +284,7 @@ impl MujocoRobot {
         let ctrl = self.motors.acting();
         let ctrl = self.actuation.apply(ctrl);
         let out = self.data.ctrl_mut();
-        for (j, &a) in self.ids.actuator.iter().enumerate() {
+        for (j, &a) in self.ids.actuators().iter().enumerate() {
             out[a] = ctrl[j];
         }
         let wrench = self.push_wrench(self.steps);
