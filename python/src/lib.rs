@@ -53,13 +53,19 @@ pub(crate) fn nmatrix<'py, const R: usize, const C: usize>(
 
 /// Exactly `N` finite numbers named `name`, or ValueError.
 pub(crate) fn vector<const N: usize>(name: &str, v: Vec<f64>) -> PyResult<[f64; N]> {
-    if v.len() != N {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!("{name} needs {N} numbers, got {}", v.len())));
+    let v = vector_n(name, v, N)?;
+    Ok(core::array::from_fn(|i| v[i]))
+}
+
+/// Exactly `n` finite numbers named `name`, or ValueError.
+pub(crate) fn vector_n(name: &str, v: Vec<f64>, n: usize) -> PyResult<Vec<f64>> {
+    if v.len() != n {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!("{name} needs {n} numbers, got {}", v.len())));
     }
     if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
         return Err(pyo3::exceptions::PyValueError::new_err(format!("{name}: {bad} is not finite")));
     }
-    Ok(core::array::from_fn(|i| v[i]))
+    Ok(v)
 }
 
 /// A JSON value as the Python object `json.loads` makes of it.

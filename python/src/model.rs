@@ -4,19 +4,33 @@ use models::{derivatives, dynamics, impact, kinematics, NQ, NU, NX};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::{array, matrix, nmatrix, vector, ModelError};
+use crate::{array, matrix, nmatrix, vector, vector_n, ModelError};
 
-/// The planar biped model: coordinates q = (x, z, pitch, left_hip, left_knee, right_hip,
-/// right_knee), state x = (q, qd) in R^14, MPC input u = (4 joint accelerations, contact forces
-/// fx0, fz0, fx1, fz1) in R^8 (eq. 15). Immutable; `with_*` return changed copies.
+/// The planar biped model: coordinates q = (x, z, pitch, leg 0's joints from the hip down, leg
+/// 1's) in R^nq (AMBER-3M: left_hip, left_knee, right_hip, right_knee, nq = 7), state x = (q, qd),
+/// MPC input u = (joint accelerations, contact forces fx0, fz0, fx1, fz1) (eq. 15). Any number of
+/// joints per leg (1 to 4); the MPC's closed-form Jacobians of eq. 14 and the impact map are for
+/// two. Immutable; `with_*` return changed copies.
 #[pyclass(frozen, module = "amber._amber")]
 #[derive(Clone)]
 pub struct Model {
     pub(crate) inner: models::Model,
 }
 
-fn state(q: &[f64; NQ], qd: &[f64; NQ]) -> [f64; NX] {
-    core::array::from_fn(|i| if i < NQ { q[i] } else { qd[i - NQ] })
+/// The state and input of eqs. 15-16 split into `(q, qd, qdd_j, lambda)` for `N` coordinates.
+#[allow(clippy::type_complexity)]
+fn split_xu<const N: usize, const NJ: usize>(
+    x: Vec<f64>,
+    u: Vec<f64>,
+) -> PyResult<([f64; N], [f64; N], [f64; NJ], [f64; 4])> {
+    let x = vector_n("x", x, 2 * N)?;
+    let u = vector_n("u", u, NJ + 4)?;
+    Ok((
+        core::array::from_fn(|i| x[i]),
+        core::array::from_fn(|i| x[N + i]),
+        core::array::from_fn(|i| u[i]),
+        core::array::from_fn(|i| u[NJ + i]),
+    ))
 }
 
 fn foot(f: usize) -> PyResult<usize> {
@@ -29,6 +43,18 @@ fn foot(f: usize) -> PyResult<usize> {
 
 #[pymethods]
 impl Model {
+    /// The coordinate count nq = 3 + 2 (joints per leg).
+    #[getter]
+    fn nq(&self) -> usize {
+        self.inner.nq()
+    }
+
+    /// Joints per leg.
+    #[getter]
+    fn joints_per_leg(&self) -> usize {
+        self.inner.joints_per_leg()
+    }
+
     /// The shipped AMBER-3M model (models/amber3m.urdf, rotor inertia on).
     #[staticmethod]
     fn amber3m() -> Self {
@@ -81,7 +107,7 @@ impl Model {
         self.inner.leg_mass()
     }
 
-    /// Joint names (the order of q[3:7]).
+    /// Joint names (the order of q[3:]).
     #[getter]
     fn joint_names(&self) -> Vec<String> {
         self.inner.joints.iter().map(|j| j.name.clone()).collect()
@@ -95,36 +121,46 @@ impl Model {
         array(py, limits, &[n])
     }
 
-    /// Mass matrix D(q) by CRBA (eq. 2), (7, 7).
+    /// Mass matrix D(q) by CRBA (eq. 2), (nq, nq) (nq = 7 for AMBER-3M: 3 + 2 joints per leg).
     fn mass_matrix<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let q: [f64; NQ] = vector("q", q)?;
-        matrix(py, &dynamics::mass_matrix(&self.inner, &q))
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            matrix(py, &dynamics::mass_matrix(&self.inner, &q))
+        })
     }
 
-    /// Bias forces h(q, qd) (Coriolis, centrifugal, gravity) by RNEA (eq. 2), (7,).
+    /// Bias forces h(q, qd) (Coriolis, centrifugal, gravity) by RNEA (eq. 2), (nq,).
     fn bias_forces<'py>(&self, py: Python<'py>, q: Vec<f64>, qd: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd", qd)?);
-        array(py, dynamics::bias_forces(&self.inner, &q, &qd).to_vec(), &[NQ])
+        models::with_nq!(self.inner.nq(), N => {
+            let (q, qd): ([f64; N], [f64; N]) = (vector("q", q)?, vector("qd", qd)?);
+            array(py, dynamics::bias_forces(&self.inner, &q, &qd).to_vec(), &[N])
+        })
     }
 
-    /// Gravity forces g(q), (7,).
+    /// Gravity forces g(q), (nq,).
     fn gravity_forces<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let q: [f64; NQ] = vector("q", q)?;
-        array(py, dynamics::gravity_forces(&self.inner, &q).to_vec(), &[NQ])
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            array(py, dynamics::gravity_forces(&self.inner, &q).to_vec(), &[N])
+        })
     }
 
     /// World positions of the two feet (rows: left, right; columns: x, z), (2, 2).
     fn feet<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let q: [f64; NQ] = vector("q", q)?;
-        let kin = kinematics::forward_kinematics(&self.inner, &q);
-        matrix(py, &[kinematics::foot_position(&kin, 0), kinematics::foot_position(&kin, 1)])
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            matrix(py, &[kinematics::foot_position(&kin, 0), kinematics::foot_position(&kin, 1)])
+        })
     }
 
-    /// Contact Jacobian J_c(q) of both feet (rows x0, z0, x1, z1), (4, 7).
+    /// Contact Jacobian J_c(q) of both feet (rows x0, z0, x1, z1), (4, nq).
     fn contact_jacobian<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let q: [f64; NQ] = vector("q", q)?;
-        let kin = kinematics::forward_kinematics(&self.inner, &q);
-        matrix(py, &kinematics::contact_jacobian(&self.inner, &kin))
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            matrix(py, &kinematics::contact_jacobian(&self.inner, &kin))
+        })
     }
 
     /// dJ_c/dt qd, (4,).
@@ -134,58 +170,93 @@ impl Model {
         q: Vec<f64>,
         qd: Vec<f64>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd", qd)?);
-        let kin = kinematics::forward_kinematics(&self.inner, &q);
-        array(py, kinematics::contact_jacobian_dot_times_v(&self.inner, &kin, &qd).to_vec(), &[4])
+        models::with_nq!(self.inner.nq(), N => {
+            let (q, qd): ([f64; N], [f64; N]) = (vector("q", q)?, vector("qd", qd)?);
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            array(py, kinematics::contact_jacobian_dot_times_v(&self.inner, &kin, &qd).to_vec(), &[4])
+        })
     }
 
     /// Centre of mass (x, z), (2,).
     fn center_of_mass<'py>(&self, py: Python<'py>, q: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let q: [f64; NQ] = vector("q", q)?;
-        let kin = kinematics::forward_kinematics(&self.inner, &q);
-        array(py, kinematics::center_of_mass(&self.inner, &kin).to_vec(), &[2])
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            array(py, kinematics::center_of_mass(&self.inner, &kin).to_vec(), &[2])
+        })
     }
 
     /// Kinetic energy, J.
     fn kinetic_energy(&self, q: Vec<f64>, qd: Vec<f64>) -> PyResult<f64> {
-        let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd", qd)?);
-        Ok(dynamics::kinetic_energy(&self.inner, &q, &qd))
+        models::with_nq!(self.inner.nq(), N => {
+            let (q, qd): ([f64; N], [f64; N]) = (vector("q", q)?, vector("qd", qd)?);
+            Ok(dynamics::kinetic_energy(&self.inner, &q, &qd))
+        })
     }
 
     /// Potential energy, J.
     fn potential_energy(&self, q: Vec<f64>) -> PyResult<f64> {
-        let q: [f64; NQ] = vector("q", q)?;
-        Ok(dynamics::potential_energy(&self.inner, &q))
+        models::with_nq!(self.inner.nq(), N => {
+            let q: [f64; N] = vector("q", q)?;
+            Ok(dynamics::potential_energy(&self.inner, &q))
+        })
     }
 
-    /// The MPC dynamics xdot = f(x, u) of eq. 16, (14,).
+    /// The MPC dynamics xdot = f(x, u) of eq. 16, (2 nq,); u = (joint accelerations, contact
+    /// forces fx0, fz0, fx1, fz1), (nj + 4,).
     fn dynamics<'py>(&self, py: Python<'py>, x: Vec<f64>, u: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
-        array(py, dynamics::mpc_dynamics(&self.inner, &x, &u).to_vec(), &[NX])
+        models::with_nq!(self.inner.nq(), N => {
+            const NJ: usize = N - models::NB;
+            let (q, qd, qdd_j, lambda) = split_xu::<N, NJ>(x, u)?;
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            let qdd_b = dynamics::base_acceleration(&self.inner, &kin, &qd, &qdd_j, &lambda);
+            let xdot: Vec<f64> = qd.iter().chain(&qdd_b).chain(&qdd_j).copied().collect();
+            array(py, xdot, &[2 * N])
+        })
     }
 
-    /// Eq. 16 with its exact derivatives: (f (14,), A = df/dx (14, 14), B = df/du (14, 8)).
+    /// Eq. 16 with its exact derivatives: (f (2 nq,), A = df/dx (2 nq, 2 nq), B = df/du (2 nq,
+    /// nj + 4)): the MPC's closed form for two joints per leg, forward-mode dual numbers otherwise.
     fn dynamics_jacobians<'py>(&self, py: Python<'py>, x: Vec<f64>, u: Vec<f64>) -> PyResult<Bound<'py, PyTuple>> {
-        let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
-        let lin = derivatives::linearize_mpc_dynamics(&self.inner, &x, &u);
-        PyTuple::new(py, [array(py, lin.f.as_slice().to_vec(), &[NX])?, nmatrix(py, &lin.a)?, nmatrix(py, &lin.b)?])
+        if self.inner.nq() == NQ {
+            let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
+            let lin = derivatives::linearize_mpc_dynamics(&self.inner, &x, &u);
+            return PyTuple::new(
+                py,
+                [array(py, lin.f.as_slice().to_vec(), &[NX])?, nmatrix(py, &lin.a)?, nmatrix(py, &lin.b)?],
+            );
+        }
+        models::with_nq!(self.inner.nq(), N => {
+            const NJ: usize = N - models::NB;
+            let (q, qd, qdd_j, lambda) = split_xu::<N, NJ>(x, u)?;
+            let (f, a, b) = derivatives::linearize_eq16_dual(&self.inner, &q, &qd, &qdd_j, &lambda);
+            let rows = |m: &nalgebra::DMatrix<f64>| (0..m.nrows()).flat_map(|r| m.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<f64>>();
+            PyTuple::new(py, [array(py, f.as_slice().to_vec(), &[2 * N])?, array(py, rows(&a), &[2 * N, 2 * N])?, array(py, rows(&b), &[2 * N, NJ + 4])?])
+        })
     }
 
-    /// The joint torques of eq. 14 for input u: (tau (4,), qdd (7,)).
+    /// The joint torques of eq. 14 for input u: (tau (nj,), qdd (nq,)).
     fn joint_torques<'py>(&self, py: Python<'py>, x: Vec<f64>, u: Vec<f64>) -> PyResult<Bound<'py, PyTuple>> {
-        let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
-        let (tau, qdd) = dynamics::joint_torques(&self.inner, &x, &u);
-        PyTuple::new(py, [array(py, tau.to_vec(), &[4])?, array(py, qdd.to_vec(), &[NQ])?])
+        models::with_nq!(self.inner.nq(), N => {
+            const NJ: usize = N - models::NB;
+            let (q, qd, qdd_j, lambda) = split_xu::<N, NJ>(x, u)?;
+            let kin = kinematics::forward_kinematics(&self.inner, &q);
+            let vel = kinematics::forward_velocities(&self.inner, &kin, &qd);
+            let (tau, qdd, _) = dynamics::joint_torques_of(&self.inner, &kin, &vel, &qd, &qdd_j, &lambda);
+            PyTuple::new(py, [array(py, tau.to_vec(), &[NJ])?, array(py, qdd.to_vec(), &[N])?])
+        })
     }
 
-    /// Eq. 14 with its exact derivatives: (tau (4,), dtau/dx (4, 14), dtau/du (4, 8)).
+    /// Eq. 14 with its exact derivatives: (tau (4,), dtau/dx (4, 14), dtau/du (4, 8)); the MPC's
+    /// closed form, for robots of two joints per leg.
     fn joint_torque_jacobians<'py>(&self, py: Python<'py>, x: Vec<f64>, u: Vec<f64>) -> PyResult<Bound<'py, PyTuple>> {
+        self.two_joints_per_leg("joint_torque_jacobians")?;
         let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
         let (_, nk) = derivatives::linearize_node(&self.inner, &x, &u);
         PyTuple::new(py, [array(py, nk.tau.to_vec(), &[4])?, nmatrix(py, &nk.dtau_dx)?, nmatrix(py, &nk.dtau_du)?])
     }
 
-    /// The impact map of eqs. 6-8 at a touchdown of `foot` (0 left, 1 right): (qd_plus (7,),
+    /// The impact map of eqs. 6-8 at a touchdown of `foot` (0 left, 1 right): (qd_plus (nq,),
     /// impulse (2,) in N s). Raises ModelError when the impact system is singular.
     fn impact_map<'py>(
         &self,
@@ -194,14 +265,16 @@ impl Model {
         qd_minus: Vec<f64>,
         foot: usize,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd_minus", qd_minus)?);
-        let i = impact::impact_map(&self.inner, &q, &qd, self::foot(foot)?)
-            .ok_or_else(|| ModelError::new_err("singular impact system"))?;
-        PyTuple::new(py, [array(py, i.qd_plus.to_vec(), &[NQ])?, array(py, i.impulse.to_vec(), &[2])?])
+        models::with_nq!(self.inner.nq(), N => {
+            let (q, qd): ([f64; N], [f64; N]) = (vector("q", q)?, vector("qd_minus", qd_minus)?);
+            let i = impact::impact_map(&self.inner, &q, &qd, self::foot(foot)?)
+                .ok_or_else(|| ModelError::new_err("singular impact system"))?;
+            PyTuple::new(py, [array(py, i.qd_plus.to_vec(), &[N])?, array(py, i.impulse.to_vec(), &[2])?])
+        })
     }
 
     /// The impact map with its Jacobian: (qd_plus (7,), impulse (2,), d qd_plus / d(q, qd_minus)
-    /// (7, 14)).
+    /// (7, 14)); the MPC's closed form, for robots of two joints per leg.
     fn impact_map_jacobian<'py>(
         &self,
         py: Python<'py>,
@@ -209,6 +282,7 @@ impl Model {
         qd_minus: Vec<f64>,
         foot: usize,
     ) -> PyResult<Bound<'py, PyTuple>> {
+        self.two_joints_per_leg("impact_map_jacobian")?;
         let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd_minus", qd_minus)?);
         let (i, jac) = derivatives::impact_map_jacobian(&self.inner, &q, &qd, self::foot(foot)?)
             .ok_or_else(|| ModelError::new_err("singular impact system"))?;
@@ -219,22 +293,40 @@ impl Model {
     }
 
     /// The reset map of a touchdown of `foot`: the impact map, then the legs relabelled (the
-    /// new stance leg becomes leg 0), as the gait's periodicity uses it; x (14,).
+    /// new stance leg becomes leg 0), as the gait's periodicity uses it; x (2 nq,).
     fn reset_map<'py>(&self, py: Python<'py>, x: Vec<f64>, foot: usize) -> PyResult<Bound<'py, PyAny>> {
-        let x: [f64; NX] = vector("x", x)?;
-        let r = impact::reset_map(&self.inner, &x, self::foot(foot)?)
-            .ok_or_else(|| ModelError::new_err("singular impact system"))?;
-        array(py, r.to_vec(), &[NX])
+        models::with_nq!(self.inner.nq(), N => {
+            const NX2: usize = 2 * N;
+            let x: [f64; NX2] = vector("x", x)?;
+            let (q, qd): ([f64; N], [f64; N]) = (core::array::from_fn(|i| x[i]), core::array::from_fn(|i| x[N + i]));
+            let i = impact::impact_map(&self.inner, &q, &qd, self::foot(foot)?)
+                .ok_or_else(|| ModelError::new_err("singular impact system"))?;
+            let post: [f64; NX2] = core::array::from_fn(|k| if k < N { q[k] } else { i.qd_plus[k - N] });
+            array(py, impact::relabel(&post).to_vec(), &[NX2])
+        })
     }
 
-    /// The state (14,) of a configuration and a velocity.
+    /// The state (2 nq,) of a configuration and a velocity.
     #[staticmethod]
     fn state<'py>(py: Python<'py>, q: Vec<f64>, qd: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
-        let (q, qd): ([f64; NQ], [f64; NQ]) = (vector("q", q)?, vector("qd", qd)?);
-        array(py, state(&q, &qd).to_vec(), &[NX])
+        if q.len() != qd.len() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!("q has {} numbers, qd {}", q.len(), qd.len())));
+        }
+        let n = q.len();
+        let (q, qd) = (vector_n("q", q, n)?, vector_n("qd", qd, n)?);
+        array(py, q.into_iter().chain(qd).collect(), &[2 * n])
     }
 
     fn __repr__(&self) -> String {
         format!("Model({:?}, {:.5} kg, hash {})", self.inner.name, self.inner.total_mass(), self.inner.identity().hash)
+    }
+}
+
+impl Model {
+    /// ValueError for a method that is built for two joints per leg only.
+    fn two_joints_per_leg(&self, method: &str) -> PyResult<()> {
+        self.inner
+            .require_nq(NQ, &format!("Model.{method}"))
+            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
     }
 }

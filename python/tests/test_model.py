@@ -131,3 +131,35 @@ def test_bad_input_is_a_value_error(model):
         model.mass_matrix("0,0,0,0,0,0,0")
     # numpy arrays and lists alike.
     assert np.array_equal(model.mass_matrix(np.asarray(Q)), model.mass_matrix(Q))
+
+
+def test_a_robot_of_three_joints_per_leg():
+    """The heron (models/tests/heron.urdf): every algorithm at its size, eq. 16's Jacobians (dual
+    numbers for this leg length) against finite differences, the two-joint-only methods refused."""
+    m = amber.Model.from_urdf(ROOT / "models" / "tests" / "heron.urdf")
+    assert (m.nq, m.joints_per_leg, len(m.joint_names)) == (9, 3, 6)
+    assert m.torque_limits.shape == (6,)
+    q = [0.1, 0.7, 0.05, 0.2, 0.4, -0.1, -0.3, 0.6, 0.2]
+    qd = [0.4, -0.1, 0.2, 0.5, -0.3, 0.1, 0.2, 0.6, -0.4]
+    d = m.mass_matrix(q)
+    assert d.shape == (9, 9) and np.allclose(d, d.T, atol=1e-14)
+    assert np.all(np.linalg.eigvalsh(d) > 0)
+    assert m.bias_forces(q, qd).shape == (9,) and m.contact_jacobian(q).shape == (4, 9)
+    assert np.isclose(m.bias_forces(q, [0.0] * 9)[1], m.total_mass * 9.81, rtol=0, atol=1e-10)
+    x = amber.Model.state(q, qd)
+    u = np.array([1.0, -2.0, 0.5, 3.0, 0.0, -1.0, 5.0, 60.0, -3.0, 70.0])
+    f, a, b = m.dynamics_jacobians(x, u)
+    assert f.shape == (18,) and a.shape == (18, 18) and b.shape == (18, 10)
+    assert np.array_equal(f, m.dynamics(x, u))
+    assert np.allclose(a, fd(lambda y: m.dynamics(y, u), x), rtol=1e-6, atol=1e-5)
+    assert np.allclose(b, fd(lambda v: m.dynamics(x, v), u), rtol=1e-6, atol=1e-5)
+    tau, qdd = m.joint_torques(x, u)
+    assert tau.shape == (6,) and np.allclose(qdd, f[9:], rtol=0, atol=1e-12)
+    qd_plus, _ = m.impact_map(q, qd, 1)
+    r = m.reset_map(x, 1)
+    swap = [0, 1, 2, 6, 7, 8, 3, 4, 5]
+    assert np.array_equal(r[:9], np.asarray(q)[swap]) and np.array_equal(r[9:], qd_plus[swap])
+    with pytest.raises(ValueError, match="supports 2 joints per leg; robot 'heron' has 3"):
+        m.joint_torque_jacobians(x, u)
+    with pytest.raises(ValueError, match="x needs 18 numbers"):
+        m.dynamics(x[:14], u)
