@@ -150,3 +150,33 @@ fn the_generated_mjcf_of_a_robot_of_one_or_three_joints_per_leg_is_its_model() {
     let e = hw_driver::backends::consistency::check_mjcf(&MujocoConfig::for_model(&path, &model), &model).unwrap_err();
     assert!(e.to_string().contains("actuator of left_ankle has ctrlrange [-6, 6]"), "{e}");
 }
+
+#[test]
+fn a_renamed_reordered_mjcf_of_three_joints_per_leg_is_mapped_and_checked() {
+    let model = Model::from_urdf_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tests/heron.urdf")).unwrap();
+    let text = models::mjcf::mjcf(&model);
+    let mut renamed = text.replace("_motor", "_drive").replace("root_", "base_");
+    for (from, to) in [("left_", "L_"), ("right_", "R_")] {
+        renamed = renamed.replace(&format!("\"{from}"), &format!("\"{to}"));
+    }
+    let l = renamed.find("      <body name=\"L_femur\"").unwrap();
+    let r = renamed.find("      <body name=\"R_femur\"").unwrap();
+    let end = renamed.find("    </body>\n  </worldbody>").unwrap();
+    let swapped = format!("{}{}{}{}", &renamed[..l], &renamed[r..end], &renamed[l..r], &renamed[end..]);
+    let path = write("heron-renamed.xml", &swapped);
+    let plain = MujocoConfig::for_model(&path, &model);
+    let e = hw_driver::backends::consistency::check_mjcf(&plain, &model).unwrap_err().to_string();
+    assert!(e.contains("no joint left_hip"), "{e}");
+    let names = MjcfNames {
+        joints: model.joints.iter().map(|j| j.name.replace("left_", "L_").replace("right_", "R_")).collect(),
+        feet: ["L_foot", "R_foot"].map(String::from),
+    };
+    let cfg = MujocoConfig { names, ..MujocoConfig::with_model_path(&path) };
+    let report = hw_driver::backends::consistency::check_mjcf(&cfg, &model).unwrap();
+    let (ed, eh) = dynamics_error(&mut MujocoDynamics::from_config(&cfg).unwrap(), &model).unwrap();
+    assert!(ed < 1e-12 && eh < 1e-12, "{report}");
+    // Too few names for this MJCF: its joint count is named.
+    let short = MjcfNames { joints: cfg.names.joints[..4].to_vec(), ..cfg.names.clone() };
+    let e = MujocoDynamics::from_config(&MujocoConfig { names: short, ..cfg }).err().unwrap().to_string();
+    assert!(e.contains("need nq = nv = 7, nu = 4"), "{e}");
+}
