@@ -1,6 +1,8 @@
 //! The transcription: collocation scheme, variable layout and the options of the gait NLP.
 
-use crate::constraints::NZ;
+use models::NB;
+
+use crate::constraints::nz;
 
 /// Direct-collocation scheme.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,7 +125,7 @@ impl GaitOptions {
         if !(2..=MAX_NLP_DEGREE).contains(&self.degree) {
             return Err(format!("Bezier degree {}: must be 2..={MAX_NLP_DEGREE}", self.degree));
         }
-        let points = Layout::new(self.scheme, self.intervals, self.degree).points;
+        let points = Layout::points_of(self.scheme, self.intervals);
         if self.intervals < 2 || points < self.degree + 1 {
             return Err(format!(
                 "{} collocation intervals: need at least 2, and at least {} collocation points for a degree-{} Bezier fit ({} has {points})",
@@ -151,9 +153,10 @@ impl GaitOptions {
     }
 }
 
-/// Where every decision variable lives: the point blocks `[q, qd, qdd, tau, lambda]` of every
-/// collocation point, then one parameter block `[T, theta_minus, theta_plus, alpha]` shared by all
-/// points.
+/// Where every decision variable lives, for a robot of `nq` coordinates: the point blocks `[q,
+/// qd, qdd, tau, lambda]` ([`crate::constraints::nz`]) of every collocation point, then one
+/// parameter block `[T, theta_minus, theta_plus, alpha]` shared by all points (`alpha`: `M + 1`
+/// Bezier coefficients for each of the `nq - 3` joints).
 ///
 /// (Earlier versions gave every knot its own copy of the parameters, chained by equality
 /// constraints, to keep the KKT matrix banded. Measured with MUMPS and the settings of
@@ -162,6 +165,8 @@ impl GaitOptions {
 /// default guess in 2.5 s instead of 3.2 s CPU, 302 iterations in all against 290.)
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Layout {
+    /// Generalized coordinates of the robot, `3 + 2 n` (n joints per leg).
+    pub nq: usize,
     /// Scheme.
     pub scheme: Scheme,
     /// Intervals N.
@@ -173,17 +178,28 @@ pub struct Layout {
 }
 
 impl Layout {
-    /// The layout for a scheme, N and degree.
-    pub fn new(scheme: Scheme, intervals: usize, degree: usize) -> Self {
-        let points = match scheme {
+    /// The layout for a robot of `nq` coordinates, a scheme, N and degree.
+    pub fn new(nq: usize, scheme: Scheme, intervals: usize, degree: usize) -> Self {
+        Layout { nq, scheme, intervals, points: Self::points_of(scheme, intervals), degree }
+    }
+    /// Collocation points of a scheme with N intervals.
+    pub fn points_of(scheme: Scheme, intervals: usize) -> usize {
+        match scheme {
             Scheme::HermiteSimpson => 2 * intervals + 1,
             Scheme::Trapezoidal => intervals + 1,
-        };
-        Layout { scheme, intervals, points, degree }
+        }
+    }
+    /// Actuated joints (outputs), `nq - 3`.
+    pub fn nj(&self) -> usize {
+        self.nq - NB
+    }
+    /// Size of a point block.
+    pub fn nz(&self) -> usize {
+        nz(self.nq)
     }
     /// Offset of point `k`'s block `[q, qd, qdd, tau, lambda]`.
     pub fn z(&self, k: usize) -> usize {
-        k * NZ
+        k * self.nz()
     }
     /// Number of knots (mesh points): N + 1.
     pub fn knots(&self) -> usize {
@@ -191,11 +207,11 @@ impl Layout {
     }
     /// Size of the parameter block `[T, theta_minus, theta_plus, alpha]`.
     pub fn param_len(&self) -> usize {
-        3 + 4 * (self.degree + 1)
+        3 + self.nj() * (self.degree + 1)
     }
     /// Offset of the parameter block.
     pub fn params(&self) -> usize {
-        self.points * NZ
+        self.points * self.nz()
     }
     /// Index of the step duration T.
     pub fn t(&self) -> usize {

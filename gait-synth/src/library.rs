@@ -18,12 +18,14 @@
 use std::ops::ControlFlow;
 use std::time::Instant;
 
-use models::gait::{Failure, Gait, PhaseVariable, Samples, SolverStats, PHASE_DEFINITION};
+use models::gait::{
+    CoordRow, Failure, Gait, JointRow, PhaseVariable, Samples, SolverStats, StateRow, PHASE_DEFINITION,
+};
 use models::impact::impact_map;
-use models::{Model, NB, NJ, NLAMBDA, NQ, NX};
+use models::{with_nq, Model, NB, NJ, NLAMBDA, NQ};
 
 use crate::collocation::{GaitOptions, Layout};
-use crate::constraints::{OLAM, OQ, OQD, OQDD, OTAU, STANCE, SWING};
+use crate::constraints::{olam, oqd, oqdd, otau, OQ, STANCE, SWING};
 use crate::initial_guess::{continuation_guess, default_guess};
 use crate::ipopt::{
     self, ApplicationReturnStatus, HessianMode, IpoptError, IpoptSettings, IterStats, MuStrategy, Multipliers,
@@ -108,7 +110,7 @@ pub struct SolvedGait {
     /// Hessian mode used.
     pub hessian: HessianMode,
     /// Torque limits in force.
-    pub torque_limits: [f64; NJ],
+    pub torque_limits: Vec<f64>,
     /// The multipliers of the solution (to warm-start a neighbouring speed).
     pub multipliers: Multipliers,
 }
@@ -198,7 +200,7 @@ fn solve_nlp(
                 time_s: start.elapsed().as_secs_f64(),
                 max_violation: viol,
                 hessian: sol.stats.hessian,
-                torque_limits: nlp.torque_limits(),
+                torque_limits: nlp.torque_limits().to_vec(),
                 multipliers: sol.multipliers(),
                 x: sol.x,
             })
@@ -220,29 +222,56 @@ fn solve_nlp(
 }
 
 impl SolvedGait {
-    /// Configuration at point k.
-    pub fn q(&self, k: usize) -> [f64; NQ] {
+    /// Configuration at point k (any leg length).
+    pub fn q_slice(&self, k: usize) -> &[f64] {
         let z = self.layout.z(k) + OQ;
-        core::array::from_fn(|i| self.x[z + i])
+        &self.x[z..z + self.layout.nq]
     }
     /// Velocity at point k.
-    pub fn qd(&self, k: usize) -> [f64; NQ] {
-        let z = self.layout.z(k) + OQD;
-        core::array::from_fn(|i| self.x[z + i])
+    pub fn qd_slice(&self, k: usize) -> &[f64] {
+        let z = self.layout.z(k) + oqd(self.layout.nq);
+        &self.x[z..z + self.layout.nq]
     }
     /// Acceleration at point k.
-    pub fn qdd(&self, k: usize) -> [f64; NQ] {
-        let z = self.layout.z(k) + OQDD;
-        core::array::from_fn(|i| self.x[z + i])
+    pub fn qdd_slice(&self, k: usize) -> &[f64] {
+        let z = self.layout.z(k) + oqdd(self.layout.nq);
+        &self.x[z..z + self.layout.nq]
     }
     /// Torques at point k.
+    pub fn tau_slice(&self, k: usize) -> &[f64] {
+        let z = self.layout.z(k) + otau(self.layout.nq);
+        &self.x[z..z + self.layout.nj()]
+    }
+    /// Configuration at point k as an array of `N` (the robot's coordinate count).
+    ///
+    /// # Panics
+    /// If the robot does not have `N` coordinates.
+    pub fn q_of<const N: usize>(&self, k: usize) -> [f64; N] {
+        to_array(self.q_slice(k))
+    }
+    /// Velocity at point k as an array of `N` (see [`SolvedGait::q_of`]).
+    pub fn qd_of<const N: usize>(&self, k: usize) -> [f64; N] {
+        to_array(self.qd_slice(k))
+    }
+    /// Configuration at point k (the two-joint class; [`SolvedGait::q_slice`] for any).
+    pub fn q(&self, k: usize) -> [f64; NQ] {
+        self.q_of(k)
+    }
+    /// Velocity at point k (the two-joint class).
+    pub fn qd(&self, k: usize) -> [f64; NQ] {
+        self.qd_of(k)
+    }
+    /// Acceleration at point k (the two-joint class).
+    pub fn qdd(&self, k: usize) -> [f64; NQ] {
+        to_array(self.qdd_slice(k))
+    }
+    /// Torques at point k (the two-joint class).
     pub fn tau(&self, k: usize) -> [f64; NJ] {
-        let z = self.layout.z(k) + OTAU;
-        core::array::from_fn(|i| self.x[z + i])
+        to_array(self.tau_slice(k))
     }
     /// Stance force at point k.
     pub fn lambda(&self, k: usize) -> [f64; 2] {
-        let z = self.layout.z(k) + OLAM;
+        let z = self.layout.z(k) + olam(self.layout.nq);
         [self.x[z], self.x[z + 1]]
     }
     /// Step duration.
@@ -265,28 +294,29 @@ impl SolvedGait {
         let mut work = 0.0;
         let w = l.weights();
         for k in 0..l.points {
-            let (q, qd) = (self.q(k), self.qd(k));
-            let mut x = [0.0; NX];
-            x[..NQ].copy_from_slice(&q);
-            x[NQ..].copy_from_slice(&qd);
+            let (q, qd) = (self.q_slice(k), self.qd_slice(k));
+            let x: Vec<f64> = q.iter().chain(qd).copied().collect();
             samples.t.push(l.tau(k) * dur);
-            samples.x.push(x);
-            samples.qdd.push(self.qdd(k));
-            let tau = self.tau(k);
-            samples.tau.push(tau);
+            samples.x.push(StateRow::from_slice(&x));
+            samples.qdd.push(CoordRow::from_slice(self.qdd_slice(k)));
+            let tau = self.tau_slice(k);
+            samples.tau.push(JointRow::from_slice(tau));
             let lam = self.lambda(k);
             let mut lam4 = [0.0; NLAMBDA];
             lam4[2 * STANCE] = lam[0];
             lam4[2 * STANCE + 1] = lam[1];
             samples.lambda.push(lam4);
-            for j in 0..NJ {
+            for j in 0..l.nj() {
                 peak = peak.max(tau[j].abs());
                 work += w[k] * dur * (tau[j] * qd[NB + j]).abs();
             }
         }
-        let kin = models::kinematics::forward_kinematics(model, &self.q(last));
-        let step_length = kin.feet[SWING][0] + self.q(last)[0];
-        let impulse = impact_map(model, &self.q(last), &self.qd(last), SWING).map(|i| i.impulse).unwrap_or([0.0; 2]);
+        let (step_length, impulse) = with_nq!(l.nq, N => {
+            let (q, qd) = (self.q_of::<N>(last), self.qd_of::<N>(last));
+            let kin = models::kinematics::forward_kinematics(model, &q);
+            let impulse = impact_map(model, &q, &qd, SWING).map(|i| i.impulse).unwrap_or([0.0; 2]);
+            (kin.feet[SWING][0] + q[0], impulse)
+        });
         Gait {
             speed: self.options.speed,
             step_length,
@@ -299,7 +329,7 @@ impl SolvedGait {
             },
             bezier_degree: l.degree,
             outputs: model.joints.iter().map(|j| j.name.clone()).collect(),
-            alpha: (0..NJ).map(|j| self.alpha(j)).collect(),
+            alpha: (0..l.nj()).map(|j| self.alpha(j)).collect(),
             samples,
             impact_impulse: impulse,
             peak_torque: peak,
@@ -322,6 +352,12 @@ impl SolvedGait {
             stability: None,
         }
     }
+}
+
+/// The numbers of `s` as an array (a panic naming both lengths if they differ).
+fn to_array<const N: usize>(s: &[f64]) -> [f64; N] {
+    assert_eq!(s.len(), N, "{} numbers read as {N} (another leg length)", s.len());
+    core::array::from_fn(|i| s[i])
 }
 
 /// One entry of a sweep.
@@ -367,7 +403,7 @@ pub fn sweep_with(
         let t0 = Instant::now();
         let mut r = match nearest {
             Some((pv, px, pm)) => {
-                let x0 = continuation_guess(px, *pv, &opts);
+                let x0 = continuation_guess(model, px, *pv, &opts);
                 let nlp = template.get_or_insert_with(|| GaitNlp::new(model, &opts, x0.clone())).with_speed(v, x0);
                 let r = solve_nlp(nlp, Some(pm.clone()), warm_settings, &mut progress_i, t0);
                 r.or_else(|_| solve_gait(model, &opts, None, settings, &mut progress_i))

@@ -6,13 +6,19 @@
 //! theta_plus` and the Bezier coefficients of the four outputs. The constraints come in blocks,
 //! each a generic residual of [`crate::constraints`] on a few variables:
 //!
+//! With `d = 3 + 2 n` coordinates (n joints per leg; the counts in brackets are AMBER-3M's, d = 7):
+//!
 //! | block | rows | where |
 //! |---|---|---|
-//! | point | eq. 2 (7), stance-foot acceleration (2), swing height (1), friction (2) | every point |
-//! | virtual | `y = q_j - B_j(s(q)) = 0` (4) | every knot |
-//! | output rate | `dy/dt = 0` (4) | every knot (Hermite-Simpson); the first point (trapezoidal) |
-//! | collocation | Hermite-Simpson (28) or trapezoidal (14) | every interval |
-//! | boundary | periodicity through impact + relabelling, impulse cone, phase bounds, speed, touchdown, lift-off (23) | once |
+//! | point | eq. 2 (d), stance-foot acceleration (2), swing height (1), friction (2) | every point |
+//! | virtual | `y = q_j - B_j(s(q)) = 0` (2 n: 4) | every knot |
+//! | output rate | `dy/dt = 0` (2 n: 4) | every knot (Hermite-Simpson); the first point (trapezoidal) |
+//! | collocation | Hermite-Simpson (4 d: 28) or trapezoidal (2 d: 14) | every interval |
+//! | boundary | periodicity through impact + relabelling, impulse cone, phase bounds, speed, touchdown, lift-off (2 d + 9: 23) | once |
+//!
+//! The blocks' local AD vectors have compile-time capacities that follow from d (`kv`, `kr`, ...):
+//! every evaluation turns the layout's run-time `nq` into the generic size once, by
+//! [`models::with_nq!`].
 //!
 //! The virtual constraints: with Hermite-Simpson, `y = 0` and `dy/dt = 0` at every knot. This
 //! fixes the joint trajectories completely (per interval and joint the four collocation rows
@@ -50,16 +56,46 @@ use models::dynamics::crba;
 use models::hyperdual::HyperDual;
 use models::kinematics::{foot_jacobian, foot_velocity, forward_kinematics, forward_velocities};
 use models::sampling::Rng;
-use models::{bezier, Dual, Model, NB, NJ, NQ};
+#[cfg(test)]
+use models::NJ;
+use models::{bezier, with_nq, Dual, Model, NB};
 
 use crate::collocation::{Cost, GaitOptions, Layout, Scheme, MAX_NLP_DEGREE};
-use crate::constraints::{self, BOUNDARY_ROWS, NZ, OLAM, OQ, OQD, OQDD, OTAU, POINT_ROWS};
+use crate::constraints::{self, boundary_rows, boundary_width, nz, olam, oqd, oqdd, otau, point_rows, OQ};
 use crate::ipopt::{EvalError, EvalResult, Multipliers, NlpProblem};
 
-const KV: usize = 9 + 4 * (MAX_NLP_DEGREE + 1);
-const KR: usize = 16 + 4 * (MAX_NLP_DEGREE + 1);
-const KC: usize = 64;
-const KB: usize = 31;
+/// AD capacity of a virtual-constraint block of `nq` coordinates: `[q, theta_minus, theta_plus,
+/// alpha]` at the largest degree (49 for nq = 7).
+const fn kv(nq: usize) -> usize {
+    nq + 2 + (nq - NB) * (MAX_NLP_DEGREE + 1)
+}
+/// Of an output-rate block `[q, qd, theta_minus, theta_plus, alpha]` (56 for nq = 7).
+const fn kr(nq: usize) -> usize {
+    2 * nq + 2 + (nq - NB) * (MAX_NLP_DEGREE + 1)
+}
+/// Of a collocation block (three points `(q, qd, qdd)` and T: 64 for nq = 7).
+const fn kc(nq: usize) -> usize {
+    9 * nq + 1
+}
+/// Second-order directions of a point pass: pitch, joints, their rates, qdd, lambda (19).
+const fn khp(nq: usize) -> usize {
+    3 * nq - 2
+}
+/// Of a virtual-constraint pass: pitch, the stance leg's joints, the phase bounds, one output's
+/// coefficients (15).
+const fn khv(nq: usize) -> usize {
+    (nq - NB) / 2 + 3 + MAX_NLP_DEGREE + 1
+}
+/// Of an output-rate pass: as [`khv`] plus the rates of x, pitch and the stance joints (19).
+const fn khr(nq: usize) -> usize {
+    (nq - NB) + 5 + MAX_NLP_DEGREE + 1
+}
+/// Of a boundary pass: one point's q from the pitch on and its qd (12).
+const fn khb(nq: usize) -> usize {
+    2 * nq - 2
+}
+/// Widest block of any leg length (the rate block of 11 coordinates: 104).
+const MAX_BLOCK: usize = 128;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
@@ -97,7 +133,7 @@ pub struct GaitNlp {
     m: usize,
     nnz: usize,
     weights: Vec<f64>,
-    tau_limit: [f64; NJ],
+    tau_limit: Vec<f64>,
     x0: Vec<f64>,
     mult0: Option<Multipliers>,
     cache_x: Vec<f64>,
@@ -133,11 +169,6 @@ struct Hessian {
     objective: Vec<[usize; 3]>,
 }
 
-const KHP: usize = 19;
-const KHV: usize = 15;
-const KHR: usize = 19;
-const KHB: usize = 12;
-
 impl GaitNlp {
     /// The NLP for `opts` on `model`, starting from `x0` (length [`Layout::n`]).
     ///
@@ -146,11 +177,11 @@ impl GaitNlp {
     pub fn new(model: &Model, opts: &GaitOptions, x0: Vec<f64>) -> Self {
         assert!(opts.degree >= 2 && opts.degree <= MAX_NLP_DEGREE, "Bezier degree must be 2..={MAX_NLP_DEGREE}");
         assert!(opts.intervals >= 2, "at least two collocation intervals");
-        let layout = Layout::new(opts.scheme, opts.intervals, opts.degree);
+        let layout = Layout::new(model.nq(), opts.scheme, opts.intervals, opts.degree);
         assert_eq!(x0.len(), layout.n(), "initial point has the wrong length");
         let tau_limit = match opts.torque_limit {
-            Some(l) => [l; NJ],
-            None => model.torque_limits(),
+            Some(l) => vec![l; model.nj()],
+            None => model.joints.iter().map(|j| j.torque_limit).collect(),
         };
         let mut nlp = GaitNlp {
             model: model.clone(),
@@ -167,8 +198,8 @@ impl GaitNlp {
             cache_ok: false,
             cache_g: Vec::new(),
             cache_j: Vec::new(),
-            scratch_v: vec![0.0; 64],
-            scratch_j: vec![0.0; 64 * KC],
+            scratch_v: vec![0.0; MAX_BLOCK],
+            scratch_j: Vec::new(),
             hess: Arc::new(OnceLock::new()),
         };
         nlp.build_blocks();
@@ -195,15 +226,15 @@ impl GaitNlp {
             m: self.m,
             nnz: self.nnz,
             weights: self.weights.clone(),
-            tau_limit: self.tau_limit,
+            tau_limit: self.tau_limit.clone(),
             x0,
             mult0: None,
             cache_x: Vec::new(),
             cache_ok: false,
             cache_g: vec![0.0; self.m],
             cache_j: vec![0.0; self.nnz],
-            scratch_v: vec![0.0; 64],
-            scratch_j: vec![0.0; 64 * KC],
+            scratch_v: vec![0.0; MAX_BLOCK],
+            scratch_j: vec![0.0; self.scratch_j.len()],
             hess: self.hess.clone(),
         }
     }
@@ -230,38 +261,40 @@ impl GaitNlp {
     }
 
     /// The torque limits in force.
-    pub fn torque_limits(&self) -> [f64; NJ] {
-        self.tau_limit
+    pub fn torque_limits(&self) -> &[f64] {
+        &self.tau_limit
     }
 
     fn build_blocks(&mut self) {
         let l = self.layout;
+        let (nq, nj) = (l.nq, l.nj());
         let mut row = 0;
         let mut blocks = Vec::new();
-        let alpha_vars: Vec<usize> = (0..NJ).flat_map(|j| (0..=l.degree).map(move |i| l.alpha(j, i))).collect();
-        let pqd = |k: usize| -> Vec<usize> { (0..21).map(|i| l.z(k) + i).collect() };
+        let alpha_vars: Vec<usize> = (0..nj).flat_map(|j| (0..=l.degree).map(move |i| l.alpha(j, i))).collect();
+        let pqd = |k: usize| -> Vec<usize> { (0..3 * nq).map(|i| l.z(k) + i).collect() };
         for k in 0..l.points {
-            let vars: Vec<usize> = (0..NZ).map(|i| l.z(k) + i).collect();
-            blocks.push(Block { kind: Kind::Point(k), vars, row0: row, nrows: POINT_ROWS, entries: Vec::new() });
-            row += POINT_ROWS;
+            let vars: Vec<usize> = (0..l.nz()).map(|i| l.z(k) + i).collect();
+            let nrows = point_rows(nq);
+            blocks.push(Block { kind: Kind::Point(k), vars, row0: row, nrows, entries: Vec::new() });
+            row += nrows;
             // Virtual constraints at the knots only (see the module docs).
             let knot = l.scheme == Scheme::Trapezoidal || k % 2 == 0;
             if !knot {
                 continue;
             }
-            let mut vars: Vec<usize> = (0..NQ).map(|i| l.z(k) + OQ + i).collect();
+            let mut vars: Vec<usize> = (0..nq).map(|i| l.z(k) + OQ + i).collect();
             vars.extend([l.theta(), l.theta() + 1]);
             vars.extend(&alpha_vars);
-            blocks.push(Block { kind: Kind::Virtual(k), vars, row0: row, nrows: NJ, entries: Vec::new() });
-            row += NJ;
+            blocks.push(Block { kind: Kind::Virtual(k), vars, row0: row, nrows: nj, entries: Vec::new() });
+            row += nj;
             // Output rates: at every knot for Hermite-Simpson, at the first point (post-impact)
             // for the trapezoidal scheme, whose joint rates the knot positions already fix.
             if l.scheme == Scheme::HermiteSimpson || k == 0 {
-                let mut vars: Vec<usize> = (0..14).map(|i| l.z(k) + i).collect();
+                let mut vars: Vec<usize> = (0..2 * nq).map(|i| l.z(k) + i).collect();
                 vars.extend([l.theta(), l.theta() + 1]);
                 vars.extend(&alpha_vars);
-                blocks.push(Block { kind: Kind::Rate(k), vars, row0: row, nrows: NJ, entries: Vec::new() });
-                row += NJ;
+                blocks.push(Block { kind: Kind::Rate(k), vars, row0: row, nrows: nj, entries: Vec::new() });
+                row += nj;
             }
         }
         for i in 0..l.intervals {
@@ -271,13 +304,13 @@ impl GaitNlp {
                     v.extend(pqd(2 * i + 1));
                     v.extend(pqd(2 * i + 2));
                     v.push(l.t());
-                    (v, 28)
+                    (v, 4 * nq)
                 }
                 Scheme::Trapezoidal => {
                     let mut v = pqd(i);
                     v.extend(pqd(i + 1));
                     v.push(l.t());
-                    (v, 14)
+                    (v, 2 * nq)
                 }
             };
             blocks.push(Block { kind: Kind::Colloc(i), vars, row0: row, nrows, entries: Vec::new() });
@@ -285,11 +318,12 @@ impl GaitNlp {
         }
         {
             let last = l.points - 1;
-            let mut vars: Vec<usize> = (0..14).map(|i| l.z(0) + i).collect();
-            vars.extend((0..14).map(|i| l.z(last) + i));
+            let mut vars: Vec<usize> = (0..2 * nq).map(|i| l.z(0) + i).collect();
+            vars.extend((0..2 * nq).map(|i| l.z(last) + i));
             vars.extend([l.theta(), l.theta() + 1, l.t()]);
-            blocks.push(Block { kind: Kind::Boundary, vars, row0: row, nrows: BOUNDARY_ROWS, entries: Vec::new() });
-            row += BOUNDARY_ROWS;
+            let nrows = boundary_rows(nq);
+            blocks.push(Block { kind: Kind::Boundary, vars, row0: row, nrows, entries: Vec::new() });
+            row += nrows;
         }
         self.m = row;
         // Sparsity from two random points.
@@ -313,6 +347,8 @@ impl GaitNlp {
             nnz += b.entries.len();
         }
         self.nnz = nnz;
+        debug_assert!(blocks.iter().all(|b| b.vars.len() <= MAX_BLOCK));
+        self.scratch_j = vec![0.0; blocks.iter().map(|b| b.vars.len() * b.nrows).max().unwrap_or(0)];
         self.blocks = Arc::new(blocks);
         self.cache_g = vec![0.0; self.m];
         self.cache_j = vec![0.0; nnz];
@@ -324,7 +360,12 @@ impl GaitNlp {
 
     fn build_hessian(&self) -> Hessian {
         let l = self.layout;
+        let (nq, nj) = (l.nq, l.nj());
         let m1 = l.degree + 1;
+        // The stance leg's joints (leg 0: coordinates 3..3 + n) with the pitch before them: the
+        // coordinates the phase variable depends on.
+        let n = nj / 2;
+        let stance_q = 2..NB + n;
         let mut map: std::collections::HashMap<(usize, usize), usize> = std::collections::HashMap::new();
         let mut structure = Vec::new();
         let mut entry = |r: usize, c: usize| -> usize {
@@ -340,23 +381,27 @@ impl GaitNlp {
         for (bi, b) in self.blocks.iter().enumerate() {
             let specs: Vec<(Vec<usize>, Option<Vec<usize>>)> = match b.kind {
                 Kind::Point(_) => {
-                    let mut a: Vec<usize> = (2..7).collect();
-                    a.extend(9..14);
-                    a.extend(14..21);
-                    a.extend([OLAM, OLAM + 1]);
+                    let mut a: Vec<usize> = (2..nq).collect();
+                    a.extend(oqd(nq) + 2..oqd(nq) + nq);
+                    a.extend(oqdd(nq)..oqdd(nq) + nq);
+                    a.extend([olam(nq), olam(nq) + 1]);
                     vec![(a, None)]
                 }
-                Kind::Virtual(_) => (0..NJ)
+                Kind::Virtual(_) => (0..nj)
                     .map(|j| {
-                        let mut a = vec![2, 3, 4, 7, 8];
-                        a.extend(9 + j * m1..9 + (j + 1) * m1);
+                        let mut a: Vec<usize> = stance_q.clone().collect();
+                        a.extend([nq, nq + 1]);
+                        a.extend(nq + 2 + j * m1..nq + 2 + (j + 1) * m1);
                         (a, Some(vec![j]))
                     })
                     .collect(),
-                Kind::Rate(_) => (0..NJ)
+                Kind::Rate(_) => (0..nj)
                     .map(|j| {
-                        let mut a = vec![2, 3, 4, 7, 9, 10, 11, 14, 15];
-                        a.extend(16 + j * m1..16 + (j + 1) * m1);
+                        let mut a: Vec<usize> = stance_q.clone().collect();
+                        a.push(nq);
+                        a.extend(stance_q.clone().map(|i| nq + i));
+                        a.extend([2 * nq, 2 * nq + 1]);
+                        a.extend(2 * nq + 2 + j * m1..2 * nq + 2 + (j + 1) * m1);
                         (a, Some(vec![j]))
                     })
                     .collect(),
@@ -368,21 +413,23 @@ impl GaitNlp {
                     let mut push = |row: usize, local: usize, coef: f64| {
                         list.push((entry(b.vars[tl], b.vars[local]), row, coef));
                     };
-                    for k in 0..NQ {
+                    // A point's (q, qd, qdd) in the block: 3 nq numbers.
+                    let p = 3 * nq;
+                    for k in 0..nq {
                         match l.scheme {
                             Scheme::HermiteSimpson => {
-                                for (rows, off) in [((k, 7 + k), 7), ((14 + k, 21 + k), 14)] {
+                                for (rows, off) in [((k, nq + k), nq), ((2 * nq + k, 3 * nq + k), 2 * nq)] {
                                     push(rows.0, off + k, -1.0 / (6.0 * n));
-                                    push(rows.0, 21 + off + k, -4.0 / (6.0 * n));
-                                    push(rows.0, 42 + off + k, -1.0 / (6.0 * n));
+                                    push(rows.0, p + off + k, -4.0 / (6.0 * n));
+                                    push(rows.0, 2 * p + off + k, -1.0 / (6.0 * n));
                                     push(rows.1, off + k, -1.0 / (8.0 * n));
-                                    push(rows.1, 42 + off + k, 1.0 / (8.0 * n));
+                                    push(rows.1, 2 * p + off + k, 1.0 / (8.0 * n));
                                 }
                             }
                             Scheme::Trapezoidal => {
-                                for (row, off) in [(k, 7), (7 + k, 14)] {
+                                for (row, off) in [(k, nq), (nq + k, 2 * nq)] {
                                     push(row, off + k, -0.5 / n);
-                                    push(row, 21 + off + k, -0.5 / n);
+                                    push(row, p + off + k, -0.5 / n);
                                 }
                             }
                         }
@@ -391,12 +438,14 @@ impl GaitNlp {
                     continue;
                 }
                 Kind::Boundary => {
-                    // Rows 17 and 22 depend on the first point only, the others on the last point
-                    // only (nonlinearly): two small passes (also keeps the stack small).
-                    let first: Vec<usize> = (2..14).collect();
-                    let last: Vec<usize> = (16..28).collect();
-                    let rows_last: Vec<usize> = (0..BOUNDARY_ROWS).filter(|r| *r != 17 && *r != 22).collect();
-                    vec![(last, Some(rows_last)), (first, Some(vec![17, 22]))]
+                    // Rows 2 nq + 3 (theta(q0)) and 2 nq + 8 (lift-off) depend on the first point
+                    // only, the others on the last point only (nonlinearly): two small passes (also
+                    // keeps the stack small).
+                    let first: Vec<usize> = (2..2 * nq).collect();
+                    let last: Vec<usize> = (2 * nq + 2..4 * nq).collect();
+                    let (r0, r1) = (2 * nq + 3, 2 * nq + 8);
+                    let rows_last: Vec<usize> = (0..boundary_rows(nq)).filter(|r| *r != r0 && *r != r1).collect();
+                    vec![(last, Some(rows_last)), (first, Some(vec![r0, r1]))]
                 }
             };
             for (active, rows) in specs {
@@ -429,12 +478,12 @@ impl GaitNlp {
         let mut objective = Vec::new();
         for k in 0..l.points {
             let z = l.z(k);
-            for j in 0..NJ {
-                let tj = z + OTAU + j;
+            for j in 0..nj {
+                let tj = z + otau(nq) + j;
                 objective.push(match self.opts.cost {
                     Cost::SquaredTorque => [entry(tj, tj), entry(l.t(), tj), usize::MAX],
                     Cost::CostOfTransport => {
-                        let qj = z + OQD + NB + j;
+                        let qj = z + oqd(nq) + NB + j;
                         [entry(tj, tj), entry(qj, qj), entry(tj, qj)]
                     }
                 });
@@ -447,9 +496,10 @@ impl GaitNlp {
         let hs = self.hessian();
         values.fill(0.0);
         let l = &self.layout;
-        let mut xs = [0.0; 64];
-        let mut w = [0.0; 64];
-        let kh = KHP.max(KHV).max(KHR).max(KHB);
+        let (nq, nj) = (l.nq, l.nj());
+        let mut xs = [0.0; MAX_BLOCK];
+        let mut w = [0.0; MAX_BLOCK];
+        let kh = khp(nq).max(khv(nq)).max(khr(nq)).max(khb(nq));
         let mut h = vec![0.0; kh * kh];
         for p in &hs.passes {
             let b = &self.blocks[p.block];
@@ -490,16 +540,16 @@ impl GaitNlp {
         for k in 0..l.points {
             let z = l.z(k);
             let t = x[l.t()];
-            for j in 0..NJ {
-                let e = hs.objective[k * NJ + j];
-                let tau = x[z + OTAU + j];
+            for j in 0..nj {
+                let e = hs.objective[k * nj + j];
+                let tau = x[z + otau(nq) + j];
                 match self.opts.cost {
                     Cost::SquaredTorque => {
                         values[e[0]] += obj_factor * 2.0 * self.weights[k] * t;
                         values[e[1]] += obj_factor * 2.0 * self.weights[k] * tau;
                     }
                     Cost::CostOfTransport => {
-                        let qd = x[z + OQD + NB + j];
+                        let qd = x[z + oqd(nq) + NB + j];
                         let p = tau * qd;
                         let r2 = p * p + POWER_EPS * POWER_EPS;
                         let (d1, d2) = (p / r2.sqrt(), POWER_EPS * POWER_EPS / (r2 * r2.sqrt()));
@@ -562,13 +612,14 @@ impl GaitNlp {
     /// The objective at `x` (without Ipopt).
     pub fn cost(&self, x: &[f64]) -> f64 {
         let l = &self.layout;
+        let (nj, otau, oqd) = (l.nj(), otau(l.nq), oqd(l.nq));
         match self.opts.cost {
             Cost::SquaredTorque => {
                 let mut f = 0.0;
                 for k in 0..l.points {
                     let z = &x[l.z(k)..];
                     let t = x[l.t()];
-                    f += t * self.weights[k] * (0..NJ).map(|j| z[OTAU + j] * z[OTAU + j]).sum::<f64>();
+                    f += t * self.weights[k] * (0..nj).map(|j| z[otau + j] * z[otau + j]).sum::<f64>();
                 }
                 f
             }
@@ -576,8 +627,8 @@ impl GaitNlp {
                 let mut f = 0.0;
                 for k in 0..l.points {
                     let z = &x[l.z(k)..];
-                    for j in 0..NJ {
-                        let p = z[OTAU + j] * z[OQD + NB + j];
+                    for j in 0..nj {
+                        let p = z[otau + j] * z[oqd + NB + j];
                         f += self.weights[k] * ((p * p + POWER_EPS * POWER_EPS).sqrt() - POWER_EPS);
                     }
                 }
@@ -590,17 +641,19 @@ impl GaitNlp {
 /// A plausible random value of variable `v` (for the sparsity detection).
 fn plausible(l: &Layout, v: usize, rng: &mut Rng) -> f64 {
     if v < l.t() {
-        let o = v % NZ;
+        let nq = l.nq;
+        let n = l.nj() / 2;
+        let o = v % l.nz();
         return match o {
             0 => rng.range(-0.3, 0.3),
             1 => rng.range(0.7, 0.85),
             2 => rng.range(-0.2, 0.2),
-            3 | 5 => rng.range(-0.5, 0.5),
-            4 | 6 => rng.range(0.1, 1.0),
-            7..=13 => rng.range(-1.0, 1.0),
-            14..=20 => rng.range(-5.0, 5.0),
-            21..=24 => rng.range(-20.0, 20.0),
-            25 => rng.range(-20.0, 20.0),
+            // Hips (the first joint of a leg), then the joints below them.
+            o if o < nq && (o - NB) % n == 0 => rng.range(-0.5, 0.5),
+            o if o < nq => rng.range(0.1, 1.0),
+            o if o < 2 * nq => rng.range(-1.0, 1.0),
+            o if o < 3 * nq => rng.range(-5.0, 5.0),
+            o if o < olam(nq) + 1 => rng.range(-20.0, 20.0),
             _ => rng.range(150.0, 250.0),
         };
     }
@@ -623,19 +676,28 @@ fn eval_block(
     val: &mut [f64],
     jac: &mut [f64],
 ) -> Option<()> {
+    let (mu, degree) = (opts.mu, l.degree);
     match kind {
-        Kind::Point(_) => ad::<NZ, POINT_ROWS>(xs, val, jac, |z| Some(constraints::point_residual(model, opts.mu, z))),
-        Kind::Virtual(_) => ad::<KV, NJ>(xs, val, jac, |v| Some(constraints::virtual_residual(model, l.degree, v))),
-        Kind::Rate(_) => ad::<KR, NJ>(xs, val, jac, |v| Some(constraints::output_rate_residual(model, l.degree, v))),
+        Kind::Point(_) => with_nq!(l.nq, N => ad::<{ nz(N) }, { point_rows(N) }>(xs, val, jac, |z| {
+            Some(constraints::point_residual::<_, N, { point_rows(N) }>(model, mu, z))
+        })),
+        Kind::Virtual(_) => with_nq!(l.nq, N => ad::<{ kv(N) }, { N - NB }>(xs, val, jac, |v| {
+            Some(constraints::virtual_residual::<_, N, { N - NB }>(model, degree, v))
+        })),
+        Kind::Rate(_) => with_nq!(l.nq, N => ad::<{ kr(N) }, { N - NB }>(xs, val, jac, |v| {
+            Some(constraints::output_rate_residual::<_, N, { N - NB }>(model, degree, v))
+        })),
         Kind::Colloc(_) => match l.scheme {
-            Scheme::HermiteSimpson => {
-                ad::<KC, 28>(xs, val, jac, |c| Some(constraints::hermite_simpson(l.intervals, c)))
-            }
-            Scheme::Trapezoidal => ad::<KC, 14>(xs, val, jac, |c| Some(constraints::trapezoidal(l.intervals, c))),
+            Scheme::HermiteSimpson => with_nq!(l.nq, N => ad::<{ kc(N) }, { 4 * N }>(xs, val, jac, |c| {
+                Some(constraints::hermite_simpson::<_, N, { 4 * N }>(l.intervals, c))
+            })),
+            Scheme::Trapezoidal => with_nq!(l.nq, N => ad::<{ kc(N) }, { 2 * N }>(xs, val, jac, |c| {
+                Some(constraints::trapezoidal::<_, N, { 2 * N }>(l.intervals, c))
+            })),
         },
-        Kind::Boundary => {
-            ad::<KB, BOUNDARY_ROWS>(xs, val, jac, |b| constraints::boundary_residual(model, opts.mu, opts.speed, b))
-        }
+        Kind::Boundary => with_nq!(l.nq, N => ad::<{ boundary_width(N) }, { boundary_rows(N) }>(xs, val, jac, |b| {
+            constraints::boundary_residual::<_, N, { boundary_rows(N) }>(model, mu, opts.speed, b)
+        })),
     }
 }
 
@@ -676,19 +738,24 @@ fn hess_block(
     w: &[f64],
     h: &mut [f64],
 ) -> Option<()> {
+    let (mu, degree) = (opts.mu, l.degree);
     match kind {
-        Kind::Point(_) => {
-            had::<KHP, NZ, POINT_ROWS>(xs, active, w, h, |z| Some(constraints::point_residual(model, opts.mu, z)))
-        }
-        Kind::Virtual(_) => {
-            had::<KHV, KV, NJ>(xs, active, w, h, |v| Some(constraints::virtual_residual(model, l.degree, v)))
-        }
-        Kind::Rate(_) => {
-            had::<KHR, KR, NJ>(xs, active, w, h, |v| Some(constraints::output_rate_residual(model, l.degree, v)))
-        }
-        Kind::Boundary => had::<KHB, KB, BOUNDARY_ROWS>(xs, active, w, h, |b| {
-            constraints::boundary_residual(model, opts.mu, opts.speed, b)
-        }),
+        Kind::Point(_) => with_nq!(l.nq, N => had::<{ khp(N) }, { nz(N) }, { point_rows(N) }>(xs, active, w, h, |z| {
+            Some(constraints::point_residual::<_, N, { point_rows(N) }>(model, mu, z))
+        })),
+        Kind::Virtual(_) => with_nq!(l.nq, N => had::<{ khv(N) }, { kv(N) }, { N - NB }>(xs, active, w, h, |v| {
+            Some(constraints::virtual_residual::<_, N, { N - NB }>(model, degree, v))
+        })),
+        Kind::Rate(_) => with_nq!(l.nq, N => had::<{ khr(N) }, { kr(N) }, { N - NB }>(xs, active, w, h, |v| {
+            Some(constraints::output_rate_residual::<_, N, { N - NB }>(model, degree, v))
+        })),
+        Kind::Boundary => with_nq!(l.nq, N => had::<{ khb(N) }, { boundary_width(N) }, { boundary_rows(N) }>(
+            xs,
+            active,
+            w,
+            h,
+            |b| constraints::boundary_residual::<_, N, { boundary_rows(N) }>(model, mu, opts.speed, b)
+        )),
         Kind::Colloc(_) => None,
     }
 }
@@ -710,45 +777,59 @@ fn pass_hessian(
     h: &mut [f64],
 ) -> Option<()> {
     match (kind, rows) {
-        (Kind::Virtual(_), Some(&[j])) => hess_virtual(model, l.degree, xs, w[j], j, h),
-        (Kind::Rate(_), Some(&[j])) => hess_rate(model, l.degree, xs, w[j], j, h),
-        (Kind::Point(_), None) => hess_point(model, opts.mu, xs, w, h),
+        (Kind::Virtual(_), Some(&[j])) => {
+            with_nq!(l.nq, N => hess_virtual::<N, { (N - NB) / 2 + 3 }>(model, l.degree, xs, w[j], j, h))
+        }
+        (Kind::Rate(_), Some(&[j])) => {
+            with_nq!(l.nq, N => hess_rate::<N, { N - NB + 5 }>(model, l.degree, xs, w[j], j, h))
+        }
+        (Kind::Point(_), None) => with_nq!(l.nq, N => {
+            hess_point::<N, { nz(N) }, { point_rows(N) }, { 2 * (N - 2) }, { N - 2 }>(model, opts.mu, xs, w, h)
+        }),
         _ => hess_block(model, opts, l, kind, xs, active, w, h),
     }
 }
 
 /// Hessian of `sum_r w_r r_r` for the point residual on its pass's active variables `[pitch,
-/// joints (5), their rates (5), qdd (7), lambda (2)]` (see `GaitNlp::build_hessian`), in two
-/// cheaper passes instead of one second-order pass over all 19: the residual is affine in `qdd`
-/// and `lambda` with coefficients that depend on `q` only (`D(q)`, `J(q)`, `-J(q)^T` and the
-/// constant friction rows), so (1) a second-order pass over `(q, qd)` with `qdd`, `lambda`
-/// fixed gives the `(q, q)`, `(q, qd)`, `(qd, qd)` blocks, and (2) a first-order pass over `q` of
-/// the coefficients `w^T D(q) + w_acc^T J(q)` (of `qdd`) and `-J(q) w_dyn` (of `lambda`) gives the
-/// mixed blocks; the rest is zero.
-fn hess_point(model: &Model, mu: f64, xs: &[f64], w: &[f64], h: &mut [f64]) -> Option<()> {
-    const NA: usize = 19;
-    let mut z: [HyperDual<10>; NZ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
-    for d in 0..5 {
+/// joints (NQ - 3), their rates, qdd (NQ), lambda (2)]` (see `GaitNlp::build_hessian`; 19 for NQ =
+/// 7), in two cheaper passes instead of one second-order pass over all of them: the residual is
+/// affine in `qdd` and `lambda` with coefficients that depend on `q` only (`D(q)`, `J(q)`,
+/// `-J(q)^T` and the constant friction rows), so (1) a second-order pass over `(q, qd)` with
+/// `qdd`, `lambda` fixed gives the `(q, q)`, `(q, qd)`, `(qd, qd)` blocks, and (2) a first-order
+/// pass over `q` of the coefficients `w^T D(q) + w_acc^T J(q)` (of `qdd`) and `-J(q) w_dyn` (of
+/// `lambda`) gives the mixed blocks; the rest is zero. `H1 = NQ - 2` (pitch and joints), `H2 = 2
+/// H1`.
+fn hess_point<const NQ: usize, const NZP: usize, const PR: usize, const H2: usize, const H1: usize>(
+    model: &Model,
+    mu: f64,
+    xs: &[f64],
+    w: &[f64],
+    h: &mut [f64],
+) -> Option<()> {
+    const { assert!(NZP == nz(NQ) && PR == point_rows(NQ) && H1 == NQ - 2 && H2 == 2 * H1) };
+    let na = khp(NQ);
+    let mut z: [HyperDual<H2>; NZP] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    for d in 0..H1 {
         z[OQ + 2 + d] = HyperDual::variable(xs[OQ + 2 + d], d);
-        z[OQD + 2 + d] = HyperDual::variable(xs[OQD + 2 + d], 5 + d);
+        z[oqd(NQ) + 2 + d] = HyperDual::variable(xs[oqd(NQ) + 2 + d], H1 + d);
     }
-    let r = constraints::point_residual(model, mu, &z);
-    h[..NA * NA].fill(0.0);
+    let r = constraints::point_residual::<_, NQ, PR>(model, mu, &z);
+    h[..na * na].fill(0.0);
     for (m, rm) in r.iter().enumerate() {
         if w[m] == 0.0 {
             continue;
         }
-        for a in 0..10 {
+        for a in 0..H2 {
             for c in 0..=a {
                 let v = w[m] * rm.h[a][c];
-                h[a * NA + c] += v;
+                h[a * na + c] += v;
                 if c != a {
-                    h[c * NA + a] += v;
+                    h[c * na + a] += v;
                 }
             }
         }
     }
-    let q: [Dual<5>; NQ] = core::array::from_fn(|i| {
+    let q: [Dual<H1>; NQ] = core::array::from_fn(|i| {
         if (2..NQ).contains(&i) {
             Dual::variable(xs[OQ + i], i - 2)
         } else {
@@ -758,52 +839,62 @@ fn hess_point(model: &Model, mu: f64, xs: &[f64], w: &[f64], h: &mut [f64]) -> O
     let kin = forward_kinematics(model, &q);
     let d = crba(model, &kin);
     let j = foot_jacobian(model, &kin, constraints::STANCE);
-    // Rows 0..7 are D qdd + h - J^T lambda - B tau, rows 7, 8 the stance-foot acceleration J qdd +
-    // Jdot qd.
+    // Rows 0..NQ are D qdd + h - J^T lambda - B tau, rows NQ, NQ + 1 the stance-foot acceleration
+    // J qdd + Jdot qd.
     for b in 0..NQ {
-        let mut g = Dual::<5>::constant(0.0);
+        let mut g = Dual::<H1>::constant(0.0);
         for k in 0..NQ {
             g += d[k][b] * w[k];
         }
-        g += j[0][b] * w[7] + j[1][b] * w[8];
-        for a in 0..5 {
-            h[(10 + b) * NA + a] = g.eps[a];
-            h[a * NA + 10 + b] = g.eps[a];
+        g += j[0][b] * w[NQ] + j[1][b] * w[NQ + 1];
+        for a in 0..H1 {
+            h[(H2 + b) * na + a] = g.eps[a];
+            h[a * na + H2 + b] = g.eps[a];
         }
     }
     for c in 0..2 {
-        let mut g = Dual::<5>::constant(0.0);
+        let mut g = Dual::<H1>::constant(0.0);
         for k in 0..NQ {
             g -= j[c][k] * w[k];
         }
-        for a in 0..5 {
-            h[(17 + c) * NA + a] = g.eps[a];
-            h[a * NA + 17 + c] = g.eps[a];
+        for a in 0..H1 {
+            h[(H2 + NQ + c) * na + a] = g.eps[a];
+            h[a * na + H2 + NQ + c] = g.eps[a];
         }
     }
-    h[..NA * NA].iter().all(|v| v.is_finite()).then_some(())
+    h[..na * na].iter().all(|v| v.is_finite()).then_some(())
 }
 
 /// Hessian of `w y_j` for the virtual constraint `y_j = q_j - B_j(s)`, `s = (theta(q) -
-/// theta_minus) / (theta_plus - theta_minus)`, on the pass's active variables `[pitch, stance hip,
-/// stance knee, theta_minus, theta_plus, alpha_j]` (see `GaitNlp::build_hessian`): with `u` the
-/// first five, `d2y/du2 = -(B'' ds ds^T + B' d2s)`, `d2y / du dalpha_i = -b_i' ds`, and `y` is
-/// linear in `alpha`.
-fn hess_virtual(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut [f64]) -> Option<()> {
-    let mut q: [HyperDual<5>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
-    for (d, i) in [2, 3, 4].into_iter().enumerate() {
-        q[i] = HyperDual::variable(xs[i], d);
+/// theta_minus) / (theta_plus - theta_minus)`, on the pass's active variables `[pitch, the stance
+/// leg's joints, theta_minus, theta_plus, alpha_j]` (see `GaitNlp::build_hessian`; `H` = n + 3 the
+/// first of them, 5 for two joints per leg): with `u` the first `H`, `d2y/du2 = -(B'' ds ds^T +
+/// B' d2s)`, `d2y / du dalpha_i = -b_i' ds`, and `y` is linear in `alpha`.
+fn hess_virtual<const NQ: usize, const H: usize>(
+    model: &Model,
+    degree: usize,
+    xs: &[f64],
+    w: f64,
+    j: usize,
+    h: &mut [f64],
+) -> Option<()> {
+    let n = (NQ - NB) / 2;
+    const { assert!(H == (NQ - NB) / 2 + 3) };
+    let mut q: [HyperDual<H>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    for d in 0..=n {
+        q[2 + d] = HyperDual::variable(xs[2 + d], d);
     }
-    let (tm, tp) = (HyperDual::variable(xs[7], 3), HyperDual::variable(xs[8], 4));
+    let (tm, tp) = (HyperDual::variable(xs[NQ], n + 1), HyperDual::variable(xs[NQ + 1], n + 2));
     let s = (constraints::theta(model, &q) - tm) / (tp - tm);
     let m1 = degree + 1;
     let bd = bezier::bernstein_derivatives(degree, s.re);
-    let alpha = &xs[9 + j * m1..9 + (j + 1) * m1];
+    let a0 = NQ + 2;
+    let alpha = &xs[a0 + j * m1..a0 + (j + 1) * m1];
     let b1: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[1]).sum();
     let b2: f64 = alpha.iter().zip(&bd).map(|(a, b)| a * b[2]).sum();
-    let na = 5 + m1;
+    let na = H + m1;
     h.fill(0.0);
-    for a in 0..5 {
+    for a in 0..H {
         for c in 0..=a {
             let v = -w * (b2 * s.g[a] * s.g[c] + b1 * s.h[a][c]);
             h[a * na + c] = v;
@@ -811,30 +902,41 @@ fn hess_virtual(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &
         }
     }
     for (i, b) in bd.iter().enumerate().take(m1) {
-        for a in 0..5 {
+        for a in 0..H {
             let v = -w * b[1] * s.g[a];
-            h[(5 + i) * na + a] = v;
-            h[a * na + 5 + i] = v;
+            h[(H + i) * na + a] = v;
+            h[a * na + H + i] = v;
         }
     }
     h.iter().all(|v| v.is_finite()).then_some(())
 }
 
 /// Hessian of `w dy_j/dt` for the output rate `dy_j/dt = qd_j - B_j'(s) sdot` on the pass's
-/// active variables `[pitch, stance hip, stance knee, qd_x, pitch rate, stance hip rate, stance
-/// knee rate, theta_minus, theta_plus, alpha_j]`: with `v` the first nine and `g = B'(s) sdot`,
-/// `d2g/dv2 = B3 sdot ds ds^T + B2 (ds dsdot^T + dsdot ds^T + sdot d2s) + B1 d2sdot` (`Bk` the
-/// k-th derivative of `B_j`), `d2g / dv dalpha_i = b_i'' sdot ds + b_i' dsdot`.
-fn hess_rate(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut [f64]) -> Option<()> {
-    let mut q: [HyperDual<9>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
-    let mut qd: [HyperDual<9>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[NQ + i]));
-    for (d, i) in [2, 3, 4].into_iter().enumerate() {
-        q[i] = HyperDual::variable(xs[i], d);
+/// active variables `[pitch, the stance leg's joints, qd_x, the pitch rate, the stance joints'
+/// rates, theta_minus, theta_plus, alpha_j]` (`H` = 2 n + 5 the first of them, 9 for two joints per
+/// leg): with `v` the first `H` and `g = B'(s) sdot`, `d2g/dv2 = B3 sdot ds ds^T + B2 (ds dsdot^T
+/// + dsdot ds^T + sdot d2s) + B1 d2sdot` (`Bk` the k-th derivative of `B_j`), `d2g / dv dalpha_i
+/// = b_i'' sdot ds + b_i' dsdot`.
+fn hess_rate<const NQ: usize, const H: usize>(
+    model: &Model,
+    degree: usize,
+    xs: &[f64],
+    w: f64,
+    j: usize,
+    h: &mut [f64],
+) -> Option<()> {
+    let n = (NQ - NB) / 2;
+    const { assert!(H == NQ - NB + 5) };
+    let mut q: [HyperDual<H>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[i]));
+    let mut qd: [HyperDual<H>; NQ] = core::array::from_fn(|i| HyperDual::constant(xs[NQ + i]));
+    for d in 0..=n {
+        q[2 + d] = HyperDual::variable(xs[2 + d], d);
     }
-    for (d, i) in [0, 2, 3, 4].into_iter().enumerate() {
-        qd[i] = HyperDual::variable(xs[NQ + i], 3 + d);
+    qd[0] = HyperDual::variable(xs[NQ], n + 1);
+    for d in 0..=n {
+        qd[2 + d] = HyperDual::variable(xs[NQ + 2 + d], n + 2 + d);
     }
-    let (tm, tp) = (HyperDual::variable(xs[14], 7), HyperDual::variable(xs[15], 8));
+    let (tm, tp) = (HyperDual::variable(xs[2 * NQ], 2 * n + 3), HyperDual::variable(xs[2 * NQ + 1], 2 * n + 4));
     let kin = forward_kinematics(model, &q);
     let vel = forward_velocities(model, &kin, &qd);
     let vf = foot_velocity(model, &kin, &vel, constraints::STANCE);
@@ -843,12 +945,13 @@ fn hess_rate(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut
     let sd = (qd[0] - vf[0]) / dth;
     let m1 = degree + 1;
     let bd = bezier::bernstein_derivatives(degree, s.re);
-    let alpha = &xs[16 + j * m1..16 + (j + 1) * m1];
+    let a0 = 2 * NQ + 2;
+    let alpha = &xs[a0 + j * m1..a0 + (j + 1) * m1];
     let bk = |k: usize| -> f64 { alpha.iter().zip(&bd).map(|(a, b)| a * b[k]).sum() };
     let (b1, b2, b3) = (bk(1), bk(2), bk(3));
-    let na = 9 + m1;
+    let na = H + m1;
     h.fill(0.0);
-    for a in 0..9 {
+    for a in 0..H {
         for c in 0..=a {
             let g = b3 * sd.re * s.g[a] * s.g[c]
                 + b2 * (s.g[a] * sd.g[c] + sd.g[a] * s.g[c] + sd.re * s.h[a][c])
@@ -858,10 +961,10 @@ fn hess_rate(model: &Model, degree: usize, xs: &[f64], w: f64, j: usize, h: &mut
         }
     }
     for (i, b) in bd.iter().enumerate().take(m1) {
-        for a in 0..9 {
+        for a in 0..H {
             let v = -w * (b[2] * sd.re * s.g[a] + b[1] * sd.g[a]);
-            h[(9 + i) * na + a] = v;
-            h[a * na + 9 + i] = v;
+            h[(H + i) * na + a] = v;
+            h[a * na + H + i] = v;
         }
     }
     h.iter().all(|v| v.is_finite()).then_some(())
@@ -920,29 +1023,29 @@ impl NlpProblem for GaitNlp {
 
     fn variable_bounds(&self, x_l: &mut [f64], x_u: &mut [f64]) {
         let l = &self.layout;
-        let (qlo, qhi) = self.model.position_limits::<NQ>();
+        let nq = l.nq;
         for k in 0..l.points {
             let z = l.z(k);
-            for i in 0..NQ {
+            for i in 0..nq {
                 let (lo, hi) = match i {
                     0 => (-2.0, 2.0),
                     1 => BASE_Z,
                     2 => self.opts.pitch_bounds,
-                    _ => (qlo[i], qhi[i]),
+                    _ => (self.model.joints[i - NB].lower, self.model.joints[i - NB].upper),
                 };
                 x_l[z + OQ + i] = lo;
                 x_u[z + OQ + i] = hi;
                 let vl = if i < NB { BASE_RATE } else { self.model.joints[i - NB].velocity_limit };
-                x_l[z + OQD + i] = -vl;
-                x_u[z + OQD + i] = vl;
-                x_l[z + OQDD + i] = -ACC_LIMIT;
-                x_u[z + OQDD + i] = ACC_LIMIT;
+                x_l[z + oqd(nq) + i] = -vl;
+                x_u[z + oqd(nq) + i] = vl;
+                x_l[z + oqdd(nq) + i] = -ACC_LIMIT;
+                x_u[z + oqdd(nq) + i] = ACC_LIMIT;
             }
-            for j in 0..NJ {
-                x_l[z + OTAU + j] = -self.tau_limit[j];
-                x_u[z + OTAU + j] = self.tau_limit[j];
+            for j in 0..l.nj() {
+                x_l[z + otau(nq) + j] = -self.tau_limit[j];
+                x_u[z + otau(nq) + j] = self.tau_limit[j];
             }
-            x_l[z + OLAM + 1] = self.opts.normal_force_margin;
+            x_l[z + olam(nq) + 1] = self.opts.normal_force_margin;
         }
         x_l[l.t()] = T_BOUNDS.0;
         x_u[l.t()] = self.opts.max_step_duration.map_or(T_BOUNDS.1, |t| t.clamp(T_BOUNDS.0, T_BOUNDS.1));
@@ -950,7 +1053,7 @@ impl NlpProblem for GaitNlp {
         x_u[l.theta()] = -0.01;
         x_l[l.theta() + 1] = 0.01;
         x_u[l.theta() + 1] = 0.6;
-        for j in 0..NJ {
+        for j in 0..l.nj() {
             for i in 0..=l.degree {
                 x_l[l.alpha(j, i)] = -3.0;
                 x_u[l.alpha(j, i)] = 3.0;
@@ -960,23 +1063,25 @@ impl NlpProblem for GaitNlp {
 
     fn constraint_bounds(&self, g_l: &mut [f64], g_u: &mut [f64]) {
         let l = &self.layout;
+        let nq = l.nq;
         for b in self.blocks.iter() {
             let r = b.row0;
             match b.kind {
                 Kind::Point(k) => {
-                    for i in 0..9 {
+                    // Eq. 2 and the stance-foot acceleration; swing height; friction.
+                    for i in 0..nq + 2 {
                         g_l[r + i] = 0.0;
                         g_u[r + i] = 0.0;
                     }
-                    g_l[r + 9] = if k == 0 || k == l.points - 1 {
+                    g_l[r + nq + 2] = if k == 0 || k == l.points - 1 {
                         -1.0
                     } else if k == l.mid() {
                         self.opts.clearance
                     } else {
                         0.0
                     };
-                    g_l[r + 10] = 0.0;
-                    g_l[r + 11] = 0.0;
+                    g_l[r + nq + 3] = 0.0;
+                    g_l[r + nq + 4] = 0.0;
                 }
                 Kind::Virtual(_) | Kind::Rate(_) | Kind::Colloc(_) => {
                     for i in 0..b.nrows {
@@ -985,18 +1090,21 @@ impl NlpProblem for GaitNlp {
                     }
                 }
                 Kind::Boundary => {
-                    for i in 0..BOUNDARY_ROWS {
+                    for i in 0..boundary_rows(nq) {
                         g_l[r + i] = 0.0;
                         g_u[r + i] = 0.0;
                     }
-                    g_u[r + 14] = f64::INFINITY;
-                    g_l[r + 14] = self.opts.impulse_margin;
-                    g_u[r + 15] = f64::INFINITY;
-                    g_u[r + 16] = f64::INFINITY;
-                    g_l[r + 21] = f64::NEG_INFINITY;
-                    g_u[r + 21] = -self.opts.touchdown_velocity;
-                    g_l[r + 22] = self.opts.liftoff_velocity;
-                    g_u[r + 22] = f64::INFINITY;
+                    // Impulse, its friction cone, touchdown and lift-off velocities (see
+                    // `constraints::boundary_residual`).
+                    let o = r + 2 * nq;
+                    g_u[o] = f64::INFINITY;
+                    g_l[o] = self.opts.impulse_margin;
+                    g_u[o + 1] = f64::INFINITY;
+                    g_u[o + 2] = f64::INFINITY;
+                    g_l[o + 7] = f64::NEG_INFINITY;
+                    g_u[o + 7] = -self.opts.touchdown_velocity;
+                    g_l[o + 8] = self.opts.liftoff_velocity;
+                    g_u[o + 8] = f64::INFINITY;
                 }
             }
         }
@@ -1051,15 +1159,16 @@ impl NlpProblem for GaitNlp {
     fn gradient(&mut self, x: &[f64], _new_x: bool, grad: &mut [f64]) -> EvalResult {
         grad.fill(0.0);
         let l = self.layout;
+        let (nj, otau, oqd) = (l.nj(), otau(l.nq), oqd(l.nq));
         match self.opts.cost {
             Cost::SquaredTorque => {
                 for k in 0..l.points {
                     let z = l.z(k);
                     let ti = l.t();
                     let t = x[ti];
-                    for j in 0..NJ {
-                        let tau = x[z + OTAU + j];
-                        grad[z + OTAU + j] = 2.0 * self.weights[k] * t * tau;
+                    for j in 0..nj {
+                        let tau = x[z + otau + j];
+                        grad[z + otau + j] = 2.0 * self.weights[k] * t * tau;
                         grad[ti] += self.weights[k] * tau * tau;
                     }
                 }
@@ -1068,12 +1177,12 @@ impl NlpProblem for GaitNlp {
                 let scale = 1.0 / (self.model.total_mass() * self.model.gravity * self.opts.speed);
                 for k in 0..l.points {
                     let z = l.z(k);
-                    for j in 0..NJ {
-                        let (tau, qd) = (x[z + OTAU + j], x[z + OQD + NB + j]);
+                    for j in 0..nj {
+                        let (tau, qd) = (x[z + otau + j], x[z + oqd + NB + j]);
                         let p = tau * qd;
                         let d = self.weights[k] * scale * p / (p * p + POWER_EPS * POWER_EPS).sqrt();
-                        grad[z + OTAU + j] = d * qd;
-                        grad[z + OQD + NB + j] = d * tau;
+                        grad[z + otau + j] = d * qd;
+                        grad[z + oqd + NB + j] = d * tau;
                     }
                 }
             }

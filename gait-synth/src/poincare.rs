@@ -12,23 +12,29 @@
 //! - Discrete phase: the impact map of eqs. 6-8 at the swing foot, relabelling of the legs, and a
 //!   shift of x putting the new stance foot at the origin.
 //! - Poincare map on the touchdown section in the coordinates `r = (pitch, q_j, pitch rate, qd_j)`
-//!   (10) of a pre-impact state with the stance foot at the origin and at rest; the fixed point by
-//!   Newton's method with a finite-difference Jacobian; eigenvalues of the Jacobian at the fixed
-//!   point (nalgebra). As the map takes every state to the section, one eigenvalue is
-//!   structurally ~0; the other nine are those of the map restricted to the section. Stable iff all
-//!   have modulus < 1.
+//!   (`2 (d - 2)`: 10 for d = 7 coordinates) of a pre-impact state with the stance foot at the
+//!   origin and at rest; the fixed point by Newton's method with a finite-difference Jacobian;
+//!   eigenvalues of the Jacobian at the fixed point (nalgebra). As the map takes every state to the
+//!   section, one eigenvalue is structurally ~0; the others are those of the map restricted to the
+//!   section. Stable iff all have modulus < 1.
+//! - Any leg length: [`HybridSystem`] is generic over the coordinate count (and the joint, state
+//!   and KKT sizes that follow from it), [`analyse_gait`] turns a model's size into them
+//!   ([`models::with_nq!`]); its defaults, and the array forms of the section coordinates
+//!   ([`HybridSystem::coords_of`], [`HybridSystem::state_of`], [`HybridSystem::map`]), are the
+//!   two-joint class's.
 //! - The restricted Poincare map of the zero dynamics: on the zero-dynamics surface the
 //!   pre-impact configuration is fixed and only the rate `theta_dot` varies; its eigenvalue is
 //!   `d theta_dot_next / d theta_dot` at the fixed point.
 
 use models::dynamics::{crba, rnea_with};
+use models::gait::StateRow;
 use models::gait::{Gait, Poincare, Stability};
 use models::impact::impact_map;
 use models::kinematics::{
     foot_acceleration, foot_jacobian, forward_accelerations, forward_kinematics, forward_velocities, Kinematics,
     Velocities,
 };
-use models::{bezier, linalg, Model, NB, NJ, NQ, NX};
+use models::{bezier, linalg, with_nq, Model, NB};
 use nalgebra::DMatrix;
 
 use crate::constraints::{STANCE, SWING};
@@ -88,6 +94,13 @@ pub enum SimError {
         /// Final residual.
         residual: f64,
     },
+    /// The gait was made for a robot of another joint count.
+    WrongJoints {
+        /// The gait's joints.
+        gait: usize,
+        /// The model's.
+        model: usize,
+    },
 }
 
 impl std::fmt::Display for SimError {
@@ -97,30 +110,30 @@ impl std::fmt::Display for SimError {
             SimError::NoTouchdown => f.write_str("no touchdown within three step durations"),
             SimError::Fell => f.write_str("the robot fell (hip below 0.3 m)"),
             SimError::NoFixedPoint { residual } => write!(f, "no fixed point (Newton residual {residual:.2e})"),
+            SimError::WrongJoints { gait, model } => {
+                write!(f, "the gait has {gait} joints, the model {model}: a gait of another robot")
+            }
         }
     }
 }
 
 impl std::error::Error for SimError {}
 
-/// Size of the constrained-dynamics system (eqs. 2-3): `qdd` and the stance force.
-const KKT: usize = NQ + 2;
-
 /// The constrained single-support dynamics at one state: `D qdd + h = B tau + J^T lambda`,
-/// `J qdd + Jdot qd = 0`, factored.
-struct Dynamics {
-    lu: linalg::Lu<f64, KKT>,
+/// `J qdd + Jdot qd = 0`, factored (`NK = NQ + 2` rows: `qdd` and the stance force).
+struct Dynamics<const NQ: usize, const NJ: usize, const NK: usize> {
+    lu: linalg::Lu<f64, NK>,
     h: [f64; NQ],
     jdqd: [f64; 2],
     /// The kinematics and velocities at the state (for the outputs).
-    kin: Kinematics<f64>,
-    vel: Velocities<f64>,
+    kin: Kinematics<f64, NQ>,
+    vel: Velocities<f64, NQ>,
 }
 
-impl Dynamics {
+impl<const NQ: usize, const NJ: usize, const NK: usize> Dynamics<NQ, NJ, NK> {
     /// `qdd` and the stance force for torques `tau`.
     fn solve(&self, tau: &[f64; NJ]) -> ([f64; NQ], [f64; 2]) {
-        let mut b = [0.0; KKT];
+        let mut b = [0.0; NK];
         for r in 0..NQ {
             b[r] = -self.h[r] + if r >= NB { tau[r - NB] } else { 0.0 };
         }
@@ -131,8 +144,10 @@ impl Dynamics {
     }
 }
 
-/// The hybrid closed-loop system of one gait.
-pub struct HybridSystem<'a> {
+/// The hybrid closed-loop system of one gait, for a robot of `NQ` coordinates (`NJ = NQ - 3`
+/// joints, states of `NX = 2 NQ`, the constrained dynamics of `NK = NQ + 2` rows; checked at
+/// compile time). The defaults are the two-joint class's.
+pub struct HybridSystem<'a, const NQ: usize = 7, const NJ: usize = 4, const NX: usize = 14, const NK: usize = 9> {
     model: &'a Model,
     alpha: Vec<Vec<f64>>,
     theta_minus: f64,
@@ -146,9 +161,9 @@ pub struct HybridSystem<'a> {
     pub dt: f64,
 }
 
-/// One simulated step.
+/// One simulated step (states of `NX` numbers).
 #[derive(Clone, Debug)]
-pub struct StepResult {
+pub struct StepResult<const NX: usize = 14> {
     /// State just before touchdown.
     pub x_minus: [f64; NX],
     /// State just after impact, relabelled, stance foot at the origin.
@@ -161,13 +176,50 @@ pub struct StepResult {
     pub peak_torque: f64,
 }
 
-fn theta_of(model: &Model, q: &[f64; NQ]) -> f64 {
+fn theta_of<const NQ: usize>(model: &Model, q: &[f64; NQ]) -> f64 {
     -forward_kinematics(model, q).feet[STANCE][0]
 }
 
+/// The section coordinates `r = (pitch, q_j, pitch rate, qd_j)` of a state `x = (q, qd)` of any
+/// leg length.
+pub fn section_coords(x: &[f64]) -> Vec<f64> {
+    let nq = x.len() / 2;
+    x[2..nq].iter().chain(&x[nq + 2..]).copied().collect()
+}
+
 impl<'a> HybridSystem<'a> {
-    /// The closed loop of `gait` under `controller`.
+    /// The closed loop of `gait` under `controller` (the two-joint class; [`HybridSystem::of`]
+    /// for any leg length).
     pub fn new(model: &'a Model, gait: &Gait, controller: Controller) -> Self {
+        Self::of(model, gait, controller)
+    }
+
+    /// Section coordinates of a state (see [`section_coords`]).
+    pub fn coords_of(x: &[f64]) -> [f64; 10] {
+        let r = section_coords(x);
+        core::array::from_fn(|i| r[i])
+    }
+
+    /// The full pre-impact state of section coordinates `r` (see [`HybridSystem::section_state`]).
+    pub fn state_of(&self, r: &[f64; 10]) -> [f64; models::NX] {
+        self.section_state(r)
+    }
+
+    /// The Poincare map in section coordinates.
+    pub fn map(&self, r: &[f64; 10]) -> Result<[f64; 10], SimError> {
+        let p = self.section_map(r)?;
+        Ok(core::array::from_fn(|i| p[i]))
+    }
+}
+
+impl<'a, const NQ: usize, const NJ: usize, const NX: usize, const NK: usize> HybridSystem<'a, NQ, NJ, NX, NK> {
+    /// The closed loop of `gait` under `controller`.
+    ///
+    /// # Panics
+    /// If the model or the gait do not have `NQ` coordinates.
+    pub fn of(model: &'a Model, gait: &Gait, controller: Controller) -> Self {
+        const { assert!(NQ == NB + NJ && NX == 2 * NQ && NK == NQ + 2) };
+        assert!(model.nq() == NQ && gait.coordinates() == NQ, "a system of {NQ} coordinates");
         let ff = gait
             .samples
             .x
@@ -175,7 +227,7 @@ impl<'a> HybridSystem<'a> {
             .zip(&gait.samples.tau)
             .map(|(x, t)| {
                 let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
-                (gait.phase.normalise(theta_of(model, &q)), *t)
+                (gait.phase.normalise(theta_of(model, &q)), t.to_array())
             })
             .collect();
         HybridSystem {
@@ -199,7 +251,7 @@ impl<'a> HybridSystem<'a> {
     }
 
     /// The constrained single-support dynamics at `(q, qd)`, factored once for any torque.
-    fn dynamics(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> Option<Dynamics> {
+    fn dynamics(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> Option<Dynamics<NQ, NJ, NK>> {
         let m = self.model;
         let kin = forward_kinematics(m, q);
         let d = crba(m, &kin);
@@ -208,7 +260,7 @@ impl<'a> HybridSystem<'a> {
         let vel = forward_velocities(m, &kin, qd);
         let acc = forward_accelerations(m, &kin, &vel, qd, &[0.0; NQ], [0.0; 3]);
         let jdqd = foot_acceleration(m, &kin, &vel, &acc, STANCE);
-        let mut a = [[0.0; KKT]; KKT];
+        let mut a = [[0.0; NK]; NK];
         for r in 0..NQ {
             a[r][..NQ].copy_from_slice(&d[r]);
             a[r][NQ] = -j[0][r];
@@ -220,6 +272,7 @@ impl<'a> HybridSystem<'a> {
     }
 
     /// Outputs y, their rates and the phase quantities at a state.
+    #[allow(clippy::type_complexity)]
     fn outputs(&self, q: &[f64; NQ], qd: &[f64; NQ]) -> ([f64; NJ], [f64; NJ], [f64; NJ], [f64; NJ], f64, f64) {
         let kin = forward_kinematics(self.model, q);
         let vel = forward_velocities(self.model, &kin, qd);
@@ -227,12 +280,13 @@ impl<'a> HybridSystem<'a> {
     }
 
     /// [`HybridSystem::outputs`] with the kinematics and velocities at the state given.
+    #[allow(clippy::type_complexity)]
     fn outputs_with(
         &self,
         q: &[f64; NQ],
         qd: &[f64; NQ],
-        kin: &Kinematics<f64>,
-        vel: &Velocities<f64>,
+        kin: &Kinematics<f64, NQ>,
+        vel: &Velocities<f64, NQ>,
     ) -> ([f64; NJ], [f64; NJ], [f64; NJ], [f64; NJ], f64, f64) {
         let vf = models::kinematics::foot_velocity(self.model, kin, vel, STANCE);
         let dth = self.theta_plus - self.theta_minus;
@@ -264,7 +318,12 @@ impl<'a> HybridSystem<'a> {
 
     /// The control torque at `(q, qd)`; `dynamics` (required by the input-output linearization)
     /// are those at the same state.
-    fn control_with(&self, q: &[f64; NQ], qd: &[f64; NQ], dynamics: Option<&Dynamics>) -> Option<[f64; NJ]> {
+    fn control_with(
+        &self,
+        q: &[f64; NQ],
+        qd: &[f64; NQ],
+        dynamics: Option<&Dynamics<NQ, NJ, NK>>,
+    ) -> Option<[f64; NJ]> {
         let (y, yd, db, ddb, s, sd) = match dynamics {
             Some(dy) => self.outputs_with(q, qd, &dy.kin, &dy.vel),
             None => self.outputs(q, qd),
@@ -339,7 +398,7 @@ impl<'a> HybridSystem<'a> {
 
     /// Integrate from a post-impact state `x0` (stance leg 0 at the origin) to touchdown, then
     /// apply the impact, relabel and shift.
-    pub fn step(&self, x0: &[f64; NX]) -> Result<StepResult, SimError> {
+    pub fn step(&self, x0: &[f64; NX]) -> Result<StepResult<NX>, SimError> {
         let mut x = *x0;
         let mut t = 0.0;
         let mut peak: f64 = 0.0;
@@ -407,16 +466,17 @@ impl<'a> HybridSystem<'a> {
 
     /// The full pre-impact state of section coordinates `r = (pitch, q_j, pitch rate, qd_j)`:
     /// stance foot at the origin and at rest.
-    pub fn state_of(&self, r: &[f64; 10]) -> [f64; NX] {
+    pub fn section_state(&self, r: &[f64]) -> [f64; NX] {
+        let m = NQ - 2;
         let mut q = [0.0; NQ];
-        q[2..].copy_from_slice(&r[..5]);
+        q[2..].copy_from_slice(&r[..m]);
         let kin = forward_kinematics(self.model, &q);
         q[0] = -kin.feet[STANCE][0];
         q[1] = -kin.feet[STANCE][1];
         let kin = forward_kinematics(self.model, &q);
         let j = foot_jacobian(self.model, &kin, STANCE);
         let mut qd = [0.0; NQ];
-        qd[2..].copy_from_slice(&r[5..]);
+        qd[2..].copy_from_slice(&r[m..]);
         // J_st qd = 0 with J_st[:, x..z] = I.
         for c in 0..2 {
             qd[c] = -(2..NQ).map(|k| j[c][k] * qd[k]).sum::<f64>();
@@ -425,14 +485,6 @@ impl<'a> HybridSystem<'a> {
         x[..NQ].copy_from_slice(&q);
         x[NQ..].copy_from_slice(&qd);
         x
-    }
-
-    /// Section coordinates of a state.
-    pub fn coords_of(x: &[f64; NX]) -> [f64; 10] {
-        let mut r = [0.0; 10];
-        r[..5].copy_from_slice(&x[2..NQ]);
-        r[5..].copy_from_slice(&x[NQ + 2..]);
-        r
     }
 
     /// Impact + relabel + shift (new stance foot to the origin) of a pre-impact state.
@@ -453,31 +505,32 @@ impl<'a> HybridSystem<'a> {
         Ok(xp)
     }
 
-    /// The Poincare map in section coordinates.
-    pub fn map(&self, r: &[f64; 10]) -> Result<[f64; 10], SimError> {
-        let xm = self.state_of(r);
+    /// The Poincare map in section coordinates (of `2 (NQ - 2)` numbers).
+    pub fn section_map(&self, r: &[f64]) -> Result<Vec<f64>, SimError> {
+        let xm = self.section_state(r);
         let xp = self.reset(&xm)?;
-        Ok(Self::coords_of(&self.step(&xp)?.x_minus))
+        Ok(section_coords(&self.step(&xp)?.x_minus))
     }
 
     /// Finite-difference Jacobian of the map at `r`: forward differences from `p0 = map(r)`, or
     /// central differences (`p0` then unused).
-    fn jacobian(&self, r: &[f64; 10], p0: Option<&[f64; 10]>) -> Result<DMatrix<f64>, SimError> {
-        let mut jac = DMatrix::zeros(10, 10);
-        for c in 0..10 {
+    fn jacobian(&self, r: &[f64], p0: Option<&[f64]>) -> Result<DMatrix<f64>, SimError> {
+        let nr = r.len();
+        let mut jac = DMatrix::zeros(nr, nr);
+        for c in 0..nr {
             let h = 1e-6 * r[c].abs().max(1.0);
-            let mut rp = *r;
+            let mut rp = r.to_vec();
             rp[c] += h;
-            let fp = self.map(&rp)?;
+            let fp = self.section_map(&rp)?;
             if let Some(p0) = p0 {
-                for i in 0..10 {
+                for i in 0..nr {
                     jac[(i, c)] = (fp[i] - p0[i]) / h;
                 }
             } else {
-                let mut rm = *r;
+                let mut rm = r.to_vec();
                 rm[c] -= h;
-                let fm = self.map(&rm)?;
-                for i in 0..10 {
+                let fm = self.section_map(&rm)?;
+                for i in 0..nr {
                     jac[(i, c)] = (fp[i] - fm[i]) / (2.0 * h);
                 }
             }
@@ -489,25 +542,30 @@ impl<'a> HybridSystem<'a> {
     /// Newton's method (chord iterations with a forward-difference Jacobian), and the eigenvalues
     /// of the Jacobian at the fixed point (see the comments for when the chord Jacobian is reused).
     pub fn analyse(&self, x_guess: &[f64; NX]) -> Result<Poincare, SimError> {
-        let r0 = Self::coords_of(x_guess);
-        let mut r = r0;
+        let r0 = section_coords(x_guess);
+        let nr = r0.len();
+        let mut r = r0.clone();
         let mut residual = f64::INFINITY;
         // Forward-difference Jacobian at the guess, used for the chord-Newton iterations and, when
         // the fixed point is within 1e-4 of the guess (the synthesized gaits under the HZD
         // controller: ~1e-5), for the eigenvalues too (their error then ~1e-4 times the map's
         // curvature); otherwise a central-difference Jacobian at the fixed point.
-        let p0 = self.map(&r)?;
+        let p0 = self.section_map(&r)?;
         let j0 = self.jacobian(&r, Some(&p0))?;
-        let lu = (j0.clone() - DMatrix::identity(10, 10)).lu();
-        for it in 0..20 {
-            let p = if it == 0 { p0 } else { self.map(&r)? };
-            let f: Vec<f64> = (0..10).map(|i| p[i] - r[i]).collect();
+        let lu = (j0.clone() - DMatrix::identity(nr, nr)).lu();
+        let mut p0 = Some(p0);
+        for _ in 0..20 {
+            let p = match p0.take() {
+                Some(p) => p,
+                None => self.section_map(&r)?,
+            };
+            let f: Vec<f64> = (0..nr).map(|i| p[i] - r[i]).collect();
             residual = f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             if residual < 1e-10 {
                 break;
             }
             let dx = lu.solve(&nalgebra::DVector::from_vec(f)).ok_or(SimError::NoFixedPoint { residual })?;
-            for i in 0..10 {
+            for i in 0..nr {
                 r[i] -= dx[i];
             }
         }
@@ -522,7 +580,7 @@ impl<'a> HybridSystem<'a> {
         let max_abs = ev.first().map(|e| e[0].hypot(e[1])).unwrap_or(0.0);
         Ok(Poincare {
             controller: self.controller.describe(),
-            fixed_point: self.state_of(&r),
+            fixed_point: StateRow::from_slice(&self.section_state(&r)),
             eigenvalues: ev,
             max_abs_eigenvalue: max_abs,
             stable: max_abs < 1.0,
@@ -548,7 +606,7 @@ impl<'a> HybridSystem<'a> {
     }
 
     /// Simulate `steps` steps from a pre-impact state; the pre-impact states of every step.
-    pub fn walk(&self, x_minus: &[f64; NX], steps: usize) -> Result<Vec<StepResult>, SimError> {
+    pub fn walk(&self, x_minus: &[f64; NX], steps: usize) -> Result<Vec<StepResult<NX>>, SimError> {
         let mut out = Vec::with_capacity(steps);
         let mut xp = self.reset(x_minus)?;
         for _ in 0..steps {
@@ -560,22 +618,37 @@ impl<'a> HybridSystem<'a> {
     }
 }
 
-/// The pre-impact state of a gait's samples (its last sample).
-pub fn nominal_pre_impact(gait: &Gait) -> [f64; NX] {
-    *gait.samples.x.last().expect("a gait has samples")
+/// The pre-impact state of a gait's samples (its last sample), of `NX` numbers.
+///
+/// # Panics
+/// If the gait's states do not have `NX` numbers.
+pub fn nominal_pre_impact<const NX: usize>(gait: &Gait) -> [f64; NX] {
+    gait.samples.x.last().expect("a gait has samples").to_array()
 }
 
 /// The full stability analysis of a gait: Poincare map under the HZD controller and under joint
-/// PD (the robot's gains, [`Controller::pd_for`]), and the zero-dynamics eigenvalue.
-/// The two closed loops are analysed in two threads (they are independent and take about as
-/// long; the results do not depend on it).
+/// PD (the robot's gains, [`Controller::pd_for`]), and the zero-dynamics eigenvalue, for a robot of
+/// any leg length. The two closed loops are analysed in two threads (they are independent and take
+/// about as long; the results do not depend on it).
 pub fn analyse_gait(model: &Model, gait: &Gait) -> Result<Stability, SimError> {
-    let x0 = nominal_pre_impact(gait);
+    if gait.joints() != model.nj() {
+        return Err(SimError::WrongJoints { gait: gait.joints(), model: model.nj() });
+    }
+    with_nq!(model.nq(), N => analyse_gait_n::<N, { N - NB }, { 2 * N }, { N + 2 }>(model, gait))
+}
+
+fn analyse_gait_n<const NQ: usize, const NJ: usize, const NX: usize, const NK: usize>(
+    model: &Model,
+    gait: &Gait,
+) -> Result<Stability, SimError> {
+    let x0 = nominal_pre_impact::<NX>(gait);
     let (hzd, pd) = std::thread::scope(|scope| {
-        let pd = scope.spawn(|| HybridSystem::new(model, gait, Controller::pd_for(model)).analyse(&x0).ok());
-        let hzd_sys = HybridSystem::new(model, gait, Controller::HZD);
-        let hzd =
-            hzd_sys.analyse(&x0).and_then(|h| hzd_sys.zero_dynamics_eigenvalue(&h.fixed_point).map(|zero| (h, zero)));
+        let pd = scope
+            .spawn(|| HybridSystem::<NQ, NJ, NX, NK>::of(model, gait, Controller::pd_for(model)).analyse(&x0).ok());
+        let hzd_sys = HybridSystem::<NQ, NJ, NX, NK>::of(model, gait, Controller::HZD);
+        let hzd = hzd_sys
+            .analyse(&x0)
+            .and_then(|h| hzd_sys.zero_dynamics_eigenvalue(&h.fixed_point.to_array()).map(|zero| (h, zero)));
         (hzd, pd.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
     });
     let (hzd, zero) = hzd?;

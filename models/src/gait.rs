@@ -21,16 +21,25 @@
 //! - `phase`: the phase variable `theta(q) = x_hip - x_stance_foot` (m; the base point is the hip),
 //!   normalised `s = (theta - theta_minus) / (theta_plus - theta_minus)`;
 //! - `bezier_degree` and `alpha[j][i]`: the desired outputs `y_d,j(s) = sum_i alpha[j][i]
-//!   C(M, i) s^i (1 - s)^(M - i)` of the four actuated joints in model order
-//!   (`outputs` names them), the HZD virtual constraints `q_j = y_d,j(s)`;
+//!   C(M, i) s^i (1 - s)^(M - i)` of the `2 n` actuated joints in model order (`outputs` names
+//!   them; four for AMBER-3M and RABBIT, n = 2 joints per leg), the HZD virtual constraints
+//!   `q_j = y_d,j(s)`;
 //! - `samples`: the solution at the collocation times `t` (strictly increasing from 0 to
-//!   `step_duration`): states `x = (q, qd)` (14), generalized accelerations `qdd` (7), torques
-//!   `tau` (4), contact forces `lambda = (f_x0, f_z0, f_x1, f_z1)` (4, world, N);
+//!   `step_duration`): states `x = (q, qd)` (`2 d`, d = 3 + 2 n coordinates: 14 for n = 2),
+//!   generalized accelerations `qdd` (d), torques `tau` (2 n), contact forces `lambda = (f_x0,
+//!   f_z0, f_x1, f_z1)` (4, world, N);
 //! - `impact_impulse`: the impulse (x, z), N s, at the touchdown foot;
 //! - `peak_torque` against `torque_limit` (N m), `cost_of_transport`, `objective`;
-//! - `solver`: Ipopt's statistics; `stability`: the Poincare analysis (optional).
+//! - `solver`: Ipopt's statistics; `stability`: the Poincare analysis (optional; its fixed point
+//!   is a state, `2 d`).
+//!
+//! A file is self-describing for any leg length: the number of `outputs` is the joint count `2 n`,
+//! which fixes the length of every row (a row of another length is refused when the file is
+//! read), and the model hash ties the file to one robot. Rows are [`Row`]s, written as plain
+//! JSON arrays of their numbers, so the files of the two-joint class read and write as before.
 //!
 //! # References
+//! (For the two-joint class, n = 2, that the MPC is built for.)
 //! [`Gait::reference`] rebuilds, for any time t over many consecutive steps, the state reference
 //! `x_ref(t)`, the input `u_ref(t) = (qdd_j, lambda_0, lambda_1)` of eq. 15 and the foot
 //! positions, velocities and accelerations (Sec. III-C a): the base (x, z, pitch) from the sampled
@@ -48,7 +57,7 @@ use crate::bezier;
 use crate::kinematics::{
     foot_acceleration, foot_position, foot_velocity, forward_accelerations, forward_kinematics, forward_velocities,
 };
-use crate::model::{Model, ModelIdentity, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
+use crate::model::{Model, ModelIdentity, MAX_JOINTS_PER_LEG, MAX_NQ, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
 
 /// The format name of gait library files.
 pub const FORMAT: &str = "amber-gait-library";
@@ -68,6 +77,131 @@ pub const MAX_SAMPLE: f64 = 1e6;
 pub const MAX_GAITS: usize = 1000;
 /// Two gaits' speeds must differ by at least this (m/s).
 pub const SPEED_RESOLUTION: f64 = 1e-6;
+
+/// A row of at most `CAP` numbers with its length: a state, coordinate or joint vector of a robot
+/// of any leg length. It is `Copy`, indexes, derefs and iterates like a slice of its numbers, and
+/// reads and writes as a JSON array of them (exactly as `[f64; N]` does).
+#[derive(Clone, Copy)]
+pub struct Row<const CAP: usize> {
+    len: usize,
+    v: [f64; CAP],
+}
+
+/// A state `(q, qd)` of any leg length.
+pub type StateRow = Row<{ 2 * MAX_NQ }>;
+/// A vector of the generalized coordinates (`q`, `qd` or `qdd`) of any leg length.
+pub type CoordRow = Row<MAX_NQ>;
+/// A vector of joint quantities (torques) of any leg length.
+pub type JointRow = Row<{ 2 * MAX_JOINTS_PER_LEG }>;
+
+impl<const CAP: usize> Row<CAP> {
+    /// The row of the numbers of `s`.
+    ///
+    /// # Panics
+    /// If `s` has more than `CAP` numbers.
+    pub fn from_slice(s: &[f64]) -> Self {
+        assert!(s.len() <= CAP, "a row of {} numbers in a row of at most {CAP}", s.len());
+        let mut v = [0.0; CAP];
+        v[..s.len()].copy_from_slice(s);
+        Row { len: s.len(), v }
+    }
+
+    /// The numbers.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.v[..self.len]
+    }
+
+    /// The numbers as an array (for code built for one leg length, e.g. the two-joint class).
+    ///
+    /// # Panics
+    /// If the row does not have `N` numbers.
+    pub fn to_array<const N: usize>(&self) -> [f64; N] {
+        assert_eq!(self.len, N, "a row of {} numbers read as {N}", self.len);
+        core::array::from_fn(|i| self.v[i])
+    }
+}
+
+impl<const CAP: usize, const N: usize> From<[f64; N]> for Row<CAP> {
+    fn from(a: [f64; N]) -> Self {
+        Row::from_slice(&a)
+    }
+}
+
+impl<const CAP: usize> core::ops::Deref for Row<CAP> {
+    type Target = [f64];
+    fn deref(&self) -> &[f64] {
+        &self.v[..self.len]
+    }
+}
+
+impl<const CAP: usize> core::ops::DerefMut for Row<CAP> {
+    fn deref_mut(&mut self) -> &mut [f64] {
+        &mut self.v[..self.len]
+    }
+}
+
+impl<const CAP: usize, I: core::slice::SliceIndex<[f64]>> core::ops::Index<I> for Row<CAP> {
+    type Output = I::Output;
+    fn index(&self, i: I) -> &I::Output {
+        &self.as_slice()[i]
+    }
+}
+
+impl<const CAP: usize, I: core::slice::SliceIndex<[f64]>> core::ops::IndexMut<I> for Row<CAP> {
+    fn index_mut(&mut self, i: I) -> &mut I::Output {
+        &mut self.v[..self.len][i]
+    }
+}
+
+impl<'a, const CAP: usize> IntoIterator for &'a Row<CAP> {
+    type Item = &'a f64;
+    type IntoIter = core::slice::Iter<'a, f64>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.as_slice().iter()
+    }
+}
+
+impl<const CAP: usize> PartialEq for Row<CAP> {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
+impl<const CAP: usize> fmt::Debug for Row<CAP> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.as_slice().fmt(f)
+    }
+}
+
+impl<const CAP: usize> Serialize for Row<CAP> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.as_slice())
+    }
+}
+
+impl<'de, const CAP: usize> Deserialize<'de> for Row<CAP> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit<const CAP: usize>;
+        impl<'de, const CAP: usize> serde::de::Visitor<'de> for Visit<CAP> {
+            type Value = Row<CAP>;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "an array of at most {CAP} numbers")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Row<CAP>, A::Error> {
+                let mut r = Row { len: 0, v: [0.0; CAP] };
+                while let Some(x) = seq.next_element::<f64>()? {
+                    if r.len == CAP {
+                        return Err(serde::de::Error::invalid_length(CAP + 1, &self));
+                    }
+                    r.v[r.len] = x;
+                    r.len += 1;
+                }
+                Ok(r)
+            }
+        }
+        d.deserialize_seq(Visit::<CAP>)
+    }
+}
 
 /// A gait library file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -122,11 +256,11 @@ pub struct Samples {
     /// Times from 0 to the step duration, s.
     pub t: Vec<f64>,
     /// States (q, qd).
-    pub x: Vec<[f64; NX]>,
+    pub x: Vec<StateRow>,
     /// Generalized accelerations.
-    pub qdd: Vec<[f64; NQ]>,
+    pub qdd: Vec<CoordRow>,
     /// Joint torques, N m.
-    pub tau: Vec<[f64; NJ]>,
+    pub tau: Vec<JointRow>,
     /// Contact forces (f_x0, f_z0, f_x1, f_z1), world, N.
     pub lambda: Vec<[f64; NLAMBDA]>,
 }
@@ -156,7 +290,7 @@ pub struct Poincare {
     /// Controller description (e.g. "io-linearization kp=.. kd=..").
     pub controller: String,
     /// The fixed point: the state just before touchdown (stance foot at x = 0).
-    pub fixed_point: [f64; NX],
+    pub fixed_point: StateRow,
     /// Eigenvalues (re, im) of the Jacobian of the Poincare map at the fixed point, by modulus,
     /// largest first.
     pub eigenvalues: Vec<[f64; 2]>,
@@ -349,8 +483,28 @@ impl Gait {
         &self.alpha[j]
     }
 
-    /// Desired joint angles, and their derivatives with respect to s, at phase `s`.
+    /// The number of actuated joints (outputs) `2 n` of the gait's robot.
+    pub fn joints(&self) -> usize {
+        self.outputs.len()
+    }
+
+    /// The number of generalized coordinates `d = 3 + 2 n` of the gait's robot.
+    pub fn coordinates(&self) -> usize {
+        NB + self.outputs.len()
+    }
+
+    /// Desired joint angles, and their derivatives with respect to s, at phase `s` (the two-joint
+    /// class; see [`Gait::outputs_at_n`]).
     pub fn outputs_at(&self, s: f64) -> ([f64; NJ], [f64; NJ], [f64; NJ]) {
+        self.outputs_at_n(s)
+    }
+
+    /// [`Gait::outputs_at`] for `NJ` joints (any leg length).
+    ///
+    /// # Panics
+    /// If the gait does not have `NJ` outputs.
+    pub fn outputs_at_n<const NJ: usize>(&self, s: f64) -> ([f64; NJ], [f64; NJ], [f64; NJ]) {
+        assert_eq!(self.alpha.len(), NJ, "a gait of {} outputs read as {NJ}", self.alpha.len());
         let mut y = [0.0; NJ];
         let mut dy = [0.0; NJ];
         let mut ddy = [0.0; NJ];
@@ -382,7 +536,11 @@ impl Gait {
     /// The references at time `t` (s) over consecutive steps: step `k = floor(t / T)` has leg
     /// `first_stance_leg` in stance when k is even and the other leg when odd, and its stance foot
     /// at world x = `x_offset + k L`.
+    ///
+    /// # Panics
+    /// If the gait is not of the two-joint class (the MPC's references, eqs. 15-16).
     pub fn reference_with(&self, model: &Model, t: f64, first_stance_leg: usize, x_offset: f64) -> GaitReference {
+        assert_eq!(self.coordinates(), NQ, "gait references are built for two joints per leg");
         let dur = self.step_duration;
         let step = (t / dur).floor() as i64;
         let tau = (t - step as f64 * dur).clamp(0.0, dur);
@@ -489,10 +647,13 @@ impl Gait {
     /// equal normalised times (for speed changes between neighbouring gaits of a library; the
     /// blend is a reference, not a solution of the dynamics, and carries no stability result).
     pub fn blend(a: &Gait, b: &Gait, w: f64) -> Result<Gait, GaitError> {
-        if a.bezier_degree != b.bezier_degree || a.samples.t.len() != b.samples.t.len() || a.stance_leg != b.stance_leg
+        if a.bezier_degree != b.bezier_degree
+            || a.samples.t.len() != b.samples.t.len()
+            || a.stance_leg != b.stance_leg
+            || a.joints() != b.joints()
         {
             return Err(GaitError::Invalid {
-                message: "gaits to blend need the same Bezier degree, sample count and stance leg".into(),
+                message: "gaits to blend need the same Bezier degree, sample count, stance leg and joints".into(),
             });
         }
         let mix = |p: f64, q: f64| (1.0 - w) * p + w * q;
@@ -500,14 +661,17 @@ impl Gait {
         fn fixed<const N: usize>(v: Vec<f64>) -> [f64; N] {
             core::array::from_fn(|i| v[i])
         }
+        fn row<const CAP: usize>(v: Vec<f64>) -> Row<CAP> {
+            Row::from_slice(&v)
+        }
         let n = a.samples.t.len();
         let (ta, tb) = (a.step_duration, b.step_duration);
         let dur = mix(ta, tb);
         let samples = Samples {
             t: (0..n).map(|k| mix(a.samples.t[k] / ta, b.samples.t[k] / tb) * dur).collect(),
-            x: (0..n).map(|k| fixed(mix_arr(&a.samples.x[k], &b.samples.x[k]))).collect(),
-            qdd: (0..n).map(|k| fixed(mix_arr(&a.samples.qdd[k], &b.samples.qdd[k]))).collect(),
-            tau: (0..n).map(|k| fixed(mix_arr(&a.samples.tau[k], &b.samples.tau[k]))).collect(),
+            x: (0..n).map(|k| row(mix_arr(&a.samples.x[k], &b.samples.x[k]))).collect(),
+            qdd: (0..n).map(|k| row(mix_arr(&a.samples.qdd[k], &b.samples.qdd[k]))).collect(),
+            tau: (0..n).map(|k| row(mix_arr(&a.samples.tau[k], &b.samples.tau[k]))).collect(),
             lambda: (0..n).map(|k| fixed(mix_arr(&a.samples.lambda[k], &b.samples.lambda[k]))).collect(),
         };
         Ok(Gait {
@@ -584,11 +748,16 @@ impl Gait {
                 message: format!("{path}: needs step_duration > 0, theta_plus > theta_minus, stance_leg 0 or 1"),
             });
         }
-        if self.alpha.len() != NJ {
-            return dim(format!("{path}.alpha"), format!("{NJ}"), self.alpha.len());
+        let nj = self.joints();
+        if nj == 0 || nj % NFEET != 0 || nj > NFEET * MAX_JOINTS_PER_LEG {
+            return Err(GaitError::Invalid {
+                message: format!(
+                    "{path}.outputs: {nj} joints; a biped has 1 to {MAX_JOINTS_PER_LEG} per leg, the same on both"
+                ),
+            });
         }
-        if self.outputs.len() != NJ {
-            return dim(format!("{path}.outputs"), format!("{NJ}"), self.outputs.len());
+        if self.alpha.len() != nj {
+            return dim(format!("{path}.alpha"), format!("{nj} (one per output)"), self.alpha.len());
         }
         if self.bezier_degree < 1 || self.bezier_degree > bezier::MAX_DEGREE {
             return Err(GaitError::Invalid {
@@ -616,6 +785,7 @@ impl Gait {
                 return dim(format!("{path}.samples.{name}"), format!("{n} (as samples.t)"), len);
             }
         }
+        self.check_rows(path)?;
         for k in 0..n {
             finite(format!("{path}.samples.t[{k}]"), s.t[k])?;
             let rows: [(&str, &[f64]); 4] =
@@ -645,6 +815,41 @@ impl Gait {
                 for (i, e) in p.eigenvalues.iter().enumerate() {
                     finite(format!("{path}.stability.{name}.eigenvalues[{i}]"), e[0])?;
                     finite(format!("{path}.stability.{name}.eigenvalues[{i}]"), e[1])?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Gait {
+    /// Every row has the length that the gait's joint count (`outputs`) gives: states `2 d`,
+    /// accelerations `d`, torques `2 n` (d = 3 + 2 n), fixed points `2 d`.
+    fn check_rows(&self, path: &str) -> Result<(), GaitError> {
+        let (nq, nj) = (self.coordinates(), self.joints());
+        let s = &self.samples;
+        let rows: [(&str, usize, Vec<usize>); 3] = [
+            ("x", 2 * nq, s.x.iter().map(|r| r.len()).collect()),
+            ("qdd", nq, s.qdd.iter().map(|r| r.len()).collect()),
+            ("tau", nj, s.tau.iter().map(|r| r.len()).collect()),
+        ];
+        for (name, want, lens) in rows {
+            if let Some((k, &len)) = lens.iter().enumerate().find(|(_, &l)| l != want) {
+                return Err(GaitError::Dimension {
+                    path: format!("{path}.samples.{name}[{k}]"),
+                    expected: format!("{want} (for {nj} joints)"),
+                    found: len,
+                });
+            }
+        }
+        if let Some(st) = &self.stability {
+            for (name, p) in [("hzd", Some(&st.hzd)), ("joint_pd", st.joint_pd.as_ref())] {
+                if let Some(p) = p.filter(|p| p.fixed_point.len() != 2 * nq) {
+                    return Err(GaitError::Dimension {
+                        path: format!("{path}.stability.{name}.fixed_point"),
+                        expected: format!("{} (for {nj} joints)", 2 * nq),
+                        found: p.fixed_point.len(),
+                    });
                 }
             }
         }
@@ -724,6 +929,10 @@ impl GaitLibrary {
             // serde's array-length errors name the expected size.
             GaitError::Parse { message: msg }
         })?;
+        // A row of the wrong length is not of this schema (the joint count fixes every row).
+        for (i, g) in lib.gaits.iter().enumerate() {
+            g.check_rows(&format!("gaits[{i}]")).map_err(|e| GaitError::Parse { message: e.to_string() })?;
+        }
         lib.validate_with(model, allow_empty)?;
         Ok(lib)
     }
@@ -771,6 +980,13 @@ impl GaitLibrary {
         }
         for (i, g) in self.gaits.iter().enumerate() {
             g.validate(&format!("gaits[{i}]"))?;
+            if g.joints() != model.nj() {
+                return Err(GaitError::Dimension {
+                    path: format!("gaits[{i}].outputs"),
+                    expected: format!("{} (the joints of model '{}')", model.nj(), model.name),
+                    found: g.joints(),
+                });
+            }
         }
         let mut speeds: Vec<(f64, usize)> = self.gaits.iter().enumerate().map(|(i, g)| (g.speed, i)).collect();
         speeds.sort_by(|a, b| a.0.total_cmp(&b.0));

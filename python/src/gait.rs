@@ -11,6 +11,12 @@ use pyo3::types::{PyDict, PyTuple};
 use crate::model::Model;
 use crate::{array, from_json, matrix, GaitError, SynthesisError};
 
+/// A numpy array of the library rows `r` (each of one length, that of the gait's robot).
+fn rows<'py, const CAP: usize>(py: Python<'py>, r: &[models::gait::Row<CAP>]) -> PyResult<Bound<'py, PyAny>> {
+    let width = r.first().map_or(0, |x| x.len());
+    array(py, r.iter().flat_map(|x| x.iter()).copied().collect(), &[r.len(), width])
+}
+
 /// One periodic HZD gait of a library: one step in single support, its Bezier virtual
 /// constraints in the normalised phase, the collocation samples, and (when analysed) its
 /// Poincare stability.
@@ -81,9 +87,9 @@ impl Gait {
         let s = &self.inner.samples;
         let d = PyDict::new(py);
         d.set_item("t", array(py, s.t.clone(), &[s.t.len()])?)?;
-        d.set_item("x", matrix(py, &s.x)?)?;
-        d.set_item("qdd", matrix(py, &s.qdd)?)?;
-        d.set_item("tau", matrix(py, &s.tau)?)?;
+        d.set_item("x", rows(py, &s.x)?)?;
+        d.set_item("qdd", rows(py, &s.qdd)?)?;
+        d.set_item("tau", rows(py, &s.tau)?)?;
         d.set_item("lambda", matrix(py, &s.lambda)?)?;
         Ok(d)
     }
