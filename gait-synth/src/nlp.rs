@@ -355,7 +355,7 @@ impl GaitNlp {
     }
 
     fn hessian(&self) -> &Hessian {
-        self.hess.get_or_init(|| self.build_hessian())
+        self.hess.get_or_init(|| with_stack(self.layout.nq, || self.build_hessian()))
     }
 
     fn build_hessian(&self) -> Hessian {
@@ -497,36 +497,7 @@ impl GaitNlp {
         values.fill(0.0);
         let l = &self.layout;
         let (nq, nj) = (l.nq, l.nj());
-        let mut xs = [0.0; MAX_BLOCK];
-        let mut w = [0.0; MAX_BLOCK];
-        let kh = khp(nq).max(khv(nq)).max(khr(nq)).max(khb(nq));
-        let mut h = vec![0.0; kh * kh];
-        for p in &hs.passes {
-            let b = &self.blocks[p.block];
-            for (i, &v) in b.vars.iter().enumerate() {
-                xs[i] = x[v];
-            }
-            for r in 0..b.nrows {
-                w[r] = if p.rows.as_ref().is_none_or(|v| v.contains(&r)) { lambda[b.row0 + r] } else { 0.0 };
-            }
-            let na = p.active.len();
-            let xb = &xs[..b.vars.len()];
-            pass_hessian(
-                &self.model,
-                &self.opts,
-                l,
-                b.kind,
-                p.rows.as_deref(),
-                xb,
-                &p.active,
-                &w[..b.nrows],
-                &mut h[..na * na],
-            )
-            .ok_or(EvalError)?;
-            for &(a, c, gi) in &p.entries {
-                values[gi] += h[a * na + c];
-            }
-        }
+        with_stack(nq, || self.hessian_passes(hs, x, lambda, values))?;
         let mut ci = 0;
         for b in self.blocks.iter() {
             if let Kind::Colloc(_) = b.kind {
@@ -559,6 +530,43 @@ impl GaitNlp {
                         values[e[2]] += c * (d2 * p + d1);
                     }
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// The second-order passes of [`GaitNlp::hessian_into`], added into `values`.
+    fn hessian_passes(&self, hs: &Hessian, x: &[f64], lambda: &[f64], values: &mut [f64]) -> EvalResult {
+        let l = &self.layout;
+        let nq = l.nq;
+        let mut xs = [0.0; MAX_BLOCK];
+        let mut w = [0.0; MAX_BLOCK];
+        let kh = khp(nq).max(khv(nq)).max(khr(nq)).max(khb(nq));
+        let mut h = vec![0.0; kh * kh];
+        for p in &hs.passes {
+            let b = &self.blocks[p.block];
+            for (i, &v) in b.vars.iter().enumerate() {
+                xs[i] = x[v];
+            }
+            for r in 0..b.nrows {
+                w[r] = if p.rows.as_ref().is_none_or(|v| v.contains(&r)) { lambda[b.row0 + r] } else { 0.0 };
+            }
+            let na = p.active.len();
+            let xb = &xs[..b.vars.len()];
+            pass_hessian(
+                &self.model,
+                &self.opts,
+                l,
+                b.kind,
+                p.rows.as_deref(),
+                xb,
+                &p.active,
+                &w[..b.nrows],
+                &mut h[..na * na],
+            )
+            .ok_or(EvalError)?;
+            for &(a, c, gi) in &p.entries {
+                values[gi] += h[a * na + c];
             }
         }
         Ok(())
@@ -636,6 +644,24 @@ impl GaitNlp {
             }
         }
     }
+}
+
+/// Stack of the thread that runs the second-order passes of a robot with longer legs than the
+/// two-joint class: the boundary pass carries hyper-dual numbers of `2 nq - 2` directions through
+/// the impact map's KKT system (arrays sized for the largest robot); for nq = 9 that overflowed a
+/// test thread's 2 MB (the heron's derivative check).
+const PASS_STACK: usize = 64 << 20;
+
+/// `f()`, on a thread of [`PASS_STACK`] when `nq` is beyond the two-joint class (whose passes run
+/// on the caller's thread as they always did).
+fn with_stack<R: Send>(nq: usize, f: impl FnOnce() -> R + Send) -> R {
+    if nq <= models::NQ {
+        return f();
+    }
+    std::thread::scope(|s| {
+        let t = std::thread::Builder::new().stack_size(PASS_STACK).spawn_scoped(s, f).expect("a thread for the passes");
+        t.join().unwrap_or_else(|e| std::panic::resume_unwind(e))
+    })
 }
 
 /// A plausible random value of variable `v` (for the sparsity detection).
@@ -1241,6 +1267,57 @@ mod tests {
                 checked += 1;
             }
             assert!(checked >= 13 + 8 * NJ, "every point and output pass checked");
+        }
+    }
+
+    /// The same for one and three joints per leg (the compass and heron test robots).
+    #[test]
+    fn closed_form_output_hessians_match_the_generic_pass_for_other_leg_lengths() {
+        for name in ["heron", "compass"] {
+            let path =
+                std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../models/tests/{name}.urdf"));
+            let model = Model::from_urdf_file(path).unwrap();
+            let nj = model.nj();
+            for degree in [3, 9] {
+                let mut opts = GaitOptions::new(0.5);
+                opts.intervals = 5;
+                opts.degree = degree;
+                let x0 = crate::initial_guess::default_guess(&model, &opts);
+                let nlp = GaitNlp::new(&model, &opts, x0);
+                let l = nlp.layout;
+                let mut rng = Rng::new(11);
+                let mut checked = 0;
+                for p in &nlp.hessian().passes {
+                    let b = &nlp.blocks[p.block];
+                    if !matches!(b.kind, Kind::Point(_) | Kind::Virtual(_) | Kind::Rate(_)) {
+                        continue;
+                    }
+                    let xs: Vec<f64> = b.vars.iter().map(|&v| plausible(&l, v, &mut rng)).collect();
+                    let w: Vec<f64> =
+                        (0..b.nrows)
+                            .map(|r| {
+                                if p.rows.as_ref().is_none_or(|v| v.contains(&r)) {
+                                    rng.range(-2.0, 2.0)
+                                } else {
+                                    0.0
+                                }
+                            })
+                            .collect();
+                    let na = p.active.len();
+                    let (mut h0, mut h1) = (vec![0.0; na * na], vec![0.0; na * na]);
+                    // The generic second-order pass over a longer leg needs the passes' stack.
+                    with_stack(model.nq(), || hess_block(&model, &opts, &l, b.kind, &xs, &p.active, &w, &mut h0))
+                        .unwrap();
+                    pass_hessian(&model, &opts, &l, b.kind, p.rows.as_deref(), &xs, &p.active, &w, &mut h1).unwrap();
+                    let scale = h0.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                    for (a, c) in h0.iter().zip(&h1) {
+                        assert!((a - c).abs() <= 1e-12 * scale, "{name} {:?} pass {:?}: {a} vs {c}", b.kind, p.rows);
+                    }
+                    checked += 1;
+                }
+                // 11 points, 6 knots with a virtual and a rate pass per joint.
+                assert_eq!(checked, 11 + 12 * nj, "{name}: every point and output pass checked");
+            }
         }
     }
 }
