@@ -1,4 +1,5 @@
-//! # gait-synth: offline HZD gait synthesis for the AMBER-3M planar biped
+//! # gait-synth: offline HZD gait synthesis for the AMBER-3M planar biped (or any planar
+//! point-foot biped of one to four revolute joints per leg)
 //!
 //! What it is for: the offline half of the pipeline. It synthesizes periodic walking gaits on the
 //! Hybrid Zero Dynamics (HZD) of the full-order model by direct collocation over Ipopt, writes

@@ -675,7 +675,7 @@ fn plausible(l: &Layout, v: usize, rng: &mut Rng) -> f64 {
             1 => rng.range(0.7, 0.85),
             2 => rng.range(-0.2, 0.2),
             // Hips (the first joint of a leg), then the joints below them.
-            o if o < nq && (o - NB) % n == 0 => rng.range(-0.5, 0.5),
+            o if o < nq && (o - NB).is_multiple_of(n) => rng.range(-0.5, 0.5),
             o if o < nq => rng.range(0.1, 1.0),
             o if o < 2 * nq => rng.range(-1.0, 1.0),
             o if o < 3 * nq => rng.range(-5.0, 5.0),
@@ -940,9 +940,9 @@ fn hess_virtual<const NQ: usize, const H: usize>(
 /// Hessian of `w dy_j/dt` for the output rate `dy_j/dt = qd_j - B_j'(s) sdot` on the pass's
 /// active variables `[pitch, the stance leg's joints, qd_x, the pitch rate, the stance joints'
 /// rates, theta_minus, theta_plus, alpha_j]` (`H` = 2 n + 5 the first of them, 9 for two joints per
-/// leg): with `v` the first `H` and `g = B'(s) sdot`, `d2g/dv2 = B3 sdot ds ds^T + B2 (ds dsdot^T
-/// + dsdot ds^T + sdot d2s) + B1 d2sdot` (`Bk` the k-th derivative of `B_j`), `d2g / dv dalpha_i
-/// = b_i'' sdot ds + b_i' dsdot`.
+/// leg): with `v` the first `H` and `g = B'(s) sdot`, `d2g/dv2 = B3 sdot ds ds^T + B2 (ds
+/// dsdot^T + dsdot ds^T + sdot d2s) + B1 d2sdot` (`Bk` the k-th derivative of `B_j`),
+/// `d2g / dv dalpha_i = b_i'' sdot ds + b_i' dsdot`.
 fn hess_rate<const NQ: usize, const H: usize>(
     model: &Model,
     degree: usize,

@@ -749,7 +749,7 @@ impl Gait {
             });
         }
         let nj = self.joints();
-        if nj == 0 || nj % NFEET != 0 || nj > NFEET * MAX_JOINTS_PER_LEG {
+        if nj == 0 || !nj.is_multiple_of(NFEET) || nj > NFEET * MAX_JOINTS_PER_LEG {
             return Err(GaitError::Invalid {
                 message: format!(
                     "{path}.outputs: {nj} joints; a biped has 1 to {MAX_JOINTS_PER_LEG} per leg, the same on both"

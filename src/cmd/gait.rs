@@ -96,6 +96,8 @@ fn show(a: &ShowArgs) -> Result<(), String> {
             details(&model, g);
         }
         if let Some(p) = &a.plot {
+            // The plot draws the MPC's references (eqs. 15-16), built for two joints per leg.
+            model.require_nq(NQ, "amber gait show --plot").map_err(|e| e.to_string())?;
             let svg = plot_gait(&model, g).to_svg();
             std::fs::write(p, svg).map_err(|e| format!("{}: {e}", p.display()))?;
             println!("wrote {} (gait at {:.3} m/s)", p.display(), g.speed);
@@ -107,14 +109,15 @@ fn show(a: &ShowArgs) -> Result<(), String> {
 /// Largest swing-foot height over the samples, m.
 fn clearance(model: &Model, g: &Gait) -> f64 {
     let sw = 1 - g.stance_leg;
-    g.samples
+    models::with_nq!(model.nq(), N => g
+        .samples
         .x
         .iter()
         .map(|x| {
-            let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+            let q: [f64; N] = core::array::from_fn(|i| x[i]);
             forward_kinematics(model, &q).feet[sw][1] + q[1]
         })
-        .fold(f64::NEG_INFINITY, f64::max)
+        .fold(f64::NEG_INFINITY, f64::max))
 }
 
 fn details(model: &Model, g: &Gait) {
