@@ -1053,3 +1053,26 @@ impl GaitLibrary {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A row writes as the array of its numbers would (so the files of the two-joint class are
+    /// unchanged), reads back, and refuses more numbers than it holds.
+    #[test]
+    fn rows_read_and_write_as_arrays() {
+        let a: [f64; NX] = core::array::from_fn(|i| (i as f64 - 6.5) * 0.37e-3);
+        let r = StateRow::from(a);
+        assert_eq!(serde_json::to_string_pretty(&r).unwrap(), serde_json::to_string_pretty(&a).unwrap());
+        assert_eq!(serde_json::to_string(&r).unwrap(), serde_json::to_string(&a).unwrap());
+        let back: StateRow = serde_json::from_str(&serde_json::to_string(&a).unwrap()).unwrap();
+        assert_eq!(back, r);
+        assert_eq!(back.to_array::<NX>(), a);
+        assert_eq!((back.len(), back[3], back.iter().count()), (NX, a[3], NX));
+        let long = vec![0.5; 2 * MAX_NQ + 1];
+        assert!(serde_json::from_str::<StateRow>(&serde_json::to_string(&long).unwrap()).is_err());
+        let short: CoordRow = serde_json::from_str("[1.0, 2.5]").unwrap();
+        assert_eq!(short.as_slice(), &[1.0, 2.5]);
+    }
+}
