@@ -195,7 +195,11 @@ impl<'a> HybridSystem<'a> {
     }
 
     /// Section coordinates of a state (see [`section_coords`]).
+    ///
+    /// # Panics
+    /// If `x` is not a state of the two-joint class.
     pub fn coords_of(x: &[f64]) -> [f64; 10] {
+        assert_eq!(x.len(), models::NX, "a state of {} numbers as one of the two-joint class", x.len());
         let r = section_coords(x);
         core::array::from_fn(|i| r[i])
     }
