@@ -1,7 +1,8 @@
 //! Robots of other leg lengths through the commands that take them today: the heron (three
 //! joints per leg, `models/tests/heron.urdf`) and the compass (one): `amber model info`, `model
 //! eval` (eqs. 14 and 16 with their Jacobians), `model mjcf` (checked in MuJoCo against D and h),
-//! `amber settings`; and the walking commands refuse them with exit status 1, naming what works.
+//! `amber settings`, `amber synth`, `amber stability`, `amber gait show`; and the walking commands
+//! refuse them with exit status 1, naming what works.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -88,4 +89,26 @@ fn walking_commands_refuse_another_leg_length_by_name() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("robot 'compass' has 1"), "{}", text(&o));
     assert!(Path::new(ROOT).join(HERON).is_file());
+}
+
+#[test]
+fn synth_stability_and_gait_show_take_a_robot_of_three_joints_per_leg() {
+    let dir = tmp();
+    let lib = dir.join("heron.json");
+    let o = amber(&["synth", "--urdf", HERON, "--speeds", "0.5", "-o", lib.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("wrote 1 gait(s)"), "{t}");
+    let o = amber(&["stability", "--urdf", HERON, lib.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("0.50 m/s  STABLE") && t.contains("verdict: all 1 gaits stable"), "{t}");
+    let o = amber(&["gait", "show", "--urdf", HERON, lib.to_str().unwrap(), "--speed", "0.5"]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("alpha left_ankle") && t.contains("alpha right_ankle"), "{t}");
+    // The library is the heron's: AMBER-3M refuses it.
+    let o = amber(&["stability", lib.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains("re-synthesize"), "{}", text(&o));
 }

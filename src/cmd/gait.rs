@@ -46,7 +46,7 @@ pub fn run(cmd: GaitCmd) -> Result<(), String> {
 }
 
 fn show(a: &ShowArgs) -> Result<(), String> {
-    let model = a.model.load_walking("gait")?;
+    let model = a.model.load()?;
     let model = match a.torque_limit {
         Some(t) => model.with_torque_limit(t),
         None => model,

@@ -64,7 +64,7 @@ impl ModelArgs {
         m.require_nq(NQ, &format!("amber {command} (the MPC and the driver)")).map_err(|e| {
             format!(
                 "{e}. For this robot today: amber model info / eval / mjcf, amber settings, amber synth, \
-                 amber stability"
+                 amber stability, amber gait show"
             )
         })?;
         Ok(m)
