@@ -148,6 +148,7 @@ impl Mpc {
         reference: Box<dyn Reference>,
         schedule: ContactSchedule,
     ) -> Result<Self, MpcError> {
+        model.require_nq(NQ, "the MPC").map_err(|e| MpcError::UnsupportedProblem(e.to_string()))?;
         settings.validate().map_err(MpcError::InvalidSettings)?;
         let planning = match settings.model_variant {
             ModelVariant::WholeBody => model.clone(),

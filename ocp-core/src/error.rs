@@ -26,6 +26,8 @@ pub enum MpcError {
     },
     /// The settings cannot work.
     InvalidSettings(String),
+    /// The problem is not one this build of the MPC is made for (e.g. a robot of another size).
+    UnsupportedProblem(String),
 }
 
 impl fmt::Display for MpcError {
@@ -38,6 +40,7 @@ impl fmt::Display for MpcError {
                 write!(f, "horizon mismatch: problem {problem}, solver {solver}")
             }
             MpcError::InvalidSettings(s) => write!(f, "invalid settings: {s}"),
+            MpcError::UnsupportedProblem(s) => write!(f, "unsupported problem: {s}"),
         }
     }
 }

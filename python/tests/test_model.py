@@ -163,3 +163,9 @@ def test_a_robot_of_three_joints_per_leg():
         m.joint_torque_jacobians(x, u)
     with pytest.raises(ValueError, match="x needs 18 numbers"):
         m.dynamics(x[:14], u)
+
+
+def test_the_mpc_refuses_another_leg_length_by_name():
+    m = amber.Model.from_urdf(ROOT / "models" / "tests" / "heron.urdf")
+    with pytest.raises(amber.MpcError, match="the MPC supports 2 joints per leg; robot 'heron' has 3"):
+        amber.Mpc(m)
