@@ -71,6 +71,14 @@ pub trait Isa {
         *t = transpose(a)
     }
 
+    /// The rows `rows` of `a` as the columns `rows` of `t` (`t[r][c] = a[c][r]`). The columns of
+    /// `t` after `rows.end` may be overwritten (in part, with the rows of `a` after it), up to the next
+    /// multiple of four rows from `rows.start`; the others are not touched.
+    #[inline(always)]
+    fn transpose_rows_into<const M: usize, const N: usize>(a: &Mat<M, N>, rows: Range<usize>, t: &mut Mat<N, M>) {
+        transpose_rows(a, rows, t)
+    }
+
     /// `c = a * bt'` (or `c += a * bt'`), `a: M x K`, `bt: N x K`.
     #[inline(always)]
     fn gemm_nt<const M: usize, const K: usize, const N: usize>(
@@ -105,6 +113,36 @@ pub trait Isa {
         ks: Range<usize>,
         accumulate: bool,
     );
+
+    /// `c = c0 + a1 bt1' + a2 bt2'` over the inner indices `ks1` of the first product, then `ks2`
+    /// of the second (`c0` `None`: `c` itself): two accumulating
+    /// [`gemm_nt_sub`](Self::gemm_nt_sub) products in one pass over `c` (the same sums in the
+    /// same order, so the bits of the two calls).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn gemm_nt2_from<const M: usize, const K1: usize, const K2: usize, const N: usize>(
+        c: &mut Mat<M, N>,
+        c0: Option<&Mat<M, N>>,
+        (a1, bt1, ks1): (&Mat<M, K1>, &Mat<N, K1>, Range<usize>),
+        (a2, bt2, ks2): (&Mat<M, K2>, &Mat<N, K2>, Range<usize>),
+    ) {
+        gemm_nt2_two_pass::<Self, M, K1, K2, N>(c, c0, (a1, bt1, ks1), (a2, bt2, ks2))
+    }
+}
+
+/// [`Isa::gemm_nt2_from`] as two [`Isa::gemm_nt_sub`] calls.
+#[inline(always)]
+pub(crate) fn gemm_nt2_two_pass<F: Isa + ?Sized, const M: usize, const K1: usize, const K2: usize, const N: usize>(
+    c: &mut Mat<M, N>,
+    c0: Option<&Mat<M, N>>,
+    (a1, bt1, ks1): (&Mat<M, K1>, &Mat<N, K1>, Range<usize>),
+    (a2, bt2, ks2): (&Mat<M, K2>, &Mat<N, K2>, Range<usize>),
+) {
+    if let Some(c0) = c0 {
+        *c = *c0;
+    }
+    F::gemm_nt_sub::<M, K1, N>(c, a1, bt1, ks1, true);
+    F::gemm_nt_sub::<M, K2, N>(c, a2, bt2, ks2, true);
 }
 
 /// Baseline target (SSE2 on x86-64, anything elsewhere): separate multiply
@@ -287,6 +325,16 @@ pub(crate) fn transpose<const M: usize, const N: usize>(a: &Mat<M, N>) -> Mat<N,
     t
 }
 
+/// [`Isa::transpose_rows_into`] entry by entry.
+#[inline(always)]
+pub(crate) fn transpose_rows<const M: usize, const N: usize>(a: &Mat<M, N>, rows: Range<usize>, t: &mut Mat<N, M>) {
+    for r in rows {
+        for c in 0..N {
+            t[r][c] = a[c][r];
+        }
+    }
+}
+
 /// `y += a x` entry by entry with `F`'s multiply-add (the vector kernels' fallback for long
 /// columns).
 #[inline(always)]
@@ -341,6 +389,66 @@ pub(crate) fn ldlt<F: Isa, const N: usize>(h: &Mat<N, N>, o: usize, l: &mut Mat<
         l[j] = col;
     }
     true
+}
+
+/// `x = -y H^{-1}` on the columns `o..N` (`x`, `y`: `M x N`, their columns `o..` read and
+/// written), `H` the trailing block `o..` of [`ldlt`]'s `L D L'`: `z = y L^{-T}` by a forward
+/// sweep, then `x L = -z D^{-1}` by a backward one, on whole columns (no inverse formed; the
+/// columns `< o` of `x` are not touched). With `M = 1` and `y = r'` this is `(-H^{-1} r)'`.
+#[inline(always)]
+pub(crate) fn ldlt_solve_neg<F: Isa, const M: usize, const N: usize>(
+    l: &Mat<N, N>,
+    dinv: &[f64; N],
+    o: usize,
+    y: &Mat<M, N>,
+    x: &mut Mat<M, N>,
+) {
+    // z_j = y_j - sum_{i<j} L_ji z_i  (L_ji = l[i][j]).
+    for j in o..N {
+        let mut col = y[j];
+        for i in o..j {
+            F::axpy(&mut col, -l[i][j], &x[i]);
+        }
+        x[j] = col;
+    }
+    // x_j = -z_j / D_j - sum_{i>j} L_ij x_i  (L_ij = l[j][i]).
+    for j in (o..N).rev() {
+        let s = -dinv[j];
+        let mut col = x[j];
+        for v in col.iter_mut() {
+            *v *= s;
+        }
+        for i in (j + 1)..N {
+            F::axpy(&mut col, -l[j][i], &x[i]);
+        }
+        x[j] = col;
+    }
+}
+
+/// `x = -H^{-1} r` on the entries `o..N` ([`ldlt_solve_neg`] on one column, entry by entry;
+/// the entries `< o` of `x` are not touched).
+#[inline(always)]
+pub(crate) fn ldlt_solve_neg_vec<F: Isa, const N: usize>(
+    l: &Mat<N, N>,
+    dinv: &[f64; N],
+    o: usize,
+    r: &[f64; N],
+    x: &mut [f64; N],
+) {
+    for j in o..N {
+        let mut v = r[j];
+        for i in o..j {
+            v = F::madd(-l[i][j], x[i], v);
+        }
+        x[j] = v;
+    }
+    for j in (o..N).rev() {
+        let mut v = x[j] * -dinv[j];
+        for i in (j + 1)..N {
+            v = F::madd(-l[j][i], x[i], v);
+        }
+        x[j] = v;
+    }
 }
 
 /// `-H^{-1}` of the trailing block `o..` from the [`ldlt`] factors into `x`, whose rows and

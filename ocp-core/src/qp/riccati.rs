@@ -40,7 +40,9 @@
 //! allocation happens in [`RiccatiSolver::solve`].
 
 use super::error::{QpError, QpField};
-use super::kernels::{dot, gemv, ldlt, ldlt_neg_inverse, transpose, Baseline, Isa, Mat};
+use super::kernels::{
+    dot, gemv, ldlt, ldlt_neg_inverse, ldlt_solve_neg, ldlt_solve_neg_vec, transpose, Baseline, Isa, Mat,
+};
 use super::problem::{check_finite_stages, OcpQp, Stage};
 #[cfg(target_arch = "x86_64")]
 use super::simd::{Avx2, Avx512};
@@ -166,6 +168,8 @@ struct StageScratch<const NX: usize, const NU: usize> {
     ht: Mat<NU, NU>,
     /// `Hq = T' H T`.
     hq: Mat<NU, NU>,
+    /// `H = R + B'PB` (the first product starts from `R`).
+    h: Mat<NU, NU>,
 }
 
 /// How a stage's projection orders the inputs and rows when `mf > 0` of its equality rows are
@@ -197,6 +201,7 @@ impl<const NX: usize, const NU: usize> StageScratch<NX, NU> {
             gt: [[0.0; NX]; NU],
             ht: [[0.0; NU]; NU],
             hq: [[0.0; NU]; NU],
+            h: [[0.0; NU]; NU],
         })
     }
 }
@@ -664,7 +669,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
 
     // --- Work that does not depend on P_{k+1} (overlaps the previous stage's
     // latency-bound tail in the CPU): transposed data, QR of D'. ---
-    let StageScratch { w: sw, pv, at, bt, avpv, pvb, rr, tt, kv1t, xr, l, lay, gt: gt_s, ht: ht_s, hq: hq_s } = sc;
+    let StageScratch { w: sw, pv, at, bt, avpv, pvb, rr, tt, kv1t, xr, l, lay, gt: gt_s, ht: ht_s, hq: hq_s, h } = sc;
     let (gt, ht, hq) = (&mut *gt_s, &mut *ht_s, &mut *hq_s);
     F::transpose_into(&st.S.data.0, gt);
     // (Filled in place: the projection is 2.5 KB, which moves would copy.)
@@ -686,11 +691,13 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // g = r + B'w.
     // Q~ and then P_k are formed in place, in the output (the first product starts from Q).
     let qt: &mut Mat<NX, NX> = out.P;
-    let mut h = st.R.data.0;
     let mut w = *p1;
     gemv::<F, NX, NX>(&mut w, P1, &st.b.data.0[0]);
     let mut qv = st.q.data.0[0];
     let mut g = st.r.data.0[0];
+    // Some(vd): a semi-implicit stage, whose Q~ is formed where P_k is, from Q, 2 X (in `sw`) and
+    // the dense velocity rows NQ..vd of A (as columns, in `at`): `finish_semi_implicit_q`.
+    let mut semi = None;
     match st.semi_implicit {
         Some(dt) => {
             // The declared driven rows (checked when declared; again here in debug builds, so
@@ -702,9 +709,10 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
                 }
                 None => (NX, 0, 0.0),
             };
-            let out = SemiImplicitOut { qt: &mut *qt, gt: &mut *gt, h: &mut h, qv: &mut qv, g: &mut g };
-            let work = SemiImplicitWork { w: sw, pv, at, bt, avpv, pvb };
-            semi_implicit_products::<F, NX, NU>(P1, &st.Q.data.0, a, b, dt, vd, &w, out, work)
+            semi = Some(vd.0.clamp(NX / 2, NX));
+            let out = SemiImplicitOut { gt: &mut *gt, h: &mut *h, qv: &mut qv, g: &mut g };
+            let work = SemiImplicitWork { w: &mut *sw, pv, at: &mut *at, bt, avpv, pvb };
+            semi_implicit_products::<F, NX, NU>(P1, &st.R.data.0, a, b, dt, vd, &w, out, work)
         }
         None => {
             // A'P, B'P (P symmetric), then the products with A and B.
@@ -716,7 +724,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
             F::gemm::<NU, NX, NX>(&mut btp, &bt, P1, false);
             F::gemm_sub_from::<NX, NX, NX>(qt, &st.Q.data.0, &atp, a, 0..NX, 0..NX);
             F::gemm::<NX, NX, NU>(&mut *gt, &atp, b, true);
-            F::gemm::<NU, NX, NU>(&mut h, &btp, b, true);
+            F::gemm_sub_from::<NU, NX, NU>(h, &st.R.data.0, &btp, b, 0..NX, 0..NU);
             gemv::<F, NX, NX>(&mut qv, &at, &w);
             gemv::<F, NU, NX>(&mut g, &bt, &w);
         }
@@ -726,7 +734,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     if m == 0 {
         // Unconstrained stage: K = -H^{-1} G (from G' as transposed operand),
         // k = -H^{-1} g.
-        if !ldlt::<F, NU>(&h, 0, l, &mut dinv) {
+        if !ldlt::<F, NU>(&*h, 0, l, &mut dinv) {
             return Err(StageFail::NotPd);
         }
         let mut nhinv = [[0.0; NU]; NU];
@@ -736,6 +744,11 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         let mut kff = [0.0; NU];
         gemv::<F, NU, NU>(&mut kff, &nhinv, &g);
         // P = Q~ + G'K, p = q~ + G'k.
+        if let Some(vd) = semi {
+            let x2a = (&*sw, &*at, NX / 2..vd);
+            F::gemm_nt2_from::<NX, NX, NX, NX>(qt, Some(&st.Q.data.0), x2a, (&*sw, &*at, 0..0));
+            finish_semi_implicit_q::<F, NX>(qt, P1, sw, vd);
+        }
         F::gemm::<NX, NU, NX>(qt, &*gt, &kmat, true);
         gemv::<F, NX, NU>(&mut qv, &*gt, &kff);
         F::symmetrize(qt);
@@ -755,7 +768,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // Gq' = G' T (in xr, below), Hq = T' H T, gq = T' g.
     if mf == 0 {
         F::gemm::<NX, NU, NU>(xr, &*gt, tm, false);
-        F::gemm::<NU, NU, NU>(&mut *ht, &h, tm, false);
+        F::gemm::<NU, NU, NU>(&mut *ht, &*h, tm, false);
         F::gemm::<NU, NU, NU>(&mut *hq, ep.tt, &*ht, false);
     } else {
         // Gq' column i < mf is G' e_{c_i}, read again only for the multipliers (the columns
@@ -769,7 +782,7 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
         for (i, &c) in fixed.iter().enumerate() {
             ht[i] = h[c];
         }
-        F::gemm_idx::<NU, NU, NU>(&mut *ht, &h, tm, free, mf..NU, false);
+        F::gemm_idx::<NU, NU, NU>(&mut *ht, &*h, tm, free, mf..NU, false);
         // T' = [E_F'; T_U']: the rows 0..mf of T' H T are the rows c_i of H T (the product over
         // the free inputs leaves them zero).
         F::gemm_idx::<NU, NU, NU>(&mut *hq, ep.tt, &*ht, free, 0..NU, false);
@@ -798,20 +811,23 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     // rk = gq + Hq kv1 (kv1 is zero in the entries m..): entries m.. are the free part's.
     let mut rk = gq;
     gemv::<F, NU, NU>(&mut rk, &*hq, ep.kv1);
-    if !ldlt::<F, NU>(&*hq, m, l, &mut dinv) {
+    // Kv' is Kv1' with the columns m.. (free in Kv1') filled by Kw' = -rt Hww^{-1}, and kv is
+    // kv1 with the entries m.. (zero in kv1) filled by kw = -Hww^{-1} rk_w: sweeps with the
+    // factors Hww = L D L' on the columns of rt and on rk (no inverse formed).
+    let kvt = &mut *ep.kv1t;
+    let mut kvv = *ep.kv1;
+    let fp = FreePart { hq: &*hq, l, dinv: &mut dinv, rt: &*xr, kvt, rk: &rk, kvv: &mut kvv };
+    // The trailing block's start as a constant for the MPC's stages (3 or 4 free directions), so
+    // that these small loops unroll.
+    let pd = match NU.wrapping_sub(m) {
+        3 => fp.solve::<F>(NU - 3),
+        4 => fp.solve::<F>(NU - 4),
+        _ => fp.solve::<F>(m),
+    };
+    if !pd {
         return Err(StageFail::NotPd);
     }
-    // -Hww^{-1}, zero outside the trailing block, so the products below leave
-    // the entries 0..m of kvv at zero; those then get kv1 (and the columns 0..m of Kv', Kv1').
-    let mut nhinv = [[0.0; NU]; NU];
-    ldlt_neg_inverse::<F, NU>(l, &dinv, m, &mut nhinv);
-    // Kv' is Kv1' with the columns m.. (free in Kv1') filled by Kw'; kv = kv1 + (-Hww^{-1}) rk
-    // adds exact zeros to the entries 0..m.
-    let kvt = &mut *ep.kv1t;
-    F::gemm_sub::<NX, NU, NU>(kvt, xr, &nhinv, m..NU, m..NU, false);
     let kvt = &*kvt;
-    let mut kvv = *ep.kv1;
-    gemv::<F, NU, NU>(&mut kvv, &nhinv, &rk);
 
     // mv1 = (gq + Hq kv)_{1:m}, the part of the gradient along range(D').
     let mut mv1 = gq;
@@ -824,9 +840,17 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     gemv::<F, NU, NU>(&mut kff, tm, &kvv);
 
     // P = Q~ + Kv'Hq Kv + Gq'Kv + Kv'Gq = Q~ + sym(X2 Kv1) + rt Kw (the terms in Kw' vanish as
-    // Hww Kw = -rt'): one product [X2 rt] Kv (over the rows mf.. of Kv). p = q~ + Gq' kv +
+    // Hww Kw = -rt'): one product [X2 rt] Kv (over the rows mf.. of Kv; for a semi-implicit
+    // stage in the same pass as Q + 2 X A_v over the dense velocity rows). p = q~ + Gq' kv +
     // Kv1' mv1, with Gq' kv = G' k.
-    F::gemm_nt_sub::<NX, NU, NX>(qt, xr, kvt, mf..NU, true);
+    match semi {
+        Some(vd) => {
+            let x2a = (&*sw, &*at, NX / 2..vd);
+            F::gemm_nt2_from::<NX, NX, NU, NX>(qt, Some(&st.Q.data.0), x2a, (&*xr, kvt, mf..NU));
+            finish_semi_implicit_q::<F, NX>(qt, P1, sw, vd);
+        }
+        None => F::gemm_nt_sub::<NX, NU, NX>(qt, xr, kvt, mf..NU, true),
+    }
     gemv::<F, NX, NU>(&mut qv, &*gt, &kff);
     gemv::<F, NX, NU>(&mut qv, kvt, &mv1);
     F::symmetrize(qt);
@@ -873,9 +897,35 @@ fn backward_stage<F: Isa, const NX: usize, const NU: usize>(
     Ok(())
 }
 
+/// The free part `w = Kw dx + kw` of a constrained stage's input from the reduced Hessian `hq`
+/// (its trailing block `Hww`), the right-hand sides `rt` (columns `o..` of `[X2 rt]`) and `rk`.
+struct FreePart<'a, const NX: usize, const NU: usize> {
+    hq: &'a Mat<NU, NU>,
+    l: &'a mut Mat<NU, NU>,
+    dinv: &'a mut [f64; NU],
+    rt: &'a Mat<NX, NU>,
+    kvt: &'a mut Mat<NX, NU>,
+    rk: &'a [f64; NU],
+    kvv: &'a mut [f64; NU],
+}
+
+impl<const NX: usize, const NU: usize> FreePart<'_, NX, NU> {
+    /// `Hww = L D L'` (the block `o..` of `hq`; `false` if not positive definite), then
+    /// `Kw' = -rt Hww^{-1}` into the columns `o..` of `kvt` and `kw = -Hww^{-1} rk` into the
+    /// entries `o..` of `kvv`.
+    #[inline(always)]
+    fn solve<F: Isa>(self, o: usize) -> bool {
+        if !ldlt::<F, NU>(self.hq, o, self.l, self.dinv) {
+            return false;
+        }
+        ldlt_solve_neg::<F, NX, NU>(self.l, self.dinv, o, self.rt, self.kvt);
+        ldlt_solve_neg_vec::<F, NU>(self.l, self.dinv, o, self.rk, self.kvv);
+        true
+    }
+}
+
 /// What [`semi_implicit_products`] adds to.
 struct SemiImplicitOut<'a, const NX: usize, const NU: usize> {
-    qt: &'a mut Mat<NX, NX>,
     gt: &'a mut Mat<NX, NU>,
     h: &'a mut Mat<NU, NU>,
     qv: &'a mut [f64; NX],
@@ -892,13 +942,14 @@ struct SemiImplicitWork<'a, const NX: usize, const NU: usize> {
     pvb: &'a mut Mat<NX, NU>,
 }
 
-/// `qt = q + A'PA`, `gt += A'PB`, `h += B'PB`, `qv += A'wb`, `g += B'wb` for a stage with the
-/// semi-implicit Euler structure of [`Stage::semi_implicit`](super::problem::Stage): with
+/// `gt += A'PB`, `h = r + B'PB`, `qv += A'wb`, `g += B'wb` and the factors of `A'PA` for a stage
+/// with the semi-implicit Euler structure of [`Stage::semi_implicit`](super::problem::Stage): with
 /// `F = [[I, 0], [0, 0]]`,
 /// `V = [dt I; I]` (`NX x NQ`, `NQ = NX / 2`) and the velocity rows `A_v`, `B_v`,
 /// `W = P V`, `P_v = V' P V`, `Y = F' W + A_v' P_v`, `X = F' W + A_v' P_v / 2`, so that
-/// `A'PA` is the symmetric part of `F'PF + 2 X A_v` (which is what this adds to `qt`: the
-/// recursion keeps the symmetric part of `Q~ + ...`):
+/// `A'PA` is the symmetric part of `F'PF + 2 X A_v` (`2 X` is left in `work.w`, the dense velocity
+/// rows of `A` as columns in `work.at`: [`finish_semi_implicit_q`] and the product that forms
+/// `P_k` add it to `Q`, as the recursion keeps the symmetric part of `Q~ + ...`):
 ///
 /// ```text
 /// A'PA = F'PF + X A_v + (X A_v)',   A'PB = Y B_v,   B'PB = B_v' P_v B_v,
@@ -911,12 +962,12 @@ struct SemiImplicitWork<'a, const NX: usize, const NU: usize> {
 /// are a velocity driven by one input (`A_v` row a unit row of the velocity block, `B_v` row
 /// `beta e_c`; [`Stage::declare_driven_rows`](super::problem::Stage)) cost one column update
 /// each instead of a kernel's inner index: the rows `vd..` with input `c0 + r - vd` and
-/// coefficient `beta` (`vd = NX`: none). `q` is the stage's `Q`, which `qt` starts from.
+/// coefficient `beta` (`vd = NX`: none). `r` is the stage's `R`, which `h` starts from.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     p1: &Mat<NX, NX>,
-    q: &Mat<NX, NX>,
+    r: &Mat<NU, NU>,
     a: &Mat<NX, NX>,
     b: &Mat<NX, NU>,
     dt: f64,
@@ -925,14 +976,15 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     out: SemiImplicitOut<'_, NX, NU>,
     work: SemiImplicitWork<'_, NX, NU>,
 ) {
-    let SemiImplicitOut { qt, gt, h, qv, g } = out;
+    let SemiImplicitOut { gt, h, qv, g } = out;
     let SemiImplicitWork { w, pv, at, bt, avpv, pvb } = work;
     let nq = NX / 2;
     let v = nq..NX;
     // W = P V in the columns NQ.., and P_v = V' W in the block (NQ.., NQ..).
     for i in 0..nq {
-        w[nq + i] = p1[nq + i];
-        F::axpy(&mut w[nq + i], dt, &p1[i]);
+        let mut col = p1[nq + i];
+        F::axpy(&mut col, dt, &p1[i]);
+        w[nq + i] = col;
     }
     for j in v.clone() {
         for i in 0..nq {
@@ -946,14 +998,8 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
     let (vk, vr) = (nq..vd, vd..NX);
     let input = |r: usize| c0 + (r - vd);
     // The rows NQ..vd of A and B as columns (the only transposed rows the products read).
-    for kk in vk.clone() {
-        for c in 0..NX {
-            at[kk][c] = a[c][kk];
-        }
-        for c in 0..NU {
-            bt[kk][c] = b[c][kk];
-        }
-    }
+    F::transpose_rows_into(a, vk.clone(), at);
+    F::transpose_rows_into(b, vk.clone(), bt);
     // Gradients: A'w = F'w + A_v' z and B'w = B_v' z with z = V'w.
     let mut z = [0.0; NX];
     for i in 0..nq {
@@ -984,31 +1030,44 @@ fn semi_implicit_products<F: Isa, const NX: usize, const NU: usize>(
             w[j][r] = F::madd(2.0, fw, av);
         }
     }
-    let (y, x2, pv) = (&*avpv, &*w, &*pv);
-    // Q~ += F'PF + 2 X A_v: the caller keeps only the symmetric part of Q~ (and of what it adds
-    // to it), which is that of F'PF + X A_v + (X A_v)'.
-    F::gemm_sub_from::<NX, NX, NX>(qt, q, x2, a, vk.clone(), 0..NX);
-    for j in 0..nq {
-        for r in 0..nq {
-            qt[j][r] += p1[j][r];
-        }
-    }
+    let (y, pv) = (&*avpv, &*pv);
     // G' += Y B_v;  H += B_v' (P_v B_v).
     F::gemm_sub::<NX, NX, NU>(gt, y, b, vk.clone(), 0..NU, true);
     F::gemm_sub::<NX, NX, NU>(pvb, pv, b, vk.clone(), 0..NU, false);
     for kk in vr.clone() {
         let c = input(kk);
-        F::axpy(&mut qt[kk], 1.0, &x2[kk]);
         F::axpy(&mut gt[c], beta, &y[kk]);
         F::axpy(&mut pvb[c], beta, &pv[kk]);
     }
-    F::gemm_sub::<NU, NX, NU>(h, bt, pvb, vk, 0..NU, true);
+    F::gemm_sub_from::<NU, NX, NU>(h, r, bt, pvb, vk, 0..NU);
     for kk in vr {
         let c = input(kk);
         for col in h.iter_mut().zip(pvb.iter()) {
             let (hj, pj) = col;
             hj[c] = F::madd(beta, pj[kk], hj[c]);
         }
+    }
+}
+
+/// The rest of `Q~ = Q + A'PA` of a semi-implicit stage (see [`semi_implicit_products`]), added
+/// to `qt` once it holds `Q + 2 X A_v` over the dense velocity rows `NQ..vd` (and what the caller
+/// sums with it): `F'PF` (the block `(0..NQ, 0..NQ)` of `P_{k+1}`) and the columns `2 X e_r` of
+/// the driven rows `r = vd..` (`x2` = `2 X`).
+#[inline(always)]
+fn finish_semi_implicit_q<F: Isa, const NX: usize>(
+    qt: &mut Mat<NX, NX>,
+    p1: &Mat<NX, NX>,
+    x2: &Mat<NX, NX>,
+    vd: usize,
+) {
+    let nq = NX / 2;
+    for j in 0..nq {
+        for r in 0..nq {
+            qt[j][r] += p1[j][r];
+        }
+    }
+    for kk in vd..NX {
+        F::axpy(&mut qt[kk], 1.0, &x2[kk]);
     }
 }
 
@@ -1176,24 +1235,22 @@ impl<const NX: usize, const NU: usize> EqProjection<'_, NX, NU> {
         }
         let mut vs: Mat<NU, NU> = [[0.0; NU]; NU];
         let mut beta = [0.0; NU];
+        // 1 on the active coordinates (the free inputs from the pivot on), 0 on the others.
+        let mut act = ufree;
         for j in 0..md {
-            // Pivot on the j-th free input; the active coordinates are the free ones from it on.
+            // Pivot on the j-th free input; the column restricted to the active coordinates (a
+            // product with the 0/1 mask, so that it vectorizes).
             let p = free[j];
-            let mut sigma = 0.0;
-            for &c in &free[j..] {
-                sigma += wq[j][c] * wq[j][c];
-            }
+            let mut v: [f64; NU] = core::array::from_fn(|c| wq[j][c] * act[c]);
+            let sigma = dot::<F, NU>(&v, &v);
             let norm = sigma.sqrt();
             if !(norm > RANK_TOL * rown[j]) {
                 return Err(StageFail::RankDeficient);
             }
             let x0 = wq[j][p];
             let alpha = if x0 >= 0.0 { -norm } else { norm };
-            let mut v = [0.0; NU];
-            for &c in &free[(j + 1)..] {
-                v[c] = wq[j][c];
-            }
             v[p] = x0 - alpha;
+            act[p] = 0.0;
             let vtv = sigma - x0 * x0 + v[p] * v[p];
             let bj = 2.0 / vtv;
             rr[mf + j][mf + j] = alpha;

@@ -7,7 +7,9 @@
 //! with the matching target features and reached after run-time detection
 //! (`riccati::solve_avx2`, `riccati::solve_avx512`).
 
-use super::kernels::{axpy_scalar, b_entry, gemm_portable, symmetrize, InnerIdx, Isa, Mat};
+use super::kernels::{
+    axpy_scalar, b_entry, gemm_nt2_two_pass, gemm_portable, symmetrize, transpose_rows, InnerIdx, Isa, Mat,
+};
 use core::arch::x86_64::*;
 use core::ops::Range;
 
@@ -30,7 +32,7 @@ macro_rules! products_on {
             accumulate: bool,
         ) {
             let src = acc_src(c, accumulate);
-            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols)
+            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks, cols, Seg2::NONE)
         }
 
         #[inline(always)]
@@ -42,7 +44,7 @@ macro_rules! products_on {
             ks: Range<usize>,
             cols: Range<usize>,
         ) {
-            $kern::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols)
+            $kern::<M, K, N, false, _>(c, c0.as_ptr().cast(), a, b.as_ptr().cast(), ks, cols, Seg2::NONE)
         }
 
         #[inline(always)]
@@ -55,7 +57,7 @@ macro_rules! products_on {
             accumulate: bool,
         ) {
             let src = acc_src(c, accumulate);
-            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols)
+            $kern::<M, K, N, false, _>(c, src, a, b.as_ptr().cast(), ks.iter().copied(), cols, Seg2::NONE)
         }
 
         #[inline(always)]
@@ -67,9 +69,43 @@ macro_rules! products_on {
             accumulate: bool,
         ) {
             let src = acc_src(c, accumulate);
-            $kern::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N)
+            $kern::<M, K, N, true, _>(c, src, a, bt.as_ptr().cast(), ks, 0..N, Seg2::NONE)
+        }
+
+        #[inline(always)]
+        fn gemm_nt2_from<const M: usize, const K1: usize, const K2: usize, const N: usize>(
+            c: &mut Mat<M, N>,
+            c0: Option<&Mat<M, N>>,
+            (a1, bt1, ks1): (&Mat<M, K1>, &Mat<N, K1>, Range<usize>),
+            (a2, bt2, ks2): (&Mat<M, K2>, &Mat<N, K2>, Range<usize>),
+        ) {
+            if M > 16 {
+                return gemm_nt2_two_pass::<Self, M, K1, K2, N>(c, c0, (a1, bt1, ks1), (a2, bt2, ks2));
+            }
+            assert!(ks2.end <= K2);
+            let src: *const f64 = match c0 {
+                Some(c0) => c0.as_ptr().cast(),
+                None => c.as_ptr().cast(),
+            };
+            let seg = Seg2 { a: a2.as_ptr().cast(), bt: bt2.as_ptr().cast(), lo: ks2.start, hi: ks2.end };
+            $kern::<M, K1, N, true, _>(c, src, a1, bt1.as_ptr().cast(), ks1, 0..N, seg)
         }
     };
+}
+
+/// A second product `a bt'` (`a`: `M` rows, `bt`: `N` rows, both column-major) summed over its
+/// inner indices `lo..hi` into the accumulators of a block after the first one
+/// ([`Isa::gemm_nt2_from`]); `NONE`: none.
+#[derive(Clone, Copy)]
+struct Seg2 {
+    a: *const f64,
+    bt: *const f64,
+    lo: usize,
+    hi: usize,
+}
+
+impl Seg2 {
+    const NONE: Seg2 = Seg2 { a: core::ptr::null(), bt: core::ptr::null(), lo: 0, hi: 0 };
 }
 
 impl Isa for Avx2 {
@@ -116,6 +152,12 @@ impl Isa for Avx2 {
         // SAFETY: only reached from code compiled with avx2 (module invariant).
         unsafe { transpose256(a, t) }
     }
+
+    #[inline(always)]
+    fn transpose_rows_into<const M: usize, const N: usize>(a: &Mat<M, N>, rows: Range<usize>, t: &mut Mat<N, M>) {
+        // SAFETY: only reached from code compiled with avx2 (module invariant).
+        unsafe { transpose_rows256(a, rows, t) }
+    }
 }
 
 impl Isa for Avx512 {
@@ -160,6 +202,13 @@ impl Isa for Avx512 {
         // invariant).
         unsafe { transpose256(a, t) }
     }
+
+    #[inline(always)]
+    fn transpose_rows_into<const M: usize, const N: usize>(a: &Mat<M, N>, rows: Range<usize>, t: &mut Mat<N, M>) {
+        // SAFETY: only reached from code compiled with avx512f (which implies avx2; module
+        // invariant).
+        unsafe { transpose_rows256(a, rows, t) }
+    }
 }
 
 /// AVX2 driver: columns `cols` of `c (+)= a * b` (`b` or, if `TB`, `bt` at
@@ -173,8 +222,11 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool, I: In
     bp: *const f64,
     ks: I,
     cols: Range<usize>,
+    seg: Seg2,
 ) {
     if M > 16 {
+        // (`gemm_nt2_from` takes its two-call path at these sizes.)
+        debug_assert!(seg.lo == seg.hi);
         if !src.is_null() {
             // SAFETY: `src` is `c` or another `M x N` matrix (`acc_src`, `gemm_sub_from`).
             let c0 = unsafe { &*(src as *const Mat<M, N>) };
@@ -195,16 +247,16 @@ fn gemm256<const M: usize, const K: usize, const N: usize, const TB: bool, I: In
         // broadcast entries of `b` fit the 16 registers; three columns of 9-16 rows spill).
         if M <= 8 {
             while j + 4 <= cols.end {
-                block256::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j);
+                block256::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j, seg);
                 j += 4;
             }
         }
         while j + 2 <= cols.end {
-            block256::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j);
+            block256::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j, seg);
             j += 2;
         }
         if j < cols.end {
-            block256::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j);
+            block256::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j, seg);
         }
     }
 }
@@ -220,8 +272,11 @@ fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool, I: In
     bp: *const f64,
     ks: I,
     cols: Range<usize>,
+    seg: Seg2,
 ) {
     if M > 16 {
+        // (`gemm_nt2_from` takes its two-call path at these sizes.)
+        debug_assert!(seg.lo == seg.hi);
         if !src.is_null() {
             // SAFETY: `src` is `c` or another `M x N` matrix (`acc_src`, `gemm_sub_from`).
             let c0 = unsafe { &*(src as *const Mat<M, N>) };
@@ -237,15 +292,15 @@ fn gemm512<const M: usize, const K: usize, const N: usize, const TB: bool, I: In
     // has them (module invariant); in-bounds as for `gemm256`.
     unsafe {
         while j + 4 <= cols.end {
-            block512::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j);
+            block512::<M, K, N, 4, TB>(c, src, a, bp, ks.clone(), j, seg);
             j += 4;
         }
         if j + 2 <= cols.end {
-            block512::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j);
+            block512::<M, K, N, 2, TB>(c, src, a, bp, ks.clone(), j, seg);
             j += 2;
         }
         if j < cols.end {
-            block512::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j);
+            block512::<M, K, N, 1, TB>(c, src, a, bp, ks.clone(), j, seg);
         }
     }
 }
@@ -260,6 +315,7 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
     bp: *const f64,
     ks: impl Iterator<Item = usize>,
     j: usize,
+    seg: Seg2,
 ) {
     let two = M > 8;
     let m0: __mmask8 = if M >= 8 { 0xff } else { ((1u32 << M) - 1) as u8 };
@@ -295,6 +351,17 @@ unsafe fn block512<const M: usize, const K: usize, const N: usize, const JB: usi
             }
         }
     }
+    for kk in seg.lo..seg.hi {
+        let a0 = ld0(seg.a.add(kk * M));
+        let a1 = if two { ld1(seg.a.add(kk * M + 8)) } else { _mm512_setzero_pd() };
+        for jj in 0..JB {
+            let s = _mm512_set1_pd(*seg.bt.add(kk * N + j + jj));
+            x0[jj] = _mm512_fmadd_pd(a0, s, x0[jj]);
+            if two {
+                x1[jj] = _mm512_fmadd_pd(a1, s, x1[jj]);
+            }
+        }
+    }
     for jj in 0..JB {
         let p = cp.add((j + jj) * M);
         if M >= 8 {
@@ -320,6 +387,7 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
     bp: *const f64,
     ks: impl Iterator<Item = usize>,
     j: usize,
+    seg: Seg2,
 ) {
     let ch = M.div_ceil(4);
     let tail = M % 4;
@@ -347,6 +415,18 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
         }
         for jj in 0..JB {
             let s = _mm256_set1_pd(b_entry::<K, N, TB>(bp, kk, j + jj));
+            for q in 0..ch {
+                x[jj][q] = _mm256_fmadd_pd(av[q], s, x[jj][q]);
+            }
+        }
+    }
+    for kk in seg.lo..seg.hi {
+        let mut av = [_mm256_setzero_pd(); 4];
+        for q in 0..ch {
+            av[q] = ld(seg.a.add(kk * M + 4 * q), q);
+        }
+        for jj in 0..JB {
+            let s = _mm256_set1_pd(*seg.bt.add(kk * N + j + jj));
             for q in 0..ch {
                 x[jj][q] = _mm256_fmadd_pd(av[q], s, x[jj][q]);
             }
@@ -412,6 +492,32 @@ unsafe fn symmetrize256<const M: usize>(a: &mut Mat<M, M>) {
     }
 }
 
+/// Four 4-lane columns at `p`, `stride` entries apart.
+#[inline(always)]
+unsafe fn load4x4(p: *const f64, stride: usize) -> [__m256d; 4] {
+    [
+        _mm256_loadu_pd(p),
+        _mm256_loadu_pd(p.add(stride)),
+        _mm256_loadu_pd(p.add(2 * stride)),
+        _mm256_loadu_pd(p.add(3 * stride)),
+    ]
+}
+
+/// The 4 x 4 transpose of four 4-lane columns.
+#[inline(always)]
+unsafe fn transpose4x4(c: [__m256d; 4]) -> [__m256d; 4] {
+    let t0 = _mm256_unpacklo_pd(c[0], c[1]);
+    let t1 = _mm256_unpackhi_pd(c[0], c[1]);
+    let t2 = _mm256_unpacklo_pd(c[2], c[3]);
+    let t3 = _mm256_unpackhi_pd(c[2], c[3]);
+    [
+        _mm256_permute2f128_pd::<0x20>(t0, t2),
+        _mm256_permute2f128_pd::<0x20>(t1, t3),
+        _mm256_permute2f128_pd::<0x31>(t0, t2),
+        _mm256_permute2f128_pd::<0x31>(t1, t3),
+    ]
+}
+
 /// `t = a'` (the bits of [`transpose`](super::kernels::transpose)): the leading
 /// `4 * (M / 4)` rows and `4 * (N / 4)` columns in 4 x 4 blocks (AVX2 transposes), the rest
 /// entry by entry.
@@ -442,11 +548,47 @@ unsafe fn transpose256<const M: usize, const N: usize>(a: &Mat<M, N>, t: &mut Ma
             }
         }
     }
-    for j in 0..N {
-        let i0 = if j < 4 * nb { 4 * mb } else { 0 };
-        for i in i0..M {
+    // The rows past the blocks (none when M is a multiple of four), then the columns past them.
+    for j in 0..4 * nb {
+        for i in 4 * mb..M {
             t[i][j] = a[j][i];
         }
+    }
+    for j in 4 * nb..N {
+        for i in 0..M {
+            t[i][j] = a[j][i];
+        }
+    }
+}
+
+/// [`Isa::transpose_rows_into`] (the bits are copies): groups of four rows against four columns
+/// at a time by AVX2 4 x 4 transposes (a short last group also writes the columns of the rows
+/// after it, up to four in all, where they exist: the trait allows it), the columns past
+/// `4 * (N / 4)` entry by entry; rows too close to the end for a group of four entry by entry.
+#[inline(always)]
+unsafe fn transpose_rows256<const M: usize, const N: usize>(a: &Mat<M, N>, rows: Range<usize>, t: &mut Mat<N, M>) {
+    assert!(rows.end <= M);
+    let nb = N / 4;
+    let (p, q) = (a.as_ptr() as *const f64, t.as_mut_ptr() as *mut f64);
+    let mut r = rows.start;
+    while r < rows.end {
+        if r + 4 > M || nb == 0 {
+            transpose_rows(a, r..rows.end, t);
+            return;
+        }
+        for bj in 0..nb {
+            // Rows r..r + 4 of the columns 4 bj .. 4 bj + 4.
+            let v = transpose4x4(load4x4(p.add(4 * bj * M + r), M));
+            for (k, v) in v.iter().enumerate() {
+                _mm256_storeu_pd(q.add((r + k) * N + 4 * bj), *v);
+            }
+        }
+        for rr in r..(r + 4).min(rows.end) {
+            for c in 4 * nb..N {
+                t[rr][c] = a[c][rr];
+            }
+        }
+        r += 4;
     }
 }
 
@@ -528,6 +670,60 @@ mod tests {
         }
     }
 
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_transpose_rows<const M: usize, const N: usize>(a: &Mat<M, N>, r: Range<usize>, t: &mut Mat<N, M>) {
+        Avx2::transpose_rows_into(a, r, t);
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_transpose_rows<const M: usize, const N: usize>(a: &Mat<M, N>, r: Range<usize>, t: &mut Mat<N, M>) {
+        Avx512::transpose_rows_into(a, r, t);
+    }
+
+    /// Rows transposed into columns give the entry-by-entry copies, and leave the other columns
+    /// as they were, for every range of rows.
+    fn check_transpose_rows<const M: usize, const N: usize>(rng: &mut SplitMix64) {
+        let a: Mat<M, N> = core::array::from_fn(|_| core::array::from_fn(|_| rng.uniform()));
+        let t0: Mat<N, M> = core::array::from_fn(|_| core::array::from_fn(|_| rng.uniform()));
+        for lo in 0..=M {
+            for hi in lo..=M {
+                let mut want = t0;
+                transpose_rows(&a, lo..hi, &mut want);
+                // The columns after hi that the trait lets the kernel overwrite.
+                let spare = hi..(lo + (hi - lo).div_ceil(4) * 4).min(M);
+                let same = |t: &Mat<N, M>| (0..M).all(|r| spare.contains(&r) || t[r] == want[r]);
+                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                    let mut t = t0;
+                    // SAFETY: the CPU has the features (checked above).
+                    unsafe { avx2_transpose_rows(&a, lo..hi, &mut t) };
+                    assert!(same(&t), "AVX2, {M} x {N}, rows {lo}..{hi}");
+                }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                {
+                    let mut t = t0;
+                    // SAFETY: as above.
+                    unsafe { avx512_transpose_rows(&a, lo..hi, &mut t) };
+                    assert!(same(&t), "AVX-512, {M} x {N}, rows {lo}..{hi}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn blocked_row_transpose_matches_the_scalar_one() {
+        let mut rng = SplitMix64::new(18);
+        macro_rules! rows {
+            ($($m:literal)*) => {$(
+                check_transpose_rows::<$m, 14>(&mut rng);
+                check_transpose_rows::<$m, 8>(&mut rng);
+                check_transpose_rows::<$m, 3>(&mut rng);
+            )*};
+        }
+        rows!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17);
+    }
+
     #[test]
     fn blocked_transpose_matches_the_scalar_one() {
         let mut rng = SplitMix64::new(16);
@@ -538,6 +734,87 @@ mod tests {
         check_transpose::<3, 9>(&mut rng);
         check_transpose::<16, 16>(&mut rng);
         check_transpose::<17, 4>(&mut rng);
+    }
+
+    type Nt2Args<'a, const M: usize, const N: usize> = (
+        Option<&'a Mat<M, N>>,
+        &'a Mat<M, 14>,
+        &'a Mat<N, 14>,
+        Range<usize>,
+        &'a Mat<M, 8>,
+        &'a Mat<N, 8>,
+        Range<usize>,
+    );
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_nt2<const M: usize, const N: usize>(c: &mut Mat<M, N>, x: Nt2Args<'_, M, N>) {
+        Avx2::gemm_nt2_from::<M, 14, 8, N>(c, x.0, (x.1, x.2, x.3), (x.4, x.5, x.6));
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_nt2<const M: usize, const N: usize>(c: &mut Mat<M, N>, x: Nt2Args<'_, M, N>) {
+        Avx512::gemm_nt2_from::<M, 14, 8, N>(c, x.0, (x.1, x.2, x.3), (x.4, x.5, x.6));
+    }
+
+    /// Two products in one pass (`gemm_nt2_from`) give the entry-by-entry sums bit for bit
+    /// (`c0`, then the first product's terms in order, then the second's, each one fused
+    /// multiply-add), with and without a separate start, on each instruction set this CPU has.
+    fn check_nt2<const M: usize, const N: usize>(rng: &mut SplitMix64) {
+        let mut r = || rng.uniform() - 0.5;
+        let c0: Mat<M, N> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let a1: Mat<M, 14> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let b1: Mat<N, 14> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let a2: Mat<M, 8> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let b2: Mat<N, 8> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        let avx512 = avx2
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq");
+        for (k1, k2) in [(7..10, 2..8), (0..14, 0..8), (3..3, 1..7), (0..5, 4..4)] {
+            let want: Mat<M, N> = core::array::from_fn(|j| {
+                core::array::from_fn(|i| {
+                    let mut v = c0[j][i];
+                    for k in k1.clone() {
+                        v = a1[k][i].mul_add(b1[k][j], v);
+                    }
+                    for k in k2.clone() {
+                        v = a2[k][i].mul_add(b2[k][j], v);
+                    }
+                    v
+                })
+            });
+            for own in [false, true] {
+                let mut c = if own { c0 } else { [[f64::NAN; M]; N] };
+                let src = (!own).then_some(&c0);
+                let args = (src, &a1, &b1, k1.clone(), &a2, &b2, k2.clone());
+                if avx2 {
+                    // SAFETY: the CPU has the features (checked above).
+                    unsafe { avx2_nt2(&mut c, args.clone()) };
+                    assert_eq!(c, want, "AVX2, {M} x {N}, {k1:?} {k2:?}, own {own}");
+                }
+                let mut c = if own { c0 } else { [[f64::NAN; M]; N] };
+                if avx512 {
+                    // SAFETY: as above.
+                    unsafe { avx512_nt2(&mut c, args) };
+                    assert_eq!(c, want, "AVX-512, {M} x {N}, {k1:?} {k2:?}, own {own}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn two_products_in_one_pass_match_the_scalar_sums() {
+        let mut rng = SplitMix64::new(17);
+        macro_rules! rows {
+            ($($m:literal)*) => {$(
+                check_nt2::<$m, 1>(&mut rng);
+                check_nt2::<$m, 3>(&mut rng);
+                check_nt2::<$m, 8>(&mut rng);
+                check_nt2::<$m, 14>(&mut rng);
+            )*};
+        }
+        rows!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17);
     }
 
     #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
@@ -580,15 +857,10 @@ mod tests {
     fn blocked_symmetric_part_and_axpy_match_the_scalar_bits() {
         let mut rng = SplitMix64::new(15);
         for _ in 0..20 {
-            check::<1>(&mut rng);
-            check::<3>(&mut rng);
-            check::<4>(&mut rng);
-            check::<5>(&mut rng);
-            check::<8>(&mut rng);
-            check::<13>(&mut rng);
-            check::<14>(&mut rng);
-            check::<16>(&mut rng);
-            check::<17>(&mut rng);
+            macro_rules! sizes {
+                ($($m:literal)*) => {$( check::<$m>(&mut rng); )*};
+            }
+            sizes!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17);
         }
     }
 }
