@@ -400,11 +400,25 @@ unsafe fn block256<const M: usize, const K: usize, const N: usize, const JB: usi
             _mm256_loadu_pd(p)
         }
     };
+    let mut ks = ks;
     let mut x = [[_mm256_setzero_pd(); 4]; JB];
     if !src.is_null() {
         for jj in 0..JB {
             for q in 0..ch {
                 x[jj][q] = ld(src.add((j + jj) * M + 4 * q), q);
+            }
+        }
+    } else if let Some(kk) = ks.next() {
+        // The first term as a product rather than a multiply-add on zeros (the same values but
+        // for the sign of a zero; no zeroed registers to copy).
+        let mut av = [_mm256_setzero_pd(); 4];
+        for q in 0..ch {
+            av[q] = ld(ap.add(kk * M + 4 * q), q);
+        }
+        for jj in 0..JB {
+            let s = _mm256_set1_pd(b_entry::<K, N, TB>(bp, kk, j + jj));
+            for q in 0..ch {
+                x[jj][q] = _mm256_mul_pd(av[q], s);
             }
         }
     }
@@ -801,6 +815,86 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2_products<const M: usize, const N: usize>(
+        c: &mut [Mat<M, N>; 3],
+        a: &Mat<M, 8>,
+        b: &Mat<8, N>,
+        bt: &Mat<N, 8>,
+        ks: &[usize],
+    ) {
+        Avx2::gemm_sub(&mut c[0], a, b, 2..7, 0..N, false);
+        Avx2::gemm_nt_sub(&mut c[1], a, bt, 2..7, false);
+        Avx2::gemm_idx(&mut c[2], a, b, ks, 0..N, false);
+    }
+
+    #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+    unsafe fn avx512_products<const M: usize, const N: usize>(
+        c: &mut [Mat<M, N>; 3],
+        a: &Mat<M, 8>,
+        b: &Mat<8, N>,
+        bt: &Mat<N, 8>,
+        ks: &[usize],
+    ) {
+        Avx512::gemm_sub(&mut c[0], a, b, 2..7, 0..N, false);
+        Avx512::gemm_nt_sub(&mut c[1], a, bt, 2..7, false);
+        Avx512::gemm_idx(&mut c[2], a, b, ks, 0..N, false);
+    }
+
+    /// The products that start from zero give the entry-by-entry sums (the first term a product,
+    /// then fused multiply-adds in order; equal as numbers, a zero's sign aside), over a range
+    /// and a list of inner indices, on each instruction set this CPU has.
+    fn check_products<const M: usize, const N: usize>(rng: &mut SplitMix64) {
+        let mut r = || rng.uniform() - 0.5;
+        let a: Mat<M, 8> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let b: Mat<8, N> = core::array::from_fn(|_| core::array::from_fn(|_| r()));
+        let bt = crate::qp::kernels::transpose(&b);
+        let sum = |ks: &[usize]| -> Mat<M, N> {
+            core::array::from_fn(|j| {
+                core::array::from_fn(|i| {
+                    let mut v = a[ks[0]][i] * b[j][ks[0]];
+                    for &k in &ks[1..] {
+                        v = a[k][i].mul_add(b[j][k], v);
+                    }
+                    v
+                })
+            })
+        };
+        let list = [0, 1, 2, 3, 6, 7];
+        let want = [sum(&[2, 3, 4, 5, 6]), sum(&[2, 3, 4, 5, 6]), sum(&list)];
+        let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        if avx2 {
+            let mut c = [[[f64::NAN; M]; N]; 3];
+            // SAFETY: the CPU has the features (checked above).
+            unsafe { avx2_products(&mut c, &a, &b, &bt, &list) };
+            assert_eq!(c, want, "AVX2, {M} x {N}");
+        }
+        if avx2
+            && std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+        {
+            let mut c = [[[f64::NAN; M]; N]; 3];
+            // SAFETY: as above.
+            unsafe { avx512_products(&mut c, &a, &b, &bt, &list) };
+            assert_eq!(c, want, "AVX-512, {M} x {N}");
+        }
+    }
+
+    #[test]
+    fn products_from_zero_match_the_scalar_sums() {
+        let mut rng = SplitMix64::new(19);
+        macro_rules! rows {
+            ($($m:literal)*) => {$(
+                check_products::<$m, 1>(&mut rng);
+                check_products::<$m, 3>(&mut rng);
+                check_products::<$m, 8>(&mut rng);
+                check_products::<$m, 14>(&mut rng);
+            )*};
+        }
+        rows!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17);
     }
 
     #[test]
