@@ -936,6 +936,30 @@ pub fn jacobian_xu<const M: usize>(
     (core::array::from_fn(|r| y[r].re), jx, ju)
 }
 
+/// Eq. 16 and its Jacobians `(xdot, A, B)` for a robot of any leg length, as
+/// [`linearize_eq16_dual`] gives them: the MPC's closed form ([`linearize_mpc_dynamics`], the
+/// same bits as the MPC's) for two joints per leg, dual numbers for other leg lengths. For
+/// commands and bindings (not the hot path).
+pub fn linearize_eq16<const N: usize, const NJ: usize>(
+    model: &Model,
+    q: &[f64; N],
+    qd: &[f64; N],
+    qdd_j: &[f64; NJ],
+    lambda: &[f64; 4],
+) -> (nalgebra::DVector<f64>, nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>) {
+    if N != NQ {
+        return linearize_eq16_dual(model, q, qd, qdd_j, lambda);
+    }
+    let x: [f64; NX] = core::array::from_fn(|i| if i < NQ { q[i] } else { qd[i - NQ] });
+    let u: [f64; NU] = core::array::from_fn(|i| if i < NJ { qdd_j[i] } else { lambda[i - NJ] });
+    let lin = linearize_mpc_dynamics(model, &x, &u);
+    (
+        nalgebra::DVector::from_column_slice(lin.f.as_slice()),
+        nalgebra::DMatrix::from_column_slice(NX, NX, lin.a.as_slice()),
+        nalgebra::DMatrix::from_column_slice(NX, NU, lin.b.as_slice()),
+    )
+}
+
 /// Derivative lanes of [`linearize_eq16_dual`]: the state (2 NQ) and the input (NQ + 1) of the
 /// largest robot.
 pub const EQ16_DUAL_LANES: usize = 3 * crate::model::MAX_NQ + 1;

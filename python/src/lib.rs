@@ -51,6 +51,12 @@ pub(crate) fn nmatrix<'py, const R: usize, const C: usize>(
     matrix(py, &rows)
 }
 
+/// A numpy array of a run-time sized nalgebra matrix.
+pub(crate) fn dmatrix<'py>(py: Python<'py>, m: &nalgebra::DMatrix<f64>) -> PyResult<Bound<'py, PyAny>> {
+    let rows: Vec<f64> = (0..m.nrows()).flat_map(|r| m.row(r).iter().copied().collect::<Vec<_>>()).collect();
+    array(py, rows, &[m.nrows(), m.ncols()])
+}
+
 /// Exactly `N` finite numbers named `name`, or ValueError.
 pub(crate) fn vector<const N: usize>(name: &str, v: Vec<f64>) -> PyResult<[f64; N]> {
     let v = vector_n(name, v, N)?;

@@ -4,7 +4,7 @@ use models::{derivatives, dynamics, impact, kinematics, NQ, NU, NX};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::{array, matrix, nmatrix, vector, vector_n, ModelError};
+use crate::{array, dmatrix, matrix, nmatrix, vector, vector_n, ModelError};
 
 /// The planar biped model: coordinates q = (x, z, pitch, leg 0's joints from the hip down, leg
 /// 1's) in R^nq (AMBER-3M: left_hip, left_knee, right_hip, right_knee, nq = 7), state x = (q, qd),
@@ -218,20 +218,11 @@ impl Model {
     /// Eq. 16 with its exact derivatives: (f (2 nq,), A = df/dx (2 nq, 2 nq), B = df/du (2 nq,
     /// nj + 4)): the MPC's closed form for two joints per leg, forward-mode dual numbers otherwise.
     fn dynamics_jacobians<'py>(&self, py: Python<'py>, x: Vec<f64>, u: Vec<f64>) -> PyResult<Bound<'py, PyTuple>> {
-        if self.inner.nq() == NQ {
-            let (x, u): ([f64; NX], [f64; NU]) = (vector("x", x)?, vector("u", u)?);
-            let lin = derivatives::linearize_mpc_dynamics(&self.inner, &x, &u);
-            return PyTuple::new(
-                py,
-                [array(py, lin.f.as_slice().to_vec(), &[NX])?, nmatrix(py, &lin.a)?, nmatrix(py, &lin.b)?],
-            );
-        }
         models::with_nq!(self.inner.nq(), N => {
             const NJ: usize = N - models::NB;
             let (q, qd, qdd_j, lambda) = split_xu::<N, NJ>(x, u)?;
-            let (f, a, b) = derivatives::linearize_eq16_dual(&self.inner, &q, &qd, &qdd_j, &lambda);
-            let rows = |m: &nalgebra::DMatrix<f64>| (0..m.nrows()).flat_map(|r| m.row(r).iter().copied().collect::<Vec<_>>()).collect::<Vec<f64>>();
-            PyTuple::new(py, [array(py, f.as_slice().to_vec(), &[2 * N])?, array(py, rows(&a), &[2 * N, 2 * N])?, array(py, rows(&b), &[2 * N, NJ + 4])?])
+            let (f, a, b) = derivatives::linearize_eq16(&self.inner, &q, &qd, &qdd_j, &lambda);
+            PyTuple::new(py, [array(py, f.as_slice().to_vec(), &[2 * N])?, dmatrix(py, &a)?, dmatrix(py, &b)?])
         })
     }
 

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
-use models::{derivatives, dynamics, impact, kinematics, Model, NQ, NU, NX};
+use models::{derivatives, dynamics, impact, kinematics, Model, NQ};
 
 /// Inspect and evaluate the robot model.
 #[derive(Subcommand)]
@@ -336,20 +336,10 @@ fn eval_of<const N: usize, const NJ: usize>(a: &EvalArgs, m: &Model) -> Result<s
         let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
         let vel = kinematics::forward_velocities(m, &kin, &qd);
         let (tau, qdd, _) = dynamics::joint_torques_of(m, &kin, &vel, &qd, &qdd_j, &lambda);
-        let (f, jx, ju): (Vec<f64>, Vec<Vec<f64>>, Vec<Vec<f64>>) = if N == NQ {
-            // The MPC's closed form (eq. 16), as the Python package and the MPC give it.
-            let x: [f64; NX] = core::array::from_fn(|i| if i < NQ { q[i] } else { qd[i - NQ] });
-            let u: [f64; NU] = core::array::from_fn(|i| u[i]);
-            let lin = derivatives::linearize_mpc_dynamics(m, &x, &u);
-            let a = (0..NX).map(|r| lin.a.row(r).iter().copied().collect()).collect();
-            let b = (0..NX).map(|r| lin.b.row(r).iter().copied().collect()).collect();
-            (lin.f.as_slice().to_vec(), a, b)
-        } else {
-            let (f, jx, ju) = derivatives::linearize_eq16_dual(m, &q, &qd, &qdd_j, &lambda);
-            let a = (0..jx.nrows()).map(|r| jx.row(r).iter().copied().collect()).collect();
-            let b = (0..ju.nrows()).map(|r| ju.row(r).iter().copied().collect()).collect();
-            (f.as_slice().to_vec(), a, b)
-        };
+        let (f, jx, ju) = derivatives::linearize_eq16(m, &q, &qd, &qdd_j, &lambda);
+        let jx: Vec<Vec<f64>> = (0..jx.nrows()).map(|r| jx.row(r).iter().copied().collect()).collect();
+        let ju: Vec<Vec<f64>> = (0..ju.nrows()).map(|r| ju.row(r).iter().copied().collect()).collect();
+        let f = f.as_slice().to_vec();
         out["u"] = serde_json::json!(u);
         out["xdot_eq16"] = serde_json::json!(f);
         out["A"] = serde_json::json!(jx);
