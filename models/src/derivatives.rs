@@ -27,22 +27,46 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::dual::Dual;
-use crate::dynamics::{self, crba, split_input, split_state, Composite};
+use crate::dynamics::{self, crba, Composite};
 use crate::impact::Impact;
 use crate::kinematics::{forward_kinematics, joint_coordinate, Kinematics};
 use crate::linalg::Lu;
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 
-/// Number of angle coordinates: the pitch and the joints, `q[IPITCH..]`; the dynamics depend on
-/// the state only through them and their rates.
+/// Number of angle coordinates of AMBER-3M: the pitch and the joints, `q[IPITCH..]`; the
+/// dynamics depend on the state only through them and their rates. (For `nq` coordinates it is
+/// `nq - 2`, which is also the link count: one angle per link.)
 pub const NA: usize = NQ - IPITCH;
 /// Number of derivative columns computed: d/dq and d/dqd of the angle coordinates.
 pub const NS: usize = 2 * NA;
-/// The state indices of those columns (pitch, joints, and their rates).
-pub const SEEDED_STATES: [usize; NS] = [2, 3, 4, 5, 6, 9, 10, 11, 12, 13];
+/// The state indices of those columns (pitch, joints, and their rates) for AMBER-3M.
+pub const SEEDED_STATES: [usize; NS] = seeded_states::<NQ, NS>();
 
-/// A derivative row along [`SEEDED_STATES`]: `[d/dq_angle; d/dqd_angle]`.
-pub type Row = [f64; NS];
+/// The state indices of the derivative columns for `NQ` coordinates (`NS = 2 (NQ - 2)`): the
+/// angles `IPITCH..NQ`, then their rates.
+pub const fn seeded_states<const NQ: usize, const NS: usize>() -> [usize; NS] {
+    assert!(NS == 2 * (NQ - IPITCH), "NS is twice the angle count");
+    let mut cols = [0; NS];
+    let mut dir = 0;
+    while dir < NS {
+        let na = NS / 2;
+        cols[dir] = if dir < na { IPITCH + dir } else { NQ + IPITCH + dir - na };
+        dir += 1;
+    }
+    cols
+}
+
+/// A derivative row along the seeded columns ([`SEEDED_STATES`] for AMBER-3M):
+/// `[d/dq_angle; d/dqd_angle]`.
+pub type Row<const NS: usize = { self::NS }> = [f64; NS];
+
+/// The sizes of a robot of `NQ` coordinates, checked at compile time where generic code is
+/// instantiated (stable Rust cannot derive one array length from another in generic code, so
+/// each is a parameter): `NJ = NQ - 3` joints, `NX = 2 NQ` states, `NU = NJ + 4` inputs,
+/// `NA = NQ - 2` angles (and links), `NS = 2 NA` seeded columns.
+pub const fn sizes_agree(nq: usize, nj: usize, nx: usize, nu: usize, na: usize, ns: usize) -> bool {
+    nq >= NB + 2 && nj == nq - NB && nx == 2 * nq && nu == nj + 2 * NFEET && na == nq - IPITCH && ns == 2 * na
+}
 
 /// How the node linearization evaluates `a * b + c`: rounded twice ([`Unfused`], every target),
 /// or fused into one rounding ([`Fused`], only in the variant compiled for FMA, where it is one
@@ -94,23 +118,32 @@ impl DynamicsLinearization {
 /// The motion of a point fixed to a link relative to the base point (world axes; add the base's
 /// for world motion), with its partial derivatives along [`SEEDED_STATES`] at fixed qdd.
 #[derive(Clone, Copy, Debug)]
-pub struct PointMotion {
+pub struct PointMotion<const NS: usize = { self::NS }> {
     /// Velocity relative to the base point: `J_a qd_a` (J_a: the angle columns of the Jacobian).
     pub vel: [f64; 2],
     /// Acceleration relative to the base point: `J_a qdd_a + Jdot_a qd_a`.
     pub acc: [f64; 2],
     /// d vel / d (q_a, qd_a); its qd half is J_a.
-    pub dvel: [Row; 2],
+    pub dvel: [Row<NS>; 2],
     /// d acc / d (q_a, qd_a) at fixed qdd.
-    pub dacc: [Row; 2],
+    pub dacc: [Row<NS>; 2],
+}
+
+impl<const NS: usize> PointMotion<NS> {
+    const ZERO: Self = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
 }
 
 /// The chain of segments from the base point to the point `pt` (relative to the base point) fixed
 /// to `link`: per segment the link that turns it and the segment vector; returns the count.
 #[inline(always)]
-fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> ([(usize, [f64; 2]); NLINKS], usize) {
-    let links = model.link_array::<NLINKS>();
-    let mut segs = [(0, [0.0; 2]); NLINKS];
+fn segments<const NQ: usize, const NL: usize>(
+    model: &Model,
+    kin: &Kinematics<f64, NQ>,
+    link: usize,
+    pt: [f64; 2],
+) -> ([(usize, [f64; 2]); NL], usize) {
+    let links = model.link_array::<NL>();
+    let mut segs = [(0, [0.0; 2]); NL];
     let (mut n, mut l, mut tip) = (0, link, pt);
     loop {
         let o = kin.joint_pos[l];
@@ -133,27 +166,27 @@ fn segments(model: &Model, kin: &Kinematics<f64>, link: usize, pt: [f64; 2]) -> 
 /// segment, instead of a product with the (mostly zero) selectors; the columns of the angles not
 /// on the chain are zero. The same bits as the product (the selectors are +-1 or 0).
 #[inline(always)]
-fn point_motion<M: Madd>(
+fn point_motion<M: Madd, const NA: usize, const NS: usize>(
     segs: &[(usize, [f64; 2])],
-    sel: &[[f64; NA]; NLINKS],
-    w: &[f64; NLINKS],
-    a: &[f64; NLINKS],
-) -> PointMotion {
-    let mut pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
-    point_motion_into::<M>(&mut pm, segs, sel, w, a);
+    sel: &[[f64; NA]; NA],
+    w: &[f64; NA],
+    a: &[f64; NA],
+) -> PointMotion<NS> {
+    let mut pm = PointMotion::ZERO;
+    point_motion_into::<M, NA, NS>(&mut pm, segs, sel, w, a);
     pm
 }
 
 /// [`point_motion`] written into `pm` (every entry; built in place, not moved there).
 #[inline(always)]
-fn point_motion_into<M: Madd>(
-    pm: &mut PointMotion,
+fn point_motion_into<M: Madd, const NA: usize, const NS: usize>(
+    pm: &mut PointMotion<NS>,
     segs: &[(usize, [f64; 2])],
-    sel: &[[f64; NA]; NLINKS],
-    w: &[f64; NLINKS],
-    a: &[f64; NLINKS],
+    sel: &[[f64; NA]; NA],
+    w: &[f64; NA],
+    a: &[f64; NA],
 ) {
-    *pm = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
+    *pm = PointMotion::ZERO;
     // Running sums of the segment terms: d vel / d theta, d vel / d theta_dot, d acc / d theta,
     // d acc / d theta_dot, per axis.
     let (mut sv_q, mut sv_qd, mut sa_q, mut sa_qd) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
@@ -181,13 +214,20 @@ fn point_motion_into<M: Madd>(
 /// (Pinocchio's `Data`, for one node): the kinematics and mass matrix of `q`, the generalized
 /// acceleration of eq. 13, and the partial derivatives of the inverse dynamics at it.
 #[derive(Clone, Debug)]
-pub struct NodeData {
+pub struct NodeData<
+    const NQ: usize = { self::NQ },
+    const NJ: usize = { self::NJ },
+    const NX: usize = { self::NX },
+    const NU: usize = { self::NU },
+    const NA: usize = { self::NA },
+    const NS: usize = { self::NS },
+> {
     /// The state it was computed at.
     pub x: [f64; NX],
     /// The input it was computed at.
     pub u: [f64; NU],
     /// Forward kinematics of q.
-    pub kin: Kinematics<f64>,
+    pub kin: Kinematics<f64, NQ>,
     /// D(q), by CRBA.
     pub mass_matrix: [[f64; NQ]; NQ],
     /// The composite of all links (D_bb, solved in closed form).
@@ -198,20 +238,20 @@ pub struct NodeData {
     /// the base rows zero up to rounding.
     pub tau: [f64; NQ],
     /// Its partial derivatives along [`SEEDED_STATES`] at fixed qdd (and lambda).
-    pub dtau: [Row; NQ],
+    pub dtau: [Row<NS>; NQ],
     /// The feet's motion relative to the base point.
-    pub feet: [PointMotion; NFEET],
+    pub feet: [PointMotion<NS>; NFEET],
 }
 
 /// The angle selectors `c_L = d theta_L / d q_a` of the links. Angle `a` is link `a`'s own
 /// (the torso's is the base pitch, link L's joint coordinate is `IPITCH + L`), so `c_L[L]` is the
 /// sign of link L's own angle, the diagonal [`point_motion`] reads.
 #[inline(always)]
-fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
-    let links = model.link_array::<NLINKS>();
-    let mut sel = [[0.0; NA]; NLINKS];
+fn angle_selectors<const NA: usize>(model: &Model) -> [[f64; NA]; NA] {
+    let links = model.link_array::<NA>();
+    let mut sel = [[0.0; NA]; NA];
     sel[0][0] = 1.0;
-    for i in 1..NLINKS {
+    for i in 1..NA {
         let p = links[i].parent.expect("non-root link has a parent");
         sel[i] = sel[p];
         let a = joint_coordinate(i).expect("non-root link has a joint") - IPITCH;
@@ -223,9 +263,9 @@ fn angle_selectors(model: &Model) -> [[f64; NA]; NLINKS] {
 
 /// The links' pitch rates `c_L . qd_a` for generalized velocities `qd` (or accelerations).
 #[inline(always)]
-fn link_rates<M: Madd>(sel: &[[f64; NA]; NLINKS], qd: &[f64; NQ]) -> [f64; NLINKS] {
-    let mut w = [0.0; NLINKS];
-    for l in 0..NLINKS {
+fn link_rates<M: Madd, const NQ: usize, const NA: usize>(sel: &[[f64; NA]; NA], qd: &[f64; NQ]) -> [f64; NA] {
+    let mut w = [0.0; NA];
+    for l in 0..NA {
         for k in 0..NA {
             w[l] = M::madd(sel[l][k], qd[IPITCH + k], w[l]);
         }
@@ -248,20 +288,20 @@ fn build<T: Copy, const N: usize>(zero: T, mut f: impl FnMut(usize) -> T) -> [T;
 /// The sums of [`virtual_work`]: the point forces and their derivatives at fixed qdd on the
 /// base rows (`f_b`, `df_b`), the links' moments (`mu`, `dmu`) and `rf_sum[L]`, the sum of
 /// `r . f` over link L's segments (its moments' q-derivative at fixed f is `-rf_sum c_L`).
-struct ForceSums {
+struct ForceSums<const NA: usize, const NS: usize> {
     f_b: [f64; 2],
-    df_b: [Row; 2],
-    mu: [f64; NLINKS],
-    dmu: [Row; NLINKS],
-    rf_sum: [f64; NLINKS],
+    df_b: [Row<NS>; 2],
+    mu: [f64; NA],
+    dmu: [Row<NS>; NA],
+    rf_sum: [f64; NA],
 }
 
-impl ForceSums {
+impl<const NA: usize, const NS: usize> ForceSums<NA, NS> {
     /// Add the force `f` (with its derivative `df`, if it has one) acting at the point at the
     /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
     /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
     #[inline(always)]
-    fn add<M: Madd>(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row; 2]>) {
+    fn add<M: Madd>(&mut self, segs: &[(usize, [f64; 2])], f: [f64; 2], df: Option<&[Row<NS>; 2]>) {
         self.f_b[0] += f[0];
         self.f_b[1] += f[1];
         if let Some(df) = df {
@@ -289,43 +329,37 @@ impl ForceSums {
 /// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
 /// [`SEEDED_STATES`] at fixed qdd and lambda, and the feet's motion relative to the base point.
 #[inline(always)]
-fn virtual_work<M: Madd>(
+fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
     model: &Model,
-    kin: &Kinematics<f64>,
+    kin: &Kinematics<f64, NQ>,
     qd: &[f64; NQ],
     qdd: &[f64; NQ],
     lambda: &[f64; NFEET * 2],
     gravity: f64,
-) -> ([f64; NQ], [Row; NQ], [PointMotion; NFEET]) {
+) -> ([f64; NQ], [Row<NS>; NQ], [PointMotion<NS>; NFEET]) {
     // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
-    let sel = angle_selectors(model);
-    let (w, a) = (link_rates::<M>(&sel, qd), link_rates::<M>(&sel, qdd));
+    let sel = angle_selectors::<NA>(model);
+    let (w, a) = (link_rates::<M, NQ, NA>(&sel, qd), link_rates::<M, NQ, NA>(&sel, qdd));
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-    let mut sums = ForceSums {
-        f_b: [0.0; 2],
-        df_b: [[0.0; NS]; 2],
-        mu: [0.0; NLINKS],
-        dmu: [[0.0; NS]; NLINKS],
-        rf_sum: [0.0; NLINKS],
-    };
-    let links = model.link_array::<NLINKS>();
+    let mut sums =
+        ForceSums { f_b: [0.0; 2], df_b: [[0.0; NS]; 2], mu: [0.0; NA], dmu: [[0.0; NS]; NA], rf_sum: [0.0; NA] };
+    let links = model.link_array::<NA>();
     for (l, link) in links.iter().enumerate() {
-        let (segs, n) = segments(model, kin, l, kin.com[l]);
-        let pm = point_motion::<M>(&segs[..n], &sel, &w, &a);
+        let (segs, n) = segments::<NQ, NA>(model, kin, l, kin.com[l]);
+        let pm = point_motion::<M, NA, NS>(&segs[..n], &sel, &w, &a);
         let m = link.mass;
         let f = [m * (qdd[IX] + pm.acc[0]), m * (qdd[IZ] + pm.acc[1] + gravity)];
         let df = pm.dacc.map(|row| row.map(|v| m * v));
         sums.add::<M>(&segs[..n], f, Some(&df));
     }
-    let zero = PointMotion { vel: [0.0; 2], acc: [0.0; 2], dvel: [[0.0; NS]; 2], dacc: [[0.0; NS]; 2] };
-    let mut feet = [zero; NFEET];
+    let mut feet = [PointMotion::ZERO; NFEET];
     for (ft, pm) in feet.iter_mut().enumerate() {
         let link = model.feet[ft].link;
-        let (segs, n) = segments(model, kin, link, kin.feet[ft]);
+        let (segs, n) = segments::<NQ, NA>(model, kin, link, kin.feet[ft]);
         sums.add::<M>(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        point_motion_into::<M>(pm, &segs[..n], &sel, &w, &a);
+        point_motion_into::<M, NA, NS>(pm, &segs[..n], &sel, &w, &a);
     }
     let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in links.iter().enumerate() {
@@ -341,7 +375,7 @@ fn virtual_work<M: Madd>(
     // children's), no products with the selectors' zeros.
     // (In place: `mu` and `dmu` are not needed apart.)
     let (sub, dsub) = (&mut mu, &mut dmu);
-    for l in (1..NLINKS).rev() {
+    for l in (1..NA).rev() {
         let p = links[l].parent.expect("non-root link has a parent");
         debug_assert!(p < l, "links are ordered parents first");
         sub[p] += sub[l];
@@ -360,7 +394,7 @@ fn virtual_work<M: Madd>(
         tau[IPITCH + a] = s * sub[a];
         dtau[IPITCH + a] = dsub[a].map(|v| s * v);
     }
-    for j in 0..NJ {
+    for j in 0..NQ - NB {
         tau[NB + j] += model.armature(j) * qdd[NB + j];
     }
     (tau, dtau, feet)
@@ -371,7 +405,7 @@ fn virtual_work<M: Madd>(
 /// right as written, so that they run as vectors; a function, not a closure, so that it is
 /// inlined into the AVX2 variant of the node linearization, not compiled apart without AVX2.)
 #[inline(always)]
-fn chain_x<M: Madd>(a_b: &[Row; NB], explicit: &Row, w: [f64; NB]) -> Row {
+fn chain_x<M: Madd, const NS: usize>(a_b: &[Row<NS>; NB], explicit: &Row<NS>, w: [f64; NB]) -> Row<NS> {
     let mut out = *explicit;
     for (wk, row) in w.iter().zip(a_b) {
         for (o, v) in out.iter_mut().zip(row) {
@@ -383,7 +417,7 @@ fn chain_x<M: Madd>(a_b: &[Row; NB], explicit: &Row, w: [f64; NB]) -> Row {
 
 /// `w . d qdd_b / du` for the base rows `b_b` of eq. 16's B (as [`chain_x`]).
 #[inline(always)]
-fn chain_u<M: Madd>(b_b: &[[f64; NU]; NB], w: [f64; NB]) -> [f64; NU] {
+fn chain_u<M: Madd, const NU: usize>(b_b: &[[f64; NU]; NB], w: [f64; NB]) -> [f64; NU] {
     let mut out = b_b[0].map(|v| w[0] * v);
     for (wk, row) in w.iter().zip(b_b).skip(1) {
         for (o, v) in out.iter_mut().zip(row) {
@@ -393,7 +427,9 @@ fn chain_u<M: Madd>(b_b: &[[f64; NU]; NB], w: [f64; NB]) -> [f64; NU] {
     out
 }
 
-impl NodeData {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    NodeData<NQ, NJ, NX, NU, NA, NS>
+{
     /// Kinematics, D, eq. 13 and the derivatives of the inverse dynamics at `(x, u)`.
     #[inline(always)]
     pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
@@ -403,15 +439,19 @@ impl NodeData {
     /// [`new`](Self::new), its sums of products evaluated by `M`.
     #[inline(always)]
     fn compute<M: Madd>(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let (q, qd) = split_state(x);
-        let (qdd_j, lambda) = split_input(u);
+        const { assert!(sizes_agree(NQ, NJ, NX, NU, NA, NS), "the sizes of one robot") };
+        debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
         let kin = forward_kinematics(model, &q);
         let mass_matrix = crba(model, &kin);
         let (composite, r) = dynamics::base_rows(model, &kin, &qd, &qdd_j, &lambda);
         let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
         let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
 
-        let (tau, dtau, feet) = virtual_work::<M>(model, &kin, &qd, &qdd, &lambda, model.gravity);
+        let (tau, dtau, feet) = virtual_work::<M, NQ, NA, NS>(model, &kin, &qd, &qdd, &lambda, model.gravity);
         NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
     }
 
@@ -452,17 +492,24 @@ pub fn linearize_mpc_dynamics_with(data: &NodeData) -> DynamicsLinearization {
 /// [`dense_kinematics_into`]: Self::dense_kinematics_into
 /// [`new`]: Self::new
 #[derive(Clone, Debug)]
-pub struct NodeLinearization {
+pub struct NodeLinearization<
+    const NQ: usize = { self::NQ },
+    const NJ: usize = { self::NJ },
+    const NX: usize = { self::NX },
+    const NU: usize = { self::NU },
+    const NA: usize = { self::NA },
+    const NS: usize = { self::NS },
+> {
     /// xdot = f(x, u) of eq. 16.
     pub f: [f64; NX],
     /// d qdd_b / d x along [`SEEDED_STATES`] (rows x, z, pitch): the base rows of eq. 16's A.
-    pub dqdd_b_dx: [Row; NB],
+    pub dqdd_b_dx: [Row<NS>; NB],
     /// d qdd_b / d u: the base rows of eq. 16's B.
     pub dqdd_b_du: [[f64; NU]; NB],
     /// Joint torques of eq. 14.
     pub tau: [f64; NJ],
     /// d tau / d x along [`SEEDED_STATES`].
-    pub dtau_dx: [Row; NJ],
+    pub dtau_dx: [Row<NS>; NJ],
     /// d tau / d u.
     pub dtau_du: [[f64; NU]; NJ],
     /// Foot positions (x, z), per foot.
@@ -477,12 +524,17 @@ pub struct NodeLinearization {
     /// d foot_vel / d q_a (rows x0, z0, x1, z1).
     pub dvel_dq: [[f64; NA]; 4],
     /// d foot_acc / d x along [`SEEDED_STATES`].
-    pub dacc_dx: [Row; 4],
+    pub dacc_dx: [Row<NS>; 4],
     /// d foot_acc / d u.
     pub dacc_du: [[f64; NU]; 4],
 }
 
-impl NodeLinearization {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    NodeLinearization<NQ, NJ, NX, NU, NA, NS>
+{
+    /// The seeded state columns ([`SEEDED_STATES`] for AMBER-3M).
+    pub const SEEDED: [usize; NS] = seeded_states::<NQ, NS>();
+
     /// All zero.
     pub fn zeros() -> Self {
         NodeLinearization {
@@ -507,7 +559,7 @@ impl NodeLinearization {
     /// in place (no storage zeroed first).
     #[inline]
     pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        // The derivative rows are 10 lanes wide: compiled for AVX2 they run on 4-wide vectors
+        // The derivative rows are 10 lanes wide (AMBER-3M; 2 NQ - 4 in general): compiled for AVX2 they run on 4-wide vectors
         // instead of SSE2's 2-wide ones, and with FMA the sums of products are fused
         // ([`Fused`]: other bits than the portable path, within rounding). The instruction set is
         // picked at run time (once, cached by std). What it calls is `#[inline(always)]` so that
@@ -546,7 +598,7 @@ impl NodeLinearization {
 
     /// The linearization from a [`NodeData`]: eq. 16's base rows of A and B, then the rest.
     #[inline(always)]
-    fn from_data<M: Madd>(data: &NodeData) -> Self {
+    fn from_data<M: Madd>(data: &NodeData<NQ, NJ, NX, NU, NA, NS>) -> Self {
         let (d, comp) = (&data.mass_matrix, &data.composite);
         // A of the base rows: d qdd_b = -D_bb^-1 d(ID_b - J_cb^T lambda) (eq. 13 at fixed u).
         let cols: [[f64; NB]; NS] =
@@ -576,7 +628,11 @@ impl NodeLinearization {
     /// the base rows for the dependence through the base acceleration of eq. 13, and the input
     /// columns in closed form from D and J_c.
     #[inline(always)]
-    fn with_base_rows<M: Madd>(data: &NodeData, dqdd_b_dx: [Row; NB], dqdd_b_du: [[f64; NU]; NB]) -> Self {
+    fn with_base_rows<M: Madd>(
+        data: &NodeData<NQ, NJ, NX, NU, NA, NS>,
+        dqdd_b_dx: [Row<NS>; NB],
+        dqdd_b_du: [[f64; NU]; NB],
+    ) -> Self {
         let (x, d) = (&data.x, &data.mass_matrix);
         let (a_b, b_b) = (&dqdd_b_dx, &dqdd_b_du);
         // eq. 14: tau = ID_j(q, qd, qdd) - J_cj^T lambda, with d tau = d ID_j + D_jb d qdd_b.
@@ -585,7 +641,7 @@ impl NodeLinearization {
         // without AVX2.)
         let mut dtau_du = [[0.0; NU]; NJ];
         for (j, du) in dtau_du.iter_mut().enumerate() {
-            *du = chain_u::<M>(b_b, d_jb(j));
+            *du = chain_u::<M, _>(b_b, d_jb(j));
             for k in 0..NJ {
                 du[k] += d[NB + j][NB + k];
             }
@@ -609,7 +665,7 @@ impl NodeLinearization {
         };
         let mut dacc_du = [[0.0; NU]; 4];
         for (r, du) in dacc_du.iter_mut().enumerate() {
-            *du = chain_u::<M>(b_b, j_b(r));
+            *du = chain_u::<M, _>(b_b, j_b(r));
             for k in 0..NJ {
                 du[k] += foot_jac[r][1 + k];
             }
@@ -617,7 +673,7 @@ impl NodeLinearization {
         NodeLinearization {
             f: core::array::from_fn(|i| if i < NQ { x[NQ + i] } else { data.qdd[i - NQ] }),
             tau: core::array::from_fn(|j| data.tau[NB + j]),
-            dtau_dx: build([0.0; NS], |j| chain_x::<M>(a_b, &data.dtau[NB + j], d_jb(j))),
+            dtau_dx: build([0.0; NS], |j| chain_x::<M, _>(a_b, &data.dtau[NB + j], d_jb(j))),
             dtau_du,
             foot_pos: core::array::from_fn(|ft| core::array::from_fn(|i| x[i] + data.kin.feet[ft][i])),
             foot_vel: core::array::from_fn(|ft| core::array::from_fn(|i| x[NQ + i] + data.feet[ft].vel[i])),
@@ -628,7 +684,7 @@ impl NodeLinearization {
             }),
             dacc_dx: build([0.0; NS], |r| {
                 let (pm, i) = pm(r);
-                chain_x::<M>(a_b, &pm.dacc[i], j_b(r))
+                chain_x::<M, _>(a_b, &pm.dacc[i], j_b(r))
             }),
             dacc_du,
             foot_jac,
@@ -639,9 +695,9 @@ impl NodeLinearization {
 
     /// A state row given along [`SEEDED_STATES`] with its zeros written out.
     #[inline(always)]
-    pub fn seeded_row(row: &Row) -> [f64; NX] {
+    pub fn seeded_row(row: &Row<NS>) -> [f64; NX] {
         let mut out = [0.0; NX];
-        for (dir, &c) in SEEDED_STATES.iter().enumerate() {
+        for (dir, &c) in Self::SEEDED.iter().enumerate() {
             out[c] = row[dir];
         }
         out
@@ -650,14 +706,14 @@ impl NodeLinearization {
     /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x along [`SEEDED_STATES`] (the angle columns);
     /// the row's only other entry is the base slider's unit, at state column `r % 2`.
     #[inline(always)]
-    pub fn dpos_dx_seeded(&self, r: usize) -> Row {
+    pub fn dpos_dx_seeded(&self, r: usize) -> Row<NS> {
         core::array::from_fn(|dir| if dir < NA { self.foot_jac[r][dir] } else { 0.0 })
     }
 
     /// Row `r` (x0, z0, x1, z1) of d foot_vel / d x along [`SEEDED_STATES`]; the row's only other
     /// entry is the base slider's unit, at state column `NQ + r % 2`.
     #[inline(always)]
-    pub fn dvel_dx_seeded(&self, r: usize) -> Row {
+    pub fn dvel_dx_seeded(&self, r: usize) -> Row<NS> {
         core::array::from_fn(|dir| if dir < NA { self.dvel_dq[r][dir] } else { self.foot_jac[r][dir - NA] })
     }
 
@@ -676,7 +732,9 @@ impl NodeLinearization {
         out[NQ + r % 2] = 1.0;
         out
     }
+}
 
+impl NodeLinearization {
     /// Eq. 16's linearization as dense matrices (every entry written), column by column as
     /// they are stored: the kinematic identity `d q / dt = qd`, the base rows along
     /// [`SEEDED_STATES`] (zero elsewhere) and `qdd_j = u_j`.
@@ -859,12 +917,12 @@ pub fn impact_jacobian(
     // d / d qd-: K^-1 [D; 0] (columns 0..NQ); d / d q_a: -K^-1 [d(D w - J^T F)/dq_a;
     // d(J qd+)/dq_a] (columns NQ.., the angles; zero in the base x, z columns).
     let w: [f64; NQ] = core::array::from_fn(|i| qd_plus[i] - qd_minus[i]);
-    let (_, dres, _) = virtual_work::<Unfused>(model, &kin, &[0.0; NQ], &w, &f, 0.0);
-    let sel = angle_selectors(model);
-    let rates = link_rates::<Unfused>(&sel, &qd_plus);
+    let (_, dres, _) = virtual_work::<Unfused, NQ, NA, NS>(model, &kin, &[0.0; NQ], &w, &f, 0.0);
+    let sel = angle_selectors::<NA>(model);
+    let rates = link_rates::<Unfused, _, _>(&sel, &qd_plus);
     let feet: [PointMotion; NFEET] = core::array::from_fn(|ft| {
-        let (segs, n) = segments(model, &kin, model.feet[ft].link, kin.feet[ft]);
-        point_motion::<Unfused>(&segs[..n], &sel, &rates, &[0.0; NLINKS])
+        let (segs, n) = segments::<NQ, NA>(model, &kin, model.feet[ft].link, kin.feet[ft]);
+        point_motion::<Unfused, _, _>(&segs[..n], &sel, &rates, &[0.0; NLINKS])
     });
     let mut rhs = [[0.0; NQ + NA]; NKKT];
     for c in 0..NQ + NA {
@@ -893,14 +951,32 @@ pub fn impact_jacobian(
     Some((qd_plus, f, jac))
 }
 
-/// [`impact_jacobian`] by forward-mode dual numbers over the generic impact map (all 14
-/// directions): the oracle of the closed form, for tests.
-pub fn impact_jacobian_dual(
+/// [`impact_jacobian`] for a robot of any leg length: the closed form for AMBER-3M's size, the
+/// dual numbers of [`impact_jacobian_dual`] (its oracle) otherwise.
+pub fn impact_jacobian_of<const N: usize, const N2: usize>(
+    model: &Model,
+    q: &[f64; N],
+    qd_minus: &[f64; N],
+    contact: crate::contact::ContactSet,
+) -> Option<([f64; N], [f64; 4], SMatrix<f64, N, N2>)> {
+    const { assert!(N2 == 2 * N, "the state has twice the coordinates") };
+    if N != NQ {
+        return impact_jacobian_dual(model, q, qd_minus, contact);
+    }
+    let (q7, v7): (&[f64; NQ], &[f64; NQ]) = (q[..].try_into().ok()?, qd_minus[..].try_into().ok()?);
+    let (v_plus, f, jac) = impact_jacobian(model, q7, v7, contact)?;
+    Some((core::array::from_fn(|i| v_plus[i]), f, SMatrix::from_column_slice(jac.as_slice())))
+}
+
+/// [`impact_jacobian`] by forward-mode dual numbers over the generic impact map (all `2 NQ`
+/// directions), any leg length: the oracle of the closed form, for tests and other leg lengths.
+pub fn impact_jacobian_dual<const NQ: usize, const NX: usize>(
     model: &Model,
     q: &[f64; NQ],
     qd_minus: &[f64; NQ],
     contact: crate::contact::ContactSet,
 ) -> Option<([f64; NQ], [f64; 4], SMatrix<f64, NQ, NX>)> {
+    const { assert!(NX == 2 * NQ, "the state has twice the coordinates") };
     let qd_: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(q[i], i));
     let vd: [Dual<NX>; NQ] = core::array::from_fn(|i| Dual::variable(qd_minus[i], NQ + i));
     let (qd_plus, f) = crate::contact::impact(model, &qd_, &vd, contact)?;
@@ -994,6 +1070,7 @@ pub fn linearize_eq16_dual<const N: usize, const NJ: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::split_state;
     use crate::kinematics::forward_velocities;
     use crate::sampling::{random_input, random_state, Rng};
 

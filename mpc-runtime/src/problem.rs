@@ -199,7 +199,7 @@ impl StateRow {
 
     /// The row with its zeros written out.
     pub fn dense(&self) -> SVector<f64, NX> {
-        let mut v = SVector::from(NodeLinearization::seeded_row(&self.seeded));
+        let mut v = SVector::from(<NodeLinearization>::seeded_row(&self.seeded));
         if let Some(c) = self.unit {
             v[c] += 1.0;
         }
@@ -755,7 +755,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
     ) -> NodeValue {
         let setup = &self.nodes[k];
         let (xa, ua) = (as_array(x), as_array(u));
-        let jac = NodeLinearization::new(&self.model, xa, ua);
+        let jac = <NodeLinearization>::new(&self.model, xa, ua);
         let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
         discretize_into(&jac, dt, &mut stage.A, &mut stage.B);
@@ -929,7 +929,7 @@ mod tests {
             for _ in 0..20 {
                 let x = models::sampling::random_state(&model, &mut rng);
                 let u: [f64; NU] = core::array::from_fn(|_| 50.0 * rnd());
-                let lin = NodeLinearization::new(&model, &x, &u);
+                let lin = <NodeLinearization>::new(&model, &x, &u);
                 let reference = NodeReference { x, u, ..NodeReference::default() };
                 let node = Node::linearized(&lin, 0, 0.0, &x, &u, [true, false], &reference);
                 let settings = crate::settings::MpcSettings::default();
@@ -969,7 +969,7 @@ mod tests {
     fn discretize_is_the_linear_map_of_the_discrete_successor() {
         let mut rnd = numbers(11);
         let dt = 0.015;
-        let mut lin = NodeLinearization::zeros();
+        let mut lin = <NodeLinearization>::zeros();
         for k in 0..models::NB {
             lin.dqdd_b_dx[k] = core::array::from_fn(|_| rnd());
             lin.dqdd_b_du[k] = core::array::from_fn(|_| rnd());

@@ -38,7 +38,7 @@ pub fn lqr_terminal_matrix(
     let mut u = [0.0; NU];
     u[4..].copy_from_slice(&weight_split(model, [true, true]));
     let mut reference = NodeReference { x, u, ..NodeReference::default() };
-    let jac = NodeLinearization::new(model, &x, &u);
+    let jac = <NodeLinearization>::new(model, &x, &u);
     reference.foot_pos = jac.foot_pos;
     let node = Node::linearized(&jac, 0, 0.0, &x, &u, [true, true], &reference);
     // Running cost model (tracking terms of eq. 17 only, times dt as in the MPC).

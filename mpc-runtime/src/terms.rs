@@ -25,7 +25,7 @@ fn row<const N: usize>(r: [f64; N]) -> SVector<f64, N> {
 /// A state row of [`NodeLinearization`] along its seeded columns, as a vector.
 #[inline(always)]
 fn seeded(r: &Row) -> SVector<f64, NX> {
-    SVector::from(NodeLinearization::seeded_row(r))
+    SVector::from(<NodeLinearization>::seeded_row(r))
 }
 
 /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x in its structure.
@@ -391,7 +391,7 @@ mod tests {
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for _ in 0..50 {
             let (x, u) = (random_state(&m, &mut rng), random_input(&mut rng));
-            let lin = NodeLinearization::new(&m, &x, &u);
+            let lin = <NodeLinearization>::new(&m, &x, &u);
             let mut dense = NodeKinematics::zeros();
             lin.dense_kinematics_into(&mut dense);
             for r in 0..4 {

@@ -128,7 +128,7 @@ fn bench_model(model: &Model, seconds: f64, json: bool) -> Result<(), String> {
             // The MPC's form: the Jacobians' non-zero parts (the dense matrices would add their
             // zeros' writes, which the MPC never reads).
             let (x, u) = &pool[next()];
-            derivatives::NodeLinearization::new(&m, x, u)
+            <derivatives::NodeLinearization>::new(&m, x, u)
         }),
     ));
     results.push((

@@ -181,7 +181,8 @@ fn closed_form_impact_jacobian_matches_dual_numbers_for_every_contact_set() {
         let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
         let v: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
         let (qd_plus, f, jac) = impact_jacobian(&m, &q, &v, contact).expect("regular configuration");
-        let (qd_dual, f_dual, jac_dual) = impact_jacobian_dual(&m, &q, &v, contact).expect("regular configuration");
+        let (qd_dual, f_dual, jac_dual) =
+            impact_jacobian_dual::<NQ, NX>(&m, &q, &v, contact).expect("regular configuration");
         let bits = |a: &[f64]| a.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         let plain = crate::contact::impact(&m, &q, &v, contact).expect("regular configuration");
         assert_eq!(bits(&qd_plus), bits(&plain.0), "qd+ against the f64 impact map ({contact:?})");
@@ -221,4 +222,139 @@ fn unseeded_directions_really_are_invariant() {
             assert!(col.iter().all(|v| v.abs() < 1e-9), "tau depends on x[{dir}]");
         }
     }
+}
+
+/// The closed-form node linearization at every leg length (`NodeLinearization<NQ, ..>`) against
+/// forward-mode dual numbers over the generic eqs. 13-14 and the feet's kinematics, all
+/// `2 NQ + NJ + 4` directions: eq. 16's base rows, eq. 14's torques and the feet's positions,
+/// velocities and accelerations with their Jacobians (the unseeded state columns are zero, or
+/// the identity for the feet's world position and velocity). Rounding level: `TOL_AD`.
+fn closed_form_node_matches_dual_numbers<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    m: &Model,
+) {
+    use crate::derivatives::{NodeLinearization, EQ16_DUAL_LANES};
+    use crate::dual::Dual;
+    use crate::dynamics::joint_torques_of;
+    type D = Dual<EQ16_DUAL_LANES>;
+    assert_eq!(m.nq(), NQ);
+    let mut rng = Rng::new(41);
+    let seeded = NodeLinearization::<NQ, NJ, NX, NU, NA, NS>::SEEDED;
+    let mut worst = 0.0f64;
+    for _ in 0..40 {
+        let (q, qd) = crate::sampling::random_coordinates::<NQ>(m, &mut rng);
+        let u: [f64; NU] =
+            core::array::from_fn(|i| if i < NJ { rng.range(-30.0, 30.0) } else { rng.range(-200.0, 200.0) });
+        let x: [f64; NX] = core::array::from_fn(|i| if i < NQ { q[i] } else { qd[i - NQ] });
+        let lin = NodeLinearization::<NQ, NJ, NX, NU, NA, NS>::new(m, &x, &u);
+        // The same quantities by dual numbers: state directions 0..NX, input directions NX...
+        let xv: [D; NX] = core::array::from_fn(|i| Dual::variable(x[i], i));
+        let uv: [D; NU] = core::array::from_fn(|i| Dual::variable(u[i], NX + i));
+        let qv: [D; NQ] = core::array::from_fn(|i| xv[i]);
+        let qdv: [D; NQ] = core::array::from_fn(|i| xv[NQ + i]);
+        let av: [D; NJ] = core::array::from_fn(|i| uv[i]);
+        let lv: [D; 4] = core::array::from_fn(|i| uv[NJ + i]);
+        let kin = forward_kinematics(m, &qv);
+        let vel = forward_velocities(m, &kin, &qdv);
+        let (tau, qdd, acc) = joint_torques_of(m, &kin, &vel, &qdv, &av, &lv);
+        let mut check = |value: f64, dx: &[f64; NX], du: &[f64; NU], y: &D| {
+            let mut err = (value - y.re).abs() / (1.0 + y.re.abs());
+            for c in 0..NX {
+                err = err.max((dx[c] - y.eps[c]).abs() / (1.0 + y.eps[c].abs()));
+            }
+            for c in 0..NU {
+                err = err.max((du[c] - y.eps[NX + c]).abs() / (1.0 + y.eps[NX + c].abs()));
+            }
+            worst = worst.max(err);
+        };
+        let dense = |row: &[f64; NS]| NodeLinearization::<NQ, NJ, NX, NU, NA, NS>::seeded_row(row);
+        for i in 0..NX {
+            let y = if i < NQ { qdv[i] } else { qdd[i - NQ] };
+            // The rows below the base's are the identity `d q / dt = qd` and `qdd_j = u_j`.
+            let (dx, du) = match i {
+                _ if i < NQ => (core::array::from_fn(|c| if c == NQ + i { 1.0 } else { 0.0 }), [0.0; NU]),
+                _ if i < NQ + 3 => (dense(&lin.dqdd_b_dx[i - NQ]), lin.dqdd_b_du[i - NQ]),
+                _ => ([0.0; NX], core::array::from_fn(|c| if c == i - NQ - 3 { 1.0 } else { 0.0 })),
+            };
+            check(lin.f[i], &dx, &du, &y);
+        }
+        for j in 0..NJ {
+            check(lin.tau[j], &dense(&lin.dtau_dx[j]), &lin.dtau_du[j], &tau[j]);
+        }
+        for f in 0..2 {
+            let pos = kinematics::foot_position(&kin, f);
+            let fvel = kinematics::foot_velocity(m, &kin, &vel, f);
+            let facc = kinematics::foot_acceleration(m, &kin, &vel, &acc, f);
+            for i in 0..2 {
+                let r = 2 * f + i;
+                let (p, v) = (lin.dpos_dx_row(r), lin.dvel_dx_row(r));
+                check(lin.foot_pos[f][i], &p, &[0.0; NU], &pos[i]);
+                check(lin.foot_vel[f][i], &v, &[0.0; NU], &fvel[i]);
+                check(lin.foot_acc[f][i], &dense(&lin.dacc_dx[r]), &lin.dacc_du[r], &facc[i]);
+            }
+        }
+        assert!(seeded.iter().all(|&c| c >= 2 && c != NQ && c != NQ + 1), "no base slider is seeded");
+    }
+    println!("nq {NQ}: closed-form node against dual numbers {worst:e}");
+    assert!(worst < TOL_AD, "nq {NQ}: closed-form node against dual numbers {worst:e}");
+}
+
+#[test]
+fn the_closed_form_node_holds_at_every_leg_length() {
+    closed_form_node_matches_dual_numbers::<7, 4, 14, 8, 5, 10>(&Model::amber3m());
+    closed_form_node_matches_dual_numbers::<9, 6, 18, 10, 7, 14>(&super::heron());
+    closed_form_node_matches_dual_numbers::<5, 2, 10, 6, 3, 6>(&super::compass());
+}
+
+/// The impact Jacobian of any leg length (`impact_jacobian_of`: dual numbers for other leg
+/// lengths) against central differences of the impact map, for the heron and the compass; for
+/// AMBER-3M it is the closed form's, bit for bit.
+fn impact_jacobian_of_matches_finite_differences<const N: usize, const N2: usize>(m: &Model) {
+    use crate::derivatives::impact_jacobian_of;
+    let mut rng = Rng::new(29);
+    let mut worst = 0.0f64;
+    for s in 0..30 {
+        let (q, v) = crate::sampling::random_coordinates::<N>(m, &mut rng);
+        let contact = [[true, false], [false, true], [true, true]][s % 3];
+        let (v_plus, _, jac) = impact_jacobian_of::<N, N2>(m, &q, &v, contact).expect("regular configuration");
+        // (The dual numbers' value parts round differently: a few ulps at the compass's ill-conditioned
+        // double support.)
+        let plain = crate::contact::impact(m, &q, &v, contact).expect("regular configuration").0;
+        assert!(
+            rel_err(&v_plus, &plain) < 1e-13,
+            "qd+ against the f64 impact map: {:e} {contact:?}",
+            rel_err(&v_plus, &plain)
+        );
+        let x: [f64; N2] = core::array::from_fn(|i| if i < N { q[i] } else { v[i - N] });
+        for c in 0..N2 {
+            let colf = fd_column(&x, c, H, |z: &[f64; N2]| {
+                let q: [f64; N] = core::array::from_fn(|i| z[i]);
+                let v: [f64; N] = core::array::from_fn(|i| z[N + i]);
+                crate::contact::impact(m, &q, &v, contact).expect("regular configuration").0
+            });
+            let mine: Vec<f64> = (0..N).map(|r| jac[(r, c)]).collect();
+            worst = worst.max(rel_err(&mine, &colf));
+        }
+        if N == NQ {
+            let q7: [f64; NQ] = core::array::from_fn(|i| q[i]);
+            let v7: [f64; NQ] = core::array::from_fn(|i| v[i]);
+            let closed = impact_jacobian(m, &q7, &v7, contact).expect("regular").2;
+            assert_eq!(closed.as_slice(), jac.as_slice(), "the closed form at AMBER-3M's size");
+        }
+    }
+    println!("nq {N}: impact Jacobian against central differences {worst:e}");
+    assert!(worst < TOL, "nq {N}: impact Jacobian against central differences {worst:e}");
+}
+
+#[test]
+fn the_impact_jacobian_of_any_leg_length_matches_finite_differences() {
+    impact_jacobian_of_matches_finite_differences::<7, 14>(&Model::amber3m());
+    impact_jacobian_of_matches_finite_differences::<9, 18>(&super::heron());
+    impact_jacobian_of_matches_finite_differences::<5, 10>(&super::compass());
 }
