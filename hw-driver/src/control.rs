@@ -227,7 +227,7 @@ impl LowLevelController {
     /// Eq. 23 at time `t` and estimated state `x`, tracking `plan`.
     pub fn compute(&mut self, plan: &Plan, t: f64, x: &[f64; NX]) -> ControlOutput {
         let s = plan.sample(t);
-        let tt = tracking_torque_at(&self.model, plan, &s, x, &self.cfg.gains());
+        let tt = tracking_torque_at::<NQ, NJ, NX, { models::NU }>(&self.model, plan, &s, x, &self.cfg.gains());
         let v: [f64; NJ] = match self.cfg.friction.source {
             FrictionVelocity::Planned => core::array::from_fn(|j| s.x[NQ + NB + j]),
             FrictionVelocity::Measured => core::array::from_fn(|j| x[NQ + NB + j]),

@@ -194,7 +194,7 @@ fn a_trial_is_a_pure_function_of_spec_seed_and_controller() {
 fn a_push_trial_is_a_pure_function_of_its_inputs() {
     let model = Model::amber3m();
     let robot = models::robot_settings::RobotSettings::load(&model, None).unwrap();
-    let settings = mpc_runtime::MpcSettings::for_robot(&robot);
+    let settings = mpc_runtime::MpcSettings::for_robot(&model, &robot);
     let spec = PushSpec { push_at: 1.0, push_duration: 0.5, watch: 1.0, ..PushSpec::DEFAULT };
     let s = PushSetup::new(model, settings, library(), spec.clone()).unwrap();
     let row = |c, h, f| {

@@ -149,7 +149,7 @@ fn library(model: &Model) -> GaitLibrary {
 /// its fallback), walking from t = 0 with leg 0 in stance, and the gait's start state and step.
 fn hzd_mpc(model: &Model, horizon: f64, speed: f64) -> (Mpc, [f64; NX], f64) {
     let fallback = HeuristicReference::for_model(model, speed);
-    let reference = HzdReference::new(model, library(model), speed, fallback).expect("gait for the speed");
+    let reference = <HzdReference>::new(model, library(model), speed, Box::new(fallback)).expect("gait for the speed");
     let gait = reference.gait().clone();
     let x0 = gait.reference_with(model, 0.0, 0, 0.0).x;
     let settings = MpcSettings { horizon, terminal: TerminalCost::Lqr { rho: HZD_RHO }, ..Default::default() };

@@ -40,17 +40,18 @@ pub const NA: usize = NQ - IPITCH;
 /// Number of derivative columns computed: d/dq and d/dqd of the angle coordinates.
 pub const NS: usize = 2 * NA;
 /// The state indices of those columns (pitch, joints, and their rates) for AMBER-3M.
-pub const SEEDED_STATES: [usize; NS] = seeded_states::<NQ, NS>();
+pub const SEEDED_STATES: [usize; NS] = seeded_states::<NX, NS>();
 
-/// The state indices of the derivative columns for `NQ` coordinates (`NS = 2 (NQ - 2)`): the
+/// The state indices of the derivative columns for `NX = 2 NQ` states (`NS = 2 (NQ - 2)`): the
 /// angles `IPITCH..NQ`, then their rates.
-pub const fn seeded_states<const NQ: usize, const NS: usize>() -> [usize; NS] {
-    assert!(NS == 2 * (NQ - IPITCH), "NS is twice the angle count");
+pub const fn seeded_states<const NX: usize, const NS: usize>() -> [usize; NS] {
+    let nq = NX / 2;
+    assert!(NX == 2 * nq && NS == 2 * (nq - IPITCH), "NS is twice the angle count, NX twice the coordinates");
+    let na = NS / 2;
     let mut cols = [0; NS];
     let mut dir = 0;
     while dir < NS {
-        let na = NS / 2;
-        cols[dir] = if dir < na { IPITCH + dir } else { NQ + IPITCH + dir - na };
+        cols[dir] = if dir < na { IPITCH + dir } else { nq + IPITCH + dir - na };
         dir += 1;
     }
     cols
@@ -533,7 +534,7 @@ impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const N
     NodeLinearization<NQ, NJ, NX, NU, NA, NS>
 {
     /// The seeded state columns ([`SEEDED_STATES`] for AMBER-3M).
-    pub const SEEDED: [usize; NS] = seeded_states::<NQ, NS>();
+    pub const SEEDED: [usize; NS] = seeded_states::<NX, NS>();
 
     /// All zero.
     pub fn zeros() -> Self {

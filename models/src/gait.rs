@@ -57,7 +57,7 @@ use crate::bezier;
 use crate::kinematics::{
     foot_acceleration, foot_position, foot_velocity, forward_accelerations, forward_kinematics, forward_velocities,
 };
-use crate::model::{Model, ModelIdentity, MAX_JOINTS_PER_LEG, MAX_NQ, NB, NFEET, NJ, NLAMBDA, NQ, NU, NX};
+use crate::model::{Model, ModelIdentity, MAX_JOINTS_PER_LEG, MAX_NQ, NB, NFEET, NJ, NLAMBDA};
 
 /// The format name of gait library files.
 pub const FORMAT: &str = "amber-gait-library";
@@ -442,9 +442,15 @@ impl fmt::Display for GaitError {
 
 impl std::error::Error for GaitError {}
 
-/// The references of one instant (see [`Gait::reference`]).
+/// The references of one instant (see [`Gait::reference`]), for a robot of `NQ` coordinates
+/// (AMBER-3M's by default).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GaitReference {
+pub struct GaitReference<
+    const NQ: usize = { crate::model::NQ },
+    const NJ: usize = { crate::model::NJ },
+    const NX: usize = { crate::model::NX },
+    const NU: usize = { crate::model::NU },
+> {
     /// State reference x_ref = (q, qd).
     pub x: [f64; NX],
     /// Input reference u_ref = (qdd_j, lambda_0, lambda_1) (eq. 15).
@@ -467,14 +473,6 @@ pub struct GaitReference {
     pub step: i64,
     /// Time within the current step, s.
     pub time_in_step: f64,
-}
-
-/// Swap the legs of a state (relabelling).
-fn relabel_state(x: &mut [f64; NX]) {
-    for off in [0, NQ] {
-        x.swap(off + NB, off + NB + 2);
-        x.swap(off + NB + 1, off + NB + 3);
-    }
 }
 
 impl Gait {
@@ -538,9 +536,24 @@ impl Gait {
     /// at world x = `x_offset + k L`.
     ///
     /// # Panics
-    /// If the gait is not of the two-joint class (the MPC's references, eqs. 15-16).
+    /// If the gait is not of the two-joint class (see [`Gait::reference_with_n`]).
     pub fn reference_with(&self, model: &Model, t: f64, first_stance_leg: usize, x_offset: f64) -> GaitReference {
-        assert_eq!(self.coordinates(), NQ, "gait references are built for two joints per leg");
+        self.reference_with_n(model, t, first_stance_leg, x_offset)
+    }
+
+    /// [`Gait::reference_with`] for a robot of `NQ` coordinates (any leg length).
+    ///
+    /// # Panics
+    /// If the gait's robot has another number of coordinates, or the sizes disagree.
+    pub fn reference_with_n<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+        &self,
+        model: &Model,
+        t: f64,
+        first_stance_leg: usize,
+        x_offset: f64,
+    ) -> GaitReference<NQ, NJ, NX, NU> {
+        const { assert!(NJ + NB == NQ && NX == 2 * NQ && NU == NJ + NLAMBDA, "the sizes of one robot") };
+        assert_eq!(self.coordinates(), NQ, "a gait of {} coordinates read as {NQ}", self.coordinates());
         let dur = self.step_duration;
         let step = (t / dur).floor() as i64;
         let tau = (t - step as f64 * dur).clamp(0.0, dur);
@@ -590,7 +603,7 @@ impl Gait {
         let dth = self.phase.theta_plus - self.phase.theta_minus;
         let s = self.phase.normalise(x[0]);
         let (sd, sdd) = (x[NQ] / dth, qdd[0] / dth);
-        let (y, dy, ddy) = self.outputs_at(s);
+        let (y, dy, ddy) = self.outputs_at_n::<NJ>(s);
         for j in 0..NJ {
             x[NB + j] = y[j];
             x[NQ + NB + j] = dy[j] * sd;
@@ -606,13 +619,15 @@ impl Gait {
         }
         let mut stance = self.stance_leg;
         if flip {
-            relabel_state(&mut x);
-            qdd.swap(NB, NB + 2);
-            qdd.swap(NB + 1, NB + 3);
+            // The legs swapped: each leg's block of joints (n per leg) and the feet's forces.
+            let n = NJ / 2;
+            x = crate::impact::relabel(&x);
+            for j in 0..n {
+                qdd.swap(NB + j, NB + n + j);
+                tau_j.swap(j, n + j);
+            }
             lam.swap(0, 2);
             lam.swap(1, 3);
-            tau_j.swap(0, 2);
-            tau_j.swap(1, 3);
             stance = 1 - stance;
         }
         x[0] += x_offset + step as f64 * self.step_length;
@@ -1057,6 +1072,7 @@ impl GaitLibrary {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::NX;
 
     /// A row writes as the array of its numbers would (so the files of the two-joint class are
     /// unchanged), reads back, and refuses more numbers than it holds.

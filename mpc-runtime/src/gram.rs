@@ -3,7 +3,8 @@
 //! columns (`c[j] = sum_k b_k[j] a_k`). With `a = b` the rows scaled by the square roots of their
 //! weights this is `J' W J` (Q, R), with the input and state parts of the same rows `J_u' W J_x`
 //! (S). The shapes are the stage's: rows of 10 (the state along `SEEDED_STATES`) or 8 (the
-//! input) entries, 10 or 8 columns.
+//! input) entries, 10 or 8 columns, for AMBER-3M; rows of other lengths (other leg lengths)
+//! take the plain form.
 //!
 //! Every entry is accumulated over `k` in order, one fused (AVX2 + FMA) or unfused (portable)
 //! multiply-add per row, from zero or from C's entries: so `a = b` gives an exactly symmetric C
@@ -72,6 +73,10 @@ impl Gram for Avx2Fma {
         b: &[[f64; N]],
         add: bool,
     ) {
+        if M != 8 && M != 10 {
+            // Rows of other lengths (robots of other leg lengths): the plain form.
+            return Portable::gram_into(c, cols, a, b, add);
+        }
         assert_eq!(a.len(), b.len(), "as many rows on both sides");
         assert!(cols.iter().all(|&cj| cj < NC), "the columns are within c");
         // The stage's row counts (8 state-input rows; 12, 14 or 16 with a state part: the feet's
@@ -144,7 +149,8 @@ mod avx2 {
         j: usize,
         add: bool,
     ) {
-        const { assert!(M == 8 || M == 10, "rows of 8 or 10 entries") };
+        // Rows of 8 or 10 entries only (`gram_into` sends the others to the plain form).
+        debug_assert!(M == 8 || M == 10, "rows of 8 or 10 entries");
         let tail = M == 10;
         let mut x0 = [_mm256_setzero_pd(); JB];
         let mut x1 = [_mm256_setzero_pd(); JB];

@@ -3,19 +3,25 @@
 //! aligned with the contact schedule: each single-support phase of the schedule is one step of the
 //! gait, with that phase's stance leg, anchored at the stance foot's actual position (the gait is
 //! defined relative to the stance foot; the MPC is free to place the feet elsewhere). Modes
-//! without a gait (standing, stepping in place when the library has no speed-0 gait) use the
-//! heuristic reference. A speed command picks the library's gait for that speed (a blend of the
+//! without a gait (standing, stepping in place when the library has no speed-0 gait) use a
+//! fallback reference: the heuristic one for two joints per leg, [`crate::reference::HoldReference`]
+//! for other leg lengths. A speed command picks the library's gait for that speed (a blend of the
 //! two neighbours between stored speeds) and the schedule's step duration follows it.
 
 use models::gait::{Gait, GaitLibrary};
 use models::kinematics::{foot_position, forward_kinematics};
-use models::{Model, NQ, NX};
+use models::Model;
 
-use crate::reference::{descend_late_swing, late_overrun, smoothstep5, HeuristicReference, NodeReference, Reference};
+use crate::reference::{descend_late_swing, late_overrun, smoothstep5, NodeReference, Reference};
 use crate::schedule::{ContactSchedule, Mode};
 
-/// The HZD reference.
-pub struct HzdReference {
+/// The HZD reference, for a robot of `NQ` coordinates (AMBER-3M's by default).
+pub struct HzdReference<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+> {
     model: Model,
     library: GaitLibrary,
     gait: Gait,
@@ -24,7 +30,7 @@ pub struct HzdReference {
     next: Option<(f64, Gait)>,
     pending: Option<Gait>,
     speed: f64,
-    fallback: HeuristicReference,
+    fallback: Box<dyn Reference<NX, NU>>,
     /// World x of the stance foot of the phase that contains the anchor time, and that phase.
     anchor: Option<(f64, f64, usize)>,
     /// When walking began (the first single-support phase of a walking schedule that followed
@@ -65,9 +71,17 @@ pub const DEFAULT_FOOTHOLD_GAIN: f64 = 0.3;
 /// Largest foothold offset of the speed feedback, m.
 const MAX_FOOTHOLD_OFFSET: f64 = 0.3;
 
-impl HzdReference {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> HzdReference<NQ, NJ, NX, NU> {
     /// A reference from `library`, walking at `speed`, with `fallback` for modes without a gait.
-    pub fn new(model: &Model, library: GaitLibrary, speed: f64, fallback: HeuristicReference) -> Result<Self, String> {
+    pub fn new(
+        model: &Model,
+        library: GaitLibrary,
+        speed: f64,
+        fallback: Box<dyn Reference<NX, NU>>,
+    ) -> Result<Self, String> {
+        if let Some(g) = library.gaits.iter().find(|g| g.coordinates() != NQ) {
+            return Err(format!("a gait of {} coordinates for a robot of {NQ}", g.coordinates()));
+        }
         let gait = library.gait_for_speed(speed).map_err(|e| e.to_string())?;
         let blend_time = DEFAULT_BLEND_STEPS * gait.step_duration;
         Ok(HzdReference {
@@ -117,7 +131,9 @@ impl HzdReference {
     }
 }
 
-impl Reference for HzdReference {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> Reference<NX, NU>
+    for HzdReference<NQ, NJ, NX, NU>
+{
     fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
         self.fallback.update(t0, x0, schedule);
         let phase = schedule.phase_at(t0);
@@ -162,13 +178,14 @@ impl Reference for HzdReference {
         self.foothold_offset = (0.0, phase.end);
         if self.foothold_speed_gain > 0.0 && walking && x0[NQ].is_finite() {
             let gait = self.gait_for_phase(phase.start);
-            let v_ref = gait.reference_with(&self.model, (t0 - phase.start).max(0.0), leg, 0.0).x[NQ];
+            let v_ref =
+                gait.reference_with_n::<NQ, NJ, NX, NU>(&self.model, (t0 - phase.start).max(0.0), leg, 0.0).x[NQ];
             let d = self.foothold_speed_gain * (x0[NQ] - v_ref);
             self.foothold_offset.0 = d.clamp(-MAX_FOOTHOLD_OFFSET, MAX_FOOTHOLD_OFFSET);
         }
     }
 
-    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference {
+    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference<NX, NU> {
         let Some((foot_x, anchor_start, _)) = self.anchor.filter(|_| Self::walking(schedule)) else {
             return self.fallback.evaluate(t, schedule);
         };
@@ -194,7 +211,7 @@ impl Reference for HzdReference {
         // and the swing foot descends until it lands.
         let overrun = late_overrun(&phase, t);
         let tau = (t - phase.start).clamp(0.0, gait.step_duration * (1.0 - 1e-9));
-        let g = gait.reference_with(&self.model, tau, leg, x_offset);
+        let g = gait.reference_with_n::<NQ, NJ, NX, NU>(&self.model, tau, leg, x_offset);
         let mut r = NodeReference { x: g.x, u: g.u, foot_pos: g.feet_pos, foot_vel: g.feet_vel, foot_acc: g.feet_acc };
         if overrun > 0.0 {
             r.x[0] += r.x[NQ] * overrun;
@@ -274,8 +291,8 @@ mod tests {
     #[test]
     fn a_new_speed_every_step_takes_over_at_the_next_step_each_time() {
         let model = Model::amber3m();
-        let fallback = HeuristicReference::new(&model, 1.0, 0.5, 0.08);
-        let mut r = HzdReference::new(&model, library(&model), 1.0, fallback).expect("gait");
+        let fallback = Box::new(crate::reference::HeuristicReference::new(&model, 1.0, 0.5, 0.08));
+        let mut r = <HzdReference>::new(&model, library(&model), 1.0, fallback).expect("gait");
         let x0 = r.gait().reference_with(&model, 0.0, 0, 0.0).x;
         let walk = |v: f64, r: &HzdReference| Mode::Walk {
             speed: v,

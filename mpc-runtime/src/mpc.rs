@@ -7,12 +7,12 @@ use std::time::Instant;
 use nalgebra::SVector;
 
 use models::kinematics::{foot_position, forward_kinematics};
-use models::{Model, NQ, NU, NX};
+use models::Model;
 
 use crate::error::MpcError;
 use crate::plan::Plan;
 use crate::problem::{BipedOcp, NodeSetup, TerminalQuadratic};
-use crate::reference::{weight_split, Reference};
+use crate::reference::{standing_stance, weight_split, Reference};
 use crate::schedule::{ContactEvent, ContactSchedule, Mode, SWITCH_TIE};
 use crate::settings::{ModelVariant, MpcSettings, TerminalCost};
 use crate::sqp::SqpSolver;
@@ -87,31 +87,39 @@ impl SpeedLoop {
 
 /// A failed solve: the error and the last good plan (flagged by its age).
 #[derive(Clone, Debug)]
-pub struct SolveFailure {
+pub struct SolveFailure<const NX: usize = { models::NX }, const NU: usize = { models::NU }> {
     /// What went wrong.
     pub error: MpcError,
     /// The last plan that was solved successfully.
-    pub last_plan: Option<Arc<Plan>>,
+    pub last_plan: Option<Arc<Plan<NX, NU>>>,
     /// How old that plan is at the failed solve's time, s.
     pub age: Option<f64>,
 }
 
-impl std::fmt::Display for SolveFailure {
+impl<const NX: usize, const NU: usize> std::fmt::Display for SolveFailure<NX, NU> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         self.error.fmt(f)
     }
 }
 
-/// The receding-horizon MPC.
-pub struct Mpc {
+/// The receding-horizon MPC, for a robot of `NQ` coordinates (AMBER-3M's by default; the other
+/// sizes follow from it, checked by [`models::derivatives::sizes_agree`]).
+pub struct Mpc<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> {
     settings: MpcSettings,
-    ocp: BipedOcp,
+    ocp: BipedOcp<NQ, NJ, NX, NU, NA, NS>,
     sqp: SqpSolver<NX, NU>,
     schedule: ContactSchedule,
-    reference: Box<dyn Reference>,
-    last_plan: Option<Arc<Plan>>,
+    reference: Box<dyn Reference<NX, NU>>,
+    last_plan: Option<Arc<Plan<NX, NU>>>,
     /// The plans handed out, refilled in place once nobody else holds them ([`PLAN_POOL`]).
-    plans: Vec<Arc<Plan>>,
+    plans: Vec<Arc<Plan<NX, NU>>>,
     seq: u64,
     /// Statistics of the solves (aggregates of all, the last few in full: bounded memory).
     pub history: SolveHistory,
@@ -140,29 +148,33 @@ pub const STOP_DECELERATION_PER_STEP: f64 = 0.1;
 /// 35 (the robot barely vaults over the stance foot at 0.1 m/s and the step's direction is a guess).
 pub const STOP_STAND_SPEED: f64 = 0.2;
 
-impl Mpc {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    Mpc<NQ, NJ, NX, NU, NA, NS>
+{
     /// An MPC for `model` with `settings`, a reference and a contact schedule.
     pub fn new(
         model: &Model,
         settings: MpcSettings,
-        reference: Box<dyn Reference>,
+        reference: Box<dyn Reference<NX, NU>>,
         schedule: ContactSchedule,
     ) -> Result<Self, MpcError> {
+        const { assert!(models::derivatives::sizes_agree(NQ, NJ, NX, NU, NA, NS), "the sizes of one robot") };
         model.require_nq(NQ, "the MPC").map_err(|e| MpcError::UnsupportedProblem(e.to_string()))?;
         settings.validate().map_err(MpcError::InvalidSettings)?;
+        settings.weights.check_sizes(NX, NU).map_err(MpcError::InvalidSettings)?;
+        let stance = standing_stance::<NQ, NX>(model, NOMINAL_KNEE);
         let planning = match settings.model_variant {
             ModelVariant::WholeBody => model.clone(),
-            ModelVariant::LumpedMass => {
-                let x = crate::reference::nominal_stance(model, NOMINAL_KNEE, 0.0);
-                model.lumped_mass::<NQ>(&core::array::from_fn(|i| x[i]))
-            }
+            ModelVariant::LumpedMass => model.lumped_mass::<NQ>(&core::array::from_fn(|i| stance[i])),
         };
-        let (costs, equalities) = standard_terms(&planning, &settings.weights, &settings.constraints);
+        let (costs, equalities) =
+            standard_terms::<NQ, NJ, NX, NU, NA, NS>(&planning, &settings.weights, &settings.constraints);
         let terminal = match settings.terminal {
             TerminalCost::None => None,
             TerminalCost::Lqr { rho } => {
-                let s = lqr_terminal_matrix(&planning, &settings.weights, NOMINAL_KNEE, settings.dt)
-                    .map_err(|e| MpcError::InvalidSettings(format!("LQR terminal cost: {e:?}")))?;
+                let s =
+                    lqr_terminal_matrix::<NQ, NJ, NX, NU, NA, NS>(&planning, &settings.weights, &stance, settings.dt)
+                        .map_err(|e| MpcError::InvalidSettings(format!("LQR terminal cost: {e:?}")))?;
                 Some(TerminalQuadratic { weight: s * rho })
             }
         };
@@ -205,7 +217,7 @@ impl Mpc {
 
     /// The optimal control problem of the last solve (its nodes, costs and constraints; for
     /// benchmarks and diagnostics of the stage functions).
-    pub fn problem(&self) -> &BipedOcp {
+    pub fn problem(&self) -> &BipedOcp<NQ, NJ, NX, NU, NA, NS> {
         &self.ocp
     }
 
@@ -215,7 +227,7 @@ impl Mpc {
     }
 
     /// The reference.
-    pub fn reference(&self) -> &dyn Reference {
+    pub fn reference(&self) -> &dyn Reference<NX, NU> {
         self.reference.as_ref()
     }
 
@@ -361,7 +373,7 @@ impl Mpc {
     }
 
     /// The last successful plan.
-    pub fn last_plan(&self) -> Option<&Arc<Plan>> {
+    pub fn last_plan(&self) -> Option<&Arc<Plan<NX, NU>>> {
         self.last_plan.as_ref()
     }
 
@@ -384,7 +396,7 @@ impl Mpc {
                     if k < n {
                         let c = self.ocp.nodes[k].contact;
                         let mut u = [0.0; NU];
-                        u[4..].copy_from_slice(&weight_split(&self.ocp.model, c));
+                        u[NJ..].copy_from_slice(&weight_split(&self.ocp.model, c));
                         self.sqp.us[k] = SVector::from_column_slice(&u);
                     }
                 }
@@ -395,7 +407,7 @@ impl Mpc {
     }
 
     /// One receding-horizon solve from the state `x0` measured at `t0`.
-    pub fn solve(&mut self, t0: f64, x0: &[f64; NX]) -> Result<Arc<Plan>, SolveFailure> {
+    pub fn solve(&mut self, t0: f64, x0: &[f64; NX]) -> Result<Arc<Plan<NX, NU>>, SolveFailure<NX, NU>> {
         let started = Instant::now();
         let fail = |s: &Self, error: MpcError| SolveFailure {
             error,
@@ -448,7 +460,7 @@ impl Mpc {
 
     /// The solution as a plan, in a pooled plan nobody else holds ([`PLAN_POOL`]): its buffers
     /// have the horizon's size already, so that filling them allocates nothing.
-    fn publish_plan(&mut self, t0: f64, stats: SolveStats) -> Arc<Plan> {
+    fn publish_plan(&mut self, t0: f64, stats: SolveStats) -> Arc<Plan<NX, NU>> {
         let n = self.sqp.horizon();
         let free = self.plans.iter().position(|p| Arc::strong_count(p) == 1 && Arc::weak_count(p) == 0);
         let i = match free {
@@ -475,12 +487,14 @@ impl Mpc {
     }
 
     /// The reference at time `t` (for logs and plots).
-    pub fn reference_at(&self, t: f64) -> crate::reference::NodeReference {
+    pub fn reference_at(&self, t: f64) -> crate::reference::NodeReference<NX, NU> {
         self.reference.evaluate(t, &self.schedule)
     }
 }
 
-impl Mpc {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    Mpc<NQ, NJ, NX, NU, NA, NS>
+{
     /// The SQP iterations of the last solve.
     pub fn iteration_log(&self) -> &[crate::sqp::IterationLog] {
         &self.sqp.log

@@ -11,9 +11,9 @@ use core::mem::MaybeUninit;
 use nalgebra::{SMatrix, SVector};
 
 use models::contact::impact;
-use models::derivatives::{impact_jacobian, NodeLinearization, Row, SEEDED_STATES};
+use models::derivatives::{impact_jacobian_of, NodeLinearization, Row};
 use models::kinematics::{self, forward_kinematics, forward_velocities};
-use models::{dynamics, Model, NB, NJ, NQ, NU, NX};
+use models::{dynamics, Model, NB};
 
 use crate::gram::Gram;
 use crate::qp::{DrivenVelocityRows, Stage, StageEqualities};
@@ -29,8 +29,17 @@ fn as_array<const N: usize>(v: &SVector<f64, N>) -> &[f64; N] {
     &v.data.0[0]
 }
 
-/// The per-node pre-computation shared by all terms.
-pub struct Node<'a> {
+/// The per-node pre-computation shared by all terms, for a robot of `NQ` coordinates (the other
+/// sizes follow from it: [`models::derivatives::sizes_agree`]; AMBER-3M's by default).
+pub struct Node<
+    'a,
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> {
     /// Node index.
     pub k: usize,
     /// Time, s.
@@ -42,7 +51,7 @@ pub struct Node<'a> {
     /// Feet in contact.
     pub contact: Contact,
     /// References at this node.
-    pub reference: &'a NodeReference,
+    pub reference: &'a NodeReference<NX, NU>,
     /// xdot of eq. 16.
     pub xdot: [f64; NX],
     /// Joint torques of eq. 14.
@@ -55,19 +64,21 @@ pub struct Node<'a> {
     pub foot_acc: [[f64; 2]; 2],
     /// The node's linearization (present when linearizing): eq. 16, eq. 14 and the feet with
     /// the non-zero parts of their Jacobians.
-    pub jac: Option<&'a NodeLinearization>,
+    pub jac: Option<&'a NodeLinearization<NQ, NJ, NX, NU, NA, NS>>,
 }
 
-impl<'a> Node<'a> {
+impl<'a, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    Node<'a, NQ, NJ, NX, NU, NA, NS>
+{
     /// Values and Jacobians.
     pub fn linearized(
-        jac: &'a NodeLinearization,
+        jac: &'a NodeLinearization<NQ, NJ, NX, NU, NA, NS>,
         k: usize,
         t: f64,
         x: &'a [f64; NX],
         u: &'a [f64; NU],
         contact: Contact,
-        reference: &'a NodeReference,
+        reference: &'a NodeReference<NX, NU>,
     ) -> Self {
         Node {
             k,
@@ -93,13 +104,16 @@ impl<'a> Node<'a> {
         x: &'a [f64; NX],
         u: &'a [f64; NU],
         contact: Contact,
-        reference: &'a NodeReference,
+        reference: &'a NodeReference<NX, NU>,
     ) -> Self {
-        let (q, qd) = dynamics::split_state(x);
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
         // One forward kinematics, one velocity and one acceleration pass for eq. 14 and the feet.
         let kin = forward_kinematics(model, &q);
         let vel = forward_velocities(model, &kin, &qd);
-        let (tau, qdd, acc) = dynamics::joint_torques_with(model, &kin, &vel, &qd, u);
+        let (tau, qdd, acc) = dynamics::joint_torques_of(model, &kin, &vel, &qd, &qdd_j, &lambda);
         let mut xdot = [0.0; NX];
         xdot[..NQ].copy_from_slice(&qd);
         xdot[NQ..].copy_from_slice(&qdd);
@@ -120,97 +134,102 @@ impl<'a> Node<'a> {
     }
 }
 
-/// Number of state columns along [`SEEDED_STATES`] (the angles and their rates).
-const NS: usize = models::derivatives::NS;
-/// Number of the other state columns: the base position and linear velocity (x, z, vx, vz), on
-/// which no node quantity depends but through the identity (a foot's world position, velocity).
-const NSL: usize = NX - NS;
+/// Number of the state columns outside the seeded ones: the base position and linear velocity
+/// (x, z, vx, vz), on which no node quantity depends but through the identity (a foot's world
+/// position, velocity). The same for every leg length (`NX - NS = 4`).
+const NSL: usize = 4;
 
-/// Where a state column sits in a [`StateRow`]: along [`SEEDED_STATES`], or the n-th of the
-/// base's position and velocity columns.
+/// Where a state column sits in a [`StateRow`]: along the seeded columns
+/// ([`NodeLinearization::SEEDED`]), or the n-th of the base's position and velocity columns.
 #[derive(Clone, Copy)]
 enum Slot {
     Seeded(usize),
     Slider(usize),
 }
 
-/// [`Slot`] of every state column.
-const SLOTS: [Slot; NX] = {
-    let mut slots = [Slot::Slider(0); NX];
-    let (mut dir, mut n, mut c) = (0, 0, 0);
-    while c < NX {
-        if dir < NS && SEEDED_STATES[dir] == c {
-            slots[c] = Slot::Seeded(dir);
-            dir += 1;
-        } else {
-            slots[c] = Slot::Slider(n);
-            n += 1;
-        }
-        c += 1;
-    }
-    slots
-};
+/// The state columns of a robot of `NX = 2 NQ` states and `NS = 2 NQ - 4` seeded columns: the
+/// seeded ones are the angles `IPITCH..NQ` and their rates, the sliders `0, 1, NQ, NQ + 1`.
+struct Columns<const NX: usize, const NS: usize>;
 
-/// Number of angle coordinates (half of [`SEEDED_STATES`]).
-const NA: usize = models::derivatives::NA;
-/// [`SEEDED_STATES`] as the two runs of state columns it is: the angles, then their rates.
-const ANGLES: core::ops::Range<usize> = models::model::IPITCH..NQ;
-const RATES: core::ops::Range<usize> = NQ + models::model::IPITCH..NX;
-const _: () = {
-    let mut dir = 0;
-    while dir < NS {
-        let c = if dir < NA { ANGLES.start + dir } else { RATES.start + dir - NA };
-        assert!(SEEDED_STATES[dir] == c, "SEEDED_STATES is the angles' and the rates' runs");
-        dir += 1;
-    }
-};
-
-/// The state columns outside [`SEEDED_STATES`], in order ([`Slot::Slider`]'s index).
-const SLIDERS: [usize; NSL] = {
-    let mut cols = [0; NSL];
-    let mut c = 0;
-    while c < NX {
-        if let Slot::Slider(a) = SLOTS[c] {
-            cols[a] = c;
+impl<const NX: usize, const NS: usize> Columns<NX, NS> {
+    /// Coordinates.
+    const NQ: usize = NX / 2;
+    /// Angle coordinates (half of the seeded columns).
+    const NA: usize = NS / 2;
+    /// The seeded columns as the two runs of state columns they are: the angles, then their rates.
+    const ANGLES: core::ops::Range<usize> = models::model::IPITCH..Self::NQ;
+    const RATES: core::ops::Range<usize> = Self::NQ + models::model::IPITCH..NX;
+    /// The seeded columns in order ([`NodeLinearization::SEEDED`]).
+    const SEEDED: [usize; NS] = {
+        assert!(NX - NS == NSL, "four base-slider columns");
+        models::derivatives::seeded_states::<NX, NS>()
+    };
+    /// [`Slot`] of every state column.
+    const SLOTS: [Slot; NX] = {
+        let mut slots = [Slot::Slider(0); NX];
+        let (mut dir, mut n, mut c) = (0, 0, 0);
+        while c < NX {
+            if dir < NS && Self::SEEDED[dir] == c {
+                slots[c] = Slot::Seeded(dir);
+                dir += 1;
+            } else {
+                slots[c] = Slot::Slider(n);
+                n += 1;
+            }
+            c += 1;
         }
-        c += 1;
-    }
-    cols
-};
+        slots
+    };
+    /// The state columns outside the seeded ones, in order ([`Slot::Slider`]'s index).
+    const SLIDERS: [usize; NSL] = {
+        let mut cols = [0; NSL];
+        let mut c = 0;
+        while c < NX {
+            if let Slot::Slider(a) = Self::SLOTS[c] {
+                cols[a] = c;
+            }
+            c += 1;
+        }
+        cols
+    };
+}
 
 /// A state row of a Gauss-Newton term in the structure of the node's linearization
 /// ([`NodeLinearization`]): its entries along [`SEEDED_STATES`] and at most one unit entry at a
 /// state column outside them (a foot's world position and velocity have the base's); every other
 /// entry is zero. The Hessian products then run over 10 columns instead of 14.
 #[derive(Clone, Copy, Debug)]
-pub struct StateRow {
-    /// Entries along [`SEEDED_STATES`].
-    pub seeded: Row,
-    /// State column of the unit entry, if any (not one of [`SEEDED_STATES`]).
+pub struct StateRow<const NS: usize = { models::derivatives::NS }> {
+    /// Entries along the seeded columns.
+    pub seeded: Row<NS>,
+    /// State column of the unit entry, if any (not a seeded one).
     pub unit: Option<usize>,
 }
 
-impl StateRow {
-    /// A row with entries along [`SEEDED_STATES`] only.
+impl<const NS: usize> StateRow<NS> {
+    /// A row with entries along the seeded columns only.
     #[inline(always)]
-    pub fn seeded(seeded: Row) -> Self {
+    pub fn seeded(seeded: Row<NS>) -> Self {
         StateRow { seeded, unit: None }
     }
 
-    /// The row with its zeros written out.
-    pub fn dense(&self) -> SVector<f64, NX> {
-        let mut v = SVector::from(<NodeLinearization>::seeded_row(&self.seeded));
+    /// The row with its zeros written out, as a row of `NX` states.
+    pub fn dense<const NX: usize>(&self) -> SVector<f64, NX> {
+        let mut v = SVector::zeros();
+        for (dir, &c) in Columns::<NX, NS>::SEEDED.iter().enumerate() {
+            v[c] = self.seeded[dir];
+        }
         if let Some(c) = self.unit {
             v[c] += 1.0;
         }
         v
     }
 
-    /// The slider index of the unit entry. Panics if the unit sits at a seeded column (a
-    /// programming error of the term that built the row).
+    /// The slider index of the unit entry of a row of `NX` states. Panics if the unit sits at a
+    /// seeded column (a programming error of the term that built the row).
     #[inline(always)]
-    fn slider(&self) -> Option<usize> {
-        self.unit.map(|c| match SLOTS[c] {
+    fn slider<const NX: usize>(&self) -> Option<usize> {
+        self.unit.map(|c| match Columns::<NX, NS>::SLOTS[c] {
             Slot::Slider(a) => a,
             Slot::Seeded(_) => panic!("a StateRow's unit entry must be outside SEEDED_STATES (column {c})"),
         })
@@ -239,8 +258,14 @@ const ROWS_WITH_U: usize = XU_ROWS + U_ROWS;
 /// gradient are formed once per node by [`finish`](Self::finish), `Q = J_x^T W J_x`,
 /// `S = J_u^T W J_x` (state-input rows only), `R = J_u^T W J_u`, as products over the seeded
 /// state columns ([`crate::gram`]; the rows' unit entries add sums of weighted rows) written
-/// into Q and S with their zeros.
-pub struct StageQuadratic<'s> {
+/// into Q and S with their zeros. Sized for a robot of `NX` states, `NU` inputs and `NS` seeded
+/// state columns (AMBER-3M's by default).
+pub struct StageQuadratic<
+    's,
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NS: usize = { models::derivatives::NS },
+> {
     q_xx: &'s mut SMatrix<f64, NX, NX>,
     q_ux: &'s mut SMatrix<f64, NU, NX>,
     q_uu: &'s mut SMatrix<f64, NU, NU>,
@@ -248,16 +273,16 @@ pub struct StageQuadratic<'s> {
     g_u: &'s mut SVector<f64, NU>,
     /// The rows' scaled gradient along [`SEEDED_STATES`], added to `g_x` by
     /// [`finish`](Self::finish) (contiguous here, scattered once).
-    g_seeded: Row,
+    g_seeded: Row<NS>,
     /// Scale of everything added (the interval length for a running cost).
     scale: f64,
     /// The rows with a state part: state-only rows at `0..X_ROWS`, filled from the end, state-input
     /// rows at `X_ROWS..` (the rows used are one run, one product). Only the rows counted by
     /// `n_x`, `n_xu` are written (nothing is zeroed per stage).
-    xrows: [MaybeUninit<XRow>; ROWS_WITH_X],
+    xrows: [MaybeUninit<XRow<NS>>; ROWS_WITH_X],
     /// The rows with an input part: state-input rows at `0..XU_ROWS` (row m with `xrows[X_ROWS +
     /// m]`), input-only rows at `XU_ROWS..`; the used ones written, as `xrows`.
-    urows: [MaybeUninit<URow>; ROWS_WITH_U],
+    urows: [MaybeUninit<URow<NU>>; ROWS_WITH_U],
     /// Rows used in each block.
     n_x: usize,
     n_xu: usize,
@@ -276,8 +301,8 @@ pub struct StageQuadratic<'s> {
 /// A stacked row's state part as added: its seeded entries, curvature, scaled gradient weight
 /// and the slider index of its unit entry.
 #[derive(Clone, Copy)]
-struct XRow {
-    j: Row,
+struct XRow<const NS: usize> {
+    j: Row<NS>,
     c: f64,
     g: f64,
     unit: Option<usize>,
@@ -285,7 +310,7 @@ struct XRow {
 
 /// A stacked row's input part as added: its entries, curvature and scaled gradient weight.
 #[derive(Clone, Copy)]
-struct URow {
+struct URow<const NU: usize> {
     j: [f64; NU],
     c: f64,
     g: f64,
@@ -302,7 +327,7 @@ unsafe fn written<T>(rows: &[MaybeUninit<T>], range: core::ops::Range<usize>) ->
     unsafe { core::slice::from_raw_parts(rows.as_ptr().cast::<T>(), rows.len()) }
 }
 
-impl<'s> StageQuadratic<'s> {
+impl<'s, const NX: usize, const NU: usize, const NS: usize> StageQuadratic<'s, NX, NU, NS> {
     /// An empty model writing into the given Hessian blocks and gradients, every contribution
     /// multiplied by `scale`. The gradients are zeroed now; Q, S and R are overwritten by
     /// [`finish`](Self::finish) (which must be called).
@@ -339,14 +364,14 @@ impl<'s> StageQuadratic<'s> {
 
     /// Add `w/2 (r + jx dx + ju du)^2`'s Gauss-Newton model: Hessian `w j j^T`, gradient `w r j`.
     #[inline]
-    pub fn add_residual(&mut self, w: f64, r: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
+    pub fn add_residual(&mut self, w: f64, r: f64, jx: Option<&StateRow<NS>>, ju: Option<&SVector<f64, NU>>) {
         self.add_row(w, w * r, jx, ju);
     }
 
     /// Add the row `j = (jx, ju)` (a missing part is zero): Hessian `c j j^T`, gradient `g j`.
     /// The curvature `c` must be non-negative (a Gauss-Newton or barrier curvature).
     #[inline]
-    pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&StateRow>, ju: Option<&SVector<f64, NU>>) {
+    pub fn add_row(&mut self, c: f64, g: f64, jx: Option<&StateRow<NS>>, ju: Option<&SVector<f64, NU>>) {
         debug_assert!(c >= 0.0, "a row's curvature is non-negative ({c})");
         let gs = g * self.scale;
         match (jx, ju) {
@@ -356,7 +381,7 @@ impl<'s> StageQuadratic<'s> {
                 }
                 let (mx, mu) = (X_ROWS + self.n_xu, self.n_xu);
                 self.n_xu += 1;
-                self.xrows[mx].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider() });
+                self.xrows[mx].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider::<NX>() });
                 self.urows[mu].write(URow { j: ju.data.0[0], c, g: gs });
             }
             (Some(jx), None) => {
@@ -364,7 +389,7 @@ impl<'s> StageQuadratic<'s> {
                     self.flush();
                 }
                 self.n_x += 1;
-                self.xrows[X_ROWS - self.n_x].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider() });
+                self.xrows[X_ROWS - self.n_x].write(XRow { j: jx.seeded, c, g: gs, unit: jx.slider::<NX>() });
             }
             (None, Some(ju)) => {
                 if self.n_u == U_ROWS {
@@ -462,7 +487,7 @@ impl<'s> StageQuadratic<'s> {
         // (uninitialized storage: nothing zeroed).
         // One pass over the rows: the gradient `sum_m g_m j_m` (accumulated in registers, in the
         // rows' order), the unit entries' sums and the scaled rows.
-        let mut jxs = [MaybeUninit::<Row>::uninit(); ROWS_WITH_X];
+        let mut jxs = [MaybeUninit::<Row<NS>>::uninit(); ROWS_WITH_X];
         let (mut cross, mut slider) = ([[0.0; NS]; NSL], [0.0; NSL]);
         let mut any_unit = false;
         let mut g_seeded = self.g_seeded;
@@ -524,7 +549,7 @@ impl<'s> StageQuadratic<'s> {
         // state row X_ROWS + m (the last n_xu of the scaled state rows), the product's columns
         // stored as S's seeded ones; a unit entry at slider a adds s w_m ju_m to column a.
         let out = &mut self.q_ux.data.0;
-        G::gram_into(out, &SEEDED_STATES, jus_xu, &jxs[n_x..], add);
+        G::gram_into(out, &Columns::<NX, NS>::SEEDED, jus_xu, &jxs[n_x..], add);
         let mut s_slider = [[0.0; NU]; NSL];
         if any_unit {
             for (xr, ur) in xrows[n_x..].iter().zip(xu_urows) {
@@ -536,7 +561,7 @@ impl<'s> StageQuadratic<'s> {
                 }
             }
         }
-        for (a, &ca) in SLIDERS.iter().enumerate() {
+        for (a, &ca) in Columns::<NX, NS>::SLIDERS.iter().enumerate() {
             if add {
                 for (o, v) in out[ca].iter_mut().zip(&s_slider[a]) {
                     *o += v;
@@ -550,7 +575,7 @@ impl<'s> StageQuadratic<'s> {
     /// Form the Hessian blocks and the gradient: call once, after the last term.
     pub fn finish(&mut self) {
         self.reduce();
-        for (&col, v) in SEEDED_STATES.iter().zip(&self.g_seeded) {
+        for (&col, v) in Columns::<NX, NS>::SEEDED.iter().zip(&self.g_seeded) {
             self.g_x[col] += v;
         }
         self.g_seeded = [0.0; NS];
@@ -562,27 +587,29 @@ impl<'s> StageQuadratic<'s> {
 /// rows in the two runs of SEEDED_STATES, with the sliders' entries; a slider's column is its
 /// cross terms and its weight). Every entry is written.
 #[inline(always)]
-fn assemble_q(
+fn assemble_q<const NX: usize, const NS: usize>(
     q: &mut [[f64; NX]; NX],
-    qs: &[Row; NS],
-    cross: &[Row; NSL],
+    qs: &[Row<NS>; NS],
+    cross: &[Row<NS>; NSL],
     slider: &[f64; NSL],
     diag: &[f64; NX],
     s: f64,
 ) {
-    let scatter = |col: &mut [f64; NX], seeded: &Row| {
-        col[ANGLES].copy_from_slice(&seeded[..NA]);
-        col[RATES].copy_from_slice(&seeded[NA..]);
+    let na = Columns::<NX, NS>::NA;
+    let scatter = |col: &mut [f64; NX], seeded: &Row<NS>| {
+        col[Columns::<NX, NS>::ANGLES].copy_from_slice(&seeded[..na]);
+        col[Columns::<NX, NS>::RATES].copy_from_slice(&seeded[na..]);
     };
-    for (j, &cj) in SEEDED_STATES.iter().enumerate() {
+    let sliders = Columns::<NX, NS>::SLIDERS;
+    for (j, &cj) in Columns::<NX, NS>::SEEDED.iter().enumerate() {
         scatter(&mut q[cj], &qs[j]);
-        for (a, &ca) in SLIDERS.iter().enumerate() {
+        for (a, &ca) in sliders.iter().enumerate() {
             q[cj][ca] = cross[a][j];
         }
     }
-    for (a, &ca) in SLIDERS.iter().enumerate() {
+    for (a, &ca) in sliders.iter().enumerate() {
         scatter(&mut q[ca], &cross[a]);
-        for &cb in &SLIDERS {
+        for &cb in &sliders {
             q[ca][cb] = 0.0;
         }
         q[ca][ca] = slider[a];
@@ -592,56 +619,81 @@ fn assemble_q(
     }
 }
 
-/// A stage cost term. `apply` returns the term's value and, when `quad` is given (the node is
-/// linearized), adds its Gauss-Newton model.
-pub trait StageCost: Send + Sync {
+/// A stage cost term of a robot of `NQ` coordinates (the other sizes follow from it). `apply`
+/// returns the term's value and, when `quad` is given (the node is linearized), adds its
+/// Gauss-Newton model.
+pub trait StageCost<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+>: Send + Sync
+{
     /// Short name for statistics.
     fn name(&self) -> &'static str;
     /// Value, and its quadratic model when `quad` is `Some`.
-    fn apply(&self, node: &Node, quad: Option<&mut StageQuadratic>) -> f64;
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64;
 }
 
 /// A stage equality constraint `g(x, u) = 0`, met exactly by the QP (projected out).
-pub trait EqualityConstraint: Send + Sync {
+pub trait EqualityConstraint<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+>: Send + Sync
+{
     /// Short name.
     fn name(&self) -> &'static str;
     /// Append the linearized rows to `eq` (when linearizing) and return the L1 norm of the
     /// residual.
-    fn apply(&self, node: &Node, eq: Option<&mut StageEqualities<NX, NU>>) -> f64;
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, eq: Option<&mut StageEqualities<NX, NU>>) -> f64;
 }
 
 /// The per-node data prepared before an SQP solve.
 #[derive(Clone, Debug)]
-pub struct NodeSetup {
+pub struct NodeSetup<const NX: usize = { models::NX }, const NU: usize = { models::NU }> {
     /// Time, s.
     pub t: f64,
     /// Feet in contact.
     pub contact: Contact,
     /// References.
-    pub reference: NodeReference,
+    pub reference: NodeReference<NX, NU>,
 }
 
 /// The terminal cost term of eq. 18: `rho/2 (x - x_ref)^T S (x - x_ref)`.
 #[derive(Clone, Debug)]
-pub struct TerminalQuadratic {
+pub struct TerminalQuadratic<const NX: usize = { models::NX }> {
     /// rho S.
     pub weight: SMatrix<f64, NX, NX>,
 }
 
-/// The biped's optimal control problem.
-pub struct BipedOcp {
+/// The biped's optimal control problem, for a robot of `NQ` coordinates (AMBER-3M's by default;
+/// the other sizes follow from it, checked by [`models::derivatives::sizes_agree`]).
+pub struct BipedOcp<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> {
     /// The planning model (whole-body, or lumped-mass).
     pub model: Model,
     /// Nominal shooting interval, s (intervals are cut at contact switches; see `nodes`).
     pub dt: f64,
     /// Stage costs (eq. 17 and the barrier penalties of the soft constraints).
-    pub costs: Vec<Box<dyn StageCost>>,
+    pub costs: Vec<Box<dyn StageCost<NQ, NJ, NX, NU, NA, NS>>>,
     /// Hard equalities (eqs. 19-21).
-    pub equalities: Vec<Box<dyn EqualityConstraint>>,
+    pub equalities: Vec<Box<dyn EqualityConstraint<NQ, NJ, NX, NU, NA, NS>>>,
     /// Terminal cost (eq. 18), if any.
-    pub terminal: Option<TerminalQuadratic>,
+    pub terminal: Option<TerminalQuadratic<NX>>,
     /// Node set-up (times, contacts, references) of the current solve; N + 1 entries.
-    pub nodes: Vec<NodeSetup>,
+    pub nodes: Vec<NodeSetup<NX, NU>>,
     /// Model touchdowns by the impact map of eqs. 6-8 (the paper used the identity and let eq. 20
     /// damp the foot velocity; its future work).
     pub impacts: bool,
@@ -650,11 +702,12 @@ pub struct BipedOcp {
 /// The discrete dynamics: semi-implicit Euler of eq. 16 over `dt`,
 /// `qd+ = qd + dt qdd`, `q+ = q + dt qd+`.
 #[inline]
-pub fn discrete_successor(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX] {
+pub fn discrete_successor<const NX: usize>(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX] {
+    let nq = NX / 2;
     let mut y = [0.0; NX];
-    for i in 0..NQ {
-        let v = x[NQ + i] + dt * xdot[NQ + i];
-        y[NQ + i] = v;
+    for i in 0..nq {
+        let v = x[nq + i] + dt * xdot[nq + i];
+        y[nq + i] = v;
         y[i] = x[i] + dt * v;
     }
     y
@@ -662,7 +715,17 @@ pub fn discrete_successor(x: &[f64; NX], xdot: &[f64; NX], dt: f64) -> [f64; NX]
 
 /// Semi-implicit Euler discretization of the linearized eq. 16 (the same map as
 /// [`discrete_successor`]): `A_d = [[I + dt^2 A_q, dt I + dt^2 A_v], [dt A_q, I + dt A_v]]`.
-pub fn discretize(lin: &NodeLinearization, dt: f64) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+pub fn discretize<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    lin: &NodeLinearization<NQ, NJ, NX, NU, NA, NS>,
+    dt: f64,
+) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
     let mut ad = SMatrix::<f64, NX, NX>::zeros();
     let mut bd = SMatrix::<f64, NX, NU>::zeros();
     discretize_into(lin, dt, &mut ad, &mut bd);
@@ -674,7 +737,19 @@ pub fn discretize(lin: &NodeLinearization, dt: f64) -> (SMatrix<f64, NX, NX>, SM
 /// `qdd_j = u_j` written directly, the base rows along [`SEEDED_STATES`] (their other columns
 /// are zero), column by column as the matrices are stored, each column once (built whole, so
 /// that nothing is zeroed first and written again).
-pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, NX, NX>, bd: &mut SMatrix<f64, NX, NU>) {
+pub fn discretize_into<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    lin: &NodeLinearization<NQ, NJ, NX, NU, NA, NS>,
+    dt: f64,
+    ad: &mut SMatrix<f64, NX, NX>,
+    bd: &mut SMatrix<f64, NX, NU>,
+) {
     let (a, b) = (&mut ad.data.0, &mut bd.data.0);
     // The position rows are `[I, 0] + dt` times the velocity rows exactly, the structure the
     // Riccati recursion uses (`Stage::semi_implicit`): velocity rows `v = dt acc + [0, I]`,
@@ -685,7 +760,7 @@ pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, N
         if c >= NQ {
             col[c - NQ] = dt;
         }
-        if let Slot::Seeded(dir) = SLOTS[c] {
+        if let Slot::Seeded(dir) = Columns::<NX, NS>::SLOTS[c] {
             for r in 0..NB {
                 let v = dt * lin.dqdd_b_dx[r][dir] + if c == NQ + r { 1.0 } else { 0.0 };
                 col[NQ + r] = v;
@@ -709,7 +784,9 @@ pub fn discretize_into(lin: &NodeLinearization, dt: f64, ad: &mut SMatrix<f64, N
     }
 }
 
-impl BipedOcp {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    BipedOcp<NQ, NJ, NX, NU, NA, NS>
+{
     /// Length of interval `k`.
     #[inline]
     pub fn interval(&self, k: usize) -> f64 {
@@ -726,7 +803,7 @@ impl BipedOcp {
         ((!a[0] && b[0]) || (!a[1] && b[1])).then_some(b)
     }
 
-    fn node_cost(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+    fn node_cost(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut c = 0.0;
         for term in &self.costs {
             c += term.apply(node, quad.as_deref_mut());
@@ -735,7 +812,9 @@ impl BipedOcp {
     }
 }
 
-impl ShootingProblem<NX, NU> for BipedOcp {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    ShootingProblem<NX, NU> for BipedOcp<NQ, NJ, NX, NU, NA, NS>
+{
     fn horizon(&self) -> usize {
         self.nodes.len() - 1
     }
@@ -755,7 +834,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
     ) -> NodeValue {
         let setup = &self.nodes[k];
         let (xa, ua) = (as_array(x), as_array(u));
-        let jac = <NodeLinearization>::new(&self.model, xa, ua);
+        let jac = NodeLinearization::<NQ, NJ, NX, NU, NA, NS>::new(&self.model, xa, ua);
         let node = Node::linearized(&jac, k, setup.t, xa, ua, setup.contact, &setup.reference);
         let dt = self.interval(k);
         discretize_into(&jac, dt, &mut stage.A, &mut stage.B);
@@ -767,7 +846,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
             // Eqs. 6-8 at the end of the interval: x_{k+1} = Delta(F(x_k, u_k)), A <- J A, B <- J B.
             let q: [f64; NQ] = core::array::from_fn(|i| succ[i]);
             let v: [f64; NQ] = core::array::from_fn(|i| succ[NQ + i]);
-            if let Some((v_plus, _, jv)) = impact_jacobian(&self.model, &q, &v, contact) {
+            if let Some((v_plus, _, jv)) = impact_jacobian_of::<NQ, NX>(&self.model, &q, &v, contact) {
                 // J = [[I, 0], J_v]: the position rows stay, the velocity rows become J_v A, J_v B.
                 let (va, vb) = (jv * stage.A, jv * stage.B);
                 stage.A.fixed_rows_mut::<NQ>(NQ).copy_from(&va);
@@ -844,6 +923,7 @@ impl ShootingProblem<NX, NU> for BipedOcp {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use models::{NU, NX};
 
     /// Deterministic test numbers in [-1, 1) from the project's generator.
     fn numbers(seed: u64) -> impl FnMut() -> f64 {
@@ -855,8 +935,7 @@ mod tests {
     /// also when the blocks overflow (early reductions), with the scale applied to everything;
     /// state rows with and without a unit entry at each of the base's columns, and input rows
     /// with two entries ([`StageQuadratic::add_input_pair`]); Q and R exactly symmetric.
-    #[test]
-    fn stacked_rows_give_the_rank_one_model() {
+    fn stacked_rows_give_the_rank_one_model_at<const NQ: usize, const NX: usize, const NU: usize, const NS: usize>() {
         let mut rnd = numbers(7);
         let scale = 0.015;
         let units = [None, Some(0), Some(1), Some(NQ), Some(NQ + 1)];
@@ -867,9 +946,9 @@ mod tests {
             let (mut q0, mut s0, mut r0) =
                 (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
             let (mut gx0, mut gu0) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
-            let mut quad = StageQuadratic::new(scale, &mut q, &mut s, &mut r, &mut gx, &mut gu);
+            let mut quad = StageQuadratic::<NX, NU, NS>::new(scale, &mut q, &mut s, &mut r, &mut gx, &mut gu);
             for i in 0..rows {
-                let row = StateRow { seeded: core::array::from_fn(|_| rnd()), unit: units[i % units.len()] };
+                let row = StateRow::<NS> { seeded: core::array::from_fn(|_| rnd()), unit: units[i % units.len()] };
                 let jx = row.dense();
                 let ju = SVector::<f64, NU>::from_fn(|_, _| rnd());
                 let (c, g) = (rnd().abs() * 10.0, rnd());
@@ -899,14 +978,14 @@ mod tests {
             }
             quad.add_state_diagonal(3, 2.0, 0.5);
             quad.add_state_diagonal(NQ, 1.0, 0.25);
-            quad.add_input_diagonal(6, 4.0, -0.5);
+            quad.add_input_diagonal(NU - 2, 4.0, -0.5);
             quad.finish();
             q0[(3, 3)] += 2.0;
             gx0[3] += 0.5;
             q0[(NQ, NQ)] += 1.0;
             gx0[NQ] += 0.25;
-            r0[(6, 6)] += 4.0;
-            gu0[6] -= 0.5;
+            r0[(NU - 2, NU - 2)] += 4.0;
+            gu0[NU - 2] -= 0.5;
             let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| (a - scale * b).abs() < 1e-13);
             assert!(close(q.as_slice(), q0.as_slice()), "Q, {rows} rows");
             assert!(close(s.as_slice(), s0.as_slice()), "S, {rows} rows");
@@ -915,6 +994,15 @@ mod tests {
             assert_eq!(q, q.transpose());
             assert_eq!(r, r.transpose());
         }
+    }
+
+    /// [`stacked_rows_give_the_rank_one_model_at`] for AMBER-3M's sizes, the heron's (three
+    /// joints per leg) and the compass's (one).
+    #[test]
+    fn stacked_rows_give_the_rank_one_model() {
+        stacked_rows_give_the_rank_one_model_at::<7, 14, 8, 10>();
+        stacked_rows_give_the_rank_one_model_at::<9, 18, 10, 14>();
+        stacked_rows_give_the_rank_one_model_at::<5, 10, 6, 6>();
     }
 
     /// The portable and the AVX2 + FMA reductions give the same model to rounding (1e-14 of the

@@ -8,14 +8,14 @@
 //! - The HZD reference (Sec. III-C a) is built from a gait of the library; see [`crate::hzd`].
 
 use models::robot_settings::RobotSettings;
-use models::{Model, NB, NJ, NLAMBDA, NQ, NU, NX};
+use models::{Model, NB, NJ, NLAMBDA, NQ, NX};
 
 use crate::schedule::{ContactSchedule, Mode, Phase};
 use models::kinematics::{center_of_mass, foot_position, forward_kinematics};
 
-/// The references at one time.
+/// The references at one time, for a robot of `NX` states and `NU` inputs (AMBER-3M's by default).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NodeReference {
+pub struct NodeReference<const NX: usize = { models::NX }, const NU: usize = { models::NU }> {
     /// x_ref.
     pub x: [f64; NX],
     /// u_ref = (joint accelerations, contact forces), eq. 15.
@@ -28,11 +28,11 @@ pub struct NodeReference {
     pub foot_acc: [[f64; 2]; 2],
 }
 
-impl Default for NodeReference {
+impl<const NX: usize, const NU: usize> Default for NodeReference<NX, NU> {
     fn default() -> Self {
         NodeReference {
             x: [0.0; NX],
-            u: [0.0; 8],
+            u: [0.0; NU],
             foot_pos: [[0.0; 2]; 2],
             foot_vel: [[0.0; 2]; 2],
             foot_acc: [[0.0; 2]; 2],
@@ -40,12 +40,12 @@ impl Default for NodeReference {
     }
 }
 
-/// A source of references for the MPC.
-pub trait Reference: Send + Sync {
+/// A source of references for the MPC of a robot of `NX` states and `NU` inputs.
+pub trait Reference<const NX: usize = { models::NX }, const NU: usize = { models::NU }>: Send + Sync {
     /// Called once before each solve with the measured state at `t0` (re-anchors the reference).
     fn update(&mut self, t0: f64, x0: &[f64; NX], schedule: &ContactSchedule);
     /// The references at time `t`.
-    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference;
+    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference<NX, NU>;
     /// Commanded forward speed (m/s), for reports.
     fn speed(&self) -> f64;
     /// Change the commanded forward speed.
@@ -53,6 +53,70 @@ pub trait Reference: Send + Sync {
     /// The step duration this reference needs for `mode` (an HZD gait fixes it), if any.
     fn step_duration(&self, _mode: &Mode) -> Option<f64> {
         None
+    }
+}
+
+/// Standing still in the posture the robot had when it stopped: the fallback of the HZD
+/// reference ([`crate::hzd::HzdReference`]) for the modes without a gait on robots that
+/// [`HeuristicReference`] (two joints per leg) does not cover. While not standing it follows the
+/// measured posture; once the schedule stands, it holds the last one it saw: that configuration
+/// at rest, both feet on the ground where they were, the weight split over the feet in contact.
+pub struct HoldReference<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> {
+    model: Model,
+    /// The held state (zero velocities) and feet.
+    held: Option<([f64; NX], [[f64; 2]; 2])>,
+    speed: f64,
+}
+
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> HoldReference<NQ, NJ, NX, NU> {
+    /// A hold reference for `model` (of `NQ` coordinates).
+    pub fn new(model: &Model) -> Self {
+        const { assert!(NJ + NB == NQ && NX == 2 * NQ && NU == NJ + NLAMBDA, "the sizes of one robot") };
+        assert_eq!(model.nq(), NQ, "a model of {} coordinates for a reference of {NQ}", model.nq());
+        HoldReference { model: model.clone(), held: None, speed: 0.0 }
+    }
+}
+
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> Reference<NX, NU>
+    for HoldReference<NQ, NJ, NX, NU>
+{
+    fn update(&mut self, _t0: f64, x0: &[f64; NX], schedule: &ContactSchedule) {
+        if self.held.is_some() && schedule.mode() == Mode::Stand {
+            return;
+        }
+        if x0.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        let q: [f64; NQ] = core::array::from_fn(|i| x0[i]);
+        let kin = forward_kinematics(&self.model, &q);
+        let feet = [0, 1].map(|f| {
+            let p = foot_position(&kin, f);
+            [p[0], 0.0]
+        });
+        // At rest, the lower foot on the ground.
+        let mut x = [0.0; NX];
+        x[..NQ].copy_from_slice(&q);
+        x[1] -= foot_position(&kin, 0)[1].min(foot_position(&kin, 1)[1]);
+        self.held = Some((x, feet));
+    }
+
+    fn evaluate(&self, t: f64, schedule: &ContactSchedule) -> NodeReference<NX, NU> {
+        let contact = schedule.contact_at(t);
+        let mut r = NodeReference::default();
+        if let Some((x, feet)) = self.held {
+            r.x = x;
+            r.foot_pos = feet;
+        }
+        r.u[NJ..].copy_from_slice(&weight_split(&self.model, contact));
+        r
+    }
+
+    fn speed(&self) -> f64 {
+        self.speed
+    }
+
+    fn set_speed(&mut self, speed: f64) {
+        self.speed = speed;
     }
 }
 
@@ -126,6 +190,59 @@ pub fn nominal_stance(model: &Model, knee: f64, x: f64) -> [f64; NX] {
     s
 }
 
+/// A standing state for a robot of any leg length (`NQ` coordinates): upright torso at base x 0,
+/// both feet on the ground below the hip joints. For two joints per leg it is
+/// [`nominal_stance`] (knee angle `knee`); for other leg lengths each leg's second joint is bent
+/// by `knee` (with the sign its limits allow), the others are straight (within their limits),
+/// and the first joint turns the leg until its foot is below its hip joint.
+pub fn standing_stance<const N: usize, const N2: usize>(model: &Model, knee: f64) -> [f64; N2] {
+    const { assert!(N2 == 2 * N, "the state has twice the coordinates") };
+    assert_eq!(model.nq(), N, "a model of {} coordinates for a stance of {N}", model.nq());
+    if N == NQ {
+        let s = nominal_stance(model, knee, 0.0);
+        return core::array::from_fn(|i| if i < NX { s[i] } else { 0.0 });
+    }
+    let n = (N - NB) / 2;
+    let mut q = [0.0; N];
+    for (j, jt) in model.joints.iter().enumerate() {
+        let bend = if jt.upper >= knee {
+            knee
+        } else if jt.lower <= -knee {
+            -knee
+        } else {
+            0.5 * (jt.lower + jt.upper)
+        };
+        q[NB + j] = if j % n == 1 { bend } else { 0.0f64.clamp(jt.lower, jt.upper) };
+    }
+    for leg in 0..2 {
+        // The foot's x relative to the leg's hip joint, zeroed by Newton's method on the first
+        // joint (turning the whole leg: converges in a few steps).
+        let hip = NB + leg * n;
+        let first = model.leg_links(leg).start;
+        let dx = |q: &[f64; N]| {
+            let kin = forward_kinematics(model, q);
+            kin.feet[leg][0] - kin.joint_pos[first][0]
+        };
+        for _ in 0..20 {
+            let f = dx(&q);
+            if f.abs() < 1e-12 {
+                break;
+            }
+            let h = 1e-6;
+            let mut qh = q;
+            qh[hip] += h;
+            let slope = (dx(&qh) - f) / h;
+            if slope.abs() < 1e-9 {
+                break;
+            }
+            q[hip] -= f / slope;
+        }
+    }
+    let kin = forward_kinematics(model, &q);
+    q[1] = -kin.feet[0][1].min(kin.feet[1][1]);
+    core::array::from_fn(|i| if i < N { q[i] } else { 0.0 })
+}
+
 /// Contact forces that carry the robot's weight, split evenly over the feet in `contact`.
 pub fn weight_split(model: &Model, contact: [bool; 2]) -> [f64; NLAMBDA] {
     let n = contact.iter().filter(|c| **c).count();
@@ -151,7 +268,11 @@ pub(crate) fn late_overrun(phase: &Phase, t: f64) -> f64 {
 }
 
 /// The swing foot of a late touchdown goes on down at [`LATE_DESCENT_SPEED`].
-pub(crate) fn descend_late_swing(r: &mut NodeReference, swing: usize, overrun: f64) {
+pub(crate) fn descend_late_swing<const NX: usize, const NU: usize>(
+    r: &mut NodeReference<NX, NU>,
+    swing: usize,
+    overrun: f64,
+) {
     if overrun > 0.0 {
         r.foot_pos[swing][1] = r.foot_pos[swing][1].min(0.0) - LATE_DESCENT_SPEED * overrun;
         r.foot_vel[swing][1] = -LATE_DESCENT_SPEED;
@@ -415,6 +536,16 @@ struct StandingTarget {
     joints: [f64; NJ],
     /// The feet's world x, m.
     feet: [f64; 2],
+}
+
+impl HeuristicReference {
+    /// This reference as a reference of a robot of `NX` states and `NU` inputs: itself when those
+    /// are AMBER-3M's sizes (the heuristic reference is built for two joints per leg), `None`
+    /// otherwise. (For code generic over the leg length.)
+    pub fn boxed_as<const NX: usize, const NU: usize>(self) -> Option<Box<dyn Reference<NX, NU>>> {
+        let boxed: Box<dyn std::any::Any> = Box::new(Box::new(self) as Box<dyn Reference>);
+        boxed.downcast::<Box<dyn Reference<NX, NU>>>().ok().map(|b| *b)
+    }
 }
 
 impl Reference for HeuristicReference {

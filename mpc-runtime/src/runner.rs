@@ -3,7 +3,6 @@
 
 use std::sync::Arc;
 
-use models::{NU, NX};
 use ocp_core::runner::RecedingHorizon;
 
 use crate::mpc::{Mpc, SolveFailure};
@@ -23,10 +22,12 @@ pub enum MpcCommand {
     Contact(ContactEvent),
 }
 
-impl RecedingHorizon<NX, NU> for Mpc {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    RecedingHorizon<NX, NU> for Mpc<NQ, NJ, NX, NU, NA, NS>
+{
     type Phase = Contact;
     type Command = MpcCommand;
-    type Failure = SolveFailure;
+    type Failure = SolveFailure<NX, NU>;
 
     fn apply(&mut self, t: f64, command: MpcCommand) {
         match command {
@@ -38,10 +39,17 @@ impl RecedingHorizon<NX, NU> for Mpc {
         }
     }
 
-    fn solve(&mut self, t: f64, x: &[f64; NX]) -> Result<Arc<Plan>, SolveFailure> {
+    fn solve(&mut self, t: f64, x: &[f64; NX]) -> Result<Arc<Plan<NX, NU>>, SolveFailure<NX, NU>> {
         Mpc::solve(self, t, x)
     }
 }
 
-/// Handle of the biped MPC's thread.
-pub type MpcThread = ocp_core::runner::MpcThread<Mpc, NX, NU>;
+/// Handle of the biped MPC's thread (AMBER-3M's sizes by default).
+pub type MpcThread<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> = ocp_core::runner::MpcThread<Mpc<NQ, NJ, NX, NU, NA, NS>, NX, NU>;

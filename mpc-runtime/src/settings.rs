@@ -1,7 +1,7 @@
 //! Settings of the MPC as plain data with documented defaults (serde; a JSON configuration file
 //! may give any subset of the fields).
 
-use models::{NU, NX};
+use models::{Model, NB};
 use serde::{Deserialize, Serialize};
 
 pub use ocp_core::settings::{QpSolverKind, SqpSettings};
@@ -79,14 +79,16 @@ impl Default for MpcSettings {
 }
 
 impl MpcSettings {
-    /// The defaults with the robot-dependent numbers of `robot` (the force and torque barrier
-    /// relaxations and the contact-force input weights, scaled from AMBER-3M's by mass and
-    /// torque limit: [`models::robot_settings`]); AMBER-3M's are the defaults.
-    pub fn for_robot(robot: &models::robot_settings::RobotSettings) -> Self {
-        let mut s = MpcSettings::default();
+    /// The defaults for `model` with the robot-dependent numbers of `robot` (the weights sized
+    /// for its joints, [`Weights::for_model`]; the force and torque barrier relaxations and the
+    /// contact-force input weights scaled from AMBER-3M's by mass and torque limit:
+    /// [`models::robot_settings`]); AMBER-3M's are the defaults.
+    pub fn for_robot(model: &Model, robot: &models::robot_settings::RobotSettings) -> Self {
+        let mut s = MpcSettings { weights: Weights::for_model(model), ..MpcSettings::default() };
         s.constraints.barrier_delta_force = robot.barrier_delta_force;
         s.constraints.barrier_delta_torque = robot.barrier_delta_torque;
-        s.weights.input[4..].fill(robot.force_weight);
+        let nj = model.nj();
+        s.weights.input[nj..].fill(robot.force_weight);
         s
     }
 
@@ -156,13 +158,15 @@ impl MpcSettings {
 }
 
 /// Diagonal weights of eq. 17: Q (state), R (input), W (feet position, velocity, acceleration).
+/// Q and R have one entry per state and input of the robot (AMBER-3M's 14 and 8 by default;
+/// [`Weights::for_model`] for another robot, [`Weights::check_sizes`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Weights {
-    /// Q: x, z, pitch, hip0, knee0, hip1, knee1, then their rates.
-    pub state: [f64; NX],
-    /// R: the four joint accelerations, then fx0, fz0, fx1, fz1.
-    pub input: [f64; NU],
+    /// Q: x, z, pitch, the joints (leg 0's from the hip down, then leg 1's), then their rates.
+    pub state: Vec<f64>,
+    /// R: the joint accelerations, then fx0, fz0, fx1, fz1.
+    pub input: Vec<f64>,
     /// W, foot position (x, z), applied to swing feet.
     pub foot_position: [f64; 2],
     /// W, foot velocity (x, z).
@@ -173,13 +177,47 @@ pub struct Weights {
 
 impl Default for Weights {
     fn default() -> Self {
+        Self::for_joints(models::NJ)
+    }
+}
+
+impl Weights {
+    /// The weights of a robot of `nj` joints: AMBER-3M's per kind of coordinate (base x, z, pitch
+    /// 300, 200, 300 and their rates 10, 5, 10; every joint 10 and its rate 0.5; joint
+    /// accelerations 1e-3, contact forces 1e-4).
+    pub fn for_joints(nj: usize) -> Self {
+        let state = [300.0, 200.0, 300.0]
+            .into_iter()
+            .chain(std::iter::repeat_n(10.0, nj))
+            .chain([10.0, 5.0, 10.0])
+            .chain(std::iter::repeat_n(0.5, nj))
+            .collect();
         Weights {
-            state: [300.0, 200.0, 300.0, 10.0, 10.0, 10.0, 10.0, 10.0, 5.0, 10.0, 0.5, 0.5, 0.5, 0.5],
-            input: [1e-3, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4, 1e-4],
+            state,
+            input: std::iter::repeat_n(1e-3, nj).chain([1e-4; 4]).collect(),
             foot_position: [200.0, 200.0],
             foot_velocity: [2.0, 2.0],
             foot_acceleration: [1e-4, 1e-4],
         }
+    }
+
+    /// [`Weights::for_joints`] for `model`'s joints.
+    pub fn for_model(model: &Model) -> Self {
+        Self::for_joints(model.nj())
+    }
+
+    /// Whether Q and R have one entry per state (`nx`) and input (`nu`), with the reason if not.
+    pub fn check_sizes(&self, nx: usize, nu: usize) -> Result<(), String> {
+        if self.state.len() != nx || self.input.len() != nu {
+            return Err(format!(
+                "weights.state has {} entries and weights.input {}, the robot has {nx} states and {nu} inputs \
+                 ({} joints: give {nx} and {nu}, or leave them out for the defaults)",
+                self.state.len(),
+                self.input.len(),
+                nx / 2 - NB,
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -270,9 +308,10 @@ mod robot_tests {
     fn amber3m_settings_are_the_defaults_and_rabbit_scales_the_force_and_torque_terms() {
         let json = |s: &MpcSettings| serde_json::to_value(s).unwrap();
         let amber = RobotSettings::for_model(&models::Model::amber3m());
-        assert_eq!(json(&MpcSettings::for_robot(&amber)), json(&MpcSettings::default()));
-        let rabbit = RobotSettings::for_model(&models::Model::shipped("rabbit").unwrap());
-        let s = MpcSettings::for_robot(&rabbit);
+        assert_eq!(json(&MpcSettings::for_robot(&models::Model::amber3m(), &amber)), json(&MpcSettings::default()));
+        let rabbit_model = models::Model::shipped("rabbit").unwrap();
+        let rabbit = RobotSettings::for_model(&rabbit_model);
+        let s = MpcSettings::for_robot(&rabbit_model, &rabbit);
         assert!(s.constraints.barrier_delta_force > 7.0 && s.constraints.barrier_delta_torque == 7.5);
         assert!(s.weights.input[4] < 1e-4 && s.weights.input[0] == 1e-3);
         s.validate().unwrap();

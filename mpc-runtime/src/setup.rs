@@ -7,7 +7,7 @@ use models::robot_settings::RobotSettings;
 use models::{Model, NJ};
 
 use crate::hzd::HzdReference;
-use crate::reference::{HeuristicReference, Reference};
+use crate::reference::{HeuristicReference, HoldReference, Reference};
 use crate::schedule::{ContactSchedule, Mode};
 use crate::settings::{MpcSettings, TerminalCost, HEURISTIC_RHO, HZD_RHO};
 use crate::Mpc;
@@ -68,16 +68,50 @@ impl MpcSetup {
 
     /// [`MpcSetup::build`] with the heuristic reference's knee and swing height of `robot`.
     pub fn build_with(&self, model: &Model, robot: &RobotSettings) -> Result<(Mpc, Option<f64>), String> {
-        let mut heuristic =
-            HeuristicReference::for_robot(model, if self.start_walking { self.speed } else { 0.0 }, robot);
-        if let Some((joints, height)) = self.posture {
-            heuristic = heuristic.with_posture(joints, height);
-        }
-        let (reference, default_rho, gait_step): (Box<dyn Reference>, f64, Option<f64>) = match &self.reference {
-            ReferenceSetup::Heuristic => (Box::new(heuristic), HEURISTIC_RHO, None),
+        self.build_n(model, robot)
+    }
+
+    /// [`MpcSetup::build_with`] for a robot of `NQ` coordinates (any leg length; the other sizes
+    /// follow from it). The heuristic reference is for two joints per leg: for other leg lengths
+    /// only the HZD reference is built, with [`HoldReference`] for the modes without a gait.
+    pub fn build_n<
+        const NQ: usize,
+        const NJ: usize,
+        const NX: usize,
+        const NU: usize,
+        const NA: usize,
+        const NS: usize,
+    >(
+        &self,
+        model: &Model,
+        robot: &RobotSettings,
+    ) -> Result<(Mpc<NQ, NJ, NX, NU, NA, NS>, Option<f64>), String> {
+        let heuristic = if NQ == models::NQ {
+            let mut h = HeuristicReference::for_robot(model, if self.start_walking { self.speed } else { 0.0 }, robot);
+            if let Some((joints, height)) = self.posture {
+                h = h.with_posture(joints, height);
+            }
+            h.boxed_as::<NX, NU>()
+        } else {
+            None
+        };
+        let (reference, default_rho, gait_step): (Box<dyn Reference<NX, NU>>, f64, Option<f64>) = match &self.reference
+        {
+            ReferenceSetup::Heuristic => {
+                let h = heuristic.ok_or_else(|| {
+                    format!(
+                        "the heuristic reference is built for two joints per leg ({} has {}): use the HZD \
+                         reference (a gait library synthesized for the robot)",
+                        model.name,
+                        model.joints_per_leg()
+                    )
+                })?;
+                (h, HEURISTIC_RHO, None)
+            }
             ReferenceSetup::Hzd { library, blend_steps, foothold_gain } => {
-                let mut r =
-                    HzdReference::new(model, library.clone(), self.speed, heuristic)?.with_blend_steps(*blend_steps);
+                let fallback = heuristic.unwrap_or_else(|| Box::new(HoldReference::<NQ, NJ, NX, NU>::new(model)));
+                let mut r = HzdReference::<NQ, NJ, NX, NU>::new(model, library.clone(), self.speed, fallback)?
+                    .with_blend_steps(*blend_steps);
                 if let Some(g) = foothold_gain {
                     r = r.with_foothold_gain(*g);
                 }
@@ -93,7 +127,8 @@ impl MpcSetup {
             Mode::Stand
         };
         let schedule = ContactSchedule::new(start, 0.0, 0, 0.0);
-        let mpc = Mpc::new(model, settings, reference, schedule).map_err(|e| e.to_string())?;
+        let mpc =
+            Mpc::<NQ, NJ, NX, NU, NA, NS>::new(model, settings, reference, schedule).map_err(|e| e.to_string())?;
         Ok((mpc, gait_step))
     }
 }

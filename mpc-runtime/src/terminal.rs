@@ -4,12 +4,12 @@
 
 use nalgebra::{SMatrix, SVector};
 
-use models::{Model, NU, NX};
+use models::Model;
 
 use models::derivatives::NodeLinearization;
 
 use crate::problem::{discretize, Node, StageCost, StageQuadratic};
-use crate::reference::{nominal_stance, weight_split, NodeReference};
+use crate::reference::{weight_split, NodeReference};
 use crate::settings::Weights;
 use crate::terms::{FootTrackingCost, StateInputCost};
 
@@ -27,18 +27,26 @@ pub enum LqrError {
     Indefinite,
 }
 
-/// S_LQR of eq. 18 for `model` at the nominal stance (knee angle `knee`), shooting interval `dt`.
-pub fn lqr_terminal_matrix(
+/// S_LQR of eq. 18 for `model` (of `NQ` coordinates) at the standing state `stance`
+/// ([`crate::reference::standing_stance`]), shooting interval `dt`.
+pub fn lqr_terminal_matrix<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
     model: &Model,
     weights: &Weights,
-    knee: f64,
+    stance: &[f64; NX],
     dt: f64,
 ) -> Result<SMatrix<f64, NX, NX>, LqrError> {
-    let x = nominal_stance(model, knee, 0.0);
+    let x = *stance;
     let mut u = [0.0; NU];
-    u[4..].copy_from_slice(&weight_split(model, [true, true]));
+    u[NJ..].copy_from_slice(&weight_split(model, [true, true]));
     let mut reference = NodeReference { x, u, ..NodeReference::default() };
-    let jac = <NodeLinearization>::new(model, &x, &u);
+    let jac = NodeLinearization::<NQ, NJ, NX, NU, NA, NS>::new(model, &x, &u);
     reference.foot_pos = jac.foot_pos;
     let node = Node::linearized(&jac, 0, 0.0, &x, &u, [true, true], &reference);
     // Running cost model (tracking terms of eq. 17 only, times dt as in the MPC).
@@ -46,8 +54,8 @@ pub fn lqr_terminal_matrix(
         (SMatrix::<f64, NX, NX>::zeros(), SMatrix::<f64, NU, NX>::zeros(), SMatrix::<f64, NU, NU>::zeros());
     let (mut gx, mut gu) = (SVector::<f64, NX>::zeros(), SVector::<f64, NU>::zeros());
     let mut quad = StageQuadratic::new(dt, &mut q, &mut s, &mut r, &mut gx, &mut gu);
-    StateInputCost::new(weights).apply(&node, Some(&mut quad));
-    FootTrackingCost::new(weights).apply(&node, Some(&mut quad));
+    StageCost::<NQ, NJ, NX, NU, NA, NS>::apply(&StateInputCost::<NX, NU>::new(weights), &node, Some(&mut quad));
+    StageCost::<NQ, NJ, NX, NU, NA, NS>::apply(&FootTrackingCost::new(weights), &node, Some(&mut quad));
     quad.finish();
     // Discrete dynamics as in the MPC (semi-implicit Euler).
     let (a, b) = discretize(&jac, dt);

@@ -9,7 +9,7 @@ use nalgebra::SVector;
 
 use models::derivatives::{NodeLinearization, Row};
 
-use models::{Model, NB, NJ, NQ, NU, NX};
+use models::{Model, NB};
 
 use crate::barrier::{BarrierSum, RelaxedBarrier};
 use crate::problem::{EqualityConstraint, Node, StageCost, StageQuadratic, StateRow};
@@ -24,19 +24,39 @@ fn row<const N: usize>(r: [f64; N]) -> SVector<f64, N> {
 
 /// A state row of [`NodeLinearization`] along its seeded columns, as a vector.
 #[inline(always)]
-fn seeded(r: &Row) -> SVector<f64, NX> {
-    SVector::from(<NodeLinearization>::seeded_row(r))
+fn seeded<const NX: usize, const NS: usize>(r: &Row<NS>) -> SVector<f64, NX> {
+    StateRow::seeded(*r).dense()
 }
 
 /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x in its structure.
 #[inline(always)]
-fn foot_position_row(j: &NodeLinearization, r: usize) -> StateRow {
+fn foot_position_row<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    j: &NodeLinearization<NQ, NJ, NX, NU, NA, NS>,
+    r: usize,
+) -> StateRow<NS> {
     StateRow { seeded: j.dpos_dx_seeded(r), unit: Some(r % 2) }
 }
 
 /// Row `r` (x0, z0, x1, z1) of d foot_vel / d x in its structure.
 #[inline(always)]
-fn foot_velocity_row(j: &NodeLinearization, r: usize) -> StateRow {
+fn foot_velocity_row<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    j: &NodeLinearization<NQ, NJ, NX, NU, NA, NS>,
+    r: usize,
+) -> StateRow<NS> {
     StateRow { seeded: j.dvel_dx_seeded(r), unit: Some(NQ + r % 2) }
 }
 
@@ -49,26 +69,29 @@ fn unit<const N: usize>(i: usize) -> SVector<f64, N> {
 }
 
 /// State and input tracking of eq. 17: `1/2 e_x' Q e_x + 1/2 e_u' R e_u` (diagonal Q, R).
-pub struct StateInputCost {
+pub struct StateInputCost<const NX: usize = { models::NX }, const NU: usize = { models::NU }> {
     /// diag Q.
     pub q: [f64; NX],
     /// diag R.
     pub r: [f64; NU],
 }
 
-impl StateInputCost {
-    /// From the weights.
+impl<const NX: usize, const NU: usize> StateInputCost<NX, NU> {
+    /// From the weights (of the robot's sizes: [`Weights::check_sizes`]).
     pub fn new(w: &Weights) -> Self {
-        StateInputCost { q: w.state, r: w.input }
+        assert!(w.state.len() == NX && w.input.len() == NU, "weights of another robot's size");
+        StateInputCost { q: core::array::from_fn(|i| w.state[i]), r: core::array::from_fn(|i| w.input[i]) }
     }
 }
 
-impl StageCost for StateInputCost {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    StageCost<NQ, NJ, NX, NU, NA, NS> for StateInputCost<NX, NU>
+{
     fn name(&self) -> &'static str {
         "state-input"
     }
 
-    fn apply(&self, node: &Node, quad: Option<&mut StageQuadratic>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut c = 0.0;
         let ex: [f64; NX] = core::array::from_fn(|i| node.x[i] - node.reference.x[i]);
         let eu: [f64; NU] = core::array::from_fn(|i| node.u[i] - node.reference.u[i]);
@@ -108,12 +131,14 @@ impl FootTrackingCost {
     }
 }
 
-impl StageCost for FootTrackingCost {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    StageCost<NQ, NJ, NX, NU, NA, NS> for FootTrackingCost
+{
     fn name(&self) -> &'static str {
         "feet"
     }
 
-    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut c = 0.0;
         let r = node.reference;
         for leg in 0..2 {
@@ -152,12 +177,14 @@ pub struct FrictionCone {
     pub barrier: RelaxedBarrier,
 }
 
-impl StageCost for FrictionCone {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    StageCost<NQ, NJ, NX, NU, NA, NS> for FrictionCone
+{
     fn name(&self) -> &'static str {
         "friction cone"
     }
 
-    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut sum = BarrierSum::new(self.barrier);
         for leg in 0..2 {
             if !node.contact[leg] {
@@ -178,8 +205,8 @@ impl StageCost for FrictionCone {
 }
 
 /// Joint position and velocity limits, `x in [x_min, x_max]` (Sec. III-D c).
-pub struct JointLimits {
-    /// Lower and upper position limits of the 4 joints.
+pub struct JointLimits<const NJ: usize = { models::NJ }> {
+    /// Lower and upper position limits of the joints.
     pub position: [(f64, f64); NJ],
     /// Speed limits.
     pub velocity: [f64; NJ],
@@ -187,7 +214,7 @@ pub struct JointLimits {
     pub barrier: RelaxedBarrier,
 }
 
-impl JointLimits {
+impl<const NJ: usize> JointLimits<NJ> {
     /// From the model.
     pub fn new(model: &Model, barrier: RelaxedBarrier) -> Self {
         JointLimits {
@@ -198,12 +225,14 @@ impl JointLimits {
     }
 }
 
-impl StageCost for JointLimits {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    StageCost<NQ, NJ, NX, NU, NA, NS> for JointLimits<NJ>
+{
     fn name(&self) -> &'static str {
         "joint limits"
     }
 
-    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut sum = BarrierSum::new(self.barrier);
         for j in 0..NJ {
             let (iq, iv) = (NB + j, NQ + NB + j);
@@ -225,19 +254,21 @@ impl StageCost for JointLimits {
 }
 
 /// Torque limits through eq. 14: `-tau_max <= tau(x, u) <= tau_max`.
-pub struct TorqueLimits {
+pub struct TorqueLimits<const NJ: usize = { models::NJ }> {
     /// tau_max per joint.
     pub limit: [f64; NJ],
     /// The barrier.
     pub barrier: RelaxedBarrier,
 }
 
-impl StageCost for TorqueLimits {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    StageCost<NQ, NJ, NX, NU, NA, NS> for TorqueLimits<NJ>
+{
     fn name(&self) -> &'static str {
         "torque limits"
     }
 
-    fn apply(&self, node: &Node, mut quad: Option<&mut StageQuadratic>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut quad: Option<&mut StageQuadratic<NX, NU, NS>>) -> f64 {
         let mut sum = BarrierSum::new(self.barrier);
         for j in 0..NJ {
             let t = node.tau[j];
@@ -259,12 +290,14 @@ pub struct StanceFoot {
     pub kd: f64,
 }
 
-impl EqualityConstraint for StanceFoot {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    EqualityConstraint<NQ, NJ, NX, NU, NA, NS> for StanceFoot
+{
     fn name(&self) -> &'static str {
         "stance foot (eq. 20)"
     }
 
-    fn apply(&self, node: &Node, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
         let mut viol = 0.0;
         for leg in 0..2 {
             if !node.contact[leg] {
@@ -293,12 +326,14 @@ pub struct SwingFootHeight {
     pub kd: f64,
 }
 
-impl EqualityConstraint for SwingFootHeight {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    EqualityConstraint<NQ, NJ, NX, NU, NA, NS> for SwingFootHeight
+{
     fn name(&self) -> &'static str {
         "swing foot (eq. 19)"
     }
 
-    fn apply(&self, node: &Node, eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
         let mut viol = 0.0;
         let mut eq = eq;
         for leg in 0..2 {
@@ -325,12 +360,14 @@ impl EqualityConstraint for SwingFootHeight {
 /// Eq. 21: no force on a swing foot.
 pub struct SwingFootForce;
 
-impl EqualityConstraint for SwingFootForce {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    EqualityConstraint<NQ, NJ, NX, NU, NA, NS> for SwingFootForce
+{
     fn name(&self) -> &'static str {
         "swing force (eq. 21)"
     }
 
-    fn apply(&self, node: &Node, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
+    fn apply(&self, node: &Node<NQ, NJ, NX, NU, NA, NS>, mut eq: Option<&mut StageEqualities<NX, NU>>) -> f64 {
         let mut viol = 0.0;
         for leg in 0..2 {
             if node.contact[leg] {
@@ -349,27 +386,48 @@ impl EqualityConstraint for SwingFootForce {
 }
 
 /// The term collections of a problem: stage costs and hard equalities.
-pub type TermCollections = (Vec<Box<dyn StageCost>>, Vec<Box<dyn EqualityConstraint>>);
+pub type TermCollections<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> = (Vec<Box<dyn StageCost<NQ, NJ, NX, NU, NA, NS>>>, Vec<Box<dyn EqualityConstraint<NQ, NJ, NX, NU, NA, NS>>>);
 
-/// Build the standard term collections from the settings.
-pub fn standard_terms(model: &Model, weights: &Weights, c: &ConstraintSettings) -> TermCollections {
-    let mut costs: Vec<Box<dyn StageCost>> =
-        vec![Box::new(StateInputCost::new(weights)), Box::new(FootTrackingCost::new(weights))];
+/// Build the standard term collections from the settings, for a robot of `NQ` coordinates (the
+/// weights of its sizes: [`Weights::check_sizes`]).
+pub fn standard_terms<
+    const NQ: usize,
+    const NJ: usize,
+    const NX: usize,
+    const NU: usize,
+    const NA: usize,
+    const NS: usize,
+>(
+    model: &Model,
+    weights: &Weights,
+    c: &ConstraintSettings,
+) -> TermCollections<NQ, NJ, NX, NU, NA, NS> {
+    let mut costs: Vec<Box<dyn StageCost<NQ, NJ, NX, NU, NA, NS>>> =
+        vec![Box::new(StateInputCost::<NX, NU>::new(weights)), Box::new(FootTrackingCost::new(weights))];
     costs.push(Box::new(FrictionCone {
         mu: c.friction_coefficient,
         barrier: RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_force },
     }));
     if c.joint_limits {
-        costs
-            .push(Box::new(JointLimits::new(model, RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_joint })));
+        costs.push(Box::new(JointLimits::<NJ>::new(
+            model,
+            RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_joint },
+        )));
     }
     if c.torque_limits {
-        costs.push(Box::new(TorqueLimits {
+        costs.push(Box::new(TorqueLimits::<NJ> {
             limit: model.torque_limits(),
             barrier: RelaxedBarrier { mu: c.barrier_mu, delta: c.barrier_delta_torque },
         }));
     }
-    let equalities: Vec<Box<dyn EqualityConstraint>> = vec![
+    let equalities: Vec<Box<dyn EqualityConstraint<NQ, NJ, NX, NU, NA, NS>>> = vec![
         Box::new(StanceFoot { kd: c.stance_kd }),
         Box::new(SwingFootHeight { kp: c.swing_kp, kd: c.swing_kd }),
         Box::new(SwingFootForce),
@@ -382,6 +440,7 @@ mod tests {
     use super::*;
     use models::derivatives::NodeKinematics;
     use models::sampling::{random_input, random_state, Rng};
+    use models::{NJ, NX};
 
     /// The terms' structured rows are the rows of the dense Jacobians, bit for bit.
     #[test]
@@ -397,21 +456,21 @@ mod tests {
             for r in 0..4 {
                 let row_of = |mat: &nalgebra::SMatrix<f64, 4, NX>| mat.row(r).transpose();
                 assert_eq!(
-                    bits(foot_position_row(&lin, r).dense().as_slice()),
+                    bits(foot_position_row(&lin, r).dense::<NX>().as_slice()),
                     bits(row_of(&dense.dpos_dx).as_slice())
                 );
                 assert_eq!(
-                    bits(foot_velocity_row(&lin, r).dense().as_slice()),
+                    bits(foot_velocity_row(&lin, r).dense::<NX>().as_slice()),
                     bits(row_of(&dense.dvel_dx).as_slice())
                 );
                 assert_eq!(
-                    bits(StateRow::seeded(lin.dacc_dx[r]).dense().as_slice()),
+                    bits(StateRow::seeded(lin.dacc_dx[r]).dense::<NX>().as_slice()),
                     bits(row_of(&dense.dacc_dx).as_slice())
                 );
             }
             for j in 0..NJ {
                 let row = dense.dtau_dx.row(j).transpose();
-                assert_eq!(bits(StateRow::seeded(lin.dtau_dx[j]).dense().as_slice()), bits(row.as_slice()));
+                assert_eq!(bits(StateRow::seeded(lin.dtau_dx[j]).dense::<NX>().as_slice()), bits(row.as_slice()));
             }
         }
     }

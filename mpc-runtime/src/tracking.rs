@@ -4,7 +4,7 @@
 //! trajectory. Not limited here: the driver's safety layer saturates the torque (one place), and
 //! the nominal robot's actuators clip at their limits as a robot's do.
 
-use models::{Model, NB, NJ, NQ, NX};
+use models::{Model, NB};
 use serde::{Deserialize, Serialize};
 
 use crate::plan::{Plan, PlanSample};
@@ -28,8 +28,8 @@ impl Default for TrackingGains {
 }
 
 /// The torque terms of one control step.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
-pub struct TrackingTorque {
+#[derive(Clone, Copy, Debug)]
+pub struct TrackingTorque<const NJ: usize = { models::NJ }> {
     /// tau_MPC (eq. 14 on the plan).
     pub feedforward: [f64; NJ],
     /// tau_PD.
@@ -40,16 +40,20 @@ pub struct TrackingTorque {
 
 /// tau = tau_MPC + tau_PD on the plan interpolated at the current time (`s = plan.sample(t)`,
 /// once per control cycle) and the measured (or estimated) state `x`.
-pub fn tracking_torque_at(
+pub fn tracking_torque_at<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
     model: &Model,
-    plan: &Plan,
-    s: &PlanSample,
+    plan: &Plan<NX, NU>,
+    s: &PlanSample<NX, NU>,
     x: &[f64; NX],
     gains: &TrackingGains,
-) -> TrackingTorque {
-    let feedforward =
-        crate::plan::feedforward_torque(model, plan, s, if gains.riccati_feedback { Some(x) } else { None });
-    let mut out = TrackingTorque { feedforward, ..Default::default() };
+) -> TrackingTorque<NJ> {
+    let feedforward = crate::plan::feedforward_torque::<NQ, NJ, NX, NU>(
+        model,
+        plan,
+        s,
+        if gains.riccati_feedback { Some(x) } else { None },
+    );
+    let mut out = TrackingTorque { feedforward, pd: [0.0; NJ], total: [0.0; NJ] };
     for j in 0..NJ {
         let (iq, iv) = (NB + j, NQ + NB + j);
         out.pd[j] = gains.kp * (s.x[iq] - x[iq]) + gains.kd * (s.x[iv] - x[iv]);

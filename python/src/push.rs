@@ -85,7 +85,7 @@ impl PushExperiment {
         };
         let settings = match &mpc_settings {
             Some(p) => mpc_runtime::MpcSettings::from_json_file(p).map_err(CampaignError::new_err)?,
-            None => mpc_runtime::MpcSettings::for_robot(&robot),
+            None => mpc_runtime::MpcSettings::for_robot(&model, &robot),
         };
         let library = models::gait::GaitLibrary::load(&gait, &model)
             .map_err(|e| CampaignError::new_err(format!("{gait}: {e}")))?;

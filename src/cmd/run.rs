@@ -228,7 +228,7 @@ fn build_mpc(a: &RunArgs, model: &Model, r: &RobotSetup) -> Result<(Mpc, Option<
             ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: Some(a.foothold_gain) }
         }
     };
-    let mut settings = MpcSettings { horizon: a.horizon, ..MpcSettings::for_robot(&r.robot) };
+    let mut settings = MpcSettings { horizon: a.horizon, ..MpcSettings::for_robot(model, &r.robot) };
     settings.speed_loop_gain = a.speed_loop_gain;
     let setup = MpcSetup {
         settings,

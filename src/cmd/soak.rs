@@ -121,7 +121,7 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
     let setup = MpcSetup {
         speed: a.speed,
         posture: Some((joints, height)),
-        settings: mpc_runtime::MpcSettings { horizon: a.horizon, ..mpc_runtime::MpcSettings::for_robot(&rs) },
+        settings: mpc_runtime::MpcSettings { horizon: a.horizon, ..mpc_runtime::MpcSettings::for_robot(&model, &rs) },
         heuristic_step: rs.heuristic_step,
         ..MpcSetup::heuristic(a.horizon)
     };

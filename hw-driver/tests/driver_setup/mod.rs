@@ -66,7 +66,7 @@ pub fn hzd_mpc_with(
     let lib = GaitLibrary::load(&path, model).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let joints = split_stance(model, HALF_SPLIT, HEIGHT).expect("reachable stance");
     let fallback = HeuristicReference::for_model(model, 0.0).with_posture(joints, HEIGHT);
-    let reference = HzdReference::new(model, lib, speed, fallback).expect("gait for the speed");
+    let reference = <HzdReference>::new(model, lib, speed, Box::new(fallback)).expect("gait for the speed");
     let step = reference.gait().step_duration;
     let mut settings = MpcSettings {
         horizon,

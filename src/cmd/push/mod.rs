@@ -223,7 +223,7 @@ pub fn run(mut a: PushArgs) -> Result<(), String> {
     let library = GaitLibrary::load(&gait_path, &model).map_err(|e| format!("{}: {e}", gait_path.display()))?;
     let settings = match &a.mpc_settings {
         Some(p) => MpcSettings::from_json_file(p)?,
-        None => MpcSettings::for_robot(&robot),
+        None => MpcSettings::for_robot(&model, &robot),
     };
     let setup = PushSetup::new(model, settings, library, spec)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
