@@ -996,6 +996,28 @@ mod tests {
         }
     }
 
+    /// The column layout of every leg length: the seeded columns are the node's
+    /// ([`NodeLinearization::SEEDED`]) in [`Slot::Seeded`] order, the sliders are x, z and their
+    /// rates, every column has one slot.
+    fn columns_agree_at<const NX: usize, const NS: usize>() {
+        let seeded = Columns::<NX, NS>::SEEDED;
+        assert_eq!(Columns::<NX, NS>::SLIDERS, [0, 1, NX / 2, NX / 2 + 1]);
+        for c in 0..NX {
+            match Columns::<NX, NS>::SLOTS[c] {
+                Slot::Seeded(d) => assert_eq!(seeded[d], c),
+                Slot::Slider(a) => assert_eq!(Columns::<NX, NS>::SLIDERS[a], c),
+            }
+        }
+    }
+
+    #[test]
+    fn the_column_layout_holds_at_every_leg_length() {
+        columns_agree_at::<14, 10>();
+        assert_eq!(Columns::<14, 10>::SEEDED, models::derivatives::SEEDED_STATES);
+        columns_agree_at::<18, 14>();
+        columns_agree_at::<10, 6>();
+    }
+
     /// [`stacked_rows_give_the_rank_one_model_at`] for AMBER-3M's sizes, the heron's (three
     /// joints per leg) and the compass's (one).
     #[test]
