@@ -137,9 +137,10 @@ mod avx2 {
 
     /// Columns `j..j + JB` of `c (+)= sum_k a_k b_k'`, `M` = 8 or 10 (two 4-lane chunks and, for
     /// 10, a 2-lane one), over the first `K` rows (a constant count: unrolled), all if `K` is 0.
-    /// Not inlined: inlined side by side, the unrolled blocks share their loads of the rows and
-    /// then spill (measured: about twice the instructions).
-    #[inline(never)]
+    /// Inlined where the compiler finds it pays (a hint, not forced): as a call of its own for
+    /// every block the reduction cost 360 instructions per stage more (callgrind, the Table I
+    /// workload, 3,086 against 2,733 per stage).
+    #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn block<const M: usize, const N: usize, const NC: usize, const JB: usize, const K: usize>(
         c: &mut [[f64; M]; NC],

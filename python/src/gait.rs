@@ -4,7 +4,6 @@
 use gait_synth::collocation::GaitOptions;
 use gait_synth::library::{chain_order, default_settings, merge_gaits, sweep};
 use gait_synth::poincare::analyse_gait;
-use models::NX;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -100,19 +99,26 @@ impl Gait {
         from_json(py, &self.inner.stability)
     }
 
-    /// The virtual constraints at phase `s` in [0, 1]: (y (4,), dy/ds (4,), d2y/ds2 (4,)).
+    /// The virtual constraints at phase `s` in [0, 1]: (y, dy/ds, d2y/ds2), one entry per joint
+    /// (AMBER-3M: 4).
     fn outputs_at<'py>(&self, py: Python<'py>, s: f64) -> PyResult<Bound<'py, PyTuple>> {
         if !s.is_finite() {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("phase {s} is not finite")));
         }
-        let (y, dy, ddy) = self.inner.outputs_at(s);
-        PyTuple::new(py, [array(py, y.to_vec(), &[4])?, array(py, dy.to_vec(), &[4])?, array(py, ddy.to_vec(), &[4])?])
+        let nj = self.inner.joints();
+        let (y, dy, ddy) = models::with_nq!(self.inner.coordinates(), N => {
+            const NJ: usize = N - models::NB;
+            let (y, dy, ddy) = self.inner.outputs_at_n::<NJ>(s);
+            (y.to_vec(), dy.to_vec(), ddy.to_vec())
+        });
+        PyTuple::new(py, [array(py, y, &[nj])?, array(py, dy, &[nj])?, array(py, ddy, &[nj])?])
     }
 
     /// The gait's reference at time `t` (s) over consecutive steps (step k = floor(t / T) has
     /// `first_stance_leg` in stance when k is even, its stance foot at x_offset + k L): dict of
-    /// x (14,), u (8,), qdd (7,), tau (4,), feet_pos, feet_vel, feet_acc (2, 2), stance_leg,
-    /// phase (in [0, 1]) and step.
+    /// x (2 nq,), u (nj + 4,), qdd (nq,), tau (nj,), feet_pos, feet_vel, feet_acc (2, 2),
+    /// stance_leg, phase (in [0, 1]) and step (AMBER-3M: nq 7, nj 4). `model` must be the gait's
+    /// robot (default AMBER-3M).
     #[pyo3(signature = (t, model=None, first_stance_leg=None, x_offset=0.0))]
     fn evaluate<'py>(
         &self,
@@ -129,18 +135,32 @@ impl Gait {
         if leg > 1 {
             return Err(pyo3::exceptions::PyValueError::new_err("first_stance_leg: 0 or 1"));
         }
-        let r = self.inner.reference_with(&model_or_default(model), t, leg, x_offset);
+        let model = model_or_default(model);
+        if model.nq() != self.inner.coordinates() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "a gait of {} coordinates evaluated on {} ({} coordinates): pass the gait's model",
+                self.inner.coordinates(),
+                model.name,
+                model.nq()
+            )));
+        }
         let d = PyDict::new(py);
-        d.set_item("x", array(py, r.x.to_vec(), &[NX])?)?;
-        d.set_item("u", array(py, r.u.to_vec(), &[models::NU])?)?;
-        d.set_item("qdd", array(py, r.qdd.to_vec(), &[models::NQ])?)?;
-        d.set_item("tau", array(py, r.tau.to_vec(), &[4])?)?;
-        d.set_item("feet_pos", matrix(py, &r.feet_pos)?)?;
-        d.set_item("feet_vel", matrix(py, &r.feet_vel)?)?;
-        d.set_item("feet_acc", matrix(py, &r.feet_acc)?)?;
-        d.set_item("stance_leg", r.stance_leg)?;
-        d.set_item("phase", r.phase)?;
-        d.set_item("step", r.step)?;
+        models::with_nq!(model.nq(), N => {
+            const NJ: usize = N - models::NB;
+            const NX2: usize = 2 * N;
+            const NU2: usize = NJ + 4;
+            let r = self.inner.reference_with_n::<N, NJ, NX2, NU2>(&model, t, leg, x_offset);
+            d.set_item("x", array(py, r.x.to_vec(), &[NX2])?)?;
+            d.set_item("u", array(py, r.u.to_vec(), &[NU2])?)?;
+            d.set_item("qdd", array(py, r.qdd.to_vec(), &[N])?)?;
+            d.set_item("tau", array(py, r.tau.to_vec(), &[NJ])?)?;
+            d.set_item("feet_pos", matrix(py, &r.feet_pos)?)?;
+            d.set_item("feet_vel", matrix(py, &r.feet_vel)?)?;
+            d.set_item("feet_acc", matrix(py, &r.feet_acc)?)?;
+            d.set_item("stance_leg", r.stance_leg)?;
+            d.set_item("phase", r.phase)?;
+            d.set_item("step", r.step)?;
+        });
         Ok(d)
     }
 

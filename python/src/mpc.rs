@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use models::{NU, NX};
+use models::robot_settings::RobotSettings;
 use mpc_runtime::settings::TerminalCost;
 use mpc_runtime::{Mode, MpcSettings, MpcSetup, ReferenceSetup};
 use pyo3::prelude::*;
@@ -18,12 +18,14 @@ use crate::{array, from_json, matrix, to_json_text, vector, MpcError};
 ///     settings=None, start_walking=False, rho=None, no_terminal=False,
 ///     blend_steps=2.0, foothold_gain=None, heuristic_step=0.35)
 ///
-/// `settings`: MpcSettings as a dict or JSON text (any subset of its fields; `horizon`
-/// overrides its horizon). `reference`: "heuristic" or "hzd" (then `library` is required).
-/// Not thread-safe: use one per thread.
+/// `settings`: MpcSettings as a dict or JSON text (any subset of its fields, over the settings
+/// scaled for the robot, `MpcSettings::for_robot`; `horizon` overrides its horizon).
+/// `reference`: "heuristic" or "hzd" (then `library` is required; the heuristic reference is
+/// built for two joints per leg). Any leg length (1 to 4 joints per leg): states have 2 (3 + 2 n)
+/// entries and inputs 2 n + 4. Not thread-safe: use one per thread.
 #[pyclass(unsendable, module = "amber._amber")]
 pub struct Mpc {
-    inner: mpc_runtime::Mpc,
+    inner: SizedMpc,
     gait_step: Option<f64>,
     heuristic_step: f64,
 }
@@ -32,7 +34,66 @@ pub struct Mpc {
 /// the contact schedule and the solve's statistics.
 #[pyclass(frozen, module = "amber._amber")]
 pub struct Plan {
-    inner: Arc<mpc_runtime::Plan>,
+    inner: SizedPlan,
+}
+
+/// The MPC at the sizes of each leg length the model loader accepts (1 to 4 joints per leg;
+/// `models::with_nq!`'s), chosen once at construction (boxed: the MPC holds its workspace).
+enum SizedMpc {
+    J1(Box<mpc_runtime::Mpc<5, 2, 10, 6, 3, 6>>),
+    J2(Box<mpc_runtime::Mpc>),
+    J3(Box<mpc_runtime::Mpc<9, 6, 18, 10, 7, 14>>),
+    J4(Box<mpc_runtime::Mpc<11, 8, 22, 12, 9, 18>>),
+}
+
+/// A plan of [`SizedMpc`]'s sizes.
+enum SizedPlan {
+    J1(Arc<mpc_runtime::Plan<10, 6>>),
+    J2(Arc<mpc_runtime::Plan>),
+    J3(Arc<mpc_runtime::Plan<18, 10>>),
+    J4(Arc<mpc_runtime::Plan<22, 12>>),
+}
+
+/// `$body` with `$m` the MPC (or plan) of whichever size `$e` holds.
+macro_rules! each_size {
+    ($ty:ident, $e:expr, $m:ident => $body:expr) => {
+        match $e {
+            $ty::J1($m) => $body,
+            $ty::J2($m) => $body,
+            $ty::J3($m) => $body,
+            $ty::J4($m) => $body,
+        }
+    };
+}
+
+/// The plan of `$m`'s result wrapped in `$variant`.
+macro_rules! each_size_map {
+    ($ty:ident, $e:expr, $m:ident => $body:expr, $out:ident) => {
+        match $e {
+            $ty::J1($m) => $body.map($out::J1),
+            $ty::J2($m) => $body.map($out::J2),
+            $ty::J3($m) => $body.map($out::J3),
+            $ty::J4($m) => $body.map($out::J4),
+        }
+    };
+}
+
+/// `settings` (JSON text of any subset of the fields) over `base`: objects merged key by key,
+/// anything else replaced.
+fn overlay(base: &mut serde_json::Value, given: serde_json::Value) {
+    match (base, given) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(g)) => {
+            for (k, v) in g {
+                match b.get_mut(&k) {
+                    Some(slot) => overlay(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, g) => *b = g,
+    }
 }
 
 #[pymethods]
@@ -57,8 +118,14 @@ impl Mpc {
     ) -> PyResult<Self> {
         let model = model.map(|m| m.inner.clone()).unwrap_or_else(models::Model::amber3m);
         let text = to_json_text(py, settings)?;
-        let mut settings: MpcSettings =
+        let robot = RobotSettings::for_model(&model);
+        let given: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| MpcError::new_err(format!("settings: {e}")))?;
+        let mut merged = serde_json::to_value(MpcSettings::for_robot(&model, &robot))
+            .map_err(|e| MpcError::new_err(format!("settings: {e}")))?;
+        overlay(&mut merged, given);
+        let mut settings: MpcSettings =
+            serde_json::from_value(merged).map_err(|e| MpcError::new_err(format!("settings: {e}")))?;
         if !(horizon.is_finite() && (0.05..=5.0).contains(&horizon)) {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("horizon {horizon}: must be in [0.05, 5] s")));
         }
@@ -82,21 +149,41 @@ impl Mpc {
             start_walking,
             heuristic_step,
         };
-        let (inner, gait_step) = setup.build(&model).map_err(MpcError::new_err)?;
+        let (inner, gait_step) = match model.joints_per_leg() {
+            1 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J1(Box::new(m)), s)),
+            2 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J2(Box::new(m)), s)),
+            3 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J3(Box::new(m)), s)),
+            4 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J4(Box::new(m)), s)),
+            n => Err(format!("{n} joints per leg: the model loader makes 1 to 4")),
+        }
+        .map_err(MpcError::new_err)?;
         Ok(Mpc { inner, gait_step, heuristic_step })
     }
 
-    /// One receding-horizon solve from state `x` (14,) measured at time `t` (s); raises
+    /// One receding-horizon solve from state `x` (2 nq,) measured at time `t` (s); raises
     /// MpcError (the plan of the last good solve stays in `last_plan`).
     fn solve(&mut self, t: f64, x: Vec<f64>) -> PyResult<Plan> {
-        let x: [f64; NX] = vector("x", x)?;
-        self.inner.solve(t, &x).map(|inner| Plan { inner }).map_err(|f| MpcError::new_err(f.error.to_string()))
+        let inner = each_size_map!(SizedMpc, &mut self.inner, m => {
+            let x = vector("x", x)?;
+            m.solve(t, &x).map_err(|f| MpcError::new_err(f.error.to_string()))
+        }, SizedPlan)?;
+        Ok(Plan { inner })
     }
 
     /// The plan of the last successful solve, or None.
     #[getter]
     fn last_plan(&self) -> Option<Plan> {
-        self.inner.last_plan().map(|p| Plan { inner: p.clone() })
+        let inner = each_size_map!(SizedMpc, &self.inner, m => m.last_plan().cloned().ok_or(()), SizedPlan).ok()?;
+        Some(Plan { inner })
+    }
+
+    /// The sizes of the robot: (states, inputs).
+    #[getter]
+    fn sizes(&self) -> (usize, usize) {
+        each_size!(SizedMpc, &self.inner, m => {
+            let p = m.planning_model();
+            (2 * p.nq(), p.nj() + 4)
+        })
     }
 
     /// Walk at `speed` from time `t` (the step duration: the gait's with the HZD reference,
@@ -104,25 +191,25 @@ impl Mpc {
     #[pyo3(signature = (speed, t, step_duration=None))]
     fn walk(&mut self, speed: f64, t: f64, step_duration: Option<f64>) {
         let step_duration = step_duration.or(self.gait_step).unwrap_or(self.heuristic_step);
-        self.inner.set_mode(Mode::Walk { speed, step_duration }, t);
+        each_size!(SizedMpc, &mut self.inner, m => m.set_mode(Mode::Walk { speed, step_duration }, t));
     }
 
     /// Step in place from time `t`.
     #[pyo3(signature = (t, step_duration=None))]
     fn step_in_place(&mut self, t: f64, step_duration: Option<f64>) {
         let step_duration = step_duration.unwrap_or(self.heuristic_step);
-        self.inner.set_mode(Mode::StepInPlace { step_duration }, t);
+        each_size!(SizedMpc, &mut self.inner, m => m.set_mode(Mode::StepInPlace { step_duration }, t));
     }
 
     /// Stand from time `t` (from walking: slowing down step by step first).
     fn stand(&mut self, t: f64) {
-        self.inner.set_mode(Mode::Stand, t);
+        each_size!(SizedMpc, &mut self.inner, m => m.set_mode(Mode::Stand, t));
     }
 
     /// The settings in force (dict).
     #[getter]
     fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        from_json(py, self.inner.settings())
+        each_size!(SizedMpc, &self.inner, m => from_json(py, m.settings()))
     }
 
     /// The HZD gait's step duration (None with the heuristic reference), s.
@@ -137,55 +224,65 @@ impl Plan {
     /// Node times, s, (N + 1,).
     #[getter]
     fn times<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        array(py, self.inner.times.clone(), &[self.inner.times.len()])
+        each_size!(SizedPlan, &self.inner, p => array(py, p.times.clone(), &[p.times.len()]))
     }
 
-    /// Predicted states, (N + 1, 14).
+    /// Predicted states, (N + 1, 2 nq) (AMBER-3M: 14).
     #[getter]
     fn x<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        matrix(py, &self.inner.x)
+        each_size!(SizedPlan, &self.inner, p => matrix(py, &p.x))
     }
 
-    /// Planned inputs (eq. 15), (N, 8).
+    /// Planned inputs (eq. 15), (N, 2 n + 4) (AMBER-3M: 8).
     #[getter]
     fn u<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        matrix(py, &self.inner.u)
+        each_size!(SizedPlan, &self.inner, p => matrix(py, &p.u))
     }
 
-    /// Riccati feedback gains, (N, 8, 14).
+    /// Riccati feedback gains, (N, inputs, states).
     #[getter]
     fn gains<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let g = &self.inner.gains;
-        let data: Vec<f64> =
-            g.iter().flat_map(|k| (0..NU).flat_map(move |r| (0..NX).map(move |c| k[(r, c)]))).collect();
-        array(py, data, &[g.len(), NU, NX])
+        each_size!(SizedPlan, &self.inner, p => {
+            let g = &p.gains;
+            let (nu, nx) = (p.u.first().map_or(0, |u| u.len()), p.x.first().map_or(0, |x| x.len()));
+            let data: Vec<f64> =
+                g.iter().flat_map(|k| (0..nu).flat_map(move |r| (0..nx).map(move |c| k[(r, c)]))).collect();
+            array(py, data, &[g.len(), nu, nx])
+        })
     }
 
     /// Feet in contact at each node, N + 1 pairs (left, right) of bool.
     #[getter]
     fn contact(&self) -> Vec<(bool, bool)> {
-        self.inner.phase.iter().map(|c| (c[0], c[1])).collect()
+        each_size!(SizedPlan, &self.inner, p => p.phase.iter().map(|c| (c[0], c[1])).collect())
     }
 
     /// The solve's statistics (iterations, times in s, cost, violations, ...), dict.
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        from_json(py, &self.inner.stats)
+        each_size!(SizedPlan, &self.inner, p => from_json(py, &p.stats))
     }
 
     /// The plan's sequence number.
     #[getter]
     fn seq(&self) -> u64 {
-        self.inner.seq
+        each_size!(SizedPlan, &self.inner, p => p.seq)
     }
 
-    /// The plan interpolated at time `t` (as the 1 kHz controller reads it): (x (14,), u (8,)).
+    /// The plan interpolated at time `t` (as the 1 kHz controller reads it): (x (2 nq,), u).
     fn sample<'py>(&self, py: Python<'py>, t: f64) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-        let s = self.inner.sample(t);
-        Ok((array(py, s.x.to_vec(), &[NX])?, array(py, s.u.to_vec(), &[NU])?))
+        each_size!(SizedPlan, &self.inner, p => {
+            let s = p.sample(t);
+            Ok((array(py, s.x.to_vec(), &[s.x.len()])?, array(py, s.u.to_vec(), &[s.u.len()])?))
+        })
     }
 
     fn __repr__(&self) -> String {
-        format!("Plan(seq {}, {} intervals from t = {:.3} s)", self.inner.seq, self.inner.u.len(), self.inner.t0)
+        each_size!(SizedPlan, &self.inner, p => format!(
+            "Plan(seq {}, {} intervals from t = {:.3} s)",
+            p.seq,
+            p.u.len(),
+            p.t0
+        ))
     }
 }

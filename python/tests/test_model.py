@@ -165,7 +165,31 @@ def test_a_robot_of_three_joints_per_leg():
         m.dynamics(x[:14], u)
 
 
-def test_the_mpc_refuses_another_leg_length_by_name():
+def test_the_mpc_of_a_robot_of_three_joints_per_leg():
+    """The heron's MPC with its HZD gaits (models/tests/heron-gaits.json): sized for it, walking
+    in its own prediction from the gait's start; the heuristic reference (two joints per leg) is
+    refused with the reason."""
     m = amber.Model.from_urdf(ROOT / "models" / "tests" / "heron.urdf")
-    with pytest.raises(amber.MpcError, match="the MPC supports 2 joints per leg; robot 'heron' has 3"):
+    with pytest.raises(amber.MpcError, match="heuristic reference is built for two joints per leg"):
         amber.Mpc(m)
+    lib = amber.GaitLibrary.load(ROOT / "models" / "tests" / "heron-gaits.json", m)
+    gait = lib.gait(0.5)
+    y, dy, ddy = gait.outputs_at(0.3)
+    assert y.shape == dy.shape == ddy.shape == (6,)
+    start = gait.evaluate(0.0, m, 0)
+    assert start["x"].shape == (18,) and start["u"].shape == (10,) and start["tau"].shape == (6,)
+    with pytest.raises(ValueError, match="pass the gait's model"):
+        gait.evaluate(0.0)
+    mpc = amber.Mpc(m, reference="hzd", library=lib, speed=0.5, horizon=0.5, start_walking=True)
+    assert mpc.sizes == (18, 10)
+    x, t = start["x"], 0.0
+    for _ in range(25):
+        plan = mpc.solve(t, x)
+        assert plan.stats["max_defect"] < 1e-6
+        t += 0.02
+        x, u = plan.sample(t)
+    assert plan.x.shape[1] == 18 and plan.u.shape[1] == 10 and plan.gains.shape[1:] == (10, 18)
+    # 0.5 s walked at 0.5 m/s in the MPC's prediction (within 10 %).
+    assert abs((x[0] - start["x"][0]) / t - 0.5) < 0.05
+    with pytest.raises(ValueError, match="x needs 18 numbers"):
+        mpc.solve(t, x[:14])
