@@ -21,8 +21,10 @@ use crate::{array, from_json, matrix, to_json_text, vector, MpcError};
 /// `settings`: MpcSettings as a dict or JSON text (any subset of its fields, over the settings
 /// scaled for the robot, `MpcSettings::for_robot`; `horizon` overrides its horizon).
 /// `reference`: "heuristic" or "hzd" (then `library` is required; the heuristic reference is
-/// built for two joints per leg). Any leg length (1 to 4 joints per leg): states have 2 (3 + 2 n)
-/// entries and inputs 2 n + 4. Not thread-safe: use one per thread.
+/// built for two joints per leg). Two or three joints per leg (n): states have 2 (3 + 2 n)
+/// entries and inputs 2 n + 4 (the Rust API, `MpcSetup::build_n`, takes every leg length the
+/// loader makes; each size compiled here costs the package's build about a minute). Not
+/// thread-safe: use one per thread.
 #[pyclass(unsendable, module = "amber._amber")]
 pub struct Mpc {
     inner: SizedMpc,
@@ -37,31 +39,25 @@ pub struct Plan {
     inner: SizedPlan,
 }
 
-/// The MPC at the sizes of each leg length the model loader accepts (1 to 4 joints per leg;
-/// `models::with_nq!`'s), chosen once at construction (boxed: the MPC holds its workspace).
+/// The MPC at the sizes of two and three joints per leg (AMBER-3M and RABBIT; the heron of
+/// `models/tests`), chosen once at construction (boxed: the MPC holds its workspace).
 enum SizedMpc {
-    J1(Box<mpc_runtime::Mpc<5, 2, 10, 6, 3, 6>>),
     J2(Box<mpc_runtime::Mpc>),
     J3(Box<mpc_runtime::Mpc<9, 6, 18, 10, 7, 14>>),
-    J4(Box<mpc_runtime::Mpc<11, 8, 22, 12, 9, 18>>),
 }
 
 /// A plan of [`SizedMpc`]'s sizes.
 enum SizedPlan {
-    J1(Arc<mpc_runtime::Plan<10, 6>>),
     J2(Arc<mpc_runtime::Plan>),
     J3(Arc<mpc_runtime::Plan<18, 10>>),
-    J4(Arc<mpc_runtime::Plan<22, 12>>),
 }
 
 /// `$body` with `$m` the MPC (or plan) of whichever size `$e` holds.
 macro_rules! each_size {
     ($ty:ident, $e:expr, $m:ident => $body:expr) => {
         match $e {
-            $ty::J1($m) => $body,
             $ty::J2($m) => $body,
             $ty::J3($m) => $body,
-            $ty::J4($m) => $body,
         }
     };
 }
@@ -70,10 +66,8 @@ macro_rules! each_size {
 macro_rules! each_size_map {
     ($ty:ident, $e:expr, $m:ident => $body:expr, $out:ident) => {
         match $e {
-            $ty::J1($m) => $body.map($out::J1),
             $ty::J2($m) => $body.map($out::J2),
             $ty::J3($m) => $body.map($out::J3),
-            $ty::J4($m) => $body.map($out::J4),
         }
     };
 }
@@ -150,11 +144,13 @@ impl Mpc {
             heuristic_step,
         };
         let (inner, gait_step) = match model.joints_per_leg() {
-            1 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J1(Box::new(m)), s)),
             2 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J2(Box::new(m)), s)),
             3 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J3(Box::new(m)), s)),
-            4 => setup.build_n(&model, &robot).map(|(m, s)| (SizedMpc::J4(Box::new(m)), s)),
-            n => Err(format!("{n} joints per leg: the model loader makes 1 to 4")),
+            n => Err(format!(
+                "amber.Mpc is built for two or three joints per leg; {} has {n} (the Rust API, \
+                 mpc_runtime::MpcSetup::build_n, takes it)",
+                model.name
+            )),
         }
         .map_err(MpcError::new_err)?;
         Ok(Mpc { inner, gait_step, heuristic_step })

@@ -193,3 +193,6 @@ def test_the_mpc_of_a_robot_of_three_joints_per_leg():
     assert abs((x[0] - start["x"][0]) / t - 0.5) < 0.05
     with pytest.raises(ValueError, match="x needs 18 numbers"):
         mpc.solve(t, x[:14])
+    compass = amber.Model.from_urdf(ROOT / "models" / "tests" / "compass.urdf")
+    with pytest.raises(amber.MpcError, match="two or three joints per leg; compass has 1"):
+        amber.Mpc(compass, reference="hzd", library=lib)
