@@ -242,11 +242,8 @@ impl ContactDetector {
     /// Eq. 12 solved for the contact forces of both feet (least squares over the 7 rows), with
     /// the low-passed accelerations.
     fn implied_forces(&mut self, s: &SensorSample, base_velocity: [f64; 2], tau: &[f64; NUM_JOINTS]) -> [[f64; 2]; 2] {
-        let mut q = [0.0; NQ];
-        let mut qd = [0.0; NQ];
-        q[2..].copy_from_slice(&s.measured_q());
+        let (q, mut qd) = s.measured_state::<NQ>();
         qd[..2].copy_from_slice(&base_velocity);
-        qd[2..].copy_from_slice(&s.measured_qdot());
         if let Some((t0, qd0)) = self.prev {
             let dt = s.stamp - t0;
             if dt > 0.0 && dt < 0.1 {
@@ -301,8 +298,7 @@ mod tests {
     fn eq_12_gives_back_the_forces_of_a_static_double_support() {
         let m = Model::amber3m();
         let s = sample(&m, 0.0, [[0.1, 0.0], [-0.12, 0.0]], [0.0; 4]);
-        let mut q = [0.0; NQ];
-        q[2..].copy_from_slice(&s.measured_q());
+        let (q, _) = s.measured_state::<NQ>();
         let g = gravity_forces(&m, &q);
         let j = contact_jacobian(&m, &forward_kinematics(&m, &q));
         // Normal forces that balance the base rows (z and pitch), no friction; the joint torques

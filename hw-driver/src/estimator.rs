@@ -357,16 +357,13 @@ impl Estimator {
         }
         self.axes = Some(axes);
         self.last_t = s.stamp;
-        let mq = s.measured_q();
-        let mv = s.measured_qdot();
         let mut q = [0.0; NQ];
         let mut qdot = [0.0; NQ];
         q[0] = axes[0].p;
         q[1] = axes[1].p;
-        q[2..].copy_from_slice(&mq);
         qdot[0] = axes[0].v;
         qdot[1] = axes[1].v;
-        qdot[2..].copy_from_slice(&mv);
+        s.write_measured(&mut q, &mut qdot);
         let e = Estimate { t: s.stamp, q, qdot, stance, contact, kinematic: [px, pz, vx, vz] };
         self.last = Some(e);
         Some(e)
@@ -388,10 +385,7 @@ pub struct LegKinematics {
 
 /// [`LegKinematics`] of a sample.
 pub fn leg_kinematics(model: &Model, s: &SensorSample) -> LegKinematics {
-    let mut q = [0.0; NQ];
-    let mut qd = [0.0; NQ];
-    q[2..].copy_from_slice(&s.measured_q());
-    qd[2..].copy_from_slice(&s.measured_qdot());
+    let (q, qd) = s.measured_state::<NQ>();
     let kin = forward_kinematics(model, &q);
     let mut vel = [[0.0; 2]; NFEET];
     for (f, v) in vel.iter_mut().enumerate() {
