@@ -16,11 +16,14 @@
 //!
 //! The other direction of the same I/O path, actuation latency: [`ActuationDelay`] holds each
 //! torque command `actuation_latency_cycles` cycles before the motors apply it.
+//!
+//! Both are generic over the joint count `NJ` (AMBER-3M's four by default); the true state is
+//! `q = (x, z, pitch, joints)` of `NQ = 3 + NJ` entries.
 
 use std::collections::VecDeque;
 use std::f64::consts::PI;
 
-use crate::robot::{SensorSample, NQ, NUM_JOINTS};
+use crate::robot::{SensorSample, NUM_JOINTS};
 
 /// Small deterministic PRNG: xoshiro256++ seeded through SplitMix64, Gaussian draws by the
 /// Box-Muller transform. Same seed, same stream, on every platform and version of this crate.
@@ -232,18 +235,28 @@ impl SensorConfig {
     }
 }
 
-/// The sensor model: turns true states into delivered samples (see the module doc).
+/// The sensor model of a robot of `NJ` joints: turns true states into delivered samples (see
+/// the module doc).
 #[derive(Clone, Debug)]
-pub struct SensorModel {
+pub struct SensorModel<const NJ: usize = NUM_JOINTS> {
     cfg: SensorConfig,
     rng: Rng,
-    prev_counts: Option<(f64, [i64; NUM_JOINTS])>,
-    line: VecDeque<SensorSample>,
+    prev_counts: Option<(f64, [i64; NJ])>,
+    line: VecDeque<SensorSample<NJ>>,
 }
 
 impl SensorModel {
-    /// A sensor model; errors on an invalid configuration.
+    /// AMBER-3M's sensor model ([`SensorModel::with_sizes`] at its four joints); errors on an
+    /// invalid configuration.
     pub fn new(cfg: SensorConfig) -> Result<Self, String> {
+        Self::with_sizes(cfg)
+    }
+}
+
+impl<const NJ: usize> SensorModel<NJ> {
+    /// A sensor model for a robot of `NJ` joints (`SensorModel::<NJ>::with_sizes`); errors on an
+    /// invalid configuration.
+    pub fn with_sizes(cfg: SensorConfig) -> Result<Self, String> {
         cfg.validate()?;
         let rng = Rng::new(cfg.seed);
         Ok(SensorModel { line: VecDeque::with_capacity(cfg.latency_cycles + 1), cfg, rng, prev_counts: None })
@@ -256,19 +269,20 @@ impl SensorModel {
 
     /// Forget the history (delay line, previous encoder counts) and measure `(q, qdot)` at
     /// `stamp` as the first sample. The noise stream goes on (it is not re-seeded).
-    pub fn reset(&mut self, stamp: f64, q: &[f64; NQ], qdot: &[f64; NQ]) {
+    pub fn reset<const NQ: usize>(&mut self, stamp: f64, q: &[f64; NQ], qdot: &[f64; NQ]) {
         self.line.clear();
         self.prev_counts = None;
         self.measure(stamp, q, qdot);
     }
 
     /// Measure the true `(q, qdot)` at `stamp` and put the sample into the delay line.
-    pub fn measure(&mut self, stamp: f64, q: &[f64; NQ], qdot: &[f64; NQ]) {
+    pub fn measure<const NQ: usize>(&mut self, stamp: f64, q: &[f64; NQ], qdot: &[f64; NQ]) {
+        const { assert!(NQ == 3 + NJ, "q is (x, z, pitch, joints)") };
         let n = self.cfg.noise;
-        let mut joint_pos = [0.0; NUM_JOINTS];
-        let mut joint_vel = [0.0; NUM_JOINTS];
-        let mut counts = [0i64; NUM_JOINTS];
-        for j in 0..NUM_JOINTS {
+        let mut joint_pos = [0.0; NJ];
+        let mut joint_vel = [0.0; NJ];
+        let mut counts = [0i64; NJ];
+        for j in 0..NJ {
             let mut p = q[3 + j];
             if n.joint_pos_std > 0.0 {
                 p += n.joint_pos_std * self.rng.gaussian();
@@ -280,7 +294,7 @@ impl SensorModel {
             joint_pos[j] = p;
         }
         let difference = matches!(self.cfg.encoder, Some(EncoderConfig { velocity: EncoderVelocity::Difference, .. }));
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             let mut v = qdot[3 + j];
             if n.joint_vel_std > 0.0 {
                 v += n.joint_vel_std * self.rng.gaussian();
@@ -291,7 +305,7 @@ impl SensorModel {
             if let Some((t_prev, c_prev)) = self.prev_counts {
                 let dt = stamp - t_prev;
                 if dt > 0.0 {
-                    for j in 0..NUM_JOINTS {
+                    for j in 0..NJ {
                         joint_vel[j] = (counts[j] - c_prev[j]) as f64 * e.resolution() / dt;
                     }
                 }
@@ -314,7 +328,7 @@ impl SensorModel {
     }
 
     /// The sample delivered now (the oldest in the delay line); `None` before any measurement.
-    pub fn delivered(&self) -> Option<SensorSample> {
+    pub fn delivered(&self) -> Option<SensorSample<NJ>> {
         self.line.front().copied()
     }
 }
@@ -323,14 +337,21 @@ impl SensorModel {
 /// command written in this cycle and returns the one the motors apply now, written `cycles`
 /// cycles ago (zero torque until the line has filled). Fixed storage: no allocation per cycle.
 #[derive(Clone, Debug)]
-pub struct ActuationDelay {
-    line: VecDeque<[f64; NUM_JOINTS]>,
+pub struct ActuationDelay<const NJ: usize = NUM_JOINTS> {
+    line: VecDeque<[f64; NJ]>,
     cycles: usize,
 }
 
 impl ActuationDelay {
-    /// A delay of `cycles` control cycles (0 = none).
+    /// AMBER-3M's: a delay of `cycles` control cycles (0 = none).
     pub fn new(cycles: usize) -> Self {
+        Self::with_sizes(cycles)
+    }
+}
+
+impl<const NJ: usize> ActuationDelay<NJ> {
+    /// A delay of `cycles` control cycles (0 = none) of the commands of `NJ` joints.
+    pub fn with_sizes(cycles: usize) -> Self {
         ActuationDelay { line: VecDeque::with_capacity(cycles + 1), cycles }
     }
 
@@ -340,15 +361,15 @@ impl ActuationDelay {
     }
 
     /// Queue `command`; the command applied in this cycle.
-    pub fn apply(&mut self, command: [f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
+    pub fn apply(&mut self, command: [f64; NJ]) -> [f64; NJ] {
         if self.cycles == 0 {
             return command;
         }
         self.line.push_back(command);
         if self.line.len() > self.cycles {
-            self.line.pop_front().unwrap_or([0.0; NUM_JOINTS])
+            self.line.pop_front().unwrap_or([0.0; NJ])
         } else {
-            [0.0; NUM_JOINTS]
+            [0.0; NJ]
         }
     }
 }
@@ -356,6 +377,7 @@ impl ActuationDelay {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::NQ;
 
     #[test]
     fn rng_is_deterministic_and_roughly_normal() {
@@ -466,5 +488,47 @@ mod tests {
         let d = s.delivered().unwrap();
         assert!((d.joint_vel[1] - 10.0 * res / 0.001).abs() < 1e-9);
         assert_eq!(d.joint_vel[0], 0.0);
+    }
+
+    /// The heron's sizes: three joints per leg.
+    const HERON_NJ: usize = 6;
+    const HERON_NQ: usize = 9;
+
+    #[test]
+    fn heron_samples_quantize_difference_and_delay_all_six_joints() {
+        let e = EncoderConfig { velocity: EncoderVelocity::Difference, ..EncoderConfig::amber_joint_side() };
+        let res = e.resolution();
+        let cfg = SensorConfig {
+            encoder: Some(e),
+            latency_cycles: 2,
+            imu_bias: ImuBias { pitch: 0.01, pitch_rate: 0.0 },
+            ..SensorConfig::ideal()
+        };
+        let mut s = SensorModel::<HERON_NJ>::with_sizes(cfg).unwrap();
+        // Joint j moves by (j + 1) counts per millisecond, from (10 j + 0.3) counts.
+        let state = |k: usize| -> [f64; HERON_NQ] {
+            core::array::from_fn(|i| match i {
+                2 => 0.1,
+                3.. => ((10 * (i - 3)) as f64 + 0.3 + ((i - 2) * k) as f64) * res,
+                _ => 0.0,
+            })
+        };
+        s.reset(0.0, &state(0), &[0.0; HERON_NQ]);
+        for k in 1..6 {
+            s.measure(k as f64 * 1e-3, &state(k), &[0.0; HERON_NQ]);
+            let d = s.delivered().unwrap();
+            let m = k.saturating_sub(2);
+            assert!((d.stamp - m as f64 * 1e-3).abs() < 1e-15, "delayed by 2: {}", d.stamp);
+            assert_eq!(d.torso_pitch, 0.1 + 0.01);
+            for j in 0..HERON_NJ {
+                let counts = (10 * j + (j + 1) * m) as f64;
+                assert!((d.joint_pos[j] - counts * res).abs() < 1e-12, "joint {j} at {k}: {}", d.joint_pos[j]);
+                let vel = if m == 0 { 0.0 } else { (j + 1) as f64 * res / 1e-3 };
+                assert!((d.joint_vel[j] - vel).abs() < 1e-9, "joint {j} rate at {k}: {}", d.joint_vel[j]);
+            }
+        }
+        let mut delay = ActuationDelay::<HERON_NJ>::with_sizes(1);
+        assert_eq!(delay.apply([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), [0.0; HERON_NJ]);
+        assert_eq!(delay.apply([0.0; HERON_NJ]), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     }
 }
