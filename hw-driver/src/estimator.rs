@@ -29,11 +29,21 @@
 //!
 //! The estimated state `x = (q, qdot)` (measured pitch and joints, estimated base) is what the
 //! MPC and the controller see.
+//!
+//! Generic over the robot's sizes, `NQ = 3 + NJ` coordinates, `NJ` joints (`n` per leg, from the
+//! hip down), `NX = 2 NQ`, with AMBER-3M's as defaults; each size is its own parameter (stable
+//! Rust has no `[f64; 3 + NJ]` in generic code), checked together at compile time.
 
 use models::kinematics::{foot_jacobian, forward_kinematics};
-use models::{Model, NFEET, NQ, NX};
+use models::{Model, NB, NFEET};
 
 use crate::robot::SensorSample;
+
+/// Whether `(nq, nj, nx)` are the sizes of one planar biped: `q = (x, z, pitch, joints)`, the
+/// joints split evenly between the two legs, `x = (q, qdot)`.
+pub const fn sizes_agree(nq: usize, nj: usize, nx: usize) -> bool {
+    nq == 3 + nj && nj >= 2 && nj.is_multiple_of(2) && nx == 2 * nq
+}
 
 /// Set-up of the [`Estimator`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -168,9 +178,9 @@ impl Axis {
     }
 }
 
-/// What the estimator produced for one sample.
+/// What the estimator produced for one sample (`NQ` coordinates, state of `NX = 2 NQ`).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Estimate {
+pub struct Estimate<const NQ: usize = { models::NQ }, const NX: usize = { models::NX }> {
     /// Time of the sample (s).
     pub t: f64,
     /// Estimated generalized coordinates.
@@ -185,9 +195,10 @@ pub struct Estimate {
     pub kinematic: [f64; 4],
 }
 
-impl Estimate {
+impl<const NQ: usize, const NX: usize> Estimate<NQ, NX> {
     /// The full state `x = (q, qdot)`.
     pub fn x(&self) -> [f64; NX] {
+        const { assert!(NX == 2 * NQ, "x = (q, qdot)") };
         let mut x = [0.0; NX];
         x[..NQ].copy_from_slice(&self.q);
         x[NQ..].copy_from_slice(&self.qdot);
@@ -205,9 +216,13 @@ impl Estimate {
     }
 }
 
-/// The base state estimator. See the module doc.
+/// The base state estimator of a robot of `NQ` coordinates, `NJ` joints. See the module doc.
 #[derive(Clone, Debug)]
-pub struct Estimator {
+pub struct Estimator<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+> {
     model: Model,
     cfg: EstimatorConfig,
     axes: Option<[Axis; 2]>,
@@ -220,14 +235,27 @@ pub struct Estimator {
     last_switch: f64,
     initial_x: f64,
     switches: u64,
-    last: Option<Estimate>,
+    last: Option<Estimate<NQ, NX>>,
 }
 
 impl Estimator {
-    /// An estimator; the base starts at world x = `initial_x` (the robot's first stance feet are
-    /// anchored from it).
+    /// An estimator for AMBER-3M ([`Estimator::with_sizes`] at its sizes); the base starts at
+    /// world x = `initial_x` (the robot's first stance feet are anchored from it).
     pub fn new(model: &Model, cfg: EstimatorConfig, initial_x: f64) -> Result<Self, String> {
+        Self::with_sizes(model, cfg, initial_x)
+    }
+}
+
+impl<const NQ: usize, const NJ: usize, const NX: usize> Estimator<NQ, NJ, NX> {
+    /// An estimator for a robot of these sizes (`Estimator::<NQ, NJ, NX>::with_sizes`); the base
+    /// starts at world x = `initial_x` (the robot's first stance feet are anchored from it).
+    /// Errors on an invalid configuration or a model of other sizes.
+    pub fn with_sizes(model: &Model, cfg: EstimatorConfig, initial_x: f64) -> Result<Self, String> {
+        const { assert!(sizes_agree(NQ, NJ, NX), "the sizes of one robot") };
         cfg.validate()?;
+        if model.nq() != NQ {
+            return Err(format!("estimator for {NQ} coordinates, model {} has {}", model.name, model.nq()));
+        }
         Ok(Estimator {
             model: model.clone(),
             cfg,
@@ -256,7 +284,7 @@ impl Estimator {
     }
 
     /// The last estimate.
-    pub fn last(&self) -> Option<&Estimate> {
+    pub fn last(&self) -> Option<&Estimate<NQ, NX>> {
         self.last.as_ref()
     }
 
@@ -268,11 +296,11 @@ impl Estimator {
     /// One estimate from a sensor sample and the feet in contact at its time (the contact
     /// detector's, or the plan's). A non-finite sample leaves the estimate unchanged (the last
     /// one is returned, or `None` before any).
-    pub fn update(&mut self, s: &SensorSample, contact: [bool; NFEET]) -> Option<Estimate> {
+    pub fn update(&mut self, s: &SensorSample<NJ>, contact: [bool; NFEET]) -> Option<Estimate<NQ, NX>> {
         if !s.is_finite() {
             return self.last;
         }
-        let LegKinematics { feet: r, vel: w, shin } = leg_kinematics(&self.model, s);
+        let LegKinematics { feet: r, vel: w, shin } = leg_kinematics_of::<NQ, NJ>(&self.model, s);
         let rho = self.cfg.foot_radius;
         let lowest = r[0][1].min(r[1][1]);
         let on_ground: [bool; NFEET] = core::array::from_fn(|f| r[f][1] - lowest <= self.cfg.contact_height);
@@ -383,8 +411,16 @@ pub struct LegKinematics {
     pub shin: [[f64; 2]; NFEET],
 }
 
-/// [`LegKinematics`] of a sample.
+/// [`LegKinematics`] of an AMBER-3M sample ([`leg_kinematics_of`] at AMBER-3M's sizes).
 pub fn leg_kinematics(model: &Model, s: &SensorSample) -> LegKinematics {
+    leg_kinematics_of::<{ models::NQ }, { models::NJ }>(model, s)
+}
+
+/// [`LegKinematics`] of a sample of a robot of `NQ = 3 + NJ` coordinates (`NJ / 2` joints per
+/// leg).
+pub fn leg_kinematics_of<const NQ: usize, const NJ: usize>(model: &Model, s: &SensorSample<NJ>) -> LegKinematics {
+    const { assert!(NQ == 3 + NJ && NJ.is_multiple_of(2), "q = (x, z, pitch, joints), n joints per leg") };
+    debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
     let (q, qd) = s.measured_state::<NQ>();
     let kin = forward_kinematics(model, &q);
     let mut vel = [[0.0; 2]; NFEET];
@@ -398,8 +434,12 @@ pub fn leg_kinematics(model: &Model, s: &SensorSample) -> LegKinematics {
     }
     let shin: [[f64; 2]; NFEET] = core::array::from_fn(|f| {
         let link = model.feet[f].link;
-        // The shin's world angle and rate: pitch + hip + knee (every joint about +y).
-        let rate = qd[2] + qd[3 + 2 * f] + qd[4 + 2 * f];
+        // The foot link's world angle and rate: pitch + the leg's joints from the hip down, each
+        // with the sign of its axis (+y or -y; AMBER-3M's are all +y).
+        let mut rate = qd[2];
+        for l in model.leg_links(f) {
+            rate += model.links[l].axis_sign * qd[NB + l - 1];
+        }
         [kin.angle[link], rate]
     });
     LegKinematics { feet: kin.feet, vel, shin }
@@ -474,5 +514,73 @@ mod tests {
         println!("base x error at 0.3 s: {with:+.4} m (anchored at touchdown: {without:+.4} m)");
         assert!(with.abs() < 0.004, "{with}");
         assert!(without < -0.008, "the skid should show when the foot is anchored at touchdown: {without}");
+    }
+
+    use crate::test_robots::{heron, HERON_NJ, HERON_NQ, HERON_NX};
+
+    /// The heron swaying on its round foot 0 (rolling without slipping from world x = 0), foot 1
+    /// lifted: pitch and the six joints are sinusoids at 1.5 Hz; the true base is where foot 0's
+    /// kinematics put it, its velocity the central difference of that.
+    #[test]
+    fn the_heron_swaying_on_one_foot_gives_its_base_position_and_velocity_back() {
+        let m = heron();
+        let cfg = EstimatorConfig::default();
+        let rho = cfg.foot_radius;
+        let w = 2.0 * std::f64::consts::PI * 1.5;
+        let mean = [0.0, 0.1, 0.4, -0.2, 0.4, 1.2, 0.3];
+        let amp = [0.05, 0.15, 0.2, 0.1, 0.05, 0.1, 0.1];
+        let phase = [0.0, 0.3, 0.5, 1.0, 0.2, 0.7, 1.3];
+        // (pitch, joints) and their rates.
+        let coords = |t: f64| -> ([f64; 7], [f64; 7]) {
+            (
+                core::array::from_fn(|i| mean[i] + amp[i] * (w * t + phase[i]).sin()),
+                core::array::from_fn(|i| amp[i] * w * (w * t + phase[i]).cos()),
+            )
+        };
+        let relative = |t: f64| -> [f64; HERON_NQ] {
+            let c = coords(t).0;
+            core::array::from_fn(|i| if i < 2 { 0.0 } else { c[i - 2] })
+        };
+        let theta0 = forward_kinematics(&m, &relative(0.0)).angle[m.feet[0].link];
+        let base = |t: f64| -> [f64; 2] {
+            let kin = forward_kinematics(&m, &relative(t));
+            let theta = kin.angle[m.feet[0].link];
+            [rho * (theta - theta0) - kin.feet[0][0], -kin.feet[0][1]]
+        };
+        let h = 1e-6;
+        let base_vel = |t: f64| -> [f64; 2] {
+            let (a, b) = (base(t - h), base(t + h));
+            [(b[0] - a[0]) / (2.0 * h), (b[1] - a[1]) / (2.0 * h)]
+        };
+        let mut e = Estimator::<HERON_NQ, HERON_NJ, HERON_NX>::with_sizes(&m, cfg, base(0.0)[0]).unwrap();
+        let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
+        for k in 0..=1000 {
+            let t = k as f64 * 1e-3;
+            let kin = forward_kinematics(&m, &relative(t));
+            assert!(kin.feet[1][1] - kin.feet[0][1] > 0.02, "foot 1 is lifted at {t}");
+            let (c, r) = coords(t);
+            let s = SensorSample {
+                stamp: t,
+                joint_pos: core::array::from_fn(|j| c[1 + j]),
+                joint_vel: core::array::from_fn(|j| r[1 + j]),
+                torso_pitch: c[0],
+                torso_pitch_rate: r[0],
+            };
+            let est = e.update(&s, [true, false]).unwrap();
+            assert_eq!(est.stance, [true, false]);
+            let x = est.x();
+            assert_eq!(x[2..HERON_NQ], c, "measured coordinates at {t}");
+            assert_eq!(x[HERON_NQ + 2..], r, "measured rates at {t}");
+            let (p, v) = (base(t), base_vel(t));
+            worst_p = worst_p.max((x[0] - p[0]).abs()).max((x[1] - p[1]).abs());
+            worst_v = worst_v.max((x[HERON_NQ] - v[0]).abs()).max((x[HERON_NQ + 1] - v[1]).abs());
+            // The raw kinematic measurement is the truth itself.
+            assert!((est.kinematic[0] - p[0]).abs() < 1e-12 && (est.kinematic[1] - p[1]).abs() < 1e-12, "{t}");
+            assert!((est.kinematic[2] - v[0]).abs() < 1e-7 && (est.kinematic[3] - v[1]).abs() < 1e-7, "{t}");
+        }
+        println!("heron swaying: worst base position error {worst_p:.2e} m, velocity {worst_v:.2e} m/s");
+        assert!(worst_p < 1e-4, "{worst_p}");
+        assert!(worst_v < 2e-3, "{worst_v}");
+        assert!(e.stance_changes() == 0);
     }
 }

@@ -64,6 +64,8 @@ pub mod realtime;
 pub mod robot;
 pub mod safety;
 pub mod sensors;
+#[cfg(test)]
+mod test_robots;
 
 pub use error::RobotError;
 pub use robot::{Fault, Robot, RobotMode, SensorSample, JOINT_NAMES, NQ, NUM_JOINTS};
