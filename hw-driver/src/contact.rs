@@ -22,15 +22,18 @@
 //!   [`ContactDetectorConfig::slip_speed`]: the less loaded one slips and does not carry the
 //!   estimate. (In single support a slip is not observable from joint encoders and the IMU's
 //!   pitch alone.)
+//!
+//! Generic over the robot's sizes (`NQ = 3 + NJ` coordinates, `NJ` joints), AMBER-3M's by
+//! default.
 
 use models::dynamics::{bias_forces, mass_matrix};
 use models::kinematics::{contact_jacobian, forward_kinematics};
 use models::linalg::solve;
-use models::{Model, NB, NFEET, NQ};
+use models::{Model, NB, NFEET};
 use mpc_runtime::ContactEvent;
 
-use crate::estimator::leg_kinematics;
-use crate::robot::{SensorSample, NUM_JOINTS};
+use crate::estimator::leg_kinematics_of;
+use crate::robot::SensorSample;
 
 /// Set-up of the [`ContactDetector`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -137,9 +140,9 @@ pub struct ContactStats {
     pub slip_cycles: u64,
 }
 
-/// The contact detector. See the module doc.
+/// The contact detector of a robot of `NQ` coordinates, `NJ` joints. See the module doc.
 #[derive(Clone, Debug)]
-pub struct ContactDetector {
+pub struct ContactDetector<const NQ: usize = { models::NQ }, const NJ: usize = { models::NJ }> {
     model: Model,
     cfg: ContactDetectorConfig,
     weight: f64,
@@ -151,9 +154,22 @@ pub struct ContactDetector {
 }
 
 impl ContactDetector {
-    /// A detector for `model` (the controller's nominal model), both feet on the ground.
+    /// A detector for AMBER-3M's `model` (the controller's nominal model; [`ContactDetector::with_sizes`]
+    /// at AMBER-3M's sizes), both feet on the ground.
     pub fn new(model: &Model, cfg: ContactDetectorConfig) -> Result<Self, String> {
+        Self::with_sizes(model, cfg)
+    }
+}
+
+impl<const NQ: usize, const NJ: usize> ContactDetector<NQ, NJ> {
+    /// A detector for `model` of these sizes (`ContactDetector::<NQ, NJ>::with_sizes`), both feet
+    /// on the ground. Errors on an invalid configuration or a model of other sizes.
+    pub fn with_sizes(model: &Model, cfg: ContactDetectorConfig) -> Result<Self, String> {
+        const { assert!(NQ == NB + NJ, "q = (x, z, pitch, joints)") };
         cfg.validate()?;
+        if model.nq() != NQ {
+            return Err(format!("contact detector for {NQ} coordinates, model {} has {}", model.name, model.nq()));
+        }
         Ok(ContactDetector {
             model: model.clone(),
             cfg,
@@ -181,13 +197,13 @@ impl ContactDetector {
     /// [`ContactDetectorConfig::late_lookahead`] ahead (`None` without a plan).
     pub fn update(
         &mut self,
-        s: &SensorSample,
+        s: &SensorSample<NJ>,
         base_velocity: [f64; 2],
-        tau: &[f64; NUM_JOINTS],
+        tau: &[f64; NJ],
         planned: Option<([bool; NFEET], [bool; NFEET])>,
     ) -> ContactReading {
         let t = s.stamp;
-        let legs = leg_kinematics(&self.model, s);
+        let legs = leg_kinematics_of::<NQ, NJ>(&self.model, s);
         let lowest = legs.feet[0][1].min(legs.feet[1][1]);
         let height: [f64; NFEET] = core::array::from_fn(|f| legs.feet[f][1] - lowest);
         let lower = if legs.feet[0][1] <= legs.feet[1][1] { 0 } else { 1 };
@@ -239,9 +255,9 @@ impl ContactDetector {
         reading
     }
 
-    /// Eq. 12 solved for the contact forces of both feet (least squares over the 7 rows), with
+    /// Eq. 12 solved for the contact forces of both feet (least squares over the `NQ` rows), with
     /// the low-passed accelerations.
-    fn implied_forces(&mut self, s: &SensorSample, base_velocity: [f64; 2], tau: &[f64; NUM_JOINTS]) -> [[f64; 2]; 2] {
+    fn implied_forces(&mut self, s: &SensorSample<NJ>, base_velocity: [f64; 2], tau: &[f64; NJ]) -> [[f64; 2]; 2] {
         let (q, mut qd) = s.measured_state::<NQ>();
         qd[..2].copy_from_slice(&base_velocity);
         if let Some((t0, qd0)) = self.prev {
@@ -283,6 +299,7 @@ impl ContactDetector {
 mod tests {
     use super::*;
     use models::dynamics::gravity_forces;
+    use models::NQ;
     use mpc_runtime::reference::leg_ik;
 
     const HIP: f64 = 0.8;
@@ -401,5 +418,64 @@ mod tests {
         let r = d.update(&sample(&m, 0.201, [[0.0, 0.0], [0.1, 0.002]], [0.0; 4]), [0.0; 2], &[0.0; 4], plan);
         assert_eq!(r.contact, [true, true]);
         assert!(matches!(r.events[1], Some(ContactEvent::Touchdown { leg: 1, .. })), "{:?}", r.events);
+    }
+
+    use crate::test_robots::{heron, heron_double_support, static_support, HERON_NJ, HERON_NQ};
+
+    fn heron_sample(q: &[f64; HERON_NQ], t: f64, joint_vel: [f64; HERON_NJ]) -> SensorSample<HERON_NJ> {
+        SensorSample {
+            stamp: t,
+            joint_pos: core::array::from_fn(|j| q[3 + j]),
+            joint_vel,
+            torso_pitch: q[2],
+            torso_pitch_rate: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_heron_standing_still_carries_its_weight_on_both_feet_by_eq_12_and_lifts_a_foot() {
+        let m = heron();
+        let cfg = ContactDetectorConfig::default();
+        let q = heron_double_support(&m);
+        let (fz, tau) = static_support::<HERON_NQ, HERON_NJ>(&m, &q);
+        let weight = m.total_mass() * m.gravity;
+        assert!(fz[0] > 0.1 * weight && fz[1] > 0.1 * weight, "both feet carry: {fz:?}");
+        let mut d = ContactDetector::<HERON_NQ, HERON_NJ>::with_sizes(&m, cfg).unwrap();
+        let r = d.update(&heron_sample(&q, 0.0, [0.0; HERON_NJ]), [0.0; 2], &tau, Some(([true; 2], [true; 2])));
+        assert!(
+            (r.force[0][1] - fz[0]).abs() < 1e-6 && (r.force[1][1] - fz[1]).abs() < 1e-6,
+            "{:?} vs {fz:?}",
+            r.force
+        );
+        assert!(r.force[0][0].abs() < 1e-6 && r.force[1][0].abs() < 1e-6, "{:?}", r.force);
+        assert!((fz[0] + fz[1] - weight).abs() < 1e-6);
+        assert!(r.height[0].abs() < 1e-12 && r.height[1].abs() < 1e-12, "{:?}", r.height);
+        assert_eq!((r.contact, r.events, r.slipping), ([true, true], [None, None], None));
+        // Leg 1's knee bent further: its foot rises; the plan swings it: a lift-off.
+        let mut lifted = q;
+        lifted[7] += 0.2;
+        let r = d.update(
+            &heron_sample(&lifted, 0.001, [0.0; HERON_NJ]),
+            [0.0; 2],
+            &[0.0; HERON_NJ],
+            Some(([true, false], [true, false])),
+        );
+        assert!(r.height[1] > cfg.liftoff_height && r.height[0] == 0.0, "{:?}", r.height);
+        assert_eq!(r.contact, [true, false]);
+        assert_eq!(d.stats().liftoffs, 1);
+        // A model of other sizes is refused.
+        assert!(ContactDetector::<HERON_NQ, HERON_NJ>::with_sizes(&Model::amber3m(), cfg).is_err());
+    }
+
+    #[test]
+    fn a_heron_foot_turned_by_its_ankle_in_double_support_slips() {
+        let m = heron();
+        let q = heron_double_support(&m);
+        let mut d = ContactDetector::<HERON_NQ, HERON_NJ>::with_sizes(&m, ContactDetectorConfig::default()).unwrap();
+        // Leg 1's knee and ankle at 1 rad/s each with both feet down: the foot slides.
+        let r = d.update(&heron_sample(&q, 0.0, [0.0, 0.0, 0.0, 0.0, 1.0, 1.0]), [0.0; 2], &[0.0; HERON_NJ], None);
+        assert!(r.slipping.is_some(), "{r:?}");
+        let r = d.update(&heron_sample(&q, 0.001, [0.0; HERON_NJ]), [0.0; 2], &[0.0; HERON_NJ], None);
+        assert_eq!(r.slipping, None);
     }
 }
