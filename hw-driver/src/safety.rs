@@ -26,16 +26,19 @@
 //!    and damping acts on the excess; beyond `overspeed_factor` times the limit the safe stop
 //!    latches (fault `OverSpeed`).
 //! 6. Saturation at the torque limits.
+//!
+//! Everything per joint is an array of the robot's `NJ` joints (AMBER-3M's four by default), in
+//! the model's joint order.
 
 use crate::robot::NUM_JOINTS;
 
-/// Set-up of the [`SafetyLayer`].
+/// Set-up of the [`SafetyLayer`] of a robot of `NJ` joints.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SafetyConfig {
+pub struct SafetyConfig<const NJ: usize = NUM_JOINTS> {
     /// Torque limits per joint (N m, symmetric, > 0).
-    pub torque_limits: [f64; NUM_JOINTS],
+    pub torque_limits: [f64; NJ],
     /// Joint position limits per joint, [lower, upper] (rad).
-    pub position_limits: [[f64; 2]; NUM_JOINTS],
+    pub position_limits: [[f64; 2]; NJ],
     /// Width of the soft zone inside each position limit (rad).
     pub soft_margin: f64,
     /// Push-back stiffness in the soft zone (N m/rad of penetration).
@@ -43,7 +46,7 @@ pub struct SafetyConfig {
     /// Damping of motion towards the limit in the soft zone (N m s/rad).
     pub soft_damping: f64,
     /// Joint speed limit per joint (rad/s).
-    pub speed_limits: [f64; NUM_JOINTS],
+    pub speed_limits: [f64; NJ],
     /// Damping on the speed in excess of the limit (N m s/rad).
     pub overspeed_damping: f64,
     /// Safe stop when |speed| exceeds `overspeed_factor * limit`.
@@ -63,18 +66,21 @@ pub struct SafetyConfig {
     pub comm_torque_off_after: f64,
 }
 
-impl SafetyConfig {
-    /// Limits from the model (torque, position, speed), default margins and timeouts: 0.05 rad
-    /// soft zone, 300 N m/rad, 10 N m s/rad; 1.5x over-speed; plan watchdog 50 ms, hold 0.5 s,
-    /// stop 0.5 s at 8 N m s/rad; comm timeout 5 ms.
+impl<const NJ: usize> SafetyConfig<NJ> {
+    /// Limits from the model (torque, position, speed; `model.joints[j]`), default margins and
+    /// timeouts: 0.05 rad soft zone, 300 N m/rad, 10 N m s/rad; 1.5x over-speed; plan watchdog
+    /// 50 ms, hold 0.5 s, stop 0.5 s at 8 N m s/rad; comm timeout 5 ms. A model of another joint
+    /// count than `NJ` gives NaN limits, which [`SafetyConfig::validate`] (and so
+    /// [`SafetyLayer::new`]) refuses.
     pub fn from_model(model: &models::Model) -> Self {
+        let joint = |j: usize| model.joints.get(j).filter(|_| model.joints.len() == NJ);
         SafetyConfig {
-            torque_limits: model.torque_limits(),
-            position_limits: core::array::from_fn(|j| [model.joints[j].lower, model.joints[j].upper]),
+            torque_limits: core::array::from_fn(|j| joint(j).map_or(f64::NAN, |jt| jt.torque_limit)),
+            position_limits: core::array::from_fn(|j| joint(j).map_or([f64::NAN; 2], |jt| [jt.lower, jt.upper])),
             soft_margin: 0.05,
             soft_stiffness: 300.0,
             soft_damping: 10.0,
-            speed_limits: core::array::from_fn(|j| model.joints[j].velocity_limit),
+            speed_limits: core::array::from_fn(|j| joint(j).map_or(f64::NAN, |jt| jt.velocity_limit)),
             overspeed_damping: 10.0,
             overspeed_factor: 1.5,
             plan_timeout: 0.05,
@@ -95,7 +101,7 @@ impl SafetyConfig {
                 Err(format!("safety {n} = {v} (must be finite, > 0)"))
             }
         };
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             pos("torque limit", self.torque_limits[j])?;
             pos("speed limit", self.speed_limits[j])?;
             let [lo, hi] = self.position_limits[j];
@@ -241,41 +247,41 @@ pub enum TorqueSource {
 
 /// The torques the controller offers for this cycle (the layer picks by [`TorqueSource`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Candidate {
+pub struct Candidate<const NJ: usize = NUM_JOINTS> {
     /// The torque requested (any value, NaN included).
-    pub torque: [f64; NUM_JOINTS],
+    pub torque: [f64; NJ],
     /// What it was computed as.
     pub source: TorqueSource,
 }
 
 /// What the robot is to do this cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SafetyOutput {
+pub struct SafetyOutput<const NJ: usize = NUM_JOINTS> {
     /// Torques to write (within the limits, finite).
-    pub torque: [f64; NUM_JOINTS],
+    pub torque: [f64; NJ],
     /// Write them (true) or switch the motors off (false).
     pub enable: bool,
     /// Joints whose torque was clamped at the final saturation (or zeroed as non-finite).
-    pub saturated: [bool; NUM_JOINTS],
+    pub saturated: [bool; NJ],
     /// Joints in a position soft zone.
-    pub soft_limited: [bool; NUM_JOINTS],
+    pub soft_limited: [bool; NJ],
     /// Joints above their speed limit.
-    pub speed_limited: [bool; NUM_JOINTS],
+    pub speed_limited: [bool; NJ],
 }
 
 /// Counters of a run.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct SafetyStats {
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SafetyStats<const NJ: usize = NUM_JOINTS> {
     /// Cycles filtered.
     pub cycles: u64,
     /// Cycles with a final-stage saturation, per joint.
-    pub saturated: [u64; NUM_JOINTS],
+    pub saturated: [u64; NJ],
     /// Cycles with a non-finite requested torque.
     pub non_finite_requests: u64,
     /// Cycles in a position soft zone, per joint.
-    pub soft_limited: [u64; NUM_JOINTS],
+    pub soft_limited: [u64; NJ],
     /// Cycles above the speed limit, per joint.
-    pub speed_limited: [u64; NUM_JOINTS],
+    pub speed_limited: [u64; NJ],
     /// Cycles in hold.
     pub hold_cycles: u64,
     /// Cycles in safe stop.
@@ -283,42 +289,59 @@ pub struct SafetyStats {
     /// Cycles without a fresh state for longer than the comm timeout.
     pub comm_lost_cycles: u64,
     /// Largest |torque| written per joint.
-    pub peak_torque: [f64; NUM_JOINTS],
+    pub peak_torque: [f64; NJ],
+}
+
+// Written out: arrays have `Default` only up to 32 entries, not for every `NJ`.
+impl<const NJ: usize> Default for SafetyStats<NJ> {
+    fn default() -> Self {
+        SafetyStats {
+            cycles: 0,
+            saturated: [0; NJ],
+            non_finite_requests: 0,
+            soft_limited: [0; NJ],
+            speed_limited: [0; NJ],
+            hold_cycles: 0,
+            stop_cycles: 0,
+            comm_lost_cycles: 0,
+            peak_torque: [0.0; NJ],
+        }
+    }
 }
 
 /// The inputs of one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SafetyInput {
+pub struct SafetyInput<const NJ: usize = NUM_JOINTS> {
     /// Now (s, the driver's robot-time clock).
     pub now: f64,
     /// Age of the freshest state sample (s; `None` = no state ever).
     pub state_age: Option<f64>,
     /// Joint positions (rad) of the state used.
-    pub joint_pos: [f64; NUM_JOINTS],
+    pub joint_pos: [f64; NJ],
     /// Joint velocities (rad/s).
-    pub joint_vel: [f64; NUM_JOINTS],
+    pub joint_vel: [f64; NJ],
     /// Age of the freshest plan (s; `None` = no plan yet).
     pub plan_age: Option<f64>,
     /// The robot reports a fault.
     pub robot_fault: bool,
 }
 
-/// The safety layer. See the module doc.
+/// The safety layer of a robot of `NJ` joints. See the module doc.
 #[derive(Clone, Debug)]
-pub struct SafetyLayer {
-    cfg: SafetyConfig,
+pub struct SafetyLayer<const NJ: usize = NUM_JOINTS> {
+    cfg: SafetyConfig<NJ>,
     state: SafetyState,
     faults: u8,
     /// (time, fault) in the order latched.
     history: Vec<(f64, SafetyFault)>,
-    stats: SafetyStats,
+    stats: SafetyStats<NJ>,
     saw_plan: bool,
     comm_lost: bool,
 }
 
-impl SafetyLayer {
+impl<const NJ: usize> SafetyLayer<NJ> {
     /// A layer in `Normal` state, no fault.
-    pub fn new(cfg: SafetyConfig) -> Result<Self, String> {
+    pub fn new(cfg: SafetyConfig<NJ>) -> Result<Self, String> {
         cfg.validate()?;
         Ok(SafetyLayer {
             cfg,
@@ -332,7 +355,7 @@ impl SafetyLayer {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &SafetyConfig {
+    pub fn config(&self) -> &SafetyConfig<NJ> {
         &self.cfg
     }
 
@@ -367,7 +390,7 @@ impl SafetyLayer {
     }
 
     /// Counters.
-    pub fn stats(&self) -> &SafetyStats {
+    pub fn stats(&self) -> &SafetyStats<NJ> {
         &self.stats
     }
 
@@ -395,12 +418,12 @@ impl SafetyLayer {
     /// Clear the latched faults and return to `Normal`, if the causes are gone: a fresh state
     /// (`state_age` within the comm timeout) and finite joint velocities within the limits.
     /// The caller re-enables the robot.
-    pub fn reset(&mut self, state_age: Option<f64>, joint_vel: &[f64; NUM_JOINTS]) -> Result<(), String> {
+    pub fn reset(&mut self, state_age: Option<f64>, joint_vel: &[f64; NJ]) -> Result<(), String> {
         match state_age {
             Some(a) if a <= self.cfg.comm_timeout => {}
             _ => return Err("cannot reset: no fresh state (communication loss persists)".into()),
         }
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             if !(joint_vel[j].is_finite() && joint_vel[j].abs() <= self.cfg.speed_limits[j]) {
                 return Err(format!("cannot reset: joint {j} moves at {} rad/s", joint_vel[j]));
             }
@@ -413,7 +436,7 @@ impl SafetyLayer {
 
     /// What the torques of this cycle are to be computed from (call before computing them),
     /// updating the state machine. Comm loss, faults and the watchdog are decided here.
-    pub fn decide(&mut self, input: &SafetyInput) -> TorqueSource {
+    pub fn decide(&mut self, input: &SafetyInput<NJ>) -> TorqueSource {
         let now = input.now;
         if input.robot_fault {
             self.latch(now, SafetyFault::Robot);
@@ -430,7 +453,7 @@ impl SafetyLayer {
         if !finite {
             self.latch(now, SafetyFault::NonFiniteState);
         }
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             if input.joint_vel[j].abs() > self.cfg.overspeed_factor * self.cfg.speed_limits[j] {
                 self.latch(now, SafetyFault::OverSpeed);
             }
@@ -495,14 +518,14 @@ impl SafetyLayer {
 
     /// The damping-only torque of the safe stop: `-stop_damping * qdot_j` (0 for a non-finite
     /// velocity).
-    pub fn damping_torque(&self, joint_vel: &[f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
+    pub fn damping_torque(&self, joint_vel: &[f64; NJ]) -> [f64; NJ] {
         core::array::from_fn(|j| if joint_vel[j].is_finite() { -self.cfg.stop_damping * joint_vel[j] } else { 0.0 })
     }
 
     /// Limit the candidate torque: soft position limits, speed limit, saturation. When the
     /// state is `Off` (or the candidate's source is `Off`) the output is zero torque with
     /// `enable = false`.
-    pub fn filter(&mut self, input: &SafetyInput, candidate: &Candidate) -> SafetyOutput {
+    pub fn filter(&mut self, input: &SafetyInput<NJ>, candidate: &Candidate<NJ>) -> SafetyOutput<NJ> {
         self.stats.cycles += 1;
         match self.state {
             SafetyState::Hold { .. } => self.stats.hold_cycles += 1,
@@ -510,11 +533,11 @@ impl SafetyLayer {
             _ => {}
         }
         let mut out = SafetyOutput {
-            torque: [0.0; NUM_JOINTS],
+            torque: [0.0; NJ],
             enable: false,
-            saturated: [false; NUM_JOINTS],
-            soft_limited: [false; NUM_JOINTS],
-            speed_limited: [false; NUM_JOINTS],
+            saturated: [false; NJ],
+            soft_limited: [false; NJ],
+            speed_limited: [false; NJ],
         };
         if self.state == SafetyState::Off || candidate.source == TorqueSource::Off {
             return out;
@@ -524,7 +547,7 @@ impl SafetyLayer {
         }
         let c = &self.cfg;
         let mut tau = candidate.torque;
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             let (q, v) = (input.joint_pos[j], input.joint_vel[j]);
             if !(q.is_finite() && v.is_finite()) {
                 tau[j] = 0.0;
@@ -559,7 +582,7 @@ impl SafetyLayer {
             }
         }
         // Final stage: saturation; non-finite -> 0.
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             let l = c.torque_limits[j];
             let t = tau[j];
             let s = if t.is_finite() { t.clamp(-l, l) } else { 0.0 };
@@ -578,5 +601,69 @@ impl SafetyLayer {
         }
         out.enable = true;
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_robots::{heron, HERON_NJ};
+
+    fn input(now: f64, q: [f64; HERON_NJ], v: [f64; HERON_NJ]) -> SafetyInput<HERON_NJ> {
+        SafetyInput { now, state_age: Some(0.0), joint_pos: q, joint_vel: v, plan_age: Some(0.0), robot_fault: false }
+    }
+
+    fn track(torque: [f64; HERON_NJ]) -> Candidate<HERON_NJ> {
+        Candidate { torque, source: TorqueSource::Track }
+    }
+
+    #[test]
+    fn the_heron_gets_its_six_joints_limits_from_its_model_and_each_acts() {
+        let m = heron();
+        let cfg = SafetyConfig::<HERON_NJ>::from_model(&m);
+        assert_eq!(cfg.torque_limits, [60.0; HERON_NJ]);
+        let urdf = [[-1.6, 1.6], [0.0, 1.8], [-1.2, 1.2]];
+        assert_eq!(cfg.position_limits, [urdf[0], urdf[1], urdf[2], urdf[0], urdf[1], urdf[2]]);
+        assert_eq!(cfg.speed_limits, [6.0; HERON_NJ]);
+        assert_eq!(m.joints[5].name, "right_ankle");
+        let mut s = SafetyLayer::new(cfg).unwrap();
+        let mid = [0.0, 0.9, 0.0, 0.0, 0.9, 0.0];
+        let i = input(0.0, mid, [0.0; HERON_NJ]);
+        assert_eq!(s.decide(&i), TorqueSource::Track);
+        let out = s.filter(&i, &track([1.0, -2.0, 3.0, -4.0, 5.0, 100.0]));
+        assert!(out.enable);
+        assert_eq!(out.torque, [1.0, -2.0, 3.0, -4.0, 5.0, 60.0]);
+        assert_eq!(out.saturated, [false, false, false, false, false, true]);
+        // The right ankle 0.03 rad into its upper soft zone: the pushing torque fades to
+        // 1 - 0.03 / 0.05 of itself and the spring pushes back with 300 * 0.03.
+        let mut q = mid;
+        q[5] = 1.18;
+        let out = s.filter(&input(0.001, q, [0.0; HERON_NJ]), &track([0.0, 0.0, 0.0, 0.0, 0.0, 10.0]));
+        assert_eq!(out.soft_limited, [false, false, false, false, false, true]);
+        assert!((out.torque[5] - (10.0 * 0.4 - 9.0)).abs() < 1e-9, "{:?}", out.torque);
+        // The left ankle beyond its lower limit: no torque further down, the full push back.
+        let mut q = mid;
+        q[2] = -1.25;
+        let out = s.filter(&input(0.002, q, [0.0; HERON_NJ]), &track([0.0, 0.0, -10.0, 0.0, 0.0, 0.0]));
+        assert_eq!(out.soft_limited, [false, false, true, false, false, false]);
+        assert!((out.torque[2] - 300.0 * 0.1).abs() < 1e-9, "{:?}", out.torque);
+        // The right knee above its speed limit (6 rad/s): accelerating torque removed, damping.
+        let mut v = [0.0; HERON_NJ];
+        v[4] = 7.0;
+        let out = s.filter(&input(0.003, mid, v), &track([0.0, 0.0, 0.0, 0.0, 5.0, 0.0]));
+        assert_eq!(out.speed_limited, [false, false, false, false, true, false]);
+        assert!((out.torque[4] + 10.0 * 1.0).abs() < 1e-9, "{:?}", out.torque);
+        assert_eq!(s.stats().soft_limited, [0, 0, 1, 0, 0, 1]);
+        assert_eq!(s.stats().speed_limited, [0, 0, 0, 0, 1, 0]);
+        // Beyond 1.5 times the limit: over-speed, the safe stop with damping on all six.
+        v[4] = 9.5;
+        assert_eq!(s.decide(&input(0.004, mid, v)), TorqueSource::Damping);
+        assert!(s.has_fault(SafetyFault::OverSpeed));
+        assert_eq!(s.damping_torque(&v)[4], -8.0 * 9.5);
+        assert!(s.reset(Some(0.0), &v).is_err(), "the joint still over-speeds");
+        assert!(s.reset(Some(0.0), &[0.0; HERON_NJ]).is_ok());
+        // AMBER-3M's model has four joints: no limits for six.
+        let wrong = SafetyConfig::<HERON_NJ>::from_model(&models::Model::amber3m());
+        assert!(SafetyLayer::new(wrong).is_err());
     }
 }
