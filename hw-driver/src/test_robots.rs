@@ -10,6 +10,8 @@ pub const HERON_NQ: usize = 9;
 pub const HERON_NJ: usize = 6;
 /// See [`HERON_NQ`].
 pub const HERON_NX: usize = 18;
+/// See [`HERON_NQ`].
+pub const HERON_NU: usize = 10;
 
 /// `models/tests/heron.urdf`.
 pub fn heron() -> Model {
