@@ -12,7 +12,7 @@ pub enum RobotError {
     Faulted(Fault),
     /// A commanded torque is NaN or infinite (joint index in `JOINT_NAMES` order).
     NonFiniteTorque {
-        /// Joint index (0..4).
+        /// Joint index, in the model's joint order.
         joint: usize,
         /// The offending value.
         value: f64,
@@ -37,8 +37,8 @@ impl std::fmt::Display for RobotError {
             RobotError::NotEnabled => write!(f, "robot is not enabled"),
             RobotError::Faulted(fault) => write!(f, "robot is faulted: {fault}"),
             RobotError::NonFiniteTorque { joint, value } => {
-                let name = crate::robot::JOINT_NAMES.get(*joint).copied().unwrap_or("?");
-                write!(f, "non-finite torque {value} for joint {joint} ({name})")
+                // The index in the model's joint order (the error does not know the robot's names).
+                write!(f, "non-finite torque {value} for joint {joint} (in the model's joint order)")
             }
             RobotError::CannotClearFault(why) => write!(f, "cannot clear the fault: {why}"),
             RobotError::Backend(s) => write!(f, "backend error: {s}"),
