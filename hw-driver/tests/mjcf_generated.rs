@@ -138,9 +138,14 @@ fn the_generated_mjcf_of_a_robot_of_one_or_three_joints_per_leg_is_its_model() {
         });
         // A state of another size is an error, not a panic.
         assert!(dynamics.mass_matrix(&[0.0; 7]).is_err());
-        // The simulated robot is not built for this leg length yet: a clear error.
-        let e = MujocoRobot::new(cfg).err().expect("refused").to_string();
-        assert!(e.contains("two joints per leg"), "{e}");
+        // AMBER-3M's size of the simulated robot refuses it by its coordinate count; the robot
+        // of its own size runs it.
+        let e = MujocoRobot::new(cfg.clone()).err().expect("refused").to_string();
+        assert!(e.contains("built for 7 coordinates") && e.contains(&format!("this MJCF has {nq}")), "{e}");
+        models::with_nq!(model.nq(), N => {
+            const NJ: usize = N - 3;
+            hold_straight::<N, NJ>(&model, cfg.clone());
+        });
     }
     // A user's MJCF of the heron with its motors' ranges too small is refused by name.
     let model = Model::from_urdf_file(format!("{tests}/heron.urdf")).unwrap();
@@ -149,6 +154,38 @@ fn the_generated_mjcf_of_a_robot_of_one_or_three_joints_per_leg_is_its_model() {
     let path = write("heron-weak.xml", &text);
     let e = hw_driver::backends::consistency::check_mjcf(&MujocoConfig::for_model(&path, &model), &model).unwrap_err();
     assert!(e.to_string().contains("actuator of left_ankle has ctrlrange [-6, 6]"), "{e}");
+}
+
+/// The simulated robot of another leg length through the `Robot` interface: standing straight,
+/// joint PD to the straight posture for 0.3 s (the feet on the floor carry it); the samples have
+/// its joints in the model's order (ideal sensors: the truth), the torques are clipped at its
+/// motors' limits, and it stays up.
+fn hold_straight<const NQ: usize, const NJ: usize>(model: &Model, cfg: MujocoConfig) {
+    use hw_driver::robot::Robot;
+    let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(cfg).expect("the robot of its size");
+    robot.enable().unwrap();
+    for _ in 0..300 {
+        let s = robot.read_sample().unwrap();
+        let tau: [f64; NJ] = core::array::from_fn(|j| -400.0 * s.joint_pos[j] - 20.0 * s.joint_vel[j]);
+        robot.write_torques(&tau).unwrap();
+        robot.wait_next_cycle().unwrap();
+    }
+    let (q, s) = (robot.q(), robot.read_sample().unwrap());
+    for j in 0..NJ {
+        assert_eq!(s.joint_pos[j], q[3 + j], "{}: joint {j}", model.name);
+        assert!(q[3 + j].abs() < 0.05, "{}: joint {} at {:.3} rad", model.name, model.joints[j].name, q[3 + j]);
+    }
+    assert_eq!(s.torso_pitch, q[2]);
+    assert!(
+        q[1] > 0.95 * model.leg_length(0),
+        "{}: hip at {:.3} m, legs {:.3} m",
+        model.name,
+        q[1],
+        model.leg_length(0)
+    );
+    let limits = robot.torque_limits();
+    assert!(robot.applied_torques().iter().zip(&limits).all(|(t, l)| *t >= l[0] && *t <= l[1]));
+    assert_eq!(robot.torque_stats().writes, 300);
 }
 
 #[test]

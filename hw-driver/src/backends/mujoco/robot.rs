@@ -1,5 +1,7 @@
 //! The simulated robot: [`MujocoRobot`] implements [`Robot`] (see the module doc of
-//! [`super`] for the timing of a step).
+//! [`super`] for the timing of a step). It is generic over the robot's size (`NQ` coordinates,
+//! `NJ = NQ - 3` joints; AMBER-3M's by default): [`MujocoRobot::new`] builds AMBER-3M's size,
+//! [`MujocoRobot::with_sizes`] any other the MJCF has.
 
 use std::fmt;
 use std::sync::Arc;
@@ -7,7 +9,7 @@ use std::sync::Arc;
 use mujoco_rs::prelude::{MjData, MjModel, MjtWarning};
 
 use crate::error::RobotError;
-use crate::robot::{Fault, Motors, Robot, RobotMode, SensorSample, NQ, NUM_JOINTS};
+use crate::robot::{Fault, Motors, Robot, RobotMode, SensorSample, NQ as AMBER_NQ, NUM_JOINTS};
 use crate::sensors::{ActuationDelay, SensorModel};
 
 use super::{
@@ -40,18 +42,30 @@ struct ScheduledPush {
 
 /// Torque bookkeeping of a run (since the last reset). Requested = as written, applied = after
 /// saturation to the torque limits.
-#[derive(Clone, Debug, PartialEq, Default)]
-pub struct TorqueStats {
+#[derive(Clone, Debug, PartialEq)]
+pub struct TorqueStats<const NJ: usize = NUM_JOINTS> {
     /// Largest |requested torque| per joint (N m).
-    pub peak_requested: [f64; NUM_JOINTS],
+    pub peak_requested: [f64; NJ],
     /// Largest |applied torque| per joint (N m).
-    pub peak_applied: [f64; NUM_JOINTS],
+    pub peak_applied: [f64; NJ],
     /// Number of accepted writes that were saturated, per joint.
-    pub saturated_writes: [u64; NUM_JOINTS],
+    pub saturated_writes: [u64; NJ],
     /// Number of accepted writes.
     pub writes: u64,
     /// Number of simulated steps.
     pub steps: u64,
+}
+
+impl<const NJ: usize> Default for TorqueStats<NJ> {
+    fn default() -> Self {
+        TorqueStats {
+            peak_requested: [0.0; NJ],
+            peak_applied: [0.0; NJ],
+            saturated_writes: [0; NJ],
+            writes: 0,
+            steps: 0,
+        }
+    }
 }
 
 /// The contact and integration parameters in force: state them beside every closed-loop result.
@@ -101,8 +115,9 @@ impl fmt::Display for ContactParams {
     }
 }
 
-/// The simulated AMBER-3M. See the module doc.
-pub struct MujocoRobot {
+/// The simulated robot of `NQ` coordinates and `NJ` joints (AMBER-3M's by default). See the
+/// module doc.
+pub struct MujocoRobot<const NQ: usize = AMBER_NQ, const NJ: usize = NUM_JOINTS> {
     data: MjData<Arc<MjModel>>,
     scratch: MujocoDynamics,
     cfg: MujocoConfig,
@@ -115,14 +130,14 @@ pub struct MujocoRobot {
     t0: f64,
     /// Control cycles since the last reset.
     steps: u64,
-    limits: [[f64; 2]; NUM_JOINTS],
-    stats: TorqueStats,
+    limits: [[f64; 2]; NJ],
+    stats: TorqueStats<NJ>,
     /// Mode, fault and the (clipped) torque command.
-    motors: Motors,
+    motors: Motors<NJ>,
     pushes: Vec<ScheduledPush>,
     torso_com: [f64; 2],
-    sensors: SensorModel,
-    actuation: ActuationDelay,
+    sensors: SensorModel<NJ>,
+    actuation: ActuationDelay<NJ>,
     cycles_since_command: u64,
     warnings_seen: [i32; 3],
     /// Set when the simulation diverged; cleared by `set_state` / `reset`.
@@ -130,23 +145,32 @@ pub struct MujocoRobot {
 }
 
 impl MujocoRobot {
-    /// Load the model, apply the configuration, and start disabled, at time 0, in
-    /// [`MujocoRobot::default_q`] at rest.
+    /// AMBER-3M's size of [`MujocoRobot::with_sizes`] (two joints per leg).
     pub fn new(cfg: MujocoConfig) -> Result<Self, MujocoError> {
+        Self::with_sizes(cfg)
+    }
+}
+
+impl<const NQ: usize, const NJ: usize> MujocoRobot<NQ, NJ> {
+    /// Load the model, apply the configuration, and start disabled, at time 0, in
+    /// [`MujocoRobot::default_q`] at rest; the MJCF must have `NQ` coordinates
+    /// (`MujocoRobot::<NQ, NJ>::with_sizes`).
+    pub fn with_sizes(cfg: MujocoConfig) -> Result<Self, MujocoError> {
+        const { assert!(NQ == NJ + 3, "q is (x, z, pitch, joints)") };
         let (model, ids) = load_model(&cfg)?;
         if ids.nq() != NQ {
             return Err(MujocoError::ModelStructure(format!(
-                "the simulated robot is built for two joints per leg ({NQ} coordinates); this MJCF has {} \
-                 (its dynamics can be checked, MujocoDynamics, but not yet run)",
+                "the simulated robot was built for {NQ} coordinates ({} joints per leg); this MJCF has {}",
+                NJ / 2,
                 ids.nq()
             )));
         }
-        let sensors = SensorModel::new(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
-        let actuation = ActuationDelay::new(cfg.sensors.actuation_latency_cycles);
+        let sensors = SensorModel::<NJ>::with_sizes(cfg.sensors.clone()).map_err(MujocoError::InvalidConfig)?;
+        let actuation = ActuationDelay::<NJ>::with_sizes(cfg.sensors.actuation_latency_cycles);
         let mut scratch = MujocoDynamics::from_model(model.clone(), ids)?;
         let straight_height = -scratch.foot_positions(&[0.0; NQ])?[0][1];
         let (dt, substeps) = substeps(model.opt().timestep, cfg.control_period)?;
-        let mut limits = [[0.0; 2]; NUM_JOINTS];
+        let mut limits = [[0.0; 2]; NJ];
         for (j, l) in limits.iter_mut().enumerate() {
             *l = model.actuator_ctrlrange()[ids.actuators()[j]];
         }
@@ -165,7 +189,7 @@ impl MujocoRobot {
             steps: 0,
             limits,
             stats: TorqueStats::default(),
-            motors: Motors::default(),
+            motors: Motors::<NJ>::default(),
             pushes: Vec::new(),
             torso_com,
             actuation,
@@ -232,7 +256,7 @@ impl MujocoRobot {
         self.motors.mode = RobotMode::Disabled;
         self.motors.fault = None;
         self.pushes.clear();
-        self.motors.command = [0.0; NUM_JOINTS];
+        self.motors.command = [0.0; NJ];
         self.stats = TorqueStats::default();
         self.cycles_since_command = 0;
         self.actuation.reset();
@@ -341,7 +365,7 @@ impl MujocoRobot {
             self.motors.fault = Some(fault);
         }
         self.motors.mode = RobotMode::Faulted;
-        self.motors.command = [0.0; NUM_JOINTS];
+        self.motors.command = [0.0; NJ];
     }
 
     fn push_wrench(&self, step: u64) -> [f64; 6] {
@@ -514,21 +538,21 @@ impl MujocoRobot {
     }
 
     /// Torque limits (ctrlrange) per joint, [min, max] (N m).
-    pub fn torque_limits(&self) -> [[f64; 2]; NUM_JOINTS] {
+    pub fn torque_limits(&self) -> [[f64; 2]; NJ] {
         self.limits
     }
 
     /// The torques acting now (saturated; zero unless enabled).
-    pub fn applied_torques(&self) -> [f64; NUM_JOINTS] {
+    pub fn applied_torques(&self) -> [f64; NJ] {
         if self.motors.mode == RobotMode::Enabled {
             self.motors.command
         } else {
-            [0.0; NUM_JOINTS]
+            [0.0; NJ]
         }
     }
 
     /// Torque statistics since the last reset (peak torques against the limits).
-    pub fn torque_stats(&self) -> &TorqueStats {
+    pub fn torque_stats(&self) -> &TorqueStats<NJ> {
         &self.stats
     }
 
@@ -559,6 +583,19 @@ impl MujocoRobot {
         }
     }
 
+    fn edit_model(&mut self, edit: impl FnOnce(&mut MjModel)) -> Result<(), MujocoError> {
+        let mut m = self.data.model().clone();
+        edit(&mut m);
+        let m = Arc::new(m);
+        let err = |e: mujoco_rs::error::MjDataError| MujocoError::Mujoco(e.to_string());
+        self.data.try_swap_model(m.clone()).map_err(err)?;
+        self.scratch.data.try_swap_model(m).map_err(err)?;
+        Ok(())
+    }
+}
+
+/// The per-joint settings of [`MujocoConfig`] are AMBER-3M's four joints.
+impl MujocoRobot {
     /// Change the joint damping (N m s/rad) during a run.
     pub fn set_joint_damping(&mut self, damping: [f64; NUM_JOINTS]) -> Result<(), MujocoError> {
         let cfg = MujocoConfig { joint_damping: damping, ..self.cfg.clone() };
@@ -586,28 +623,18 @@ impl MujocoRobot {
         self.cfg.joint_frictionloss = friction;
         Ok(())
     }
-
-    fn edit_model(&mut self, edit: impl FnOnce(&mut MjModel)) -> Result<(), MujocoError> {
-        let mut m = self.data.model().clone();
-        edit(&mut m);
-        let m = Arc::new(m);
-        let err = |e: mujoco_rs::error::MjDataError| MujocoError::Mujoco(e.to_string());
-        self.data.try_swap_model(m.clone()).map_err(err)?;
-        self.scratch.data.try_swap_model(m).map_err(err)?;
-        Ok(())
-    }
 }
 
-impl Robot for MujocoRobot {
+impl<const NQ: usize, const NJ: usize> Robot<NJ> for MujocoRobot<NQ, NJ> {
     fn cycle_period(&self) -> f64 {
         self.dt
     }
 
-    fn read_sample(&mut self) -> Result<SensorSample, RobotError> {
+    fn read_sample(&mut self) -> Result<SensorSample<NJ>, RobotError> {
         self.sensors.delivered().ok_or_else(|| RobotError::Backend("no sample measured yet".into()))
     }
 
-    fn write_torques(&mut self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
+    fn write_torques(&mut self, tau: &[f64; NJ]) -> Result<(), RobotError> {
         self.motors.check_write(tau)?;
         for (j, &t) in tau.iter().enumerate() {
             // The actuators' own limit (ctrlrange), as a robot's drives clip: the hardware's
