@@ -27,11 +27,9 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::dual::Dual;
-use crate::dynamics::{self, crba, crba_into, crba_onto_zero, Composite};
+use crate::dynamics::{self, crba, Composite};
 use crate::impact::Impact;
-use crate::kinematics::{
-    forward_kinematics, forward_kinematics_into, forward_kinematics_onto_zero, joint_coordinate, Kinematics,
-};
+use crate::kinematics::{forward_kinematics, joint_coordinate, Kinematics};
 use crate::linalg::Lu;
 use crate::model::{Model, IPITCH, IX, IZ, NB, NFEET, NJ, NLINKS, NQ, NU, NX};
 
@@ -175,19 +173,20 @@ fn point_motion<M: Madd, const NA: usize, const NS: usize>(
     a: &[f64; NA],
 ) -> PointMotion<NS> {
     let mut pm = PointMotion::ZERO;
-    point_motion_onto_zero::<M, NA, NS>(&mut pm, segs, sel, w, a);
+    point_motion_into::<M, NA, NS>(&mut pm, segs, sel, w, a);
     pm
 }
 
-/// [`point_motion`] written into `pm`, which is zero (built in place, not moved there).
+/// [`point_motion`] written into `pm` (every entry; built in place, not moved there).
 #[inline(always)]
-fn point_motion_onto_zero<M: Madd, const NA: usize, const NS: usize>(
+fn point_motion_into<M: Madd, const NA: usize, const NS: usize>(
     pm: &mut PointMotion<NS>,
     segs: &[(usize, [f64; 2])],
     sel: &[[f64; NA]; NA],
     w: &[f64; NA],
     a: &[f64; NA],
 ) {
+    *pm = PointMotion::ZERO;
     // Running sums of the segment terms: d vel / d theta, d vel / d theta_dot, d acc / d theta,
     // d acc / d theta_dot, per axis.
     let (mut sv_q, mut sv_qd, mut sa_q, mut sa_qd) = ([0.0; 2], [0.0; 2], [0.0; 2], [0.0; 2]);
@@ -214,12 +213,7 @@ fn point_motion_onto_zero<M: Madd, const NA: usize, const NS: usize>(
 /// The per-node work shared by [`linearize_mpc_dynamics_with`] and [`node_kinematics_with`]
 /// (Pinocchio's `Data`, for one node): the kinematics and mass matrix of `q`, the generalized
 /// acceleration of eq. 13, and the partial derivatives of the inverse dynamics at it.
-///
-/// (In this order, `x` and `u` between the parts that start zero: zeroed storage is then three
-/// runs of under 2 KiB, each a short vector loop of `memset`, where one run of its whole 2.5 KiB
-/// is byte by byte, `rep stosb`.)
 #[derive(Clone, Debug)]
-#[repr(C)]
 pub struct NodeData<
     const NQ: usize = { self::NQ },
     const NJ: usize = { self::NJ },
@@ -228,10 +222,12 @@ pub struct NodeData<
     const NA: usize = { self::NA },
     const NS: usize = { self::NS },
 > {
-    /// Forward kinematics of q.
-    pub kin: Kinematics<f64, NQ>,
     /// The state it was computed at.
     pub x: [f64; NX],
+    /// The input it was computed at.
+    pub u: [f64; NU],
+    /// Forward kinematics of q.
+    pub kin: Kinematics<f64, NQ>,
     /// D(q), by CRBA.
     pub mass_matrix: [[f64; NQ]; NQ],
     /// The composite of all links (D_bb, solved in closed form).
@@ -243,8 +239,6 @@ pub struct NodeData<
     pub tau: [f64; NQ],
     /// Its partial derivatives along [`SEEDED_STATES`] at fixed qdd (and lambda).
     pub dtau: [Row<NS>; NQ],
-    /// The input it was computed at.
-    pub u: [f64; NU],
     /// The feet's motion relative to the base point.
     pub feet: [PointMotion<NS>; NFEET],
 }
@@ -291,7 +285,7 @@ fn build<T: Copy, const N: usize>(zero: T, mut f: impl FnMut(usize) -> T) -> [T;
     out
 }
 
-/// The sums of [`virtual_work_into`]: the point forces and their derivatives at fixed qdd on the
+/// The sums of [`virtual_work`]: the point forces and their derivatives at fixed qdd on the
 /// base rows (`f_b`, `df_b`), the links' moments (`mu`, `dmu`) and `rf_sum[L]`, the sum of
 /// `r . f` over link L's segments (its moments' q-derivative at fixed f is `-rf_sum c_L`).
 struct ForceSums<const NA: usize, const NS: usize> {
@@ -303,11 +297,6 @@ struct ForceSums<const NA: usize, const NS: usize> {
 }
 
 impl<const NA: usize, const NS: usize> ForceSums<NA, NS> {
-    /// All zero. (A constant, so that it is one `memset` of the storage: built from nested
-    /// array literals of generic lengths it is a temporary copied over.)
-    const ZERO: Self =
-        ForceSums { f_b: [0.0; 2], df_b: [[0.0; NS]; 2], mu: [0.0; NA], dmu: [[0.0; NS]; NA], rf_sum: [0.0; NA] };
-
     /// Add the force `f` (with its derivative `df`, if it has one) acting at the point at the
     /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
     /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
@@ -335,7 +324,10 @@ impl<const NA: usize, const NS: usize> ForceSums<NA, NS> {
     }
 }
 
-/// [`virtual_work_into`] returned: `(tau, dtau, feet)`.
+/// The inverse dynamics as the virtual work of the point forces, `ID(q, qd, qdd) - J_c^T lambda`
+/// under gravity `gravity` (the joint rows eq. 14's torques when qdd solves eq. 13; at `qd = 0`
+/// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
+/// [`SEEDED_STATES`] at fixed qdd and lambda, and the feet's motion relative to the base point.
 #[inline(always)]
 fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
     model: &Model,
@@ -345,38 +337,14 @@ fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
     lambda: &[f64; NFEET * 2],
     gravity: f64,
 ) -> ([f64; NQ], [Row<NS>; NQ], [PointMotion<NS>; NFEET]) {
-    let (mut tau, mut dtau, mut feet) = ([0.0; NQ], [[0.0; NS]; NQ], [PointMotion::ZERO; NFEET]);
-    virtual_work_into::<M, NQ, NA, NS>(model, kin, qd, qdd, lambda, gravity, &mut tau, &mut dtau, &mut feet, true);
-    (tau, dtau, feet)
-}
-
-/// The inverse dynamics as the virtual work of the point forces, `ID(q, qd, qdd) - J_c^T lambda`
-/// under gravity `gravity` (the joint rows eq. 14's torques when qdd solves eq. 13; at `qd = 0`
-/// and no gravity, `D qdd - J_c^T lambda`), with its partial derivatives along
-/// [`SEEDED_STATES`] at fixed qdd and lambda, and the feet's motion relative to the base point,
-/// written into `tau`, `dtau` and `feet` (every entry; built where they stay, not moved there).
-/// `feet_zero`: `feet` is zero already (fresh zeroed storage), so it is not zeroed again.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn virtual_work_into<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
-    model: &Model,
-    kin: &Kinematics<f64, NQ>,
-    qd: &[f64; NQ],
-    qdd: &[f64; NQ],
-    lambda: &[f64; NFEET * 2],
-    gravity: f64,
-    tau: &mut [f64; NQ],
-    dtau: &mut [Row<NS>; NQ],
-    feet: &mut [PointMotion<NS>; NFEET],
-    feet_zero: bool,
-) {
     // Angle selectors c_L (d theta_L / d q_a), pitch rates and accelerations of the links.
     let sel = angle_selectors::<NA>(model);
     let (w, a) = (link_rates::<M, NQ, NA>(&sel, qd), link_rates::<M, NQ, NA>(&sel, qdd));
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-    let mut sums = ForceSums::<NA, NS>::ZERO;
+    let mut sums =
+        ForceSums { f_b: [0.0; 2], df_b: [[0.0; NS]; 2], mu: [0.0; NA], dmu: [[0.0; NS]; NA], rf_sum: [0.0; NA] };
     let links = model.link_array::<NA>();
     for (l, link) in links.iter().enumerate() {
         let (segs, n) = segments::<NQ, NA>(model, kin, l, kin.com[l]);
@@ -386,17 +354,14 @@ fn virtual_work_into<M: Madd, const NQ: usize, const NA: usize, const NS: usize>
         let df = pm.dacc.map(|row| row.map(|v| m * v));
         sums.add::<M>(&segs[..n], f, Some(&df));
     }
+    let mut feet = [PointMotion::ZERO; NFEET];
     for (ft, pm) in feet.iter_mut().enumerate() {
         let link = model.feet[ft].link;
         let (segs, n) = segments::<NQ, NA>(model, kin, link, kin.feet[ft]);
         sums.add::<M>(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
-        if !feet_zero {
-            *pm = PointMotion::ZERO;
-        }
-        point_motion_onto_zero::<M, NA, NS>(pm, &segs[..n], &sel, &w, &a);
+        point_motion_into::<M, NA, NS>(pm, &segs[..n], &sel, &w, &a);
     }
-    // (Used where they are: destructured by value, the sums would be copied out.)
-    let ForceSums { f_b, df_b, mu, dmu, rf_sum } = &mut sums;
+    let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
     for (l, link) in links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
         for k in 0..NA {
@@ -409,7 +374,7 @@ fn virtual_work_into<M: Madd, const NQ: usize, const NA: usize, const NS: usize>
     // times the subtree's sum: sums from the leaves up (a parent's index is below its
     // children's), no products with the selectors' zeros.
     // (In place: `mu` and `dmu` are not needed apart.)
-    let (sub, dsub) = (mu, dmu);
+    let (sub, dsub) = (&mut mu, &mut dmu);
     for l in (1..NA).rev() {
         let p = links[l].parent.expect("non-root link has a parent");
         debug_assert!(p < l, "links are ordered parents first");
@@ -418,6 +383,8 @@ fn virtual_work_into<M: Madd, const NQ: usize, const NA: usize, const NS: usize>
             dsub[p][j] += dsub[l][j];
         }
     }
+    let mut tau = [0.0; NQ];
+    let mut dtau = [[0.0; NS]; NQ];
     tau[IX] = f_b[0];
     tau[IZ] = f_b[1];
     dtau[IX] = df_b[0];
@@ -430,6 +397,7 @@ fn virtual_work_into<M: Madd, const NQ: usize, const NA: usize, const NS: usize>
     for j in 0..NQ - NB {
         tau[NB + j] += model.armature(j) * qdd[NB + j];
     }
+    (tau, dtau, feet)
 }
 
 /// `explicit + w . d qdd_b / dx` along the seeded columns, for the base rows `a_b` of eq. 16's
@@ -462,83 +430,29 @@ fn chain_u<M: Madd, const NU: usize>(b_b: &[[f64; NU]; NB], w: [f64; NB]) -> [f6
 impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
     NodeData<NQ, NJ, NX, NU, NA, NS>
 {
-    /// All zero (storage for [`compute_into`](Self::compute_into), which overwrites every entry).
-    pub fn zeros() -> Self {
-        Self::zeros_at(&[0.0; NX], &[0.0; NU])
-    }
-
-    /// Zero, but for the point `(x, u)`: the storage [`compute_with`](Self::compute_with) fills
-    /// when told it is zeroed.
-    #[inline(always)]
-    fn zeros_at(x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let z2 = [0.0; 2];
-        NodeData {
-            x: *x,
-            u: *u,
-            kin: Kinematics {
-                base: z2,
-                angle: [0.0; NQ],
-                sin_cos: [(0.0, 0.0); NQ],
-                joint_pos: [z2; NQ],
-                com: [z2; NQ],
-                feet: [z2; NFEET],
-                s: [[0.0; 3]; NQ],
-            },
-            mass_matrix: [[0.0; NQ]; NQ],
-            composite: Composite { mass: 0.0, mc: z2, i_o: 0.0 },
-            qdd: [0.0; NQ],
-            tau: [0.0; NQ],
-            dtau: [[0.0; NS]; NQ],
-            feet: [PointMotion::ZERO; NFEET],
-        }
-    }
-
     /// Kinematics, D, eq. 13 and the derivatives of the inverse dynamics at `(x, u)`.
     #[inline(always)]
     pub fn new(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let mut data = Self::zeros_at(x, u);
-        data.compute_with::<Unfused>(model, x, u, true);
-        data
+        Self::compute::<Unfused>(model, x, u)
     }
 
-    /// [`new`](Self::new) into existing storage (every entry written, in place).
+    /// [`new`](Self::new), its sums of products evaluated by `M`.
     #[inline(always)]
-    pub fn compute_into(&mut self, model: &Model, x: &[f64; NX], u: &[f64; NU]) {
-        self.compute_with::<Unfused>(model, x, u, false)
-    }
-
-    /// [`compute_into`](Self::compute_into), its sums of products evaluated by `M`. Every large
-    /// part (the kinematics, D, the derivative rows, the feet) is written where it stays in
-    /// `self`, so that how the code is split into codegen units does not decide whether it is
-    /// built in place or copied there. `zeroed`: `self` is fresh from
-    /// [`zeros_at(x, u)`](Self::zeros_at), so `x`, `u` and the entries that stay zero are not
-    /// written again.
-    #[inline(always)]
-    fn compute_with<M: Madd>(&mut self, model: &Model, x: &[f64; NX], u: &[f64; NU], zeroed: bool) {
+    fn compute<M: Madd>(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         const { assert!(sizes_agree(NQ, NJ, NX, NU, NA, NS), "the sizes of one robot") };
         debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
         let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
         let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
         let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
         let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
-        if !zeroed {
-            self.x = *x;
-            self.u = *u;
-        }
-        if zeroed {
-            forward_kinematics_onto_zero(model, &q, &mut self.kin);
-            crba_onto_zero(model, &self.kin, &mut self.mass_matrix);
-        } else {
-            forward_kinematics_into(model, &q, &mut self.kin);
-            crba_into(model, &self.kin, &mut self.mass_matrix);
-        }
-        let (composite, r) = dynamics::base_rows(model, &self.kin, &qd, &qdd_j, &lambda);
+        let kin = forward_kinematics(model, &q);
+        let mass_matrix = crba(model, &kin);
+        let (composite, r) = dynamics::base_rows(model, &kin, &qd, &qdd_j, &lambda);
         let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
-        self.composite = composite;
-        self.qdd = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
+        let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
 
-        let Self { kin, qdd, tau, dtau, feet, .. } = self;
-        virtual_work_into::<M, NQ, NA, NS>(model, kin, &qd, qdd, &lambda, model.gravity, tau, dtau, feet, zeroed);
+        let (tau, dtau, feet) = virtual_work::<M, NQ, NA, NS>(model, &kin, &qd, &qdd, &lambda, model.gravity);
+        NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
     }
 
     /// Whether this data was computed at `(x, u)`.
@@ -659,13 +573,6 @@ impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const N
             // SAFETY: the CPU supports AVX2 (checked just above).
             return unsafe { Self::new_avx2(model, x, u) };
         }
-        Self::compute_portable(model, x, u)
-    }
-
-    /// [`new`](Self::new) for any target: unfused, compiled for the crate's baseline instruction
-    /// set.
-    #[inline(always)]
-    fn compute_portable(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         Self::from_data::<Unfused>(&NodeData::new(model, x, u))
     }
 
@@ -686,9 +593,7 @@ impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const N
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn new_avx2_fma(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
-        let mut data = NodeData::zeros_at(x, u);
-        data.compute_with::<Fused>(model, x, u, true);
-        Self::from_data::<Fused>(&data)
+        Self::from_data::<Fused>(&NodeData::compute::<Fused>(model, x, u))
     }
 
     /// The linearization from a [`NodeData`]: eq. 16's base rows of A and B, then the rest.
@@ -1233,70 +1138,6 @@ mod tests {
         }
         println!("dispatched against unfused: {worst:e} relative to 1 + |value|");
         assert!(worst <= CROSS_ISA, "dispatched against unfused: {worst:e}");
-    }
-
-    /// The node data assembled from values, each part returned by its function and moved into
-    /// the struct: the reference of [`in_place_node_data_is_the_assembled_one_bit_for_bit`].
-    fn assembled<M: Madd>(m: &Model, x: &[f64; NX], u: &[f64; NU]) -> NodeData {
-        let (q, qd) = split_state(x);
-        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
-        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
-        let kin = forward_kinematics(m, &q);
-        let mass_matrix = crba(m, &kin);
-        let (composite, r) = dynamics::base_rows(m, &kin, &qd, &qdd_j, &lambda);
-        let qdd_b = composite.solve(&[-r[0], -r[1], -r[2]]);
-        let qdd: [f64; NQ] = core::array::from_fn(|i| if i < NB { qdd_b[i] } else { qdd_j[i - NB] });
-        let (tau, dtau, feet) = virtual_work::<M, NQ, NA, NS>(m, &kin, &qd, &qdd, &lambda, m.gravity);
-        NodeData { x: *x, u: *u, kin, mass_matrix, composite, qdd, tau, dtau, feet }
-    }
-
-    /// `NodeData` and `NodeLinearization` written in place (fresh storage, and storage holding
-    /// other values everywhere, the entries that are zero included) give the assembled values bit
-    /// for bit, unfused and fused, on every path the CPU has (the AVX2 variants, the portable
-    /// one). (`Debug` prints the shortest round-trip decimal of every number, the sign of zero
-    /// included, so equal strings are equal bits.)
-    #[test]
-    fn in_place_node_data_is_the_assembled_one_bit_for_bit() {
-        let m = Model::amber3m();
-        let mut rng = Rng::new(29);
-        let same = |a: &dyn core::fmt::Debug, b: &dyn core::fmt::Debug| assert_eq!(format!("{a:?}"), format!("{b:?}"));
-        for _ in 0..100 {
-            let x = random_state(&m, &mut rng);
-            let u = random_input(&mut rng);
-            let reference = assembled::<Unfused>(&m, &x, &u);
-            same(&<NodeData>::new(&m, &x, &u), &reference);
-            // Storage with another value in every entry.
-            let mut dirty = <NodeData>::new(&m, &random_state(&m, &mut rng), &random_input(&mut rng));
-            dirty.kin.angle = [3.0; NQ];
-            dirty.kin.sin_cos = [(3.0, -3.0); NQ];
-            dirty.kin.joint_pos = [[3.0; 2]; NQ];
-            dirty.kin.com = [[3.0; 2]; NQ];
-            dirty.kin.s = [[3.0; 3]; NQ];
-            dirty.mass_matrix = [[3.0; NQ]; NQ];
-            dirty.tau = [3.0; NQ];
-            dirty.dtau = [[3.0; NS]; NQ];
-            dirty.feet =
-                [PointMotion { vel: [3.0; 2], acc: [3.0; 2], dvel: [[3.0; NS]; 2], dacc: [[3.0; NS]; 2] }; NFEET];
-            dirty.compute_into(&m, &x, &u);
-            same(&dirty, &reference);
-
-            let unfused = <NodeLinearization>::from_data::<Unfused>(&reference);
-            same(&<NodeLinearization>::compute_portable(&m, &x, &u), &unfused);
-            let fused = <NodeLinearization>::from_data::<Fused>(&assembled::<Fused>(&m, &x, &u));
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU supports AVX2 (checked just above).
-                same(&unsafe { <NodeLinearization>::new_avx2(&m, &x, &u) }, &unfused);
-                if std::arch::is_x86_feature_detected!("fma") {
-                    // SAFETY: the CPU supports AVX2 and FMA (checked just above).
-                    same(&unsafe { <NodeLinearization>::new_avx2_fma(&m, &x, &u) }, &fused);
-                    same(&<NodeLinearization>::new(&m, &x, &u), &fused);
-                }
-            }
-            let mut lin = <NodeLinearization>::zeros();
-            lin.compute_into(&m, &x, &u);
-            same(&lin, &<NodeLinearization>::new(&m, &x, &u));
-        }
     }
 
     /// The generic dual-number eq. 16 linearization is the closed form's for AMBER-3M.

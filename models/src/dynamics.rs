@@ -114,41 +114,6 @@ pub fn crba<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>) ->
         ic[p] = ic[p].add(&ic[i]);
     }
     let mut d = [[T::zero(); NQ]; NQ];
-    fill_crba(model, kin, &ic, &mut d);
-    d
-}
-
-/// [`crba`] written into `d` (every entry): for a mass matrix that is a field of a larger struct,
-/// built where it stays instead of moved there.
-#[inline(always)]
-pub fn crba_into<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>, d: &mut [[T; NQ]; NQ]) {
-    *d = [[T::zero(); NQ]; NQ];
-    crba_onto_zero(model, kin, d);
-}
-
-/// [`crba_into`] for a `d` whose entries that [`crba`] leaves zero are zero already (fresh
-/// zeroed storage): those are not written again.
-#[inline(always)]
-pub(crate) fn crba_onto_zero<T: Real, const NQ: usize>(model: &Model, kin: &Kinematics<T, NQ>, d: &mut [[T; NQ]; NQ]) {
-    let links = &model.links[..link_count(NQ)];
-    let mut ic = link_inertias(model, kin);
-    for i in (1..link_count(NQ)).rev() {
-        let p = links[i].parent.expect("non-root link has a parent");
-        ic[p] = ic[p].add(&ic[i]);
-    }
-    fill_crba(model, kin, &ic, d);
-}
-
-/// The non-zero entries of [`crba`]'s D from the composite inertias `ic` (each link's with its
-/// descendants') into `d`, whose other entries are zero.
-#[inline(always)]
-fn fill_crba<T: Real, const NQ: usize>(
-    model: &Model,
-    kin: &Kinematics<T, NQ>,
-    ic: &[Inertia<T>; NQ],
-    d: &mut [[T; NQ]; NQ],
-) {
-    let links = &model.links[..link_count(NQ)];
     for i in (1..link_count(NQ)).rev() {
         let qi = NB + i - 1;
         let f = ic[i].apply(&kin.s[qi]);
@@ -174,6 +139,7 @@ fn fill_crba<T: Real, const NQ: usize>(
             d[b][a] = dot(&kin.s[b], &f);
         }
     }
+    d
 }
 
 /// Mass matrix D(q).

@@ -82,8 +82,6 @@ pub fn forward_kinematics<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) 
         feet: [[z; 2]; NFEET],
         s: [[z; 3]; NQ],
     };
-    // (The loops of `fill_kinematics` written out: called with `&mut k`, the by-value callers
-    // elsewhere, e.g. the MPC's node evaluation, compiled to more instructions.)
     k.s[IX] = [z, T::cst(1.0), z];
     k.s[IZ] = [z, z, T::cst(1.0)];
     k.s[IPITCH] = [T::cst(1.0), z, z];
@@ -111,67 +109,6 @@ pub fn forward_kinematics<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ]) 
         k.feet[f] = [jp[0] + o[0], jp[1] + o[1]];
     }
     k
-}
-
-/// [`forward_kinematics`] written into `k` (every entry, the unused ones zero): for a
-/// [`Kinematics`] that is a field of a larger struct, built where it stays instead of moved there.
-#[inline(always)]
-pub fn forward_kinematics_into<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ], k: &mut Kinematics<T, NQ>) {
-    debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
-    let z = T::zero();
-    k.base = [q[IX], q[IZ]];
-    k.angle = [z; NQ];
-    k.sin_cos = [(z, z); NQ];
-    k.joint_pos = [[z; 2]; NQ];
-    k.com = [[z; 2]; NQ];
-    k.feet = [[z; 2]; NFEET];
-    k.s = [[z; 3]; NQ];
-    fill_kinematics(model, q, k);
-}
-
-/// [`forward_kinematics_into`] for a `k` whose entries that [`forward_kinematics`] leaves zero
-/// are zero already (fresh zeroed storage): those are not written again.
-#[inline(always)]
-pub(crate) fn forward_kinematics_onto_zero<T: Real, const NQ: usize>(
-    model: &Model,
-    q: &[T; NQ],
-    k: &mut Kinematics<T, NQ>,
-) {
-    debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
-    k.base = [q[IX], q[IZ]];
-    fill_kinematics(model, q, k);
-}
-
-/// The non-zero entries of [`forward_kinematics`] into `k`, whose other entries are zero.
-#[inline(always)]
-fn fill_kinematics<T: Real, const NQ: usize>(model: &Model, q: &[T; NQ], k: &mut Kinematics<T, NQ>) {
-    let z = T::zero();
-    k.s[IX] = [z, T::cst(1.0), z];
-    k.s[IZ] = [z, z, T::cst(1.0)];
-    k.s[IPITCH] = [T::cst(1.0), z, z];
-    for (i, link) in model.links[..link_count(NQ)].iter().enumerate() {
-        match link.parent {
-            None => {
-                k.angle[i] = q[IPITCH];
-            }
-            Some(p) => {
-                let o = spatial::rotate(k.sin_cos[p], link.joint_origin);
-                k.joint_pos[i] = [k.joint_pos[p][0] + o[0], k.joint_pos[p][1] + o[1]];
-                let qi = joint_coordinate(i).expect("non-root link has a joint");
-                k.angle[i] = k.angle[p] + q[qi] * link.axis_sign + link.joint_pitch;
-                let sg = link.axis_sign;
-                k.s[qi] = [T::cst(sg), -(k.joint_pos[i][1] * sg), k.joint_pos[i][0] * sg];
-            }
-        }
-        k.sin_cos[i] = k.angle[i].sin_cos();
-        let c = spatial::rotate(k.sin_cos[i], link.com);
-        k.com[i] = [k.joint_pos[i][0] + c[0], k.joint_pos[i][1] + c[1]];
-    }
-    for (f, foot) in model.feet.iter().enumerate() {
-        let o = spatial::rotate(k.sin_cos[foot.link], foot.offset);
-        let jp = k.joint_pos[foot.link];
-        k.feet[f] = [jp[0] + o[0], jp[1] + o[1]];
-    }
 }
 
 /// Link spatial velocities (first-order forward kinematics).
