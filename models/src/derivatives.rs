@@ -297,6 +297,11 @@ struct ForceSums<const NA: usize, const NS: usize> {
 }
 
 impl<const NA: usize, const NS: usize> ForceSums<NA, NS> {
+    /// All zero. (A constant, so that it is one `memset` of the storage: built from nested
+    /// array literals of generic lengths it is a temporary copied over.)
+    const ZERO: Self =
+        ForceSums { f_b: [0.0; 2], df_b: [[0.0; NS]; 2], mu: [0.0; NA], dmu: [[0.0; NS]; NA], rf_sum: [0.0; NA] };
+
     /// Add the force `f` (with its derivative `df`, if it has one) acting at the point at the
     /// end of the segments `segs`. (A function, not a closure, so that it is inlined into the
     /// AVX2 variant of the node linearization rather than compiled apart without AVX2.)
@@ -343,8 +348,7 @@ fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
 
     // Virtual work of the point forces: the base rows take the force itself, link L's moment
     // mu_L the moments of its segments (d/dq_a of E r . f at fixed f is -r . f c_L).
-    let mut sums =
-        ForceSums { f_b: [0.0; 2], df_b: [[0.0; NS]; 2], mu: [0.0; NA], dmu: [[0.0; NS]; NA], rf_sum: [0.0; NA] };
+    let mut sums = ForceSums::<NA, NS>::ZERO;
     let links = model.link_array::<NA>();
     for (l, link) in links.iter().enumerate() {
         let (segs, n) = segments::<NQ, NA>(model, kin, l, kin.com[l]);
@@ -361,7 +365,8 @@ fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
         sums.add::<M>(&segs[..n], [-lambda[2 * ft], -lambda[2 * ft + 1]], None);
         point_motion_into::<M, NA, NS>(pm, &segs[..n], &sel, &w, &a);
     }
-    let ForceSums { f_b, df_b, mut mu, mut dmu, rf_sum } = sums;
+    // (Used where they are: destructured by value, the sums would be copied out.)
+    let ForceSums { f_b, df_b, mu, dmu, rf_sum } = &mut sums;
     for (l, link) in links.iter().enumerate() {
         mu[l] += link.inertia * a[l];
         for k in 0..NA {
@@ -374,7 +379,7 @@ fn virtual_work<M: Madd, const NQ: usize, const NA: usize, const NS: usize>(
     // times the subtree's sum: sums from the leaves up (a parent's index is below its
     // children's), no products with the selectors' zeros.
     // (In place: `mu` and `dmu` are not needed apart.)
-    let (sub, dsub) = (&mut mu, &mut dmu);
+    let (sub, dsub) = (mu, dmu);
     for l in (1..NA).rev() {
         let p = links[l].parent.expect("non-root link has a parent");
         debug_assert!(p < l, "links are ordered parents first");
