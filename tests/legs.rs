@@ -83,8 +83,8 @@ fn walking_commands_refuse_another_leg_length_by_name() {
     let o = amber(&["run", "--urdf", HERON, "--mjcf", mjcf.to_str().unwrap(), "--duration", "1"]);
     let t = text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
-    assert!(t.contains("amber run (the MPC and the driver) supports 2 joints per leg; robot 'heron' has 3"), "{t}");
-    assert!(t.contains("amber synth"), "{t}");
+    assert!(t.contains("amber run (the driver's loop) supports 2 joints per leg; robot 'heron' has 3"), "{t}");
+    assert!(t.contains("amber synth") && t.contains("amber.Mpc"), "{t}");
     let o = amber(&["demo", "--urdf", COMPASS, "--out", dir.join("demo").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("robot 'compass' has 1"), "{}", text(&o));

@@ -61,10 +61,11 @@ impl ModelArgs {
     /// naming what works for it.
     pub fn load_walking(&self, command: &str) -> Result<Model, String> {
         let m = self.load()?;
-        m.require_nq(NQ, &format!("amber {command} (the MPC and the driver)")).map_err(|e| {
+        m.require_nq(NQ, &format!("amber {command} (the driver's loop)")).map_err(|e| {
             format!(
                 "{e}. For this robot today: amber model info / eval / mjcf, amber settings, amber synth, \
-                 amber stability, amber gait show"
+                 amber stability, amber gait show; its MPC from Python (amber.Mpc, two or three joints per \
+                 leg) or Rust (mpc_runtime::MpcSetup::build_n)"
             )
         })?;
         Ok(m)
