@@ -655,6 +655,63 @@ mod tests {
     use super::*;
     use models::kinematics::{foot_position, forward_kinematics};
 
+    fn heron() -> Model {
+        Model::from_urdf_str(include_str!("../../models/tests/heron.urdf")).expect("heron.urdf is valid")
+    }
+
+    /// The standing stance of every leg length: upright, both feet on the ground (z = 0) below
+    /// their hip joints, the joints within their limits; AMBER-3M's is [`nominal_stance`].
+    #[test]
+    fn the_standing_stance_of_every_leg_length_stands_on_both_feet_below_the_hips() {
+        fn check<const N: usize, const N2: usize>(m: &Model) {
+            let x = standing_stance::<N, N2>(m, 0.5);
+            let q: [f64; N] = core::array::from_fn(|i| x[i]);
+            let kin = forward_kinematics(m, &q);
+            for leg in 0..2 {
+                let foot = foot_position(&kin, leg);
+                let hip = kin.joint_pos[m.leg_links(leg).start];
+                assert!(foot[1].abs() < 1e-12, "{}: foot {leg} at z {:e}", m.name, foot[1]);
+                assert!((foot[0] - (x[0] + hip[0])).abs() < 1e-9, "{}: foot {leg} not below its hip", m.name);
+            }
+            assert!(x[2] == 0.0 && x[N..].iter().all(|v| *v == 0.0), "{}: upright at rest", m.name);
+            for (j, jt) in m.joints.iter().enumerate() {
+                assert!(q[3 + j] >= jt.lower && q[3 + j] <= jt.upper, "{}: joint {j}", m.name);
+            }
+        }
+        let amber = Model::amber3m();
+        check::<7, 14>(&amber);
+        assert_eq!(standing_stance::<7, 14>(&amber, 0.5), nominal_stance(&amber, 0.5, 0.0));
+        check::<9, 18>(&heron());
+        let compass = Model::from_urdf_str(include_str!("../../models/tests/compass.urdf")).expect("compass.urdf");
+        check::<5, 10>(&compass);
+    }
+
+    /// The hold reference follows the robot until the schedule stands, then holds the posture it
+    /// last saw: at rest, the lower foot on the ground, the weight split over the feet in contact.
+    #[test]
+    fn the_hold_reference_holds_the_posture_it_stopped_in() {
+        let m = heron();
+        let mut r = HoldReference::<9, 6, 18, 10>::new(&m);
+        let walking = ContactSchedule::new(Mode::Walk { speed: 0.3, step_duration: 0.5 }, 0.0, 0, 0.0);
+        let mut x = standing_stance::<9, 18>(&m, 0.5);
+        x[0] = 0.7;
+        x[1] += 0.02; // both feet 2 cm up
+        x[9] = 0.3; // moving
+        r.update(0.0, &x, &walking);
+        // Standing: the posture of the last update before it is held, whatever comes.
+        let standing = ContactSchedule::new(Mode::Stand, 0.0, 0, 0.0);
+        let mut later = x;
+        later[0] = 0.9;
+        r.update(0.1, &later, &standing);
+        let n = r.evaluate(0.3, &standing);
+        assert!((n.x[0] - 0.7).abs() < 1e-12 && (n.x[1] - (x[1] - 0.02)).abs() < 1e-12, "{:?}", &n.x[..2]);
+        assert_eq!(&n.x[2..9], &x[2..9], "the posture");
+        assert!(n.x[9..].iter().all(|v| *v == 0.0), "at rest");
+        assert!(n.foot_pos.iter().all(|f| f[1] == 0.0), "feet on the ground");
+        let weight = m.total_mass() * m.gravity;
+        assert!((n.u[6 + 1] + n.u[6 + 3] - weight).abs() < 1e-9 && n.u[..6].iter().all(|v| *v == 0.0));
+    }
+
     #[test]
     fn nominal_stance_puts_both_feet_on_the_ground_below_the_hip() {
         let m = Model::amber3m();
