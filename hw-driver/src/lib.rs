@@ -5,10 +5,15 @@
 //! (robot description, planar dynamics) and `mpc-runtime`, never on `gait-synth` (or Ipopt): the
 //! driver must build and run on a machine that has no gait-synthesis tool chain.
 //!
-//! Conventions (the project's, shared with `models`): sagittal plane x forward / z up, every joint
-//! about +y; generalized coordinates `q = (x, z, pitch, left_hip, left_knee, right_hip,
-//! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; NUM_JOINTS]`, the
-//! model's `NJ`) are always in the order [`JOINT_NAMES`].
+//! Conventions (the project's, shared with `models`): sagittal plane x forward / z up, each joint
+//! about +y or -y (its axis sign); generalized coordinates `q = (x, z, pitch, leg 0's joints from
+//! the hip down, leg 1's)`: AMBER-3M's `(x, z, pitch, left_hip, left_knee, right_hip,
+//! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; NJ]`) are in the
+//! model's joint order ([`JOINT_NAMES`] for AMBER-3M). The robot interface, sensor models,
+//! estimator, contact detector, safety layer, control law and the MuJoCo robot are generic over
+//! the sizes (`NJ`, `NQ = NJ + 3`, ...) with AMBER-3M's as defaults (`new()` builds AMBER-3M's,
+//! `with_sizes()` any other); the driver's loop, planners, logs, network robot and nominal robot
+//! are still AMBER-3M's size.
 //!
 //! Modules:
 //! - [`robot`]: the [`Robot`] trait every backend implements (sensor sample in, joint torques out,
