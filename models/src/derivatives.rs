@@ -57,16 +57,6 @@ pub const fn seeded_states<const NX: usize, const NS: usize>() -> [usize; NS] {
     cols
 }
 
-/// A state row given along the seeded columns of `NX` states with its zeros written out.
-#[inline(always)]
-pub fn seeded_row<const NX: usize, const NS: usize>(row: &[f64; NS]) -> [f64; NX] {
-    let mut out = [0.0; NX];
-    for (dir, &c) in const { seeded_states::<NX, NS>() }.iter().enumerate() {
-        out[c] = row[dir];
-    }
-    out
-}
-
 /// A derivative row along the seeded columns ([`SEEDED_STATES`] for AMBER-3M):
 /// `[d/dq_angle; d/dqd_angle]`.
 pub type Row<const NS: usize = { self::NS }> = [f64; NS];
@@ -457,8 +447,10 @@ impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const N
     fn compute<M: Madd>(model: &Model, x: &[f64; NX], u: &[f64; NU]) -> Self {
         const { assert!(sizes_agree(NQ, NJ, NX, NU, NA, NS), "the sizes of one robot") };
         debug_assert_eq!(model.nq(), NQ, "model and coordinate count differ");
-        let (q, qd) = dynamics::split_state_n::<f64, NQ, NX>(x);
-        let (qdd_j, lambda) = dynamics::split_input_n::<f64, NJ, NU>(u);
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
         let kin = forward_kinematics(model, &q);
         let mass_matrix = crba(model, &kin);
         let (composite, r) = dynamics::base_rows(model, &kin, &qd, &qdd_j, &lambda);
@@ -710,7 +702,11 @@ impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const N
     /// A state row given along [`SEEDED_STATES`] with its zeros written out.
     #[inline(always)]
     pub fn seeded_row(row: &Row<NS>) -> [f64; NX] {
-        seeded_row(row)
+        let mut out = [0.0; NX];
+        for (dir, &c) in Self::SEEDED.iter().enumerate() {
+            out[c] = row[dir];
+        }
+        out
     }
 
     /// Row `r` (x0, z0, x1, z1) of d foot_pos / d x along [`SEEDED_STATES`] (the angle columns);

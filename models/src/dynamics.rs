@@ -314,27 +314,13 @@ pub fn base_acceleration<T: Real, const NQ: usize, const NJ: usize>(
 /// Split a state `x = (q, qd)` (eq. 4).
 #[inline(always)]
 pub fn split_state<T: Real>(x: &[T; NX]) -> ([T; NQ], [T; NQ]) {
-    split_state_n(x)
-}
-
-/// [`split_state`] for a robot of any leg length (`N2 = 2 N`).
-#[inline(always)]
-pub fn split_state_n<T: Copy, const N: usize, const N2: usize>(x: &[T; N2]) -> ([T; N], [T; N]) {
-    const { assert!(N2 == 2 * N, "the state has twice the coordinates") };
-    (core::array::from_fn(|i| x[i]), core::array::from_fn(|i| x[N + i]))
+    (core::array::from_fn(|i| x[i]), core::array::from_fn(|i| x[NQ + i]))
 }
 
 /// Split an MPC input `u = (qdd_j, lambda)` (eq. 15).
 #[inline(always)]
 pub fn split_input<T: Real>(u: &[T; NU]) -> ([T; NJ], [T; 4]) {
-    split_input_n(u)
-}
-
-/// [`split_input`] for a robot of any leg length (`M = J + 4` inputs of `J` joints).
-#[inline(always)]
-pub fn split_input_n<T: Copy, const J: usize, const M: usize>(u: &[T; M]) -> ([T; J], [T; 4]) {
-    const { assert!(M == J + 4, "the input is the joint accelerations and four forces") };
-    (core::array::from_fn(|i| u[i]), core::array::from_fn(|i| u[J + i]))
+    (core::array::from_fn(|i| u[i]), core::array::from_fn(|i| u[NJ + i]))
 }
 
 /// Eq. 16: the MPC dynamics `xdot = f(x, u)` with `u = (qdd_j, lambda)`.
@@ -353,21 +339,10 @@ pub fn mpc_dynamics<T: Real>(model: &Model, x: &[T; NX], u: &[T; NU]) -> [T; NX]
 /// Eq. 14: the joint torques that realise `u = (qdd_j, lambda)` at state `x` (B_j = I), together
 /// with the full generalized acceleration (base part from eq. 13).
 pub fn joint_torques<T: Real>(model: &Model, x: &[T; NX], u: &[T; NU]) -> ([T; NJ], [T; NQ]) {
-    joint_torques_n(model, x, u)
-}
-
-/// [`joint_torques`] for a robot of any leg length (`N` coordinates, `J` joints, `N2 = 2 N`
-/// states, `M = J + 4` inputs).
-pub fn joint_torques_n<T: Real, const N: usize, const J: usize, const N2: usize, const M: usize>(
-    model: &Model,
-    x: &[T; N2],
-    u: &[T; M],
-) -> ([T; J], [T; N]) {
-    let (q, qd) = split_state_n::<T, N, N2>(x);
-    let (qdd_j, lambda) = split_input_n::<T, J, M>(u);
+    let (q, qd) = split_state(x);
     let kin = forward_kinematics(model, &q);
     let vel = forward_velocities(model, &kin, &qd);
-    let (tau, qdd, _) = joint_torques_of(model, &kin, &vel, &qd, &qdd_j, &lambda);
+    let (tau, qdd, _) = joint_torques_with(model, &kin, &vel, &qd, u);
     (tau, qdd)
 }
 

@@ -2,7 +2,7 @@
 //! and the feed-forward torque of Sec. III-E computed from it. The MPC thread publishes it and
 //! the tracking controller consumes it (Fig. 3); they share nothing else.
 
-use models::{dynamics, Model};
+use models::{dynamics, kinematics, Model};
 
 use crate::schedule::Contact;
 
@@ -27,10 +27,26 @@ pub fn feedforward_torque<const NQ: usize, const NJ: usize, const NX: usize, con
     feedback: Option<&[f64; NX]>,
 ) -> [f64; NJ] {
     match feedback {
-        None => dynamics::joint_torques_n::<f64, NQ, NJ, NX, NU>(model, &sample.x, &sample.u).0,
+        None => joint_torques::<NQ, NJ, NX, NU>(model, &sample.x, &sample.u),
         Some(xm) => {
             let u = plan.feedback_input(sample, xm);
-            dynamics::joint_torques_n::<f64, NQ, NJ, NX, NU>(model, xm, &u).0
+            joint_torques::<NQ, NJ, NX, NU>(model, xm, &u)
         }
     }
+}
+
+/// Eq. 14 at the state `x` and input `u` of a robot of `NQ` coordinates.
+#[inline]
+fn joint_torques<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+    model: &Model,
+    x: &[f64; NX],
+    u: &[f64; NU],
+) -> [f64; NJ] {
+    let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+    let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+    let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+    let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
+    let kin = kinematics::forward_kinematics(model, &q);
+    let vel = kinematics::forward_velocities(model, &kin, &qd);
+    dynamics::joint_torques_of(model, &kin, &vel, &qd, &qdd_j, &lambda).0
 }

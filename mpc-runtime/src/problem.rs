@@ -106,8 +106,10 @@ impl<'a, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, con
         contact: Contact,
         reference: &'a NodeReference<NX, NU>,
     ) -> Self {
-        let (q, qd) = dynamics::split_state_n::<f64, NQ, NX>(x);
-        let (qdd_j, lambda) = dynamics::split_input_n::<f64, NJ, NU>(u);
+        let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+        let qd: [f64; NQ] = core::array::from_fn(|i| x[NQ + i]);
+        let qdd_j: [f64; NJ] = core::array::from_fn(|i| u[i]);
+        let lambda: [f64; 4] = core::array::from_fn(|i| u[NJ + i]);
         // One forward kinematics, one velocity and one acceleration pass for eq. 14 and the feet.
         let kin = forward_kinematics(model, &q);
         let vel = forward_velocities(model, &kin, &qd);
@@ -213,7 +215,10 @@ impl<const NS: usize> StateRow<NS> {
 
     /// The row with its zeros written out, as a row of `NX` states.
     pub fn dense<const NX: usize>(&self) -> SVector<f64, NX> {
-        let mut v = SVector::from(models::derivatives::seeded_row::<NX, NS>(&self.seeded));
+        let mut v = SVector::zeros();
+        for (dir, &c) in Columns::<NX, NS>::SEEDED.iter().enumerate() {
+            v[c] = self.seeded[dir];
+        }
         if let Some(c) = self.unit {
             v[c] += 1.0;
         }
