@@ -17,14 +17,14 @@
 use std::fmt::Write;
 
 use models::kinematics::forward_kinematics;
-use models::{Model, NQ};
+use models::Model;
 
 /// Drawn length of the torso in stick figures, m.
 const TORSO_DRAW: f64 = 0.4999;
 
 /// Draw the robot at `q` as a stick figure (torso grey, left leg blue, right leg orange) on axes
 /// with equal aspect.
-pub fn stick_figure(ax: &mut Axes, model: &Model, q: &[f64; NQ]) {
+pub fn stick_figure<const NQ: usize>(ax: &mut Axes, model: &Model, q: &[f64; NQ]) {
     let kin = forward_kinematics(model, q);
     let base = [q[0], q[1]];
     let w = |p: [f64; 2]| [p[0] + base[0], p[1] + base[1]];

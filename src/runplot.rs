@@ -3,16 +3,16 @@
 //! a stick-figure strip of the walk. Both read a [`Trace`], MuJoCo's ground truth sampled during
 //! the run.
 
-use models::{Model, NJ, NQ};
+use models::Model;
 
 use crate::plot::{Axes, Figure, PALETTE};
 
 /// What a run records (every 10 ms): MuJoCo's truth and the torques written. Unbounded by
 /// default ([`Trace::default`], short runs); [`Trace::windowed`] keeps memory bounded over a long
 /// run: the last `window` seconds, the pinned intervals (a push and its response) and the first
-/// sample.
-#[derive(Clone, Debug, Default)]
-pub struct Trace {
+/// sample. `NQ` coordinates, `NJ` joints (AMBER-3M's by default).
+#[derive(Clone, Debug)]
+pub struct Trace<const NQ: usize = { models::NQ }, const NJ: usize = { models::NJ }> {
     /// Times, s.
     pub t: Vec<f64>,
     /// Generalized coordinates.
@@ -36,7 +36,24 @@ pub struct Trace {
 /// Samples a windowed trace holds at least before it drops old ones.
 const MIN_COMPACT: usize = 1024;
 
-impl Trace {
+// By hand: `[T; N]` has no `Default` for a generic length.
+impl<const NQ: usize, const NJ: usize> Default for Trace<NQ, NJ> {
+    fn default() -> Self {
+        Trace {
+            t: Vec::new(),
+            q: Vec::new(),
+            qd: Vec::new(),
+            tau: Vec::new(),
+            forces: Vec::new(),
+            first: None,
+            window: None,
+            pinned: Vec::new(),
+            compact_at: 0,
+        }
+    }
+}
+
+impl<const NQ: usize, const NJ: usize> Trace<NQ, NJ> {
     /// A trace that keeps the last `window` seconds and the `pinned` intervals: at most twice
     /// the samples of those (old ones are dropped in batches, so that recording stays O(1)).
     pub fn windowed(window: f64, pinned: Vec<(f64, f64)>) -> Self {
@@ -117,8 +134,14 @@ fn mark_pushes(ax: &mut Axes, pushes: &[(f64, f64)], lo: f64, hi: f64) {
 }
 
 /// States, joint angles, rates and torques, and both feet's contact forces over `window` (s),
-/// the pushes (start, end) marked: the paper's Fig. 5.
-pub fn response_figure(title: &str, tr: &Trace, window: (f64, f64), pushes: &[(f64, f64)]) -> Figure {
+/// the pushes (start, end) marked: the paper's Fig. 5. The joints are named as `model`'s.
+pub fn response_figure<const NQ: usize, const NJ: usize>(
+    model: &Model,
+    title: &str,
+    tr: &Trace<NQ, NJ>,
+    window: (f64, f64),
+    pushes: &[(f64, f64)],
+) -> Figure {
     let idx: Vec<usize> = (0..tr.t.len()).filter(|&i| tr.t[i] >= window.0 && tr.t[i] <= window.1).collect();
     let ts: Vec<f64> = idx.iter().map(|&i| tr.t[i]).collect();
     let mut fig = Figure::new(title, 3, 2);
@@ -149,7 +172,8 @@ pub fn response_figure(title: &str, tr: &Trace, window: (f64, f64), pushes: &[(f
         ax.xlabel = "t (s)".into();
         ax.ylabel = unit.into();
         let mut all = Vec::new();
-        for (j, name) in hw_driver::JOINT_NAMES.iter().enumerate() {
+        for (j, joint) in model.joints.iter().enumerate().take(NJ) {
+            let name = joint.name.as_str();
             let y = col(&|i| value(i, j));
             ax.line(name, &ts, &y, None);
             all.extend(y);
@@ -187,10 +211,10 @@ pub fn response_figure(title: &str, tr: &Trace, window: (f64, f64), pushes: &[(f
 
 /// A stick-figure strip of the walk over `window` (s), one figure every `every` s; during a
 /// push a red arrow at the torso.
-pub fn stick_strip(
+pub fn stick_strip<const NQ: usize, const NJ: usize>(
     model: &Model,
     title: &str,
-    tr: &Trace,
+    tr: &Trace<NQ, NJ>,
     window: (f64, f64),
     every: f64,
     pushes: &[(f64, f64)],
@@ -232,6 +256,7 @@ pub fn stick_strip(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use models::{NJ, NQ};
 
     /// A walk's contact force: 200 N of stance with a touchdown spike of 6 kN every 500 samples;
     /// the force panel's range leaves the spikes out and says so in its title.
@@ -243,7 +268,7 @@ mod tests {
             tr.record(i as f64 * 0.001, [0.0; NQ], [0.0; NQ], [0.0; NJ], [[5.0, fz], [0.0, 0.0]]);
         }
         assert_eq!(percentile_range([1.0, f64::NAN, 3.0, 2.0].iter(), 0.0), (1.0, 3.0));
-        let fig = response_figure("t", &tr, (0.0, 2.0), &[]);
+        let fig = response_figure(&Model::amber3m(), "t", &tr, (0.0, 2.0), &[]);
         let svg = fig.to_svg();
         assert!(svg.contains("peaks to 6000 N cut"), "the title names the cut peak");
         let (lo, hi) = fig_ylim(&fig, "left foot contact force");

@@ -1,8 +1,9 @@
 //! Robots of other leg lengths through the commands that take them today: the heron (three
 //! joints per leg, `models/tests/heron.urdf`) and the compass (one): `amber model info`, `model
 //! eval` (eqs. 14 and 16 with their Jacobians), `model mjcf` (checked in MuJoCo against D and h),
-//! `amber settings`, `amber synth`, `amber stability`, `amber gait show`; and the walking commands
-//! refuse them with exit status 1, naming what works.
+//! `amber settings`, `amber synth`, `amber stability`, `amber gait show`, `amber run` (the heron
+//! walks in MuJoCo); the commands not built for a leg length refuse it with exit status 1, naming
+//! what works.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -76,15 +77,42 @@ fn model_info_eval_and_mjcf_take_any_leg_length() {
 }
 
 #[test]
-fn walking_commands_refuse_another_leg_length_by_name() {
+fn amber_run_walks_the_heron_in_mujoco_and_refuses_a_leg_length_it_is_not_built_for() {
     let dir = tmp();
     let mjcf = dir.join("heron-run.xml");
     assert!(amber(&["model", "mjcf", "--urdf", HERON, "-o", mjcf.to_str().unwrap()]).status.success());
-    let o = amber(&["run", "--urdf", HERON, "--mjcf", mjcf.to_str().unwrap(), "--duration", "1"]);
+    let summary = dir.join("heron-run.json");
+    let o = amber(&[
+        "run",
+        "--urdf",
+        HERON,
+        "--mjcf",
+        mjcf.to_str().unwrap(),
+        "--gait",
+        "models/tests/heron-gaits.json",
+        "--speed",
+        "0.5",
+        "--stand-time",
+        "1",
+        "--duration",
+        "6",
+        "--summary-json",
+        summary.to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{t}");
+    assert!(t.contains("amber run: heron") && t.contains("walked as asked"), "{t}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    // 5 s of walking at 0.5 m/s after 1 s standing: MuJoCo's truth, 20 % margin.
+    let distance = v["distance_m"].as_f64().unwrap();
+    assert!((2.0..3.0).contains(&distance), "walked {distance} m: {v}");
+    assert_eq!(v["mpc_failures"], 0, "{v}");
+    // One joint per leg is not compiled into `amber run`; `demo` is built for two.
+    let o = amber(&["run", "--urdf", COMPASS, "--duration", "1"]);
     let t = text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
-    assert!(t.contains("amber run (the driver's loop) supports 2 joints per leg; robot 'heron' has 3"), "{t}");
-    assert!(t.contains("amber synth") && t.contains("amber.Mpc"), "{t}");
+    assert!(t.contains("amber run is built for 2 or 3 joints per leg; compass has 1"), "{t}");
+    assert!(t.contains("Driver::with_sizes"), "{t}");
     let o = amber(&["demo", "--urdf", COMPASS, "--out", dir.join("demo").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("robot 'compass' has 1"), "{}", text(&o));

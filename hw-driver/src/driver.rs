@@ -30,6 +30,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use models::{Model, NB};
+use models::{NJ as AMBER_NJ, NQ as AMBER_NQ, NU as AMBER_NU, NX as AMBER_NX};
 use mpc_runtime::runner::MpcCommand;
 use mpc_runtime::{ContactEvent, Mode, Plan};
 
@@ -44,20 +45,20 @@ use crate::imu_calibration::{ImuCalibration, ImuCalibrationConfig};
 use crate::log::driver::{CycleEntry, DriverEntry, DriverEvent, DriverLog};
 use crate::log::LogHandle;
 use crate::realtime::{CpuLatencyGuard, RealtimeConfig, RealtimeStatus};
-use crate::robot::{Robot, RobotMode, SensorSample, NUM_JOINTS};
+use crate::robot::{Robot, RobotMode, SensorSample};
 use crate::safety::{
     Candidate, SafetyConfig, SafetyFault, SafetyInput, SafetyLayer, SafetyOutput, SafetyState, TorqueSource,
 };
 
-/// Set-up of the [`Driver`].
+/// Set-up of the [`Driver`] of a robot of `NJ` joints.
 #[derive(Clone, Debug)]
-pub struct DriverConfig {
+pub struct DriverConfig<const NJ: usize = AMBER_NJ> {
     /// The low-level controller.
-    pub controller: ControllerConfig,
+    pub controller: ControllerConfig<NJ>,
     /// The estimator.
     pub estimator: EstimatorConfig,
     /// The safety layer; `None` = [`SafetyConfig::from_model`].
-    pub safety: Option<SafetyConfig>,
+    pub safety: Option<SafetyConfig<NJ>>,
     /// World x of the base at the start (the estimator's origin).
     pub initial_x: f64,
     /// Mode changes (seconds after the run's first sample, mode), in time order: a robot whose
@@ -87,7 +88,7 @@ pub struct DriverConfig {
     pub realtime: Option<RealtimeConfig>,
 }
 
-impl Default for DriverConfig {
+impl<const NJ: usize> Default for DriverConfig<NJ> {
     fn default() -> Self {
         DriverConfig {
             controller: ControllerConfig::default(),
@@ -131,9 +132,9 @@ impl std::fmt::Display for DriverError {
 
 impl std::error::Error for DriverError {}
 
-/// What happened in one control cycle.
+/// What happened in one control cycle (a robot of `NQ` coordinates, `NJ` joints, `NX` states).
 #[derive(Clone, Copy, Debug)]
-pub struct CycleRecord {
+pub struct CycleRecord<const NQ: usize = AMBER_NQ, const NJ: usize = AMBER_NJ, const NX: usize = AMBER_NX> {
     /// Cycle number.
     pub k: u64,
     /// Robot time of the cycle (the sample's stamp, or the last one's when stale).
@@ -141,21 +142,21 @@ pub struct CycleRecord {
     /// Loop clock time (s since start).
     pub clock: f64,
     /// The sample used (None when no fresh sample was readable).
-    pub sample: Option<SensorSample>,
+    pub sample: Option<SensorSample<NJ>>,
     /// True when the sample is new since the last cycle.
     pub fresh: bool,
     /// The estimate.
-    pub estimate: Option<Estimate>,
+    pub estimate: Option<Estimate<NQ, NX>>,
     /// The plan's sequence number (0 = none).
     pub plan_seq: u64,
     /// The plan's age at this cycle (s).
     pub plan_age: Option<f64>,
     /// The controller's torques, when computed.
-    pub control: Option<ControlOutput>,
+    pub control: Option<ControlOutput<NJ>>,
     /// What the torque was computed as.
     pub source: TorqueSource,
     /// What the safety layer let through.
-    pub output: SafetyOutput,
+    pub output: SafetyOutput<NJ>,
     /// The safety state after the cycle.
     pub safety: SafetyState,
 }
@@ -166,9 +167,9 @@ pub const COMM_LOST_STOP: &str = "communication with the robot lost";
 /// safety layer's torque-off time).
 pub const COMM_LOST_RUN_END: f64 = 0.1;
 
-/// Summary of a run.
-#[derive(Clone, Debug, Default)]
-pub struct RunSummary {
+/// Summary of a run (a robot of `NJ` joints).
+#[derive(Clone, Debug)]
+pub struct RunSummary<const NJ: usize = AMBER_NJ> {
     /// Control cycles run.
     pub cycles: u64,
     /// Robot time at the start and at the end (s).
@@ -182,11 +183,11 @@ pub struct RunSummary {
     /// Loop timing.
     pub timing: TimingStats,
     /// Largest |torque| written, per joint (N m).
-    pub peak_torque: [f64; NUM_JOINTS],
+    pub peak_torque: [f64; NJ],
     /// Largest |torque| the controller requested, per joint (before any limiting).
-    pub peak_requested: [f64; NUM_JOINTS],
+    pub peak_requested: [f64; NJ],
     /// Cycles saturated at the final stage, per joint.
-    pub saturated_cycles: [u64; NUM_JOINTS],
+    pub saturated_cycles: [u64; NJ],
     /// Faults latched (time, fault).
     pub faults: Vec<(f64, SafetyFault)>,
     /// The safety state at the end.
@@ -209,7 +210,34 @@ pub struct RunSummary {
     pub realtime: Option<RealtimeStatus>,
 }
 
-impl RunSummary {
+// By hand: `[T; NJ]` has no `Default` for a generic length.
+impl<const NJ: usize> Default for RunSummary<NJ> {
+    fn default() -> Self {
+        RunSummary {
+            cycles: 0,
+            t_start: 0.0,
+            t_end: 0.0,
+            wall: 0.0,
+            planner: PlannerSummary::default(),
+            timing: TimingStats::default(),
+            peak_torque: [0.0; NJ],
+            peak_requested: [0.0; NJ],
+            saturated_cycles: [0; NJ],
+            faults: Vec::new(),
+            final_state: None,
+            stale_cycles: 0,
+            comm_lost_cycles: 0,
+            hold_cycles: 0,
+            stop_cycles: 0,
+            soft_limit_cycles: 0,
+            speed_limit_cycles: 0,
+            stopped: None,
+            realtime: None,
+        }
+    }
+}
+
+impl<const NJ: usize> RunSummary<NJ> {
     /// MPC solves per second of robot time.
     pub fn mpc_rate(&self) -> f64 {
         let d = self.t_end - self.t_start;
@@ -240,36 +268,45 @@ impl RunSummary {
     }
 }
 
-/// The driver: one loop over any robot, clock and planner. See the module doc.
-pub struct Driver<R: Robot, C: Clock, P: Planner> {
+/// The driver: one loop over any robot, clock and planner, for a robot of `NQ` coordinates, `NJ`
+/// joints, `NX` states and `NU` inputs (AMBER-3M's by default). See the module doc.
+pub struct Driver<
+    R: Robot<NJ>,
+    C: Clock,
+    P: Planner<NX, NU>,
+    const NQ: usize = AMBER_NQ,
+    const NJ: usize = AMBER_NJ,
+    const NX: usize = AMBER_NX,
+    const NU: usize = AMBER_NU,
+> {
     /// The robot.
     pub robot: R,
     /// The clock.
     pub clock: C,
     /// The planner.
     pub planner: P,
-    controller: LowLevelController,
-    estimator: Estimator,
-    detector: Option<ContactDetector>,
-    imu: Option<ImuCalibration>,
+    controller: LowLevelController<NQ, NJ, NX, NU>,
+    estimator: Estimator<NQ, NJ, NX>,
+    detector: Option<ContactDetector<NQ, NJ>>,
+    imu: Option<ImuCalibration<NQ, NJ>>,
     /// The torques applied in the last cycle (the detector's eq. 12).
-    applied: [f64; NUM_JOINTS],
-    safety: SafetyLayer,
-    cfg: DriverConfig,
+    applied: [f64; NJ],
+    safety: SafetyLayer<NJ>,
+    cfg: DriverConfig<NJ>,
     log: Option<LogHandle>,
     /// The driver's own records, built and encoded on the log writer's thread.
-    dlog: Option<DriverLog>,
+    dlog: Option<DriverLog<NQ, NJ, NX, NU>>,
     next_change: usize,
     k: u64,
     last_stamp: Option<f64>,
     last_fresh_clock: Option<f64>,
     last_t: f64,
-    last_sample: Option<SensorSample>,
+    last_sample: Option<SensorSample<NJ>>,
     last_plan_seq: u64,
     disabled_by_safety: bool,
     started: Option<(f64, Instant)>,
     stale_cycles: u64,
-    peak_torque: [f64; NUM_JOINTS],
+    peak_torque: [f64; NJ],
     faults_logged: usize,
     last_state_name: &'static str,
     estop_request: Option<Arc<AtomicBool>>,
@@ -279,22 +316,47 @@ pub struct Driver<R: Robot, C: Clock, P: Planner> {
 }
 
 impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
-    /// A driver; `model` is the planning model (eq. 14 and the estimator's kinematics).
+    /// A driver of AMBER-3M's sizes; `model` is the planning model (eq. 14 and the estimator's
+    /// kinematics).
     pub fn new(robot: R, clock: C, planner: P, model: &Model, cfg: DriverConfig) -> Result<Self, DriverError> {
+        Self::with_sizes(robot, clock, planner, model, cfg)
+    }
+}
+
+impl<R, C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> Driver<R, C, P, NQ, NJ, NX, NU>
+where
+    R: Robot<NJ>,
+    C: Clock,
+    P: Planner<NX, NU>,
+{
+    /// A driver for a robot of these sizes (`Driver::<_, _, _, NQ, NJ, NX, NU>::with_sizes`);
+    /// `model` is the planning model (eq. 14 and the estimator's kinematics). Errors when a part
+    /// refuses the configuration or the model has other sizes.
+    pub fn with_sizes(
+        robot: R,
+        clock: C,
+        planner: P,
+        model: &Model,
+        cfg: DriverConfig<NJ>,
+    ) -> Result<Self, DriverError> {
         for (t, mode) in &cfg.mode_changes {
             if !t.is_finite() {
                 return Err(DriverError::Config(format!("mode change at t = {t}: the time must be finite")));
             }
             mode.validate().map_err(|e| DriverError::Config(format!("mode change at t = {t} s: {e}")))?;
         }
-        let controller = LowLevelController::new(model, cfg.controller).map_err(DriverError::Config)?;
-        let estimator = Estimator::new(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
-        let detector = cfg.contact.map(|c| ContactDetector::new(model, c)).transpose().map_err(DriverError::Config)?;
-        let imu =
-            cfg.imu_calibration.map(|c| ImuCalibration::new(model, c)).transpose().map_err(DriverError::Config)?;
+        let controller = LowLevelController::with_sizes(model, cfg.controller).map_err(DriverError::Config)?;
+        let estimator = Estimator::with_sizes(model, cfg.estimator, cfg.initial_x).map_err(DriverError::Config)?;
+        let detector =
+            cfg.contact.map(|c| ContactDetector::with_sizes(model, c)).transpose().map_err(DriverError::Config)?;
+        let imu = cfg
+            .imu_calibration
+            .map(|c| ImuCalibration::with_sizes(model, c))
+            .transpose()
+            .map_err(DriverError::Config)?;
         let mut scfg = cfg.safety.unwrap_or_else(|| SafetyConfig::from_model(model));
         // One set of torque limits: the controller's.
-        for j in 0..NUM_JOINTS {
+        for j in 0..NJ {
             scfg.torque_limits[j] = scfg.torque_limits[j].min(controller.torque_limits()[j]);
         }
         let safety = SafetyLayer::new(scfg).map_err(DriverError::Config)?;
@@ -306,7 +368,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             estimator,
             detector,
             imu,
-            applied: [0.0; NUM_JOINTS],
+            applied: [0.0; NJ],
             safety,
             cfg,
             log: None,
@@ -321,7 +383,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             disabled_by_safety: false,
             started: None,
             stale_cycles: 0,
-            peak_torque: [0.0; NUM_JOINTS],
+            peak_torque: [0.0; NJ],
             faults_logged: 0,
             last_state_name: "normal",
             estop_request: None,
@@ -348,22 +410,22 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     }
 
     /// The controller.
-    pub fn controller(&self) -> &LowLevelController {
+    pub fn controller(&self) -> &LowLevelController<NQ, NJ, NX, NU> {
         &self.controller
     }
 
     /// The estimator.
-    pub fn estimator(&self) -> &Estimator {
+    pub fn estimator(&self) -> &Estimator<NQ, NJ, NX> {
         &self.estimator
     }
 
     /// The safety layer.
-    pub fn safety(&self) -> &SafetyLayer {
+    pub fn safety(&self) -> &SafetyLayer<NJ> {
         &self.safety
     }
 
     /// The configuration.
-    pub fn config(&self) -> &DriverConfig {
+    pub fn config(&self) -> &DriverConfig<NJ> {
         &self.cfg
     }
 
@@ -417,7 +479,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     /// fault and enable it again.
     pub fn reset_faults(&mut self) -> Result<(), DriverError> {
         let age = self.state_age();
-        let v = self.last_sample.map(|s| s.joint_vel).unwrap_or([f64::NAN; NUM_JOINTS]);
+        let v = self.last_sample.map(|s| s.joint_vel).unwrap_or([f64::NAN; NJ]);
         self.safety.reset(age, &v).map_err(DriverError::Config)?;
         if self.robot.fault().is_some() {
             self.robot.clear_fault().map_err(DriverError::Robot)?;
@@ -476,12 +538,12 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     }
 
     /// The contact detector's step ([`crate::contact`]): its events go to the planner.
-    fn detect_contact(&mut self, s: &SensorSample, plan: Option<&Plan>, scheduled: [bool; 2]) -> [bool; 2] {
+    fn detect_contact(&mut self, s: &SensorSample<NJ>, plan: Option<&Plan<NX, NU>>, scheduled: [bool; 2]) -> [bool; 2] {
         let Some(d) = &mut self.detector else { return scheduled };
         let v = self.estimator.last().map(|e| [e.qdot[0], e.qdot[1]]).unwrap_or([0.0; 2]);
         let lookahead = self.cfg.contact.map(|c| c.late_lookahead).unwrap_or(0.0);
         let planned = plan.map(|p| (scheduled, p.phase_at(s.stamp + lookahead)));
-        let applied = if self.robot.mode() == RobotMode::Enabled { self.applied } else { [0.0; NUM_JOINTS] };
+        let applied = if self.robot.mode() == RobotMode::Enabled { self.applied } else { [0.0; NJ] };
         let reading = d.update(s, v, &applied, planned);
         for e in reading.events.iter().flatten() {
             self.planner.command(s.stamp, MpcCommand::Contact(*e));
@@ -510,7 +572,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     }
 
     /// One control cycle. Errors only when the robot can no longer run.
-    pub fn cycle(&mut self) -> Result<CycleRecord, DriverError> {
+    pub fn cycle(&mut self) -> Result<CycleRecord<NQ, NJ, NX>, DriverError> {
         if self.started.is_none() {
             self.start()?;
         }
@@ -574,7 +636,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         // 4. The safety layer decides.
         let (jp, jv) = match estimate {
             Some(e) => (core::array::from_fn(|j| e.q[NB + j]), core::array::from_fn(|j| e.qdot[NB + j])),
-            None => ([f64::NAN; NUM_JOINTS], [f64::NAN; NUM_JOINTS]),
+            None => ([f64::NAN; NJ], [f64::NAN; NJ]),
         };
         let robot_fault = self.robot.mode() == RobotMode::Faulted && !self.disabled_by_safety;
         let input = SafetyInput {
@@ -600,7 +662,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         };
         let candidate = match (source, control) {
             (TorqueSource::Track | TorqueSource::Hold, Some(c)) => Candidate { torque: c.requested, source },
-            (TorqueSource::Off, _) => Candidate { torque: [0.0; NUM_JOINTS], source },
+            (TorqueSource::Off, _) => Candidate { torque: [0.0; NJ], source },
             _ => Candidate { torque: self.safety.damping_torque(&jv), source: TorqueSource::Damping },
         };
         // 6. Limits.
@@ -610,7 +672,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
             match self.robot.write_torques(&output.torque) {
                 Ok(()) => {
                     self.applied = output.torque;
-                    for j in 0..NUM_JOINTS {
+                    for j in 0..NJ {
                         self.peak_torque[j] = self.peak_torque[j].max(output.torque[j].abs());
                     }
                 }
@@ -672,16 +734,16 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
     fn log_cycle(
         &self,
         t: f64,
-        sample: Option<SensorSample>,
-        estimate: Option<Estimate>,
-        control: Option<ControlOutput>,
-        out: &SafetyOutput,
+        sample: Option<SensorSample<NJ>>,
+        estimate: Option<Estimate<NQ, NX>>,
+        control: Option<ControlOutput<NJ>>,
+        out: &SafetyOutput<NJ>,
     ) {
         let Some(l) = &self.dlog else { return };
         let code = if self.safety.fault_set().is_empty() { 0 } else { 5 };
         let (feedforward, feedback) = match control {
             Some(c) => (c.feedforward, core::array::from_fn(|j| c.pd[j] + c.friction[j])),
-            None => ([0.0; NUM_JOINTS], out.torque),
+            None => ([0.0; NJ], out.torque),
         };
         l.send(DriverEntry::Cycle(CycleEntry {
             t,
@@ -702,8 +764,8 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
         &mut self,
         duration: f64,
         stop: Option<&AtomicBool>,
-        mut hook: impl FnMut(&mut Self, &CycleRecord) -> bool,
-    ) -> Result<RunSummary, DriverError> {
+        mut hook: impl FnMut(&mut Self, &CycleRecord<NQ, NJ, NX>) -> bool,
+    ) -> Result<RunSummary<NJ>, DriverError> {
         if self.started.is_none() {
             self.start()?;
         }
@@ -747,7 +809,7 @@ impl<R: Robot, C: Clock, P: Planner> Driver<R, C, P> {
 
     /// Summary of the run so far. The run ended for comm loss when `stopped` starts with
     /// [`COMM_LOST_STOP`].
-    pub fn summary(&self, t_start: f64, wall0: Instant, stopped: Option<String>) -> RunSummary {
+    pub fn summary(&self, t_start: f64, wall0: Instant, stopped: Option<String>) -> RunSummary<NJ> {
         let ss = self.safety.stats();
         let cs = self.controller.stats();
         RunSummary {

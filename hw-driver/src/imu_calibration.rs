@@ -18,7 +18,7 @@
 
 use models::Model;
 
-use crate::estimator::leg_kinematics;
+use crate::estimator::leg_kinematics_of;
 use crate::robot::SensorSample;
 
 /// Set-up of the [`ImuCalibration`].
@@ -68,7 +68,7 @@ impl ImuCalibrationConfig {
 
 /// The calibration: running means of the pitch correction and the rate while standing still.
 #[derive(Clone, Debug)]
-pub struct ImuCalibration {
+pub struct ImuCalibration<const NQ: usize = { models::NQ }, const NJ: usize = { models::NJ }> {
     model: Model,
     cfg: ImuCalibrationConfig,
     sum_offset: f64,
@@ -77,8 +77,20 @@ pub struct ImuCalibration {
 }
 
 impl ImuCalibration {
-    /// A calibration with nothing gathered (no correction).
+    /// A calibration with nothing gathered (no correction), for AMBER-3M's sizes.
     pub fn new(model: &Model, cfg: ImuCalibrationConfig) -> Result<Self, String> {
+        Self::with_sizes(model, cfg)
+    }
+}
+
+impl<const NQ: usize, const NJ: usize> ImuCalibration<NQ, NJ> {
+    /// A calibration with nothing gathered (no correction), for a robot of `NQ` coordinates and
+    /// `NJ` joints; errors when the model has other sizes.
+    pub fn with_sizes(model: &Model, cfg: ImuCalibrationConfig) -> Result<Self, String> {
+        const { assert!(NQ == models::NB + NJ, "q = (x, z, pitch, joints)") };
+        if model.nq() != NQ {
+            return Err(format!("IMU calibration for {NQ} coordinates, model {} has {}", model.name, model.nq()));
+        }
         cfg.validate()?;
         Ok(ImuCalibration { model: model.clone(), cfg, sum_offset: 0.0, sum_rate: 0.0, n: 0 })
     }
@@ -100,7 +112,7 @@ impl ImuCalibration {
 
     /// Gather from a raw sample (`standing`: the plan has both feet down now) and return the
     /// corrected sample.
-    pub fn observe(&mut self, raw: &SensorSample, standing: bool) -> SensorSample {
+    pub fn observe(&mut self, raw: &SensorSample<NJ>, standing: bool) -> SensorSample<NJ> {
         if standing && raw.joint_vel.iter().all(|v| v.abs() < self.cfg.still_joint_speed) {
             if let Some(offset) = self.level_offset(raw) {
                 if offset.abs() <= self.cfg.max_offset {
@@ -114,7 +126,7 @@ impl ImuCalibration {
     }
 
     /// A sample with the offsets removed.
-    pub fn correct(&self, raw: &SensorSample) -> SensorSample {
+    pub fn correct(&self, raw: &SensorSample<NJ>) -> SensorSample<NJ> {
         let (offset, rate) = self.offsets();
         SensorSample { torso_pitch: raw.torso_pitch - offset, torso_pitch_rate: raw.torso_pitch_rate - rate, ..*raw }
     }
@@ -122,9 +134,9 @@ impl ImuCalibration {
     /// The pitch offset that makes this sample's feet level (one Newton step on the feet's
     /// height difference, which is linear in a small pitch change to first order), if the feet
     /// are far enough apart and nearly level.
-    fn level_offset(&self, s: &SensorSample) -> Option<f64> {
-        let dz = |s: &SensorSample| {
-            let k = leg_kinematics(&self.model, s);
+    fn level_offset(&self, s: &SensorSample<NJ>) -> Option<f64> {
+        let dz = |s: &SensorSample<NJ>| {
+            let k = leg_kinematics_of::<NQ, NJ>(&self.model, s);
             (k.feet[1][0] - k.feet[0][0], k.feet[1][1] - k.feet[0][1])
         };
         let (dx, z) = dz(s);

@@ -6,7 +6,6 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use models::NX;
 use mpc_runtime::runner::{MpcCommand, MpcThread};
 use mpc_runtime::stats::SolveHistory;
 use mpc_runtime::{Mpc, Plan};
@@ -42,11 +41,12 @@ fn summarize(h: &SolveHistory, failures: u64) -> PlannerSummary {
 }
 
 /// Where the plans come from: the MPC, solved in the loop or in its own thread.
-pub trait Planner {
+/// `NX`, `NU`: the robot's state and input sizes (AMBER-3M's by default).
+pub trait Planner<const NX: usize = { models::NX }, const NU: usize = { models::NU }> {
     /// The estimated state at robot time `t` (lock-step: solves when a solve is due).
     fn observe(&mut self, t: f64, x: &[f64; NX]);
     /// The latest plan.
-    fn latest(&self) -> Option<Arc<Plan>>;
+    fn latest(&self) -> Option<Arc<Plan<NX, NU>>>;
     /// A command (mode, speed), effective before the next solve.
     fn command(&mut self, t: f64, c: MpcCommand);
     /// Post `x` and wait (at most `timeout`, wall) until a first plan exists.
@@ -59,33 +59,42 @@ pub trait Planner {
 
 /// The MPC solved synchronously every `period` seconds of robot time, in the loop's thread
 /// (the lock-step mode).
-pub struct SyncPlanner {
-    mpc: Mpc,
+pub struct SyncPlanner<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> {
+    mpc: Mpc<NQ, NJ, NX, NU, NA, NS>,
     period: f64,
     next: Option<f64>,
-    plan: Option<Arc<Plan>>,
+    plan: Option<Arc<Plan<NX, NU>>>,
     failures: u64,
     last_failure: Option<String>,
 }
 
-impl SyncPlanner {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    SyncPlanner<NQ, NJ, NX, NU, NA, NS>
+{
     /// Solve `mpc` every `period` seconds (0.01 = 100 Hz, the paper's).
-    pub fn new(mpc: Mpc, period: f64) -> Self {
+    pub fn new(mpc: Mpc<NQ, NJ, NX, NU, NA, NS>, period: f64) -> Self {
         SyncPlanner { mpc, period, next: None, plan: None, failures: 0, last_failure: None }
     }
 
     /// The MPC.
-    pub fn mpc(&self) -> &Mpc {
+    pub fn mpc(&self) -> &Mpc<NQ, NJ, NX, NU, NA, NS> {
         &self.mpc
     }
 
     /// The MPC, mutable.
-    pub fn mpc_mut(&mut self) -> &mut Mpc {
+    pub fn mpc_mut(&mut self) -> &mut Mpc<NQ, NJ, NX, NU, NA, NS> {
         &mut self.mpc
     }
 
     /// The MPC, after the run.
-    pub fn into_mpc(self) -> Mpc {
+    pub fn into_mpc(self) -> Mpc<NQ, NJ, NX, NU, NA, NS> {
         self.mpc
     }
 
@@ -100,7 +109,9 @@ impl SyncPlanner {
     }
 }
 
-impl Planner for SyncPlanner {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    Planner<NX, NU> for SyncPlanner<NQ, NJ, NX, NU, NA, NS>
+{
     fn observe(&mut self, t: f64, x: &[f64; NX]) {
         // Half a control cycle of slack against rounding of the robot's time stamps.
         let due = match self.next {
@@ -113,7 +124,7 @@ impl Planner for SyncPlanner {
             self.next = Some(if t > n + self.period { t + self.period } else { n + self.period });
         }
     }
-    fn latest(&self) -> Option<Arc<Plan>> {
+    fn latest(&self) -> Option<Arc<Plan<NX, NU>>> {
         self.plan.clone()
     }
     fn command(&mut self, t: f64, c: MpcCommand) {
@@ -151,10 +162,17 @@ impl Planner for SyncPlanner {
 /// inheritance: waiting for an MPC thread of lower priority (or of the normal policy),
 /// preempted while it holds a slot, would stall the control loop as long as the preemption
 /// lasts (measured before: an 18 ms cycle).
-pub struct ThreadedPlanner {
-    thread: MpcThread,
+pub struct ThreadedPlanner<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+    const NA: usize = { models::derivatives::NA },
+    const NS: usize = { models::derivatives::NS },
+> {
+    thread: MpcThread<NQ, NJ, NX, NU, NA, NS>,
     /// The latest plan read from the slot (kept when the slot was busy).
-    plan: RefCell<Option<Arc<Plan>>>,
+    plan: RefCell<Option<Arc<Plan<NX, NU>>>>,
     /// Commands not handed over yet, in order.
     pending_commands: VecDeque<MpcCommand>,
     /// Hand-overs that found a slot busy and were left for the next cycle.
@@ -167,11 +185,13 @@ pub struct ThreadedPlanner {
 /// allocation: commands come a few times a step).
 const PENDING_COMMANDS: usize = 16;
 
-impl ThreadedPlanner {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    ThreadedPlanner<NQ, NJ, NX, NU, NA, NS>
+{
     /// Start the MPC thread; it solves at most `rate_hz` times a second (`None`: as fast as new
     /// states arrive). It (and its SQP workers) run at the calling thread's scheduling policy
     /// ([`ThreadedPlanner::spawn_at`] starts it at another).
-    pub fn spawn(mpc: Mpc, rate_hz: Option<f64>) -> Self {
+    pub fn spawn(mpc: Mpc<NQ, NJ, NX, NU, NA, NS>, rate_hz: Option<f64>) -> Self {
         ThreadedPlanner {
             thread: MpcThread::spawn(mpc, rate_hz),
             plan: RefCell::new(None),
@@ -184,12 +204,16 @@ impl ThreadedPlanner {
     /// [`ThreadedPlanner::spawn`] with the MPC thread (and the SQP workers it spawns) at `cfg`'s
     /// policy: below the control thread's `SCHED_FIFO`, or the normal policy. The calling
     /// thread keeps its own. Returns what the MPC thread got.
-    pub fn spawn_at(mpc: Mpc, rate_hz: Option<f64>, cfg: &RealtimeConfig) -> (Self, RealtimeStatus) {
+    pub fn spawn_at(
+        mpc: Mpc<NQ, NJ, NX, NU, NA, NS>,
+        rate_hz: Option<f64>,
+        cfg: &RealtimeConfig,
+    ) -> (Self, RealtimeStatus) {
         crate::realtime::spawn_at(cfg, || Self::spawn(mpc, rate_hz))
     }
 
     /// Stop the thread and get the MPC back.
-    pub fn stop(self) -> Option<Mpc> {
+    pub fn stop(self) -> Option<Mpc<NQ, NJ, NX, NU, NA, NS>> {
         self.thread.stop()
     }
 
@@ -211,7 +235,9 @@ impl ThreadedPlanner {
     }
 }
 
-impl Planner for ThreadedPlanner {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    Planner<NX, NU> for ThreadedPlanner<NQ, NJ, NX, NU, NA, NS>
+{
     fn observe(&mut self, t: f64, x: &[f64; NX]) {
         // Commands first: they take effect before the solve from this state. A state that finds
         // the inbox busy is dropped: the next cycle's replaces it.
@@ -220,7 +246,7 @@ impl Planner for ThreadedPlanner {
             self.busy.set(self.busy.get() + 1);
         }
     }
-    fn latest(&self) -> Option<Arc<Plan>> {
+    fn latest(&self) -> Option<Arc<Plan<NX, NU>>> {
         match self.thread.try_latest_plan() {
             Some(p) => {
                 // Dropped outside the borrow: the last holder of a plan returns it to the pool.

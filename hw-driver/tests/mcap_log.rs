@@ -147,7 +147,7 @@ fn a_log_reads_back_with_the_mcap_reader() {
         &s.channels.values().find(|c| c.topic == "/state").unwrap().schema.as_ref().unwrap().data,
     )
     .unwrap();
-    assert_eq!(state_schema, StateRecord::schema());
+    assert_eq!(state_schema, <StateRecord>::schema());
 
     // Every message: its time, its JSON.
     let mut states = Vec::new();

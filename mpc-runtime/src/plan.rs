@@ -35,9 +35,9 @@ pub fn feedforward_torque<const NQ: usize, const NJ: usize, const NX: usize, con
     }
 }
 
-/// Eq. 14 at the state `x` and input `u` of a robot of `NQ` coordinates.
+/// Eq. 14 at the state `x` and input `u` of a robot of `NQ` coordinates: the joint torques.
 #[inline]
-fn joint_torques<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+pub fn joint_torques<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
     model: &Model,
     x: &[f64; NX],
     u: &[f64; NU],

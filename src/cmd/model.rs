@@ -42,6 +42,23 @@ pub struct ModelArgs {
     pub settings: Option<PathBuf>,
 }
 
+/// The leg lengths (joints per leg) `amber run` compiles the driver's loop for: each costs the
+/// build the MPC, the driver and the simulated robot once more; the library takes every length.
+pub const RUNNING_JOINTS_PER_LEG: [usize; 2] = [2, 3];
+
+/// `$f::<NQ, NJ, NX, NU, NA, NS>(args)` at the sizes of `$model`'s leg length, one of
+/// [`RUNNING_JOINTS_PER_LEG`] (a model from [`ModelArgs::load_running`]).
+#[macro_export]
+macro_rules! with_running_sizes {
+    ($model:expr, $f:ident($($arg:expr),* $(,)?)) => {
+        match $model.joints_per_leg() {
+            2 => $f::<7, 4, 14, 8, 5, 10>($($arg),*),
+            3 => $f::<9, 6, 18, 10, 7, 14>($($arg),*),
+            n => unreachable!("{n} joints per leg: load_running refuses it"),
+        }
+    };
+}
+
 /// Where the shipped robots' files are (this workspace's `models/`).
 pub const MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/models");
 
@@ -69,6 +86,23 @@ impl ModelArgs {
             )
         })?;
         Ok(m)
+    }
+
+    /// Load the model for a command that runs a robot through the driver's loop (`amber run`):
+    /// the leg lengths this binary compiles the loop for ([`RUNNING_JOINTS_PER_LEG`],
+    /// [`with_running_sizes!`]); another is refused here, naming what works for it.
+    pub fn load_running(&self, command: &str) -> Result<Model, String> {
+        let m = self.load()?;
+        if RUNNING_JOINTS_PER_LEG.contains(&m.joints_per_leg()) {
+            Ok(m)
+        } else {
+            Err(format!(
+                "amber {command} is built for {} joints per leg; {} has {} (the Rust API takes every leg length:                  hw_driver::driver::Driver::with_sizes with mpc_runtime::MpcSetup::build_n)",
+                RUNNING_JOINTS_PER_LEG.map(|n| n.to_string()).join(" or "),
+                m.name,
+                m.joints_per_leg()
+            ))
+        }
     }
 
     /// The robot's settings: scaled from AMBER-3M's to `model`, with the fields of `--settings`.

@@ -50,7 +50,7 @@ impl Outcome {
     /// Decide from the driver's summary, the hip heights seen (lowest, highest; MuJoCo's
     /// truth or the estimator's), the robot's lowest hip still walking ([`fell_below`]) and the
     /// stop signal.
-    pub fn of(s: &RunSummary, hip_z: (f64, f64), fell_below: f64, signal: Option<i32>) -> Outcome {
+    pub fn of<const NJ: usize>(s: &RunSummary<NJ>, hip_z: (f64, f64), fell_below: f64, signal: Option<i32>) -> Outcome {
         let (lo, hi) = hip_z;
         // No sample at all (stopped before the first cycle): nothing fell.
         let seen = !(lo.is_nan() && hi.is_nan());

@@ -495,7 +495,7 @@ fn gallery(
             Some(t) => t,
             None => campaign.run_trial(trial_seed(seed, r.trial), Controller::parse(&r.controller)?)?.trace,
         };
-        let mut trace = Trace::default();
+        let mut trace = <Trace>::default();
         for (t, q) in &tr {
             trace.record(*t, *q, [0.0; models::NQ], [0.0; 4], [[0.0; 2]; 2]);
         }

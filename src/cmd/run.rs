@@ -32,9 +32,11 @@ use hw_driver::net::{UdpConfig, UdpRobot};
 use hw_driver::{MujocoRobot, Push, Robot};
 use models::gait::GaitLibrary;
 use models::robot_settings::RobotSettings;
-use models::{Model, NQ};
+use models::Model;
 use mpc_runtime::reference::split_stance;
 use mpc_runtime::{Mode, Mpc, MpcSettings, MpcSetup, ReferenceSetup};
+
+use crate::with_running_sizes;
 
 use crate::cmd::model::ModelArgs;
 use crate::cmd::outcome::Outcome;
@@ -61,7 +63,7 @@ pub enum ContactSource {
 impl Default for ContactSource {
     /// The driver's default ([`hw_driver::driver::DriverConfig::contact`]).
     fn default() -> Self {
-        if hw_driver::driver::DriverConfig::default().contact.is_some() {
+        if <hw_driver::driver::DriverConfig>::default().contact.is_some() {
             ContactSource::Robot
         } else {
             ContactSource::Schedule
@@ -217,9 +219,19 @@ fn parse_push(s: &str) -> Result<Push, String> {
     Ok(Push { force: [num(f)?, 0.0], start: num(t)?, duration: num(d)?, point: None })
 }
 
-fn build_mpc(a: &RunArgs, model: &Model, r: &RobotSetup) -> Result<(Mpc, Option<f64>), String> {
+/// The MPC of `a` for `model` (of these sizes) and the gait's step duration (HZD).
+fn build_mpc<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>(
+    a: &RunArgs,
+    model: &Model,
+    r: &RobotSetup,
+) -> Result<(Mpc<NQ, NJ, NX, NU, NA, NS>, Option<f64>), String> {
     let height = r.robot.stand_height;
-    let joints = split_stance(model, r.half_split, height).ok_or("the standing pose is out of reach")?;
+    // The heuristic reference's standing posture (two joints per leg; it is refused otherwise).
+    let posture = if NQ == models::NQ {
+        Some((split_stance(model, r.half_split, height).ok_or("the standing pose is out of reach")?, height))
+    } else {
+        None
+    };
     let reference = match a.reference {
         ReferenceKind::Heuristic => ReferenceSetup::Heuristic,
         ReferenceKind::Hzd => {
@@ -234,12 +246,12 @@ fn build_mpc(a: &RunArgs, model: &Model, r: &RobotSetup) -> Result<(Mpc, Option<
         settings,
         reference,
         speed: a.speed,
-        posture: Some((joints, height)),
+        posture,
         rho: a.rho,
         heuristic_step: r.step_duration,
         ..MpcSetup::heuristic(a.horizon)
     };
-    setup.build_with(model, &r.robot)
+    setup.build_n(model, &r.robot)
 }
 
 fn mode_changes(a: &RunArgs, r: &RobotSetup, gait_step: Option<f64>) -> Vec<(f64, Mode)> {
@@ -272,7 +284,7 @@ fn mode_changes(a: &RunArgs, r: &RobotSetup, gait_step: Option<f64>) -> Vec<(f64
     changes
 }
 
-pub(crate) fn standing_q(model: &Model, half_split: f64, height: f64) -> Result<[f64; NQ], String> {
+pub(crate) fn standing_q(model: &Model, half_split: f64, height: f64) -> Result<[f64; models::NQ], String> {
     hw_driver::campaign::controllers::standing_pose(model, half_split, height)
 }
 
@@ -292,7 +304,16 @@ impl Status {
         Status { last: Instant::now(), last_t: 0.0, last_x: 0.0, last_solves: 0, speed: 0.0, rate: 0.0, peak: 0.0 }
     }
 
-    fn update<R: Robot, C: Clock, P: Planner>(&mut self, d: &Driver<R, C, P>, rec: &CycleRecord, force: bool) {
+    fn update<R, C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+        &mut self,
+        d: &Driver<R, C, P, NQ, NJ, NX, NU>,
+        rec: &CycleRecord<NQ, NJ, NX>,
+        force: bool,
+    ) where
+        R: Robot<NJ>,
+        C: Clock,
+        P: Planner<NX, NU>,
+    {
         let m = rec.output.torque.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         self.peak = self.peak.max(m);
         if !force && self.last.elapsed() < Duration::from_millis(200) {
@@ -326,7 +347,7 @@ impl Status {
     }
 }
 
-fn print_summary(s: &RunSummary, contact: Option<String>) {
+fn print_summary<const NJ: usize>(s: &RunSummary<NJ>, contact: Option<String>) {
     eprintln!();
     if let Some(c) = contact {
         eprintln!("{c}");
@@ -374,13 +395,13 @@ fn print_summary(s: &RunSummary, contact: Option<String>) {
 /// What was seen of the robot during the run (MuJoCo's ground truth in simulation, the
 /// estimator's over UDP): the lowest and highest hip height, the last `q` and a trace every
 /// 10 ms, bounded over long runs: the last [`TRACE_WINDOW`] seconds and every push's plot window.
-struct SimRecord {
+struct SimRecord<const NQ: usize, const NJ: usize> {
     /// "mujoco" or "estimator".
     source: &'static str,
     min_z: f64,
     max_z: f64,
     q: [f64; NQ],
-    trace: Trace,
+    trace: Trace<NQ, NJ>,
     /// MuJoCo's touchdowns and step lengths.
     steps: TouchdownWatch,
 }
@@ -392,8 +413,8 @@ pub const TRACE_WINDOW: f64 = 60.0;
 /// The part of the run the plot shows around a push (s before its start, after its end).
 const PUSH_PLOT: (f64, f64) = (2.0, 5.0);
 
-impl SimRecord {
-    fn new(source: &'static str, pushes: &[Push]) -> SimTruth {
+impl<const NQ: usize, const NJ: usize> SimRecord<NQ, NJ> {
+    fn new(source: &'static str, pushes: &[Push]) -> SimTruth<NQ, NJ> {
         let pinned = pushes.iter().map(|p| (p.start - PUSH_PLOT.0, p.start + p.duration + PUSH_PLOT.1)).collect();
         Rc::new(RefCell::new(SimRecord {
             source,
@@ -422,14 +443,18 @@ impl SimRecord {
     }
 }
 
-type SimTruth = Rc<RefCell<SimRecord>>;
+type SimTruth<const NQ: usize, const NJ: usize> = Rc<RefCell<SimRecord<NQ, NJ>>>;
 
 /// Per-cycle work of a simulated robot: MuJoCo's contact forces into the log (handed to the
 /// log's writer, which encodes them), the ground truth.
-fn sim_extra<C: Clock, P: Planner>(
-    contacts: Option<ContactLog>,
-    truth: SimTruth,
-) -> impl FnMut(&mut Driver<MujocoRobot, C, P>, &CycleRecord) {
+fn sim_extra<C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+    contacts: Option<ContactLog<NQ>>,
+    truth: SimTruth<NQ, NJ>,
+) -> impl FnMut(&mut Driver<MujocoRobot<NQ, NJ>, C, P, NQ, NJ, NX, NU>, &CycleRecord<NQ, NJ, NX>)
+where
+    C: Clock,
+    P: Planner<NX, NU>,
+{
     move |d, rec| {
         let q = d.robot.q();
         if let Some(l) = &contacts {
@@ -448,7 +473,14 @@ fn sim_extra<C: Clock, P: Planner>(
 }
 
 /// Per-cycle work over UDP: the estimator's view of the robot (it has no ground truth).
-fn udp_extra<C: Clock, P: Planner>(truth: SimTruth) -> impl FnMut(&mut Driver<UdpRobot, C, P>, &CycleRecord) {
+fn udp_extra<R, C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+    truth: SimTruth<NQ, NJ>,
+) -> impl FnMut(&mut Driver<R, C, P, NQ, NJ, NX, NU>, &CycleRecord<NQ, NJ, NX>)
+where
+    R: Robot<NJ>,
+    C: Clock,
+    P: Planner<NX, NU>,
+{
     move |_, rec| {
         if let Some(e) = rec.estimate {
             let mut t = truth.borrow_mut();
@@ -462,11 +494,11 @@ fn udp_extra<C: Clock, P: Planner>(truth: SimTruth) -> impl FnMut(&mut Driver<Ud
 
 /// The plots (`--plot`) and the JSON summary (`--summary-json`) of a run, with its outcome;
 /// the first failure to write is the error (every output is tried).
-fn outputs(
+fn outputs<const NQ: usize, const NJ: usize>(
     a: &RunArgs,
     model: &Model,
-    truth: &SimTruth,
-    s: &RunSummary,
+    truth: &SimTruth<NQ, NJ>,
+    s: &RunSummary<NJ>,
     pushes: &[Push],
     outcome: &Outcome,
 ) -> Result<(), String> {
@@ -490,7 +522,7 @@ fn outputs(
         let what = if pushes.is_empty() { String::new() } else { format!(", push {} N", pushes[0].force[0]) };
         let title = format!("amber run: {:?} reference, horizon {} s{what}", a.reference, a.horizon);
         for (p, svg) in [
-            (path.clone(), response_figure(&title, tr, window, &windows).to_svg()),
+            (path.clone(), response_figure(model, &title, tr, window, &windows).to_svg()),
             (sticks_path(path), stick_strip(model, &title, tr, window, 0.2, &windows).to_svg()),
         ] {
             write(&p, svg.as_bytes(), "plot");
@@ -545,7 +577,7 @@ fn sticks_path(path: &std::path::Path) -> PathBuf {
 }
 
 /// MuJoCo's ground truth at the end of a simulated run (before the final safe stop).
-fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
+fn sim_truth<const NQ: usize, const NJ: usize>(truth: &SimTruth<NQ, NJ>, s: &RunSummary<NJ>) -> String {
     let t = truth.borrow();
     let (min_z, q) = (t.min_z, t.q);
     let dt = s.t_end - s.t_start;
@@ -567,15 +599,20 @@ fn sim_truth(truth: &SimTruth, s: &RunSummary) -> String {
 
 /// Drive the simulated robot (either clock): log, record MuJoCo's truth; returns the run's
 /// summary and the contact-and-truth text for it.
-fn drive_sim<C: Clock, P: Planner>(
+#[allow(clippy::too_many_arguments)]
+fn drive_sim<C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
     a: &RunArgs,
-    mut d: Driver<MujocoRobot, C, P>,
+    mut d: Driver<MujocoRobot<NQ, NJ>, C, P, NQ, NJ, NX, NU>,
     model: &Model,
     log: Option<LogHandle>,
     stop: &AtomicBool,
-    truth: &SimTruth,
+    truth: &SimTruth<NQ, NJ>,
     contact: String,
-) -> Result<(RunSummary, Option<String>), String> {
+) -> Result<(RunSummary<NJ>, Option<String>), String>
+where
+    C: Clock,
+    P: Planner<NX, NU>,
+{
     let mut contacts = None;
     if let Some(h) = log {
         contacts = Some(ContactLog::attach(&h, model).map_err(|e| format!("log: {e}"))?);
@@ -586,12 +623,18 @@ fn drive_sim<C: Clock, P: Planner>(
     Ok((s, Some(text)))
 }
 
-fn drive<R: Robot, C: Clock, P: Planner>(
-    mut d: Driver<R, C, P>,
+#[allow(clippy::type_complexity)]
+fn drive<R, C, P, const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+    mut d: Driver<R, C, P, NQ, NJ, NX, NU>,
     duration: f64,
     stop: &AtomicBool,
-    mut extra: impl FnMut(&mut Driver<R, C, P>, &CycleRecord),
-) -> Result<(RunSummary, Driver<R, C, P>), String> {
+    mut extra: impl FnMut(&mut Driver<R, C, P, NQ, NJ, NX, NU>, &CycleRecord<NQ, NJ, NX>),
+) -> Result<(RunSummary<NJ>, Driver<R, C, P, NQ, NJ, NX, NU>), String>
+where
+    R: Robot<NJ>,
+    C: Clock,
+    P: Planner<NX, NU>,
+{
     let mut status = Status::new();
     let mut log_failure = None;
     let s = d
@@ -717,51 +760,93 @@ fn open_log(a: &RunArgs, live: Option<&LiveServer>) -> Result<Option<McapLogger>
 pub fn run(a: RunArgs) -> Result<i32, String> {
     check_options(&a)?;
     let stop = hw_driver::log::signal::install_stop_handler();
-    let model = a.model.load_walking("run")?;
-    let robot = a.model.settings(&model)?;
-    let r = RobotSetup {
-        half_split: a.half_split.unwrap_or(robot.foot_split),
-        step_duration: a.step_duration.unwrap_or(robot.heuristic_step),
-        robot,
-    };
-    let (mpc, gait_step) = build_mpc(&a, &model, &r)?;
-    let [kp, kd] = r.robot.tracking_pd;
-    let [hold_kp, hold_kd] = r.robot.hold_pd;
-    let cfg = DriverConfig {
-        mode_changes: mode_changes(&a, &r, gait_step),
-        log_every: a.log_every,
-        controller: hw_driver::control::ControllerConfig {
-            riccati_feedback: a.riccati,
-            kp,
-            kd,
-            hold_kp,
-            hold_kd,
+    let model = a.model.load_running("run")?;
+    if a.robot == "sim" {
+        with_running_sizes!(model, run_sim(&a, &model, stop))
+    } else if let Some(addr) = a.robot.strip_prefix("udp://") {
+        if model.nq() != models::NQ {
+            return Err(format!(
+                "--robot udp:// is built for two joints per leg; {} has {} (--robot sim takes it)",
+                model.name,
+                model.joints_per_leg()
+            ));
+        }
+        run_udp(&a, &model, addr, stop)
+    } else {
+        Err(format!("--robot {}: expected sim or udp://HOST:PORT", a.robot))
+    }
+}
+
+/// What every run is made of before its robot: the robot's settings, the MPC, the driver's
+/// configuration and the log.
+struct RunParts<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize> {
+    setup: RobotSetup,
+    cfg: DriverConfig<NJ>,
+    /// Kept alive for the run (the live view's server).
+    _live: Option<LiveServer>,
+    logger: Option<McapLogger>,
+}
+
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>
+    RunParts<NQ, NJ, NX, NU, NA, NS>
+{
+    /// The parts and the MPC.
+    fn new(a: &RunArgs, model: &Model) -> Result<(Self, Mpc<NQ, NJ, NX, NU, NA, NS>), String> {
+        let robot = a.model.settings(model)?;
+        let setup = RobotSetup {
+            half_split: a.half_split.unwrap_or(robot.foot_split),
+            step_duration: a.step_duration.unwrap_or(robot.heuristic_step),
+            robot,
+        };
+        let (mpc, gait_step) = build_mpc(a, model, &setup)?;
+        let [kp, kd] = setup.robot.tracking_pd;
+        let [hold_kp, hold_kd] = setup.robot.hold_pd;
+        let realtime = a.realtime || a.robot != "sim";
+        let cfg = DriverConfig {
+            mode_changes: mode_changes(a, &setup, gait_step),
+            log_every: a.log_every,
+            controller: hw_driver::control::ControllerConfig {
+                riccati_feedback: a.riccati,
+                kp,
+                kd,
+                hold_kp,
+                hold_kd,
+                ..Default::default()
+            },
+            contact: a.contacts.detector(),
+            // Real-time policies (with --rt-priority): the control thread (this one) at
+            // SCHED_FIFO `rt_priority` with the memory locked, set by the driver at its start;
+            // the MPC thread and its SQP workers 10 below. Refused (no permission): the normal
+            // policy, said so.
+            realtime: (realtime && a.rt_priority != 0)
+                .then(|| hw_driver::realtime::RealtimeConfig::fifo(a.rt_priority)),
             ..Default::default()
-        },
-        contact: a.contacts.detector(),
-        ..Default::default()
-    };
-    let live = start_live(a.live.as_deref())?;
-    let mut logger = open_log(&a, live.as_ref())?;
-    let handle = logger.as_ref().map(|l| l.handle());
-    eprintln!(
-        "amber run: {:?} reference, horizon {} s, mode {:?}, speed {} m/s, robot {}{}",
-        a.reference,
-        a.horizon,
-        a.mode,
-        a.speed,
-        a.robot,
-        if a.robot == "sim" && !a.realtime { " (lock-step)" } else { " (real time)" }
-    );
-    let realtime = a.realtime || a.robot != "sim";
-    // Real-time policies (with --rt-priority): the control thread (this one) at SCHED_FIFO
-    // `rt_priority` with the memory locked, set by the driver at its start; the MPC thread and
-    // its SQP workers 10 below. Refused (no permission): the normal policy, said so.
-    let cfg = DriverConfig {
-        realtime: (realtime && a.rt_priority != 0).then(|| hw_driver::realtime::RealtimeConfig::fifo(a.rt_priority)),
-        ..cfg
-    };
-    let spawn_mpc = |mpc| {
+        };
+        let live = start_live(a.live.as_deref())?;
+        let logger = open_log(a, live.as_ref())?;
+        eprintln!(
+            "amber run: {}, {:?} reference, horizon {} s, mode {:?}, speed {} m/s, robot {}{}",
+            model.name,
+            a.reference,
+            a.horizon,
+            a.mode,
+            a.speed,
+            a.robot,
+            if a.robot == "sim" && !a.realtime { " (lock-step)" } else { " (real time)" }
+        );
+        Ok((RunParts { setup, cfg, _live: live, logger }, mpc))
+    }
+
+    fn handle(&self) -> Option<LogHandle> {
+        self.logger.as_ref().map(|l| l.handle())
+    }
+
+    /// The MPC in its own thread, at the policy of `--rt-priority` (10 below the control thread's).
+    fn spawn_mpc(
+        a: &RunArgs,
+        cfg: &DriverConfig<NJ>,
+        mpc: Mpc<NQ, NJ, NX, NU, NA, NS>,
+    ) -> ThreadedPlanner<NQ, NJ, NX, NU, NA, NS> {
         if cfg.realtime.is_none() {
             return ThreadedPlanner::spawn(mpc, Some(100.0));
         }
@@ -769,43 +854,99 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
         let (planner, status) = ThreadedPlanner::spawn_at(mpc, Some(100.0), &mpc_policy);
         eprintln!("MPC thread: {status}");
         planner
-    };
-    let mut pushes: Vec<Push> = Vec::new();
-    let truth;
-    let result = if a.robot == "sim" {
-        pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<_, _>>()?;
-        truth = SimRecord::new("mujoco", &pushes);
-        let mcfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
-        let mut robot = MujocoRobot::new(mcfg).map_err(|e| e.to_string())?;
-        hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
-        robot.reset(&standing_q(&model, r.half_split, r.robot.stand_height)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
+    }
+
+    /// After the run: the log finished (whatever happened), the summary, the plots and the JSON
+    /// summary; the exit status of the outcome.
+    fn finish(
+        mut self,
+        a: &RunArgs,
+        model: &Model,
+        result: Result<(RunSummary<NJ>, Option<String>), String>,
+        truth: &SimTruth<NQ, NJ>,
+        pushes: &[Push],
+    ) -> Result<i32, String> {
+        let finished = self.logger.as_mut().map(|l| l.finish().map_err(|e| format!("log: {e}")));
+        let (s, contact) = result?;
+        print_summary(&s, contact);
+        let fell_below = crate::cmd::outcome::fell_below(model);
+        let outcome = Outcome::of(&s, truth.borrow().hip_range(), fell_below, hw_driver::log::signal::stop_signal());
+        let written = outputs(a, model, truth, &s, pushes, &outcome);
+        if let Some(done) = finished {
+            let l = done?;
+            match &a.log {
+                Some(_) => eprintln!("log: {} messages ({} dropped) in {}", l.messages, l.dropped, l.path.display()),
+                None => eprintln!("live: {} messages ({} dropped)", l.messages, l.dropped),
+            }
+        }
+        written?;
+        eprintln!("{}", outcome.describe());
+        Ok(outcome.exit_status())
+    }
+}
+
+/// `amber run --robot sim` for a robot of these sizes: MuJoCo, lock-step or in real time.
+fn run_sim<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>(
+    a: &RunArgs,
+    model: &Model,
+    stop: &AtomicBool,
+) -> Result<i32, String> {
+    let pushes = a.push.iter().map(|p| parse_push(p)).collect::<Result<Vec<Push>, _>>()?;
+    let (parts, mpc) = RunParts::<NQ, NJ, NX, NU, NA, NS>::new(a, model)?;
+    let truth = SimRecord::new("mujoco", &pushes);
+    let handle = parts.handle();
+    let result = (|| {
+        let mcfg = a.model.mujoco_config(a.mjcf.as_deref(), model)?;
+        let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(mcfg).map_err(|e| e.to_string())?;
+        hw_driver::backends::consistency::check_mjcf(robot.config(), model).map_err(|e| e.to_string())?;
+        let r = &parts.setup;
+        let q0 = hw_driver::campaign::controllers::standing_pose_n::<NQ, NX>(
+            model,
+            r.half_split,
+            r.robot.stand_height,
+            r.robot.heuristic_knee,
+        )?;
+        robot.reset(&q0, &[0.0; NQ]).map_err(|e| e.to_string())?;
         for p in &pushes {
             robot.schedule_push(*p).map_err(|e| e.to_string())?;
         }
         let contact = robot.contact_params().to_string();
+        let cfg = parts.cfg.clone();
         if a.realtime {
-            let planner = spawn_mpc(mpc);
-            let d = Driver::new(robot, WallClock::new(0.001, true), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, d, &model, handle.clone(), stop, &truth, contact)
+            let planner = RunParts::spawn_mpc(a, &cfg, mpc);
+            let d = Driver::with_sizes(robot, WallClock::new(0.001, true), planner, model, cfg)
+                .map_err(|e| e.to_string())?;
+            drive_sim(a, d, model, handle.clone(), stop, &truth, contact)
         } else {
             let planner = SyncPlanner::new(mpc, 0.01);
-            let d = Driver::new(robot, LockStepClock::new(0.001), planner, &model, cfg).map_err(|e| e.to_string())?;
-            drive_sim(&a, d, &model, handle.clone(), stop, &truth, contact)
+            let d =
+                Driver::with_sizes(robot, LockStepClock::new(0.001), planner, model, cfg).map_err(|e| e.to_string())?;
+            drive_sim(a, d, model, handle.clone(), stop, &truth, contact)
         }
-    } else if let Some(addr) = a.robot.strip_prefix("udp://") {
-        truth = SimRecord::new("estimator", &[]);
-        if !a.push.is_empty() {
-            return Err("--push needs --robot sim".into());
-        }
-        let addr = addr.parse().map_err(|e| format!("--robot {}: {e}", a.robot))?;
-        let auth = match &a.robot_key {
-            Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
-            None => None,
-        };
+    })();
+    parts.finish(a, model, result, &truth, &pushes)
+}
+
+/// `amber run --robot udp://HOST:PORT`: a robot behind the UDP protocol, in real time (the
+/// estimator's view of it in the summary and plots).
+fn run_udp(a: &RunArgs, model: &Model, addr: &str, stop: &AtomicBool) -> Result<i32, String> {
+    if !a.push.is_empty() {
+        return Err("--push needs --robot sim".into());
+    }
+    let addr = addr.parse().map_err(|e| format!("--robot {}: {e}", a.robot))?;
+    let auth = match &a.robot_key {
+        Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
+        None => None,
+    };
+    let (parts, mpc) =
+        RunParts::<{ models::NQ }, { models::NJ }, { models::NX }, { models::NU }, 5, 10>::new(a, model)?;
+    let truth = SimRecord::new("estimator", &[]);
+    let handle = parts.handle();
+    let result = (|| {
         let robot = UdpRobot::connect(UdpConfig { auth, ..UdpConfig::new(addr) }).map_err(|e| e.to_string())?;
-        let planner = spawn_mpc(mpc);
-        let mut d =
-            Driver::new(robot, WallClock::new(0.001, false), planner, &model, cfg).map_err(|e| e.to_string())?;
+        let planner = RunParts::spawn_mpc(a, &parts.cfg, mpc);
+        let mut d = Driver::with_sizes(robot, WallClock::new(0.001, false), planner, model, parts.cfg.clone())
+            .map_err(|e| e.to_string())?;
         if let Some(h) = handle.clone() {
             d = d.with_log(h).map_err(|e| e.to_string())?;
         }
@@ -821,24 +962,6 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
             );
             (s, None)
         })
-    } else {
-        return Err(format!("--robot {}: expected sim or udp://HOST:PORT", a.robot));
-    };
-    // Whatever happened, the log is finished (its summary section written).
-    let finished = logger.as_mut().map(|l| l.finish().map_err(|e| format!("log: {e}")));
-    let (s, contact) = result?;
-    print_summary(&s, contact);
-    let fell_below = crate::cmd::outcome::fell_below(&model);
-    let outcome = Outcome::of(&s, truth.borrow().hip_range(), fell_below, hw_driver::log::signal::stop_signal());
-    let written = outputs(&a, &model, &truth, &s, &pushes, &outcome);
-    if let Some(done) = finished {
-        let l = done?;
-        match &a.log {
-            Some(_) => eprintln!("log: {} messages ({} dropped) in {}", l.messages, l.dropped, l.path.display()),
-            None => eprintln!("live: {} messages ({} dropped)", l.messages, l.dropped),
-        }
-    }
-    written?;
-    eprintln!("{}", outcome.describe());
-    Ok(outcome.exit_status())
+    })();
+    parts.finish(a, model, result, &truth, &[])
 }

@@ -146,6 +146,83 @@ pub fn standing_pose(model: &Model, half_split: f64, height: f64) -> Result<[f64
     Ok(q)
 }
 
+/// [`standing_pose`] for a robot of any leg length (`NQ` coordinates, `NX = 2 NQ` states): feet
+/// `2 * half_split` apart (the left one ahead), hip at `height`, torso upright, both feet on the
+/// ground. Two joints per leg: [`standing_pose`] (its closed-form leg IK). Otherwise, from
+/// [`mpc_runtime::reference::standing_stance`] (each leg's second joint bent by `knee`, the others
+/// straight), Newton's method on each leg's first two joints places its foot; a leg of one joint
+/// (a rigid leg) places only the foot's x, and the hip height is what the legs give.
+pub fn standing_pose_n<const NQ: usize, const NX: usize>(
+    model: &Model,
+    half_split: f64,
+    height: f64,
+    knee: f64,
+) -> Result<[f64; NQ], String> {
+    if NQ == models::NQ {
+        let q = standing_pose(model, half_split, height)?;
+        return Ok(core::array::from_fn(|i| q[i]));
+    }
+    let out_of_reach = || format!("the standing pose (feet +-{half_split} m, hip at {height} m) is out of reach");
+    let x = mpc_runtime::reference::standing_stance::<NQ, NX>(model, knee);
+    let mut q: [f64; NQ] = core::array::from_fn(|i| x[i]);
+    let n = model.joints_per_leg();
+    let rigid = n < 2;
+    if !rigid {
+        q[1] = height;
+    }
+    for leg in 0..2 {
+        let first = models::NB + leg * n;
+        let sign = if leg == 0 { 1.0 } else { -1.0 };
+        // The foot relative to the base (the hip): target (+-half_split, -height).
+        let residual = |q: &[f64; NQ]| {
+            let f = models::kinematics::forward_kinematics(model, q).feet[leg];
+            [f[0] - sign * half_split, f[1] + q[1]]
+        };
+        let mut converged = false;
+        for _ in 0..50 {
+            let r = residual(&q);
+            if r[0].abs() < 1e-12 && (rigid || r[1].abs() < 1e-12) {
+                converged = true;
+                break;
+            }
+            const H: f64 = 1e-7;
+            let column = |j: usize| {
+                let mut qh = q;
+                qh[j] += H;
+                let rh = residual(&qh);
+                [(rh[0] - r[0]) / H, (rh[1] - r[1]) / H]
+            };
+            if rigid {
+                let a = column(first)[0];
+                if a.abs() < 1e-9 {
+                    break;
+                }
+                q[first] -= r[0] / a;
+            } else {
+                let (a, b) = (column(first), column(first + 1));
+                let det = a[0] * b[1] - b[0] * a[1];
+                if det.abs() < 1e-12 {
+                    break;
+                }
+                q[first] -= (b[1] * r[0] - b[0] * r[1]) / det;
+                q[first + 1] -= (a[0] * r[1] - a[1] * r[0]) / det;
+            }
+        }
+        let within = (first..first + n).all(|j| {
+            let jt = &model.joints[j - models::NB];
+            (jt.lower..=jt.upper).contains(&q[j])
+        });
+        if !(converged && within) {
+            return Err(out_of_reach());
+        }
+    }
+    if rigid {
+        let kin = models::kinematics::forward_kinematics(model, &q);
+        q[1] = -kin.feet[0][1].min(kin.feet[1][1]);
+    }
+    Ok(q)
+}
+
 /// [`standing_pose`] at [`STANDING_HALF_SPLIT`] and [`STANDING_HEIGHT`].
 pub fn standing_q(model: &Model) -> Result<[f64; NQ], String> {
     standing_pose(model, STANDING_HALF_SPLIT, STANDING_HEIGHT)
@@ -159,4 +236,34 @@ static LOAD: Mutex<()> = Mutex::new(());
 pub fn load_robot(cfg: MujocoConfig) -> Result<MujocoRobot, String> {
     let _g = LOAD.lock().unwrap_or_else(|p| p.into_inner());
     MujocoRobot::new(cfg).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_robots::{heron, HERON_NQ, HERON_NX};
+    use models::kinematics::forward_kinematics;
+
+    #[test]
+    fn the_standing_pose_of_every_leg_length_splits_the_feet_on_the_ground() {
+        let amber = Model::amber3m();
+        assert_eq!(standing_pose_n::<7, 14>(&amber, 0.1, 0.82, 0.5), standing_pose(&amber, 0.1, 0.82));
+        let m = heron();
+        let q = standing_pose_n::<HERON_NQ, HERON_NX>(&m, 0.12, 0.65, 0.5).expect("reachable");
+        let kin = forward_kinematics(&m, &q);
+        assert_eq!((q[0], q[1], q[2]), (0.0, 0.65, 0.0), "base at the height, torso upright");
+        for (leg, x) in [(0, 0.12), (1, -0.12)] {
+            let f = kin.feet[leg];
+            assert!((f[0] - x).abs() < 1e-10 && (f[1] + 0.65).abs() < 1e-10, "foot {leg} at {f:?}");
+        }
+        for (j, jt) in m.joints.iter().enumerate() {
+            assert!((jt.lower..=jt.upper).contains(&q[models::NB + j]), "{} within its limits", jt.name);
+        }
+        assert!(standing_pose_n::<HERON_NQ, HERON_NX>(&m, 0.12, 5.0, 0.5).is_err(), "a hip above the legs' reach");
+        let compass = Model::from_urdf_str(include_str!("../../../models/tests/compass.urdf")).expect("valid");
+        let q = standing_pose_n::<5, 10>(&compass, 0.1, 0.0, 0.5).expect("reachable");
+        let kin = forward_kinematics(&compass, &q);
+        assert!((kin.feet[0][0] - 0.1).abs() < 1e-10 && (kin.feet[1][0] + 0.1).abs() < 1e-10);
+        assert!((kin.feet[0][1] + q[1]).abs() < 1e-10 && (kin.feet[1][1] + q[1]).abs() < 1e-10, "both feet down");
+    }
 }

@@ -136,7 +136,7 @@ impl Campaign {
             model: Model::amber3m(),
             library,
             mpc: mpc_runtime::MpcSettings::default(),
-            contact: DriverConfig::default().contact,
+            contact: <DriverConfig>::default().contact,
             mjcf,
             speeds,
             nominal_armature,

@@ -35,7 +35,11 @@ impl TouchdownWatch {
     pub const MIN_AIR: f64 = 0.08;
 
     /// Look at the robot at time `t`; the touchdown of this cycle, if any.
-    pub fn update(&mut self, t: f64, robot: &MujocoRobot) -> Option<Touchdown> {
+    pub fn update<const NQ: usize, const NJ: usize>(
+        &mut self,
+        t: f64,
+        robot: &MujocoRobot<NQ, NJ>,
+    ) -> Option<Touchdown> {
         let now = robot.foot_in_contact();
         let feet = robot.foot_positions();
         let mut new = None;

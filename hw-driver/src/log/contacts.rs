@@ -5,7 +5,7 @@
 //! (its own bounded queue, [`super::Feed`]); the plans' planned forces through the driver's log
 //! ([`super::driver`]).
 
-use models::{Model, NQ};
+use models::Model;
 
 use super::messages::ContactRecord;
 use super::scene::{contact_arrows, next_view, ContactSceneRecord};
@@ -36,7 +36,7 @@ impl ContactSource {
 /// The contact forces on both feet at one time, with the robot's configuration (where the feet
 /// are).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ContactEntry {
+pub struct ContactEntry<const NQ: usize = { models::NQ }> {
     /// Robot time (s).
     pub t: f64,
     /// The robot's configuration.
@@ -47,7 +47,7 @@ pub struct ContactEntry {
     pub in_contact: [bool; 2],
 }
 
-impl ContactEntry {
+impl<const NQ: usize> ContactEntry<NQ> {
     /// Write `/contact_forces`, and its arrows when `arrows`.
     pub fn write(&self, model: &Model, source: ContactSource, arrows: bool, sink: &mut RecordSink<'_>) {
         sink.log(&ContactRecord {
@@ -66,14 +66,14 @@ impl ContactEntry {
 }
 
 /// The producer's end of a log of measured contact forces (e.g. MuJoCo's, from the control loop).
-pub struct ContactLog(Feed<ContactEntry>);
+pub struct ContactLog<const NQ: usize = { models::NQ }>(Feed<ContactEntry<NQ>>);
 
-impl ContactLog {
-    /// Attach a new contact log to `handle`'s writer; `model` places the feet.
+impl<const NQ: usize> ContactLog<NQ> {
+    /// Attach a new contact log to `handle`'s writer; `model` (of `NQ` coordinates) places the feet.
     pub fn attach(handle: &LogHandle, model: &Model) -> Result<Self, LogError> {
         let model = model.clone();
         let mut next_arrows = f64::NEG_INFINITY;
-        Feed::attach(handle, CONTACT_QUEUE, move |e: ContactEntry, sink| {
+        Feed::attach(handle, CONTACT_QUEUE, move |e: ContactEntry<NQ>, sink| {
             let arrows = e.t >= next_arrows;
             if arrows {
                 next_arrows = next_view(e.t);
@@ -84,7 +84,7 @@ impl ContactLog {
     }
 
     /// Hand `entry` over without waiting (no allocation, no encoding).
-    pub fn send(&self, entry: ContactEntry) {
+    pub fn send(&self, entry: ContactEntry<NQ>) {
         self.0.send(entry);
     }
 }

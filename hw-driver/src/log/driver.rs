@@ -12,9 +12,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use models::{dynamics, Model, NJ, NQ};
+use models::Model;
 use mpc_runtime::runner::MpcCommand;
-use mpc_runtime::{Mode, Plan};
+use mpc_runtime::{plan, Mode, Plan};
 
 use super::contacts::{ContactEntry, ContactSource};
 use super::messages::{EstimateRecord, EventRecord, MpcStatsRecord, PlanRecord, StateRecord, TorqueRecord};
@@ -22,7 +22,7 @@ use super::scene::{self, PlanSceneRecord, RobotSceneRecord, TransformsRecord};
 use super::{Feed, LogError, LogHandle, RecordSink};
 use crate::error::RobotError;
 use crate::estimator::Estimate;
-use crate::robot::{Fault, RobotMode, SensorSample, NUM_JOINTS};
+use crate::robot::{Fault, RobotMode, SensorSample};
 use crate::safety::{FaultSet, SafetyFault};
 
 /// Entries the queue holds (2 s of cycles at 1 kHz; the writer drains it every
@@ -40,24 +40,29 @@ const _: () = assert!(LOG_PLANS + 3 < mpc_runtime::mpc::PLAN_POOL);
 /// this slow is stuck: it drains every [`super::WRITER_POLL`]).
 const LOCKSTEP_PLAN_WAIT: Duration = Duration::from_secs(10);
 
-/// What one logged control cycle hands over.
+/// What one logged control cycle hands over (a robot of `NQ` coordinates, `NJ` joints and `NX`
+/// states; AMBER-3M's by default).
 #[derive(Clone, Copy, Debug)]
-pub struct CycleEntry {
+pub struct CycleEntry<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+> {
     /// Robot time of the cycle (s).
     pub t: f64,
     /// The fresh sample, if there was one, with the robot's mode and the fault code (0: none,
     /// 5: a safety fault latched).
-    pub sample: Option<(SensorSample, RobotMode, u16)>,
+    pub sample: Option<(SensorSample<NJ>, RobotMode, u16)>,
     /// The estimate.
-    pub estimate: Option<Estimate>,
+    pub estimate: Option<Estimate<NQ, NX>>,
     /// Torque written (N m).
-    pub commanded: [f64; NUM_JOINTS],
+    pub commanded: [f64; NJ],
     /// tau_MPC (eq. 14 on the plan).
-    pub feedforward: [f64; NUM_JOINTS],
+    pub feedforward: [f64; NJ],
     /// PD + friction compensation (or the whole torque when no controller ran).
-    pub feedback: [f64; NUM_JOINTS],
+    pub feedback: [f64; NJ],
     /// Joints saturated by the safety layer.
-    pub saturated: [bool; NUM_JOINTS],
+    pub saturated: [bool; NJ],
 }
 
 /// An event of the driver, as data: its text is written on the writer's thread.
@@ -128,11 +133,16 @@ impl DriverEvent {
 // The cycle by value: boxing it would allocate on the 1 kHz thread.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
-pub enum DriverEntry {
+pub enum DriverEntry<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+> {
     /// One control cycle.
-    Cycle(CycleEntry),
+    Cycle(CycleEntry<NQ, NJ, NX>),
     /// A new plan (the MPC's pooled plan: handing it over copies a pointer).
-    Plan(Arc<Plan>),
+    Plan(Arc<Plan<NX, NU>>),
     /// An event at robot time `t`.
     Event {
         /// Robot time (s).
@@ -143,21 +153,26 @@ pub enum DriverEntry {
 }
 
 /// The control thread's end of the driver's log.
-pub struct DriverLog {
-    feed: Feed<DriverEntry>,
+pub struct DriverLog<
+    const NQ: usize = { models::NQ },
+    const NJ: usize = { models::NJ },
+    const NX: usize = { models::NX },
+    const NU: usize = { models::NU },
+> {
+    feed: Feed<DriverEntry<NQ, NJ, NX, NU>>,
     /// Plans handed over and not yet written ([`LOG_PLANS`] at most): the control thread adds,
     /// the writer subtracts once it has let go of the plan.
     plans: Arc<AtomicUsize>,
     lockstep: bool,
 }
 
-impl DriverLog {
-    /// Attach a new driver log to `handle`'s writer; `model` converts plans to torques (eq. 14)
-    /// and gives the 3D view its frames. `lockstep`: the loop runs by simulated time, and a
-    /// full queue waits for the writer instead of dropping.
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> DriverLog<NQ, NJ, NX, NU> {
+    /// Attach a new driver log to `handle`'s writer; `model` (of these sizes) converts plans to
+    /// torques (eq. 14) and gives the 3D view its frames. `lockstep`: the loop runs by simulated
+    /// time, and a full queue waits for the writer instead of dropping.
     pub fn attach(handle: &LogHandle, model: &Model, lockstep: bool) -> Result<Self, LogError> {
         let plans = Arc::new(AtomicUsize::new(0));
-        let mut source = DriverSource {
+        let mut source = DriverSource::<NQ, NJ, NX, NU> {
             model: model.clone(),
             next_transforms: f64::NEG_INFINITY,
             next_body: f64::NEG_INFINITY,
@@ -170,7 +185,7 @@ impl DriverLog {
     /// Hand `entry` over (no allocation). In real time without waiting: dropped and counted when
     /// the queue is full, or for a plan when the log holds [`LOG_PLANS`]. In lock-step it waits
     /// for the writer; dropped only when the log finished.
-    pub fn send(&self, entry: DriverEntry) {
+    pub fn send(&self, entry: DriverEntry<NQ, NJ, NX, NU>) {
         let plan = matches!(entry, DriverEntry::Plan(_));
         if plan {
             if !self.room_for_a_plan() {
@@ -206,7 +221,7 @@ impl DriverLog {
 }
 
 /// The writer thread's end: builds and encodes the records.
-struct DriverSource {
+struct DriverSource<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> {
     model: Model,
     /// The log's plans in flight ([`DriverLog::plans`]).
     plans: Arc<AtomicUsize>,
@@ -216,8 +231,8 @@ struct DriverSource {
     next_body: f64,
 }
 
-impl DriverSource {
-    fn write(&mut self, entry: DriverEntry, sink: &mut RecordSink<'_>) {
+impl<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize> DriverSource<NQ, NJ, NX, NU> {
+    fn write(&mut self, entry: DriverEntry<NQ, NJ, NX, NU>, sink: &mut RecordSink<'_>) {
         match entry {
             DriverEntry::Cycle(c) => {
                 if let Some((s, mode, code)) = c.sample {
@@ -236,8 +251,10 @@ impl DriverSource {
                 });
             }
             DriverEntry::Plan(p) => {
-                let tau = (0..p.u.len()).map(|k| dynamics::joint_torques(&self.model, &p.x[k], &p.u[k]).0).collect();
-                sink.log(&PlanRecord {
+                let tau = (0..p.u.len())
+                    .map(|k| plan::joint_torques::<NQ, NJ, NX, NU>(&self.model, &p.x[k], &p.u[k]))
+                    .collect();
+                sink.log(&PlanRecord::<NQ, NJ> {
                     stamp: p.t0,
                     t: p.times.clone(),
                     q: p.x.iter().map(|x| core::array::from_fn(|i| x[i])).collect(),
@@ -253,11 +270,11 @@ impl DriverSource {
                     constraint_violation: st.constraint_violation,
                     status: st.termination.map(|t| format!("{t:?}")).unwrap_or_else(|| "unknown".into()),
                 });
-                sink.log(&PlanSceneRecord { stamp: p.t0, msg: scene::plan_paths(&self.model, &p.x, p.t0) });
+                sink.log(&PlanSceneRecord { stamp: p.t0, msg: scene::plan_paths::<NQ, _>(&self.model, &p.x, p.t0) });
                 // The planned contact forces at the plan's start (its first input's lambda).
                 if let (Some(x), Some(u)) = (p.x.first(), p.u.first()) {
                     let q: [f64; NQ] = core::array::from_fn(|i| x[i]);
-                    let contact = ContactEntry {
+                    let contact = ContactEntry::<NQ> {
                         t: p.t0,
                         q,
                         forces: [[u[NJ], u[NJ + 1]], [u[NJ + 2], u[NJ + 3]]],
@@ -309,7 +326,7 @@ mod tests {
         let mut logger = McapLogger::create(dir.join("plans.mcap")).unwrap();
         let (release, gate) = channel();
         logger.handle().attach_source(Box::new(Gate(gate))).unwrap();
-        let log = DriverLog::attach(&logger.handle(), &Model::amber3m(), false).unwrap();
+        let log: DriverLog = DriverLog::attach(&logger.handle(), &Model::amber3m(), false).unwrap();
         let plans: Vec<Arc<Plan>> = (0..10).map(|_| Arc::new(Plan::with_capacity(0))).collect();
         for p in &plans {
             log.send(DriverEntry::Plan(p.clone()));

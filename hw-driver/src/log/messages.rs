@@ -6,9 +6,11 @@
 //! schema (draft 2020-12) lists every property with its type, all required, no others (schema
 //! encoding `jsonschema`), so Foxglove shows and plots the fields.
 //! `stamp` is the robot time in s (the message's log and publish time in ns). Vectors of the
-//! joints are in `JOINT_NAMES` order, `q` / `qdot` in the project's order
-//! `(x, z, pitch, left_hip, left_knee, right_hip, right_knee)`. Non-finite numbers are written
-//! as `null` (JSON has no NaN).
+//! joints are in the model's joint order (AMBER-3M's `JOINT_NAMES`: left leg from the hip down,
+//! then the right), `q` / `qdot` in the project's order `(x, z, pitch, joints)`. The records of
+//! joints and coordinates are generic over their counts (`NJ`, `NQ`; AMBER-3M's by default), so
+//! that their schemas give the exact lengths. Non-finite numbers are written as `null` (JSON has
+//! no NaN).
 
 use foxglove::bytes::BufMut;
 use foxglove::messages::{log, Log, Timestamp};
@@ -16,7 +18,48 @@ use foxglove::{Encode, Schema};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
-use crate::robot::{RobotMode, SensorSample, NQ, NUM_JOINTS};
+use crate::robot::{RobotMode, SensorSample, NUM_JOINTS};
+
+/// Serde of fixed-size arrays of any length (serde's own arrays stop at 32 and are not generic):
+/// a JSON array, as serde writes its own.
+mod array {
+    use serde::de::Error;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer, T: Serialize, const N: usize>(a: &[T; N], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(a)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[T; N], D::Error> {
+        let v = Vec::<T>::deserialize(d)?;
+        let n = v.len();
+        v.try_into().map_err(|_| D::Error::invalid_length(n, &format!("an array of {N}").as_str()))
+    }
+
+    /// A list of fixed-size arrays.
+    pub mod list {
+        use serde::de::Error;
+        use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+        pub fn serialize<S: Serializer, T: Serialize, const N: usize>(v: &[[T; N]], s: S) -> Result<S::Ok, S::Error> {
+            s.collect_seq(v.iter().map(|a| a.as_slice()))
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>, const N: usize>(
+            d: D,
+        ) -> Result<Vec<[T; N]>, D::Error> {
+            Vec::<Vec<T>>::deserialize(d)?
+                .into_iter()
+                .map(|v| {
+                    let n = v.len();
+                    v.try_into().map_err(|_| D::Error::invalid_length(n, &format!("an array of {N}").as_str()))
+                })
+                .collect()
+        }
+    }
+}
 
 /// A record of one of the standard channels: its topic and time stamp; schema and encoding
 /// from [`Encode`].
@@ -37,8 +80,8 @@ pub trait JsonRecord: Serialize {
 
 /// [`Encode`] of [`JsonRecord`]s: schema encoding `jsonschema`, message encoding `json`.
 macro_rules! json_encode {
-    ($($t:ty),*) => {$(
-        impl Encode for $t {
+    ($($t:ty $(: $($n:ident),+)?);*) => {$(
+        impl$(<$(const $n: usize),+>)? Encode for $t {
             type Error = serde_json::Error;
             fn get_schema() -> Option<Schema> {
                 Some(Schema::new(
@@ -57,7 +100,7 @@ macro_rules! json_encode {
     )*};
 }
 
-json_encode!(StateRecord, EstimateRecord, PlanRecord, TorqueRecord, ContactRecord, MpcStatsRecord);
+json_encode!(StateRecord<NJ>: NJ; EstimateRecord<NQ>: NQ; PlanRecord<NQ, NJ>: NQ, NJ; TorqueRecord<NJ>: NJ; ContactRecord; MpcStatsRecord);
 
 fn number() -> Value {
     json!({ "type": "number" })
@@ -111,13 +154,15 @@ pub fn mode_name(m: RobotMode) -> &'static str {
 
 /// `/state`: a sensor sample with the robot's mode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StateRecord {
+pub struct StateRecord<const NJ: usize = NUM_JOINTS> {
     /// Measurement time (s).
     pub stamp: f64,
     /// Joint angles (rad).
-    pub joint_pos: [f64; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub joint_pos: [f64; NJ],
     /// Joint velocities (rad/s).
-    pub joint_vel: [f64; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub joint_vel: [f64; NJ],
     /// Torso pitch (rad).
     pub torso_pitch: f64,
     /// Torso pitch rate (rad/s).
@@ -128,9 +173,9 @@ pub struct StateRecord {
     pub fault_code: u16,
 }
 
-impl StateRecord {
+impl<const NJ: usize> StateRecord<NJ> {
     /// From a sample, a mode and a fault code.
-    pub fn new(s: &SensorSample, mode: RobotMode, fault_code: u16) -> Self {
+    pub fn new(s: &SensorSample<NJ>, mode: RobotMode, fault_code: u16) -> Self {
         StateRecord {
             stamp: s.stamp,
             joint_pos: s.joint_pos,
@@ -143,7 +188,7 @@ impl StateRecord {
     }
 }
 
-impl JsonRecord for StateRecord {
+impl<const NJ: usize> JsonRecord for StateRecord<NJ> {
     const SCHEMA_NAME: &'static str = "amber.State";
     fn schema() -> Value {
         object(
@@ -151,8 +196,8 @@ impl JsonRecord for StateRecord {
             "Measured state: joint encoders and torso IMU",
             &[
                 ("stamp", number()),
-                ("joint_pos", fixed(NUM_JOINTS, number())),
-                ("joint_vel", fixed(NUM_JOINTS, number())),
+                ("joint_pos", fixed(NJ, number())),
+                ("joint_vel", fixed(NJ, number())),
                 ("torso_pitch", number()),
                 ("torso_pitch_rate", number()),
                 ("mode", json!({ "type": "string", "enum": ["disabled", "enabled", "faulted"] })),
@@ -162,7 +207,7 @@ impl JsonRecord for StateRecord {
     }
 }
 
-impl LogRecord for StateRecord {
+impl<const NJ: usize> LogRecord for StateRecord<NJ> {
     const TOPIC: &'static str = "/state";
     fn stamp(&self) -> f64 {
         self.stamp
@@ -171,29 +216,31 @@ impl LogRecord for StateRecord {
 
 /// `/estimate`: the estimated full state.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EstimateRecord {
+pub struct EstimateRecord<const NQ: usize = { models::NQ }> {
     /// Time of the estimate (s).
     pub stamp: f64,
     /// Estimated q.
+    #[serde(with = "array")]
     pub q: [f64; NQ],
     /// Estimated qdot.
+    #[serde(with = "array")]
     pub qdot: [f64; NQ],
     /// Stance: "left", "right", "double" or "flight".
     pub stance: String,
 }
 
-impl JsonRecord for EstimateRecord {
+impl<const NQ: usize> JsonRecord for EstimateRecord<NQ> {
     const SCHEMA_NAME: &'static str = "amber.Estimate";
     fn schema() -> Value {
         object(
             Self::SCHEMA_NAME,
-            "Estimated generalized coordinates and velocities (x, z, pitch, lh, lk, rh, rk)",
+            "Estimated generalized coordinates and velocities (x, z, pitch, then the joints)",
             &[("stamp", number()), ("q", fixed(NQ, number())), ("qdot", fixed(NQ, number())), ("stance", string())],
         )
     }
 }
 
-impl LogRecord for EstimateRecord {
+impl<const NQ: usize> LogRecord for EstimateRecord<NQ> {
     const TOPIC: &'static str = "/estimate";
     fn stamp(&self) -> f64 {
         self.stamp
@@ -202,20 +249,23 @@ impl LogRecord for EstimateRecord {
 
 /// `/plan`: the MPC's predicted trajectory.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PlanRecord {
+pub struct PlanRecord<const NQ: usize = { models::NQ }, const NJ: usize = NUM_JOINTS> {
     /// Time the plan was made for (s).
     pub stamp: f64,
     /// Node times (s, robot clock).
     pub t: Vec<f64>,
     /// Predicted q at each node.
+    #[serde(with = "array::list")]
     pub q: Vec<[f64; NQ]>,
     /// Predicted qdot at each node.
+    #[serde(with = "array::list")]
     pub qdot: Vec<[f64; NQ]>,
     /// Planned joint torques on each interval (N m; one fewer than nodes, or as many).
-    pub tau: Vec<[f64; NUM_JOINTS]>,
+    #[serde(with = "array::list")]
+    pub tau: Vec<[f64; NJ]>,
 }
 
-impl JsonRecord for PlanRecord {
+impl<const NQ: usize, const NJ: usize> JsonRecord for PlanRecord<NQ, NJ> {
     const SCHEMA_NAME: &'static str = "amber.Plan";
     fn schema() -> Value {
         object(
@@ -226,13 +276,13 @@ impl JsonRecord for PlanRecord {
                 ("t", list(number())),
                 ("q", list(fixed(NQ, number()))),
                 ("qdot", list(fixed(NQ, number()))),
-                ("tau", list(fixed(NUM_JOINTS, number()))),
+                ("tau", list(fixed(NJ, number()))),
             ],
         )
     }
 }
 
-impl LogRecord for PlanRecord {
+impl<const NQ: usize, const NJ: usize> LogRecord for PlanRecord<NQ, NJ> {
     const TOPIC: &'static str = "/plan";
     fn stamp(&self) -> f64 {
         self.stamp
@@ -241,37 +291,41 @@ impl LogRecord for PlanRecord {
 
 /// `/torques`: the torque command of a control cycle and its parts.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TorqueRecord {
+pub struct TorqueRecord<const NJ: usize = NUM_JOINTS> {
     /// Cycle time (s).
     pub stamp: f64,
     /// Commanded torques after saturation (N m).
-    pub commanded: [f64; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub commanded: [f64; NJ],
     /// Feed-forward part (N m).
-    pub feedforward: [f64; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub feedforward: [f64; NJ],
     /// Feedback part (PD, Riccati) (N m).
-    pub feedback: [f64; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub feedback: [f64; NJ],
     /// Which joints were saturated.
-    pub saturated: [bool; NUM_JOINTS],
+    #[serde(with = "array")]
+    pub saturated: [bool; NJ],
 }
 
-impl JsonRecord for TorqueRecord {
+impl<const NJ: usize> JsonRecord for TorqueRecord<NJ> {
     const SCHEMA_NAME: &'static str = "amber.Torques";
     fn schema() -> Value {
         object(
             Self::SCHEMA_NAME,
-            "Joint torque command (N m), left_hip, left_knee, right_hip, right_knee",
+            "Joint torque command (N m) in the joints' order (left leg from the hip down, then the right)",
             &[
                 ("stamp", number()),
-                ("commanded", fixed(NUM_JOINTS, number())),
-                ("feedforward", fixed(NUM_JOINTS, number())),
-                ("feedback", fixed(NUM_JOINTS, number())),
-                ("saturated", fixed(NUM_JOINTS, boolean())),
+                ("commanded", fixed(NJ, number())),
+                ("feedforward", fixed(NJ, number())),
+                ("feedback", fixed(NJ, number())),
+                ("saturated", fixed(NJ, boolean())),
             ],
         )
     }
 }
 
-impl LogRecord for TorqueRecord {
+impl<const NJ: usize> LogRecord for TorqueRecord<NJ> {
     const TOPIC: &'static str = "/torques";
     fn stamp(&self) -> f64 {
         self.stamp
@@ -529,6 +583,62 @@ mod tests {
             constraint_violation: 1e-9,
             status: "converged".into(),
         });
+    }
+
+    #[test]
+    fn records_of_another_joint_count_have_its_lengths_and_read_back() {
+        let s = SensorSample::<6> {
+            stamp: 0.5,
+            joint_pos: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+            joint_vel: [0.2; 6],
+            torso_pitch: 0.01,
+            torso_pitch_rate: -0.1,
+        };
+        let state = StateRecord::new(&s, RobotMode::Enabled, 0);
+        check(&state);
+        check(&EstimateRecord::<9> { stamp: 1.0, q: [0.5; 9], qdot: [0.0; 9], stance: "left".into() });
+        let plan = PlanRecord::<9, 6> {
+            stamp: 1.0,
+            t: vec![1.0, 1.01],
+            q: vec![[0.0; 9]; 2],
+            qdot: vec![[0.1; 9]; 2],
+            tau: vec![[1.0; 6]],
+        };
+        check(&plan);
+        let torques = TorqueRecord::<6> {
+            stamp: 1.0,
+            commanded: [1.0; 6],
+            feedforward: [0.5; 6],
+            feedback: [0.5; 6],
+            saturated: [false, true, false, false, false, true],
+        };
+        check(&torques);
+        // The schema gives the lengths: AMBER-3M's record is not a heron's.
+        let v = serde_json::to_value(&state).unwrap();
+        assert!(conforms(&v, &<StateRecord>::schema()).is_err(), "6 joints against a schema of 4");
+        assert_eq!(<StateRecord<6>>::schema()["properties"]["joint_pos"]["maxItems"], 6);
+        // What is written reads back, and a wrong length is refused by name.
+        let back: StateRecord<6> = serde_json::from_value(v.clone()).unwrap();
+        assert_eq!(back, state);
+        let back: PlanRecord<9, 6> = serde_json::from_str(&serde_json::to_string(&plan).unwrap()).unwrap();
+        assert_eq!(back, plan);
+        let back: TorqueRecord<6> = serde_json::from_value(serde_json::to_value(&torques).unwrap()).unwrap();
+        assert_eq!(back, torques);
+        let e = serde_json::from_value::<StateRecord>(v).unwrap_err().to_string();
+        assert!(e.contains("invalid length 6, expected an array of 4"), "{e}");
+        // AMBER-3M's arrays are written as serde writes its own.
+        let amber = TorqueRecord {
+            stamp: 0.0,
+            commanded: [1.5; 4],
+            feedforward: [0.0; 4],
+            feedback: [0.0; 4],
+            saturated: [true; 4],
+        };
+        let text = serde_json::to_string(&amber).unwrap();
+        assert!(
+            text.contains(r#""commanded":[1.5,1.5,1.5,1.5]"#) && text.contains(r#""saturated":[true,true,true,true]"#),
+            "{text}"
+        );
     }
 
     #[test]

@@ -20,7 +20,7 @@ use foxglove::messages::{
 };
 use foxglove::{Encode, Schema};
 use models::kinematics::{foot_position, forward_kinematics};
-use models::{Model, NQ};
+use models::Model;
 
 use super::messages::{timestamp, LogRecord};
 
@@ -141,7 +141,7 @@ fn leg_of(model: &Model, link: usize) -> Option<usize> {
 
 /// The frames of the robot at `q` (`x, z, pitch`, joints), stamped `stamp`: world -> torso ->
 /// links -> feet.
-pub fn link_transforms(model: &Model, q: &[f64; NQ], stamp: f64) -> FrameTransforms {
+pub fn link_transforms<const NQ: usize>(model: &Model, q: &[f64; NQ], stamp: f64) -> FrameTransforms {
     let kin = forward_kinematics(model, q);
     let ts = timestamp(stamp);
     let frame = |parent: &str, child: &str, translation: [f64; 2], angle: f64| FrameTransform {
@@ -237,8 +237,8 @@ fn line(points: Vec<Point3>, c: Color) -> LinePrimitive {
 
 /// The plan's predicted paths in the world frame from the states `x` of its nodes (`q` first):
 /// each foot's (its leg's colour) and the torso's hip point (grey), line strips of one entity
-/// `plan` that each new plan replaces.
-pub fn plan_paths<X: AsRef<[f64]>>(model: &Model, x: &[X], stamp: f64) -> SceneUpdate {
+/// `plan` that each new plan replaces. `NQ`: the robot's coordinate count (the model's).
+pub fn plan_paths<const NQ: usize, X: AsRef<[f64]>>(model: &Model, x: &[X], stamp: f64) -> SceneUpdate {
     let mut feet = [Vec::with_capacity(x.len()), Vec::with_capacity(x.len())];
     let mut hip = Vec::with_capacity(x.len());
     for xk in x {
@@ -269,7 +269,7 @@ pub fn plan_paths<X: AsRef<[f64]>>(model: &Model, x: &[X], stamp: f64) -> SceneU
 /// Contact forces (world `(f_x, f_z)` on each foot, N) as arrows from the feet of the robot at
 /// `q` along the force, [`ARROW_M_PER_N`] long per newton; one entity per foot and `source`
 /// (`measured`: green, `planned`: magenta), deleted while its foot is off the ground.
-pub fn contact_arrows(
+pub fn contact_arrows<const NQ: usize>(
     model: &Model,
     q: &[f64; NQ],
     forces: [[f64; 2]; 2],
@@ -402,7 +402,7 @@ mod tests {
         let shin = &body.entities[2].cylinders[0];
         assert!((shin.size.as_ref().unwrap().z - model.feet[0].offset[1].abs()).abs() < 1e-12);
         let x = vec![[0.0; 14]; 5];
-        let plan = plan_paths(&model, &x, 1.0);
+        let plan = plan_paths::<7, _>(&model, &x, 1.0);
         assert_eq!(plan.entities[0].lines.len(), 3);
         assert!(plan.entities[0].lines.iter().all(|l| l.points.len() == 5));
     }

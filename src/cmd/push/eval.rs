@@ -54,7 +54,7 @@ impl Outcome {
 }
 
 fn trial(s: &PushSetup, cfg: Config, force: f64, threads: usize) -> Result<Trial, String> {
-    let mut trace = Trace::default();
+    let mut trace = <Trace>::default();
     let result = push_trial(s, cfg.controller.push(), cfg.horizon, force, threads, |p| {
         trace.record(p.t, p.q, p.qd, p.tau, p.forces)
     })?;

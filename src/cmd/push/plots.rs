@@ -19,7 +19,7 @@ pub(super) fn write_plots(a: &PushArgs, s: &PushSetup, results: &[Outcome]) -> R
             let title = format!("{}: push of {} N (survived)", o.config.name(), t.force);
             let p = a.out.join(format!("fig5_{}.svg", o.config.file_stem()));
             let (w, pushes) = plot_window(t, a);
-            write(&p, &response_figure(&title, &t.trace, w, &pushes).to_svg())?;
+            write(&p, &response_figure(&s.model, &title, &t.trace, w, &pushes).to_svg())?;
             written.push(p.display().to_string());
             let p = a.out.join(format!("walk_{}.svg", o.config.file_stem()));
             write(
@@ -41,7 +41,7 @@ pub(super) fn write_plots(a: &PushArgs, s: &PushSetup, results: &[Outcome]) -> R
                 format!("{}: push of {} N ({})", o.config.name(), t.force, t.reason.as_deref().unwrap_or("failed"));
             let p = a.out.join(format!("fig5_{}_fail.svg", o.config.file_stem()));
             let (w, pushes) = plot_window(t, a);
-            write(&p, &response_figure(&title, &t.trace, w, &pushes).to_svg())?;
+            write(&p, &response_figure(&s.model, &title, &t.trace, w, &pushes).to_svg())?;
             written.push(p.display().to_string());
         }
     }
