@@ -6,7 +6,9 @@
 //! Scaling, by the robot's ratio to AMBER-3M (every ratio is exactly 1 for AMBER-3M, so its
 //! settings are the measured numbers, unchanged):
 //! - lengths (stand height, foot split, swing height) by the leg length (hip to foot);
-//! - the heuristic gait's step duration by the square root of the leg length (a pendulum's time);
+//! - the heuristic gait's step duration and the HZD reference's foothold speed feedback gain (the
+//!   foothold's shift per m/s of speed error, a time like the capture point's sqrt(l / g)) by the
+//!   square root of the leg length (a pendulum's time);
 //! - contact-force scales (the MPC's force barrier relaxation; the force input weight by its
 //!   inverse square) by the total mass;
 //! - the torque barrier relaxation by the torque limit;
@@ -40,6 +42,8 @@ pub mod amber3m {
     pub const SWING_HEIGHT: f64 = 0.08;
     /// The heuristic gait's step duration (s).
     pub const HEURISTIC_STEP: f64 = 0.35;
+    /// The HZD reference's foothold speed feedback gain (s).
+    pub const FOOTHOLD_GAIN: f64 = 0.3;
     /// Plan-tracking joint PD (N m/rad, N m s/rad).
     pub const TRACKING_PD: [f64; 2] = [30.0, 3.0];
     /// The watchdog's hold law.
@@ -75,6 +79,9 @@ pub struct RobotSettings {
     pub swing_height: f64,
     /// The heuristic gait's step duration (s).
     pub heuristic_step: f64,
+    /// The HZD reference's foothold speed feedback gain (s; the next foothold moves by this times
+    /// the measured minus the gait's base speed).
+    pub foothold_gain: f64,
     /// Plan-tracking joint PD [kp N m/rad, kd N m s/rad].
     pub tracking_pd: [f64; 2],
     /// The watchdog's hold law [kp, kd].
@@ -123,6 +130,7 @@ impl RobotSettings {
             heuristic_knee: HEURISTIC_KNEE,
             swing_height: SWING_HEIGHT * length,
             heuristic_step: HEURISTIC_STEP * length.sqrt(),
+            foothold_gain: FOOTHOLD_GAIN * length.sqrt(),
             tracking_pd: pd(TRACKING_PD),
             hold_pd: pd(HOLD_PD),
             hzd_pd: pd(HZD_PD),
@@ -171,6 +179,9 @@ impl RobotSettings {
         within("heuristic_knee (rad)", self.heuristic_knee, 0.0, 2.0)?;
         within("swing_height (m)", self.swing_height, 0.0, 0.5 * leg)?;
         within("heuristic_step (s)", self.heuristic_step, 0.05, 2.0)?;
+        if !(self.foothold_gain.is_finite() && (0.0..=2.0).contains(&self.foothold_gain)) {
+            return Err(format!("foothold_gain (s) = {} must be in [0, 2]", self.foothold_gain));
+        }
         for (name, g) in [
             ("tracking_pd", self.tracking_pd),
             ("hold_pd", self.hold_pd),
@@ -201,7 +212,7 @@ mod tests {
     fn amber3m_gets_its_measured_numbers_exactly() {
         let s = RobotSettings::for_model(&Model::amber3m());
         assert_eq!((s.stand_height, s.foot_split, s.server_foot_split), (0.82, 0.1, 0.12));
-        assert_eq!((s.heuristic_knee, s.swing_height, s.heuristic_step), (0.5, 0.08, 0.35));
+        assert_eq!((s.heuristic_knee, s.swing_height, s.heuristic_step, s.foothold_gain), (0.5, 0.08, 0.35, 0.3));
         assert_eq!(
             (s.tracking_pd, s.hold_pd, s.hzd_pd, s.poincare_pd),
             ([30.0, 3.0], [60.0, 8.0], [1000.0, 40.0], [300.0, 20.0])
@@ -219,6 +230,8 @@ mod tests {
         let r = joint_inertia(&m) / joint_inertia(&a);
         assert!((s.stand_height - 0.82 * 0.8 / a.leg_length(0)).abs() < 1e-12);
         assert!(s.stand_height < m.leg_length(0));
+        let pendulum = (0.8 / a.leg_length(0)).sqrt();
+        assert!((s.heuristic_step - 0.35 * pendulum).abs() < 1e-12 && (s.foothold_gain - 0.3 * pendulum).abs() < 1e-12);
         assert!((s.hzd_pd[0] - 1000.0 * r).abs() < 1e-9 && r > 2.0, "ratio {r}");
         assert!((s.barrier_delta_force - 5.0 * 32.0 / a.total_mass()).abs() < 1e-12);
         assert!((s.barrier_delta_torque - 7.5).abs() < 1e-12);
@@ -244,6 +257,7 @@ mod tests {
             (r#"{"nonsense": 1}"#, "unknown field"),
             (r#"[1]"#, "not a JSON object"),
             (r#"{"hzd_pd": [-1, 0]}"#, "hzd_pd[0]"),
+            (r#"{"foothold_gain": -0.1}"#, "foothold_gain"),
         ] {
             std::fs::write(&f, text).unwrap();
             let e = RobotSettings::load(&m, Some(&f)).unwrap_err();

@@ -65,8 +65,9 @@ pub struct HzdReference<
 /// begins ([`HzdReference::blend_time`]).
 pub const DEFAULT_BLEND_STEPS: f64 = 2.0;
 
-/// The foothold speed feedback gain of [`HzdReference::foothold_speed_gain`] by default, s.
-pub const DEFAULT_FOOTHOLD_GAIN: f64 = 0.3;
+/// The foothold speed feedback gain of [`HzdReference::foothold_speed_gain`] by default, s
+/// (AMBER-3M's; [`crate::MpcSetup`] takes the robot's, `RobotSettings::foothold_gain`).
+pub const DEFAULT_FOOTHOLD_GAIN: f64 = models::robot_settings::amber3m::FOOTHOLD_GAIN;
 
 /// Largest foothold offset of the speed feedback, m.
 const MAX_FOOTHOLD_OFFSET: f64 = 0.3;

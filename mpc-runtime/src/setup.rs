@@ -112,9 +112,7 @@ impl MpcSetup {
                 let fallback = heuristic.unwrap_or_else(|| Box::new(HoldReference::<NQ, NJ, NX, NU>::new(model)));
                 let mut r = HzdReference::<NQ, NJ, NX, NU>::new(model, library.clone(), self.speed, fallback)?
                     .with_blend_steps(*blend_steps);
-                if let Some(g) = foothold_gain {
-                    r = r.with_foothold_gain(*g);
-                }
+                r = r.with_foothold_gain(foothold_gain.unwrap_or(robot.foothold_gain));
                 let step = r.gait().step_duration;
                 (Box::new(r), HZD_RHO, Some(step))
             }

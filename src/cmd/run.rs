@@ -150,9 +150,10 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 2.0)]
     pub blend_steps: f64,
     /// HZD: the foothold speed feedback gain (s; the next foothold moves by this times the
-    /// measured minus the gait's base speed; 0 = the plain gait).
-    #[arg(long, default_value_t = mpc_runtime::hzd::DEFAULT_FOOTHOLD_GAIN)]
-    pub foothold_gain: f64,
+    /// measured minus the gait's base speed; 0 = the plain gait); default the robot's (0.3 s for
+    /// AMBER-3M, scaled by the square root of the leg length: `amber settings`).
+    #[arg(long)]
+    pub foothold_gain: Option<f64>,
     /// Half the foot split of the standing pose (m); default the robot's (0.1 m for AMBER-3M,
     /// scaled by the leg length: `amber settings`).
     #[arg(long)]
@@ -237,7 +238,7 @@ fn build_mpc<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize,
         ReferenceKind::Hzd => {
             let gait = a.model.gait(a.gait.as_deref(), model);
             let library = GaitLibrary::load(&gait, model).map_err(|e| format!("{}: {e}", gait.display()))?;
-            ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: Some(a.foothold_gain) }
+            ReferenceSetup::Hzd { library, blend_steps: a.blend_steps, foothold_gain: a.foothold_gain }
         }
     };
     let mut settings = MpcSettings { horizon: a.horizon, ..MpcSettings::for_robot(model, &r.robot) };
