@@ -18,6 +18,11 @@
 //! - [`Robot::wait_next_cycle`] waits for the robot's next state (its tick), at most one cycle
 //!   period, and sends a heartbeat when one is due (default every 10 ms).
 //!
+//! A `UdpRobot<NJ>` is for a robot of `NJ` joints (AMBER-3M's four by default:
+//! [`UdpRobot::connect`]; any other: [`UdpRobot::connect_sized`]). States of another joint count
+//! are refused and counted ([`LinkStats::other_joint_count`]); connecting to a robot of another
+//! joint count fails with [`NetError::JointCount`], which names both.
+//!
 //! Round trips are measured two ways: heartbeat -> the robot's immediate reply (network and
 //! stack only), and command -> the first state that echoes it (adds the wait for the robot's
 //! next cycle). See [`LinkStats`].
@@ -28,7 +33,7 @@ use std::time::{Duration, Instant};
 
 use super::auth::AuthKey;
 use super::proto::{
-    command_flags, decode_with, fault_code, heartbeat_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet, Payload, Role,
+    command_flags, fault_code, heartbeat_flags, CommandMsg, DecodeError, FaultMsg, HeartbeatMsg, Packet, Payload, Role,
     StateMsg, MAX_DATAGRAM,
 };
 use super::sys::wait_readable;
@@ -144,6 +149,10 @@ pub struct LinkStats {
     pub tx_errors: u64,
     /// Fault messages received.
     pub faults_received: u64,
+    /// Valid states and commands of a robot of another joint count (refused; not in `rx`).
+    pub other_joint_count: u64,
+    /// The joint count of the last of them.
+    pub other_joints: Option<usize>,
     /// Times `read_sample` returned [`RobotError::StaleState`].
     pub stale_reads: u64,
     /// Largest gap between consecutive in-order states (s).
@@ -155,22 +164,22 @@ pub struct LinkStats {
 }
 
 #[derive(Clone, Copy, Debug)]
-struct Latest {
-    state: StateMsg,
+struct Latest<const NJ: usize> {
+    state: StateMsg<NJ>,
     seq: u32,
     stamp_ns: u64,
     arrived: Instant,
 }
 
-/// The robot on the other end of a UDP link.
-pub struct UdpRobot {
+/// The robot of `NJ` joints on the other end of a UDP link.
+pub struct UdpRobot<const NJ: usize = NUM_JOINTS> {
     sock: UdpSocket,
     cfg: UdpConfig,
     epoch: Instant,
     tx_seq: u32,
     cmd_seq: u32,
     tracker: SeqTracker,
-    latest: Option<Latest>,
+    latest: Option<Latest<NJ>>,
     /// Sequence of the state `wait_next_cycle` last saw.
     tick_seq: Option<u32>,
     want: RobotMode,
@@ -197,9 +206,19 @@ pub struct UdpRobot {
 const SENT_RING: usize = 1024;
 
 impl UdpRobot {
-    /// Bind, send a heartbeat and wait (at most `connect_timeout`, re-sending the heartbeat
-    /// every 10 ms) for the first state. Starts disabled (sends DISABLE until enabled).
+    /// [`UdpRobot::connect_sized`] for AMBER-3M's four joints.
     pub fn connect(cfg: UdpConfig) -> Result<Self, NetError> {
+        Self::connect_sized(cfg)
+    }
+}
+
+impl<const NJ: usize> UdpRobot<NJ> {
+    /// Bind, send a heartbeat and wait (at most `connect_timeout`, re-sending the heartbeat
+    /// every 10 ms) for the first state of a robot of `NJ` joints. Starts disabled (sends
+    /// DISABLE until enabled). A robot of another joint count: [`NetError::JointCount`] at its
+    /// first state.
+    pub fn connect_sized(cfg: UdpConfig) -> Result<Self, NetError> {
+        const { assert!(NJ >= 1 && NJ <= super::proto::MAX_JOINTS, "the protocol carries 1 to MAX_JOINTS joints") };
         if !(cfg.cycle_period.is_finite() && cfg.cycle_period > 0.0 && cfg.cycle_period < 1.0) {
             return Err(NetError::InvalidConfig(format!("cycle_period {} s", cfg.cycle_period)));
         }
@@ -256,6 +275,11 @@ impl UdpRobot {
             while r.latest.is_none() && Instant::now() < until {
                 wait_readable(&r.sock, until.saturating_duration_since(Instant::now()));
                 r.drain();
+                // The socket is connected: only the robot's address gets here, so a valid state
+                // of another joint count is the robot's own.
+                if let (None, Some(robot)) = (r.latest, r.stats.other_joints) {
+                    return Err(NetError::JointCount { addr: r.cfg.robot, robot, driver: NJ });
+                }
             }
         }
         Ok(r)
@@ -303,7 +327,7 @@ impl UdpRobot {
 
     /// The freshest state datagram (sample, mode, fault code, echo, torques in force), and its
     /// robot time stamp (ns).
-    pub fn latest_state(&self) -> Option<(StateMsg, u64)> {
+    pub fn latest_state(&self) -> Option<(StateMsg<NJ>, u64)> {
         self.latest.map(|l| (l.state, l.stamp_ns))
     }
 
@@ -330,7 +354,7 @@ impl UdpRobot {
     pub fn estop(&mut self) -> Result<(), RobotError> {
         self.estop = true;
         self.want = RobotMode::Disabled;
-        self.send_command([0.0; NUM_JOINTS], true);
+        self.send_command([0.0; NJ], true);
         Ok(())
     }
 
@@ -359,8 +383,8 @@ impl UdpRobot {
         self.latest.map(|l| l.stamp_ns).unwrap_or(0)
     }
 
-    fn send(&mut self, payload: Payload) {
-        let p = Packet::new(self.tx_seq, self.robot_stamp_ns(), payload);
+    fn send(&mut self, payload: Payload<NJ>) {
+        let p = Packet::of(self.tx_seq, self.robot_stamp_ns(), payload);
         self.tx_seq = self.tx_seq.wrapping_add(1);
         p.encode_into_with(&mut self.buf, self.cfg.auth.as_ref());
         match self.sock.send(&self.buf) {
@@ -385,7 +409,7 @@ impl UdpRobot {
         f
     }
 
-    fn send_command(&mut self, torques: [f64; NUM_JOINTS], mode_request: bool) {
+    fn send_command(&mut self, torques: [f64; NJ], mode_request: bool) {
         self.cmd_seq = self.cmd_seq.wrapping_add(1);
         if self.cmd_seq == 0 {
             self.cmd_seq = 1;
@@ -428,8 +452,13 @@ impl UdpRobot {
 
     fn handle(&mut self, datagram: &[u8]) {
         let now = self.now();
-        let p = match decode_with(datagram, self.cfg.auth.as_ref()) {
+        let p = match Packet::<NJ>::decode(datagram, self.cfg.auth.as_ref()) {
             Ok(p) => p,
+            Err(DecodeError::JointCount { found, .. }) => {
+                self.stats.other_joint_count += 1;
+                self.stats.other_joints = Some(found);
+                return;
+            }
             Err(_) => {
                 self.tracker.record_corrupt();
                 return;
@@ -489,21 +518,21 @@ impl UdpRobot {
 
 /// Leaving: a driver that drops its robot while the motors are on switches them off (one
 /// DISABLE command; the robot's command timeout covers a lost one).
-impl Drop for UdpRobot {
+impl<const NJ: usize> Drop for UdpRobot<NJ> {
     fn drop(&mut self) {
         if self.want == RobotMode::Enabled {
             self.want = RobotMode::Disabled;
-            self.send_command([0.0; NUM_JOINTS], true);
+            self.send_command([0.0; NJ], true);
         }
     }
 }
 
-impl Robot for UdpRobot {
+impl<const NJ: usize> Robot<NJ> for UdpRobot<NJ> {
     fn cycle_period(&self) -> f64 {
         self.cfg.cycle_period
     }
 
-    fn read_sample(&mut self) -> Result<SensorSample, RobotError> {
+    fn read_sample(&mut self) -> Result<SensorSample<NJ>, RobotError> {
         self.drain();
         if self.latest.is_none() {
             let until = Instant::now() + Duration::from_secs_f64(self.cfg.cycle_period);
@@ -530,7 +559,7 @@ impl Robot for UdpRobot {
         }
     }
 
-    fn write_torques(&mut self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
+    fn write_torques(&mut self, tau: &[f64; NJ]) -> Result<(), RobotError> {
         self.drain();
         if self.confirmed() {
             if let Some(f) = &self.fault {
@@ -558,13 +587,13 @@ impl Robot for UdpRobot {
             }
         }
         self.want = RobotMode::Enabled;
-        self.send_command([0.0; NUM_JOINTS], true);
+        self.send_command([0.0; NJ], true);
         Ok(())
     }
 
     fn disable(&mut self) -> Result<(), RobotError> {
         self.want = RobotMode::Disabled;
-        self.send_command([0.0; NUM_JOINTS], true);
+        self.send_command([0.0; NJ], true);
         Ok(())
     }
 
@@ -594,7 +623,7 @@ impl Robot for UdpRobot {
         self.clear_pending = true;
         self.want = RobotMode::Disabled;
         self.fault = None;
-        self.send_command([0.0; NUM_JOINTS], true);
+        self.send_command([0.0; NJ], true);
         Ok(())
     }
 

@@ -16,17 +16,18 @@ use crate::robot::{Fault, Robot, RobotMode, SensorSample, NUM_JOINTS};
 /// this only bounds a stall of the machine.
 const DELIVERY_WAIT: Duration = Duration::from_secs(2);
 
-/// A [`UdpRobot`] and the [`RobotServer`] in front of `R`, stepped together.
-pub struct LockStepUdpRobot<R: Robot> {
-    server: RobotServer<R>,
-    client: UdpRobot,
+/// A [`UdpRobot`] and the [`RobotServer`] in front of `R` (a robot of `NJ` joints), stepped
+/// together.
+pub struct LockStepUdpRobot<R: Robot<NJ>, const NJ: usize = NUM_JOINTS> {
+    server: RobotServer<R, NJ>,
+    client: UdpRobot<NJ>,
     t0: Instant,
     period: Duration,
     k: u32,
-    last: Option<CycleInfo>,
+    last: Option<CycleInfo<NJ>>,
 }
 
-impl<R: Robot + Send> LockStepUdpRobot<R> {
+impl<R: Robot<NJ> + Send, const NJ: usize> LockStepUdpRobot<R, NJ> {
     /// Serve `robot` with `cfg` (which must freeze the robot until it is enabled: connecting
     /// takes wall time, and the robot's time must not run meanwhile) on an ephemeral loopback
     /// port, and connect a [`UdpRobot`] to it.
@@ -41,7 +42,7 @@ impl<R: Robot + Send> LockStepUdpRobot<R> {
         // The client's connect blocks until a state arrives: serve it from a second thread, one
         // cycle per datagram received (the robot is frozen: its time does not move).
         let client = std::thread::scope(|sc| {
-            let h = sc.spawn(move || UdpRobot::connect(UdpConfig::new(addr)));
+            let h = sc.spawn(move || UdpRobot::<NJ>::connect_sized(UdpConfig::new(addr)));
             let mut n = 1;
             while !h.is_finished() {
                 server.step_at(t0, n, Duration::from_millis(20))?;
@@ -55,36 +56,36 @@ impl<R: Robot + Send> LockStepUdpRobot<R> {
     }
 }
 
-impl<R: Robot> LockStepUdpRobot<R> {
+impl<R: Robot<NJ>, const NJ: usize> LockStepUdpRobot<R, NJ> {
     /// The server (its robot is the ground truth; its statistics).
-    pub fn server(&self) -> &RobotServer<R> {
+    pub fn server(&self) -> &RobotServer<R, NJ> {
         &self.server
     }
 
     /// The driver's end of the link.
-    pub fn client(&self) -> &UdpRobot {
+    pub fn client(&self) -> &UdpRobot<NJ> {
         &self.client
     }
 
     /// The driver's end of the link, mutable (e.g. to send an e-stop).
-    pub fn client_mut(&mut self) -> &mut UdpRobot {
+    pub fn client_mut(&mut self) -> &mut UdpRobot<NJ> {
         &mut self.client
     }
 
     /// What the server's last cycle reported.
-    pub fn last_cycle(&self) -> Option<&CycleInfo> {
+    pub fn last_cycle(&self) -> Option<&CycleInfo<NJ>> {
         self.last.as_ref()
     }
 }
 
-impl<R: Robot> Robot for LockStepUdpRobot<R> {
+impl<R: Robot<NJ>, const NJ: usize> Robot<NJ> for LockStepUdpRobot<R, NJ> {
     fn cycle_period(&self) -> f64 {
         self.client.cycle_period()
     }
-    fn read_sample(&mut self) -> Result<SensorSample, RobotError> {
+    fn read_sample(&mut self) -> Result<SensorSample<NJ>, RobotError> {
         self.client.read_sample()
     }
-    fn write_torques(&mut self, tau: &[f64; NUM_JOINTS]) -> Result<(), RobotError> {
+    fn write_torques(&mut self, tau: &[f64; NJ]) -> Result<(), RobotError> {
         self.client.write_torques(tau)
     }
     fn enable(&mut self) -> Result<(), RobotError> {

@@ -21,8 +21,9 @@
 //! 2 datagrams with a valid tag; one without accepts only version 1 ([`proto::decode_with`]).
 //!
 //! One message per UDP datagram, fixed little-endian layout, no padding between fields, `f64`
-//! = IEEE 754 binary64. Angles in rad, rates in rad/s, torques in N m, joint order
-//! `left_hip, left_knee, right_hip, right_knee`. Each side keeps one sequence counter for all
+//! = IEEE 754 binary64. Angles in rad, rates in rad/s, torques in N m, joints in the model's
+//! order (leg 0 from the hip down, then leg 1; AMBER-3M: `left_hip, left_knee, right_hip,
+//! right_knee`). Each side keeps one sequence counter for all
 //! the datagrams it sends (+1 per datagram, wrapping at 2^32); the receiver detects lost,
 //! duplicated and reordered datagrams from it ([`tracker`]) and corrupted ones from the CRC.
 //!
@@ -41,8 +42,19 @@
 //! | 24 + N | 32 | `[u8; 32]` | version 2 only: HMAC-SHA-256 (RFC 2104) of bytes 0 .. 24 + N with the shared key |
 //!
 //! A receiver checks, in this order: length >= 24, magic, version (against whether it has a
-//! key), N = length - 24 (- 32 in version 2), CRC, tag, type, payload layout, and drops the
-//! datagram on the first failure ([`proto::DecodeError`]).
+//! key), N = length - 24 (- 32 in version 2), CRC, tag, type, payload layout (N of its joint
+//! count: see Joint counts), and drops the datagram on the first failure
+//! ([`proto::DecodeError`]).
+//!
+//! ## Joint counts
+//! States and commands carry `NJ` joints, the robot's (AMBER-3M: 4; 1 to
+//! [`proto::MAX_JOINTS`] = 8); their length says how many, nothing else does (AMBER-3M's
+//! datagrams are the same bytes as before other joint counts existed). Both ends are built for
+//! one joint count (`UdpRobot<NJ>`, `RobotServer<R, NJ>`); a state or command with a valid CRC
+//! (and tag) whose length is another joint count's is refused as such
+//! ([`proto::DecodeError::JointCount`], counted apart from corrupted datagrams), so a driver and
+//! a robot of different joint counts never exchange torques: connecting fails at the robot's
+//! first state, naming both counts ([`NetError::JointCount`]).
 //!
 //! ## Pairing and sequences (robot side, [`server`])
 //! The robot obeys only the driver whose command enabled it (its address) until the robot is
@@ -60,29 +72,31 @@
 //! seconds after the run's first sample, so a robot whose measurement clock reads 100 s at the
 //! start gets them at the same moments of the run as one whose clock starts at 0.
 //!
-//! ## State (type 1, robot -> driver, every control cycle), N = 128
+//! ## State (type 1, robot -> driver, every control cycle), N = 32 + 24 NJ (AMBER-3M: 128)
+//!
+//! Offsets for `NJ` joints, AMBER-3M's (`NJ` = 4) in brackets.
 //!
 //! | offset | size | type | field |
 //! |---|---|---|---|
 //! | 0 | 8 | `f64` | sample stamp: measurement time (s, the robot's measurement clock; see Clocks) |
-//! | 8 | 32 | `f64[4]` | joint angles (encoders) |
-//! | 40 | 32 | `f64[4]` | joint velocities |
-//! | 72 | 8 | `f64` | torso pitch (IMU) |
-//! | 80 | 8 | `f64` | torso pitch rate (IMU) |
-//! | 88 | 1 | `u8` | mode: 0 disabled, 1 enabled, 2 faulted |
-//! | 89 | 1 | `u8` | status bits: 0 e-stop latched, 1 safe torque off by command timeout |
-//! | 90 | 2 | `u16` | fault code (0 none, 1 command timeout, 2 e-stop, 3 simulation diverged, 4 backend, 5 driver fault) |
-//! | 92 | 4 | `u32` | command echo: command sequence of the newest command accepted (0 none) |
-//! | 96 | 32 | `f64[4]` | torque command in force during the cycle, as commanded (before the robot saturates it to its limits; 0 when the motors are off) |
+//! | 8 | 8 NJ [32] | `f64[NJ]` | joint angles (encoders) |
+//! | 8 + 8 NJ [40] | 8 NJ [32] | `f64[NJ]` | joint velocities |
+//! | 8 + 16 NJ [72] | 8 | `f64` | torso pitch (IMU) |
+//! | 16 + 16 NJ [80] | 8 | `f64` | torso pitch rate (IMU) |
+//! | 24 + 16 NJ [88] | 1 | `u8` | mode: 0 disabled, 1 enabled, 2 faulted |
+//! | 25 + 16 NJ [89] | 1 | `u8` | status bits: 0 e-stop latched, 1 safe torque off by command timeout |
+//! | 26 + 16 NJ [90] | 2 | `u16` | fault code (0 none, 1 command timeout, 2 e-stop, 3 simulation diverged, 4 backend, 5 driver fault) |
+//! | 28 + 16 NJ [92] | 4 | `u32` | command echo: command sequence of the newest command accepted (0 none) |
+//! | 32 + 16 NJ [96] | 8 NJ [32] | `f64[NJ]` | torque command in force during the cycle, as commanded (before the robot saturates it to its limits; 0 when the motors are off) |
 //!
-//! ## Command (type 2, driver -> robot), N = 40
+//! ## Command (type 2, driver -> robot), N = 8 + 8 NJ (AMBER-3M: 40)
 //!
 //! | offset | size | type | field |
 //! |---|---|---|---|
 //! | 0 | 4 | `u32` | command sequence (+1 per command, never 0); not newer than the newest accepted, or more than 4096 ahead of it -> ignored |
 //! | 4 | 1 | `u8` | flags: bit 0 enable, bit 1 disable, bit 2 e-stop, bit 3 clear fault (applied in the order e-stop, disable, clear fault, enable; idempotent) |
 //! | 5 | 3 | | reserved, 0 |
-//! | 8 | 32 | `f64[4]` | joint torques, applied when enabled (the robot saturates them to its limits) |
+//! | 8 | 8 NJ [32] | `f64[NJ]` | joint torques, applied when enabled (the robot saturates them to its limits) |
 //!
 //! ## Heartbeat (type 3, both directions), N = 24
 //!
@@ -157,6 +171,15 @@ pub enum NetError {
     },
     /// A configuration value is out of range.
     InvalidConfig(String),
+    /// The robot has another joint count than the driver (its states are refused).
+    JointCount {
+        /// The robot's address.
+        addr: SocketAddr,
+        /// The robot's joint count (of its state messages' length).
+        robot: usize,
+        /// The driver's joint count.
+        driver: usize,
+    },
     /// No state arrived from the robot while connecting.
     NoRobot {
         /// The robot's address.
@@ -184,6 +207,11 @@ impl fmt::Display for NetError {
             NetError::NoRobot { addr, waited } => {
                 write!(f, "no state from the robot at {addr} within {:.0} ms", waited.as_secs_f64() * 1e3)
             }
+            NetError::JointCount { addr, robot, driver } => write!(
+                f,
+                "the robot at {addr} has {robot} joints, this driver is for {driver}: its states are refused \
+                 (serve and drive the same robot model)"
+            ),
             NetError::Robot(e) => write!(f, "robot: {e}"),
             NetError::Thread(s) => write!(f, "server thread: {s}"),
         }

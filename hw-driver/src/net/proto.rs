@@ -1,5 +1,11 @@
 //! The wire format: encoding and decoding of datagrams (see the table in [`crate::net`]).
 //!
+//! The messages are generic over the robot's joint count `NJ` (AMBER-3M's four by default, at
+//! most [`MAX_JOINTS`]): a state's payload is [`state_len`]`(NJ)` = 32 + 24 NJ bytes, a command's
+//! [`command_len`]`(NJ)` = 8 + 8 NJ, AMBER-3M's 128 and 40. A receiver tells a valid message of
+//! another joint count (its CRC, and tag, hold; its length is that of another `NJ`) from a
+//! corrupt one: [`DecodeError::JointCount`] names both counts.
+//!
 //! [`decode`] never panics, whatever the bytes: every read is bounds-checked and every failure
 //! is a [`DecodeError`].
 
@@ -8,6 +14,32 @@ use std::fmt;
 use super::auth::{AuthKey, TAG_LEN};
 use super::crc::crc32;
 use crate::robot::{RobotMode, SensorSample, NUM_JOINTS};
+
+/// The largest joint count the protocol carries (four joints per leg: the most the model
+/// loader makes, `models::with_nq!`'s 11 coordinates).
+pub const MAX_JOINTS: usize = 8;
+
+/// Payload length of a state message of `nj` joints: stamp, angles, rates, pitch and its rate,
+/// mode, status, fault code, command echo, torques (the table in [`crate::net`]).
+pub const fn state_len(nj: usize) -> usize {
+    8 + 8 * nj + 8 * nj + 8 + 8 + 1 + 1 + 2 + 4 + 8 * nj
+}
+
+/// Payload length of a command message of `nj` joints: command sequence, flags, 3 reserved
+/// bytes, torques.
+pub const fn command_len(nj: usize) -> usize {
+    4 + 1 + 3 + 8 * nj
+}
+
+/// The joint count whose `msg_type` payload is `len` bytes long, if any in `1..=MAX_JOINTS`
+/// (states and commands only: the other messages have no joints).
+pub fn joint_count_of(msg_type: MsgType, len: usize) -> Option<usize> {
+    (1..=MAX_JOINTS).find(|&nj| match msg_type {
+        MsgType::State => len == state_len(nj),
+        MsgType::Command => len == command_len(nj),
+        MsgType::Heartbeat | MsgType::Fault => false,
+    })
+}
 
 /// The four magic bytes at offset 0: ASCII "AMB3".
 pub const MAGIC: [u8; 4] = *b"AMB3";
@@ -25,13 +57,15 @@ pub const MIN_DATAGRAM: usize = HEADER_LEN + CRC_LEN;
 /// Largest fault text (bytes of UTF-8).
 pub const MAX_FAULT_TEXT: usize = 1024;
 /// Largest datagram this protocol produces (an authenticated fault message with the longest
-/// text).
+/// text; a state of [`MAX_JOINTS`] is shorter).
 pub const MAX_DATAGRAM: usize = MIN_DATAGRAM + 4 + MAX_FAULT_TEXT + TAG_LEN;
+const _: () = assert!(state_len(MAX_JOINTS) <= 4 + MAX_FAULT_TEXT);
 
-/// Payload length of a state message.
-pub const STATE_LEN: usize = 128;
-/// Payload length of a command message.
-pub const COMMAND_LEN: usize = 40;
+/// Payload length of AMBER-3M's state message (four joints).
+pub const STATE_LEN: usize = state_len(NUM_JOINTS);
+/// Payload length of AMBER-3M's command message.
+pub const COMMAND_LEN: usize = command_len(NUM_JOINTS);
+const _: () = assert!(STATE_LEN == 128 && COMMAND_LEN == 40);
 /// Payload length of a heartbeat message.
 pub const HEARTBEAT_LEN: usize = 24;
 
@@ -41,7 +75,7 @@ pub const HEARTBEAT_LEN: usize = 24;
 pub enum MsgType {
     /// Robot -> driver, every control cycle: the sensor sample, mode, fault code.
     State = 1,
-    /// Driver -> robot: four joint torques, command sequence, mode flags.
+    /// Driver -> robot: the joint torques, command sequence, mode flags.
     Command = 2,
     /// Both directions: liveness, and round-trip time when answered.
     Heartbeat = 3,
@@ -139,11 +173,11 @@ pub struct Header {
     pub stamp_ns: u64,
 }
 
-/// Robot -> driver, once per control cycle.
+/// Robot -> driver, once per control cycle (a robot of `NJ` joints).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct StateMsg {
+pub struct StateMsg<const NJ: usize = NUM_JOINTS> {
     /// The sensor sample (its stamp: measurement time, s of the robot clock).
-    pub sample: SensorSample,
+    pub sample: SensorSample<NJ>,
     /// Motor power state.
     pub mode: RobotMode,
     /// [`status_flags`] bits.
@@ -155,19 +189,19 @@ pub struct StateMsg {
     /// The torque command in force during the cycle that produced the sample (N m, as
     /// commanded: before the robot's own saturation to its limits; zero when the motors are
     /// off).
-    pub applied_torques: [f64; NUM_JOINTS],
+    pub applied_torques: [f64; NJ],
 }
 
-/// Driver -> robot.
+/// Driver -> robot (a robot of `NJ` joints).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CommandMsg {
+pub struct CommandMsg<const NJ: usize = NUM_JOINTS> {
     /// Command counter (+1 per command, wrapping, 0 is never sent); the robot ignores a command
     /// not newer than the newest it accepted.
     pub cmd_seq: u32,
     /// [`command_flags`] bits.
     pub flags: u8,
-    /// Joint torques (N m), `JOINT_NAMES` order.
-    pub torques: [f64; NUM_JOINTS],
+    /// Joint torques (N m), the model's joint order (`JOINT_NAMES` for AMBER-3M).
+    pub torques: [f64; NJ],
 }
 
 /// Both directions.
@@ -196,20 +230,20 @@ pub struct FaultMsg {
     pub text: String,
 }
 
-/// A message body.
+/// A message body (states and commands of a robot of `NJ` joints).
 #[derive(Clone, Debug, PartialEq)]
-pub enum Payload {
+pub enum Payload<const NJ: usize = NUM_JOINTS> {
     /// See [`StateMsg`].
-    State(StateMsg),
+    State(StateMsg<NJ>),
     /// See [`CommandMsg`].
-    Command(CommandMsg),
+    Command(CommandMsg<NJ>),
     /// See [`HeartbeatMsg`].
     Heartbeat(HeartbeatMsg),
     /// See [`FaultMsg`].
     Fault(FaultMsg),
 }
 
-impl Payload {
+impl<const NJ: usize> Payload<NJ> {
     /// Its message type.
     pub fn msg_type(&self) -> MsgType {
         match self {
@@ -223,11 +257,11 @@ impl Payload {
 
 /// A whole datagram.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Packet {
+pub struct Packet<const NJ: usize = NUM_JOINTS> {
     /// Sequence and time stamp.
     pub header: Header,
     /// Body.
-    pub payload: Payload,
+    pub payload: Payload<NJ>,
 }
 
 /// Why a datagram was rejected.
@@ -264,6 +298,16 @@ pub enum DecodeError {
     },
     /// Unknown message type byte.
     UnknownType(u8),
+    /// A valid state or command (CRC and tag hold) of a robot of another joint count: its
+    /// payload length is that of `found` joints, this end's robot has `expected`.
+    JointCount {
+        /// The message type.
+        msg_type: MsgType,
+        /// This end's joint count.
+        expected: usize,
+        /// The joint count of the message's length.
+        found: usize,
+    },
     /// The payload does not fit its type (wrong length, invalid enum byte, bad UTF-8).
     BadPayload {
         /// The message type.
@@ -296,6 +340,9 @@ impl fmt::Display for DecodeError {
             DecodeError::NoKey => write!(f, "authenticated datagram (version 2) but no key is set"),
             DecodeError::BadTag => write!(f, "HMAC-SHA-256 tag mismatch (forged, or another key)"),
             DecodeError::UnknownType(t) => write!(f, "unknown message type {t}"),
+            DecodeError::JointCount { msg_type, expected, found } => {
+                write!(f, "a {msg_type:?} message of a robot of {found} joints; this end's robot has {expected}")
+            }
             DecodeError::BadPayload { msg_type, reason } => write!(f, "bad {msg_type:?} payload: {reason}"),
         }
     }
@@ -356,8 +403,8 @@ impl Rd<'_> {
     fn f64(&mut self) -> f64 {
         f64::from_le_bytes(self.take())
     }
-    fn f64x4(&mut self) -> [f64; 4] {
-        [self.f64(), self.f64(), self.f64(), self.f64()]
+    fn f64s<const N: usize>(&mut self) -> [f64; N] {
+        std::array::from_fn(|_| self.f64())
     }
 }
 
@@ -373,8 +420,15 @@ fn cut_utf8(s: &str, max: usize) -> &str {
 }
 
 impl Packet {
-    /// A packet.
+    /// A packet of AMBER-3M's joint count ([`Packet::of`] for any).
     pub fn new(seq: u32, stamp_ns: u64, payload: Payload) -> Self {
+        Packet::of(seq, stamp_ns, payload)
+    }
+}
+
+impl<const NJ: usize> Packet<NJ> {
+    /// A packet of a robot of `NJ` joints.
+    pub fn of(seq: u32, stamp_ns: u64, payload: Payload<NJ>) -> Self {
         Packet { header: Header { seq, stamp_ns }, payload }
     }
 
@@ -386,6 +440,7 @@ impl Packet {
     /// Append the datagram to `buf` (cleared first): version 1 without a key, version 2 (the
     /// HMAC-SHA-256 tag of everything before it appended after the CRC) with one.
     pub fn encode_into_with(&self, buf: &mut Vec<u8>, key: Option<&AuthKey>) {
+        const { assert!(NJ >= 1 && NJ <= MAX_JOINTS, "the protocol carries 1 to MAX_JOINTS joints") };
         buf.clear();
         buf.extend_from_slice(&MAGIC);
         buf.push(if key.is_some() { VERSION_AUTH } else { VERSION });
@@ -441,22 +496,36 @@ impl Packet {
 
     /// The datagram.
     pub fn encode(&self) -> Vec<u8> {
-        let mut buf = Vec::with_capacity(MIN_DATAGRAM + STATE_LEN);
+        let mut buf = Vec::with_capacity(MIN_DATAGRAM + state_len(NJ));
         self.encode_into(&mut buf);
         buf
     }
 }
 
-/// Decode one unauthenticated (version 1) datagram; see [`decode_with`].
+/// Decode one unauthenticated (version 1) datagram of AMBER-3M's joint count; see
+/// [`decode_with`].
 pub fn decode(bytes: &[u8]) -> Result<Packet, DecodeError> {
     decode_with(bytes, None)
 }
 
-/// Decode one datagram. Checks, in this order: length >= 24, magic, version (1 without a key,
-/// 2 with one: a receiver that has a key accepts nothing unauthenticated, and one that has none
-/// cannot check a tag), payload length against the datagram length, CRC, tag, message type,
-/// payload layout.
+/// Decode one datagram of AMBER-3M's joint count ([`Packet::decode`] for any).
 pub fn decode_with(bytes: &[u8], key: Option<&AuthKey>) -> Result<Packet, DecodeError> {
+    Packet::decode(bytes, key)
+}
+
+impl<const NJ: usize> Packet<NJ> {
+    /// Decode one datagram of a robot of `NJ` joints. Checks, in this order: length >= 24,
+    /// magic, version (1 without a key, 2 with one: a receiver that has a key accepts nothing
+    /// unauthenticated, and one that has none cannot check a tag), payload length against the
+    /// datagram length, CRC, tag, message type, payload layout (a state or command of another
+    /// joint count: [`DecodeError::JointCount`]).
+    pub fn decode(bytes: &[u8], key: Option<&AuthKey>) -> Result<Self, DecodeError> {
+        decode_n(bytes, key)
+    }
+}
+
+fn decode_n<const NJ: usize>(bytes: &[u8], key: Option<&AuthKey>) -> Result<Packet<NJ>, DecodeError> {
+    const { assert!(NJ >= 1 && NJ <= MAX_JOINTS, "the protocol carries 1 to MAX_JOINTS joints") };
     if bytes.len() < MIN_DATAGRAM {
         return Err(DecodeError::TooShort { len: bytes.len() });
     }
@@ -499,22 +568,27 @@ pub fn decode_with(bytes: &[u8], key: Option<&AuthKey>) -> Result<Packet, Decode
     let msg_type = MsgType::from_u8(type_byte).ok_or(DecodeError::UnknownType(type_byte))?;
     let body = &bytes[HEADER_LEN..body_end];
     let bad = |reason| DecodeError::BadPayload { msg_type, reason };
+    // A wrong length: another robot's message when it is that of another joint count.
+    let other_robot = |reason| match joint_count_of(msg_type, body.len()) {
+        Some(found) => DecodeError::JointCount { msg_type, expected: NJ, found },
+        None => bad(reason),
+    };
     let mut r = Rd { b: body, at: 0 };
     let payload = match msg_type {
         MsgType::State => {
-            if body.len() != STATE_LEN {
-                return Err(bad("state payload must be 128 bytes"));
+            if body.len() != state_len(NJ) {
+                return Err(other_robot("state payload not 32 + 24 n bytes for a joint count n of 1 to 8"));
             }
             let stamp = r.f64();
-            let joint_pos = r.f64x4();
-            let joint_vel = r.f64x4();
+            let joint_pos = r.f64s();
+            let joint_vel = r.f64s();
             let torso_pitch = r.f64();
             let torso_pitch_rate = r.f64();
             let mode = mode_from_u8(r.u8()).ok_or(bad("mode byte not 0, 1 or 2"))?;
             let status = r.u8();
             let fault_code = r.u16();
             let cmd_echo = r.u32();
-            let applied_torques = r.f64x4();
+            let applied_torques = r.f64s();
             Payload::State(StateMsg {
                 sample: SensorSample { stamp, joint_pos, joint_vel, torso_pitch, torso_pitch_rate },
                 mode,
@@ -525,13 +599,13 @@ pub fn decode_with(bytes: &[u8], key: Option<&AuthKey>) -> Result<Packet, Decode
             })
         }
         MsgType::Command => {
-            if body.len() != COMMAND_LEN {
-                return Err(bad("command payload must be 40 bytes"));
+            if body.len() != command_len(NJ) {
+                return Err(other_robot("command payload not 8 + 8 n bytes for a joint count n of 1 to 8"));
             }
             let cmd_seq = r.u32();
             let flags = r.u8();
             let _reserved: [u8; 3] = r.take();
-            let torques = r.f64x4();
+            let torques = r.f64s();
             Payload::Command(CommandMsg { cmd_seq, flags, torques })
         }
         MsgType::Heartbeat => {
@@ -764,5 +838,188 @@ mod tests {
             padded.push(0);
             assert!(matches!(decode(&padded), Err(DecodeError::BadLength { .. })));
         }
+    }
+
+    /// A state and a command of a robot of `NJ` joints, every value distinct.
+    fn of_size<const NJ: usize>() -> [Packet<NJ>; 2] {
+        let v = |base: f64| -> [f64; NJ] { std::array::from_fn(|j| base + 0.125 * j as f64) };
+        let sample = SensorSample {
+            stamp: 2.5,
+            joint_pos: v(0.1),
+            joint_vel: v(-3.0),
+            torso_pitch: 0.03,
+            torso_pitch_rate: -0.4,
+        };
+        let state = StateMsg {
+            sample,
+            mode: RobotMode::Faulted,
+            status: status_flags::COMMAND_TIMEOUT,
+            fault_code: fault_code::COMMAND_TIMEOUT,
+            cmd_echo: 77,
+            applied_torques: v(-50.0),
+        };
+        let command = CommandMsg { cmd_seq: 78, flags: command_flags::ENABLE, torques: v(12.0) };
+        [
+            Packet::of(u32::MAX - 1, 3_000_000, Payload::State(state)),
+            Packet::of(5, 2_000_000, Payload::Command(command)),
+        ]
+    }
+
+    /// AMBER-3M's datagrams byte for byte as the table in [`crate::net`] lays them out,
+    /// assembled here field by field.
+    #[test]
+    fn amber3m_datagrams_are_the_tables_bytes() {
+        fn datagram(msg_type: u8, seq: u32, stamp: u64, payload: &[u8]) -> Vec<u8> {
+            let mut b = b"AMB3".to_vec();
+            b.extend_from_slice(&[1, msg_type]);
+            b.extend_from_slice(&(payload.len() as u16).to_le_bytes());
+            b.extend_from_slice(&seq.to_le_bytes());
+            b.extend_from_slice(&stamp.to_le_bytes());
+            b.extend_from_slice(payload);
+            let crc = crc32(&b);
+            b.extend_from_slice(&crc.to_le_bytes());
+            b
+        }
+        let f = |v: &[f64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let mut p = f(&[1.234, 0.1, -0.2, 0.3, -0.4, 1.0, -2.0, 3.0, -4.0, -0.05, 0.7]);
+        p.extend_from_slice(&[1, status_flags::ESTOP_LATCHED]);
+        p.extend_from_slice(&fault_code::ESTOP.to_le_bytes());
+        p.extend_from_slice(&41u32.to_le_bytes());
+        p.extend(f(&[10.0, -20.0, 30.5, -100.0]));
+        assert_eq!(p.len(), 128);
+        assert_eq!(state().encode(), datagram(1, 7, 1_234_000_000, &p));
+        let mut p = 99u32.to_le_bytes().to_vec();
+        p.extend_from_slice(&[command_flags::ENABLE | command_flags::CLEAR_FAULT, 0, 0, 0]);
+        p.extend(f(&[1.5, -2.5, 3.5, f64::MAX]));
+        assert_eq!(p.len(), 40);
+        assert_eq!(all()[1].encode(), datagram(2, u32::MAX, 5, &p));
+    }
+
+    /// Every joint count round-trips at its own length; a valid message of one joint count is
+    /// refused at every other as [`DecodeError::JointCount`] naming both, with and without a key.
+    #[test]
+    fn round_trip_at_two_four_six_and_eight_joints_and_other_joint_counts_refused_by_name() {
+        fn check<const NJ: usize>() -> Vec<(usize, Vec<u8>, Vec<u8>)> {
+            let key = AuthKey::new(b"0123456789abcdef0123456789abcdef").unwrap();
+            let mut out = Vec::new();
+            for (p, len) in of_size::<NJ>().into_iter().zip([state_len(NJ), command_len(NJ)]) {
+                let b = p.encode();
+                assert_eq!(b.len(), MIN_DATAGRAM + len, "{NJ} joints");
+                assert_eq!(usize::from(u16::from_le_bytes([b[6], b[7]])), len);
+                assert_eq!(Packet::<NJ>::decode(&b, None).unwrap(), p);
+                let mut a = Vec::new();
+                p.encode_into_with(&mut a, Some(&key));
+                assert_eq!(Packet::<NJ>::decode(&a, Some(&key)).unwrap(), p);
+                assert_eq!(joint_count_of(p.payload.msg_type(), len), Some(NJ));
+                out.push((NJ, b, a));
+            }
+            out
+        }
+        fn refused_at<const NJ: usize>(datagrams: &[(usize, Vec<u8>, Vec<u8>)]) {
+            let key = AuthKey::new(b"0123456789abcdef0123456789abcdef").unwrap();
+            for (found, b, a) in datagrams.iter().filter(|(n, _, _)| *n != NJ) {
+                let msg_type = MsgType::from_u8(b[5]).unwrap();
+                let want = DecodeError::JointCount { msg_type, expected: NJ, found: *found };
+                assert_eq!(Packet::<NJ>::decode(b, None), Err(want.clone()));
+                assert_eq!(Packet::<NJ>::decode(a, Some(&key)), Err(want.clone()));
+                let text = want.to_string();
+                assert!(text.contains(&format!("{found} joints")) && text.contains(&format!("has {NJ}")), "{text}");
+                // Damaged in transit it is corruption, not another robot.
+                let mut d = b.clone();
+                d[HEADER_LEN + 9] ^= 4;
+                assert!(matches!(Packet::<NJ>::decode(&d, None), Err(DecodeError::BadCrc { .. })));
+            }
+        }
+        let mut all = check::<2>();
+        all.extend(check::<4>());
+        all.extend(check::<6>());
+        all.extend(check::<8>());
+        refused_at::<2>(&all);
+        refused_at::<4>(&all);
+        refused_at::<6>(&all);
+        refused_at::<8>(&all);
+        // AMBER-3M's free functions are the four-joint decoder.
+        assert_eq!(decode(&all[2].1), Packet::<4>::decode(&all[2].1, None));
+        assert!(matches!(decode(&all[4].1), Err(DecodeError::JointCount { expected: 4, found: 6, .. })));
+    }
+
+    /// Lengths of no joint count (valid CRC): a bad payload, not another robot: one byte more or
+    /// less than a real size, no joints, more than [`MAX_JOINTS`].
+    #[test]
+    fn a_valid_crc_on_a_length_of_no_joint_count_is_a_bad_payload() {
+        fn with_payload(msg_type: MsgType, n: usize) -> Vec<u8> {
+            let mut b = b"AMB3".to_vec();
+            b.extend_from_slice(&[VERSION, msg_type as u8]);
+            b.extend_from_slice(&(n as u16).to_le_bytes());
+            b.extend_from_slice(&[0; 12]);
+            b.extend(std::iter::repeat_n(0u8, n));
+            let crc = crc32(&b);
+            b.extend_from_slice(&crc.to_le_bytes());
+            b
+        }
+        for (t, sizes) in [
+            (MsgType::State, [state_len(6) - 1, state_len(6) + 1, state_len(0), state_len(MAX_JOINTS + 1)]),
+            (MsgType::Command, [command_len(6) - 1, command_len(6) + 1, command_len(0), command_len(MAX_JOINTS + 1)]),
+        ] {
+            for n in sizes {
+                let b = with_payload(t, n);
+                assert!(
+                    matches!(Packet::<6>::decode(&b, None), Err(DecodeError::BadPayload { msg_type, .. }) if msg_type == t),
+                    "{t:?} of {n} bytes"
+                );
+                assert!(matches!(decode(&b), Err(DecodeError::BadPayload { .. })), "{t:?} of {n} bytes");
+            }
+        }
+        // The all-zero state of six joints is valid (mode 0 = disabled): the lengths above are
+        // refused for their length alone.
+        assert!(Packet::<6>::decode(&with_payload(MsgType::State, state_len(6)), None).is_ok());
+    }
+
+    /// The fuzz of [`decoding_never_panics_and_catches_every_bit_flip`] at two and six joints:
+    /// random bytes (plausible headers, lengths of every joint count), every truncation, every
+    /// bit flip and a padded copy of each valid datagram are refused, and nothing panics.
+    #[test]
+    fn decoding_at_two_and_six_joints_never_panics_and_catches_every_bit_flip() {
+        fn fuzz<const NJ: usize>(seed: u64) {
+            let mut rng = Rng::new(seed);
+            let mut rejected = 0usize;
+            for _ in 0..20_000 {
+                let len = if rng.uniform() < 0.5 {
+                    (rng.next_u64() % 1200) as usize
+                } else {
+                    // Exactly a state or command of some joint count.
+                    let nj = (rng.next_u64() % 9) as usize;
+                    MIN_DATAGRAM + if rng.uniform() < 0.5 { state_len(nj) } else { command_len(nj) }
+                };
+                let mut b: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
+                if len >= 8 && rng.uniform() < 0.5 {
+                    b[..4].copy_from_slice(&MAGIC);
+                    b[4] = VERSION;
+                    b[5] = (rng.next_u64() % 6) as u8;
+                    let n = (len.saturating_sub(MIN_DATAGRAM) as u16).to_le_bytes();
+                    b[6..8].copy_from_slice(&n);
+                }
+                if Packet::<NJ>::decode(&b, None).is_err() {
+                    rejected += 1;
+                }
+            }
+            assert!(rejected >= 19_990, "{NJ} joints: random bytes accepted: {}", 20_000 - rejected);
+            for p in of_size::<NJ>() {
+                let v = p.encode();
+                for cut in 0..v.len() {
+                    assert!(Packet::<NJ>::decode(&v[..cut], None).is_err(), "truncation to {cut} accepted");
+                }
+                for bit in 0..v.len() * 8 {
+                    let mut b = v.clone();
+                    b[bit / 8] ^= 1 << (bit % 8);
+                    assert!(Packet::<NJ>::decode(&b, None).is_err(), "flip of bit {bit} accepted");
+                }
+                let mut padded = v.clone();
+                padded.push(0);
+                assert!(matches!(Packet::<NJ>::decode(&padded, None), Err(DecodeError::BadLength { .. })));
+            }
+        }
+        fuzz::<2>(2027);
+        fuzz::<6>(2028);
     }
 }

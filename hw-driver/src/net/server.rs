@@ -29,6 +29,10 @@
 //!   HMAC-SHA-256 tag are looked at ([`ServerStats::auth_failures`] counts the others) and a
 //!   replay is a duplicate of the key holder's one sequence.
 //!
+//! A server is for a robot of `NJ` joints (`R: Robot<NJ>`; AMBER-3M's four by default): it
+//! sends states of `NJ` joints and takes commands of `NJ`; valid commands of another joint count
+//! are refused and counted ([`ServerStats::other_joint_count`]).
+//!
 //! Fault injection ([`ServerConfig::inject_tx`] / `inject_rx`) acts on both directions at this
 //! end of the link.
 
@@ -41,7 +45,7 @@ use std::time::{Duration, Instant};
 use super::auth::AuthKey;
 use super::inject::{FaultInjection, FaultInjector, InjectionCounts};
 use super::proto::{
-    command_flags, decode_with, fault_code, heartbeat_flags, status_flags, CommandMsg, FaultMsg, HeartbeatMsg, Packet,
+    command_flags, fault_code, heartbeat_flags, status_flags, CommandMsg, DecodeError, FaultMsg, HeartbeatMsg, Packet,
     Payload, Role, StateMsg, MAX_DATAGRAM,
 };
 use super::sys::wait_readable;
@@ -143,11 +147,15 @@ pub struct ServerStats {
     /// Commands and faults refused for a header stamp ahead of the robot's clock or older than
     /// [`ServerConfig::freshness`].
     pub stale_stamps: u64,
+    /// Valid commands (and states) of a robot of another joint count (refused; not in `rx`).
+    pub other_joint_count: u64,
+    /// The joint count of the last of them.
+    pub other_joints: Option<usize>,
 }
 
-/// What the per-cycle hook of [`RobotServer::run_with`] sees.
+/// What the per-cycle hook of [`RobotServer::run_with`] sees (a robot of `NJ` joints).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CycleInfo {
+pub struct CycleInfo<const NJ: usize = NUM_JOINTS> {
     /// Cycles run, this one included.
     pub cycle: u64,
     /// Robot clock (s): `cycle * period`.
@@ -159,7 +167,7 @@ pub struct CycleInfo {
     /// The fault code reported to the driver.
     pub fault_code: u16,
     /// The torque command in force during this cycle (zero when the motors are off).
-    pub torques: [f64; NUM_JOINTS],
+    pub torques: [f64; NJ],
     /// Datagrams refused so far: from another address while paired, and failing
     /// authentication ([`ServerStats::foreign`], [`ServerStats::auth_failures`]).
     pub refused: (u64, u64),
@@ -173,8 +181,8 @@ fn fault_to_code(f: &Fault) -> u16 {
     }
 }
 
-/// The robot-side server.
-pub struct RobotServer<R: Robot> {
+/// The robot-side server, in front of a robot of `NJ` joints.
+pub struct RobotServer<R: Robot<NJ>, const NJ: usize = NUM_JOINTS> {
     robot: R,
     sock: UdpSocket,
     cfg: ServerConfig,
@@ -196,7 +204,7 @@ pub struct RobotServer<R: Robot> {
     estop: bool,
     last_cmd_seq: Option<u32>,
     last_cmd_at: Instant,
-    torques: [f64; NUM_JOINTS],
+    torques: [f64; NJ],
     reported_code: u16,
     ever_enabled: bool,
     last_heartbeat: Instant,
@@ -209,9 +217,10 @@ pub struct RobotServer<R: Robot> {
     datagrams_read: u64,
 }
 
-impl<R: Robot> RobotServer<R> {
+impl<R: Robot<NJ>, const NJ: usize> RobotServer<R, NJ> {
     /// Bind the socket in front of `robot`.
     pub fn bind(robot: R, cfg: ServerConfig) -> Result<Self, NetError> {
+        const { assert!(NJ >= 1 && NJ <= super::proto::MAX_JOINTS, "the protocol carries 1 to MAX_JOINTS joints") };
         let inject_tx = FaultInjector::new(cfg.inject_tx).map_err(NetError::InvalidConfig)?;
         let inject_rx = FaultInjector::new(cfg.inject_rx).map_err(NetError::InvalidConfig)?;
         if cfg.command_timeout.is_zero() {
@@ -246,7 +255,7 @@ impl<R: Robot> RobotServer<R> {
             estop: false,
             last_cmd_seq: None,
             last_cmd_at: now,
-            torques: [0.0; NUM_JOINTS],
+            torques: [0.0; NJ],
             reported_code: 0,
             ever_enabled: false,
             last_heartbeat: now,
@@ -317,7 +326,7 @@ impl<R: Robot> RobotServer<R> {
         &mut self,
         stop: &AtomicBool,
         duration: Option<Duration>,
-        mut hook: impl FnMut(&mut R, &CycleInfo),
+        mut hook: impl FnMut(&mut R, &CycleInfo<NJ>),
     ) -> Result<ServerStats, NetError> {
         if let Some(p) = self.cfg.realtime_priority {
             self.stats.realtime = Some(crate::realtime::set_realtime_priority(p));
@@ -371,7 +380,7 @@ impl<R: Robot> RobotServer<R> {
     /// been read off the socket in all (loopback loses none: what the caller's peer sent,
     /// counted before this end's fault injection); then the cycle as in [`RobotServer::run`]
     /// (command timeout, robot step, state, heartbeat).
-    pub fn step_at(&mut self, now: Instant, sent: u64, wait: Duration) -> Result<CycleInfo, NetError> {
+    pub fn step_at(&mut self, now: Instant, sent: u64, wait: Duration) -> Result<CycleInfo<NJ>, NetError> {
         let first = self.lockstep_now.is_none();
         self.lockstep_now = Some(now);
         if first {
@@ -420,7 +429,7 @@ impl<R: Robot> RobotServer<R> {
     }
 
     /// The torque command in force (N m; zero when the motors are off), as the state reports.
-    pub fn torques_in_force(&self) -> [f64; NUM_JOINTS] {
+    pub fn torques_in_force(&self) -> [f64; NJ] {
         self.torques
     }
 
@@ -466,8 +475,13 @@ impl<R: Robot> RobotServer<R> {
     /// everything it receives; tests call it on a lock-step clock together with
     /// [`RobotServer::cycle_at`]).
     pub fn receive_at(&mut self, datagram: &[u8], from: SocketAddr, now: Instant) {
-        let packet = match decode_with(datagram, self.cfg.auth.as_ref()) {
+        let packet = match Packet::<NJ>::decode(datagram, self.cfg.auth.as_ref()) {
             Ok(p) => p,
+            Err(DecodeError::JointCount { found, .. }) => {
+                self.stats.other_joint_count += 1;
+                self.stats.other_joints = Some(found);
+                return;
+            }
             Err(e) if e.is_auth() => {
                 self.stats.auth_failures += 1;
                 return;
@@ -536,13 +550,13 @@ impl<R: Robot> RobotServer<R> {
 
     fn latch(&mut self, code: u16, text: String) {
         let _ = self.robot.disable();
-        self.torques = [0.0; NUM_JOINTS];
+        self.torques = [0.0; NJ];
         if self.latched.is_none() {
             self.latched = Some((code, text));
         }
     }
 
-    fn handle_command(&mut self, c: &CommandMsg, stamp_ns: u64, from: SocketAddr, now: Instant) {
+    fn handle_command(&mut self, c: &CommandMsg<NJ>, stamp_ns: u64, from: SocketAddr, now: Instant) {
         if let Some(last) = self.last_cmd_seq {
             let d = c.cmd_seq.wrapping_sub(last) as i32 as i64;
             // Not newer, or a jump no driver makes. Unpaired, a command stamped with a robot
@@ -573,7 +587,7 @@ impl<R: Robot> RobotServer<R> {
         }
         if f & command_flags::DISABLE != 0 {
             let _ = self.robot.disable();
-            self.torques = [0.0; NUM_JOINTS];
+            self.torques = [0.0; NJ];
             self.unpair();
         }
         if f & command_flags::CLEAR_FAULT != 0 {
@@ -601,7 +615,7 @@ impl<R: Robot> RobotServer<R> {
                     self.send(Payload::Fault(FaultMsg { code, text: format!("enable refused: {e}") }));
                 }
             }
-            self.torques = [0.0; NUM_JOINTS];
+            self.torques = [0.0; NJ];
         }
         if self.robot.mode() == RobotMode::Enabled && self.latched.is_none() {
             match self.robot.write_torques(&c.torques) {
@@ -627,7 +641,7 @@ impl<R: Robot> RobotServer<R> {
             self.latch(fault_code::COMMAND_TIMEOUT, format!("no command for {ms:.1} ms: safe torque off"));
         }
         if self.robot.mode() != RobotMode::Enabled {
-            self.torques = [0.0; NUM_JOINTS];
+            self.torques = [0.0; NJ];
             // Disabled, timed out, e-stopped or faulted: the pairing ends.
             self.unpair();
         }
@@ -688,11 +702,11 @@ impl<R: Robot> RobotServer<R> {
         Ok(())
     }
 
-    fn send(&mut self, payload: Payload) {
+    fn send(&mut self, payload: Payload<NJ>) {
         if self.peer.is_none() {
             return;
         }
-        let p = Packet::new(self.tx_seq, self.robot_time_ns(), payload);
+        let p = Packet::of(self.tx_seq, self.robot_time_ns(), payload);
         self.tx_seq = self.tx_seq.wrapping_add(1);
         let mut buf = std::mem::take(&mut self.buf);
         p.encode_into_with(&mut buf, self.cfg.auth.as_ref());
@@ -716,20 +730,20 @@ impl<R: Robot> RobotServer<R> {
 }
 
 /// A [`RobotServer`] running on its own thread.
-pub struct ServerHandle<R: Robot> {
+pub struct ServerHandle<R: Robot<NJ>, const NJ: usize = NUM_JOINTS> {
     stop: Arc<AtomicBool>,
     addr: SocketAddr,
     thread: Option<JoinHandle<Result<(R, ServerStats), NetError>>>,
 }
 
-impl<R: Robot + Send + 'static> ServerHandle<R> {
+impl<R: Robot<NJ> + Send + 'static, const NJ: usize> ServerHandle<R, NJ> {
     /// Bind (on the calling thread, so the address is known at once) and run on a new thread
     /// for at most `duration`, calling `hook` after every cycle.
     pub fn spawn(
         robot: R,
         cfg: ServerConfig,
         duration: Option<Duration>,
-        hook: impl FnMut(&mut R, &CycleInfo) + Send + 'static,
+        hook: impl FnMut(&mut R, &CycleInfo<NJ>) + Send + 'static,
     ) -> Result<Self, NetError> {
         let mut server = RobotServer::bind(robot, cfg)?;
         let addr = server.local_addr()?;
@@ -766,7 +780,7 @@ impl<R: Robot + Send + 'static> ServerHandle<R> {
     }
 }
 
-impl<R: Robot> Drop for ServerHandle<R> {
+impl<R: Robot<NJ>, const NJ: usize> Drop for ServerHandle<R, NJ> {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
