@@ -1,12 +1,13 @@
 //! `amber robotd` end to end: the binary serves the MuJoCo robot on loopback with 10 % of the
 //! datagrams dropped, a `UdpRobot` holds it standing with a joint PD, Ctrl-C (SIGINT) stops
-//! it, its MCAP log is finished, and `amber log info` reads it back.
+//! it, its MCAP log is finished, and `amber log info` reads it back. And the heron (three joints
+//! per leg) from its URDF and generated MJCF, served to a `UdpRobot<6>`.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hw_driver::net::{UdpConfig, UdpRobot};
+use hw_driver::net::{NetError, UdpConfig, UdpRobot};
 use hw_driver::{Robot, RobotMode};
 
 #[test]
@@ -91,5 +92,147 @@ fn robotd_serves_the_simulated_robot_and_finishes_its_log_on_ctrl_c() {
     let n = state["messages"].as_u64().unwrap();
     assert!(n > 1000, "{n} state messages");
     assert!((state["rate"].as_f64().unwrap() - 1000.0).abs() < 1.0, "{state}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `amber robotd --urdf models/tests/heron.urdf --mjcf <amber model mjcf's>`: a six-joint
+/// driver connects and gets the standing heron's states, its torque commands are the ones the
+/// robot reports in force while enabled, a stall of the driver past the command timeout is a
+/// safe torque off it recovers from, disabling zeroes the torques; a four-joint driver is refused
+/// naming both joint counts; `--log` is refused for six joints. No timing is asserted (only what
+/// arrives, waited for with generous deadlines), so a busy machine passes it too.
+#[test]
+fn robotd_serves_the_heron_to_a_six_joint_driver() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let urdf = format!("{root}/models/tests/heron.urdf");
+    let dir = std::env::temp_dir().join(format!("amber-robotd-heron-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mjcf = dir.join("heron.xml");
+    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["model", "mjcf", "--urdf", &urdf, "-o"])
+        .arg(&mjcf)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
+
+    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["robotd", "--listen", "127.0.0.1:0", "--urdf", &urdf, "--mjcf"])
+        .arg(&mjcf)
+        .arg("--log")
+        .arg(dir.join("heron.mcap"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--log is for robots of 4 joints") && err.contains("has 6"), "{err}");
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_amber"))
+        // The longest command timeout the server takes (its freshness window, 100 ms): a stalled
+        // driver thread rarely trips it, and the loop below recovers when it does.
+        .args([
+            "robotd",
+            "--listen",
+            "127.0.0.1:0",
+            "--duration",
+            "600",
+            "--command-timeout-ms",
+            "100",
+            "--urdf",
+            &urdf,
+        ])
+        .arg("--mjcf")
+        .arg(&mjcf)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("amber robotd");
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    stderr.read_line(&mut first).unwrap();
+    assert!(first.contains("MuJoCo heron (6 joints)"), "{first}");
+    let addr = first
+        .split("udp://")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .unwrap_or_else(|| panic!("no address in {first:?}"))
+        .parse()
+        .unwrap();
+    let lines = std::thread::spawn(move || stderr.lines().map_while(Result::ok).collect::<Vec<_>>());
+    let cfg = UdpConfig { connect_timeout: Duration::from_secs(60), ..UdpConfig::new(addr) };
+
+    let e = UdpRobot::connect(cfg.clone()).err().expect("a four-joint driver is refused");
+    assert!(matches!(e, NetError::JointCount { robot: 6, driver: 4, .. }), "{e}");
+    assert!(e.to_string().contains("has 6 joints, this driver is for 4"), "{e}");
+
+    let mut r = UdpRobot::<6>::connect_sized(cfg).expect("a six-joint driver connects");
+    let (state, _) = r.latest_state().unwrap();
+    let q0 = state.sample.joint_pos;
+    assert_eq!(state.mode, RobotMode::Disabled);
+    assert_eq!(state.applied_torques, [0.0; 6]);
+    assert!(state.sample.torso_pitch == 0.0 && q0.iter().all(|v| v.is_finite()), "{state:?}");
+    // Frozen until enabled: the standing pose, its knees bent, as long as it is disabled.
+    assert!(q0[1] > 0.0 && q0[4] > 0.0, "knees {} {}", q0[1], q0[4]);
+
+    // Enabled, a joint PD to the start pose: every state while enabled reports the torques of
+    // one of the commands sent (or the enable's zero command), never anything else.
+    r.enable().unwrap();
+    let mut sent: std::collections::VecDeque<[f64; 6]> = std::collections::VecDeque::from([[0.0; 6]]);
+    let (mut enabled_states, mut last_seq, mut timeouts, mut stalled) = (0, None, 0, false);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while enabled_states < 300 && Instant::now() < deadline {
+        r.wait_next_cycle().unwrap();
+        let Some((s, stamp)) = r.latest_state() else { continue };
+        if last_seq != Some(stamp) {
+            last_seq = Some(stamp);
+            if s.mode == RobotMode::Enabled {
+                assert!(sent.contains(&s.applied_torques), "torques in force {:?} never sent", s.applied_torques);
+                enabled_states += 1;
+            }
+            if enabled_states == 100 && !stalled {
+                // Once, on purpose: no command for 2.5 command timeouts.
+                stalled = true;
+                std::thread::sleep(Duration::from_millis(250));
+                continue;
+            }
+        }
+        if s.mode == RobotMode::Faulted && r.mode() == RobotMode::Faulted {
+            // A stall of the driver past the command timeout (safe torque off): clear, enable again.
+            assert_eq!(s.fault_code, hw_driver::net::proto::fault_code::COMMAND_TIMEOUT, "{s:?}");
+            timeouts += 1;
+            r.clear_fault().unwrap();
+            r.enable().ok();
+            continue;
+        }
+        let tau: [f64; 6] =
+            std::array::from_fn(|j| 300.0 * (q0[j] - s.sample.joint_pos[j]) - 10.0 * s.sample.joint_vel[j]);
+        if r.write_torques(&tau).is_ok() {
+            sent.push_back(tau);
+            if sent.len() > 4096 {
+                sent.pop_front();
+            }
+        }
+    }
+    assert_eq!(enabled_states, 300, "states while enabled within 120 s ({timeouts} command timeouts)");
+    assert!(timeouts >= 1, "the stall was not a command timeout");
+
+    r.disable().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    // The robot's own word (its state), not the mode requested that `mode` answers until then.
+    while r.latest_state().is_some_and(|(s, _)| s.mode != RobotMode::Disabled) && Instant::now() < deadline {
+        r.wait_next_cycle().unwrap();
+    }
+    let (s, _) = r.latest_state().unwrap();
+    assert_eq!((s.mode, s.applied_torques), (RobotMode::Disabled, [0.0; 6]));
+    let stats = r.link_stats();
+    assert_eq!((stats.other_joint_count, stats.rx.corrupted), (0, 0));
+    drop(r);
+
+    let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success(), "kill -INT: {kill}");
+    let status = child.wait().unwrap();
+    let lines = lines.join().unwrap();
+    println!("{}", lines.join("\n"));
+    assert!(status.success(), "robotd exited with {status}");
+    assert!(lines.iter().any(|l| l.contains("interrupted")), "{lines:?}");
+    assert!(lines.iter().any(|l| l.contains("pairings ") && !l.contains("pairings 0")), "{lines:?}");
+    assert!(lines.iter().any(|l| l.contains(&format!("comm timeouts {timeouts},"))), "{lines:?}");
     std::fs::remove_dir_all(&dir).ok();
 }

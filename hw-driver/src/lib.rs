@@ -10,10 +10,11 @@
 //! the hip down, leg 1's)`: AMBER-3M's `(x, z, pitch, left_hip, left_knee, right_hip,
 //! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; NJ]`) are in the
 //! model's joint order ([`JOINT_NAMES`] for AMBER-3M). The robot interface, sensor models,
-//! estimator, contact detector, safety layer, control law and the MuJoCo robot are generic over
-//! the sizes (`NJ`, `NQ = NJ + 3`, ...) with AMBER-3M's as defaults (`new()` builds AMBER-3M's,
-//! `with_sizes()` any other); the driver's loop, planners, logs, network robot and nominal robot
-//! are still AMBER-3M's size.
+//! estimator, contact detector, safety layer, control law, the MuJoCo robot and the network robot
+//! (its protocol, `UdpRobot<NJ>`, `RobotServer<R, NJ>`) are generic over the sizes (`NJ`,
+//! `NQ = NJ + 3`, ...) with AMBER-3M's as defaults (`new()` / `connect()` build AMBER-3M's,
+//! `with_sizes()` / `connect_sized()` any other); the driver's loop, planners, logs and nominal
+//! robot are still AMBER-3M's size.
 //!
 //! Modules:
 //! - [`robot`]: the [`Robot`] trait every backend implements (sensor sample in, joint torques out,
@@ -23,7 +24,7 @@
 //! - [`backends`]: the robot backends; [`backends::mujoco`] (feature `mujoco`, on by default) is the
 //!   simulated AMBER-3M over `models/amber3m.xml`.
 //! - [`net`]: the network transport: a documented UDP protocol, [`net::UdpRobot`] (driver
-//!   side) and [`net::RobotServer`] (robot side, in front of any robot).
+//!   side) and [`net::RobotServer`] (robot side, in front of any robot), for any joint count.
 //! - [`log`]: MCAP logs in Foxglove's schemas (the SDK's protobuf messages for the 3D view and
 //!   the events, JSON with JSON Schemas for the rest; background writer), the live view
 //!   (feature `live`: the SDK's WebSocket server), and reading them back.

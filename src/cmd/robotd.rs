@@ -1,10 +1,12 @@
 //! `amber robotd`: the robot side of the network protocol (hw_driver::net) in front of the
-//! simulated AMBER-3M (MuJoCo), so that the whole hardware path runs on one machine:
+//! simulated robot (MuJoCo; AMBER-3M by default, any planar point-foot biped of the model loader
+//! by `--urdf`/`--model` with its MJCF), so that the whole hardware path runs on one machine:
 //! `amber robotd --listen 127.0.0.1:PORT` here, a driver with `UdpRobot` (`amber run --robot
-//! udp://127.0.0.1:PORT`) there.
+//! udp://127.0.0.1:PORT`) there. The datagrams carry the robot's joint count (`hw_driver::net`,
+//! "Joint counts"); a driver of another joint count is refused.
 //!
 //! The robot starts standing in double support (hip height `--stand-height`, feet at
-//! +-`--half-step`), disabled, and the simulation waits for the driver's first enable (frozen
+//! +-`--half-step`; for a leg of other than two joints see [`split_pose`]), disabled, and the simulation waits for the driver's first enable (frozen
 //! in the start pose, as a real robot hangs on its gantry; `--no-freeze` lets it run, and
 //! collapse with its motors off, from the start). Ctrl-C stops it cleanly (and finishes
 //! `--log`); a second Ctrl-C ends it at once.
@@ -17,7 +19,8 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
 use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
-use hw_driver::{MujocoRobot, Robot, NUM_JOINTS};
+use hw_driver::{MujocoRobot, Robot, SensorSample, NUM_JOINTS};
+use models::Model;
 
 /// Serve the simulated robot over UDP.
 #[derive(Args)]
@@ -66,7 +69,8 @@ pub struct RobotdArgs {
     #[arg(long, default_value_t = 0)]
     pub rt_priority: i32,
     /// Write the robot's side to an MCAP log: /state (sensors), /robot/torques (in force and
-    /// saturated), /contact_forces (MuJoCo's), /events.
+    /// saturated), /contact_forces (MuJoCo's), /events. AMBER-3M's joint count only (the log's
+    /// /state record has four joints).
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// Authenticate every datagram (HMAC-SHA-256, protocol version 2) with the key in this
@@ -89,14 +93,14 @@ fn fraction(name: &str, v: f64) -> Result<f64, String> {
 /// controller's parts (feed-forward, feedback) that `/torques` carries: its own channel.
 const TORQUE_TOPIC: &str = "/robot/torques";
 
-fn torque_schema() -> serde_json::Value {
-    let vec4 = serde_json::json!({ "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4 });
+fn torque_schema(nj: usize) -> serde_json::Value {
+    let vec = serde_json::json!({ "type": "array", "items": { "type": "number" }, "minItems": nj, "maxItems": nj });
     serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "amber.RobotTorques",
         "description": "Torque command in force on the robot and after saturation (N m)",
         "type": "object",
-        "properties": { "stamp": { "type": "number" }, "command": vec4, "applied": vec4 },
+        "properties": { "stamp": { "type": "number" }, "command": vec, "applied": vec },
         "required": ["stamp", "command", "applied"],
         "additionalProperties": false,
     })
@@ -114,21 +118,21 @@ struct Logging {
 impl Logging {
     /// Log one cycle, stamped with the simulation time; nothing before the simulation starts
     /// (it waits, frozen, for the driver's first enable).
-    fn cycle(&mut self, r: &mut MujocoRobot, info: &CycleInfo) {
+    fn cycle<const NQ: usize, const NJ: usize>(&mut self, r: &mut MujocoRobot<NQ, NJ>, info: &CycleInfo<NJ>) {
         if r.steps() == 0 {
             return;
         }
         let t = r.time();
-        if let Ok(s) = r.read_sample() {
+        if let Some(s) = r.read_sample().ok().as_ref().and_then(amber3m_sample) {
             let _ = self.handle.log(&StateRecord::new(&s, info.mode, info.fault_code));
         }
         let tau = info.torques;
         let limits = r.torque_limits();
-        let applied: [f64; NUM_JOINTS] = std::array::from_fn(|j| tau[j].clamp(limits[j][0], limits[j][1]));
+        let applied: [f64; NJ] = std::array::from_fn(|j| tau[j].clamp(limits[j][0], limits[j][1]));
         let _ = self.handle.log_json(
             TORQUE_TOPIC,
             t,
-            &serde_json::json!({ "stamp": t, "command": tau, "applied": applied }),
+            &serde_json::json!({ "stamp": t, "command": &tau[..], "applied": &applied[..] }),
         );
         let f = r.foot_contact_forces();
         let _ = self.handle.log(&ContactRecord {
@@ -160,6 +164,85 @@ impl Logging {
     }
 }
 
+/// The sample as AMBER-3M's (the log's /state record has its four joints); `None` for a robot
+/// of another joint count (`--log` is refused for those).
+fn amber3m_sample<const NJ: usize>(s: &SensorSample<NJ>) -> Option<SensorSample> {
+    (NJ == NUM_JOINTS).then(|| SensorSample {
+        stamp: s.stamp,
+        joint_pos: std::array::from_fn(|j| s.joint_pos[j]),
+        joint_vel: std::array::from_fn(|j| s.joint_vel[j]),
+        torso_pitch: s.torso_pitch,
+        torso_pitch_rate: s.torso_pitch_rate,
+    })
+}
+
+/// The standing pose of a robot of `NQ` coordinates (other than AMBER-3M's two joints per leg,
+/// which `campaign::controllers::standing_pose` places by its closed-form leg IK): base at x 0,
+/// torso upright, each leg's second joint bent (with the sign its limits allow; no such joint
+/// for one joint per leg), its other joints straight, its first joint turned (Newton's method
+/// on the forward kinematics) until the foot is at x = +`half_step` (leg 0) or -`half_step`
+/// (leg 1), and the base lowered until the lower foot is on the ground (z = 0). The bend is the
+/// one that gives the base height `height` (bisection: the height falls as the legs bend); with
+/// one joint per leg the height is what the split leaves (`height` is then `None`). Returns the
+/// pose, or why there is none.
+pub fn split_pose<const NQ: usize>(model: &Model, half_step: f64, height: Option<f64>) -> Result<[f64; NQ], String> {
+    use models::kinematics::forward_kinematics;
+    let n = (NQ - 3) / 2;
+    let pose = |bend: f64| -> Result<[f64; NQ], String> {
+        let mut q = [0.0; NQ];
+        for (j, jt) in model.joints.iter().enumerate() {
+            let b = if jt.upper >= bend { bend } else { -bend };
+            q[3 + j] = if j % n == 1 { b.clamp(jt.lower, jt.upper) } else { 0.0f64.clamp(jt.lower, jt.upper) };
+        }
+        for (leg, target) in [(0, half_step), (1, -half_step)] {
+            let first = 3 + leg * n;
+            let dx = |q: &[f64; NQ]| forward_kinematics(model, q).feet[leg][0] - target;
+            for _ in 0..50 {
+                let f = dx(&q);
+                if f.abs() < 1e-12 {
+                    break;
+                }
+                let mut qh = q;
+                qh[first] += 1e-7;
+                let slope = (dx(&qh) - f) / 1e-7;
+                if slope.abs() < 1e-9 {
+                    break;
+                }
+                q[first] -= f / slope;
+            }
+            if dx(&q).abs() > 1e-9 {
+                return Err(format!("leg {leg} cannot put its foot at x = {target:+} m"));
+            }
+        }
+        let kin = forward_kinematics(model, &q);
+        q[1] = -kin.feet[0][1].min(kin.feet[1][1]);
+        Ok(q)
+    };
+    let Some(height) = height else { return pose(0.0) };
+    if n < 2 {
+        return Err(format!("--stand-height is not free for a leg of {n} joint: the split sets it"));
+    }
+    // The bend joint's range in the direction it bends.
+    let jt = &model.joints[1];
+    let most = if jt.upper > 0.0 { jt.upper } else { -jt.lower };
+    let (straight, bent) = (pose(0.0)?[1], pose(most)?[1]);
+    if !(bent..=straight).contains(&height) {
+        return Err(format!(
+            "a stand height of {height} m is out of reach: {bent:.3} to {straight:.3} m at a split of +-{half_step} m"
+        ));
+    }
+    let (mut lo, mut hi) = (0.0, most);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if pose(mid)?[1] > height {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    pose(0.5 * (lo + hi))
+}
+
 /// Run `amber robotd`.
 pub fn run(a: RobotdArgs) -> Result<(), String> {
     // First, so that a Ctrl-C during the set-up (loading MuJoCo) is seen too.
@@ -182,17 +265,47 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         Some(d) => Some(Duration::from_secs_f64(d)),
         None => None,
     };
-    let model = a.model.load_walking("robotd")?;
+    let (inject_tx, inject_rx) = (inject(a.seed)?, inject(a.seed.wrapping_add(1))?);
+    let model = a.model.load()?;
+    models::with_nq!(model.nq(), N => {
+        const NJ: usize = N - 3;
+        serve::<N, NJ>(a, model, stop, duration, drop_fraction, inject_tx, inject_rx)
+    })
+}
+
+/// Serve the simulated robot of `NQ` coordinates and `NJ` joints.
+fn serve<const NQ: usize, const NJ: usize>(
+    a: RobotdArgs,
+    model: Model,
+    stop: &'static std::sync::atomic::AtomicBool,
+    duration: Option<Duration>,
+    drop_fraction: f64,
+    inject_tx: FaultInjection,
+    inject_rx: FaultInjection,
+) -> Result<(), String> {
+    if NJ != NUM_JOINTS && a.log.is_some() {
+        return Err(format!(
+            "--log is for robots of {NUM_JOINTS} joints (the log's /state record is AMBER-3M's); this robot has {NJ}"
+        ));
+    }
     let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
-    let mut robot = MujocoRobot::new(cfg).map_err(|e| e.to_string())?;
-    hw_driver::backends::consistency::check_mjcf_against_model(&robot, &model).map_err(|e| e.to_string())?;
+    let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(cfg).map_err(|e| e.to_string())?;
+    hw_driver::backends::consistency::check_mjcf(robot.config(), &model).map_err(|e| e.to_string())?;
     let rs = a.model.settings(&model)?;
-    let (half_step, stand_height) =
-        (a.half_step.unwrap_or(rs.server_foot_split), a.stand_height.unwrap_or(rs.stand_height));
-    let q0 = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
-    robot.reset(&q0, &[0.0; 7]).map_err(|e| e.to_string())?;
-    let (lo, hi) = model.position_limits::<7>();
-    if let Some(j) = (3..7).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
+    let half_step = a.half_step.unwrap_or(rs.server_foot_split);
+    let q0: [f64; NQ] = if NQ == 7 {
+        let stand_height = a.stand_height.unwrap_or(rs.stand_height);
+        let q = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
+        std::array::from_fn(|i| q[i])
+    } else {
+        // One joint per leg: the split sets the height; otherwise the robot's (or the given) one.
+        let height = if NJ >= 4 { Some(a.stand_height.unwrap_or(rs.stand_height)) } else { a.stand_height };
+        split_pose::<NQ>(&model, half_step, height)?
+    };
+    let stand_height = q0[1];
+    robot.reset(&q0, &[0.0; NQ]).map_err(|e| e.to_string())?;
+    let (lo, hi) = model.position_limits::<NQ>();
+    if let Some(j) = (3..NQ).find(|&j| !(lo[j]..=hi[j]).contains(&q0[j])) {
         return Err(format!("the standing pose has q[{j}] = {} outside [{}, {}]", q0[j], lo[j], hi[j]));
     }
     let feet = robot.foot_positions();
@@ -208,8 +321,8 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         auth,
         listen: a.listen,
         command_timeout: Duration::from_secs_f64(a.command_timeout_ms * 1e-3),
-        inject_tx: inject(a.seed)?,
-        inject_rx: inject(a.seed.wrapping_add(1))?,
+        inject_tx,
+        inject_rx,
         realtime_priority: (a.rt_priority != 0).then_some(a.rt_priority),
         freeze_until_enabled: !a.no_freeze,
         ..ServerConfig::default()
@@ -223,13 +336,15 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
     let mut logging = match &logger {
         Some(l) => {
             let handle = l.handle();
-            handle.register_channel(TORQUE_TOPIC, "amber.RobotTorques", &torque_schema()).map_err(|e| e.to_string())?;
+            handle
+                .register_channel(TORQUE_TOPIC, "amber.RobotTorques", &torque_schema(NJ))
+                .map_err(|e| e.to_string())?;
             Some(Logging { handle, last_code: 0, refused: (0, 0), refused_t: f64::NEG_INFINITY })
         }
         None => None,
     };
     eprintln!(
-        "amber robotd: MuJoCo {} on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
+        "amber robotd: MuJoCo {} ({NJ} joints) on udp://{addr}, standing at {:.3} m, disabled; drop {:.1} % \
          duplicate {:.1} % reorder {:.1} % corrupt {:.1} %; command timeout {} ms; {}; Ctrl-C to stop",
         model.name,
         stand_height,
@@ -294,6 +409,13 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         stats.auth_failures,
         stats.stale_stamps
     );
+    if stats.other_joint_count > 0 {
+        eprintln!(
+            "  valid datagrams of a robot of another joint count {} (the last of {} joints; this robot has {NJ})",
+            stats.other_joint_count,
+            stats.other_joints.unwrap_or(0)
+        );
+    }
     eprintln!("  injected robot -> driver {:?}", stats.injected_tx);
     eprintln!("  injected driver -> robot {:?}", stats.injected_rx);
     if let Some(Err(e)) = &stats.realtime {
@@ -304,4 +426,46 @@ pub fn run(a: RobotdArgs) -> Result<(), String> {
         eprintln!("  log {}: {} messages, {} dropped, {} bytes", s.path.display(), s.messages, s.dropped, s.file_bytes);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use models::kinematics::{foot_position, forward_kinematics};
+
+    fn test_robot(name: &str) -> Model {
+        Model::from_urdf_file(format!("{}/models/tests/{name}.urdf", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    }
+
+    /// The heron's pose at its settings' stand height and split: that base height, both feet on
+    /// the ground at +-half step, torso upright, the joints within their limits, the knees bent
+    /// alike; the compass's: the height the split leaves, a given one refused, as is a height out
+    /// of reach.
+    #[test]
+    fn the_split_pose_of_another_leg_length_stands_on_both_feet_at_the_split() {
+        let heron = test_robot("heron");
+        let rs = models::robot_settings::RobotSettings::load(&heron, None).unwrap();
+        let (h, half) = (rs.stand_height, rs.server_foot_split);
+        let q = split_pose::<9>(&heron, half, Some(h)).unwrap();
+        assert!((q[1] - h).abs() < 1e-9, "base at {} m, wanted {h}", q[1]);
+        assert_eq!((q[0], q[2]), (0.0, 0.0));
+        let kin = forward_kinematics(&heron, &q);
+        for (leg, x) in [(0, half), (1, -half)] {
+            let f = foot_position(&kin, leg);
+            assert!((f[0] - x).abs() < 1e-9 && f[1].abs() < 1e-9, "foot {leg}: {f:?}");
+        }
+        let (lo, hi) = heron.position_limits::<9>();
+        assert!((3..9).all(|j| (lo[j]..=hi[j]).contains(&q[j])), "{q:?}");
+        assert!(q[4] > 0.1 && q[4] == q[7], "knees {} {}", q[4], q[7]);
+        let e = split_pose::<9>(&heron, half, Some(2.0 * h)).unwrap_err();
+        assert!(e.contains("out of reach"), "{e}");
+
+        let compass = test_robot("compass");
+        let q = split_pose::<5>(&compass, 0.1, None).unwrap();
+        let kin = forward_kinematics(&compass, &q);
+        let f = [foot_position(&kin, 0), foot_position(&kin, 1)];
+        assert!((f[0][0] - 0.1).abs() < 1e-9 && (f[1][0] + 0.1).abs() < 1e-9, "{f:?}");
+        assert!(f[0][1].abs() < 1e-9 && f[1][1].abs() < 1e-9, "{f:?}");
+        assert!(split_pose::<5>(&compass, 0.1, Some(0.7)).unwrap_err().contains("the split sets it"));
+    }
 }
