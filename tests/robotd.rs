@@ -99,7 +99,7 @@ fn robotd_serves_the_simulated_robot_and_finishes_its_log_on_ctrl_c() {
 /// driver connects and gets the standing heron's states, its torque commands are the ones the
 /// robot reports in force while enabled, a stall of the driver past the command timeout is a
 /// safe torque off it recovers from, disabling zeroes the torques; a four-joint driver is refused
-/// naming both joint counts; `--log` is refused for six joints. No timing is asserted (only what
+/// naming both joint counts; its log holds states of six joints. No timing is asserted (only what
 /// arrives, waited for with generous deadlines), so a busy machine passes it too.
 #[test]
 fn robotd_serves_the_heron_to_a_six_joint_driver() {
@@ -114,16 +114,6 @@ fn robotd_serves_the_heron_to_a_six_joint_driver() {
         .output()
         .unwrap();
     assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
-
-    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
-        .args(["robotd", "--listen", "127.0.0.1:0", "--urdf", &urdf, "--mjcf"])
-        .arg(&mjcf)
-        .arg("--log")
-        .arg(dir.join("heron.mcap"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("--log is for robots of 4 joints") && err.contains("has 6"), "{err}");
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_amber"))
         // The longest command timeout the server takes (its freshness window, 100 ms): a stalled
@@ -141,6 +131,8 @@ fn robotd_serves_the_heron_to_a_six_joint_driver() {
         ])
         .arg("--mjcf")
         .arg(&mjcf)
+        .arg("--log")
+        .arg(dir.join("heron.mcap"))
         .stderr(Stdio::piped())
         .spawn()
         .expect("amber robotd");
@@ -234,5 +226,17 @@ fn robotd_serves_the_heron_to_a_six_joint_driver() {
     assert!(lines.iter().any(|l| l.contains("interrupted")), "{lines:?}");
     assert!(lines.iter().any(|l| l.contains("pairings ") && !l.contains("pairings 0")), "{lines:?}");
     assert!(lines.iter().any(|l| l.contains(&format!("comm timeouts {timeouts},"))), "{lines:?}");
+    // The robot's log holds the heron's six joints.
+    let bytes = std::fs::read(dir.join("heron.mcap")).unwrap();
+    let mut states = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/state" {
+            let s: hw_driver::log::StateRecord<6> = serde_json::from_slice(&m.data).expect("a state of 6 joints");
+            assert!(s.joint_pos.iter().all(|v| v.is_finite()), "{s:?}");
+            states += 1;
+        }
+    }
+    assert!(states >= 300, "{states} states logged");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -44,7 +44,7 @@ fn the_heron_walks_in_mujoco_through_the_drivers_loop() {
     let mcfg = MujocoConfig::for_model(&mjcf, &model);
     check_mjcf(&mcfg, &model).expect("the generated MJCF is the model");
     let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(mcfg).expect("the heron in MuJoCo");
-    let q0 = standing_pose_n::<NQ, NX>(
+    let q0 = standing_pose_n::<NQ>(
         &model,
         robot_settings.foot_split,
         robot_settings.stand_height,

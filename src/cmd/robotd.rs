@@ -6,8 +6,8 @@
 //! "Joint counts"); a driver of another joint count is refused.
 //!
 //! The robot starts standing in double support (hip height `--stand-height`, feet at
-//! +-`--half-step`; for a leg of other than two joints see [`split_pose`]), disabled, and the simulation waits for the driver's first enable (frozen
-//! in the start pose, as a real robot hangs on its gantry; `--no-freeze` lets it run, and
+//! +-`--half-step`: `hw_driver::campaign::controllers::standing_pose_n`, any leg length), disabled,
+//! and the simulation waits for the driver's first enable (frozen in the start pose, as a real robot hangs on its gantry; `--no-freeze` lets it run, and
 //! collapse with its motors off, from the start). Ctrl-C stops it cleanly (and finishes
 //! `--log`); a second Ctrl-C ends it at once.
 
@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use hw_driver::log::{ContactRecord, EventRecord, LogHandle, McapLogger, StateRecord};
 use hw_driver::net::{CycleInfo, FaultInjection, RobotServer, ServerConfig};
-use hw_driver::{MujocoRobot, Robot, SensorSample, NUM_JOINTS};
+use hw_driver::{MujocoRobot, Robot};
 use models::Model;
 
 /// Serve the simulated robot over UDP.
@@ -69,8 +69,7 @@ pub struct RobotdArgs {
     #[arg(long, default_value_t = 0)]
     pub rt_priority: i32,
     /// Write the robot's side to an MCAP log: /state (sensors), /robot/torques (in force and
-    /// saturated), /contact_forces (MuJoCo's), /events. AMBER-3M's joint count only (the log's
-    /// /state record has four joints).
+    /// saturated), /contact_forces (MuJoCo's), /events.
     #[arg(long)]
     pub log: Option<PathBuf>,
     /// Authenticate every datagram (HMAC-SHA-256, protocol version 2) with the key in this
@@ -123,7 +122,7 @@ impl Logging {
             return;
         }
         let t = r.time();
-        if let Some(s) = r.read_sample().ok().as_ref().and_then(amber3m_sample) {
+        if let Ok(s) = r.read_sample() {
             let _ = self.handle.log(&StateRecord::new(&s, info.mode, info.fault_code));
         }
         let tau = info.torques;
@@ -162,85 +161,6 @@ impl Logging {
             self.last_code = info.fault_code;
         }
     }
-}
-
-/// The sample as AMBER-3M's (the log's /state record has its four joints); `None` for a robot
-/// of another joint count (`--log` is refused for those).
-fn amber3m_sample<const NJ: usize>(s: &SensorSample<NJ>) -> Option<SensorSample> {
-    (NJ == NUM_JOINTS).then(|| SensorSample {
-        stamp: s.stamp,
-        joint_pos: std::array::from_fn(|j| s.joint_pos[j]),
-        joint_vel: std::array::from_fn(|j| s.joint_vel[j]),
-        torso_pitch: s.torso_pitch,
-        torso_pitch_rate: s.torso_pitch_rate,
-    })
-}
-
-/// The standing pose of a robot of `NQ` coordinates (other than AMBER-3M's two joints per leg,
-/// which `campaign::controllers::standing_pose` places by its closed-form leg IK): base at x 0,
-/// torso upright, each leg's second joint bent (with the sign its limits allow; no such joint
-/// for one joint per leg), its other joints straight, its first joint turned (Newton's method
-/// on the forward kinematics) until the foot is at x = +`half_step` (leg 0) or -`half_step`
-/// (leg 1), and the base lowered until the lower foot is on the ground (z = 0). The bend is the
-/// one that gives the base height `height` (bisection: the height falls as the legs bend); with
-/// one joint per leg the height is what the split leaves (`height` is then `None`). Returns the
-/// pose, or why there is none.
-pub fn split_pose<const NQ: usize>(model: &Model, half_step: f64, height: Option<f64>) -> Result<[f64; NQ], String> {
-    use models::kinematics::forward_kinematics;
-    let n = (NQ - 3) / 2;
-    let pose = |bend: f64| -> Result<[f64; NQ], String> {
-        let mut q = [0.0; NQ];
-        for (j, jt) in model.joints.iter().enumerate() {
-            let b = if jt.upper >= bend { bend } else { -bend };
-            q[3 + j] = if j % n == 1 { b.clamp(jt.lower, jt.upper) } else { 0.0f64.clamp(jt.lower, jt.upper) };
-        }
-        for (leg, target) in [(0, half_step), (1, -half_step)] {
-            let first = 3 + leg * n;
-            let dx = |q: &[f64; NQ]| forward_kinematics(model, q).feet[leg][0] - target;
-            for _ in 0..50 {
-                let f = dx(&q);
-                if f.abs() < 1e-12 {
-                    break;
-                }
-                let mut qh = q;
-                qh[first] += 1e-7;
-                let slope = (dx(&qh) - f) / 1e-7;
-                if slope.abs() < 1e-9 {
-                    break;
-                }
-                q[first] -= f / slope;
-            }
-            if dx(&q).abs() > 1e-9 {
-                return Err(format!("leg {leg} cannot put its foot at x = {target:+} m"));
-            }
-        }
-        let kin = forward_kinematics(model, &q);
-        q[1] = -kin.feet[0][1].min(kin.feet[1][1]);
-        Ok(q)
-    };
-    let Some(height) = height else { return pose(0.0) };
-    if n < 2 {
-        return Err(format!("--stand-height is not free for a leg of {n} joint: the split sets it"));
-    }
-    // The bend joint's range in the direction it bends.
-    let jt = &model.joints[1];
-    let most = if jt.upper > 0.0 { jt.upper } else { -jt.lower };
-    let (straight, bent) = (pose(0.0)?[1], pose(most)?[1]);
-    if !(bent..=straight).contains(&height) {
-        return Err(format!(
-            "a stand height of {height} m is out of reach: {bent:.3} to {straight:.3} m at a split of +-{half_step} m"
-        ));
-    }
-    let (mut lo, mut hi) = (0.0, most);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if pose(mid)?[1] > height {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    pose(0.5 * (lo + hi))
 }
 
 /// Run `amber robotd`.
@@ -283,25 +203,21 @@ fn serve<const NQ: usize, const NJ: usize>(
     inject_tx: FaultInjection,
     inject_rx: FaultInjection,
 ) -> Result<(), String> {
-    if NJ != NUM_JOINTS && a.log.is_some() {
-        return Err(format!(
-            "--log is for robots of {NUM_JOINTS} joints (the log's /state record is AMBER-3M's); this robot has {NJ}"
-        ));
-    }
     let cfg = a.model.mujoco_config(a.mjcf.as_deref(), &model)?;
     let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(cfg).map_err(|e| e.to_string())?;
     hw_driver::backends::consistency::check_mjcf(robot.config(), &model).map_err(|e| e.to_string())?;
     let rs = a.model.settings(&model)?;
     let half_step = a.half_step.unwrap_or(rs.server_foot_split);
-    let q0: [f64; NQ] = if NQ == 7 {
-        let stand_height = a.stand_height.unwrap_or(rs.stand_height);
-        let q = hw_driver::campaign::controllers::standing_pose(&model, half_step, stand_height)?;
-        std::array::from_fn(|i| q[i])
-    } else {
-        // One joint per leg: the split sets the height; otherwise the robot's (or the given) one.
-        let height = if NJ >= 4 { Some(a.stand_height.unwrap_or(rs.stand_height)) } else { a.stand_height };
-        split_pose::<NQ>(&model, half_step, height)?
-    };
+    // A leg of one joint (rigid) cannot set the hip's height: the split does.
+    if model.joints_per_leg() < 2 && a.stand_height.is_some() {
+        return Err("--stand-height is not free for a leg of one joint: the split sets it".into());
+    }
+    let q0 = hw_driver::campaign::controllers::standing_pose_n::<NQ>(
+        &model,
+        half_step,
+        a.stand_height.unwrap_or(rs.stand_height),
+        rs.heuristic_knee,
+    )?;
     let stand_height = q0[1];
     robot.reset(&q0, &[0.0; NQ]).map_err(|e| e.to_string())?;
     let (lo, hi) = model.position_limits::<NQ>();
@@ -426,46 +342,4 @@ fn serve<const NQ: usize, const NJ: usize>(
         eprintln!("  log {}: {} messages, {} dropped, {} bytes", s.path.display(), s.messages, s.dropped, s.file_bytes);
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use models::kinematics::{foot_position, forward_kinematics};
-
-    fn test_robot(name: &str) -> Model {
-        Model::from_urdf_file(format!("{}/models/tests/{name}.urdf", env!("CARGO_MANIFEST_DIR"))).unwrap()
-    }
-
-    /// The heron's pose at its settings' stand height and split: that base height, both feet on
-    /// the ground at +-half step, torso upright, the joints within their limits, the knees bent
-    /// alike; the compass's: the height the split leaves, a given one refused, as is a height out
-    /// of reach.
-    #[test]
-    fn the_split_pose_of_another_leg_length_stands_on_both_feet_at_the_split() {
-        let heron = test_robot("heron");
-        let rs = models::robot_settings::RobotSettings::load(&heron, None).unwrap();
-        let (h, half) = (rs.stand_height, rs.server_foot_split);
-        let q = split_pose::<9>(&heron, half, Some(h)).unwrap();
-        assert!((q[1] - h).abs() < 1e-9, "base at {} m, wanted {h}", q[1]);
-        assert_eq!((q[0], q[2]), (0.0, 0.0));
-        let kin = forward_kinematics(&heron, &q);
-        for (leg, x) in [(0, half), (1, -half)] {
-            let f = foot_position(&kin, leg);
-            assert!((f[0] - x).abs() < 1e-9 && f[1].abs() < 1e-9, "foot {leg}: {f:?}");
-        }
-        let (lo, hi) = heron.position_limits::<9>();
-        assert!((3..9).all(|j| (lo[j]..=hi[j]).contains(&q[j])), "{q:?}");
-        assert!(q[4] > 0.1 && q[4] == q[7], "knees {} {}", q[4], q[7]);
-        let e = split_pose::<9>(&heron, half, Some(2.0 * h)).unwrap_err();
-        assert!(e.contains("out of reach"), "{e}");
-
-        let compass = test_robot("compass");
-        let q = split_pose::<5>(&compass, 0.1, None).unwrap();
-        let kin = forward_kinematics(&compass, &q);
-        let f = [foot_position(&kin, 0), foot_position(&kin, 1)];
-        assert!((f[0][0] - 0.1).abs() < 1e-9 && (f[1][0] + 0.1).abs() < 1e-9, "{f:?}");
-        assert!(f[0][1].abs() < 1e-9 && f[1][1].abs() < 1e-9, "{f:?}");
-        assert!(split_pose::<5>(&compass, 0.1, Some(0.7)).unwrap_err().contains("the split sets it"));
-    }
 }

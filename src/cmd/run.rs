@@ -765,14 +765,7 @@ pub fn run(a: RunArgs) -> Result<i32, String> {
     if a.robot == "sim" {
         with_running_sizes!(model, run_sim(&a, &model, stop))
     } else if let Some(addr) = a.robot.strip_prefix("udp://") {
-        if model.nq() != models::NQ {
-            return Err(format!(
-                "--robot udp:// is built for two joints per leg; {} has {} (--robot sim takes it)",
-                model.name,
-                model.joints_per_leg()
-            ));
-        }
-        run_udp(&a, &model, addr, stop)
+        with_running_sizes!(model, run_udp(&a, &model, addr, stop))
     } else {
         Err(format!("--robot {}: expected sim or udp://HOST:PORT", a.robot))
     }
@@ -901,7 +894,7 @@ fn run_sim<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, c
         let mut robot = MujocoRobot::<NQ, NJ>::with_sizes(mcfg).map_err(|e| e.to_string())?;
         hw_driver::backends::consistency::check_mjcf(robot.config(), model).map_err(|e| e.to_string())?;
         let r = &parts.setup;
-        let q0 = hw_driver::campaign::controllers::standing_pose_n::<NQ, NX>(
+        let q0 = hw_driver::campaign::controllers::standing_pose_n::<NQ>(
             model,
             r.half_split,
             r.robot.stand_height,
@@ -928,9 +921,15 @@ fn run_sim<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, c
     parts.finish(a, model, result, &truth, &pushes)
 }
 
-/// `amber run --robot udp://HOST:PORT`: a robot behind the UDP protocol, in real time (the
-/// estimator's view of it in the summary and plots).
-fn run_udp(a: &RunArgs, model: &Model, addr: &str, stop: &AtomicBool) -> Result<i32, String> {
+/// `amber run --robot udp://HOST:PORT` for a robot of these sizes: a robot behind the UDP
+/// protocol (of as many joints: another is refused by name), in real time (the estimator's view
+/// of it in the summary and plots).
+fn run_udp<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize, const NA: usize, const NS: usize>(
+    a: &RunArgs,
+    model: &Model,
+    addr: &str,
+    stop: &AtomicBool,
+) -> Result<i32, String> {
     if !a.push.is_empty() {
         return Err("--push needs --robot sim".into());
     }
@@ -939,12 +938,12 @@ fn run_udp(a: &RunArgs, model: &Model, addr: &str, stop: &AtomicBool) -> Result<
         Some(p) => Some(hw_driver::net::AuthKey::from_file(p)?),
         None => None,
     };
-    let (parts, mpc) =
-        RunParts::<{ models::NQ }, { models::NJ }, { models::NX }, { models::NU }, 5, 10>::new(a, model)?;
+    let (parts, mpc) = RunParts::<NQ, NJ, NX, NU, NA, NS>::new(a, model)?;
     let truth = SimRecord::new("estimator", &[]);
     let handle = parts.handle();
     let result = (|| {
-        let robot = UdpRobot::connect(UdpConfig { auth, ..UdpConfig::new(addr) }).map_err(|e| e.to_string())?;
+        let robot =
+            UdpRobot::<NJ>::connect_sized(UdpConfig { auth, ..UdpConfig::new(addr) }).map_err(|e| e.to_string())?;
         let planner = RunParts::spawn_mpc(a, &parts.cfg, mpc);
         let mut d = Driver::with_sizes(robot, WallClock::new(0.001, false), planner, model, parts.cfg.clone())
             .map_err(|e| e.to_string())?;

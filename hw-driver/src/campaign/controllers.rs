@@ -146,13 +146,13 @@ pub fn standing_pose(model: &Model, half_split: f64, height: f64) -> Result<[f64
     Ok(q)
 }
 
-/// [`standing_pose`] for a robot of any leg length (`NQ` coordinates, `NX = 2 NQ` states): feet
-/// `2 * half_split` apart (the left one ahead), hip at `height`, torso upright, both feet on the
-/// ground. Two joints per leg: [`standing_pose`] (its closed-form leg IK). Otherwise, from
-/// [`mpc_runtime::reference::standing_stance`] (each leg's second joint bent by `knee`, the others
-/// straight), Newton's method on each leg's first two joints places its foot; a leg of one joint
-/// (a rigid leg) places only the foot's x, and the hip height is what the legs give.
-pub fn standing_pose_n<const NQ: usize, const NX: usize>(
+/// [`standing_pose`] for a robot of any leg length (`NQ` coordinates): feet `2 * half_split`
+/// apart (the left one ahead), hip at `height`, torso upright, both feet on the ground. Two
+/// joints per leg: [`standing_pose`] (its closed-form leg IK). Otherwise, from each leg's second
+/// joint bent by `knee` (with the sign its limits allow) and the others straight, Newton's method
+/// on each leg's first two joints places its foot; a leg of one joint (a rigid leg) places only
+/// the foot's x, and the hip height is what the legs give.
+pub fn standing_pose_n<const NQ: usize>(
     model: &Model,
     half_split: f64,
     height: f64,
@@ -163,9 +163,20 @@ pub fn standing_pose_n<const NQ: usize, const NX: usize>(
         return Ok(core::array::from_fn(|i| q[i]));
     }
     let out_of_reach = || format!("the standing pose (feet +-{half_split} m, hip at {height} m) is out of reach");
-    let x = mpc_runtime::reference::standing_stance::<NQ, NX>(model, knee);
-    let mut q: [f64; NQ] = core::array::from_fn(|i| x[i]);
     let n = model.joints_per_leg();
+    let mut q = [0.0; NQ];
+    for (j, jt) in model.joints.iter().enumerate() {
+        let bend = if j % n == 1 {
+            if jt.upper >= knee {
+                knee
+            } else {
+                -knee
+            }
+        } else {
+            0.0
+        };
+        q[models::NB + j] = bend.clamp(jt.lower, jt.upper);
+    }
     let rigid = n < 2;
     if !rigid {
         q[1] = height;
@@ -241,15 +252,15 @@ pub fn load_robot(cfg: MujocoConfig) -> Result<MujocoRobot, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_robots::{heron, HERON_NQ, HERON_NX};
+    use crate::test_robots::{heron, HERON_NQ};
     use models::kinematics::forward_kinematics;
 
     #[test]
     fn the_standing_pose_of_every_leg_length_splits_the_feet_on_the_ground() {
         let amber = Model::amber3m();
-        assert_eq!(standing_pose_n::<7, 14>(&amber, 0.1, 0.82, 0.5), standing_pose(&amber, 0.1, 0.82));
+        assert_eq!(standing_pose_n::<7>(&amber, 0.1, 0.82, 0.5), standing_pose(&amber, 0.1, 0.82));
         let m = heron();
-        let q = standing_pose_n::<HERON_NQ, HERON_NX>(&m, 0.12, 0.65, 0.5).expect("reachable");
+        let q = standing_pose_n::<HERON_NQ>(&m, 0.12, 0.65, 0.5).expect("reachable");
         let kin = forward_kinematics(&m, &q);
         assert_eq!((q[0], q[1], q[2]), (0.0, 0.65, 0.0), "base at the height, torso upright");
         for (leg, x) in [(0, 0.12), (1, -0.12)] {
@@ -259,9 +270,9 @@ mod tests {
         for (j, jt) in m.joints.iter().enumerate() {
             assert!((jt.lower..=jt.upper).contains(&q[models::NB + j]), "{} within its limits", jt.name);
         }
-        assert!(standing_pose_n::<HERON_NQ, HERON_NX>(&m, 0.12, 5.0, 0.5).is_err(), "a hip above the legs' reach");
+        assert!(standing_pose_n::<HERON_NQ>(&m, 0.12, 5.0, 0.5).is_err(), "a hip above the legs' reach");
         let compass = Model::from_urdf_str(include_str!("../../../models/tests/compass.urdf")).expect("valid");
-        let q = standing_pose_n::<5, 10>(&compass, 0.1, 0.0, 0.5).expect("reachable");
+        let q = standing_pose_n::<5>(&compass, 0.1, 0.0, 0.5).expect("reachable");
         let kin = forward_kinematics(&compass, &q);
         assert!((kin.feet[0][0] - 0.1).abs() < 1e-10 && (kin.feet[1][0] + 0.1).abs() < 1e-10);
         assert!((kin.feet[0][1] + q[1]).abs() < 1e-10 && (kin.feet[1][1] + q[1]).abs() < 1e-10, "both feet down");
