@@ -1,4 +1,5 @@
-//! The AMBER-3M driver: robot interface, backends, low-level control, estimation, safety, logs.
+//! The driver of a planar biped (AMBER-3M's by default): robot interface, backends, low-level
+//! control, estimation, safety, logs.
 //!
 //! This crate is what runs the whole-body MPC on a robot: the simulated one (MuJoCo, through the
 //! `mujoco-rs` bindings to `libmujoco.so` 3.17.0) or the real one. It may depend on `models`
@@ -10,11 +11,12 @@
 //! the hip down, leg 1's)`: AMBER-3M's `(x, z, pitch, left_hip, left_knee, right_hip,
 //! right_knee)` (d = 7), `qdot` their time derivatives. Joint vectors (`[f64; NJ]`) are in the
 //! model's joint order ([`JOINT_NAMES`] for AMBER-3M). The robot interface, sensor models,
-//! estimator, contact detector, safety layer, control law, the MuJoCo robot and the network robot
-//! (its protocol, `UdpRobot<NJ>`, `RobotServer<R, NJ>`) are generic over the sizes (`NJ`,
-//! `NQ = NJ + 3`, ...) with AMBER-3M's as defaults (`new()` / `connect()` build AMBER-3M's,
-//! `with_sizes()` / `connect_sized()` any other); the driver's loop, planners, logs and nominal
-//! robot are still AMBER-3M's size.
+//! estimator, contact detector, safety layer, control law, the driver's loop and its planners,
+//! its logs, the MuJoCo robot and the network robot (its protocol, `UdpRobot<NJ>`,
+//! `RobotServer<R, NJ>`) are generic over the sizes (`NJ`, `NQ = NJ + 3`, ...) with AMBER-3M's as
+//! defaults (`new()` / `connect()` build AMBER-3M's, `with_sizes()` / `connect_sized()` any
+//! other); the nominal robot (the Poincare map's and Table I's closed loop) and the campaigns are
+//! AMBER-3M's size.
 //!
 //! Modules:
 //! - [`robot`]: the [`Robot`] trait every backend implements (sensor sample in, joint torques out,

@@ -6,9 +6,7 @@
 //! stops from walking to standing.
 #![cfg(feature = "mujoco")]
 
-mod driver_setup;
-
-use driver_setup::{contact_line, driver, gait_path, hzd_mpc, hzd_mpc_with, robot, SimDriver};
+use crate::driver_setup::{contact_line, driver, gait_path, hzd_mpc, hzd_mpc_with, robot, SimDriver};
 use hw_driver::campaign::watch::TouchdownWatch;
 use hw_driver::contact::ContactDetectorConfig;
 use hw_driver::driver::DriverConfig;

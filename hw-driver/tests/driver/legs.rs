@@ -21,14 +21,15 @@ const NX: usize = 18;
 const NU: usize = 10;
 
 fn heron() -> Model {
-    Model::from_urdf_str(include_str!("../../models/tests/heron.urdf")).expect("heron.urdf is valid")
+    Model::from_urdf_str(include_str!("../../../models/tests/heron.urdf")).expect("heron.urdf is valid")
 }
 
 /// Stand 1 s, then walk at 0.5 m/s (the library's middle gait) for 7 s, in MuJoCo through the
 /// driver: the estimator's state feeds the MPC and the controller. MuJoCo's truth: the base
-/// advances at the gait's speed (within 15 % over the last 5 s), the hip stays above 80 % of
-/// the standing height's lowest in the gait, the torso within 0.25 rad of upright; no fault, no
-/// failed solve, the torques within the motors' limits. The log holds the heron's records: 6
+/// advances at the gait's speed (within 15 % over the last 5 s); the hip stays above 0.5 m (the
+/// step from standing, knees bent, into the gait dips it to about 0.56 m; the outcome's fall line
+/// is 0.41 m) and, walking (the last 5 s), within 8 cm of the gait's lowest; the torso within
+/// 0.25 rad of upright; no fault, no failed solve, the torques within the motors' limits. The log holds the heron's records: 6
 /// joints in `/state` and `/torques`, 9 coordinates and 6 torques per node in `/plan`.
 #[test]
 fn the_heron_walks_in_mujoco_through_the_drivers_loop() {
@@ -81,13 +82,16 @@ fn the_heron_walks_in_mujoco_through_the_drivers_loop() {
     .with_log(logger.handle())
     .expect("the log");
 
-    let (mut lowest, mut worst_pitch, mut x_at_3) = (f64::INFINITY, 0.0f64, None);
+    let (mut lowest, mut lowest_walking, mut worst_pitch, mut x_at_3) = (f64::INFINITY, f64::INFINITY, 0.0f64, None);
     let s = d
         .run(8.0, None, |d, rec| {
             let q = d.robot.q();
             if rec.t > 1.0 {
                 lowest = lowest.min(q[1]);
                 worst_pitch = worst_pitch.max(q[2].abs());
+            }
+            if rec.t >= 3.0 {
+                lowest_walking = lowest_walking.min(q[1]);
             }
             if rec.t >= 3.0 && x_at_3.is_none() {
                 x_at_3 = Some((rec.t, q[0]));
@@ -99,7 +103,8 @@ fn the_heron_walks_in_mujoco_through_the_drivers_loop() {
     let q = d.robot.q();
     let speed = (q[0] - x3) / (s.t_end - t3);
     println!(
-        "heron: {:.3} m/s over the last {:.1} s, lowest hip {lowest:.3} m, |pitch| <= {worst_pitch:.3} rad, \
+        "heron: {:.3} m/s over the last {:.1} s, lowest hip {lowest:.3} m ({lowest_walking:.3} m walking), \
+         |pitch| <= {worst_pitch:.3} rad, \
          peak torques {:?} N m; {}",
         speed,
         s.t_end - t3,
@@ -110,7 +115,11 @@ fn the_heron_walks_in_mujoco_through_the_drivers_loop() {
     assert_eq!(s.planner.failures, 0);
     assert!((speed - 0.5).abs() < 0.075, "walked {speed} m/s");
     let gait_low = setup_low_hip(&model);
-    assert!(lowest > 0.8 * gait_low, "hip down to {lowest} m (the gait's lowest {gait_low} m)");
+    assert!(lowest > 0.5, "hip down to {lowest} m");
+    assert!(
+        lowest_walking > gait_low - 0.08,
+        "hip down to {lowest_walking} m walking (the gait's lowest {gait_low} m)"
+    );
     assert!(worst_pitch < 0.25, "torso pitch {worst_pitch} rad");
     for (j, joint) in model.joints.iter().enumerate() {
         assert!(s.peak_torque[j] <= joint.torque_limit + 1e-9, "{}: {} N m", joint.name, s.peak_torque[j]);

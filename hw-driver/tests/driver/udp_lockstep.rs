@@ -4,9 +4,7 @@
 //! real, with seeded fault injection at the robot's end; both ends run on the simulated clock
 //! (`LockStepUdpRobot`), so a busy machine changes nothing but the wall time.
 
-mod driver_setup;
-
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::driver::{Driver, DriverConfig, LockStepClock, SyncPlanner};
 use hw_driver::net::{FaultInjection, LockStepUdpRobot, ServerConfig};
 use hw_driver::{MujocoConfig, MujocoRobot, RobotMode};

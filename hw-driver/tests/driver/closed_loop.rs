@@ -4,9 +4,7 @@
 //! estimation error against MuJoCo's ground truth while walking. With the heuristic reference,
 //! and with the HZD reference when `gaits/amber3m.json` exists.
 
-mod driver_setup;
-
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::driver::{DriverConfig, RunSummary};
 use hw_driver::MujocoConfig;
 use models::Model;

@@ -2,9 +2,7 @@
 //! MuJoCo: from the 0.5 m/s gait's post-impact state it walks the gait, with the designed speed,
 //! step length and step duration, its leg swaps matching MuJoCo's touchdowns.
 
-mod driver_setup;
-
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::control::ControllerConfig;
 use hw_driver::driver::{Driver, DriverConfig, LockStepClock};
 use hw_driver::hzd_pd::{HzdPdConfig, HzdPdPlanner};

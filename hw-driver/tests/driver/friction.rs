@@ -8,9 +8,7 @@
 //! without friction) the compensation must cut by half at least (measured: 0.23 rad/s of the
 //! 0.26 added removed).
 
-mod driver_setup;
-
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::control::{ControllerConfig, FrictionCompensation};
 use hw_driver::driver::{DriverConfig, Planner};
 use hw_driver::MujocoConfig;

@@ -6,12 +6,10 @@
 //! The closed-loop cases run the driver in MuJoCo on the lock-step clock with the heuristic
 //! MPC (0.5 s horizon), standing.
 
-mod driver_setup;
-
 use std::sync::Arc;
 use std::time::Duration;
 
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::control::{ControllerConfig, FrictionCompensation, FrictionVelocity, LowLevelController};
 use hw_driver::driver::{Driver, DriverConfig, LockStepClock, Planner, PlannerSummary, SyncPlanner};
 use hw_driver::safety::{Candidate, SafetyConfig, SafetyFault, SafetyInput, SafetyLayer, SafetyState, TorqueSource};

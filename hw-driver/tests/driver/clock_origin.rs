@@ -4,9 +4,7 @@
 //! once).
 #![cfg(feature = "mujoco")]
 
-mod driver_setup;
-
-use driver_setup::{driver, heuristic_mpc, robot};
+use crate::driver_setup::{driver, heuristic_mpc, robot};
 use hw_driver::driver::{DriverConfig, LockStepClock, SyncPlanner};
 use hw_driver::{Fault, MujocoConfig, MujocoRobot, Robot, RobotError, RobotMode, SensorSample};
 use models::Model;
