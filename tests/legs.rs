@@ -107,7 +107,7 @@ fn amber_run_walks_the_heron_in_mujoco_and_refuses_a_leg_length_it_is_not_built_
     let distance = v["distance_m"].as_f64().unwrap();
     assert!((2.0..3.0).contains(&distance), "walked {distance} m: {v}");
     assert_eq!(v["mpc_failures"], 0, "{v}");
-    // One joint per leg is not compiled into `amber run`; `demo` is built for two.
+    // One joint per leg is not compiled into `amber run` or `amber demo`.
     let o = amber(&["run", "--urdf", COMPASS, "--duration", "1"]);
     let t = text(&o);
     assert_eq!(o.status.code(), Some(1), "{t}");
@@ -115,7 +115,7 @@ fn amber_run_walks_the_heron_in_mujoco_and_refuses_a_leg_length_it_is_not_built_
     assert!(t.contains("Driver::with_sizes"), "{t}");
     let o = amber(&["demo", "--urdf", COMPASS, "--out", dir.join("demo").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
-    assert!(text(&o).contains("robot 'compass' has 1"), "{}", text(&o));
+    assert!(text(&o).contains("amber demo is built for 2 or 3 joints per leg; compass has 1"), "{}", text(&o));
     assert!(Path::new(ROOT).join(HERON).is_file());
 }
 

@@ -48,6 +48,14 @@ fn the_shipped_rabbit_mjcf_is_what_amber_model_mjcf_makes() {
 }
 
 #[test]
+fn the_shipped_heron_mjcf_is_what_amber_model_mjcf_makes() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/tests");
+    let shipped = std::fs::read_to_string(format!("{root}/heron.xml")).unwrap();
+    let heron = Model::from_urdf_file(format!("{root}/heron.urdf")).unwrap();
+    assert_eq!(shipped, models::mjcf::mjcf(&heron));
+}
+
+#[test]
 fn an_mjcf_of_other_names_and_joint_order_is_mapped_and_checked() {
     let model = Model::shipped("rabbit").unwrap();
     let text = models::mjcf::mjcf(&model);

@@ -27,10 +27,14 @@ pub struct DemoArgs {
     /// MPC horizon, s.
     #[arg(long, default_value_t = 0.5)]
     pub horizon: f64,
-    /// Forward push on the torso, N (for 1 s, 3 s after reaching the speed).
-    #[arg(long, default_value_t = 30.0)]
-    pub push: f64,
+    /// Forward push on the torso, N (for 1 s, 8 s after walking starts); default 30 N for
+    /// AMBER-3M, scaled by the robot's mass (the same push per kilogram: 44.5 N for RABBIT).
+    #[arg(long)]
+    pub push: Option<f64>,
 }
+
+/// The demo's push on AMBER-3M (N); other robots get it per kilogram.
+const AMBER3M_PUSH: f64 = 30.0;
 
 fn stage(title: &str, args: &[String]) -> Result<bool, String> {
     eprintln!("\n== {title}: amber {}", args.join(" "));
@@ -41,11 +45,12 @@ fn stage(title: &str, args: &[String]) -> Result<bool, String> {
 
 /// Run the demo.
 pub fn run(a: DemoArgs) -> Result<(), String> {
-    if !(a.speed > 0.0 && a.speed.is_finite() && a.horizon > 0.0 && a.push >= 0.0) {
+    let model = a.model.load_running("demo")?;
+    let push = a.push.unwrap_or(AMBER3M_PUSH * model.total_mass() / models::Model::amber3m().total_mass());
+    if !(a.speed > 0.0 && a.speed.is_finite() && a.horizon > 0.0 && push >= 0.0 && push.is_finite()) {
         return Err("--speed and --horizon must be positive, --push non-negative".into());
     }
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    let model = a.model.load_walking("demo")?;
     let gait_path = a.model.gait(a.gait.as_deref(), &model);
     let gait = gait_path.display().to_string();
     let started = std::time::Instant::now();
@@ -102,9 +107,9 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
         summary_path.display().to_string(),
     ];
     run.extend(a.model.to_args());
-    if a.push > 0.0 {
+    if push > 0.0 {
         run.push("--push".into());
-        run.push(format!("{}@{t_push}:1", a.push));
+        run.push(format!("{push:.1}@{t_push}:1"));
     }
     let walked = stage("walk in MuJoCo with the MPC and the HZD reference, and push", &run)?;
     let _ = stage("the log", &["log".into(), "info".into(), log.display().to_string()])?;
@@ -145,8 +150,8 @@ pub fn run(a: DemoArgs) -> Result<(), String> {
     );
     println!("  lowest hip             {:.3} m", num("lowest_hip_m"));
     match survived {
-        Some(s) if a.push > 0.0 => {
-            println!("  push {} N at {t_push} s  {}", a.push, if s { "survived" } else { "NOT survived" })
+        Some(s) if push > 0.0 => {
+            println!("  push {push:.1} N at {t_push} s  {}", if s { "survived" } else { "NOT survived" })
         }
         _ => println!("  push                   none"),
     }

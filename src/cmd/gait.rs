@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 use models::gait::{Gait, GaitLibrary};
 use models::kinematics::forward_kinematics;
-use models::{Model, NB, NJ, NQ};
+use models::{Model, NB};
 
 use super::model::ModelArgs;
 use crate::plot::Figure;
@@ -96,9 +96,11 @@ fn show(a: &ShowArgs) -> Result<(), String> {
             details(&model, g);
         }
         if let Some(p) = &a.plot {
-            // The plot draws the MPC's references (eqs. 15-16), built for two joints per leg.
-            model.require_nq(NQ, "amber gait show --plot").map_err(|e| e.to_string())?;
-            let svg = plot_gait(&model, g).to_svg();
+            let svg = models::with_nq!(model.nq(), N => {
+                const NJ: usize = N - NB;
+                plot_gait::<N, NJ, { 2 * N }, { NJ + 4 }>(&model, g)
+            })
+            .to_svg();
             std::fs::write(p, svg).map_err(|e| format!("{}: {e}", p.display()))?;
             println!("wrote {} (gait at {:.3} m/s)", p.display(), g.speed);
         }
@@ -166,8 +168,12 @@ fn details(model: &Model, g: &Gait) {
     }
 }
 
-/// The figure of one gait.
-pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
+/// The figure of one gait of a robot of `NQ` coordinates, `NJ` joints (the MPC's references,
+/// eqs. 15-16, at the gait's sizes).
+pub fn plot_gait<const NQ: usize, const NJ: usize, const NX: usize, const NU: usize>(
+    model: &Model,
+    g: &Gait,
+) -> Figure {
     let mut fig = Figure::new(
         &format!("HZD gait at {:.2} m/s (step {:.3} m, {:.3} s)", g.speed, g.step_length, g.step_duration),
         3,
@@ -177,7 +183,8 @@ pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
     fig.row_scale = vec![1.0, 1.0, 1.3];
     let n = 200;
     let ts: Vec<f64> = (0..=n).map(|k| g.step_duration * k as f64 / n as f64).collect();
-    let refs: Vec<_> = ts.iter().map(|&t| g.reference(model, t.min(g.step_duration * (1.0 - 1e-9)))).collect();
+    let reference = |t: f64| g.reference_with_n::<NQ, NJ, NX, NU>(model, t, g.stance_leg, 0.0);
+    let refs: Vec<_> = ts.iter().map(|&t| reference(t.min(g.step_duration * (1.0 - 1e-9)))).collect();
     let names: Vec<&str> = g.outputs.iter().map(String::as_str).collect();
     {
         let ax = fig.axes(0, 0);
@@ -243,7 +250,7 @@ pub fn plot_gait(model: &Model, g: &Gait) -> Figure {
         ax.xlabel = "x (m), frames spread".into();
         ax.ylabel = "z (m)".into();
         ax.equal_aspect = true;
-        let at = |t: f64| g.reference(model, t.min(span * (1.0 - 1e-9)));
+        let at = |t: f64| reference(t.min(span * (1.0 - 1e-9)));
         for k in 0..frames {
             let t = dt * k as f64;
             let shift = spread * k as f64;
