@@ -240,3 +240,28 @@ fn robotd_serves_the_heron_to_a_six_joint_driver() {
     assert!(states >= 300, "{states} states logged");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A leg of one joint (the compass) cannot set the hip's height: `--stand-height` is refused
+/// before anything is served, naming why.
+#[test]
+fn robotd_refuses_a_stand_height_for_rigid_legs() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let urdf = format!("{root}/models/tests/compass.urdf");
+    let dir = std::env::temp_dir().join(format!("amber-robotd-compass-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mjcf = dir.join("compass.xml");
+    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["model", "mjcf", "--urdf", &urdf, "-o"])
+        .arg(&mjcf)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["robotd", "--listen", "127.0.0.1:0", "--urdf", &urdf, "--stand-height", "0.7", "--mjcf"])
+        .arg(&mjcf)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("the split sets it"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -190,6 +190,25 @@ pub fn nominal_stance(model: &Model, knee: f64, x: f64) -> [f64; NX] {
     s
 }
 
+/// The posture the standing poses of any leg length start from: base at the origin, torso
+/// upright, each leg's second joint bent by `knee` (with the sign its limits allow, or mid-range
+/// when neither sign fits), the other joints straight (within their limits).
+pub fn bent_posture<const N: usize>(model: &Model, knee: f64) -> [f64; N] {
+    let n = model.joints_per_leg();
+    let mut q = [0.0; N];
+    for (j, jt) in model.joints.iter().enumerate() {
+        let bend = if jt.upper >= knee {
+            knee
+        } else if jt.lower <= -knee {
+            -knee
+        } else {
+            0.5 * (jt.lower + jt.upper)
+        };
+        q[NB + j] = if j % n == 1 { bend } else { 0.0f64.clamp(jt.lower, jt.upper) };
+    }
+    q
+}
+
 /// A standing state for a robot of any leg length (`NQ` coordinates): upright torso at base x 0,
 /// both feet on the ground below the hip joints. For two joints per leg it is
 /// [`nominal_stance`] (knee angle `knee`); for other leg lengths each leg's second joint is bent
@@ -203,17 +222,7 @@ pub fn standing_stance<const N: usize, const N2: usize>(model: &Model, knee: f64
         return core::array::from_fn(|i| if i < NX { s[i] } else { 0.0 });
     }
     let n = (N - NB) / 2;
-    let mut q = [0.0; N];
-    for (j, jt) in model.joints.iter().enumerate() {
-        let bend = if jt.upper >= knee {
-            knee
-        } else if jt.lower <= -knee {
-            -knee
-        } else {
-            0.5 * (jt.lower + jt.upper)
-        };
-        q[NB + j] = if j % n == 1 { bend } else { 0.0f64.clamp(jt.lower, jt.upper) };
-    }
+    let mut q = bent_posture::<N>(model, knee);
     for leg in 0..2 {
         // The foot's x relative to the leg's hip joint, zeroed by Newton's method on the first
         // joint (turning the whole leg: converges in a few steps).

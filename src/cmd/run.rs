@@ -285,10 +285,6 @@ fn mode_changes(a: &RunArgs, r: &RobotSetup, gait_step: Option<f64>) -> Vec<(f64
     changes
 }
 
-pub(crate) fn standing_q(model: &Model, half_split: f64, height: f64) -> Result<[f64; models::NQ], String> {
-    hw_driver::campaign::controllers::standing_pose(model, half_split, height)
-}
-
 /// The live status line and its rates.
 struct Status {
     last: Instant,

@@ -135,7 +135,9 @@ pub fn run(a: SoakArgs) -> Result<(), String> {
         ..Default::default()
     };
     let mut robot = MujocoRobot::new(a.model.mujoco_config(None, &model)?).map_err(|e| e.to_string())?;
-    robot.reset(&super::run::standing_q(&model, half_split, height)?, &[0.0; NQ]).map_err(|e| e.to_string())?;
+    robot
+        .reset(&hw_driver::campaign::controllers::standing_pose(&model, half_split, height)?, &[0.0; NQ])
+        .map_err(|e| e.to_string())?;
     let mut d = Driver::new(robot, LockStepClock::new(0.001), SyncPlanner::new(mpc, 0.01), &model, cfg)
         .map_err(|e| e.to_string())?;
     let stop = hw_driver::log::signal::install_stop_handler();

@@ -148,9 +148,9 @@ pub fn standing_pose(model: &Model, half_split: f64, height: f64) -> Result<[f64
 
 /// [`standing_pose`] for a robot of any leg length (`NQ` coordinates): feet `2 * half_split`
 /// apart (the left one ahead), hip at `height`, torso upright, both feet on the ground. Two
-/// joints per leg: [`standing_pose`] (its closed-form leg IK). Otherwise, from each leg's second
-/// joint bent by `knee` (with the sign its limits allow) and the others straight, Newton's method
-/// on each leg's first two joints places its foot; a leg of one joint (a rigid leg) places only
+/// joints per leg: [`standing_pose`] (its closed-form leg IK). Otherwise, from
+/// [`mpc_runtime::reference::bent_posture`] (each leg's second joint bent by `knee`), Newton's
+/// method on each leg's first two joints places its foot; a leg of one joint (a rigid leg) places only
 /// the foot's x, and the hip height is what the legs give.
 pub fn standing_pose_n<const NQ: usize>(
     model: &Model,
@@ -164,19 +164,7 @@ pub fn standing_pose_n<const NQ: usize>(
     }
     let out_of_reach = || format!("the standing pose (feet +-{half_split} m, hip at {height} m) is out of reach");
     let n = model.joints_per_leg();
-    let mut q = [0.0; NQ];
-    for (j, jt) in model.joints.iter().enumerate() {
-        let bend = if j % n == 1 {
-            if jt.upper >= knee {
-                knee
-            } else {
-                -knee
-            }
-        } else {
-            0.0
-        };
-        q[models::NB + j] = bend.clamp(jt.lower, jt.upper);
-    }
+    let mut q = mpc_runtime::reference::bent_posture::<NQ>(model, knee);
     let rigid = n < 2;
     if !rigid {
         q[1] = height;
