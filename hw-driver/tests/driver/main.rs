@@ -1,8 +1,10 @@
-//! The driver's closed loops, run lock-step (deterministic on any machine), as one test binary
-//! (each binary instantiates the MPC and the driver anew at the tests' optimization level: one
-//! binary instead of nine took minutes off `make test`'s build). The real-time and the
-//! allocation-counting tests stay binaries of their own (`driver_wallclock`, `driver_udp`,
-//! `driver_no_alloc`, `solve_no_alloc`): they must not share a process with other tests.
+//! The driver's closed loops as one test binary (each binary instantiates the MPC and the driver
+//! anew at the tests' optimization level: one binary instead of eleven took minutes off `make
+//! test`'s build). The lock-step runs are deterministic on any machine and run in `make test`; the
+//! real-time runs (`wallclock`, `udp_realtime`) are `#[ignore]`d there, and `make test-realtime`
+//! runs only those, one at a time (`--ignored --test-threads=1`), so that no other test shares the
+//! cores with them. The allocation-counting tests are a binary of their own (`no_alloc`: its
+//! global allocator counts).
 
 #[cfg(feature = "mujoco")]
 #[path = "../driver_setup/mod.rs"]
@@ -25,3 +27,7 @@ mod nominal;
 mod safety;
 #[cfg(feature = "mujoco")]
 mod udp_lockstep;
+#[cfg(feature = "mujoco")]
+mod udp_realtime;
+#[cfg(feature = "mujoco")]
+mod wallclock;

@@ -4,19 +4,17 @@
 //! time: stand, step in place, walk at 0.5 m/s.
 //!
 //! Real time, so not in `make test`: `make test-realtime` runs these on an idle machine (with
-//! permission for SCHED_FIFO). The lock-step UDP tests of `make test` are in `driver_udp_lockstep.rs`.
-//! The two real-time runs of this binary take turns (they must not share the two cores). A run
+//! permission for SCHED_FIFO). The lock-step UDP tests of `make test` are in `udp_lockstep.rs`.
+//! The two real-time runs here take turns (they must not share the two cores). A run
 //! that a stall of the machine ended (no state for the 20 ms torque-off time, and the first fault
 //! the comm loss or the robot's command timeout it causes) is reported as such. Each run prints
 //! its threads' largest gaps (control loop, robot server, new plans; monotonic times, to look up
 //! in a trace of `scripts/sched-trace.sh`) and the host's steal time over the run.
 
-mod driver_setup;
-
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::driver::Planner;
 use hw_driver::driver::{Driver, DriverConfig, ThreadedPlanner, WallClock};
 use hw_driver::net::{FaultInjection, ServerConfig, ServerHandle, UdpConfig, UdpRobot};

@@ -5,8 +5,11 @@
 //! states and inputs, and every stage of the horizon is linearized and evaluated many times.
 //!
 //! ```sh
-//! cargo run --release -p hw-driver --example bench_stage [-- --dump FILE | --compare FILE | --batches N]
+//! cargo bench -p hw-driver --bench bench_stage [-- --dump FILE | --compare FILE | --batches N | --sweep]
 //! ```
+//!
+//! (A bench target, not an example: `cargo test` builds every example, and this one instantiates
+//! the MPC once more; clippy's `--all-targets` checks it.)
 //!
 //! `--dump FILE` writes every output (stage matrices, successors, values) to FILE;
 //! `--compare FILE` reports the largest difference from such a file (to check that an

@@ -4,14 +4,13 @@
 //! controller's jitter and deadline misses are measured and reported; the robot stands 1 s and
 //! steps in place 3 s.
 //!
-//! One test in this binary: no other test competes for the two cores while it runs. Real time,
-//! so not in `make test`: `make test-realtime` runs it on an idle machine (SCHED_FIFO allowed).
-
-mod driver_setup;
+//! Real time, so not in `make test`: `make test-realtime` runs it on an idle machine (SCHED_FIFO
+//! allowed), with the other real-time runs one at a time, so that no test competes for the two
+//! cores while it runs.
 
 use std::time::Duration;
 
-use driver_setup::*;
+use crate::driver_setup::*;
 use hw_driver::driver::{Driver, DriverConfig, ThreadedPlanner, WallClock};
 use hw_driver::MujocoConfig;
 use models::Model;

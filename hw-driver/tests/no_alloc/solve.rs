@@ -4,42 +4,17 @@
 //! reference walking at its gait's speed). The plans come from the MPC's pool
 //! ([`mpc_runtime::Plan`]s nobody holds any more are refilled in place). The other cycles are
 //! counted too: the nominal closed loop as a whole allocates nothing in steady state either
-//! (`driver_no_alloc.rs` counts MuJoCo's with the log on). One test in this binary (the counter
-//! is global).
+//! (`control_cycle.rs` counts MuJoCo's with the log on).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 
+use crate::counting::{Counted, ALLOCS};
 use hw_driver::backends::nominal::NominalRobot;
 use hw_driver::driver::{DriverConfig, Planner};
 use models::gait::GaitLibrary;
 use models::Model;
 use mpc_runtime::reference::nominal_stance;
 use mpc_runtime::{Mpc, MpcSetup, ReferenceSetup};
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: `p` came from `alloc` above with the same layout.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: as for `dealloc`; `n` is the caller's new size.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
 
 /// Walk `seconds` in the nominal closed loop, solving at 100 Hz; the allocations after the first
 /// `warm_up` seconds (solves, allocations of the cycles that solved, most in one, allocations of
@@ -72,8 +47,8 @@ fn walk(model: &Model, mpc: Mpc, x0: &[f64; models::NX], seconds: f64, warm_up: 
     (solves, allocs, worst, all)
 }
 
-#[test]
-fn a_steady_state_solve_allocates_nothing() {
+pub fn a_steady_state_solve_allocates_nothing() {
+    let _counted = Counted::every_thread();
     let model = Model::amber3m();
     let x0 = nominal_stance(&model, 0.5, 0.0);
     let setup = MpcSetup { speed: 0.5, start_walking: true, ..MpcSetup::heuristic(0.5) };

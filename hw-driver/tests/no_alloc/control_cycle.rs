@@ -3,57 +3,19 @@
 //! control thread's allocations are counted: the log writer's thread builds and encodes the
 //! records (its allocations are its own), and the MPC's workers are the MPC's. The cycles that
 //! solve the MPC (every 10th, in the loop: `SyncPlanner`) are counted apart; they allocate
-//! nothing either (`Mpc::solve` reuses its plans: `solve_no_alloc.rs`). The writer is made slow
+//! nothing either (`Mpc::solve` reuses its plans: `solve.rs`). The writer is made slow
 //! (a source that sleeps at every poll), as on a busy machine: a lock-step run waits for it
 //! rather than letting the log hold more plans than the MPC's pool has.
 
-mod driver_setup;
+use std::sync::atomic::Ordering;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-use driver_setup::*;
+use crate::counting::{Counted, ALLOCS};
+use crate::driver_setup::*;
 use hw_driver::driver::{DriverConfig, Planner};
 use hw_driver::log::{McapLogger, RecordSink, RecordSource};
 use hw_driver::MujocoConfig;
 use models::Model;
 use mpc_runtime::Mode;
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-thread_local! {
-    /// Whether this thread's allocations are counted (const-initialized: no allocation).
-    static COUNTED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if COUNTED.with(|c| c.get()) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: `p` came from `alloc` above with the same layout.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        // SAFETY: as for `dealloc`; `n` is the caller's new size.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
-#[global_allocator]
-static A: Counting = Counting;
 
 /// A source that writes nothing and sleeps at every poll: the writer falls behind.
 struct SlowWriter;
@@ -64,8 +26,7 @@ impl RecordSource for SlowWriter {
     }
 }
 
-#[test]
-fn a_control_cycle_allocates_nothing_in_steady_state() {
+pub fn a_control_cycle_allocates_nothing_in_steady_state() {
     let model = Model::amber3m();
     let dir = std::env::temp_dir().join(format!("amber-no-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
@@ -86,9 +47,9 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
     for _ in 0..2000 {
         let seq = d.planner.latest().map(|p| p.seq);
         let before = ALLOCS.load(Ordering::Relaxed);
-        COUNTED.with(|c| c.set(true));
+        let counted = Counted::this_thread();
         d.cycle().expect("cycle");
-        COUNTED.with(|c| c.set(false));
+        drop(counted);
         let n = ALLOCS.load(Ordering::Relaxed) - before;
         if d.planner.latest().map(|p| p.seq) == seq {
             plain += 1;
@@ -124,8 +85,7 @@ fn a_control_cycle_allocates_nothing_in_steady_state() {
 /// contact events: a few a step) and taking the latest plan, while the MPC thread solves
 /// beside it. Deterministic whatever the two threads' timing: a hand-over that finds the inbox
 /// busy or full keeps the command in the planner's preallocated queue for the next cycle.
-#[test]
-fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
+pub fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
     use hw_driver::planner::ThreadedPlanner;
     use mpc_runtime::runner::MpcCommand;
     use std::time::{Duration, Instant};
@@ -142,7 +102,7 @@ fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
     while (cycles < 2000 || seqs.1 < 10) && start.elapsed() < Duration::from_secs(60) {
         let t = cycles as f64 * 0.001;
         let before = ALLOCS.load(Ordering::Relaxed);
-        COUNTED.with(|c| c.set(true));
+        let counted = Counted::this_thread();
         if cycles % 50 == 0 {
             let speed = if (cycles / 50) % 2 == 0 { 0.0 } else { 0.1 };
             planner.command(t, MpcCommand::SetSpeed(speed));
@@ -150,7 +110,7 @@ fn handing_states_and_commands_to_the_mpc_thread_allocates_nothing() {
         }
         planner.observe(t, &x0);
         let seq = planner.latest().map(|p| p.seq);
-        COUNTED.with(|c| c.set(false));
+        drop(counted);
         allocs += ALLOCS.load(Ordering::Relaxed) - before;
         if let Some(s) = seq {
             if s != seqs.0 {
