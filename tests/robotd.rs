@@ -95,6 +95,22 @@ fn robotd_serves_the_simulated_robot_and_finishes_its_log_on_ctrl_c() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The URDF of `models/tests/<name>.urdf`, a fresh temporary directory, and in it the robot's
+/// MJCF as `amber model mjcf` writes it.
+fn test_robot_mjcf(name: &str) -> (String, std::path::PathBuf, std::path::PathBuf) {
+    let urdf = format!("{}/models/tests/{name}.urdf", env!("CARGO_MANIFEST_DIR"));
+    let dir = std::env::temp_dir().join(format!("amber-robotd-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mjcf = dir.join(format!("{name}.xml"));
+    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
+        .args(["model", "mjcf", "--urdf", &urdf, "-o"])
+        .arg(&mjcf)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
+    (urdf, dir, mjcf)
+}
+
 /// `amber robotd --urdf models/tests/heron.urdf --mjcf <amber model mjcf's>`: a six-joint
 /// driver connects and gets the standing heron's states, its torque commands are the ones the
 /// robot reports in force while enabled, a stall of the driver past the command timeout is a
@@ -103,17 +119,7 @@ fn robotd_serves_the_simulated_robot_and_finishes_its_log_on_ctrl_c() {
 /// arrives, waited for with generous deadlines), so a busy machine passes it too.
 #[test]
 fn robotd_serves_the_heron_to_a_six_joint_driver() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let urdf = format!("{root}/models/tests/heron.urdf");
-    let dir = std::env::temp_dir().join(format!("amber-robotd-heron-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let mjcf = dir.join("heron.xml");
-    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
-        .args(["model", "mjcf", "--urdf", &urdf, "-o"])
-        .arg(&mjcf)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
+    let (urdf, dir, mjcf) = test_robot_mjcf("heron");
 
     let mut child = Command::new(env!("CARGO_BIN_EXE_amber"))
         // The longest command timeout the server takes (its freshness window, 100 ms): a stalled
@@ -245,17 +251,7 @@ fn robotd_serves_the_heron_to_a_six_joint_driver() {
 /// before anything is served, naming why.
 #[test]
 fn robotd_refuses_a_stand_height_for_rigid_legs() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let urdf = format!("{root}/models/tests/compass.urdf");
-    let dir = std::env::temp_dir().join(format!("amber-robotd-compass-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let mjcf = dir.join("compass.xml");
-    let out = Command::new(env!("CARGO_BIN_EXE_amber"))
-        .args(["model", "mjcf", "--urdf", &urdf, "-o"])
-        .arg(&mjcf)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "amber model mjcf: {}", String::from_utf8_lossy(&out.stderr));
+    let (urdf, dir, mjcf) = test_robot_mjcf("compass");
     let out = Command::new(env!("CARGO_BIN_EXE_amber"))
         .args(["robotd", "--listen", "127.0.0.1:0", "--urdf", &urdf, "--stand-height", "0.7", "--mjcf"])
         .arg(&mjcf)

@@ -1,6 +1,5 @@
-//! The driver's closed loops as one test binary (each binary instantiates the MPC and the driver
-//! anew at the tests' optimization level: one binary instead of eleven took minutes off `make
-//! test`'s build). The lock-step runs are deterministic on any machine and run in `make test`; the
+//! The driver's closed loops as one test binary (every test binary instantiates the MPC and the
+//! driver anew: one is built once). The lock-step runs are deterministic on any machine and run in `make test`; the
 //! real-time runs (`wallclock`, `udp_realtime`) are `#[ignore]`d there, and `make test-realtime`
 //! runs only those, one at a time (`--ignored --test-threads=1`), so that no other test shares the
 //! cores with them. The allocation-counting tests are a binary of their own (`no_alloc`: its
